@@ -1,0 +1,83 @@
+"""vtolpc: modular two-stage position control of underactuated VTOL vehicles.
+
+Implements the controller class of A. Roza and M. Maggiore, "A Class of Position Controllers
+for Underactuated VTOL Vehicles", IEEE Trans. Automatic Control 59(9):2580-2585, 2014: an outer
+point-mass position controller (class PMPC, Def. 4.1), an attitude extraction map (Def. 4.3) and
+an inner attitude stabiliser (class AC, Def. 4.2), composed by eq. (6).
+
+Importing vtolpc turns on JAX's float64 mode (``jax_enable_x64``): the controller's
+derivatives and the accuracy targets of the simulator need double precision.
+"""
+
+import jax as _jax
+
+_jax.config.update("jax_enable_x64", True)
+
+from ._attitude import AbstractAC, ChaturvediAttitude  # noqa: E402
+from ._controller import ControlOutput, PositionController, reference_jet  # noqa: E402
+from ._extraction import AbstractExtraction, FixedHeadingExtraction, extract_attitude  # noqa: E402
+from ._pmpc import AbstractPMPC, NestedSaturation  # noqa: E402
+from ._rotations import (  # noqa: E402
+    check_rotation,
+    exp_so3,
+    geodesic_angle,
+    hat,
+    is_rotation,
+    log_so3,
+    orthogonality_error,
+    quaternion_from_rotation,
+    random_rotation,
+    rotation_from_quaternion,
+    rotation_from_rpy,
+    rpy_from_rotation,
+    vee,
+)
+from ._saturation import AbstractSaturation, TanhSaturation  # noqa: E402
+from ._scenarios import SCENARIOS, Scenario, UnknownScenario, get_scenario, scenario_names  # noqa: E402
+from ._simulate import DivergenceBounds, SimulationDiverged, simulate  # noqa: E402
+from ._target import Target  # noqa: E402
+from ._trajectory import Trajectory  # noqa: E402
+from ._vehicle import State, Vehicle, rigid_body_rates  # noqa: E402
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "AbstractAC",
+    "AbstractExtraction",
+    "AbstractPMPC",
+    "AbstractSaturation",
+    "ChaturvediAttitude",
+    "SCENARIOS",
+    "Scenario",
+    "UnknownScenario",
+    "get_scenario",
+    "scenario_names",
+    "ControlOutput",
+    "DivergenceBounds",
+    "FixedHeadingExtraction",
+    "NestedSaturation",
+    "PositionController",
+    "SimulationDiverged",
+    "State",
+    "Target",
+    "TanhSaturation",
+    "Trajectory",
+    "Vehicle",
+    "check_rotation",
+    "exp_so3",
+    "extract_attitude",
+    "geodesic_angle",
+    "hat",
+    "is_rotation",
+    "log_so3",
+    "orthogonality_error",
+    "quaternion_from_rotation",
+    "random_rotation",
+    "reference_jet",
+    "rigid_body_rates",
+    "rotation_from_quaternion",
+    "rotation_from_rpy",
+    "rpy_from_rotation",
+    "simulate",
+    "vee",
+]

@@ -1,0 +1,189 @@
+"""The composed position controller, class PC (paper Def. 4.5, eq. 6).
+
+The reference angular velocity and acceleration are obtained by forward-mode automatic
+differentiation of whichever PMPC and extraction map are plugged in, along the closed-loop
+flow (SPEC section 4). No module supplies derivative code and nothing is differenced in time.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from ._attitude import AbstractAC
+from ._extraction import AbstractExtraction
+from ._linalg import cross, dot, matvec, norm, tmatmul, tmatvec
+from ._pmpc import AbstractPMPC
+from ._rotations import skew_part_vee
+from ._target import Target
+from ._vehicle import E3, State, Vehicle
+
+__all__ = ["PositionController", "ControlOutput", "reference_jet"]
+
+
+class ControlOutput(NamedTuple):
+    """What the composed feedback returns at one instant.
+
+    Attributes
+    ----------
+    thrust : scalar ``u = |Td|`` (N).
+    torque : (3,) body torque ``tau`` (N m), eq. (6).
+    z_dot : (p,) integral-state derivative ``phi(x, v, z)``.
+    Td : (3,) desired thrust vector (N, inertial).
+    Rr : (3, 3) reference attitude ``Rr(Td, x)``.
+    wr : (3,) reference angular velocity ``vee(Rr^T Rr')`` (reference frame).
+    wr_dot : (3,) its time derivative ``vee(Rr'^T Rr' + Rr^T Rr'')``.
+    Rt : (3, 3) attitude error ``Rr^T R``.
+    wt : (3,) angular-velocity error ``w - Rt^T wr``.
+    tau_d : (3,) the stabiliser's torque ``tau_d(Rt, wt)``.
+    """
+
+    thrust: jnp.ndarray
+    torque: jnp.ndarray
+    z_dot: jnp.ndarray
+    Td: jnp.ndarray
+    Rr: jnp.ndarray
+    wr: jnp.ndarray
+    wr_dot: jnp.ndarray
+    Rt: jnp.ndarray
+    wt: jnp.ndarray
+    tau_d: jnp.ndarray
+
+
+def reference_jet(reference, pmpc_rate, x, v, z, R, w, mass, gravity):
+    """Value and first two time derivatives of ``reference(x, v, z)`` along the closed loop.
+
+    The flow of ``(x, v, z)`` under ``u = |Td|`` is known to second order from the state
+    alone (SPEC section 4)::
+
+        x' = v,   v' = g e3 - (u/m) R e3,   z' = phi
+        x'' = v', v'' = -(u'/m) R e3 - (u/m) R (w x e3),   z'' = d/dt phi,   u' = Td.Td'/|Td|
+
+    Along the curve ``c(s) = c0 + s c' + s^2/2 c''`` the nested JVPs of ``F(c(s))`` at ``s = 0``
+    give ``F``, ``DF[c']`` and ``D^2F[c', c'] + DF[c'']``, i.e. the exact first and second time
+    derivatives.
+
+    Parameters
+    ----------
+    reference : callable ``(x, v, z) -> (Td, Y)``
+        ``Td`` the desired thrust; ``Y`` any pytree to differentiate (e.g. ``Rr``).
+    pmpc_rate : callable ``(x, v, z) -> z'``
+    x, v, z, R, w : the (measured) state and integral state.
+    mass, gravity : the controller's nominal mass and gravity.
+
+    Returns
+    -------
+    (Td, Y), (Td', Y'), (Td'', Y''), z'
+    """
+    b3 = R[:, 2]
+    b3_dot = matvec(R, cross(w, E3))  # R (w x e3) = d/dt (R e3)
+    z_dot = pmpc_rate(x, v, z)
+    Td = reference(x, v, z)[0]
+    u = norm(Td)
+    v_dot = gravity * E3 - (u / mass) * b3
+
+    def first(s):
+        # first-order curve through c0 with the exact velocity c' gives Td' and z''
+        return reference(x + s * v, v + s * v_dot, z + s * z_dot)[0], pmpc_rate(x + s * v, v + s * v_dot, z + s * z_dot)
+
+    _, (Td_dot, z_ddot) = jax.jvp(first, (0.0,), (1.0,))
+    u_dot = dot(Td, Td_dot) / u
+    v_ddot = -(u_dot / mass) * b3 - (u / mass) * b3_dot
+
+    def curve(s):
+        s2 = 0.5 * s * s
+        return reference(x + s * v + s2 * v_dot, v + s * v_dot + s2 * v_ddot, z + s * z_dot + s2 * z_ddot)
+
+    def d_curve(s):
+        return jax.jvp(curve, (s,), (1.0,))
+
+    (val, d1), (_, d2) = jax.jvp(d_curve, (0.0,), (1.0,))
+    return val, d1, d2, z_dot
+
+
+class PositionController(eqx.Module):
+    """The paper's composed feedback, eq. (6), from any PMPC, extraction map and AC.
+
+    Parameters
+    ----------
+    pmpc : AbstractPMPC
+        Outer point-mass position controller (Def. 4.1), e.g. :class:`NestedSaturation`.
+    extraction : AbstractExtraction
+        Attitude extraction map (Def. 4.3), e.g. :class:`FixedHeadingExtraction`.
+    attitude : AbstractAC
+        Attitude stabiliser (Def. 4.2), e.g. :class:`ChaturvediAttitude`.
+    vehicle : Vehicle
+        The controller's *nominal* vehicle (``m_hat``, ``J_hat``, ``g``); the plant may differ.
+    target : Target
+        Set point ``(x*, R*)``.
+
+    Calling the controller with a (measured) :class:`State` and integral state ``z`` returns a
+    :class:`ControlOutput`. With it the attitude error obeys exactly (eq. 8)
+    ``Rt' = Rt hat(wt)``, ``J wt' + wt x J wt = tau_d(Rt, wt)``.
+    """
+
+    pmpc: AbstractPMPC
+    extraction: AbstractExtraction
+    attitude: AbstractAC
+    vehicle: Vehicle
+    target: Target
+
+    def __init__(self, pmpc, extraction, attitude, vehicle=None, target=None):
+        for name, obj, cls in (
+            ("pmpc", pmpc, AbstractPMPC),
+            ("extraction", extraction, AbstractExtraction),
+            ("attitude", attitude, AbstractAC),
+        ):
+            if not isinstance(obj, cls):
+                raise TypeError(f"PositionController {name} must be an {cls.__name__}, got {type(obj).__name__}.")
+        vehicle = Vehicle.paper() if vehicle is None else vehicle
+        target = Target() if target is None else target
+        if not isinstance(vehicle, Vehicle):
+            raise TypeError(f"PositionController vehicle must be a Vehicle, got {type(vehicle).__name__}.")
+        if not isinstance(target, Target):
+            raise TypeError(f"PositionController target must be a Target, got {type(target).__name__}.")
+        pmpc.check_vehicle(vehicle)
+        self.pmpc = pmpc
+        self.extraction = extraction
+        self.attitude = attitude
+        self.vehicle = vehicle
+        self.target = target
+
+    @property
+    def integral_dim(self) -> int:
+        return self.pmpc.integral_dim
+
+    def initial_integral_state(self):
+        return self.pmpc.initial_integral_state()
+
+    def __call__(self, state: State, z) -> ControlOutput:
+        veh, tgt = self.vehicle, self.target
+        x, v, R, w = state
+
+        def reference(xx, vv, zz):
+            Td = self.pmpc.thrust(xx - tgt.position, vv, zz, veh)
+            return Td, self.extraction.reference_attitude(Td, xx, tgt)
+
+        def rate(xx, vv, zz):
+            return self.pmpc.integral_rate(xx - tgt.position, vv, zz, veh)
+
+        (Td, Rr), (_, Rr_dot), (_, Rr_ddot), z_dot = reference_jet(
+            reference, rate, x, v, z, R, w, veh.mass, veh.gravity
+        )
+        wr = skew_part_vee(tmatmul(Rr, Rr_dot))
+        wr_dot = skew_part_vee(tmatmul(Rr_dot, Rr_dot) + tmatmul(Rr, Rr_ddot))
+        Rt = tmatmul(Rr, R)
+        wr_b = tmatvec(Rt, wr)  # Rt^T wr
+        wt = w - wr_b
+        tau_d = self.attitude.torque(Rt, wt, veh)
+        J = veh.inertia
+        tau = (
+            tau_d
+            - cross(wt, matvec(J, wt))
+            + cross(w, matvec(J, w))
+            - matvec(J, cross(wt, wr_b) - tmatvec(Rt, wr_dot))
+        )
+        return ControlOutput(norm(Td), tau, z_dot, Td, Rr, wr, wr_dot, Rt, wt, tau_d)

@@ -1,0 +1,50 @@
+"""Elementwise 3-vector and 3x3 kernels.
+
+Inside the simulator's loop these tiny products are written as sums of componentwise products,
+with no ``dot_general`` and no ``reduce``: XLA then fuses them with their neighbours into a few
+large kernels, which on CPU is what makes a step cost microseconds rather than tens of them
+(every unfused op costs a kernel launch). They accept leading batch axes.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+__all__ = ["cross", "matvec", "tmatvec", "matmul", "tmatmul", "dot", "norm"]
+
+
+def cross(a, b):
+    """``a x b`` over the last axis."""
+    a1, a2, a3 = a[..., 0], a[..., 1], a[..., 2]
+    b1, b2, b3 = b[..., 0], b[..., 1], b[..., 2]
+    return jnp.stack([a2 * b3 - a3 * b2, a3 * b1 - a1 * b3, a1 * b2 - a2 * b1], axis=-1)
+
+
+def dot(a, b):
+    """``a . b`` over the last axis."""
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+
+
+def norm(a):
+    """Euclidean norm over the last axis."""
+    return jnp.sqrt(dot(a, a))
+
+
+def matvec(A, b):
+    """``A @ b`` for ``A`` (..., 3, 3) and ``b`` (..., 3)."""
+    return A[..., :, 0] * b[..., None, 0] + A[..., :, 1] * b[..., None, 1] + A[..., :, 2] * b[..., None, 2]
+
+
+def tmatvec(A, b):
+    """``A^T @ b``."""
+    return A[..., 0, :] * b[..., None, 0] + A[..., 1, :] * b[..., None, 1] + A[..., 2, :] * b[..., None, 2]
+
+
+def matmul(A, B):
+    """``A @ B`` for 3x3 matrices: a sum of three outer products (column k of A, row k of B)."""
+    return sum(A[..., :, k, None] * B[..., None, k, :] for k in range(3))
+
+
+def tmatmul(A, B):
+    """``A^T @ B`` for 3x3 matrices: a sum of outer products of the rows of A and B."""
+    return sum(A[..., k, :, None] * B[..., None, k, :] for k in range(3))

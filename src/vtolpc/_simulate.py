@@ -1,0 +1,279 @@
+"""Closed-loop simulation of the rigid body (paper eq. 1-2) under a composed controller.
+
+Two control modes:
+
+``continuous``
+    The feedback is evaluated at every Runge-Kutta stage: a true fourth-order integration of
+    the continuous closed loop (the paper's setting). The integral state ``z`` is part of the
+    integrated state.
+``digital``
+    The feedback is sampled at ``control_rate`` Hz and held (zero-order hold) while the plant
+    is integrated with ``dt``, which must divide the sample period. The integral state is
+    updated at the sample instants, ``z_{k+1} = z_k + T_s phi_k`` (forward Euler, as an embedded
+    controller does).
+
+The plant step is the fourth-order Lie-group Runge-Kutta method of :mod:`._integrate`, so the
+attitude stays on SO(3). Runs are compiled once per (controller structure, step count, mode)
+and reused; gains, vehicle and initial state are traced arguments, so changing them does not
+recompile.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._controller import ControlOutput, PositionController
+from ._integrate import rkmk4_step
+from ._trajectory import Trajectory
+from ._vehicle import State, Vehicle, check_state, rigid_body_rates
+
+__all__ = ["simulate", "SimulationDiverged", "DivergenceBounds", "SimulationConfig"]
+
+
+class SimulationDiverged(RuntimeError):
+    """The closed loop left the bounded region (or produced NaN); carries the time and state."""
+
+    def __init__(self, message, time, state, trajectory=None):
+        super().__init__(message)
+        self.time = time
+        self.state = state
+        self.trajectory = trajectory
+
+
+@dataclasses.dataclass(frozen=True)
+class DivergenceBounds:
+    """A run is declared divergent when a state is not finite or leaves these bounds."""
+
+    position: float = 1e5  # m
+    velocity: float = 1e4  # m/s
+    angular_velocity: float = 1e4  # rad/s
+
+
+@dataclasses.dataclass(frozen=True)
+class SimulationConfig:
+    """Validated time-stepping settings (see :func:`simulate`)."""
+
+    t_final: float
+    dt: float
+    control: str
+    control_rate: float | None
+    n_steps: int
+    substeps: int
+
+    @classmethod
+    def make(cls, t_final, dt, control, control_rate):
+        for name, val in (("t_final", t_final), ("dt", dt)):
+            if not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
+                raise ValueError(f"{name} must be a finite number of seconds > 0, got {val!r}.")
+        n = round(t_final / dt)
+        if n < 1 or abs(n * dt - t_final) > 1e-9 * max(1.0, t_final):
+            raise ValueError(f"t_final = {t_final:g} s must be a whole number of steps dt = {dt:g} s.")
+        if control == "continuous":
+            if control_rate is not None:
+                raise ValueError("control_rate applies to control='digital' only.")
+            return cls(float(t_final), float(dt), control, None, int(n), 1)
+        if control != "digital":
+            raise ValueError(f"control must be 'continuous' or 'digital', got {control!r}.")
+        if control_rate is None:
+            raise ValueError("control='digital' needs control_rate (Hz), e.g. 1000.")
+        if not (isinstance(control_rate, (int, float)) and math.isfinite(control_rate) and control_rate > 0):
+            raise ValueError(f"control_rate must be a finite rate in Hz > 0, got {control_rate!r}.")
+        period = 1.0 / control_rate
+        sub = round(period / dt)
+        if sub < 1 or abs(sub * dt - period) > 1e-9 * period:
+            raise ValueError(
+                f"dt = {dt:g} s must divide the control period 1/{control_rate:g} Hz = {period:g} s "
+                f"(choose dt = {period:g}/k for an integer k)."
+            )
+        if n % sub:
+            raise ValueError(f"t_final = {t_final:g} s must be a whole number of control periods ({period:g} s).")
+        return cls(float(t_final), float(dt), control, float(control_rate), int(n), int(sub))
+
+
+def _closed_loop_field(controller: PositionController, plant: Vehicle):
+    """Vector field of the continuous closed loop on ``(R, (x, v, w, z))``."""
+
+    def field(R, y):
+        x, v, w, z = y
+        out = controller(State(x, v, R, w), z)
+        x_dot, v_dot, w_dot = rigid_body_rates(plant, State(x, v, R, w), out.thrust, out.torque)
+        return w, (x_dot, v_dot, w_dot, out.z_dot), out
+
+    return field
+
+
+def _held_input_field(plant: Vehicle, thrust, torque):
+    """Vector field of the plant alone under a held input; ``z`` is constant between samples."""
+
+    def field(R, y):
+        x, v, w, z = y
+        x_dot, v_dot, w_dot = rigid_body_rates(plant, State(x, v, R, w), thrust, torque)
+        return w, (x_dot, v_dot, w_dot, jnp.zeros_like(z)), None
+
+    return field
+
+
+def _log(R, y, out: ControlOutput):
+    x, v, w, z = y
+    return dict(x=x, v=v, R=R, w=w, z=z, out=out)
+
+
+@functools.partial(jax.jit, static_argnames=("n_steps", "substeps", "control"))
+def _run(controller, plant, state0, z0, dt, *, n_steps, substeps, control):
+    y0 = (state0.x, state0.v, state0.w, z0)
+    R0 = state0.R
+    if control == "continuous":
+        field = _closed_loop_field(controller, plant)
+
+        def step(carry, _):
+            R, y = carry
+            R1, y1, out = rkmk4_step(field, R, y, dt)
+            return (R1, y1), _log(R, y, out)
+
+        (R_end, y_end), logs = jax.lax.scan(step, (R0, y0), None, length=n_steps)
+    else:
+        period = dt * substeps
+
+        def sample(carry, _):
+            R, y = carry
+            x, v, w, z = y
+            out = controller(State(x, v, R, w), z)
+            field = _held_input_field(plant, out.thrust, out.torque)
+
+            def sub(c, _):
+                Rs, ys = c
+                R1, y1, _ = rkmk4_step(field, Rs, ys, dt)
+                return (R1, y1), _log(Rs, ys, out)
+
+            (R1, y1), logs = jax.lax.scan(sub, (R, y), None, length=substeps)
+            x1, v1, w1, _ = y1
+            return (R1, (x1, v1, w1, z + period * out.z_dot)), logs
+
+        (R_end, y_end), logs = jax.lax.scan(sample, (R0, y0), None, length=n_steps // substeps)
+        logs = jax.tree_util.tree_map(lambda a: a.reshape((n_steps,) + a.shape[2:]), logs)
+    x, v, w, z = y_end
+    final = _log(R_end, y_end, controller(State(x, v, R_end, w), z))
+    return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b[None]], axis=0), logs, final)
+
+
+def simulate(
+    controller: PositionController,
+    initial: State,
+    *,
+    plant: Vehicle | None = None,
+    t_final: float = 30.0,
+    dt: float = 1e-3,
+    control: Literal["continuous", "digital"] = "continuous",
+    control_rate: float | None = None,
+    z0=None,
+    bounds: DivergenceBounds = DivergenceBounds(),
+    meta: dict | None = None,
+) -> Trajectory:
+    """Simulate the closed loop of the paper's eq. (1)-(2) under ``controller``.
+
+    Parameters
+    ----------
+    controller : PositionController
+        The composed feedback (eq. 6); it uses its own nominal vehicle.
+    initial : State
+        Initial ``(x, v, R, w)``; validated (finite, ``R`` a rotation).
+    plant : Vehicle, optional
+        The simulated vehicle; defaults to the controller's nominal one.
+    t_final, dt : float
+        Duration and plant step (s); ``t_final`` must be a whole number of steps.
+    control : {"continuous", "digital"}
+        See the module docstring.
+    control_rate : float, optional
+        Controller rate in Hz for ``control="digital"``; ``dt`` must divide ``1/control_rate``.
+    z0 : array, optional
+        Initial integral state (default: the law's ``initial_integral_state()``).
+    bounds : DivergenceBounds
+        A run leaving these bounds (or producing NaN) raises :class:`SimulationDiverged`.
+    meta : dict, optional
+        Extra JSON-serialisable description stored in the trajectory.
+
+    Returns
+    -------
+    Trajectory
+        ``N = t_final/dt + 1`` samples from ``t = 0`` to ``t_final``.
+
+    Raises
+    ------
+    ValueError
+        Bad settings or initial state.
+    SimulationDiverged
+        The state became non-finite or left ``bounds``; the error names the time and state.
+    """
+    if not isinstance(controller, PositionController):
+        raise TypeError(f"controller must be a PositionController, got {type(controller).__name__}.")
+    cfg = SimulationConfig.make(t_final, dt, control, control_rate)
+    initial = check_state(State(*initial), "initial state")
+    plant = controller.vehicle if plant is None else plant
+    if not isinstance(plant, Vehicle):
+        raise TypeError(f"plant must be a Vehicle, got {type(plant).__name__}.")
+    z0 = controller.initial_integral_state() if z0 is None else jnp.asarray(z0, dtype=float)
+    if z0.shape != (controller.integral_dim,):
+        raise ValueError(f"z0 must have shape ({controller.integral_dim},), got {z0.shape}.")
+    logs = _run(controller, plant, initial, z0, cfg.dt, n_steps=cfg.n_steps, substeps=cfg.substeps, control=cfg.control)
+    logs = jax.device_get(logs)
+    out = logs.pop("out")
+    t = np.arange(cfg.n_steps + 1) * cfg.dt
+    traj = Trajectory(
+        t=t,
+        x=logs["x"],
+        v=logs["v"],
+        R=logs["R"],
+        w=logs["w"],
+        z=logs["z"],
+        u=np.asarray(out.thrust),
+        tau=np.asarray(out.torque),
+        diagnostics={k: np.asarray(getattr(out, k)) for k in ("Td", "Rr", "wr", "wr_dot", "Rt", "wt", "tau_d")},
+        meta={
+            **(meta or {}),
+            "simulation": dataclasses.asdict(cfg),
+            "plant": plant.to_dict(),
+            "target": {
+                "position": np.asarray(controller.target.position).tolist(),
+                "attitude": np.asarray(controller.target.attitude).tolist(),
+            },
+        },
+    )
+    _check_divergence(traj, bounds)
+    return traj
+
+
+def _check_divergence(traj: Trajectory, bounds: DivergenceBounds) -> None:
+    finite = (
+        np.all(np.isfinite(traj.x), axis=1)
+        & np.all(np.isfinite(traj.v), axis=1)
+        & np.all(np.isfinite(traj.w), axis=1)
+        & np.all(np.isfinite(traj.R.reshape(len(traj), 9)), axis=1)
+        & np.all(np.isfinite(traj.u[:, None]), axis=1)
+    )
+    with np.errstate(invalid="ignore"):
+        inside = (
+            (np.linalg.norm(traj.x, axis=1) <= bounds.position)
+            & (np.linalg.norm(traj.v, axis=1) <= bounds.velocity)
+            & (np.linalg.norm(traj.w, axis=1) <= bounds.angular_velocity)
+        )
+    bad = ~(finite & inside)
+    if not bad.any():
+        return
+    k = int(np.argmax(bad))
+    j = max(k - 1, 0)
+    what = "a non-finite value (NaN/inf)" if not finite[k] else "the divergence bounds"
+    raise SimulationDiverged(
+        f"simulation diverged at t = {traj.t[k]:.6g} s ({what}); last good state at t = {traj.t[j]:.6g} s: "
+        f"x = {np.round(traj.x[j], 4).tolist()}, v = {np.round(traj.v[j], 4).tolist()}, "
+        f"w = {np.round(traj.w[j], 4).tolist()}, thrust = {traj.u[j]:.4g}",
+        time=float(traj.t[k]),
+        state=State(traj.x[j], traj.v[j], traj.R[j], traj.w[j]),
+        trajectory=traj,
+    )

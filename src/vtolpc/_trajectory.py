@@ -1,0 +1,117 @@
+"""Simulation results: a trajectory of states, inputs and controller diagnostics."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["Trajectory"]
+
+# Array fields saved to .npz, in order; ``omega``, ``thrust`` and ``torque`` are the file names of
+# ``w``, ``u`` and ``tau``.
+_FILE_NAMES = {"w": "omega", "u": "thrust", "tau": "torque"}
+_DIAGNOSTICS = ("Td", "Rr", "wr", "wr_dot", "Rt", "wt", "tau_d")
+
+
+@dataclasses.dataclass(frozen=True)
+class Trajectory:
+    """A closed-loop trajectory sampled at the plant step (``N`` samples).
+
+    Attributes
+    ----------
+    t : (N,) time, s.
+    x, v : (N, 3) position (m) and velocity (m/s), inertial frame, e3 down.
+    R : (N, 3, 3) attitude (body to inertial).
+    w : (N, 3) body angular velocity, rad/s.
+    z : (N, p) integral state of the position law.
+    u : (N,) thrust applied over ``[t_k, t_k+1)`` (N).
+    tau : (N, 3) torque applied over ``[t_k, t_k+1)`` (N m).
+    diagnostics : dict of (N, ...) arrays: ``Td, Rr, wr, wr_dot, Rt, wt, tau_d`` of the controller
+        evaluation that produced ``u, tau`` (in digital mode, the last sample's).
+    meta : dict, JSON-serialisable description of the run (scenario, parameters, version).
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    v: np.ndarray
+    R: np.ndarray
+    w: np.ndarray
+    z: np.ndarray
+    u: np.ndarray
+    tau: np.ndarray
+    diagnostics: dict
+    meta: dict = dataclasses.field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    # ----------------------------------------------------------------- derived signals
+    @property
+    def speed(self) -> np.ndarray:
+        """``|v|`` (m/s)."""
+        return np.linalg.norm(self.v, axis=-1)
+
+    def position_error(self, target_position=None) -> np.ndarray:
+        """``|x - x*|`` (m); ``x*`` from ``meta['target']`` unless given."""
+        xs = np.asarray(self.meta.get("target", {}).get("position", np.zeros(3)) if target_position is None else target_position)
+        return np.linalg.norm(self.x - xs, axis=-1)
+
+    def attitude_error_deg(self, target_attitude=None) -> np.ndarray:
+        """Geodesic angle between ``R`` and ``R*`` (degrees)."""
+        Rs = np.asarray(self.meta.get("target", {}).get("attitude", np.eye(3)) if target_attitude is None else target_attitude)
+        M = np.einsum("ji,njk->nik", Rs, self.R)
+        s = 0.5 * np.linalg.norm(np.stack([M[:, 2, 1] - M[:, 1, 2], M[:, 0, 2] - M[:, 2, 0], M[:, 1, 0] - M[:, 0, 1]], -1), axis=-1)
+        c = 0.5 * (np.trace(M, axis1=1, axis2=2) - 1.0)
+        return np.degrees(np.arctan2(s, c))
+
+    # ----------------------------------------------------------------- input / output
+    def _arrays(self) -> dict:
+        out = {}
+        for f in ("t", "x", "v", "R", "w", "z", "u", "tau"):
+            out[_FILE_NAMES.get(f, f)] = np.asarray(getattr(self, f))
+        for k in _DIAGNOSTICS:
+            if k in self.diagnostics:
+                out[k] = np.asarray(self.diagnostics[k])
+        return out
+
+    def save(self, path) -> Path:
+        """Write to ``.npz`` (all arrays plus ``meta`` as a JSON string) or ``.csv`` by suffix."""
+        path = Path(path)
+        if path.suffix == ".npz":
+            np.savez_compressed(path, meta=np.array(json.dumps(self.meta)), **self._arrays())
+        elif path.suffix == ".csv":
+            self.to_csv(path)
+        else:
+            raise ValueError(f"unknown trajectory file type {path.suffix!r}: use .npz or .csv.")
+        return path
+
+    def to_csv(self, path) -> Path:
+        """Write one row per sample: ``t, x, y, z, vx, vy, vz, R11..R33, wx, wy, wz, thrust,
+        tau1..tau3`` and the integral state ``z1..zp``; ``meta`` goes to a ``# meta:`` comment line."""
+        path = Path(path)
+        cols = [self.t[:, None], self.x, self.v, self.R.reshape(len(self), 9), self.w, self.u[:, None], self.tau, self.z]
+        names = (
+            ["t", "x", "y", "z", "vx", "vy", "vz"]
+            + [f"R{i}{j}" for i in range(1, 4) for j in range(1, 4)]
+            + ["wx", "wy", "wz", "thrust", "tau1", "tau2", "tau3"]
+            + [f"z{i + 1}" for i in range(self.z.shape[1])]
+        )
+        header = "# meta: " + json.dumps(self.meta) + "\n" + ",".join(names)
+        np.savetxt(path, np.concatenate(cols, axis=1), delimiter=",", header=header, comments="", fmt="%.17g")
+        return path
+
+    @classmethod
+    def load(cls, path) -> "Trajectory":
+        """Read a trajectory written by :meth:`save` to ``.npz``."""
+        path = Path(path)
+        if path.suffix != ".npz":
+            raise ValueError(f"Trajectory.load reads .npz files, got {path.name!r}.")
+        with np.load(path, allow_pickle=False) as data:
+            inv = {v: k for k, v in _FILE_NAMES.items()}
+            fields = {inv.get(k, k): data[k] for k in ("t", "x", "v", "R", "omega", "z", "thrust", "torque")}
+            diagnostics = {k: data[k] for k in _DIAGNOSTICS if k in data.files}
+            meta = json.loads(str(data["meta"]))
+        return cls(diagnostics=diagnostics, meta=meta, **fields)

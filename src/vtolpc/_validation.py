@@ -1,0 +1,67 @@
+"""Parameter checks shared by the module constructors.
+
+Each raises ``ValueError`` naming the parameter and the rule it breaks, so that a bad gain is
+reported where it is written, not as a NaN thirty seconds into a simulation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["positive_scalar", "positive_diagonal", "spd_matrix", "finite_vector"]
+
+
+def positive_scalar(value, name: str) -> np.ndarray:
+    """A finite scalar ``> 0``."""
+    a = np.asarray(value, dtype=float)
+    if a.shape != ():
+        raise ValueError(f"{name} must be a scalar, got shape {a.shape}.")
+    if not np.isfinite(a) or a <= 0:
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}.")
+    return a
+
+
+def positive_diagonal(value, name: str) -> np.ndarray:
+    """A positive definite diagonal gain, given as a scalar (times I), a 3-vector or a
+    diagonal 3x3 matrix; returned as its diagonal (3,)."""
+    a = np.asarray(value, dtype=float)
+    if a.shape == ():
+        a = np.full(3, float(a))
+    elif a.shape == (3, 3):
+        off = a - np.diag(np.diag(a))
+        if np.any(off != 0):
+            raise ValueError(f"{name} must be diagonal (positive definite diagonal gain); it has off-diagonal entries.")
+        a = np.diag(a).copy()
+    elif a.shape != (3,):
+        raise ValueError(f"{name} must be a scalar, a 3-vector or a diagonal 3x3 matrix, got shape {a.shape}.")
+    if not np.all(np.isfinite(a)) or np.any(a <= 0):
+        raise ValueError(f"{name} must be positive definite: every diagonal entry > 0, got {a.tolist()}.")
+    return a
+
+
+def spd_matrix(value, name: str) -> np.ndarray:
+    """A symmetric positive definite 3x3 matrix (a scalar means that multiple of I)."""
+    a = np.asarray(value, dtype=float)
+    if a.shape == ():
+        a = float(a) * np.eye(3)
+    elif a.shape == (3,):
+        a = np.diag(a)
+    if a.shape != (3, 3):
+        raise ValueError(f"{name} must be a scalar, a 3-vector or a 3x3 matrix, got shape {a.shape}.")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} contains NaN or infinity.")
+    if np.max(np.abs(a - a.T)) > 1e-12 * max(1.0, np.max(np.abs(a))):
+        raise ValueError(f"{name} must be symmetric.")
+    eig = np.linalg.eigvalsh(a)
+    if eig.min() <= 0:
+        raise ValueError(f"{name} must be positive definite; its smallest eigenvalue is {eig.min():.4g}.")
+    return a
+
+
+def finite_vector(value, name: str, size: int = 3) -> np.ndarray:
+    a = np.asarray(value, dtype=float)
+    if a.shape != (size,):
+        raise ValueError(f"{name} must have shape ({size},), got {a.shape}.")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} contains NaN or infinity: {a.tolist()}.")
+    return a
