@@ -14,7 +14,8 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from ._linalg import cross, dot, matvec
+from ._linalg import dot, matvec
+from ._rotations import skew_part_vee
 from ._validation import positive_diagonal, spd_matrix
 from ._vehicle import Vehicle
 
@@ -76,13 +77,10 @@ class ChaturvediAttitude(AbstractAC):
         return jnp.sum(self.a * (1.0 - jnp.diagonal(R, axis1=-2, axis2=-1)), axis=-1)
 
     def torque(self, R, w, vehicle):
-        # R^T e_i is the i-th row of R; R e_i the i-th column. Rows/columns stacked as (i, 3).
-        eye = jnp.eye(3)
-        if self.form == "gradient":
-            terms = cross(R, eye)  # (R^T e_i) x e_i, one row per i
-        else:
-            terms = cross(eye, R.T)  # e_i x (R e_i)
-        s = self.a[0] * terms[0] + self.a[1] * terms[1] + self.a[2] * terms[2]
+        # sum_i a_i (R^T e_i) x e_i = vee(A R - R^T A) and sum_i a_i e_i x (R e_i) = vee(R A - A R^T),
+        # with A = diag(a), since hat(u x v) = v u^T - u v^T.
+        M = self.a[:, None] * R if self.form == "gradient" else R * self.a[None, :]
+        s = 2.0 * skew_part_vee(M)
         return -matvec(self.K_R, s) - matvec(self.K_w, w)
 
 

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 
 from ._attitude import AbstractAC
 from ._extraction import AbstractExtraction
-from ._linalg import cross, dot, matvec, norm, tmatmul, tmatvec
+from ._linalg import cross, dot, inv_norm, matvec, norm, tmatmul, tmatvec
 from ._pmpc import AbstractPMPC
 from ._rotations import skew_part_vee
 from ._target import Target
@@ -81,17 +81,19 @@ def reference_jet(reference, pmpc_rate, x, v, z, R, w, mass, gravity):
     b3 = R[:, 2]
     b3_dot = matvec(R, cross(w, E3))  # R (w x e3) = d/dt (R e3)
     z_dot = pmpc_rate(x, v, z)
+    inv_mass = 1.0 / mass
     Td = reference(x, v, z)[0]
-    u = norm(Td)
-    v_dot = gravity * E3 - (u / mass) * b3
+    inv_u = inv_norm(Td)
+    u = dot(Td, Td) * inv_u
+    v_dot = gravity * E3 - (u * inv_mass) * b3
 
     def first(s):
         # first-order curve through c0 with the exact velocity c' gives Td' and z''
         return reference(x + s * v, v + s * v_dot, z + s * z_dot)[0], pmpc_rate(x + s * v, v + s * v_dot, z + s * z_dot)
 
     _, (Td_dot, z_ddot) = jax.jvp(first, (0.0,), (1.0,))
-    u_dot = dot(Td, Td_dot) / u
-    v_ddot = -(u_dot / mass) * b3 - (u / mass) * b3_dot
+    u_dot = dot(Td, Td_dot) * inv_u
+    v_ddot = -(u_dot * inv_mass) * b3 - (u * inv_mass) * b3_dot
 
     def curve(s):
         s2 = 0.5 * s * s

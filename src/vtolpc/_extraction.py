@@ -13,7 +13,7 @@ import abc
 import equinox as eqx
 import jax.numpy as jnp
 
-from ._linalg import cross, norm
+from ._linalg import cross, normalize
 from ._target import Target
 
 __all__ = ["AbstractExtraction", "FixedHeadingExtraction", "extract_attitude"]
@@ -36,11 +36,12 @@ def extract_attitude(thrust, heading_normal):
 
     With ``n = R* e2`` (horizontal) the cross product never vanishes while ``e3 . T < 0``.
     """
-    b3 = -thrust / norm(thrust)
-    b1 = cross(thrust, heading_normal)
-    b1 = b1 / norm(b1)
+    b3 = -normalize(thrust)
+    b1 = normalize(cross(thrust, heading_normal))
     b2 = cross(b3, b1)
-    return jnp.stack([b1, b2, b3], axis=-1)
+    # columns b1, b2, b3, assembled by broadcasting (fuses better than a stack in XLA)
+    eye = jnp.eye(3)
+    return b1[..., :, None] * eye[0] + b2[..., :, None] * eye[1] + b3[..., :, None] * eye[2]
 
 
 class FixedHeadingExtraction(AbstractExtraction):

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ._linalg import cross, dot, matmul
 from ._rotations import hat
@@ -18,10 +19,16 @@ from ._rotations import hat
 __all__ = ["rkmk4_step", "exp_rodrigues"]
 
 
+_GENERATORS = np.stack([np.asarray(hat(e)) for e in np.eye(3)])  # hat(e_i)
+
+
 def exp_rodrigues(theta):
     r"""``exp(hat(theta))`` by Rodrigues' formula, with a Taylor branch near zero.
 
-    .. math:: I + \frac{\sin t}{t}\hat\theta + \frac{1 - \cos t}{t^2}\hat\theta^2,\quad t = |\theta|
+    .. math:: I + \frac{\sin t}{t}\hat\theta + \frac{1 - \cos t}{t^2}(\theta\theta^T - t^2 I),
+        \quad t = |\theta|
+
+    (``hat(theta)^2 = theta theta^T - t^2 I``). Written with broadcasts only, so XLA fuses it.
     """
     t2 = dot(theta, theta)
     small = t2 < 1e-8
@@ -29,8 +36,10 @@ def exp_rodrigues(theta):
     t = jnp.sqrt(t2s)
     A = jnp.where(small, 1.0 - t2 / 6.0, jnp.sin(t) / t)
     B = jnp.where(small, 0.5 - t2 / 24.0, (1.0 - jnp.cos(t)) / t2s)
-    K = hat(theta)
-    return jnp.eye(3) + A[..., None, None] * K + B[..., None, None] * matmul(K, K)
+    K = sum(theta[..., i, None, None] * _GENERATORS[i] for i in range(3))
+    outer = theta[..., :, None] * theta[..., None, :]
+    eye = jnp.eye(3)
+    return eye + A[..., None, None] * K + B[..., None, None] * (outer - t2[..., None, None] * eye)
 
 
 def _dexpinv(theta, w):

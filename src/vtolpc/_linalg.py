@@ -8,9 +8,10 @@ large kernels, which on CPU is what makes a step cost microseconds rather than t
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
-__all__ = ["cross", "matvec", "tmatvec", "matmul", "tmatmul", "dot", "norm"]
+__all__ = ["cross", "matvec", "tmatvec", "matmul", "tmatmul", "dot", "norm", "inv_norm", "normalize"]
 
 
 def cross(a, b):
@@ -48,3 +49,27 @@ def matmul(A, B):
 def tmatmul(A, B):
     """``A^T @ B`` for 3x3 matrices: a sum of outer products of the rows of A and B."""
     return sum(A[..., k, :, None] * B[..., None, k, :] for k in range(3))
+
+
+@jax.custom_jvp
+def inv_norm(a):
+    """``1 / |a|`` over the last axis.
+
+    Its derivative rule, ``d(1/|a|) = -(a . da) / |a|^3``, is written with the primal result
+    ``r = 1/|a|`` as ``-r^3 (a . da)``: multiplications only, so nested JVPs (the controller's
+    second derivatives) add no divisions or square roots, each of which XLA keeps as a separate
+    kernel.
+    """
+    return jax.lax.rsqrt(dot(a, a))
+
+
+@inv_norm.defjvp
+def _inv_norm_jvp(primals, tangents):
+    (a,), (da,) = primals, tangents
+    r = inv_norm(a)
+    return r, -(r * r * r) * dot(a, da)
+
+
+def normalize(a):
+    """``a / |a|`` over the last axis (see :func:`inv_norm` for the derivative rule)."""
+    return a * inv_norm(a)[..., None]

@@ -125,6 +125,40 @@ def _log(R, y, out: ControlOutput):
     return dict(x=x, v=v, R=R, w=w, z=z, out=out)
 
 
+# XLA's CPU runtime runs a loop body's kernels one after another on the calling thread only
+# while every buffer the body touches is small (about 512 bytes); a body that writes into the
+# trajectory arrays is handed to a thread pool instead, which for a body of a few hundred tiny
+# kernels costs more than the arithmetic. So the steps run in blocks: an inner loop of a few steps
+# logs into small per-block buffers, and the outer loop packs each block into one flat row.
+_SMALL_BUFFER_BYTES = 512
+
+
+def _block_length(n: int, bytes_per_step: int) -> int:
+    limit = max(1, _SMALL_BUFFER_BYTES // max(bytes_per_step, 1))
+    return max(k for k in range(1, min(limit, n) + 1) if n % k == 0)
+
+
+def _scan_logged(step, carry, n: int):
+    """``lax.scan(step, carry, None, length=n)`` with the per-step logs kept off the hot loop."""
+    log_shape = jax.eval_shape(lambda c: step(c, None)[1], carry)
+    leaves, treedef = jax.tree_util.tree_flatten(log_shape)
+    per_step = max(leaf.size * leaf.dtype.itemsize for leaf in leaves)
+    k = _block_length(n, per_step)
+
+    def block(c, _):
+        c, logs = jax.lax.scan(step, c, None, length=k)
+        return c, jnp.concatenate([a.reshape(-1) for a in jax.tree_util.tree_leaves(logs)])
+
+    carry, flat = jax.lax.scan(block, carry, None, length=n // k)
+    out, offset = [], 0
+    for leaf in leaves:
+        size = k * leaf.size
+        a = flat[:, offset : offset + size].reshape((n // k, k) + leaf.shape)
+        out.append(a.reshape((n,) + leaf.shape))
+        offset += size
+    return carry, jax.tree_util.tree_unflatten(treedef, out)
+
+
 @functools.partial(jax.jit, static_argnames=("n_steps", "substeps", "control"))
 def _run(controller, plant, state0, z0, dt, *, n_steps, substeps, control):
     y0 = (state0.x, state0.v, state0.w, z0)
@@ -137,7 +171,7 @@ def _run(controller, plant, state0, z0, dt, *, n_steps, substeps, control):
             R1, y1, out = rkmk4_step(field, R, y, dt)
             return (R1, y1), _log(R, y, out)
 
-        (R_end, y_end), logs = jax.lax.scan(step, (R0, y0), None, length=n_steps)
+        (R_end, y_end), logs = _scan_logged(step, (R0, y0), n_steps)
     else:
         period = dt * substeps
 
@@ -156,7 +190,7 @@ def _run(controller, plant, state0, z0, dt, *, n_steps, substeps, control):
             x1, v1, w1, _ = y1
             return (R1, (x1, v1, w1, z + period * out.z_dot)), logs
 
-        (R_end, y_end), logs = jax.lax.scan(sample, (R0, y0), None, length=n_steps // substeps)
+        (R_end, y_end), logs = _scan_logged(sample, (R0, y0), n_steps // substeps)
         logs = jax.tree_util.tree_map(lambda a: a.reshape((n_steps,) + a.shape[2:]), logs)
     x, v, w, z = y_end
     final = _log(R_end, y_end, controller(State(x, v, R_end, w), z))
