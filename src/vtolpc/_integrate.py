@@ -1,10 +1,18 @@
-"""A fourth-order Lie-group Runge-Kutta step on ``R^n x SO(3)`` (Runge-Kutta-Munthe-Kaas).
+r"""A fourth-order Lie-group Runge-Kutta step on ``R^n x SO(3)`` (Runge-Kutta-Munthe-Kaas).
 
-The attitude is advanced as ``R_{k+1} = R_k exp(hat(theta))`` where ``theta`` solves
-``theta' = dexp^{-1}_theta(w)`` by classical RK4 from ``theta = 0``. The truncated inverse
-``dexp^{-1}_theta(w) = w - theta x w / 2 + theta x (theta x w) / 12`` is exact to ``O(|theta|^4)``,
-which keeps the method of order 4 (Iserles, Munthe-Kaas, Norsett & Zanna, Acta Numerica 2000).
-Every stage attitude is a product of rotations, so ``R`` stays on SO(3) to rounding error.
+The attitude is advanced as ``R_{k+1} = R_k cay(theta)`` with the Cayley map
+
+.. math:: \operatorname{cay}(\theta) = (I - \hat\theta/2)^{-1}(I + \hat\theta/2)
+    = I + \frac{4}{4 + |\theta|^2}\big(\hat\theta + \hat\theta^2/2\big),
+
+where ``theta`` solves ``theta' = dcay^{-1}_{-theta}(w) = w + theta x w / 2 + (theta . w) theta / 4``
+(exact, no series truncation; the sign of the middle term is that of the body-frame kinematics
+``R' = R hat(w)``, i.e. right trivialisation) by classical RK4 from ``theta = 0``. Any local coordinate map of the
+group gives an RKMK method of the order of the underlying Runge-Kutta scheme (Iserles,
+Munthe-Kaas, Norsett & Zanna, Acta Numerica 2000, sec. 5); the Cayley map is chosen over the
+exponential because it needs one division and no trigonometric functions, which matters for the
+simulator's speed. Every stage attitude is a product of rotations (``cay`` of a vector is exactly
+orthogonal up to rounding), so ``R`` stays on SO(3).
 """
 
 from __future__ import annotations
@@ -16,35 +24,26 @@ import numpy as np
 from ._linalg import cross, dot, matmul
 from ._rotations import hat
 
-__all__ = ["rkmk4_step", "exp_rodrigues"]
-
+__all__ = ["rkmk4_step", "cayley"]
 
 _GENERATORS = np.stack([np.asarray(hat(e)) for e in np.eye(3)])  # hat(e_i)
 
 
-def exp_rodrigues(theta):
-    r"""``exp(hat(theta))`` by Rodrigues' formula, with a Taylor branch near zero.
+def cayley(theta):
+    r"""The Cayley map ``so(3) -> SO(3)``, ``I + 4/(4 + |theta|^2) (hat(theta) + hat(theta)^2 / 2)``.
 
-    .. math:: I + \frac{\sin t}{t}\hat\theta + \frac{1 - \cos t}{t^2}(\theta\theta^T - t^2 I),
-        \quad t = |\theta|
-
-    (``hat(theta)^2 = theta theta^T - t^2 I``). Written with broadcasts only, so XLA fuses it.
+    Uses ``hat(theta)^2 = theta theta^T - |theta|^2 I``; written with broadcasts only, so XLA fuses it.
     """
     t2 = dot(theta, theta)
-    small = t2 < 1e-8
-    t2s = jnp.where(small, 1.0, t2)
-    t = jnp.sqrt(t2s)
-    A = jnp.where(small, 1.0 - t2 / 6.0, jnp.sin(t) / t)
-    B = jnp.where(small, 0.5 - t2 / 24.0, (1.0 - jnp.cos(t)) / t2s)
+    c = 4.0 / (4.0 + t2)
     K = sum(theta[..., i, None, None] * _GENERATORS[i] for i in range(3))
     outer = theta[..., :, None] * theta[..., None, :]
     eye = jnp.eye(3)
-    return eye + A[..., None, None] * K + B[..., None, None] * (outer - t2[..., None, None] * eye)
+    return eye + c[..., None, None] * (K + 0.5 * (outer - t2[..., None, None] * eye))
 
 
-def _dexpinv(theta, w):
-    c = cross(theta, w)
-    return w - 0.5 * c + cross(theta, c) / 12.0
+def _dcayinv(theta, w):
+    return w + 0.5 * cross(theta, w) + 0.25 * dot(theta, w)[..., None] * theta
 
 
 def _axpy(y, h, k):
@@ -68,18 +67,18 @@ def rkmk4_step(field, R, y, h):
     R_next, y_next, aux0
     """
     w1, k1, aux = field(R, y)
-    d1 = w1  # dexpinv at theta = 0
+    d1 = w1  # dcay^{-1} at theta = 0
     th2 = 0.5 * h * d1
-    w2, k2, _ = field(matmul(R, exp_rodrigues(th2)), _axpy(y, 0.5 * h, k1))
-    d2 = _dexpinv(th2, w2)
+    w2, k2, _ = field(matmul(R, cayley(th2)), _axpy(y, 0.5 * h, k1))
+    d2 = _dcayinv(th2, w2)
     th3 = 0.5 * h * d2
-    w3, k3, _ = field(matmul(R, exp_rodrigues(th3)), _axpy(y, 0.5 * h, k2))
-    d3 = _dexpinv(th3, w3)
+    w3, k3, _ = field(matmul(R, cayley(th3)), _axpy(y, 0.5 * h, k2))
+    d3 = _dcayinv(th3, w3)
     th4 = h * d3
-    w4, k4, _ = field(matmul(R, exp_rodrigues(th4)), _axpy(y, h, k3))
-    d4 = _dexpinv(th4, w4)
+    w4, k4, _ = field(matmul(R, cayley(th4)), _axpy(y, h, k3))
+    d4 = _dcayinv(th4, w4)
     theta = (h / 6.0) * (d1 + 2.0 * d2 + 2.0 * d3 + d4)
     y_next = jax.tree_util.tree_map(
         lambda a, b1, b2, b3, b4: a + (h / 6.0) * (b1 + 2.0 * b2 + 2.0 * b3 + b4), y, k1, k2, k3, k4
     )
-    return matmul(R, exp_rodrigues(theta)), y_next, aux
+    return matmul(R, cayley(theta)), y_next, aux
