@@ -50,7 +50,11 @@ def _axpy(y, h, k):
     return jax.tree_util.tree_map(lambda a, b: a + h * b, y, k)
 
 
-def rkmk4_step(field, R, y, h):
+_C = (0.0, 0.5, 0.5, 1.0)  # RK4 nodes
+_B = (1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0)  # RK4 weights
+
+
+def rkmk4_step(field, R, y, h, *, stage_loop=True):
     """One RKMK4 step of ``R' = R hat(w(R, y))``, ``y' = f(R, y)``.
 
     Parameters
@@ -61,11 +65,37 @@ def rkmk4_step(field, R, y, h):
     R : (3, 3) attitude at the start of the step.
     y : pytree, the Euclidean part of the state.
     h : step size.
+    stage_loop : bool
+        Run the four stages as a loop (``field`` is traced and compiled once, which cuts
+        compile time about fourfold for an expensive ``field``) rather than unrolled.
 
     Returns
     -------
     R_next, y_next, aux0
     """
+    if not stage_loop:
+        return _rkmk4_unrolled(field, R, y, h)
+    zeros = lambda t: jax.tree_util.tree_map(jnp.zeros_like, t)  # noqa: E731
+    w_shape, k_shape, aux_shape = jax.eval_shape(field, R, y)
+    aux0 = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), aux_shape)
+    C, B = jnp.asarray(_C), jnp.asarray(_B)
+
+    def stage(i, carry):
+        d_prev, k_prev, acc_d, acc_k, aux_first = carry
+        th = (C[i] * h) * d_prev
+        w, k, aux = field(matmul(R, cayley(th)), _axpy(y, C[i] * h, k_prev))
+        d = _dcayinv(th, w)  # equals w at the first stage (theta = 0)
+        acc_d = acc_d + B[i] * d
+        acc_k = _axpy(acc_k, B[i], k)
+        aux_first = jax.tree_util.tree_map(lambda a, b: jnp.where(i == 0, b, a), aux_first, aux)
+        return d, k, acc_d, acc_k, aux_first
+
+    init = (jnp.zeros(3), zeros(y), jnp.zeros(3), zeros(y), aux0)
+    _, _, acc_d, acc_k, aux_first = jax.lax.fori_loop(0, 4, stage, init)
+    return matmul(R, cayley(h * acc_d)), _axpy(y, h, acc_k), aux_first
+
+
+def _rkmk4_unrolled(field, R, y, h):
     w1, k1, aux = field(R, y)
     d1 = w1  # dcay^{-1} at theta = 0
     th2 = 0.5 * h * d1
