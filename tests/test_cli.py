@@ -1,0 +1,415 @@
+"""Tests of the command-line interface (``vtolpc``), its benchmark and the compilation cache.
+
+Fast tests replace the simulator where only the CLI's wiring is under test; the ones that
+simulate use short runs (``--t-final 1``: one compilation shared by all of them). Tests marked
+``slow`` run the benchmark, the figure and the persistent cache end to end.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+import vtolpc
+from vtolpc import SimulationDiverged, State
+from vtolpc import _cache
+from vtolpc.cli import app, describe, settle_time
+
+runner = CliRunner()
+
+_CACHE_OPTIONS = (
+    "jax_compilation_cache_dir",
+    "jax_enable_compilation_cache",
+    "jax_persistent_cache_min_compile_time_secs",
+    "jax_persistent_cache_min_entry_size_bytes",
+)
+
+
+@pytest.fixture(autouse=True)
+def cache_dir(tmp_path_factory, monkeypatch):
+    """Point the CLI's cache at a temporary folder and restore JAX's cache settings after."""
+    saved = {k: getattr(jax.config, k) for k in _CACHE_OPTIONS}
+    path = tmp_path_factory.getbasetemp() / "vtolpc-jax-cache"
+    monkeypatch.setenv(_cache.ENV_VAR, str(path))
+    yield path
+    for k, v in saved.items():
+        jax.config.update(k, v)
+    _cache._reset()
+
+
+@pytest.fixture
+def no_simulation(monkeypatch):
+    """Fail the test if the CLI starts a simulation (bad input must be caught before)."""
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError("the CLI simulated despite bad input")
+
+    monkeypatch.setattr(vtolpc, "simulate", forbidden)
+
+
+def invoke(*args):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+def assert_one_line_error(result, code, *words):
+    assert result.exit_code == code, (result.exit_code, result.output)
+    assert "Traceback" not in result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert lines[0].startswith("vtolpc: error: ")
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    assert result.stdout == ""
+
+
+# ----------------------------------------------------------------------------- help
+@pytest.mark.parametrize("command", [[], ["simulate"], ["figure3"], ["scenarios"], ["bench"]])
+def test_help(command):
+    result = invoke(*command, "--help")
+    assert result.exit_code == 0, result.output
+    assert "Usage" in result.stdout
+
+
+def test_simulate_help_documents_exit_codes():
+    result = invoke("simulate", "--help")
+    text = " ".join(result.stdout.split())
+    assert "--t-final" in text and "--control-rate" in text and "--plot" in text
+    assert "Exits 2 on bad input" in text and "1 if the simulation diverges" in text
+
+
+# ----------------------------------------------------------------------------- scenarios
+def test_scenarios_lists_each_on_one_line():
+    result = invoke("scenarios")
+    assert result.exit_code == 0, result.output
+    for name in vtolpc.scenario_names():
+        desc = vtolpc.get_scenario(name).description
+        assert any(name in line and desc in line for line in result.stdout.splitlines()), result.stdout
+    assert "paper-case1" in result.stdout and "paper-case2" in result.stdout
+
+
+# ----------------------------------------------------------------------------- bad input
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["nope"], ["unknown scenario 'nope'", "paper-case1", "paper-case2"]),
+        (["paper-case1", "--dt", "0"], ["--dt", "> 0"]),
+        (["paper-case1", "--dt", "-0.001"], ["--dt", "> 0"]),
+        (["paper-case1", "--t-final", "0"], ["--t-final", "> 0"]),
+        (["paper-case1", "--t-final", "-5"], ["--t-final", "> 0"]),
+        (["paper-case1", "--t-final", "nan"], ["--t-final"]),
+        (["paper-case1", "--t-final", "1", "--dt", "0.3"], ["--t-final", "whole number of steps"]),
+        (["paper-case1", "--control", "digital", "--control-rate", "300"], ["--dt", "control period"]),
+        (["paper-case1", "--control", "digital", "--control-rate", "0"], ["--control-rate"]),
+        (["paper-case1", "--control", "digital", "--control-rate", "500", "--t-final", "1.001"], ["control periods"]),
+        (["paper-case1", "--control-rate", "100"], ["--control-rate", "digital only"]),
+        (["paper-case1", "--control", "foo"], ["--control", "'foo'"]),
+        (["paper-case1", "--control", "digital"], ["--control-rate"]),
+        (["paper-case1", "--out", "run.txt"], ["--out", "'.txt'", ".npz or .csv"]),
+        (["paper-case1", "--out", "run"], ["--out", "unknown file type"]),
+        (["paper-case1", "--out", "no/such/dir/run.npz"], ["--out", "does not exist"]),
+        (["paper-case1", "--plot", "fig.xyz"], ["--plot", "'.xyz'"]),
+        (["paper-case1", "--plot", "no/such/dir/fig.png"], ["--plot", "does not exist"]),
+    ],
+)
+def test_simulate_bad_input(args, words, no_simulation, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert_one_line_error(invoke("simulate", *args), 2, *words)
+
+
+def test_simulate_out_is_a_directory(no_simulation, tmp_path):
+    d = tmp_path / "dir.npz"
+    d.mkdir()
+    assert_one_line_error(invoke("simulate", "paper-case1", "--out", d), 2, "is a directory")
+
+
+@pytest.mark.skipif(not hasattr(os, "geteuid") or os.geteuid() == 0, reason="root can write anywhere")
+def test_simulate_out_unwritable_directory(no_simulation, tmp_path):
+    d = tmp_path / "ro"
+    d.mkdir()
+    d.chmod(0o500)
+    try:
+        assert_one_line_error(invoke("simulate", "paper-case1", "--out", d / "run.npz"), 2, "not writable")
+    finally:
+        d.chmod(0o700)
+
+
+def test_typer_usage_errors_exit_2(no_simulation):
+    assert invoke("simulate", "paper-case1", "--dt", "abc").exit_code == 2
+    assert invoke("simulate").exit_code == 2
+    assert invoke("bench", "--repeats", "0").exit_code == 2
+
+
+def test_bad_input_in_a_real_process(tmp_path):
+    """The installed entry point: exit status 2 and exactly one line on stderr, no traceback."""
+    env = {**os.environ, _cache.ENV_VAR: str(tmp_path / "cache")}
+    for args, word in ((["simulate", "nope"], "known scenarios"), (["simulate", "paper-case1", "--dt", "-1"], "--dt")):
+        proc = subprocess.run(
+            [sys.executable, "-c", "from vtolpc.cli import main; main()", *args],
+            capture_output=True, text=True, env=env, timeout=120,
+        )
+        assert proc.returncode == 2, proc.stderr
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("vtolpc: error:") and word in lines[0], proc.stderr
+        assert proc.stdout == ""
+
+
+def test_simulate_diverged_exits_1(monkeypatch):
+    def diverging(controller, initial, **kwargs):
+        raise SimulationDiverged(
+            "simulation diverged at t = 3.5 s (the divergence bounds); last good state at t = 3 s: x = [1, 2, 3]",
+            time=3.5, state=State(*initial),
+        )
+
+    monkeypatch.setattr(vtolpc, "simulate", diverging)
+    result = invoke("simulate", "paper-case1", "--t-final", "5")
+    assert_one_line_error(result, 1, "diverged", "t = 3.5 s", "x = [1, 2, 3]")
+
+
+@pytest.mark.slow
+def test_simulate_really_diverges_with_a_huge_step():
+    result = invoke("simulate", "paper-case1", "--dt", "0.5", "--t-final", "5")
+    assert_one_line_error(result, 1, "diverged at t =", "last good state", "x = [")
+
+
+# ----------------------------------------------------------------------------- simulate
+REQUIRED = {"t": (1001,), "x": (1001, 3), "v": (1001, 3), "R": (1001, 3, 3), "omega": (1001, 3),
+            "thrust": (1001,), "torque": (1001, 3)}
+
+
+def test_simulate_writes_npz_with_meta(tmp_path):
+    out = tmp_path / "run.npz"
+    result = invoke("simulate", "paper-case1", "--t-final", "1", "--out", out)
+    assert result.exit_code == 0, result.output
+    for text in ("final |x - x*|", "final attitude error", "within 1 cm", "peak thrust", "wall time", str(out)):
+        assert text in result.stdout, text
+    with np.load(out, allow_pickle=False) as data:
+        for key, shape in REQUIRED.items():
+            assert data[key].shape == shape, key
+        assert np.all(np.isfinite(data["x"]))
+        assert data["t"][-1] == pytest.approx(1.0)
+        meta = json.loads(str(data["meta"]))
+    assert meta["vtolpc_version"] == vtolpc.__version__
+    assert meta["scenario"] == vtolpc.get_scenario("paper-case1").to_dict()
+    assert meta["parameters"] == {
+        "scenario": "paper-case1", "t_final": 1.0, "dt": 0.001, "control": "continuous",
+        "control_rate": None, "n_steps": 1000,
+    }
+    ctl = meta["controller"]
+    assert ctl["pmpc"]["type"] == "vtolpc.NestedSaturation"
+    assert ctl["pmpc"]["K1"] == [2.0, 2.0, 2.0] and ctl["pmpc"]["lam"] == 0.4
+    assert ctl["attitude"]["type"] == "vtolpc.ChaturvediAttitude" and ctl["attitude"]["form"] == "gradient"
+    assert ctl["attitude"]["K_R"][0][0] == 200.0
+    assert ctl["extraction"]["type"] == "vtolpc.FixedHeadingExtraction"
+    assert "nominal_vehicle" in ctl and "target" in ctl
+    # the trajectory reads back
+    traj = vtolpc.Trajectory.load(out)
+    assert len(traj) == 1001
+
+
+def test_simulate_writes_csv(tmp_path):
+    out = tmp_path / "run.csv"
+    result = invoke("simulate", "paper-case1", "--t-final", "1", "--out", out)
+    assert result.exit_code == 0, result.output
+    with open(out) as fh:
+        meta_line = fh.readline()
+        header = fh.readline().strip().split(",")
+    assert meta_line.startswith("# meta: ")
+    meta = json.loads(meta_line[len("# meta: "):])
+    assert meta["parameters"]["t_final"] == 1.0
+    assert header[:4] == ["t", "x", "y", "z"] and "thrust" in header
+    data = np.loadtxt(out, delimiter=",", skiprows=2, ndmin=2)
+    assert data.shape == (1001, len(header))
+    assert data[0, header.index("x")] == pytest.approx(1.0)
+    assert np.all(np.isfinite(data))
+
+
+def test_simulate_plot(tmp_path):
+    pytest.importorskip("vtolpc._plots")
+    png = tmp_path / "run.png"
+    result = invoke("simulate", "paper-case1", "--t-final", "1", "--plot", png)
+    assert result.exit_code == 0, result.output
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.slow
+def test_simulate_digital(tmp_path):
+    out = tmp_path / "digital.npz"
+    result = invoke("simulate", "paper-case1", "--t-final", "1", "--control", "digital", "--control-rate", "500", "--out", out)
+    assert result.exit_code == 0, result.output
+    assert "digital, 500 Hz" in result.stdout
+    with np.load(out) as data:
+        meta = json.loads(str(data["meta"]))
+        assert data["thrust"].shape == (1001,)
+        # zero-order hold: the input changes at most every 2 steps
+        assert np.all(data["thrust"][0:-1:2] == data["thrust"][1::2])
+    assert meta["parameters"]["control"] == "digital" and meta["parameters"]["control_rate"] == 500.0
+
+
+# ----------------------------------------------------------------------------- figure3
+def test_figure3_wiring(monkeypatch, tmp_path):
+    """figure3 simulates both paper cases (continuous, dt = 1 ms, their t_final) and plots them."""
+    plots = pytest.importorskip("vtolpc._plots")
+    calls, written = [], {}
+
+    def fake_simulate(controller, initial, **kwargs):
+        calls.append(kwargs)
+        return f"traj-{len(calls)}"
+
+    def fake_write(trajectories, out_dir, formats=("png",)):
+        written.update(trajectories=dict(trajectories), out_dir=Path(out_dir), formats=tuple(formats))
+        return [Path(out_dir) / f"figure3.{f}" for f in formats]
+
+    monkeypatch.setattr(vtolpc, "simulate", fake_simulate)
+    monkeypatch.setattr(plots, "write_figure3", fake_write)
+    out_dir = tmp_path / "figs" / "sub"
+    result = invoke("figure3", "--out-dir", out_dir, "--format", "png", "--format", "pdf,svg")
+    assert result.exit_code == 0, result.output
+    assert [(c["t_final"], c["dt"], c["control"]) for c in calls] == [(30.0, 1e-3, "continuous"), (45.0, 1e-3, "continuous")]
+    assert list(written["trajectories"]) == ["Case 1 (upright)", "Case 2 (upside-down)"]
+    assert written["formats"] == ("png", "pdf", "svg") and written["out_dir"] == out_dir
+    assert out_dir.is_dir()
+    assert result.stdout.split() == [str(out_dir / f"figure3.{f}") for f in ("png", "pdf", "svg")]
+
+
+def test_figure3_bad_format(no_simulation, tmp_path):
+    assert_one_line_error(invoke("figure3", "--out-dir", tmp_path, "--format", "gif"), 2, "--format", "'gif'")
+
+
+def test_figure3_out_dir_is_a_file(no_simulation, tmp_path):
+    f = tmp_path / "file"
+    f.write_text("")
+    assert_one_line_error(invoke("figure3", "--out-dir", f), 2, "--out-dir", "not a directory")
+
+
+@pytest.mark.slow
+def test_figure3_end_to_end(tmp_path):
+    pytest.importorskip("vtolpc._plots")
+    result = invoke("figure3", "--out-dir", tmp_path, "--format", "png")
+    assert result.exit_code == 0, result.output
+    paths = [Path(p) for p in result.stdout.split()]
+    assert paths and all(p.is_file() and p.suffix == ".png" for p in paths)
+
+
+# ----------------------------------------------------------------------------- bench
+BENCH_KEYS = ("compile_s", "continuous_steps_per_s", "digital_steps_per_s", "controller_call_us", "baseline",
+              "machine", "targets")
+
+
+def test_bench_prints_only_json(monkeypatch):
+    import vtolpc._bench as bench
+
+    seen = {}
+
+    def fake(repeats, *, t_final, baseline, controller_calls, progress):
+        seen.update(repeats=repeats, t_final=t_final)
+        progress("working")
+        return {"compile_s": 1.0, "baseline": {"skipped": True}}
+
+    monkeypatch.setattr(bench, "run_benchmark", fake)
+    result = invoke("bench", "--repeats", "3")
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.stdout) == {"compile_s": 1.0, "baseline": {"skipped": True}}
+    assert "working" in result.stderr
+    assert seen == {"repeats": 3, "t_final": 30.0}  # the default workload is the 30 s run
+
+
+def test_bench_targets():
+    from vtolpc._bench import _targets
+
+    t = _targets({"continuous_steps_per_s": 2e5, "digital_steps_per_s": 1e5, "compile_s": 1.0})
+    assert t["continuous_steps_per_s"]["met"] is True
+    assert t["digital_steps_per_s"]["met"] is False
+    assert t["compile_s"]["met"] is True and t["controller_call_us"]["met"] is None
+
+
+@pytest.mark.slow
+def test_bench_schema_short_workload():
+    result = invoke("bench", "--repeats", "1", "--t-final", "0.2", "--controller-calls", "50")
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.stdout)  # stdout holds exactly one JSON object
+    for key in BENCH_KEYS:
+        assert key in data, key
+    assert data["workload"]["n_steps"] == 200 and data["workload"]["default"] is False
+    for key in ("compile_s", "continuous_steps_per_s", "digital_steps_per_s", "controller_call_us"):
+        assert isinstance(data[key], float) and data[key] > 0
+    for key in ("platform", "cpu_count", "jax_version", "device"):
+        assert key in data["machine"]
+    base = data["baseline"]
+    if base.get("skipped"):
+        assert "note" in base
+    else:
+        assert base["scipy_dop853_s"] > 0 and base["speedup_vs_scipy"] > 0
+        assert base["final_x_difference_m"] < 1e-6  # RK4 at 1 ms and DOP853 agree
+    assert set(data["targets"]) == {"continuous_steps_per_s", "digital_steps_per_s", "compile_s", "controller_call_us"}
+
+
+# ----------------------------------------------------------------------------- cache
+def test_cache_dir_from_environment(monkeypatch, tmp_path):
+    monkeypatch.setenv(_cache.ENV_VAR, str(tmp_path / "override"))
+    assert _cache.cache_dir() == tmp_path / "override"
+    monkeypatch.delenv(_cache.ENV_VAR)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert _cache.cache_dir() == tmp_path / "xdg" / "vtolpc" / "jax"
+    monkeypatch.delenv("XDG_CACHE_HOME")
+    assert _cache.cache_dir() == Path.home() / ".cache" / "vtolpc" / "jax"
+    monkeypatch.setenv(_cache.ENV_VAR, "off")
+    assert _cache.cache_dir() is None
+    assert _cache.enable_compilation_cache() is None
+
+
+def test_enable_compilation_cache_settings(tmp_path):
+    path = _cache.enable_compilation_cache(tmp_path / "c")
+    assert path == (tmp_path / "c").resolve() and path.is_dir()
+    assert jax.config.jax_compilation_cache_dir == str(path)
+    assert jax.config.jax_enable_compilation_cache is True
+    assert jax.config.jax_persistent_cache_min_compile_time_secs == 0
+    assert jax.config.jax_persistent_cache_min_entry_size_bytes <= 0
+    with _cache.compilation_cache_disabled():
+        assert jax.config.jax_enable_compilation_cache is False
+    assert jax.config.jax_enable_compilation_cache is True
+
+
+def test_enable_compilation_cache_unusable_dir(tmp_path):
+    f = tmp_path / "file"
+    f.write_text("")
+    assert _cache.enable_compilation_cache(f / "sub") is None  # never an error
+
+
+@pytest.mark.slow
+def test_second_run_uses_the_persistent_cache(tmp_path):
+    cache = tmp_path / "cache"
+    env = {**os.environ, _cache.ENV_VAR: str(cache)}
+    cmd = [sys.executable, "-c", "from vtolpc.cli import main; main()", "simulate", "paper-case1", "--t-final", "0.5"]
+    times = []
+    for _ in range(2):
+        t0 = time.perf_counter()
+        proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+        times.append(time.perf_counter() - t0)
+        assert proc.returncode == 0, proc.stderr
+        assert list(cache.glob("jit__run-*")), "no cache entry for the simulator"
+    assert times[1] < times[0], times
+
+
+# ----------------------------------------------------------------------------- helpers
+def test_settle_time():
+    t = np.arange(6.0)
+    assert settle_time(t, [1, 1, 0, 1, 0, 0], 0.5) == 4.0
+    assert settle_time(t, [0] * 6, 0.5) == 0.0
+    assert settle_time(t, [0, 0, 0, 0, 0, 1], 0.5) is None
+
+
+def test_describe_is_json():
+    ctl = vtolpc.get_scenario("paper-case2").build_controller()
+    d = describe(ctl)
+    json.dumps(d)
+    assert d["type"] == "vtolpc.PositionController"
+    assert d["pmpc"]["saturation"]["bound"] == [5.0, 5.0, 5.0]
