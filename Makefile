@@ -1,0 +1,30 @@
+# Two entry points for a fresh machine with Python 3.11 and pip:
+#   make demo   -> sets up .venv and writes the paper's Figure 3 into figures/
+#   make test   -> sets up .venv and runs the test suite
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed-stamp
+
+.PHONY: demo test test-fast bench clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e ".[test]"
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/vtolpc figure3 --out-dir figures
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -m "not slow"
+
+bench: $(STAMP)
+	$(BIN)/vtolpc bench
+
+clean:
+	rm -rf $(VENV) figures .pytest_cache .hypothesis
