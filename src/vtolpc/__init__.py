@@ -14,9 +14,16 @@ import jax as _jax
 _jax.config.update("jax_enable_x64", True)
 
 from ._attitude import AbstractAC, ChaturvediAttitude  # noqa: E402
+from ._authority import (  # noqa: E402
+    AuthorityLevel,
+    HoverAuthorityError,
+    HoverEquilibrium,
+    check_hover_authority,
+    hover_deficit,
+)
 from ._controller import ControlOutput, PositionController, reference_jet  # noqa: E402
 from ._extraction import AbstractExtraction, FixedHeadingExtraction, extract_attitude  # noqa: E402
-from ._pmpc import AbstractPMPC, NestedSaturation  # noqa: E402
+from ._pmpc import AbstractPMPC, NestedSaturation, NestedSaturationIntegral, SaturatedPID  # noqa: E402
 from ._rotations import (  # noqa: E402
     check_rotation,
     exp_so3,
@@ -32,7 +39,19 @@ from ._rotations import (  # noqa: E402
     rpy_from_rotation,
     vee,
 )
-from ._saturation import AbstractSaturation, TanhSaturation  # noqa: E402
+from ._saturation import AbstractSaturation, LinearZoneSaturation, TanhSaturation  # noqa: E402
+from ._laws import (  # noqa: E402
+    PMPC_LAWS,
+    SATURATIONS,
+    UnknownLaw,
+    build_pmpc,
+    build_saturation,
+    compare_position_laws,
+    plot_position_error_overlay,
+    position_law_metrics,
+    settling_time,
+    simulate_position_laws,
+)
 from ._scenarios import SCENARIOS, Scenario, UnknownScenario, get_scenario, scenario_names  # noqa: E402
 from ._simulate import DivergenceBounds, SimulationDiverged, simulate  # noqa: E402
 from ._target import Target  # noqa: E402
@@ -41,7 +60,37 @@ from ._vehicle import State, Vehicle, rigid_body_rates  # noqa: E402
 
 __version__ = "0.1.0"
 
+_LAZY = {"write_figure3": "._plots", "plot_trajectory": "._plots"}
+
+
+def __getattr__(name):
+    # Plotting pulls in Matplotlib; import it only when asked for.
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name], __name__), name)
+    raise AttributeError(f"module 'vtolpc' has no attribute {name!r}")
+
+
 __all__ = [
+    "AuthorityLevel",
+    "HoverAuthorityError",
+    "HoverEquilibrium",
+    "check_hover_authority",
+    "hover_deficit",
+    "NestedSaturationIntegral",
+    "SaturatedPID",
+    "LinearZoneSaturation",
+    "PMPC_LAWS",
+    "SATURATIONS",
+    "UnknownLaw",
+    "build_pmpc",
+    "build_saturation",
+    "compare_position_laws",
+    "plot_position_error_overlay",
+    "position_law_metrics",
+    "settling_time",
+    "simulate_position_laws",
     "AbstractAC",
     "AbstractExtraction",
     "AbstractPMPC",
@@ -71,6 +120,7 @@ __all__ = [
     "is_rotation",
     "log_so3",
     "orthogonality_error",
+    "plot_trajectory",
     "quaternion_from_rotation",
     "random_rotation",
     "reference_jet",
@@ -80,4 +130,5 @@ __all__ = [
     "rpy_from_rotation",
     "simulate",
     "vee",
+    "write_figure3",
 ]

@@ -106,9 +106,30 @@ def _paper_case2() -> Scenario:
     )
 
 
+def _mass_mismatch() -> Scenario:
+    """Paper case 1 flown by a controller that believes the 2 kg vehicle weighs 1.8 kg.
+
+    ``m / m_hat = 10/9``: the outer saturation must supply ``g (m/m_hat - 1) = 1.09 m/s^2`` at
+    hover (SPEC section 5). The paper's static law (9) keeps a steady offset of about 3.1 m
+    (:meth:`NestedSaturation.hover_equilibrium`); the integral laws (10), (11) remove it.
+    """
+    case1 = _paper_case1()
+    return dataclasses.replace(
+        case1,
+        name="mass-mismatch",
+        description=(
+            "Paper case 1 with an unknown mass: plant m = 2 kg, controller's nominal m_hat = 1.8 kg "
+            "(SPEC section 7). Eq. (9) keeps a ~3.1 m offset; integral action (10)/(11) removes it."
+        ),
+        nominal=Vehicle(1.8, case1.vehicle.inertia, case1.vehicle.gravity),
+        t_final=60.0,
+    )
+
+
 SCENARIOS: dict[str, Callable[[], Scenario]] = {
     "paper-case1": _paper_case1,
     "paper-case2": _paper_case2,
+    "mass-mismatch": _mass_mismatch,
 }
 
 
