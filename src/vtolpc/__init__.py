@@ -21,7 +21,7 @@ from ._authority import (  # noqa: E402
     check_hover_authority,
     hover_deficit,
 )
-from ._controller import ControlOutput, PositionController, reference_jet  # noqa: E402
+from ._controller import AbstractController, ControlOutput, PositionController, reference_jet  # noqa: E402
 from ._extraction import AbstractExtraction, FixedHeadingExtraction, extract_attitude  # noqa: E402
 from ._pmpc import AbstractPMPC, NestedSaturation, NestedSaturationIntegral, SaturatedPID  # noqa: E402
 from ._rotations import (  # noqa: E402
@@ -92,6 +92,7 @@ __all__ = [
     "settling_time",
     "simulate_position_laws",
     "AbstractAC",
+    "AbstractController",
     "AbstractExtraction",
     "AbstractPMPC",
     "AbstractSaturation",

@@ -7,6 +7,7 @@ flow (SPEC section 4). No module supplies derivative code and nothing is differe
 
 from __future__ import annotations
 
+import abc
 from typing import NamedTuple
 
 import equinox as eqx
@@ -21,7 +22,7 @@ from ._rotations import skew_part_vee
 from ._target import Target
 from ._vehicle import E3, State, Vehicle
 
-__all__ = ["PositionController", "ControlOutput", "reference_jet"]
+__all__ = ["AbstractController", "PositionController", "ControlOutput", "reference_jet"]
 
 
 class ControlOutput(NamedTuple):
@@ -106,7 +107,33 @@ def reference_jet(reference, pmpc_rate, x, v, z, R, w, mass, gravity):
     return val, d1, d2, z_dot
 
 
-class PositionController(eqx.Module):
+class AbstractController(eqx.Module):
+    """Anything the simulator can fly: a feedback ``(measured state, z) -> ControlOutput``.
+
+    :class:`PositionController` (the paper's composition) is one; complete controllers from
+    outside the architecture (baselines) implement the same interface. ``vehicle`` is the
+    controller's nominal vehicle and ``target`` the set point; ``z`` is the controller's internal
+    state (integrators), of dimension ``integral_dim``, with derivative ``ControlOutput.z_dot``.
+    Fields of :class:`ControlOutput` that a controller has no counterpart for are filled with its
+    nearest equivalent (e.g. its desired attitude as ``Rr``) and documented by it.
+    """
+
+    vehicle: eqx.AbstractVar[Vehicle]
+    target: eqx.AbstractVar[Target]
+
+    @property
+    def integral_dim(self) -> int:
+        return 0
+
+    def initial_integral_state(self):
+        return jnp.zeros((self.integral_dim,))
+
+    @abc.abstractmethod
+    def __call__(self, state: State, z) -> ControlOutput:
+        """Evaluate the feedback at a (measured) state."""
+
+
+class PositionController(AbstractController):
     """The paper's composed feedback, eq. (6), from any PMPC, extraction map and AC.
 
     Parameters

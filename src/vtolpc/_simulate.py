@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._controller import ControlOutput, PositionController
+from ._controller import AbstractController, ControlOutput
 from ._integrate import rkmk4_step
 from ._trajectory import Trajectory
 from ._vehicle import State, Vehicle, check_state, rigid_body_rates
@@ -97,7 +97,7 @@ class SimulationConfig:
         return cls(float(t_final), float(dt), control, float(control_rate), int(n), int(sub))
 
 
-def _closed_loop_field(controller: PositionController, plant: Vehicle):
+def _closed_loop_field(controller: AbstractController, plant: Vehicle):
     """Vector field of the continuous closed loop on ``(R, (x, v, w, z))``."""
 
     def field(R, y):
@@ -198,7 +198,7 @@ def _run(controller, plant, state0, z0, dt, *, n_steps, substeps, control):
 
 
 def simulate(
-    controller: PositionController,
+    controller: AbstractController,
     initial: State,
     *,
     plant: Vehicle | None = None,
@@ -214,8 +214,8 @@ def simulate(
 
     Parameters
     ----------
-    controller : PositionController
-        The composed feedback (eq. 6); it uses its own nominal vehicle.
+    controller : AbstractController
+        The feedback, usually a :class:`PositionController` (eq. 6); it uses its own nominal vehicle.
     initial : State
         Initial ``(x, v, R, w)``; validated (finite, ``R`` a rotation).
     plant : Vehicle, optional
@@ -245,8 +245,10 @@ def simulate(
     SimulationDiverged
         The state became non-finite or left ``bounds``; the error names the time and state.
     """
-    if not isinstance(controller, PositionController):
-        raise TypeError(f"controller must be a PositionController, got {type(controller).__name__}.")
+    if not isinstance(controller, AbstractController):
+        raise TypeError(
+            f"controller must be a PositionController (or another AbstractController), got {type(controller).__name__}."
+        )
     cfg = SimulationConfig.make(t_final, dt, control, control_rate)
     initial = check_state(State(*initial), "initial state")
     plant = controller.vehicle if plant is None else plant
