@@ -1,0 +1,112 @@
+"""Independent helpers for the tests: NumPy SO(3) kernels, finite differences with their error
+bounds, and the closed loop as a plain vector field on R^(18+p) (R as nine entries), all written
+without the library's own kernels or integrator."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import vtolpc
+
+E3 = np.array([0.0, 0.0, 1.0])
+
+
+# ----------------------------------------------------------------------------- SO(3), NumPy
+def hat_np(w):
+    w = np.asarray(w, dtype=float)
+    z = np.zeros_like(w[..., 0])
+    return np.stack(
+        [
+            np.stack([z, -w[..., 2], w[..., 1]], -1),
+            np.stack([w[..., 2], z, -w[..., 0]], -1),
+            np.stack([-w[..., 1], w[..., 0], z], -1),
+        ],
+        -2,
+    )
+
+
+def vee_skew_np(A):
+    """vee of the skew part of A."""
+    A = np.asarray(A, dtype=float)
+    return 0.5 * np.stack([A[..., 2, 1] - A[..., 1, 2], A[..., 0, 2] - A[..., 2, 0], A[..., 1, 0] - A[..., 0, 1]], -1)
+
+
+def rodrigues_np(phi):
+    """exp(hat(phi)) for one rotation vector (independent of the library)."""
+    phi = np.asarray(phi, dtype=float)
+    t = np.linalg.norm(phi)
+    K = hat_np(phi)
+    if t < 1e-12:
+        return np.eye(3) + K
+    return np.eye(3) + np.sin(t) / t * K + (1 - np.cos(t)) / t**2 * (K @ K)
+
+
+def rot_z(psi):
+    c, s = np.cos(psi), np.sin(psi)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def tT(A):
+    return np.swapaxes(A, -1, -2)
+
+
+# ----------------------------------------------------------------------------- finite differences
+def central_diff(f, dt):
+    """Second-order central difference of samples ``f[k]`` (axis 0), at samples 1..N-2."""
+    return (f[2:] - f[:-2]) / (2.0 * dt)
+
+
+def third_diff_bound(f, dt, window=3):
+    """Local bound of |f'''| (per sample 1..N-2) from third differences, max over a window.
+
+    Used to justify the dt^2 tolerance of a central difference: its error is dt^2/6 f'''(t) + O(dt^4).
+    """
+    d3 = np.abs(f[3:] - 3 * f[2:-1] + 3 * f[1:-2] - f[:-3]) / dt**3
+    d3 = d3.reshape(len(d3), -1).max(axis=1)
+    # third difference k (covering samples k..k+3) is attributed to central samples k+1 and k+2
+    per = np.maximum(np.concatenate([d3, d3[-1:]]), np.concatenate([d3[:1], d3]))
+    if window > 1:
+        from numpy.lib.stride_tricks import sliding_window_view
+
+        pad = np.pad(per, (window // 2, window // 2), mode="edge")
+        per = sliding_window_view(pad, window).max(axis=1)
+    return per  # length N-2, aligned with central_diff
+
+
+def central_diff_tolerance(f, dt, slack=1.5, floor=1e-9):
+    """Per-sample tolerance for a central difference of ``f``: slack * dt^2/6 |f'''| + floor."""
+    return slack * dt**2 / 6.0 * third_diff_bound(f, dt) + floor
+
+
+# ----------------------------------------------------------------------------- closed loop on R^(18+p)
+def closed_loop_rhs(controller, plant=None):
+    """Jitted vector field of the continuous closed loop with R flattened to 9 entries:
+    ``y = (x, v, R.ravel(), w, z)``; R' = R hat(w) is integrated as a matrix ODE (no Lie group)."""
+    plant = controller.vehicle if plant is None else plant
+    J = np.asarray(plant.inertia)
+    Jinv = np.linalg.inv(J)
+    m, g = float(plant.mass), float(plant.gravity)
+
+    def rhs(y):
+        x, v, R, w, z = y[0:3], y[3:6], y[6:15].reshape(3, 3), y[15:18], y[18:]
+        out = controller(vtolpc.State(x, v, R, w), z)
+        xd = v
+        vd = g * E3 - out.thrust / m * R[:, 2]
+        Rd = R @ jnp.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+        wd = Jinv @ (out.torque - jnp.cross(w, J @ w))
+        return jnp.concatenate([xd, vd, Rd.ravel(), wd, out.z_dot])
+
+    return jax.jit(rhs)
+
+
+def pack(state, z=None):
+    x, v, R, w = (np.asarray(a, dtype=float) for a in state)
+    z = np.zeros(0) if z is None else np.asarray(z, dtype=float)
+    return np.concatenate([x, v, R.ravel(), w, z])
+
+
+def unpack(y):
+    y = np.asarray(y)
+    return vtolpc.State(y[..., 0:3], y[..., 3:6], y[..., 6:15].reshape(y.shape[:-1] + (3, 3)), y[..., 15:18]), y[..., 18:]

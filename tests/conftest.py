@@ -1,0 +1,79 @@
+"""Shared fixtures of the library test suite.
+
+The two paper trajectories (continuous mode, dt = 1 ms, 45 s) are simulated once per session
+and reused by every module that needs closed-loop data: the simulator compiles one function per
+(controller structure, step count, mode), and both cases share it.
+
+Hypothesis profiles: ``default`` (no deadline: the first call of a JAX function compiles it, which
+would trip the per-example deadline), ``ci`` (more examples) and ``quick``; choose one with
+``HYPOTHESIS_PROFILE=ci``.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, settings
+
+sys.path.insert(0, str(Path(__file__).parent))  # the test helpers in _support.py
+
+import vtolpc  # noqa: E402  (enables float64)
+
+_common = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+settings.register_profile("default", max_examples=40, **_common)
+settings.register_profile("ci", max_examples=200, **_common)
+settings.register_profile("quick", max_examples=10, **_common)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
+
+# The standard long run: every module that simulates the paper cases for the "full" duration uses
+# these settings so that the compiled simulator is shared.
+PAPER_T_FINAL = 45.0
+PAPER_DT = 1e-3
+
+
+@pytest.fixture(scope="session")
+def scenario1():
+    return vtolpc.get_scenario("paper-case1")
+
+
+@pytest.fixture(scope="session")
+def scenario2():
+    return vtolpc.get_scenario("paper-case2")
+
+
+@pytest.fixture(scope="session")
+def controller1(scenario1):
+    return scenario1.build_controller()
+
+
+@pytest.fixture(scope="session")
+def controller2(scenario2):
+    return scenario2.build_controller()
+
+
+@pytest.fixture(scope="session")
+def traj1(scenario1, controller1):
+    """Paper case 1 (upright start, 90 deg heading change), continuous control, dt = 1 ms, 45 s."""
+    return vtolpc.simulate(controller1, scenario1.initial, t_final=PAPER_T_FINAL, dt=PAPER_DT)
+
+
+@pytest.fixture(scope="session")
+def traj2(scenario2, controller2):
+    """Paper case 2 (upside-down start), continuous control, dt = 1 ms, 45 s."""
+    return vtolpc.simulate(controller2, scenario2.initial, t_final=PAPER_T_FINAL, dt=PAPER_DT)
+
+
+@pytest.fixture(scope="session", params=["paper-case1", "paper-case2"])
+def paper_case(request):
+    """Both paper cases in turn, as ``(scenario, controller, trajectory)``."""
+    n = "1" if request.param == "paper-case1" else "2"
+    return tuple(request.getfixturevalue(f"{kind}{n}") for kind in ("scenario", "controller", "traj"))
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(20140901)

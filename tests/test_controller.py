@@ -1,0 +1,409 @@
+"""The composed feedback of eq. (6) and the error dynamics of eq. (8).
+
+Along closed-loop trajectories (the trajectory logs Rt, wt, tau_d, Rr, wr, wr_dot at every step)
+central differences in time must satisfy
+
+    Rt' = Rt hat(wt),    J wt' + wt x J wt = tau_d(Rt, wt)                  (eq. 8)
+    wr = vee(Rr^T Rr'),  wr' = wr_dot
+
+up to the central-difference error dt^2/6 |f'''| (estimated locally from third differences of the
+same logs), for the paper's modules and for modules defined here and swapped in with no other
+change. Independently, at random states the autodiff wr / wr_dot equal high-order finite
+differences of Rr along a closed-loop path integrated by the test's own RK4.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+from scipy.spatial.transform import Rotation as SciRot
+
+import vtolpc as v
+from _support import (
+    E3,
+    central_diff,
+    central_diff_tolerance,
+    closed_loop_rhs,
+    hat_np,
+    pack,
+    rot_z,
+    tT,
+    vee_skew_np,
+)
+
+# ============================================================================= modules defined here
+class PDAttitude(v.AbstractAC):
+    """tau = -k vee((R - R^T)/2) - k_w w: a PD law on SO(3), V = k (3 - tr R)/2 + w.Jw/2."""
+
+    k: float = 40.0
+    k_w: float = 10.0
+
+    def torque(self, R, w, vehicle):
+        s = 0.5 * jnp.stack([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+        return -self.k * s - self.k_w * w
+
+
+class YawingExtraction(v.AbstractExtraction):
+    """A different heading law that also depends on x: b1d is the projection, on the plane normal
+    to the thrust axis, of R* e1 turned about e3 by psi(x) = gain * tanh(x1 - x1*) (zero at x*)."""
+
+    gain: float = 0.4
+
+    def reference_attitude(self, thrust, x, target):
+        b3 = -thrust / jnp.linalg.norm(thrust)
+        psi = self.gain * jnp.tanh(x[0] - target.position[0])
+        c, s = jnp.cos(psi), jnp.sin(psi)
+        d = jnp.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ target.attitude[:, 0]
+        b1 = d - (d @ b3) * b3
+        b1 = b1 / jnp.linalg.norm(b1)
+        return jnp.stack([b1, jnp.cross(b3, b1), b3], axis=-1)
+
+
+class IntegralSaturatedPD(v.AbstractPMPC):
+    """A dynamic law (p = 3): z' = tanh(xt) (nonlinear, so z'' is nontrivial), and
+    Td = -m g e3 - m sigma(K v + lam sigma((K2 xt + K3 v + ki z)/lam)) with a lower bound M = 3."""
+
+    ki: float = 0.05
+    sat: v.TanhSaturation = eqx.field(default_factory=lambda: v.TanhSaturation(3.0))
+
+    @property
+    def integral_dim(self):
+        return 3
+
+    def integral_rate(self, xt, vv, z, vehicle):
+        return jnp.tanh(xt)
+
+    def thrust(self, xt, vv, z, vehicle):
+        inner = 0.5 * self.sat((0.3 * xt + 0.3 * vv + self.ki * z) / 0.5)
+        return -vehicle.mass * (vehicle.gravity * E3 + self.sat(1.5 * vv + inner))
+
+    def check_vehicle(self, vehicle):
+        assert float(self.sat.bound[2]) < float(vehicle.gravity)
+
+
+# ============================================================================= helpers
+def eq8_residuals(traj, inertia, dt):
+    """Residuals and per-sample tolerances of eq. (8) and of the reference derivatives."""
+    d = traj.diagnostics
+    Rt, wt, tau_d, Rr, wr, wr_dot = (d[k] for k in ("Rt", "wt", "tau_d", "Rr", "wr", "wr_dot"))
+    J = np.asarray(inertia)
+    Jn = np.linalg.norm(J, 2)
+    mid = slice(1, -1)
+    out = {}
+    # Rt' = Rt hat(wt)
+    r = central_diff(Rt, dt) - Rt[mid] @ hat_np(wt[mid])
+    out["Rt' = Rt hat(wt)"] = (np.abs(r).max(axis=(1, 2)), central_diff_tolerance(Rt, dt), np.abs(wt).max())
+    # J wt' + wt x J wt = tau_d
+    r = central_diff(wt, dt) @ J.T + np.cross(wt[mid], wt[mid] @ J.T) - tau_d[mid]
+    out["J wt' + wt x J wt = tau_d"] = (
+        np.abs(r).max(axis=1),
+        Jn * central_diff_tolerance(wt, dt, floor=1e-8),
+        np.abs(tau_d).max(),
+    )
+    # wr = vee(Rr^T Rr')  (Rr^T Rr' is skew: compare its skew part and check the symmetric part vanishes)
+    W = tT(Rr[mid]) @ central_diff(Rr, dt)
+    out["wr = vee(Rr^T Rr')"] = (
+        np.abs(vee_skew_np(W) - wr[mid]).max(axis=1),
+        central_diff_tolerance(Rr, dt),
+        np.abs(wr).max(),
+    )
+    out["Rr^T Rr' skew"] = (np.abs(W + tT(W)).max(axis=(1, 2)), 2 * central_diff_tolerance(Rr, dt), np.abs(wr).max())
+    # wr' = wr_dot
+    out["wr' = wr_dot"] = (
+        np.abs(central_diff(wr, dt) - wr_dot[mid]).max(axis=1),
+        central_diff_tolerance(wr, dt, floor=1e-8),
+        np.abs(wr_dot).max(),
+    )
+    return out
+
+
+def assert_eq8(traj, inertia, dt):
+    for name, (res, tol, _) in eq8_residuals(traj, inertia, dt).items():
+        k = int(np.argmax(res / tol))
+        assert np.all(res <= tol), (
+            f"{name} violated at t = {traj.t[k + 1]:.4f} s: residual {res[k]:.3g} > tolerance {tol[k]:.3g}"
+        )
+
+
+def assert_logged_composition(traj, controller, every=97):
+    """The logged diagnostics are those of eq. (6), recomputed here in NumPy from the logs."""
+    d = traj.diagnostics
+    R, w = traj.R, traj.w
+    Rt, wt, Rr, wr, wr_dot, Td, tau_d = (d[k] for k in ("Rt", "wt", "Rr", "wr", "wr_dot", "Td", "tau_d"))
+    J = np.asarray(controller.vehicle.inertia)
+    np.testing.assert_allclose(Rt, tT(Rr) @ R, atol=1e-12)
+    wr_b = np.einsum("nji,nj->ni", Rt, wr)  # Rt^T wr
+    np.testing.assert_allclose(wt, w - wr_b, atol=1e-12)
+    np.testing.assert_allclose(traj.u, np.linalg.norm(Td, axis=1), rtol=1e-13)
+    np.testing.assert_allclose(traj.u[:, None] * Rr[:, :, 2], -Td, atol=1e-11)  # Def. 4.3 (a)
+    assert v.orthogonality_error(Rr) < 1e-12 and np.all(np.linalg.det(Rr) > 0)
+    tau = (
+        tau_d
+        - np.cross(wt, wt @ J.T)
+        + np.cross(w, w @ J.T)
+        - (np.cross(wt, wr_b) - np.einsum("nji,nj->ni", Rt, wr_dot)) @ J.T
+    )
+    np.testing.assert_allclose(traj.tau, tau, atol=1e-9 * (1 + np.abs(traj.tau).max()))
+    # tau_d is the stabiliser evaluated at the error, Td the PMPC at the state (subsampled)
+    idx = np.arange(0, len(traj), every)
+    ac = controller.attitude
+    tau_ref = jax.vmap(lambda R_, w_: ac.torque(R_, w_, controller.vehicle))(Rt[idx], wt[idx])
+    np.testing.assert_allclose(tau_d[idx], np.asarray(tau_ref), rtol=1e-12, atol=1e-12)
+    xs = np.asarray(controller.target.position)
+    Td_ref = jax.vmap(lambda x_, v_, z_: controller.pmpc.thrust(x_ - xs, v_, z_, controller.vehicle))(
+        traj.x[idx], traj.v[idx], traj.z[idx]
+    )
+    np.testing.assert_allclose(Td[idx], np.asarray(Td_ref), rtol=1e-12, atol=1e-12)
+
+
+# ============================================================================= the paper's modules
+def test_eq8_holds_along_paper_trajectories(paper_case):
+    _, ctl, traj = paper_case
+    dt = traj.t[1] - traj.t[0]
+    assert_eq8(traj, ctl.vehicle.inertia, dt)
+
+
+def test_eq8_check_is_discriminating(traj1, controller1):
+    """The same check rejects a torque that misses one term of eq. (6): with tau_d replaced by
+    a slightly wrong value in the logs the J wt' equation fails by far more than its tolerance."""
+    dt = traj1.t[1] - traj1.t[0]
+    bad = dict(traj1.diagnostics)
+    bad["tau_d"] = bad["tau_d"] * 1.01
+    res, tol, _ = eq8_residuals(dataclasses.replace(traj1, diagnostics=bad), controller1.vehicle.inertia, dt)[
+        "J wt' + wt x J wt = tau_d"
+    ]
+    assert np.any(res > 10 * tol)
+
+
+def test_logged_diagnostics_are_eq6(paper_case):
+    _, ctl, traj = paper_case
+    assert_logged_composition(traj, ctl)
+
+
+def test_tolerances_are_small(paper_case):
+    """The dt^2 tolerances used above are small compared with the signals they check (at most
+    0.1% of the signal's peak, typically 1e-5 of it), so eq. (8) is checked, not assumed."""
+    _, ctl, traj = paper_case
+    dt = traj.t[1] - traj.t[0]
+    for name, (res, tol, scale) in eq8_residuals(traj, ctl.vehicle.inertia, dt).items():
+        assert np.max(tol) < 1e-3 * scale, name
+        assert np.median(tol) < 1e-5 * scale, name
+
+
+def test_equilibrium_output(controller1, scenario1):
+    ctl = controller1
+    Rs = np.asarray(scenario1.target.attitude)
+    out = ctl(v.State(jnp.zeros(3), jnp.zeros(3), jnp.asarray(Rs), jnp.zeros(3)), ctl.initial_integral_state())
+    m, g = float(ctl.vehicle.mass), float(ctl.vehicle.gravity)
+    assert float(out.thrust) == pytest.approx(m * g, rel=1e-15)
+    np.testing.assert_allclose(np.asarray(out.Td), -m * g * E3, atol=1e-14)
+    np.testing.assert_allclose(np.asarray(out.Rr), Rs, atol=1e-15)
+    np.testing.assert_allclose(np.asarray(out.Rt), np.eye(3), atol=1e-15)
+    for k in ("torque", "wr", "wr_dot", "wt", "tau_d"):
+        np.testing.assert_allclose(np.asarray(getattr(out, k)), np.zeros(3), atol=1e-13, err_msg=k)
+    assert np.asarray(out.z_dot).shape == (0,)
+
+
+def test_controller_uses_its_nominal_mass(scenario1):
+    light = v.Vehicle(1.0, 1.2416 * np.eye(3))
+    c2 = scenario1.build_controller()
+    c1 = v.PositionController(c2.pmpc, c2.extraction, c2.attitude, light, scenario1.target)
+    s = v.State(jnp.zeros(3), jnp.zeros(3), jnp.eye(3), jnp.zeros(3))
+    assert float(c1(s, jnp.zeros(0)).thrust) == pytest.approx(0.5 * float(c2(s, jnp.zeros(0)).thrust), rel=1e-14)
+
+
+# ============================================================================= swapping modules
+@pytest.fixture(scope="module")
+def swapped_runs(scenario1, scenario2):
+    """Compositions with modules defined in this file; 4 s each at dt = 1 ms."""
+    runs = {}
+    pd = scenario1.build_controller(attitude=PDAttitude())
+    runs["PD attitude law"] = (pd, v.simulate(pd, scenario1.initial, t_final=4.0, dt=1e-3), None)
+    dyn = v.PositionController(
+        IntegralSaturatedPD(),
+        YawingExtraction(),
+        v.ChaturvediAttitude(K_R=[150.0, 120.0, 90.0], K_w=6.0, a=(1.3, 1.0, 0.7), form="printed"),
+        v.Vehicle(1.5, np.diag([0.8, 1.0, 1.4])),
+        v.Target([0.5, -0.5, -1.0], rot_z(-0.6)),
+    )
+    z0 = np.array([0.3, -0.2, 0.1])
+    runs["dynamic PMPC + yawing extraction + printed AC"] = (
+        dyn,
+        v.simulate(dyn, scenario2.initial, t_final=4.0, dt=1e-3, z0=z0),
+        z0,
+    )
+    return runs
+
+
+@pytest.mark.parametrize("name", ["PD attitude law", "dynamic PMPC + yawing extraction + printed AC"])
+def test_eq8_holds_with_swapped_modules(swapped_runs, name):
+    ctl, traj, z0 = swapped_runs[name]
+    assert_eq8(traj, ctl.vehicle.inertia, 1e-3)
+    assert_logged_composition(traj, ctl)
+    if z0 is not None:  # the integral state follows z' = phi (a smooth, logged signal)
+        np.testing.assert_array_equal(traj.z[0], z0)
+        np.testing.assert_allclose(central_diff(traj.z, 1e-3), np.tanh(traj.x[1:-1] - [0.5, -0.5, -1.0]), atol=1e-6)
+
+
+def test_swapped_extraction_satisfies_def_4_3():
+    ex = YawingExtraction()
+    tgt = v.Target([0.5, -0.5, -1.0], rot_z(-0.6))
+    Rr = np.asarray(ex.reference_attitude(-2.0 * 9.81 * E3, np.asarray(tgt.position), tgt))
+    np.testing.assert_allclose(Rr, rot_z(-0.6), atol=1e-14)  # (b)
+    T = np.array([3.0, -4.0, -5.0])
+    Rr = np.asarray(ex.reference_attitude(T, np.array([2.0, 0.0, 0.0]), tgt))
+    np.testing.assert_allclose(np.linalg.norm(T) * Rr[:, 2], -T, atol=1e-13)  # (a)
+    assert v.is_rotation(Rr, tol=1e-13)
+
+
+def test_pd_attitude_law_stabilises_the_composition(swapped_runs):
+    _, traj, _ = swapped_runs["PD attitude law"]
+    err = traj.attitude_error_deg()
+    # the 90 degree heading error of case 1 is being removed and the vehicle approaches x*
+    assert err[0] == pytest.approx(90.0, abs=1e-9)
+    assert err[-1] < 20.0
+    assert traj.position_error()[-1] < 0.7 * traj.position_error()[0]
+
+
+# ============================================================================= independent pointwise check
+_H = 2e-3  # stencil spacing
+_SUB = 20  # RK4 substeps per stencil spacing
+
+
+_STENCILS = {}
+
+
+def _stencil(ctl):
+    """Rr at t = -2h..2h along the closed loop through y0, integrated by RK4 on R^(18+p)
+    (compiled once per controller: equinox modules holding arrays are not hashable)."""
+    key = id(ctl)
+    if key not in _STENCILS:
+        _STENCILS[key] = (ctl, _make_stencil(ctl))
+    return _STENCILS[key][1]
+
+
+def _make_stencil(ctl):
+    rhs = closed_loop_rhs(ctl)
+
+    def rr(y):
+        x, vv, R, w, z = y[0:3], y[3:6], y[6:15].reshape(3, 3), y[15:18], y[18:]
+        return ctl(v.State(x, vv, R, w), z).Rr
+
+    def march(y0, h):
+        def step(y, _):
+            k1 = rhs(y)
+            k2 = rhs(y + 0.5 * h * k1)
+            k3 = rhs(y + 0.5 * h * k2)
+            k4 = rhs(y + h * k3)
+            return y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), None
+
+        def block(y, _):
+            y1 = jax.lax.scan(step, y, None, length=_SUB)[0]
+            return y1, rr(y1)
+
+        return jax.lax.scan(block, y0, None, length=4)[1]  # Rr at 1h, 2h, 3h, 4h
+
+    @jax.jit
+    def f(y0):
+        fwd = march(y0, _H / _SUB)
+        bwd = march(y0, -_H / _SUB)
+        out = ctl(v.State(y0[0:3], y0[3:6], y0[6:15].reshape(3, 3), y0[15:18]), y0[18:])
+        return jnp.concatenate([bwd[::-1], rr(y0)[None], fwd]), out  # Rr at -4h .. 4h
+
+    return f
+
+
+def _derivatives(Rs, c, h):
+    """Fourth-order central stencils for Rr' and Rr'' at index c with spacing h (in samples s)."""
+    return (
+        (Rs[c - 2 * h] - 8 * Rs[c - h] + 8 * Rs[c + h] - Rs[c + 2 * h]) / (12 * h * _H),
+        (-Rs[c - 2 * h] + 16 * Rs[c - h] - 30 * Rs[c] + 16 * Rs[c + h] - Rs[c + 2 * h]) / (12 * (h * _H) ** 2),
+    )
+
+
+def _check_pointwise(ctl, state, z):
+    Rs, out = _stencil(ctl)(jnp.asarray(pack(state, z)))
+    Rs = np.asarray(Rs)
+    Rr = Rs[4]
+    np.testing.assert_allclose(np.asarray(out.Rr), Rr, atol=1e-14)
+
+    def reference(h):
+        d1, d2 = _derivatives(Rs, 4, h)
+        return vee_skew_np(Rr.T @ d1), vee_skew_np(d1.T @ d1 + Rr.T @ d2)
+
+    (wr1, wrd1), (wr2, wrd2) = reference(1), reference(2)
+    # the stencils' error is O(h^4): the Richardson estimate |D(2h) - D(h)| / 15 bounds it; allow 3x that
+    # plus rounding (eps |Rr| / h^2 for the second derivative)
+    wr, wr_dot = np.asarray(out.wr), np.asarray(out.wr_dot)
+    tol_wr = 3 * np.abs(wr2 - wr1).max() / 15 + 1e-11 * (1 + np.abs(wr).max())
+    tol_wrd = 3 * np.abs(wrd2 - wrd1).max() / 15 + 1e-9 * (1 + np.abs(wr_dot).max())
+    np.testing.assert_allclose(wr, wr1, atol=tol_wr, rtol=0)
+    np.testing.assert_allclose(wr_dot, wrd1, atol=tol_wrd, rtol=0)
+    # and the estimates are tight, so this is a strong check
+    assert tol_wr < 1e-6 * (1 + np.abs(wr).max()) and tol_wrd < 1e-4 * (1 + np.abs(wr_dot).max())
+
+
+@st.composite
+def random_states(draw):
+    q = draw(arrays(np.float64, 4, elements=st.floats(-1, 1)).filter(lambda a: np.linalg.norm(a) > 1e-2))
+    R = SciRot.from_quat(q / np.linalg.norm(q)).as_matrix()
+    x = draw(arrays(np.float64, 3, elements=st.floats(-4, 4)))
+    vel = draw(arrays(np.float64, 3, elements=st.floats(-3, 3)))
+    w = draw(arrays(np.float64, 3, elements=st.floats(-2, 2)))
+    return v.State(x, vel, R, w)
+
+
+@given(random_states())
+@settings(max_examples=15)
+def test_autodiff_reference_matches_integrated_path_paper(controller1, state):
+    _check_pointwise(controller1, state, np.zeros(0))
+
+
+@given(random_states(), arrays(np.float64, 3, elements=st.floats(-5, 5)))
+@settings(max_examples=10)
+def test_autodiff_reference_matches_integrated_path_swapped(swapped_runs, state, z):
+    ctl, _, _ = swapped_runs["dynamic PMPC + yawing extraction + printed AC"]
+    _check_pointwise(ctl, state, z)
+
+
+# ============================================================================= the integral state in the simulator
+def test_swapped_dynamic_run_agrees_with_dop853(swapped_runs):
+    """The continuous run of the dynamic composition (p = 3, non-paper vehicle and target, upside
+    down start) against SciPy's DOP853 on R^21 with the same feedback: x, R and z agree to 1e-6."""
+    from scipy.integrate import solve_ivp
+
+    from _support import unpack
+
+    ctl, traj, z0 = swapped_runs["dynamic PMPC + yawing extraction + printed AC"]
+    rhs = closed_loop_rhs(ctl)
+    t_eval = np.arange(0.0, 4.0 + 1e-9, 0.25)
+    y0 = pack(v.State(traj.x[0], traj.v[0], traj.R[0], traj.w[0]), z0)
+    sol = solve_ivp(lambda t, y: np.asarray(rhs(y)), (0.0, 4.0), y0, method="DOP853", rtol=1e-12, atol=1e-12, t_eval=t_eval)
+    assert sol.success
+    ref, z_ref = unpack(sol.y.T)
+    idx = np.round(t_eval / 1e-3).astype(int)
+    assert np.abs(traj.x[idx] - ref.x).max() < 1e-6
+    assert np.abs(traj.R[idx] - ref.R).max() < 1e-6
+    assert np.abs(traj.z[idx] - z_ref).max() < 1e-6
+
+
+def test_digital_mode_updates_the_integral_state_by_forward_euler(scenario1):
+    """In digital mode z_{k+1} = z_k + T_s phi(x_k, v_k, z_k) at the sample instants and z is held
+    in between (here phi = tanh(x - x*))."""
+    ctl = scenario1.build_controller(pmpc=IntegralSaturatedPD())
+    z0 = np.array([0.1, 0.2, -0.3])
+    rate, dt = 250.0, 1e-3
+    tr = v.simulate(ctl, scenario1.initial, t_final=1.0, dt=dt, control="digital", control_rate=rate, z0=z0)
+    sub = 4
+    zs, xs = tr.z[::sub], tr.x[::sub]
+    np.testing.assert_array_equal(zs[0], z0)
+    np.testing.assert_allclose(np.diff(zs, axis=0), np.tanh(xs[:-1]) / rate, rtol=1e-12, atol=1e-15)
+    blocks = tr.z[:-1].reshape(-1, sub, 3)
+    np.testing.assert_array_equal(blocks, np.broadcast_to(blocks[:, :1], blocks.shape))
