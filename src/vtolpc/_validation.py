@@ -8,12 +8,20 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["positive_scalar", "positive_diagonal", "spd_matrix", "finite_vector"]
+__all__ = ["as_float_array", "positive_scalar", "positive_diagonal", "spd_matrix", "finite_vector"]
+
+
+def as_float_array(value, name: str) -> np.ndarray:
+    """``value`` as a float array, or a ``ValueError`` naming the parameter (not NumPy's message)."""
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number or an array of numbers, got {value!r}.") from None
 
 
 def positive_scalar(value, name: str) -> np.ndarray:
     """A finite scalar ``> 0``."""
-    a = np.asarray(value, dtype=float)
+    a = as_float_array(value, name)
     if a.shape != ():
         raise ValueError(f"{name} must be a scalar, got shape {a.shape}.")
     if not np.isfinite(a) or a <= 0:
@@ -24,7 +32,7 @@ def positive_scalar(value, name: str) -> np.ndarray:
 def positive_diagonal(value, name: str) -> np.ndarray:
     """A positive definite diagonal gain, given as a scalar (times I), a 3-vector or a
     diagonal 3x3 matrix; returned as its diagonal (3,)."""
-    a = np.asarray(value, dtype=float)
+    a = as_float_array(value, name)
     if a.shape == ():
         a = np.full(3, float(a))
     elif a.shape == (3, 3):
@@ -41,7 +49,7 @@ def positive_diagonal(value, name: str) -> np.ndarray:
 
 def spd_matrix(value, name: str) -> np.ndarray:
     """A symmetric positive definite 3x3 matrix (a scalar means that multiple of I)."""
-    a = np.asarray(value, dtype=float)
+    a = as_float_array(value, name)
     if a.shape == ():
         a = float(a) * np.eye(3)
     elif a.shape == (3,):
@@ -59,7 +67,7 @@ def spd_matrix(value, name: str) -> np.ndarray:
 
 
 def finite_vector(value, name: str, size: int = 3) -> np.ndarray:
-    a = np.asarray(value, dtype=float)
+    a = as_float_array(value, name)
     if a.shape != (size,):
         raise ValueError(f"{name} must have shape ({size},), got {a.shape}.")
     if not np.all(np.isfinite(a)):

@@ -10,6 +10,7 @@ import numpy as np
 
 from ._linalg import cross, matvec
 from ._rotations import check_rotation
+from ._validation import as_float_array
 
 __all__ = ["Vehicle", "State", "rigid_body_rates", "E3", "check_state"]
 
@@ -35,7 +36,7 @@ class State(NamedTuple):
 
 def check_state(state: State, name: str = "state") -> State:
     """Validate a single state at the boundary: shapes, finiteness, ``R`` in SO(3)."""
-    x, v, R, w = (np.asarray(a, dtype=float) for a in state)
+    x, v, R, w = (as_float_array(a, f"{name}.{k}") for a, k in zip(state, "xvRw"))
     for label, a in (("x", x), ("v", v), ("w", w)):
         if a.shape != (3,):
             raise ValueError(f"{name}.{label} must have shape (3,), got {a.shape}.")
@@ -67,10 +68,10 @@ class Vehicle(eqx.Module):
     gravity: jnp.ndarray
 
     def __init__(self, mass, inertia, gravity=9.81):
-        m = np.asarray(mass, dtype=float)
+        m = as_float_array(mass, "mass")
         if m.shape != () or not np.isfinite(m) or m <= 0:
             raise ValueError(f"mass must be a finite scalar > 0 (kg), got {mass!r}.")
-        J = np.asarray(inertia, dtype=float)
+        J = as_float_array(inertia, "inertia")
         if J.shape == (3,):
             J = np.diag(J)
         if J.shape != (3, 3):
@@ -84,7 +85,7 @@ class Vehicle(eqx.Module):
             raise ValueError(
                 f"inertia must be positive definite; its smallest eigenvalue is {eig.min():.4g}."
             )
-        g = np.asarray(gravity, dtype=float)
+        g = as_float_array(gravity, "gravity")
         if g.shape != () or not np.isfinite(g) or g <= 0:
             raise ValueError(f"gravity must be a finite scalar > 0 (m/s^2), got {gravity!r}.")
         self.mass = jnp.asarray(m)
