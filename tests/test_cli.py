@@ -72,7 +72,7 @@ def assert_one_line_error(result, code, *words):
 
 
 # ----------------------------------------------------------------------------- help
-@pytest.mark.parametrize("command", [[], ["simulate"], ["figure3"], ["scenarios"], ["bench"]])
+@pytest.mark.parametrize("command", [[], ["simulate"], ["compare-laws"], ["figure3"], ["scenarios"], ["bench"]])
 def test_help(command):
     result = invoke(*command, "--help")
     assert result.exit_code == 0, result.output
@@ -176,7 +176,8 @@ def test_simulate_diverged_exits_1(monkeypatch):
 
 @pytest.mark.slow
 def test_simulate_really_diverges_with_a_huge_step():
-    result = invoke("simulate", "paper-case1", "--dt", "0.5", "--t-final", "5")
+    # at dt = 0.5 s the run leaves the divergence bounds at t = 6 s (it is still inside them at 5 s)
+    result = invoke("simulate", "paper-case1", "--dt", "0.5", "--t-final", "10")
     assert_one_line_error(result, 1, "diverged at t =", "last good state", "x = [")
 
 
@@ -202,7 +203,9 @@ def test_simulate_writes_npz_with_meta(tmp_path):
     assert meta["parameters"] == {
         "scenario": "paper-case1", "t_final": 1.0, "dt": 0.001, "control": "continuous",
         "control_rate": None, "n_steps": 1000,
+        "pmpc": "nested-saturation", "saturation": "tanh", "mass": 2.0, "nominal_mass": 2.0,
     }
+    assert meta["hover_analysis"]["holds_hover"] is True and meta["hover_analysis"]["predicted_offset"] == 0.0
     ctl = meta["controller"]
     assert ctl["pmpc"]["type"] == "vtolpc.NestedSaturation"
     assert ctl["pmpc"]["K1"] == [2.0, 2.0, 2.0] and ctl["pmpc"]["lam"] == 0.4

@@ -1,4 +1,4 @@
-"""Command-line interface: ``vtolpc simulate | figure3 | scenarios | bench``.
+"""Command-line interface: ``vtolpc simulate | compare-laws | figure3 | scenarios | bench``.
 
 Exit status: 0 on success, 2 on bad input (one ``vtolpc: error: ...`` line on stderr, checked
 before anything is simulated), 1 when a simulation diverges or an output file cannot be
@@ -129,6 +129,110 @@ def _simulation_config(t_final: float, dt: float, control: str, control_rate: Op
         raise _Fail(_cli_names(str(exc))) from None
 
 
+def _law_names(values: Optional[list[str]], *, default: list[str]) -> list[str]:
+    """Position-law names from repeated and/or comma-separated ``--pmpc`` values (deduplicated)."""
+    from ._laws import PMPC_LAWS
+
+    names = []
+    for item in values or default:
+        for name in item.split(","):
+            name = name.strip()
+            if name not in PMPC_LAWS:
+                raise _Fail(f"--pmpc: unknown position law {name!r}; known: {', '.join(PMPC_LAWS)}.")
+            if name not in names:
+                names.append(name)
+    return names
+
+
+def _saturation_choice(name: str) -> str:
+    from ._laws import SATURATIONS
+
+    if name not in SATURATIONS:
+        raise _Fail(f"--saturation: unknown saturation {name!r}; known: {', '.join(SATURATIONS)}.")
+    return name
+
+
+def _check_mass(value: Optional[float], option: str) -> Optional[float]:
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise _Fail(f"{option} must be a finite mass > 0 (kg), got {value:g}.")
+    return value
+
+
+def _with_masses(sc, mass: Optional[float], nominal_mass: Optional[float]):
+    """``sc`` with the plant's true mass and the controller's nominal mass replaced where given.
+
+    The plant keeps the scenario's inertia and gravity, and so does the nominal vehicle (the
+    scenario's ``nominal``, or its plant when it has none)."""
+    from . import Vehicle
+
+    _check_mass(mass, "--mass")
+    _check_mass(nominal_mass, "--nominal-mass")
+    plant, nominal = sc.vehicle, sc.nominal or sc.vehicle
+    if mass is not None:
+        plant = Vehicle(mass, plant.inertia, plant.gravity)
+    if nominal_mass is not None:
+        nominal = Vehicle(nominal_mass, nominal.inertia, nominal.gravity)
+    return dataclasses.replace(sc, vehicle=plant, nominal=nominal)
+
+
+def _build_law(name: str, saturation: str):
+    from ._laws import UnknownLaw, build_pmpc
+
+    try:
+        return build_pmpc(name, saturation)
+    except UnknownLaw as exc:
+        raise _Fail(str(exc)) from None
+    except ValueError as exc:
+        raise _Fail(f"--pmpc {name} --saturation {saturation}: {exc}") from None
+
+
+def _registered_name(registry, obj) -> str:
+    """The registry key of ``obj``'s class (its class name if it is not registered)."""
+    return next((k for k, cls in registry.items() if type(obj) is cls), type(obj).__name__)
+
+
+def _scenario_law(sc, pmpc: Optional[str], saturation: Optional[str]):
+    """``(position law, {"pmpc": name, "saturation": name})`` for ``simulate``.
+
+    Without --pmpc and --saturation: the scenario's own law if it defines one, else the paper's
+    eq. (9) with tanh. Otherwise the named law (default nested-saturation) with the named
+    saturation (default tanh), built with the registry's default gains."""
+    from ._laws import PMPC_LAWS, SATURATIONS
+
+    if pmpc is not None:
+        names = _law_names([pmpc], default=[])
+        if len(names) != 1:
+            raise _Fail(f"--pmpc takes one position law here, got {pmpc!r} (compare several with `vtolpc compare-laws`).")
+        pmpc = names[0]
+    if saturation is not None:
+        saturation = _saturation_choice(saturation)
+    own = getattr(sc, "pmpc", None)  # a scenario may carry its own law
+    if own is not None and pmpc is None and saturation is None:
+        sat = getattr(own, "saturation", None)
+        return own, {"pmpc": _registered_name(PMPC_LAWS, own), "saturation": None if sat is None else _registered_name(SATURATIONS, sat)}
+    name, sat = pmpc or "nested-saturation", saturation or "tanh"
+    return _build_law(name, sat), {"pmpc": name, "saturation": sat}
+
+
+def _build_controller(sc, pmpc, label: str):
+    try:
+        return sc.build_controller(pmpc=pmpc)
+    except ValueError as exc:  # e.g. a saturation bound the nominal vehicle cannot use
+        raise _Fail(f"{label}: {exc}") from None
+
+
+def _check_out_dir(out_dir: Path) -> Path:
+    if out_dir.exists() and not out_dir.is_dir():
+        raise _Fail(f"--out-dir {str(out_dir)!r} is not a directory.")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise _Fail(f"--out-dir {str(out_dir)!r} cannot be created: {exc.strerror or exc}.") from None
+    if not os.access(out_dir, os.W_OK | os.X_OK):
+        raise _Fail(f"--out-dir {str(out_dir)!r} is not writable.")
+    return out_dir
+
+
 def _check_writable(path: Path, option: str) -> Path:
     """Fail unless ``path`` can be created or overwritten (checked before any simulation)."""
     if path.exists():
@@ -191,12 +295,73 @@ def describe(obj):
     return repr(obj)
 
 
-def _meta(scenario, controller, cfg) -> dict:
+# Equation numbers of the registered position laws in the paper (Sec. VI-A).
+_LAW_EQUATIONS = {"nested-saturation": "9", "nested-integral": "10", "pid-antiwindup": "11"}
+
+
+def _law_label(name: str) -> str:
+    eq = _LAW_EQUATIONS.get(name)
+    return name if eq is None else f"{name} (eq. {eq})"
+
+
+def _hover_analysis(pmpc, scenario) -> dict:
+    """The law's hover equilibrium for the scenario's mass ratio ``m_true / m_nominal``.
+
+    The same analysis as :func:`vtolpc.compare_position_laws` (``pmpc.hover_equilibrium``)."""
+    nominal = scenario.nominal or scenario.vehicle
+    ratio = float(scenario.vehicle.mass) / float(nominal.mass)
+    out = {"mass_ratio": ratio, "holds_hover": None, "predicted_offset": None}
+    try:
+        eq = pmpc.hover_equilibrium(ratio, nominal)
+    except NotImplementedError as exc:
+        return {**out, "description": str(exc), "summary": "no hover analysis for this law"}
+    out.update(holds_hover=eq.exists, predicted_offset=eq.offset_norm if eq.exists else None, description=eq.describe())
+    if eq.exists:
+        out["summary"] = f"holds hover; predicted steady offset {eq.offset_norm:.4g} m"
+    else:
+        bad, m = eq.failing_level, float(nominal.mass)
+        out["summary"] = (
+            f"cannot hold hover: level '{bad.name}' must supply {bad.needed * m:.4g} N, "
+            f"its authority is {bad.available * m:.4g} N"
+        )
+    return out
+
+
+def _hover_warning(pmpc, hover: dict) -> Optional[str]:
+    """A warning line when the law cannot hold hover or keeps a steady offset (else None)."""
+    if hover["holds_hover"] is False:
+        return f"{hover['description']}; simulating anyway."
+    offset = hover["predicted_offset"]
+    if offset is not None and offset > 1e-12:
+        hint = (
+            " (a static law keeps this offset by design; integral action, --pmpc nested-integral or "
+            "pid-antiwindup, removes it)"
+            if pmpc.integral_dim == 0
+            else ""
+        )
+        return f"{hover['description']}{hint}."
+    return None
+
+
+def _warn(message: str) -> None:
+    typer.echo(f"vtolpc: warning: {_one_line(message)}", err=True)
+
+
+def _meta(scenario, controller, cfg, law: Optional[dict] = None, hover: Optional[dict] = None) -> dict:
     import jax
 
     from . import __version__
 
-    return {
+    law_params = {}
+    if law is not None:
+        nominal = scenario.nominal or scenario.vehicle
+        law_params = {
+            "pmpc": law["pmpc"],
+            "saturation": law["saturation"],
+            "mass": float(scenario.vehicle.mass),
+            "nominal_mass": float(nominal.mass),
+        }
+    meta = {
         "vtolpc_version": __version__,
         "jax_version": jax.__version__,
         "command": "simulate",
@@ -208,6 +373,7 @@ def _meta(scenario, controller, cfg) -> dict:
             "control": cfg.control,
             "control_rate": cfg.control_rate,
             "n_steps": cfg.n_steps,
+            **law_params,
         },
         "controller": {
             "pmpc": describe(controller.pmpc),
@@ -217,6 +383,9 @@ def _meta(scenario, controller, cfg) -> dict:
             "target": describe(controller.target),
         },
     }
+    if hover is not None:
+        meta["hover_analysis"] = {k: v for k, v in hover.items() if k != "summary"}
+    return meta
 
 
 def _verify_npz(path: Path, n: int) -> None:
@@ -248,22 +417,38 @@ def settle_time(t, err, tol: float = 0.01):
     return float(t[0] if outside.size == 0 else t[outside[-1] + 1])
 
 
-def _summary(scenario, cfg, traj, wall_s: float) -> Table:
+def _summary(scenario, cfg, traj, wall_s: float, law: Optional[dict] = None, hover: Optional[dict] = None) -> Table:
     import numpy as np
 
-    err = traj.position_error()
-    att = traj.attitude_error_deg()
-    t_in = settle_time(traj.t, err, 0.01)
+    from ._laws import position_law_metrics
+
+    mt = position_law_metrics(traj, tolerance=0.01)  # the numbers `compare-laws` reports
+    t_in = mt["settle_time"]
     mode = "continuous" if cfg.control == "continuous" else f"digital, {cfg.control_rate:g} Hz"
     table = Table(title=f"vtolpc simulate {scenario.name}", show_header=False, title_justify="left")
     table.add_column("quantity", style="bold")
     table.add_column("value")
     table.add_row("simulated", f"{cfg.t_final:g} s, dt = {cfg.dt:g} s ({cfg.n_steps} steps), {mode} control")
-    table.add_row("final |x - x*|", f"{err[-1]:.3e} m")
-    table.add_row("final attitude error", f"{att[-1]:.3e} deg")
+    if law is not None:
+        p = traj.z.shape[1]
+        state = "static" if p == 0 else f"integral state p = {p}"
+        table.add_row("position law", f"{_law_label(law['pmpc'])}, {law['saturation']} saturation, {state}")
+        nominal = scenario.nominal or scenario.vehicle
+        table.add_row(
+            "masses",
+            f"plant {float(scenario.vehicle.mass):g} kg, controller's nominal {float(nominal.mass):g} kg "
+            f"(m/m_nominal = {float(scenario.vehicle.mass) / float(nominal.mass):.4g})",
+        )
+    if hover is not None:
+        table.add_row("hover analysis", hover["summary"])
+    table.add_row("final |x - x*|", f"{mt['final_error']:.3e} m")
+    table.add_row("final attitude error", f"{mt['final_attitude_error_deg']:.3e} deg")
     table.add_row("within 1 cm from", "never (not within 1 cm at the end)" if t_in is None else f"t = {t_in:.3f} s")
     k = int(np.argmax(traj.u))
-    table.add_row("peak thrust", f"{traj.u[k]:.4g} N at t = {traj.t[k]:.3f} s")
+    table.add_row("peak thrust", f"{mt['peak_thrust']:.4g} N at t = {traj.t[k]:.3f} s")
+    table.add_row("peak tilt", f"{mt['peak_tilt_deg']:.4g} deg")
+    if traj.z.shape[1]:
+        table.add_row("final integral state", f"|z| = {float(np.linalg.norm(traj.z[-1])):.4g}")
     table.add_row("wall time", f"{wall_s:.3f} s ({cfg.n_steps / wall_s:,.0f} steps/s, incl. any compilation)")
     return table
 
@@ -285,27 +470,59 @@ def simulate(
         Optional[Path], typer.Option("--out", help="Save the trajectory: FILE.npz (arrays + JSON meta) or FILE.csv.", show_default=False)
     ] = None,
     plot: Annotated[Optional[Path], typer.Option("--plot", help="Plot the trajectory to FILE.png (or .pdf, .svg).", show_default=False)] = None,
+    pmpc: Annotated[
+        Optional[str],
+        typer.Option(
+            "--pmpc",
+            help="Position law: nested-saturation (eq. 9), nested-integral (eq. 10) or pid-antiwindup (eq. 11). "
+            "Default: the scenario's, i.e. the paper's nested-saturation.",
+            show_default=False,
+        ),
+    ] = None,
+    saturation: Annotated[
+        Optional[str],
+        typer.Option("--saturation", help="Saturation of the position law: tanh or linear-zone. Default: tanh.", show_default=False),
+    ] = None,
+    mass: Annotated[
+        Optional[float],
+        typer.Option("--mass", help="The plant's true mass, kg (> 0). Default: the scenario's.", show_default=False),
+    ] = None,
+    nominal_mass: Annotated[
+        Optional[float],
+        typer.Option(
+            "--nominal-mass",
+            help="The controller's nominal mass, kg (> 0); the plant keeps its true mass. Default: the scenario's nominal.",
+            show_default=False,
+        ),
+    ] = None,
 ):
-    """Simulate a scenario under the paper's composed controller and print a summary.
+    """Simulate a scenario under the composed controller (eq. 6) and print a summary.
 
-    Exits 2 on bad input (checked before simulating) and 1 if the simulation diverges (the message gives the time and the last good state).
+    The position law and its saturation are chosen with --pmpc and --saturation (extraction eq. 12 and attitude stabiliser eq. 13 as in the paper). Before simulating, the law's hover analysis for the actual mass ratio m/m_nominal is printed in the summary, with a warning on stderr when the law cannot hold hover or keeps a steady offset (eq. 9 does under a mass error, by design). Exits 2 on bad input (checked before simulating) and 1 if the simulation diverges (the message gives the time and the last good state).
     """
     try:
         sc = _scenario(scenario)
         cfg = _simulation_config(t_final, dt, control, control_rate)
+        position_law, law = _scenario_law(sc, pmpc, saturation)
+        sc = _with_masses(sc, mass, nominal_mass)
         if out is not None:
             _check_out(out)
         if plot is not None:
             _check_plot(plot)
+        ctl = _build_controller(sc, position_law, f"--pmpc {law['pmpc']} --saturation {law['saturation']}")
     except _Fail as exc:
         _exit(exc)
+
+    hover = _hover_analysis(position_law, sc)
+    warning = _hover_warning(position_law, hover)
+    if warning is not None:
+        _warn(warning)
 
     _enable_cache()
     from . import SimulationDiverged
     from . import simulate as run_simulation
 
-    ctl = sc.build_controller()
-    meta = _meta(sc, ctl, cfg)
+    meta = _meta(sc, ctl, cfg, law, hover)
     _progress(f"simulating {sc.name}: {cfg.t_final:g} s, dt = {cfg.dt:g} s, {cfg.control} control ...")
     t0 = time.perf_counter()
     try:
@@ -340,8 +557,230 @@ def simulate(
                 raise _Fail(f"could not write --plot {str(plot)!r}: {exc.strerror or exc}", EXIT_FAILED) from None
     except _Fail as exc:
         _exit(exc)
-    Console().print(_summary(sc, cfg, traj, wall))
+    Console().print(_summary(sc, cfg, traj, wall, law, hover))
     for p in written:  # plain lines, never wrapped or truncated
+        typer.echo(f"wrote {p}")
+
+
+# ----------------------------------------------------------------------------- compare-laws
+# Columns of laws.csv: (header, key of a compare_position_laws row). Numbers are written at full
+# precision (repr), so they read back as the very floats computed; an empty cell is None (no
+# settling time within the run, no hover equilibrium, or a diverged run).
+_LAW_CSV_COLUMNS = (
+    ("law", "law"),
+    ("pmpc_class", "pmpc_class"),
+    ("saturation", "saturation"),
+    ("status", "status"),
+    ("final_error_m", "final_error"),
+    ("settle_time_s", "settle_time"),
+    ("peak_thrust_N", "peak_thrust"),
+    ("peak_tilt_deg", "peak_tilt_deg"),
+    ("final_attitude_error_deg", "final_attitude_error_deg"),
+    ("predicted_offset_m", "predicted_offset"),
+    ("holds_hover", "holds_hover"),
+    ("mass_ratio", "mass_ratio"),
+)
+
+
+def _csv_cell(value) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def _band(tolerance: float) -> str:
+    return f"{tolerance * 100:g} cm" if tolerance < 1 else f"{tolerance:g} m"
+
+
+def _law_cells(row: dict) -> list[str]:
+    """The human-readable cells of one law (Rich table and laws.md)."""
+    hover = {True: "yes", False: "no", None: "n/a"}[row["holds_hover"]]
+    offset = "none" if row["predicted_offset"] is None else f"{row['predicted_offset']:.3g}"
+    if row["status"] != "ok":
+        at = row.get("diverged_at")
+        return [_law_label(row["law"]), "diverged" if at is None else f"diverged at t = {at:g} s", "-", "-", "-", offset, hover]
+    t_in = row["settle_time"]
+    return [
+        _law_label(row["law"]),
+        f"{row['final_error']:.3e}",
+        "never" if t_in is None else f"{t_in:.3f}",
+        f"{row['peak_thrust']:.4g}",
+        f"{row['peak_tilt_deg']:.4g}",
+        offset,
+        hover,
+    ]
+
+
+def _failure(row: dict) -> str:
+    """The reason a law has no numbers (its status without the 'diverged: ' prefix)."""
+    status = row["status"]
+    return status[len("diverged: "):] if status.startswith("diverged: ") else status
+
+
+def _law_headers(tolerance: float) -> list[str]:
+    return [
+        "law",
+        "final |x - x*| (m)",
+        f"within {_band(tolerance)} from (s)",
+        "peak thrust (N)",
+        "peak tilt (deg)",
+        "predicted offset (m)",
+        "holds hover",
+    ]
+
+
+def _laws_markdown(rows, sc, cfg, saturation: str, tolerance: float) -> str:
+    nominal = sc.nominal or sc.vehicle
+    m, mh = float(sc.vehicle.mass), float(nominal.mass)
+    head = _law_headers(tolerance)
+    lines = [
+        f"# Position laws on `{sc.name}`",
+        "",
+        f"Plant mass {m:g} kg, controller's nominal mass {mh:g} kg (m/m_nominal = {m / mh:.4g}); "
+        f"{saturation} saturation; {cfg.t_final:g} s, dt = {cfg.dt:g} s, continuous control; "
+        f"settling band {tolerance:g} m. Predicted offset and holds hover: the law's hover analysis "
+        "(`hover_equilibrium`) for this mass ratio.",
+        "",
+        "| " + " | ".join(h.replace("|", "\\|") for h in head) + " |",
+        "|" + "|".join("---" if i == 0 else "---:" for i in range(len(head))) + "|",
+    ]
+    lines += ["| " + " | ".join(_law_cells(r)) + " |" for r in rows]
+    notes = [f"- {r['law']}: {_failure(r)}" for r in rows if r["status"] != "ok"]
+    if notes:
+        lines += ["", *notes]
+    return "\n".join(lines) + "\n"
+
+
+def _write_laws_csv(path: Path, rows, sc, tolerance: float) -> None:
+    import csv
+
+    nominal = sc.nominal or sc.vehicle
+    extra = {"plant_mass_kg": float(sc.vehicle.mass), "nominal_mass_kg": float(nominal.mass), "tolerance_m": float(tolerance)}
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow([h for h, _ in _LAW_CSV_COLUMNS] + list(extra))
+        for r in rows:
+            w.writerow([_csv_cell(r[k]) for _, k in _LAW_CSV_COLUMNS] + [_csv_cell(v) for v in extra.values()])
+
+
+@app.command("compare-laws", epilog=_EPILOG)
+def compare_laws(
+    scenario: Annotated[
+        str, typer.Argument(metavar="SCENARIO", help="Scenario name (see `vtolpc scenarios`).")
+    ] = "mass-mismatch",
+    pmpc: Annotated[
+        Optional[list[str]],
+        typer.Option(
+            "--pmpc",
+            help="Position law to compare: nested-saturation (eq. 9), nested-integral (eq. 10), pid-antiwindup (eq. 11); "
+            "repeat (or separate by commas) for several. Default: all three.",
+            show_default=False,
+        ),
+    ] = None,
+    saturation: Annotated[str, typer.Option("--saturation", help="Saturation of every law: tanh or linear-zone.")] = "tanh",
+    mass: Annotated[
+        Optional[float],
+        typer.Option("--mass", help="The plant's true mass, kg (> 0). Default: the scenario's.", show_default=False),
+    ] = None,
+    nominal_mass: Annotated[
+        Optional[float],
+        typer.Option(
+            "--nominal-mass",
+            help="The controllers' nominal mass, kg (> 0); the plant keeps its true mass. Default: the scenario's nominal.",
+            show_default=False,
+        ),
+    ] = None,
+    t_final: Annotated[
+        Optional[float],
+        typer.Option("--t-final", help="Simulated duration, s (> 0). Default: the scenario's (60 s for mass-mismatch).", show_default=False),
+    ] = None,
+    dt: Annotated[float, typer.Option("--dt", help="Plant integration step, s (> 0).")] = 0.01,
+    out_dir: Annotated[Path, typer.Option("--out-dir", help="Directory for laws.csv, laws.md and position_error.png (created if missing).")] = Path("laws"),
+    tolerance: Annotated[float, typer.Option("--tolerance", help="Settling band for the 'within' column, m (> 0).")] = 0.01,
+):
+    """Compare position laws on one scenario (default: mass-mismatch, a 10 % mass error).
+
+    Simulates the scenario once per law (continuous control, the same extraction eq. 12 and attitude stabiliser eq. 13) and prints, per law: the final |x - x*|, the time after which it stays within --tolerance ("never" if it is outside at the end), the peak thrust, the peak tilt, and the steady offset predicted by the law's hover analysis with whether an equilibrium exists. Writes the same numbers to DIR/laws.csv (full precision; an empty cell means none) and DIR/laws.md, and the errors over time to DIR/position_error.png. A law whose simulation diverges is reported as such in its row. Exits 2 on bad input (checked before simulating) and 1 if an output file cannot be written.
+    """
+    from . import SimulationDiverged, _laws
+
+    try:
+        sc = _scenario(scenario)
+        names = _law_names(pmpc, default=list(_laws.PMPC_LAWS))
+        sat = _saturation_choice(saturation)
+        sc = _with_masses(sc, mass, nominal_mass)
+        cfg = _simulation_config(sc.t_final if t_final is None else t_final, dt, "continuous", None)
+        if not (math.isfinite(tolerance) and tolerance > 0):
+            raise _Fail(f"--tolerance must be a finite distance > 0 (m), got {tolerance:g}.")
+        built = {}
+        for name in names:
+            built[name] = _build_law(name, sat)
+            _build_controller(sc, built[name], f"--pmpc {name} --saturation {sat}")
+        _check_out_dir(out_dir)
+        paths = {k: out_dir / f for k, f in (("csv", "laws.csv"), ("md", "laws.md"), ("png", "position_error.png"))}
+        for p in paths.values():
+            _check_writable(p, "--out-dir")
+    except _Fail as exc:
+        _exit(exc)
+
+    _enable_cache()
+    trajectories = {}
+    for name in names:
+        _progress(f"simulating {sc.name} under {_law_label(name)}: {cfg.t_final:g} s, dt = {cfg.dt:g} s ...")
+        trajectories.update(_laws.simulate_position_laws(sc, {name: built[name]}, t_final=cfg.t_final, dt=cfg.dt))
+    rows = _laws.compare_position_laws(sc, built, tolerance=tolerance, trajectories=trajectories)
+    rows = [{**r, "saturation": sat} for r in rows]  # the --saturation name (pmpc_class names the law's class)
+    for r in rows:
+        run = trajectories[r["law"]]
+        if isinstance(run, SimulationDiverged):
+            r["diverged_at"] = float(run.time)
+
+    nominal = sc.nominal or sc.vehicle
+    ratio = float(sc.vehicle.mass) / float(nominal.mass)
+    table = Table(
+        title=(
+            f"vtolpc compare-laws {sc.name}: m = {float(sc.vehicle.mass):g} kg, m_nominal = {float(nominal.mass):g} kg "
+            f"(ratio {ratio:.4g}), {sat} saturation, {cfg.t_final:g} s, dt = {cfg.dt:g} s"
+        ),
+        title_justify="left",
+    )
+    for i, h in enumerate(_law_headers(tolerance)):
+        table.add_column(h, justify="left" if i == 0 else "right", no_wrap=i == 0)
+    for r in rows:
+        table.add_row(*_law_cells(r))
+
+    try:
+        try:
+            _write_laws_csv(paths["csv"], rows, sc, tolerance)
+            paths["md"].write_text(_laws_markdown(rows, sc, cfg, sat, tolerance))
+        except OSError as exc:
+            raise _Fail(f"could not write to --out-dir {str(out_dir)!r}: {exc.strerror or exc}", EXIT_FAILED) from None
+        try:
+            _laws.plot_position_error_overlay(
+                {_law_label(k): v for k, v in trajectories.items()},
+                paths["png"],
+                tolerance=tolerance,
+                title=f"{sc.name}: m/m_nominal = {ratio:.4g}, {sat} saturation",
+            )
+        except ImportError as exc:
+            raise _Fail(f"plotting is not available: {exc}", EXIT_FAILED) from None
+        except OSError as exc:
+            raise _Fail(f"could not write {str(paths['png'])!r}: {exc.strerror or exc}", EXIT_FAILED) from None
+    except _Fail as exc:
+        _exit(exc)
+
+    console = Console()
+    if not console.is_terminal:  # keep the rows whole in pipes and logs
+        console = Console(width=max(console.width, 150))
+    console.print(table)
+    for r in rows:
+        if r["status"] != "ok":
+            typer.echo(f"{r['law']}: {_one_line(_failure(r))}")
+    for p in paths.values():
         typer.echo(f"wrote {p}")
 
 
@@ -353,7 +792,7 @@ def figure3(
     out_dir: Annotated[Path, typer.Option("--out-dir", help="Directory for the figures (created if missing).")] = Path("figures"),
     formats: Annotated[
         Optional[list[str]],
-        typer.Option("--format", help="Image format: png, pdf or svg; repeat (or separate by commas) for several. [default: png]", show_default=False),
+        typer.Option("--format", help="Image format: png, pdf or svg; repeat (or separate by commas) for several. Default: png.", show_default=False),
     ] = None,
 ):
     """Reproduce the paper's Fig. 3: simulate cases 1 and 2 (continuous, dt = 1 ms) and plot them.
@@ -369,14 +808,7 @@ def figure3(
                     raise _Fail(f"--format must be one of {', '.join(_FIGURE_FORMATS)}, got {f!r}.")
                 if f not in fmts:
                     fmts.append(f)
-        if out_dir.exists() and not out_dir.is_dir():
-            raise _Fail(f"--out-dir {str(out_dir)!r} is not a directory.")
-        try:
-            out_dir.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise _Fail(f"--out-dir {str(out_dir)!r} cannot be created: {exc.strerror or exc}.") from None
-        if not os.access(out_dir, os.W_OK | os.X_OK):
-            raise _Fail(f"--out-dir {str(out_dir)!r} is not writable.")
+        _check_out_dir(out_dir)
         try:
             from ._plots import write_figure3
         except ImportError as exc:
