@@ -204,6 +204,7 @@ def test_simulate_writes_npz_with_meta(tmp_path):
         "scenario": "paper-case1", "t_final": 1.0, "dt": 0.001, "control": "continuous",
         "control_rate": None, "n_steps": 1000,
         "pmpc": "nested-saturation", "saturation": "tanh", "mass": 2.0, "nominal_mass": 2.0,
+        "seed": 0, "delay": False,
     }
     assert meta["hover_analysis"]["holds_hover"] is True and meta["hover_analysis"]["predicted_offset"] == 0.0
     ctl = meta["controller"]
@@ -259,8 +260,11 @@ def test_simulate_digital(tmp_path):
 
 # ----------------------------------------------------------------------------- figure3
 def test_figure3_wiring(monkeypatch, tmp_path):
-    """figure3 simulates both paper cases (continuous, dt = 1 ms, their t_final) and plots them."""
+    """figure3 simulates the paper's three columns (case 1, case 1 disturbed from --seed, case 2;
+    continuous, dt = 1 ms, their t_final) and plots them."""
     plots = pytest.importorskip("vtolpc._plots")
+    import vtolpc._simulate as simulate_module
+
     calls, written = [], {}
 
     def fake_simulate(controller, initial, **kwargs):
@@ -271,13 +275,15 @@ def test_figure3_wiring(monkeypatch, tmp_path):
         written.update(trajectories=dict(trajectories), out_dir=Path(out_dir), formats=tuple(formats))
         return [Path(out_dir) / f"figure3.{f}" for f in formats]
 
-    monkeypatch.setattr(vtolpc, "simulate", fake_simulate)
+    monkeypatch.setattr(simulate_module, "simulate", fake_simulate)
     monkeypatch.setattr(plots, "write_figure3", fake_write)
     out_dir = tmp_path / "figs" / "sub"
-    result = invoke("figure3", "--out-dir", out_dir, "--format", "png", "--format", "pdf,svg")
+    result = invoke("figure3", "--out-dir", out_dir, "--format", "png", "--format", "pdf,svg", "--seed", "7")
     assert result.exit_code == 0, result.output
-    assert [(c["t_final"], c["dt"], c["control"]) for c in calls] == [(30.0, 1e-3, "continuous"), (45.0, 1e-3, "continuous")]
-    assert list(written["trajectories"]) == ["Case 1 (upright)", "Case 2 (upside-down)"]
+    assert [(c["t_final"], c["dt"]) for c in calls] == [(30.0, 1e-3), (30.0, 1e-3), (45.0, 1e-3)]
+    assert all(c.get("control", "continuous") == "continuous" for c in calls)
+    assert "disturbance" not in calls[0] and "disturbance" in calls[1] and calls[1]["seed"] == 7
+    assert list(written["trajectories"]) == ["Case 1 (upright)", "Case 1 (disturbed)", "Case 2 (upside-down)"]
     assert written["formats"] == ("png", "pdf", "svg") and written["out_dir"] == out_dir
     assert out_dir.is_dir()
     assert result.stdout.split() == [str(out_dir / f"figure3.{f}") for f in ("png", "pdf", "svg")]
@@ -416,3 +422,49 @@ def test_describe_is_json():
     json.dumps(d)
     assert d["type"] == "vtolpc.PositionController"
     assert d["pmpc"]["saturation"]["bound"] == [5.0, 5.0, 5.0]
+
+
+# ----------------------------------------------------------------------------- scenario files and seeds
+def test_show_prints_a_file_that_loads_back(tmp_path):
+    from vtolpc._scenario_file import load_scenario_file
+
+    result = invoke("scenarios", "--show", "paper-case1-disturbed")
+    assert result.exit_code == 0, result.output
+    path = tmp_path / "d.toml"
+    path.write_text(result.stdout)
+    sc, settings = load_scenario_file(path)
+    assert sc.to_dict() == vtolpc.get_scenario("paper-case1-disturbed").to_dict()
+    assert settings.t_final == 30.0
+
+
+def test_show_unknown_scenario(no_simulation):
+    assert_one_line_error(invoke("scenarios", "--show", "nope"), 2, "nope", "paper-case1")
+
+
+def test_config_with_a_bad_field_is_rejected(no_simulation, tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text(invoke("scenarios", "--show", "paper-case1").stdout.replace("mass = 2.0", "mass = -2.0"))
+    assert_one_line_error(invoke("simulate", "--config", path), 2, "vehicle.mass")
+    path.write_text('[scenario]\nname = "x"\ncolour = "red"\n')
+    assert_one_line_error(invoke("simulate", path), 2, "colour")
+
+
+def test_scenario_and_config_together_is_an_error(no_simulation, tmp_path):
+    assert_one_line_error(invoke("simulate", "paper-case1", "--config", tmp_path / "x.toml"), 2, "exactly one")
+    assert_one_line_error(invoke("simulate"), 2, "exactly one")
+
+
+def test_delay_needs_digital_control(no_simulation):
+    assert_one_line_error(invoke("simulate", "paper-case1-disturbed", "--delay"), 2, "--delay", "digital")
+
+
+def test_same_seed_same_run_other_seed_other_run(tmp_path):
+    runs = {}
+    for tag, seed in (("a", 3), ("b", 3), ("c", 4)):
+        out = tmp_path / f"{tag}.npz"
+        result = invoke("simulate", "paper-case1-disturbed", "--t-final", "0.5", "--seed", seed, "--out", out)
+        assert result.exit_code == 0, result.output
+        runs[tag] = vtolpc.Trajectory.load(out)
+        assert runs[tag].meta["parameters"]["seed"] == seed
+    assert np.array_equal(runs["a"].x, runs["b"].x) and np.array_equal(runs["a"].R, runs["b"].R)
+    assert not np.array_equal(runs["a"].x, runs["c"].x)

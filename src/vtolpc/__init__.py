@@ -6,12 +6,21 @@ point-mass position controller (class PMPC, Def. 4.1), an attitude extraction ma
 an inner attitude stabiliser (class AC, Def. 4.2), composed by eq. (6).
 
 Importing vtolpc turns on JAX's float64 mode (``jax_enable_x64``): the controller's
-derivatives and the accuracy targets of the simulator need double precision.
+derivatives and the accuracy targets of the simulator need double precision. It also turns off
+asynchronous dispatch on the CPU (``jax_cpu_enable_async_dispatch``), which makes single
+controller calls from Python about three times faster; ``VTOLPC_CPU_ASYNC_DISPATCH=1`` keeps it.
 """
+
+import os as _os
 
 import jax as _jax
 
 _jax.config.update("jax_enable_x64", True)
+# Synchronous dispatch on the CPU: one controller evaluation called from Python costs ~40 us instead
+# of ~120 us (the hand-off to JAX's dispatch thread dominates such small computations). Set
+# VTOLPC_CPU_ASYNC_DISPATCH=1 to keep JAX's default.
+if _os.environ.get("VTOLPC_CPU_ASYNC_DISPATCH", "0") != "1":
+    _jax.config.update("jax_cpu_enable_async_dispatch", False)
 
 from ._attitude import AbstractAC, ChaturvediAttitude  # noqa: E402
 from ._authority import (  # noqa: E402
@@ -52,7 +61,26 @@ from ._laws import (  # noqa: E402
     settling_time,
     simulate_position_laws,
 )
-from ._scenarios import SCENARIOS, Scenario, UnknownScenario, get_scenario, scenario_names  # noqa: E402
+from ._actuators import QuadrotorMixer  # noqa: E402
+from ._disturbances import (  # noqa: E402
+    AbstractDisturbance,
+    ConstantDisturbance,
+    FunctionDisturbance,
+    MeasurementNoise,
+    RandomDisturbance,
+    SinusoidalGust,
+    StepDisturbance,
+    Sum,
+)
+from ._scenarios import (  # noqa: E402
+    FIGURE3_CASES,
+    SCENARIOS,
+    Scenario,
+    UnknownScenario,
+    figure3_trajectories,
+    get_scenario,
+    scenario_names,
+)
 from ._simulate import DivergenceBounds, SimulationDiverged, simulate  # noqa: E402
 from ._target import Target  # noqa: E402
 from ._trajectory import Trajectory  # noqa: E402
@@ -60,7 +88,13 @@ from ._vehicle import State, Vehicle, rigid_body_rates  # noqa: E402
 
 __version__ = "0.1.0"
 
-_LAZY = {"write_figure3": "._plots", "plot_trajectory": "._plots"}
+_LAZY = {
+    "write_figure3": "._plots",
+    "plot_trajectory": "._plots",
+    "load_scenario_file": "._scenario_file",
+    "scenario_toml": "._scenario_file",
+    "ScenarioFileError": "._scenario_file",
+}
 
 
 def __getattr__(name):
@@ -73,6 +107,20 @@ def __getattr__(name):
 
 
 __all__ = [
+    "AbstractDisturbance",
+    "ConstantDisturbance",
+    "FunctionDisturbance",
+    "MeasurementNoise",
+    "RandomDisturbance",
+    "SinusoidalGust",
+    "StepDisturbance",
+    "Sum",
+    "QuadrotorMixer",
+    "FIGURE3_CASES",
+    "figure3_trajectories",
+    "load_scenario_file",
+    "scenario_toml",
+    "ScenarioFileError",
     "AuthorityLevel",
     "HoverAuthorityError",
     "HoverEquilibrium",

@@ -12,6 +12,26 @@ Two control modes:
     updated at the sample instants, ``z_{k+1} = z_k + T_s phi_k`` (forward Euler, as an embedded
     controller does).
 
+Perturbations (GitHub issue 4; :mod:`._disturbances`, :mod:`._actuators`)
+-------------------------------------------------------------------------
+``simulate(..., disturbance=, measurement=, actuator=, delay=, seed=)`` runs a second compiled
+loop, :func:`_run_perturbed`; without them the original loop :func:`_run` runs unchanged.
+
+* Plant disturbances add a force (inertial) and a torque (body) at every RK stage; their
+  piecewise-constant parts (random samples, steps) are evaluated once per plant step at its start
+  time, so the four stages of a step see the same value.
+* Measurement noise: the controller (and so its integral state) sees the measured state. Under
+  digital control it is resampled at every control sample; under continuous control "the
+  controller's rate" is ``measurement.rate`` (default 1 kHz): the sample holding at each plant
+  step's start time is used by all stages of that step (piecewise constant).
+* ``delay=True`` (digital only): the controller at sample ``k`` uses the measurement of sample
+  ``k - 1`` (at ``k = 0`` its own).
+* The actuator maps the commanded ``(u, tau)`` through the quadrotor mixer with rotor limits, or
+  through first-order rotor lag, whose rotor torques then join the integrated state.
+* Randomness: ``key = PRNGKey(seed)``; the disturbance uses ``fold_in(key, 0)`` and the
+  measurement ``fold_in(key, 1)`` (then one stream per source and per sample index), so a run is a
+  deterministic function of the seed, bit-identical when repeated.
+
 The plant step is the fourth-order Lie-group Runge-Kutta method of :mod:`._integrate`, so the
 attitude stays on SO(3). Runs are compiled once per (controller structure, step count, mode)
 and reused; gains, vehicle and initial state are traced arguments, so changing them does not
@@ -29,12 +49,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._actuators import QuadrotorMixer
 from ._controller import AbstractController, ControlOutput
+from ._disturbances import AbstractDisturbance, MeasurementNoise, describe_perturbation, sample_index
 from ._integrate import rkmk4_step
 from ._trajectory import Trajectory
 from ._vehicle import State, Vehicle, check_state, rigid_body_rates
 
 __all__ = ["simulate", "SimulationDiverged", "DivergenceBounds", "SimulationConfig"]
+
 
 
 class SimulationDiverged(RuntimeError):
@@ -197,6 +220,128 @@ def _run(controller, plant, state0, z0, dt, *, n_steps, substeps, control):
     return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b[None]], axis=0), logs, final)
 
 
+# ----------------------------------------------------------------------------- perturbed runs
+_DEFAULT_NOISE_RATE = 1000.0  # Hz: measurement resampling under continuous control
+
+
+def _zero_perturbation():
+    return jnp.zeros(3), jnp.zeros(3)
+
+
+@functools.partial(jax.jit, static_argnames=("n_steps", "substeps", "control", "delay", "noise_rate"))
+def _run_perturbed(
+    controller, plant, state0, z0, dt, disturbance, measurement, actuator, key, rotor0,
+    *, n_steps, substeps, control, delay, noise_rate,
+):
+    """:func:`_run` with plant disturbances, measurement noise, actuator model and delay.
+
+    The Euclidean state is ``y = (x, v, w, z, r, t)``: ``r`` the rotor torques (shape (0,)
+    without rotor lag) and ``t`` the time (``t' = 1``, so every RK stage knows its time; it is reset
+    to ``k dt`` at the start of step ``k``).
+    """
+    dist_key = jax.random.fold_in(key, 0)
+    meas_key = jax.random.fold_in(key, 1)
+    lag = actuator is not None and actuator.time_constant is not None
+
+    def measure(state, index):
+        if measurement is None:
+            return state
+        return measurement.apply(state, measurement.sample(index, meas_key))
+
+    def held_disturbance(t):
+        return () if disturbance is None else disturbance.hold(t, dist_key)
+
+    def disturb(t, state, held):
+        return _zero_perturbation() if disturbance is None else disturbance(t, state, held)
+
+    def actuate(thrust, torque, r):
+        """Applied ``(u, tau)`` and ``r'`` for a command and the rotor state."""
+        if actuator is None:
+            return thrust, torque, jnp.zeros_like(r)
+        if not lag:
+            u, tau = actuator(thrust, torque)
+            return u, tau, jnp.zeros_like(r)
+        u, tau = actuator.wrench(r)
+        return u, tau, (actuator.allocate(thrust, torque) - r) * (1.0 / actuator.time_constant)
+
+    def plant_rates(state, thrust, torque, t, held):
+        force, dtorque = disturb(t, state, held)
+        x_dot, v_dot, w_dot = rigid_body_rates(plant, state, thrust, torque + dtorque)
+        return (x_dot, v_dot + force * (1.0 / plant.mass), w_dot), (force, dtorque)
+
+    def log(R, y, out, applied, dist):
+        x, v, w, z, r, _ = y
+        return dict(x=x, v=v, R=R, w=w, z=z, out=out, u=applied[0], tau=applied[1], r=r, F=dist[0], M=dist[1])
+
+    y0 = (state0.x, state0.v, state0.w, z0, rotor0, jnp.zeros(()))
+    R0 = state0.R
+    if control == "continuous":
+
+        def step(carry, _):
+            R, y, k = carry
+            t0 = k * dt
+            y = y[:5] + (t0,)
+            held = held_disturbance(t0)
+            index = sample_index(t0, noise_rate)
+
+            def field(Rs, ys):
+                x, v, w, z, r, t = ys
+                s = State(x, v, Rs, w)
+                out = controller(measure(s, index), z)
+                u, tau, r_dot = actuate(out.thrust, out.torque, r)
+                (x_dot, v_dot, w_dot), dist = plant_rates(s, u, tau, t, held)
+                return w, (x_dot, v_dot, w_dot, out.z_dot, r_dot, jnp.ones(())), (out, (u, tau), dist)
+
+            R1, y1, (out, applied, dist) = rkmk4_step(field, R, y, dt)
+            return (R1, y1, k + 1), log(R, y, out, applied, dist)
+
+        (R_end, y_end, _), logs = _scan_logged(step, (R0, y0, jnp.zeros((), jnp.int32)), n_steps)
+        final_index = sample_index(n_steps * dt, noise_rate)
+        final_meas = None
+    else:
+        period = dt * substeps
+        meas0 = measure(state0, 0)
+
+        def sample(carry, _):
+            R, y, j, prev = carry
+            x, v, w, z, r, _ = y
+            now = measure(State(x, v, R, w), j)
+            out = controller(prev if delay else now, z)
+
+            def sub(c, i):
+                Rs, ys = c
+                t0 = (j * substeps + i) * dt
+                ys = ys[:5] + (t0,)
+                held = held_disturbance(t0)
+
+                def field(Rf, yf):
+                    xf, vf, wf, zf, rf, tf = yf
+                    s = State(xf, vf, Rf, wf)
+                    u, tau, r_dot = actuate(out.thrust, out.torque, rf)
+                    (x_dot, v_dot, w_dot), dist = plant_rates(s, u, tau, tf, held)
+                    return wf, (x_dot, v_dot, w_dot, jnp.zeros_like(zf), r_dot, jnp.ones(())), ((u, tau), dist)
+
+                R1, y1, (applied, dist) = rkmk4_step(field, Rs, ys, dt)
+                return (R1, y1), log(Rs, ys, out, applied, dist)
+
+            (R1, y1), logs = jax.lax.scan(sub, (R, y), jnp.arange(substeps))
+            x1, v1, w1, _, r1, t1 = y1
+            return (R1, (x1, v1, w1, z + period * out.z_dot, r1, t1), j + 1, now), logs
+
+        init = (R0, y0, jnp.zeros((), jnp.int32), meas0)
+        (R_end, y_end, j_end, final_meas), logs = _scan_logged(sample, init, n_steps // substeps)
+        logs = jax.tree_util.tree_map(lambda a: a.reshape((n_steps,) + a.shape[2:]), logs)
+        final_index = j_end
+    x, v, w, z, r, _ = y_end
+    s = State(x, v, R_end, w)
+    now = measure(s, final_index)
+    out = controller(final_meas if (delay and final_meas is not None) else now, z)
+    u, tau, _ = actuate(out.thrust, out.torque, r)
+    t_end = n_steps * dt
+    final = log(R_end, y_end, out, (u, tau), disturb(t_end, s, held_disturbance(t_end)))
+    return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b[None]], axis=0), logs, final)
+
+
 def simulate(
     controller: AbstractController,
     initial: State,
@@ -209,6 +354,12 @@ def simulate(
     z0=None,
     bounds: DivergenceBounds = DivergenceBounds(),
     meta: dict | None = None,
+    disturbance: AbstractDisturbance | None = None,
+    measurement: MeasurementNoise | None = None,
+    actuator: QuadrotorMixer | None = None,
+    delay: bool = False,
+    seed: int = 0,
+    rotor0=None,
 ) -> Trajectory:
     """Simulate the closed loop of the paper's eq. (1)-(2) under ``controller``.
 
@@ -232,6 +383,28 @@ def simulate(
         A run leaving these bounds (or producing NaN) raises :class:`SimulationDiverged`.
     meta : dict, optional
         Extra JSON-serialisable description stored in the trajectory.
+    disturbance : AbstractDisturbance, optional
+        Force (inertial) and torque (body) added to the plant (:mod:`vtolpc._disturbances`).
+    measurement : MeasurementNoise, optional
+        The controller sees the measured state (its integral state runs on it). Noise is
+        resampled at every control sample (digital) or at ``measurement.rate`` Hz, default
+        1000 Hz, piecewise constant and indexed from each plant step's start (continuous).
+    actuator : QuadrotorMixer, optional
+        Rotor mixing, limits (priority: thrust, roll/pitch, then yaw) and optional rotor lag.
+        ``Trajectory.u, tau`` are then the *applied* inputs and the controller's commands are in
+        ``diagnostics["thrust_command"], ["torque_command"]``.
+    delay : bool
+        ``control="digital"`` only: the controller uses the measurement of the previous sample.
+    seed : int
+        Root of every random stream (``jax.random.PRNGKey(seed)``; disturbance ``fold_in(key, 0)``,
+        measurement ``fold_in(key, 1)``); the same seed gives a bit-identical trajectory.
+    rotor0 : (4,), optional
+        Initial rotor torques with rotor lag (default: the clipped hover at ``plant.mass * g``).
+
+    With none of ``disturbance, measurement, actuator, delay`` (a measurement model whose bounds
+    and bias are all zero counts as none) the unperturbed simulator runs: the same compiled code
+    as before these options existed. A zero disturbance or an unlimited mixer without lag gives a
+    bit-identical trajectory too (adding an exact zero changes no floating-point value).
 
     Returns
     -------
@@ -257,9 +430,46 @@ def simulate(
     z0 = controller.initial_integral_state() if z0 is None else jnp.asarray(z0, dtype=float)
     if z0.shape != (controller.integral_dim,):
         raise ValueError(f"z0 must have shape ({controller.integral_dim},), got {z0.shape}.")
-    logs = _run(controller, plant, initial, z0, cfg.dt, n_steps=cfg.n_steps, substeps=cfg.substeps, control=cfg.control)
-    logs = jax.device_get(logs)
-    out = logs.pop("out")
+    if isinstance(measurement, MeasurementNoise) and measurement.is_zero:
+        measurement = None  # all bounds and the bias zero: the controller sees the true state
+    perturbed = not (disturbance is None and measurement is None and actuator is None and not delay)
+    extra = {}
+    if not perturbed:
+        logs = _run(controller, plant, initial, z0, cfg.dt, n_steps=cfg.n_steps, substeps=cfg.substeps, control=cfg.control)
+        logs = jax.device_get(logs)
+        out = logs.pop("out")
+        u, tau = np.asarray(out.thrust), np.asarray(out.torque)
+    else:
+        key, rotor0, noise_rate = _check_perturbations(
+            cfg, plant, disturbance, measurement, actuator, delay, seed, rotor0
+        )
+        logs = _run_perturbed(
+            controller, plant, initial, z0, cfg.dt, disturbance, measurement, actuator, key, rotor0,
+            n_steps=cfg.n_steps, substeps=cfg.substeps, control=cfg.control, delay=bool(delay), noise_rate=noise_rate,
+        )
+        logs = jax.device_get(logs)
+        out = logs.pop("out")
+        u, tau = np.asarray(logs.pop("u")), np.asarray(logs.pop("tau"))
+        extra = {
+            "thrust_command": np.asarray(out.thrust),
+            "torque_command": np.asarray(out.torque),
+            "disturbance_force": np.asarray(logs.pop("F")),
+            "disturbance_torque": np.asarray(logs.pop("M")),
+        }
+        r = np.asarray(logs.pop("r"))
+        if r.shape[1]:
+            extra["rotor_torques"] = r
+        meta = {
+            **(meta or {}),
+            "perturbations": {
+                "seed": int(seed),
+                "delay": bool(delay),
+                "measurement_rate": None if measurement is None else (cfg.control_rate if cfg.control == "digital" else noise_rate),
+                "disturbance": describe_perturbation(disturbance),
+                "measurement": describe_perturbation(measurement),
+                "actuator": describe_perturbation(actuator),
+            },
+        }
     t = np.arange(cfg.n_steps + 1) * cfg.dt
     traj = Trajectory(
         t=t,
@@ -268,9 +478,9 @@ def simulate(
         R=logs["R"],
         w=logs["w"],
         z=logs["z"],
-        u=np.asarray(out.thrust),
-        tau=np.asarray(out.torque),
-        diagnostics={k: np.asarray(getattr(out, k)) for k in ("Td", "Rr", "wr", "wr_dot", "Rt", "wt", "tau_d")},
+        u=u,
+        tau=tau,
+        diagnostics={**{k: np.asarray(getattr(out, k)) for k in ("Td", "Rr", "wr", "wr_dot", "Rt", "wt", "tau_d")}, **extra},
         meta={
             **(meta or {}),
             "simulation": dataclasses.asdict(cfg),
@@ -283,6 +493,34 @@ def simulate(
     )
     _check_divergence(traj, bounds)
     return traj
+
+
+def _check_perturbations(cfg, plant, disturbance, measurement, actuator, delay, seed, rotor0):
+    """Validate the perturbation arguments; returns the root key, the initial rotors and the noise rate."""
+    if disturbance is not None and not isinstance(disturbance, AbstractDisturbance):
+        raise TypeError(f"disturbance must be an AbstractDisturbance, got {type(disturbance).__name__}.")
+    if measurement is not None and not isinstance(measurement, MeasurementNoise):
+        raise TypeError(f"measurement must be a MeasurementNoise, got {type(measurement).__name__}.")
+    if actuator is not None and not isinstance(actuator, QuadrotorMixer):
+        raise TypeError(f"actuator must be a QuadrotorMixer, got {type(actuator).__name__}.")
+    if delay and cfg.control != "digital":
+        raise ValueError("delay (one-sample measurement delay) applies to control='digital' only.")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= int(seed) < 2**32:
+        raise ValueError(f"seed must be an integer in [0, 2**32), got {seed!r}.")
+    key = jax.random.PRNGKey(int(seed))
+    lag = actuator is not None and actuator.time_constant is not None
+    if not lag:
+        if rotor0 is not None:
+            raise ValueError("rotor0 applies only with an actuator that has a time_constant (rotor lag).")
+        rotor0 = jnp.zeros((0,))
+    elif rotor0 is None:
+        rotor0 = actuator.hover_rotors(plant.mass * plant.gravity)
+    else:
+        rotor0 = jnp.asarray(rotor0, dtype=float)
+        if rotor0.shape != (4,) or not bool(jnp.all(jnp.isfinite(rotor0))):
+            raise ValueError(f"rotor0 must be 4 finite rotor torques, got {np.asarray(rotor0).tolist()}.")
+    rate = _DEFAULT_NOISE_RATE if measurement is None or measurement.rate is None else measurement.rate
+    return key, rotor0, float(rate)
 
 
 def _check_divergence(traj: Trajectory, bounds: DivergenceBounds) -> None:

@@ -453,15 +453,72 @@ def _summary(scenario, cfg, traj, wall_s: float, law: Optional[dict] = None, hov
     return table
 
 
+def _scenario_or_file(scenario: Optional[str], config: Optional[Path]):
+    """``(Scenario, SimulationSettings or None)`` from the SCENARIO argument or ``--config``."""
+    from ._cli_config import resolve_scenario
+
+    if (scenario is None) == (config is None):
+        raise _Fail("give exactly one of SCENARIO (a name or FILE.toml) and --config FILE.toml; see `vtolpc scenarios`.")
+    try:
+        return resolve_scenario(str(config) if config is not None else scenario)
+    except ValueError as exc:
+        raise _Fail(str(exc)) from None
+
+
+def _settings(file_settings, t_final, dt, control, control_rate, seed, delay):
+    """Command-line options override the scenario file's [simulation] table, which overrides the defaults."""
+    from ._scenario_file import SimulationSettings
+
+    base = file_settings if file_settings is not None else SimulationSettings()
+    pick = lambda given, default: default if given is None else given  # noqa: E731
+    return (
+        pick(t_final, base.t_final),
+        pick(dt, base.dt),
+        pick(control, base.control),
+        pick(control_rate, base.control_rate if control is None or control == base.control else None),
+        pick(seed, base.seed),
+        pick(delay, base.delay),
+    )
+
+
+def _perturbation_kwargs(sc, seed, delay, cfg) -> dict:
+    """Keyword arguments of :func:`vtolpc.simulate` for the scenario's disturbances, sensors and actuators."""
+    from ._cli_config import simulation_kwargs
+
+    try:
+        kwargs = simulation_kwargs(sc, seed)
+    except ValueError as exc:
+        raise _Fail(str(exc)) from None
+    if delay:
+        if cfg.control != "digital":
+            raise _Fail("--delay applies to --control digital only.")
+        kwargs["delay"] = True
+    return kwargs
+
+
 # ----------------------------------------------------------------------------- commands
 @app.command(epilog=_EPILOG)
 def simulate(
-    scenario: Annotated[str, typer.Argument(metavar="SCENARIO", help="Scenario name (see `vtolpc scenarios`).", show_default=False)],
-    t_final: Annotated[float, typer.Option("--t-final", help="Simulated duration, s (> 0, a whole number of steps).")] = 30.0,
-    dt: Annotated[float, typer.Option("--dt", help="Plant integration step, s (> 0).")] = 1e-3,
+    scenario: Annotated[
+        Optional[str],
+        typer.Argument(metavar="[SCENARIO]", help="Scenario name (see `vtolpc scenarios`) or a scenario file FILE.toml.", show_default=False),
+    ] = None,
+    config: Annotated[
+        Optional[Path],
+        typer.Option("--config", help="Scenario file (TOML; `vtolpc scenarios --show NAME` prints an example). Its [simulation] table sets the defaults of the options below.", show_default=False),
+    ] = None,
+    t_final: Annotated[
+        Optional[float], typer.Option("--t-final", help="Simulated duration, s (> 0, a whole number of steps). Default: 30.", show_default=False)
+    ] = None,
+    dt: Annotated[Optional[float], typer.Option("--dt", help="Plant integration step, s (> 0). Default: 0.001.", show_default=False)] = None,
     control: Annotated[
-        str, typer.Option("--control", help="'continuous' (feedback at every RK stage) or 'digital' (sampled, zero-order hold).")
-    ] = "continuous",
+        Optional[str],
+        typer.Option("--control", help="'continuous' (feedback at every RK stage) or 'digital' (sampled, zero-order hold). Default: continuous.", show_default=False),
+    ] = None,
+    seed: Annotated[Optional[int], typer.Option("--seed", help="Seed of every random source (disturbances, sensor noise). Default: 0.", show_default=False)] = None,
+    delay: Annotated[
+        Optional[bool], typer.Option("--delay/--no-delay", help="Digital control: use the measurement of the previous sample.", show_default=False)
+    ] = None,
     control_rate: Annotated[
         Optional[float],
         typer.Option("--control-rate", help="Controller rate in Hz for --control digital; --dt must divide its period.", show_default=False),
@@ -501,8 +558,10 @@ def simulate(
     The position law and its saturation are chosen with --pmpc and --saturation (extraction eq. 12 and attitude stabiliser eq. 13 as in the paper). Before simulating, the law's hover analysis for the actual mass ratio m/m_nominal is printed in the summary, with a warning on stderr when the law cannot hold hover or keeps a steady offset (eq. 9 does under a mass error, by design). Exits 2 on bad input (checked before simulating) and 1 if the simulation diverges (the message gives the time and the last good state).
     """
     try:
-        sc = _scenario(scenario)
+        sc, file_settings = _scenario_or_file(scenario, config)
+        t_final, dt, control, control_rate, seed, delay = _settings(file_settings, t_final, dt, control, control_rate, seed, delay)
         cfg = _simulation_config(t_final, dt, control, control_rate)
+        sim_kwargs = _perturbation_kwargs(sc, seed, delay, cfg)
         position_law, law = _scenario_law(sc, pmpc, saturation)
         sc = _with_masses(sc, mass, nominal_mass)
         if out is not None:
@@ -523,12 +582,13 @@ def simulate(
     from . import simulate as run_simulation
 
     meta = _meta(sc, ctl, cfg, law, hover)
+    meta["parameters"].update(seed=seed, delay=bool(delay))
     _progress(f"simulating {sc.name}: {cfg.t_final:g} s, dt = {cfg.dt:g} s, {cfg.control} control ...")
     t0 = time.perf_counter()
     try:
         traj = run_simulation(
-            ctl, sc.initial, plant=sc.vehicle, t_final=cfg.t_final, dt=cfg.dt, control=cfg.control,
-            control_rate=cfg.control_rate, meta=meta,
+            ctl, sc.initial, t_final=cfg.t_final, dt=cfg.dt, control=cfg.control,
+            control_rate=cfg.control_rate, meta=meta, **{**sim_kwargs, "plant": sc.vehicle},
         )
     except SimulationDiverged as exc:
         _exit(_Fail(str(exc), EXIT_FAILED))
@@ -784,9 +844,6 @@ def compare_laws(
         typer.echo(f"wrote {p}")
 
 
-_FIGURE3_CASES = (("Case 1 (upright)", "paper-case1"), ("Case 2 (upside-down)", "paper-case2"))
-
-
 @app.command(epilog=_EPILOG)
 def figure3(
     out_dir: Annotated[Path, typer.Option("--out-dir", help="Directory for the figures (created if missing).")] = Path("figures"),
@@ -794,8 +851,9 @@ def figure3(
         Optional[list[str]],
         typer.Option("--format", help="Image format: png, pdf or svg; repeat (or separate by commas) for several. Default: png.", show_default=False),
     ] = None,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the disturbed case's noise.")] = 0,
 ):
-    """Reproduce the paper's Fig. 3: simulate cases 1 and 2 (continuous, dt = 1 ms) and plot them.
+    """Reproduce the paper's Fig. 3: simulate case 1, case 1 disturbed and case 2 (continuous, dt = 1 ms) and plot them.
 
     Prints the paths of the files written.
     """
@@ -818,21 +876,17 @@ def figure3(
 
     _enable_cache()
     from . import SimulationDiverged
-    from . import simulate as run_simulation
+    from ._cli_config import figure3_runs
 
-    trajectories = {}
-    for label, name in _FIGURE3_CASES:
-        sc = _scenario(name)
-        ctl = sc.build_controller()
-        cfg = _simulation_config(sc.t_final, 1e-3, "continuous", None)
-        _progress(f"simulating {name} ({cfg.t_final:g} s) ...")
-        try:
-            trajectories[label] = run_simulation(
-                ctl, sc.initial, plant=sc.vehicle, t_final=cfg.t_final, dt=cfg.dt, control="continuous",
-                meta=_meta(sc, ctl, cfg),
-            )
-        except SimulationDiverged as exc:
-            _exit(_Fail(f"{name}: {exc}", EXIT_FAILED))
+    _progress("simulating the three cases of Fig. 3 ...")
+    try:
+        trajectories = figure3_runs(
+            seed, meta=lambda sc, ctl: _meta(sc, ctl, _simulation_config(sc.t_final, 1e-3, "continuous", None))
+        )
+    except ValueError as exc:
+        _exit(_Fail(str(exc)))
+    except SimulationDiverged as exc:
+        _exit(_Fail(str(exc), EXIT_FAILED))
     try:
         paths = write_figure3(trajectories, out_dir, formats=tuple(fmts))
     except OSError as exc:
@@ -842,9 +896,23 @@ def figure3(
 
 
 @app.command(epilog=_EPILOG)
-def scenarios():
-    """List the registered scenarios (name and description)."""
+def scenarios(
+    show: Annotated[
+        Optional[str],
+        typer.Option("--show", metavar="NAME", help="Print the documented TOML file of scenario NAME (for `simulate --config`).", show_default=False),
+    ] = None,
+):
+    """List the registered scenarios (name and description), or print one as a scenario file."""
     from . import get_scenario, scenario_names
+
+    if show is not None:
+        from ._cli_config import show_scenario
+
+        try:
+            typer.echo(show_scenario(show))
+        except ValueError as exc:
+            _exit(_Fail(str(exc)))
+        return
 
     rows = [(n, get_scenario(n)) for n in scenario_names()]
     table = Table(title="vtolpc scenarios", title_justify="left")

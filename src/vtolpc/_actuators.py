@@ -1,0 +1,136 @@
+"""Quadrotor actuation (SPEC section 2, paper Sec. III): mixer, rotor limits and rotor lag.
+
+The paper's map from the rotor reaction torques ``r = (tau_r1, .., tau_r4)`` to the inputs::
+
+    u    = c (r1 + r2 + r3 + r4)
+    tau1 = c d (-r2 + r4)
+    tau2 = c d (r1 - r3)
+    tau3 = r1 - r2 + r3 - r4
+
+is inverted in closed form (:meth:`QuadrotorMixer.rotor_torques`). With rotor limits
+``rotor_min <= r_i <= rotor_max`` the achievable ``(u, tau)`` form a polytope; a command outside
+it is reduced with this priority (as PX4's multirotor mixer does, thrust and roll/pitch before yaw):
+
+1. thrust: clipped to ``[4 c rotor_min, 4 c rotor_max]`` and otherwise kept exactly;
+2. roll/pitch ``(tau1, tau2)``: scaled by the largest ``alpha in [0, 1]`` that fits with that thrust
+   (direction kept);
+3. yaw ``tau3``: scaled by the largest ``beta in [0, 1]`` that still fits: yaw is dropped first.
+
+The result is mapped back to ``(u, tau)``, which is then achievable. Without limits (the default,
+``rotor_min = -inf``, ``rotor_max = inf``) the mixer passes the command through unchanged.
+
+Rotor lag: with ``time_constant = T`` each rotor follows its (clipped) command by
+``r' = (r_cmd - r) / T``; the rotor torques are then part of the plant state and the plant gets
+``(u, tau)`` of the actual rotors.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = ["QuadrotorMixer"]
+
+
+class QuadrotorMixer(eqx.Module):
+    """Quadrotor mixer with per-rotor limits and optional first-order rotor lag.
+
+    Parameters
+    ----------
+    c : float
+        Thrust per unit rotor reaction torque (``u = c sum r_i``), > 0.
+    d : float
+        Arm length (m), > 0.
+    rotor_min, rotor_max : float
+        Limits of each rotor's reaction torque (N m); ``rotor_min < rotor_max``; infinite for none.
+    time_constant : float, optional
+        Rotor time constant (s) of the first-order lag; ``None`` for instantaneous rotors.
+    """
+
+    c: jnp.ndarray
+    d: jnp.ndarray
+    rotor_min: jnp.ndarray
+    rotor_max: jnp.ndarray
+    time_constant: float | None = eqx.field(static=True)
+    limited: bool = eqx.field(static=True)
+
+    def __init__(self, c=50.0, d=0.25, rotor_min=-np.inf, rotor_max=np.inf, time_constant=None):
+        for name, val in (("c", c), ("d", d)):
+            if not (np.isfinite(float(val)) and float(val) > 0):
+                raise ValueError(f"QuadrotorMixer {name} must be a finite number > 0, got {val!r}.")
+        lo, hi = float(rotor_min), float(rotor_max)
+        if np.isnan(lo) or np.isnan(hi) or not lo < hi or lo == np.inf or hi == -np.inf:
+            raise ValueError(f"QuadrotorMixer needs rotor_min < rotor_max, got rotor_min = {rotor_min!r}, rotor_max = {rotor_max!r}.")
+        if time_constant is not None and not (np.isfinite(float(time_constant)) and float(time_constant) > 0):
+            raise ValueError(f"QuadrotorMixer time_constant must be a finite time > 0 s (or None), got {time_constant!r}.")
+        self.c, self.d = jnp.asarray(float(c)), jnp.asarray(float(d))
+        self.rotor_min, self.rotor_max = jnp.asarray(lo), jnp.asarray(hi)
+        self.time_constant = None if time_constant is None else float(time_constant)
+        self.limited = bool(np.isfinite(lo) or np.isfinite(hi))
+
+    # ----------------------------------------------------------------- the paper's map
+    def matrix(self):
+        """The 4x4 matrix ``M`` with ``(u, tau1, tau2, tau3) = M r``."""
+        c, cd = self.c, self.c * self.d
+        z = jnp.zeros(())
+        o = jnp.ones(())
+        return jnp.stack(
+            [
+                jnp.stack([c, c, c, c]),
+                jnp.stack([z, -cd, z, cd]),
+                jnp.stack([cd, z, -cd, z]),
+                jnp.stack([o, -o, o, -o]),
+            ]
+        )
+
+    def wrench(self, r):
+        """``(u, tau)`` produced by rotor reaction torques ``r`` (4,)."""
+        c, cd = self.c, self.c * self.d
+        u = c * (r[0] + r[1] + r[2] + r[3])
+        tau = jnp.stack([cd * (r[3] - r[1]), cd * (r[0] - r[2]), r[0] - r[1] + r[2] - r[3]])
+        return u, tau
+
+    def _parts(self, u, tau):
+        """Rotor torques of the thrust, roll/pitch and yaw parts (they add up to ``M^-1 (u, tau)``)."""
+        S = u / self.c
+        A = tau[0] / (self.c * self.d)
+        B = tau[1] / (self.c * self.d)
+        Y = tau[2]
+        thrust = jnp.stack([S, S, S, S]) * 0.25
+        rp = jnp.stack([B, -A, -B, A]) * 0.5
+        yaw = jnp.stack([Y, -Y, Y, -Y]) * 0.25
+        return thrust, rp, yaw
+
+    def rotor_torques(self, u, tau):
+        """The exact inverse ``M^-1 (u, tau)`` (no limits)."""
+        thrust, rp, yaw = self._parts(u, tau)
+        return thrust + rp + yaw
+
+    def _max_scale(self, base, direction):
+        """Largest ``s in [0, 1]`` with ``rotor_min <= base + s direction <= rotor_max`` (``base`` inside)."""
+        pos, neg = direction > 0, direction < 0
+        up = jnp.where(pos, (self.rotor_max - base) / jnp.where(pos, direction, 1.0), jnp.inf)
+        down = jnp.where(neg, (self.rotor_min - base) / jnp.where(neg, direction, 1.0), jnp.inf)
+        return jnp.clip(jnp.min(jnp.minimum(up, down)), 0.0, 1.0)
+
+    def allocate(self, u, tau):
+        """Rotor torque commands for ``(u, tau)``, reduced with the documented priority to fit the limits."""
+        if not self.limited:
+            return self.rotor_torques(u, tau)
+        thrust, rp, yaw = self._parts(u, tau)
+        base = jnp.clip(thrust, self.rotor_min, self.rotor_max)
+        alpha = self._max_scale(base, rp)
+        base = base + alpha * rp
+        beta = self._max_scale(base, yaw)
+        return jnp.clip(base + beta * yaw, self.rotor_min, self.rotor_max)
+
+    def __call__(self, u, tau):
+        """The achieved ``(u, tau)`` for a command (unchanged without limits)."""
+        if not self.limited:
+            return u, tau
+        return self.wrench(self.allocate(u, tau))
+
+    def hover_rotors(self, thrust):
+        """Rotor torques (clipped) of a hover at thrust ``thrust`` with zero torque."""
+        return self.allocate(jnp.asarray(thrust, float), jnp.zeros(3))
