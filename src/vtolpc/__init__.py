@@ -81,6 +81,21 @@ from ._scenarios import (  # noqa: E402
     get_scenario,
     scenario_names,
 )
+from ._attitude_laws import ATTITUDE_LAWS, LeeAttitude, QuaternionAttitude, build_attitude  # noqa: E402
+from ._baselines import LeeGeometricController, PX4Cascade  # noqa: E402
+from ._compare import (  # noqa: E402
+    CONTROLLERS,
+    ComparisonResult,
+    UnknownController,
+    build_comparison_controller,
+    compare,
+    comparison_metrics,
+    comparison_table,
+    controller_summary,
+    write_comparison,
+)
+from ._extraction_laws import EXTRACTION_MAPS, TargetFacingExtraction, build_extraction  # noqa: E402
+from ._pmpc_laws import POSITION_LAWS, LinearPD, OutsideClassWarning, SaturatedPD, build_position_law  # noqa: E402
 from ._simulate import DivergenceBounds, SimulationDiverged, simulate  # noqa: E402
 from ._target import Target  # noqa: E402
 from ._trajectory import Trajectory  # noqa: E402
@@ -107,6 +122,29 @@ def __getattr__(name):
 
 
 __all__ = [
+    "ATTITUDE_LAWS",
+    "LeeAttitude",
+    "QuaternionAttitude",
+    "build_attitude",
+    "LeeGeometricController",
+    "PX4Cascade",
+    "CONTROLLERS",
+    "ComparisonResult",
+    "UnknownController",
+    "build_comparison_controller",
+    "compare",
+    "comparison_metrics",
+    "comparison_table",
+    "controller_summary",
+    "write_comparison",
+    "EXTRACTION_MAPS",
+    "TargetFacingExtraction",
+    "build_extraction",
+    "POSITION_LAWS",
+    "LinearPD",
+    "OutsideClassWarning",
+    "SaturatedPD",
+    "build_position_law",
     "AbstractDisturbance",
     "ConstantDisturbance",
     "FunctionDisturbance",

@@ -956,6 +956,12 @@ def bench(
     typer.echo(json.dumps(result, indent=2, allow_nan=False))
 
 
+from ._cli_compare import compare_command, controllers_command  # noqa: E402
+
+app.command("compare", epilog=_EPILOG)(compare_command)
+app.command("controllers", epilog=_EPILOG)(controllers_command)
+
+
 def main() -> None:
     """Entry point of the ``vtolpc`` console script."""
     app(prog_name="vtolpc")
