@@ -407,3 +407,19 @@ def test_digital_mode_updates_the_integral_state_by_forward_euler(scenario1):
     np.testing.assert_allclose(np.diff(zs, axis=0), np.tanh(xs[:-1]) / rate, rtol=1e-12, atol=1e-15)
     blocks = tr.z[:-1].reshape(-1, sub, 3)
     np.testing.assert_array_equal(blocks, np.broadcast_to(blocks[:, :1], blocks.shape))
+
+
+def test_compile_feedback_matches_the_controller():
+    """The packed, compiled feedback for Python callers returns the controller's own (u, tau, z')."""
+    sc = v.get_scenario("mass-mismatch")
+    ctl = sc.build_controller(pmpc=v.SaturatedPID())
+    feedback = v.compile_feedback(ctl)
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        R = np.asarray(v.rotation_from_rpy(*rng.uniform(-1, 1, 3)))
+        x, vel, w, z = rng.normal(size=3), rng.normal(size=3), rng.normal(size=3), rng.normal(size=9)
+        u, tau, z_dot = feedback(x, vel, R, w, z)
+        out = ctl(v.State(x, vel, R, w), z)
+        assert u == pytest.approx(float(out.thrust), rel=1e-12)
+        np.testing.assert_allclose(tau, np.asarray(out.torque), rtol=1e-10, atol=1e-9)
+        np.testing.assert_allclose(z_dot, np.asarray(out.z_dot), rtol=1e-12, atol=1e-12)

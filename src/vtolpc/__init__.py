@@ -30,7 +30,7 @@ from ._authority import (  # noqa: E402
     check_hover_authority,
     hover_deficit,
 )
-from ._controller import AbstractController, ControlOutput, PositionController, reference_jet  # noqa: E402
+from ._controller import AbstractController, ControlOutput, PositionController, compile_feedback, reference_jet  # noqa: E402
 from ._extraction import AbstractExtraction, FixedHeadingExtraction, extract_attitude  # noqa: E402
 from ._pmpc import AbstractPMPC, NestedSaturation, NestedSaturationIntegral, SaturatedPID  # noqa: E402
 from ._rotations import (  # noqa: E402
@@ -200,6 +200,7 @@ __all__ = [
     "Trajectory",
     "Vehicle",
     "check_rotation",
+    "compile_feedback",
     "exp_so3",
     "extract_attitude",
     "geodesic_angle",

@@ -226,18 +226,29 @@ def run_benchmark(
     result["digital_compile_s"] = max(first["digital"] - timings["digital"], 0.0)
 
     # --- one controller evaluation from Python -------------------------------------------
-    say(f"timing {controller_calls} jitted controller calls ...")
-    z = np.asarray(z0)
-    ctl_jit = jax.jit(lambda x, v, R, w: ctl(State(x, v, R, w), z))
+    say(f"timing {controller_calls} controller calls from Python (vtolpc.compile_feedback) ...")
+    from ._controller import compile_feedback
+
+    feedback = compile_feedback(ctl)
     rng = np.random.default_rng(0)
     args = [np.asarray(a, dtype=float) for a in sc.initial]
-    jax.block_until_ready(ctl_jit(*args))
+    feedback(*args)
     calls = []
     for _ in range(controller_calls):
         xs = (args[0] + 0.01 * rng.standard_normal(3), args[1], args[2], args[3])
         t0 = time.perf_counter_ns()
-        jax.block_until_ready(ctl_jit(*xs))
+        feedback(*xs)  # returns NumPy values: the computation has finished
         calls.append(time.perf_counter_ns() - t0)
+    # the same call through a plain jax.jit with array inputs and the full ControlOutput, for reference
+    z = np.asarray(z0)
+    ctl_jit = jax.jit(lambda x, v, R, w: ctl(State(x, v, R, w), z))
+    jax.block_until_ready(ctl_jit(*args))
+    plain = []
+    for _ in range(min(controller_calls, 500)):
+        t0 = time.perf_counter_ns()
+        jax.block_until_ready(ctl_jit(*args))
+        plain.append(time.perf_counter_ns() - t0)
+    result["controller_call_plain_jit_us"] = statistics.median(plain) / 1e3
     result["controller_call_us"] = statistics.median(calls) / 1e3
     result["controller_call_us_p90"] = float(np.percentile(calls, 90)) / 1e3
 

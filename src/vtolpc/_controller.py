@@ -22,7 +22,7 @@ from ._rotations import skew_part_vee
 from ._target import Target
 from ._vehicle import E3, State, Vehicle
 
-__all__ = ["AbstractController", "PositionController", "ControlOutput", "reference_jet"]
+__all__ = ["AbstractController", "PositionController", "ControlOutput", "reference_jet", "compile_feedback"]
 
 
 class ControlOutput(NamedTuple):
@@ -216,3 +216,40 @@ class PositionController(AbstractController):
             - matvec(J, cross(wt, wr_b) - tmatvec(Rt, wr_dot))
         )
         return ControlOutput(norm(Td), tau, z_dot, Td, Rr, wr, wr_dot, Rt, wt, tau_d)
+
+
+def compile_feedback(controller: AbstractController):
+    """A compiled ``(x, v, R, w, z) -> (u, tau, z')`` for calling the feedback from Python.
+
+    For a flight stack, a hardware-in-the-loop rig or another simulator that steps in Python. The
+    state goes in as one packed float64 vector and the outputs come back as one, so a call costs one
+    small transfer each way (tens of microseconds on a CPU, see ``vtolpc bench``); the controller's
+    parameters are compiled in. Use the controller itself (``controller(State, z)``) inside JAX code.
+
+    Parameters
+    ----------
+    controller : AbstractController
+
+    Returns
+    -------
+    callable ``f(x, v, R, w, z=None) -> (u, tau, z_dot)`` on NumPy arrays (``u`` a float, ``tau``
+    (3,), ``z_dot`` (p,)); ``z`` defaults to the initial integral state.
+    """
+    import numpy as np
+
+    p = controller.integral_dim
+    z_init = np.asarray(controller.initial_integral_state(), dtype=float)
+
+    def packed(q):
+        state = State(q[0:3], q[3:6], q[6:15].reshape(3, 3), q[15:18])
+        out = controller(state, q[18:])
+        return jnp.concatenate([out.thrust[None], out.torque, out.z_dot])
+
+    compiled = jax.jit(packed).lower(jax.ShapeDtypeStruct((18 + p,), jnp.float64)).compile()
+
+    def feedback(x, v, R, w, z=None):
+        q = np.concatenate([np.ravel(x), np.ravel(v), np.ravel(R), np.ravel(w), z_init if z is None else np.ravel(z)])
+        out = np.asarray(compiled(q))
+        return float(out[0]), out[1:4], out[4:]
+
+    return feedback
