@@ -97,6 +97,16 @@ from ._compare import (  # noqa: E402
 from ._extraction_laws import EXTRACTION_MAPS, TargetFacingExtraction, build_extraction  # noqa: E402
 from ._pmpc_laws import POSITION_LAWS, LinearPD, OutsideClassWarning, SaturatedPD, build_position_law  # noqa: E402
 from ._simulate import DivergenceBounds, SimulationDiverged, simulate  # noqa: E402
+from ._batch import batch_summaries  # noqa: E402
+from ._verify import (  # noqa: E402
+    InitialConditions,
+    VerifyConfig,
+    batch_throughput,
+    read_initial_csv,
+    run_verify,
+    sample_initial_conditions,
+    wilson_interval,
+)
 from ._target import Target  # noqa: E402
 from ._trajectory import Trajectory  # noqa: E402
 from ._vehicle import State, Vehicle, rigid_body_rates  # noqa: E402
@@ -122,6 +132,14 @@ def __getattr__(name):
 
 
 __all__ = [
+    "InitialConditions",
+    "VerifyConfig",
+    "batch_summaries",
+    "batch_throughput",
+    "read_initial_csv",
+    "run_verify",
+    "sample_initial_conditions",
+    "wilson_interval",
     "ATTITUDE_LAWS",
     "LeeAttitude",
     "QuaternionAttitude",

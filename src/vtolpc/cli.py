@@ -967,5 +967,57 @@ def main() -> None:
     app(prog_name="vtolpc")
 
 
+
+@app.command(epilog=_EPILOG)
+def verify(
+    scenario: Annotated[str, typer.Argument(metavar="[SCENARIO]", help="Unperturbed scenario name (see `vtolpc scenarios`).")] = "paper-case2",
+    samples: Annotated[int, typer.Option("--samples", help="Number of initial conditions (the first 4 are the special attitudes).")] = 1000,
+    t_final: Annotated[Optional[float], typer.Option("--t-final", help="Simulated duration, s. Default: the scenario's.", show_default=False)] = None,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the sampling (jax.random, or the Sobol scrambling).")] = 0,
+    out: Annotated[Path, typer.Option("--out", help="Output directory: summary.json, samples.csv, chunks/.")] = Path("verify"),
+    resume: Annotated[bool, typer.Option("--resume", help="Keep the chunks already in --out (same settings) and run the rest.")] = False,
+    chunk: Annotated[int, typer.Option("--chunk", help="Samples simulated at once (bounds memory; one compiled shape).")] = 256,
+    control: Annotated[str, typer.Option("--control", help="'digital' (sampled, zero-order hold) or 'continuous'.")] = "digital",
+    control_rate: Annotated[Optional[float], typer.Option("--control-rate", help="Digital control rate, Hz. Default: 1000.", show_default=False)] = None,
+    dt: Annotated[float, typer.Option("--dt", help="Plant integration step, s.")] = 1e-3,
+    initial: Annotated[Optional[Path], typer.Option("--initial", help="CSV of initial conditions x,y,z,vx,vy,vz,qw,qx,qy,qz,wx,wy,wz (e.g. a samples.csv) instead of sampling; the sampling options are then ignored.", show_default=False)] = None,
+    radius: Annotated[float, typer.Option("--radius", help="Positions uniform in the ball of this radius (m) about --center.")] = 1.0,
+    center: Annotated[str, typer.Option("--center", help="Ball centre: 'initial' (the scenario's x0) or 'target' (x*).")] = "initial",
+    max_speed: Annotated[float, typer.Option("--max-speed", help="Velocities uniform in the ball of this radius, m/s.")] = 0.0,
+    max_rate: Annotated[float, typer.Option("--max-rate", help="Angular velocities uniform in the ball of this radius, rad/s.")] = 0.0,
+    sobol: Annotated[bool, typer.Option("--sobol", help="Scrambled Sobol points instead of pseudo-random ones.")] = False,
+    eps_x: Annotated[float, typer.Option("--eps-x", help="Convergence tolerance on |x - x*|, m.")] = 0.05,
+    eps_deg: Annotated[float, typer.Option("--eps-deg", help="Convergence tolerance on the attitude error to R*, deg.")] = 2.0,
+    t_hold: Annotated[float, typer.Option("--t-hold", help="Both tolerances must hold for the last T_HOLD seconds.")] = 5.0,
+    workers: Annotated[Optional[int], typer.Option("--workers", min=1, help="Chunks simulated side by side in threads. Default: the usable CPU cores.", show_default=False)] = None,
+    max_chunks: Annotated[Optional[int], typer.Option("--max-chunks", hidden=True, min=0, help="Stop after this many chunks (tests).")] = None,
+):
+    """Verify almost-global stability by batched Monte Carlo (GitHub issue 5).
+
+    Flies --samples initial conditions (attitudes uniform on SO(3) plus the identity, upside-down and pi rotations about e2 and e3; positions uniform in a ball) in vmapped chunks, keeping per-sample summaries only, and writes summary.json (fraction converged with a Wilson 95% interval, settling-time quantiles, worst cases with their initial conditions) and samples.csv (one row per sample, re-runnable with --initial). Chunks are written as they finish; --resume continues an interrupted run and gives the same report. Exits 2 on bad input (checked before simulating).
+    """
+    from ._cli_verify import execute, prepare, summary_text
+
+    try:
+        plan = prepare(
+            scenario, samples=samples, t_final=t_final, dt=dt, control=control, control_rate=control_rate,
+            seed=seed, out=out, resume=resume, chunk=chunk, initial=initial, radius=radius, max_speed=max_speed,
+            max_rate=max_rate, center=center, sobol=sobol, eps_x=eps_x, eps_deg=eps_deg, t_hold=t_hold,
+        )
+    except ValueError as exc:
+        _exit(_Fail(str(exc)))
+    _enable_cache()
+    try:
+        summary = execute(plan, max_chunks=max_chunks, workers=workers)
+    except ValueError as exc:  # e.g. --resume onto a run with other settings
+        _exit(_Fail(str(exc)))
+    except OSError as exc:
+        _exit(_Fail(f"cannot write to --out {str(out)!r}: {exc.strerror or exc}.", EXIT_FAILED))
+    if summary is None:
+        typer.echo(f"stopped after --max-chunks {max_chunks}; continue with --resume --out {out}", err=True)
+        return
+    typer.echo(summary_text(summary, out))
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -1,0 +1,223 @@
+"""Batched closed-loop simulation with per-sample running summaries (GitHub issue 5).
+
+:func:`batch_summaries` flies many initial states at once, ``jax.vmap`` of a per-sample loop, and
+keeps **no trajectory**: each sample carries a handful of scalars that are updated at every plant
+step inside the compiled loop (running reductions). The loop is written here with ``lax.scan``
+over :func:`vtolpc._integrate.rkmk4_step` and the vector fields of :mod:`vtolpc._simulate`
+(:func:`_closed_loop_field` for ``continuous`` control, :func:`_held_input_field` for ``digital``),
+so the dynamics, the integrator and the zero-order hold are exactly those of
+:func:`vtolpc.simulate`; the summaries equal those computed from its trajectory.
+
+The summaries are taken over the same ``N = n_steps + 1`` samples ``t_k = k dt`` that
+:func:`vtolpc.simulate` logs (the last one with the controller re-evaluated at the final state):
+
+``last_out_x``
+    Largest ``k`` with ``|x_k - x*| >= eps_x`` (``-1`` if none): the settling time is ``t_{k+1}``.
+``last_violation``
+    Largest ``k`` with ``|x_k - x*| >= eps_x`` or ``angle(R*^T R_k) >= eps_R`` (``-1`` if none).
+``min_b3z``
+    ``min_k e3 . R_k e3`` (the peak tilt is its arccos).
+``max_thrust, min_thrust, max_torque, max_z``
+    Extremes of ``u``, ``|tau|`` and ``e3 . x`` (e3 points down: the largest fall).
+``bad_step``
+    First ``k`` at which the state is not finite or leaves the :class:`DivergenceBounds`
+    (``-1`` if never). From then on the sample's state is **frozen** (``jnp.where``), so a NaN
+    or a blow-up never reaches the other samples of the batch, and its reductions stop.
+``final_error, final_cos``
+    ``|x_N - x*|`` and ``(tr(R*^T R_N) - 1) / 2`` at the end (or at the frozen state).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._integrate import rkmk4_step
+from ._simulate import DivergenceBounds, _closed_loop_field, _held_input_field
+from ._vehicle import State
+
+__all__ = ["batch_summaries", "SUMMARY_FIELDS"]
+
+SUMMARY_FIELDS = (
+    "last_out_x",
+    "last_violation",
+    "min_b3z",
+    "max_thrust",
+    "min_thrust",
+    "max_torque",
+    "max_z",
+    "bad_step",
+    "final_error",
+    "final_cos",
+)
+
+
+def _init_acc():
+    i = lambda v: jnp.asarray(v, jnp.int32)  # noqa: E731
+    return dict(
+        last_out_x=i(-1),
+        last_violation=i(-1),
+        min_b3z=jnp.asarray(jnp.inf),
+        max_thrust=jnp.asarray(-jnp.inf),
+        min_thrust=jnp.asarray(jnp.inf),
+        max_torque=jnp.asarray(-jnp.inf),
+        max_z=jnp.asarray(-jnp.inf),
+    )
+
+
+def _observe(acc, k, R, x, out, active, xs, Rs, eps_x, cos_eps):
+    """Fold sample ``k`` (state ``R, x`` and the controller output applied there) into ``acc``."""
+    e = jnp.sqrt(jnp.sum((x - xs) ** 2))
+    c = 0.5 * (jnp.sum(Rs * R) - 1.0)  # cos of the geodesic angle of R*^T R
+    out_x = e >= eps_x
+    viol = out_x | (c <= cos_eps)
+    tau = jnp.sqrt(jnp.sum(out.torque**2))
+    w = lambda cond, new, old: jnp.where(active & cond, new, old)  # noqa: E731
+    return dict(
+        last_out_x=w(out_x, k, acc["last_out_x"]),
+        last_violation=w(viol, k, acc["last_violation"]),
+        min_b3z=w(True, jnp.minimum(acc["min_b3z"], R[2, 2]), acc["min_b3z"]),
+        max_thrust=w(True, jnp.maximum(acc["max_thrust"], out.thrust), acc["max_thrust"]),
+        min_thrust=w(True, jnp.minimum(acc["min_thrust"], out.thrust), acc["min_thrust"]),
+        max_torque=w(True, jnp.maximum(acc["max_torque"], tau), acc["max_torque"]),
+        max_z=w(True, jnp.maximum(acc["max_z"], x[2]), acc["max_z"]),
+    )
+
+
+def _healthy(R, y, bounds):
+    x, v, w, z = y
+    finite = jnp.all(jnp.isfinite(R)) & jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(v))
+    finite = finite & jnp.all(jnp.isfinite(w)) & jnp.all(jnp.isfinite(z))
+    bp, bv, bw = bounds
+    inside = (jnp.sum(x * x) <= bp * bp) & (jnp.sum(v * v) <= bv * bv) & (jnp.sum(w * w) <= bw * bw)
+    return finite & inside
+
+
+def _freeze(active, new, old):
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(active, a, b), new, old)
+
+
+def _one_sample(controller, plant, x0, v0, R0, w0, z0, dt, eps_x, cos_eps, bounds, *, n_steps, substeps, control):
+    xs, Rs = controller.target.position, controller.target.attitude
+    y0 = (x0, v0, w0, z0)
+    active0 = _healthy(R0, y0, bounds)
+    carry0 = (R0, y0, jnp.zeros((), jnp.int32), active0, jnp.where(active0, -1, 0).astype(jnp.int32), _init_acc())
+
+    def advance(carry, R1, y1, out, R, y):
+        """Observe step start ``(R, y)`` under ``out``, then move to ``(R1, y1)`` unless it is bad."""
+        _, _, k, active, bad, acc = carry
+        acc = _observe(acc, k, R, y[0], out, active, xs, Rs, eps_x, cos_eps)
+        ok = _healthy(R1, y1, bounds)
+        bad = jnp.where(active & ~ok, k + 1, bad)
+        new_active = active & ok
+        R, y = _freeze(new_active, (R1, y1), (R, y))
+        return (R, y, k + 1, new_active, bad, acc)
+
+    if control == "continuous":
+        field = _closed_loop_field(controller, plant)
+
+        def step(carry, _):
+            R, y = carry[0], carry[1]
+            R1, y1, out = rkmk4_step(field, R, y, dt)
+            return advance(carry, R1, y1, out, R, y), None
+
+        carry, _ = jax.lax.scan(step, carry0, None, length=n_steps)
+    else:
+        period = dt * substeps
+
+        def sample(carry, _):
+            R, y = carry[0], carry[1]
+            x, v, w, z = y
+            out = controller(State(x, v, R, w), z)
+            field = _held_input_field(plant, out.thrust, out.torque)
+
+            def sub(c, _):
+                Rs_, ys_ = c[0], c[1]
+                R1, y1, _ = rkmk4_step(field, Rs_, ys_, dt)
+                return advance(c, R1, y1, out, Rs_, ys_), None
+
+            c, _ = jax.lax.scan(sub, carry, None, length=substeps)
+            R1, y1, k, active, bad, acc = c
+            x1, v1, w1, z1 = y1
+            z_new = jnp.where(active, z + period * out.z_dot, z1)
+            ok = jnp.all(jnp.isfinite(z_new))
+            bad = jnp.where(active & ~ok, k, bad)
+            active = active & ok
+            z_new = jnp.where(active, z_new, z1)
+            return (R1, (x1, v1, w1, z_new), k, active, bad, acc), None
+
+        carry, _ = jax.lax.scan(sample, carry0, None, length=n_steps // substeps)
+    R, y, k, active, bad, acc = carry
+    x, v, w, z = y
+    out = controller(State(x, v, R, w), z)
+    acc = _observe(acc, k, R, x, out, active, xs, Rs, eps_x, cos_eps)
+    acc["bad_step"] = bad
+    acc["final_error"] = jnp.sqrt(jnp.sum((x - xs) ** 2))
+    acc["final_cos"] = 0.5 * (jnp.sum(Rs * R) - 1.0)
+    return acc
+
+
+@functools.partial(jax.jit, static_argnames=("n_steps", "substeps", "control"))
+def _batch(controller, plant, x0, v0, R0, w0, z0, dt, eps_x, cos_eps, bounds, *, n_steps, substeps, control):
+    f = functools.partial(_one_sample, n_steps=n_steps, substeps=substeps, control=control)
+    return jax.vmap(f, in_axes=(None, None, 0, 0, 0, 0, 0, None, None, None, None))(
+        controller, plant, x0, v0, R0, w0, z0, dt, eps_x, cos_eps, bounds
+    )
+
+
+def batch_summaries(
+    controller,
+    plant,
+    x0,
+    v0,
+    R0,
+    w0,
+    cfg,
+    *,
+    eps_x: float,
+    eps_R_deg: float,
+    bounds: DivergenceBounds = DivergenceBounds(),
+    z0=None,
+) -> dict:
+    """Running summaries of a batch of closed-loop runs (see the module docstring).
+
+    Parameters
+    ----------
+    controller : AbstractController
+    plant : Vehicle
+    x0, v0, w0 : (B, 3) and R0 : (B, 3, 3)
+        Initial states (not validated here: a non-finite one is simply flagged at ``k = 0``).
+    cfg : SimulationConfig
+        ``t_final, dt, control, control_rate`` (:meth:`SimulationConfig.make`).
+    eps_x, eps_R_deg : position (m) and attitude (deg) tolerances.
+    bounds : DivergenceBounds
+    z0 : (B, p), optional; default the controller's initial integral state.
+
+    Returns
+    -------
+    dict of NumPy arrays of shape (B,), keys :data:`SUMMARY_FIELDS`.
+    """
+    x0 = jnp.asarray(x0, float)
+    B = x0.shape[0]
+    if z0 is None:
+        z0 = jnp.broadcast_to(controller.initial_integral_state(), (B, controller.integral_dim))
+    out = _batch(
+        controller,
+        plant,
+        x0,
+        jnp.asarray(v0, float),
+        jnp.asarray(R0, float),
+        jnp.asarray(w0, float),
+        jnp.asarray(z0, float),
+        cfg.dt,
+        float(eps_x),
+        float(np.cos(np.radians(eps_R_deg))),
+        (float(bounds.position), float(bounds.velocity), float(bounds.angular_velocity)),
+        n_steps=cfg.n_steps,
+        substeps=cfg.substeps,
+        control=cfg.control,
+    )
+    return {k: np.asarray(v) for k, v in jax.device_get(out).items()}

@@ -1,0 +1,632 @@
+"""Monte Carlo verification of almost-global stability (GitHub issue 5).
+
+Theorem 4.6 claims that the composed feedback makes ``(x*, 0, R*, 0)`` almost globally
+asymptotically stable. :func:`run_verify` checks that claim statistically: it draws many initial
+conditions, flies them in batches (:mod:`vtolpc._batch`, ``jax.vmap`` over a compiled loop that
+keeps only running summaries), and reports the fraction that converged with a Wilson 95 %
+interval, settling-time quantiles and the worst cases with their initial conditions.
+
+Sampling (:func:`sample_initial_conditions`)
+--------------------------------------------
+* The first samples are the **special attitudes**, at the ball's centre with zero velocity and
+  angular velocity: the identity, the upside-down ``diag(1, -1, -1)`` (which *is* the rotation by
+  pi about e1, so it is listed once), and the rotations by pi about e2 and e3,
+  ``diag(-1, 1, -1)`` and ``diag(-1, -1, 1)``: 4 distinct rotations. With ``center="initial"``
+  (the default) the upside-down one is exactly the paper's case 2. With ``center="target"`` the
+  pi-about-e3 sample starts at hover with a 180 deg heading error, an equilibrium of every smooth
+  attitude law (the measure-zero exception of "almost global"): it is reported as not converged.
+* The others: attitude uniform on SO(3) (Haar; Shoemake's map of three uniforms to a unit
+  quaternion), position uniform in the ball of radius ``radius`` about the centre (the scenario's
+  ``x0`` or ``x*``), velocity and body angular velocity uniform in balls of radius ``max_speed``
+  and ``max_rate`` (default 0). The twelve uniforms per sample come from
+  ``jax.random.uniform(PRNGKey(seed))`` or, with ``sobol=True``, from a scrambled Sobol sequence
+  (``scipy.stats.qmc.Sobol(d=12, seed=seed)``).
+* Or the initial conditions of a CSV file with the columns ``x,y,z,vx,vy,vz,qw,qx,qy,qz,wx,wy,wz``
+  (quaternion scalar-first, normalised on reading unless already of unit norm to 1e-12; other columns are ignored, so a
+  ``samples.csv`` written here can be read back); no special attitudes are added.
+
+Convergence criteria
+--------------------
+A sample **converged** when it never diverged and ``|x - x*| < eps_x`` and the geodesic angle of
+``R*^T R`` is ``< eps_R`` at every logged instant of the last ``t_hold`` seconds (defaults
+0.05 m, 2 deg, 5 s). Its **settling time** is the first time after which ``|x - x*| < eps_x``
+holds to the end (``None`` if it is still outside at ``t_final``). A sample **diverged** when its
+state became non-finite or left the :class:`~vtolpc.DivergenceBounds` (its time is reported).
+
+Output (``out_dir``)
+--------------------
+``manifest.json``
+    The run's settings; ``resume=True`` refuses a directory whose manifest differs.
+``chunks/chunk_NNNNN.npz``
+    The summaries of one chunk, written atomically as soon as it is done.
+``summary.json``, ``samples.csv``
+    The report, assembled from the chunk files once all exist: the same bytes whether the run was
+    interrupted and resumed or not, and whatever the number of worker threads (no timings in it).
+    ``summary.json``: ``samples, converged, not_converged, diverged, fraction_converged``, ``ci95``
+    (Wilson score interval), ``settle_time_quantiles`` (p50/p90/p95/p99/max over the converged
+    samples), ``special`` (the special attitudes' results), ``failing_indices``, ``worst_cases``
+    (diverged first, then not converged, then the slowest to settle; each with its initial
+    condition) and ``extremes``. ``samples.csv``: one row per sample in input order, the metrics
+    then the initial-condition columns (re-run failing rows with ``--initial samples.csv``);
+    ``None`` is an empty cell.
+
+Throughput
+----------
+A chunk is one call of a compiled, vmapped loop, which XLA runs on one core; ``workers`` threads
+run chunks side by side (JAX releases the GIL). :func:`batch_throughput` measures vehicle-steps/s.
+Of one step at ``N = 1000`` about 70 % is the controller (eq. 6 with its nested JVPs).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import warnings
+from pathlib import Path
+from typing import Callable, Optional
+
+import numpy as np
+
+__all__ = [
+    "VerifyConfig",
+    "InitialConditions",
+    "sample_initial_conditions",
+    "read_initial_csv",
+    "run_verify",
+    "wilson_interval",
+    "batch_throughput",
+    "default_workers",
+    "SPECIAL_ATTITUDES",
+    "INITIAL_COLUMNS",
+]
+
+INITIAL_COLUMNS = ("x", "y", "z", "vx", "vy", "vz", "qw", "qx", "qy", "qz", "wx", "wy", "wz")
+
+# Scalar-first quaternions of the special attitudes: I, diag(1,-1,-1) (upside-down = pi about e1),
+# pi about e2 = diag(-1,1,-1), pi about e3 = diag(-1,-1,1).
+SPECIAL_ATTITUDES = (
+    ("identity", (1.0, 0.0, 0.0, 0.0)),
+    ("upside-down (pi about e1)", (0.0, 1.0, 0.0, 0.0)),
+    ("pi about e2", (0.0, 0.0, 1.0, 0.0)),
+    ("pi about e3", (0.0, 0.0, 0.0, 1.0)),
+)
+
+_SUMMARY_VERSION = 1
+
+
+@dataclasses.dataclass(frozen=True)
+class InitialConditions:
+    """``n`` initial states as arrays: ``x, v, w`` (n, 3), ``q`` (n, 4) scalar-first; ``labels``
+    names the special attitudes (``""`` for the others)."""
+
+    x: np.ndarray
+    v: np.ndarray
+    q: np.ndarray
+    w: np.ndarray
+    labels: tuple
+
+    def __len__(self):
+        return len(self.x)
+
+    def table(self) -> np.ndarray:
+        """(n, 13) array in the order of :data:`INITIAL_COLUMNS`."""
+        return np.concatenate([self.x, self.v, self.q, self.w], axis=1)
+
+    def rotations(self) -> np.ndarray:
+        return _quat_to_matrix(self.q)
+
+    def sha256(self) -> str:
+        return hashlib.sha256(np.ascontiguousarray(self.table(), dtype="<f8").tobytes()).hexdigest()
+
+
+def _quat_to_matrix(q):
+    """Rotation matrices of (n, 4) scalar-first quaternions (normalised), NumPy, exact for the special ones."""
+    q = np.asarray(q, float)
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        axis=-2,
+    )
+
+
+def _ball(u3, radius):
+    """Uniform points in the ball of ``radius`` from three uniforms per row."""
+    r = radius * np.cbrt(u3[:, 0])
+    cos_t = 1.0 - 2.0 * u3[:, 1]
+    sin_t = np.sqrt(np.maximum(0.0, 1.0 - cos_t**2))
+    phi = 2.0 * np.pi * u3[:, 2]
+    return r[:, None] * np.stack([sin_t * np.cos(phi), sin_t * np.sin(phi), cos_t], axis=1)
+
+
+def _shoemake(u3):
+    """Haar-uniform unit quaternions (scalar-first) from three uniforms per row (Shoemake 1992)."""
+    u1, u2, u3_ = u3.T
+    a, b = np.sqrt(1.0 - u1), np.sqrt(u1)
+    t1, t2 = 2.0 * np.pi * u2, 2.0 * np.pi * u3_
+    return np.stack([b * np.cos(t2), a * np.sin(t1), a * np.cos(t1), b * np.sin(t2)], axis=1)
+
+
+def _uniforms(n, seed, sobol):
+    if n == 0:
+        return np.zeros((0, 12))
+    if sobol:
+        from scipy.stats import qmc
+
+        eng = qmc.Sobol(d=12, scramble=True, seed=seed)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "balance properties" warning for n not a power of 2
+            return np.asarray(eng.random(n))
+    import jax
+
+    return np.asarray(jax.random.uniform(jax.random.PRNGKey(seed), (n, 12), dtype=float))
+
+
+def sample_initial_conditions(
+    n: int,
+    center,
+    *,
+    radius: float = 1.0,
+    max_speed: float = 0.0,
+    max_rate: float = 0.0,
+    seed: int = 0,
+    sobol: bool = False,
+    special: bool = True,
+) -> InitialConditions:
+    """``n`` initial conditions about ``center`` (see the module docstring); the first
+    ``min(n, 4)`` are the special attitudes when ``special``."""
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"samples must be an integer >= 1, got {n!r}.")
+    for name, val in (("radius", radius), ("max_speed", max_speed), ("max_rate", max_rate)):
+        if not (isinstance(val, (int, float)) and math.isfinite(val) and val >= 0):
+            raise ValueError(f"{name} must be a finite number >= 0, got {val!r}.")
+    center = np.asarray(center, float).reshape(3)
+    n_special = min(n, len(SPECIAL_ATTITUDES)) if special else 0
+    u = _uniforms(n - n_special, int(seed), sobol)
+    x = np.concatenate([np.tile(center, (n_special, 1)), center + _ball(u[:, 3:6], radius)])
+    v = np.concatenate([np.zeros((n_special, 3)), _ball(u[:, 6:9], max_speed)])
+    w = np.concatenate([np.zeros((n_special, 3)), _ball(u[:, 9:12], max_rate)])
+    q = np.concatenate([np.array([q for _, q in SPECIAL_ATTITUDES[:n_special]]).reshape(-1, 4), _shoemake(u[:, 0:3])])
+    labels = tuple(name for name, _ in SPECIAL_ATTITUDES[:n_special]) + ("",) * (n - n_special)
+    return InitialConditions(x, v, q, w, labels)
+
+
+def read_initial_csv(path) -> InitialConditions:
+    """Initial conditions from a CSV file with a header naming :data:`INITIAL_COLUMNS` (any order,
+    extra columns ignored). Raises ``ValueError`` with the file, line and column of a bad value."""
+    import csv
+
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ValueError(f"cannot read initial conditions {path}: {exc.strerror or exc}.") from None
+    rows = list(csv.reader(text.splitlines()))
+    if not rows:
+        raise ValueError(f"{path} is empty; it needs a header with the columns {','.join(INITIAL_COLUMNS)}.")
+    header = [h.strip() for h in rows[0]]
+    missing = [c for c in INITIAL_COLUMNS if c not in header]
+    if missing:
+        raise ValueError(f"{path} lacks the column(s) {','.join(missing)} (needs {','.join(INITIAL_COLUMNS)}).")
+    idx = [header.index(c) for c in INITIAL_COLUMNS]
+    data = []
+    for line, row in enumerate(rows[1:], start=2):
+        if not row or all(not c.strip() for c in row):
+            continue
+        vals = []
+        for c, i in zip(INITIAL_COLUMNS, idx):
+            try:
+                val = float(row[i])
+            except (IndexError, ValueError):
+                got = row[i] if i < len(row) else "<missing>"
+                raise ValueError(f"{path} line {line}: column {c} must be a number, got {got!r}.") from None
+            if not math.isfinite(val):
+                raise ValueError(f"{path} line {line}: column {c} is not finite ({val!r}).")
+            vals.append(val)
+        qn = math.sqrt(sum(a * a for a in vals[6:10]))
+        if qn < 1e-9:
+            raise ValueError(f"{path} line {line}: the quaternion qw,qx,qy,qz is zero.")
+        if abs(qn - 1.0) > 1e-12:  # keep a unit quaternion's bits (re-runs of samples.csv are exact)
+            vals[6:10] = [a / qn for a in vals[6:10]]
+        data.append(vals)
+    if not data:
+        raise ValueError(f"{path} has a header but no initial conditions.")
+    a = np.asarray(data, float)
+    return InitialConditions(a[:, 0:3], a[:, 3:6], a[:, 6:10], a[:, 10:13], ("",) * len(a))
+
+
+@dataclasses.dataclass(frozen=True)
+class VerifyConfig:
+    """Settings of a verification run (all but the sampling)."""
+
+    t_final: float
+    dt: float = 1e-3
+    control: str = "digital"
+    control_rate: Optional[float] = 1000.0
+    eps_x: float = 0.05
+    eps_R_deg: float = 2.0
+    t_hold: float = 5.0
+    chunk: int = 256
+
+    def simulation(self):
+        from ._simulate import SimulationConfig
+
+        cfg = SimulationConfig.make(self.t_final, self.dt, self.control, self.control_rate)
+        for name, val in (("eps_x", self.eps_x), ("eps_R_deg", self.eps_R_deg), ("t_hold", self.t_hold)):
+            if not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {val!r}.")
+        if self.eps_R_deg >= 180:
+            raise ValueError(f"eps_R_deg must be < 180 degrees, got {self.eps_R_deg!r}.")
+        if self.t_hold > self.t_final:
+            raise ValueError(f"t_hold = {self.t_hold:g} s must not exceed t_final = {self.t_final:g} s.")
+        if isinstance(self.chunk, bool) or not isinstance(self.chunk, (int, np.integer)) or self.chunk < 1:
+            raise ValueError(f"chunk must be an integer >= 1, got {self.chunk!r}.")
+        return cfg
+
+
+def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> list:
+    """Wilson score interval ``[low, high]`` for ``k`` successes in ``n`` trials (95 % by default)."""
+    if n <= 0:
+        return [0.0, 1.0]
+    p = k / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z / denom * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return [max(0.0, centre - half), min(1.0, centre + half)]
+
+
+# ----------------------------------------------------------------------------- the run
+def default_workers() -> int:
+    """Usable CPU cores (XLA runs one vmapped call on one core; threads run chunks side by side)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _chunk_path(out_dir: Path, i: int) -> Path:
+    return out_dir / "chunks" / f"chunk_{i:05d}.npz"
+
+
+def _write_atomic(path: Path, write: Callable[[Path], None]) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    write(tmp)
+    os.replace(tmp, path)
+
+
+def _savez(path: Path, **arrays) -> None:
+    with open(path, "wb") as f:
+        np.savez(f, **arrays)
+
+
+def _pytree_sha256(tree) -> str:
+    """Fingerprint of a controller or vehicle: its structure (classes, static fields) and array values."""
+    import jax
+
+    leaves, treedef = jax.tree_util.tree_flatten(tree)
+    h = hashlib.sha256(str(treedef).encode())
+    for leaf in leaves:
+        a = np.asarray(leaf)
+        h.update(str((a.dtype, a.shape)).encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
+
+
+def _run_chunk(controller, plant, ic: InitialConditions, R, lo: int, hi: int, vcfg: VerifyConfig, cfg, bounds) -> dict:
+    """Summaries of samples ``lo:hi``, padded to ``vcfg.chunk`` (one compiled shape for all chunks)."""
+    from ._batch import batch_summaries
+
+    idx = np.arange(lo, hi)
+    pad = vcfg.chunk - len(idx)
+    if pad > 0:
+        idx = np.concatenate([idx, np.full(pad, lo)])
+    s = batch_summaries(
+        controller, plant, ic.x[idx], ic.v[idx], R[idx], ic.w[idx], cfg,
+        eps_x=vcfg.eps_x, eps_R_deg=vcfg.eps_R_deg, bounds=bounds,
+    )
+    return {k: v[: hi - lo] for k, v in s.items()}
+
+
+def _per_sample(s: dict, cfg, vcfg: VerifyConfig) -> dict:
+    """Turn raw step indices into the reported per-sample quantities."""
+    n, dt = cfg.n_steps, cfg.dt
+    hold = int(round(vcfg.t_hold / dt))
+    diverged = s["bad_step"] >= 0
+    converged = ~diverged & (s["last_violation"] < n - hold)
+    # settle at t_{k+1} after the last sample k outside; None when still outside at t_final or diverged
+    settle = np.where(diverged | (s["last_out_x"] >= n), np.nan, (s["last_out_x"] + 1) * dt)
+    final_angle = np.degrees(np.arccos(np.clip(s["final_cos"], -1.0, 1.0)))
+    return {
+        "converged": converged,
+        "diverged": diverged,
+        "diverge_time": np.where(diverged, s["bad_step"] * dt, np.nan),
+        "settle_time": settle,
+        "max_tilt_deg": np.where(  # inf: no healthy sample observed (bad initial state)
+            np.isfinite(s["min_b3z"]), np.degrees(np.arccos(np.clip(s["min_b3z"], -1.0, 1.0))), np.nan
+        ),
+        "max_z": s["max_z"],
+        "max_thrust": s["max_thrust"],
+        "min_thrust": s["min_thrust"],
+        "max_torque": s["max_torque"],
+        "final_error": s["final_error"],
+        "final_attitude_error_deg": final_angle,
+    }
+
+
+_METRIC_COLUMNS = (
+    "converged", "diverged", "diverge_time", "settle_time", "max_tilt_deg", "max_z",
+    "max_thrust", "min_thrust", "max_torque", "final_error", "final_attitude_error_deg",
+)
+
+
+def _num(v):
+    v = float(v)
+    return None if not math.isfinite(v) else v
+
+
+def _extreme(a, f):
+    a = np.asarray(a, float)
+    a = a[np.isfinite(a)]
+    return float(f(a)) if a.size else None
+
+
+def _fmt(v) -> str:
+    if isinstance(v, (bool, np.bool_)):
+        return "1" if v else "0"
+    v = float(v)
+    return "" if not math.isfinite(v) else repr(v)
+
+
+def _write_report(out_dir: Path, manifest: dict, ic: InitialConditions, m: dict, worst: int) -> dict:
+    n = len(ic)
+    k = int(np.sum(m["converged"]))
+    st = m["settle_time"][m["converged"]]
+    st = st[np.isfinite(st)]
+    q = (0.5, 0.9, 0.95, 0.99)
+    quant = {f"p{int(round(p * 100))}": float(np.quantile(st, p)) for p in q} if st.size else {f"p{int(round(p * 100))}": None for p in q}
+    quant["max"] = float(st.max()) if st.size else None
+    table = ic.table()
+
+    def case(i):
+        d = {"index": int(i)}
+        if ic.labels[i]:
+            d["label"] = ic.labels[i]
+        d["initial"] = {c: _num(table[i, j]) for j, c in enumerate(INITIAL_COLUMNS)}
+        for c in _METRIC_COLUMNS:
+            v = m[c][i]
+            d[c] = bool(v) if c in ("converged", "diverged") else _num(v)
+        return d
+
+    # worst first: diverged (earliest first), then not converged (largest final error), then slowest settling
+    order = sorted(
+        range(n),
+        key=lambda i: (
+            0 if m["diverged"][i] else (1 if not m["converged"][i] else 2),
+            m["diverge_time"][i] if m["diverged"][i] else 0.0,
+            -m["final_error"][i] if not m["converged"][i] else -(m["settle_time"][i] if np.isfinite(m["settle_time"][i]) else np.inf),
+            i,
+        ),
+    )
+    failing = [i for i in range(n) if not m["converged"][i]]
+    summary = {
+        "version": _SUMMARY_VERSION,
+        "settings": manifest,
+        "samples": n,
+        "converged": k,
+        "not_converged": n - k,
+        "diverged": int(np.sum(m["diverged"])),
+        "fraction_converged": k / n,
+        "ci95": wilson_interval(k, n),
+        "settle_time_quantiles": quant,
+        "special": [case(i) for i in range(n) if ic.labels[i]],
+        "failing_indices": failing,
+        "worst_cases": [case(i) for i in order[:worst]],
+        "extremes": {  # over the samples' healthy parts (None when no sample has one)
+            "max_tilt_deg": _extreme(m["max_tilt_deg"], np.max),
+            "max_z": _extreme(m["max_z"], np.max),
+            "max_thrust": _extreme(m["max_thrust"], np.max),
+            "min_thrust": _extreme(m["min_thrust"], np.min),
+            "max_torque": _extreme(m["max_torque"], np.max),
+        },
+    }
+    text = json.dumps(summary, indent=2, allow_nan=False) + "\n"
+    _write_atomic(out_dir / "summary.json", lambda p: p.write_text(text))
+    lines = [",".join(("index", "label") + _METRIC_COLUMNS + INITIAL_COLUMNS)]
+    for i in range(n):
+        lines.append(
+            ",".join(
+                [str(i), ic.labels[i]] + [_fmt(m[c][i]) for c in _METRIC_COLUMNS] + [repr(float(a)) for a in table[i]]
+            )
+        )
+    csv_text = "\n".join(lines) + "\n"
+    _write_atomic(out_dir / "samples.csv", lambda p: p.write_text(csv_text))
+    return summary
+
+
+def run_verify(
+    controller,
+    plant,
+    ic: InitialConditions,
+    vcfg: VerifyConfig,
+    out_dir,
+    *,
+    resume: bool = False,
+    max_chunks: Optional[int] = None,
+    describe: Optional[dict] = None,
+    worst: int = 10,
+    progress: Optional[Callable[[int, int], None]] = None,
+    bounds=None,
+    workers: Optional[int] = None,
+) -> Optional[dict]:
+    """Verify by Monte Carlo; write the chunk files and, once all exist, the report.
+
+    Parameters
+    ----------
+    controller, plant : the feedback and the simulated vehicle.
+    ic : InitialConditions
+    vcfg : VerifyConfig
+    out_dir : directory (created).
+    resume : keep the chunk files already in ``out_dir`` (its manifest must match this run's:
+        settings, initial conditions, and fingerprints of the controller and plant) and run only the
+        missing ones; without it, existing chunk files are removed first.
+    max_chunks : run at most this many chunks now (the report is written only when all are done).
+    describe : extra JSON settings stored in the manifest (scenario, sampling).
+    progress : called as ``progress(samples_done, samples_total)`` after each chunk.
+    workers : chunks simulated at once in threads (default :func:`default_workers`, the usable CPU
+        cores); every chunk is one call of the same compiled shape, so the result does not depend on it.
+
+    Returns the summary dict, or ``None`` when chunks remain.
+    """
+    from ._simulate import DivergenceBounds
+
+    bounds = DivergenceBounds() if bounds is None else bounds
+    cfg = vcfg.simulation()
+    out_dir = Path(out_dir)
+    (out_dir / "chunks").mkdir(parents=True, exist_ok=True)
+    manifest = {
+        "version": _SUMMARY_VERSION,
+        **(describe or {}),
+        "t_final": cfg.t_final,
+        "dt": cfg.dt,
+        "control": cfg.control,
+        "control_rate": cfg.control_rate,
+        "eps_x": float(vcfg.eps_x),
+        "eps_R_deg": float(vcfg.eps_R_deg),
+        "t_hold": float(vcfg.t_hold),
+        "chunk": int(vcfg.chunk),
+        "samples": len(ic),
+        "initial_sha256": ic.sha256(),
+        "controller_sha256": _pytree_sha256(controller),
+        "plant_sha256": _pytree_sha256(plant),
+        "bounds": dataclasses.asdict(bounds),
+    }
+    mpath = out_dir / "manifest.json"
+    if resume and mpath.exists():
+        try:
+            old = json.loads(mpath.read_text())
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"cannot resume: {mpath} is unreadable ({exc}).") from None
+        if old != json.loads(json.dumps(manifest)):
+            diff = sorted(k for k in set(old) | set(manifest) if old.get(k) != json.loads(json.dumps(manifest)).get(k))
+            raise ValueError(f"cannot resume: {out_dir} holds a run with other settings ({', '.join(diff)}).")
+    else:
+        for pattern in ("chunk_*.npz", "chunk_*.tmp"):
+            for p in (out_dir / "chunks").glob(pattern):
+                p.unlink()
+        for name in ("summary.json", "samples.csv"):
+            (out_dir / name).unlink(missing_ok=True)
+        mpath.write_text(json.dumps(manifest, indent=2) + "\n")
+
+    n = len(ic)
+    R = ic.rotations()
+    n_chunks = -(-n // vcfg.chunk)
+    missing = [i for i in range(n_chunks) if not _chunk_path(out_dir, i).exists()]
+    done = n - sum(min(vcfg.chunk, n - i * vcfg.chunk) for i in missing)
+    if progress:
+        progress(done, n)
+    todo = missing if max_chunks is None else missing[: max(0, int(max_chunks))]
+
+    def one(i):
+        lo, hi = i * vcfg.chunk, min(n, (i + 1) * vcfg.chunk)
+        s = _run_chunk(controller, plant, ic, R, lo, hi, vcfg, cfg, bounds)
+        _write_atomic(_chunk_path(out_dir, i), lambda p: _savez(p, lo=lo, hi=hi, **s))
+        return hi - lo
+
+    workers = default_workers() if workers is None else max(1, int(workers))
+    if todo:  # the first chunk alone: it compiles the simulator (once, not once per thread)
+        done += one(todo[0])
+        if progress:
+            progress(done, n)
+    if workers == 1 or len(todo) <= 2:
+        for i in todo[1:]:
+            done += one(i)
+            if progress:
+                progress(done, n)
+    else:
+        # Each chunk is one call of the same compiled shape, so a sample's result does not depend on
+        # the number of workers; JAX releases the GIL while a call runs, so threads use the cores.
+        from concurrent.futures import ThreadPoolExecutor, as_completed
+
+        pool = ThreadPoolExecutor(workers)
+        try:
+            for fut in as_completed([pool.submit(one, i) for i in todo[1:]]):
+                done += fut.result()
+                if progress:
+                    progress(done, n)
+        finally:  # on Ctrl-C or an error: finish the running chunks (kept for --resume), drop the rest
+            pool.shutdown(wait=True, cancel_futures=True)
+    if len(todo) < len(missing):
+        return None
+    raw = {}
+    for i in range(n_chunks):
+        with np.load(_chunk_path(out_dir, i)) as f:
+            for k in f.files:
+                if k not in ("lo", "hi"):
+                    raw.setdefault(k, []).append(f[k])
+    raw = {k: np.concatenate(v) for k, v in raw.items()}
+    if len(raw["bad_step"]) != n:
+        raise ValueError(f"{out_dir}: the chunk files hold {len(raw['bad_step'])} samples, expected {n}.")
+    return _write_report(out_dir, manifest, ic, _per_sample(raw, cfg, vcfg), worst)
+
+
+# ----------------------------------------------------------------------------- throughput
+def batch_throughput(
+    ns=(1, 100, 1000), *, t_final: float = 1.0, scenario: str = "paper-case2", repeats: int = 1, seed: int = 0, workers: int = 1
+) -> dict:
+    """Vehicle-steps per second of :func:`vtolpc._batch.batch_summaries` per batch size ``N``.
+
+    Digital control at 1 kHz with ``dt = 1 ms`` (one plant step per control sample), the paper's
+    controller, random initial conditions about the scenario's ``x0``. With ``workers = k > 1`` the
+    ``N`` samples run as ``k`` calls of ``ceil(N / k)`` in ``k`` threads (as ``run_verify`` runs
+    chunks side by side). Each shape is compiled first (not timed, reported as ``compile_s``), then
+    run ``repeats`` times; the fastest is reported.
+
+    Returns ``{N: {"steps_per_s": ..., "seconds": ..., "compile_s": ...}}``.
+    """
+    import time
+    from concurrent.futures import ThreadPoolExecutor
+
+    from ._batch import batch_summaries
+    from ._scenarios import get_scenario
+    from ._simulate import SimulationConfig
+
+    sc = get_scenario(scenario)
+    ctl = sc.build_controller()
+    cfg = SimulationConfig.make(t_final, 1e-3, "digital", 1000.0)
+    workers = max(1, int(workers))
+    out = {}
+    for n in ns:
+        n = int(n)
+        k = min(workers, n)
+        part = -(-n // k)
+        ic = sample_initial_conditions(part * k, np.asarray(sc.initial.x), seed=seed)
+        R = ic.rotations()
+        parts = [slice(j * part, (j + 1) * part) for j in range(k)]
+
+        def call(sl):
+            return batch_summaries(ctl, sc.vehicle, ic.x[sl], ic.v[sl], R[sl], ic.w[sl], cfg, eps_x=0.05, eps_R_deg=2.0)
+
+        def run():
+            if k == 1:
+                call(parts[0])
+            else:
+                with ThreadPoolExecutor(k) as pool:
+                    list(pool.map(call, parts))
+
+        t0 = time.perf_counter()
+        call(parts[0])
+        compile_s = time.perf_counter() - t0
+        best = math.inf
+        for _ in range(max(1, repeats)):
+            t0 = time.perf_counter()
+            run()
+            best = min(best, time.perf_counter() - t0)
+        out[n] = {"steps_per_s": part * k * cfg.n_steps / best, "seconds": best, "compile_s": compile_s, "workers": k}
+    return out

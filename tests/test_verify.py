@@ -1,0 +1,350 @@
+"""Monte Carlo verification of almost-global stability (GitHub issue 5): vtolpc._verify, _batch.
+
+Settings: digital control at 500 Hz with dt = 2 ms, 8 samples in chunks of 4 (one compiled shape
+shared by every test here), t_final = 40 s with the default tolerances (0.05 m, 2 deg, held for the
+last 5 s): paper case 2 (upside-down) enters 5 cm at about 30 s, so a 40 s horizon fits (it needs
+about 38 s to reach 1 cm, which these tolerances do not ask for).
+"""
+
+from __future__ import annotations
+
+import json
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+import vtolpc
+from vtolpc._attitude import AbstractAC, ChaturvediAttitude
+from vtolpc._batch import batch_summaries
+from vtolpc._simulate import SimulationConfig
+from vtolpc._verify import (
+    INITIAL_COLUMNS,
+    VerifyConfig,
+    batch_throughput,
+    read_initial_csv,
+    run_verify,
+    sample_initial_conditions,
+    wilson_interval,
+)
+
+T_FINAL, DT, RATE, CHUNK, N = 40.0, 2e-3, 500.0, 4, 8
+VCFG = VerifyConfig(t_final=T_FINAL, dt=DT, control="digital", control_rate=RATE, chunk=CHUNK)
+SAMPLING = dict(radius=1.0, max_speed=0.5, max_rate=1.0, seed=3)
+
+
+class HemisphereAC(AbstractAC):
+    """Only locally stable: the paper's stabiliser while the thrust axis is within 90 deg of its
+    reference (``Rt[2, 2] > 0``), pure damping otherwise, so an upside-down vehicle stays upside
+    down (and, thrusting along -b3 = +e3, falls)."""
+
+    inner: ChaturvediAttitude
+
+    def __init__(self):
+        self.inner = ChaturvediAttitude()
+
+    def torque(self, R, w, vehicle):
+        return jnp.where(R[2, 2] > 0, self.inner.torque(R, w, vehicle), -self.inner.K_w @ w)
+
+
+@pytest.fixture(scope="module")
+def case2():
+    sc = vtolpc.get_scenario("paper-case2")
+    return sc, sc.build_controller()
+
+
+@pytest.fixture(scope="module")
+def ic(case2):
+    return sample_initial_conditions(N, np.asarray(case2[0].initial.x), **SAMPLING)
+
+
+@pytest.fixture(scope="module")
+def report(case2, ic, tmp_path_factory):
+    sc, ctl = case2
+    out = tmp_path_factory.mktemp("verify")
+    summary = run_verify(ctl, sc.vehicle, ic, VCFG, out, describe={"scenario": sc.name})
+    return out, summary
+
+
+def _rows(out):
+    import csv
+
+    with open(out / "samples.csv") as f:
+        return list(csv.DictReader(f))
+
+
+def _files(out):
+    return (out / "summary.json").read_bytes(), (out / "samples.csv").read_bytes()
+
+
+# ----------------------------------------------------------------------------- sampling
+def test_sampling_special_attitudes_and_bounds(ic):
+    R = ic.rotations()
+    np.testing.assert_array_equal(R[0], np.eye(3))
+    np.testing.assert_array_equal(R[1], np.diag([1.0, -1.0, -1.0]))  # upside-down = pi about e1
+    np.testing.assert_array_equal(R[2], np.diag([-1.0, 1.0, -1.0]))
+    np.testing.assert_array_equal(R[3], np.diag([-1.0, -1.0, 1.0]))
+    assert ic.labels[1].startswith("upside-down") and ic.labels[4:] == ("",) * (N - 4)
+    np.testing.assert_array_equal(ic.x[:4], np.ones((4, 3)))
+    assert np.all(np.linalg.norm(ic.x - 1.0, axis=1) <= 1.0)
+    assert np.all(np.linalg.norm(ic.v, axis=1) <= 0.5) and np.all(np.linalg.norm(ic.w, axis=1) <= 1.0)
+    np.testing.assert_allclose(np.linalg.norm(ic.q, axis=1), 1.0, atol=1e-12)
+    for M in R:
+        assert vtolpc.is_rotation(M)
+
+
+def test_sampling_is_seeded_and_uniform():
+    a = sample_initial_conditions(2000, np.zeros(3), seed=1)
+    b = sample_initial_conditions(2000, np.zeros(3), seed=1)
+    c = sample_initial_conditions(2000, np.zeros(3), seed=2)
+    np.testing.assert_array_equal(a.table(), b.table())
+    assert not np.array_equal(a.table(), c.table())
+    # Haar measure: E[R] = 0 and the rotation angle has density (1 - cos t) / pi, mean pi/2 + 2/pi
+    R = a.rotations()[4:]
+    assert np.max(np.abs(R.mean(axis=0))) < 0.06
+    angle = np.asarray(vtolpc.geodesic_angle(R))
+    assert abs(angle.mean() - (np.pi / 2 + 2 / np.pi)) < 0.05
+    # positions uniform in the unit ball: E|x|^2 = 3/5
+    assert abs(np.mean(np.sum(a.x[4:] ** 2, axis=1)) - 0.6) < 0.03
+    s = sample_initial_conditions(64, np.zeros(3), seed=1, sobol=True)
+    assert np.all(np.linalg.norm(s.x, axis=1) <= 1.0) and len(s) == 64
+
+
+def test_initial_csv_round_trip(report, ic, tmp_path):
+    out, _ = report
+    back = read_initial_csv(out / "samples.csv")  # extra columns are ignored
+    np.testing.assert_array_equal(back.table(), ic.table())
+    bad = tmp_path / "bad.csv"
+    bad.write_text(",".join(INITIAL_COLUMNS[:-1]) + "\n")
+    with pytest.raises(ValueError, match="lacks the column"):
+        read_initial_csv(bad)
+    bad.write_text(",".join(INITIAL_COLUMNS) + "\n" + ",".join(["0"] * 12 + ["oops"]) + "\n")
+    with pytest.raises(ValueError, match="line 2: column wz"):
+        read_initial_csv(bad)
+
+
+def test_wilson_interval():
+    lo, hi = wilson_interval(8, 10)
+    assert lo == pytest.approx(0.4902, abs=1e-4) and hi == pytest.approx(0.9433, abs=1e-4)
+    lo, hi = wilson_interval(1000, 1000)
+    assert hi == 1.0 and lo == pytest.approx(0.99617, abs=1e-5)
+
+
+# ----------------------------------------------------------------------------- batched = single runs
+@pytest.mark.parametrize("index", [1, 6])
+def test_batched_summaries_equal_single_simulation(case2, ic, report, index):
+    sc, ctl = case2
+    out, _ = report
+    row = _rows(out)[index]
+    R = ic.rotations()
+    traj = vtolpc.simulate(
+        ctl, vtolpc.State(ic.x[index], ic.v[index], R[index], ic.w[index]),
+        t_final=T_FINAL, dt=DT, control="digital", control_rate=RATE,
+    )
+    err = np.linalg.norm(traj.x, axis=1)
+    outside = np.flatnonzero(err >= VCFG.eps_x)
+    settle = traj.t[outside[-1] + 1]
+    ang = np.degrees(np.asarray(vtolpc.geodesic_angle(traj.R)))  # R* = I
+    hold = traj.t >= T_FINAL - VCFG.t_hold - 1e-9
+    converged = bool(np.all(err[hold] < VCFG.eps_x) and np.all(ang[hold] < VCFG.eps_R_deg))
+    assert row["converged"] == ("1" if converged else "0")
+    assert float(row["settle_time"]) == pytest.approx(settle, abs=1e-12)
+    tilt = np.degrees(np.arccos(np.clip(traj.R[:, 2, 2], -1, 1)))
+    assert float(row["max_tilt_deg"]) == pytest.approx(tilt.max(), rel=1e-9, abs=1e-9)
+    assert float(row["max_z"]) == pytest.approx(traj.x[:, 2].max(), rel=1e-12)
+    assert float(row["max_thrust"]) == pytest.approx(traj.u.max(), rel=1e-12)
+    assert float(row["min_thrust"]) == pytest.approx(traj.u.min(), rel=1e-12)
+    assert float(row["max_torque"]) == pytest.approx(np.linalg.norm(traj.tau, axis=1).max(), rel=1e-12)
+    assert float(row["final_error"]) == pytest.approx(err[-1], rel=1e-9)
+
+
+def test_batched_continuous_mode_equals_simulate(case2, ic):
+    sc, ctl = case2
+    cfg = SimulationConfig.make(2.0, 2e-3, "continuous", None)
+    R = ic.rotations()
+    idx = np.array([1, 5])
+    s = batch_summaries(ctl, sc.vehicle, ic.x[idx], ic.v[idx], R[idx], ic.w[idx], cfg, eps_x=0.05, eps_R_deg=2.0)
+    for j, i in enumerate(idx):
+        traj = vtolpc.simulate(ctl, vtolpc.State(ic.x[i], ic.v[i], R[i], ic.w[i]), t_final=2.0, dt=2e-3)
+        assert s["max_z"][j] == pytest.approx(traj.x[:, 2].max(), rel=1e-12)
+        assert s["max_thrust"][j] == pytest.approx(traj.u.max(), rel=1e-12)
+        assert s["min_b3z"][j] == pytest.approx(traj.R[:, 2, 2].min(), abs=1e-12)
+        assert s["final_error"][j] == pytest.approx(np.linalg.norm(traj.x[-1]), rel=1e-12)
+        assert s["bad_step"][j] == -1
+
+
+# ----------------------------------------------------------------------------- the report
+def test_paper_controller_converges_on_every_sample(report):
+    out, summary = report
+    assert summary["samples"] == N and summary["converged"] == N and summary["fraction_converged"] == 1.0
+    assert summary["failing_indices"] == [] and summary["diverged"] == 0
+    lo, hi = summary["ci95"]
+    assert 0.6 < lo < 1.0 and hi == 1.0
+    assert [c["label"] for c in summary["special"]][0] == "identity"
+    assert all(c["converged"] for c in summary["special"])
+    q = summary["settle_time_quantiles"]
+    assert 0 < q["p50"] <= q["p90"] <= q["max"] < T_FINAL - VCFG.t_hold
+    assert set(summary["worst_cases"][0]["initial"]) == set(INITIAL_COLUMNS)
+    rows = _rows(out)
+    assert [int(r["index"]) for r in rows] == list(range(N))
+    assert {"converged", "settle_time", "max_tilt_deg", "max_z", *INITIAL_COLUMNS} <= set(rows[0])
+    assert float(rows[1]["max_tilt_deg"]) == pytest.approx(180.0)
+
+
+def test_locally_stable_attitude_law_is_reported_failing(case2, ic, tmp_path):
+    sc, _ = case2
+    ctl = vtolpc.PositionController(
+        vtolpc.NestedSaturation(), vtolpc.FixedHeadingExtraction(), HemisphereAC(), sc.vehicle, sc.target
+    )
+    summary = run_verify(ctl, sc.vehicle, ic, VCFG, tmp_path)
+    failing = summary["failing_indices"]
+    assert 1 in failing and 2 in failing  # the upside-down starts stay upside down
+    assert 0 not in failing  # upright: the law is the paper's there
+    assert summary["fraction_converged"] < 1.0 and summary["ci95"][0] < 1.0
+    worst = summary["worst_cases"][0]
+    assert not worst["converged"] and worst["index"] in failing and "initial" in worst
+    rows = _rows(tmp_path)
+    assert rows[1]["converged"] == "0" and rows[1]["settle_time"] == ""
+    assert float(rows[1]["max_z"]) > 100.0  # it fell
+
+
+def test_huge_mass_plant_fails_everywhere(case2, ic, tmp_path):
+    sc, ctl = case2
+    heavy = vtolpc.Vehicle(20.0, sc.vehicle.inertia, 9.81)  # the controller believes 2 kg
+    summary = run_verify(ctl, heavy, ic, VCFG, tmp_path)
+    assert summary["converged"] == 0 and summary["failing_indices"] == list(range(N))
+    assert summary["ci95"][1] < 0.5 and summary["extremes"]["max_z"] > 1000.0
+
+
+def test_same_seed_same_report(case2, ic, report, tmp_path):
+    sc, ctl = case2
+    again = sample_initial_conditions(N, np.asarray(sc.initial.x), **SAMPLING)
+    run_verify(ctl, sc.vehicle, again, VCFG, tmp_path, describe={"scenario": sc.name})
+    assert _files(tmp_path) == _files(report[0])
+
+
+def test_resume_after_interruption_gives_identical_report(case2, ic, report, tmp_path):
+    sc, ctl = case2
+    kw = dict(describe={"scenario": sc.name})
+    assert run_verify(ctl, sc.vehicle, ic, VCFG, tmp_path, max_chunks=1, **kw) is None
+    assert not (tmp_path / "summary.json").exists()
+    assert sorted(p.name for p in (tmp_path / "chunks").iterdir()) == ["chunk_00000.npz"]
+    run_verify(ctl, sc.vehicle, ic, VCFG, tmp_path, resume=True, **kw)
+    assert _files(tmp_path) == _files(report[0])
+    (tmp_path / "chunks" / "chunk_00001.npz").unlink()  # lose the last chunk
+    run_verify(ctl, sc.vehicle, ic, VCFG, tmp_path, resume=True, **kw)
+    assert _files(tmp_path) == _files(report[0])
+    other = VerifyConfig(**{**VCFG.__dict__, "eps_x": 0.1})
+    with pytest.raises(ValueError, match="other settings.*eps_x"):
+        run_verify(ctl, sc.vehicle, ic, other, tmp_path, resume=True, **kw)
+    local = vtolpc.PositionController(
+        vtolpc.NestedSaturation(), vtolpc.FixedHeadingExtraction(), HemisphereAC(), sc.vehicle, sc.target
+    )
+    with pytest.raises(ValueError, match="controller_sha256"):
+        run_verify(local, sc.vehicle, ic, VCFG, tmp_path, resume=True, **kw)
+    assert _files(tmp_path) == _files(report[0])  # a refused resume leaves the run as it was
+
+
+def test_nan_sample_does_not_poison_its_chunk(case2, ic, report):
+    sc, ctl = case2
+    out, _ = report
+    cfg = VCFG.simulation()
+    R = ic.rotations()
+    x = ic.x[:4].copy()
+    x[2] = np.nan
+    s = batch_summaries(ctl, sc.vehicle, x, ic.v[:4], R[:4], ic.w[:4], cfg, eps_x=VCFG.eps_x, eps_R_deg=VCFG.eps_R_deg)
+    assert s["bad_step"][2] == 0 and np.all(s["bad_step"][[0, 1, 3]] == -1)
+    with np.load(out / "chunks" / "chunk_00000.npz") as ref:
+        for k in ("last_out_x", "max_z", "max_thrust", "max_torque", "min_b3z", "final_error"):
+            np.testing.assert_array_equal(s[k][[0, 1, 3]], ref[k][[0, 1, 3]])
+    # a sample that leaves the bounds mid-run is flagged with its step and frozen
+    tight = vtolpc.DivergenceBounds(position=1.9)
+    s = batch_summaries(ctl, sc.vehicle, ic.x[:4], ic.v[:4], R[:4], ic.w[:4], cfg, eps_x=0.05, eps_R_deg=2.0, bounds=tight)
+    assert s["bad_step"][1] > 0 and s["bad_step"][0] == -1  # upside-down falls past |x| = 1.9 m
+    assert np.all(np.isfinite(s["max_z"]))
+
+
+# ----------------------------------------------------------------------------- CLI
+def test_cli_verify(report, tmp_path):
+    from vtolpc.cli import app
+
+    runner = CliRunner()
+    args = [
+        "verify", "paper-case2", "--samples", str(N), "--t-final", str(T_FINAL), "--dt", str(DT),
+        "--control-rate", str(RATE), "--chunk", str(CHUNK), "--seed", "3", "--max-speed", "0.5",
+        "--max-rate", "1.0", "--out", str(tmp_path / "v"),
+    ]
+    res = runner.invoke(app, args + ["--max-chunks", "1"])
+    assert res.exit_code == 0, res.output
+    assert not (tmp_path / "v" / "summary.json").exists()
+    res = runner.invoke(app, args + ["--resume"])
+    assert res.exit_code == 0, res.output
+    assert "converged 8/8" in res.stdout
+    summary = json.loads((tmp_path / "v" / "summary.json").read_text())
+    assert summary["fraction_converged"] == 1.0
+    assert (tmp_path / "v" / "samples.csv").read_text().splitlines()[1:] == (report[0] / "samples.csv").read_text().splitlines()[1:]
+    # re-run the samples from the CSV
+    res = runner.invoke(app, args[:-1] + [str(tmp_path / "w"), "--initial", str(report[0] / "samples.csv")])
+    assert res.exit_code == 0, res.output
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["nope"], "unknown scenario"),
+        (["paper-case1-disturbed"], "unperturbed"),
+        (["--samples", "0"], "--samples"),
+        (["--control", "analog"], "--control"),
+        (["--control", "continuous", "--control-rate", "100"], "--control-rate"),
+        (["--t-final", "10.0005"], "whole number"),
+        (["--eps-deg", "200"], "--eps-deg"),
+        (["--t-hold", "50", "--t-final", "10"], "--t-hold"),
+        (["--center", "somewhere"], "--center"),
+        (["--resume"], "no verify run"),
+    ],
+)
+def test_cli_verify_bad_input(tmp_path, extra, message):
+    from vtolpc.cli import app
+
+    res = CliRunner().invoke(app, ["verify", "--out", str(tmp_path / "x"), *extra])
+    assert res.exit_code == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("vtolpc: error: ") and message in lines[0]
+    assert res.stdout == "" and "Traceback" not in res.output
+
+
+def test_cli_verify_help():
+    from vtolpc.cli import app
+
+    res = CliRunner().invoke(app, ["verify", "--help"])
+    text = " ".join(res.stdout.split())
+    assert res.exit_code == 0 and "--samples" in text and "--resume" in text and "--initial" in text
+    assert "--max-chunks" not in text
+
+
+@pytest.mark.slow
+def test_batch_throughput_reports_positive_rates():
+    res = batch_throughput(ns=(1, 16), t_final=0.05)
+    assert set(res) == {1, 16} and all(r["steps_per_s"] > 0 for r in res.values())
+
+
+def test_report_of_samples_bad_from_the_start(case2, ic, tmp_path):
+    """Initial states built by hand (not validated) that are non-finite: flagged diverged at t = 0."""
+    from vtolpc._verify import InitialConditions
+
+    sc, ctl = case2
+    x = np.full((4, 3), np.nan)
+    bad = InitialConditions(x, ic.v[:4], ic.q[:4], ic.w[:4], ("",) * 4)
+    summary = run_verify(ctl, sc.vehicle, bad, VCFG, tmp_path)
+    assert summary["diverged"] == 4 and summary["converged"] == 0
+    assert summary["extremes"]["max_z"] is None and summary["worst_cases"][0]["diverge_time"] == 0.0
+    assert _rows(tmp_path)[0]["max_tilt_deg"] == ""
+
+
+def test_threaded_chunks_give_the_same_report(case2, tmp_path):
+    sc, ctl = case2
+    ic12 = sample_initial_conditions(12, np.asarray(sc.initial.x), **SAMPLING)  # 3 chunks
+    run_verify(ctl, sc.vehicle, ic12, VCFG, tmp_path / "one", workers=1)
+    run_verify(ctl, sc.vehicle, ic12, VCFG, tmp_path / "two", workers=2)
+    assert _files(tmp_path / "one") == _files(tmp_path / "two")
