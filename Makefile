@@ -27,4 +27,4 @@ bench: $(STAMP)
 	$(BIN)/vtolpc bench
 
 clean:
-	rm -rf $(VENV) figures laws compare .pytest_cache .hypothesis
+	rm -rf $(VENV) figures laws compare verify .pytest_cache .hypothesis
