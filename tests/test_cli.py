@@ -318,8 +318,8 @@ def test_bench_prints_only_json(monkeypatch):
 
     seen = {}
 
-    def fake(repeats, *, t_final, baseline, controller_calls, progress):
-        seen.update(repeats=repeats, t_final=t_final)
+    def fake(repeats, *, t_final, baseline, controller_calls, batch_sizes, progress):
+        seen.update(repeats=repeats, t_final=t_final, batch_sizes=batch_sizes)
         progress("working")
         return {"compile_s": 1.0, "baseline": {"skipped": True}}
 
@@ -328,7 +328,8 @@ def test_bench_prints_only_json(monkeypatch):
     assert result.exit_code == 0, result.output
     assert json.loads(result.stdout) == {"compile_s": 1.0, "baseline": {"skipped": True}}
     assert "working" in result.stderr
-    assert seen == {"repeats": 3, "t_final": 30.0}  # the default workload is the 30 s run
+    # the default workload is the 30 s run, and the batched simulator for the batch sizes
+    assert seen == {"repeats": 3, "t_final": 30.0, "batch_sizes": (1, 100, 1000, 10000)}
 
 
 def test_bench_targets():
@@ -342,7 +343,7 @@ def test_bench_targets():
 
 @pytest.mark.slow
 def test_bench_schema_short_workload():
-    result = invoke("bench", "--repeats", "1", "--t-final", "0.2", "--controller-calls", "50")
+    result = invoke("bench", "--repeats", "1", "--t-final", "0.2", "--controller-calls", "50", "--batch-size", "1", "--batch-size", "8")
     assert result.exit_code == 0, result.output
     data = json.loads(result.stdout)  # stdout holds exactly one JSON object
     for key in BENCH_KEYS:
@@ -358,7 +359,10 @@ def test_bench_schema_short_workload():
     else:
         assert base["scipy_dop853_s"] > 0 and base["speedup_vs_scipy"] > 0
         assert base["final_x_difference_m"] < 1e-6  # RK4 at 1 ms and DOP853 agree
-    assert set(data["targets"]) == {"continuous_steps_per_s", "digital_steps_per_s", "compile_s", "controller_call_us"}
+    assert set(data["targets"]) == {
+        "continuous_steps_per_s", "digital_steps_per_s", "compile_s", "controller_call_us", "batch_vehicle_steps_per_s_at_1000"
+    }
+    assert [b["n"] for b in data["batch"]] == [1, 8] and all(b["vehicle_steps_per_s"] > 0 for b in data["batch"])
 
 
 # ----------------------------------------------------------------------------- cache

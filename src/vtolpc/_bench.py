@@ -45,6 +45,7 @@ TARGETS = {
     "digital_steps_per_s": (">=", 200_000.0),
     "compile_s": ("<", 5.0),
     "controller_call_us": ("<", 50.0),
+    "batch_vehicle_steps_per_s_at_1000": (">=", 3_000_000.0),
 }
 
 
@@ -142,6 +143,8 @@ def run_benchmark(
     scenario: str = "paper-case1",
     baseline: bool = True,
     controller_calls: int = 2000,
+    batch_sizes: tuple = (1, 100, 1000, 10000),
+    batch_t_final: float = 1.0,
     progress: Callable[[str], None] | None = None,
 ) -> dict:
     """Run the benchmark and return its results as a JSON-serialisable dict.
@@ -160,6 +163,10 @@ def run_benchmark(
         Also time the adaptive SciPy DOP853 reference integration.
     controller_calls : int
         Number of timed controller evaluations (the median is reported).
+    batch_sizes : tuple of int
+        Batch sizes ``N`` of the batched (vmapped) simulator, digital at 1 kHz with ``dt = 1 ms``
+        and the full eq. (6) feedback every step, each run for ``batch_t_final`` seconds (``()``
+        skips it); reported as ``batch``: ``[{"n", "vehicle_steps_per_s", ...}]``.
     progress : callable, optional
         Receives human-readable progress messages (the CLI sends them to stderr).
     """
@@ -264,6 +271,22 @@ def run_benchmark(
         result["baseline"] = base
     else:
         result["baseline"] = {"skipped": True, "note": "baseline disabled (--no-baseline)."}
+
+    # --- batched simulator (vtolpc verify) --------------------------------------------------
+    if batch_sizes:
+        from ._verify import batch_throughput, default_workers
+
+        workers = default_workers()
+        say(f"timing the batched simulator for N = {list(batch_sizes)} ({workers} worker threads) ...")
+        tp = batch_throughput(tuple(batch_sizes), t_final=batch_t_final, repeats=2, workers=workers)
+        result["batch"] = [
+            {"n": int(n), "vehicle_steps_per_s": r["steps_per_s"], "seconds": r["seconds"], "compile_s": r["compile_s"]}
+            for n, r in tp.items()
+        ]
+        result["batch_workers"] = workers
+        big = [b["vehicle_steps_per_s"] for b in result["batch"] if b["n"] >= 1000]
+        if big:
+            result["batch_vehicle_steps_per_s_at_1000"] = max(big)
 
     result["targets"] = _targets(result)
     say("done.")

@@ -934,6 +934,10 @@ def bench(
     t_final: Annotated[float, typer.Option("--t-final", hidden=True, help="Workload length, s (tests only).")] = 30.0,
     baseline: Annotated[bool, typer.Option("--baseline/--no-baseline", hidden=True, help="Time the SciPy reference.")] = True,
     controller_calls: Annotated[int, typer.Option("--controller-calls", hidden=True, min=1)] = 2000,
+    batch_sizes: Annotated[
+        Optional[list[int]], typer.Option("--batch-size", hidden=True, min=1, help="Batch sizes of the batched simulator (tests).")
+    ] = None,
+    batch: Annotated[bool, typer.Option("--batch/--no-batch", hidden=True, help="Time the batched simulator.")] = True,
 ):
     """Benchmark the simulator (paper case 1, 30 s at dt = 1 ms) and print ONE JSON object on stdout.
 
@@ -951,6 +955,7 @@ def bench(
         t_final=t_final,
         baseline=baseline,
         controller_calls=controller_calls,
+        batch_sizes=(tuple(batch_sizes) if batch_sizes else (1, 100, 1000, 10000)) if batch else (),
         progress=lambda msg: typer.echo(f"[bench] {msg}", err=True),
     )
     typer.echo(json.dumps(result, indent=2, allow_nan=False))
