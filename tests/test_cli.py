@@ -17,33 +17,12 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
 import vtolpc
+from _cli_support import assert_one_line_error, cache_dir, invoke  # noqa: F401  (cache_dir: an autouse fixture)
 from vtolpc import SimulationDiverged, State
 from vtolpc import _cache
-from vtolpc.cli import app, describe, settle_time
-
-runner = CliRunner()
-
-_CACHE_OPTIONS = (
-    "jax_compilation_cache_dir",
-    "jax_enable_compilation_cache",
-    "jax_persistent_cache_min_compile_time_secs",
-    "jax_persistent_cache_min_entry_size_bytes",
-)
-
-
-@pytest.fixture(autouse=True)
-def cache_dir(tmp_path_factory, monkeypatch):
-    """Point the CLI's cache at a temporary folder and restore JAX's cache settings after."""
-    saved = {k: getattr(jax.config, k) for k in _CACHE_OPTIONS}
-    path = tmp_path_factory.getbasetemp() / "vtolpc-jax-cache"
-    monkeypatch.setenv(_cache.ENV_VAR, str(path))
-    yield path
-    for k, v in saved.items():
-        jax.config.update(k, v)
-    _cache._reset()
+from vtolpc.cli import describe, settle_time
 
 
 @pytest.fixture
@@ -55,20 +34,6 @@ def no_simulation(monkeypatch):
 
     monkeypatch.setattr(vtolpc, "simulate", forbidden)
 
-
-def invoke(*args):
-    return runner.invoke(app, [str(a) for a in args])
-
-
-def assert_one_line_error(result, code, *words):
-    assert result.exit_code == code, (result.exit_code, result.output)
-    assert "Traceback" not in result.output
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1, result.stderr
-    assert lines[0].startswith("vtolpc: error: ")
-    for w in words:
-        assert w in lines[0], (w, lines[0])
-    assert result.stdout == ""
 
 
 # ----------------------------------------------------------------------------- help

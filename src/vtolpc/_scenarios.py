@@ -13,7 +13,6 @@ from typing import Any, Callable
 import numpy as np
 
 from ._attitude import ChaturvediAttitude
-from ._actuators import QuadrotorMixer
 from ._controller import PositionController
 from ._disturbances import MeasurementNoise, RandomDisturbance, describe_perturbation
 from ._extraction import FixedHeadingExtraction
