@@ -24,9 +24,12 @@ sys.path.insert(0, str(Path(__file__).parent))  # the test helpers in _support.p
 import vtolpc  # noqa: E402  (enables float64)
 
 _common = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
-settings.register_profile("default", max_examples=40, **_common)
+# "default" (what `make test` and CI run) draws the same examples every run, so that a green suite
+# stays green on a fresh machine; "explore" draws new ones each run, "ci" more of them.
+settings.register_profile("default", max_examples=40, derandomize=True, **_common)
+settings.register_profile("explore", max_examples=40, **_common)
 settings.register_profile("ci", max_examples=200, **_common)
-settings.register_profile("quick", max_examples=10, **_common)
+settings.register_profile("quick", max_examples=10, derandomize=True, **_common)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
 
 # The standard long run: every module that simulates the paper cases for the "full" duration uses

@@ -45,7 +45,10 @@ def saturation_and_point(draw, kinds=("tanh", "linear-zone")):
     sat = draw(saturations(kinds))
     M, L = float(sat.bound[0]), _linear(sat)
     anchor = draw(st.sampled_from([0.0, L, -L, 2.0 * M, -2.0 * M]))
-    offset = draw(st.one_of(st.just(0.0), st.floats(-1e-3, 1e-3), st.floats(-3.0 * M, 3.0 * M)))
+    # no subnormals: XLA on the CPU flushes them to zero, so sigma(2e-311) = 0 (a property of the
+    # runtime, not of the saturation)
+    small = st.floats(-1e-3, 1e-3, allow_subnormal=False)
+    offset = draw(st.one_of(st.just(0.0), small, st.floats(-3.0 * M, 3.0 * M, allow_subnormal=False)))
     return sat, anchor + offset
 
 
