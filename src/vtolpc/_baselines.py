@@ -26,29 +26,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._controller import AbstractController, ControlOutput
-from ._linalg import cross, dot, matvec, norm, normalize, tmatmul, tmatvec
+from ._controller import AbstractController, ControlOutput, nominal_vehicle_and_target
+from ._linalg import columns, cross, dot, matvec, norm, normalize, tmatmul, tmatvec
 from ._rotations import skew_part_vee
 from ._target import Target
 from ._validation import positive_scalar, spd_matrix
 from ._vehicle import E3, State, Vehicle
 
 __all__ = ["LeeGeometricController", "PX4Cascade"]
-
-
-def _columns(b1, b2, b3):
-    eye = jnp.eye(3)
-    return b1[..., :, None] * eye[0] + b2[..., :, None] * eye[1] + b3[..., :, None] * eye[2]
-
-
-def _check_common(name, vehicle, target):
-    vehicle = Vehicle.paper() if vehicle is None else vehicle
-    target = Target() if target is None else target
-    if not isinstance(vehicle, Vehicle):
-        raise TypeError(f"{name} vehicle must be a Vehicle, got {type(vehicle).__name__}.")
-    if not isinstance(target, Target):
-        raise TypeError(f"{name} target must be a Target, got {type(target).__name__}.")
-    return vehicle, target
 
 
 # ============================================================================= Lee et al. 2010
@@ -108,7 +93,7 @@ class LeeGeometricController(AbstractController):
     PAPER_GAINS = dict(k_x=16.0, k_v=5.6, k_R=8.81, k_Omega=2.54)
 
     def __init__(self, vehicle=None, target=None, k_x=None, k_v=None, k_R=None, k_Omega=None):
-        vehicle, target = _check_common("LeeGeometricController", vehicle, target)
+        vehicle, target = nominal_vehicle_and_target("LeeGeometricController", vehicle, target)
         m = float(vehicle.mass)
         j_scale = float(np.max(np.linalg.eigvalsh(np.asarray(vehicle.inertia)))) / self.PAPER_INERTIA[1]
         p = self.PAPER_GAINS
@@ -136,7 +121,7 @@ class LeeGeometricController(AbstractController):
         A = -self.k_x * (x - tgt.position) - self.k_v * v - (veh.mass * veh.gravity) * E3
         b3 = -normalize(A)
         b2 = normalize(cross(b3, tgt.attitude[:, 0]))
-        return A, _columns(cross(b2, b3), b2, b3)
+        return A, columns(cross(b2, b3), b2, b3)
 
     def _jet(self, x, v, R, w):
         """``(A, Rc)`` and its first two time derivatives along the closed loop with ``f = -A.Re3``."""
@@ -289,7 +274,7 @@ class PX4Cascade(AbstractController):
     torque_authority: float = eqx.field(static=True, default=150.0)
 
     def __init__(self, vehicle=None, target=None, **params):
-        vehicle, target = _check_common("PX4Cascade", vehicle, target)
+        vehicle, target = nominal_vehicle_and_target("PX4Cascade", vehicle, target)
         names = {f.name for f in self.__dataclass_fields__.values()} - {"vehicle", "target"}
         unknown = set(params) - names
         if unknown:
@@ -362,7 +347,7 @@ class PX4Cascade(AbstractController):
         yaw_y = self.target.attitude[:, 1] * jnp.array([1.0, 1.0, 0.0])  # (-sin psi, cos psi, 0)
         b1 = normalize(cross(yaw_y, b3))
         b2 = cross(b3, b1)
-        return _columns(b1, b2, b3)
+        return columns(b1, b2, b3)
 
     def _rate_setpoint(self, R, Rd):
         q = _quat(R)

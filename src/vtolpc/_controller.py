@@ -107,6 +107,18 @@ def reference_jet(reference, pmpc_rate, x, v, z, R, w, mass, gravity):
     return val, d1, d2, z_dot
 
 
+def nominal_vehicle_and_target(name: str, vehicle, target):
+    """Defaults (the paper's vehicle, ``x* = 0, R* = I``) and type checks for a controller's
+    ``vehicle`` and ``target`` arguments."""
+    vehicle = Vehicle.paper() if vehicle is None else vehicle
+    target = Target() if target is None else target
+    if not isinstance(vehicle, Vehicle):
+        raise TypeError(f"{name} vehicle must be a Vehicle, got {type(vehicle).__name__}.")
+    if not isinstance(target, Target):
+        raise TypeError(f"{name} target must be a Target, got {type(target).__name__}.")
+    return vehicle, target
+
+
 class AbstractController(eqx.Module):
     """Anything the simulator can fly: a feedback ``(measured state, z) -> ControlOutput``.
 
@@ -168,12 +180,7 @@ class PositionController(AbstractController):
         ):
             if not isinstance(obj, cls):
                 raise TypeError(f"PositionController {name} must be an {cls.__name__}, got {type(obj).__name__}.")
-        vehicle = Vehicle.paper() if vehicle is None else vehicle
-        target = Target() if target is None else target
-        if not isinstance(vehicle, Vehicle):
-            raise TypeError(f"PositionController vehicle must be a Vehicle, got {type(vehicle).__name__}.")
-        if not isinstance(target, Target):
-            raise TypeError(f"PositionController target must be a Target, got {type(target).__name__}.")
+        vehicle, target = nominal_vehicle_and_target("PositionController", vehicle, target)
         pmpc.check_vehicle(vehicle)
         self.pmpc = pmpc
         self.extraction = extraction

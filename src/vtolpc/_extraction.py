@@ -11,9 +11,8 @@ from __future__ import annotations
 import abc
 
 import equinox as eqx
-import jax.numpy as jnp
 
-from ._linalg import cross, normalize
+from ._linalg import columns, cross, normalize
 from ._target import Target
 
 __all__ = ["AbstractExtraction", "FixedHeadingExtraction", "extract_attitude"]
@@ -39,9 +38,7 @@ def extract_attitude(thrust, heading_normal):
     b3 = -normalize(thrust)
     b1 = normalize(cross(thrust, heading_normal))
     b2 = cross(b3, b1)
-    # columns b1, b2, b3, assembled by broadcasting (fuses better than a stack in XLA)
-    eye = jnp.eye(3)
-    return b1[..., :, None] * eye[0] + b2[..., :, None] * eye[1] + b3[..., :, None] * eye[2]
+    return columns(b1, b2, b3)
 
 
 class FixedHeadingExtraction(AbstractExtraction):

@@ -11,7 +11,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-__all__ = ["cross", "matvec", "tmatvec", "matmul", "tmatmul", "dot", "norm", "inv_norm", "normalize"]
+__all__ = ["cross", "matvec", "tmatvec", "matmul", "tmatmul", "dot", "norm", "inv_norm", "normalize", "columns"]
 
 
 def cross(a, b):
@@ -73,3 +73,10 @@ def _inv_norm_jvp(primals, tangents):
 def normalize(a):
     """``a / |a|`` over the last axis (see :func:`inv_norm` for the derivative rule)."""
     return a * inv_norm(a)[..., None]
+
+
+def columns(c1, c2, c3):
+    """The 3x3 matrix with columns ``c1, c2, c3``, assembled by broadcasting (it fuses better in
+    XLA than a stack)."""
+    eye = jnp.eye(3)
+    return c1[..., :, None] * eye[0] + c2[..., :, None] * eye[1] + c3[..., :, None] * eye[2]
