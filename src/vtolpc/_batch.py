@@ -39,7 +39,9 @@ from ._integrate import rkmk4_step
 from ._simulate import DivergenceBounds, _closed_loop_field, _held_input_field
 from ._vehicle import State
 
-__all__ = ["batch_summaries", "SUMMARY_FIELDS"]
+__all__ = ["batch_summaries", "cast_floats", "SUMMARY_FIELDS", "PRECISIONS"]
+
+PRECISIONS = ("float64", "float32")
 
 SUMMARY_FIELDS = (
     "last_out_x",
@@ -55,16 +57,31 @@ SUMMARY_FIELDS = (
 )
 
 
-def _init_acc():
+def cast_floats(tree, dtype):
+    """``tree`` (a controller, a vehicle) with its floating-point array leaves cast to ``dtype``.
+
+    Python-float constants in the code are weakly typed and the module constants (``E3``, the
+    identity) are exact float32 arrays, so a float32 tree keeps the whole loop in float32.
+    """
+    def cast(a):
+        if isinstance(a, (jax.Array, np.ndarray)) and jnp.issubdtype(a.dtype, jnp.floating):
+            return jnp.asarray(a, dtype)
+        return a
+
+    return jax.tree_util.tree_map(cast, tree)
+
+
+def _init_acc(dtype):
     i = lambda v: jnp.asarray(v, jnp.int32)  # noqa: E731
+    f = lambda v: jnp.asarray(v, dtype)  # noqa: E731
     return dict(
         last_out_x=i(-1),
         last_violation=i(-1),
-        min_b3z=jnp.asarray(jnp.inf),
-        max_thrust=jnp.asarray(-jnp.inf),
-        min_thrust=jnp.asarray(jnp.inf),
-        max_torque=jnp.asarray(-jnp.inf),
-        max_z=jnp.asarray(-jnp.inf),
+        min_b3z=f(jnp.inf),
+        max_thrust=f(-jnp.inf),
+        min_thrust=f(jnp.inf),
+        max_torque=f(-jnp.inf),
+        max_z=f(-jnp.inf),
     )
 
 
@@ -104,7 +121,7 @@ def _one_sample(controller, plant, x0, v0, R0, w0, z0, dt, eps_x, cos_eps, bound
     xs, Rs = controller.target.position, controller.target.attitude
     y0 = (x0, v0, w0, z0)
     active0 = _healthy(R0, y0, bounds)
-    carry0 = (R0, y0, jnp.zeros((), jnp.int32), active0, jnp.where(active0, -1, 0).astype(jnp.int32), _init_acc())
+    carry0 = (R0, y0, jnp.zeros((), jnp.int32), active0, jnp.where(active0, -1, 0).astype(jnp.int32), _init_acc(x0.dtype))
 
     def advance(carry, R1, y1, out, R, y):
         """Observe step start ``(R, y)`` under ``out``, then move to ``(R1, y1)`` unless it is bad."""
@@ -181,6 +198,7 @@ def batch_summaries(
     eps_R_deg: float,
     bounds: DivergenceBounds = DivergenceBounds(),
     z0=None,
+    precision: str = "float64",
 ) -> dict:
     """Running summaries of a batch of closed-loop runs (see the module docstring).
 
@@ -195,23 +213,31 @@ def batch_summaries(
     eps_x, eps_R_deg : position (m) and attitude (deg) tolerances.
     bounds : DivergenceBounds
     z0 : (B, p), optional; default the controller's initial integral state.
+    precision : ``"float64"`` (default) or ``"float32"``
+        The floating-point type of the whole loop: with ``"float32"`` the controller's and the
+        plant's parameters and the states are cast to float32 (faster per vehicle-step; the
+        verdicts of ``vtolpc verify`` agree with float64, which a test checks). Summaries come
+        back as float64 either way.
 
     Returns
     -------
     dict of NumPy arrays of shape (B,), keys :data:`SUMMARY_FIELDS`.
     """
-    x0 = jnp.asarray(x0, float)
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}.")
+    dtype = jnp.dtype(precision)
+    x0 = jnp.asarray(x0, dtype)
     B = x0.shape[0]
     if z0 is None:
         z0 = jnp.broadcast_to(controller.initial_integral_state(), (B, controller.integral_dim))
     out = _batch(
-        controller,
-        plant,
+        cast_floats(controller, dtype),
+        cast_floats(plant, dtype),
         x0,
-        jnp.asarray(v0, float),
-        jnp.asarray(R0, float),
-        jnp.asarray(w0, float),
-        jnp.asarray(z0, float),
+        jnp.asarray(v0, dtype),
+        jnp.asarray(R0, dtype),
+        jnp.asarray(w0, dtype),
+        jnp.asarray(z0, dtype),
         cfg.dt,
         float(eps_x),
         float(np.cos(np.radians(eps_R_deg))),
@@ -220,4 +246,5 @@ def batch_summaries(
         substeps=cfg.substeps,
         control=cfg.control,
     )
-    return {k: np.asarray(v) for k, v in jax.device_get(out).items()}
+    out = jax.device_get(out)
+    return {k: np.asarray(v, np.float64 if np.issubdtype(v.dtype, np.floating) else v.dtype) for k, v in out.items()}

@@ -26,7 +26,7 @@ from ._rotations import hat
 
 __all__ = ["rkmk4_step", "cayley"]
 
-_GENERATORS = np.stack([np.asarray(hat(e)) for e in np.eye(3)])  # hat(e_i)
+_GENERATORS = np.stack([np.asarray(hat(e)) for e in np.eye(3)]).astype(np.float32)  # hat(e_i), exact in float32
 
 
 def cayley(theta):
@@ -38,7 +38,7 @@ def cayley(theta):
     c = 4.0 / (4.0 + t2)
     K = sum(theta[..., i, None, None] * _GENERATORS[i] for i in range(3))
     outer = theta[..., :, None] * theta[..., None, :]
-    eye = jnp.eye(3)
+    eye = jnp.eye(3, dtype=jnp.float32)  # exact; promotes to the operand dtype
     return eye + c[..., None, None] * (K + 0.5 * (outer - t2[..., None, None] * eye))
 
 
@@ -78,7 +78,7 @@ def rkmk4_step(field, R, y, h, *, stage_loop=True):
     zeros = lambda t: jax.tree_util.tree_map(jnp.zeros_like, t)  # noqa: E731
     w_shape, k_shape, aux_shape = jax.eval_shape(field, R, y)
     aux0 = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), aux_shape)
-    C, B = jnp.asarray(_C), jnp.asarray(_B)
+    C, B = jnp.asarray(_C, R.dtype), jnp.asarray(_B, R.dtype)
 
     def stage(i, carry):
         d_prev, k_prev, acc_d, acc_k, aux_first = carry
@@ -90,7 +90,7 @@ def rkmk4_step(field, R, y, h, *, stage_loop=True):
         aux_first = jax.tree_util.tree_map(lambda a, b: jnp.where(i == 0, b, a), aux_first, aux)
         return d, k, acc_d, acc_k, aux_first
 
-    init = (jnp.zeros(3), zeros(y), jnp.zeros(3), zeros(y), aux0)
+    init = (jnp.zeros(3, R.dtype), zeros(y), jnp.zeros(3, R.dtype), zeros(y), aux0)
     _, _, acc_d, acc_k, aux_first = jax.lax.fori_loop(0, 4, stage, init)
     return matmul(R, cayley(h * acc_d)), _axpy(y, h, acc_k), aux_first
 

@@ -10,8 +10,14 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-__all__ = ["cross", "matvec", "tmatvec", "matmul", "tmatmul", "dot", "norm", "inv_norm", "normalize", "columns"]
+__all__ = ["E3_EXACT", "cross", "matvec", "tmatvec", "matmul", "tmatmul", "dot", "norm", "inv_norm", "normalize", "columns"]
+
+# e3 for traced code: float32 holds it exactly and a float32 constant promotes to the operand's
+# dtype, so the same code keeps float64 states float64 and float32 states float32 (NumPy code
+# uses the float64 ``vtolpc.E3``: a float32 constant would round its float64 results).
+E3_EXACT = np.array([0.0, 0.0, 1.0], np.float32)
 
 
 def cross(a, b):
@@ -78,5 +84,5 @@ def normalize(a):
 def columns(c1, c2, c3):
     """The 3x3 matrix with columns ``c1, c2, c3``, assembled by broadcasting (it fuses better in
     XLA than a stack)."""
-    eye = jnp.eye(3)
+    eye = jnp.eye(3, dtype=jnp.float32)  # exact; promotes to the operand dtype
     return c1[..., :, None] * eye[0] + c2[..., :, None] * eye[1] + c3[..., :, None] * eye[2]

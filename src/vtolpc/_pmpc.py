@@ -28,6 +28,7 @@ from . import _authority
 from ._authority import HoverEquilibrium, hover_deficit, propagate_levels
 from ._saturation import AbstractSaturation, TanhSaturation
 from ._validation import positive_diagonal, positive_scalar
+from ._linalg import E3_EXACT
 from ._vehicle import E3, Vehicle
 
 __all__ = ["AbstractPMPC", "NestedSaturation", "NestedSaturationIntegral", "SaturatedPID"]
@@ -56,7 +57,7 @@ class AbstractPMPC(eqx.Module):
 
     def integral_rate(self, xt, v, z, vehicle: Vehicle):
         """``phi(x, v, z) = z'``, shape (p,)."""
-        return jnp.zeros((self.integral_dim,))
+        return jnp.zeros((self.integral_dim,), jnp.result_type(xt))
 
     def check_vehicle(self, vehicle: Vehicle) -> None:
         """Raise ``ValueError`` if the law cannot be a PMPC for this vehicle (e.g. ``M3 >= g``)."""
@@ -176,7 +177,7 @@ class NestedSaturation(AbstractPMPC):
     def thrust(self, xt, v, z, vehicle):
         sig = self.saturation
         inner = _level(sig, self.lam, self.K2 * xt + self.K3 * v)
-        return -vehicle.mass * (vehicle.gravity * E3 + sig(self.K1 * v + inner))
+        return -vehicle.mass * (vehicle.gravity * E3_EXACT + sig(self.K1 * v + inner))
 
     def check_vehicle(self, vehicle):
         _check_vertical_bound("NestedSaturation", self.saturation, 1.0, vehicle)
@@ -279,7 +280,7 @@ class NestedSaturationIntegral(AbstractPMPC):
         sig = self.saturation
         level2 = _level(sig, self.lam2, self.K13 * z + self.K23 * xt + self.K33 * v)
         level1 = _level(sig, self.lam1, self.K12 * xt + self.K22 * v + level2)
-        return -vehicle.mass * (vehicle.gravity * E3 + sig(self.K11 * v + level1))
+        return -vehicle.mass * (vehicle.gravity * E3_EXACT + sig(self.K11 * v + level1))
 
     def integral_rate(self, xt, v, z, vehicle):
         return xt
@@ -428,7 +429,7 @@ class SaturatedPID(AbstractPMPC):
 
     def thrust(self, xt, v, z, vehicle):
         _, applied = self._loop(xt, v, z)
-        return -vehicle.mass * (vehicle.gravity * E3 + applied)
+        return -vehicle.mass * (vehicle.gravity * E3_EXACT + applied)
 
     def integral_rate(self, xt, v, z, vehicle):
         yc, applied = self._loop(xt, v, z)

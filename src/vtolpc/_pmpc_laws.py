@@ -23,6 +23,7 @@ import numpy as np
 from ._saturation import AbstractSaturation
 from ._pmpc import AbstractPMPC, _check_saturation, _check_vertical_bound, _hover, _vertical_level
 from ._validation import positive_diagonal
+from ._linalg import E3_EXACT
 from ._vehicle import E3
 
 __all__ = ["SaturatedPD", "LinearPD", "OutsideClassWarning", "POSITION_LAWS", "build_position_law"]
@@ -62,7 +63,7 @@ class SaturatedPD(AbstractPMPC):
         self.saturation = _check_saturation("SaturatedPD", saturation)
 
     def thrust(self, xt, v, z, vehicle):
-        return -vehicle.mass * (vehicle.gravity * E3 + self.saturation(self.Kp * xt + self.Kd * v))
+        return -vehicle.mass * (vehicle.gravity * E3_EXACT + self.saturation(self.Kp * xt + self.Kd * v))
 
     def check_vehicle(self, vehicle):
         _check_vertical_bound("SaturatedPD", self.saturation, 1.0, vehicle)
@@ -98,7 +99,7 @@ class LinearPD(AbstractPMPC):
         self.Kd = jnp.asarray(positive_diagonal(Kd, "LinearPD Kd"))
 
     def thrust(self, xt, v, z, vehicle):
-        return -vehicle.mass * (vehicle.gravity * E3 + self.Kp * xt + self.Kd * v)
+        return -vehicle.mass * (vehicle.gravity * E3_EXACT + self.Kp * xt + self.Kd * v)
 
     def check_vehicle(self, vehicle):
         g = float(vehicle.gravity)

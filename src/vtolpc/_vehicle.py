@@ -8,7 +8,7 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from ._linalg import cross, matvec
+from ._linalg import E3_EXACT, cross, matvec
 from ._rotations import check_rotation
 from ._validation import as_float_array
 
@@ -121,7 +121,7 @@ def rigid_body_rates(vehicle: Vehicle, state: State, thrust, torque):
     torque : (3,) body torque ``tau`` (N m).
     """
     x_dot = state.v
-    v_dot = vehicle.gravity * E3 - (thrust / vehicle.mass) * state.R[:, 2]
+    v_dot = vehicle.gravity * E3_EXACT - (thrust / vehicle.mass) * state.R[:, 2]
     Jw = matvec(vehicle.inertia, state.w)
     w_dot = matvec(vehicle.inertia_inv, torque - cross(state.w, Jw))
     return x_dot, v_dot, w_dot
