@@ -27,11 +27,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._controller import AbstractController, ControlOutput, nominal_vehicle_and_target
-from ._linalg import columns, cross, dot, matvec, norm, normalize, tmatmul, tmatvec
+from ._linalg import E3_EXACT, columns, cross, dot, matvec, norm, normalize, tmatmul, tmatvec
 from ._rotations import skew_part_vee
 from ._target import Target
 from ._validation import positive_scalar, spd_matrix
-from ._vehicle import E3, State, Vehicle
+from ._vehicle import State, Vehicle
 
 __all__ = ["LeeGeometricController", "PX4Cascade"]
 
@@ -118,7 +118,7 @@ class LeeGeometricController(AbstractController):
 
     def _desired(self, x, v):
         veh, tgt = self.vehicle, self.target
-        A = -self.k_x * (x - tgt.position) - self.k_v * v - (veh.mass * veh.gravity) * E3
+        A = -self.k_x * (x - tgt.position) - self.k_v * v - (veh.mass * veh.gravity) * E3_EXACT
         b3 = -normalize(A)
         b2 = normalize(cross(b3, tgt.attitude[:, 0]))
         return A, columns(cross(b2, b3), b2, b3)
@@ -127,10 +127,10 @@ class LeeGeometricController(AbstractController):
         """``(A, Rc)`` and its first two time derivatives along the closed loop with ``f = -A.Re3``."""
         m, g = self.vehicle.mass, self.vehicle.gravity
         b3 = R[:, 2]
-        b3_dot = matvec(R, cross(w, E3))
+        b3_dot = matvec(R, cross(w, E3_EXACT))
         A, _ = self._desired(x, v)
         f = -dot(A, b3)
-        v_dot = g * E3 - (f / m) * b3
+        v_dot = g * E3_EXACT - (f / m) * b3
         _, A_dot = jax.jvp(lambda s: self._desired(x + s * v, v + s * v_dot)[0], (0.0,), (1.0,))
         f_dot = -dot(A_dot, b3) - dot(A, b3_dot)
         v_ddot = -(f_dot / m) * b3 - (f / m) * b3_dot
@@ -154,7 +154,7 @@ class LeeGeometricController(AbstractController):
         e_W = w - Wc_b
         tau_d = -self.k_R * e_R - self.k_Omega * e_W
         M = tau_d + cross(w, matvec(J, w)) - matvec(J, cross(w, Wc_b) - tmatvec(Rt, Wc_dot))
-        return ControlOutput(f, M, jnp.zeros((0,)), A, Rc, Wc, Wc_dot, Rt, e_W, tau_d)
+        return ControlOutput(f, M, jnp.zeros((0,), M.dtype), A, Rc, Wc, Wc_dot, Rt, e_W, tau_d)
 
 
 # ============================================================================= PX4 cascade
@@ -389,7 +389,7 @@ class PX4Cascade(AbstractController):
         tau = matvec(self.vehicle.inertia, self.torque_authority * torque_n)
         Rt = tmatmul(Rd, R)
         return ControlOutput(
-            norm(Td), tau, jnp.concatenate([i_vel_dot, i_rate_dot]), Td, Rd, rate_sp, jnp.zeros(3), Rt, -e_w, tau
+            norm(Td), tau, jnp.concatenate([i_vel_dot, i_rate_dot]), Td, Rd, rate_sp, jnp.zeros(3, tau.dtype), Rt, -e_w, tau
         )
 
 
@@ -404,5 +404,5 @@ def _limit_tilt(b3, tilt_max):
     xy = jnp.array([b3[0], b3[1], 0.0])
     n_xy = jnp.sqrt(_dot2(b3) + 1e-300)
     a = jnp.minimum(angle, tilt_max)
-    limited = jnp.sin(a) * xy / n_xy + jnp.cos(a) * E3
+    limited = jnp.sin(a) * xy / n_xy + jnp.cos(a) * E3_EXACT
     return jnp.where(angle > tilt_max, limited, b3)

@@ -16,11 +16,11 @@ import jax.numpy as jnp
 
 from ._attitude import AbstractAC
 from ._extraction import AbstractExtraction
-from ._linalg import cross, dot, inv_norm, matvec, norm, tmatmul, tmatvec
+from ._linalg import E3_EXACT, cross, dot, inv_norm, matvec, norm, tmatmul, tmatvec
 from ._pmpc import AbstractPMPC
 from ._rotations import skew_part_vee
 from ._target import Target
-from ._vehicle import E3, State, Vehicle
+from ._vehicle import State, Vehicle
 
 __all__ = ["AbstractController", "PositionController", "ControlOutput", "reference_jet", "compile_feedback"]
 
@@ -80,19 +80,21 @@ def reference_jet(reference, pmpc_rate, x, v, z, R, w, mass, gravity):
     (Td, Y), (Td', Y'), (Td'', Y''), z'
     """
     b3 = R[:, 2]
-    b3_dot = matvec(R, cross(w, E3))  # R (w x e3) = d/dt (R e3)
+    b3_dot = matvec(R, cross(w, E3_EXACT))  # R (w x e3) = d/dt (R e3)
     z_dot = pmpc_rate(x, v, z)
     inv_mass = 1.0 / mass
     Td = reference(x, v, z)[0]
     inv_u = inv_norm(Td)
     u = dot(Td, Td) * inv_u
-    v_dot = gravity * E3 - (u * inv_mass) * b3
+    v_dot = gravity * E3_EXACT - (u * inv_mass) * b3
 
     def first(s):
         # first-order curve through c0 with the exact velocity c' gives Td' and z''
         return reference(x + s * v, v + s * v_dot, z + s * z_dot)[0], pmpc_rate(x + s * v, v + s * v_dot, z + s * z_dot)
 
-    _, (Td_dot, z_ddot) = jax.jvp(first, (0.0,), (1.0,))
+    # s = 0 and ds = 1 in the state's dtype (Python floats would be float64 under float32 inputs)
+    zero, one = jnp.zeros((), Td.dtype), jnp.ones((), Td.dtype)
+    _, (Td_dot, z_ddot) = jax.jvp(first, (zero,), (one,))
     u_dot = dot(Td, Td_dot) * inv_u
     v_ddot = -(u_dot * inv_mass) * b3 - (u * inv_mass) * b3_dot
 
@@ -101,9 +103,9 @@ def reference_jet(reference, pmpc_rate, x, v, z, R, w, mass, gravity):
         return reference(x + s * v + s2 * v_dot, v + s * v_dot + s2 * v_ddot, z + s * z_dot + s2 * z_ddot)
 
     def d_curve(s):
-        return jax.jvp(curve, (s,), (1.0,))
+        return jax.jvp(curve, (s,), (one,))
 
-    (val, d1), (_, d2) = jax.jvp(d_curve, (0.0,), (1.0,))
+    (val, d1), (_, d2) = jax.jvp(d_curve, (zero,), (one,))
     return val, d1, d2, z_dot
 
 

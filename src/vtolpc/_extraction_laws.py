@@ -30,7 +30,6 @@ from ._validation import positive_scalar
 
 __all__ = ["TargetFacingExtraction", "EXTRACTION_MAPS", "build_extraction"]
 
-_E3 = np.array([0.0, 0.0, 1.0])
 
 
 class TargetFacingExtraction(AbstractExtraction):
