@@ -345,6 +345,186 @@ def test_report_of_samples_bad_from_the_start(case2, ic, tmp_path):
 def test_threaded_chunks_give_the_same_report(case2, tmp_path):
     sc, ctl = case2
     ic12 = sample_initial_conditions(12, np.asarray(sc.initial.x), **SAMPLING)  # 3 chunks
-    run_verify(ctl, sc.vehicle, ic12, VCFG, tmp_path / "one", workers=1)
-    run_verify(ctl, sc.vehicle, ic12, VCFG, tmp_path / "two", workers=2)
+    run_verify(ctl, sc.vehicle, ic12, VCFG, tmp_path / "one", threads=1)
+    run_verify(ctl, sc.vehicle, ic12, VCFG, tmp_path / "two", threads=2)
     assert _files(tmp_path / "one") == _files(tmp_path / "two")
+
+
+# ----------------------------------------------------------------------------- paired comparison
+@pytest.fixture(scope="module")
+def paired(case2, ic, tmp_path_factory):
+    """The paper's controller and the locally stable one on the same samples."""
+    sc, ctl = case2
+    local = vtolpc.PositionController(
+        vtolpc.NestedSaturation(), vtolpc.FixedHeadingExtraction(), HemisphereAC(), sc.vehicle, sc.target
+    )
+    out = tmp_path_factory.mktemp("paired")
+    summary = run_verify({"paper": ctl, "hemisphere": local}, sc.vehicle, ic, VCFG, out, describe={"scenario": sc.name})
+    return out, summary
+
+
+def test_paired_comparison_reports_each_controller_as_alone(paired, report):
+    """Each controller's rows equal its own single-controller run; the top level is the first one's."""
+    out, summary = paired
+    ref_out, ref = report
+    assert (out / "paper" / "samples.csv").read_bytes() == (ref_out / "samples.csv").read_bytes()
+    assert (out / "samples.csv").read_bytes() == (ref_out / "samples.csv").read_bytes()
+    for key in ("samples", "converged", "fraction_converged", "ci95", "settle_time_quantiles", "failing_indices", "worst_cases"):
+        assert summary[key] == ref[key], key
+    alone = json.loads((out / "hemisphere" / "summary.json").read_text())
+    rows = {r["controller"]: r for r in summary["comparison"]["rows"]}
+    assert list(rows) == ["paper", "hemisphere"]
+    for name, s in (("paper", ref), ("hemisphere", alone)):
+        assert rows[name]["converged"] == s["converged"] and rows[name]["ci95"] == s["ci95"]
+    md = (out / "comparison.md").read_text()
+    assert "| paper |" in md and "| hemisphere |" in md
+
+
+def test_paired_counts_and_mcnemar(paired):
+    """Paired counts from the per-controller rows; the McNemar p-value equals SciPy's exact binomial test."""
+    from scipy.stats import binomtest
+
+    out, summary = paired
+    conv = {name: np.array([r["converged"] == "1" for r in _rows(out / name)]) for name in ("paper", "hemisphere")}
+    (p,) = summary["comparison"]["paired"]
+    a, b = conv["paper"], conv["hemisphere"]
+    assert (p["both"], p["only_reference"], p["only_other"], p["neither"]) == (
+        int(np.sum(a & b)), int(np.sum(a & ~b)), int(np.sum(~a & b)), int(np.sum(~a & ~b))
+    )
+    assert p["only_reference"] >= 2 and 1 in p["only_reference_indices"] and 2 in p["only_reference_indices"]
+    m = p["only_reference"] + p["only_other"]
+    assert p["mcnemar_p"] == pytest.approx(binomtest(p["only_reference"], m, 0.5).pvalue, rel=1e-12)
+
+
+def test_mcnemar_edge_cases():
+    from scipy.stats import binomtest
+
+    from vtolpc._verify import _mcnemar_p
+
+    assert _mcnemar_p(0, 0) == 1.0
+    for a, b in ((5, 5), (0, 7), (3, 11), (40, 25)):
+        assert _mcnemar_p(a, b) == pytest.approx(binomtest(a, a + b, 0.5).pvalue, rel=1e-12)
+
+
+def test_controller_names_are_checked(case2, ic, tmp_path):
+    sc, ctl = case2
+    with pytest.raises(ValueError, match="directory"):
+        run_verify({"a/b": ctl, "c": ctl}, sc.vehicle, ic, VCFG, tmp_path)
+    with pytest.raises(ValueError, match="reserved"):
+        run_verify({"chunks": ctl, "c": ctl}, sc.vehicle, ic, VCFG, tmp_path)
+    with pytest.raises(ValueError, match="at least one"):
+        run_verify({}, sc.vehicle, ic, VCFG, tmp_path)
+
+
+# ----------------------------------------------------------------------------- float32, chunking, Dask
+def test_float32_verdicts_agree_with_float64(case2, ic, report, paired, tmp_path):
+    """The float32 loop gives the same verdicts as float64 on the same samples, for a convergent
+    and a failing controller, and settling times within a few control periods."""
+    sc, ctl = case2
+    out64, _ = paired
+    f32 = VerifyConfig(**{**VCFG.__dict__, "precision": "float32"})
+    local = vtolpc.PositionController(
+        vtolpc.NestedSaturation(), vtolpc.FixedHeadingExtraction(), HemisphereAC(), sc.vehicle, sc.target
+    )
+    run_verify({"paper": ctl, "hemisphere": local}, sc.vehicle, ic, f32, tmp_path)
+    for name in ("paper", "hemisphere"):
+        r64, r32 = _rows(out64 / name), _rows(tmp_path / name)
+        assert [r["converged"] for r in r32] == [r["converged"] for r in r64], name
+        assert [r["diverged"] for r in r32] == [r["diverged"] for r in r64], name
+        for a, b in zip(r64, r32):
+            assert (a["settle_time"] == "") == (b["settle_time"] == "")
+            if a["settle_time"]:
+                assert abs(float(a["settle_time"]) - float(b["settle_time"])) <= 5 * DT
+            assert float(b["max_tilt_deg"]) == pytest.approx(float(a["max_tilt_deg"]), abs=0.05)
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    assert manifest["precision"] == "float32"
+
+
+def test_float32_keeps_every_registered_controller_in_float32():
+    """Tracing the float32 loop under strict dtype promotion: no float64 constant sneaks in (it would
+    silently run in float64, or fail the loop's carry types)."""
+    import jax
+
+    from vtolpc._batch import _batch, cast_floats
+    from vtolpc._compare import CONTROLLERS, build_comparison_controller
+
+    sc = vtolpc.get_scenario("paper-case2")
+    f32 = lambda *shape: jax.ShapeDtypeStruct(shape, jnp.float32)  # noqa: E731
+    for name in [n for n in CONTROLLERS if n != "px4"]:
+        ctl = cast_floats(build_comparison_controller(name, sc), jnp.float32)
+        plant = cast_floats(sc.vehicle, jnp.float32)
+        p = ctl.integral_dim
+        for control, substeps in (("digital", 1),) + ((("continuous", 1),) if name == "paper" else ()):
+            with jax.numpy_dtype_promotion("strict"):
+                out = jax.eval_shape(
+                    lambda c, pl, x, v, R, w, z: _batch(
+                        c, pl, x, v, R, w, z, 1e-3, 0.05, 0.99, (1e3, 1e3, 1e3), n_steps=4, substeps=substeps, control=control
+                    ),
+                    ctl, plant, f32(2, 3), f32(2, 3), f32(2, 3, 3), f32(2, 3), f32(2, p),
+                )
+            for key, leaf in out.items():
+                assert leaf.dtype in (jnp.float32, jnp.int32), (name, control, key, leaf.dtype)
+
+
+def test_chunks_bound_memory(case2, ic, tmp_path, monkeypatch):
+    """Every batched call holds at most ``chunk`` samples (one compiled shape), whatever N is, and
+    only summaries come back (no trajectory): memory is O(chunk), not O(N)."""
+    import vtolpc._batch as batch
+
+    sc, ctl = case2
+    calls = []
+    real = batch._batch
+
+    def spy(controller, plant, x0, *args, **kw):
+        out = real(controller, plant, x0, *args, **kw)
+        calls.append((x0.shape, {k: v.shape for k, v in out.items()}))
+        return out
+
+    monkeypatch.setattr(batch, "_batch", spy)
+    many = sample_initial_conditions(3 * CHUNK + 1, np.asarray(sc.initial.x), **SAMPLING)
+    short = VerifyConfig(t_final=0.02, dt=DT, control="digital", control_rate=RATE, chunk=CHUNK, t_hold=0.01)
+    summary = run_verify(ctl, sc.vehicle, many, short, tmp_path, threads=1)
+    assert summary["samples"] == 3 * CHUNK + 1
+    assert len(calls) == 4 and all(shape == (CHUNK, 3) for shape, _ in calls)
+    assert all(all(s == (CHUNK,) for s in outs.values()) for _, outs in calls)
+
+
+def test_dask_local_cluster_gives_the_same_report(case2, ic, report, tmp_path):
+    """Chunks run by two Dask worker processes: the same bytes as the local run."""
+    pytest.importorskip("distributed")
+    from vtolpc._distributed import DaskBackend
+
+    sc, ctl = case2
+    run_verify(ctl, sc.vehicle, ic, VCFG, tmp_path, describe={"scenario": sc.name}, backend=DaskBackend(workers=2))
+    assert _files(tmp_path) == _files(report[0])
+
+
+def test_backends_validate():
+    from vtolpc._distributed import DaskBackend, ThreadBackend
+
+    with pytest.raises(ValueError, match="not both"):
+        DaskBackend(scheduler="tcp://localhost:8786", workers=2)
+    with pytest.raises(ValueError, match="workers"):
+        DaskBackend(workers=0)
+    with pytest.raises(ValueError, match="threads"):
+        ThreadBackend(0)
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--controller", "nope"], "unknown controller"),
+        (["--controller", "paper", "--controller", "paper"], "twice"),
+        (["--precision", "float16"], "--precision"),
+        (["--workers", "2", "--scheduler", "tcp://localhost:1"], "not both"),
+        (["--threads", "2", "--workers", "2"], "--threads"),
+        (["--workers", "0"], "--workers"),
+    ],
+)
+def test_cli_verify_bad_controller_and_backend(tmp_path, extra, message):
+    from vtolpc.cli import app
+
+    res = CliRunner().invoke(app, ["verify", "--out", str(tmp_path / "x"), *extra])
+    assert res.exit_code == 2, res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], lines

@@ -46,6 +46,7 @@ TARGETS = {
     "compile_s": ("<", 5.0),
     "controller_call_us": ("<", 50.0),
     "batch_vehicle_steps_per_s_at_1000": (">=", 3_000_000.0),
+    "batch_float32_vehicle_steps_per_s_at_1000": (">=", 3_000_000.0),
 }
 
 
@@ -166,7 +167,9 @@ def run_benchmark(
     batch_sizes : tuple of int
         Batch sizes ``N`` of the batched (vmapped) simulator, digital at 1 kHz with ``dt = 1 ms``
         and the full eq. (6) feedback every step, each run for ``batch_t_final`` seconds (``()``
-        skips it); reported as ``batch``: ``[{"n", "vehicle_steps_per_s", ...}]``.
+        skips it); reported as ``batch``: ``[{"n", "vehicle_steps_per_s", ...}]`` (float64) and
+        ``batch_float32`` (the same loop in float32, ``vtolpc verify --precision float32``), with
+        ``batch_float32_speedup`` the ratio per ``N`` measured in the same run.
     progress : callable, optional
         Receives human-readable progress messages (the CLI sends them to stderr).
     """
@@ -278,15 +281,19 @@ def run_benchmark(
 
         workers = default_workers()
         say(f"timing the batched simulator for N = {list(batch_sizes)} ({workers} worker threads) ...")
-        tp = batch_throughput(tuple(batch_sizes), t_final=batch_t_final, repeats=2, workers=workers)
-        result["batch"] = [
-            {"n": int(n), "vehicle_steps_per_s": r["steps_per_s"], "seconds": r["seconds"], "compile_s": r["compile_s"]}
-            for n, r in tp.items()
-        ]
+        for key, precision in (("batch", "float64"), ("batch_float32", "float32")):
+            tp = batch_throughput(tuple(batch_sizes), t_final=batch_t_final, repeats=3, workers=workers, precision=precision)
+            result[key] = [
+                {"n": int(n), "vehicle_steps_per_s": r["steps_per_s"], "seconds": r["seconds"], "compile_s": r["compile_s"]}
+                for n, r in tp.items()
+            ]
         result["batch_workers"] = workers
-        big = [b["vehicle_steps_per_s"] for b in result["batch"] if b["n"] >= 1000]
-        if big:
-            result["batch_vehicle_steps_per_s_at_1000"] = max(big)
+        for key in ("batch", "batch_float32"):
+            big = [b["vehicle_steps_per_s"] for b in result[key] if b["n"] >= 1000]
+            if big:
+                result[f"{key}_vehicle_steps_per_s_at_1000"] = max(big)
+        f32 = {b["n"]: b["vehicle_steps_per_s"] for b in result["batch_float32"]}
+        result["batch_float32_speedup"] = {str(b["n"]): f32[b["n"]] / b["vehicle_steps_per_s"] for b in result["batch"]}
 
     result["targets"] = _targets(result)
     say("done.")

@@ -26,6 +26,8 @@ class VerifyPlan:
     describe: dict
     out: Path
     resume: bool
+    backend: object = None
+    plots: bool = True
 
 
 def prepare(
@@ -49,6 +51,12 @@ def prepare(
     eps_x: float,
     eps_deg: float,
     t_hold: float,
+    controllers: Optional[list] = None,
+    precision: str = "float64",
+    threads: Optional[int] = None,
+    workers: Optional[int] = None,
+    scheduler: Optional[str] = None,
+    plots: bool = True,
 ) -> VerifyPlan:
     from ._scenarios import UnknownScenario, get_scenario
     from ._verify import VerifyConfig, read_initial_csv, sample_initial_conditions
@@ -59,6 +67,10 @@ def prepare(
         raise ValueError(str(exc)) from None
     if sc.perturbed:
         raise ValueError(f"verify runs unperturbed scenarios only; {sc.name!r} has disturbances or sensor noise.")
+    if precision not in ("float64", "float32"):
+        raise ValueError(f"--precision must be 'float64' or 'float32', got {precision!r}.")
+    backend = _backend(threads, workers, scheduler)
+    ctls = _controllers(controllers, sc)
     if control not in ("digital", "continuous"):
         raise ValueError(f"--control must be 'digital' or 'continuous', got {control!r}.")
     if control == "continuous" and control_rate is not None:
@@ -90,6 +102,7 @@ def prepare(
         t_final=float(t_final), dt=float(dt), control=control,
         control_rate=None if control_rate is None else float(control_rate),
         eps_x=float(eps_x), eps_R_deg=float(eps_deg), t_hold=float(t_hold), chunk=int(chunk),
+        precision=precision,
     )
     try:
         vcfg.simulation()
@@ -115,11 +128,52 @@ def prepare(
             "seed": int(seed), "sobol": bool(sobol), "center": center, "center_point": centre.tolist(),
             "radius": float(radius), "max_speed": float(max_speed), "max_rate": float(max_rate),
         }
-    describe = {"scenario": sc.name, "controller": "paper (eq. 9, 12, 13)", "sampling": sampling}
-    return VerifyPlan(sc.build_controller(), sc.vehicle, ic, vcfg, describe, out, bool(resume))
+    describe = {"scenario": sc.name, "sampling": sampling}
+    return VerifyPlan(ctls, sc.vehicle, ic, vcfg, describe, out, bool(resume), backend, bool(plots))
 
 
-def execute(plan: VerifyPlan, *, max_chunks: Optional[int] = None, workers: Optional[int] = None) -> Optional[dict]:
+def _backend(threads, workers, scheduler):
+    """Threads of this process (default), a local Dask cluster (--workers) or a remote one (--scheduler)."""
+    from ._distributed import DaskBackend, ThreadBackend, dask_available
+
+    if threads is not None and (workers is not None or scheduler is not None):
+        raise ValueError("--threads runs chunks in this process; it cannot be combined with --workers or --scheduler.")
+    if workers is not None and scheduler is not None:
+        raise ValueError("give --workers N (a local Dask cluster) or --scheduler ADDRESS (an existing one), not both.")
+    if threads is not None and threads < 1:
+        raise ValueError(f"--threads must be >= 1, got {threads}.")
+    if workers is not None and workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {workers}.")
+    if workers is None and scheduler is None:
+        return None if threads is None else ThreadBackend(int(threads))
+    if not dask_available():
+        raise ValueError("--workers/--scheduler need dask.distributed: pip install 'vtolpc[dask]'.")
+    return DaskBackend(scheduler=scheduler, workers=workers)
+
+
+def _controllers(names, sc) -> dict:
+    """``{name: controller}`` for --controller NAME ... (the registry of `vtolpc controllers`);
+    without any, the scenario's own controller, named ``scenario``."""
+    from ._compare import UnknownController, build_comparison_controller
+
+    if not names:
+        return {"scenario": sc.build_controller()}
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ValueError(f"--controller {dup[0]!r} is given twice; name each controller once.")
+    out = {}
+    for name in names:
+        if name == "scenario":
+            out[name] = sc.build_controller()
+            continue
+        try:
+            out[name] = build_comparison_controller(name, sc)
+        except UnknownController as exc:
+            raise ValueError(f"{exc} (or 'scenario', the scenario's own controller); see `vtolpc controllers`.") from None
+    return out
+
+
+def execute(plan: VerifyPlan, *, max_chunks: Optional[int] = None) -> Optional[dict]:
     """Run the plan with a progress bar on stderr; the summary, or None if chunks remain."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
@@ -138,7 +192,8 @@ def execute(plan: VerifyPlan, *, max_chunks: Optional[int] = None, workers: Opti
 
         return run_verify(
             plan.controller, plan.plant, plan.ic, plan.vcfg, plan.out,
-            resume=plan.resume, max_chunks=max_chunks, describe=plan.describe, progress=progress, workers=workers,
+            resume=plan.resume, max_chunks=max_chunks, describe=plan.describe, progress=progress,
+            backend=plan.backend, plots=plan.plots,
         )
 
 
@@ -155,5 +210,23 @@ def summary_text(summary: dict, out: Path) -> str:
     if failing:
         shown = ", ".join(map(str, failing[:20])) + (" ..." if len(failing) > 20 else "")
         lines.append(f"not converged: samples {shown}")
+    if "comparison" in summary:
+        lines.append(f"(the first controller, {summary['settings']['controller']}; all side by side in {out / 'comparison.md'})")
     lines.append(f"wrote {out / 'summary.json'} and {out / 'samples.csv'}")
     return "\n".join(lines)
+
+
+def comparison_table(summary: dict):
+    """A Rich table of the controllers side by side (``None`` for a single-controller run)."""
+    if "comparison" not in summary:
+        return None
+    from rich.table import Table
+
+    from ._verify import _COMPARISON_COLUMNS, comparison_cells
+
+    table = Table(title="verify: same samples, controllers side by side")
+    for _, head in _COMPARISON_COLUMNS:
+        table.add_column(head, justify="left" if head == "controller" else "right")
+    for row in summary["comparison"]["rows"]:
+        table.add_row(*comparison_cells(row))
+    return table

@@ -254,6 +254,7 @@ class VerifyConfig:
     eps_R_deg: float = 2.0
     t_hold: float = 5.0
     chunk: int = 256
+    precision: str = "float64"
 
     def simulation(self):
         from ._simulate import SimulationConfig
@@ -268,6 +269,8 @@ class VerifyConfig:
             raise ValueError(f"t_hold = {self.t_hold:g} s must not exceed t_final = {self.t_final:g} s.")
         if isinstance(self.chunk, bool) or not isinstance(self.chunk, (int, np.integer)) or self.chunk < 1:
             raise ValueError(f"chunk must be an integer >= 1, got {self.chunk!r}.")
+        if self.precision not in ("float64", "float32"):
+            raise ValueError(f"precision must be 'float64' or 'float32', got {self.precision!r}.")
         return cfg
 
 
@@ -289,10 +292,6 @@ def default_workers() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # pragma: no cover - not Linux
         return max(1, os.cpu_count() or 1)
-
-
-def _chunk_path(out_dir: Path, i: int) -> Path:
-    return out_dir / "chunks" / f"chunk_{i:05d}.npz"
 
 
 def _write_atomic(path: Path, write: Callable[[Path], None]) -> None:
@@ -319,19 +318,24 @@ def _pytree_sha256(tree) -> str:
     return h.hexdigest()
 
 
-def _run_chunk(controller, plant, ic: InitialConditions, R, lo: int, hi: int, vcfg: VerifyConfig, cfg, bounds) -> dict:
-    """Summaries of samples ``lo:hi``, padded to ``vcfg.chunk`` (one compiled shape for all chunks)."""
+def _simulate_chunk(controller, plant, x, v, R, w, vcfg: VerifyConfig, bounds) -> dict:
+    """Summaries of one chunk of samples, padded to ``vcfg.chunk`` (one compiled shape for all chunks).
+
+    A pure function of its arguments (NumPy arrays and pytrees), so it can run in a thread or on a
+    Dask worker alike.
+    """
     from ._batch import batch_summaries
 
-    idx = np.arange(lo, hi)
-    pad = vcfg.chunk - len(idx)
+    n = len(x)
+    pad = vcfg.chunk - n
     if pad > 0:
-        idx = np.concatenate([idx, np.full(pad, lo)])
+        idx = np.concatenate([np.arange(n), np.zeros(pad, int)])
+        x, v, R, w = x[idx], v[idx], R[idx], w[idx]
     s = batch_summaries(
-        controller, plant, ic.x[idx], ic.v[idx], R[idx], ic.w[idx], cfg,
-        eps_x=vcfg.eps_x, eps_R_deg=vcfg.eps_R_deg, bounds=bounds,
+        controller, plant, x, v, R, w, vcfg.simulation(),
+        eps_x=vcfg.eps_x, eps_R_deg=vcfg.eps_R_deg, bounds=bounds, precision=vcfg.precision,
     )
-    return {k: v[: hi - lo] for k, v in s.items()}
+    return {k: val[:n] for k, val in s.items()}
 
 
 def _per_sample(s: dict, cfg, vcfg: VerifyConfig) -> dict:
@@ -384,7 +388,7 @@ def _fmt(v) -> str:
     return "" if not math.isfinite(v) else repr(v)
 
 
-def _write_report(out_dir: Path, manifest: dict, ic: InitialConditions, m: dict, worst: int) -> dict:
+def _write_report(out_dir: Path, manifest: dict, ic: InitialConditions, m: dict, worst: int, extra=None) -> dict:
     n = len(ic)
     k = int(np.sum(m["converged"]))
     st = m["settle_time"][m["converged"]]
@@ -435,6 +439,7 @@ def _write_report(out_dir: Path, manifest: dict, ic: InitialConditions, m: dict,
             "min_thrust": _extreme(m["min_thrust"], np.min),
             "max_torque": _extreme(m["max_torque"], np.max),
         },
+        **(extra or {}),
     }
     text = json.dumps(summary, indent=2, allow_nan=False) + "\n"
     _write_atomic(out_dir / "summary.json", lambda p: p.write_text(text))
@@ -450,6 +455,125 @@ def _write_report(out_dir: Path, manifest: dict, ic: InitialConditions, m: dict,
     return summary
 
 
+_NAME_CHARS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789._-")
+
+
+def _controller_map(controller) -> dict:
+    """``{name: controller}``: a mapping as given (names become directory names), or one controller."""
+    from collections.abc import Mapping
+
+    if not isinstance(controller, Mapping):
+        return {"controller": controller}
+    if not controller:
+        raise ValueError("give at least one controller to verify.")
+    for name in controller:
+        if not isinstance(name, str) or not name or not set(name) <= _NAME_CHARS or name.startswith("."):
+            raise ValueError(
+                f"controller name {name!r} must be a non-empty string of letters, digits, '.', '_' or '-' "
+                "(it names a directory)."
+            )
+        if name in ("chunks",):
+            raise ValueError(f"controller name {name!r} is reserved (it is a directory of the run).")
+    return dict(controller)
+
+
+def _mcnemar_p(only_a: int, only_b: int) -> float:
+    """Exact two-sided McNemar p-value for the discordant pairs (binomial test of only_a vs only_b)."""
+    m = only_a + only_b
+    if m == 0:
+        return 1.0
+    k = min(only_a, only_b)
+    tail = sum(math.comb(m, i) for i in range(k + 1)) / 2.0**m
+    return min(1.0, 2.0 * tail)
+
+
+def _comparison(names, metrics, summaries, ic) -> dict:
+    """Side-by-side rows (one per controller) and paired counts against the first controller."""
+    z0 = ic.x[:, 2]
+    rows = []
+    for name in names:
+        m, sm = metrics[name], summaries[name]
+        fall = np.asarray(m["max_z"], float) - z0
+        rows.append({
+            "controller": name,
+            "samples": sm["samples"],
+            "converged": sm["converged"],
+            "fraction_converged": sm["fraction_converged"],
+            "ci95": sm["ci95"],
+            "diverged": sm["diverged"],
+            "settle_p50": sm["settle_time_quantiles"]["p50"],
+            "settle_p90": sm["settle_time_quantiles"]["p90"],
+            "settle_max": sm["settle_time_quantiles"]["max"],
+            "max_tilt_deg": sm["extremes"]["max_tilt_deg"],
+            "max_fall": _extreme(fall, np.max),
+            "max_thrust": sm["extremes"]["max_thrust"],
+            "max_torque": sm["extremes"]["max_torque"],
+        })
+    ref = names[0]
+    a = np.asarray(metrics[ref]["converged"], bool)
+    paired = []
+    for name in names[1:]:
+        b = np.asarray(metrics[name]["converged"], bool)
+        only_a, only_b = int(np.sum(a & ~b)), int(np.sum(~a & b))
+        paired.append({
+            "reference": ref, "other": name, "both": int(np.sum(a & b)), "only_reference": only_a,
+            "only_other": only_b, "neither": int(np.sum(~a & ~b)), "mcnemar_p": _mcnemar_p(only_a, only_b),
+            "only_reference_indices": [int(i) for i in np.flatnonzero(a & ~b)][:100],
+            "only_other_indices": [int(i) for i in np.flatnonzero(~a & b)][:100],
+        })
+    return {"rows": rows, "paired": paired}
+
+
+_COMPARISON_COLUMNS = (
+    ("controller", "controller"), ("converged", "converged"), ("samples", "samples"),
+    ("fraction_converged", "fraction"), ("ci95", "95% CI"), ("diverged", "diverged"),
+    ("settle_p50", "settle p50 s"), ("settle_p90", "settle p90 s"), ("settle_max", "settle max s"),
+    ("max_tilt_deg", "max tilt deg"), ("max_fall", "max fall m"), ("max_thrust", "max u N"),
+    ("max_torque", "max torque N m"),
+)
+
+
+def comparison_cells(row: dict) -> list:
+    """The row of a side-by-side table as strings (``-`` for None)."""
+    out = []
+    for key, _ in _COMPARISON_COLUMNS:
+        v = row[key]
+        if v is None:
+            out.append("-")
+        elif key == "ci95":
+            out.append(f"[{v[0]:.4f}, {v[1]:.4f}]")
+        elif key == "fraction_converged":
+            out.append(f"{v:.4f}")
+        elif isinstance(v, float):
+            out.append(f"{v:.4g}")
+        else:
+            out.append(str(v))
+    return out
+
+
+def _write_comparison(out_dir: Path, comparison: dict) -> None:
+    heads = [h for _, h in _COMPARISON_COLUMNS]
+    md = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
+    md += ["| " + " | ".join(comparison_cells(r)) + " |" for r in comparison["rows"]]
+    if comparison["paired"]:
+        md += ["", "Paired against the first controller (same samples): converged by both / only the first /",
+               "only the other / neither, and the exact McNemar p-value.", "",
+               "| reference | other | both | only reference | only other | neither | McNemar p |", "|---|---|---|---|---|---|---|"]
+        md += [
+            f"| {p['reference']} | {p['other']} | {p['both']} | {p['only_reference']} | {p['only_other']} | {p['neither']} | {p['mcnemar_p']:.3g} |"
+            for p in comparison["paired"]
+        ]
+    text = "\n".join(md) + "\n"
+    _write_atomic(out_dir / "comparison.md", lambda p: p.write_text(text))
+    keys = [k for k, _ in _COMPARISON_COLUMNS if k != "ci95"] + ["ci95_low", "ci95_high"]
+    lines = [",".join(keys)]
+    for r in comparison["rows"]:
+        vals = [r[k] for k in keys[:-2]] + list(r["ci95"])
+        lines.append(",".join("" if v is None else (repr(v) if isinstance(v, float) else str(v)) for v in vals))
+    csv_text = "\n".join(lines) + "\n"
+    _write_atomic(out_dir / "comparison.csv", lambda p: p.write_text(csv_text))
+
+
 def run_verify(
     controller,
     plant,
@@ -463,33 +587,51 @@ def run_verify(
     worst: int = 10,
     progress: Optional[Callable[[int, int], None]] = None,
     bounds=None,
-    workers: Optional[int] = None,
+    threads: Optional[int] = None,
+    backend=None,
+    plots: bool = False,
 ) -> Optional[dict]:
     """Verify by Monte Carlo; write the chunk files and, once all exist, the report.
 
     Parameters
     ----------
-    controller, plant : the feedback and the simulated vehicle.
+    controller : AbstractController, or a mapping ``{name: AbstractController}``
+        The feedback(s). With several, every one flies the same samples (a paired comparison):
+        each gets ``out_dir/<name>/summary.json`` and ``samples.csv``; ``out_dir/summary.json`` and
+        ``samples.csv`` are those of the first (the reference) plus a ``comparison`` block, and
+        ``out_dir/comparison.md`` / ``comparison.csv`` put them side by side.
+    plant : Vehicle, the simulated vehicle.
     ic : InitialConditions
     vcfg : VerifyConfig
     out_dir : directory (created).
     resume : keep the chunk files already in ``out_dir`` (its manifest must match this run's:
-        settings, initial conditions, and fingerprints of the controller and plant) and run only the
+        settings, initial conditions, and fingerprints of the controllers and plant) and run only the
         missing ones; without it, existing chunk files are removed first.
     max_chunks : run at most this many chunks now (the report is written only when all are done).
     describe : extra JSON settings stored in the manifest (scenario, sampling).
-    progress : called as ``progress(samples_done, samples_total)`` after each chunk.
-    workers : chunks simulated at once in threads (default :func:`default_workers`, the usable CPU
-        cores); every chunk is one call of the same compiled shape, so the result does not depend on it.
+    progress : called as ``progress(samples_done, samples_total)`` after each chunk (the total
+        counts every controller's samples).
+    threads : chunks simulated at once in threads of this process (default
+        :func:`default_workers`, the usable CPU cores); ignored when ``backend`` is given.
+    backend : :class:`vtolpc._distributed.ThreadBackend` or :class:`~vtolpc._distributed.DaskBackend`.
+        Every chunk is one call of the same compiled shape, so the result does not depend on it.
+    plots : also write the report's figures (settling time against initial attitude error, fall
+        against initial tilt, settling-time histogram; one overlay for several controllers).
 
     Returns the summary dict, or ``None`` when chunks remain.
     """
+    from ._distributed import Task, ThreadBackend, run_tasks
     from ._simulate import DivergenceBounds
 
+    controllers = _controller_map(controller)
+    names = list(controllers)
+    multi = len(names) > 1
     bounds = DivergenceBounds() if bounds is None else bounds
     cfg = vcfg.simulation()
     out_dir = Path(out_dir)
-    (out_dir / "chunks").mkdir(parents=True, exist_ok=True)
+    chunk_dirs = {name: out_dir / "chunks" / name if multi else out_dir / "chunks" for name in names}
+    for d in chunk_dirs.values():
+        d.mkdir(parents=True, exist_ok=True)
     manifest = {
         "version": _SUMMARY_VERSION,
         **(describe or {}),
@@ -501,84 +643,97 @@ def run_verify(
         "eps_R_deg": float(vcfg.eps_R_deg),
         "t_hold": float(vcfg.t_hold),
         "chunk": int(vcfg.chunk),
+        "precision": vcfg.precision,
         "samples": len(ic),
         "initial_sha256": ic.sha256(),
-        "controller_sha256": _pytree_sha256(controller),
+        "controllers": names,
+        "controller_sha256": {name: _pytree_sha256(c) for name, c in controllers.items()},
         "plant_sha256": _pytree_sha256(plant),
         "bounds": dataclasses.asdict(bounds),
     }
     mpath = out_dir / "manifest.json"
+    canonical = json.loads(json.dumps(manifest))
     if resume and mpath.exists():
         try:
             old = json.loads(mpath.read_text())
         except (OSError, ValueError) as exc:
             raise ValueError(f"cannot resume: {mpath} is unreadable ({exc}).") from None
-        if old != json.loads(json.dumps(manifest)):
-            diff = sorted(k for k in set(old) | set(manifest) if old.get(k) != json.loads(json.dumps(manifest)).get(k))
+        if old != canonical:
+            diff = sorted(k for k in set(old) | set(canonical) if old.get(k) != canonical.get(k))
             raise ValueError(f"cannot resume: {out_dir} holds a run with other settings ({', '.join(diff)}).")
     else:
-        for pattern in ("chunk_*.npz", "chunk_*.tmp"):
-            for p in (out_dir / "chunks").glob(pattern):
-                p.unlink()
-        for name in ("summary.json", "samples.csv"):
+        for d in [out_dir / "chunks", *chunk_dirs.values()]:
+            for pattern in ("chunk_*.npz", "chunk_*.tmp"):
+                for p in d.glob(pattern):
+                    p.unlink()
+        for name in ("summary.json", "samples.csv", "comparison.md", "comparison.csv"):
             (out_dir / name).unlink(missing_ok=True)
         mpath.write_text(json.dumps(manifest, indent=2) + "\n")
 
     n = len(ic)
     R = ic.rotations()
     n_chunks = -(-n // vcfg.chunk)
-    missing = [i for i in range(n_chunks) if not _chunk_path(out_dir, i).exists()]
-    done = n - sum(min(vcfg.chunk, n - i * vcfg.chunk) for i in missing)
+    span = lambda i: (i * vcfg.chunk, min(n, (i + 1) * vcfg.chunk))  # noqa: E731
+    missing = [(name, i) for name in names for i in range(n_chunks) if not (chunk_dirs[name] / f"chunk_{i:05d}.npz").exists()]
+    total = n * len(names)
+    done = total - sum(span(i)[1] - span(i)[0] for _, i in missing)
     if progress:
-        progress(done, n)
+        progress(done, total)
     todo = missing if max_chunks is None else missing[: max(0, int(max_chunks))]
-
-    def one(i):
-        lo, hi = i * vcfg.chunk, min(n, (i + 1) * vcfg.chunk)
-        s = _run_chunk(controller, plant, ic, R, lo, hi, vcfg, cfg, bounds)
-        _write_atomic(_chunk_path(out_dir, i), lambda p: _savez(p, lo=lo, hi=hi, **s))
-        return hi - lo
-
-    workers = default_workers() if workers is None else max(1, int(workers))
-    if todo:  # the first chunk alone: it compiles the simulator (once, not once per thread)
-        done += one(todo[0])
+    tasks = []
+    for name, i in todo:
+        lo, hi = span(i)
+        args = (ic.x[lo:hi], ic.v[lo:hi], R[lo:hi], ic.w[lo:hi], vcfg, bounds)
+        tasks.append(Task((name, i), _simulate_chunk, (f"controller:{name}", "plant"), args))
+    shared = {f"controller:{name}": c for name, c in controllers.items()}
+    shared["plant"] = plant
+    if backend is None:
+        backend = ThreadBackend(default_workers() if threads is None else max(1, int(threads)))
+    for (name, i), s in run_tasks(tasks, shared, backend):
+        lo, hi = span(i)
+        _write_atomic(chunk_dirs[name] / f"chunk_{i:05d}.npz", lambda p: _savez(p, lo=lo, hi=hi, **s))
+        done += hi - lo
         if progress:
-            progress(done, n)
-    if workers == 1 or len(todo) <= 2:
-        for i in todo[1:]:
-            done += one(i)
-            if progress:
-                progress(done, n)
-    else:
-        # Each chunk is one call of the same compiled shape, so a sample's result does not depend on
-        # the number of workers; JAX releases the GIL while a call runs, so threads use the cores.
-        from concurrent.futures import ThreadPoolExecutor, as_completed
-
-        pool = ThreadPoolExecutor(workers)
-        try:
-            for fut in as_completed([pool.submit(one, i) for i in todo[1:]]):
-                done += fut.result()
-                if progress:
-                    progress(done, n)
-        finally:  # on Ctrl-C or an error: finish the running chunks (kept for --resume), drop the rest
-            pool.shutdown(wait=True, cancel_futures=True)
+            progress(done, total)
     if len(todo) < len(missing):
         return None
-    raw = {}
-    for i in range(n_chunks):
-        with np.load(_chunk_path(out_dir, i)) as f:
-            for k in f.files:
-                if k not in ("lo", "hi"):
-                    raw.setdefault(k, []).append(f[k])
-    raw = {k: np.concatenate(v) for k, v in raw.items()}
-    if len(raw["bad_step"]) != n:
-        raise ValueError(f"{out_dir}: the chunk files hold {len(raw['bad_step'])} samples, expected {n}.")
-    return _write_report(out_dir, manifest, ic, _per_sample(raw, cfg, vcfg), worst)
+    metrics, summaries = {}, {}
+    for name in names:
+        raw = {}
+        for i in range(n_chunks):
+            with np.load(chunk_dirs[name] / f"chunk_{i:05d}.npz") as f:
+                for k in f.files:
+                    if k not in ("lo", "hi"):
+                        raw.setdefault(k, []).append(f[k])
+        raw = {k: np.concatenate(v) for k, v in raw.items()}
+        if len(raw["bad_step"]) != n:
+            raise ValueError(f"{out_dir}: the chunk files of {name} hold {len(raw['bad_step'])} samples, expected {n}.")
+        metrics[name] = _per_sample(raw, cfg, vcfg)
+    if not multi:
+        summary = _write_report(out_dir, manifest, ic, metrics[names[0]], worst)
+    else:
+        for name in names:
+            (out_dir / name).mkdir(exist_ok=True)
+            summaries[name] = _write_report(out_dir / name, {**manifest, "controller": name}, ic, metrics[name], worst)
+        comparison = _comparison(names, metrics, summaries, ic)
+        summary = _write_report(
+            out_dir, {**manifest, "controller": names[0]}, ic, metrics[names[0]], worst, extra={"comparison": comparison}
+        )
+        _write_comparison(out_dir, comparison)
+    if plots:
+        from ._verify_plots import samples_table, write_verify_plots
+
+        write_verify_plots(
+            out_dir, {name: samples_table(ic, metrics[name]) for name in names},
+            target_attitude=np.asarray(getattr(controllers[names[0]], "target").attitude),
+        )
+    return summary
 
 
 # ----------------------------------------------------------------------------- throughput
 def batch_throughput(
-    ns=(1, 100, 1000), *, t_final: float = 1.0, scenario: str = "paper-case2", repeats: int = 1, seed: int = 0, workers: int = 1
+    ns=(1, 100, 1000), *, t_final: float = 1.0, scenario: str = "paper-case2", repeats: int = 3, seed: int = 0,
+    workers: int = 1, precision: str = "float64",
 ) -> dict:
     """Vehicle-steps per second of :func:`vtolpc._batch.batch_summaries` per batch size ``N``.
 
@@ -586,10 +741,12 @@ def batch_throughput(
     controller, random initial conditions about the scenario's ``x0``. With ``workers = k > 1`` the
     ``N`` samples run as ``k`` calls of ``ceil(N / k)`` in ``k`` threads (as ``run_verify`` runs
     chunks side by side). Each shape is compiled first (not timed, reported as ``compile_s``), then
-    run ``repeats`` times; the fastest is reported.
+    run ``repeats`` times; the median is reported (and every time in ``"times"``). ``precision`` as
+    in :func:`vtolpc._batch.batch_summaries`.
 
-    Returns ``{N: {"steps_per_s": ..., "seconds": ..., "compile_s": ...}}``.
+    Returns ``{N: {"steps_per_s": ..., "seconds": ..., "compile_s": ..., "times": [...]}}``.
     """
+    import statistics
     import time
     from concurrent.futures import ThreadPoolExecutor
 
@@ -611,7 +768,9 @@ def batch_throughput(
         parts = [slice(j * part, (j + 1) * part) for j in range(k)]
 
         def call(sl):
-            return batch_summaries(ctl, sc.vehicle, ic.x[sl], ic.v[sl], R[sl], ic.w[sl], cfg, eps_x=0.05, eps_R_deg=2.0)
+            return batch_summaries(
+                ctl, sc.vehicle, ic.x[sl], ic.v[sl], R[sl], ic.w[sl], cfg, eps_x=0.05, eps_R_deg=2.0, precision=precision
+            )
 
         def run():
             if k == 1:
@@ -623,10 +782,13 @@ def batch_throughput(
         t0 = time.perf_counter()
         call(parts[0])
         compile_s = time.perf_counter() - t0
-        best = math.inf
+        times = []
         for _ in range(max(1, repeats)):
             t0 = time.perf_counter()
             run()
-            best = min(best, time.perf_counter() - t0)
-        out[n] = {"steps_per_s": part * k * cfg.n_steps / best, "seconds": best, "compile_s": compile_s, "workers": k}
+            times.append(time.perf_counter() - t0)
+        med = statistics.median(times)
+        out[n] = {
+            "steps_per_s": part * k * cfg.n_steps / med, "seconds": med, "compile_s": compile_s, "workers": k, "times": times,
+        }
     return out

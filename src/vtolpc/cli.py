@@ -994,26 +994,33 @@ def verify(
     eps_x: Annotated[float, typer.Option("--eps-x", help="Convergence tolerance on |x - x*|, m.")] = 0.05,
     eps_deg: Annotated[float, typer.Option("--eps-deg", help="Convergence tolerance on the attitude error to R*, deg.")] = 2.0,
     t_hold: Annotated[float, typer.Option("--t-hold", help="Both tolerances must hold for the last T_HOLD seconds.")] = 5.0,
-    workers: Annotated[Optional[int], typer.Option("--workers", min=1, help="Chunks simulated side by side in threads. Default: the usable CPU cores.", show_default=False)] = None,
+    controller: Annotated[Optional[list[str]], typer.Option("--controller", help="Controller to verify (repeat for a paired comparison on the same samples): a name of `vtolpc controllers`, or 'scenario' (the scenario's own). Default: the scenario's own.", show_default=False)] = None,
+    precision: Annotated[str, typer.Option("--precision", help="'float64', or 'float32' for throughput (its verdicts agree with float64; a test checks).")] = "float64",
+    threads: Annotated[Optional[int], typer.Option("--threads", help="Chunks simulated side by side in threads of this process. Default: the usable CPU cores.", show_default=False)] = None,
+    workers: Annotated[Optional[int], typer.Option("--workers", help="Run the chunks on a local Dask cluster of this many worker processes (needs vtolpc[dask]).", show_default=False)] = None,
+    scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Run the chunks on the Dask cluster at this address, e.g. tcp://host:8786 (needs vtolpc[dask] there too).", show_default=False)] = None,
+    plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the report's figures (settling time vs initial attitude error, fall vs initial tilt, settling-time histogram).")] = True,
     max_chunks: Annotated[Optional[int], typer.Option("--max-chunks", hidden=True, min=0, help="Stop after this many chunks (tests).")] = None,
 ):
     """Verify almost-global stability by batched Monte Carlo (GitHub issue 5).
 
-    Flies --samples initial conditions (attitudes uniform on SO(3) plus the identity, upside-down and pi rotations about e2 and e3; positions uniform in a ball) in vmapped chunks, keeping per-sample summaries only, and writes summary.json (fraction converged with a Wilson 95% interval, settling-time quantiles, worst cases with their initial conditions) and samples.csv (one row per sample, re-runnable with --initial). Chunks are written as they finish; --resume continues an interrupted run and gives the same report. Exits 2 on bad input (checked before simulating).
+    Flies --samples initial conditions (attitudes uniform on SO(3) plus the identity, upside-down and pi rotations about e2 and e3; positions uniform in a ball) in vmapped chunks, keeping per-sample summaries only, and writes summary.json (fraction converged with a Wilson 95% interval, settling-time quantiles, worst cases with their initial conditions) and samples.csv (one row per sample, re-runnable with --initial), and three figures. Several --controller options fly the same samples through each (DIR/<name>/ per controller, comparison.md/.csv side by side with paired McNemar counts). Chunks are written as they finish; --resume continues an interrupted run and gives the same report; --workers N / --scheduler ADDRESS run the chunks on a Dask cluster with the same results. Exits 2 on bad input (checked before simulating).
     """
-    from ._cli_verify import execute, prepare, summary_text
+    from ._cli_verify import comparison_table, execute, prepare, summary_text
 
     try:
         plan = prepare(
             scenario, samples=samples, t_final=t_final, dt=dt, control=control, control_rate=control_rate,
             seed=seed, out=out, resume=resume, chunk=chunk, initial=initial, radius=radius, max_speed=max_speed,
             max_rate=max_rate, center=center, sobol=sobol, eps_x=eps_x, eps_deg=eps_deg, t_hold=t_hold,
+            controllers=controller, precision=precision, threads=threads, workers=workers, scheduler=scheduler,
+            plots=plots,
         )
     except ValueError as exc:
         _exit(_Fail(str(exc)))
     _enable_cache()
     try:
-        summary = execute(plan, max_chunks=max_chunks, workers=workers)
+        summary = execute(plan, max_chunks=max_chunks)
     except ValueError as exc:  # e.g. --resume onto a run with other settings
         _exit(_Fail(str(exc)))
     except OSError as exc:
@@ -1021,6 +1028,11 @@ def verify(
     if summary is None:
         typer.echo(f"stopped after --max-chunks {max_chunks}; continue with --resume --out {out}", err=True)
         return
+    table = comparison_table(summary)
+    if table is not None:
+        from rich.console import Console
+
+        Console(width=200).print(table)
     typer.echo(summary_text(summary, out))
 
 
