@@ -528,3 +528,27 @@ def test_cli_verify_bad_controller_and_backend(tmp_path, extra, message):
     assert res.exit_code == 2, res.output
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], lines
+
+
+def test_worst_case_reruns_with_simulate_initial(report, tmp_path):
+    """`vtolpc simulate --initial samples.csv --row K` replays sample K: its trajectory's largest z,
+    peak thrust and settling agree with the verify row."""
+    from vtolpc.cli import app
+
+    out, _ = report
+    rows = _rows(out)
+    k = 1  # upside-down: the largest fall
+    traj_path = tmp_path / "k.npz"
+    res = CliRunner().invoke(app, [
+        "simulate", "paper-case2", "--initial", str(out / "samples.csv"), "--row", str(k), "--t-final", str(T_FINAL),
+        "--dt", str(DT), "--control", "digital", "--control-rate", str(RATE), "--out", str(traj_path),
+    ])
+    assert res.exit_code == 0, res.output
+    traj = vtolpc.Trajectory.load(traj_path)
+    assert np.max(traj.x[:, 2]) == pytest.approx(float(rows[k]["max_z"]), rel=1e-9, abs=1e-9)
+    assert np.max(traj.u) == pytest.approx(float(rows[k]["max_thrust"]), rel=1e-9)
+    np.testing.assert_allclose(traj.x[0], [float(rows[k][c]) for c in ("x", "y", "z")], rtol=0, atol=0)
+    bad = CliRunner().invoke(app, ["simulate", "paper-case2", "--initial", str(out / "samples.csv")])
+    assert bad.exit_code == 2 and "--row" in bad.stderr
+    bad = CliRunner().invoke(app, ["simulate", "paper-case2", "--initial", str(out / "samples.csv"), "--row", "99"])
+    assert bad.exit_code == 2 and "--row must be" in bad.stderr

@@ -175,6 +175,30 @@ def _with_masses(sc, mass: Optional[float], nominal_mass: Optional[float]):
     return dataclasses.replace(sc, vehicle=plant, nominal=nominal)
 
 
+def _with_initial(sc, initial: Optional[Path], row: Optional[int]):
+    """``sc`` starting from row ``row`` of an initial-conditions CSV (e.g. a ``verify`` samples.csv,
+    whose ``index`` column is the row number)."""
+    if initial is None:
+        if row is not None:
+            raise _Fail("--row selects a row of --initial FILE.csv; give --initial too.")
+        return sc
+    from . import State
+    from ._verify import read_initial_csv
+
+    try:
+        ic = read_initial_csv(initial)
+    except ValueError as exc:
+        raise _Fail(f"--initial: {exc}") from None
+    if row is None:
+        if len(ic) != 1:
+            raise _Fail(f"--initial {initial} has {len(ic)} rows; choose one with --row K (0 to {len(ic) - 1}, the index column of a samples.csv).")
+        row = 0
+    if not 0 <= row < len(ic):
+        raise _Fail(f"--row must be in 0..{len(ic) - 1} for {initial}, got {row}.")
+    state = State(ic.x[row], ic.v[row], ic.rotations()[row], ic.w[row])
+    return dataclasses.replace(sc, initial=state)
+
+
 def _build_law(name: str, saturation: str):
     from ._laws import UnknownLaw, build_pmpc
 
@@ -552,6 +576,14 @@ def simulate(
             show_default=False,
         ),
     ] = None,
+    initial: Annotated[
+        Optional[Path],
+        typer.Option("--initial", help="Start from a row of a CSV with columns x,y,z,vx,vy,vz,qw,qx,qy,qz,wx,wy,wz (e.g. the samples.csv of `vtolpc verify`) instead of the scenario's initial state.", show_default=False),
+    ] = None,
+    row: Annotated[
+        Optional[int],
+        typer.Option("--row", help="The row of --initial (0-based; the `index` column of a samples.csv). Needed when the file has several rows.", show_default=False),
+    ] = None,
 ):
     """Simulate a scenario under the composed controller (eq. 6) and print a summary.
 
@@ -564,6 +596,7 @@ def simulate(
         sim_kwargs = _perturbation_kwargs(sc, seed, delay, cfg)
         position_law, law = _scenario_law(sc, pmpc, saturation)
         sc = _with_masses(sc, mass, nominal_mass)
+        sc = _with_initial(sc, initial, row)
         if out is not None:
             _check_out(out)
         if plot is not None:
