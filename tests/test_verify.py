@@ -293,7 +293,6 @@ def test_cli_verify(report, tmp_path):
     "extra, message",
     [
         (["nope"], "unknown scenario"),
-        (["paper-case1-disturbed"], "unperturbed"),
         (["--samples", "0"], "--samples"),
         (["--control", "analog"], "--control"),
         (["--control", "continuous", "--control-rate", "100"], "--control-rate"),
@@ -552,3 +551,53 @@ def test_worst_case_reruns_with_simulate_initial(report, tmp_path):
     assert bad.exit_code == 2 and "--row" in bad.stderr
     bad = CliRunner().invoke(app, ["simulate", "paper-case2", "--initial", str(out / "samples.csv"), "--row", "99"])
     assert bad.exit_code == 2 and "--row must be" in bad.stderr
+
+
+# ----------------------------------------------------------------------------- perturbed scenarios
+@pytest.mark.parametrize("control", ["digital", "continuous"])
+def test_batched_perturbed_summaries_equal_simulate_with_the_samples_seed(control):
+    """Disturbances, sensor noise and a mixer with rotor lag in the batch: sample i equals
+    `simulate(..., seed=seeds[i])` (applied thrust and torque)."""
+    sc = vtolpc.get_scenario("paper-case1-disturbed")
+    ctl = sc.build_controller()
+    mixer = vtolpc.QuadrotorMixer(rotor_min=0.0, rotor_max=8.0, time_constant=0.02)
+    kw = dict(disturbance=sc.disturbance, measurement=sc.measurement, actuator=mixer)
+    rate = 500.0 if control == "digital" else None
+    cfg = SimulationConfig.make(1.0, DT, control, rate)
+    ic = sample_initial_conditions(3, np.asarray(sc.initial.x), radius=0.5, seed=1)
+    R, seeds = ic.rotations(), np.array([7, 8, 9])
+    s = batch_summaries(ctl, sc.vehicle, ic.x, ic.v, R, ic.w, cfg, eps_x=0.05, eps_R_deg=2.0, seeds=seeds, **kw)
+    for i in range(3):
+        traj = vtolpc.simulate(
+            ctl, vtolpc.State(ic.x[i], ic.v[i], R[i], ic.w[i]), plant=sc.vehicle, t_final=1.0, dt=DT, control=control,
+            control_rate=rate, seed=int(seeds[i]), **kw,
+        )
+        assert s["max_z"][i] == pytest.approx(traj.x[:, 2].max(), rel=1e-12)
+        assert s["max_thrust"][i] == pytest.approx(traj.u.max(), rel=1e-12)
+        assert s["min_thrust"][i] == pytest.approx(traj.u.min(), rel=1e-12)
+        assert s["max_torque"][i] == pytest.approx(np.linalg.norm(traj.tau, axis=1).max(), rel=1e-12)
+        assert s["min_b3z"][i] == pytest.approx(traj.R[:, 2, 2].min(), abs=1e-12)
+        assert s["final_error"][i] == pytest.approx(np.linalg.norm(traj.x[-1] - np.asarray(sc.target.position)), rel=1e-9)
+        assert s["bad_step"][i] == -1
+    other = batch_summaries(ctl, sc.vehicle, ic.x, ic.v, R, ic.w, cfg, eps_x=0.05, eps_R_deg=2.0, seeds=seeds + 1, **kw)
+    assert not np.array_equal(other["max_torque"], s["max_torque"])  # the seed matters
+
+
+def test_verify_perturbed_scenario_names_each_samples_seed(tmp_path):
+    """A disturbed scenario: sample i runs with seed base + i (re-runnable alone), recorded in the
+    manifest and the worst cases; the same base gives the same report, another base another one."""
+    sc = vtolpc.get_scenario("paper-case1-disturbed")
+    ctl = sc.build_controller()
+    pert = {"disturbance": sc.disturbance, "measurement": sc.measurement}
+    ic4 = sample_initial_conditions(4, np.asarray(sc.initial.x), seed=2)
+    short = VerifyConfig(t_final=0.5, dt=DT, control="digital", control_rate=RATE, chunk=4, t_hold=0.1, eps_x=5.0, eps_R_deg=90.0)
+    a = run_verify(ctl, sc.vehicle, ic4, short, tmp_path / "a", perturbations=pert, seed=41)
+    b = run_verify(ctl, sc.vehicle, ic4, short, tmp_path / "b", perturbations=pert, seed=41)
+    c = run_verify(ctl, sc.vehicle, ic4, short, tmp_path / "c", perturbations=pert, seed=42)
+    assert _files(tmp_path / "a") == _files(tmp_path / "b")
+    assert _files(tmp_path / "a")[1] != _files(tmp_path / "c")[1]
+    assert a["settings"]["perturbation_seed"] == 41 and set(a["settings"]["perturbations"]) == {"disturbance", "measurement"}
+    assert all(w["seed"] == 41 + w["index"] for w in a["worst_cases"])
+    assert c["settings"]["perturbation_seed"] == 42
+    with pytest.raises(ValueError, match="unknown perturbation"):
+        run_verify(ctl, sc.vehicle, ic4, short, tmp_path / "d", perturbations={"wind": sc.disturbance})

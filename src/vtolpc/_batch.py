@@ -36,7 +36,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._integrate import rkmk4_step
-from ._simulate import DivergenceBounds, _closed_loop_field, _held_input_field
+from ._disturbances import MeasurementNoise
+from ._simulate import DivergenceBounds, _check_perturbations, _closed_loop_field, _held_input_field, perturbed_program
 from ._vehicle import State
 
 __all__ = ["batch_summaries", "cast_floats", "SUMMARY_FIELDS", "PRECISIONS"]
@@ -85,20 +86,22 @@ def _init_acc(dtype):
     )
 
 
-def _observe(acc, k, R, x, out, active, xs, Rs, eps_x, cos_eps):
-    """Fold sample ``k`` (state ``R, x`` and the controller output applied there) into ``acc``."""
+def _observe(acc, k, R, x, out, active, xs, Rs, eps_x, cos_eps, applied=None):
+    """Fold sample ``k`` (state ``R, x`` and the controller output applied there) into ``acc``;
+    ``applied = (u, tau)`` when the actuator's output differs from the command ``out``."""
     e = jnp.sqrt(jnp.sum((x - xs) ** 2))
     c = 0.5 * (jnp.sum(Rs * R) - 1.0)  # cos of the geodesic angle of R*^T R
     out_x = e >= eps_x
     viol = out_x | (c <= cos_eps)
-    tau = jnp.sqrt(jnp.sum(out.torque**2))
+    thrust, torque = (out.thrust, out.torque) if applied is None else applied
+    tau = jnp.sqrt(jnp.sum(torque**2))
     w = lambda cond, new, old: jnp.where(active & cond, new, old)  # noqa: E731
     return dict(
         last_out_x=w(out_x, k, acc["last_out_x"]),
         last_violation=w(viol, k, acc["last_violation"]),
         min_b3z=w(True, jnp.minimum(acc["min_b3z"], R[2, 2]), acc["min_b3z"]),
-        max_thrust=w(True, jnp.maximum(acc["max_thrust"], out.thrust), acc["max_thrust"]),
-        min_thrust=w(True, jnp.minimum(acc["min_thrust"], out.thrust), acc["min_thrust"]),
+        max_thrust=w(True, jnp.maximum(acc["max_thrust"], thrust), acc["max_thrust"]),
+        min_thrust=w(True, jnp.minimum(acc["min_thrust"], thrust), acc["min_thrust"]),
         max_torque=w(True, jnp.maximum(acc["max_torque"], tau), acc["max_torque"]),
         max_z=w(True, jnp.maximum(acc["max_z"], x[2]), acc["max_z"]),
     )
@@ -177,6 +180,67 @@ def _one_sample(controller, plant, x0, v0, R0, w0, z0, dt, eps_x, cos_eps, bound
     return acc
 
 
+def _one_perturbed_sample(
+    controller, plant, x0, v0, R0, w0, z0, key, rotor0, dt, eps_x, cos_eps, bounds, disturbance, measurement, actuator,
+    *, n_steps, substeps, control, delay, noise_rate,
+):
+    """:func:`_one_sample` for a perturbed plant (:func:`vtolpc._simulate.perturbed_program`, the
+    loop of :func:`vtolpc.simulate` with disturbances, noise, actuator and delay).
+
+    The reductions fold the logged samples of that loop: the state at each plant step's start and
+    the *applied* thrust and torque. A sample is not frozen when it goes bad (the vmapped lanes are
+    independent, so it cannot affect the others); its reductions stop at ``bad_step`` and its final
+    error is NaN.
+    """
+    xs, Rs = controller.target.position, controller.target.attitude
+    init, step, n_iter, final = perturbed_program(
+        controller, plant, dt, disturbance, measurement, actuator, key,
+        n_steps=n_steps, substeps=substeps, control=control, delay=delay, noise_rate=noise_rate,
+    )
+
+    def fold(state, log):
+        k, active, bad, acc = state
+        ok = _healthy(log["R"], (log["x"], log["v"], log["w"], log["z"]), bounds)
+        bad = jnp.where(active & ~ok, k, bad)
+        active = active & ok
+        acc = _observe(acc, k, log["R"], log["x"], log["out"], active, xs, Rs, eps_x, cos_eps, (log["u"], log["tau"]))
+        return (k + 1, active, bad, acc)
+
+    def body(c, _):
+        inner, summary = c
+        inner, logs = step(inner, None)
+        if control == "continuous":
+            summary = fold(summary, logs)
+        else:
+            for i in range(substeps):
+                summary = fold(summary, jax.tree_util.tree_map(lambda a: a[i], logs))
+        return (inner, summary), None
+
+    summary0 = (jnp.zeros((), jnp.int32), jnp.asarray(True), jnp.asarray(-1, jnp.int32), _init_acc(x0.dtype))
+    carry0 = init(State(x0, v0, R0, w0), z0, rotor0)
+    (carry, summary), _ = jax.lax.scan(body, (carry0, summary0), None, length=n_iter)
+    last = final(carry)
+    _, active, bad, acc = fold(summary, last)
+    acc["bad_step"] = bad
+    nan = jnp.asarray(jnp.nan, x0.dtype)
+    acc["final_error"] = jnp.where(active, jnp.sqrt(jnp.sum((last["x"] - xs) ** 2)), nan)
+    acc["final_cos"] = jnp.where(active, 0.5 * (jnp.sum(Rs * last["R"]) - 1.0), nan)
+    return acc
+
+
+@functools.partial(jax.jit, static_argnames=("n_steps", "substeps", "control", "delay", "noise_rate"))
+def _batch_perturbed(
+    controller, plant, x0, v0, R0, w0, z0, keys, rotor0, dt, eps_x, cos_eps, bounds, disturbance, measurement, actuator,
+    *, n_steps, substeps, control, delay, noise_rate,
+):
+    f = functools.partial(
+        _one_perturbed_sample, n_steps=n_steps, substeps=substeps, control=control, delay=delay, noise_rate=noise_rate
+    )
+    return jax.vmap(f, in_axes=(None, None, 0, 0, 0, 0, 0, 0, None, None, None, None, None, None, None, None))(
+        controller, plant, x0, v0, R0, w0, z0, keys, rotor0, dt, eps_x, cos_eps, bounds, disturbance, measurement, actuator
+    )
+
+
 @functools.partial(jax.jit, static_argnames=("n_steps", "substeps", "control"))
 def _batch(controller, plant, x0, v0, R0, w0, z0, dt, eps_x, cos_eps, bounds, *, n_steps, substeps, control):
     f = functools.partial(_one_sample, n_steps=n_steps, substeps=substeps, control=control)
@@ -199,6 +263,11 @@ def batch_summaries(
     bounds: DivergenceBounds = DivergenceBounds(),
     z0=None,
     precision: str = "float64",
+    disturbance=None,
+    measurement=None,
+    actuator=None,
+    delay: bool = False,
+    seeds=None,
 ) -> dict:
     """Running summaries of a batch of closed-loop runs (see the module docstring).
 
@@ -218,6 +287,12 @@ def batch_summaries(
         plant's parameters and the states are cast to float32 (faster per vehicle-step; the
         verdicts of ``vtolpc verify`` agree with float64, which a test checks). Summaries come
         back as float64 either way.
+    disturbance, measurement, actuator, delay
+        Perturbations as in :func:`vtolpc.simulate`; with any of them the loop of ``simulate``'s
+        perturbed path runs (thrust and torque summaries are then the applied ones).
+    seeds : (B,) ints, optional
+        Sample ``i``'s random streams are those of ``simulate(..., seed=seeds[i])``, so a sample
+        re-runs exactly on its own (default: ``0`` for all).
 
     Returns
     -------
@@ -230,6 +305,24 @@ def batch_summaries(
     B = x0.shape[0]
     if z0 is None:
         z0 = jnp.broadcast_to(controller.initial_integral_state(), (B, controller.integral_dim))
+    eps = (float(eps_x), float(np.cos(np.radians(eps_R_deg))))
+    box = (float(bounds.position), float(bounds.velocity), float(bounds.angular_velocity))
+    if isinstance(measurement, MeasurementNoise) and measurement.is_zero:
+        measurement = None
+    if not (disturbance is None and measurement is None and actuator is None and not delay):
+        _, rotor0, noise_rate = _check_perturbations(cfg, plant, disturbance, measurement, actuator, delay, 0, None)
+        seeds = np.zeros(B, np.uint32) if seeds is None else np.asarray(seeds)
+        if seeds.shape != (B,) or not np.all((seeds >= 0) & (seeds < 2**32)):
+            raise ValueError(f"seeds must be {B} integers in [0, 2**32).")
+        keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds.astype(np.uint32)))
+        out = _batch_perturbed(
+            cast_floats(controller, dtype), cast_floats(plant, dtype), x0, jnp.asarray(v0, dtype), jnp.asarray(R0, dtype),
+            jnp.asarray(w0, dtype), jnp.asarray(z0, dtype), keys, cast_floats(rotor0, dtype), cfg.dt, *eps, box,
+            cast_floats(disturbance, dtype), cast_floats(measurement, dtype), cast_floats(actuator, dtype),
+            n_steps=cfg.n_steps, substeps=cfg.substeps, control=cfg.control, delay=bool(delay), noise_rate=noise_rate,
+        )
+        out = jax.device_get(out)
+        return {k: np.asarray(v, np.float64 if np.issubdtype(v.dtype, np.floating) else v.dtype) for k, v in out.items()}
     out = _batch(
         cast_floats(controller, dtype),
         cast_floats(plant, dtype),
@@ -239,9 +332,8 @@ def batch_summaries(
         jnp.asarray(w0, dtype),
         jnp.asarray(z0, dtype),
         cfg.dt,
-        float(eps_x),
-        float(np.cos(np.radians(eps_R_deg))),
-        (float(bounds.position), float(bounds.velocity), float(bounds.angular_velocity)),
+        *eps,
+        box,
         n_steps=cfg.n_steps,
         substeps=cfg.substeps,
         control=cfg.control,

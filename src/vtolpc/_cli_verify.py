@@ -28,6 +28,8 @@ class VerifyPlan:
     resume: bool
     backend: object = None
     plots: bool = True
+    perturbations: Optional[dict] = None
+    seed: int = 0
 
 
 def prepare(
@@ -65,8 +67,6 @@ def prepare(
         sc = get_scenario(scenario)
     except UnknownScenario as exc:
         raise ValueError(str(exc)) from None
-    if sc.perturbed:
-        raise ValueError(f"verify runs unperturbed scenarios only; {sc.name!r} has disturbances or sensor noise.")
     if precision not in ("float64", "float32"):
         raise ValueError(f"--precision must be 'float64' or 'float32', got {precision!r}.")
     backend = _backend(threads, workers, scheduler)
@@ -129,7 +129,10 @@ def prepare(
             "radius": float(radius), "max_speed": float(max_speed), "max_rate": float(max_rate),
         }
     describe = {"scenario": sc.name, "sampling": sampling}
-    return VerifyPlan(ctls, sc.vehicle, ic, vcfg, describe, out, bool(resume), backend, bool(plots))
+    perturbations = None
+    if sc.perturbed:
+        perturbations = {"disturbance": sc.disturbance, "measurement": sc.measurement, "actuator": sc.actuator}
+    return VerifyPlan(ctls, sc.vehicle, ic, vcfg, describe, out, bool(resume), backend, bool(plots), perturbations, int(seed))
 
 
 def _backend(threads, workers, scheduler):
@@ -193,7 +196,7 @@ def execute(plan: VerifyPlan, *, max_chunks: Optional[int] = None) -> Optional[d
         return run_verify(
             plan.controller, plan.plant, plan.ic, plan.vcfg, plan.out,
             resume=plan.resume, max_chunks=max_chunks, describe=plan.describe, progress=progress,
-            backend=plan.backend, plots=plan.plots,
+            backend=plan.backend, plots=plan.plots, perturbations=plan.perturbations, seed=plan.seed,
         )
 
 

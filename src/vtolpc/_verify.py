@@ -318,7 +318,7 @@ def _pytree_sha256(tree) -> str:
     return h.hexdigest()
 
 
-def _simulate_chunk(controller, plant, x, v, R, w, vcfg: VerifyConfig, bounds) -> dict:
+def _simulate_chunk(controller, plant, x, v, R, w, vcfg: VerifyConfig, bounds, perturbations=None, seeds=None) -> dict:
     """Summaries of one chunk of samples, padded to ``vcfg.chunk`` (one compiled shape for all chunks).
 
     A pure function of its arguments (NumPy arrays and pytrees), so it can run in a thread or on a
@@ -331,9 +331,11 @@ def _simulate_chunk(controller, plant, x, v, R, w, vcfg: VerifyConfig, bounds) -
     if pad > 0:
         idx = np.concatenate([np.arange(n), np.zeros(pad, int)])
         x, v, R, w = x[idx], v[idx], R[idx], w[idx]
+        seeds = None if seeds is None else seeds[idx]
     s = batch_summaries(
         controller, plant, x, v, R, w, vcfg.simulation(),
         eps_x=vcfg.eps_x, eps_R_deg=vcfg.eps_R_deg, bounds=bounds, precision=vcfg.precision,
+        seeds=seeds, **(perturbations or {}),
     )
     return {k: val[:n] for k, val in s.items()}
 
@@ -388,7 +390,7 @@ def _fmt(v) -> str:
     return "" if not math.isfinite(v) else repr(v)
 
 
-def _write_report(out_dir: Path, manifest: dict, ic: InitialConditions, m: dict, worst: int, extra=None) -> dict:
+def _write_report(out_dir: Path, manifest: dict, ic: InitialConditions, m: dict, worst: int, extra=None, seeds=None) -> dict:
     n = len(ic)
     k = int(np.sum(m["converged"]))
     st = m["settle_time"][m["converged"]]
@@ -403,6 +405,8 @@ def _write_report(out_dir: Path, manifest: dict, ic: InitialConditions, m: dict,
         if ic.labels[i]:
             d["label"] = ic.labels[i]
         d["initial"] = {c: _num(table[i, j]) for j, c in enumerate(INITIAL_COLUMNS)}
+        if seeds is not None:
+            d["seed"] = int(seeds[i])  # re-run: vtolpc simulate SCENARIO --initial samples.csv --row i --seed S
         for c in _METRIC_COLUMNS:
             v = m[c][i]
             d[c] = bool(v) if c in ("converged", "diverged") else _num(v)
@@ -590,6 +594,8 @@ def run_verify(
     threads: Optional[int] = None,
     backend=None,
     plots: bool = False,
+    perturbations: Optional[dict] = None,
+    seed: int = 0,
 ) -> Optional[dict]:
     """Verify by Monte Carlo; write the chunk files and, once all exist, the report.
 
@@ -617,6 +623,12 @@ def run_verify(
         Every chunk is one call of the same compiled shape, so the result does not depend on it.
     plots : also write the report's figures (settling time against initial attitude error, fall
         against initial tilt, settling-time histogram; one overlay for several controllers).
+    perturbations : dict, optional
+        ``disturbance, measurement, actuator, delay`` as in :func:`vtolpc.simulate` (a scenario's
+        wind, sensor noise, mixer); sample ``i`` then draws its random streams as
+        ``simulate(..., seed=(seed + i) mod 2**32)`` does, so every sample re-runs exactly alone.
+    seed : int
+        Base of the per-sample seeds (with ``perturbations`` only).
 
     Returns the summary dict, or ``None`` when chunks remain.
     """
@@ -651,6 +663,22 @@ def run_verify(
         "plant_sha256": _pytree_sha256(plant),
         "bounds": dataclasses.asdict(bounds),
     }
+    perturbations = {k: v for k, v in (perturbations or {}).items() if v is not None and v is not False}
+    seeds = None
+    if perturbations:
+        from ._disturbances import describe_perturbation
+
+        bad = sorted(set(perturbations) - {"disturbance", "measurement", "actuator", "delay"})
+        if bad:
+            raise ValueError(f"unknown perturbation(s) {', '.join(bad)}; use disturbance, measurement, actuator, delay.")
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= int(seed) < 2**32:
+            raise ValueError(f"seed must be an integer in [0, 2**32), got {seed!r}.")
+        seeds = (int(seed) + np.arange(len(ic), dtype=np.int64)) % 2**32
+        manifest["perturbations"] = {
+            k: (bool(v) if k == "delay" else describe_perturbation(v)) for k, v in sorted(perturbations.items())
+        }
+        manifest["perturbation_seed"] = int(seed)
+        manifest["perturbations_sha256"] = _pytree_sha256([perturbations.get(k) for k in ("disturbance", "measurement", "actuator")])
     mpath = out_dir / "manifest.json"
     canonical = json.loads(json.dumps(manifest))
     if resume and mpath.exists():
@@ -683,7 +711,8 @@ def run_verify(
     tasks = []
     for name, i in todo:
         lo, hi = span(i)
-        args = (ic.x[lo:hi], ic.v[lo:hi], R[lo:hi], ic.w[lo:hi], vcfg, bounds)
+        args = (ic.x[lo:hi], ic.v[lo:hi], R[lo:hi], ic.w[lo:hi], vcfg, bounds, perturbations or None,
+                None if seeds is None else seeds[lo:hi])
         tasks.append(Task((name, i), _simulate_chunk, (f"controller:{name}", "plant"), args))
     shared = {f"controller:{name}": c for name, c in controllers.items()}
     shared["plant"] = plant
@@ -710,14 +739,17 @@ def run_verify(
             raise ValueError(f"{out_dir}: the chunk files of {name} hold {len(raw['bad_step'])} samples, expected {n}.")
         metrics[name] = _per_sample(raw, cfg, vcfg)
     if not multi:
-        summary = _write_report(out_dir, manifest, ic, metrics[names[0]], worst)
+        summary = _write_report(out_dir, manifest, ic, metrics[names[0]], worst, seeds=seeds)
     else:
         for name in names:
             (out_dir / name).mkdir(exist_ok=True)
-            summaries[name] = _write_report(out_dir / name, {**manifest, "controller": name}, ic, metrics[name], worst)
+            summaries[name] = _write_report(
+                out_dir / name, {**manifest, "controller": name}, ic, metrics[name], worst, seeds=seeds
+            )
         comparison = _comparison(names, metrics, summaries, ic)
         summary = _write_report(
-            out_dir, {**manifest, "controller": names[0]}, ic, metrics[names[0]], worst, extra={"comparison": comparison}
+            out_dir, {**manifest, "controller": names[0]}, ic, metrics[names[0]], worst, extra={"comparison": comparison},
+            seeds=seeds,
         )
         _write_comparison(out_dir, comparison)
     if plots:

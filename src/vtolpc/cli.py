@@ -1008,10 +1008,10 @@ def main() -> None:
 
 @app.command(epilog=_EPILOG)
 def verify(
-    scenario: Annotated[str, typer.Argument(metavar="[SCENARIO]", help="Unperturbed scenario name (see `vtolpc scenarios`).")] = "paper-case2",
+    scenario: Annotated[str, typer.Argument(metavar="[SCENARIO]", help="Scenario name (see `vtolpc scenarios`); its plant, mass error and perturbations (wind, sensor noise, mixer) are flown.")] = "paper-case2",
     samples: Annotated[int, typer.Option("--samples", help="Number of initial conditions (the first 4 are the special attitudes).")] = 1000,
     t_final: Annotated[Optional[float], typer.Option("--t-final", help="Simulated duration, s. Default: the scenario's.", show_default=False)] = None,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the sampling (jax.random, or the Sobol scrambling).")] = 0,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the sampling (jax.random, or the Sobol scrambling); for a perturbed scenario sample i also uses seed + i for its disturbances and noise.")] = 0,
     out: Annotated[Path, typer.Option("--out", help="Output directory: summary.json, samples.csv, chunks/.")] = Path("verify"),
     resume: Annotated[bool, typer.Option("--resume", help="Keep the chunks already in --out (same settings) and run the rest.")] = False,
     chunk: Annotated[int, typer.Option("--chunk", help="Samples simulated at once (bounds memory; one compiled shape).")] = 256,
