@@ -1,5 +1,5 @@
 """Independent helpers for the tests: NumPy SO(3) kernels, finite differences with their error
-bounds, and the closed loop as a plain vector field on R^(18+p) (R as nine entries), all written
+bounds, the check of eq. (8) along a logged trajectory, and the closed loop as a plain vector field on R^(18+p) (R as nine entries), all written
 without the library's own kernels or integrator."""
 
 from __future__ import annotations
@@ -78,6 +78,50 @@ def third_diff_bound(f, dt, window=3):
 def central_diff_tolerance(f, dt, slack=1.5, floor=1e-9):
     """Per-sample tolerance for a central difference of ``f``: slack * dt^2/6 |f'''| + floor."""
     return slack * dt**2 / 6.0 * third_diff_bound(f, dt) + floor
+
+
+# ----------------------------------------------------------------------------- eq. (8) along a trajectory
+def eq8_residuals(traj, inertia, dt):
+    """Residuals and per-sample tolerances of eq. (8) and of the reference derivatives."""
+    d = traj.diagnostics
+    Rt, wt, tau_d, Rr, wr, wr_dot = (d[k] for k in ("Rt", "wt", "tau_d", "Rr", "wr", "wr_dot"))
+    J = np.asarray(inertia)
+    Jn = np.linalg.norm(J, 2)
+    mid = slice(1, -1)
+    out = {}
+    # Rt' = Rt hat(wt)
+    r = central_diff(Rt, dt) - Rt[mid] @ hat_np(wt[mid])
+    out["Rt' = Rt hat(wt)"] = (np.abs(r).max(axis=(1, 2)), central_diff_tolerance(Rt, dt), np.abs(wt).max())
+    # J wt' + wt x J wt = tau_d
+    r = central_diff(wt, dt) @ J.T + np.cross(wt[mid], wt[mid] @ J.T) - tau_d[mid]
+    out["J wt' + wt x J wt = tau_d"] = (
+        np.abs(r).max(axis=1),
+        Jn * central_diff_tolerance(wt, dt, floor=1e-8),
+        np.abs(tau_d).max(),
+    )
+    # wr = vee(Rr^T Rr')  (Rr^T Rr' is skew: compare its skew part and check the symmetric part vanishes)
+    W = tT(Rr[mid]) @ central_diff(Rr, dt)
+    out["wr = vee(Rr^T Rr')"] = (
+        np.abs(vee_skew_np(W) - wr[mid]).max(axis=1),
+        central_diff_tolerance(Rr, dt),
+        np.abs(wr).max(),
+    )
+    out["Rr^T Rr' skew"] = (np.abs(W + tT(W)).max(axis=(1, 2)), 2 * central_diff_tolerance(Rr, dt), np.abs(wr).max())
+    # wr' = wr_dot
+    out["wr' = wr_dot"] = (
+        np.abs(central_diff(wr, dt) - wr_dot[mid]).max(axis=1),
+        central_diff_tolerance(wr, dt, floor=1e-8),
+        np.abs(wr_dot).max(),
+    )
+    return out
+
+
+def assert_eq8(traj, inertia, dt):
+    for name, (res, tol, _) in eq8_residuals(traj, inertia, dt).items():
+        k = int(np.argmax(res / tol))
+        assert np.all(res <= tol), (
+            f"{name} violated at t = {traj.t[k + 1]:.4f} s: residual {res[k]:.3g} > tolerance {tol[k]:.3g}"
+        )
 
 
 # ----------------------------------------------------------------------------- closed loop on R^(18+p)

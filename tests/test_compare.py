@@ -202,7 +202,7 @@ def test_px4_quaternion_and_validation():
     np.testing.assert_allclose(np.asarray(q), np.asarray(v.quaternion_from_rotation(Rs)), atol=1e-12)
     # exactly upside down at the set point: the thrust axes are opposite; PX4 falls back to the full
     # setpoint and rolls at the rate limit MC_ROLLRATE_MAX
-    out = PX4Cascade()(v.State(jnp.zeros(3), jnp.zeros(3), jnp.asarray(np.diag([1.0, -1.0, -1.0])), jnp.zeros(3)), jnp.zeros(6))
+    out = PX4Cascade()(v.State(jnp.zeros(3), jnp.zeros(3), jnp.asarray(np.diag([1.0, -1.0, -1.0])), jnp.zeros(3)), jnp.zeros(12))
     np.testing.assert_allclose(np.abs(np.asarray(out.wr)), [np.radians(220.0), 0.0, 0.0], atol=1e-12)
     assert np.all(np.isfinite(np.asarray(out.torque)))
     with pytest.raises(TypeError, match="unknown parameters"):

@@ -28,10 +28,10 @@ from scipy.spatial.transform import Rotation as SciRot
 import vtolpc as v
 from _support import (
     E3,
+    assert_eq8,
     central_diff,
-    central_diff_tolerance,
     closed_loop_rhs,
-    hat_np,
+    eq8_residuals,
     pack,
     rot_z,
     tT,
@@ -89,49 +89,6 @@ class IntegralSaturatedPD(v.AbstractPMPC):
 
 
 # ============================================================================= helpers
-def eq8_residuals(traj, inertia, dt):
-    """Residuals and per-sample tolerances of eq. (8) and of the reference derivatives."""
-    d = traj.diagnostics
-    Rt, wt, tau_d, Rr, wr, wr_dot = (d[k] for k in ("Rt", "wt", "tau_d", "Rr", "wr", "wr_dot"))
-    J = np.asarray(inertia)
-    Jn = np.linalg.norm(J, 2)
-    mid = slice(1, -1)
-    out = {}
-    # Rt' = Rt hat(wt)
-    r = central_diff(Rt, dt) - Rt[mid] @ hat_np(wt[mid])
-    out["Rt' = Rt hat(wt)"] = (np.abs(r).max(axis=(1, 2)), central_diff_tolerance(Rt, dt), np.abs(wt).max())
-    # J wt' + wt x J wt = tau_d
-    r = central_diff(wt, dt) @ J.T + np.cross(wt[mid], wt[mid] @ J.T) - tau_d[mid]
-    out["J wt' + wt x J wt = tau_d"] = (
-        np.abs(r).max(axis=1),
-        Jn * central_diff_tolerance(wt, dt, floor=1e-8),
-        np.abs(tau_d).max(),
-    )
-    # wr = vee(Rr^T Rr')  (Rr^T Rr' is skew: compare its skew part and check the symmetric part vanishes)
-    W = tT(Rr[mid]) @ central_diff(Rr, dt)
-    out["wr = vee(Rr^T Rr')"] = (
-        np.abs(vee_skew_np(W) - wr[mid]).max(axis=1),
-        central_diff_tolerance(Rr, dt),
-        np.abs(wr).max(),
-    )
-    out["Rr^T Rr' skew"] = (np.abs(W + tT(W)).max(axis=(1, 2)), 2 * central_diff_tolerance(Rr, dt), np.abs(wr).max())
-    # wr' = wr_dot
-    out["wr' = wr_dot"] = (
-        np.abs(central_diff(wr, dt) - wr_dot[mid]).max(axis=1),
-        central_diff_tolerance(wr, dt, floor=1e-8),
-        np.abs(wr_dot).max(),
-    )
-    return out
-
-
-def assert_eq8(traj, inertia, dt):
-    for name, (res, tol, _) in eq8_residuals(traj, inertia, dt).items():
-        k = int(np.argmax(res / tol))
-        assert np.all(res <= tol), (
-            f"{name} violated at t = {traj.t[k + 1]:.4f} s: residual {res[k]:.3g} > tolerance {tol[k]:.3g}"
-        )
-
-
 def assert_logged_composition(traj, controller, every=97):
     """The logged diagnostics are those of eq. (6), recomputed here in NumPy from the logs."""
     d = traj.diagnostics
@@ -371,6 +328,24 @@ def test_autodiff_reference_matches_integrated_path_paper(controller1, state):
 def test_autodiff_reference_matches_integrated_path_swapped(swapped_runs, state, z):
     ctl, _, _ = swapped_runs["dynamic PMPC + yawing extraction + printed AC"]
     _check_pointwise(ctl, state, z)
+
+
+@pytest.fixture(scope="module")
+def heading_hold_controller():
+    """A composition whose extraction map has a state (h' depends on R): z = (PMPC z, h)."""
+    return v.PositionController(
+        IntegralSaturatedPD(), v.HeadingHoldExtraction(k_h=2.0), PDAttitude(), v.Vehicle(1.5, np.diag([0.8, 1.0, 1.4])),
+        v.Target([0.5, -0.5, -1.0], rot_z(-0.6)),
+    )
+
+
+@given(random_states(), arrays(np.float64, 3, elements=st.floats(-5, 5)), st.floats(-np.pi, np.pi), st.floats(0.3, 3.0))
+@settings(max_examples=10)
+def test_autodiff_reference_matches_integrated_path_heading_hold(heading_hold_controller, state, z, angle, scale):
+    """With a stateful extraction map, Rr depends on R through h: the autodiff wr, wr' (with h'' from
+    differentiating h' = psi(h, R) along R hat(w)) match the derivatives of Rr along the integrated path."""
+    h = scale * np.array([np.cos(angle), np.sin(angle), 0.0])
+    _check_pointwise(heading_hold_controller, state, np.concatenate([z, h]))
 
 
 # ============================================================================= the integral state in the simulator

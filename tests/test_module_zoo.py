@@ -2,8 +2,9 @@
 
 * every AC law makes the bare rigid-body error dynamics (eq. 8) converge from random attitudes,
   except its documented equilibria at 180 deg, where it stays;
-* every extraction map satisfies Def. 4.3 (a) and (b) on random inputs, and its first and second
-  derivatives (what the composition's ``Rr'``, ``Rr''`` need) are finite on the domain;
+* every extraction map satisfies Def. 4.3 (a) and (b) on random inputs (a map with a state, e.g.
+  heading-hold, at its initial state ``h = R* e1``; see test_heading_hold.py for every ``h``), and
+  its first and second derivatives (what the composition's ``Rr'``, ``Rr''`` need) are finite on the domain;
 * the saturated PD is class PMPC (bounded, upward thrust), the linear PD is not and says so;
 * every registered composition builds and evaluates with no other change.
 """

@@ -449,7 +449,7 @@ def test_float32_keeps_every_registered_controller_in_float32():
 
     sc = vtolpc.get_scenario("paper-case2")
     f32 = lambda *shape: jax.ShapeDtypeStruct(shape, jnp.float32)  # noqa: E731
-    for name in [n for n in CONTROLLERS if n != "px4"]:
+    for name in CONTROLLERS:
         ctl = cast_floats(build_comparison_controller(name, sc), jnp.float32)
         plant = cast_floats(sc.vehicle, jnp.float32)
         p = ctl.integral_dim

@@ -94,7 +94,7 @@ from ._compare import (  # noqa: E402
     controller_summary,
     write_comparison,
 )
-from ._extraction_laws import EXTRACTION_MAPS, TargetFacingExtraction, build_extraction  # noqa: E402
+from ._extraction_laws import EXTRACTION_MAPS, HeadingHoldExtraction, TargetFacingExtraction, build_extraction  # noqa: E402
 from ._pmpc_laws import POSITION_LAWS, LinearPD, OutsideClassWarning, SaturatedPD, build_position_law  # noqa: E402
 from ._simulate import DivergenceBounds, SimulationDiverged, simulate  # noqa: E402
 from ._batch import batch_summaries  # noqa: E402
@@ -157,6 +157,7 @@ __all__ = [
     "write_comparison",
     "EXTRACTION_MAPS",
     "TargetFacingExtraction",
+    "HeadingHoldExtraction",
     "build_extraction",
     "POSITION_LAWS",
     "LinearPD",

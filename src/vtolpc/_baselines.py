@@ -10,8 +10,9 @@ the error obey eq. (8).
     2010 (arXiv:1003.2005), regulation to ``(x*, b1d = R* e1)``.
 :class:`PX4Cascade`
     The PX4 autopilot's multicopter cascade (``mc_pos_control`` + ``mc_att_control`` +
-    ``mc_rate_control``): P position -> PI velocity -> thrust with tilt limit and vertical
-    priority -> quaternion attitude P with tilt priority -> PI rate loop.
+    ``mc_rate_control``): P position -> PID velocity -> thrust with tilt limit and vertical
+    priority -> quaternion attitude P with tilt priority -> PID rate loop (D terms on the filtered
+    derivative of the measurement, as PX4).
 
 ``ControlOutput`` fields: ``thrust``, ``torque``, ``z_dot`` as for the composition; ``Td`` is the
 controller's desired thrust vector, ``Rr`` its desired attitude, ``Rt = Rr^T R``, ``wr`` /
@@ -20,6 +21,8 @@ the feedback part of its torque; each class says where a field differs.
 """
 
 from __future__ import annotations
+
+import math
 
 import equinox as eqx
 import jax
@@ -30,7 +33,7 @@ from ._controller import AbstractController, ControlOutput, nominal_vehicle_and_
 from ._linalg import E3_EXACT, columns, cross, dot, matvec, norm, normalize, tmatmul, tmatvec
 from ._rotations import skew_part_vee
 from ._target import Target
-from ._validation import positive_scalar, spd_matrix
+from ._validation import nonnegative_scalar, positive_scalar, spd_matrix
 from ._vehicle import State, Vehicle
 
 __all__ = ["LeeGeometricController", "PX4Cascade"]
@@ -166,7 +169,7 @@ def _qmul(a, b):
 
 
 def _qconj(q):
-    return q * jnp.array([1.0, -1.0, -1.0, -1.0])
+    return q * jnp.array([1.0, -1.0, -1.0, -1.0], q.dtype)
 
 
 def _quat(R):
@@ -212,9 +215,11 @@ class PX4Cascade(AbstractController):
     1. **Position P** (``MPC_XY_P``, ``MPC_Z_P``): ``v_sp = P (x* - x)``, the horizontal part
        limited to ``MPC_XY_VEL_MAX``, the vertical to ``[-MPC_Z_VEL_MAX_UP, MPC_Z_VEL_MAX_DN]``
        (e3 down, like PX4's NED).
-    2. **Velocity PI** (``MPC_XY_VEL_P_ACC``, ``MPC_XY_VEL_I_ACC``, ``MPC_Z_VEL_P_ACC``,
-       ``MPC_Z_VEL_I_ACC``): ``a_sp = P_acc e_v + i``; the D terms (``MPC_*_VEL_D_ACC``, on the
-       estimated acceleration) are **not modelled** (0; PX4's default for z is 0).
+    2. **Velocity PID** (``MPC_XY_VEL_P_ACC``, ``MPC_XY_VEL_I_ACC``, ``MPC_XY_VEL_D_ACC``,
+       ``MPC_Z_VEL_P_ACC``, ``MPC_Z_VEL_I_ACC``, ``MPC_Z_VEL_D_ACC``):
+       ``a_sp = P_acc e_v + i - D_acc v_dot``, the D term on the derivative of the *measured*
+       velocity, not of the error (PX4's ``_vel_dot``, the velocity derivative low-passed at
+       ``MPC_VELD_LP``): no kick when the velocity setpoint jumps.
     3. **Thrust** (``PositionControl::_accelerationControl``): body z axis
        ``normalize(-a_x, -a_y, g)`` tilt-limited to ``MPC_TILTMAX_AIR``, collective thrust
        ``m (a_z - g) / (e3 . b3)`` limited to ``[-T_max, -MPC_THR_MIN T_max]`` with
@@ -228,14 +233,44 @@ class PX4Cascade(AbstractController):
        turns the thrust axis along the shortest arc, the yaw part is mixed in with weight
        ``MC_YAW_P / MC_ROLL_P``, and ``rate_sp = P . 2 imag(canonical(q^-1 qd))``, limited to
        ``MC_ROLLRATE_MAX``, ``MC_PITCHRATE_MAX``, ``MC_YAWRATE_MAX`` (converted to rad/s).
-    5. **Rate PI** (``MC_ROLLRATE_P/_I``, ``MC_PITCHRATE_P/_I``, ``MC_YAWRATE_P/_I``): PX4's
-       output is a *normalised* torque; here ``tau = J alpha_max (P e_w + i_w)`` with
-       ``alpha_max`` (rad/s^2, ``torque_authority``) the angular acceleration a unit normalised
-       torque produces. The D terms (``MC_*RATE_D``) and feed-forwards are not modelled; the
-       integrator stops growing beyond ``MC_RR_INT_LIM`` (same limit for all axes).
-       No gyroscopic compensation (as PX4).
+    5. **Rate PID** (``MC_ROLLRATE_P/_I/_D``, ``MC_PITCHRATE_P/_I/_D``, ``MC_YAWRATE_P/_I/_D``):
+       PX4's output is a *normalised* torque; here ``tau = J alpha_max (P e_w + i_w - D w_dot)``
+       with ``alpha_max`` (rad/s^2, ``torque_authority``) the angular acceleration a unit
+       normalised torque produces (the same scaling for all three terms). The D term acts on the
+       derivative of the measured body rate, low-passed at ``IMU_DGYRO_CUTOFF`` (PX4's
+       ``vehicle_angular_velocity`` angular acceleration), as ``RateControl::update`` does. The
+       feed-forwards (``MC_*RATE_FF``) and the global gains ``MC_*RATE_K`` (1) are not modelled;
+       the integrator stops growing beyond ``MC_RR_INT_LIM`` (same limit for all axes). No
+       gyroscopic compensation (as PX4).
 
-    Integrator state ``z = (velocity integral (3, m/s^2), rate integral (3, normalised))``.
+    **Filtered derivatives.** Each is a first-order filter state ``s`` carried in ``z``:
+    ``s' = omega_c (y - s)`` and the derivative estimate ``y_dot = omega_c (y - s)``, i.e. the
+    derivative through the low pass ``omega_c / (p + omega_c)``, ``omega_c = 2 pi f_c`` (the
+    continuous counterpart of PX4's discrete filters; PX4's gyro-derivative low pass is second
+    order, first order here). :meth:`initial_integral_state_at` starts ``s`` at the
+    measured ``v``, ``w`` (what :func:`vtolpc.simulate` uses): no derivative kick at ``t = 0``.
+    Started from :meth:`initial_integral_state` (``s = 0``, for callers that do not know the
+    state) a start with ``v0, w0 != 0`` kicks by ``-D omega_c y0``, decaying as ``exp(-omega_c t)``.
+    Stability of the filters is a matter of the time step (not checked here): the rate
+    filter's fast mode with the D loop closed is ``~ -(1 + alpha_max D) omega_c`` (-273 1/s at the
+    defaults), so forward Euler in the digital mode needs ``T_s < 2 / ((1 + alpha_max D) omega_c)``
+    (7.3 ms, a control rate above ~140 Hz; PX4 runs it at the gyro rate: on paper case 1, 200 Hz
+    converges and 125 Hz diverges), and RK4 in the continuous mode roughly
+    ``dt < 2.78 / ((1 + alpha_max D) omega_c)`` (10 ms; 8 ms converges, 10 ms already diverges).
+
+    Parameters mirrored (lower case, ``_deg`` where PX4 uses degrees): ``MPC_XY_P``, ``MPC_Z_P``,
+    ``MPC_XY_VEL_MAX``, ``MPC_Z_VEL_MAX_UP``, ``MPC_Z_VEL_MAX_DN``, ``MPC_XY_VEL_P_ACC``,
+    ``MPC_XY_VEL_I_ACC``, ``MPC_XY_VEL_D_ACC`` (0.2), ``MPC_Z_VEL_P_ACC``, ``MPC_Z_VEL_I_ACC``,
+    ``MPC_Z_VEL_D_ACC`` (0), ``MPC_VELD_LP`` (5 Hz), ``MPC_TILTMAX_AIR``, ``MPC_THR_HOVER``,
+    ``MPC_THR_MIN``, ``MC_ROLL_P``, ``MC_PITCH_P``, ``MC_YAW_P``, ``MC_ROLLRATE_MAX``,
+    ``MC_PITCHRATE_MAX``, ``MC_YAWRATE_MAX``, ``MC_ROLLRATE_P/_I/_D`` (D 0.003),
+    ``MC_PITCHRATE_P/_I/_D`` (D 0.003), ``MC_YAWRATE_P/_I/_D`` (D 0), ``MC_RR_INT_LIM``,
+    ``IMU_DGYRO_CUTOFF`` (30 Hz); plus ``torque_authority``. The D gains may be 0 (that term off;
+    the cascade is then exactly the P/PI one), the other parameters must be > 0 (PX4's "0
+    disables the filter" for the cutoffs is not offered: set the D gain to 0 instead).
+
+    Internal state ``z = (velocity integral (3, m/s^2), rate integral (3, normalised), velocity
+    filter (3, m/s), rate filter (3, rad/s))``, dimension 12.
     Quaternions are scalar-first ``(w, x, y, z)``. Not smooth (limits, canonicalisation): it is
     not meant to be an AC or a PMPC.
 
@@ -255,6 +290,9 @@ class PX4Cascade(AbstractController):
     mpc_xy_vel_i_acc: float = eqx.field(static=True, default=0.4)
     mpc_z_vel_p_acc: float = eqx.field(static=True, default=4.0)
     mpc_z_vel_i_acc: float = eqx.field(static=True, default=2.0)
+    mpc_xy_vel_d_acc: float = eqx.field(static=True, default=0.2)
+    mpc_z_vel_d_acc: float = eqx.field(static=True, default=0.0)
+    mpc_veld_lp: float = eqx.field(static=True, default=5.0)
     mpc_tiltmax_air_deg: float = eqx.field(static=True, default=45.0)
     mpc_thr_hover: float = eqx.field(static=True, default=0.5)
     mpc_thr_min: float = eqx.field(static=True, default=0.12)
@@ -270,8 +308,15 @@ class PX4Cascade(AbstractController):
     mc_pitchrate_i: float = eqx.field(static=True, default=0.2)
     mc_yawrate_p: float = eqx.field(static=True, default=0.2)
     mc_yawrate_i: float = eqx.field(static=True, default=0.1)
+    mc_rollrate_d: float = eqx.field(static=True, default=0.003)
+    mc_pitchrate_d: float = eqx.field(static=True, default=0.003)
+    mc_yawrate_d: float = eqx.field(static=True, default=0.0)
+    imu_dgyro_cutoff: float = eqx.field(static=True, default=30.0)
     mc_rr_int_lim: float = eqx.field(static=True, default=0.3)
     torque_authority: float = eqx.field(static=True, default=150.0)
+
+    D_GAINS = ("mpc_xy_vel_d_acc", "mpc_z_vel_d_acc", "mc_rollrate_d", "mc_pitchrate_d", "mc_yawrate_d")
+    """The parameters that may be 0 (a D term switched off)."""
 
     def __init__(self, vehicle=None, target=None, **params):
         vehicle, target = nominal_vehicle_and_target("PX4Cascade", vehicle, target)
@@ -281,8 +326,8 @@ class PX4Cascade(AbstractController):
             raise TypeError(f"PX4Cascade got unknown parameters {sorted(unknown)}; known: {sorted(names)}.")
         for name in sorted(names):
             default = type(self).__dataclass_fields__[name].default
-            val = float(positive_scalar(params.get(name, default), f"PX4Cascade {name}"))
-            setattr(self, name, val)
+            check = nonnegative_scalar if name in self.D_GAINS else positive_scalar
+            setattr(self, name, float(check(params.get(name, default), f"PX4Cascade {name}")))
         if not self.mpc_tiltmax_air_deg < 90.0:
             raise ValueError(f"PX4Cascade mpc_tiltmax_air_deg must be < 90, got {self.mpc_tiltmax_air_deg:g}.")
         if not self.mpc_thr_hover < 1.0 or not self.mpc_thr_min < self.mpc_thr_hover:
@@ -296,7 +341,28 @@ class PX4Cascade(AbstractController):
 
     @property
     def integral_dim(self) -> int:
-        return 6
+        return 12
+
+    def initial_integral_state_at(self, state: State):
+        """Integrators at 0, derivative filters at the measured ``v`` and ``w`` (no kick at ``t = 0``)."""
+        z = jnp.zeros(6, jnp.result_type(state.v))
+        return jnp.concatenate([z, jnp.asarray(state.v), jnp.asarray(state.w)])
+
+    @property
+    def velocity_cutoff(self) -> float:
+        """``omega_c`` of the velocity derivative filter (rad/s): ``2 pi MPC_VELD_LP``."""
+        return 2.0 * np.pi * self.mpc_veld_lp
+
+    @property
+    def rate_cutoff(self) -> float:
+        """``omega_c`` of the body-rate derivative filter (rad/s): ``2 pi IMU_DGYRO_CUTOFF``."""
+        return 2.0 * np.pi * self.imu_dgyro_cutoff
+
+    def derivative_estimates(self, state: State, z):
+        """``(v_dot, w_dot)``: the filtered derivatives of the measured ``v`` and ``w`` that the D terms
+        use, ``omega_c (y - s)`` with the filter states ``s = z[6:9], z[9:12]``; they are also the
+        filter states' rates."""
+        return self.velocity_cutoff * (state.v - z[6:9]), self.rate_cutoff * (state.w - z[9:12])
 
     @property
     def thrust_max(self):
@@ -304,7 +370,7 @@ class PX4Cascade(AbstractController):
         return self.vehicle.mass * self.vehicle.gravity / self.mpc_thr_hover
 
     # ------------------------------------------------------------------ position and velocity
-    def _thrust_setpoint(self, x, v, i_vel):
+    def _thrust_setpoint(self, x, v, i_vel, v_dot):
         m, g = self.vehicle.mass, self.vehicle.gravity
         err = self.target.position - x
         v_xy = self.mpc_xy_p * err[:2]
@@ -313,12 +379,14 @@ class PX4Cascade(AbstractController):
         v_z = jnp.clip(self.mpc_z_p * err[2], -self.mpc_z_vel_max_up, self.mpc_z_vel_max_dn)
         v_sp = jnp.concatenate([v_xy, v_z[None]])
         e_v = v_sp - v
-        p_acc = jnp.array([self.mpc_xy_vel_p_acc, self.mpc_xy_vel_p_acc, self.mpc_z_vel_p_acc])
-        i_acc = jnp.array([self.mpc_xy_vel_i_acc, self.mpc_xy_vel_i_acc, self.mpc_z_vel_i_acc])
+        p_acc = jnp.array([self.mpc_xy_vel_p_acc, self.mpc_xy_vel_p_acc, self.mpc_z_vel_p_acc], v.dtype)
+        i_acc = jnp.array([self.mpc_xy_vel_i_acc, self.mpc_xy_vel_i_acc, self.mpc_z_vel_i_acc], v.dtype)
         a_sp = p_acc * e_v + i_vel
+        if self.mpc_xy_vel_d_acc or self.mpc_z_vel_d_acc:  # D on the measured velocity (PX4 _vel_dot)
+            a_sp = a_sp - jnp.array([self.mpc_xy_vel_d_acc, self.mpc_xy_vel_d_acc, self.mpc_z_vel_d_acc], v.dtype) * v_dot
         # _accelerationControl: tilt-limited body z, collective thrust along it
         b3 = normalize(jnp.array([-a_sp[0], -a_sp[1], g]))
-        b3 = _limit_tilt(b3, np.radians(self.mpc_tiltmax_air_deg))
+        b3 = _limit_tilt(b3, math.radians(self.mpc_tiltmax_air_deg))
         t_max, t_min = self.thrust_max, self.mpc_thr_min * self.thrust_max
         c = m * (a_sp[2] - g) / b3[2]
         c = jnp.minimum(c, -t_min)
@@ -344,7 +412,7 @@ class PX4Cascade(AbstractController):
     def _attitude_setpoint(self, Td):
         """``bodyzToAttitude``: ``b3 = -Td/|Td|``, yaw of ``R*``."""
         b3 = -normalize(Td)
-        yaw_y = self.target.attitude[:, 1] * jnp.array([1.0, 1.0, 0.0])  # (-sin psi, cos psi, 0)
+        yaw_y = self.target.attitude[:, 1] * np.array([1.0, 1.0, 0.0], np.float32)  # (-sin psi, cos psi, 0)
         b1 = normalize(cross(yaw_y, b3))
         b2 = cross(b3, b1)
         return columns(b1, b2, b3)
@@ -369,28 +437,38 @@ class PX4Cascade(AbstractController):
         qd_full = _qmul(qd_red, mix)
         qe = _canonical(_qmul(_qconj(q), qd_full))
         eq = 2.0 * qe[1:]
-        gain = jnp.array([self.mc_roll_p, self.mc_pitch_p, rp])  # PX4 sets the yaw gain to the roll/pitch gain
-        lim = np.radians([self.mc_rollrate_max_deg, self.mc_pitchrate_max_deg, self.mc_yawrate_max_deg])
+        gain = jnp.array([self.mc_roll_p, self.mc_pitch_p, rp], R.dtype)  # PX4 sets the yaw gain to the roll/pitch gain
+        lim = jnp.array(np.radians([self.mc_rollrate_max_deg, self.mc_pitchrate_max_deg, self.mc_yawrate_max_deg]), R.dtype)
         return jnp.clip(gain * eq, -lim, lim)
+
+    # ------------------------------------------------------------------ rate loop
+    def rate_control(self, rate_sp, w, i_rate, w_dot):
+        """``RateControl::update``: torque ``J alpha_max (P e_w + i - D w_dot)`` (N m) and ``i'``.
+
+        ``w_dot`` is the (filtered) derivative of the measured rate, :meth:`derivative_estimates`.
+        """
+        e_w = rate_sp - w
+        kp = jnp.array([self.mc_rollrate_p, self.mc_pitchrate_p, self.mc_yawrate_p], w.dtype)
+        ki = jnp.array([self.mc_rollrate_i, self.mc_pitchrate_i, self.mc_yawrate_i], w.dtype)
+        torque_n = kp * e_w + i_rate
+        if self.mc_rollrate_d or self.mc_pitchrate_d or self.mc_yawrate_d:
+            torque_n = torque_n - jnp.array([self.mc_rollrate_d, self.mc_pitchrate_d, self.mc_yawrate_d], w.dtype) * w_dot
+        lim = self.mc_rr_int_lim
+        grow = ki * e_w
+        i_rate_dot = jnp.where((jnp.abs(i_rate) >= lim) & (i_rate * grow > 0.0), 0.0, grow)
+        return matvec(self.vehicle.inertia, self.torque_authority * torque_n), i_rate_dot
 
     def __call__(self, state: State, z) -> ControlOutput:
         x, v, R, w = state
         i_vel, i_rate = z[:3], z[3:6]
-        Td, i_vel_dot = self._thrust_setpoint(x, v, i_vel)
+        v_dot, w_dot = self.derivative_estimates(state, z)
+        Td, i_vel_dot = self._thrust_setpoint(x, v, i_vel, v_dot)
         Rd = self._attitude_setpoint(Td)
         rate_sp = self._rate_setpoint(R, Rd)
-        e_w = rate_sp - w
-        kp = jnp.array([self.mc_rollrate_p, self.mc_pitchrate_p, self.mc_yawrate_p])
-        ki = jnp.array([self.mc_rollrate_i, self.mc_pitchrate_i, self.mc_yawrate_i])
-        torque_n = kp * e_w + i_rate
-        lim = self.mc_rr_int_lim
-        grow = ki * e_w
-        i_rate_dot = jnp.where((jnp.abs(i_rate) >= lim) & (i_rate * grow > 0.0), 0.0, grow)
-        tau = matvec(self.vehicle.inertia, self.torque_authority * torque_n)
+        tau, i_rate_dot = self.rate_control(rate_sp, w, i_rate, w_dot)
         Rt = tmatmul(Rd, R)
-        return ControlOutput(
-            norm(Td), tau, jnp.concatenate([i_vel_dot, i_rate_dot]), Td, Rd, rate_sp, jnp.zeros(3, tau.dtype), Rt, -e_w, tau
-        )
+        z_dot = jnp.concatenate([i_vel_dot, i_rate_dot, v_dot, w_dot])  # s' = omega_c (y - s) = the estimates
+        return ControlOutput(norm(Td), tau, z_dot, Td, Rd, rate_sp, jnp.zeros(3, tau.dtype), Rt, w - rate_sp, tau)
 
 
 def _dot2(a):

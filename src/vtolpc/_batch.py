@@ -281,7 +281,8 @@ def batch_summaries(
         ``t_final, dt, control, control_rate`` (:meth:`SimulationConfig.make`).
     eps_x, eps_R_deg : position (m) and attitude (deg) tolerances.
     bounds : DivergenceBounds
-    z0 : (B, p), optional; default the controller's initial integral state.
+    z0 : (B, p), optional; default ``controller.initial_integral_state_at`` of each initial state
+        (as :func:`vtolpc.simulate` does).
     precision : ``"float64"`` (default) or ``"float32"``
         The floating-point type of the whole loop: with ``"float32"`` the controller's and the
         plant's parameters and the states are cast to float32 (faster per vehicle-step; the
@@ -303,8 +304,10 @@ def batch_summaries(
     dtype = jnp.dtype(precision)
     x0 = jnp.asarray(x0, dtype)
     B = x0.shape[0]
-    if z0 is None:
-        z0 = jnp.broadcast_to(controller.initial_integral_state(), (B, controller.integral_dim))
+    if z0 is None:  # per sample: a controller may start its filters or held heading from the state
+        z0 = jax.vmap(lambda x, v, R, w: controller.initial_integral_state_at(State(x, v, R, w)))(
+            jnp.asarray(x0, jnp.float64), jnp.asarray(v0, jnp.float64), jnp.asarray(R0, jnp.float64), jnp.asarray(w0, jnp.float64)
+        )
     eps = (float(eps_x), float(np.cos(np.radians(eps_R_deg))))
     box = (float(bounds.position), float(bounds.velocity), float(bounds.angular_velocity))
     if isinstance(measurement, MeasurementNoise) and measurement.is_zero:

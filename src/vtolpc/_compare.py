@@ -26,7 +26,7 @@ from ._attitude_laws import LeeAttitude, QuaternionAttitude
 from ._baselines import LeeGeometricController, PX4Cascade
 from ._controller import AbstractController, PositionController
 from ._extraction import FixedHeadingExtraction
-from ._extraction_laws import TargetFacingExtraction
+from ._extraction_laws import HeadingHoldExtraction, TargetFacingExtraction
 from ._laws import settling_time
 from ._pmpc import NestedSaturation, NestedSaturationIntegral, SaturatedPID
 from ._pmpc_laws import LinearPD, OutsideClassWarning, SaturatedPD
@@ -96,6 +96,11 @@ def _target_facing(sc):
     return _compose(sc, extraction=TargetFacingExtraction())
 
 
+def _heading_hold(sc):
+    """Paper's (9) + (13) with a held heading (filter state h, k_h = 1/s): keeps its yaw, R*'s is not enforced."""
+    return _compose(sc, extraction=HeadingHoldExtraction())
+
+
 def _saturated_pd(sc):
     """Single-level saturated PD (class PMPC) + (12) + (13)."""
     return _compose(sc, pmpc=SaturatedPD())
@@ -124,7 +129,7 @@ def _lee_geometric(sc):
 
 
 def _px4(sc):
-    """Baseline: PX4-style cascade (P pos -> PI vel -> tilt-priority quaternion P -> PI rate)."""
+    """Baseline: PX4-style cascade (P pos -> PID vel -> tilt-priority quaternion P -> PID rate, D on filtered measurements)."""
     return PX4Cascade(sc.nominal or sc.vehicle, sc.target)
 
 
@@ -134,6 +139,7 @@ CONTROLLERS: dict[str, Callable[[Scenario], AbstractController]] = {
     "lee-ac": _lee_ac,
     "quaternion-ac": _quaternion_ac,
     "target-facing": _target_facing,
+    "heading-hold": _heading_hold,
     "saturated-pd": _saturated_pd,
     "linear-pd": _linear_pd,
     "nested-integral": _nested_integral,

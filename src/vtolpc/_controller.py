@@ -16,9 +16,9 @@ import jax.numpy as jnp
 
 from ._attitude import AbstractAC
 from ._extraction import AbstractExtraction
-from ._linalg import E3_EXACT, cross, dot, inv_norm, matvec, norm, tmatmul, tmatvec
+from ._linalg import E3_EXACT, cross, dot, inv_norm, matmul, matvec, norm, tmatmul, tmatvec
 from ._pmpc import AbstractPMPC
-from ._rotations import skew_part_vee
+from ._rotations import hat, skew_part_vee
 from ._target import Target
 from ._vehicle import State, Vehicle
 
@@ -32,7 +32,8 @@ class ControlOutput(NamedTuple):
     ----------
     thrust : scalar ``u = |Td|`` (N).
     torque : (3,) body torque ``tau`` (N m), eq. (6).
-    z_dot : (p,) integral-state derivative ``phi(x, v, z)``.
+    z_dot : (p,) internal-state derivative: the PMPC's ``phi(x, v, z)``, then the extraction
+        map's state rate (if it has a state).
     Td : (3,) desired thrust vector (N, inertial).
     Rr : (3, 3) reference attitude ``Rr(Td, x)``.
     wr : (3,) reference angular velocity ``vee(Rr^T Rr')`` (reference frame).
@@ -54,7 +55,7 @@ class ControlOutput(NamedTuple):
     tau_d: jnp.ndarray
 
 
-def reference_jet(reference, pmpc_rate, x, v, z, R, w, mass, gravity):
+def reference_jet(reference, pmpc_rate, x, v, z, R, w, mass, gravity, *, rate_uses_attitude=False):
     """Value and first two time derivatives of ``reference(x, v, z)`` along the closed loop.
 
     The flow of ``(x, v, z)`` under ``u = |Td|`` is known to second order from the state
@@ -67,13 +68,21 @@ def reference_jet(reference, pmpc_rate, x, v, z, R, w, mass, gravity):
     give ``F``, ``DF[c']`` and ``D^2F[c', c'] + DF[c'']``, i.e. the exact first and second time
     derivatives.
 
+    With ``rate_uses_attitude`` the internal state's rate may also depend on the measured attitude,
+    ``z' = phi(x, v, z, R)`` (an extraction map with a state, :class:`vtolpc.HeadingHoldExtraction`);
+    ``z'' = d/dt phi`` then differentiates it along ``R(s) = R + s R hat(w)`` too, which is exact for
+    the first derivative. ``phi`` must not depend on ``w``: then ``z''`` contains ``w`` but not
+    ``w'`` (the torque), and ``reference`` (a function of ``(x, v, z)``) has exact derivatives.
+
     Parameters
     ----------
     reference : callable ``(x, v, z) -> (Td, Y)``
         ``Td`` the desired thrust; ``Y`` any pytree to differentiate (e.g. ``Rr``).
-    pmpc_rate : callable ``(x, v, z) -> z'``
-    x, v, z, R, w : the (measured) state and integral state.
+    pmpc_rate : callable ``(x, v, z) -> z'``, or ``(x, v, z, R) -> z'`` with ``rate_uses_attitude``
+    x, v, z, R, w : the (measured) state and internal state.
     mass, gravity : the controller's nominal mass and gravity.
+    rate_uses_attitude : bool
+        Whether ``pmpc_rate`` takes the attitude ``R`` as a fourth argument.
 
     Returns
     -------
@@ -81,7 +90,11 @@ def reference_jet(reference, pmpc_rate, x, v, z, R, w, mass, gravity):
     """
     b3 = R[:, 2]
     b3_dot = matvec(R, cross(w, E3_EXACT))  # R (w x e3) = d/dt (R e3)
-    z_dot = pmpc_rate(x, v, z)
+    if rate_uses_attitude:
+        rate, R_dot = pmpc_rate, matmul(R, hat(w))
+    else:
+        rate, R_dot = (lambda xx, vv, zz, RR: pmpc_rate(xx, vv, zz)), None
+    z_dot = rate(x, v, z, R)
     inv_mass = 1.0 / mass
     Td = reference(x, v, z)[0]
     inv_u = inv_norm(Td)
@@ -90,7 +103,8 @@ def reference_jet(reference, pmpc_rate, x, v, z, R, w, mass, gravity):
 
     def first(s):
         # first-order curve through c0 with the exact velocity c' gives Td' and z''
-        return reference(x + s * v, v + s * v_dot, z + s * z_dot)[0], pmpc_rate(x + s * v, v + s * v_dot, z + s * z_dot)
+        xs, vs, zs = x + s * v, v + s * v_dot, z + s * z_dot
+        return reference(xs, vs, zs)[0], rate(xs, vs, zs, R if R_dot is None else R + s * R_dot)
 
     # s = 0 and ds = 1 in the state's dtype (Python floats would be float64 under float32 inputs)
     zero, one = jnp.zeros((), Td.dtype), jnp.ones((), Td.dtype)
@@ -127,7 +141,9 @@ class AbstractController(eqx.Module):
     :class:`PositionController` (the paper's composition) is one; complete controllers from
     outside the architecture (baselines) implement the same interface. ``vehicle`` is the
     controller's nominal vehicle and ``target`` the set point; ``z`` is the controller's internal
-    state (integrators), of dimension ``integral_dim``, with derivative ``ControlOutput.z_dot``.
+    state (integrators, filters), of dimension ``integral_dim``, with derivative
+    ``ControlOutput.z_dot``; :func:`vtolpc.simulate` starts it at
+    :meth:`initial_integral_state_at` of the initial state.
     Fields of :class:`ControlOutput` that a controller has no counterpart for are filled with its
     nearest equivalent (e.g. its desired attitude as ``Rr``) and documented by it.
     """
@@ -140,7 +156,15 @@ class AbstractController(eqx.Module):
         return 0
 
     def initial_integral_state(self):
+        """Initial ``z`` when the initial state is not known (zeros by default)."""
         return jnp.zeros((self.integral_dim,))
+
+    def initial_integral_state_at(self, state: State):
+        """Initial ``z`` for a run that starts at the (measured) ``state``; :func:`vtolpc.simulate`
+        uses it when no ``z0`` is given. Default :meth:`initial_integral_state`; controllers whose
+        internal state should start from the measurement (a filter that must not kick at ``t = 0``,
+        a heading to hold) override it."""
+        return self.initial_integral_state()
 
     @abc.abstractmethod
     def __call__(self, state: State, z) -> ControlOutput:
@@ -163,9 +187,10 @@ class PositionController(AbstractController):
     target : Target
         Set point ``(x*, R*)``.
 
-    Calling the controller with a (measured) :class:`State` and integral state ``z`` returns a
-    :class:`ControlOutput`. With it the attitude error obeys exactly (eq. 8)
-    ``Rt' = Rt hat(wt)``, ``J wt' + wt x J wt = tau_d(Rt, wt)``.
+    Calling the controller with a (measured) :class:`State` and internal state ``z`` returns a
+    :class:`ControlOutput`; ``z`` is the PMPC's integral state followed by the extraction map's
+    state, if it has one (:attr:`AbstractExtraction.state_dim`). With it the attitude error obeys
+    exactly (eq. 8) ``Rt' = Rt hat(wt)``, ``J wt' + wt x J wt = tau_d(Rt, wt)``.
     """
 
     pmpc: AbstractPMPC
@@ -192,24 +217,39 @@ class PositionController(AbstractController):
 
     @property
     def integral_dim(self) -> int:
-        return self.pmpc.integral_dim
+        """``p + q``: the PMPC's integral state, then the extraction map's state."""
+        return self.pmpc.integral_dim + self.extraction.state_dim
 
     def initial_integral_state(self):
-        return self.pmpc.initial_integral_state()
+        return self._initial_state(None)
+
+    def initial_integral_state_at(self, state: State):
+        return self._initial_state(state.R)
+
+    def _initial_state(self, R):
+        z = self.pmpc.initial_integral_state()
+        if not self.extraction.state_dim:
+            return z
+        return jnp.concatenate([z, self.extraction.initial_state(self.target, R)])
 
     def __call__(self, state: State, z) -> ControlOutput:
         veh, tgt = self.vehicle, self.target
         x, v, R, w = state
+        ex, p = self.extraction, self.pmpc.integral_dim
+        stateful = ex.state_dim > 0  # z = (PMPC state, extraction state)
 
         def reference(xx, vv, zz):
-            Td = self.pmpc.thrust(xx - tgt.position, vv, zz, veh)
-            return Td, self.extraction.reference_attitude(Td, xx, tgt)
+            Td = self.pmpc.thrust(xx - tgt.position, vv, zz[:p] if stateful else zz, veh)
+            return Td, (ex.reference_attitude(Td, xx, tgt, zz[p:]) if stateful else ex.reference_attitude(Td, xx, tgt))
 
-        def rate(xx, vv, zz):
+        def pmpc_rate(xx, vv, zz):
             return self.pmpc.integral_rate(xx - tgt.position, vv, zz, veh)
 
+        def rate(xx, vv, zz, RR):
+            return jnp.concatenate([pmpc_rate(xx, vv, zz[:p]), ex.state_rate(zz[p:], RR, tgt)])
+
         (Td, Rr), (_, Rr_dot), (_, Rr_ddot), z_dot = reference_jet(
-            reference, rate, x, v, z, R, w, veh.mass, veh.gravity
+            reference, rate if stateful else pmpc_rate, x, v, z, R, w, veh.mass, veh.gravity, rate_uses_attitude=stateful
         )
         wr = skew_part_vee(tmatmul(Rr, Rr_dot))
         wr_dot = skew_part_vee(tmatmul(Rr_dot, Rr_dot) + tmatmul(Rr, Rr_ddot))

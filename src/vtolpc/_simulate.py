@@ -228,12 +228,20 @@ def _zero_perturbation():
     return jnp.zeros(3), jnp.zeros(3)
 
 
-@functools.partial(jax.jit, static_argnames=("n_steps", "substeps", "control", "delay", "noise_rate"))
-def _run_perturbed(
-    controller, plant, state0, z0, dt, disturbance, measurement, actuator, key, rotor0,
-    *, n_steps, substeps, control, delay, noise_rate,
+def perturbed_program(
+    controller, plant, dt, disturbance, measurement, actuator, key, *, n_steps, substeps, control, delay, noise_rate
 ):
-    """:func:`_run` with plant disturbances, measurement noise, actuator model and delay.
+    """The perturbed closed loop (disturbances, measurement noise, actuator model, delay) as
+    ``(init, step, n_iter, final)``, shared by :func:`_run_perturbed` (which logs every step) and
+    the batched simulator of ``vtolpc verify`` (which folds them into running summaries).
+
+    * ``init(state0, z0, rotor0) -> carry``;
+    * ``step(carry, None) -> (carry, log)``: one plant step (continuous) or one control period of
+      ``substeps`` plant steps (digital; every leaf of ``log`` then has a leading ``substeps``
+      axis); ``log`` holds the state at each plant step's start (``x, v, R, w, z, r``), the
+      controller output ``out`` in force there, the applied ``u, tau`` and the disturbance ``F, M``;
+    * ``n_iter``: the number of ``step`` calls for ``n_steps`` plant steps;
+    * ``final(carry) -> log`` at ``t = n_steps dt`` (the controller re-evaluated there).
 
     The Euclidean state is ``y = (x, v, w, z, r, t)``: ``r`` the rotor torques (shape (0,)
     without rotor lag) and ``t`` the time (``t' = 1``, so every RK stage knows its time; it is reset
@@ -273,9 +281,18 @@ def _run_perturbed(
         x, v, w, z, r, _ = y
         return dict(x=x, v=v, R=R, w=w, z=z, out=out, u=applied[0], tau=applied[1], r=r, F=dist[0], M=dist[1])
 
-    y0 = (state0.x, state0.v, state0.w, z0, rotor0, jnp.zeros(()))
-    R0 = state0.R
+    def final_log(R, y, out):
+        x, v, w, z, r, _ = y
+        u, tau, _ = actuate(out.thrust, out.torque, r)
+        t_end = n_steps * dt
+        s = State(x, v, R, w)
+        return log(R, y, out, (u, tau), disturb(t_end, s, held_disturbance(t_end)))
+
     if control == "continuous":
+
+        def init(state0, z0, rotor0):
+            y0 = (state0.x, state0.v, state0.w, z0, rotor0, jnp.zeros((), state0.x.dtype))
+            return (state0.R, y0, jnp.zeros((), jnp.int32))
 
         def step(carry, _):
             R, y, k = carry
@@ -290,56 +307,75 @@ def _run_perturbed(
                 out = controller(measure(s, index), z)
                 u, tau, r_dot = actuate(out.thrust, out.torque, r)
                 (x_dot, v_dot, w_dot), dist = plant_rates(s, u, tau, t, held)
-                return w, (x_dot, v_dot, w_dot, out.z_dot, r_dot, jnp.ones(())), (out, (u, tau), dist)
+                return w, (x_dot, v_dot, w_dot, out.z_dot, r_dot, jnp.ones((), t.dtype)), (out, (u, tau), dist)
 
             R1, y1, (out, applied, dist) = rkmk4_step(field, R, y, dt)
             return (R1, y1, k + 1), log(R, y, out, applied, dist)
 
-        (R_end, y_end, _), logs = _scan_logged(step, (R0, y0, jnp.zeros((), jnp.int32)), n_steps)
-        final_index = sample_index(n_steps * dt, noise_rate)
-        final_meas = None
-    else:
-        period = dt * substeps
-        meas0 = measure(state0, 0)
+        def final(carry):
+            R, y, _ = carry
+            x, v, w, z, _, _ = y
+            out = controller(measure(State(x, v, R, w), sample_index(n_steps * dt, noise_rate)), z)
+            return final_log(R, y, out)
 
-        def sample(carry, _):
-            R, y, j, prev = carry
-            x, v, w, z, r, _ = y
-            now = measure(State(x, v, R, w), j)
-            out = controller(prev if delay else now, z)
+        return init, step, n_steps, final
 
-            def sub(c, i):
-                Rs, ys = c
-                t0 = (j * substeps + i) * dt
-                ys = ys[:5] + (t0,)
-                held = held_disturbance(t0)
+    period = dt * substeps
 
-                def field(Rf, yf):
-                    xf, vf, wf, zf, rf, tf = yf
-                    s = State(xf, vf, Rf, wf)
-                    u, tau, r_dot = actuate(out.thrust, out.torque, rf)
-                    (x_dot, v_dot, w_dot), dist = plant_rates(s, u, tau, tf, held)
-                    return wf, (x_dot, v_dot, w_dot, jnp.zeros_like(zf), r_dot, jnp.ones(())), ((u, tau), dist)
+    def init(state0, z0, rotor0):
+        y0 = (state0.x, state0.v, state0.w, z0, rotor0, jnp.zeros((), state0.x.dtype))
+        return (state0.R, y0, jnp.zeros((), jnp.int32), measure(state0, 0))
 
-                R1, y1, (applied, dist) = rkmk4_step(field, Rs, ys, dt)
-                return (R1, y1), log(Rs, ys, out, applied, dist)
+    def step(carry, _):
+        R, y, j, prev = carry
+        x, v, w, z, r, _ = y
+        now = measure(State(x, v, R, w), j)
+        out = controller(prev if delay else now, z)
 
-            (R1, y1), logs = jax.lax.scan(sub, (R, y), jnp.arange(substeps))
-            x1, v1, w1, _, r1, t1 = y1
-            return (R1, (x1, v1, w1, z + period * out.z_dot, r1, t1), j + 1, now), logs
+        def sub(c, i):
+            Rs, ys = c
+            t0 = (j * substeps + i) * dt
+            ys = ys[:5] + (t0,)
+            held = held_disturbance(t0)
 
-        init = (R0, y0, jnp.zeros((), jnp.int32), meas0)
-        (R_end, y_end, j_end, final_meas), logs = _scan_logged(sample, init, n_steps // substeps)
+            def field(Rf, yf):
+                xf, vf, wf, zf, rf, tf = yf
+                s = State(xf, vf, Rf, wf)
+                u, tau, r_dot = actuate(out.thrust, out.torque, rf)
+                (x_dot, v_dot, w_dot), dist = plant_rates(s, u, tau, tf, held)
+                return wf, (x_dot, v_dot, w_dot, jnp.zeros_like(zf), r_dot, jnp.ones((), tf.dtype)), ((u, tau), dist)
+
+            R1, y1, (applied, dist) = rkmk4_step(field, Rs, ys, dt)
+            return (R1, y1), log(Rs, ys, out, applied, dist)
+
+        (R1, y1), logs = jax.lax.scan(sub, (R, y), jnp.arange(substeps))
+        x1, v1, w1, _, r1, t1 = y1
+        return (R1, (x1, v1, w1, z + period * out.z_dot, r1, t1), j + 1, now), logs
+
+    def final(carry):
+        R, y, j, prev = carry
+        x, v, w, z, _, _ = y
+        now = measure(State(x, v, R, w), j)
+        return final_log(R, y, controller(prev if delay else now, z))
+
+    return init, step, n_steps // substeps, final
+
+
+@functools.partial(jax.jit, static_argnames=("n_steps", "substeps", "control", "delay", "noise_rate"))
+def _run_perturbed(
+    controller, plant, state0, z0, dt, disturbance, measurement, actuator, key, rotor0,
+    *, n_steps, substeps, control, delay, noise_rate,
+):
+    """:func:`_run` with plant disturbances, measurement noise, actuator model and delay
+    (:func:`perturbed_program`), logging every plant step."""
+    init, step, n_iter, final = perturbed_program(
+        controller, plant, dt, disturbance, measurement, actuator, key,
+        n_steps=n_steps, substeps=substeps, control=control, delay=delay, noise_rate=noise_rate,
+    )
+    carry, logs = _scan_logged(step, init(state0, z0, rotor0), n_iter)
+    if control != "continuous":
         logs = jax.tree_util.tree_map(lambda a: a.reshape((n_steps,) + a.shape[2:]), logs)
-        final_index = j_end
-    x, v, w, z, r, _ = y_end
-    s = State(x, v, R_end, w)
-    now = measure(s, final_index)
-    out = controller(final_meas if (delay and final_meas is not None) else now, z)
-    u, tau, _ = actuate(out.thrust, out.torque, r)
-    t_end = n_steps * dt
-    final = log(R_end, y_end, out, (u, tau), disturb(t_end, s, held_disturbance(t_end)))
-    return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b[None]], axis=0), logs, final)
+    return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b[None]], axis=0), logs, final(carry))
 
 
 def simulate(
@@ -378,7 +414,8 @@ def simulate(
     control_rate : float, optional
         Controller rate in Hz for ``control="digital"``; ``dt`` must divide ``1/control_rate``.
     z0 : array, optional
-        Initial integral state (default: the law's ``initial_integral_state()``).
+        Initial internal state (default: ``controller.initial_integral_state_at(initial)``, which
+        lets a controller start its filters or held heading from the initial state).
     bounds : DivergenceBounds
         A run leaving these bounds (or producing NaN) raises :class:`SimulationDiverged`.
     meta : dict, optional
@@ -427,7 +464,7 @@ def simulate(
     plant = controller.vehicle if plant is None else plant
     if not isinstance(plant, Vehicle):
         raise TypeError(f"plant must be a Vehicle, got {type(plant).__name__}.")
-    z0 = controller.initial_integral_state() if z0 is None else jnp.asarray(z0, dtype=float)
+    z0 = controller.initial_integral_state_at(initial) if z0 is None else jnp.asarray(z0, dtype=float)
     if z0.shape != (controller.integral_dim,):
         raise ValueError(f"z0 must have shape ({controller.integral_dim},), got {z0.shape}.")
     if isinstance(measurement, MeasurementNoise) and measurement.is_zero:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["as_float_array", "positive_scalar", "positive_diagonal", "spd_matrix", "finite_vector"]
+__all__ = ["as_float_array", "positive_scalar", "nonnegative_scalar", "positive_diagonal", "spd_matrix", "finite_vector"]
 
 
 def as_float_array(value, name: str) -> np.ndarray:
@@ -26,6 +26,16 @@ def positive_scalar(value, name: str) -> np.ndarray:
         raise ValueError(f"{name} must be a scalar, got shape {a.shape}.")
     if not np.isfinite(a) or a <= 0:
         raise ValueError(f"{name} must be a finite number > 0, got {value!r}.")
+    return a
+
+
+def nonnegative_scalar(value, name: str) -> np.ndarray:
+    """A finite scalar ``>= 0`` (a gain that may be switched off)."""
+    a = as_float_array(value, name)
+    if a.shape != ():
+        raise ValueError(f"{name} must be a scalar, got shape {a.shape}.")
+    if not np.isfinite(a) or a < 0:
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}.")
     return a
 
 
