@@ -7,6 +7,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 
 import vtolpc
 
@@ -154,3 +156,12 @@ def pack(state, z=None):
 def unpack(y):
     y = np.asarray(y)
     return vtolpc.State(y[..., 0:3], y[..., 3:6], y[..., 6:15].reshape(y.shape[:-1] + (3, 3)), y[..., 15:18]), y[..., 18:]
+
+
+@st.composite
+def upward_thrusts(draw):
+    """Any thrust with an upward component (e3 . T < 0), from nearly horizontal to huge."""
+    scale = draw(st.sampled_from([1e-3, 1.0, 20.0, 1e4]))
+    horiz = draw(arrays(np.float64, 2, elements=st.floats(-1, 1)))
+    up = draw(st.floats(1e-3, 1.0))
+    return scale * np.array([horiz[0], horiz[1], -up])

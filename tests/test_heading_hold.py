@@ -27,7 +27,7 @@ from hypothesis.extra.numpy import arrays
 import vtolpc as v
 from vtolpc._batch import cast_floats
 from vtolpc._extraction_laws import EXTRACTION_MAPS, HeadingHoldExtraction, build_extraction
-from _support import E3, assert_eq8, eq8_residuals, rodrigues_np, rot_z
+from _support import E3, assert_eq8, eq8_residuals, rodrigues_np, rot_z, upward_thrusts
 
 VEH = v.Vehicle.paper()
 YAW0 = np.radians(60.0)
@@ -55,14 +55,6 @@ def fns():
     hess = jax.jacfwd(jax.jacfwd(f, argnums=(0, 1, 2)), argnums=(0, 1, 2))
     drate = jax.jacfwd(jax.jacfwd(rate, argnums=(0, 1)), argnums=(0, 1))
     return ex, jax.jit(f), jax.jit(jac), jax.jit(hess), jax.jit(rate), jax.jit(drate)
-
-
-@st.composite
-def upward_thrusts(draw):
-    scale = draw(st.sampled_from([1e-3, 1.0, 20.0, 1e4]))
-    horiz = draw(arrays(np.float64, 2, elements=st.floats(-1, 1)))
-    up = draw(st.floats(1e-3, 1.0))
-    return scale * np.array([horiz[0], horiz[1], -up])
 
 
 @given(

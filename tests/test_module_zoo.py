@@ -28,7 +28,7 @@ from vtolpc._compare import CONTROLLERS, build_comparison_controller, controller
 from vtolpc._extraction_laws import EXTRACTION_MAPS, TargetFacingExtraction, build_extraction
 from vtolpc._integrate import rkmk4_step
 from vtolpc._pmpc_laws import LinearPD, OutsideClassWarning, SaturatedPD, build_position_law
-from _support import hat_np, rodrigues_np, rot_z
+from _support import hat_np, rodrigues_np, rot_z, upward_thrusts
 
 VEH = v.Vehicle.paper()
 J_ODD = v.Vehicle(2.0, np.diag([1.0, 1.5, 2.2]))  # a non-spherical body for the rigid-body runs
@@ -144,14 +144,6 @@ def _tgt(p, R):
     object.__setattr__(t, "position", p)
     object.__setattr__(t, "attitude", R)
     return t
-
-
-@st.composite
-def upward_thrusts(draw):
-    scale = draw(st.sampled_from([1e-3, 1.0, 20.0, 1e4]))
-    horiz = draw(arrays(np.float64, 2, elements=st.floats(-1, 1)))
-    up = draw(st.floats(1e-3, 1.0))
-    return scale * np.array([horiz[0], horiz[1], -up])
 
 
 @pytest.mark.parametrize("name", list(EXTRACTION_MAPS))

@@ -17,7 +17,7 @@ from hypothesis.extra.numpy import arrays
 from scipy.spatial.transform import Rotation as SciRot
 
 import vtolpc as v
-from _support import E3, hat_np, rodrigues_np, rot_z
+from _support import E3, hat_np, rodrigues_np, rot_z, upward_thrusts
 
 VEH = v.Vehicle.paper()
 Z0 = jnp.zeros(0)
@@ -31,15 +31,6 @@ def quaternions(draw):
 
 rotations = quaternions().map(lambda q: SciRot.from_quat(np.r_[q[1:], q[0]]).as_matrix())
 headings = st.floats(-np.pi, np.pi)
-
-
-@st.composite
-def upward_thrusts(draw):
-    """Any thrust with an upward component (e3 . T < 0), from nearly horizontal to huge."""
-    scale = draw(st.sampled_from([1e-3, 1.0, 20.0, 1e4]))
-    horiz = draw(arrays(np.float64, 2, elements=st.floats(-1, 1)))
-    up = draw(st.floats(1e-3, 1.0))
-    return scale * np.array([horiz[0], horiz[1], -up])
 
 
 # ----------------------------------------------------------------------------- extraction map (Def. 4.3)

@@ -75,6 +75,7 @@ __all__ = [
     "InitialConditions",
     "sample_initial_conditions",
     "read_initial_csv",
+    "read_csv_rows",
     "run_verify",
     "wilson_interval",
     "batch_throughput",
@@ -198,20 +199,27 @@ def sample_initial_conditions(
     return InitialConditions(x, v, q, w, labels)
 
 
+def read_csv_rows(path: Path, what: str, expected: str):
+    """``(header, rows)`` of a CSV file (header cells stripped; ``rows`` includes the header row
+    first, so ``enumerate(rows[1:], start=2)`` gives file line numbers). ``ValueError`` naming
+    ``what`` when the file cannot be read or is empty (``expected`` says what it needs)."""
+    import csv
+
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise ValueError(f"cannot read {what} {path}: {exc.strerror or exc}.") from None
+    rows = list(csv.reader(text.splitlines()))
+    if not rows:
+        raise ValueError(f"{path} is empty; it needs {expected}.")
+    return [h.strip() for h in rows[0]], rows
+
+
 def read_initial_csv(path) -> InitialConditions:
     """Initial conditions from a CSV file with a header naming :data:`INITIAL_COLUMNS` (any order,
     extra columns ignored). Raises ``ValueError`` with the file, line and column of a bad value."""
-    import csv
-
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ValueError(f"cannot read initial conditions {path}: {exc.strerror or exc}.") from None
-    rows = list(csv.reader(text.splitlines()))
-    if not rows:
-        raise ValueError(f"{path} is empty; it needs a header with the columns {','.join(INITIAL_COLUMNS)}.")
-    header = [h.strip() for h in rows[0]]
+    header, rows = read_csv_rows(path, "initial conditions", f"a header with the columns {','.join(INITIAL_COLUMNS)}")
     missing = [c for c in INITIAL_COLUMNS if c not in header]
     if missing:
         raise ValueError(f"{path} lacks the column(s) {','.join(missing)} (needs {','.join(INITIAL_COLUMNS)}).")

@@ -28,7 +28,6 @@ give the same bytes).
 
 from __future__ import annotations
 
-import csv
 import math
 import pathlib
 from collections.abc import Iterable, Mapping
@@ -200,15 +199,10 @@ def read_samples_csv(path) -> dict:
         The file cannot be read, is empty, repeats a column, or has a row of the wrong length or
         a cell that does not parse (the message names the line and column).
     """
+    from ._verify import read_csv_rows
+
     path = pathlib.Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ValueError(f"cannot read samples {path}: {exc.strerror or exc}.") from None
-    rows = list(csv.reader(text.splitlines()))
-    if not rows:
-        raise ValueError(f"{path} is empty; expected the header of a samples.csv.")
-    header = [h.strip() for h in rows[0]]
+    header, rows = read_csv_rows(path, "samples", "the header of a samples.csv")
     if len(set(header)) != len(header):
         raise ValueError(f"{path}: the header repeats a column ({','.join(header)}).")
     cells = {c: [] for c in header}
