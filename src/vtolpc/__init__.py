@@ -98,6 +98,7 @@ from ._extraction_laws import EXTRACTION_MAPS, HeadingHoldExtraction, TargetFaci
 from ._pmpc_laws import POSITION_LAWS, LinearPD, OutsideClassWarning, SaturatedPD, build_position_law  # noqa: E402
 from ._simulate import DivergenceBounds, SimulationDiverged, simulate  # noqa: E402
 from ._batch import batch_summaries  # noqa: E402
+from ._distributed import DaskBackend, ThreadBackend  # noqa: E402
 from ._verify import (  # noqa: E402
     InitialConditions,
     VerifyConfig,
@@ -114,6 +115,8 @@ from ._vehicle import State, Vehicle, rigid_body_rates  # noqa: E402
 __version__ = "0.1.0"
 
 _LAZY = {
+    "write_verify_plots": "._verify_plots",
+    "read_samples_csv": "._verify_plots",
     "write_figure3": "._plots",
     "plot_trajectory": "._plots",
     "load_scenario_file": "._scenario_file",
@@ -132,6 +135,10 @@ def __getattr__(name):
 
 
 __all__ = [
+    "DaskBackend",
+    "ThreadBackend",
+    "write_verify_plots",
+    "read_samples_csv",
     "InitialConditions",
     "VerifyConfig",
     "batch_summaries",

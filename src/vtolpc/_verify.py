@@ -50,11 +50,22 @@ Output (``out_dir``)
     then the initial-condition columns (re-run failing rows with ``--initial samples.csv``);
     ``None`` is an empty cell.
 
+Several controllers, perturbations, backends
+--------------------------------------------
+With a mapping ``{name: controller}`` every controller flies the same samples; each gets
+``out_dir/<name>/summary.json`` and ``samples.csv`` (chunks in ``chunks/<name>/``), the top-level
+report is the first controller's plus a ``comparison`` block (side by side, paired counts, exact
+McNemar p-values), also written as ``comparison.md`` and ``comparison.csv``. ``perturbations``
+(disturbance, sensor noise, mixer, delay) run the perturbed loop of :func:`vtolpc.simulate`, sample
+``i`` with the seed ``(seed + i) mod 2**32``. Chunks run in threads of this process or on a Dask
+cluster (:mod:`vtolpc._distributed`); this process writes every chunk file, so the report does not
+depend on where they ran.
+
 Throughput
 ----------
-A chunk is one call of a compiled, vmapped loop, which XLA runs on one core; ``workers`` threads
-run chunks side by side (JAX releases the GIL). :func:`batch_throughput` measures vehicle-steps/s.
-Of one step at ``N = 1000`` about 70 % is the controller (eq. 6 with its nested JVPs).
+A chunk is one call of a compiled, vmapped loop, which XLA runs on one core; threads (or Dask
+workers) run chunks side by side. :func:`batch_throughput` measures vehicle-steps/s. Of one step
+at ``N = 1000`` about 80 % is the controller (eq. 6 with its nested JVPs).
 """
 
 from __future__ import annotations
