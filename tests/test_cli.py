@@ -325,9 +325,14 @@ def test_bench_schema_short_workload():
         assert base["scipy_dop853_s"] > 0 and base["speedup_vs_scipy"] > 0
         assert base["final_x_difference_m"] < 1e-6  # RK4 at 1 ms and DOP853 agree
     assert set(data["targets"]) == {
-        "continuous_steps_per_s", "digital_steps_per_s", "compile_s", "controller_call_us", "batch_vehicle_steps_per_s_at_1000"
+        "continuous_steps_per_s", "digital_steps_per_s", "compile_s", "controller_call_us", "batch_vehicle_steps_per_s_at_1000",
+        "batch_float32_vehicle_steps_per_s_at_1000",
     }
-    assert [b["n"] for b in data["batch"]] == [1, 8] and all(b["vehicle_steps_per_s"] > 0 for b in data["batch"])
+    for key in ("batch", "batch_float32"):
+        assert [b["n"] for b in data[key]] == [1, 8] and all(b["vehicle_steps_per_s"] > 0 for b in data[key])
+    speedup = data["batch_float32_speedup"]  # the ratio of the two rows measured in this run
+    for b64, b32 in zip(data["batch"], data["batch_float32"]):
+        assert speedup[str(b64["n"])] == pytest.approx(b32["vehicle_steps_per_s"] / b64["vehicle_steps_per_s"])
 
 
 # ----------------------------------------------------------------------------- cache
