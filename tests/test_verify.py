@@ -601,3 +601,21 @@ def test_verify_perturbed_scenario_names_each_samples_seed(tmp_path):
     assert c["settings"]["perturbation_seed"] == 42
     with pytest.raises(ValueError, match="unknown perturbation"):
         run_verify(ctl, sc.vehicle, ic4, short, tmp_path / "d", perturbations={"wind": sc.disturbance})
+
+
+def test_float32_perturbed_loop_tracks_float64():
+    """Disturbances and sensor noise in float32: the same random draws (indices from the integer
+    step count), so the summaries follow the float64 run closely. Random attitudes only: from the
+    special ones (saddles of the attitude error, e.g. upside-down) the escape amplifies any
+    rounding difference, which is physics, not an error of the float32 loop."""
+    sc = vtolpc.get_scenario("paper-case1-disturbed")
+    ctl = sc.build_controller()
+    cfg = SimulationConfig.make(2.0, DT, "digital", RATE)
+    ic = sample_initial_conditions(3, np.asarray(sc.initial.x), radius=0.5, seed=4, special=False)
+    R = ic.rotations()
+    kw = dict(eps_x=0.05, eps_R_deg=2.0, seeds=np.array([3, 4, 5]), disturbance=sc.disturbance, measurement=sc.measurement)
+    s64 = batch_summaries(ctl, sc.vehicle, ic.x, ic.v, R, ic.w, cfg, **kw)
+    s32 = batch_summaries(ctl, sc.vehicle, ic.x, ic.v, R, ic.w, cfg, precision="float32", **kw)
+    assert np.array_equal(s32["bad_step"], s64["bad_step"])
+    for key in ("max_z", "max_thrust", "min_thrust", "final_error"):
+        np.testing.assert_allclose(s32[key], s64[key], rtol=2e-3, atol=2e-3, err_msg=key)

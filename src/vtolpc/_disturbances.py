@@ -74,12 +74,19 @@ def uniform_ball(key, radius):
     k1, k2 = jax.random.split(key)
     d = jax.random.normal(k1, (3,))
     d = d / jnp.sqrt(jnp.sum(d * d))
-    return (radius * jax.random.uniform(k2) ** (1.0 / 3.0)) * d
+    return ((radius * jax.random.uniform(k2) ** (1.0 / 3.0)) * d).astype(_float_dtype(radius))
 
 
 def uniform_box(key, half_width):
     """A point drawn uniformly from the box ``|p_i| <= half_width_i`` (variance ``half_width^2/3``)."""
-    return jax.random.uniform(key, (3,), minval=-1.0, maxval=1.0) * half_width
+    return (jax.random.uniform(key, (3,), minval=-1.0, maxval=1.0) * half_width).astype(_float_dtype(half_width))
+
+
+def _float_dtype(a):
+    """The dtype of a draw: that of its bound. The draw itself is always made in float64 (the default)
+    and rounded, so a float32 run sees the float64 run's noise, rounded."""
+    dt = jnp.result_type(a)
+    return dt if jnp.issubdtype(dt, jnp.floating) else jnp.float64
 
 
 def _bound(value, name, shape=()):

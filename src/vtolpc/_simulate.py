@@ -296,10 +296,10 @@ def perturbed_program(
 
         def step(carry, _):
             R, y, k = carry
-            t0 = k * dt
-            y = y[:5] + (t0,)
-            held = held_disturbance(t0)
-            index = sample_index(t0, noise_rate)
+            t_k = k * dt  # float64: the same noise and gust samples whatever the state's dtype
+            y = y[:5] + (t_k.astype(y[5].dtype),)
+            held = held_disturbance(t_k)
+            index = sample_index(t_k, noise_rate)
 
             def field(Rs, ys):
                 x, v, w, z, r, t = ys
@@ -334,8 +334,8 @@ def perturbed_program(
 
         def sub(c, i):
             Rs, ys = c
-            t0 = (j * substeps + i) * dt
-            ys = ys[:5] + (t0,)
+            t0 = (j * substeps + i) * dt  # float64, as above
+            ys = ys[:5] + (t0.astype(ys[5].dtype),)
             held = held_disturbance(t0)
 
             def field(Rf, yf):
@@ -348,7 +348,7 @@ def perturbed_program(
             R1, y1, (applied, dist) = rkmk4_step(field, Rs, ys, dt)
             return (R1, y1), log(Rs, ys, out, applied, dist)
 
-        (R1, y1), logs = jax.lax.scan(sub, (R, y), jnp.arange(substeps))
+        (R1, y1), logs = jax.lax.scan(sub, (R, y), jnp.arange(substeps, dtype=jnp.int32))
         x1, v1, w1, _, r1, t1 = y1
         return (R1, (x1, v1, w1, z + period * out.z_dot, r1, t1), j + 1, now), logs
 
