@@ -457,7 +457,8 @@ def test_float32_keeps_every_registered_controller_in_float32():
             with jax.numpy_dtype_promotion("strict"):
                 out = jax.eval_shape(
                     lambda c, pl, x, v, R, w, z: _batch(
-                        c, pl, x, v, R, w, z, 1e-3, 0.05, 0.99, (1e3, 1e3, 1e3), n_steps=4, substeps=substeps, control=control
+                        c, pl, x, v, R, w, z, 1e-3, 0.05, 0.99, (1e3, 1e3, 1e3), (jnp.eye(3, dtype=jnp.float32), 0.5, -0.5),
+                        n_steps=4, substeps=substeps, control=control,
                     ),
                     ctl, plant, f32(2, 3), f32(2, 3), f32(2, 3, 3), f32(2, 3), f32(2, p),
                 )
@@ -515,6 +516,7 @@ def test_backends_validate():
         (["--controller", "nope"], "unknown controller"),
         (["--controller", "paper", "--controller", "paper"], "twice"),
         (["--precision", "float16"], "--precision"),
+        (["--attitude", "yaw"], "--attitude"),
         (["--workers", "2", "--scheduler", "tcp://localhost:1"], "not both"),
         (["--threads", "2", "--workers", "2"], "--threads"),
         (["--workers", "0"], "--workers"),
@@ -619,3 +621,31 @@ def test_float32_perturbed_loop_tracks_float64():
     assert np.array_equal(s32["bad_step"], s64["bad_step"])
     for key in ("max_z", "max_thrust", "min_thrust", "final_error"):
         np.testing.assert_allclose(s32[key], s64[key], rtol=2e-3, atol=2e-3, err_msg=key)
+
+
+def test_tilt_criterion_for_a_heading_hold_law(tmp_path):
+    """Heading hold keeps its yaw: judged against R* it 'fails' on samples that start yawed; judged on
+    the thrust axis only (attitude='tilt') the same runs converge. The tilt cosine equals
+    (R* e3).(R e3) of the final state of a single simulation."""
+    from vtolpc._compare import build_comparison_controller
+
+    sc = vtolpc.get_scenario("paper-case1")
+    ctl = build_comparison_controller("heading-hold", sc)
+    yaw = np.radians(60.0)
+    q = np.array([[np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]] * 2)
+    x0 = np.array([[0.5, 0.0, 0.0], [0.0, 0.5, 0.0]])
+    ic2 = vtolpc.InitialConditions(x0, np.zeros((2, 3)), q, np.zeros((2, 3)), ("", ""))
+    base = dict(t_final=20.0, dt=DT, control="digital", control_rate=RATE, chunk=2, t_hold=2.0)
+    full = run_verify(ctl, sc.vehicle, ic2, VerifyConfig(**base), tmp_path / "full")
+    tilt = run_verify(ctl, sc.vehicle, ic2, VerifyConfig(**base, attitude="tilt"), tmp_path / "tilt")
+    assert full["converged"] == 0 and tilt["converged"] == 2
+    R = ic2.rotations()
+    traj = vtolpc.simulate(ctl, vtolpc.State(x0[0], np.zeros(3), R[0], np.zeros(3)), plant=sc.vehicle,
+                           t_final=20.0, dt=DT, control="digital", control_rate=RATE)
+    Rs = np.asarray(sc.target.attitude)  # paper case 1: R* = Rz(90 deg), so the held 60 deg is 30 deg off
+    cos_tilt = float(Rs[:, 2] @ traj.R[-1][:, 2])
+    cos_full = 0.5 * (float(np.trace(Rs.T @ traj.R[-1])) - 1.0)
+    row = _rows(tmp_path / "tilt")[0]
+    assert float(row["final_attitude_error_deg"]) == pytest.approx(np.degrees(np.arccos(min(1.0, cos_tilt))), abs=1e-6)
+    full_deg = float(_rows(tmp_path / "full")[0]["final_attitude_error_deg"])
+    assert full_deg == pytest.approx(np.degrees(np.arccos(cos_full)), abs=1e-6) and full_deg == pytest.approx(30.0, abs=0.5)

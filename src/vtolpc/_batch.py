@@ -24,7 +24,8 @@ The summaries are taken over the same ``N = n_steps + 1`` samples ``t_k = k dt``
     (``-1`` if never). From then on the sample's state is **frozen** (``jnp.where``), so a NaN
     or a blow-up never reaches the other samples of the batch, and its reductions stop.
 ``final_error, final_cos``
-    ``|x_N - x*|`` and ``(tr(R*^T R_N) - 1) / 2`` at the end (or at the frozen state).
+    ``|x_N - x*|`` and ``(tr(R*^T R_N) - 1) / 2`` at the end (or at the frozen state); with
+    ``attitude="tilt"`` the cosine is ``(R* e3) . (R_N e3)`` (and so for ``last_violation``).
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ from ._vehicle import State
 __all__ = ["batch_summaries", "cast_floats", "SUMMARY_FIELDS", "PRECISIONS"]
 
 PRECISIONS = ("float64", "float32")
+ATTITUDE_CRITERIA = ("full", "tilt")
 
 SUMMARY_FIELDS = (
     "last_out_x",
@@ -86,11 +88,22 @@ def _init_acc(dtype):
     )
 
 
-def _observe(acc, k, R, x, out, active, xs, Rs, eps_x, cos_eps, applied=None):
+def _attitude_cos(crit, R):
+    """Cosine of the attitude error of ``R`` under the criterion ``crit = (W, a, b)``: ``a tr(W^T R) + b``.
+
+    ``(R*, 1/2, -1/2)`` gives the geodesic angle of ``R*^T R`` (the full attitude); ``W`` = ``R*``
+    with only its third column, ``a = 1, b = 0`` gives the angle between ``R e3`` and ``R* e3`` (the
+    tilt, any heading).
+    """
+    W, a, b = crit
+    return a * jnp.sum(W * R) + b
+
+
+def _observe(acc, k, R, x, out, active, xs, crit, eps_x, cos_eps, applied=None):
     """Fold sample ``k`` (state ``R, x`` and the controller output applied there) into ``acc``;
     ``applied = (u, tau)`` when the actuator's output differs from the command ``out``."""
     e = jnp.sqrt(jnp.sum((x - xs) ** 2))
-    c = 0.5 * (jnp.sum(Rs * R) - 1.0)  # cos of the geodesic angle of R*^T R
+    c = _attitude_cos(crit, R)
     out_x = e >= eps_x
     viol = out_x | (c <= cos_eps)
     thrust, torque = (out.thrust, out.torque) if applied is None else applied
@@ -120,8 +133,8 @@ def _freeze(active, new, old):
     return jax.tree_util.tree_map(lambda a, b: jnp.where(active, a, b), new, old)
 
 
-def _one_sample(controller, plant, x0, v0, R0, w0, z0, dt, eps_x, cos_eps, bounds, *, n_steps, substeps, control):
-    xs, Rs = controller.target.position, controller.target.attitude
+def _one_sample(controller, plant, x0, v0, R0, w0, z0, dt, eps_x, cos_eps, bounds, crit, *, n_steps, substeps, control):
+    xs = controller.target.position
     y0 = (x0, v0, w0, z0)
     active0 = _healthy(R0, y0, bounds)
     carry0 = (R0, y0, jnp.zeros((), jnp.int32), active0, jnp.where(active0, -1, 0).astype(jnp.int32), _init_acc(x0.dtype))
@@ -129,7 +142,7 @@ def _one_sample(controller, plant, x0, v0, R0, w0, z0, dt, eps_x, cos_eps, bound
     def advance(carry, R1, y1, out, R, y):
         """Observe step start ``(R, y)`` under ``out``, then move to ``(R1, y1)`` unless it is bad."""
         _, _, k, active, bad, acc = carry
-        acc = _observe(acc, k, R, y[0], out, active, xs, Rs, eps_x, cos_eps)
+        acc = _observe(acc, k, R, y[0], out, active, xs, crit, eps_x, cos_eps)
         ok = _healthy(R1, y1, bounds)
         bad = jnp.where(active & ~ok, k + 1, bad)
         new_active = active & ok
@@ -173,16 +186,16 @@ def _one_sample(controller, plant, x0, v0, R0, w0, z0, dt, eps_x, cos_eps, bound
     R, y, k, active, bad, acc = carry
     x, v, w, z = y
     out = controller(State(x, v, R, w), z)
-    acc = _observe(acc, k, R, x, out, active, xs, Rs, eps_x, cos_eps)
+    acc = _observe(acc, k, R, x, out, active, xs, crit, eps_x, cos_eps)
     acc["bad_step"] = bad
     acc["final_error"] = jnp.sqrt(jnp.sum((x - xs) ** 2))
-    acc["final_cos"] = 0.5 * (jnp.sum(Rs * R) - 1.0)
+    acc["final_cos"] = _attitude_cos(crit, R)
     return acc
 
 
 def _one_perturbed_sample(
-    controller, plant, x0, v0, R0, w0, z0, key, rotor0, dt, eps_x, cos_eps, bounds, disturbance, measurement, actuator,
-    *, n_steps, substeps, control, delay, noise_rate,
+    controller, plant, x0, v0, R0, w0, z0, key, rotor0, dt, eps_x, cos_eps, bounds, crit, disturbance, measurement,
+    actuator, *, n_steps, substeps, control, delay, noise_rate,
 ):
     """:func:`_one_sample` for a perturbed plant (:func:`vtolpc._simulate.perturbed_program`, the
     loop of :func:`vtolpc.simulate` with disturbances, noise, actuator and delay).
@@ -192,7 +205,7 @@ def _one_perturbed_sample(
     independent, so it cannot affect the others); its reductions stop at ``bad_step`` and its final
     error is NaN.
     """
-    xs, Rs = controller.target.position, controller.target.attitude
+    xs = controller.target.position
     init, step, n_iter, final = perturbed_program(
         controller, plant, dt, disturbance, measurement, actuator, key,
         n_steps=n_steps, substeps=substeps, control=control, delay=delay, noise_rate=noise_rate,
@@ -203,7 +216,7 @@ def _one_perturbed_sample(
         ok = _healthy(log["R"], (log["x"], log["v"], log["w"], log["z"]), bounds)
         bad = jnp.where(active & ~ok, k, bad)
         active = active & ok
-        acc = _observe(acc, k, log["R"], log["x"], log["out"], active, xs, Rs, eps_x, cos_eps, (log["u"], log["tau"]))
+        acc = _observe(acc, k, log["R"], log["x"], log["out"], active, xs, crit, eps_x, cos_eps, (log["u"], log["tau"]))
         return (k + 1, active, bad, acc)
 
     def body(c, _):
@@ -224,28 +237,28 @@ def _one_perturbed_sample(
     acc["bad_step"] = bad
     nan = jnp.asarray(jnp.nan, x0.dtype)
     acc["final_error"] = jnp.where(active, jnp.sqrt(jnp.sum((last["x"] - xs) ** 2)), nan)
-    acc["final_cos"] = jnp.where(active, 0.5 * (jnp.sum(Rs * last["R"]) - 1.0), nan)
+    acc["final_cos"] = jnp.where(active, _attitude_cos(crit, last["R"]), nan)
     return acc
 
 
 @functools.partial(jax.jit, static_argnames=("n_steps", "substeps", "control", "delay", "noise_rate"))
 def _batch_perturbed(
-    controller, plant, x0, v0, R0, w0, z0, keys, rotor0, dt, eps_x, cos_eps, bounds, disturbance, measurement, actuator,
-    *, n_steps, substeps, control, delay, noise_rate,
+    controller, plant, x0, v0, R0, w0, z0, keys, rotor0, dt, eps_x, cos_eps, bounds, crit, disturbance, measurement,
+    actuator, *, n_steps, substeps, control, delay, noise_rate,
 ):
     f = functools.partial(
         _one_perturbed_sample, n_steps=n_steps, substeps=substeps, control=control, delay=delay, noise_rate=noise_rate
     )
-    return jax.vmap(f, in_axes=(None, None, 0, 0, 0, 0, 0, 0, None, None, None, None, None, None, None, None))(
-        controller, plant, x0, v0, R0, w0, z0, keys, rotor0, dt, eps_x, cos_eps, bounds, disturbance, measurement, actuator
+    return jax.vmap(f, in_axes=(None, None, 0, 0, 0, 0, 0, 0, None, None, None, None, None, None, None, None, None))(
+        controller, plant, x0, v0, R0, w0, z0, keys, rotor0, dt, eps_x, cos_eps, bounds, crit, disturbance, measurement, actuator
     )
 
 
 @functools.partial(jax.jit, static_argnames=("n_steps", "substeps", "control"))
-def _batch(controller, plant, x0, v0, R0, w0, z0, dt, eps_x, cos_eps, bounds, *, n_steps, substeps, control):
+def _batch(controller, plant, x0, v0, R0, w0, z0, dt, eps_x, cos_eps, bounds, crit, *, n_steps, substeps, control):
     f = functools.partial(_one_sample, n_steps=n_steps, substeps=substeps, control=control)
-    return jax.vmap(f, in_axes=(None, None, 0, 0, 0, 0, 0, None, None, None, None))(
-        controller, plant, x0, v0, R0, w0, z0, dt, eps_x, cos_eps, bounds
+    return jax.vmap(f, in_axes=(None, None, 0, 0, 0, 0, 0, None, None, None, None, None))(
+        controller, plant, x0, v0, R0, w0, z0, dt, eps_x, cos_eps, bounds, crit
     )
 
 
@@ -268,6 +281,7 @@ def batch_summaries(
     actuator=None,
     delay: bool = False,
     seeds=None,
+    attitude: str = "full",
 ) -> dict:
     """Running summaries of a batch of closed-loop runs (see the module docstring).
 
@@ -294,6 +308,10 @@ def batch_summaries(
     seeds : (B,) ints, optional
         Sample ``i``'s random streams are those of ``simulate(..., seed=seeds[i])``, so a sample
         re-runs exactly on its own (default: ``0`` for all).
+    attitude : ``"full"`` (default) or ``"tilt"``
+        The attitude error measured against ``eps_R_deg`` (and in ``final_cos``): the geodesic
+        angle of ``R*^T R``, or only the angle between the thrust axes ``R e3`` and ``R* e3`` (any
+        heading; for laws that do not enforce ``R*``'s yaw, such as heading hold).
 
     Returns
     -------
@@ -308,6 +326,13 @@ def batch_summaries(
         z0 = jax.vmap(lambda x, v, R, w: controller.initial_integral_state_at(State(x, v, R, w)))(
             jnp.asarray(x0, jnp.float64), jnp.asarray(v0, jnp.float64), jnp.asarray(R0, jnp.float64), jnp.asarray(w0, jnp.float64)
         )
+    if attitude not in ATTITUDE_CRITERIA:
+        raise ValueError(f"attitude must be one of {', '.join(ATTITUDE_CRITERIA)}, got {attitude!r}.")
+    Rs = np.asarray(controller.target.attitude, float)
+    if attitude == "full":
+        crit = (jnp.asarray(Rs, dtype), 0.5, -0.5)
+    else:
+        crit = (jnp.asarray(Rs * np.array([0.0, 0.0, 1.0]), dtype), 1.0, 0.0)
     eps = (float(eps_x), float(np.cos(np.radians(eps_R_deg))))
     box = (float(bounds.position), float(bounds.velocity), float(bounds.angular_velocity))
     if isinstance(measurement, MeasurementNoise) and measurement.is_zero:
@@ -320,7 +345,7 @@ def batch_summaries(
         keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds.astype(np.uint32)))
         out = _batch_perturbed(
             cast_floats(controller, dtype), cast_floats(plant, dtype), x0, jnp.asarray(v0, dtype), jnp.asarray(R0, dtype),
-            jnp.asarray(w0, dtype), jnp.asarray(z0, dtype), keys, cast_floats(rotor0, dtype), cfg.dt, *eps, box,
+            jnp.asarray(w0, dtype), jnp.asarray(z0, dtype), keys, cast_floats(rotor0, dtype), cfg.dt, *eps, box, crit,
             cast_floats(disturbance, dtype), cast_floats(measurement, dtype), cast_floats(actuator, dtype),
             n_steps=cfg.n_steps, substeps=cfg.substeps, control=cfg.control, delay=bool(delay), noise_rate=noise_rate,
         )
@@ -337,6 +362,7 @@ def batch_summaries(
         cfg.dt,
         *eps,
         box,
+        crit,
         n_steps=cfg.n_steps,
         substeps=cfg.substeps,
         control=cfg.control,

@@ -59,6 +59,7 @@ def prepare(
     workers: Optional[int] = None,
     scheduler: Optional[str] = None,
     plots: bool = True,
+    attitude: str = "full",
 ) -> VerifyPlan:
     from ._scenarios import UnknownScenario, get_scenario
     from ._verify import VerifyConfig, read_initial_csv, sample_initial_conditions
@@ -69,6 +70,8 @@ def prepare(
         raise ValueError(str(exc)) from None
     if precision not in ("float64", "float32"):
         raise ValueError(f"--precision must be 'float64' or 'float32', got {precision!r}.")
+    if attitude not in ("full", "tilt"):
+        raise ValueError(f"--attitude must be 'full' (the attitude R*) or 'tilt' (the thrust axis R* e3, any heading), got {attitude!r}.")
     backend = _backend(threads, workers, scheduler)
     ctls = _controllers(controllers, sc)
     if control not in ("digital", "continuous"):
@@ -102,7 +105,7 @@ def prepare(
         t_final=float(t_final), dt=float(dt), control=control,
         control_rate=None if control_rate is None else float(control_rate),
         eps_x=float(eps_x), eps_R_deg=float(eps_deg), t_hold=float(t_hold), chunk=int(chunk),
-        precision=precision,
+        precision=precision, attitude=attitude,
     )
     try:
         vcfg.simulation()

@@ -274,6 +274,7 @@ class VerifyConfig:
     t_hold: float = 5.0
     chunk: int = 256
     precision: str = "float64"
+    attitude: str = "full"
 
     def simulation(self):
         from ._simulate import SimulationConfig
@@ -290,6 +291,8 @@ class VerifyConfig:
             raise ValueError(f"chunk must be an integer >= 1, got {self.chunk!r}.")
         if self.precision not in ("float64", "float32"):
             raise ValueError(f"precision must be 'float64' or 'float32', got {self.precision!r}.")
+        if self.attitude not in ("full", "tilt"):
+            raise ValueError(f"attitude must be 'full' (R* itself) or 'tilt' (R* e3 only), got {self.attitude!r}.")
         return cfg
 
 
@@ -354,7 +357,7 @@ def _simulate_chunk(controller, plant, x, v, R, w, vcfg: VerifyConfig, bounds, p
     s = batch_summaries(
         controller, plant, x, v, R, w, vcfg.simulation(),
         eps_x=vcfg.eps_x, eps_R_deg=vcfg.eps_R_deg, bounds=bounds, precision=vcfg.precision,
-        seeds=seeds, **(perturbations or {}),
+        seeds=seeds, attitude=vcfg.attitude, **(perturbations or {}),
     )
     return {k: val[:n] for k, val in s.items()}
 
@@ -675,6 +678,7 @@ def run_verify(
         "t_hold": float(vcfg.t_hold),
         "chunk": int(vcfg.chunk),
         "precision": vcfg.precision,
+        "attitude": vcfg.attitude,
         "samples": len(ic),
         "initial_sha256": ic.sha256(),
         "controllers": names,

@@ -1028,6 +1028,7 @@ def verify(
     eps_deg: Annotated[float, typer.Option("--eps-deg", help="Convergence tolerance on the attitude error to R*, deg.")] = 2.0,
     t_hold: Annotated[float, typer.Option("--t-hold", help="Both tolerances must hold for the last T_HOLD seconds.")] = 5.0,
     controller: Annotated[Optional[list[str]], typer.Option("--controller", help="Controller to verify (repeat for a paired comparison on the same samples): a name of `vtolpc controllers`, or 'scenario' (the scenario's own). Default: the scenario's own.", show_default=False)] = None,
+    attitude: Annotated[str, typer.Option("--attitude", help="Attitude test of convergence: 'full' (within --eps-deg of R*) or 'tilt' (thrust axis within --eps-deg of R* e3, any heading; for heading-hold laws).")] = "full",
     precision: Annotated[str, typer.Option("--precision", help="'float64', or 'float32' for throughput (its verdicts agree with float64; a test checks).")] = "float64",
     threads: Annotated[Optional[int], typer.Option("--threads", help="Chunks simulated side by side in threads of this process. Default: the usable CPU cores.", show_default=False)] = None,
     workers: Annotated[Optional[int], typer.Option("--workers", help="Run the chunks on a local Dask cluster of this many worker processes (needs vtolpc[dask]).", show_default=False)] = None,
@@ -1047,7 +1048,7 @@ def verify(
             seed=seed, out=out, resume=resume, chunk=chunk, initial=initial, radius=radius, max_speed=max_speed,
             max_rate=max_rate, center=center, sobol=sobol, eps_x=eps_x, eps_deg=eps_deg, t_hold=t_hold,
             controllers=controller, precision=precision, threads=threads, workers=workers, scheduler=scheduler,
-            plots=plots,
+            plots=plots, attitude=attitude,
         )
     except ValueError as exc:
         _exit(_Fail(str(exc)))
