@@ -48,6 +48,13 @@ class HemisphereAC(AbstractAC):
         return jnp.where(R[2, 2] > 0, self.inner.torque(R, w, vehicle), -self.inner.K_w @ w)
 
 
+def _hemisphere(sc):
+    """The paper's composition with the only locally stable :class:`HemisphereAC`."""
+    return vtolpc.PositionController(
+        vtolpc.NestedSaturation(), vtolpc.FixedHeadingExtraction(), HemisphereAC(), sc.vehicle, sc.target
+    )
+
+
 @pytest.fixture(scope="module")
 def case2():
     sc = vtolpc.get_scenario("paper-case2")
@@ -194,9 +201,7 @@ def test_paper_controller_converges_on_every_sample(report):
 
 def test_locally_stable_attitude_law_is_reported_failing(case2, ic, tmp_path):
     sc, _ = case2
-    ctl = vtolpc.PositionController(
-        vtolpc.NestedSaturation(), vtolpc.FixedHeadingExtraction(), HemisphereAC(), sc.vehicle, sc.target
-    )
+    ctl = _hemisphere(sc)
     summary = run_verify(ctl, sc.vehicle, ic, VCFG, tmp_path)
     failing = summary["failing_indices"]
     assert 1 in failing and 2 in failing  # the upside-down starts stay upside down
@@ -238,9 +243,7 @@ def test_resume_after_interruption_gives_identical_report(case2, ic, report, tmp
     other = VerifyConfig(**{**VCFG.__dict__, "eps_x": 0.1})
     with pytest.raises(ValueError, match="other settings.*eps_x"):
         run_verify(ctl, sc.vehicle, ic, other, tmp_path, resume=True, **kw)
-    local = vtolpc.PositionController(
-        vtolpc.NestedSaturation(), vtolpc.FixedHeadingExtraction(), HemisphereAC(), sc.vehicle, sc.target
-    )
+    local = _hemisphere(sc)
     with pytest.raises(ValueError, match="controller_sha256"):
         run_verify(local, sc.vehicle, ic, VCFG, tmp_path, resume=True, **kw)
     assert _files(tmp_path) == _files(report[0])  # a refused resume leaves the run as it was
@@ -354,9 +357,7 @@ def test_threaded_chunks_give_the_same_report(case2, tmp_path):
 def paired(case2, ic, tmp_path_factory):
     """The paper's controller and the locally stable one on the same samples."""
     sc, ctl = case2
-    local = vtolpc.PositionController(
-        vtolpc.NestedSaturation(), vtolpc.FixedHeadingExtraction(), HemisphereAC(), sc.vehicle, sc.target
-    )
+    local = _hemisphere(sc)
     out = tmp_path_factory.mktemp("paired")
     summary = run_verify({"paper": ctl, "hemisphere": local}, sc.vehicle, ic, VCFG, out, describe={"scenario": sc.name})
     return out, summary
@@ -422,9 +423,7 @@ def test_float32_verdicts_agree_with_float64(case2, ic, report, paired, tmp_path
     sc, ctl = case2
     out64, _ = paired
     f32 = VerifyConfig(**{**VCFG.__dict__, "precision": "float32"})
-    local = vtolpc.PositionController(
-        vtolpc.NestedSaturation(), vtolpc.FixedHeadingExtraction(), HemisphereAC(), sc.vehicle, sc.target
-    )
+    local = _hemisphere(sc)
     run_verify({"paper": ctl, "hemisphere": local}, sc.vehicle, ic, f32, tmp_path)
     for name in ("paper", "hemisphere"):
         r64, r32 = _rows(out64 / name), _rows(tmp_path / name)

@@ -319,15 +319,13 @@ def batch_summaries(
     """
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}.")
-    dtype = jnp.dtype(precision)
-    x0 = jnp.asarray(x0, dtype)
-    B = x0.shape[0]
-    if z0 is None:  # per sample: a controller may start its filters or held heading from the state
-        z0 = jax.vmap(lambda x, v, R, w: controller.initial_integral_state_at(State(x, v, R, w)))(
-            jnp.asarray(x0, jnp.float64), jnp.asarray(v0, jnp.float64), jnp.asarray(R0, jnp.float64), jnp.asarray(w0, jnp.float64)
-        )
     if attitude not in ATTITUDE_CRITERIA:
         raise ValueError(f"attitude must be one of {', '.join(ATTITUDE_CRITERIA)}, got {attitude!r}.")
+    dtype = jnp.dtype(precision)
+    f64 = [jnp.asarray(a, jnp.float64) for a in (x0, v0, R0, w0)]
+    B = f64[0].shape[0]
+    if z0 is None:  # per sample: a controller may start its filters or held heading from the state
+        z0 = jax.vmap(lambda x, v, R, w: controller.initial_integral_state_at(State(x, v, R, w)))(*f64)
     Rs = np.asarray(controller.target.attitude, float)
     if attitude == "full":
         crit = (jnp.asarray(Rs, dtype), 0.5, -0.5)
@@ -335,6 +333,9 @@ def batch_summaries(
         crit = (jnp.asarray(Rs * np.array([0.0, 0.0, 1.0]), dtype), 1.0, 0.0)
     eps = (float(eps_x), float(np.cos(np.radians(eps_R_deg))))
     box = (float(bounds.position), float(bounds.velocity), float(bounds.angular_velocity))
+    loop = (cast_floats(controller, dtype), cast_floats(plant, dtype)) + tuple(
+        jnp.asarray(a, dtype) for a in (*f64, z0)
+    )
     if isinstance(measurement, MeasurementNoise) and measurement.is_zero:
         measurement = None
     if not (disturbance is None and measurement is None and actuator is None and not delay):
@@ -344,28 +345,11 @@ def batch_summaries(
             raise ValueError(f"seeds must be {B} integers in [0, 2**32).")
         keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds.astype(np.uint32)))
         out = _batch_perturbed(
-            cast_floats(controller, dtype), cast_floats(plant, dtype), x0, jnp.asarray(v0, dtype), jnp.asarray(R0, dtype),
-            jnp.asarray(w0, dtype), jnp.asarray(z0, dtype), keys, cast_floats(rotor0, dtype), cfg.dt, *eps, box, crit,
+            *loop, keys, cast_floats(rotor0, dtype), cfg.dt, *eps, box, crit,
             cast_floats(disturbance, dtype), cast_floats(measurement, dtype), cast_floats(actuator, dtype),
             n_steps=cfg.n_steps, substeps=cfg.substeps, control=cfg.control, delay=bool(delay), noise_rate=noise_rate,
         )
-        out = jax.device_get(out)
-        return {k: np.asarray(v, np.float64 if np.issubdtype(v.dtype, np.floating) else v.dtype) for k, v in out.items()}
-    out = _batch(
-        cast_floats(controller, dtype),
-        cast_floats(plant, dtype),
-        x0,
-        jnp.asarray(v0, dtype),
-        jnp.asarray(R0, dtype),
-        jnp.asarray(w0, dtype),
-        jnp.asarray(z0, dtype),
-        cfg.dt,
-        *eps,
-        box,
-        crit,
-        n_steps=cfg.n_steps,
-        substeps=cfg.substeps,
-        control=cfg.control,
-    )
+    else:
+        out = _batch(*loop, cfg.dt, *eps, box, crit, n_steps=cfg.n_steps, substeps=cfg.substeps, control=cfg.control)
     out = jax.device_get(out)
     return {k: np.asarray(v, np.float64 if np.issubdtype(v.dtype, np.floating) else v.dtype) for k, v in out.items()}

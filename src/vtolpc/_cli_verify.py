@@ -144,17 +144,19 @@ def _backend(threads, workers, scheduler):
 
     if threads is not None and (workers is not None or scheduler is not None):
         raise ValueError("--threads runs chunks in this process; it cannot be combined with --workers or --scheduler.")
-    if workers is not None and scheduler is not None:
-        raise ValueError("give --workers N (a local Dask cluster) or --scheduler ADDRESS (an existing one), not both.")
-    if threads is not None and threads < 1:
-        raise ValueError(f"--threads must be >= 1, got {threads}.")
-    if workers is not None and workers < 1:
-        raise ValueError(f"--workers must be >= 1, got {workers}.")
     if workers is None and scheduler is None:
-        return None if threads is None else ThreadBackend(int(threads))
+        if threads is None:
+            return None
+        try:
+            return ThreadBackend(int(threads))
+        except ValueError as exc:
+            raise ValueError(f"--threads: {exc}") from None
     if not dask_available():
         raise ValueError("--workers/--scheduler need dask.distributed: pip install 'vtolpc[dask]'.")
-    return DaskBackend(scheduler=scheduler, workers=workers)
+    try:
+        return DaskBackend(scheduler=scheduler, workers=workers)
+    except ValueError as exc:  # the backend validates; name the options
+        raise ValueError(f"--workers/--scheduler: {exc}") from None
 
 
 def _controllers(names, sc) -> dict:

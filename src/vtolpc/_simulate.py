@@ -281,6 +281,9 @@ def perturbed_program(
         x, v, w, z, r, _ = y
         return dict(x=x, v=v, R=R, w=w, z=z, out=out, u=applied[0], tau=applied[1], r=r, F=dist[0], M=dist[1])
 
+    def initial_y(state0, z0, rotor0):
+        return (state0.x, state0.v, state0.w, z0, rotor0, jnp.zeros((), state0.x.dtype))
+
     def final_log(R, y, out):
         x, v, w, z, r, _ = y
         u, tau, _ = actuate(out.thrust, out.torque, r)
@@ -291,8 +294,7 @@ def perturbed_program(
     if control == "continuous":
 
         def init(state0, z0, rotor0):
-            y0 = (state0.x, state0.v, state0.w, z0, rotor0, jnp.zeros((), state0.x.dtype))
-            return (state0.R, y0, jnp.zeros((), jnp.int32))
+            return (state0.R, initial_y(state0, z0, rotor0), jnp.zeros((), jnp.int32))
 
         def step(carry, _):
             R, y, k = carry
@@ -323,8 +325,7 @@ def perturbed_program(
     period = dt * substeps
 
     def init(state0, z0, rotor0):
-        y0 = (state0.x, state0.v, state0.w, z0, rotor0, jnp.zeros((), state0.x.dtype))
-        return (state0.R, y0, jnp.zeros((), jnp.int32), measure(state0, 0))
+        return (state0.R, initial_y(state0, z0, rotor0), jnp.zeros((), jnp.int32), measure(state0, 0))
 
     def step(carry, _):
         R, y, j, prev = carry
