@@ -31,6 +31,7 @@ The summaries are taken over the same ``N = n_steps + 1`` samples ``t_k = k dt``
 from __future__ import annotations
 
 import functools
+import threading
 
 import jax
 import jax.numpy as jnp
@@ -41,9 +42,10 @@ from ._disturbances import MeasurementNoise
 from ._simulate import DivergenceBounds, _check_perturbations, _closed_loop_field, _held_input_field, perturbed_program
 from ._vehicle import State
 
-__all__ = ["batch_summaries", "cast_floats", "SUMMARY_FIELDS", "PRECISIONS"]
+__all__ = ["batch_summaries", "cast_floats", "SUMMARY_FIELDS", "PRECISIONS", "ENGINES"]
 
 PRECISIONS = ("float64", "float32")
+ENGINES = ("auto", "native", "xla")
 ATTITUDE_CRITERIA = ("full", "tilt")
 
 SUMMARY_FIELDS = (
@@ -133,11 +135,20 @@ def _freeze(active, new, old):
     return jax.tree_util.tree_map(lambda a, b: jnp.where(active, a, b), new, old)
 
 
-def _one_sample(controller, plant, x0, v0, R0, w0, z0, dt, eps_x, cos_eps, bounds, crit, *, n_steps, substeps, control):
+def _sample_program(controller, plant, dt, eps_x, cos_eps, bounds, crit, *, substeps, control):
+    """The loop of one sample as ``(init, body, finish)``.
+
+    ``init(x0, v0, R0, w0, z0)`` gives the carry, ``body(carry)`` advances it by one control
+    period (one plant step in continuous control), and ``finish(carry)`` folds the final sample
+    and returns the summaries. :func:`_one_sample` runs ``body`` in a ``lax.scan``; the native
+    engine (:mod:`vtolpc._native`) compiles the same ``body`` to SIMD C++.
+    """
     xs = controller.target.position
-    y0 = (x0, v0, w0, z0)
-    active0 = _healthy(R0, y0, bounds)
-    carry0 = (R0, y0, jnp.zeros((), jnp.int32), active0, jnp.where(active0, -1, 0).astype(jnp.int32), _init_acc(x0.dtype))
+
+    def init(x0, v0, R0, w0, z0):
+        y0 = (x0, v0, w0, z0)
+        active0 = _healthy(R0, y0, bounds)
+        return (R0, y0, jnp.zeros((), jnp.int32), active0, jnp.where(active0, -1, 0).astype(jnp.int32), _init_acc(x0.dtype))
 
     def advance(carry, R1, y1, out, R, y):
         """Observe step start ``(R, y)`` under ``out``, then move to ``(R1, y1)`` unless it is bad."""
@@ -152,16 +163,15 @@ def _one_sample(controller, plant, x0, v0, R0, w0, z0, dt, eps_x, cos_eps, bound
     if control == "continuous":
         field = _closed_loop_field(controller, plant)
 
-        def step(carry, _):
+        def body(carry):
             R, y = carry[0], carry[1]
             R1, y1, out = rkmk4_step(field, R, y, dt)
-            return advance(carry, R1, y1, out, R, y), None
+            return advance(carry, R1, y1, out, R, y)
 
-        carry, _ = jax.lax.scan(step, carry0, None, length=n_steps)
     else:
         period = dt * substeps
 
-        def sample(carry, _):
+        def body(carry):
             R, y = carry[0], carry[1]
             x, v, w, z = y
             out = controller(State(x, v, R, w), z)
@@ -180,17 +190,29 @@ def _one_sample(controller, plant, x0, v0, R0, w0, z0, dt, eps_x, cos_eps, bound
             bad = jnp.where(active & ~ok, k, bad)
             active = active & ok
             z_new = jnp.where(active, z_new, z1)
-            return (R1, (x1, v1, w1, z_new), k, active, bad, acc), None
+            return (R1, (x1, v1, w1, z_new), k, active, bad, acc)
 
-        carry, _ = jax.lax.scan(sample, carry0, None, length=n_steps // substeps)
-    R, y, k, active, bad, acc = carry
-    x, v, w, z = y
-    out = controller(State(x, v, R, w), z)
-    acc = _observe(acc, k, R, x, out, active, xs, crit, eps_x, cos_eps)
-    acc["bad_step"] = bad
-    acc["final_error"] = jnp.sqrt(jnp.sum((x - xs) ** 2))
-    acc["final_cos"] = _attitude_cos(crit, R)
-    return acc
+    def finish(carry):
+        R, y, k, active, bad, acc = carry
+        x, v, w, z = y
+        out = controller(State(x, v, R, w), z)
+        acc = _observe(acc, k, R, x, out, active, xs, crit, eps_x, cos_eps)
+        acc["bad_step"] = bad
+        acc["final_error"] = jnp.sqrt(jnp.sum((x - xs) ** 2))
+        acc["final_cos"] = _attitude_cos(crit, R)
+        return acc
+
+    return init, body, finish
+
+
+def _n_iter(n_steps, substeps, control):
+    return n_steps if control == "continuous" else n_steps // substeps
+
+
+def _one_sample(controller, plant, x0, v0, R0, w0, z0, dt, eps_x, cos_eps, bounds, crit, *, n_steps, substeps, control):
+    init, body, finish = _sample_program(controller, plant, dt, eps_x, cos_eps, bounds, crit, substeps=substeps, control=control)
+    carry, _ = jax.lax.scan(lambda c, _: (body(c), None), init(x0, v0, R0, w0, z0), None, length=_n_iter(n_steps, substeps, control))
+    return finish(carry)
 
 
 def _one_perturbed_sample(
@@ -262,6 +284,80 @@ def _batch(controller, plant, x0, v0, R0, w0, z0, dt, eps_x, cos_eps, bounds, cr
     )
 
 
+@functools.partial(jax.jit, static_argnames=("substeps", "control"))
+def _init_batch(controller, plant, x0, v0, R0, w0, z0, dt, eps_x, cos_eps, bounds, crit, *, substeps, control):
+    init, _, _ = _sample_program(controller, plant, dt, eps_x, cos_eps, bounds, crit, substeps=substeps, control=control)
+    return jax.vmap(init)(x0, v0, R0, w0, z0)
+
+
+@functools.partial(jax.jit, static_argnames=("substeps", "control"))
+def _finish_batch(controller, plant, carry, dt, eps_x, cos_eps, bounds, crit, *, substeps, control):
+    _, _, finish = _sample_program(controller, plant, dt, eps_x, cos_eps, bounds, crit, substeps=substeps, control=control)
+    return jax.vmap(finish)(carry)
+
+
+_NATIVE_LOOPS: dict = {}  # key -> (NativeLoop, the objects the key's ids refer to)
+_NATIVE_LOCK = threading.Lock()
+_NATIVE_KEY_LOCKS: dict = {}
+_NATIVE_CACHE_SIZE = 16
+
+
+def _unwrap(loop):
+    if isinstance(loop, Exception):
+        raise loop
+    return loop
+
+
+def _native_loop(key, keep, build):
+    """The compiled :class:`vtolpc._native.NativeLoop` for ``key`` (built once, also across threads)."""
+    with _NATIVE_LOCK:
+        hit = _NATIVE_LOOPS.get(key)
+        if hit is not None:
+            return _unwrap(hit[0])
+        lock = _NATIVE_KEY_LOCKS.setdefault(key, threading.Lock())
+    with lock:
+        with _NATIVE_LOCK:
+            hit = _NATIVE_LOOPS.get(key)
+        if hit is not None:
+            return _unwrap(hit[0])
+        from ._native import NativeUnsupported
+
+        try:
+            loop = build()
+        except NativeUnsupported as e:  # remembered: a chunk after another does not re-trace to fail again
+            loop = e
+        with _NATIVE_LOCK:
+            while len(_NATIVE_LOOPS) >= _NATIVE_CACHE_SIZE:
+                _NATIVE_LOOPS.pop(next(iter(_NATIVE_LOOPS)))
+            _NATIVE_LOOPS[key] = (loop, keep)
+            _NATIVE_KEY_LOCKS.pop(key, None)
+    return _unwrap(loop)
+
+
+def _run_native(originals, controller, plant, x0, v0, R0, w0, z0, dt, eps_x, cos_eps, bounds, crit, *, n_steps, substeps, control, threads):
+    """:func:`_batch` on the native engine: ``init`` and ``finish`` in JAX, the loop in C++."""
+    from ._native import NativeLoop
+
+    args = (dt, eps_x, cos_eps, bounds, crit)
+    carry0 = _init_batch(controller, plant, x0, v0, R0, w0, z0, *args, substeps=substeps, control=control)
+    carry0 = jax.device_get(carry0)
+    W = np.asarray(crit[0])
+    key = (
+        id(originals[0]), id(originals[1]), str(W.dtype), W.tobytes(), float(crit[1]), float(crit[2]),
+        float(dt), float(eps_x), float(cos_eps), tuple(map(float, bounds)), substeps, control,
+        tuple((np.shape(a)[1:], np.asarray(a).dtype.str) for a in jax.tree_util.tree_leaves(carry0)),
+    )
+
+    def build():
+        _, body, _ = _sample_program(controller, plant, dt, eps_x, cos_eps, bounds, crit, substeps=substeps, control=control)
+        one = jax.tree_util.tree_map(lambda a: a[0], carry0)
+        return NativeLoop(body, one, W.dtype)
+
+    loop = _native_loop(key, originals, build)
+    carry = loop(carry0, _n_iter(n_steps, substeps, control), threads=threads)
+    return _finish_batch(controller, plant, carry, *args, substeps=substeps, control=control)
+
+
 def batch_summaries(
     controller,
     plant,
@@ -282,6 +378,9 @@ def batch_summaries(
     delay: bool = False,
     seeds=None,
     attitude: str = "full",
+    engine: str = "auto",
+    threads: int = 1,
+    report: dict | None = None,
 ) -> dict:
     """Running summaries of a batch of closed-loop runs (see the module docstring).
 
@@ -321,6 +420,9 @@ def batch_summaries(
         raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}.")
     if attitude not in ATTITUDE_CRITERIA:
         raise ValueError(f"attitude must be one of {', '.join(ATTITUDE_CRITERIA)}, got {attitude!r}.")
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}.")
+    report = {} if report is None else report
     dtype = jnp.dtype(precision)
     f64 = [jnp.asarray(a, jnp.float64) for a in (x0, v0, R0, w0)]
     B = f64[0].shape[0]
@@ -339,6 +441,11 @@ def batch_summaries(
     if isinstance(measurement, MeasurementNoise) and measurement.is_zero:
         measurement = None
     if not (disturbance is None and measurement is None and actuator is None and not delay):
+        if engine == "native":
+            raise ValueError(
+                "engine='native' runs only unperturbed loops: the perturbed loop (disturbances, sensor noise, "
+                "actuator, delay) carries random streams (threefry), which it does not compile; use engine='auto' or 'xla'."
+            )
         _, rotor0, noise_rate = _check_perturbations(cfg, plant, disturbance, measurement, actuator, delay, 0, None)
         seeds = np.zeros(B, np.uint32) if seeds is None else np.asarray(seeds)
         if seeds.shape != (B,) or not np.all((seeds >= 0) & (seeds < 2**32)):
@@ -349,7 +456,22 @@ def batch_summaries(
             cast_floats(disturbance, dtype), cast_floats(measurement, dtype), cast_floats(actuator, dtype),
             n_steps=cfg.n_steps, substeps=cfg.substeps, control=cfg.control, delay=bool(delay), noise_rate=noise_rate,
         )
+        report.update(engine="xla", engine_note="perturbed loop (random streams): run by XLA")
     else:
-        out = _batch(*loop, cfg.dt, *eps, box, crit, n_steps=cfg.n_steps, substeps=cfg.substeps, control=cfg.control)
+        out = None
+        steps = dict(n_steps=cfg.n_steps, substeps=cfg.substeps, control=cfg.control)
+        if engine != "xla":
+            from ._native import NativeUnsupported
+
+            try:
+                out = _run_native((controller, plant), *loop, cfg.dt, *eps, box, crit, threads=threads, **steps)
+                report.update(engine="native")
+            except NativeUnsupported as e:
+                if engine == "native":
+                    raise ValueError(f"engine='native' cannot run this loop: {e}. Use engine='auto' or 'xla'.") from e
+                report.update(engine="xla", engine_note=f"native engine unavailable: {e}")
+        if out is None:
+            out = _batch(*loop, cfg.dt, *eps, box, crit, **steps)
+            report.setdefault("engine", "xla")
     out = jax.device_get(out)
     return {k: np.asarray(v, np.float64 if np.issubdtype(v.dtype, np.floating) else v.dtype) for k, v in out.items()}

@@ -60,6 +60,7 @@ def prepare(
     scheduler: Optional[str] = None,
     plots: bool = True,
     attitude: str = "full",
+    engine: str = "auto",
 ) -> VerifyPlan:
     from ._scenarios import UnknownScenario, get_scenario
     from ._verify import VerifyConfig, read_initial_csv, sample_initial_conditions
@@ -70,6 +71,8 @@ def prepare(
         raise ValueError(str(exc)) from None
     if precision not in ("float64", "float32"):
         raise ValueError(f"--precision must be 'float64' or 'float32', got {precision!r}.")
+    if engine not in ("auto", "native", "xla"):
+        raise ValueError(f"--engine must be 'auto' (native where it can run, else XLA), 'native' or 'xla', got {engine!r}.")
     if attitude not in ("full", "tilt"):
         raise ValueError(f"--attitude must be 'full' (the attitude R*) or 'tilt' (the thrust axis R* e3, any heading), got {attitude!r}.")
     backend = _backend(threads, workers, scheduler)
@@ -105,7 +108,7 @@ def prepare(
         t_final=float(t_final), dt=float(dt), control=control,
         control_rate=None if control_rate is None else float(control_rate),
         eps_x=float(eps_x), eps_R_deg=float(eps_deg), t_hold=float(t_hold), chunk=int(chunk),
-        precision=precision, attitude=attitude,
+        precision=precision, attitude=attitude, engine=engine,
     )
     try:
         vcfg.simulation()
@@ -220,6 +223,9 @@ def summary_text(summary: dict, out: Path) -> str:
         lines.append(f"not converged: samples {shown}")
     if "comparison" in summary:
         lines.append(f"(the first controller, {summary['settings']['controller']}; all side by side in {out / 'comparison.md'})")
+    if summary.get("engine_used"):
+        note = f" ({summary['engine_note']})" if summary.get("engine_note") else ""
+        lines.append(f"engine: {summary['engine_used']}{note}")
     lines.append(f"wrote {out / 'summary.json'} and {out / 'samples.csv'}")
     return "\n".join(lines)
 

@@ -275,6 +275,7 @@ class VerifyConfig:
     chunk: int = 256
     precision: str = "float64"
     attitude: str = "full"
+    engine: str = "auto"
 
     def simulation(self):
         from ._simulate import SimulationConfig
@@ -293,6 +294,8 @@ class VerifyConfig:
             raise ValueError(f"precision must be 'float64' or 'float32', got {self.precision!r}.")
         if self.attitude not in ("full", "tilt"):
             raise ValueError(f"attitude must be 'full' (R* itself) or 'tilt' (R* e3 only), got {self.attitude!r}.")
+        if self.engine not in ("auto", "native", "xla"):
+            raise ValueError(f"engine must be 'auto', 'native' or 'xla', got {self.engine!r}.")
         return cfg
 
 
@@ -354,12 +357,16 @@ def _simulate_chunk(controller, plant, x, v, R, w, vcfg: VerifyConfig, bounds, p
         idx = np.concatenate([np.arange(n), np.zeros(pad, int)])
         x, v, R, w = x[idx], v[idx], R[idx], w[idx]
         seeds = None if seeds is None else seeds[idx]
+    report: dict = {}
     s = batch_summaries(
         controller, plant, x, v, R, w, vcfg.simulation(),
         eps_x=vcfg.eps_x, eps_R_deg=vcfg.eps_R_deg, bounds=bounds, precision=vcfg.precision,
-        seeds=seeds, attitude=vcfg.attitude, **(perturbations or {}),
+        seeds=seeds, attitude=vcfg.attitude, engine=vcfg.engine, report=report, **(perturbations or {}),
     )
-    return {k: val[:n] for k, val in s.items()}
+    out = {k: val[:n] for k, val in s.items()}
+    out["engine"] = np.asarray(report["engine"])  # which engine ran the chunk (reported in summary.json)
+    out["engine_note"] = np.asarray(report.get("engine_note", ""))
+    return out
 
 
 def _per_sample(s: dict, cfg, vcfg: VerifyConfig) -> dict:
@@ -679,6 +686,7 @@ def run_verify(
         "chunk": int(vcfg.chunk),
         "precision": vcfg.precision,
         "attitude": vcfg.attitude,
+        "engine": vcfg.engine,
         "samples": len(ic),
         "initial_sha256": ic.sha256(),
         "controllers": names,
@@ -749,30 +757,35 @@ def run_verify(
             progress(done, total)
     if len(todo) < len(missing):
         return None
-    metrics, summaries = {}, {}
+    metrics, summaries, engines, notes = {}, {}, set(), set()
     for name in names:
         raw = {}
         for i in range(n_chunks):
             with np.load(chunk_dirs[name] / f"chunk_{i:05d}.npz") as f:
                 for k in f.files:
-                    if k not in ("lo", "hi"):
+                    if k in ("engine", "engine_note"):
+                        (engines if k == "engine" else notes).add(str(f[k]))
+                    elif k not in ("lo", "hi"):
                         raw.setdefault(k, []).append(f[k])
         raw = {k: np.concatenate(v) for k, v in raw.items()}
         if len(raw["bad_step"]) != n:
             raise ValueError(f"{out_dir}: the chunk files of {name} hold {len(raw['bad_step'])} samples, expected {n}.")
         metrics[name] = _per_sample(raw, cfg, vcfg)
+    ran = {"engine_used": "+".join(sorted(engines)) or None}
+    if notes - {""}:
+        ran["engine_note"] = "; ".join(sorted(notes - {""}))
     if not multi:
-        summary = _write_report(out_dir, manifest, ic, metrics[names[0]], worst, seeds=seeds)
+        summary = _write_report(out_dir, manifest, ic, metrics[names[0]], worst, extra=ran, seeds=seeds)
     else:
         for name in names:
             (out_dir / name).mkdir(exist_ok=True)
             summaries[name] = _write_report(
-                out_dir / name, {**manifest, "controller": name}, ic, metrics[name], worst, seeds=seeds
+                out_dir / name, {**manifest, "controller": name}, ic, metrics[name], worst, extra=ran, seeds=seeds
             )
         comparison = _comparison(names, metrics, summaries, ic)
         summary = _write_report(
-            out_dir, {**manifest, "controller": names[0]}, ic, metrics[names[0]], worst, extra={"comparison": comparison},
-            seeds=seeds,
+            out_dir, {**manifest, "controller": names[0]}, ic, metrics[names[0]], worst,
+            extra={**ran, "comparison": comparison}, seeds=seeds,
         )
         _write_comparison(out_dir, comparison)
     if plots:

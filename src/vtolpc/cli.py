@@ -1030,6 +1030,7 @@ def verify(
     controller: Annotated[Optional[list[str]], typer.Option("--controller", help="Controller to verify (repeat for a paired comparison on the same samples): a name of `vtolpc controllers`, or 'scenario' (the scenario's own). Default: the scenario's own.", show_default=False)] = None,
     attitude: Annotated[str, typer.Option("--attitude", help="Attitude test of convergence: 'full' (within --eps-deg of R*) or 'tilt' (thrust axis within --eps-deg of R* e3, any heading; for heading-hold laws).")] = "full",
     precision: Annotated[str, typer.Option("--precision", help="'float64', or 'float32' for throughput (its verdicts agree with float64; a test checks).")] = "float64",
+    engine: Annotated[str, typer.Option("--engine", help="What runs the loop: 'native' (the traced loop body compiled to SIMD C++; about 10x faster; needs a C++ compiler), 'xla' (the vmapped lax.scan), or 'auto' (native where it can run: no random perturbations, a compiler present; else xla). summary.json says which ran.")] = "auto",
     threads: Annotated[Optional[int], typer.Option("--threads", help="Chunks simulated side by side in threads of this process. Default: the usable CPU cores.", show_default=False)] = None,
     workers: Annotated[Optional[int], typer.Option("--workers", help="Run the chunks on a local Dask cluster of this many worker processes (needs vtolpc[dask]).", show_default=False)] = None,
     scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Run the chunks on the Dask cluster at this address, e.g. tcp://host:8786 (needs vtolpc[dask] there too).", show_default=False)] = None,
@@ -1048,7 +1049,7 @@ def verify(
             seed=seed, out=out, resume=resume, chunk=chunk, initial=initial, radius=radius, max_speed=max_speed,
             max_rate=max_rate, center=center, sobol=sobol, eps_x=eps_x, eps_deg=eps_deg, t_hold=t_hold,
             controllers=controller, precision=precision, threads=threads, workers=workers, scheduler=scheduler,
-            plots=plots, attitude=attitude,
+            plots=plots, attitude=attitude, engine=engine,
         )
     except ValueError as exc:
         _exit(_Fail(str(exc)))

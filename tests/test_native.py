@@ -1,0 +1,250 @@
+"""The native engine (:mod:`vtolpc._native`): a traced loop body compiled to SIMD C++.
+
+What must hold:
+
+* the kernel computes what JAX computes, primitive by primitive (property tests over random
+  inputs, NaN and infinity semantics included, in float64 and float32);
+* ``batch_summaries(engine="native")`` equals ``engine="xla"`` for every registered controller,
+  in digital and continuous control (to rounding), and in float32 the verdicts agree;
+* lanes are independent (a NaN sample, the padding of a batch to whole SIMD vectors);
+* what it cannot run is refused with the reason, and ``engine="auto"`` then runs XLA and says so.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from vtolpc import _native
+from vtolpc._batch import batch_summaries
+from vtolpc._compare import CONTROLLERS, build_comparison_controller
+from vtolpc._disturbances import ConstantDisturbance
+from vtolpc._scenarios import get_scenario
+from vtolpc._simulate import SimulationConfig
+from vtolpc._verify import sample_initial_conditions
+
+pytestmark = pytest.mark.skipif(not _native.native_available()[0], reason="no working C++ compiler")
+
+
+# ----------------------------------------------------------------------------- primitives
+def _kitchen_sink(c):
+    """A body that uses most primitives the scalariser knows."""
+    a, b, M, k, flag = c
+    r = jnp.stack([jnp.tanh(a[0]), jnp.sqrt(jnp.abs(a[1])), jax.lax.rsqrt(1.0 + a[2] ** 2)])
+    s = jnp.exp(-(a**2)) + jnp.log1p(b**2) + jnp.sin(a) * jnp.cos(b) + jnp.arctan2(a, b) + jnp.expm1(0.1 * b)
+    s = s + jnp.log(2.0 + a) + jnp.arcsin(jnp.clip(b, -1, 1)) + jnp.power(1.5 + jnp.abs(a), b) + jnp.cbrt(b)
+    M2 = M @ M.T + jnp.outer(a, b) + jnp.cross(a, b)[:, None] + jnp.einsum("ij,jk->ik", M, M.T)
+    e = jnp.einsum("ij,j->i", M, b) + jnp.linalg.norm(M, axis=0)
+    m = jnp.maximum(a, b) - jnp.minimum(a, b) + jnp.clip(a, -0.5, 0.5) + jnp.sign(b) + jnp.floor(a) + jnp.round(b)
+    m = m + jnp.ceil(a) + jax.nn.sigmoid(b) + jnp.sinh(0.1 * a) + jnp.arctanh(0.5 * jnp.tanh(b))
+    i = jnp.argmax(jnp.abs(b))
+    pick = b[i] + M[i, jnp.argmin(a)] + jnp.max(M) + jnp.min(M[:, 1]) + jnp.prod(jnp.abs(a) + 0.5)
+    branch = jax.lax.cond(flag, lambda: a * 2.0, lambda: -a)
+    loop = jax.lax.fori_loop(0, 3, lambda j, x: x * 0.5 + j, a)
+    k2 = k + jnp.sum(a > 0).astype(k.dtype) * 2 - (k // 3) + jnp.where(flag, 1, -1) + (k % 5) + jnp.abs(k - 7)
+    flag2 = ((jnp.sum(a) > 0) ^ flag) | (jnp.all(b < 0.9) & jnp.any(a >= 0.1))
+    new_a = r + s + m + branch + loop + pick + 1e-3 * jnp.sum(M2, axis=1) + e + jnp.where(a > b, a, b) / (1 + b**2)
+    new_a = new_a + k2.astype(a.dtype) * 0.01 + flag.astype(a.dtype) + jnp.asarray(k > 3, a.dtype)
+    new_a = new_a.at[1].set(new_a[0] * a[1]) + jnp.flip(a) + jnp.concatenate([a[1:], a[:1]])
+    return (new_a, b * 0.5 + jnp.mean(a), M2 * 0.1 + jnp.transpose(M), k2, flag2)
+
+
+def _nan_rules(c):
+    """NaN and infinity: max/min propagate NaN (as XLA), is_finite, argmax picks the first NaN."""
+    a, b, M, k, flag = c
+    out = jnp.stack([jnp.maximum(a[0], b[0]), jnp.minimum(a[1], b[1]), jnp.isfinite(a[2]).astype(a.dtype)])
+    i = jnp.argmax(a).astype(k.dtype) + 10 * jnp.argmin(b).astype(k.dtype)
+    return (out, b, M, i, jnp.isnan(a[0]) | flag)
+
+
+def _example(n, dtype, seed, special=False):
+    rng = np.random.default_rng(seed)
+    a = rng.uniform(-1.5, 1.5, (n, 3))
+    b = rng.uniform(-0.95, 0.95, (n, 3))
+    M = rng.normal(size=(n, 3, 3))
+    if special:
+        pool = np.array([np.nan, np.inf, -np.inf, 0.0, -0.0, 1.0])
+        a = np.where(rng.random((n, 3)) < 0.5, pool[rng.integers(0, len(pool), (n, 3))], a)
+        b = np.where(rng.random((n, 3)) < 0.5, pool[rng.integers(0, len(pool), (n, 3))], b)
+    k = rng.integers(-20, 20, n).astype(np.int32)
+    flag = rng.random(n) < 0.5
+    return tuple(np.asarray(x, dtype) for x in (a, b, M)) + (k, flag)
+
+
+_LOOPS: dict = {}
+
+
+def _loop(body, dtype):
+    key = (body.__name__, np.dtype(dtype).name)
+    if key not in _LOOPS:  # one compilation per body and dtype, shared by every example
+        one = jax.tree_util.tree_map(lambda x: x[0], _example(1, dtype, 0))
+        _LOOPS[key] = _native.NativeLoop(body, one, dtype)
+    return _LOOPS[key]
+
+
+def _assert_same(got, want, rtol, atol):
+    for g, w in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(want)):
+        w = np.asarray(w)
+        assert g.dtype == w.dtype and g.shape == w.shape
+        if np.issubdtype(w.dtype, np.floating):
+            np.testing.assert_allclose(g, w, rtol=rtol, atol=atol, equal_nan=True)
+        else:
+            np.testing.assert_array_equal(g, w)
+
+
+@pytest.mark.parametrize("dtype, rtol", [(np.float64, 1e-12), (np.float32, 2e-5)])
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(1, 19))
+def test_kernel_computes_what_jax_computes(dtype, rtol, seed, n):
+    carry = _example(n, dtype, seed)
+    got = _loop(_kitchen_sink, dtype)(carry, 1)
+    want = jax.vmap(_kitchen_sink)(carry)
+    _assert_same(got, want, rtol, rtol)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1))
+def test_nan_and_infinity_follow_xla(dtype, seed):
+    carry = _example(11, dtype, seed, special=True)
+    got = _loop(_nan_rules, dtype)(carry, 1)
+    _assert_same(got, jax.vmap(_nan_rules)(carry), 0, 0)
+
+
+def test_many_iterations_equal_a_scan():
+    """``n_iter`` applications of the body equal a ``lax.scan`` of it (the carry round-trips through registers)."""
+    carry = _example(9, np.float64, 3)
+
+    def body(c):  # a contraction, so that 50 steps stay bounded
+        new = _kitchen_sink(c)
+        return (0.3 * jnp.tanh(new[0]), 0.5 * jnp.tanh(new[1]), 0.2 * jnp.tanh(new[2]), new[3] % 97, new[4])
+
+    got = _native.NativeLoop(body, jax.tree_util.tree_map(lambda x: x[0], carry), np.float64)(carry, 50, threads=2)
+    want = jax.vmap(lambda c: jax.lax.scan(lambda s, _: (body(s), None), c, None, length=50)[0])(carry)
+    _assert_same(got, want, 1e-11, 1e-12)
+
+
+def test_unsupported_primitive_is_named():
+    def body(c):
+        return jax.lax.while_loop(lambda x: x < 3.0, lambda x: x + 1.0, c)
+
+    with pytest.raises(_native.NativeUnsupported, match="while"):
+        _native.NativeLoop(body, jnp.zeros(()), np.float64)
+
+
+def test_body_must_keep_the_carry_shape():
+    with pytest.raises(_native.NativeUnsupported, match="same"):
+        _native.NativeLoop(lambda c: jnp.concatenate([c, c]), jnp.zeros(2), np.float64)
+
+
+# ----------------------------------------------------------------------------- the closed loop
+@pytest.fixture(scope="module")
+def case1():
+    sc = get_scenario("paper-case1")
+    ic = sample_initial_conditions(13, np.asarray(sc.initial.x), seed=1)  # 13: not a whole number of SIMD vectors
+    return sc, ic
+
+
+def _both(sc, ic, ctl, cfg, **kw):
+    args = (ctl, sc.vehicle, ic.x, ic.v, ic.rotations(), ic.w, cfg)
+    rep: dict = {}
+    native = batch_summaries(*args, eps_x=0.05, eps_R_deg=2.0, engine="native", report=rep, **kw)
+    assert rep == {"engine": "native"}
+    xla = batch_summaries(*args, eps_x=0.05, eps_R_deg=2.0, engine="xla", **kw)
+    return native, xla
+
+
+def _assert_summaries_equal(a, b, rtol):
+    assert set(a) == set(b)
+    for k in a:
+        if np.issubdtype(b[k].dtype, np.floating):
+            np.testing.assert_allclose(a[k], b[k], rtol=rtol, atol=rtol, err_msg=k)
+        else:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_native_equals_xla_for_every_controller_digital(case1, name):
+    sc, ic = case1
+    cfg = SimulationConfig.make(0.3, 1e-3, "digital", 500.0)  # two plant steps per control period
+    native, xla = _both(sc, ic, build_comparison_controller(name, sc), cfg)
+    _assert_summaries_equal(native, xla, 1e-9)
+
+
+@pytest.mark.parametrize("name", ["paper", "heading-hold", "px4", "pid-antiwindup"])
+def test_native_equals_xla_continuous(case1, name):
+    sc, ic = case1
+    cfg = SimulationConfig.make(0.3, 1e-3, "continuous", None)
+    native, xla = _both(sc, ic, build_comparison_controller(name, sc), cfg)
+    _assert_summaries_equal(native, xla, 1e-9)
+
+
+def test_float32_native_agrees_with_float64():
+    """Case 2 from random attitudes (upside-down included) for 12 s: same verdict-relevant summaries."""
+    sc = get_scenario("paper-case2")
+    ic = sample_initial_conditions(24, np.asarray(sc.initial.x), seed=5)
+    cfg = SimulationConfig.make(12.0, 1e-3, "digital", 1000.0)
+    args = (sc.build_controller(), sc.vehicle, ic.x, ic.v, ic.rotations(), ic.w, cfg)
+    s32 = batch_summaries(*args, eps_x=0.05, eps_R_deg=2.0, engine="native", precision="float32")
+    s64 = batch_summaries(*args, eps_x=0.05, eps_R_deg=2.0, engine="native")
+    np.testing.assert_array_equal(s32["bad_step"], s64["bad_step"])
+    assert np.all(np.abs(s32["last_violation"] - s64["last_violation"]) <= 5)  # control periods
+    np.testing.assert_allclose(s32["max_z"], s64["max_z"], atol=1e-3)
+    np.testing.assert_allclose(np.arccos(np.clip(s32["min_b3z"], -1, 1)), np.arccos(np.clip(s64["min_b3z"], -1, 1)), atol=1e-3)
+
+
+def test_lanes_are_independent(case1):
+    """A NaN sample is flagged at k = 0 and leaves the others bit-identical to their runs without it;
+    a sample's result does not depend on its batch (the padding lanes of a partial vector)."""
+    sc, ic = case1
+    ctl = sc.build_controller()
+    cfg = SimulationConfig.make(0.2, 1e-3, "digital", 1000.0)
+    x = ic.x.copy()
+    x[4] = np.nan
+    R = ic.rotations()
+    kw = dict(eps_x=0.05, eps_R_deg=2.0, engine="native")
+    bad = batch_summaries(ctl, sc.vehicle, x, ic.v, R, ic.w, cfg, **kw)
+    good = batch_summaries(ctl, sc.vehicle, ic.x, ic.v, R, ic.w, cfg, **kw)
+    assert bad["bad_step"][4] == 0 and np.all(np.delete(bad["bad_step"], 4) == -1)
+    for k in bad:
+        np.testing.assert_array_equal(np.delete(bad[k], 4), np.delete(good[k], 4), err_msg=k)
+    alone = batch_summaries(ctl, sc.vehicle, ic.x[7:8], ic.v[7:8], R[7:8], ic.w[7:8], cfg, **kw)
+    for k in alone:
+        np.testing.assert_array_equal(alone[k][0], good[k][7], err_msg=k)
+
+
+def test_perturbed_loops_run_on_xla_and_say_so(case1):
+    sc, ic = case1
+    cfg = SimulationConfig.make(0.05, 1e-3, "digital", 1000.0)
+    args = (sc.build_controller(), sc.vehicle, ic.x, ic.v, ic.rotations(), ic.w, cfg)
+    wind = ConstantDisturbance(force=(0.5, 0.0, 0.0))
+    with pytest.raises(ValueError, match="engine='native' runs only unperturbed"):
+        batch_summaries(*args, eps_x=0.05, eps_R_deg=2.0, engine="native", disturbance=wind)
+    rep: dict = {}
+    batch_summaries(*args, eps_x=0.05, eps_R_deg=2.0, disturbance=wind, report=rep)
+    assert rep["engine"] == "xla" and "perturbed" in rep["engine_note"]
+
+
+def test_without_a_compiler_auto_falls_back(case1, monkeypatch):
+    sc, ic = case1
+    monkeypatch.setattr(_native, "_compiler", lambda: None)
+    monkeypatch.setattr(_native, "_toolchain", {})
+    cfg = SimulationConfig.make(0.05, 1e-3, "digital", 1000.0)
+    ctl = build_comparison_controller("lee-ac", sc)
+    args = (ctl, sc.vehicle, ic.x, ic.v, ic.rotations(), ic.w, cfg)
+    rep: dict = {}
+    batch_summaries(*args, eps_x=0.05, eps_R_deg=2.0, report=rep)
+    assert rep["engine"] == "xla" and "no C++ compiler" in rep["engine_note"]
+    with pytest.raises(ValueError, match="engine='native' cannot run this loop: no C\\+\\+ compiler"):
+        batch_summaries(*args, eps_x=0.05, eps_R_deg=2.0, engine="native")
+
+
+def test_bad_engine_is_refused(case1):
+    sc, ic = case1
+    cfg = SimulationConfig.make(0.05, 1e-3, "digital", 1000.0)
+    with pytest.raises(ValueError, match="engine must be one of auto, native, xla"):
+        batch_summaries(sc.build_controller(), sc.vehicle, ic.x, ic.v, ic.rotations(), ic.w, cfg, eps_x=0.05, eps_R_deg=2.0, engine="gpu")
