@@ -328,11 +328,15 @@ def test_bench_schema_short_workload():
         "continuous_steps_per_s", "digital_steps_per_s", "compile_s", "controller_call_us", "batch_vehicle_steps_per_s_at_1000",
         "batch_float32_vehicle_steps_per_s_at_1000",
     }
-    for key in ("batch", "batch_float32"):
+    for key in ("batch", "batch_float32", "batch_xla"):
         assert [b["n"] for b in data[key]] == [1, 8] and all(b["vehicle_steps_per_s"] > 0 for b in data[key])
-    speedup = data["batch_float32_speedup"]  # the ratio of the two rows measured in this run
-    for b64, b32 in zip(data["batch"], data["batch_float32"]):
+        assert all(b["engine"] in ("native", "xla") for b in data[key])
+    assert {b["engine"] for b in data["batch_xla"]} == {"xla"}  # the baseline is XLA's scan, whatever the machine
+    speedup = data["batch_float32_speedup"]  # the ratios of rows measured in this run
+    vs_xla = data["batch_speedup_vs_xla"]
+    for b64, b32, bx in zip(data["batch"], data["batch_float32"], data["batch_xla"]):
         assert speedup[str(b64["n"])] == pytest.approx(b32["vehicle_steps_per_s"] / b64["vehicle_steps_per_s"])
+        assert vs_xla[str(b64["n"])] == pytest.approx(b64["vehicle_steps_per_s"] / bx["vehicle_steps_per_s"])
 
 
 # ----------------------------------------------------------------------------- cache

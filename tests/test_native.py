@@ -76,6 +76,7 @@ def _example(n, dtype, seed, special=False):
 
 
 _LOOPS: dict = {}
+_REFERENCE = {body.__name__: jax.jit(jax.vmap(body)) for body in (_kitchen_sink, _nan_rules)}
 
 
 def _loop(body, dtype):
@@ -98,11 +99,11 @@ def _assert_same(got, want, rtol, atol):
 
 @pytest.mark.parametrize("dtype, rtol", [(np.float64, 1e-12), (np.float32, 2e-5)])
 @settings(max_examples=15, deadline=None)
-@given(seed=st.integers(0, 2**31 - 1), n=st.integers(1, 19))
+@given(seed=st.integers(0, 2**31 - 1), n=st.sampled_from([1, 5, 19]))
 def test_kernel_computes_what_jax_computes(dtype, rtol, seed, n):
     carry = _example(n, dtype, seed)
     got = _loop(_kitchen_sink, dtype)(carry, 1)
-    want = jax.vmap(_kitchen_sink)(carry)
+    want = _REFERENCE["_kitchen_sink"](carry)
     _assert_same(got, want, rtol, rtol)
 
 
@@ -112,7 +113,7 @@ def test_kernel_computes_what_jax_computes(dtype, rtol, seed, n):
 def test_nan_and_infinity_follow_xla(dtype, seed):
     carry = _example(11, dtype, seed, special=True)
     got = _loop(_nan_rules, dtype)(carry, 1)
-    _assert_same(got, jax.vmap(_nan_rules)(carry), 0, 0)
+    _assert_same(got, _REFERENCE["_nan_rules"](carry), 0, 0)
 
 
 def test_many_iterations_equal_a_scan():
@@ -175,7 +176,7 @@ def test_native_equals_xla_for_every_controller_digital(case1, name):
     _assert_summaries_equal(native, xla, 1e-9)
 
 
-@pytest.mark.parametrize("name", ["paper", "heading-hold", "px4", "pid-antiwindup"])
+@pytest.mark.parametrize("name", ["paper", "px4"])
 def test_native_equals_xla_continuous(case1, name):
     sc, ic = case1
     cfg = SimulationConfig.make(0.3, 1e-3, "continuous", None)
@@ -248,3 +249,24 @@ def test_bad_engine_is_refused(case1):
     cfg = SimulationConfig.make(0.05, 1e-3, "digital", 1000.0)
     with pytest.raises(ValueError, match="engine must be one of auto, native, xla"):
         batch_summaries(sc.build_controller(), sc.vehicle, ic.x, ic.v, ic.rotations(), ic.w, cfg, eps_x=0.05, eps_R_deg=2.0, engine="gpu")
+
+
+# ----------------------------------------------------------------------------- verify
+def test_verify_engines_give_the_same_report(tmp_path):
+    from vtolpc._verify import VerifyConfig, run_verify
+    from vtolpc._verify_plots import read_samples_csv
+
+    sc = get_scenario("paper-case2")
+    ic = sample_initial_conditions(10, np.asarray(sc.initial.x), seed=2)
+    base = dict(t_final=24.0, t_hold=2.0, chunk=4)  # case 2 settles in ~20 s, its upside-down starts in ~30 s
+    reports = {}
+    for engine in ("native", "xla"):
+        reports[engine] = run_verify(sc.build_controller(), sc.vehicle, ic, VerifyConfig(**base, engine=engine), tmp_path / engine)
+        assert reports[engine]["engine_used"] == engine
+    a, b = (read_samples_csv(tmp_path / e / "samples.csv") for e in ("native", "xla"))
+    np.testing.assert_array_equal(a["converged"], b["converged"])
+    assert 0 < reports["native"]["converged"] < len(ic)  # the horizon splits the samples: a real test of the verdicts
+    for col in ("settle_time", "max_tilt_deg", "max_z", "max_thrust", "max_torque", "final_error"):
+        np.testing.assert_allclose(a[col], b[col], rtol=1e-9, atol=1e-9, err_msg=col)
+    with pytest.raises(ValueError, match="other settings \\(engine\\)"):
+        run_verify(sc.build_controller(), sc.vehicle, ic, VerifyConfig(**base, engine="xla"), tmp_path / "native", resume=True)

@@ -465,25 +465,28 @@ def test_float32_keeps_every_registered_controller_in_float32():
                 assert leaf.dtype in (jnp.float32, jnp.int32), (name, control, key, leaf.dtype)
 
 
-def test_chunks_bound_memory(case2, ic, tmp_path, monkeypatch):
+@pytest.mark.parametrize("engine, loop, x0_at", [("xla", "_batch", 2), ("native", "_run_native", 3)])
+def test_chunks_bound_memory(case2, ic, tmp_path, monkeypatch, engine, loop, x0_at):
     """Every batched call holds at most ``chunk`` samples (one compiled shape), whatever N is, and
-    only summaries come back (no trajectory): memory is O(chunk), not O(N)."""
+    only summaries come back (no trajectory): memory is O(chunk), not O(N); on either engine."""
+    import dataclasses
+
     import vtolpc._batch as batch
 
     sc, ctl = case2
     calls = []
-    real = batch._batch
+    real = getattr(batch, loop)
 
-    def spy(controller, plant, x0, *args, **kw):
-        out = real(controller, plant, x0, *args, **kw)
-        calls.append((x0.shape, {k: v.shape for k, v in out.items()}))
+    def spy(*args, **kw):
+        out = real(*args, **kw)
+        calls.append((args[x0_at].shape, {k: v.shape for k, v in out.items()}))
         return out
 
-    monkeypatch.setattr(batch, "_batch", spy)
+    monkeypatch.setattr(batch, loop, spy)
     many = sample_initial_conditions(3 * CHUNK + 1, np.asarray(sc.initial.x), **SAMPLING)
     short = VerifyConfig(t_final=0.02, dt=DT, control="digital", control_rate=RATE, chunk=CHUNK, t_hold=0.01)
-    summary = run_verify(ctl, sc.vehicle, many, short, tmp_path, threads=1)
-    assert summary["samples"] == 3 * CHUNK + 1
+    summary = run_verify(ctl, sc.vehicle, many, dataclasses.replace(short, engine=engine), tmp_path, threads=1)
+    assert summary["samples"] == 3 * CHUNK + 1 and summary["engine_used"] == engine
     assert len(calls) == 4 and all(shape == (CHUNK, 3) for shape, _ in calls)
     assert all(all(s == (CHUNK,) for s in outs.values()) for _, outs in calls)
 

@@ -167,9 +167,11 @@ def run_benchmark(
     batch_sizes : tuple of int
         Batch sizes ``N`` of the batched (vmapped) simulator, digital at 1 kHz with ``dt = 1 ms``
         and the full eq. (6) feedback every step, each run for ``batch_t_final`` seconds (``()``
-        skips it); reported as ``batch``: ``[{"n", "vehicle_steps_per_s", ...}]`` (float64) and
-        ``batch_float32`` (the same loop in float32, ``vtolpc verify --precision float32``), with
-        ``batch_float32_speedup`` the ratio per ``N`` measured in the same run.
+        skips it); reported as ``batch``: ``[{"n", "vehicle_steps_per_s", "engine", ...}]`` (float64,
+        the default engine: native where it can run), ``batch_float32`` (the same loop in float32,
+        ``vtolpc verify --precision float32``) and ``batch_xla`` (float64 on XLA's vmapped scan, the
+        baseline), with ``batch_float32_speedup`` and ``batch_speedup_vs_xla`` the ratios per ``N``
+        measured in the same run.
     progress : callable, optional
         Receives human-readable progress messages (the CLI sends them to stderr).
     """
@@ -281,10 +283,14 @@ def run_benchmark(
 
         workers = default_workers()
         say(f"timing the batched simulator for N = {list(batch_sizes)} ({workers} worker threads) ...")
-        for key, precision in (("batch", "float64"), ("batch_float32", "float32")):
-            tp = batch_throughput(tuple(batch_sizes), t_final=batch_t_final, repeats=3, workers=workers, precision=precision)
+        rows = (("batch", "float64", "auto"), ("batch_float32", "float32", "auto"), ("batch_xla", "float64", "xla"))
+        for key, precision, engine in rows:
+            tp = batch_throughput(
+                tuple(batch_sizes), t_final=batch_t_final, repeats=3, workers=workers, precision=precision, engine=engine
+            )
             result[key] = [
-                {"n": int(n), "vehicle_steps_per_s": r["steps_per_s"], "seconds": r["seconds"], "compile_s": r["compile_s"]}
+                {"n": int(n), "vehicle_steps_per_s": r["steps_per_s"], "seconds": r["seconds"], "compile_s": r["compile_s"],
+                 "engine": r["engine"]}
                 for n, r in tp.items()
             ]
         result["batch_workers"] = workers
@@ -292,8 +298,11 @@ def run_benchmark(
             big = [b["vehicle_steps_per_s"] for b in result[key] if b["n"] >= 1000]
             if big:
                 result[f"{key}_vehicle_steps_per_s_at_1000"] = max(big)
-        f32 = {b["n"]: b["vehicle_steps_per_s"] for b in result["batch_float32"]}
+        per_n = lambda key: {b["n"]: b["vehicle_steps_per_s"] for b in result[key]}  # noqa: E731
+        f32, xla = per_n("batch_float32"), per_n("batch_xla")
         result["batch_float32_speedup"] = {str(b["n"]): f32[b["n"]] / b["vehicle_steps_per_s"] for b in result["batch"]}
+        # the default engine (native where it runs) against XLA's vmapped scan, both float64, this run
+        result["batch_speedup_vs_xla"] = {str(b["n"]): b["vehicle_steps_per_s"] / xla[b["n"]] for b in result["batch"]}
 
     result["targets"] = _targets(result)
     say("done.")

@@ -801,7 +801,7 @@ def run_verify(
 # ----------------------------------------------------------------------------- throughput
 def batch_throughput(
     ns=(1, 100, 1000), *, t_final: float = 1.0, scenario: str = "paper-case2", repeats: int = 3, seed: int = 0,
-    workers: int = 1, precision: str = "float64",
+    workers: int = 1, precision: str = "float64", engine: str = "auto",
 ) -> dict:
     """Vehicle-steps per second of :func:`vtolpc._batch.batch_summaries` per batch size ``N``.
 
@@ -810,9 +810,10 @@ def batch_throughput(
     ``N`` samples run as ``k`` calls of ``ceil(N / k)`` in ``k`` threads (as ``run_verify`` runs
     chunks side by side). Each shape is compiled first (not timed, reported as ``compile_s``), then
     run ``repeats`` times; the median is reported (and every time in ``"times"``). ``precision`` as
-    in :func:`vtolpc._batch.batch_summaries`.
+    and ``engine`` as in :func:`vtolpc._batch.batch_summaries`.
 
-    Returns ``{N: {"steps_per_s": ..., "seconds": ..., "compile_s": ..., "times": [...]}}``.
+    Returns ``{N: {"steps_per_s": ..., "seconds": ..., "compile_s": ..., "times": [...], "engine": ...}}``
+    (``engine``: the one that ran).
     """
     import statistics
     import time
@@ -835,9 +836,12 @@ def batch_throughput(
         R = ic.rotations()
         parts = [slice(j * part, (j + 1) * part) for j in range(k)]
 
+        ran: dict = {}
+
         def call(sl):
             return batch_summaries(
-                ctl, sc.vehicle, ic.x[sl], ic.v[sl], R[sl], ic.w[sl], cfg, eps_x=0.05, eps_R_deg=2.0, precision=precision
+                ctl, sc.vehicle, ic.x[sl], ic.v[sl], R[sl], ic.w[sl], cfg, eps_x=0.05, eps_R_deg=2.0, precision=precision,
+                engine=engine, report=ran,
             )
 
         def run():
@@ -858,5 +862,6 @@ def batch_throughput(
         med = statistics.median(times)
         out[n] = {
             "steps_per_s": part * k * cfg.n_steps / med, "seconds": med, "compile_s": compile_s, "workers": k, "times": times,
+            "engine": ran.get("engine"),
         }
     return out
