@@ -333,6 +333,11 @@ def test_bench_schema_short_workload():
         assert all(b["engine"] in ("native", "xla") for b in data[key])
     assert {b["engine"] for b in data["batch_xla"]} == {"xla"}  # the baseline is XLA's scan, whatever the machine
     speedup = data["batch_float32_speedup"]  # the ratios of rows measured in this run
+    for control in ("continuous", "digital"):  # simulate on the default engine against engine="xla", same run
+        assert data[f"{control}_engine"] in ("native", "xla") and data[f"{control}_xla_steps_per_s"] > 0
+        assert data[f"{control}_speedup_vs_xla"] == pytest.approx(
+            data[f"{control}_steps_per_s"] / data[f"{control}_xla_steps_per_s"]
+        )
     vs_xla = data["batch_speedup_vs_xla"]
     for b64, b32, bx in zip(data["batch"], data["batch_float32"], data["batch_xla"]):
         assert speedup[str(b64["n"])] == pytest.approx(b32["vehicle_steps_per_s"] / b64["vehicle_steps_per_s"])
@@ -382,7 +387,8 @@ def test_second_run_uses_the_persistent_cache(tmp_path):
         proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
         times.append(time.perf_counter() - t0)
         assert proc.returncode == 0, proc.stderr
-        assert list(cache.glob("jit__run-*")), "no cache entry for the simulator"
+        # the native engine's kernel (or, without a compiler, XLA's compiled scan) is cached
+        assert list((cache / "native").glob("loop-*.so")) or list(cache.glob("jit__run-*")), "no cache entry"
     assert times[1] < times[0], times
 
 

@@ -166,12 +166,14 @@ def forced(case1):
 _FIELDS = ("t", "x", "v", "R", "w", "z", "u", "tau")
 
 
-def test_all_off_is_identical_to_the_undisturbed_run(case1, plain):
+def test_all_off_is_identical_to_the_undisturbed_run(case1):
     """A zero disturbance through the perturbed simulator, an unlimited mixer and an all-zero
-    measurement model reproduce the undisturbed run bit for bit."""
+    measurement model reproduce the undisturbed run bit for bit (on the same engine, XLA: the
+    perturbed loop always runs there)."""
     zero = _forced(case1, 0.0, 0)
     sc, ctl = case1
-    meas_off = v.simulate(ctl, sc.initial, t_final=T_SHORT, measurement=v.MeasurementNoise())
+    plain = v.simulate(ctl, sc.initial, t_final=T_SHORT, engine="xla")
+    meas_off = v.simulate(ctl, sc.initial, t_final=T_SHORT, measurement=v.MeasurementNoise(), engine="xla")
     for tr in (zero, meas_off):
         for k in _FIELDS:
             assert np.array_equal(getattr(tr, k), getattr(plain, k)), k

@@ -270,3 +270,55 @@ def test_verify_engines_give_the_same_report(tmp_path):
         np.testing.assert_allclose(a[col], b[col], rtol=1e-9, atol=1e-9, err_msg=col)
     with pytest.raises(ValueError, match="other settings \\(engine\\)"):
         run_verify(sc.build_controller(), sc.vehicle, ic, VerifyConfig(**base, engine="xla"), tmp_path / "native", resume=True)
+
+
+# ----------------------------------------------------------------------------- simulate
+def _traj_close(a, b, tol):
+    for name in ("x", "v", "R", "w", "z", "u", "tau"):
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=tol, atol=tol, err_msg=name)
+    for k in ("Rr", "wr", "wr_dot", "tau_d"):
+        np.testing.assert_allclose(a.diagnostics[k], b.diagnostics[k], rtol=tol, atol=tol, err_msg=k)
+
+
+@pytest.mark.parametrize("control, rate", [("continuous", None), ("digital", 250.0)])
+@pytest.mark.parametrize("name", ["paper", "heading-hold", "px4"])
+def test_simulate_native_equals_xla(name, control, rate):
+    import vtolpc
+
+    sc = get_scenario("paper-case2")
+    ctl = build_comparison_controller(name, sc)
+    kw = dict(t_final=2.0, control=control, control_rate=rate)
+    a = vtolpc.simulate(ctl, sc.initial, engine="native", **kw)
+    b = vtolpc.simulate(ctl, sc.initial, engine="xla", **kw)
+    assert a.meta["engine"] == "native" and b.meta["engine"] == "xla"
+    _traj_close(a, b, 1e-10)
+
+
+def test_new_gains_reuse_the_kernel_and_are_read_at_run_time():
+    """The gains are parameters of the kernel, not constants in it: a controller with other gains
+    (the same zero pattern) runs on the same compiled loop, and its trajectory is its own (it
+    equals XLA's for those gains, not the first controller's)."""
+    import vtolpc
+
+    sc = get_scenario("paper-case1")
+    slow = vtolpc.PositionController(
+        vtolpc.NestedSaturation(), vtolpc.FixedHeadingExtraction(),
+        vtolpc.ChaturvediAttitude(K_R=120.0, K_w=np.diag([5.0, 6.0, 7.0]), a=(1.2, 1.5, 1.9)), sc.vehicle, sc.target,
+    )
+    kw = dict(t_final=1.0, control="digital", control_rate=500.0)
+    first = vtolpc.simulate(sc.build_controller(), sc.initial, engine="native", **kw)
+    n_loops = len(_native._LOOPS)
+    second = vtolpc.simulate(slow, sc.initial, engine="native", **kw)
+    assert len(_native._LOOPS) == n_loops  # no new kernel
+    _traj_close(second, vtolpc.simulate(slow, sc.initial, engine="xla", **kw), 1e-10)
+    assert np.max(np.abs(second.tau - first.tau)) > 1e-3  # the new gains act
+
+
+def test_simulate_engine_is_checked():
+    import vtolpc
+
+    sc = get_scenario("paper-case1")
+    with pytest.raises(ValueError, match="engine must be 'auto', 'native' or 'xla'"):
+        vtolpc.simulate(sc.build_controller(), sc.initial, t_final=0.1, engine="fast")
+    with pytest.raises(ValueError, match="engine='native' runs only unperturbed"):
+        vtolpc.simulate(sc.build_controller(), sc.initial, t_final=0.1, engine="native", disturbance=ConstantDisturbance(force=(1.0, 0, 0)))

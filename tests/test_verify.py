@@ -465,7 +465,7 @@ def test_float32_keeps_every_registered_controller_in_float32():
                 assert leaf.dtype in (jnp.float32, jnp.int32), (name, control, key, leaf.dtype)
 
 
-@pytest.mark.parametrize("engine, loop, x0_at", [("xla", "_batch", 2), ("native", "_run_native", 3)])
+@pytest.mark.parametrize("engine, loop, x0_at", [("xla", "_batch", 2), ("native", "_run_native", 2)])
 def test_chunks_bound_memory(case2, ic, tmp_path, monkeypatch, engine, loop, x0_at):
     """Every batched call holds at most ``chunk`` samples (one compiled shape), whatever N is, and
     only summaries come back (no trajectory): memory is O(chunk), not O(N); on either engine."""

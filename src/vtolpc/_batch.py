@@ -31,7 +31,6 @@ The summaries are taken over the same ``N = n_steps + 1`` samples ``t_k = k dt``
 from __future__ import annotations
 
 import functools
-import threading
 
 import jax
 import jax.numpy as jnp
@@ -296,65 +295,29 @@ def _finish_batch(controller, plant, carry, dt, eps_x, cos_eps, bounds, crit, *,
     return jax.vmap(finish)(carry)
 
 
-_NATIVE_LOOPS: dict = {}  # key -> (NativeLoop, the objects the key's ids refer to)
-_NATIVE_LOCK = threading.Lock()
-_NATIVE_KEY_LOCKS: dict = {}
-_NATIVE_CACHE_SIZE = 16
-
-
-def _unwrap(loop):
-    if isinstance(loop, Exception):
-        raise loop
-    return loop
-
-
-def _native_loop(key, keep, build):
-    """The compiled :class:`vtolpc._native.NativeLoop` for ``key`` (built once, also across threads)."""
-    with _NATIVE_LOCK:
-        hit = _NATIVE_LOOPS.get(key)
-        if hit is not None:
-            return _unwrap(hit[0])
-        lock = _NATIVE_KEY_LOCKS.setdefault(key, threading.Lock())
-    with lock:
-        with _NATIVE_LOCK:
-            hit = _NATIVE_LOOPS.get(key)
-        if hit is not None:
-            return _unwrap(hit[0])
-        from ._native import NativeUnsupported
-
-        try:
-            loop = build()
-        except NativeUnsupported as e:  # remembered: a chunk after another does not re-trace to fail again
-            loop = e
-        with _NATIVE_LOCK:
-            while len(_NATIVE_LOOPS) >= _NATIVE_CACHE_SIZE:
-                _NATIVE_LOOPS.pop(next(iter(_NATIVE_LOOPS)))
-            _NATIVE_LOOPS[key] = (loop, keep)
-            _NATIVE_KEY_LOCKS.pop(key, None)
-    return _unwrap(loop)
-
-
-def _run_native(originals, controller, plant, x0, v0, R0, w0, z0, dt, eps_x, cos_eps, bounds, crit, *, n_steps, substeps, control, threads):
+def _run_native(controller, plant, x0, v0, R0, w0, z0, dt, eps_x, cos_eps, bounds, crit, *, n_steps, substeps, control, threads):
     """:func:`_batch` on the native engine: ``init`` and ``finish`` in JAX, the loop in C++."""
-    from ._native import NativeLoop
+    from ._native import NativeLoop, cached_loop, structure_key
 
     args = (dt, eps_x, cos_eps, bounds, crit)
     carry0 = _init_batch(controller, plant, x0, v0, R0, w0, z0, *args, substeps=substeps, control=control)
     carry0 = jax.device_get(carry0)
-    W = np.asarray(crit[0])
-    key = (
-        id(originals[0]), id(originals[1]), str(W.dtype), W.tobytes(), float(crit[1]), float(crit[2]),
-        float(dt), float(eps_x), float(cos_eps), tuple(map(float, bounds)), substeps, control,
-        tuple((np.shape(a)[1:], np.asarray(a).dtype.str) for a in jax.tree_util.tree_leaves(carry0)),
-    )
+    W, a, b = crit
+    params = (controller, plant, W)  # read by the kernel at run time: a new gain does not recompile
+    dtype = np.asarray(W).dtype
+    shapes = tuple((np.shape(x)[1:], np.asarray(x).dtype.str) for x in jax.tree_util.tree_leaves(carry0))
+    key = ("batch", structure_key(params, dtype), float(a), float(b), float(dt), float(eps_x), float(cos_eps),
+           tuple(map(float, bounds)), substeps, control, shapes)
+
+    def body(p, carry):
+        _, step, _ = _sample_program(p[0], p[1], dt, eps_x, cos_eps, bounds, (p[2], a, b), substeps=substeps, control=control)
+        return step(carry)
 
     def build():
-        _, body, _ = _sample_program(controller, plant, dt, eps_x, cos_eps, bounds, crit, substeps=substeps, control=control)
-        one = jax.tree_util.tree_map(lambda a: a[0], carry0)
-        return NativeLoop(body, one, W.dtype)
+        return NativeLoop(body, jax.tree_util.tree_map(lambda x: x[0], carry0), dtype, params=params)
 
-    loop = _native_loop(key, originals, build)
-    carry = loop(carry0, _n_iter(n_steps, substeps, control), threads=threads)
+    loop = cached_loop(key, None, build)
+    carry = loop(carry0, _n_iter(n_steps, substeps, control), threads=threads, params=params)
     return _finish_batch(controller, plant, carry, *args, substeps=substeps, control=control)
 
 
@@ -464,7 +427,7 @@ def batch_summaries(
             from ._native import NativeUnsupported
 
             try:
-                out = _run_native((controller, plant), *loop, cfg.dt, *eps, box, crit, threads=threads, **steps)
+                out = _run_native(*loop, cfg.dt, *eps, box, crit, threads=threads, **steps)
                 report.update(engine="native")
             except NativeUnsupported as e:
                 if engine == "native":

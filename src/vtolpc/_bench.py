@@ -4,12 +4,15 @@
 
 ``compile_s``
     First call of :func:`vtolpc.simulate` (continuous) minus the median steady-state run, with
-    JAX's in-memory caches cleared and the persistent compilation cache disabled, i.e. the cold
-    cost of tracing, lowering and compiling the closed loop.
+    JAX's in-memory caches cleared and the persistent compilation cache disabled (and the native
+    engine's kernels built afresh, not taken from its disk cache), i.e. the cold cost of tracing,
+    lowering and compiling the closed loop.
 ``continuous_steps_per_s`` / ``digital_steps_per_s``
     ``n_steps / median wall time`` of :func:`vtolpc.simulate` after compilation (continuous
-    control, and digital control at 1 kHz), end to end (validation, the jitted scan, the copy
-    to NumPy and the divergence check). ``*_kernel_steps_per_s`` time the jitted scan alone.
+    control, and digital control at 1 kHz), end to end (validation, the loop, the copy to NumPy
+    and the divergence check), on the default engine (``*_engine``: native where it can run).
+    ``*_xla_steps_per_s`` is the same call with ``engine="xla"`` (the baseline, same run;
+    ``*_speedup_vs_xla`` the ratio) and ``*_kernel_steps_per_s`` times XLA's jitted scan alone.
 ``controller_call_us``
     Median time of one jitted controller evaluation called from Python with NumPy inputs.
 ``baseline``
@@ -32,6 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import __version__
+from . import _native
 from ._cache import compilation_cache_disabled
 from ._scenarios import get_scenario
 from ._simulate import SimulationConfig, _run, simulate
@@ -185,9 +189,9 @@ def run_benchmark(
     cont = SimulationConfig.make(t_final, dt, "continuous", None)
     digi = SimulationConfig.make(t_final, dt, "digital", control_rate)
 
-    def sim(control):
+    def sim(control, engine="auto"):
         rate = None if control == "continuous" else control_rate
-        return simulate(ctl, sc.initial, plant=plant, t_final=t_final, dt=dt, control=control, control_rate=rate)
+        return simulate(ctl, sc.initial, plant=plant, t_final=t_final, dt=dt, control=control, control_rate=rate, engine=engine)
 
     initial = check_state(sc.initial)  # as simulate() passes it, so the compiled scan is shared
 
@@ -212,13 +216,15 @@ def run_benchmark(
 
     # --- cold compile: empty in-memory caches, persistent cache off -------------------------
     jax.clear_caches()
+    _native.clear_loop_cache()
     first = {}
-    with compilation_cache_disabled():
+    with compilation_cache_disabled(), _native.build_cache_disabled():
         for control in ("continuous", "digital"):
             say(f"compiling the {control} closed loop (persistent cache disabled) ...")
             t0 = time.perf_counter()
             traj = sim(control)
             first[control] = time.perf_counter() - t0
+            result[f"{control}_engine"] = traj.meta["engine"]
             if control == "continuous":
                 final_x = traj.x[-1]
 
@@ -228,11 +234,15 @@ def run_benchmark(
         say(f"timing {repeats} {control} runs of {cfg.n_steps} steps ...")
         med, times = _median_time(lambda: sim(control), repeats)
         kmed, _ = _median_time(lambda: kernel(cfg), repeats)
+        sim(control, "xla")  # compile the baseline
+        xmed, _ = _median_time(lambda: sim(control, "xla"), repeats)
         timings[control] = med
         result[f"{control}_run_s"] = med
         result[f"{control}_run_s_all"] = times
         result[f"{control}_steps_per_s"] = cfg.n_steps / med
         result[f"{control}_kernel_steps_per_s"] = cfg.n_steps / kmed
+        result[f"{control}_xla_steps_per_s"] = cfg.n_steps / xmed
+        result[f"{control}_speedup_vs_xla"] = xmed / med
         result[f"{control}_first_call_s"] = first[control]
     result["compile_s"] = max(first["continuous"] - timings["continuous"], 0.0)
     result["digital_compile_s"] = max(first["digital"] - timings["digital"], 0.0)

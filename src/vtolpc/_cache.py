@@ -8,6 +8,8 @@ Python tracing and lowering remain). The cache lives in
 * else ``$XDG_CACHE_HOME/vtolpc/jax``,
 * else ``~/.cache/vtolpc/jax``.
 
+The native engine's compiled kernels live beside it (:func:`native_cache_dir`).
+
 Every compilation is cached (``jax_persistent_cache_min_compile_time_secs = 0`` and no
 minimum entry size). :func:`enable_compilation_cache` must be called before the first
 compilation it should apply to; :func:`compilation_cache_disabled` turns it off temporarily
@@ -22,7 +24,7 @@ from pathlib import Path
 
 import jax
 
-__all__ = ["ENV_VAR", "cache_dir", "enable_compilation_cache", "compilation_cache_disabled"]
+__all__ = ["ENV_VAR", "cache_dir", "native_cache_dir", "enable_compilation_cache", "compilation_cache_disabled"]
 
 ENV_VAR = "VTOLPC_CACHE_DIR"
 _DISABLED = ("off", "none", "disabled")
@@ -38,6 +40,22 @@ def cache_dir() -> Path | None:
     xdg = os.environ.get("XDG_CACHE_HOME", "").strip()
     base = Path(xdg).expanduser() if xdg else Path.home() / ".cache"
     return base / "vtolpc" / "jax"
+
+
+def native_cache_dir() -> Path:
+    """Where the native engine keeps its compiled kernels (:mod:`vtolpc._native`).
+
+    ``$VTOLPC_CACHE_DIR/native`` when that is set, else ``native`` beside the JAX cache
+    (``~/.cache/vtolpc/native``); with the cache off, a directory of this user under the
+    system's temporary directory (a kernel must live in a file to be loaded).
+    """
+    import tempfile
+
+    override = os.environ.get(ENV_VAR, "").strip()
+    base = cache_dir()
+    if base is None:
+        return Path(tempfile.gettempdir()) / f"vtolpc-native-{os.getuid() if hasattr(os, 'getuid') else 'user'}"
+    return base / "native" if override else base.parent / "native"
 
 
 def _reset() -> None:

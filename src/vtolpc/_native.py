@@ -31,6 +31,7 @@ then runs the XLA loop.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import hashlib
 import itertools
@@ -45,7 +46,7 @@ import jax
 import jax.extend.core as jex
 import numpy as np
 
-__all__ = ["NativeUnsupported", "NativeLoop", "native_available", "scalarize", "emit"]
+__all__ = ["NativeUnsupported", "NativeLoop", "native_available", "scalarize", "emit", "cached_loop", "clear_loop_cache", "build_cache_disabled"]
 
 
 class NativeUnsupported(Exception):
@@ -109,6 +110,7 @@ class _Program:
         self.lines: list[str] = []
         self.kind: dict[str, str] = {}
         self.count = 0
+        self.n_params = 0
 
     def new(self, expr: str, kind: str) -> str:
         name = f"t{self.count}"
@@ -566,36 +568,71 @@ def _elementwise(fn, shape, *arrays):
     return out
 
 
-def scalarize(closed_jaxpr, float_dtype):
-    """Scalarise a loop body ``carry -> carry`` (a closed jaxpr whose inputs and outputs match).
+def _leaf_layout(avals, float_dtype, what):
+    layout, count = [], 0
+    for a in avals:
+        kind = _kind(a.dtype)
+        if kind == "f" and np.dtype(a.dtype) != np.dtype(float_dtype):
+            raise NativeUnsupported(f"a {a.dtype} {what} in a {np.dtype(float_dtype)} loop")
+        layout.append((tuple(a.shape), np.dtype(a.dtype), count))
+        count += int(np.prod(a.shape))
+    return layout
 
-    Returns ``(program, carry_names, outputs, layout)``: the statements, the C++ names of the
-    carry's scalars (``c0, c1, ...``), the element (name or constant) of each output scalar, and
-    for each carry leaf ``(shape, dtype, first index)``.
+
+def scalarize(closed_jaxpr, float_dtype, params=()):
+    """Scalarise a loop body ``carry -> (carry, logs)``: a closed jaxpr whose first outputs match
+    its inputs (the new carry) and whose other outputs, if any, are logged at every iteration.
+
+    Returns ``(program, carry_names, outputs, layout, log_layout)``: the statements, the C++ names
+    of the carry's scalars (``c0, c1, ...``), the element (a name or a constant) of each output
+    scalar (the carry's, then the logs'), and for each carry leaf and each log leaf
+    ``(shape, dtype, first index)``.
+
+    ``params`` are the values of the jaxpr's first inputs (the parameters: gains, inertia, ...),
+    which are not part of the carry. A float parameter is read by the kernel at run time (C++
+    ``p0, p1, ...``, from :func:`param_vector`), except an exact zero, which is folded (a diagonal
+    gain's zeros cost nothing); integer and boolean parameters are folded. So one kernel serves
+    every value of the gains with the same zero pattern (:func:`structure_key`).
     """
     prog = _Program(float_dtype)
     jaxpr = closed_jaxpr.jaxpr
-    args, layout, names = [], [], []
-    for v in jaxpr.invars:
-        kind = _kind(v.aval.dtype)
-        if kind == "f" and np.dtype(v.aval.dtype) != prog.float_dtype:
-            raise NativeUnsupported(f"a {v.aval.dtype} carry in a {prog.float_dtype} loop")
-        size = int(np.prod(v.aval.shape))
-        layout.append((tuple(v.aval.shape), np.dtype(v.aval.dtype), len(names)))
+    n_par = len(params)
+    env_params = []
+    count = 0
+    for v, value in zip(jaxpr.invars[:n_par], params):
+        arr = np.asarray(value, dtype=v.aval.dtype)
+        elems = np.empty(arr.size, dtype=object)
+        for j, x in enumerate(arr.reshape(-1)):
+            if arr.dtype == prog.float_dtype and x != 0:
+                name = f"p{count}"
+                count += 1
+                prog.kind[name] = "f"
+                elems[j] = name
+            else:
+                elems[j] = x
+        env_params.append(elems.reshape(arr.shape))
+    carry_vars = jaxpr.invars[n_par:]
+    layout = _leaf_layout([v.aval for v in carry_vars], float_dtype, "carry")
+    log_layout = _leaf_layout([v.aval for v in jaxpr.outvars[len(carry_vars):]], float_dtype, "log")
+    args, names = list(env_params), []
+    for (shape, dtype, _), v in zip(layout, carry_vars):
+        size = int(np.prod(shape))
         elems = np.empty(size, dtype=object)
         for j in range(size):
             n = f"c{len(names)}"
-            prog.kind[n] = kind
+            prog.kind[n] = _kind(dtype)
             names.append(n)
             elems[j] = n
-        args.append(elems.reshape(v.aval.shape))
+        args.append(elems.reshape(shape))
     outs = _Scalarizer(prog).call(closed_jaxpr, args)
     flat = []
-    for o, v in zip(outs, jaxpr.invars):
+    for o, v in zip(outs, carry_vars):
         if tuple(o.shape) != tuple(v.aval.shape):
             raise NativeUnsupported("the loop body must map the carry to a carry of the same shapes")
-        flat.extend(o.reshape(-1))
-    return prog, names, flat, layout
+    prog.n_params = count
+    for o in outs:
+        flat.extend(np.asarray(o, dtype=object).reshape(-1))
+    return prog, names, flat, layout, log_layout
 
 
 # ---------------------------------------------------------------------------------------------
@@ -666,7 +703,8 @@ static inline V v_min(V a, V b) { return (a != a) ? a : ((b != b) ? b : (a < b ?
 """
 
 _KERNEL = r"""
-extern "C" void vtolpc_run(T* fs, TI* is, long stride, long b0, long b1, long n_iter) {
+extern "C" void vtolpc_run(T* fs, TI* is, long stride, long b0, long b1, long n_iter, T* flog, TI* ilog, const T* P) {
+@PARAMS@
 #if defined(__x86_64__) && defined(__SSE__)
   const unsigned int csr = _mm_getcsr();
   _mm_setcsr(csr | 0x8040); /* flush denormals to zero, as XLA does */
@@ -688,8 +726,15 @@ extern "C" void vtolpc_run(T* fs, TI* is, long stride, long b0, long b1, long n_
 """
 
 
-def emit(prog: _Program, names, outputs, *, lanes: int, mvec: bool) -> str:
-    """C++ source of the kernel ``vtolpc_run`` for a scalarised body (see :func:`scalarize`)."""
+def emit(prog: _Program, names, outputs, *, lanes: int, mvec: bool, log_layout=()) -> str:
+    """C++ source of the kernel ``vtolpc_run`` for a scalarised body (see :func:`scalarize`).
+
+    ``vtolpc_run(fs, is, stride, b0, b1, n_iter, flog, ilog)`` runs SIMD blocks ``b0 .. b1 - 1``
+    of ``L`` vehicles: the float and integer carry scalars are rows of ``fs`` and ``is`` (row
+    length ``stride``), and iteration ``it`` writes its float and integer log scalars ``j`` at
+    ``flog[(it * nf + j) * stride + b L]`` (and so for ``ilog``); ``P`` holds the run-time
+    parameters ``p0, p1, ...``.
+    """
     f32 = prog.float_dtype == np.float32
     T, TI = ("float", "int32_t") if f32 else ("double", "int64_t")
     fslot, islot = {}, {}
@@ -712,7 +757,21 @@ def emit(prog: _Program, names, outputs, *, lanes: int, mvec: bool) -> str:
         ctype = "V" if prog.kind[n] == "f" else "I"
         finals.append(f"      const {ctype} o{j} = {prog.ref(o, prog.kind[n])};")
         assign.append(f"      {n} = o{j};")
+    logs = outputs[len(names):]
+    kinds = [_kind(dtype) for shape, dtype, _ in log_layout for _ in range(int(np.prod(shape)))]
+    nlf = sum(k == "f" for k in kinds)
+    nli = len(kinds) - nlf
+    jf = ji = 0
+    for e, kind in zip(logs, kinds):
+        if kind == "f":
+            finals.append(f"      {{ const V l_ = {prog.ref(e, kind)}; std::memcpy(flog + (it * {nlf} + {jf}) * stride + b * L, &l_, sizeof(V)); }}")
+            jf += 1
+        else:
+            val = f"({prog.ref(e, kind)} & vi(1))" if kind == "b" else prog.ref(e, kind)
+            finals.append(f"      {{ const I l_ = {val}; std::memcpy(ilog + (it * {nli} + {ji}) * stride + b * L, &l_, sizeof(I)); }}")
+            ji += 1
     body = "\n".join("      " + s for s in prog.lines)
+    params = "\n".join(f"  const V p{j} = vf(P[{j}]);" for j in range(prog.n_params))
     suffix = "f" if f32 else ""
     mv = f"_ZGVdN{lanes}v_"  # glibc's AVX2 vector functions (libmvec), e.g. _ZGVdN8v_tanhf
     decls = "\n".join(f"V {mv}{fn}{suffix}(V);" for fn in ("tanh", "exp", "log", "sin", "cos"))
@@ -723,6 +782,7 @@ def emit(prog: _Program, names, outputs, *, lanes: int, mvec: bool) -> str:
     kernel = (
         _KERNEL.replace("@LOAD@", "\n".join(load)).replace("@STORE@", "\n".join(store))
         .replace("@BODY@", body + "\n" + "\n".join(finals)).replace("@ASSIGN@", "\n".join(assign))
+        .replace("@PARAMS@", params)
     )
     return prelude + kernel
 
@@ -744,11 +804,13 @@ def _compiler() -> str | None:
 
 
 def _cache_root() -> Path:
-    from ._cache import cache_dir
+    from ._cache import native_cache_dir
 
-    base = cache_dir()
-    root = (base.parent / "native") if base is not None else Path(tempfile.gettempdir()) / f"vtolpc-native-{os.getuid()}"
-    root.mkdir(parents=True, exist_ok=True)
+    root = native_cache_dir()
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+    except OSError:  # an unwritable cache: build in a fresh temporary directory instead
+        root = Path(tempfile.mkdtemp(prefix="vtolpc-native-"))
     return root
 
 
@@ -763,6 +825,19 @@ def _cpu_signature() -> str:
     import platform
 
     return platform.processor() or platform.machine()
+
+
+_DISK_CACHE = [True]
+
+
+@contextlib.contextmanager
+def build_cache_disabled():
+    """Build kernels afresh (not from the disk cache) inside this context (``vtolpc bench``'s cold compile)."""
+    _DISK_CACHE[0] = False
+    try:
+        yield
+    finally:
+        _DISK_CACHE[0] = True
 
 
 def _build(source: str, out: Path, extra=()) -> tuple[bool, str]:
@@ -840,31 +915,46 @@ class NativeLoop:
         If the body uses a primitive the scalariser does not know, or no compiler works.
     """
 
-    def __init__(self, body, carry, float_dtype):
+    def __init__(self, body, carry, float_dtype, *, logged: bool = False, params=None):
         self.float_dtype = np.dtype(float_dtype)
+        self.logged = bool(logged)
+        self.has_params = params is not None
+        param_leaves, self.param_treedef = jax.tree_util.tree_flatten(params if self.has_params else ())
+        param_leaves = [np.asarray(a) for a in param_leaves]
+        self.param_key = structure_key(params, self.float_dtype) if self.has_params else None
         leaves, self.treedef = jax.tree_util.tree_flatten(carry)
+        self.log_treedef = None
+        n_par = len(param_leaves)
 
         def flat(*xs):
-            new = body(jax.tree_util.tree_unflatten(self.treedef, list(xs)))
+            c = jax.tree_util.tree_unflatten(self.treedef, list(xs[n_par:]))
+            if self.has_params:
+                new = body(jax.tree_util.tree_unflatten(self.param_treedef, list(xs[:n_par])), c)
+            else:
+                new = body(c)
+            new, logs = new if self.logged else (new, ())
             new_leaves, new_def = jax.tree_util.tree_flatten(new)
             if new_def != self.treedef:
                 raise NativeUnsupported("the loop body must return a carry of the same structure")
-            return new_leaves
+            log_leaves, self.log_treedef = jax.tree_util.tree_flatten(logs)
+            return new_leaves + log_leaves
 
-        closed = jax.make_jaxpr(flat)(*leaves)
+        closed = jax.make_jaxpr(flat)(*param_leaves, *leaves)
         ok, why = native_available()
         if not ok:
             raise NativeUnsupported(why)
-        prog, names, outputs, self.layout = scalarize(closed, self.float_dtype)
+        prog, names, outputs, self.layout, self.log_layout = scalarize(closed, self.float_dtype, param_leaves)
+        self.n_params = prog.n_params
         self.lanes = 8 if self.float_dtype == np.float32 else 4
         self.n_ops = len(prog.lines)
         self.mvec = bool(_toolchain_info()["mvec"])
-        self.source = emit(prog, names, outputs, lanes=self.lanes, mvec=self.mvec)
-        self.kinds = [prog.kind[n] for n in names]
+        self.source = emit(prog, names, outputs, lanes=self.lanes, mvec=self.mvec, log_layout=self.log_layout)
         key = hashlib.sha256(
             "\n".join([self.source, " ".join(_CXXFLAGS), str(_toolchain_info()["cxx"]), _cpu_signature()]).encode()
         ).hexdigest()[:24]
         path = _cache_root() / f"loop-{key}.so"
+        if not _DISK_CACHE[0]:
+            path = Path(tempfile.mkdtemp(prefix="vtolpc-cold-")) / path.name
         if not path.exists():
             ok, why = _build(self.source, path, ("-lmvec",) if self.mvec else ())
             if not ok:
@@ -873,39 +963,53 @@ class NativeLoop:
         self._lib = ctypes.CDLL(str(path))
         fn = self._lib.vtolpc_run
         fn.restype = None
-        fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_long, ctypes.c_long]
+        fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_long, ctypes.c_long,
+                       ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
         self._fn = fn
         self._int = np.int32 if self.float_dtype == np.float32 else np.int64
 
-    def __call__(self, carry, n_iter: int, *, threads: int = 1):
-        """Apply the body ``n_iter`` times to every vehicle of a batched ``carry`` (leading axis)."""
+    def __call__(self, carry, n_iter: int, *, threads: int = 1, params=None):
+        """Apply the body ``n_iter`` times to every vehicle of a batched ``carry`` (leading axis).
+
+        ``params``: the parameters (for a loop built with ``params``), any values with the
+        structure and zero pattern of those it was built with. Returns the new carry, and with
+        ``logged=True`` also the logs, each leaf of shape ``(B, n_iter) + shape`` (as ``vmap`` of
+        a ``lax.scan`` stacks them).
+        """
+        if self.has_params:
+            if params is None or structure_key(params, self.float_dtype) != self.param_key:
+                raise ValueError("this native loop was built for parameters of another structure or zero pattern")
+            P = param_vector(params, self.float_dtype)
+        else:
+            P = np.zeros(1, self.float_dtype)
+        assert P.size >= self.n_params
         leaves = [np.asarray(a) for a in jax.tree_util.tree_leaves(carry)]
         B = leaves[0].shape[0]
         L = self.lanes
         Bp = max(L, -(-B // L) * L)
-        nf = self.kinds.count("f")
-        ni = len(self.kinds) - nf
+        slots = _slots([k for shape, dtype, _ in self.layout for k in [_kind(dtype)] * int(np.prod(shape))])
+        nf = sum(k == "f" for k, _ in slots)
         fs = np.empty((max(nf, 1), Bp), self.float_dtype)
-        iis = np.empty((max(ni, 1), Bp), self._int)
-        slots = []
-        jf = ji = 0
-        for k in self.kinds:
-            if k == "f":
-                slots.append(("f", jf))
-                jf += 1
-            else:
-                slots.append(("i", ji))
-                ji += 1
+        iis = np.empty((max(len(slots) - nf, 1), Bp), self._int)
         pad = np.minimum(np.arange(Bp), B - 1)  # padded lanes repeat the last vehicle
         for a, (shape, dtype, start) in zip(leaves, self.layout):
             cols = a.reshape(B, -1)[pad]
             for j in range(cols.shape[1]):
                 kind, s = slots[start + j]
                 (fs if kind == "f" else iis)[s] = cols[:, j]
+        log_slots = _slots([k for shape, dtype, _ in self.log_layout for k in [_kind(dtype)] * int(np.prod(shape))])
+        nlf = sum(k == "f" for k, _ in log_slots)
+        n_iter = int(n_iter)
+        flog = np.empty((n_iter, max(nlf, 1), Bp) if self.logged else (1, 1, 1), self.float_dtype)
+        ilog = np.empty((n_iter, max(len(log_slots) - nlf, 1), Bp) if self.logged else (1, 1, 1), self._int)
         nb = Bp // L
         threads = max(1, min(int(threads), nb))
         edges = np.linspace(0, nb, threads + 1).astype(int)
-        calls = [(fs.ctypes.data, iis.ctypes.data, Bp, int(edges[i]), int(edges[i + 1]), int(n_iter)) for i in range(threads)]
+        calls = [
+            (fs.ctypes.data, iis.ctypes.data, Bp, int(edges[i]), int(edges[i + 1]), n_iter, flog.ctypes.data, ilog.ctypes.data,
+             P.ctypes.data)
+            for i in range(threads)
+        ]
         if threads == 1:
             self._fn(*calls[0])
         else:
@@ -914,12 +1018,113 @@ class NativeLoop:
                 t.start()
             for t in ts:
                 t.join()
-        out = []
-        for a, (shape, dtype, start) in zip(leaves, self.layout):
-            size = int(np.prod(shape))
-            cols = np.empty((B, size), dtype)
-            for j in range(size):
-                kind, s = slots[start + j]
-                cols[:, j] = (fs if kind == "f" else iis)[s, :B]
-            out.append(cols.reshape((B,) + shape))
-        return jax.tree_util.tree_unflatten(self.treedef, out)
+        out = jax.tree_util.tree_unflatten(self.treedef, _unpack(self.layout, slots, (fs, iis), B, ()))
+        if not self.logged:
+            return out
+        logs = _unpack(self.log_layout, log_slots, (flog, ilog), B, (n_iter,))
+        return out, jax.tree_util.tree_unflatten(self.log_treedef, logs)
+
+
+def structure_key(params, float_dtype):
+    """What a kernel built for ``params`` depends on: the pytree structure, each leaf's shape and
+    dtype, where its floats of the loop's type are exactly zero (folded), and the values of its
+    other leaves (integers, booleans, floats of another type: folded); not the other float
+    values, which the kernel reads at run time."""
+    leaves, treedef = jax.tree_util.tree_flatten(params)
+    parts = [str(treedef)]
+    for a in leaves:
+        a = np.asarray(a)
+        if a.dtype == np.dtype(float_dtype):
+            parts.append((a.shape, a.dtype.str, np.packbits(a.reshape(-1) == 0).tobytes()))
+        else:
+            parts.append((a.shape, a.dtype.str, a.tobytes()))
+    return tuple(parts)
+
+
+def param_vector(params, float_dtype):
+    """The run-time parameters ``p0, p1, ...`` of :func:`scalarize`: the non-zero floats of the
+    leaves, in order."""
+    vals = [np.asarray(a).reshape(-1) for a in jax.tree_util.tree_leaves(params)
+            if np.asarray(a).dtype == np.dtype(float_dtype)]
+    flat = np.concatenate(vals) if vals else np.zeros(0, float_dtype)
+    flat = flat[flat != 0]
+    return np.ascontiguousarray(flat if flat.size else np.zeros(1, float_dtype))
+
+
+def _slots(kinds):
+    """``(kind, row)`` of each scalar: floats and integers (and masks) numbered separately."""
+    out, nf, ni = [], 0, 0
+    for k in kinds:
+        if k == "f":
+            out.append(("f", nf))
+            nf += 1
+        else:
+            out.append(("i", ni))
+            ni += 1
+    return out
+
+
+def _unpack(layout, slots, buffers, B, lead):
+    """Leaves of shape ``(B,) + lead + shape`` from the rows of the kernel's buffers (``lead``:
+    the iteration axis of the logs, which comes first in the buffers)."""
+    fbuf, ibuf = buffers
+    leaves = []
+    for shape, dtype, start in layout:
+        size = int(np.prod(shape))
+        cols = np.empty((B,) + lead + (size,), dtype)
+        for j in range(size):
+            kind, s = slots[start + j]
+            rows = (fbuf if kind == "f" else ibuf)[..., s, :B]  # lead + (B,)
+            cols[..., j] = np.moveaxis(rows, -1, 0)
+        leaves.append(cols.reshape((B,) + lead + shape))
+    return leaves
+
+
+# ---------------------------------------------------------------------------------------------
+# One compiled loop per controller and settings, shared by calls and threads
+# ---------------------------------------------------------------------------------------------
+_LOOPS: dict = {}  # key -> (NativeLoop or the NativeUnsupported it raised, objects the key's ids name)
+_LOOPS_LOCK = threading.Lock()
+_KEY_LOCKS: dict = {}
+_LOOP_CACHE_SIZE = 16
+
+
+def _unwrap(loop):
+    if isinstance(loop, Exception):
+        raise loop
+    return loop
+
+
+def cached_loop(key, keep, build):
+    """The loop ``build()`` makes for ``key``, built once (also when threads ask at once).
+
+    ``key`` may hold ``id()`` of objects: ``keep`` (those objects) is stored with the entry so the
+    ids cannot be reused while it lives. A :class:`NativeUnsupported` from ``build`` is cached
+    too, so the next chunk of a run does not trace the body again only to fail again.
+    """
+    with _LOOPS_LOCK:
+        hit = _LOOPS.get(key)
+        if hit is not None:
+            return _unwrap(hit[0])
+        lock = _KEY_LOCKS.setdefault(key, threading.Lock())
+    with lock:
+        with _LOOPS_LOCK:
+            hit = _LOOPS.get(key)
+        if hit is not None:
+            return _unwrap(hit[0])
+        try:
+            loop = build()
+        except NativeUnsupported as e:
+            loop = e
+        with _LOOPS_LOCK:
+            while len(_LOOPS) >= _LOOP_CACHE_SIZE:
+                _LOOPS.pop(next(iter(_LOOPS)))
+            _LOOPS[key] = (loop, keep)
+            _KEY_LOCKS.pop(key, None)
+    return _unwrap(loop)
+
+
+def clear_loop_cache() -> None:
+    """Forget the compiled loops of this process (the disk cache stays)."""
+    with _LOOPS_LOCK:
+        _LOOPS.clear()

@@ -182,42 +182,77 @@ def _scan_logged(step, carry, n: int):
     return carry, jax.tree_util.tree_unflatten(treedef, out)
 
 
-@functools.partial(jax.jit, static_argnames=("n_steps", "substeps", "control"))
-def _run(controller, plant, state0, z0, dt, *, n_steps, substeps, control):
-    y0 = (state0.x, state0.v, state0.w, z0)
-    R0 = state0.R
+def _unperturbed_step(controller, plant, dt, *, substeps, control):
+    """One iteration of the unperturbed loop, ``(R, y) -> ((R, y), logs)``: a plant step under
+    continuous control, or a control period of ``substeps`` plant steps (logs with a leading
+    ``substeps`` axis) under digital control. Run by :func:`_run` (XLA) and :func:`_run_native`."""
     if control == "continuous":
         field = _closed_loop_field(controller, plant)
 
-        def step(carry, _):
+        def step(carry):
             R, y = carry
             R1, y1, out = rkmk4_step(field, R, y, dt)
             return (R1, y1), _log(R, y, out)
 
-        (R_end, y_end), logs = _scan_logged(step, (R0, y0), n_steps)
-    else:
-        period = dt * substeps
+        return step
+    period = dt * substeps
 
-        def sample(carry, _):
-            R, y = carry
-            x, v, w, z = y
-            out = controller(State(x, v, R, w), z)
-            field = _held_input_field(plant, out.thrust, out.torque)
+    def sample(carry):
+        R, y = carry
+        x, v, w, z = y
+        out = controller(State(x, v, R, w), z)
+        field = _held_input_field(plant, out.thrust, out.torque)
 
-            def sub(c, _):
-                Rs, ys = c
-                R1, y1, _ = rkmk4_step(field, Rs, ys, dt)
-                return (R1, y1), _log(Rs, ys, out)
+        def sub(c, _):
+            Rs, ys = c
+            R1, y1, _ = rkmk4_step(field, Rs, ys, dt)
+            return (R1, y1), _log(Rs, ys, out)
 
-            (R1, y1), logs = jax.lax.scan(sub, (R, y), None, length=substeps)
-            x1, v1, w1, _ = y1
-            return (R1, (x1, v1, w1, z + period * out.z_dot)), logs
+        (R1, y1), logs = jax.lax.scan(sub, (R, y), None, length=substeps)
+        x1, v1, w1, _ = y1
+        return (R1, (x1, v1, w1, z + period * out.z_dot)), logs
 
-        (R_end, y_end), logs = _scan_logged(sample, (R0, y0), n_steps // substeps)
-        logs = jax.tree_util.tree_map(lambda a: a.reshape((n_steps,) + a.shape[2:]), logs)
+    return sample
+
+
+def _with_final(controller, carry, logs, n_steps):
+    """The logs as ``n_steps + 1`` samples: the digital blocks flattened, the final state appended
+    with the controller evaluated there."""
+    R_end, y_end = carry
     x, v, w, z = y_end
     final = _log(R_end, y_end, controller(State(x, v, R_end, w), z))
-    return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b[None]], axis=0), logs, final)
+    return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a.reshape((n_steps,) + b.shape), b[None]], axis=0), logs, final)
+
+
+@functools.partial(jax.jit, static_argnames=("n_steps", "substeps", "control"))
+def _run(controller, plant, state0, z0, dt, *, n_steps, substeps, control):
+    step = _unperturbed_step(controller, plant, dt, substeps=substeps, control=control)
+    n_iter = n_steps if control == "continuous" else n_steps // substeps
+    carry, logs = _scan_logged(lambda c, _: step(c), (state0.R, (state0.x, state0.v, state0.w, z0)), n_iter)
+    return _with_final(controller, carry, logs, n_steps)
+
+
+_finish_native = jax.jit(_with_final, static_argnames=("n_steps",))
+
+
+def _run_native(controller, plant, state0, z0, dt, *, n_steps, substeps, control):
+    """:func:`_run` on the native engine (:mod:`vtolpc._native`): the same step, compiled to C++
+    with its logs written at every iteration; the final sample in JAX."""
+    from ._native import NativeLoop, cached_loop, structure_key
+
+    carry0 = (np.asarray(state0.R, float), tuple(np.asarray(a, float) for a in (state0.x, state0.v, state0.w, z0)))
+    n_iter = n_steps if control == "continuous" else n_steps // substeps
+    params = (controller, plant)  # read at run time: a new gain or inertia does not recompile
+    key = ("simulate", structure_key(params, np.float64), float(dt), substeps, control, np.shape(z0))
+
+    def body(p, carry):
+        return _unperturbed_step(p[0], p[1], dt, substeps=substeps, control=control)(carry)
+
+    loop = cached_loop(key, None, lambda: NativeLoop(body, carry0, np.float64, logged=True, params=params))
+    batched = jax.tree_util.tree_map(lambda a: a[None], carry0)
+    carry, logs = loop(batched, n_iter, params=params)
+    carry, logs = jax.tree_util.tree_map(lambda a: a[0], (carry, logs))
+    return _finish_native(controller, carry, logs, n_steps)
 
 
 # ----------------------------------------------------------------------------- perturbed runs
@@ -397,6 +432,7 @@ def simulate(
     delay: bool = False,
     seed: int = 0,
     rotor0=None,
+    engine: str = "auto",
 ) -> Trajectory:
     """Simulate the closed loop of the paper's eq. (1)-(2) under ``controller``.
 
@@ -438,11 +474,18 @@ def simulate(
         measurement ``fold_in(key, 1)``); the same seed gives a bit-identical trajectory.
     rotor0 : (4,), optional
         Initial rotor torques with rotor lag (default: the clipped hover at ``plant.mass * g``).
+    engine : ``"auto"`` (default), ``"native"`` or ``"xla"``
+        What runs the unperturbed loop: XLA's ``lax.scan``, or the same step compiled to C++ by
+        :mod:`vtolpc._native` (many times faster; a C++ compiler is needed; the gains are read at
+        run time, so a new gain does not recompile); ``"auto"``: native where it can run, else XLA.
+        Perturbed runs always use XLA. ``Trajectory.meta["engine"]`` says which ran (and
+        ``meta["engine_note"]`` why ``"auto"`` fell back).
 
     With none of ``disturbance, measurement, actuator, delay`` (a measurement model whose bounds
     and bias are all zero counts as none) the unperturbed simulator runs: the same compiled code
     as before these options existed. A zero disturbance or an unlimited mixer without lag gives a
-    bit-identical trajectory too (adding an exact zero changes no floating-point value).
+    trajectory bit-identical to the unperturbed run on ``engine="xla"`` (adding an exact zero
+    changes no floating-point value; the native engine's agrees with it to rounding).
 
     Returns
     -------
@@ -460,6 +503,8 @@ def simulate(
         raise TypeError(
             f"controller must be a PositionController (or another AbstractController), got {type(controller).__name__}."
         )
+    if engine not in ("auto", "native", "xla"):
+        raise ValueError(f"engine must be 'auto', 'native' or 'xla', got {engine!r}.")
     cfg = SimulationConfig.make(t_final, dt, control, control_rate)
     initial = check_state(State(*initial), "initial state")
     plant = controller.vehicle if plant is None else plant
@@ -472,8 +517,27 @@ def simulate(
         measurement = None  # all bounds and the bias zero: the controller sees the true state
     perturbed = not (disturbance is None and measurement is None and actuator is None and not delay)
     extra = {}
+    ran = {"engine": "xla"}
+    if perturbed and engine == "native":
+        raise ValueError(
+            "engine='native' runs only unperturbed loops: with a disturbance, sensor noise, an actuator or delay "
+            "the loop carries random streams (threefry), which it does not compile; use engine='auto' or 'xla'."
+        )
     if not perturbed:
-        logs = _run(controller, plant, initial, z0, cfg.dt, n_steps=cfg.n_steps, substeps=cfg.substeps, control=cfg.control)
+        steps = dict(n_steps=cfg.n_steps, substeps=cfg.substeps, control=cfg.control)
+        logs = None
+        if engine != "xla":
+            from ._native import NativeUnsupported
+
+            try:
+                logs = _run_native(controller, plant, initial, z0, cfg.dt, **steps)
+                ran = {"engine": "native"}
+            except NativeUnsupported as e:
+                if engine == "native":
+                    raise ValueError(f"engine='native' cannot run this loop: {e}. Use engine='auto' or 'xla'.") from e
+                ran = {"engine": "xla", "engine_note": f"native engine unavailable: {e}"}
+        if logs is None:
+            logs = _run(controller, plant, initial, z0, cfg.dt, **steps)
         logs = jax.device_get(logs)
         out = logs.pop("out")
         u, tau = np.asarray(out.thrust), np.asarray(out.torque)
@@ -521,6 +585,7 @@ def simulate(
         diagnostics={**{k: np.asarray(getattr(out, k)) for k in ("Td", "Rr", "wr", "wr_dot", "Rt", "wt", "tau_d")}, **extra},
         meta={
             **(meta or {}),
+            **ran,
             "simulation": dataclasses.asdict(cfg),
             "plant": plant.to_dict(),
             "target": {
