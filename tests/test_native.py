@@ -322,3 +322,23 @@ def test_simulate_engine_is_checked():
         vtolpc.simulate(sc.build_controller(), sc.initial, t_final=0.1, engine="fast")
     with pytest.raises(ValueError, match="engine='native' runs only unperturbed"):
         vtolpc.simulate(sc.build_controller(), sc.initial, t_final=0.1, engine="native", disturbance=ConstantDisturbance(force=(1.0, 0, 0)))
+
+
+def test_cli_engine_option(tmp_path):
+    from typer.testing import CliRunner
+
+    from vtolpc.cli import app
+
+    runner = CliRunner()
+    bad = runner.invoke(app, ["simulate", "paper-case1", "--t-final", "0.1", "--engine", "gpu"])
+    assert bad.exit_code == 2 and "--engine must be 'auto', 'native' or 'xla'" in bad.output
+    perturbed = runner.invoke(app, ["simulate", "paper-case1-disturbed", "--t-final", "0.1", "--engine", "native"])
+    assert perturbed.exit_code == 2 and "--engine native runs only unperturbed loops" in perturbed.output
+    out = tmp_path / "t.npz"
+    ok = runner.invoke(app, ["simulate", "paper-case1", "--t-final", "0.1", "--engine", "native", "--out", str(out)])
+    assert ok.exit_code == 0, ok.output
+    import vtolpc
+
+    assert vtolpc.Trajectory.load(out).meta["engine"] == "native"
+    bad = runner.invoke(app, ["verify", "--samples", "4", "--t-final", "0.1", "--t-hold", "0.05", "--engine", "fast", "--out", str(tmp_path / "v")])
+    assert bad.exit_code == 2 and "--engine must be" in bad.output

@@ -407,7 +407,7 @@ def batch_summaries(
         if engine == "native":
             raise ValueError(
                 "engine='native' runs only unperturbed loops: the perturbed loop (disturbances, sensor noise, "
-                "actuator, delay) carries random streams (threefry), which it does not compile; use engine='auto' or 'xla'."
+                "actuator, delay) carries random streams (threefry), which it does not compile; use engine='auto' or engine='xla'."
             )
         _, rotor0, noise_rate = _check_perturbations(cfg, plant, disturbance, measurement, actuator, delay, 0, None)
         seeds = np.zeros(B, np.uint32) if seeds is None else np.asarray(seeds)
@@ -431,7 +431,7 @@ def batch_summaries(
                 report.update(engine="native")
             except NativeUnsupported as e:
                 if engine == "native":
-                    raise ValueError(f"engine='native' cannot run this loop: {e}. Use engine='auto' or 'xla'.") from e
+                    raise ValueError(f"engine='native' cannot run this loop: {e}. Use engine='auto' or engine='xla'.") from e
                 report.update(engine="xla", engine_note=f"native engine unavailable: {e}")
         if out is None:
             out = _batch(*loop, cfg.dt, *eps, box, crit, **steps)

@@ -521,7 +521,7 @@ def simulate(
     if perturbed and engine == "native":
         raise ValueError(
             "engine='native' runs only unperturbed loops: with a disturbance, sensor noise, an actuator or delay "
-            "the loop carries random streams (threefry), which it does not compile; use engine='auto' or 'xla'."
+            "the loop carries random streams (threefry), which it does not compile; use engine='auto' or engine='xla'."
         )
     if not perturbed:
         steps = dict(n_steps=cfg.n_steps, substeps=cfg.substeps, control=cfg.control)
@@ -534,7 +534,7 @@ def simulate(
                 ran = {"engine": "native"}
             except NativeUnsupported as e:
                 if engine == "native":
-                    raise ValueError(f"engine='native' cannot run this loop: {e}. Use engine='auto' or 'xla'.") from e
+                    raise ValueError(f"engine='native' cannot run this loop: {e}. Use engine='auto' or engine='xla'.") from e
                 ran = {"engine": "xla", "engine_note": f"native engine unavailable: {e}"}
         if logs is None:
             logs = _run(controller, plant, initial, z0, cfg.dt, **steps)

@@ -63,6 +63,7 @@ _OPTION_NAMES = (
     (re.compile(r"\bcontrol_rate\b"), "--control-rate"),
     (re.compile(r"\bt_final\b"), "--t-final"),
     (re.compile(r"(?<![\w-])dt\b"), "--dt"),
+    (re.compile(r"engine='(\w+)'"), r"--engine \1"),
 )
 
 
@@ -584,12 +585,18 @@ def simulate(
         Optional[int],
         typer.Option("--row", help="The row of --initial (0-based; the `index` column of a samples.csv). Needed when the file has several rows.", show_default=False),
     ] = None,
+    engine: Annotated[
+        str,
+        typer.Option("--engine", help="What runs the loop: 'native' (compiled to SIMD C++, several times faster; needs a C++ compiler; unperturbed runs only), 'xla', or 'auto' (native where it can run). The saved meta says which ran."),
+    ] = "auto",
 ):
     """Simulate a scenario under the composed controller (eq. 6) and print a summary.
 
     The position law and its saturation are chosen with --pmpc and --saturation (extraction eq. 12 and attitude stabiliser eq. 13 as in the paper). Before simulating, the law's hover analysis for the actual mass ratio m/m_nominal is printed in the summary, with a warning on stderr when the law cannot hold hover or keeps a steady offset (eq. 9 does under a mass error, by design). Exits 2 on bad input (checked before simulating) and 1 if the simulation diverges (the message gives the time and the last good state).
     """
     try:
+        if engine not in ("auto", "native", "xla"):
+            raise _Fail(f"--engine must be 'auto', 'native' or 'xla', got {engine!r}.")
         sc, file_settings = _scenario_or_file(scenario, config)
         t_final, dt, control, control_rate, seed, delay = _settings(file_settings, t_final, dt, control, control_rate, seed, delay)
         cfg = _simulation_config(t_final, dt, control, control_rate)
@@ -621,7 +628,7 @@ def simulate(
     try:
         traj = run_simulation(
             ctl, sc.initial, t_final=cfg.t_final, dt=cfg.dt, control=cfg.control,
-            control_rate=cfg.control_rate, meta=meta, **{**sim_kwargs, "plant": sc.vehicle},
+            control_rate=cfg.control_rate, meta=meta, engine=engine, **{**sim_kwargs, "plant": sc.vehicle},
         )
     except SimulationDiverged as exc:
         _exit(_Fail(str(exc), EXIT_FAILED))
