@@ -342,3 +342,15 @@ def test_cli_engine_option(tmp_path):
     assert vtolpc.Trajectory.load(out).meta["engine"] == "native"
     bad = runner.invoke(app, ["verify", "--samples", "4", "--t-final", "0.1", "--t-hold", "0.05", "--engine", "fast", "--out", str(tmp_path / "v")])
     assert bad.exit_code == 2 and "--engine must be" in bad.output
+
+
+def test_auto_leaves_an_accelerator_to_xla(monkeypatch):
+    """With an accelerator as JAX's default backend, ``auto`` runs XLA there and says why;
+    ``native`` still runs on the CPU."""
+    import vtolpc
+
+    monkeypatch.setattr(_native.jax, "default_backend", lambda: "gpu")
+    sc = get_scenario("paper-case1")
+    traj = vtolpc.simulate(sc.build_controller(), sc.initial, t_final=0.05)
+    assert traj.meta["engine"] == "xla" and "gpu" in traj.meta["engine_note"]
+    assert vtolpc.simulate(sc.build_controller(), sc.initial, t_final=0.05, engine="native").meta["engine"] == "native"

@@ -421,20 +421,14 @@ def batch_summaries(
         )
         report.update(engine="xla", engine_note="perturbed loop (random streams): run by XLA")
     else:
-        out = None
-        steps = dict(n_steps=cfg.n_steps, substeps=cfg.substeps, control=cfg.control)
-        if engine != "xla":
-            from ._native import NativeUnsupported
+        from ._native import run_engine
 
-            try:
-                out = _run_native(*loop, cfg.dt, *eps, box, crit, threads=threads, **steps)
-                report.update(engine="native")
-            except NativeUnsupported as e:
-                if engine == "native":
-                    raise ValueError(f"engine='native' cannot run this loop: {e}. Use engine='auto' or engine='xla'.") from e
-                report.update(engine="xla", engine_note=f"native engine unavailable: {e}")
-        if out is None:
-            out = _batch(*loop, cfg.dt, *eps, box, crit, **steps)
-            report.setdefault("engine", "xla")
+        steps = dict(n_steps=cfg.n_steps, substeps=cfg.substeps, control=cfg.control)
+        out, ran = run_engine(
+            engine,
+            lambda: _run_native(*loop, cfg.dt, *eps, box, crit, threads=threads, **steps),
+            lambda: _batch(*loop, cfg.dt, *eps, box, crit, **steps),
+        )
+        report.update(ran)
     out = jax.device_get(out)
     return {k: np.asarray(v, np.float64 if np.issubdtype(v.dtype, np.floating) else v.dtype) for k, v in out.items()}

@@ -46,7 +46,7 @@ import jax
 import jax.extend.core as jex
 import numpy as np
 
-__all__ = ["NativeUnsupported", "NativeLoop", "native_available", "scalarize", "emit", "cached_loop", "clear_loop_cache", "build_cache_disabled"]
+__all__ = ["NativeUnsupported", "NativeLoop", "native_available", "run_engine", "auto_declines", "scalarize", "emit", "cached_loop", "clear_loop_cache", "build_cache_disabled"]
 
 
 class NativeUnsupported(Exception):
@@ -889,6 +889,36 @@ def _toolchain_info() -> dict:
                             info["mvec"] = False
         _toolchain.update(info)
         return _toolchain
+
+
+def auto_declines() -> str | None:
+    """Why ``engine="auto"`` should not take the native engine here (``None``: it should try).
+
+    The native engine is CPU code; when JAX's default backend is an accelerator, ``auto`` leaves
+    the loop to XLA there (``engine="native"`` still runs it on the CPU)."""
+    backend = jax.default_backend()
+    return None if backend == "cpu" else f"JAX's default backend is {backend}: XLA runs the loop there"
+
+
+def run_engine(engine: str, native, xla):
+    """``native()`` or ``xla()`` as ``engine`` (``"auto"``, ``"native"``, ``"xla"``) asks.
+
+    Returns ``(result, ran)`` with ``ran = {"engine": ...}`` and, when ``"auto"`` ran XLA,
+    ``"engine_note"`` saying why. With ``"native"``, a loop the native engine cannot run raises
+    ``ValueError`` naming the reason.
+    """
+    if engine == "xla":
+        return xla(), {"engine": "xla"}
+    if engine == "auto":
+        why = auto_declines()
+        if why:
+            return xla(), {"engine": "xla", "engine_note": why}
+    try:
+        return native(), {"engine": "native"}
+    except NativeUnsupported as e:
+        if engine == "native":
+            raise ValueError(f"engine='native' cannot run this loop: {e}. Use engine='auto' or engine='xla'.") from e
+        return xla(), {"engine": "xla", "engine_note": f"native engine unavailable: {e}"}
 
 
 def native_available() -> tuple[bool, str]:

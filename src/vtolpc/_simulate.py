@@ -517,27 +517,21 @@ def simulate(
         measurement = None  # all bounds and the bias zero: the controller sees the true state
     perturbed = not (disturbance is None and measurement is None and actuator is None and not delay)
     extra = {}
-    ran = {"engine": "xla"}
+    ran = {"engine": "xla", "engine_note": "perturbed loop (random streams): run by XLA"}
     if perturbed and engine == "native":
         raise ValueError(
             "engine='native' runs only unperturbed loops: with a disturbance, sensor noise, an actuator or delay "
             "the loop carries random streams (threefry), which it does not compile; use engine='auto' or engine='xla'."
         )
     if not perturbed:
-        steps = dict(n_steps=cfg.n_steps, substeps=cfg.substeps, control=cfg.control)
-        logs = None
-        if engine != "xla":
-            from ._native import NativeUnsupported
+        from ._native import run_engine
 
-            try:
-                logs = _run_native(controller, plant, initial, z0, cfg.dt, **steps)
-                ran = {"engine": "native"}
-            except NativeUnsupported as e:
-                if engine == "native":
-                    raise ValueError(f"engine='native' cannot run this loop: {e}. Use engine='auto' or engine='xla'.") from e
-                ran = {"engine": "xla", "engine_note": f"native engine unavailable: {e}"}
-        if logs is None:
-            logs = _run(controller, plant, initial, z0, cfg.dt, **steps)
+        steps = dict(n_steps=cfg.n_steps, substeps=cfg.substeps, control=cfg.control)
+        logs, ran = run_engine(
+            engine,
+            lambda: _run_native(controller, plant, initial, z0, cfg.dt, **steps),
+            lambda: _run(controller, plant, initial, z0, cfg.dt, **steps),
+        )
         logs = jax.device_get(logs)
         out = logs.pop("out")
         u, tau = np.asarray(out.thrust), np.asarray(out.torque)
