@@ -384,11 +384,18 @@ def test_digital_mode_updates_the_integral_state_by_forward_euler(scenario1):
     np.testing.assert_array_equal(blocks, np.broadcast_to(blocks[:, :1], blocks.shape))
 
 
-def test_compile_feedback_matches_the_controller():
-    """The packed, compiled feedback for Python callers returns the controller's own (u, tau, z')."""
+@pytest.mark.parametrize("engine", ["native", "xla"])
+def test_compile_feedback_matches_the_controller(engine):
+    """The packed, compiled feedback for Python callers returns the controller's own (u, tau, z'),
+    on either engine."""
+    from vtolpc import _native
+
+    if engine == "native" and not _native.native_available()[0]:
+        pytest.skip("no working C++ compiler")
     sc = v.get_scenario("mass-mismatch")
     ctl = sc.build_controller(pmpc=v.SaturatedPID())
-    feedback = v.compile_feedback(ctl)
+    feedback = v.compile_feedback(ctl, engine=engine)
+    assert feedback.engine == engine
     rng = np.random.default_rng(3)
     for _ in range(5):
         R = np.asarray(v.rotation_from_rpy(*rng.uniform(-1, 1, 3)))

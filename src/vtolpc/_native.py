@@ -46,7 +46,7 @@ import jax
 import jax.extend.core as jex
 import numpy as np
 
-__all__ = ["NativeUnsupported", "NativeLoop", "native_available", "run_engine", "auto_declines", "scalarize", "emit", "cached_loop", "clear_loop_cache", "build_cache_disabled"]
+__all__ = ["NativeUnsupported", "NativeLoop", "native_available", "run_engine", "auto_declines", "scalarize", "emit", "cached_loop", "clear_loop_cache", "build_cache_disabled", "packed_call"]
 
 
 class NativeUnsupported(Exception):
@@ -1053,6 +1053,37 @@ class NativeLoop:
             return out
         logs = _unpack(self.log_layout, log_slots, (flog, ilog), B, (n_iter,))
         return out, jax.tree_util.tree_unflatten(self.log_treedef, logs)
+
+
+def packed_call(loop: "NativeLoop", params=None):
+    """A fast ``f(column) -> column`` over one iteration of ``loop`` for **one** vehicle whose carry
+    is all floats: the carry's scalars in (in leaf order), the new carry's out.
+
+    For calling a compiled feedback from Python (:func:`vtolpc.compile_feedback`): the buffers
+    are allocated once, so a call is a copy in, the kernel, a copy out (microseconds). Calls are
+    serialised by a lock (the buffers are shared).
+    """
+    kinds = [_kind(dtype) for shape, dtype, _ in loop.layout for _ in range(int(np.prod(shape)))]
+    if any(k != "f" for k in kinds) or loop.logged:
+        raise NativeUnsupported("packed_call needs an all-float carry and no logs")
+    if loop.has_params and structure_key(params, loop.float_dtype) != loop.param_key:
+        raise ValueError("this native loop was built for parameters of another structure or zero pattern")
+    L = loop.lanes
+    fs = np.zeros((len(kinds), L), loop.float_dtype)
+    spare = np.zeros((1, 1, 1), loop._int)
+    flog = np.zeros((1, 1, 1), loop.float_dtype)
+    P = param_vector(params, loop.float_dtype) if loop.has_params else np.zeros(1, loop.float_dtype)
+    args = (fs.ctypes.data, spare.ctypes.data, L, 0, 1, 1, flog.ctypes.data, spare.ctypes.data, P.ctypes.data)
+    fn, lock = loop._fn, threading.Lock()
+
+    def call(column):
+        with lock:
+            fs[...] = np.asarray(column, loop.float_dtype)[:, None]
+            fn(*args)
+            return fs[:, 0].copy()
+
+    call.buffers = (fs, spare, flog, P)  # alive as long as the callable
+    return call
 
 
 def structure_key(params, float_dtype):
