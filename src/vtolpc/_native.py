@@ -1,4 +1,8 @@
-"""Native engine of the batched loop: a traced loop body compiled to SIMD C++ (``engine="native"``).
+"""Native engine: a traced loop body compiled to SIMD C++ (``engine="native"``).
+
+Used by the batched loop of ``vtolpc verify`` (:func:`vtolpc._batch.batch_summaries`), by
+:func:`vtolpc.simulate` (unperturbed runs, with per-step logs) and by
+:func:`vtolpc.compile_feedback`.
 
 XLA on the CPU runs the vmapped closed loop as a few dozen array kernels per step, each a pass
 over memory that recomputes shared sub-expressions; about 1 us per vehicle-step on one core. The
@@ -18,6 +22,9 @@ over the batch, ``L`` vehicles per SIMD vector (8 in float32, 4 in float64 on AV
    ``n_iter`` times in registers and stores it back; GCC's vector extensions give one SIMD
    instruction per scalar operation; the vector math library of glibc (libmvec) supplies
    ``tanh``, ``exp``, ``log``, ``sin``, ``cos`` where it exists;
+   the parameters (the float leaves of the controller and the plant: gains, inertia, target)
+   are read by the kernel at run time, exact zeros folded, so one kernel serves every gain
+   with the same zero pattern (:func:`structure_key`);
 4. :class:`NativeLoop` compiles it once with the system's C++ compiler (``$CXX``, else ``g++``
    or ``c++``) into a cache directory keyed by the source, and runs it through :mod:`ctypes`
    (which releases the GIL, so threads run chunks side by side).
@@ -170,7 +177,7 @@ class _Scalarizer:
             return p.new(f"(({a} - {a}) == vf(0))", "b")
         if name == "integer_pow":
             y = int(params["y"])
-            r = self._pow(a, abs(y), kind)
+            r = self._pow(a, abs(y), kind, out_dtype)
             return self.binary("div", _const(1, out_dtype), r, out_dtype) if y < 0 else r
         if name == "round":
             fn = "v_rint" if params.get("rounding_method", 0) == 1 else "v_round"
@@ -187,12 +194,13 @@ class _Scalarizer:
             return p.new(f"{_UNARY_F[name]}({a})", kind)
         raise NativeUnsupported(f"primitive {name}")
 
-    def _pow(self, a, y, kind):
+    def _pow(self, a, y, kind, out_dtype):
+        """``a ** y`` for an integer ``y >= 0`` by repeated squaring."""
         if y == 0:
-            return self.p.lit(1, kind) and _const(1, self.p.float_dtype if kind == "f" else np.int64)
+            return _const(1, out_dtype)
         if y == 1:
             return a
-        half = self._pow(a, y // 2, kind)
+        half = self._pow(a, y // 2, kind, out_dtype)
         sq = self.p.new(f"{half} * {half}", kind)
         return self.p.new(f"{sq} * {a}", kind) if y % 2 else sq
 
