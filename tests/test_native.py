@@ -354,3 +354,18 @@ def test_auto_leaves_an_accelerator_to_xla(monkeypatch):
     traj = vtolpc.simulate(sc.build_controller(), sc.initial, t_final=0.05)
     assert traj.meta["engine"] == "xla" and "gpu" in traj.meta["engine_note"]
     assert vtolpc.simulate(sc.build_controller(), sc.initial, t_final=0.05, engine="native").meta["engine"] == "native"
+
+
+def test_new_tolerances_and_step_reuse_the_batch_kernel(case1):
+    """Tolerances, bounds and dt are kernel parameters too: changing them reuses the compiled
+    loop, and the summaries are those of the new settings (they equal XLA's)."""
+    sc, ic = case1
+    ctl = build_comparison_controller("lee-ac", sc)
+    args = (ctl, sc.vehicle, ic.x, ic.v, ic.rotations(), ic.w)
+    batch_summaries(*args, SimulationConfig.make(0.2, 1e-3, "digital", 500.0), eps_x=0.05, eps_R_deg=2.0, engine="native")
+    n_loops = len(_native._LOOPS)
+    cfg = SimulationConfig.make(0.2, 5e-4, "digital", 1000.0)  # the same two plant steps per control period
+    kw = dict(eps_x=0.3, eps_R_deg=7.0)
+    native = batch_summaries(*args, cfg, **kw, engine="native")
+    assert len(_native._LOOPS) == n_loops
+    _assert_summaries_equal(native, batch_summaries(*args, cfg, **kw, engine="xla"), 1e-9)

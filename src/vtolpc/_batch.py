@@ -303,14 +303,18 @@ def _run_native(controller, plant, x0, v0, R0, w0, z0, dt, eps_x, cos_eps, bound
     carry0 = _init_batch(controller, plant, x0, v0, R0, w0, z0, *args, substeps=substeps, control=control)
     carry0 = jax.device_get(carry0)
     W, a, b = crit
-    params = (controller, plant, W)  # read by the kernel at run time: a new gain does not recompile
     dtype = np.asarray(W).dtype
+    # read by the kernel at run time, so new gains, tolerances or a new dt do not recompile
+    settings = np.asarray([a, b, dt, eps_x, cos_eps, *bounds], dtype)
+    params = (controller, plant, W, settings)
     shapes = tuple((np.shape(x)[1:], np.asarray(x).dtype.str) for x in jax.tree_util.tree_leaves(carry0))
-    key = ("batch", structure_key(params, dtype), float(a), float(b), float(dt), float(eps_x), float(cos_eps),
-           tuple(map(float, bounds)), substeps, control, shapes)
+    key = ("batch", structure_key(params, dtype), substeps, control, shapes)
 
     def body(p, carry):
-        _, step, _ = _sample_program(p[0], p[1], dt, eps_x, cos_eps, bounds, (p[2], a, b), substeps=substeps, control=control)
+        ctl, veh, W_, s_ = p
+        _, step, _ = _sample_program(
+            ctl, veh, s_[2], s_[3], s_[4], (s_[5], s_[6], s_[7]), (W_, s_[0], s_[1]), substeps=substeps, control=control
+        )
         return step(carry)
 
     def build():

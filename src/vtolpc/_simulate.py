@@ -242,11 +242,11 @@ def _run_native(controller, plant, state0, z0, dt, *, n_steps, substeps, control
 
     carry0 = (np.asarray(state0.R, float), tuple(np.asarray(a, float) for a in (state0.x, state0.v, state0.w, z0)))
     n_iter = n_steps if control == "continuous" else n_steps // substeps
-    params = (controller, plant)  # read at run time: a new gain or inertia does not recompile
-    key = ("simulate", structure_key(params, np.float64), float(dt), substeps, control, np.shape(z0))
+    params = (controller, plant, np.float64(dt))  # read at run time: a new gain or dt does not recompile
+    key = ("simulate", structure_key(params, np.float64), substeps, control, np.shape(z0))
 
     def body(p, carry):
-        return _unperturbed_step(p[0], p[1], dt, substeps=substeps, control=control)(carry)
+        return _unperturbed_step(p[0], p[1], p[2], substeps=substeps, control=control)(carry)
 
     loop = cached_loop(key, None, lambda: NativeLoop(body, carry0, np.float64, logged=True, params=params))
     batched = jax.tree_util.tree_map(lambda a: a[None], carry0)
