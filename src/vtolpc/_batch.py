@@ -6,7 +6,9 @@ step inside the compiled loop (running reductions). The loop is written here wit
 over :func:`vtolpc._integrate.rkmk4_step` and the vector fields of :mod:`vtolpc._simulate`
 (:func:`_closed_loop_field` for ``continuous`` control, :func:`_held_input_field` for ``digital``),
 so the dynamics, the integrator and the zero-order hold are exactly those of
-:func:`vtolpc.simulate`; the summaries equal those computed from its trajectory.
+:func:`vtolpc.simulate`; the summaries equal those computed from its trajectory. The same loop
+body (:func:`_sample_program`) runs either vmapped in XLA or compiled to SIMD C++ by
+:mod:`vtolpc._native` (``engine``, see :func:`batch_summaries`).
 
 The summaries are taken over the same ``N = n_steps + 1`` samples ``t_k = k dt`` that
 :func:`vtolpc.simulate` logs (the last one with the controller re-evaluated at the final state):

@@ -36,6 +36,14 @@ The plant step is the fourth-order Lie-group Runge-Kutta method of :mod:`._integ
 attitude stays on SO(3). Runs are compiled once per (controller structure, step count, mode)
 and reused; gains, vehicle and initial state are traced arguments, so changing them does not
 recompile.
+
+Engines
+-------
+The unperturbed step (:func:`_unperturbed_step`) runs either in XLA (:func:`_run`, a
+``lax.scan``) or compiled to C++ by :mod:`._native` (:func:`_run_native`, the same step's
+jaxpr, with its logs written at every iteration; gains, vehicle and ``dt`` are read by the
+kernel at run time, so they do not rebuild it either). ``engine="auto"`` takes the native one
+where it can run; ``Trajectory.meta["engine"]`` records which ran.
 """
 
 from __future__ import annotations
