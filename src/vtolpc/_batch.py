@@ -40,7 +40,9 @@ import numpy as np
 
 from ._integrate import rkmk4_step
 from ._disturbances import MeasurementNoise
-from ._simulate import DivergenceBounds, _check_perturbations, _closed_loop_field, _held_input_field, perturbed_program
+from ._simulate import (
+    DivergenceBounds, _check_perturbations, _closed_loop_field, _held_input_field, _iterations, perturbed_program,
+)
 from ._vehicle import State
 
 __all__ = ["batch_summaries", "cast_floats", "SUMMARY_FIELDS", "PRECISIONS", "ENGINES"]
@@ -206,13 +208,9 @@ def _sample_program(controller, plant, dt, eps_x, cos_eps, bounds, crit, *, subs
     return init, body, finish
 
 
-def _n_iter(n_steps, substeps, control):
-    return n_steps if control == "continuous" else n_steps // substeps
-
-
 def _one_sample(controller, plant, x0, v0, R0, w0, z0, dt, eps_x, cos_eps, bounds, crit, *, n_steps, substeps, control):
     init, body, finish = _sample_program(controller, plant, dt, eps_x, cos_eps, bounds, crit, substeps=substeps, control=control)
-    carry, _ = jax.lax.scan(lambda c, _: (body(c), None), init(x0, v0, R0, w0, z0), None, length=_n_iter(n_steps, substeps, control))
+    carry, _ = jax.lax.scan(lambda c, _: (body(c), None), init(x0, v0, R0, w0, z0), None, length=_iterations(n_steps, substeps, control))
     return finish(carry)
 
 
@@ -323,7 +321,7 @@ def _run_native(controller, plant, x0, v0, R0, w0, z0, dt, eps_x, cos_eps, bound
         return NativeLoop(body, jax.tree_util.tree_map(lambda x: x[0], carry0), dtype, params=params)
 
     loop = cached_loop(key, None, build)
-    carry = loop(carry0, _n_iter(n_steps, substeps, control), threads=threads, params=params)
+    carry = loop(carry0, _iterations(n_steps, substeps, control), threads=threads, params=params)
     return _finish_batch(controller, plant, carry, *args, substeps=substeps, control=control)
 
 
@@ -410,11 +408,9 @@ def batch_summaries(
     if isinstance(measurement, MeasurementNoise) and measurement.is_zero:
         measurement = None
     if not (disturbance is None and measurement is None and actuator is None and not delay):
-        if engine == "native":
-            raise ValueError(
-                "engine='native' runs only unperturbed loops: the perturbed loop (disturbances, sensor noise, "
-                "actuator, delay) carries random streams (threefry), which it does not compile; use engine='auto' or engine='xla'."
-            )
+        from ._native import perturbed_engine
+
+        ran = perturbed_engine(engine)
         _, rotor0, noise_rate = _check_perturbations(cfg, plant, disturbance, measurement, actuator, delay, 0, None)
         seeds = np.zeros(B, np.uint32) if seeds is None else np.asarray(seeds)
         if seeds.shape != (B,) or not np.all((seeds >= 0) & (seeds < 2**32)):
@@ -425,7 +421,7 @@ def batch_summaries(
             cast_floats(disturbance, dtype), cast_floats(measurement, dtype), cast_floats(actuator, dtype),
             n_steps=cfg.n_steps, substeps=cfg.substeps, control=cfg.control, delay=bool(delay), noise_rate=noise_rate,
         )
-        report.update(engine="xla", engine_note="perturbed loop (random streams): run by XLA")
+        report.update(ran)
     else:
         from ._native import run_engine
 

@@ -308,7 +308,7 @@ def compile_feedback(controller: AbstractController, *, engine: str = "auto"):
         carry = (np.zeros(n_in), np.zeros(4 + p))
         loop = NativeLoop(lambda ctl, c: (c[0], packed(ctl, c[0])), carry, np.float64, params=controller)
         call = packed_call(loop, controller)
-        return lambda q: call(np.concatenate([q, np.zeros(4 + p)]))[n_in:]
+        return lambda q: call(q)[n_in:]
 
     def xla():
         compiled = jax.jit(lambda q: packed(controller, q)).lower(jax.ShapeDtypeStruct((n_in,), jnp.float64)).compile()

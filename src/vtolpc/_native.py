@@ -53,7 +53,7 @@ import jax
 import jax.extend.core as jex
 import numpy as np
 
-__all__ = ["NativeUnsupported", "NativeLoop", "native_available", "run_engine", "auto_declines", "scalarize", "emit", "cached_loop", "clear_loop_cache", "build_cache_disabled", "packed_call"]
+__all__ = ["NativeUnsupported", "NativeLoop", "native_available", "run_engine", "perturbed_engine", "auto_declines", "scalarize", "emit", "cached_loop", "clear_loop_cache", "build_cache_disabled", "packed_call"]
 
 
 class NativeUnsupported(Exception):
@@ -298,7 +298,7 @@ class _Scalarizer:
     # -- evaluation of a jaxpr ----------------------------------------------------------------
     def read(self, env, v):
         if isinstance(v, jex.Literal):
-            return np.asarray(v.val, dtype=v.aval.dtype).astype(object) if np.ndim(v.val) else np.array(_const(v.val, v.aval.dtype), dtype=object)
+            return _to_elements(v.val, v.aval.dtype)
         return env[v]
 
     def run(self, jaxpr, consts, args):
@@ -336,8 +336,6 @@ class _Scalarizer:
             a, b = ins
             return [_elementwise(lambda x, y: self.binary(name, x, y, out_dtype), shape, a, b)]
         if name in _UNARY_F or name in ("neg", "not", "is_finite", "integer_pow", "round", "convert_element_type", "square"):
-            if name == "convert_element_type" and _kind(out_dtype) == "f" and np.dtype(out_dtype) != self.p.float_dtype:
-                pass  # constants only: unary() raises for a symbol
             return [_elementwise(lambda x: self.unary(name, x, out_dtype, prm), shape, ins[0])]
         if name in ("copy", "copy_p", "optimization_barrier", "reduce_precision"):
             if name == "reduce_precision":
@@ -766,7 +764,7 @@ def emit(prog: _Program, names, outputs, *, lanes: int, mvec: bool, log_layout=(
         finals.append(f"      const {ctype} o{j} = {prog.ref(o, prog.kind[n])};")
         assign.append(f"      {n} = o{j};")
     logs = outputs[len(names):]
-    kinds = [_kind(dtype) for shape, dtype, _ in log_layout for _ in range(int(np.prod(shape)))]
+    kinds = _scalar_kinds(log_layout)
     nlf = sum(k == "f" for k in kinds)
     nli = len(kinds) - nlf
     jf = ji = 0
@@ -908,6 +906,20 @@ def auto_declines() -> str | None:
     return None if backend == "cpu" else f"JAX's default backend is {backend}: XLA runs the loop there"
 
 
+PERTURBED_NOTE = "perturbed loop (random streams): run by XLA"
+
+
+def perturbed_engine(engine: str) -> dict:
+    """The engine of a perturbed loop: XLA (its random streams, threefry, are not compiled
+    natively); ``engine="native"`` is refused with the reason."""
+    if engine == "native":
+        raise ValueError(
+            "engine='native' runs only unperturbed loops: with a disturbance, sensor noise, an actuator or delay "
+            "the loop carries random streams (threefry), which it does not compile; use engine='auto' or engine='xla'."
+        )
+    return {"engine": "xla", "engine_note": PERTURBED_NOTE}
+
+
 def run_engine(engine: str, native, xla):
     """``native()`` or ``xla()`` as ``engine`` (``"auto"``, ``"native"``, ``"xla"``) asks.
 
@@ -954,6 +966,9 @@ class NativeLoop:
     """
 
     def __init__(self, body, carry, float_dtype, *, logged: bool = False, params=None):
+        ok, why = native_available()
+        if not ok:  # before tracing: nothing to build with
+            raise NativeUnsupported(why)
         self.float_dtype = np.dtype(float_dtype)
         self.logged = bool(logged)
         self.has_params = params is not None
@@ -978,11 +993,10 @@ class NativeLoop:
             return new_leaves + log_leaves
 
         closed = jax.make_jaxpr(flat)(*param_leaves, *leaves)
-        ok, why = native_available()
-        if not ok:
-            raise NativeUnsupported(why)
         prog, names, outputs, self.layout, self.log_layout = scalarize(closed, self.float_dtype, param_leaves)
         self.n_params = prog.n_params
+        self._slots = _slots(_scalar_kinds(self.layout))
+        self._log_slots = _slots(_scalar_kinds(self.log_layout))
         self.lanes = 8 if self.float_dtype == np.float32 else 4
         self.n_ops = len(prog.lines)
         self.mvec = bool(_toolchain_info()["mvec"])
@@ -1025,7 +1039,7 @@ class NativeLoop:
         B = leaves[0].shape[0]
         L = self.lanes
         Bp = max(L, -(-B // L) * L)
-        slots = _slots([k for shape, dtype, _ in self.layout for k in [_kind(dtype)] * int(np.prod(shape))])
+        slots = self._slots
         nf = sum(k == "f" for k, _ in slots)
         fs = np.empty((max(nf, 1), Bp), self.float_dtype)
         iis = np.empty((max(len(slots) - nf, 1), Bp), self._int)
@@ -1035,7 +1049,7 @@ class NativeLoop:
             for j in range(cols.shape[1]):
                 kind, s = slots[start + j]
                 (fs if kind == "f" else iis)[s] = cols[:, j]
-        log_slots = _slots([k for shape, dtype, _ in self.log_layout for k in [_kind(dtype)] * int(np.prod(shape))])
+        log_slots = self._log_slots
         nlf = sum(k == "f" for k, _ in log_slots)
         n_iter = int(n_iter)
         flog = np.empty((n_iter, max(nlf, 1), Bp) if self.logged else (1, 1, 1), self.float_dtype)
@@ -1065,13 +1079,14 @@ class NativeLoop:
 
 def packed_call(loop: "NativeLoop", params=None):
     """A fast ``f(column) -> column`` over one iteration of ``loop`` for **one** vehicle whose carry
-    is all floats: the carry's scalars in (in leaf order), the new carry's out.
+    is all floats: the first ``len(column)`` scalars of the carry in (in leaf order; the rest keep
+    what the last call left), the new carry's scalars out.
 
     For calling a compiled feedback from Python (:func:`vtolpc.compile_feedback`): the buffers
     are allocated once, so a call is a copy in, the kernel, a copy out (microseconds). Calls are
     serialised by a lock (the buffers are shared).
     """
-    kinds = [_kind(dtype) for shape, dtype, _ in loop.layout for _ in range(int(np.prod(shape)))]
+    kinds = _scalar_kinds(loop.layout)
     if any(k != "f" for k in kinds) or loop.logged:
         raise NativeUnsupported("packed_call needs an all-float carry and no logs")
     if loop.has_params and structure_key(params, loop.float_dtype) != loop.param_key:
@@ -1086,7 +1101,8 @@ def packed_call(loop: "NativeLoop", params=None):
 
     def call(column):
         with lock:
-            fs[...] = np.asarray(column, loop.float_dtype)[:, None]
+            column = np.asarray(column, loop.float_dtype)
+            fs[: column.size] = column[:, None]
             fn(*args)
             return fs[:, 0].copy()
 
@@ -1118,6 +1134,11 @@ def param_vector(params, float_dtype):
     flat = np.concatenate(vals) if vals else np.zeros(0, float_dtype)
     flat = flat[flat != 0]
     return np.ascontiguousarray(flat if flat.size else np.zeros(1, float_dtype))
+
+
+def _scalar_kinds(layout):
+    """The kind of every scalar of the leaves of ``layout``, in order."""
+    return [_kind(dtype) for shape, dtype, _ in layout for _ in range(int(np.prod(shape)))]
 
 
 def _slots(kinds):

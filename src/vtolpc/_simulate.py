@@ -190,6 +190,12 @@ def _scan_logged(step, carry, n: int):
     return carry, jax.tree_util.tree_unflatten(treedef, out)
 
 
+def _iterations(n_steps, substeps, control):
+    """Loop iterations for ``n_steps`` plant steps: one per plant step (continuous) or per control
+    period of ``substeps`` plant steps (digital)."""
+    return n_steps if control == "continuous" else n_steps // substeps
+
+
 def _unperturbed_step(controller, plant, dt, *, substeps, control):
     """One iteration of the unperturbed loop, ``(R, y) -> ((R, y), logs)``: a plant step under
     continuous control, or a control period of ``substeps`` plant steps (logs with a leading
@@ -235,7 +241,7 @@ def _with_final(controller, carry, logs, n_steps):
 @functools.partial(jax.jit, static_argnames=("n_steps", "substeps", "control"))
 def _run(controller, plant, state0, z0, dt, *, n_steps, substeps, control):
     step = _unperturbed_step(controller, plant, dt, substeps=substeps, control=control)
-    n_iter = n_steps if control == "continuous" else n_steps // substeps
+    n_iter = _iterations(n_steps, substeps, control)
     carry, logs = _scan_logged(lambda c, _: step(c), (state0.R, (state0.x, state0.v, state0.w, z0)), n_iter)
     return _with_final(controller, carry, logs, n_steps)
 
@@ -249,7 +255,7 @@ def _run_native(controller, plant, state0, z0, dt, *, n_steps, substeps, control
     from ._native import NativeLoop, cached_loop, structure_key
 
     carry0 = (np.asarray(state0.R, float), tuple(np.asarray(a, float) for a in (state0.x, state0.v, state0.w, z0)))
-    n_iter = n_steps if control == "continuous" else n_steps // substeps
+    n_iter = _iterations(n_steps, substeps, control)
     params = (controller, plant, np.float64(dt))  # read at run time: a new gain or dt does not recompile
     key = ("simulate", structure_key(params, np.float64), substeps, control, np.shape(z0))
 
@@ -402,7 +408,7 @@ def perturbed_program(
         now = measure(State(x, v, R, w), j)
         return final_log(R, y, controller(prev if delay else now, z))
 
-    return init, step, n_steps // substeps, final
+    return init, step, _iterations(n_steps, substeps, control), final
 
 
 @functools.partial(jax.jit, static_argnames=("n_steps", "substeps", "control", "delay", "noise_rate"))
@@ -525,12 +531,6 @@ def simulate(
         measurement = None  # all bounds and the bias zero: the controller sees the true state
     perturbed = not (disturbance is None and measurement is None and actuator is None and not delay)
     extra = {}
-    ran = {"engine": "xla", "engine_note": "perturbed loop (random streams): run by XLA"}
-    if perturbed and engine == "native":
-        raise ValueError(
-            "engine='native' runs only unperturbed loops: with a disturbance, sensor noise, an actuator or delay "
-            "the loop carries random streams (threefry), which it does not compile; use engine='auto' or engine='xla'."
-        )
     if not perturbed:
         from ._native import run_engine
 
@@ -544,6 +544,9 @@ def simulate(
         out = logs.pop("out")
         u, tau = np.asarray(out.thrust), np.asarray(out.torque)
     else:
+        from ._native import perturbed_engine
+
+        ran = perturbed_engine(engine)
         key, rotor0, noise_rate = _check_perturbations(
             cfg, plant, disturbance, measurement, actuator, delay, seed, rotor0
         )
