@@ -6,8 +6,8 @@ import jax
 import pytest
 from typer.testing import CliRunner
 
-from vtolpc import _cache
-from vtolpc.cli import app
+import vtolpc.cache as _cache
+from vtolpc.cli.main import app
 
 runner = CliRunner()
 

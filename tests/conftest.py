@@ -21,7 +21,11 @@ from hypothesis import HealthCheck, settings
 
 sys.path.insert(0, str(Path(__file__).parent))  # the test helpers in _support.py
 
-import vtolpc  # noqa: E402  (enables float64)
+import jax  # noqa: E402
+
+jax.config.update("jax_enable_x64", True)  # the library sets no JAX option; its users enable float64
+
+import vtolpc  # noqa: E402
 
 _common = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 # "default" (what `make test` and CI run) draws the same examples every run, so that a green suite

@@ -21,8 +21,8 @@ import pytest
 import vtolpc
 from _cli_support import assert_one_line_error, cache_dir, invoke  # noqa: F401  (cache_dir: an autouse fixture)
 from vtolpc import SimulationDiverged, State
-from vtolpc import _cache
-from vtolpc.cli import describe, settle_time
+import vtolpc.cache as _cache
+from vtolpc.cli.main import describe, settle_time
 
 
 @pytest.fixture
@@ -118,7 +118,7 @@ def test_bad_input_in_a_real_process(tmp_path):
     env = {**os.environ, _cache.ENV_VAR: str(tmp_path / "cache")}
     for args, word in ((["simulate", "nope"], "known scenarios"), (["simulate", "paper-case1", "--dt", "-1"], "--dt")):
         proc = subprocess.run(
-            [sys.executable, "-c", "from vtolpc.cli import main; main()", *args],
+            [sys.executable, "-c", "from vtolpc.cli.main import main; main()", *args],
             capture_output=True, text=True, env=env, timeout=120,
         )
         assert proc.returncode == 2, proc.stderr
@@ -202,7 +202,7 @@ def test_simulate_writes_csv(tmp_path):
 
 
 def test_simulate_plot(tmp_path):
-    pytest.importorskip("vtolpc._plots")
+    pytest.importorskip("vtolpc.plots.trajectory")
     png = tmp_path / "run.png"
     result = invoke("simulate", "paper-case1", "--t-final", "1", "--plot", png)
     assert result.exit_code == 0, result.output
@@ -227,8 +227,8 @@ def test_simulate_digital(tmp_path):
 def test_figure3_wiring(monkeypatch, tmp_path):
     """figure3 simulates the paper's three columns (case 1, case 1 disturbed from --seed, case 2;
     continuous, dt = 1 ms, their t_final) and plots them."""
-    plots = pytest.importorskip("vtolpc._plots")
-    import vtolpc._simulate as simulate_module
+    plots = pytest.importorskip("vtolpc.plots.trajectory")
+    import vtolpc.sim.simulate as simulate_module
 
     calls, written = [], {}
 
@@ -266,7 +266,7 @@ def test_figure3_out_dir_is_a_file(no_simulation, tmp_path):
 
 @pytest.mark.slow
 def test_figure3_end_to_end(tmp_path):
-    pytest.importorskip("vtolpc._plots")
+    pytest.importorskip("vtolpc.plots.trajectory")
     result = invoke("figure3", "--out-dir", tmp_path, "--format", "png")
     assert result.exit_code == 0, result.output
     paths = [Path(p) for p in result.stdout.split()]
@@ -279,7 +279,7 @@ BENCH_KEYS = ("compile_s", "continuous_steps_per_s", "digital_steps_per_s", "con
 
 
 def test_bench_prints_only_json(monkeypatch):
-    import vtolpc._bench as bench
+    import vtolpc.cli.bench as bench
 
     seen = {}
 
@@ -298,7 +298,7 @@ def test_bench_prints_only_json(monkeypatch):
 
 
 def test_bench_targets():
-    from vtolpc._bench import _targets
+    from vtolpc.cli.bench import _targets
 
     t = _targets({"continuous_steps_per_s": 2e5, "digital_steps_per_s": 1e5, "compile_s": 1.0})
     assert t["continuous_steps_per_s"]["met"] is True
@@ -380,7 +380,7 @@ def test_enable_compilation_cache_unusable_dir(tmp_path):
 def test_second_run_uses_the_persistent_cache(tmp_path):
     cache = tmp_path / "cache"
     env = {**os.environ, _cache.ENV_VAR: str(cache)}
-    cmd = [sys.executable, "-c", "from vtolpc.cli import main; main()", "simulate", "paper-case1", "--t-final", "0.5"]
+    cmd = [sys.executable, "-c", "from vtolpc.cli.main import main; main()", "simulate", "paper-case1", "--t-final", "0.5"]
     times = []
     for _ in range(2):
         t0 = time.perf_counter()
@@ -410,7 +410,7 @@ def test_describe_is_json():
 
 # ----------------------------------------------------------------------------- scenario files and seeds
 def test_show_prints_a_file_that_loads_back(tmp_path):
-    from vtolpc._scenario_file import load_scenario_file
+    from vtolpc.scenarios.toml_file import load_scenario_file
 
     result = invoke("scenarios", "--show", "paper-case1-disturbed")
     assert result.exit_code == 0, result.output

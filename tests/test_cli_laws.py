@@ -19,9 +19,9 @@ import pytest
 
 import vtolpc
 from _cli_support import assert_one_line_error, cache_dir, invoke  # noqa: F401  (cache_dir: an autouse fixture)
-import vtolpc._laws as laws_module
+import vtolpc.analysis.laws as laws_module
 from vtolpc import SimulationDiverged, State, Trajectory
-from vtolpc._laws import PMPC_LAWS, SATURATIONS, build_pmpc, position_law_metrics
+from vtolpc.analysis.laws import PMPC_LAWS, SATURATIONS, build_pmpc, position_law_metrics
 
 LAWS = list(PMPC_LAWS)
 SHORT = ("--t-final", "1", "--dt", "0.01")  # 100 steps: compilation dominates

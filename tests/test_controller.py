@@ -388,7 +388,7 @@ def test_digital_mode_updates_the_integral_state_by_forward_euler(scenario1):
 def test_compile_feedback_matches_the_controller(engine):
     """The packed, compiled feedback for Python callers returns the controller's own (u, tau, z'),
     on either engine."""
-    from vtolpc import _native
+    import vtolpc.engines.native as _native
 
     if engine == "native" and not _native.native_available()[0]:
         pytest.skip("no working C++ compiler")

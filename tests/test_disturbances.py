@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import vtolpc as v
-from vtolpc._disturbances import sample_index, uniform_ball, uniform_box
+from vtolpc.model.disturbances import sample_index, uniform_ball, uniform_box
 
 T_SHORT = 0.75  # 750 steps of 1 ms: shares the compiled plain simulator with test_simulate.py
 N_SAMPLES = 20000

@@ -25,8 +25,8 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 import vtolpc as v
-from vtolpc._batch import cast_floats
-from vtolpc._extraction_laws import EXTRACTION_MAPS, HeadingHoldExtraction, build_extraction
+from vtolpc.sim.batch import cast_floats
+from vtolpc.control.extraction.heading import EXTRACTION_MAPS, HeadingHoldExtraction, build_extraction
 from _support import E3, assert_eq8, eq8_residuals, rodrigues_np, rot_z, upward_thrusts
 
 VEH = v.Vehicle.paper()

@@ -27,8 +27,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import vtolpc
-from vtolpc._authority import HoverAuthorityError, check_hover_authority, hover_deficit
-from vtolpc._laws import (
+from vtolpc.control.pmpc.authority import HoverAuthorityError, check_hover_authority, hover_deficit
+from vtolpc.analysis.laws import (
     PMPC_LAWS,
     SATURATIONS,
     UnknownLaw,
@@ -40,8 +40,8 @@ from vtolpc._laws import (
     settling_time,
     simulate_position_laws,
 )
-from vtolpc._pmpc import NestedSaturation, NestedSaturationIntegral, SaturatedPID
-from vtolpc._saturation import LinearZoneSaturation, TanhSaturation
+from vtolpc.control.pmpc.paper import NestedSaturation, NestedSaturationIntegral, SaturatedPID
+from vtolpc.control.saturation import LinearZoneSaturation, TanhSaturation
 
 G = 9.81
 J_PAPER = 1.2416 * np.eye(3)

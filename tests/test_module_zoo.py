@@ -23,11 +23,11 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 import vtolpc as v
-from vtolpc._attitude_laws import ATTITUDE_LAWS, LeeAttitude, QuaternionAttitude, build_attitude
-from vtolpc._compare import CONTROLLERS, build_comparison_controller, controller_kind
-from vtolpc._extraction_laws import EXTRACTION_MAPS, TargetFacingExtraction, build_extraction
-from vtolpc._integrate import rkmk4_step
-from vtolpc._pmpc_laws import LinearPD, OutsideClassWarning, SaturatedPD, build_position_law
+from vtolpc.control.attitude.lee import ATTITUDE_LAWS, LeeAttitude, QuaternionAttitude, build_attitude
+from vtolpc.analysis.compare import CONTROLLERS, build_comparison_controller, controller_kind
+from vtolpc.control.extraction.heading import EXTRACTION_MAPS, TargetFacingExtraction, build_extraction
+from vtolpc.sim.integrate import rkmk4_step
+from vtolpc.control.pmpc.pd import LinearPD, OutsideClassWarning, SaturatedPD, build_position_law
 from _support import hat_np, rodrigues_np, rot_z, upward_thrusts
 
 VEH = v.Vehicle.paper()

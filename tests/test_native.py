@@ -1,4 +1,4 @@
-"""The native engine (:mod:`vtolpc._native`): a traced loop body compiled to SIMD C++.
+"""The native engine (:mod:`vtolpc.engines.native`): a traced loop body compiled to SIMD C++.
 
 What must hold:
 
@@ -19,13 +19,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from vtolpc import _native
-from vtolpc._batch import batch_summaries
-from vtolpc._compare import CONTROLLERS, build_comparison_controller
-from vtolpc._disturbances import ConstantDisturbance
-from vtolpc._scenarios import get_scenario
-from vtolpc._simulate import SimulationConfig
-from vtolpc._verify import sample_initial_conditions
+import vtolpc.engines.native as _native
+from vtolpc.sim.batch import batch_summaries
+from vtolpc.analysis.compare import CONTROLLERS, build_comparison_controller
+from vtolpc.model.disturbances import ConstantDisturbance
+from vtolpc.scenarios.library import get_scenario
+from vtolpc.sim.simulate import SimulationConfig
+from vtolpc.verify.run import sample_initial_conditions
 
 pytestmark = pytest.mark.skipif(not _native.native_available()[0], reason="no working C++ compiler")
 
@@ -253,8 +253,8 @@ def test_bad_engine_is_refused(case1):
 
 # ----------------------------------------------------------------------------- verify
 def test_verify_engines_give_the_same_report(tmp_path):
-    from vtolpc._verify import VerifyConfig, run_verify
-    from vtolpc._verify_plots import read_samples_csv
+    from vtolpc.verify.run import VerifyConfig, run_verify
+    from vtolpc.plots.verify import read_samples_csv
 
     sc = get_scenario("paper-case2")
     ic = sample_initial_conditions(10, np.asarray(sc.initial.x), seed=2)
@@ -327,7 +327,7 @@ def test_simulate_engine_is_checked():
 def test_cli_engine_option(tmp_path):
     from typer.testing import CliRunner
 
-    from vtolpc.cli import app
+    from vtolpc.cli.main import app
 
     runner = CliRunner()
     bad = runner.invoke(app, ["simulate", "paper-case1", "--t-final", "0.1", "--engine", "gpu"])

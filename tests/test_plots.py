@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from vtolpc import Trajectory
-from vtolpc._plots import (
+from vtolpc.plots.trajectory import (
     ALLOWED_FORMATS,
     _decimation_indices,
     _figure3_combined,

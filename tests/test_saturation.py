@@ -19,7 +19,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from vtolpc._saturation import AbstractSaturation, LinearZoneSaturation, TanhSaturation
+from vtolpc.control.saturation import AbstractSaturation, LinearZoneSaturation, TanhSaturation
 
 ORDERS = (2, 3, 4, 6)
 

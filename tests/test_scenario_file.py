@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 import vtolpc as v
-from vtolpc import _cli_config
-from vtolpc._disturbances import describe_perturbation
-from vtolpc._scenario_file import parse_scenario_toml
+import vtolpc.cli.config as _cli_config
+from vtolpc.model.disturbances import describe_perturbation
+from vtolpc.scenarios.toml_file import parse_scenario_toml
 
 
 @pytest.mark.parametrize("name", v.scenario_names())

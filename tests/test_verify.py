@@ -1,4 +1,4 @@
-"""Monte Carlo verification of almost-global stability (GitHub issue 5): vtolpc._verify, _batch.
+"""Monte Carlo verification of almost-global stability (GitHub issue 5): vtolpc.verify.run, _batch.
 
 Settings: digital control at 500 Hz with dt = 2 ms, 8 samples in chunks of 4 (one compiled shape
 shared by every test here), t_final = 40 s with the default tolerances (0.05 m, 2 deg, held for the
@@ -16,10 +16,10 @@ import pytest
 from typer.testing import CliRunner
 
 import vtolpc
-from vtolpc._attitude import AbstractAC, ChaturvediAttitude
-from vtolpc._batch import batch_summaries
-from vtolpc._simulate import SimulationConfig
-from vtolpc._verify import (
+from vtolpc.control.attitude.paper import AbstractAC, ChaturvediAttitude
+from vtolpc.sim.batch import batch_summaries
+from vtolpc.sim.simulate import SimulationConfig
+from vtolpc.verify.run import (
     INITIAL_COLUMNS,
     VerifyConfig,
     batch_throughput,
@@ -270,7 +270,7 @@ def test_nan_sample_does_not_poison_its_chunk(case2, ic, report):
 
 # ----------------------------------------------------------------------------- CLI
 def test_cli_verify(report, tmp_path):
-    from vtolpc.cli import app
+    from vtolpc.cli.main import app
 
     runner = CliRunner()
     args = [
@@ -307,7 +307,7 @@ def test_cli_verify(report, tmp_path):
     ],
 )
 def test_cli_verify_bad_input(tmp_path, extra, message):
-    from vtolpc.cli import app
+    from vtolpc.cli.main import app
 
     res = CliRunner().invoke(app, ["verify", "--out", str(tmp_path / "x"), *extra])
     assert res.exit_code == 2
@@ -317,7 +317,7 @@ def test_cli_verify_bad_input(tmp_path, extra, message):
 
 
 def test_cli_verify_help():
-    from vtolpc.cli import app
+    from vtolpc.cli.main import app
 
     res = CliRunner().invoke(app, ["verify", "--help"])
     text = " ".join(res.stdout.split())
@@ -333,7 +333,7 @@ def test_batch_throughput_reports_positive_rates():
 
 def test_report_of_samples_bad_from_the_start(case2, ic, tmp_path):
     """Initial states built by hand (not validated) that are non-finite: flagged diverged at t = 0."""
-    from vtolpc._verify import InitialConditions
+    from vtolpc.verify.run import InitialConditions
 
     sc, ctl = case2
     x = np.full((4, 3), np.nan)
@@ -399,7 +399,7 @@ def test_paired_counts_and_mcnemar(paired):
 def test_mcnemar_edge_cases():
     from scipy.stats import binomtest
 
-    from vtolpc._verify import _mcnemar_p
+    from vtolpc.verify.run import _mcnemar_p
 
     assert _mcnemar_p(0, 0) == 1.0
     for a, b in ((5, 5), (0, 7), (3, 11), (40, 25)):
@@ -443,8 +443,8 @@ def test_float32_keeps_every_registered_controller_in_float32():
     silently run in float64, or fail the loop's carry types)."""
     import jax
 
-    from vtolpc._batch import _batch, cast_floats
-    from vtolpc._compare import CONTROLLERS, build_comparison_controller
+    from vtolpc.sim.batch import _batch, cast_floats
+    from vtolpc.analysis.compare import CONTROLLERS, build_comparison_controller
 
     sc = vtolpc.get_scenario("paper-case2")
     f32 = lambda *shape: jax.ShapeDtypeStruct(shape, jnp.float32)  # noqa: E731
@@ -471,7 +471,7 @@ def test_chunks_bound_memory(case2, ic, tmp_path, monkeypatch, engine, loop, x0_
     only summaries come back (no trajectory): memory is O(chunk), not O(N); on either engine."""
     import dataclasses
 
-    import vtolpc._batch as batch
+    import vtolpc.sim.batch as batch
 
     sc, ctl = case2
     calls = []
@@ -494,7 +494,7 @@ def test_chunks_bound_memory(case2, ic, tmp_path, monkeypatch, engine, loop, x0_
 def test_dask_local_cluster_gives_the_same_report(case2, ic, report, tmp_path):
     """Chunks run by two Dask worker processes: the same bytes as the local run."""
     pytest.importorskip("distributed")
-    from vtolpc._distributed import DaskBackend
+    from vtolpc.verify.backends import DaskBackend
 
     sc, ctl = case2
     run_verify(ctl, sc.vehicle, ic, VCFG, tmp_path, describe={"scenario": sc.name}, backend=DaskBackend(workers=2))
@@ -502,7 +502,7 @@ def test_dask_local_cluster_gives_the_same_report(case2, ic, report, tmp_path):
 
 
 def test_backends_validate():
-    from vtolpc._distributed import DaskBackend, ThreadBackend
+    from vtolpc.verify.backends import DaskBackend, ThreadBackend
 
     with pytest.raises(ValueError, match="not both"):
         DaskBackend(scheduler="tcp://localhost:8786", workers=2)
@@ -525,7 +525,7 @@ def test_backends_validate():
     ],
 )
 def test_cli_verify_bad_controller_and_backend(tmp_path, extra, message):
-    from vtolpc.cli import app
+    from vtolpc.cli.main import app
 
     res = CliRunner().invoke(app, ["verify", "--out", str(tmp_path / "x"), *extra])
     assert res.exit_code == 2, res.output
@@ -536,7 +536,7 @@ def test_cli_verify_bad_controller_and_backend(tmp_path, extra, message):
 def test_worst_case_reruns_with_simulate_initial(report, tmp_path):
     """`vtolpc simulate --initial samples.csv --row K` replays sample K: its trajectory's largest z,
     peak thrust and settling agree with the verify row."""
-    from vtolpc.cli import app
+    from vtolpc.cli.main import app
 
     out, _ = report
     rows = _rows(out)
@@ -629,7 +629,7 @@ def test_tilt_criterion_for_a_heading_hold_law(tmp_path):
     """Heading hold keeps its yaw: judged against R* it 'fails' on samples that start yawed; judged on
     the thrust axis only (attitude='tilt') the same runs converge. The tilt cosine equals
     (R* e3).(R e3) of the final state of a single simulation."""
-    from vtolpc._compare import build_comparison_controller
+    from vtolpc.analysis.compare import build_comparison_controller
 
     sc = vtolpc.get_scenario("paper-case1")
     ctl = build_comparison_controller("heading-hold", sc)

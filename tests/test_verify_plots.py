@@ -1,4 +1,4 @@
-"""Tests of the Monte Carlo report figures (vtolpc._verify_plots), on synthetic per-sample tables.
+"""Tests of the Monte Carlo report figures (vtolpc.plots.verify), on synthetic per-sample tables.
 
 No simulation: the tables are built by hand (or written by ``_verify._write_report`` and read
 back), and the figures are checked through their matplotlib artists against the inputs.
@@ -14,9 +14,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from vtolpc import _verify
-from vtolpc._verify import INITIAL_COLUMNS, SPECIAL_ATTITUDES, InitialConditions
-from vtolpc._verify_plots import (
+import vtolpc.verify.run as _verify
+from vtolpc.verify.run import INITIAL_COLUMNS, SPECIAL_ATTITUDES, InitialConditions
+from vtolpc.plots.verify import (
     FIGURE_NAMES,
     attitude_error_deg,
     read_samples_csv,

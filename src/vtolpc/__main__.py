@@ -1,5 +1,5 @@
 """``python -m vtolpc`` runs the command-line tool."""
 
-from .cli import main
+from vtolpc.cli.main import main
 
 main()

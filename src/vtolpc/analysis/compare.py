@@ -1,0 +1,489 @@
+"""Compare controllers across scenarios: module compositions of the paper's class and baselines.
+
+:data:`CONTROLLERS` maps a name to a factory ``factory(scenario) -> AbstractController``. The
+compositions are :class:`~vtolpc.PositionController` instances (eq. 6) that differ from the
+paper's (eq. 9 + 12 + 13) in one module each, so a row of the table isolates one module; the
+baselines are complete controllers from outside the architecture (:mod:`vtolpc.control.baselines`).
+
+:func:`compare` flies every controller on every scenario with :func:`vtolpc.simulate` and
+returns one row of :func:`comparison_metrics` per run; :func:`write_comparison` writes
+``table.md``, ``table.csv`` and one overlay figure per scenario.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+import pathlib
+import warnings
+from collections.abc import Callable, Mapping, Sequence
+
+import numpy as np
+
+from vtolpc.control.attitude.paper import ChaturvediAttitude
+from vtolpc.control.attitude.lee import LeeAttitude, QuaternionAttitude
+from vtolpc.control.baselines import LeeGeometricController, PX4Cascade
+from vtolpc.control.composition import AbstractController, PositionController
+from vtolpc.control.extraction.paper import FixedHeadingExtraction
+from vtolpc.control.extraction.heading import HeadingHoldExtraction, TargetFacingExtraction
+from vtolpc.analysis.laws import settling_time
+from vtolpc.control.pmpc.paper import NestedSaturation, NestedSaturationIntegral, SaturatedPID
+from vtolpc.control.pmpc.pd import LinearPD, OutsideClassWarning, SaturatedPD
+from vtolpc.scenarios.library import Scenario, get_scenario
+from vtolpc.sim.simulate import SimulationDiverged, simulate
+from vtolpc.sim.trajectory import Trajectory
+
+__all__ = [
+    "CONTROLLERS",
+    "UnknownController",
+    "build_comparison_controller",
+    "controller_kind",
+    "controller_summary",
+    "comparison_metrics",
+    "scenario_simulation_kwargs",
+    "compare",
+    "ComparisonResult",
+    "write_comparison",
+    "comparison_table",
+    "plot_comparison",
+    "METRIC_COLUMNS",
+]
+
+
+class UnknownController(KeyError):
+    """An unregistered controller name; the message lists the known ones."""
+
+    def __str__(self) -> str:
+        return str(self.args[0])
+
+
+# ----------------------------------------------------------------------------- registry
+def _compose(sc: Scenario, pmpc=None, extraction=None, attitude=None) -> PositionController:
+    """Eq. (6) from the given modules, the paper's (9), (12), (13) for the others (never the scenario's
+    own defaults, so that a name means the same modules on every scenario)."""
+    return PositionController(
+        NestedSaturation() if pmpc is None else pmpc,
+        FixedHeadingExtraction() if extraction is None else extraction,
+        ChaturvediAttitude() if attitude is None else attitude,
+        sc.nominal or sc.vehicle,
+        sc.target,
+    )
+
+
+def _paper(sc: Scenario) -> AbstractController:
+    """Paper: nested saturation (9) + fixed-heading extraction (12) + Chaturvedi (13, gradient form)."""
+    return _compose(sc)
+
+
+def _paper_printed(sc):
+    """Paper's modules with eq. (13) as printed (-K_R sum a_i e_i x (R e_i) - K_w w)."""
+    return _compose(sc, attitude=ChaturvediAttitude(form="printed"))
+
+
+def _lee_ac(sc):
+    """Paper's (9) + (12) with Lee et al.'s attitude law tau = -k_R vee(R - R^T)/2 - K_w w."""
+    return _compose(sc, attitude=LeeAttitude())
+
+
+def _quaternion_ac(sc):
+    """Paper's (9) + (12) with the smooth quaternion law tau = -k_q q_w q_v - K_w w."""
+    return _compose(sc, attitude=QuaternionAttitude())
+
+
+def _target_facing(sc):
+    """Paper's (9) + (13) with a heading that turns toward the target near hover thrust."""
+    return _compose(sc, extraction=TargetFacingExtraction())
+
+
+def _heading_hold(sc):
+    """Paper's (9) + (13) with a held heading (filter state h, k_h = 1/s): keeps its yaw, R*'s is not enforced."""
+    return _compose(sc, extraction=HeadingHoldExtraction())
+
+
+def _saturated_pd(sc):
+    """Single-level saturated PD (class PMPC) + (12) + (13)."""
+    return _compose(sc, pmpc=SaturatedPD())
+
+
+def _linear_pd(sc):
+    """Unbounded linear PD, OUTSIDE class PMPC (no thrust bound) + (12) + (13)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", OutsideClassWarning)
+        return _compose(sc, pmpc=LinearPD())
+
+
+def _nested_integral(sc):
+    """Nested saturation with integral action (10) + (12) + (13)."""
+    return _compose(sc, pmpc=NestedSaturationIntegral())
+
+
+def _pid_antiwindup(sc):
+    """Saturated PID with anti-windup (11, corrected sign) + (12) + (13)."""
+    return _compose(sc, pmpc=SaturatedPID())
+
+
+def _lee_geometric(sc):
+    """Baseline: Lee, Leok & McClamroch (2010) geometric SE(3) controller (unsaturated, b1d = R* e1)."""
+    return LeeGeometricController(sc.nominal or sc.vehicle, sc.target)
+
+
+def _px4(sc):
+    """Baseline: PX4-style cascade (P pos -> PID vel -> tilt-priority quaternion P -> PID rate, D on filtered measurements)."""
+    return PX4Cascade(sc.nominal or sc.vehicle, sc.target)
+
+
+CONTROLLERS: dict[str, Callable[[Scenario], AbstractController]] = {
+    "paper": _paper,
+    "paper-printed": _paper_printed,
+    "lee-ac": _lee_ac,
+    "quaternion-ac": _quaternion_ac,
+    "target-facing": _target_facing,
+    "heading-hold": _heading_hold,
+    "saturated-pd": _saturated_pd,
+    "linear-pd": _linear_pd,
+    "nested-integral": _nested_integral,
+    "pid-antiwindup": _pid_antiwindup,
+    "lee-geometric": _lee_geometric,
+    "px4": _px4,
+}
+"""Name -> ``factory(scenario) -> AbstractController``; the factory's docstring is its summary."""
+
+_OUTSIDE_CLASS = {"linear-pd"}
+
+
+def controller_summary(name: str) -> str:
+    """One line describing the registered controller ``name``."""
+    return (_lookup(name).__doc__ or "").strip().splitlines()[0]
+
+
+def controller_kind(name: str, controller: AbstractController | None = None) -> str:
+    """``"composition"`` (class PC), ``"composition (outside PMPC)"`` or ``"baseline"``."""
+    if name in _OUTSIDE_CLASS:
+        return "composition (outside PMPC)"
+    if controller is None:
+        controller = build_comparison_controller(name, "paper-case1")
+    return "composition" if isinstance(controller, PositionController) else "baseline"
+
+
+def _lookup(name):
+    try:
+        return CONTROLLERS[name]
+    except (KeyError, TypeError):
+        raise UnknownController(f"unknown controller {name!r}; known controllers: {', '.join(CONTROLLERS)}") from None
+
+
+def build_comparison_controller(name: str, scenario: Scenario | str) -> AbstractController:
+    """The controller registered as ``name``, built for ``scenario`` (its nominal vehicle and target)."""
+    factory = _lookup(name)
+    sc = get_scenario(scenario) if isinstance(scenario, str) else scenario
+    return factory(sc)
+
+
+# ----------------------------------------------------------------------------- metrics
+METRIC_COLUMNS = (
+    ("t_5cm_s", "t(5 cm) s"),
+    ("t_1cm_s", "t(1 cm) s"),
+    ("overshoot_m", "overshoot m"),
+    ("peak_tilt_deg", "peak tilt deg"),
+    ("peak_thrust_N", "peak u N"),
+    ("min_thrust_N", "min u N"),
+    ("peak_torque_Nm", "peak |tau| N m"),
+    ("effort_tau2", "int |tau|^2 dt"),
+    ("max_fall_m", "max fall m"),
+    ("final_error_m", "final |x-x*| m"),
+    ("final_attitude_error_deg", "final att. err deg"),
+    ("converged", "converged"),
+)
+"""``(key, header)`` of the per-run metrics, in table order."""
+
+CONVERGED_POSITION = 0.01  # m
+CONVERGED_ATTITUDE = 1.0  # deg
+
+
+def comparison_metrics(traj: Trajectory) -> dict:
+    """The numbers of one run (:data:`METRIC_COLUMNS`).
+
+    * ``t_5cm_s``, ``t_1cm_s``: time after which ``|x - x*|`` stays within 5 cm / 1 cm
+      (:func:`vtolpc.settling_time`; ``None`` if it is outside at the end);
+    * ``overshoot_m``: how far the vehicle goes past the set point, ``max_t max(0, -(x - x*) . d0)``
+      with ``d0`` the unit initial error; if it starts at the set point, ``max_t |x - x*|``;
+    * ``peak_tilt_deg``: max angle between ``b3`` and ``e3``;
+    * ``peak_thrust_N``, ``min_thrust_N``: max and min of ``u`` (a negative minimum means the
+      controller asked for negative thrust);
+    * ``peak_torque_Nm``: max ``|tau|``;
+    * ``effort_tau2``: ``int |tau|^2 dt`` (N^2 m^2 s) as the left Riemann sum over the samples
+      (exact for the zero-order-held input of the digital mode);
+    * ``max_fall_m``: ``max(0, max_t z - max(z(0), z*))``, e3 down: how far the vehicle dropped
+      below both its start and its target;
+    * ``final_error_m``, ``final_attitude_error_deg``: at the end;
+    * ``converged``: final errors within 1 cm and 1 deg.
+    """
+    t = np.asarray(traj.t)
+    x_star = np.asarray(traj.meta.get("target", {}).get("position", np.zeros(3)), dtype=float)
+    err = traj.position_error()
+    att = traj.attitude_error_deg()
+    e = traj.x - x_star
+    e0 = e[0]
+    n0 = float(np.linalg.norm(e0))
+    if n0 > 0:
+        overshoot = float(max(0.0, np.max(-(e @ (e0 / n0)))))
+    else:
+        overshoot = float(np.max(err))
+    tilt = np.degrees(np.arccos(np.clip(traj.R[:, 2, 2], -1.0, 1.0)))
+    tau_n = np.linalg.norm(traj.tau, axis=1)
+    dts = np.diff(t)
+    effort = float(np.sum(tau_n[:-1] ** 2 * dts))
+    fall = float(max(0.0, np.max(traj.x[:, 2]) - max(float(traj.x[0, 2]), float(x_star[2]))))
+    final_err, final_att = float(err[-1]), float(att[-1])
+    return {
+        "t_5cm_s": settling_time(t, err, 0.05),
+        "t_1cm_s": settling_time(t, err, 0.01),
+        "overshoot_m": overshoot,
+        "peak_tilt_deg": float(np.max(tilt)),
+        "peak_thrust_N": float(np.max(traj.u)),
+        "min_thrust_N": float(np.min(traj.u)),
+        "peak_torque_Nm": float(np.max(tau_n)),
+        "effort_tau2": effort,
+        "max_fall_m": fall,
+        "final_error_m": final_err,
+        "final_attitude_error_deg": final_att,
+        "converged": bool(final_err <= CONVERGED_POSITION and final_att <= CONVERGED_ATTITUDE),
+    }
+
+
+# ----------------------------------------------------------------------------- runs
+@dataclasses.dataclass
+class ComparisonResult:
+    """Rows (one dict per controller x scenario, in order) and the runs they summarise.
+
+    ``trajectories[(controller, scenario)]`` is the :class:`Trajectory`, or the
+    :class:`SimulationDiverged` raised for that run.
+    """
+
+    rows: list
+    trajectories: dict
+    files: list = dataclasses.field(default_factory=list)
+
+
+def _as_scenarios(scenarios) -> list[Scenario]:
+    if isinstance(scenarios, (str, Scenario)):
+        scenarios = [scenarios]
+    out = [get_scenario(s) if isinstance(s, str) else s for s in scenarios]
+    for s in out:
+        if not isinstance(s, Scenario):
+            raise TypeError(f"scenarios must be names or Scenario objects, got {type(s).__name__}.")
+    if not out:
+        raise ValueError("compare needs at least one scenario.")
+    return out
+
+
+def _as_controllers(controllers) -> dict:
+    if controllers is None:
+        controllers = list(CONTROLLERS)
+    if isinstance(controllers, str):
+        controllers = [controllers]
+    if isinstance(controllers, Mapping):
+        out = dict(controllers)
+    else:
+        out = {name: _lookup(name) for name in controllers}
+    if not out:
+        raise ValueError("compare needs at least one controller.")
+    for name, f in out.items():
+        if not callable(f):
+            raise TypeError(f"controllers[{name!r}] must be a factory(scenario) -> AbstractController.")
+    return out
+
+
+def compare(
+    controllers: Sequence[str] | Mapping[str, Callable] | None = None,
+    scenarios: Sequence[str | Scenario] | str | Scenario = ("paper-case1",),
+    *,
+    t_final: float | None = None,
+    dt: float = 0.005,
+    control: str = "continuous",
+    control_rate: float | None = None,
+    out_dir=None,
+    plots: bool = True,
+    progress: Callable[[str], None] | None = None,
+    seed: int = 0,
+) -> ComparisonResult:
+    """Fly every controller on every scenario and tabulate :func:`comparison_metrics`.
+
+    Parameters
+    ----------
+    controllers : names (keys of :data:`CONTROLLERS`), mapping label -> factory(scenario), or None (all)
+    scenarios : names or :class:`Scenario` objects
+    t_final : float, optional
+        Duration for every run; default each scenario's ``t_final``.
+    dt, control, control_rate
+        Passed to :func:`vtolpc.simulate` (the plant is the scenario's vehicle).
+    out_dir : path, optional
+        If given, :func:`write_comparison` writes the table and figures there.
+    plots : bool
+        Write the overlay figures (with ``out_dir``).
+    progress : callable, optional
+        Called with a message before each run.
+    seed : int
+        Seed of a perturbed scenario's random streams (disturbances, noise): every controller
+        sees the same realisation.
+
+    Returns
+    -------
+    ComparisonResult
+        ``rows``: per run ``controller``, ``kind``, ``scenario``, ``status`` (``"ok"`` or
+        ``"diverged: ..."``) and the metrics (``None`` after a divergence, ``converged`` False).
+    """
+    ctls = _as_controllers(controllers)
+    scs = _as_scenarios(scenarios)
+    rows, runs = [], {}
+    for sc in scs:
+        for name, factory in ctls.items():
+            ctl = factory(sc)
+            if not isinstance(ctl, AbstractController):
+                raise TypeError(f"controller factory {name!r} returned {type(ctl).__name__}, not an AbstractController.")
+            tf = sc.t_final if t_final is None else t_final
+            if progress is not None:
+                progress(f"{name} on {sc.name} ({tf:g} s) ...")
+            meta = {"scenario": sc.name, "controller": name}
+            try:
+                run = simulate(ctl, sc.initial, t_final=tf, dt=dt, control=control, control_rate=control_rate,
+                               meta=meta, **scenario_simulation_kwargs(sc, seed))
+            except SimulationDiverged as exc:
+                run = exc
+            runs[(name, sc.name)] = run
+            row = {"controller": name, "kind": controller_kind(name, ctl), "scenario": sc.name}
+            if isinstance(run, SimulationDiverged):
+                row["status"] = "diverged: " + " ".join(str(run).split())
+                row.update({k: None for k, _ in METRIC_COLUMNS})
+                row["converged"] = False
+            else:
+                row["status"] = "ok"
+                row.update(comparison_metrics(run))
+            rows.append(row)
+    result = ComparisonResult(rows, runs)
+    if out_dir is not None:
+        result.files = write_comparison(result, out_dir, plots=plots)
+    return result
+
+
+def scenario_simulation_kwargs(sc: Scenario, seed: int = 0) -> dict:
+    """The plant (and, for a perturbed scenario, its disturbances, noise and actuators) of ``sc``
+    as keyword arguments of :func:`vtolpc.simulate`."""
+    kwargs = getattr(sc, "simulation_kwargs", None)
+    return {"plant": sc.vehicle} if kwargs is None else kwargs(seed)
+
+
+# ----------------------------------------------------------------------------- output
+_ID_COLUMNS = ("controller", "kind", "scenario", "status")
+
+
+def _fmt(value) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        if value == 0.0:
+            return "0"
+        if math.isfinite(value) and (abs(value) >= 1e4 or abs(value) < 1e-3):
+            return f"{value:.3e}"
+        return f"{value:.4g}"
+    return str(value)
+
+
+def _csv_value(value) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value)  # round-trips exactly
+    return str(value)
+
+
+def write_comparison(result: ComparisonResult, out_dir, *, plots: bool = True) -> list[pathlib.Path]:
+    """Write ``table.md``, ``table.csv`` and (``plots``) ``<scenario>.png`` overlays into ``out_dir``.
+
+    The CSV holds every number at full precision (``repr``), empty for ``None``; the Markdown
+    table rounds to 4 significant digits. Returns the paths written.
+    """
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    keys = [*_ID_COLUMNS, *(k for k, _ in METRIC_COLUMNS)]
+    csv_path = out / "table.csv"
+    with open(csv_path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(keys)
+        for row in result.rows:
+            w.writerow([_csv_value(row.get(k)) for k in keys])
+    md_path = out / "table.md"
+    heads = ["controller", "kind", "scenario", *(h for _, h in METRIC_COLUMNS)]
+    lines = ["| " + " | ".join(heads) + " |", "|" + "|".join("---" for _ in heads) + "|"]
+    notes = []
+    for row in result.rows:
+        cells = [row["controller"], row["kind"], row["scenario"], *(_fmt(row[k]) for k, _ in METRIC_COLUMNS)]
+        lines.append("| " + " | ".join(cells) + " |")
+        if row["status"] != "ok":
+            notes.append(f"- {row['controller']} on {row['scenario']}: {row['status']}")
+    text = "\n".join(lines) + "\n"
+    if notes:
+        text += "\n" + "\n".join(notes) + "\n"
+    text += (
+        "\nt(5 cm), t(1 cm): time after which |x - x*| stays within 5 cm / 1 cm (- : not at the end). "
+        "max fall: how far below both start and target the vehicle went (e3 down). "
+        f"converged: final |x - x*| <= {CONVERGED_POSITION:g} m and attitude error <= {CONVERGED_ATTITUDE:g} deg.\n"
+    )
+    md_path.write_text(text)
+    files = [md_path, csv_path]
+    if plots:
+        for sc_name in dict.fromkeys(r["scenario"] for r in result.rows):
+            runs = {c: r for (c, s), r in result.trajectories.items() if s == sc_name}
+            files.append(plot_comparison(runs, out / f"{sc_name}.png", title=sc_name))
+    return files
+
+
+def plot_comparison(runs: Mapping, path, *, title: str | None = None) -> pathlib.Path:
+    """Overlay ``|x - x*|`` (log), attitude error and thrust over time, one curve per controller."""
+    from matplotlib.figure import Figure
+
+    path = pathlib.Path(path)
+    fig = Figure(figsize=(8.0, 8.5), layout="constrained")
+    ax_e, ax_a, ax_u = fig.subplots(3, 1, sharex=True)
+    colours = [f"C{i}" for i in range(10)]
+    for i, (label, run) in enumerate(runs.items()):
+        traj = run.trajectory if isinstance(run, SimulationDiverged) else run
+        if traj is None:
+            continue
+        style = dict(color=colours[i % 10], linestyle=("-", "--", "-.")[(i // 10) % 3], linewidth=1.2, label=label)
+        step = max(1, len(traj) // 3000)
+        t = traj.t[::step]
+        err = traj.position_error()[::step]
+        ax_e.semilogy(t, np.where(err > 0, err, np.nan), **style)
+        ax_a.plot(t, traj.attitude_error_deg()[::step], **style)
+        ax_u.plot(t, traj.u[::step], **style)
+    for tol in (0.05, 0.01):
+        ax_e.axhline(tol, color="k", linestyle="--", linewidth=0.7)
+    ax_e.set_ylabel("|x − x*| (m)")
+    ax_a.set_ylabel("attitude error to R* (deg)")
+    ax_u.set_ylabel("thrust u (N)")
+    ax_u.set_xlabel("time t (s)")
+    for ax in (ax_e, ax_a, ax_u):
+        ax.grid(True, which="both", alpha=0.3)
+    ax_e.legend(fontsize="small", ncol=2)
+    ax_e.set_title(title or "controller comparison", fontsize="medium")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    return path
+
+
+def comparison_table(rows, title: str = "vtolpc compare"):
+    """A :class:`rich.table.Table` of the rows (rounded as in ``table.md``)."""
+    from rich.table import Table
+
+    table = Table(title=title, title_justify="left")
+    for head in ("controller", "scenario", *(h for _, h in METRIC_COLUMNS)):
+        table.add_column(head, no_wrap=True, justify="left" if head in ("controller", "scenario") else "right")
+    for row in rows:
+        table.add_row(row["controller"], row["scenario"], *(_fmt(row[k]) for k, _ in METRIC_COLUMNS))
+    return table

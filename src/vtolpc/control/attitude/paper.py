@@ -1,0 +1,89 @@
+"""Attitude stabilisers, class AC (paper Def. 4.2, eq. 13).
+
+An AC law is a smooth ``tau_d(R, w)`` making ``(R, w) = (I, 0)`` almost globally asymptotically
+stable for the rigid body ``R' = R hat(w)``, ``J w' + w x J w = tau_d``. In the composition it is
+evaluated on the attitude error ``(Rt, wt)`` (eq. 8).
+"""
+
+from __future__ import annotations
+
+import abc
+from typing import Literal
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+
+from vtolpc.geometry.linalg import dot, matvec
+from vtolpc.geometry.rotations import skew_part_vee
+from vtolpc.validation import positive_diagonal, spd_matrix
+from vtolpc.model.vehicle import Vehicle
+
+__all__ = ["AbstractAC", "ChaturvediAttitude"]
+
+
+class AbstractAC(eqx.Module):
+    """Interface of an attitude stabiliser (class AC, Def. 4.2)."""
+
+    @abc.abstractmethod
+    def torque(self, R, w, vehicle: Vehicle):
+        """Stabilising torque ``tau_d(R, w)`` (N m, body frame), shape (3,)."""
+
+
+class ChaturvediAttitude(AbstractAC):
+    r"""Attitude stabiliser of Chaturvedi, Sanyal & McClamroch (2011), paper eq. (13).
+
+    Gradient form (default; SPEC erratum):
+
+    .. math::
+        \tau_d(R, w) = -K_R \sum_i a_i\,(R^T e_i) \times e_i - K_\omega\,\omega
+
+    which is the exact gradient of ``U(R) = sum_i a_i (1 - e_i . R e_i)`` along
+    ``R' = R hat(w)``, so ``V = K_R U + w . J w / 2`` has ``V' = -w . K_w w`` for scalar
+    ``K_R``. The printed form of the paper, ``-K_R sum_i a_i e_i x (R e_i) - K_w w``, agrees to
+    first order at ``R = I`` and is kept as ``form="printed"``.
+
+    Parameters
+    ----------
+    K_R, K_w : float, (3,) or (3, 3)
+        Symmetric positive definite gains. Paper: ``K_R = 200 I``, ``K_w = 8 I``.
+    a : (3,)
+        Distinct positive weights ``a_1, a_2, a_3`` (distinct so that ``I`` is the only
+        minimum of ``U`` and the other critical points are saddles). Paper: ``(0.9, 1, 1.1)``.
+    form : {"gradient", "printed"}
+    """
+
+    K_R: jnp.ndarray
+    K_w: jnp.ndarray
+    a: jnp.ndarray
+    form: str = eqx.field(static=True)
+
+    def __init__(self, K_R=200.0, K_w=8.0, a=(0.9, 1.0, 1.1), form: Literal["gradient", "printed"] = "gradient"):
+        self.K_R = jnp.asarray(spd_matrix(K_R, "ChaturvediAttitude K_R"))
+        self.K_w = jnp.asarray(spd_matrix(K_w, "ChaturvediAttitude K_w"))
+        a = positive_diagonal(a, "ChaturvediAttitude a")
+        if np.min(np.abs(np.subtract.outer(a, a)) + np.eye(3) * 1e300) <= 1e-12 * np.max(a):
+            raise ValueError(
+                f"ChaturvediAttitude a must have three distinct entries (a_i != a_j), got {a.tolist()}; "
+                "equal weights make U(R) degenerate and the stabiliser only stable, not asymptotically."
+            )
+        if form not in ("gradient", "printed"):
+            raise ValueError(f"ChaturvediAttitude form must be 'gradient' or 'printed', got {form!r}.")
+        self.a = jnp.asarray(a)
+        self.form = form
+
+    def potential(self, R):
+        """``U(R) = sum_i a_i (1 - e_i . R e_i)``, zero only at ``R = I``."""
+        return jnp.sum(self.a * (1.0 - jnp.diagonal(R, axis1=-2, axis2=-1)), axis=-1)
+
+    def torque(self, R, w, vehicle):
+        # sum_i a_i (R^T e_i) x e_i = vee(A R - R^T A) and sum_i a_i e_i x (R e_i) = vee(R A - A R^T),
+        # with A = diag(a), since hat(u x v) = v u^T - u v^T.
+        M = self.a[:, None] * R if self.form == "gradient" else R * self.a[None, :]
+        s = 2.0 * skew_part_vee(M)
+        return -matvec(self.K_R, s) - matvec(self.K_w, w)
+
+
+def lyapunov(ac: ChaturvediAttitude, R, w, inertia):
+    """``V = U(R) K_R + w . J w / 2`` for a scalar ``K_R`` (the first diagonal entry is used)."""
+    return ac.K_R[0, 0] * ac.potential(R) + 0.5 * dot(w, matvec(inertia, w))

@@ -1,0 +1,71 @@
+"""The composed feedback compiled for a caller outside JAX (a flight stack, another simulator).
+
+A deployment adapter: it takes any :class:`vtolpc.AbstractController` and one of the engines
+(:mod:`vtolpc.engines`) and returns a plain NumPy-in, NumPy-out callable.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from vtolpc.control.composition import AbstractController
+from vtolpc.engines.native import NativeLoop, packed_call, run_engine
+from vtolpc.model.vehicle import State
+
+__all__ = ["compile_feedback"]
+
+
+def compile_feedback(controller: AbstractController, *, engine: str = "auto"):
+    """A compiled ``(x, v, R, w, z) -> (u, tau, z')`` for calling the feedback from Python.
+
+    For a flight stack, a hardware-in-the-loop rig or another simulator that steps in Python. The
+    state goes in as one packed float64 vector and the outputs come back as one, so a call costs one
+    small copy each way (microseconds on the native engine, tens of microseconds through XLA; see
+    ``vtolpc bench``); the controller's parameters are fixed when it is compiled. Use the
+    controller itself (``controller(State, z)``) inside JAX code.
+
+    Parameters
+    ----------
+    controller : AbstractController
+    engine : ``"auto"`` (default), ``"native"`` or ``"xla"``
+        ``"native"``: the feedback compiled to C++ by :mod:`vtolpc.engines.native` (needs a C++
+        compiler); ``"xla"``: a jitted XLA executable; ``"auto"``: native where it can run.
+        The callable's ``engine`` attribute says which.
+
+    Returns
+    -------
+    callable ``f(x, v, R, w, z=None) -> (u, tau, z_dot)`` on NumPy arrays (``u`` a float, ``tau``
+    (3,), ``z_dot`` (p,)); ``z`` defaults to the initial integral state.
+    """
+    if engine not in ("auto", "native", "xla"):
+        raise ValueError(f"engine must be 'auto', 'native' or 'xla', got {engine!r}.")
+    p = controller.integral_dim
+    z_init = np.asarray(controller.initial_integral_state(), dtype=float)
+    n_in = 18 + p
+
+    def packed(ctl, q):
+        state = State(q[0:3], q[3:6], q[6:15].reshape(3, 3), q[15:18])
+        out = ctl(state, q[18:])
+        return jnp.concatenate([out.thrust[None], out.torque, out.z_dot])
+
+    def native():
+        carry = (np.zeros(n_in), np.zeros(4 + p))
+        loop = NativeLoop(lambda ctl, c: (c[0], packed(ctl, c[0])), carry, np.float64, params=controller)
+        call = packed_call(loop, controller)
+        return lambda q: call(q)[n_in:]
+
+    def xla():
+        compiled = jax.jit(lambda q: packed(controller, q)).lower(jax.ShapeDtypeStruct((n_in,), jnp.float64)).compile()
+        return lambda q: np.asarray(compiled(q))
+
+    run, ran = run_engine(engine, native, xla)
+
+    def feedback(x, v, R, w, z=None):
+        q = np.concatenate([np.ravel(x), np.ravel(v), np.ravel(R), np.ravel(w), z_init if z is None else np.ravel(z)])
+        out = run(q)
+        return float(out[0]), out[1:4], out[4:]
+
+    feedback.engine = ran["engine"]
+    return feedback

@@ -1,0 +1,325 @@
+"""Named scenarios: the paper's simulations (Sec. VII, SPEC section 6).
+
+A :class:`Scenario` bundles the initial state, the set point, the vehicle and the default
+module composition. ``build_controller()`` returns the paper's composition (eq. 9, 12, 13 with
+the paper's gains) unless other modules are given.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable
+
+import numpy as np
+
+from vtolpc.control.attitude.paper import ChaturvediAttitude
+from vtolpc.control.composition import PositionController
+from vtolpc.model.disturbances import MeasurementNoise, RandomDisturbance, describe_perturbation
+from vtolpc.control.extraction.paper import FixedHeadingExtraction
+from vtolpc.control.pmpc.paper import NestedSaturation
+from vtolpc.model.target import Target
+from vtolpc.model.vehicle import State, Vehicle
+
+__all__ = [
+    "Scenario",
+    "SCENARIOS",
+    "get_scenario",
+    "scenario_names",
+    "UnknownScenario",
+    "figure3_trajectories",
+    "FIGURE3_CASES",
+]
+
+
+class UnknownScenario(KeyError):
+    """Raised for a scenario name that is not registered; the message lists the known ones."""
+
+    def __str__(self) -> str:  # KeyError quotes its argument; show the plain message
+        return str(self.args[0])
+
+
+@dataclasses.dataclass(frozen=True)
+class Scenario:
+    """A closed-loop experiment.
+
+    Attributes
+    ----------
+    name, description : str
+    initial : State
+        Initial ``(x, v, R, w)``.
+    target : Target
+        Set point ``(x*, R*)``.
+    vehicle : Vehicle
+        The simulated plant; the controller's nominal vehicle unless ``nominal`` is given.
+    nominal : Vehicle or None
+        The controller's nominal vehicle (``None``: same as ``vehicle``).
+    t_final : float
+        Suggested duration (s).
+    disturbance : AbstractDisturbance or None
+        Plant force/torque disturbance (:mod:`vtolpc.model.disturbances`).
+    measurement : MeasurementNoise or None
+        What the controller measures (``None``: the true state).
+    actuator : QuadrotorMixer or None
+        Rotor mixer / limits / lag (``None``: ``(u, tau)`` applied exactly).
+    pmpc, attitude : modules or None
+        Default position law and attitude stabiliser of :meth:`build_controller` (``None``: the paper's).
+    """
+
+    name: str
+    description: str
+    initial: State
+    target: Target
+    vehicle: Vehicle
+    nominal: Vehicle | None = None
+    t_final: float = 30.0
+    disturbance: Any = None
+    measurement: Any = None
+    actuator: Any = None
+    pmpc: Any = None
+    attitude: Any = None
+
+    def build_controller(self, pmpc=None, extraction=None, attitude=None) -> PositionController:
+        """The composed controller for this scenario; modules default to the scenario's, else the paper's (eq. 9, 12, 13)."""
+        pmpc = self.pmpc if pmpc is None else pmpc
+        attitude = self.attitude if attitude is None else attitude
+        return PositionController(
+            NestedSaturation() if pmpc is None else pmpc,
+            FixedHeadingExtraction() if extraction is None else extraction,
+            ChaturvediAttitude() if attitude is None else attitude,
+            self.vehicle if self.nominal is None else self.nominal,
+            self.target,
+        )
+
+    @property
+    def perturbed(self) -> bool:
+        return not (self.disturbance is None and self.measurement is None and self.actuator is None)
+
+    def simulation_kwargs(self, seed: int = 0) -> dict:
+        """Keyword arguments of :func:`vtolpc.simulate` for this scenario's plant and perturbations:
+        ``simulate(ctl, sc.initial, **sc.simulation_kwargs(seed), t_final=..., ...)``."""
+        kw = {"plant": self.vehicle}
+        if self.perturbed:
+            kw.update(disturbance=self.disturbance, measurement=self.measurement, actuator=self.actuator, seed=int(seed))
+        return kw
+
+    def to_dict(self) -> dict:
+        out = self._base_dict()
+        if self.perturbed:
+            out["perturbations"] = {
+                "disturbance": describe_perturbation(self.disturbance),
+                "measurement": describe_perturbation(self.measurement),
+                "actuator": describe_perturbation(self.actuator),
+            }
+        return out
+
+    def _base_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "description": self.description,
+            "initial": {k: np.asarray(getattr(self.initial, k)).tolist() for k in ("x", "v", "R", "w")},
+            "target": {
+                "position": np.asarray(self.target.position).tolist(),
+                "attitude": np.asarray(self.target.attitude).tolist(),
+            },
+            "vehicle": self.vehicle.to_dict(),
+            "nominal": (self.nominal or self.vehicle).to_dict(),
+        }
+
+
+# R* of case 1: columns [e2, -e1, e3], a heading of +90 degrees about e3.
+_HEADING_90 = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _paper_case1() -> Scenario:
+    return Scenario(
+        name="paper-case1",
+        description="Paper Sec. VII case 1: upright start at x0 = (1, 1, 1) m, 90 deg heading change, no disturbance.",
+        initial=State(np.ones(3), np.zeros(3), np.eye(3), np.zeros(3)),
+        target=Target(np.zeros(3), _HEADING_90),
+        vehicle=Vehicle.paper(),
+        t_final=30.0,
+    )
+
+
+def _paper_case2() -> Scenario:
+    return Scenario(
+        name="paper-case2",
+        description="Paper Sec. VII case 2: upside-down start R0 = diag(1, -1, -1) at x0 = (1, 1, 1) m, R* = I.",
+        initial=State(np.ones(3), np.zeros(3), np.diag([1.0, -1.0, -1.0]), np.zeros(3)),
+        target=Target(np.zeros(3), np.eye(3)),
+        vehicle=Vehicle.paper(),
+        t_final=45.0,
+    )
+
+
+def _mass_mismatch() -> Scenario:
+    """Paper case 1 flown by a controller that believes the 2 kg vehicle weighs 1.8 kg.
+
+    ``m / m_hat = 10/9``: the outer saturation must supply ``g (m/m_hat - 1) = 1.09 m/s^2`` at
+    hover (SPEC section 5). The paper's static law (9) keeps a steady offset of about 3.1 m
+    (:meth:`NestedSaturation.hover_equilibrium`); the integral laws (10), (11) remove it.
+    """
+    case1 = _paper_case1()
+    return dataclasses.replace(
+        case1,
+        name="mass-mismatch",
+        description=(
+            "Paper case 1 with an unknown mass: plant m = 2 kg, controller's nominal m_hat = 1.8 kg "
+            "(SPEC section 7). Eq. (9) keeps a ~3.1 m offset; integral action (10)/(11) removes it."
+        ),
+        nominal=Vehicle(1.8, case1.vehicle.inertia, case1.vehicle.gravity),
+        t_final=60.0,
+    )
+
+
+# SPEC section 6, disturbed case 1: bounds of the paper's Sec. VII.
+DISTURBED_FORCE_BOUND = 0.5  # N, |F| <= 0.5 (uniform in the ball)
+DISTURBED_TORQUE_BOUND = 0.5  # N m, |M| <= 0.5 (uniform in the ball)
+DISTURBED_ATTITUDE_BOUND = 0.5  # rad, per roll / pitch / yaw angle (uniform)
+DISTURBED_GYRO_BOUND = 0.5  # rad/s, |n_w| <= 0.5 (uniform in the ball)
+DISTURBED_GYRO_BIAS = 0.1  # rad/s on each axis
+DISTURBED_RATE = 1000.0  # Hz: the controller's rate (continuous control: resampled at 1 kHz)
+
+
+def _paper_case1_disturbed() -> Scenario:
+    """Paper case 1 with the paper's disturbances (SPEC section 6).
+
+    Random plant force (``|F| <= 0.5 N``) and torque (``|M| <= 0.5 N m``), uniform in the ball;
+    measured attitude perturbed by random roll, pitch and yaw (each uniform in ``[-0.5, 0.5]``
+    rad); gyro noise uniform in the ball ``|n_w| <= 0.5 rad/s`` plus a constant bias of
+    ``0.1 rad/s`` on each axis. All are resampled at the controller's rate, which for the
+    (default) continuous control is taken as 1 kHz: piecewise constant over 1 ms, from the seed.
+    """
+    case1 = _paper_case1()
+    return dataclasses.replace(
+        case1,
+        name="paper-case1-disturbed",
+        description=(
+            "Paper Sec. VII case 1 under disturbances: random force <= 0.5 N and torque <= 0.5 N m, "
+            "attitude noise <= 0.5 rad per angle, gyro noise <= 0.5 rad/s + 0.1 rad/s bias, at 1 kHz from the seed."
+        ),
+        disturbance=RandomDisturbance(DISTURBED_FORCE_BOUND, DISTURBED_TORQUE_BOUND, rate=DISTURBED_RATE),
+        measurement=MeasurementNoise(
+            attitude_bound=DISTURBED_ATTITUDE_BOUND,
+            gyro_bound=DISTURBED_GYRO_BOUND,
+            gyro_bias=np.full(3, DISTURBED_GYRO_BIAS),
+            rate=DISTURBED_RATE,
+        ),
+    )
+
+
+SCENARIOS: dict[str, Callable[[], Scenario]] = {
+    "paper-case1": _paper_case1,
+    "paper-case1-disturbed": _paper_case1_disturbed,
+    "paper-case2": _paper_case2,
+    "mass-mismatch": _mass_mismatch,
+}
+
+
+def scenario_names() -> list[str]:
+    return list(SCENARIOS)
+
+
+def get_scenario(name: str) -> Scenario:
+    """The scenario registered as ``name``; :class:`UnknownScenario` lists the known names."""
+    try:
+        factory = SCENARIOS[name]
+    except KeyError:
+        raise UnknownScenario(
+            f"unknown scenario {name!r}; known scenarios: {', '.join(SCENARIOS)}"
+        ) from None
+    return factory()
+
+
+# --------------------------------------------------------------------------- comparison scenarios (issue 6)
+# R* of a 180 degree heading reversal, written exactly (cos pi = -1, sin pi = 0).
+_HEADING_180 = np.diag([-1.0, -1.0, 1.0])
+
+
+def _far_setpoint() -> Scenario:
+    return Scenario(
+        name="far-setpoint",
+        description="Hover at the origin, set point 50 m away horizontally, x* = (30, 40, 0) m, R* = I: saturation matters.",
+        initial=State(np.zeros(3), np.zeros(3), np.eye(3), np.zeros(3)),
+        target=Target(np.array([30.0, 40.0, 0.0]), np.eye(3)),
+        vehicle=Vehicle.paper(),
+        t_final=60.0,
+    )
+
+
+def _upside_down_spin() -> Scenario:
+    return Scenario(
+        name="upside-down-spin",
+        description="Paper case 2 (upside-down R0 = diag(1, -1, -1) at x0 = (1, 1, 1) m, R* = I) spinning at 10 rad/s about b3.",
+        initial=State(np.ones(3), np.zeros(3), np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.0, 10.0])),
+        target=Target(np.zeros(3), np.eye(3)),
+        vehicle=Vehicle.paper(),
+        t_final=45.0,
+    )
+
+
+def _setpoint_step() -> Scenario:
+    return Scenario(
+        name="setpoint-step",
+        description="Set point step of (0.5, 0.5, 2.0) m from hover at the origin (e3 down: 2 m lower), R* = I.",
+        initial=State(np.zeros(3), np.zeros(3), np.eye(3), np.zeros(3)),
+        target=Target(np.array([0.5, 0.5, 2.0]), np.eye(3)),
+        vehicle=Vehicle.paper(),
+        t_final=30.0,
+    )
+
+
+def _heading_reversal() -> Scenario:
+    """Hover at the set point with a 180 degree heading error, exactly.
+
+    ``Rt = diag(-1, -1, 1)`` is an equilibrium of *every* smooth attitude stabiliser
+    (a critical point of the Chaturvedi potential, a pi-rotation for Lee's ``e_R``): with no
+    position error the composition never turns (the measure-zero set of "almost global"). The
+    PX4 cascade's hemisphere choice is discontinuous there and does turn.
+    """
+    return Scenario(
+        name="heading-reversal",
+        description="Hover at x* = 0 with R* = Rz(180 deg) exactly: an equilibrium of every smooth AC law (it stays).",
+        initial=State(np.zeros(3), np.zeros(3), np.eye(3), np.zeros(3)),
+        target=Target(np.zeros(3), _HEADING_180),
+        vehicle=Vehicle.paper(),
+        t_final=20.0,
+    )
+
+
+SCENARIOS.update(
+    {
+        "far-setpoint": _far_setpoint,
+        "upside-down-spin": _upside_down_spin,
+        "setpoint-step": _setpoint_step,
+        "heading-reversal": _heading_reversal,
+    }
+)
+
+
+FIGURE3_CASES = (
+    ("Case 1 (upright)", "paper-case1"),
+    ("Case 1 (disturbed)", "paper-case1-disturbed"),
+    ("Case 2 (upside-down)", "paper-case2"),
+)
+"""Column label and scenario of each column of Figure 3, in order."""
+
+
+def figure3_trajectories(seed: int = 0, *, dt: float = 1e-3, meta=None) -> dict:
+    """The three labelled runs of Figure 3 (continuous control, ``dt`` = 1 ms, each scenario's
+    ``t_final``): case 1, case 1 disturbed (random streams from ``seed``) and case 2.
+
+    ``meta`` (optional) is a callable ``(scenario, controller) -> dict`` giving each run's metadata.
+    Returns a dict label -> Trajectory for :func:`vtolpc.write_figure3`.
+    """
+    from vtolpc.sim.simulate import simulate
+
+    out = {}
+    for label, name in FIGURE3_CASES:
+        sc = get_scenario(name)
+        ctl = sc.build_controller()
+        out[label] = simulate(
+            ctl, sc.initial, t_final=sc.t_final, dt=dt, meta=None if meta is None else meta(sc, ctl),
+            **sc.simulation_kwargs(seed),
+        )
+    return out
