@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from vtolpc.control.composition import AbstractController
-from vtolpc.engines.native import NativeLoop, packed_call, run_engine
+from vtolpc.engines import NativeLoop, packed_call, run_engine
 from vtolpc.model.vehicle import State
 
 __all__ = ["compile_feedback"]
@@ -67,5 +67,5 @@ def compile_feedback(controller: AbstractController, *, engine: str = "auto"):
         out = run(q)
         return float(out[0]), out[1:4], out[4:]
 
-    feedback.engine = ran["engine"]
+    feedback.engine = ran.engine
     return feedback

@@ -8,12 +8,15 @@ from vtolpc.engines.native import (
     clear_loop_cache,
     native_available,
     packed_call,
-    perturbed_engine,
-    run_engine,
     structure_key,
 )
+from vtolpc.engines.policy import ENGINES, EngineReport, auto_declines, check_engine, perturbed_engine, run_engine
 
 __all__ = [
+    "ENGINES",
+    "EngineReport",
+    "auto_declines",
+    "check_engine",
     "NativeLoop",
     "NativeUnsupported",
     "cached_loop",

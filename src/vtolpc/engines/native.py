@@ -53,7 +53,7 @@ import jax
 import jax.extend.core as jex
 import numpy as np
 
-__all__ = ["NativeUnsupported", "NativeLoop", "native_available", "run_engine", "perturbed_engine", "auto_declines", "scalarize", "emit", "cached_loop", "clear_loop_cache", "build_cache_disabled", "packed_call"]
+__all__ = ["NativeUnsupported", "NativeLoop", "native_available", "scalarize", "emit", "cached_loop", "clear_loop_cache", "build_cache_disabled", "packed_call"]
 
 
 class NativeUnsupported(Exception):
@@ -895,50 +895,6 @@ def _toolchain_info() -> dict:
                             info["mvec"] = False
         _toolchain.update(info)
         return _toolchain
-
-
-def auto_declines() -> str | None:
-    """Why ``engine="auto"`` should not take the native engine here (``None``: it should try).
-
-    The native engine is CPU code; when JAX's default backend is an accelerator, ``auto`` leaves
-    the loop to XLA there (``engine="native"`` still runs it on the CPU)."""
-    backend = jax.default_backend()
-    return None if backend == "cpu" else f"JAX's default backend is {backend}: XLA runs the loop there"
-
-
-PERTURBED_NOTE = "perturbed loop (random streams): run by XLA"
-
-
-def perturbed_engine(engine: str) -> dict:
-    """The engine of a perturbed loop: XLA (its random streams, threefry, are not compiled
-    natively); ``engine="native"`` is refused with the reason."""
-    if engine == "native":
-        raise ValueError(
-            "engine='native' runs only unperturbed loops: with a disturbance, sensor noise, an actuator or delay "
-            "the loop carries random streams (threefry), which it does not compile; use engine='auto' or engine='xla'."
-        )
-    return {"engine": "xla", "engine_note": PERTURBED_NOTE}
-
-
-def run_engine(engine: str, native, xla):
-    """``native()`` or ``xla()`` as ``engine`` (``"auto"``, ``"native"``, ``"xla"``) asks.
-
-    Returns ``(result, ran)`` with ``ran = {"engine": ...}`` and, when ``"auto"`` ran XLA,
-    ``"engine_note"`` saying why. With ``"native"``, a loop the native engine cannot run raises
-    ``ValueError`` naming the reason.
-    """
-    if engine == "xla":
-        return xla(), {"engine": "xla"}
-    if engine == "auto":
-        why = auto_declines()
-        if why:
-            return xla(), {"engine": "xla", "engine_note": why}
-    try:
-        return native(), {"engine": "native"}
-    except NativeUnsupported as e:
-        if engine == "native":
-            raise ValueError(f"engine='native' cannot run this loop: {e}. Use engine='auto' or engine='xla'.") from e
-        return xla(), {"engine": "xla", "engine_note": f"native engine unavailable: {e}"}
 
 
 def native_available() -> tuple[bool, str]:

@@ -408,7 +408,7 @@ def batch_summaries(
     if isinstance(measurement, MeasurementNoise) and measurement.is_zero:
         measurement = None
     if not (disturbance is None and measurement is None and actuator is None and not delay):
-        from vtolpc.engines.native import perturbed_engine
+        from vtolpc.engines import perturbed_engine
 
         ran = perturbed_engine(engine)
         _, rotor0, noise_rate = _check_perturbations(cfg, plant, disturbance, measurement, actuator, delay, 0, None)
@@ -421,9 +421,9 @@ def batch_summaries(
             cast_floats(disturbance, dtype), cast_floats(measurement, dtype), cast_floats(actuator, dtype),
             n_steps=cfg.n_steps, substeps=cfg.substeps, control=cfg.control, delay=bool(delay), noise_rate=noise_rate,
         )
-        report.update(ran)
+        report.update(ran.as_dict())
     else:
-        from vtolpc.engines.native import run_engine
+        from vtolpc.engines import run_engine
 
         steps = dict(n_steps=cfg.n_steps, substeps=cfg.substeps, control=cfg.control)
         out, ran = run_engine(
@@ -431,6 +431,6 @@ def batch_summaries(
             lambda: _run_native(*loop, cfg.dt, *eps, box, crit, threads=threads, **steps),
             lambda: _batch(*loop, cfg.dt, *eps, box, crit, **steps),
         )
-        report.update(ran)
+        report.update(ran.as_dict())
     out = jax.device_get(out)
     return {k: np.asarray(v, np.float64 if np.issubdtype(v.dtype, np.floating) else v.dtype) for k, v in out.items()}

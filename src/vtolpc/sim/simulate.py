@@ -532,7 +532,7 @@ def simulate(
     perturbed = not (disturbance is None and measurement is None and actuator is None and not delay)
     extra = {}
     if not perturbed:
-        from vtolpc.engines.native import run_engine
+        from vtolpc.engines import run_engine
 
         steps = dict(n_steps=cfg.n_steps, substeps=cfg.substeps, control=cfg.control)
         logs, ran = run_engine(
@@ -544,7 +544,7 @@ def simulate(
         out = logs.pop("out")
         u, tau = np.asarray(out.thrust), np.asarray(out.torque)
     else:
-        from vtolpc.engines.native import perturbed_engine
+        from vtolpc.engines import perturbed_engine
 
         ran = perturbed_engine(engine)
         key, rotor0, noise_rate = _check_perturbations(
@@ -590,7 +590,7 @@ def simulate(
         diagnostics={**{k: np.asarray(getattr(out, k)) for k in ("Td", "Rr", "wr", "wr_dot", "Rt", "wt", "tau_d")}, **extra},
         meta={
             **(meta or {}),
-            **ran,
+            **ran.as_dict(),
             "simulation": dataclasses.asdict(cfg),
             "plant": plant.to_dict(),
             "target": {

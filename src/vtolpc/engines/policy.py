@@ -1,0 +1,83 @@
+"""The engine policy: which engine runs a loop (``"auto"``, ``"native"``, ``"xla"``), and why.
+
+Every runner asks :func:`run_engine` (or :func:`perturbed_engine`) and gets back an
+:class:`EngineReport`, the value that ``Trajectory.meta`` and ``summary.json`` record.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+
+from vtolpc.engines.native import NativeUnsupported
+
+__all__ = ["ENGINES", "EngineReport", "auto_declines", "check_engine", "perturbed_engine", "run_engine"]
+
+ENGINES = ("auto", "native", "xla")
+
+PERTURBED_NOTE = "perturbed loop (random streams): run by XLA"
+
+
+@dataclasses.dataclass(frozen=True)
+class EngineReport:
+    """Which engine ran a loop, and why ``"auto"`` fell back to XLA (``note``, else ``None``)."""
+
+    engine: str
+    note: str | None = None
+
+    def as_dict(self) -> dict:
+        """``{"engine": ...}`` plus ``"engine_note"`` when there is a note (the keys of
+        ``Trajectory.meta`` and of ``summary.json``)."""
+        return {"engine": self.engine} if self.note is None else {"engine": self.engine, "engine_note": self.note}
+
+
+def check_engine(engine) -> str:
+    """``engine`` if it names an engine, else ``ValueError`` naming the choices."""
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {', '.join(repr(e) for e in ENGINES)}, got {engine!r}.")
+    return engine
+
+
+def auto_declines() -> str | None:
+    """Why ``engine="auto"`` should not take the native engine here (``None``: it should try).
+
+    The native engine is CPU code; when JAX's default backend is an accelerator, ``auto`` leaves
+    the loop to XLA there (``engine="native"`` still runs it on the CPU)."""
+    backend = jax.default_backend()
+    return None if backend == "cpu" else f"JAX's default backend is {backend}: XLA runs the loop there"
+
+
+def perturbed_engine(engine: str) -> EngineReport:
+    """The engine of a perturbed loop: XLA (its random streams, threefry, are not compiled
+    natively); ``engine="native"`` is refused with the reason."""
+    if engine == "native":
+        raise ValueError(
+            "engine='native' runs only unperturbed loops: with a disturbance, sensor noise, an actuator or delay "
+            "the loop carries random streams (threefry), which it does not compile; use engine='auto' or engine='xla'."
+        )
+    return EngineReport("xla", PERTURBED_NOTE)
+
+
+def run_engine(engine: str, native, xla):
+    """``native()`` or ``xla()`` as ``engine`` (``"auto"``, ``"native"``, ``"xla"``) asks.
+
+    Returns ``(result, report)``, an :class:`EngineReport` (with, when ``"auto"`` ran XLA, the
+    reason). With ``"native"``, a loop the native engine cannot run raises
+    ``ValueError`` naming the reason.
+    """
+    check_engine(engine)
+    if engine == "xla":
+        return xla(), EngineReport("xla")
+    if engine == "auto":
+        why = auto_declines()
+        if why:
+            return xla(), EngineReport("xla", why)
+    try:
+        return native(), EngineReport("native")
+    except NativeUnsupported as e:
+        if engine == "native":
+            raise ValueError(f"engine='native' cannot run this loop: {e}. Use engine='auto' or engine='xla'.") from e
+        return xla(), EngineReport("xla", f"native engine unavailable: {e}")
+
+
