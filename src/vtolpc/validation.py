@@ -1,14 +1,41 @@
 """Parameter checks shared by the module constructors.
 
 Each raises ``ValueError`` naming the parameter and the rule it breaks, so that a bad gain is
-reported where it is written, not as a NaN thirty seconds into a simulation.
+reported where it is written, not as a NaN thirty seconds into a simulation. :func:`require_x64`
+checks the one JAX setting the library needs (float64) and raises ``RuntimeError`` naming the fix.
 """
 
 from __future__ import annotations
 
+import jax
 import numpy as np
 
-__all__ = ["as_float_array", "positive_scalar", "nonnegative_scalar", "positive_diagonal", "spd_matrix", "finite_vector"]
+__all__ = ["require_x64", "as_float_array", "positive_scalar", "nonnegative_scalar", "positive_diagonal", "spd_matrix", "finite_vector"]
+
+
+def require_x64(what: str) -> None:
+    """Refuse to build ``what`` unless JAX computes in float64.
+
+    ``import vtolpc`` changes no JAX setting, and JAX's default is float32: the reference
+    derivatives (the jets of eq. (6), see ``docs/derivations.md``) and the simulator's tolerances
+    are meaningless in single precision. The check reads the effective setting, so a scoped
+    ``with jax.enable_x64(True):`` passes too.
+
+    Parameters
+    ----------
+    what : str
+        What is being built, named in the error (``"a Vehicle"``).
+
+    Raises
+    ------
+    RuntimeError
+        When ``jax_enable_x64`` is off, with the call that turns it on.
+    """
+    if not jax.config.jax_enable_x64:
+        raise RuntimeError(
+            "vtolpc computes in float64: call jax.config.update('jax_enable_x64', True) at the start "
+            f"of your program (or set JAX_ENABLE_X64=1) before building {what}."
+        )
 
 
 def as_float_array(value, name: str) -> np.ndarray:

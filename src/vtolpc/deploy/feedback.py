@@ -13,6 +13,7 @@ import numpy as np
 from vtolpc.control.composition import AbstractController
 from vtolpc.engines import NativeLoop, packed_call, run_engine
 from vtolpc.model.vehicle import State
+from vtolpc.validation import require_x64
 
 __all__ = ["compile_feedback"]
 
@@ -39,6 +40,7 @@ def compile_feedback(controller: AbstractController, *, engine: str = "auto"):
     callable ``f(x, v, R, w, z=None) -> (u, tau, z_dot)`` on NumPy arrays (``u`` a float, ``tau``
     (3,), ``z_dot`` (p,)); ``z`` defaults to the initial integral state.
     """
+    require_x64("a compiled feedback")
     if engine not in ("auto", "native", "xla"):
         raise ValueError(f"engine must be 'auto', 'native' or 'xla', got {engine!r}.")
     p = controller.integral_dim

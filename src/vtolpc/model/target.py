@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from vtolpc.geometry.rotations import check_rotation
-from vtolpc.validation import finite_vector
+from vtolpc.validation import finite_vector, require_x64
 
 __all__ = ["Target"]
 
@@ -28,6 +28,7 @@ class Target(eqx.Module):
     attitude: jnp.ndarray
 
     def __init__(self, position=(0.0, 0.0, 0.0), attitude=None):
+        require_x64("a Target")
         x = finite_vector(position, "target position x*")
         R = np.eye(3) if attitude is None else check_rotation(attitude, "target attitude R*")
         if np.max(np.abs(R[:, 2] - np.array([0.0, 0.0, 1.0]))) > 1e-9:

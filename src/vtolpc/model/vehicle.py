@@ -10,7 +10,7 @@ import numpy as np
 
 from vtolpc.geometry.linalg import E3_EXACT, cross, matvec
 from vtolpc.geometry.rotations import check_rotation
-from vtolpc.validation import as_float_array
+from vtolpc.validation import as_float_array, require_x64
 
 __all__ = ["Vehicle", "State", "rigid_body_rates", "E3", "check_state"]
 
@@ -68,6 +68,7 @@ class Vehicle(eqx.Module):
     gravity: jnp.ndarray
 
     def __init__(self, mass, inertia, gravity=9.81):
+        require_x64("a Vehicle")
         m = as_float_array(mass, "mass")
         if m.shape != () or not np.isfinite(m) or m <= 0:
             raise ValueError(f"mass must be a finite scalar > 0 (kg), got {mass!r}.")
