@@ -10,7 +10,15 @@ from __future__ import annotations
 import jax
 import numpy as np
 
-__all__ = ["require_x64", "as_float_array", "positive_scalar", "nonnegative_scalar", "positive_diagonal", "spd_matrix", "finite_vector"]
+__all__ = [
+    "require_x64",
+    "as_float_array",
+    "positive_scalar",
+    "nonnegative_scalar",
+    "positive_diagonal",
+    "spd_matrix",
+    "finite_vector",
+]
 
 
 def require_x64(what: str) -> None:
@@ -31,7 +39,7 @@ def require_x64(what: str) -> None:
     RuntimeError
         When ``jax_enable_x64`` is off, with the call that turns it on.
     """
-    if not jax.config.jax_enable_x64:
+    if not jax.config.read("jax_enable_x64"):
         raise RuntimeError(
             "vtolpc computes in float64: call jax.config.update('jax_enable_x64', True) at the start "
             f"of your program (or set JAX_ENABLE_X64=1) before building {what}."

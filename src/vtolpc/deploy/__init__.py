@@ -1,5 +1,5 @@
 """Adapters that take a controller out of vtolpc: a compiled Python callable."""
 
-from vtolpc.deploy.feedback import compile_feedback
+from vtolpc.deploy.feedback import CompiledFeedback, compile_feedback
 
-__all__ = ["compile_feedback"]
+__all__ = ["CompiledFeedback", "compile_feedback"]

@@ -6,6 +6,9 @@ A deployment adapter: it takes any :class:`vtolpc.AbstractController` and one of
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Callable
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -15,10 +18,37 @@ from vtolpc.engines import NativeLoop, packed_call, run_engine
 from vtolpc.model.vehicle import State
 from vtolpc.validation import require_x64
 
-__all__ = ["compile_feedback"]
+__all__ = ["CompiledFeedback", "compile_feedback"]
 
 
-def compile_feedback(controller: AbstractController, *, engine: str = "auto"):
+@dataclasses.dataclass(frozen=True)
+class CompiledFeedback:
+    """The callable :func:`compile_feedback` returns: ``f(x, v, R, w, z=None) -> (u, tau, z_dot)``.
+
+    Attributes
+    ----------
+    run : callable
+        The compiled packed call, ``q (18 + p,) -> (u, tau, z_dot)`` packed into ``(4 + p,)``.
+    z_init : ndarray, shape (p,)
+        The controller's initial integral state, used when ``z`` is not given.
+    engine : str
+        The engine that compiled it, ``"native"`` or ``"xla"``.
+    """
+
+    run: Callable[[np.ndarray], np.ndarray]
+    z_init: np.ndarray
+    engine: str
+
+    def __call__(self, x, v, R, w, z=None) -> tuple[float, np.ndarray, np.ndarray]:
+        """The feedback (6) at the state ``(x, v, R, w)`` and integral state ``z`` (NumPy in, NumPy out)."""
+        q = np.concatenate(
+            [np.ravel(x), np.ravel(v), np.ravel(R), np.ravel(w), self.z_init if z is None else np.ravel(z)]
+        )
+        out = self.run(q)
+        return float(out[0]), out[1:4], out[4:]
+
+
+def compile_feedback(controller: AbstractController, *, engine: str = "auto") -> CompiledFeedback:
     """A compiled ``(x, v, R, w, z) -> (u, tau, z')`` for calling the feedback from Python.
 
     For a flight stack, a hardware-in-the-loop rig or another simulator that steps in Python. The
@@ -37,8 +67,14 @@ def compile_feedback(controller: AbstractController, *, engine: str = "auto"):
 
     Returns
     -------
-    callable ``f(x, v, R, w, z=None) -> (u, tau, z_dot)`` on NumPy arrays (``u`` a float, ``tau``
-    (3,), ``z_dot`` (p,)); ``z`` defaults to the initial integral state.
+    CompiledFeedback
+        A callable ``f(x, v, R, w, z=None) -> (u, tau, z_dot)`` on NumPy arrays (``u`` a float,
+        ``tau`` (3,), ``z_dot`` (p,)); ``z`` defaults to the initial integral state.
+
+    Raises
+    ------
+    RuntimeError
+        When JAX is not computing in float64 (``jax_enable_x64`` off): the state is packed as float64.
     """
     require_x64("a compiled feedback")
     if engine not in ("auto", "native", "xla"):
@@ -63,11 +99,4 @@ def compile_feedback(controller: AbstractController, *, engine: str = "auto"):
         return lambda q: np.asarray(compiled(q))
 
     run, ran = run_engine(engine, native, xla)
-
-    def feedback(x, v, R, w, z=None):
-        q = np.concatenate([np.ravel(x), np.ravel(v), np.ravel(R), np.ravel(w), z_init if z is None else np.ravel(z)])
-        out = run(q)
-        return float(out[0]), out[1:4], out[4:]
-
-    feedback.engine = ran.engine
-    return feedback
+    return CompiledFeedback(run, z_init, ran.engine)
