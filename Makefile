@@ -1,12 +1,14 @@
 # Two entry points for a fresh machine with Python 3.11 and pip:
 #   make demo   -> sets up .venv and writes the paper's Figure 3 into figures/
 #   make test   -> sets up .venv and runs the test suite
+# and one for CI and reviewers:
+#   make lint   -> ruff (lint and format), mypy on src/, and the import layers (lint-imports)
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: demo test test-fast bench clean
+.PHONY: demo test test-fast lint bench clean
 
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
@@ -23,8 +25,14 @@ test: $(STAMP)
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q -n auto -m "not slow"
 
+lint: $(STAMP)
+	$(BIN)/ruff check src tests
+	$(BIN)/ruff format --check src tests
+	$(BIN)/mypy src
+	$(BIN)/lint-imports
+
 bench: $(STAMP)
 	$(BIN)/vtolpc bench
 
 clean:
-	rm -rf $(VENV) figures laws compare verify .pytest_cache .hypothesis
+	rm -rf $(VENV) figures laws compare verify .pytest_cache .hypothesis .mypy_cache .ruff_cache .import_linter_cache
