@@ -22,7 +22,8 @@ import vtolpc
 from _cli_support import assert_one_line_error, cache_dir, invoke  # noqa: F401  (cache_dir: an autouse fixture)
 from vtolpc import SimulationDiverged, State
 import vtolpc.cache as _cache
-from vtolpc.cli.main import describe, settle_time
+from vtolpc.analysis.laws import settling_time
+from vtolpc.cli.meta import describe
 
 
 @pytest.fixture
@@ -37,11 +38,32 @@ def no_simulation(monkeypatch):
 
 
 # ----------------------------------------------------------------------------- help
-@pytest.mark.parametrize("command", [[], ["simulate"], ["compare-laws"], ["figure3"], ["scenarios"], ["bench"]])
+COMMANDS = ["simulate", "compare-laws", "figure3", "scenarios", "bench", "compare", "controllers", "verify"]
+
+
+@pytest.mark.parametrize("command", [[], *([c] for c in COMMANDS)])
 def test_help(command):
     result = invoke(*command, "--help")
     assert result.exit_code == 0, result.output
     assert "Usage" in result.stdout
+    for word in ("issue", "SPEC", "GitHub"):  # help speaks of the tool, not of how its work was tracked
+        assert word not in result.stdout, word
+
+
+@pytest.mark.parametrize("command", [[], ["verify"], ["simulate"]])
+def test_help_imports_no_numerical_module(command):
+    """Building the command line (and its help) imports neither JAX, Equinox, Matplotlib nor NumPy."""
+    code = (
+        "import sys\n"
+        f"sys.argv = ['vtolpc', *{command!r}, '--help']\n"
+        "from vtolpc.cli.main import main\n"
+        "try:\n    main()\nexcept SystemExit:\n    pass\n"
+        "print(sorted(m for m in ('jax', 'equinox', 'matplotlib', 'numpy') if m in sys.modules), file=sys.stderr)\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "Usage" in proc.stdout
+    assert proc.stderr.strip().splitlines()[-1] == "[]", proc.stderr
 
 
 def test_simulate_help_documents_exit_codes():
@@ -59,6 +81,27 @@ def test_scenarios_lists_each_on_one_line():
         desc = vtolpc.get_scenario(name).description
         assert any(name in line and desc in line for line in result.stdout.splitlines()), result.stdout
     assert "paper-case1" in result.stdout and "paper-case2" in result.stdout
+
+
+@pytest.mark.parametrize("command", ["scenarios", "controllers"])
+def test_listings_plain_in_a_pipe_and_json(command):
+    """Not on a terminal: a title line and one plain line per entry (no box drawing); --json: name, kind, description."""
+    names = vtolpc.scenario_names() if command == "scenarios" else list(vtolpc.CONTROLLERS)
+    result = invoke(command)
+    assert result.exit_code == 0, result.output
+    assert not set(result.stdout) & set("│┃─━┌┏╭╰└┗"), result.stdout
+    lines = result.stdout.splitlines()
+    assert lines[0].startswith(f"vtolpc {command} (name, kind, ")
+    assert [line.split()[0] for line in lines[1:]] == names
+    listed = invoke(command, "--json")
+    assert listed.exit_code == 0, listed.output
+    rows = json.loads(listed.stdout)
+    assert [r["name"] for r in rows] == names
+    assert all({"name", "kind", "description"} <= set(r) and r["description"] for r in rows)
+    if command == "scenarios":
+        assert {r["name"]: r["kind"] for r in rows}["paper-case1-disturbed"] == "perturbed"
+        assert {r["name"]: r["kind"] for r in rows}["paper-case1"] == "nominal"
+        assert all(r["t_final"] == vtolpc.get_scenario(r["name"]).t_final for r in rows)
 
 
 # ----------------------------------------------------------------------------- bad input
@@ -279,7 +322,7 @@ BENCH_KEYS = ("compile_s", "continuous_steps_per_s", "digital_steps_per_s", "con
 
 
 def test_bench_prints_only_json(monkeypatch):
-    import vtolpc.cli.bench as bench
+    import vtolpc.cli.benchmark as bench
 
     seen = {}
 
@@ -293,12 +336,12 @@ def test_bench_prints_only_json(monkeypatch):
     assert result.exit_code == 0, result.output
     assert json.loads(result.stdout) == {"compile_s": 1.0, "baseline": {"skipped": True}}
     assert "working" in result.stderr
-    # the default workload is the 30 s run, and the batched simulator for the issue's batch sizes
+    # the default workload is the 30 s run, and the batched simulator for the reported batch sizes
     assert seen == {"repeats": 3, "t_final": 30.0, "batch_sizes": (1, 100, 1000, 10000)}
 
 
 def test_bench_targets():
-    from vtolpc.cli.bench import _targets
+    from vtolpc.cli.benchmark import _targets
 
     t = _targets({"continuous_steps_per_s": 2e5, "digital_steps_per_s": 1e5, "compile_s": 1.0})
     assert t["continuous_steps_per_s"]["met"] is True
@@ -395,9 +438,9 @@ def test_second_run_uses_the_persistent_cache(tmp_path):
 # ----------------------------------------------------------------------------- helpers
 def test_settle_time():
     t = np.arange(6.0)
-    assert settle_time(t, [1, 1, 0, 1, 0, 0], 0.5) == 4.0
-    assert settle_time(t, [0] * 6, 0.5) == 0.0
-    assert settle_time(t, [0, 0, 0, 0, 0, 1], 0.5) is None
+    assert settling_time(t, [1, 1, 0, 1, 0, 0], 0.5) == 4.0
+    assert settling_time(t, [0] * 6, 0.5) == 0.0
+    assert settling_time(t, [0, 0, 0, 0, 0, 1], 0.5) is None
 
 
 def test_describe_is_json():

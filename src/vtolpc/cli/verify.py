@@ -1,8 +1,9 @@
-"""The work behind ``vtolpc verify`` (the command function itself is in :mod:`vtolpc.cli`).
+"""``vtolpc verify`` (:func:`verify_command`) and the work behind it.
 
 :func:`prepare` checks every input and raises ``ValueError`` with a one-line message naming the
 CLI option (exit 2, before anything is simulated); :func:`execute` runs the verification with a
-Rich progress bar on stderr (shown only on a terminal) and returns the summary.
+Rich progress bar on stderr (shown only on a terminal) and returns the summary. NumPy and the
+numerical modules are imported inside the functions (the start-up time of ``vtolpc --help``).
 """
 
 from __future__ import annotations
@@ -10,11 +11,14 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
-from typing import Optional
+from typing import Annotated, Optional
 
-import numpy as np
+import typer
 
-__all__ = ["VerifyPlan", "prepare", "execute", "summary_text"]
+from vtolpc.cli import options
+from vtolpc.cli.errors import EXIT_FAILED, CLIError, option_names, reports_errors
+
+__all__ = ["VerifyPlan", "prepare", "execute", "summary_text", "verify_command"]
 
 
 @dataclasses.dataclass
@@ -62,6 +66,8 @@ def prepare(
     attitude: str = "full",
     engine: str = "auto",
 ) -> VerifyPlan:
+    import numpy as np
+
     from vtolpc.scenarios.library import UnknownScenario, get_scenario
     from vtolpc.verify.run import VerifyConfig, read_initial_csv, sample_initial_conditions
 
@@ -113,10 +119,7 @@ def prepare(
     try:
         vcfg.simulation()
     except ValueError as exc:
-        msg = str(exc)
-        for a, b in (("control_rate", "--control-rate"), ("t_final", "--t-final"), ("dt =", "--dt =")):
-            msg = msg.replace(a, b)
-        raise ValueError(msg) from None
+        raise ValueError(option_names(str(exc))) from None
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {str(out)!r} is not a directory.")
     if resume and not (out / "manifest.json").exists():
@@ -244,3 +247,68 @@ def comparison_table(summary: dict):
     for row in summary["comparison"]["rows"]:
         table.add_row(*comparison_cells(row))
     return table
+
+
+@reports_errors
+def verify_command(
+    scenario: options.scenario_argument("; its plant, mass error and perturbations (wind, sensor noise, mixer) are flown") = "paper-case2",
+    samples: Annotated[int, typer.Option("--samples", help="Number of initial conditions (the first 4 are the special attitudes).")] = 1000,
+    t_final: options.t_final("the scenario's") = None,
+    seed: options.seed("the sampling (jax.random, or the Sobol scrambling); for a perturbed scenario sample i also uses seed + i for its disturbances and noise") = 0,
+    out: options.out("Output directory: summary.json, samples.csv, chunks/.") = Path("verify"),
+    resume: Annotated[bool, typer.Option("--resume", help="Keep the chunks already in --out (same settings) and run the rest.")] = False,
+    chunk: Annotated[int, typer.Option("--chunk", help="Samples simulated at once (bounds memory; one compiled shape).")] = 256,
+    control: options.control() = "digital",
+    control_rate: options.control_rate("1000") = None,
+    dt: options.Dt = 1e-3,
+    initial: options.initial("fly these instead of sampling (the sampling options are then ignored)") = None,
+    radius: Annotated[float, typer.Option("--radius", help="Positions uniform in the ball of this radius (m) about --center.")] = 1.0,
+    center: Annotated[str, typer.Option("--center", help="Ball centre: 'initial' (the scenario's x0) or 'target' (x*).")] = "initial",
+    max_speed: Annotated[float, typer.Option("--max-speed", help="Velocities uniform in the ball of this radius, m/s.")] = 0.0,
+    max_rate: Annotated[float, typer.Option("--max-rate", help="Angular velocities uniform in the ball of this radius, rad/s.")] = 0.0,
+    sobol: Annotated[bool, typer.Option("--sobol", help="Scrambled Sobol points instead of pseudo-random ones.")] = False,
+    eps_x: Annotated[float, typer.Option("--eps-x", help="Convergence tolerance on |x - x*|, m.")] = 0.05,
+    eps_deg: Annotated[float, typer.Option("--eps-deg", help="Convergence tolerance on the attitude error to R*, deg.")] = 2.0,
+    t_hold: Annotated[float, typer.Option("--t-hold", help="Both tolerances must hold for the last T_HOLD seconds.")] = 5.0,
+    controller: options.controllers(" or 'scenario' (the scenario's own)", "the scenario's own") = None,
+    attitude: Annotated[str, typer.Option("--attitude", help="Attitude test of convergence: 'full' (within --eps-deg of R*) or 'tilt' (thrust axis within --eps-deg of R* e3, any heading; for heading-hold laws).")] = "full",
+    precision: Annotated[str, typer.Option("--precision", help="'float64', or 'float32' for throughput (its verdicts agree with float64; a test checks).")] = "float64",
+    engine: options.Engine = "auto",
+    threads: Annotated[Optional[int], typer.Option("--threads", help="Chunks simulated side by side in threads of this process. Default: the usable CPU cores.", show_default=False)] = None,
+    workers: Annotated[Optional[int], typer.Option("--workers", help="Run the chunks on a local Dask cluster of this many worker processes (needs vtolpc[dask]).", show_default=False)] = None,
+    scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Run the chunks on the Dask cluster at this address, e.g. tcp://host:8786 (needs vtolpc[dask] there too).", show_default=False)] = None,
+    plots: options.plots("the report's figures (settling time vs initial attitude error, fall vs initial tilt, settling-time histogram)") = True,
+    max_chunks: Annotated[Optional[int], typer.Option("--max-chunks", hidden=True, min=0, help="Stop after this many chunks (tests).")] = None,
+):
+    """Verify almost-global stability by batched Monte Carlo.
+
+    Flies --samples initial conditions (attitudes uniform on SO(3) plus the identity, upside-down and pi rotations about e2 and e3; positions uniform in a ball) in vmapped chunks, keeping per-sample summaries only, and writes summary.json (fraction converged with a Wilson 95% interval, settling-time quantiles, worst cases with their initial conditions) and samples.csv (one row per sample, re-runnable with --initial), and three figures. Several --controller options fly the same samples through each (DIR/<name>/ per controller, comparison.md/.csv side by side with paired McNemar counts). Chunks are written as they finish; --resume continues an interrupted run and gives the same report; --workers N / --scheduler ADDRESS run the chunks on a Dask cluster with the same results. Exits 2 on bad input (checked before simulating).
+    """
+    from rich.console import Console
+
+    from vtolpc.cache import enable_compilation_cache
+
+    try:
+        plan = prepare(
+            scenario, samples=samples, t_final=t_final, dt=dt, control=control, control_rate=control_rate,
+            seed=seed, out=out, resume=resume, chunk=chunk, initial=initial, radius=radius, max_speed=max_speed,
+            max_rate=max_rate, center=center, sobol=sobol, eps_x=eps_x, eps_deg=eps_deg, t_hold=t_hold,
+            controllers=controller, precision=precision, threads=threads, workers=workers, scheduler=scheduler,
+            plots=plots, attitude=attitude, engine=engine,
+        )
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
+    enable_compilation_cache()
+    try:
+        summary = execute(plan, max_chunks=max_chunks)
+    except ValueError as exc:  # e.g. --resume onto a run with other settings
+        raise CLIError(str(exc)) from None
+    except OSError as exc:
+        raise CLIError(f"cannot write to --out {str(out)!r}: {exc.strerror or exc}.", EXIT_FAILED) from None
+    if summary is None:
+        typer.echo(f"stopped after --max-chunks {max_chunks}; continue with --resume --out {out}", err=True)
+        return
+    table = comparison_table(summary)
+    if table is not None:
+        Console(width=200).print(table)
+    typer.echo(summary_text(summary, out))

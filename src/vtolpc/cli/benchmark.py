@@ -1,0 +1,340 @@
+"""Benchmark of the simulator and the controller (the work behind ``vtolpc bench``, :mod:`vtolpc.cli.bench`).
+
+:func:`run_benchmark` measures, on the paper's case 1 (30 s at ``dt = 1 ms`` by default):
+
+``compile_s``
+    First call of :func:`vtolpc.simulate` (continuous) minus the median steady-state run, with
+    JAX's in-memory caches cleared and the persistent compilation cache disabled (and the native
+    engine's kernels built afresh, not taken from its disk cache), i.e. the cold cost of tracing,
+    lowering and compiling the closed loop.
+``continuous_steps_per_s`` / ``digital_steps_per_s``
+    ``n_steps / median wall time`` of :func:`vtolpc.simulate` after compilation (continuous
+    control, and digital control at 1 kHz), end to end (validation, the loop, the copy to NumPy
+    and the divergence check), on the default engine (``*_engine``: native where it can run).
+    ``*_xla_steps_per_s`` is the same call with ``engine="xla"`` (the baseline, same run;
+    ``*_speedup_vs_xla`` the ratio) and ``*_kernel_steps_per_s`` times XLA's jitted scan alone.
+``controller_call_us``
+    Median time of one jitted controller evaluation called from Python with NumPy inputs.
+``baseline``
+    An adaptive SciPy DOP853 integration (``rtol = atol = 1e-9``) of the same closed loop, with
+    the feedback and rigid-body equations jitted and called from Python: the reference
+    "adaptive SciPy integration" time, and speed-up ratios.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import statistics
+import sys
+import time
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from vtolpc import __version__
+import vtolpc.engines.native as _native
+from vtolpc.cache import compilation_cache_disabled
+from vtolpc.scenarios.library import get_scenario
+from vtolpc.sim.simulate import SimulationConfig, _run, simulate
+from vtolpc.model.vehicle import State, check_state, rigid_body_rates
+
+__all__ = ["run_benchmark", "TARGETS"]
+
+#: Performance targets recorded with every benchmark: (metric, comparison, value).
+TARGETS = {
+    "continuous_steps_per_s": (">=", 100_000.0),
+    "digital_steps_per_s": (">=", 200_000.0),
+    "compile_s": ("<", 5.0),
+    "controller_call_us": ("<", 50.0),
+    "batch_vehicle_steps_per_s_at_1000": (">=", 3_000_000.0),
+    "batch_float32_vehicle_steps_per_s_at_1000": (">=", 3_000_000.0),
+}
+
+
+def _median_time(fn: Callable[[], object], repeats: int) -> tuple[float, list[float]]:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), times
+
+
+def _machine() -> dict:
+    dev = jax.devices()[0]
+    try:
+        usable = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        usable = os.cpu_count()
+    return {
+        "platform": platform.platform(),
+        "machine": platform.machine(),
+        "processor": platform.processor() or None,
+        "cpu_count": os.cpu_count(),
+        "cpu_usable": usable,
+        "python": platform.python_version(),
+        "jax_version": jax.__version__,
+        "jaxlib_version": getattr(__import__("jaxlib"), "__version__", None),
+        "numpy_version": np.__version__,
+        "backend": jax.default_backend(),
+        "device": str(dev),
+        "device_kind": getattr(dev, "device_kind", None),
+        "x64": bool(jax.config.jax_enable_x64),
+    }
+
+
+def _targets(result: dict) -> dict:
+    out = {}
+    for key, (op, bound) in TARGETS.items():
+        value = result.get(key)
+        met = None if value is None else (value >= bound if op == ">=" else value < bound)
+        out[key] = {"target": f"{op} {bound:g}", "value": value, "met": met}
+    return out
+
+
+def _scipy_baseline(controller, plant, initial, z0, t_final, progress) -> dict:
+    try:
+        from scipy.integrate import solve_ivp
+    except ImportError:
+        return {"skipped": True, "note": "scipy is not installed (it is a test-only dependency); baseline skipped."}
+
+    p = int(z0.shape[0])
+
+    def field(y):
+        x, v, R, w, z = y[0:3], y[3:6], y[6:15].reshape(3, 3), y[15:18], y[18 : 18 + p]
+        out = controller(State(x, v, R, w), z)
+        x_dot, v_dot, w_dot = rigid_body_rates(plant, State(x, v, R, w), out.thrust, out.torque)
+        w_hat = jnp.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+        return jnp.concatenate([x_dot, v_dot, (R @ w_hat).reshape(9), w_dot, out.z_dot])
+
+    rhs_jit = jax.jit(field)
+    y0 = np.concatenate(
+        [np.asarray(a, dtype=float).reshape(-1) for a in (initial.x, initial.v, initial.R, initial.w, z0)]
+    )
+    rhs_jit(y0).block_until_ready()  # compile outside the timing
+
+    def rhs(t, y):
+        return np.asarray(rhs_jit(y))
+
+    progress(f"baseline: scipy DOP853 (rtol = atol = 1e-9), {t_final:g} s closed loop ...")
+    t0 = time.perf_counter()
+    sol = solve_ivp(rhs, (0.0, t_final), y0, method="DOP853", rtol=1e-9, atol=1e-9)
+    elapsed = time.perf_counter() - t0
+    if not sol.success:  # pragma: no cover - the closed loop is smooth and bounded
+        return {"skipped": True, "note": f"scipy DOP853 failed: {sol.message}"}
+    y_end = sol.y[:, -1]
+    return {
+        "method": "scipy.integrate.solve_ivp DOP853, rtol=1e-9, atol=1e-9, jitted closed-loop field",
+        "scipy_dop853_s": elapsed,
+        "nfev": int(sol.nfev),
+        "n_accepted_steps": int(sol.t.size - 1),
+        "us_per_field_eval": 1e6 * elapsed / max(int(sol.nfev), 1),
+        "final_x": y_end[0:3].tolist(),
+        "final_R_orthogonality_error": float(
+            np.linalg.norm(y_end[6:15].reshape(3, 3).T @ y_end[6:15].reshape(3, 3) - np.eye(3))
+        ),
+    }
+
+
+def run_benchmark(
+    repeats: int = 5,
+    *,
+    t_final: float = 30.0,
+    dt: float = 1e-3,
+    control_rate: float = 1000.0,
+    scenario: str = "paper-case1",
+    baseline: bool = True,
+    controller_calls: int = 2000,
+    batch_sizes: tuple = (1, 100, 1000, 10000),
+    batch_t_final: float = 1.0,
+    progress: Callable[[str], None] | None = None,
+) -> dict:
+    """Run the benchmark and return its results as a JSON-serialisable dict.
+
+    Parameters
+    ----------
+    repeats : int
+        Timed runs per simulator measurement (the median is reported), >= 1.
+    t_final, dt, control_rate : float
+        The workload: ``t_final`` seconds at plant step ``dt``; digital control at
+        ``control_rate`` Hz. The defaults (30 s, 1 ms, 1 kHz) are the reported benchmark;
+        shorter workloads are for tests.
+    scenario : str
+        The scenario simulated (default the paper's case 1).
+    baseline : bool
+        Also time the adaptive SciPy DOP853 reference integration.
+    controller_calls : int
+        Number of timed controller evaluations (the median is reported).
+    batch_sizes : tuple of int
+        Batch sizes ``N`` of the batched (vmapped) simulator, digital at 1 kHz with ``dt = 1 ms``
+        and the full eq. (6) feedback every step, each run for ``batch_t_final`` seconds (``()``
+        skips it); reported as ``batch``: ``[{"n", "vehicle_steps_per_s", "engine", ...}]`` (float64,
+        the default engine: native where it can run), ``batch_float32`` (the same loop in float32,
+        ``vtolpc verify --precision float32``) and ``batch_xla`` (float64 on XLA's vmapped scan, the
+        baseline), with ``batch_float32_speedup`` and ``batch_speedup_vs_xla`` the ratios per ``N``
+        measured in the same run.
+    progress : callable, optional
+        Receives human-readable progress messages (the CLI sends them to stderr).
+    """
+    if repeats < 1:
+        raise ValueError(f"repeats must be >= 1, got {repeats}.")
+    say = progress or (lambda msg: None)
+    sc = get_scenario(scenario)
+    ctl = sc.build_controller()
+    plant = sc.vehicle
+    z0 = ctl.initial_integral_state()
+    cont = SimulationConfig.make(t_final, dt, "continuous", None)
+    digi = SimulationConfig.make(t_final, dt, "digital", control_rate)
+
+    def sim(control, engine="auto"):
+        rate = None if control == "continuous" else control_rate
+        return simulate(ctl, sc.initial, plant=plant, t_final=t_final, dt=dt, control=control, control_rate=rate, engine=engine)
+
+    initial = check_state(sc.initial)  # as simulate() passes it, so the compiled scan is shared
+
+    def kernel(cfg):
+        out = _run(ctl, plant, initial, z0, cfg.dt, n_steps=cfg.n_steps, substeps=cfg.substeps, control=cfg.control)
+        jax.block_until_ready(out)
+
+    result: dict = {
+        "benchmark": "vtolpc simulator",
+        "vtolpc_version": __version__,
+        "workload": {
+            "scenario": scenario,
+            "t_final_s": t_final,
+            "dt_s": dt,
+            "n_steps": cont.n_steps,
+            "digital_control_rate_hz": control_rate,
+            "repeats": repeats,
+            "default": bool(t_final == 30.0 and dt == 1e-3 and control_rate == 1000.0 and scenario == "paper-case1"),
+        },
+        "machine": _machine(),
+    }
+
+    # --- cold compile: empty in-memory caches, persistent cache off -------------------------
+    jax.clear_caches()
+    _native.clear_loop_cache()
+    first = {}
+    with compilation_cache_disabled(), _native.build_cache_disabled():
+        for control in ("continuous", "digital"):
+            say(f"compiling the {control} closed loop (persistent cache disabled) ...")
+            t0 = time.perf_counter()
+            traj = sim(control)
+            first[control] = time.perf_counter() - t0
+            result[f"{control}_engine"] = traj.meta["engine"]
+            if control == "continuous":
+                final_x = traj.x[-1]
+
+    # --- steady-state runs ---------------------------------------------------------------
+    timings = {}
+    for control, cfg in (("continuous", cont), ("digital", digi)):
+        say(f"timing {repeats} {control} runs of {cfg.n_steps} steps ...")
+        med, times = _median_time(lambda: sim(control), repeats)
+        kmed, _ = _median_time(lambda: kernel(cfg), repeats)
+        sim(control, "xla")  # compile the baseline
+        xmed, _ = _median_time(lambda: sim(control, "xla"), repeats)
+        timings[control] = med
+        result[f"{control}_run_s"] = med
+        result[f"{control}_run_s_all"] = times
+        result[f"{control}_steps_per_s"] = cfg.n_steps / med
+        result[f"{control}_kernel_steps_per_s"] = cfg.n_steps / kmed
+        result[f"{control}_xla_steps_per_s"] = cfg.n_steps / xmed
+        result[f"{control}_speedup_vs_xla"] = xmed / med
+        result[f"{control}_first_call_s"] = first[control]
+    result["compile_s"] = max(first["continuous"] - timings["continuous"], 0.0)
+    result["digital_compile_s"] = max(first["digital"] - timings["digital"], 0.0)
+
+    # --- one controller evaluation from Python -------------------------------------------
+    say(f"timing {controller_calls} controller calls from Python (vtolpc.compile_feedback) ...")
+    from vtolpc.deploy.feedback import compile_feedback
+
+    feedback = compile_feedback(ctl)
+    rng = np.random.default_rng(0)
+    args = [np.asarray(a, dtype=float) for a in sc.initial]
+    feedback(*args)
+    calls = []
+    for _ in range(controller_calls):
+        xs = (args[0] + 0.01 * rng.standard_normal(3), args[1], args[2], args[3])
+        t0 = time.perf_counter_ns()
+        feedback(*xs)  # returns NumPy values: the computation has finished
+        calls.append(time.perf_counter_ns() - t0)
+    # the same call through a plain jax.jit with array inputs and the full ControlOutput, for reference
+    z = np.asarray(z0)
+    ctl_jit = jax.jit(lambda x, v, R, w: ctl(State(x, v, R, w), z))
+    jax.block_until_ready(ctl_jit(*args))
+    plain = []
+    for _ in range(min(controller_calls, 500)):
+        t0 = time.perf_counter_ns()
+        jax.block_until_ready(ctl_jit(*args))
+        plain.append(time.perf_counter_ns() - t0)
+    result["controller_call_plain_jit_us"] = statistics.median(plain) / 1e3
+    result["controller_call_us"] = statistics.median(calls) / 1e3
+    result["controller_call_us_p90"] = float(np.percentile(calls, 90)) / 1e3
+
+    # --- reference adaptive integration --------------------------------------------------
+    if baseline:
+        base = _scipy_baseline(ctl, plant, sc.initial, z0, t_final, say)
+        if not base.get("skipped"):
+            s = base["scipy_dop853_s"]
+            base["speedup_vs_scipy"] = s / timings["continuous"]
+            base["digital_speedup_vs_scipy"] = s / timings["digital"]
+            base["final_x_difference_m"] = float(np.linalg.norm(np.asarray(base["final_x"]) - final_x))
+            result["speedup_vs_scipy"] = base["speedup_vs_scipy"]
+        result["baseline"] = base
+    else:
+        result["baseline"] = {"skipped": True, "note": "baseline disabled (--no-baseline)."}
+
+    # --- batched simulator (vtolpc verify) --------------------------------------------------
+    if batch_sizes:
+        from vtolpc.verify.run import batch_throughput, default_workers
+
+        workers = default_workers()
+        say(f"timing the batched simulator for N = {list(batch_sizes)} ({workers} worker threads) ...")
+        rows = (("batch", "float64", "auto"), ("batch_float32", "float32", "auto"), ("batch_xla", "float64", "xla"))
+        for key, precision, engine in rows:
+            tp = batch_throughput(
+                tuple(batch_sizes), t_final=batch_t_final, repeats=3, workers=workers, precision=precision, engine=engine
+            )
+            result[key] = [
+                {"n": int(n), "vehicle_steps_per_s": r["steps_per_s"], "seconds": r["seconds"], "compile_s": r["compile_s"],
+                 "engine": r["engine"]}
+                for n, r in tp.items()
+            ]
+        result["batch_workers"] = workers
+        for key in ("batch", "batch_float32"):
+            big = [b["vehicle_steps_per_s"] for b in result[key] if b["n"] >= 1000]
+            if big:
+                result[f"{key}_vehicle_steps_per_s_at_1000"] = max(big)
+        per_n = lambda key: {b["n"]: b["vehicle_steps_per_s"] for b in result[key]}  # noqa: E731
+        f32, xla = per_n("batch_float32"), per_n("batch_xla")
+        result["batch_float32_speedup"] = {str(b["n"]): f32[b["n"]] / b["vehicle_steps_per_s"] for b in result["batch"]}
+        # the default engine (native where it runs) against XLA's vmapped scan, both float64, this run
+        result["batch_speedup_vs_xla"] = {str(b["n"]): b["vehicle_steps_per_s"] / xla[b["n"]] for b in result["batch"]}
+
+    result["targets"] = _targets(result)
+    say("done.")
+    return _finite(result)
+
+
+def _finite(obj):
+    """Replace NaN/inf by None so that the result is strict JSON."""
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if np.isfinite(obj) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+if __name__ == "__main__":  # pragma: no cover
+    import json
+
+    print(json.dumps(run_benchmark(progress=lambda m: print(m, file=sys.stderr)), indent=2))

@@ -1,0 +1,68 @@
+"""``vtolpc figure3``: the paper's Fig. 3 (Sec. VII), simulated and plotted.
+
+The numerical modules are imported inside the function (the start-up time of ``vtolpc --help``).
+"""
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from vtolpc.cli import checks, options
+from vtolpc.cli.errors import EXIT_FAILED, CLIError, reports_errors
+from vtolpc.cli.meta import run_meta
+from vtolpc.cli.output import progress
+
+__all__ = ["figure3"]
+
+
+def _formats(values: Optional[list[str]], allowed: tuple[str, ...]) -> tuple[str, ...]:
+    """The image formats of repeated and/or comma-separated ``--format`` values (deduplicated)."""
+    fmts = []
+    for item in values or ["png"]:
+        for f in item.split(","):
+            f = f.strip().lower().lstrip(".")
+            if f not in allowed:
+                raise CLIError(f"--format must be one of {', '.join(allowed)}, got {f!r}.")
+            if f not in fmts:
+                fmts.append(f)
+    return tuple(fmts)
+
+
+@reports_errors
+def figure3(
+    out_dir: options.out_dir("the figures") = Path("figures"),
+    formats: Annotated[
+        Optional[list[str]],
+        typer.Option("--format", help="Image format: png, pdf or svg; repeat (or separate by commas) for several. Default: png.", show_default=False),
+    ] = None,
+    seed: options.seed("the disturbed case's noise") = 0,
+):
+    """Reproduce the paper's Fig. 3: simulate case 1, case 1 disturbed and case 2 (continuous, dt = 1 ms) and plot them.
+
+    Prints the paths of the files written.
+    """
+    fmts = _formats(formats, checks.figure_formats())
+    checks.check_out_dir(out_dir)
+
+    import vtolpc.plots.trajectory as plots
+    from vtolpc.cache import enable_compilation_cache
+    from vtolpc.cli.config import figure3_runs
+    from vtolpc.sim.simulate import SimulationDiverged
+
+    enable_compilation_cache()
+    progress("simulating the three cases of Fig. 3 ...")
+    try:
+        trajectories = figure3_runs(
+            seed, meta=lambda sc, ctl: run_meta(sc, ctl, checks.simulation_config(sc.t_final, 1e-3, "continuous", None))
+        )
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
+    except SimulationDiverged as exc:
+        raise CLIError(str(exc), EXIT_FAILED) from None
+    try:
+        paths = plots.write_figure3(trajectories, out_dir, formats=fmts)
+    except OSError as exc:
+        raise CLIError(f"could not write the figures to {str(out_dir)!r}: {exc.strerror or exc}", EXIT_FAILED) from None
+    for p in paths:
+        typer.echo(str(p))
