@@ -126,6 +126,7 @@ def test_listings_plain_in_a_pipe_and_json(command):
         (["paper-case1", "--out", "no/such/dir/run.npz"], ["--out", "does not exist"]),
         (["paper-case1", "--plot", "fig.xyz"], ["--plot", "'.xyz'"]),
         (["paper-case1", "--plot", "no/such/dir/fig.png"], ["--plot", "does not exist"]),
+        (["paper-case1", "--plot", "fig.eps"], ["--plot", "'.eps'", ".png, .pdf, .svg"]),  # what the plot writers accept
     ],
 )
 def test_simulate_bad_input(args, words, no_simulation, tmp_path, monkeypatch):
@@ -441,6 +442,22 @@ def test_settle_time():
     assert settling_time(t, [1, 1, 0, 1, 0, 0], 0.5) == 4.0
     assert settling_time(t, [0] * 6, 0.5) == 0.0
     assert settling_time(t, [0, 0, 0, 0, 0, 1], 0.5) is None
+
+
+@pytest.mark.parametrize(
+    "message, expected",
+    [
+        ("control='digital' needs control_rate (Hz), e.g. 1000.", "--control digital needs --control-rate (Hz), e.g. 1000."),
+        ("control must be 'continuous' or 'digital', got 'x'.", "--control must be 'continuous' or 'digital', got 'x'."),
+        ("t_final = 1 s must be a whole number of steps dt = 0.3 s.", "--t-final = 1 s must be a whole number of steps --dt = 0.3 s."),
+        ("engine='native' runs only unperturbed loops", "--engine native runs only unperturbed loops"),
+        ("the --dt and --control options", "the --dt and --control options"),  # already option names: unchanged
+    ],
+)
+def test_option_names(message, expected):
+    from vtolpc.cli.errors import option_names
+
+    assert option_names(message) == expected
 
 
 def test_describe_is_json():

@@ -1,10 +1,10 @@
 """The CLI's position-law options (``simulate --pmpc/--saturation/--mass/--nominal-mass``) and
-``vtolpc compare-laws`` (GitHub issue 3).
+``vtolpc compare-laws``.
 
 Fast tests replace the simulator with synthetic trajectories where only the CLI's wiring is under
 test. The end-to-end ones simulate ``mass-mismatch`` for 1 s at dt = 10 ms (100 steps): one
 compilation per law, shared through :class:`_Runs` by every test of this module, so that each test
-pays at most one compilation. The acceptance check of the issue compares the numbers that
+pays at most one compilation. The acceptance check compares the numbers that
 ``compare-laws`` writes with :func:`vtolpc.position_law_metrics` computed on trajectories written
 by separate ``vtolpc simulate --pmpc ...`` runs and loaded back from their ``.npz``.
 """
@@ -318,7 +318,7 @@ def test_simulate_each_law_end_to_end(law, runs):
 
 
 def test_compare_laws_equals_independent_simulate_runs(runs, tmp_path):
-    """Acceptance check of issue 3: compare-laws' numbers equal position_law_metrics of the
+    """Acceptance check: compare-laws' numbers equal position_law_metrics of the
     trajectories that separate `vtolpc simulate --pmpc ...` runs wrote (loaded back from .npz),
     and its hover columns equal each law's hover analysis."""
     tolerance = 1.0  # errors are still ~1 m after 1 s: this band gives both settled and unsettled laws

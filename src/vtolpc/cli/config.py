@@ -1,7 +1,8 @@
 """Plain functions behind the CLI's scenario-file, ``--seed`` and ``scenarios --show`` options.
 
 They raise ``ValueError`` (:class:`ScenarioFileError` or :class:`UnknownScenario`'s message) with
-one-line messages; ``cli.py`` turns those into its ``vtolpc: error:`` line and exit status 2.
+one-line messages; the commands turn those into the ``vtolpc: error:`` line and exit status 2
+(:mod:`vtolpc.cli.errors`).
 """
 
 from __future__ import annotations
