@@ -1,14 +1,73 @@
-"""Parameter checks shared by the module constructors.
+"""Parameter checks shared by the module constructors, the scenarios and the analyses.
 
 Each raises ``ValueError`` naming the parameter and the rule it breaks, so that a bad gain is
-reported where it is written, not as a NaN thirty seconds into a simulation.
+reported where it is written, not as a NaN thirty seconds into a simulation. Named options
+(precision, attitude criterion, control mode, ...) are checked by :func:`check_choice`, seeds of
+the random streams by :func:`check_seed`.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
+
 import numpy as np
 
-__all__ = ["as_float_array", "positive_scalar", "nonnegative_scalar", "positive_diagonal", "spd_matrix", "finite_vector"]
+__all__ = [
+    "as_float_array",
+    "positive_scalar",
+    "nonnegative_scalar",
+    "positive_diagonal",
+    "spd_matrix",
+    "finite_vector",
+    "check_choice",
+    "check_seed",
+    "SEED_BOUND",
+]
+
+SEED_BOUND = 2**32
+"""Seeds of the random streams are integers in ``[0, SEED_BOUND)`` (a uint32 key)."""
+
+
+def _choice_list(choices: Sequence[str] | Mapping[str, str]) -> str:
+    """``'a', 'b' or 'c'``; with a mapping choice -> gloss, ``'a' (gloss) or 'b' (gloss)``."""
+    if isinstance(choices, Mapping):
+        items = [f"{c!r} ({gloss})" if gloss else repr(c) for c, gloss in choices.items()]
+    else:
+        items = [repr(c) for c in choices]
+    return items[0] if len(items) == 1 else f"{', '.join(items[:-1])} or {items[-1]}"
+
+
+def check_choice(what: str, value, choices: Sequence[str] | Mapping[str, str]):
+    """``value`` if it is one of ``choices``, else a ``ValueError`` listing them.
+
+    Parameters
+    ----------
+    what : str
+        The parameter's name as the caller spells it (e.g. ``"precision"``, ``"--attitude"``).
+    value
+        The given value.
+    choices : sequence of str, or mapping str -> str
+        The allowed values; a mapping adds a short gloss of each to the message, e.g.
+        ``{"full": "R* itself", "tilt": "R* e3 only"}``.
+
+    Returns
+    -------
+    The value, unchanged.
+    """
+    try:
+        ok = value in choices
+    except TypeError:  # an unhashable value is not a name
+        ok = False
+    if not ok:
+        raise ValueError(f"{what} must be {_choice_list(choices)}, got {value!r}.")
+    return value
+
+
+def check_seed(value, what: str = "seed") -> int:
+    """``value`` as an ``int`` if it is an integer in ``[0, 2**32)`` (not a bool), else a ``ValueError``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 0 <= int(value) < SEED_BOUND:
+        raise ValueError(f"{what} must be an integer in [0, 2**32), got {value!r}.")
+    return int(value)
 
 
 def as_float_array(value, name: str) -> np.ndarray:
@@ -77,6 +136,7 @@ def spd_matrix(value, name: str) -> np.ndarray:
 
 
 def finite_vector(value, name: str, size: int = 3) -> np.ndarray:
+    """A finite vector of shape ``(size,)``."""
     a = as_float_array(value, name)
     if a.shape != (size,):
         raise ValueError(f"{name} must have shape ({size},), got {a.shape}.")

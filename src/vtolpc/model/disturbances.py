@@ -44,6 +44,9 @@ import numpy as np
 
 from vtolpc.geometry.linalg import matmul
 from vtolpc.model.vehicle import State
+from vtolpc.validation import check_choice
+
+_SHAPES = ("ball", "box")  # where a bounded random sample lies: the ball |n| <= b or the box |n_i| <= b
 
 __all__ = [
     "AbstractDisturbance",
@@ -114,12 +117,6 @@ def _rate(value, name):
     return r
 
 
-def _shape(value, name):
-    if value not in ("ball", "box"):
-        raise ValueError(f"{name} must be 'ball' or 'box', got {value!r}.")
-    return value
-
-
 def _sample(key, bound, shape):
     return uniform_ball(key, bound) if shape == "ball" else uniform_box(key, bound)
 
@@ -160,7 +157,7 @@ class RandomDisturbance(AbstractDisturbance):
         self.force_bound = jnp.asarray(_bound(force_bound, "RandomDisturbance force_bound"))
         self.torque_bound = jnp.asarray(_bound(torque_bound, "RandomDisturbance torque_bound"))
         self.rate = _rate(rate, "RandomDisturbance rate")
-        self.shape = _shape(shape, "RandomDisturbance shape")
+        self.shape = check_choice("RandomDisturbance shape", shape, _SHAPES)
 
     def hold(self, t, key):
         k = jax.random.fold_in(key, sample_index(t, self.rate))
@@ -352,7 +349,7 @@ class MeasurementNoise(eqx.Module):
         self.position_bound = jnp.asarray(_bound(position_bound, "MeasurementNoise position_bound"))
         self.velocity_bound = jnp.asarray(_bound(velocity_bound, "MeasurementNoise velocity_bound"))
         self.rate = None if rate is None else _rate(rate, "MeasurementNoise rate")
-        self.gyro_shape = _shape(gyro_shape, "MeasurementNoise gyro_shape")
+        self.gyro_shape = check_choice("MeasurementNoise gyro_shape", gyro_shape, _SHAPES)
 
     @property
     def is_zero(self) -> bool:

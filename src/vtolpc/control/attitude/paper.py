@@ -16,7 +16,7 @@ import numpy as np
 
 from vtolpc.geometry.linalg import dot, matvec
 from vtolpc.geometry.rotations import skew_part_vee
-from vtolpc.validation import positive_diagonal, spd_matrix
+from vtolpc.validation import check_choice, positive_diagonal, spd_matrix
 from vtolpc.model.vehicle import Vehicle
 
 __all__ = ["AbstractAC", "ChaturvediAttitude"]
@@ -67,8 +67,7 @@ class ChaturvediAttitude(AbstractAC):
                 f"ChaturvediAttitude a must have three distinct entries (a_i != a_j), got {a.tolist()}; "
                 "equal weights make U(R) degenerate and the stabiliser only stable, not asymptotically."
             )
-        if form not in ("gradient", "printed"):
-            raise ValueError(f"ChaturvediAttitude form must be 'gradient' or 'printed', got {form!r}.")
+        check_choice("ChaturvediAttitude form", form, ("gradient", "printed"))
         self.a = jnp.asarray(a)
         self.form = form
 
