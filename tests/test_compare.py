@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import csv
+import importlib
 import warnings
 
 import jax
@@ -26,7 +27,8 @@ import vtolpc as v
 from _support import central_diff, central_diff_tolerance
 from vtolpc.control.baselines import LeeGeometricController, PX4Cascade, _quat
 from vtolpc.cli.compare import compare_command, controllers_command
-from vtolpc.analysis.compare import CONTROLLERS, METRIC_COLUMNS, UnknownController, build_comparison_controller, compare, comparison_metrics
+from vtolpc.analysis.compare import METRIC_COLUMNS, build_comparison_controller, compare, comparison_metrics
+from vtolpc.control.registry import CONTROLLERS, UnknownController
 
 T_SHORT, DT = 3.0, 0.005
 CONTROLLERS_UNDER_TEST = ["saturated-pd", "px4"]
@@ -120,7 +122,7 @@ def test_compare_table_equals_metrics_of_the_same_runs(comparison):
 
 
 def test_compare_reports_a_divergence_as_a_row(monkeypatch):
-    import vtolpc.analysis.compare as _compare
+    _compare = importlib.import_module("vtolpc.analysis.compare")  # the package attribute is the function compare
 
     def boom(*a, **k):
         raise v.SimulationDiverged("simulation diverged at t = 1 s", 1.0, None)
@@ -160,7 +162,7 @@ def test_cli_controllers_lists_every_controller_on_one_line():
     ],
 )
 def test_cli_compare_bad_input_exits_2_before_simulating(args, message, tmp_path, monkeypatch):
-    import vtolpc.analysis.compare as _compare
+    _compare = importlib.import_module("vtolpc.analysis.compare")  # the package attribute is the function compare
 
     monkeypatch.setattr(_compare, "simulate", lambda *a, **k: pytest.fail("simulated despite bad input"))
     res = runner.invoke(_app(), ["compare", "--out", str(tmp_path / "o"), *args])

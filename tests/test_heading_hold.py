@@ -26,7 +26,8 @@ from hypothesis.extra.numpy import arrays
 
 import vtolpc as v
 from vtolpc.sim.batch import cast_floats
-from vtolpc.control.extraction.heading import EXTRACTION_MAPS, HeadingHoldExtraction, build_extraction
+from vtolpc.control import HeadingHoldExtraction
+from vtolpc.control.registry import EXTRACTION_MAPS, build_extraction
 from _support import E3, assert_eq8, eq8_residuals, rodrigues_np, rot_z, upward_thrusts
 
 VEH = v.Vehicle.paper()

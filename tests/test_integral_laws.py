@@ -28,18 +28,9 @@ from hypothesis import strategies as st
 
 import vtolpc
 from vtolpc.control.pmpc.authority import HoverAuthorityError, check_hover_authority, hover_deficit
-from vtolpc.analysis.laws import (
-    PMPC_LAWS,
-    SATURATIONS,
-    UnknownLaw,
-    build_pmpc,
-    build_saturation,
-    compare_position_laws,
-    plot_position_error_overlay,
-    position_law_metrics,
-    settling_time,
-    simulate_position_laws,
-)
+from vtolpc.analysis import compare_position_laws, position_law_metrics, settling_time, simulate_position_laws
+from vtolpc.control.registry import PMPC_LAWS, SATURATIONS, UnknownLaw, build_pmpc, build_saturation
+from vtolpc.plots import plot_position_error_overlay
 from vtolpc.control.pmpc.paper import NestedSaturation, NestedSaturationIntegral, SaturatedPID
 from vtolpc.control.saturation import LinearZoneSaturation, TanhSaturation
 

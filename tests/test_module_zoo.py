@@ -23,11 +23,18 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 import vtolpc as v
-from vtolpc.control.attitude.lee import ATTITUDE_LAWS, LeeAttitude, QuaternionAttitude, build_attitude
-from vtolpc.analysis.compare import CONTROLLERS, build_comparison_controller, controller_kind
-from vtolpc.control.extraction.heading import EXTRACTION_MAPS, TargetFacingExtraction, build_extraction
+from vtolpc.analysis import build_comparison_controller
+from vtolpc.control import LeeAttitude, LinearPD, OutsideClassWarning, QuaternionAttitude, SaturatedPD, TargetFacingExtraction
+from vtolpc.control.registry import (
+    ATTITUDE_LAWS,
+    CONTROLLERS,
+    EXTRACTION_MAPS,
+    build_attitude,
+    build_extraction,
+    build_position_law,
+    controller_kind,
+)
 from vtolpc.sim.integrate import rkmk4_step
-from vtolpc.control.pmpc.pd import LinearPD, OutsideClassWarning, SaturatedPD, build_position_law
 from _support import hat_np, rodrigues_np, rot_z, upward_thrusts
 
 VEH = v.Vehicle.paper()

@@ -1,9 +1,10 @@
 """Compare controllers across scenarios: module compositions of the paper's class and baselines.
 
-:data:`CONTROLLERS` maps a name to a factory ``factory(scenario) -> AbstractController``. The
-compositions are :class:`~vtolpc.PositionController` instances (eq. 6) that differ from the
-paper's (eq. 9 + 12 + 13) in one module each, so a row of the table isolates one module; the
-baselines are complete controllers from outside the architecture (:mod:`vtolpc.control.baselines`).
+:data:`vtolpc.CONTROLLERS` (:mod:`vtolpc.control.registry`) names the controllers:
+:class:`~vtolpc.PositionController` compositions (eq. 6) that differ from the paper's
+(eq. 9 + 12 + 13) in one module each, so a row of the table isolates one module, and baselines,
+complete controllers from outside the architecture (:mod:`vtolpc.control.baselines`);
+:func:`build_comparison_controller` builds one for a scenario's nominal vehicle and target.
 
 :func:`compare` flies every controller on every scenario with :func:`vtolpc.simulate` and
 returns one row of :func:`comparison_metrics` per run; :func:`write_comparison` writes
@@ -14,32 +15,30 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import math
 import pathlib
-import warnings
 from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
-from vtolpc.control.attitude.paper import ChaturvediAttitude
-from vtolpc.control.attitude.lee import LeeAttitude, QuaternionAttitude
-from vtolpc.control.baselines import LeeGeometricController, PX4Cascade
-from vtolpc.control.composition import AbstractController, PositionController
-from vtolpc.control.extraction.paper import FixedHeadingExtraction
-from vtolpc.control.extraction.heading import HeadingHoldExtraction, TargetFacingExtraction
-from vtolpc.analysis.laws import settling_time
-from vtolpc.control.pmpc.paper import NestedSaturation, NestedSaturationIntegral, SaturatedPID
-from vtolpc.control.pmpc.pd import LinearPD, OutsideClassWarning, SaturatedPD
-from vtolpc.scenarios.library import Scenario, get_scenario
+from vtolpc.analysis.metrics import peak_tilt_deg, settling_time
+from vtolpc.control import (
+    CONTROLLERS,
+    AbstractController,
+    UnknownController,
+    build_controller,
+    controller_kind,
+    controller_spec,
+    controller_summary,
+)
+from vtolpc.scenarios import Scenario, get_scenario
 from vtolpc.sim.simulate import SimulationDiverged, simulate
 from vtolpc.sim.trajectory import Trajectory
+from vtolpc.validation import check_seed
 
 __all__ = [
-    "CONTROLLERS",
-    "UnknownController",
     "build_comparison_controller",
-    "controller_kind",
-    "controller_summary",
     "comparison_metrics",
     "scenario_simulation_kwargs",
     "compare",
@@ -48,136 +47,19 @@ __all__ = [
     "comparison_table",
     "plot_comparison",
     "METRIC_COLUMNS",
+    # the registry's names, as the command line imports them from here
+    "CONTROLLERS",
+    "UnknownController",
+    "controller_kind",
+    "controller_summary",
 ]
 
 
-class UnknownController(KeyError):
-    """An unregistered controller name; the message lists the known ones."""
-
-    def __str__(self) -> str:
-        return str(self.args[0])
-
-
-# ----------------------------------------------------------------------------- registry
-def _compose(sc: Scenario, pmpc=None, extraction=None, attitude=None) -> PositionController:
-    """Eq. (6) from the given modules, the paper's (9), (12), (13) for the others (never the scenario's
-    own defaults, so that a name means the same modules on every scenario)."""
-    return PositionController(
-        NestedSaturation() if pmpc is None else pmpc,
-        FixedHeadingExtraction() if extraction is None else extraction,
-        ChaturvediAttitude() if attitude is None else attitude,
-        sc.nominal or sc.vehicle,
-        sc.target,
-    )
-
-
-def _paper(sc: Scenario) -> AbstractController:
-    """Paper: nested saturation (9) + fixed-heading extraction (12) + Chaturvedi (13, gradient form)."""
-    return _compose(sc)
-
-
-def _paper_printed(sc):
-    """Paper's modules with eq. (13) as printed (-K_R sum a_i e_i x (R e_i) - K_w w)."""
-    return _compose(sc, attitude=ChaturvediAttitude(form="printed"))
-
-
-def _lee_ac(sc):
-    """Paper's (9) + (12) with Lee et al.'s attitude law tau = -k_R vee(R - R^T)/2 - K_w w."""
-    return _compose(sc, attitude=LeeAttitude())
-
-
-def _quaternion_ac(sc):
-    """Paper's (9) + (12) with the smooth quaternion law tau = -k_q q_w q_v - K_w w."""
-    return _compose(sc, attitude=QuaternionAttitude())
-
-
-def _target_facing(sc):
-    """Paper's (9) + (13) with a heading that turns toward the target near hover thrust."""
-    return _compose(sc, extraction=TargetFacingExtraction())
-
-
-def _heading_hold(sc):
-    """Paper's (9) + (13) with a held heading (filter state h, k_h = 1/s): keeps its yaw, R*'s is not enforced."""
-    return _compose(sc, extraction=HeadingHoldExtraction())
-
-
-def _saturated_pd(sc):
-    """Single-level saturated PD (class PMPC) + (12) + (13)."""
-    return _compose(sc, pmpc=SaturatedPD())
-
-
-def _linear_pd(sc):
-    """Unbounded linear PD, OUTSIDE class PMPC (no thrust bound) + (12) + (13)."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", OutsideClassWarning)
-        return _compose(sc, pmpc=LinearPD())
-
-
-def _nested_integral(sc):
-    """Nested saturation with integral action (10) + (12) + (13)."""
-    return _compose(sc, pmpc=NestedSaturationIntegral())
-
-
-def _pid_antiwindup(sc):
-    """Saturated PID with anti-windup (11, corrected sign) + (12) + (13)."""
-    return _compose(sc, pmpc=SaturatedPID())
-
-
-def _lee_geometric(sc):
-    """Baseline: Lee, Leok & McClamroch (2010) geometric SE(3) controller (unsaturated, b1d = R* e1)."""
-    return LeeGeometricController(sc.nominal or sc.vehicle, sc.target)
-
-
-def _px4(sc):
-    """Baseline: PX4-style cascade (P pos -> PID vel -> tilt-priority quaternion P -> PID rate, D on filtered measurements)."""
-    return PX4Cascade(sc.nominal or sc.vehicle, sc.target)
-
-
-CONTROLLERS: dict[str, Callable[[Scenario], AbstractController]] = {
-    "paper": _paper,
-    "paper-printed": _paper_printed,
-    "lee-ac": _lee_ac,
-    "quaternion-ac": _quaternion_ac,
-    "target-facing": _target_facing,
-    "heading-hold": _heading_hold,
-    "saturated-pd": _saturated_pd,
-    "linear-pd": _linear_pd,
-    "nested-integral": _nested_integral,
-    "pid-antiwindup": _pid_antiwindup,
-    "lee-geometric": _lee_geometric,
-    "px4": _px4,
-}
-"""Name -> ``factory(scenario) -> AbstractController``; the factory's docstring is its summary."""
-
-_OUTSIDE_CLASS = {"linear-pd"}
-
-
-def controller_summary(name: str) -> str:
-    """One line describing the registered controller ``name``."""
-    return (_lookup(name).__doc__ or "").strip().splitlines()[0]
-
-
-def controller_kind(name: str, controller: AbstractController | None = None) -> str:
-    """``"composition"`` (class PC), ``"composition (outside PMPC)"`` or ``"baseline"``."""
-    if name in _OUTSIDE_CLASS:
-        return "composition (outside PMPC)"
-    if controller is None:
-        controller = build_comparison_controller(name, "paper-case1")
-    return "composition" if isinstance(controller, PositionController) else "baseline"
-
-
-def _lookup(name):
-    try:
-        return CONTROLLERS[name]
-    except (KeyError, TypeError):
-        raise UnknownController(f"unknown controller {name!r}; known controllers: {', '.join(CONTROLLERS)}") from None
-
-
 def build_comparison_controller(name: str, scenario: Scenario | str) -> AbstractController:
-    """The controller registered as ``name``, built for ``scenario`` (its nominal vehicle and target)."""
-    factory = _lookup(name)
+    """The controller registered as ``name`` (:data:`vtolpc.CONTROLLERS`), built for ``scenario``:
+    for its nominal vehicle (the plant's if it has none) and its target."""
     sc = get_scenario(scenario) if isinstance(scenario, str) else scenario
-    return factory(sc)
+    return build_controller(name, sc.nominal or sc.vehicle, sc.target)
 
 
 # ----------------------------------------------------------------------------- metrics
@@ -230,7 +112,6 @@ def comparison_metrics(traj: Trajectory) -> dict:
         overshoot = float(max(0.0, np.max(-(e @ (e0 / n0)))))
     else:
         overshoot = float(np.max(err))
-    tilt = np.degrees(np.arccos(np.clip(traj.R[:, 2, 2], -1.0, 1.0)))
     tau_n = np.linalg.norm(traj.tau, axis=1)
     dts = np.diff(t)
     effort = float(np.sum(tau_n[:-1] ** 2 * dts))
@@ -240,7 +121,7 @@ def comparison_metrics(traj: Trajectory) -> dict:
         "t_5cm_s": settling_time(t, err, 0.05),
         "t_1cm_s": settling_time(t, err, 0.01),
         "overshoot_m": overshoot,
-        "peak_tilt_deg": float(np.max(tilt)),
+        "peak_tilt_deg": peak_tilt_deg(traj.R),
         "peak_thrust_N": float(np.max(traj.u)),
         "min_thrust_N": float(np.min(traj.u)),
         "peak_torque_Nm": float(np.max(tau_n)),
@@ -278,6 +159,12 @@ def _as_scenarios(scenarios) -> list[Scenario]:
     return out
 
 
+def _registered_factory(name: str) -> Callable[[Scenario], AbstractController]:
+    """``factory(scenario)`` of the registered controller ``name`` (:class:`UnknownController` if none)."""
+    controller_spec(name)  # an unknown name fails here, before any run
+    return functools.partial(build_comparison_controller, name)
+
+
 def _as_controllers(controllers) -> dict:
     if controllers is None:
         controllers = list(CONTROLLERS)
@@ -286,7 +173,7 @@ def _as_controllers(controllers) -> dict:
     if isinstance(controllers, Mapping):
         out = dict(controllers)
     else:
-        out = {name: _lookup(name) for name in controllers}
+        out = {name: _registered_factory(name) for name in controllers}
     if not out:
         raise ValueError("compare needs at least one controller.")
     for name, f in out.items():
@@ -312,7 +199,7 @@ def compare(
 
     Parameters
     ----------
-    controllers : names (keys of :data:`CONTROLLERS`), mapping label -> factory(scenario), or None (all)
+    controllers : names (keys of :data:`vtolpc.CONTROLLERS`), mapping label -> factory(scenario), or None (all)
     scenarios : names or :class:`Scenario` objects
     t_final : float, optional
         Duration for every run; default each scenario's ``t_final``.
@@ -336,6 +223,7 @@ def compare(
     """
     ctls = _as_controllers(controllers)
     scs = _as_scenarios(scenarios)
+    seed = check_seed(seed)
     rows, runs = [], {}
     for sc in scs:
         for name, factory in ctls.items():

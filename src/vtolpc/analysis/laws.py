@@ -1,98 +1,43 @@
-"""Registry of point-mass position laws and saturations, and a side-by-side comparison.
+"""Position laws side by side: the same scenario flown once per point-mass position law.
 
-The registries let a command line build any of the paper's sample PMPC laws (Sec. VI-A,
-SPEC section 5) by name, with either saturation::
-
-    pmpc = build_pmpc("pid-antiwindup", saturation="linear-zone")
-
+The laws are named as in :data:`vtolpc.PMPC_LAWS` (the paper's sample laws of Sec. VI-A, built
+with either saturation by :func:`vtolpc.build_pmpc`) or given as instances.
 ``compare_position_laws`` runs a scenario (typically ``mass-mismatch``: the plant is heavier
 than the controller believes) once per law with the same extraction map and attitude stabiliser,
 and reports for each the final position error, the time after which it stays within a tolerance,
 the peak thrust and the peak tilt, next to the steady offset predicted by the law's hover
-analysis (:func:`vtolpc.check_hover_authority`). ``plot_position_error_overlay`` draws the
-errors on one log-scale plot (Matplotlib is imported only when it is called).
+analysis (:func:`vtolpc.check_hover_authority`); :func:`vtolpc.plot_position_error_overlay`
+draws the errors on one log-scale plot.
 """
 
 from __future__ import annotations
 
 import math
-import pathlib
 from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from vtolpc.control.pmpc.paper import AbstractPMPC, NestedSaturation, NestedSaturationIntegral, SaturatedPID
-from vtolpc.control.saturation import AbstractSaturation, LinearZoneSaturation, TanhSaturation
-from vtolpc.scenarios.library import Scenario, get_scenario
+from vtolpc.analysis.metrics import peak_tilt_deg, settling_time
+from vtolpc.control import PMPC_LAWS, SATURATIONS, AbstractPMPC, AbstractSaturation, UnknownLaw, build_pmpc, build_saturation
+from vtolpc.scenarios import Scenario, get_scenario
 from vtolpc.sim.simulate import SimulationDiverged, simulate
 from vtolpc.sim.trajectory import Trajectory
 
+# Transitional, and the one import of plots from analysis: `vtolpc compare-laws` (cli/main.py) still
+# calls the overlay through this module. Remove this line once it calls vtolpc.plots.plot_position_error_overlay.
+from vtolpc.plots.position_laws import plot_position_error_overlay  # noqa: F401
+
 __all__ = [
+    "simulate_position_laws",
+    "position_law_metrics",
+    "compare_position_laws",
+    # the registry's names, as the command line imports them from here
     "PMPC_LAWS",
     "SATURATIONS",
     "UnknownLaw",
     "build_pmpc",
     "build_saturation",
-    "simulate_position_laws",
-    "position_law_metrics",
-    "settling_time",
-    "compare_position_laws",
-    "plot_position_error_overlay",
 ]
-
-PMPC_LAWS: dict[str, type[AbstractPMPC]] = {
-    "nested-saturation": NestedSaturation,
-    "nested-integral": NestedSaturationIntegral,
-    "pid-antiwindup": SaturatedPID,
-}
-"""Law name -> class; each class takes ``saturation=`` and has working default gains:
-eq. (9) with the paper's gains, eq. (10) and eq. (11) with the defaults documented on the class."""
-
-SATURATIONS: dict[str, type[AbstractSaturation]] = {
-    "tanh": TanhSaturation,
-    "linear-zone": LinearZoneSaturation,
-}
-"""Saturation name -> class; the defaults are ``M = 5`` (the paper's) and, for the linear zone,
-``L = 3``: ``|g (rho - 1)| <= 2.45 < L`` for ``rho = m/m_hat in [0.8, 1.25]``, so a PID with
-integral action holds hover inside the linear zone with zero offset."""
-
-
-class UnknownLaw(KeyError):
-    """An unregistered position-law or saturation name; the message lists the known ones."""
-
-    def __str__(self) -> str:  # KeyError quotes its argument; show the plain message
-        return str(self.args[0])
-
-
-def _lookup(registry: Mapping, name: str, what: str):
-    try:
-        return registry[name]
-    except (KeyError, TypeError):
-        raise UnknownLaw(f"unknown {what} {name!r}; known: {', '.join(registry)}") from None
-
-
-def build_saturation(name: str = "tanh", **params) -> AbstractSaturation:
-    """The saturation registered as ``name`` (``"tanh"`` or ``"linear-zone"``), with ``params``
-    passed to its class (e.g. ``bound=5.0, linear=3.0``)."""
-    return _lookup(SATURATIONS, name, "saturation")(**params)
-
-
-def build_pmpc(name: str = "nested-saturation", saturation: str | AbstractSaturation = "tanh", **gains) -> AbstractPMPC:
-    """The position law registered as ``name`` with the given saturation.
-
-    Parameters
-    ----------
-    name : str
-        A key of :data:`PMPC_LAWS`: ``"nested-saturation"`` (eq. 9), ``"nested-integral"``
-        (eq. 10) or ``"pid-antiwindup"`` (eq. 11).
-    saturation : str or AbstractSaturation
-        A key of :data:`SATURATIONS` (built with its defaults) or an instance.
-    **gains
-        Passed to the law's class (e.g. ``KI=0.5``); invalid gains raise ``ValueError``.
-    """
-    cls = _lookup(PMPC_LAWS, name, "position law")
-    sat = saturation if isinstance(saturation, AbstractSaturation) else build_saturation(saturation)
-    return cls(saturation=sat, **gains)
 
 
 def _saturation_name(law: AbstractPMPC) -> str | None:
@@ -165,15 +110,6 @@ def simulate_position_laws(
     return out
 
 
-def settling_time(t: np.ndarray, error: np.ndarray, tolerance: float) -> float | None:
-    """First time after which ``error <= tolerance`` holds for every later sample (None if never)."""
-    outside = np.flatnonzero(~(np.asarray(error) <= tolerance))
-    if outside.size == 0:
-        return float(t[0])
-    k = int(outside[-1]) + 1
-    return float(t[k]) if k < len(t) else None
-
-
 def position_law_metrics(traj: Trajectory, *, tolerance: float = 0.01) -> dict:
     """Summary numbers of one run.
 
@@ -187,12 +123,11 @@ def position_law_metrics(traj: Trajectory, *, tolerance: float = 0.01) -> dict:
     if not (math.isfinite(tolerance) and tolerance > 0):
         raise ValueError(f"tolerance must be a distance > 0 (m), got {tolerance!r}.")
     err = traj.position_error()
-    tilt = np.degrees(np.arccos(np.clip(traj.R[:, 2, 2], -1.0, 1.0)))
     return {
         "final_error": float(err[-1]),
         "settle_time": settling_time(traj.t, err, tolerance),
         "peak_thrust": float(np.max(traj.u)),
-        "peak_tilt_deg": float(np.max(tilt)),
+        "peak_tilt_deg": peak_tilt_deg(traj.R),
         "final_attitude_error_deg": float(traj.attitude_error_deg()[-1]),
     }
 
@@ -266,51 +201,3 @@ def compare_position_laws(
         rows.append(row)
     return rows
 
-
-def plot_position_error_overlay(
-    trajs: Mapping[str, Trajectory], path, *, tolerance: float | None = 0.01, title: str | None = None
-) -> pathlib.Path:
-    """Overlay ``|x - x*|`` over time (log scale) for several runs, one curve per label.
-
-    Parameters
-    ----------
-    trajs : mapping of str to Trajectory
-        Label -> run (entries that are :class:`SimulationDiverged` are drawn up to the failure).
-    path : str or path-like
-        Output file; ``.png``, ``.pdf`` or ``.svg``.
-    tolerance : float or None
-        Draw this settling band (m) as a dashed line.
-    title : str, optional
-
-    Returns
-    -------
-    pathlib.Path
-    """
-    from matplotlib.figure import Figure  # Matplotlib only when plotting (as vtolpc.plots.trajectory)
-
-    from vtolpc.plots.trajectory import ALLOWED_FORMATS
-
-    path = pathlib.Path(path)
-    fmt = path.suffix.lower().lstrip(".")
-    if fmt not in ALLOWED_FORMATS:
-        raise ValueError(f"unsupported figure format {path.suffix!r} for {path.name!r}: use {', '.join(ALLOWED_FORMATS)}.")
-    if not trajs:
-        raise ValueError("plot_position_error_overlay needs at least one trajectory.")
-    fig = Figure(figsize=(7.5, 4.5), layout="constrained")
-    ax = fig.subplots()
-    for label, run in trajs.items():
-        traj = run.trajectory if isinstance(run, SimulationDiverged) else run
-        if traj is None:
-            continue
-        err = traj.position_error()
-        ax.semilogy(traj.t, np.where(err > 0, err, np.nan), linewidth=1.4, label=label)
-    if tolerance is not None:
-        ax.axhline(tolerance, color="k", linestyle="--", linewidth=0.8, label=f"{tolerance:g} m")
-    ax.set_xlabel("time t (s)")
-    ax.set_ylabel("position error |x − x*| (m)")
-    ax.set_title(title or "Position error by position law", fontsize="medium")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize="small")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=150, format=fmt)
-    return path

@@ -1,0 +1,139 @@
+"""The controller class PC of the paper: PMPC -> attitude extraction -> AC, composed by eq. (6).
+
+Point-mass position controllers (class PMPC, Def. 4.1, :mod:`vtolpc.control.pmpc`), their
+saturation functions (Sec. VI), attitude extraction maps (Def. 4.3,
+:mod:`vtolpc.control.extraction`), attitude stabilisers (class AC, Def. 4.2,
+:mod:`vtolpc.control.attitude`), the composition :class:`PositionController` (Def. 4.5, eq. 6,
+whose reference angular velocity and acceleration come from automatic differentiation), two
+baseline controllers from outside the architecture, and the registry that builds any of them by
+name (:mod:`vtolpc.control.registry`). Nothing here simulates: the layer imports neither
+:mod:`vtolpc.sim` nor :mod:`vtolpc.engines`.
+"""
+
+from __future__ import annotations
+
+from vtolpc.control.saturation import (
+    AbstractSaturation,
+    TanhSaturation,
+    LinearZoneSaturation,
+)
+from vtolpc.control.composition import (
+    AbstractController,
+    PositionController,
+    ControlOutput,
+    reference_jet,
+)
+from vtolpc.control.baselines import (
+    LeeGeometricController,
+    PX4Cascade,
+)
+from vtolpc.control.pmpc.paper import (
+    AbstractPMPC,
+    NestedSaturation,
+    NestedSaturationIntegral,
+    SaturatedPID,
+)
+from vtolpc.control.pmpc.pd import (
+    SaturatedPD,
+    LinearPD,
+    OutsideClassWarning,
+)
+from vtolpc.control.pmpc.authority import (
+    AuthorityLevel,
+    HoverEquilibrium,
+    HoverAuthorityError,
+    check_hover_authority,
+    hover_deficit,
+    propagate_levels,
+)
+from vtolpc.control.extraction.paper import (
+    AbstractExtraction,
+    FixedHeadingExtraction,
+    extract_attitude,
+)
+from vtolpc.control.extraction.heading import (
+    TargetFacingExtraction,
+    HeadingHoldExtraction,
+)
+from vtolpc.control.attitude.paper import (
+    AbstractAC,
+    ChaturvediAttitude,
+)
+from vtolpc.control.attitude.lee import (
+    LeeAttitude,
+    QuaternionAttitude,
+)
+from vtolpc.control.registry import (
+    PositionLaw,
+    POSITION_LAWS,
+    PMPC_LAWS,
+    SATURATIONS,
+    EXTRACTION_MAPS,
+    ATTITUDE_LAWS,
+    ControllerSpec,
+    CONTROLLERS,
+    UnknownLaw,
+    UnknownController,
+    build_position_law,
+    build_pmpc,
+    build_saturation,
+    build_extraction,
+    build_attitude,
+    build_controller,
+    controller_spec,
+    controller_summary,
+    controller_kind,
+)
+
+__all__ = [
+    "AbstractSaturation",
+    "TanhSaturation",
+    "LinearZoneSaturation",
+    "AbstractController",
+    "PositionController",
+    "ControlOutput",
+    "reference_jet",
+    "LeeGeometricController",
+    "PX4Cascade",
+    "AbstractPMPC",
+    "NestedSaturation",
+    "NestedSaturationIntegral",
+    "SaturatedPID",
+    "SaturatedPD",
+    "LinearPD",
+    "OutsideClassWarning",
+    "AuthorityLevel",
+    "HoverEquilibrium",
+    "HoverAuthorityError",
+    "check_hover_authority",
+    "hover_deficit",
+    "propagate_levels",
+    "AbstractExtraction",
+    "FixedHeadingExtraction",
+    "extract_attitude",
+    "TargetFacingExtraction",
+    "HeadingHoldExtraction",
+    "AbstractAC",
+    "ChaturvediAttitude",
+    "LeeAttitude",
+    "QuaternionAttitude",
+    "PositionLaw",
+    "POSITION_LAWS",
+    "PMPC_LAWS",
+    "SATURATIONS",
+    "EXTRACTION_MAPS",
+    "ATTITUDE_LAWS",
+    "ControllerSpec",
+    "CONTROLLERS",
+    "UnknownLaw",
+    "UnknownController",
+    "build_position_law",
+    "build_pmpc",
+    "build_saturation",
+    "build_extraction",
+    "build_attitude",
+    "build_controller",
+    "controller_spec",
+    "controller_summary",
+    "controller_kind",
+]

@@ -1,0 +1,41 @@
+"""Figures: the paper's Figure 3, run summaries, the position-law overlay and the verify plots.
+
+Figure 3 of Sec. VII (trajectories in three planes, speed, and the body axes ``b1, b2, b3`` on
+the unit sphere), a one-page summary of a run, ``|x - x*|`` of several position laws on one
+log-scale plot, and the Monte Carlo verify figures. Everything draws on Matplotlib ``Figure``
+objects and never touches ``matplotlib.pyplot``.
+"""
+
+from __future__ import annotations
+
+from vtolpc.plots.trajectory import (
+    write_figure3,
+    plot_trajectory,
+    ALLOWED_FORMATS,
+)
+from vtolpc.plots.position_laws import (
+    plot_position_error_overlay,
+)
+from vtolpc.plots.verify import (
+    write_verify_plots,
+    verify_figures,
+    read_samples_csv,
+    samples_table,
+    attitude_error_deg,
+    tilt_deg,
+    FIGURE_NAMES,
+)
+
+__all__ = [
+    "write_figure3",
+    "plot_trajectory",
+    "ALLOWED_FORMATS",
+    "plot_position_error_overlay",
+    "write_verify_plots",
+    "verify_figures",
+    "read_samples_csv",
+    "samples_table",
+    "attitude_error_deg",
+    "tilt_deg",
+    "FIGURE_NAMES",
+]

@@ -39,7 +39,7 @@ from matplotlib.figure import Figure
 from matplotlib.transforms import blended_transform_factory
 
 from vtolpc.plots.trajectory import _DPI, _check_formats
-from vtolpc.verify.run import INITIAL_COLUMNS, _quat_to_matrix
+from vtolpc.verify.run import INITIAL_COLUMNS, _quat_to_matrix, read_csv_rows
 
 __all__ = [
     "write_verify_plots",
@@ -199,8 +199,6 @@ def read_samples_csv(path) -> dict:
         The file cannot be read, is empty, repeats a column, or has a row of the wrong length or
         a cell that does not parse (the message names the line and column).
     """
-    from vtolpc.verify.run import read_csv_rows
-
     path = pathlib.Path(path)
     header, rows = read_csv_rows(path, "samples", "the header of a samples.csv")
     if len(set(header)) != len(header):

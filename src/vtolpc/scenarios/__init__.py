@@ -1,0 +1,42 @@
+"""Named experiments and scenario files: the paper's simulations of Sec. VII and more.
+
+A :class:`Scenario` bundles the initial state, the set point ``(x*, R*)``, the plant and the
+controller's nominal vehicle, and its perturbations; the library holds the paper's case 1
+(upright start, 90 degree heading change), its disturbed variant and case 2 (upside-down start),
+the mass-mismatch case of the integral laws (eqs. 10, 11) and the comparison scenarios. Scenario
+files (TOML) describe the same in text.
+"""
+
+from __future__ import annotations
+
+from vtolpc.scenarios.library import (
+    Scenario,
+    SCENARIOS,
+    get_scenario,
+    scenario_names,
+    UnknownScenario,
+    figure3_trajectories,
+    FIGURE3_CASES,
+)
+from vtolpc.scenarios.toml_file import (
+    load_scenario_file,
+    scenario_toml,
+    ScenarioFileError,
+    SimulationSettings,
+    parse_scenario_toml,
+)
+
+__all__ = [
+    "Scenario",
+    "SCENARIOS",
+    "get_scenario",
+    "scenario_names",
+    "UnknownScenario",
+    "figure3_trajectories",
+    "FIGURE3_CASES",
+    "load_scenario_file",
+    "scenario_toml",
+    "ScenarioFileError",
+    "SimulationSettings",
+    "parse_scenario_toml",
+]

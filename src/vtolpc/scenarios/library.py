@@ -19,6 +19,8 @@ from vtolpc.control.extraction.paper import FixedHeadingExtraction
 from vtolpc.control.pmpc.paper import NestedSaturation
 from vtolpc.model.target import Target
 from vtolpc.model.vehicle import State, Vehicle
+from vtolpc.sim.simulate import simulate
+from vtolpc.validation import check_seed
 
 __all__ = [
     "Scenario",
@@ -99,7 +101,7 @@ class Scenario:
         ``simulate(ctl, sc.initial, **sc.simulation_kwargs(seed), t_final=..., ...)``."""
         kw = {"plant": self.vehicle}
         if self.perturbed:
-            kw.update(disturbance=self.disturbance, measurement=self.measurement, actuator=self.actuator, seed=int(seed))
+            kw.update(disturbance=self.disturbance, measurement=self.measurement, actuator=self.actuator, seed=check_seed(seed))
         return kw
 
     def to_dict(self) -> dict:
@@ -231,7 +233,7 @@ def get_scenario(name: str) -> Scenario:
     return factory()
 
 
-# --------------------------------------------------------------------------- comparison scenarios (issue 6)
+# --------------------------------------------------------------------------- comparison scenarios
 # R* of a 180 degree heading reversal, written exactly (cos pi = -1, sin pi = 0).
 _HEADING_180 = np.diag([-1.0, -1.0, 1.0])
 
@@ -312,8 +314,6 @@ def figure3_trajectories(seed: int = 0, *, dt: float = 1e-3, meta=None) -> dict:
     ``meta`` (optional) is a callable ``(scenario, controller) -> dict`` giving each run's metadata.
     Returns a dict label -> Trajectory for :func:`vtolpc.write_figure3`.
     """
-    from vtolpc.sim.simulate import simulate
-
     out = {}
     for label, name in FIGURE3_CASES:
         sc = get_scenario(name)

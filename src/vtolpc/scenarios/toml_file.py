@@ -33,6 +33,7 @@ from typing import Annotated, Literal, Optional, Union
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from vtolpc.control import ChaturvediAttitude, build_pmpc, build_saturation
 from vtolpc.model.actuators import QuadrotorMixer
 from vtolpc.model.disturbances import (
     ConstantDisturbance,
@@ -46,6 +47,8 @@ from vtolpc.geometry.rotations import check_rotation
 from vtolpc.scenarios.library import Scenario, get_scenario
 from vtolpc.model.target import Target
 from vtolpc.model.vehicle import State, Vehicle
+from vtolpc.sim.simulate import SimulationConfig
+from vtolpc.validation import SEED_BOUND
 
 __all__ = ["load_scenario_file", "scenario_toml", "ScenarioFileError", "SimulationSettings", "parse_scenario_toml"]
 
@@ -107,7 +110,7 @@ class _Simulation(_Model):
     dt: Pos = 1e-3
     control: Literal["continuous", "digital"] = "continuous"
     control_rate: Optional[Pos] = None
-    seed: Annotated[int, Field(ge=0, lt=2**32)] = 0
+    seed: Annotated[int, Field(ge=0, lt=SEED_BOUND)] = 0
     delay: bool = False
 
 
@@ -240,9 +243,6 @@ def _rotation(field: str, R) -> np.ndarray:
 def _controller_modules(ctl: _Controller | None, nominal: Vehicle):
     if ctl is None:
         return None, None
-    from vtolpc.control.attitude.paper import ChaturvediAttitude
-    from vtolpc.analysis.laws import build_pmpc, build_saturation
-
     sat = _build("controller.saturation_bound", build_saturation, ctl.saturation, bound=ctl.saturation_bound)
     pmpc = _build("controller.gains", build_pmpc, ctl.law, sat, **ctl.gains)
     try:
@@ -317,8 +317,6 @@ def _assemble(f: _File) -> tuple[Scenario, SimulationSettings]:
         raise ScenarioFileError("field 'simulation.control_rate': applies to control = 'digital' only.")
     if s.delay and s.control != "digital":
         raise ScenarioFileError("field 'simulation.delay': the measurement delay applies to control = 'digital' only.")
-    from vtolpc.sim.simulate import SimulationConfig
-
     _build("simulation", SimulationConfig.make, f.scenario.t_final, s.dt, s.control, s.control_rate)
     scenario = Scenario(
         name=f.scenario.name,

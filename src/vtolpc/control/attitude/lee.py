@@ -2,7 +2,7 @@
 
 Every law here is a smooth ``tau_d(R, w)`` (a function of the rotation matrix, not of a
 quaternion sign choice), so it is a valid AC module and plugs into
-:class:`~vtolpc.PositionController` with no other change. Registry: :data:`ATTITUDE_LAWS`.
+:class:`~vtolpc.PositionController` with no other change. Registry: :data:`vtolpc.control.registry.ATTITUDE_LAWS`.
 
 Topology (Bhat & Bernstein, Syst. Control Lett. 39, 2000): no continuous feedback on SO(3)
 stabilises ``I`` globally, so each smooth law has extra equilibria; for the laws below they are
@@ -16,12 +16,12 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from vtolpc.control.attitude.paper import AbstractAC, ChaturvediAttitude
+from vtolpc.control.attitude.paper import AbstractAC
 from vtolpc.geometry.linalg import dot, matvec
 from vtolpc.geometry.rotations import skew_part_vee
 from vtolpc.validation import positive_scalar, spd_matrix
 
-__all__ = ["LeeAttitude", "QuaternionAttitude", "ATTITUDE_LAWS", "build_attitude"]
+__all__ = ["LeeAttitude", "QuaternionAttitude"]
 
 
 class LeeAttitude(AbstractAC):
@@ -117,27 +117,4 @@ class QuaternionAttitude(AbstractAC):
 
     def torque(self, R, w, vehicle):
         return -self.k_q * self.qw_qv(R) - matvec(self.K_w, w)
-
-
-ATTITUDE_LAWS = {
-    "chaturvedi": lambda: ChaturvediAttitude(),
-    "chaturvedi-printed": lambda: ChaturvediAttitude(form="printed"),
-    "lee": lambda: LeeAttitude(),
-    "quaternion": lambda: QuaternionAttitude(),
-}
-"""Name -> factory of an AC module with default gains.
-
-``chaturvedi`` is eq. (13) in gradient form (SPEC erratum), ``chaturvedi-printed`` the form
-printed in the paper (``-K_R sum a_i e_i x (R e_i) - K_w w``: the same linearisation, not an exact
-gradient, so the Lyapunov identity ``V' = -w.K_w w`` fails away from ``I``)."""
-
-
-def build_attitude(name: str) -> AbstractAC:
-    """The AC module registered as ``name`` (see :data:`ATTITUDE_LAWS`)."""
-    from vtolpc.analysis.laws import UnknownLaw
-
-    try:
-        return ATTITUDE_LAWS[name]()
-    except KeyError:
-        raise UnknownLaw(f"unknown attitude law {name!r}; known: {', '.join(ATTITUDE_LAWS)}") from None
 

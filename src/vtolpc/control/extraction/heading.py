@@ -29,11 +29,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from vtolpc.control.extraction.paper import AbstractExtraction, FixedHeadingExtraction, extract_attitude
+from vtolpc.control.extraction.paper import AbstractExtraction, extract_attitude
 from vtolpc.geometry.linalg import E3_EXACT, dot
 from vtolpc.validation import finite_vector, positive_scalar
 
-__all__ = ["TargetFacingExtraction", "HeadingHoldExtraction", "EXTRACTION_MAPS", "build_extraction"]
+__all__ = ["TargetFacingExtraction", "HeadingHoldExtraction"]
 
 
 def _horizontal(a):
@@ -190,20 +190,3 @@ class HeadingHoldExtraction(AbstractExtraction):
         h = self.initial_state(target) if state is None else state
         return extract_attitude(thrust, _heading_normal(h))
 
-
-EXTRACTION_MAPS = {
-    "fixed-heading": lambda: FixedHeadingExtraction(),
-    "target-facing": lambda: TargetFacingExtraction(),
-    "heading-hold": lambda: HeadingHoldExtraction(),
-}
-"""Name -> factory of an extraction map (Def. 4.3)."""
-
-
-def build_extraction(name: str) -> AbstractExtraction:
-    """The extraction map registered as ``name`` (see :data:`EXTRACTION_MAPS`)."""
-    from vtolpc.analysis.laws import UnknownLaw
-
-    try:
-        return EXTRACTION_MAPS[name]()
-    except KeyError:
-        raise UnknownLaw(f"unknown extraction map {name!r}; known: {', '.join(EXTRACTION_MAPS)}") from None

@@ -26,7 +26,7 @@ from vtolpc.validation import positive_diagonal
 from vtolpc.geometry.linalg import E3_EXACT
 from vtolpc.model.vehicle import E3
 
-__all__ = ["SaturatedPD", "LinearPD", "OutsideClassWarning", "POSITION_LAWS", "build_position_law"]
+__all__ = ["SaturatedPD", "LinearPD", "OutsideClassWarning"]
 
 
 class OutsideClassWarning(UserWarning):
@@ -111,20 +111,3 @@ class LinearPD(AbstractPMPC):
             stacklevel=3,
         )
 
-
-POSITION_LAWS = {
-    "saturated-pd": SaturatedPD,
-    "linear-pd": LinearPD,
-}
-"""Name -> class (default gains) of the laws of this module; see also :data:`vtolpc.PMPC_LAWS`."""
-
-
-def build_position_law(name: str) -> AbstractPMPC:
-    """A law of :data:`POSITION_LAWS` or :data:`vtolpc.PMPC_LAWS` (tanh saturation) by name."""
-    from vtolpc.analysis.laws import PMPC_LAWS, UnknownLaw
-
-    if name in POSITION_LAWS:
-        return POSITION_LAWS[name]()
-    if name in PMPC_LAWS:
-        return PMPC_LAWS[name]()
-    raise UnknownLaw(f"unknown position law {name!r}; known: {', '.join([*PMPC_LAWS, *POSITION_LAWS])}")
