@@ -210,6 +210,14 @@ class ControllerSpec:
     attitude: str = "chaturvedi"
     baseline: Callable[[Vehicle, Target], AbstractController] | None = None
 
+    def __post_init__(self):
+        if self.baseline is None:  # every module must be registered (UnknownLaw names the bad one)
+            _lookup(POSITION_LAWS, self.pmpc, "position law")
+            _lookup(EXTRACTION_MAPS, self.extraction, "extraction map")
+            _lookup(ATTITUDE_LAWS, self.attitude, "attitude law")
+        elif not callable(self.baseline):
+            raise TypeError(f"ControllerSpec baseline must be a controller class or factory(vehicle, target), got {self.baseline!r}.")
+
     @property
     def kind(self) -> str:
         """``"composition"`` (class PC), ``"composition (outside PMPC)"`` or ``"baseline"``."""

@@ -1,4 +1,4 @@
-"""Plant disturbances and the measurement model (GitHub issue 4; SPEC section 6, disturbed case).
+"""Plant disturbances and the measurement model (the disturbed case of the paper's Sec. VII).
 
 Plant disturbances
 ------------------
@@ -45,8 +45,6 @@ import numpy as np
 from vtolpc.geometry.linalg import matmul
 from vtolpc.model.vehicle import State
 from vtolpc.validation import check_choice
-
-_SHAPES = ("ball", "box")  # where a bounded random sample lies: the ball |n| <= b or the box |n_i| <= b
 
 __all__ = [
     "AbstractDisturbance",
@@ -108,6 +106,9 @@ def _vector(value, name):
     if a.shape != (3,) or not np.all(np.isfinite(a)):
         raise ValueError(f"{name} must be a finite 3-vector, got {np.asarray(value).tolist()}.")
     return a
+
+
+_SHAPES = ("ball", "box")  # where a bounded random sample lies: the ball |n| <= b or the box |n_i| <= b
 
 
 def _rate(value, name):
