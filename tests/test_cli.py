@@ -228,7 +228,7 @@ def test_figure3_wiring(monkeypatch, tmp_path):
     """figure3 simulates the paper's three columns (case 1, case 1 disturbed from --seed, case 2;
     continuous, dt = 1 ms, their t_final) and plots them."""
     plots = pytest.importorskip("vtolpc.plots.trajectory")
-    import vtolpc.sim.simulate as simulate_module
+    import vtolpc.scenarios.library as library_module  # figure3_trajectories calls its simulate
 
     calls, written = [], {}
 
@@ -240,7 +240,7 @@ def test_figure3_wiring(monkeypatch, tmp_path):
         written.update(trajectories=dict(trajectories), out_dir=Path(out_dir), formats=tuple(formats))
         return [Path(out_dir) / f"figure3.{f}" for f in formats]
 
-    monkeypatch.setattr(simulate_module, "simulate", fake_simulate)
+    monkeypatch.setattr(library_module, "simulate", fake_simulate)
     monkeypatch.setattr(plots, "write_figure3", fake_write)
     out_dir = tmp_path / "figs" / "sub"
     result = invoke("figure3", "--out-dir", out_dir, "--format", "png", "--format", "pdf,svg", "--seed", "7")
