@@ -1,4 +1,4 @@
-"""Plant disturbances and the measurement model (GitHub issue 4; SPEC section 6, disturbed case).
+"""Plant disturbances and the measurement model (the disturbed case of the paper's Sec. VII).
 
 Plant disturbances
 ------------------
@@ -44,6 +44,7 @@ import numpy as np
 
 from vtolpc.geometry.linalg import matmul
 from vtolpc.model.vehicle import State
+from vtolpc.validation import check_choice
 
 __all__ = [
     "AbstractDisturbance",
@@ -107,17 +108,14 @@ def _vector(value, name):
     return a
 
 
+_SHAPES = ("ball", "box")  # where a bounded random sample lies: the ball |n| <= b or the box |n_i| <= b
+
+
 def _rate(value, name):
     r = float(value)
     if not (np.isfinite(r) and r > 0):
         raise ValueError(f"{name} must be a finite rate in Hz > 0, got {value!r}.")
     return r
-
-
-def _shape(value, name):
-    if value not in ("ball", "box"):
-        raise ValueError(f"{name} must be 'ball' or 'box', got {value!r}.")
-    return value
 
 
 def _sample(key, bound, shape):
@@ -160,7 +158,7 @@ class RandomDisturbance(AbstractDisturbance):
         self.force_bound = jnp.asarray(_bound(force_bound, "RandomDisturbance force_bound"))
         self.torque_bound = jnp.asarray(_bound(torque_bound, "RandomDisturbance torque_bound"))
         self.rate = _rate(rate, "RandomDisturbance rate")
-        self.shape = _shape(shape, "RandomDisturbance shape")
+        self.shape = check_choice("RandomDisturbance shape", shape, _SHAPES)
 
     def hold(self, t, key):
         k = jax.random.fold_in(key, sample_index(t, self.rate))
@@ -352,7 +350,7 @@ class MeasurementNoise(eqx.Module):
         self.position_bound = jnp.asarray(_bound(position_bound, "MeasurementNoise position_bound"))
         self.velocity_bound = jnp.asarray(_bound(velocity_bound, "MeasurementNoise velocity_bound"))
         self.rate = None if rate is None else _rate(rate, "MeasurementNoise rate")
-        self.gyro_shape = _shape(gyro_shape, "MeasurementNoise gyro_shape")
+        self.gyro_shape = check_choice("MeasurementNoise gyro_shape", gyro_shape, _SHAPES)
 
     @property
     def is_zero(self) -> bool:
