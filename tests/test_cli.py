@@ -22,7 +22,7 @@ import vtolpc
 from _cli_support import assert_one_line_error, cache_dir, invoke  # noqa: F401  (cache_dir: an autouse fixture)
 from vtolpc import SimulationDiverged, State
 import vtolpc.cache as _cache
-from vtolpc.analysis.laws import settling_time
+from vtolpc.analysis.metrics import settling_time
 from vtolpc.cli.meta import describe
 
 

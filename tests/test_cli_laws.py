@@ -21,7 +21,8 @@ import vtolpc
 from _cli_support import assert_one_line_error, cache_dir, invoke  # noqa: F401  (cache_dir: an autouse fixture)
 import vtolpc.analysis.laws as laws_module
 from vtolpc import SimulationDiverged, State, Trajectory
-from vtolpc.analysis.laws import PMPC_LAWS, SATURATIONS, build_pmpc, position_law_metrics
+from vtolpc.analysis.laws import position_law_metrics
+from vtolpc.control.registry import PMPC_LAWS, SATURATIONS, build_pmpc
 
 LAWS = list(PMPC_LAWS)
 SHORT = ("--t-final", "1", "--dt", "0.01")  # 100 steps: compilation dominates

@@ -29,6 +29,7 @@ from vtolpc.control.baselines import LeeGeometricController, PX4Cascade, _quat
 from vtolpc.cli.compare import compare_command, controllers_command
 from vtolpc.analysis.compare import METRIC_COLUMNS, build_comparison_controller, compare, comparison_metrics
 from vtolpc.control.registry import CONTROLLERS, UnknownController
+from vtolpc.plots.compare import write_comparison_figures
 
 T_SHORT, DT = 3.0, 0.005
 CONTROLLERS_UNDER_TEST = ["saturated-pd", "px4"]
@@ -48,6 +49,7 @@ def _app():
 def comparison(tmp_path_factory):
     out = tmp_path_factory.mktemp("compare")
     res = compare(CONTROLLERS_UNDER_TEST, SCENARIOS_UNDER_TEST, t_final=T_SHORT, dt=DT, out_dir=out)
+    res.files += write_comparison_figures(res, out)
     return res, out
 
 

@@ -21,7 +21,8 @@ from hypothesis import strategies as st
 
 import vtolpc.engines.native as _native
 from vtolpc.sim.batch import batch_summaries
-from vtolpc.analysis.compare import CONTROLLERS, build_comparison_controller
+from vtolpc.analysis.compare import build_comparison_controller
+from vtolpc.control.registry import CONTROLLERS
 from vtolpc.model.disturbances import ConstantDisturbance
 from vtolpc.scenarios.library import get_scenario
 from vtolpc.sim.simulate import SimulationConfig

@@ -444,7 +444,8 @@ def test_float32_keeps_every_registered_controller_in_float32():
     import jax
 
     from vtolpc.sim.batch import _batch, cast_floats
-    from vtolpc.analysis.compare import CONTROLLERS, build_comparison_controller
+    from vtolpc.analysis.compare import build_comparison_controller
+    from vtolpc.control.registry import CONTROLLERS
 
     sc = vtolpc.get_scenario("paper-case2")
     f32 = lambda *shape: jax.ShapeDtypeStruct(shape, jnp.float32)  # noqa: E731

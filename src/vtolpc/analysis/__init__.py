@@ -26,7 +26,6 @@ from vtolpc.analysis.compare import (
     ComparisonResult,
     write_comparison,
     comparison_table,
-    plot_comparison,
     METRIC_COLUMNS,
 )
 
@@ -44,6 +43,5 @@ __all__ = [
     "ComparisonResult",
     "write_comparison",
     "comparison_table",
-    "plot_comparison",
     "METRIC_COLUMNS",
 ]

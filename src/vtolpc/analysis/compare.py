@@ -26,11 +26,9 @@ from vtolpc.analysis.metrics import peak_tilt_deg, settling_time
 from vtolpc.control import (
     CONTROLLERS,
     AbstractController,
-    UnknownController,
     build_controller,
     controller_kind,
     controller_spec,
-    controller_summary,
 )
 from vtolpc.scenarios import Scenario, get_scenario
 from vtolpc.sim.simulate import SimulationDiverged, simulate
@@ -45,13 +43,7 @@ __all__ = [
     "ComparisonResult",
     "write_comparison",
     "comparison_table",
-    "plot_comparison",
     "METRIC_COLUMNS",
-    # the registry's names, as the command line imports them from here
-    "CONTROLLERS",
-    "UnknownController",
-    "controller_kind",
-    "controller_summary",
 ]
 
 
@@ -191,7 +183,6 @@ def compare(
     control: str = "continuous",
     control_rate: float | None = None,
     out_dir=None,
-    plots: bool = True,
     progress: Callable[[str], None] | None = None,
     seed: int = 0,
 ) -> ComparisonResult:
@@ -206,9 +197,8 @@ def compare(
     dt, control, control_rate
         Passed to :func:`vtolpc.simulate` (the plant is the scenario's vehicle).
     out_dir : path, optional
-        If given, :func:`write_comparison` writes the table and figures there.
-    plots : bool
-        Write the overlay figures (with ``out_dir``).
+        If given, :func:`write_comparison` writes the tables there (the overlay figures are
+        :func:`vtolpc.plots.write_comparison_figures`).
     progress : callable, optional
         Called with a message before each run.
     seed : int
@@ -251,7 +241,7 @@ def compare(
             rows.append(row)
     result = ComparisonResult(rows, runs)
     if out_dir is not None:
-        result.files = write_comparison(result, out_dir, plots=plots)
+        result.files = write_comparison(result, out_dir)
     return result
 
 
@@ -290,8 +280,8 @@ def _csv_value(value) -> str:
     return str(value)
 
 
-def write_comparison(result: ComparisonResult, out_dir, *, plots: bool = True) -> list[pathlib.Path]:
-    """Write ``table.md``, ``table.csv`` and (``plots``) ``<scenario>.png`` overlays into ``out_dir``.
+def write_comparison(result: ComparisonResult, out_dir) -> list[pathlib.Path]:
+    """Write ``table.md`` and ``table.csv`` into ``out_dir``.
 
     The CSV holds every number at full precision (``repr``), empty for ``None``; the Markdown
     table rounds to 4 significant digits. Returns the paths written.
@@ -323,46 +313,7 @@ def write_comparison(result: ComparisonResult, out_dir, *, plots: bool = True) -
         f"converged: final |x - x*| <= {CONVERGED_POSITION:g} m and attitude error <= {CONVERGED_ATTITUDE:g} deg.\n"
     )
     md_path.write_text(text)
-    files = [md_path, csv_path]
-    if plots:
-        for sc_name in dict.fromkeys(r["scenario"] for r in result.rows):
-            runs = {c: r for (c, s), r in result.trajectories.items() if s == sc_name}
-            files.append(plot_comparison(runs, out / f"{sc_name}.png", title=sc_name))
-    return files
-
-
-def plot_comparison(runs: Mapping, path, *, title: str | None = None) -> pathlib.Path:
-    """Overlay ``|x - x*|`` (log), attitude error and thrust over time, one curve per controller."""
-    from matplotlib.figure import Figure
-
-    path = pathlib.Path(path)
-    fig = Figure(figsize=(8.0, 8.5), layout="constrained")
-    ax_e, ax_a, ax_u = fig.subplots(3, 1, sharex=True)
-    colours = [f"C{i}" for i in range(10)]
-    for i, (label, run) in enumerate(runs.items()):
-        traj = run.trajectory if isinstance(run, SimulationDiverged) else run
-        if traj is None:
-            continue
-        style = dict(color=colours[i % 10], linestyle=("-", "--", "-.")[(i // 10) % 3], linewidth=1.2, label=label)
-        step = max(1, len(traj) // 3000)
-        t = traj.t[::step]
-        err = traj.position_error()[::step]
-        ax_e.semilogy(t, np.where(err > 0, err, np.nan), **style)
-        ax_a.plot(t, traj.attitude_error_deg()[::step], **style)
-        ax_u.plot(t, traj.u[::step], **style)
-    for tol in (0.05, 0.01):
-        ax_e.axhline(tol, color="k", linestyle="--", linewidth=0.7)
-    ax_e.set_ylabel("|x − x*| (m)")
-    ax_a.set_ylabel("attitude error to R* (deg)")
-    ax_u.set_ylabel("thrust u (N)")
-    ax_u.set_xlabel("time t (s)")
-    for ax in (ax_e, ax_a, ax_u):
-        ax.grid(True, which="both", alpha=0.3)
-    ax_e.legend(fontsize="small", ncol=2)
-    ax_e.set_title(title or "controller comparison", fontsize="medium")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    return path
+    return [md_path, csv_path]
 
 
 def comparison_table(rows, title: str = "vtolpc compare"):

@@ -18,25 +18,15 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from vtolpc.analysis.metrics import peak_tilt_deg, settling_time
-from vtolpc.control import PMPC_LAWS, SATURATIONS, AbstractPMPC, AbstractSaturation, UnknownLaw, build_pmpc, build_saturation
+from vtolpc.control import PMPC_LAWS, AbstractPMPC, AbstractSaturation, build_pmpc
 from vtolpc.scenarios import Scenario, get_scenario
 from vtolpc.sim.simulate import SimulationDiverged, simulate
 from vtolpc.sim.trajectory import Trajectory
-
-# Transitional, and the one import of plots from analysis: `vtolpc compare-laws` (cli/main.py) still
-# calls the overlay through this module. Remove this line once it calls vtolpc.plots.plot_position_error_overlay.
-from vtolpc.plots.position_laws import plot_position_error_overlay  # noqa: F401
 
 __all__ = [
     "simulate_position_laws",
     "position_law_metrics",
     "compare_position_laws",
-    # the registry's names, as the command line imports them from here
-    "PMPC_LAWS",
-    "SATURATIONS",
-    "UnknownLaw",
-    "build_pmpc",
-    "build_saturation",
 ]
 
 

@@ -46,7 +46,8 @@ def compare_command(
 
     Writes DIR/table.md, DIR/table.csv (one row per controller x scenario) and DIR/<scenario>.png (overlays of |x - x*|, attitude error and thrust), and prints the table.
     """
-    from vtolpc.analysis.compare import CONTROLLERS, compare, comparison_table
+    from vtolpc.analysis.compare import compare, comparison_table
+    from vtolpc.control.registry import CONTROLLERS
     from vtolpc.cache import enable_compilation_cache
     from vtolpc.scenarios.library import SCENARIOS, get_scenario
     from vtolpc.sim.simulate import SimulationConfig
@@ -63,9 +64,13 @@ def compare_command(
     enable_compilation_cache()
     try:
         result = compare(
-            names, scs, t_final=t_final, dt=dt, control=control, control_rate=control_rate, out_dir=out, plots=plots,
+            names, scs, t_final=t_final, dt=dt, control=control, control_rate=control_rate, out_dir=out,
             progress=lambda msg: progress(f"[compare] {msg}"), seed=seed,
         )
+        if plots:
+            from vtolpc.plots.compare import write_comparison_figures
+
+            result.files += write_comparison_figures(result, out)
     except OSError as exc:
         raise CLIError(f"could not write to --out {str(out)!r}: {exc.strerror or exc}", EXIT_FAILED) from None
     print_table(comparison_table(result.rows), 240)
@@ -76,7 +81,7 @@ def compare_command(
 @reports_errors
 def controllers_command(as_json: Json = False):
     """List the registered controllers: module compositions (class PC) and baselines, one line each."""
-    from vtolpc.analysis.compare import CONTROLLERS, controller_kind, controller_summary
+    from vtolpc.control.registry import CONTROLLERS, controller_kind, controller_summary
 
     rows = [{"name": n, "kind": controller_kind(n), "description": controller_summary(n)} for n in CONTROLLERS]
     print_listing("vtolpc controllers", rows, as_json)

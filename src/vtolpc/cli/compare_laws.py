@@ -157,10 +157,12 @@ def compare_laws(
     """
     import vtolpc.analysis.laws as laws
     from vtolpc.cache import enable_compilation_cache
+    from vtolpc.control.registry import PMPC_LAWS
+    from vtolpc.plots.position_laws import plot_position_error_overlay
     from vtolpc.sim.simulate import SimulationDiverged
 
     sc = checks.scenario(scenario)
-    names = law_names(pmpc, default=list(laws.PMPC_LAWS))
+    names = law_names(pmpc, default=list(PMPC_LAWS))
     sat = saturation_choice(saturation)
     sc = with_masses(sc, mass, nominal_mass)
     cfg = checks.simulation_config(sc.t_final if t_final is None else t_final, dt, "continuous", None)
@@ -194,7 +196,7 @@ def compare_laws(
         raise CLIError(f"could not write to --out-dir {str(out_dir)!r}: {exc.strerror or exc}", EXIT_FAILED) from None
     nominal = sc.nominal or sc.vehicle
     try:
-        laws.plot_position_error_overlay(
+        plot_position_error_overlay(
             {law_label(k): v for k, v in trajectories.items()},
             paths["png"],
             tolerance=tolerance,

@@ -44,7 +44,7 @@ def law_choices() -> str:
 
 def law_names(values: Optional[list[str]], *, default: list[str]) -> list[str]:
     """Position-law names from repeated and/or comma-separated ``--pmpc`` values (deduplicated)."""
-    from vtolpc.analysis.laws import PMPC_LAWS
+    from vtolpc.control.registry import PMPC_LAWS
 
     names = []
     for item in values or default:
@@ -59,7 +59,7 @@ def law_names(values: Optional[list[str]], *, default: list[str]) -> list[str]:
 
 def saturation_choice(name: str) -> str:
     """``name`` if it is a registered saturation (``--saturation``)."""
-    from vtolpc.analysis.laws import SATURATIONS
+    from vtolpc.control.registry import SATURATIONS
 
     if name not in SATURATIONS:
         raise CLIError(f"--saturation: unknown saturation {name!r}; known: {', '.join(SATURATIONS)}.")
@@ -68,7 +68,7 @@ def saturation_choice(name: str) -> str:
 
 def build_law(name: str, saturation: str):
     """The position law ``name`` with ``saturation`` and the registry's default gains."""
-    from vtolpc.analysis.laws import UnknownLaw, build_pmpc
+    from vtolpc.control.registry import UnknownLaw, build_pmpc
 
     try:
         return build_pmpc(name, saturation)

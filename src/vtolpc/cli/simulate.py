@@ -52,7 +52,7 @@ def _scenario_law(sc, pmpc: Optional[str], saturation: Optional[str]):
     Without --pmpc and --saturation: the scenario's own law if it defines one, else the paper's
     eq. (9) with tanh. Otherwise the named law (default nested-saturation) with the named
     saturation (default tanh), built with the registry's default gains."""
-    from vtolpc.analysis.laws import PMPC_LAWS, SATURATIONS
+    from vtolpc.control.registry import PMPC_LAWS, SATURATIONS
 
     if pmpc is not None:
         names = law_names([pmpc], default=[])

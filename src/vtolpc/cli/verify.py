@@ -168,7 +168,8 @@ def _backend(threads, workers, scheduler):
 def _controllers(names, sc) -> dict:
     """``{name: controller}`` for --controller NAME ... (the registry of `vtolpc controllers`);
     without any, the scenario's own controller, named ``scenario``."""
-    from vtolpc.analysis.compare import UnknownController, build_comparison_controller
+    from vtolpc.analysis.compare import build_comparison_controller
+    from vtolpc.control.registry import UnknownController
 
     if not names:
         return {"scenario": sc.build_controller()}

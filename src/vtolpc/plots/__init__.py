@@ -13,6 +13,7 @@ from vtolpc.plots.trajectory import (
     plot_trajectory,
     ALLOWED_FORMATS,
 )
+from vtolpc.plots.compare import plot_comparison, write_comparison_figures
 from vtolpc.plots.position_laws import (
     plot_position_error_overlay,
 )
@@ -31,6 +32,8 @@ __all__ = [
     "plot_trajectory",
     "ALLOWED_FORMATS",
     "plot_position_error_overlay",
+    "plot_comparison",
+    "write_comparison_figures",
     "write_verify_plots",
     "verify_figures",
     "read_samples_csv",
