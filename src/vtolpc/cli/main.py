@@ -1038,6 +1038,7 @@ def verify(
     seed: Annotated[int, typer.Option("--seed", help="Seed of the sampling (jax.random, or the Sobol scrambling); for a perturbed scenario sample i also uses seed + i for its disturbances and noise.")] = 0,
     out: Annotated[Path, typer.Option("--out", help="Output directory: summary.json, samples.csv, chunks/.")] = Path("verify"),
     resume: Annotated[bool, typer.Option("--resume", help="Keep the chunks already in --out (same settings) and run the rest.")] = False,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace the run already in --out (its manifest, chunks and report are removed first). Without it (or --resume) a folder holding a run's results is refused.")] = False,
     chunk: Annotated[int, typer.Option("--chunk", help="Samples simulated at once (bounds memory; one compiled shape).")] = 256,
     control: Annotated[str, typer.Option("--control", help="'digital' (sampled, zero-order hold) or 'continuous'.")] = "digital",
     control_rate: Annotated[Optional[float], typer.Option("--control-rate", help="Digital control rate, Hz. Default: 1000.", show_default=False)] = None,
@@ -1073,7 +1074,7 @@ def verify(
             seed=seed, out=out, resume=resume, chunk=chunk, initial=initial, radius=radius, max_speed=max_speed,
             max_rate=max_rate, center=center, sobol=sobol, eps_x=eps_x, eps_deg=eps_deg, t_hold=t_hold,
             controllers=controller, precision=precision, threads=threads, workers=workers, scheduler=scheduler,
-            plots=plots, attitude=attitude, engine=engine,
+            plots=plots, attitude=attitude, engine=engine, overwrite=overwrite,
         )
     except ValueError as exc:
         _exit(_Fail(str(exc)))

@@ -26,6 +26,7 @@ class VerifyPlan:
     describe: dict
     out: Path
     resume: bool
+    overwrite: bool = False
     backend: object = None
     plots: bool = True
     perturbations: Optional[dict] = None
@@ -61,9 +62,11 @@ def prepare(
     plots: bool = True,
     attitude: str = "full",
     engine: str = "auto",
+    overwrite: bool = False,
 ) -> VerifyPlan:
     from vtolpc.scenarios.library import UnknownScenario, get_scenario
     from vtolpc.verify.run import VerifyConfig, read_initial_csv, sample_initial_conditions
+    from vtolpc.verify.store import check_destination
 
     try:
         sc = get_scenario(scenario)
@@ -117,10 +120,7 @@ def prepare(
         for a, b in (("control_rate", "--control-rate"), ("t_final", "--t-final"), ("dt =", "--dt =")):
             msg = msg.replace(a, b)
         raise ValueError(msg) from None
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {str(out)!r} is not a directory.")
-    if resume and not (out / "manifest.json").exists():
-        raise ValueError(f"--resume: {str(out)!r} holds no verify run (no manifest.json).")
+    check_destination(out, resume=bool(resume), overwrite=bool(overwrite))  # busy, another run's results, nothing to resume
     centre = np.asarray(sc.initial.x if center == "initial" else sc.target.position, float)
     if initial is not None:
         ic = read_initial_csv(initial)
@@ -138,7 +138,9 @@ def prepare(
     perturbations = None
     if sc.perturbed:
         perturbations = {"disturbance": sc.disturbance, "measurement": sc.measurement, "actuator": sc.actuator}
-    return VerifyPlan(ctls, sc.vehicle, ic, vcfg, describe, out, bool(resume), backend, bool(plots), perturbations, int(seed))
+    return VerifyPlan(
+        ctls, sc.vehicle, ic, vcfg, describe, out, bool(resume), bool(overwrite), backend, bool(plots), perturbations, int(seed)
+    )
 
 
 def _backend(threads, workers, scheduler):
@@ -185,10 +187,12 @@ def _controllers(names, sc) -> dict:
 
 
 def execute(plan: VerifyPlan, *, max_chunks: Optional[int] = None) -> Optional[dict]:
-    """Run the plan with a progress bar on stderr; the summary, or None if chunks remain."""
+    """Run the plan with a progress bar on stderr, then (``plan.plots``, the run finished) write
+    the report's figures; the summary, or None if chunks remain."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
+    from vtolpc.plots.verify import write_verify_report
     from vtolpc.verify.run import run_verify
 
     console = Console(stderr=True)
@@ -201,11 +205,15 @@ def execute(plan: VerifyPlan, *, max_chunks: Optional[int] = None) -> Optional[d
         def progress(done, total):
             bar.update(task, completed=done)
 
-        return run_verify(
+        summary = run_verify(
             plan.controller, plan.plant, plan.ic, plan.vcfg, plan.out,
-            resume=plan.resume, max_chunks=max_chunks, describe=plan.describe, progress=progress,
-            backend=plan.backend, plots=plan.plots, perturbations=plan.perturbations, seed=plan.seed,
+            resume=plan.resume, overwrite=plan.overwrite, max_chunks=max_chunks, describe=plan.describe,
+            progress=progress, backend=plan.backend, perturbations=plan.perturbations, seed=plan.seed,
         )
+    if summary is not None and plan.plots:
+        first = next(iter(plan.controller.values()))
+        write_verify_report(plan.out, target_attitude=np.asarray(first.target.attitude))
+    return summary
 
 
 def summary_text(summary: dict, out: Path) -> str:

@@ -16,7 +16,9 @@ gets its own colour and marker, and a legend entry):
     Histogram of the converged samples' settling times, on bins common to all controllers; the
     legend gives each controller's converged and not-converged counts.
 
-The tables are dicts of NumPy arrays with the columns of ``samples.csv``:
+:func:`write_verify_report` draws them from a finished run directory (the runner,
+:func:`vtolpc.verify.run.run_verify`, draws nothing). The tables are dicts of NumPy arrays with
+the columns of ``samples.csv``:
 :func:`read_samples_csv` reads a finished run directory's file back, :func:`samples_table`
 builds the same table from a run in memory, and :func:`verify_figures` returns the figures
 without saving them. Samples whose
@@ -40,9 +42,11 @@ from matplotlib.transforms import blended_transform_factory
 
 from vtolpc.plots.trajectory import _DPI, _check_formats
 from vtolpc.verify.run import INITIAL_COLUMNS, _quat_to_matrix
+from vtolpc.verify.store import samples_files
 
 __all__ = [
     "write_verify_plots",
+    "write_verify_report",
     "verify_figures",
     "read_samples_csv",
     "samples_table",
@@ -567,3 +571,36 @@ def write_verify_plots(
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     return [_save_reproducible(figures[stem], out_dir / f"{stem}.{fmt}") for fmt in formats for stem in FIGURE_NAMES]
+
+
+def write_verify_report(
+    out_dir, *, target_attitude=None, formats: Iterable[str] = ("png",)
+) -> list[pathlib.Path]:
+    """Write the figures of the finished ``vtolpc verify`` run in ``out_dir`` into it.
+
+    Reads the ``samples.csv`` of every controller its ``manifest.json`` names (``out_dir`` for
+    one, ``out_dir/<name>/`` for several) and calls :func:`write_verify_plots` with them: the
+    same figures as from the tables in memory (:func:`read_samples_csv` reads back exactly what
+    :func:`samples_table` builds).
+
+    Parameters
+    ----------
+    out_dir : str or path-like
+        A run directory whose report is written (all chunks done).
+    target_attitude : array_like, shape (3, 3) or (4,), optional
+        ``R*`` of the run; default the identity.
+    formats : iterable of str
+        Any of ``"png"``, ``"pdf"``, ``"svg"``.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files written (see :func:`write_verify_plots`).
+
+    Raises
+    ------
+    ValueError
+        ``out_dir`` holds no finished run, or a ``samples.csv`` does not parse.
+    """
+    tables = {name: read_samples_csv(path) for name, path in samples_files(out_dir).items()}
+    return write_verify_plots(out_dir, tables, target_attitude=target_attitude, formats=formats)

@@ -1,4 +1,4 @@
-"""Monte Carlo verification of almost-global stability (GitHub issue 5).
+"""Monte Carlo verification of almost-global stability (Theorem 4.6).
 
 Theorem 4.6 claims that the composed feedback makes ``(x*, 0, R*, 0)`` almost globally
 asymptotically stable. :func:`run_verify` checks that claim statistically: it draws many initial
@@ -38,7 +38,8 @@ Output (``out_dir``)
 ``manifest.json``
     The run's settings; ``resume=True`` refuses a directory whose manifest differs.
 ``chunks/chunk_NNNNN.npz``
-    The summaries of one chunk, written atomically as soon as it is done.
+    The summaries of one chunk, written atomically as soon as it is done, with the SHA-256 of its
+    arrays: a resumed run recomputes (with a warning) a chunk that is truncated or corrupted.
 ``summary.json``, ``samples.csv``
     The report, assembled from the chunk files once all exist: the same bytes whether the run was
     interrupted and resumed or not, and whatever the number of worker threads (no timings in it).
@@ -61,6 +62,14 @@ McNemar p-values), also written as ``comparison.md`` and ``comparison.csv``. ``p
 cluster (:mod:`vtolpc.verify.backends`); this process writes every chunk file, so the report does not
 depend on where they ran.
 
+Safety of the directory
+-----------------------
+(:mod:`vtolpc.verify.store`) Every file is written atomically (a temporary file of the same
+folder renamed over it); ``DIR/.lock`` keeps a second run out of the folder while one runs; a
+folder holding another run's results is refused unless ``resume`` (continue it) or ``overwrite``
+(replace it). The runner writes no figures: :func:`vtolpc.plots.verify.write_verify_report` draws
+them from a finished folder.
+
 Throughput
 ----------
 A chunk is one call of a compiled, vmapped loop, which XLA runs on one core; threads (or Dask
@@ -70,16 +79,45 @@ at ``N = 1000`` about 80 % is the controller (eq. 6 with its nested JVPs).
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import hashlib
 import json
 import math
 import os
+import statistics
+import time
 import warnings
+from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Callable, Optional
 
+import jax
 import numpy as np
+
+from vtolpc.model.disturbances import describe_perturbation
+from vtolpc.scenarios.library import get_scenario
+from vtolpc.sim.batch import batch_summaries
+from vtolpc.sim.simulate import DivergenceBounds, SimulationConfig
+from vtolpc.verify.backends import Task, ThreadBackend, run_tasks
+from vtolpc.verify.store import (
+    MANIFEST,
+    RunLock,
+    check_contents,
+    check_destination,
+    clear_results,
+    load_chunk,
+    remove_stale_temporaries,
+    report_dirs,
+    save_chunk,
+    write_atomic,
+)
+
+try:  # optional: scrambled Sobol sampling (``sobol=True``)
+    from scipy.stats import qmc
+except ImportError:  # pragma: no cover - scipy not installed
+    qmc = None
 
 __all__ = [
     "VerifyConfig",
@@ -170,14 +208,12 @@ def _uniforms(n, seed, sobol):
     if n == 0:
         return np.zeros((0, 12))
     if sobol:
-        from scipy.stats import qmc
-
+        if qmc is None:
+            raise ValueError("Sobol sampling needs scipy, which is not installed: pip install scipy (or sample without --sobol).")
         eng = qmc.Sobol(d=12, scramble=True, seed=seed)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # "balance properties" warning for n not a power of 2
             return np.asarray(eng.random(n))
-    import jax
-
     return np.asarray(jax.random.uniform(jax.random.PRNGKey(seed), (n, 12), dtype=float))
 
 
@@ -214,8 +250,6 @@ def read_csv_rows(path: Path, what: str, expected: str):
     """``(header, rows)`` of a CSV file (header cells stripped; ``rows`` includes the header row
     first, so ``enumerate(rows[1:], start=2)`` gives file line numbers). ``ValueError`` naming
     ``what`` when the file cannot be read or is empty (``expected`` says what it needs)."""
-    import csv
-
     try:
         text = Path(path).read_text()
     except OSError as exc:
@@ -278,8 +312,6 @@ class VerifyConfig:
     engine: str = "auto"
 
     def simulation(self):
-        from vtolpc.sim.simulate import SimulationConfig
-
         cfg = SimulationConfig.make(self.t_final, self.dt, self.control, self.control_rate)
         for name, val in (("eps_x", self.eps_x), ("eps_R_deg", self.eps_R_deg), ("t_hold", self.t_hold)):
             if not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
@@ -319,21 +351,8 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _write_atomic(path: Path, write: Callable[[Path], None]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    write(tmp)
-    os.replace(tmp, path)
-
-
-def _savez(path: Path, **arrays) -> None:
-    with open(path, "wb") as f:
-        np.savez(f, **arrays)
-
-
 def _pytree_sha256(tree) -> str:
     """Fingerprint of a controller or vehicle: its structure (classes, static fields) and array values."""
-    import jax
-
     leaves, treedef = jax.tree_util.tree_flatten(tree)
     h = hashlib.sha256(str(treedef).encode())
     for leaf in leaves:
@@ -349,8 +368,6 @@ def _simulate_chunk(controller, plant, x, v, R, w, vcfg: VerifyConfig, bounds, p
     A pure function of its arguments (NumPy arrays and pytrees), so it can run in a thread or on a
     Dask worker alike.
     """
-    from vtolpc.sim.batch import batch_summaries
-
     n = len(x)
     pad = vcfg.chunk - n
     if pad > 0:
@@ -475,7 +492,7 @@ def _write_report(out_dir: Path, manifest: dict, ic: InitialConditions, m: dict,
         **(extra or {}),
     }
     text = json.dumps(summary, indent=2, allow_nan=False) + "\n"
-    _write_atomic(out_dir / "summary.json", lambda p: p.write_text(text))
+    write_atomic(out_dir / "summary.json", lambda p: p.write_text(text))
     lines = [",".join(("index", "label") + _METRIC_COLUMNS + INITIAL_COLUMNS)]
     for i in range(n):
         lines.append(
@@ -484,7 +501,7 @@ def _write_report(out_dir: Path, manifest: dict, ic: InitialConditions, m: dict,
             )
         )
     csv_text = "\n".join(lines) + "\n"
-    _write_atomic(out_dir / "samples.csv", lambda p: p.write_text(csv_text))
+    write_atomic(out_dir / "samples.csv", lambda p: p.write_text(csv_text))
     return summary
 
 
@@ -493,8 +510,6 @@ _NAME_CHARS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ012
 
 def _controller_map(controller) -> dict:
     """``{name: controller}``: a mapping as given (names become directory names), or one controller."""
-    from collections.abc import Mapping
-
     if not isinstance(controller, Mapping):
         return {"controller": controller}
     if not controller:
@@ -597,14 +612,14 @@ def _write_comparison(out_dir: Path, comparison: dict) -> None:
             for p in comparison["paired"]
         ]
     text = "\n".join(md) + "\n"
-    _write_atomic(out_dir / "comparison.md", lambda p: p.write_text(text))
+    write_atomic(out_dir / "comparison.md", lambda p: p.write_text(text))
     keys = [k for k, _ in _COMPARISON_COLUMNS if k != "ci95"] + ["ci95_low", "ci95_high"]
     lines = [",".join(keys)]
     for r in comparison["rows"]:
         vals = [r[k] for k in keys[:-2]] + list(r["ci95"])
         lines.append(",".join("" if v is None else (repr(v) if isinstance(v, float) else str(v)) for v in vals))
     csv_text = "\n".join(lines) + "\n"
-    _write_atomic(out_dir / "comparison.csv", lambda p: p.write_text(csv_text))
+    write_atomic(out_dir / "comparison.csv", lambda p: p.write_text(csv_text))
 
 
 def run_verify(
@@ -615,6 +630,7 @@ def run_verify(
     out_dir,
     *,
     resume: bool = False,
+    overwrite: bool = False,
     max_chunks: Optional[int] = None,
     describe: Optional[dict] = None,
     worst: int = 10,
@@ -622,11 +638,15 @@ def run_verify(
     bounds=None,
     threads: Optional[int] = None,
     backend=None,
-    plots: bool = False,
     perturbations: Optional[dict] = None,
     seed: int = 0,
 ) -> Optional[dict]:
     """Verify by Monte Carlo; write the chunk files and, once all exist, the report.
+
+    The stability claim checked is that of Theorem 4.6 for the composed feedback, eq. (6).
+    The run holds ``out_dir/.lock`` while it writes (a second run into the same folder is refused)
+    and writes every file atomically; it draws no figures (see
+    :func:`vtolpc.plots.verify.write_verify_report`).
 
     Parameters
     ----------
@@ -639,9 +659,15 @@ def run_verify(
     ic : InitialConditions
     vcfg : VerifyConfig
     out_dir : directory (created).
-    resume : keep the chunk files already in ``out_dir`` (its manifest must match this run's:
-        settings, initial conditions, and fingerprints of the controllers and plant) and run only the
-        missing ones; without it, existing chunk files are removed first.
+    resume : bool
+        Continue the run in ``out_dir``: its manifest must exist and match this run's (settings,
+        initial conditions, fingerprints of the controllers and plant); the chunk files that pass
+        their checksum are kept, the others (missing, truncated, corrupted: a warning names each)
+        are run.
+    overwrite : bool
+        Replace the run in ``out_dir``: its manifest, chunk files and report are removed first.
+        Without ``resume`` or ``overwrite`` a folder that holds a run's results is refused
+        (:class:`vtolpc.verify.store.OutputDirectoryError`) and left untouched.
     max_chunks : run at most this many chunks now (the report is written only when all are done).
     describe : extra JSON settings stored in the manifest (scenario, sampling).
     progress : called as ``progress(samples_done, samples_total)`` after each chunk (the total
@@ -650,8 +676,6 @@ def run_verify(
         :func:`default_workers`, the usable CPU cores); ignored when ``backend`` is given.
     backend : :class:`vtolpc.verify.backends.ThreadBackend` or :class:`~vtolpc.verify.backends.DaskBackend`.
         Every chunk is one call of the same compiled shape, so the result does not depend on it.
-    plots : also write the report's figures (settling time against initial attitude error, fall
-        against initial tilt, settling-time histogram; one overlay for several controllers).
     perturbations : dict, optional
         ``disturbance, measurement, actuator, delay`` as in :func:`vtolpc.simulate` (a scenario's
         wind, sensor noise, mixer); sample ``i`` then draws its random streams as
@@ -659,20 +683,98 @@ def run_verify(
     seed : int
         Base of the per-sample seeds (with ``perturbations`` only).
 
-    Returns the summary dict, or ``None`` when chunks remain.
-    """
-    from vtolpc.verify.backends import Task, ThreadBackend, run_tasks
-    from vtolpc.sim.simulate import DivergenceBounds
+    Returns
+    -------
+    dict or None
+        The summary, or ``None`` when chunks remain.
 
+    Raises
+    ------
+    ValueError
+        Bad settings, or a resume onto a run with other settings (naming them); its subclass
+        :class:`~vtolpc.verify.store.OutputDirectoryError` when ``out_dir`` is in use by another
+        run, holds another run's results, or (``resume``) holds no run. Nothing is deleted then.
+    """
     controllers = _controller_map(controller)
     names = list(controllers)
     multi = len(names) > 1
     bounds = DivergenceBounds() if bounds is None else bounds
     cfg = vcfg.simulation()
     out_dir = Path(out_dir)
+    perturbations, seeds = _check_perturbations(perturbations, seed, len(ic))
+    manifest = _manifest(controllers, plant, ic, vcfg, cfg, bounds, describe, perturbations, seed)
+    check_destination(out_dir, resume=resume, overwrite=overwrite)  # before the folder is created
     chunk_dirs = {name: out_dir / "chunks" / name if multi else out_dir / "chunks" for name in names}
-    for d in chunk_dirs.values():
-        d.mkdir(parents=True, exist_ok=True)
+    with RunLock(out_dir):
+        _open_directory(out_dir, manifest, chunk_dirs.values(), resume=resume, overwrite=overwrite)
+        n = len(ic)
+        n_chunks = -(-n // vcfg.chunk)
+        span = lambda i: (i * vcfg.chunk, min(n, (i + 1) * vcfg.chunk))  # noqa: E731
+        path = lambda name, i: chunk_dirs[name] / f"chunk_{i:05d}.npz"  # noqa: E731
+        missing = [(name, i) for name in names for i in range(n_chunks) if load_chunk(path(name, i), *span(i)) is None]
+        total = n * len(names)
+        done = total - sum(span(i)[1] - span(i)[0] for _, i in missing)
+        if progress:
+            progress(done, total)
+        todo = missing if max_chunks is None else missing[: max(0, int(max_chunks))]
+        R = ic.rotations()
+        tasks = []
+        for name, i in todo:
+            lo, hi = span(i)
+            args = (ic.x[lo:hi], ic.v[lo:hi], R[lo:hi], ic.w[lo:hi], vcfg, bounds, perturbations or None,
+                    None if seeds is None else seeds[lo:hi])
+            tasks.append(Task((name, i), _simulate_chunk, (f"controller:{name}", "plant"), args))
+        shared = {f"controller:{name}": c for name, c in controllers.items()}
+        shared["plant"] = plant
+        if backend is None:
+            backend = ThreadBackend(default_workers() if threads is None else max(1, int(threads)))
+        for (name, i), s in run_tasks(tasks, shared, backend):
+            lo, hi = span(i)
+            save_chunk(path(name, i), {"lo": np.asarray(lo), "hi": np.asarray(hi), **s})
+            done += hi - lo
+            if progress:
+                progress(done, total)
+        if len(todo) < len(missing):
+            return None
+        metrics = {}
+        engines, notes = set(), set()
+        for name in names:
+            raw = {}
+            for i in range(n_chunks):
+                arrays = load_chunk(path(name, i), *span(i))
+                if arrays is None:
+                    raise ValueError(f"{path(name, i)} changed while the run held {out_dir / '.lock'}; run again with --resume.")
+                for k, a in arrays.items():
+                    if k in ("engine", "engine_note"):
+                        (engines if k == "engine" else notes).add(str(a))
+                    elif k not in ("lo", "hi"):
+                        raw.setdefault(k, []).append(a)
+            raw = {k: np.concatenate(v) for k, v in raw.items()}
+            if len(raw["bad_step"]) != n:
+                raise ValueError(f"{out_dir}: the chunk files of {name} hold {len(raw['bad_step'])} samples, expected {n}.")
+            metrics[name] = _per_sample(raw, cfg, vcfg)
+        ran = {"engine_used": "+".join(sorted(engines)) or None}
+        if notes - {""}:
+            ran["engine_note"] = "; ".join(sorted(notes - {""}))
+        return _write_reports(out_dir, manifest, ic, metrics, worst, ran, seeds)
+
+
+def _check_perturbations(perturbations, seed, n: int):
+    """``(perturbations, seeds)``: the perturbations given (``None``/``False`` dropped), checked, and
+    the per-sample seeds ``(seed + i) mod 2**32`` (``None`` without perturbations)."""
+    perturbations = {k: v for k, v in (perturbations or {}).items() if v is not None and v is not False}
+    if not perturbations:
+        return {}, None
+    bad = sorted(set(perturbations) - {"disturbance", "measurement", "actuator", "delay"})
+    if bad:
+        raise ValueError(f"unknown perturbation(s) {', '.join(bad)}; use disturbance, measurement, actuator, delay.")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= int(seed) < 2**32:
+        raise ValueError(f"seed must be an integer in [0, 2**32), got {seed!r}.")
+    return perturbations, (int(seed) + np.arange(n, dtype=np.int64)) % 2**32
+
+
+def _manifest(controllers, plant, ic, vcfg, cfg, bounds, describe, perturbations, seed) -> dict:
+    """The run's settings as stored in ``manifest.json`` (what a resume must match)."""
     manifest = {
         "version": _SUMMARY_VERSION,
         **(describe or {}),
@@ -689,112 +791,61 @@ def run_verify(
         "engine": vcfg.engine,
         "samples": len(ic),
         "initial_sha256": ic.sha256(),
-        "controllers": names,
+        "controllers": list(controllers),
         "controller_sha256": {name: _pytree_sha256(c) for name, c in controllers.items()},
         "plant_sha256": _pytree_sha256(plant),
         "bounds": dataclasses.asdict(bounds),
     }
-    perturbations = {k: v for k, v in (perturbations or {}).items() if v is not None and v is not False}
-    seeds = None
     if perturbations:
-        from vtolpc.model.disturbances import describe_perturbation
-
-        bad = sorted(set(perturbations) - {"disturbance", "measurement", "actuator", "delay"})
-        if bad:
-            raise ValueError(f"unknown perturbation(s) {', '.join(bad)}; use disturbance, measurement, actuator, delay.")
-        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= int(seed) < 2**32:
-            raise ValueError(f"seed must be an integer in [0, 2**32), got {seed!r}.")
-        seeds = (int(seed) + np.arange(len(ic), dtype=np.int64)) % 2**32
         manifest["perturbations"] = {
             k: (bool(v) if k == "delay" else describe_perturbation(v)) for k, v in sorted(perturbations.items())
         }
         manifest["perturbation_seed"] = int(seed)
         manifest["perturbations_sha256"] = _pytree_sha256([perturbations.get(k) for k in ("disturbance", "measurement", "actuator")])
-    mpath = out_dir / "manifest.json"
-    canonical = json.loads(json.dumps(manifest))
-    if resume and mpath.exists():
+    return manifest
+
+
+def _open_directory(out_dir: Path, manifest: dict, chunk_dirs, *, resume: bool, overwrite: bool) -> None:
+    """Make ``out_dir`` ready for this run (its lock held): on ``resume`` check that its manifest
+    is this run's; otherwise (re)check that it holds no results, or clear them with ``overwrite``,
+    and write the manifest. Temporary files of a killed run are removed."""
+    check_contents(out_dir, resume=resume, overwrite=overwrite)  # again, now that the lock is held
+    mpath = out_dir / MANIFEST
+    if resume:
         try:
             old = json.loads(mpath.read_text())
         except (OSError, ValueError) as exc:
             raise ValueError(f"cannot resume: {mpath} is unreadable ({exc}).") from None
+        canonical = json.loads(json.dumps(manifest))
         if old != canonical:
             diff = sorted(k for k in set(old) | set(canonical) if old.get(k) != canonical.get(k))
             raise ValueError(f"cannot resume: {out_dir} holds a run with other settings ({', '.join(diff)}).")
-    else:
-        for d in [out_dir / "chunks", *chunk_dirs.values()]:
-            for pattern in ("chunk_*.npz", "chunk_*.tmp"):
-                for p in d.glob(pattern):
-                    p.unlink()
-        for name in ("summary.json", "samples.csv", "comparison.md", "comparison.csv"):
-            (out_dir / name).unlink(missing_ok=True)
-        mpath.write_text(json.dumps(manifest, indent=2) + "\n")
+    elif overwrite:
+        clear_results(out_dir)
+    for d in chunk_dirs:
+        d.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(out_dir, out_dir / "chunks", *chunk_dirs)
+    if not resume:
+        text = json.dumps(manifest, indent=2) + "\n"
+        write_atomic(mpath, lambda p: p.write_text(text))
 
-    n = len(ic)
-    R = ic.rotations()
-    n_chunks = -(-n // vcfg.chunk)
-    span = lambda i: (i * vcfg.chunk, min(n, (i + 1) * vcfg.chunk))  # noqa: E731
-    missing = [(name, i) for name in names for i in range(n_chunks) if not (chunk_dirs[name] / f"chunk_{i:05d}.npz").exists()]
-    total = n * len(names)
-    done = total - sum(span(i)[1] - span(i)[0] for _, i in missing)
-    if progress:
-        progress(done, total)
-    todo = missing if max_chunks is None else missing[: max(0, int(max_chunks))]
-    tasks = []
-    for name, i in todo:
-        lo, hi = span(i)
-        args = (ic.x[lo:hi], ic.v[lo:hi], R[lo:hi], ic.w[lo:hi], vcfg, bounds, perturbations or None,
-                None if seeds is None else seeds[lo:hi])
-        tasks.append(Task((name, i), _simulate_chunk, (f"controller:{name}", "plant"), args))
-    shared = {f"controller:{name}": c for name, c in controllers.items()}
-    shared["plant"] = plant
-    if backend is None:
-        backend = ThreadBackend(default_workers() if threads is None else max(1, int(threads)))
-    for (name, i), s in run_tasks(tasks, shared, backend):
-        lo, hi = span(i)
-        _write_atomic(chunk_dirs[name] / f"chunk_{i:05d}.npz", lambda p: _savez(p, lo=lo, hi=hi, **s))
-        done += hi - lo
-        if progress:
-            progress(done, total)
-    if len(todo) < len(missing):
-        return None
-    metrics, summaries, engines, notes = {}, {}, set(), set()
-    for name in names:
-        raw = {}
-        for i in range(n_chunks):
-            with np.load(chunk_dirs[name] / f"chunk_{i:05d}.npz") as f:
-                for k in f.files:
-                    if k in ("engine", "engine_note"):
-                        (engines if k == "engine" else notes).add(str(f[k]))
-                    elif k not in ("lo", "hi"):
-                        raw.setdefault(k, []).append(f[k])
-        raw = {k: np.concatenate(v) for k, v in raw.items()}
-        if len(raw["bad_step"]) != n:
-            raise ValueError(f"{out_dir}: the chunk files of {name} hold {len(raw['bad_step'])} samples, expected {n}.")
-        metrics[name] = _per_sample(raw, cfg, vcfg)
-    ran = {"engine_used": "+".join(sorted(engines)) or None}
-    if notes - {""}:
-        ran["engine_note"] = "; ".join(sorted(notes - {""}))
-    if not multi:
-        summary = _write_report(out_dir, manifest, ic, metrics[names[0]], worst, extra=ran, seeds=seeds)
-    else:
-        for name in names:
-            (out_dir / name).mkdir(exist_ok=True)
-            summaries[name] = _write_report(
-                out_dir / name, {**manifest, "controller": name}, ic, metrics[name], worst, extra=ran, seeds=seeds
-            )
-        comparison = _comparison(names, metrics, summaries, ic)
-        summary = _write_report(
-            out_dir, {**manifest, "controller": names[0]}, ic, metrics[names[0]], worst,
-            extra={**ran, "comparison": comparison}, seeds=seeds,
-        )
-        _write_comparison(out_dir, comparison)
-    if plots:
-        from vtolpc.plots.verify import samples_table, write_verify_plots
 
-        write_verify_plots(
-            out_dir, {name: samples_table(ic, metrics[name]) for name in names},
-            target_attitude=np.asarray(getattr(controllers[names[0]], "target").attitude),
-        )
+def _write_reports(out_dir: Path, manifest: dict, ic, metrics: dict, worst: int, ran: dict, seeds) -> dict:
+    """``summary.json`` and ``samples.csv`` (per controller and, with several, the comparison files);
+    the top-level summary."""
+    names = list(metrics)
+    if len(names) == 1:
+        return _write_report(out_dir, manifest, ic, metrics[names[0]], worst, extra=ran, seeds=seeds)
+    summaries = {}
+    for name, d in report_dirs(out_dir, names).items():
+        d.mkdir(exist_ok=True)
+        summaries[name] = _write_report(d, {**manifest, "controller": name}, ic, metrics[name], worst, extra=ran, seeds=seeds)
+    comparison = _comparison(names, metrics, summaries, ic)
+    summary = _write_report(
+        out_dir, {**manifest, "controller": names[0]}, ic, metrics[names[0]], worst,
+        extra={**ran, "comparison": comparison}, seeds=seeds,
+    )
+    _write_comparison(out_dir, comparison)
     return summary
 
 
@@ -815,14 +866,6 @@ def batch_throughput(
     Returns ``{N: {"steps_per_s": ..., "seconds": ..., "compile_s": ..., "times": [...], "engine": ...}}``
     (``engine``: the one that ran).
     """
-    import statistics
-    import time
-    from concurrent.futures import ThreadPoolExecutor
-
-    from vtolpc.sim.batch import batch_summaries
-    from vtolpc.scenarios.library import get_scenario
-    from vtolpc.sim.simulate import SimulationConfig
-
     sc = get_scenario(scenario)
     ctl = sc.build_controller()
     cfg = SimulationConfig.make(t_final, 1e-3, "digital", 1000.0)
