@@ -20,8 +20,9 @@ import pytest
 
 import vtolpc
 from _cli_support import cache_dir, invoke  # noqa: F401  (cache_dir: an autouse fixture)
+from vtolpc.plots.verify import FIGURE_NAMES, write_verify_report
 from vtolpc.verify.run import VerifyConfig, run_verify, sample_initial_conditions
-from vtolpc.verify.store import OutputDirectoryError, RunLock, chunk_sha256, load_chunk
+from vtolpc.verify.store import OutputDirectoryError, RunLock, chunk_sha256, load_chunk, write_atomic
 
 VCFG = VerifyConfig(t_final=1.0, dt=0.01, control="digital", control_rate=100.0, t_hold=0.5, chunk=4, engine="xla")
 N = 8
@@ -164,14 +165,47 @@ def test_chunks_carry_their_checksum(finished):
     assert not list(finished.rglob("*.tmp"))  # every write renamed its temporary file
 
 
-def test_runner_writes_no_figures_and_the_cli_does(finished, tmp_path):
-    assert not list(finished.glob("*.png"))
-    from vtolpc.plots.verify import FIGURE_NAMES, write_verify_report
+def test_temporaries_of_a_killed_run_are_removed_and_others_kept(case2, finished, tmp_path):
+    out = _copy(finished, tmp_path / "run")
+    stale = [out / "chunks" / ".chunk_00001.npz.k1ll3d.tmp", out / ".summary.json.k1ll3d.tmp"]
+    mine = out / ".notes.tmp"
+    for p in [*stale, mine]:
+        p.write_bytes(b"partial")
+    _run(case2, out, resume=True)
+    assert not any(p.exists() for p in stale) and mine.read_bytes() == b"partial"
 
+
+def test_an_atomic_write_that_fails_leaves_the_old_file(tmp_path):
+    target = tmp_path / "summary.json"
+    target.write_text("old")
+
+    def fail(p):
+        p.write_text("half")
+        raise OSError("disk full")
+
+    with pytest.raises(OSError, match="disk full"):
+        write_atomic(target, fail)
+    assert target.read_text() == "old" and sorted(p.name for p in tmp_path.iterdir()) == ["summary.json"]
+    write_atomic(target, lambda p: p.write_text("new"))
+    umask = os.umask(0)
+    os.umask(umask)
+    assert target.read_text() == "new" and target.stat().st_mode & 0o777 == 0o666 & ~umask  # as open() makes it
+
+
+def test_the_runner_draws_nothing_and_write_verify_report_draws_a_finished_run(finished, tmp_path):
+    assert not list(finished.glob("*.png"))
     out = _copy(finished, tmp_path / "run")
     assert [p.name for p in write_verify_report(out)] == [f"{s}.png" for s in FIGURE_NAMES]
     with pytest.raises(ValueError, match="no finished verify run"):
         write_verify_report(tmp_path / "empty")
+
+
+def test_the_cli_draws_the_figures_unless_no_plots(tmp_path):
+    res = invoke(*[a for a in CLI_TINY if a != "--no-plots"], "--out", tmp_path / "plots")
+    assert res.exit_code == 0, res.output
+    assert sorted(p.name for p in (tmp_path / "plots").glob("*.png")) == sorted(f"{s}.png" for s in FIGURE_NAMES)
+    res = invoke(*CLI_TINY, "--out", tmp_path / "none")
+    assert res.exit_code == 0 and not list((tmp_path / "none").glob("*.png")), res.output
 
 
 # ----------------------------------------------------------------------------- killed processes

@@ -820,11 +820,11 @@ def _open_directory(out_dir: Path, manifest: dict, chunk_dirs, *, resume: bool, 
         if old != canonical:
             diff = sorted(k for k in set(old) | set(canonical) if old.get(k) != canonical.get(k))
             raise ValueError(f"cannot resume: {out_dir} holds a run with other settings ({', '.join(diff)}).")
-    elif overwrite:
+    remove_stale_temporaries(out_dir)
+    if overwrite:
         clear_results(out_dir)
     for d in chunk_dirs:
         d.mkdir(parents=True, exist_ok=True)
-    remove_stale_temporaries(out_dir, out_dir / "chunks", *chunk_dirs)
     if not resume:
         text = json.dumps(manifest, indent=2) + "\n"
         write_atomic(mpath, lambda p: p.write_text(text))

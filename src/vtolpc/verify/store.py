@@ -25,7 +25,7 @@ import fcntl
 import hashlib
 import json
 import os
-import tempfile
+import secrets
 import warnings
 import zipfile
 from pathlib import Path
@@ -70,9 +70,13 @@ def write_atomic(path, write: Callable[[Path], None]) -> None:
     On any exception the temporary file is removed and ``path`` is left as it was.
     """
     path = Path(path)
-    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=_TMP_SUFFIX, dir=path.parent)
-    os.close(fd)
-    tmp = Path(name)
+    while True:  # a fresh name; created with the usual permissions (0o666 less the umask)
+        tmp = path.with_name(f".{path.name}.{secrets.token_hex(6)}{_TMP_SUFFIX}")
+        try:
+            os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+            break
+        except FileExistsError:  # pragma: no cover - 48 random bits
+            continue
     try:
         write(tmp)
         with open(tmp, "rb+") as f:
@@ -83,12 +87,18 @@ def write_atomic(path, write: Callable[[Path], None]) -> None:
         raise
 
 
-def remove_stale_temporaries(*folders) -> None:
-    """Remove the temporary files :func:`write_atomic` left in ``folders`` when a process was
-    killed mid-write (call with the run's lock held: no other writer is active)."""
-    for d in folders:
-        for p in Path(d).glob(f".*{_TMP_SUFFIX}"):
-            p.unlink(missing_ok=True)
+def remove_stale_temporaries(out_dir) -> None:
+    """Remove the temporary files :func:`write_atomic` left in the run folder ``out_dir`` when a
+    process was killed mid-write (only those of the run's own files; call with the run's lock
+    held, so that no other writer is active)."""
+    out_dir = Path(out_dir)
+    names = _manifest_controllers(out_dir)
+    folders = {out_dir, *report_dirs(out_dir, names).values()} if names else {out_dir}
+    stale = [p for d in folders for n in (MANIFEST, *REPORT_FILES) for p in d.glob(f".{n}.*{_TMP_SUFFIX}")]
+    if (out_dir / "chunks").is_dir():
+        stale += list((out_dir / "chunks").rglob(f".chunk_*.npz.*{_TMP_SUFFIX}"))
+    for p in stale:
+        p.unlink(missing_ok=True)
 
 
 # ----------------------------------------------------------------------------- chunks
