@@ -1,4 +1,4 @@
-"""Monte Carlo verification of almost-global stability (GitHub issue 5): vtolpc.verify.run, _batch.
+"""Monte Carlo verification of almost-global stability (Theorem 4.6): vtolpc.verify.run, vtolpc.sim.batch.
 
 Settings: digital control at 500 Hz with dt = 2 ms, 8 samples in chunks of 4 (one compiled shape
 shared by every test here), t_final = 40 s with the default tolerances (0.05 m, 2 deg, held for the

@@ -147,7 +147,8 @@ def load_chunk(path, lo: int, hi: int) -> Optional[dict]:
     return arrays
 
 
-def _distrust(path: Path, why: str) -> None:
+def _distrust(path: Path, why: str) -> Optional[dict]:
+    """Warn that the chunk file ``path`` is not trusted (``why``); ``None``, the missing chunk."""
     warnings.warn(f"verify: recomputing the chunk {path}: {why}.", RuntimeWarning, stacklevel=3)
     return None
 
