@@ -30,6 +30,7 @@ class VerifyPlan:
     describe: dict
     out: Path
     resume: bool
+    overwrite: bool = False
     backend: object = None
     plots: bool = True
     perturbations: Optional[dict] = None
@@ -65,11 +66,13 @@ def prepare(
     plots: bool = True,
     attitude: str = "full",
     engine: str = "auto",
+    overwrite: bool = False,
 ) -> VerifyPlan:
     import numpy as np
 
     from vtolpc.scenarios.library import UnknownScenario, get_scenario
     from vtolpc.verify.run import VerifyConfig, read_initial_csv, sample_initial_conditions
+    from vtolpc.verify.store import check_destination
 
     try:
         sc = get_scenario(scenario)
@@ -120,10 +123,7 @@ def prepare(
         vcfg.simulation()
     except ValueError as exc:
         raise ValueError(option_names(str(exc))) from None
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {str(out)!r} is not a directory.")
-    if resume and not (out / "manifest.json").exists():
-        raise ValueError(f"--resume: {str(out)!r} holds no verify run (no manifest.json).")
+    check_destination(out, resume=bool(resume), overwrite=bool(overwrite))  # busy, another run's results, nothing to resume
     centre = np.asarray(sc.initial.x if center == "initial" else sc.target.position, float)
     if initial is not None:
         ic = read_initial_csv(initial)
@@ -141,7 +141,9 @@ def prepare(
     perturbations = None
     if sc.perturbed:
         perturbations = {"disturbance": sc.disturbance, "measurement": sc.measurement, "actuator": sc.actuator}
-    return VerifyPlan(ctls, sc.vehicle, ic, vcfg, describe, out, bool(resume), backend, bool(plots), perturbations, int(seed))
+    return VerifyPlan(
+        ctls, sc.vehicle, ic, vcfg, describe, out, bool(resume), bool(overwrite), backend, bool(plots), perturbations, int(seed)
+    )
 
 
 def _backend(threads, workers, scheduler):
@@ -189,10 +191,12 @@ def _controllers(names, sc) -> dict:
 
 
 def execute(plan: VerifyPlan, *, max_chunks: Optional[int] = None) -> Optional[dict]:
-    """Run the plan with a progress bar on stderr; the summary, or None if chunks remain."""
+    """Run the plan with a progress bar on stderr, then (``plan.plots``, the run finished) write
+    the report's figures; the summary, or None if chunks remain."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
+    from vtolpc.plots.verify import write_verify_report
     from vtolpc.verify.run import run_verify
 
     console = Console(stderr=True)
@@ -205,11 +209,15 @@ def execute(plan: VerifyPlan, *, max_chunks: Optional[int] = None) -> Optional[d
         def progress(done, total):
             bar.update(task, completed=done)
 
-        return run_verify(
+        summary = run_verify(
             plan.controller, plan.plant, plan.ic, plan.vcfg, plan.out,
-            resume=plan.resume, max_chunks=max_chunks, describe=plan.describe, progress=progress,
-            backend=plan.backend, plots=plan.plots, perturbations=plan.perturbations, seed=plan.seed,
+            resume=plan.resume, overwrite=plan.overwrite, max_chunks=max_chunks, describe=plan.describe,
+            progress=progress, backend=plan.backend, perturbations=plan.perturbations, seed=plan.seed,
         )
+    if summary is not None and plan.plots:
+        first = next(iter(plan.controller.values()))
+        write_verify_report(plan.out, target_attitude=np.asarray(first.target.attitude))
+    return summary
 
 
 def summary_text(summary: dict, out: Path) -> str:
@@ -258,6 +266,7 @@ def verify_command(
     seed: options.seed("the sampling (jax.random, or the Sobol scrambling); for a perturbed scenario sample i also uses seed + i for its disturbances and noise") = 0,
     out: options.out("Output directory: summary.json, samples.csv, chunks/.") = Path("verify"),
     resume: Annotated[bool, typer.Option("--resume", help="Keep the chunks already in --out (same settings) and run the rest.")] = False,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace the run already in --out (its manifest, chunks and report are removed first). Without it (or --resume) a folder holding a run's results is refused.")] = False,
     chunk: Annotated[int, typer.Option("--chunk", help="Samples simulated at once (bounds memory; one compiled shape).")] = 256,
     control: options.control() = "digital",
     control_rate: options.control_rate("1000") = None,
@@ -283,7 +292,7 @@ def verify_command(
 ):
     """Verify almost-global stability by batched Monte Carlo.
 
-    Flies --samples initial conditions (attitudes uniform on SO(3) plus the identity, upside-down and pi rotations about e2 and e3; positions uniform in a ball) in vmapped chunks, keeping per-sample summaries only, and writes summary.json (fraction converged with a Wilson 95% interval, settling-time quantiles, worst cases with their initial conditions) and samples.csv (one row per sample, re-runnable with --initial), and three figures. Several --controller options fly the same samples through each (DIR/<name>/ per controller, comparison.md/.csv side by side with paired McNemar counts). Chunks are written as they finish; --resume continues an interrupted run and gives the same report; --workers N / --scheduler ADDRESS run the chunks on a Dask cluster with the same results. Exits 2 on bad input (checked before simulating).
+    Flies --samples initial conditions (attitudes uniform on SO(3) plus the identity, upside-down and pi rotations about e2 and e3; positions uniform in a ball) in vmapped chunks, keeping per-sample summaries only, and writes summary.json (fraction converged with a Wilson 95% interval, settling-time quantiles, worst cases with their initial conditions) and samples.csv (one row per sample, re-runnable with --initial), and three figures. Several --controller options fly the same samples through each (DIR/<name>/ per controller, comparison.md/.csv side by side with paired McNemar counts). Chunks are written as they finish; --resume continues an interrupted run and gives the same report, --overwrite replaces a finished one (without either, a folder holding results is refused); --workers N / --scheduler ADDRESS run the chunks on a Dask cluster with the same results. Exits 2 on bad input (checked before simulating).
     """
     from rich.console import Console
 
@@ -295,7 +304,7 @@ def verify_command(
             seed=seed, out=out, resume=resume, chunk=chunk, initial=initial, radius=radius, max_speed=max_speed,
             max_rate=max_rate, center=center, sobol=sobol, eps_x=eps_x, eps_deg=eps_deg, t_hold=t_hold,
             controllers=controller, precision=precision, threads=threads, workers=workers, scheduler=scheduler,
-            plots=plots, attitude=attitude, engine=engine,
+            plots=plots, attitude=attitude, engine=engine, overwrite=overwrite,
         )
     except ValueError as exc:
         raise CLIError(str(exc)) from None
