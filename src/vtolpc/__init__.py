@@ -131,6 +131,9 @@ _EXPORTS = {
     "write_comparison": "vtolpc.analysis",
     "write_figure3": "vtolpc.plots",
     "write_verify_plots": "vtolpc.plots",
+    "write_verify_report": "vtolpc.plots",
+    "write_comparison_figures": "vtolpc.plots",
+    "plot_comparison": "vtolpc.plots",
 }
 
 __all__ = sorted(_EXPORTS)

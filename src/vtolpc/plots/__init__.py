@@ -19,6 +19,7 @@ from vtolpc.plots.position_laws import (
 )
 from vtolpc.plots.verify import (
     write_verify_plots,
+    write_verify_report,
     verify_figures,
     read_samples_csv,
     samples_table,
@@ -35,6 +36,7 @@ __all__ = [
     "plot_comparison",
     "write_comparison_figures",
     "write_verify_plots",
+    "write_verify_report",
     "verify_figures",
     "read_samples_csv",
     "samples_table",
