@@ -129,6 +129,23 @@ _EXPORTS = {
     "write_comparison": "vtolpc.analysis.compare",
     "write_figure3": "vtolpc.plots.trajectory",
     "write_verify_plots": "vtolpc.plots.verify",
+    # references as functions of time (docs/references.md)
+    "AbstractReference": "vtolpc.references.base",
+    "ReferenceJet": "vtolpc.references.base",
+    "SetPoint": "vtolpc.references.points",
+    "Line": "vtolpc.references.points",
+    "Circle": "vtolpc.references.orbits",
+    "Ellipse": "vtolpc.references.orbits",
+    "Lemniscate": "vtolpc.references.orbits",
+    "Helix": "vtolpc.references.orbits",
+    "SmoothStep": "vtolpc.references.smoothstep",
+    "MinimumSnap": "vtolpc.references.minimum_snap",
+    "AbstractHeading": "vtolpc.references.heading",
+    "ConstantHeading": "vtolpc.references.heading",
+    "VelocityHeading": "vtolpc.references.heading",
+    "required_acceleration": "vtolpc.references.authority",
+    "check_tracking_authority": "vtolpc.references.authority",
+    "TrackingAuthorityError": "vtolpc.references.authority",
 }
 
 __all__ = sorted(_EXPORTS)
