@@ -34,6 +34,7 @@ from vtolpc.references import (
     PiecewisePolynomial,
     SetPoint,
     SmoothStep,
+    SplineHeading,
     TrackingAuthorityError,
     VelocityHeading,
     check_tracking_authority,
@@ -388,6 +389,9 @@ def _raises(match, fn, *args, **kwargs):
     return info.value
 
 
+_spun = SplineHeading(PiecewisePolynomial([0.0, 1.0], [[[0.0], [1.0]]]))  # psi* = t on [0, 1]
+
+
 @pytest.mark.parametrize(
     "build, field",
     [
@@ -403,8 +407,15 @@ def _raises(match, fn, *args, **kwargs):
         (lambda: Helix([0, 0, 0], 1.0, 1.0, np.inf), "Helix climb_rate"),
         (lambda: Line([0, 0, 0], [1, 0]), "Line velocity"),
         (lambda: SmoothStep([0, 0, 0], [1, 1, 1], 0.0), "SmoothStep duration"),
-        (lambda: SetPoint([0, 0, 0], heading="north"), "heading"),
-        (lambda: SetPoint([0, 0, 0], heading=np.nan), "heading"),
+        (lambda: SmoothStep([0, 0, 0], [1, 1], 1.0), "SmoothStep end must have shape (3,)"),
+        (
+            lambda: SmoothStep(SetPoint(heading=_spun), [1, 1, 1], 1.0),
+            "SmoothStep start must be a SetPoint with a constant heading",
+        ),
+        (lambda: SetPoint([0, 0, 0], heading="north"), "SetPoint heading must be a yaw angle"),
+        (lambda: SetPoint([0, 0, 0], heading=np.nan), "SetPoint heading must be a finite number"),
+        (lambda: Circle([0, 0, 0], 1.0, 1.0, heading=[0.0, 1.0]), "Circle heading must be a yaw angle"),
+        (lambda: ConstantHeading(np.inf), "ConstantHeading psi"),
         (lambda: VelocityHeading(min_speed=0.0), "VelocityHeading min_speed"),
     ],
 )

@@ -24,7 +24,7 @@ import numpy as np
 from vtolpc.references.base import AbstractReference
 from vtolpc.references.checks import finite_scalar
 from vtolpc.references.polynomial import PiecewisePolynomial
-from vtolpc.validation import as_float_array, positive_scalar
+from vtolpc.validation import positive_scalar
 
 __all__ = [
     "AbstractHeading",
@@ -55,9 +55,7 @@ class ConstantHeading(AbstractHeading):
     psi: jnp.ndarray
 
     def __init__(self, psi=0.0):
-        a = as_float_array(psi, "heading")
-        if a.shape != () or not np.isfinite(a):
-            raise ValueError(f"heading must be a finite yaw angle (rad), 'velocity' or an AbstractHeading, got {psi!r}.")
+        a = finite_scalar(psi, "ConstantHeading psi")
         self.psi = jnp.asarray(a)
 
     def __call__(self, reference, t):
@@ -70,7 +68,8 @@ class VelocityHeading(AbstractHeading):
     Parameters
     ----------
     offset : float
-        Added yaw (rad): ``pi/2`` points ``b1`` to the left of the motion.
+        Added yaw (rad): ``pi/2`` points ``b1`` to the right of the motion (e3 down: a positive
+        yaw turns clockwise seen from above).
     min_speed : float
         The smallest horizontal speed (m/s) at which the heading counts as defined; the
         constructor of the reference samples its span and rejects it where the speed is lower
@@ -116,15 +115,16 @@ class SplineHeading(AbstractHeading):
         return self.curve(t)[0]
 
 
-def as_heading(heading) -> AbstractHeading:
-    """A heading rule from a yaw (rad), ``"velocity"`` or an :class:`AbstractHeading`."""
+def as_heading(heading, owner: str) -> AbstractHeading:
+    """A heading rule from a yaw (rad), ``"velocity"`` or an :class:`AbstractHeading`; ``owner``
+    (e.g. ``"Circle"``) starts the error message."""
     if isinstance(heading, AbstractHeading):
         return heading
-    if isinstance(heading, str):
-        if heading != "velocity":
-            raise ValueError(f"heading must be a yaw angle (rad), 'velocity' or an AbstractHeading, got {heading!r}.")
+    if isinstance(heading, str) and heading == "velocity":
         return VelocityHeading()
-    return ConstantHeading(heading)
+    if isinstance(heading, str) or np.ndim(heading) != 0:
+        raise ValueError(f"{owner} heading must be a yaw angle (rad), 'velocity' or an AbstractHeading, got {heading!r}.")
+    return ConstantHeading(finite_scalar(heading, f"{owner} heading"))
 
 
 class AbstractPathReference(AbstractReference):

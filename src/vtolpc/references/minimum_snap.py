@@ -185,7 +185,7 @@ class MinimumSnap(AbstractPathReference):
         self.knots = jnp.asarray(knots)
         if checked.yaw is not None:
             heading = SplineHeading(_curve(checked.times, np.unwrap(checked.yaw)[:, None])[0])
-        self.heading_rule = as_heading(heading)
+        self.heading_rule = as_heading(heading, "MinimumSnap")
 
     @classmethod
     def from_csv(cls, path, heading=None) -> MinimumSnap:

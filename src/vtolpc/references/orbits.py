@@ -75,7 +75,7 @@ class AbstractPlanarOrbit(AbstractPathReference):
         self.rate = jnp.asarray(2.0 * np.pi / positive_scalar(period, f"{name} period"))
         self.axes = jnp.asarray(plane_axes(plane, f"{name} plane"))
         self.phase = jnp.asarray(finite_scalar(phase, f"{name} phase"))
-        self.heading_rule = as_heading(heading)
+        self.heading_rule = as_heading(heading, name)
 
     @abc.abstractmethod
     def coordinates(self, theta):

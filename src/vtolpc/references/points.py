@@ -40,7 +40,7 @@ class SetPoint(AbstractPathReference):
 
     def __init__(self, position=(0.0, 0.0, 0.0), heading=0.0):
         self.point = jnp.asarray(finite_vector(position, "SetPoint position"))
-        self.heading_rule = as_heading(heading)
+        self.heading_rule = as_heading(heading, "SetPoint")
 
     def position(self, t):
         return self.point + 0.0 * t
@@ -83,7 +83,7 @@ class Line(AbstractPathReference):
         self.start = jnp.asarray(finite_vector(start, "Line start"))
         self.rate = jnp.asarray(finite_vector(velocity, "Line velocity"))
         self.start_time = jnp.asarray(finite_scalar(start_time, "Line start_time"))
-        self.heading_rule = as_heading(heading)
+        self.heading_rule = as_heading(heading, "Line")
 
     def position(self, t):
         return self.start + self.rate * (t - self.start_time)

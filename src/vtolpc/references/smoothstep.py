@@ -21,7 +21,7 @@ from vtolpc.references.base import AbstractReference, hold
 from vtolpc.references.checks import finite_scalar
 from vtolpc.references.heading import ConstantHeading
 from vtolpc.references.points import SetPoint
-from vtolpc.validation import positive_scalar
+from vtolpc.validation import finite_vector, positive_scalar
 
 __all__ = ["SmoothStep", "smoothstep9"]
 
@@ -37,7 +37,7 @@ def smoothstep9(tau):
 
 
 def _set_point(value, name: str) -> SetPoint:
-    point = value if isinstance(value, SetPoint) else SetPoint(value)
+    point = value if isinstance(value, SetPoint) else SetPoint(finite_vector(value, f"SmoothStep {name}"))
     if not isinstance(point.heading_rule, ConstantHeading):
         raise ValueError(f"SmoothStep {name} must be a SetPoint with a constant heading (a yaw angle) or a position.")
     return point
