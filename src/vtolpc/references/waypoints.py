@@ -103,7 +103,9 @@ def read_waypoints_csv(path, owner: str = "MinimumSnap") -> Waypoints:
         text = path.read_text()
     except OSError as exc:
         raise ValueError(f"{owner} cannot read the waypoint file {str(path)!r}: {exc.strerror or exc}.") from None
-    rows, labels, width = [], [], None
+    rows: list[list[float]] = []
+    labels: list[str] = []
+    width: int | None = None
     for lineno, row in enumerate(csv.reader(text.splitlines()), start=1):
         if not row or not "".join(row).strip() or row[0].lstrip().startswith("#"):
             continue
