@@ -134,6 +134,23 @@ _EXPORTS = {
     "write_verify_report": "vtolpc.plots",
     "write_comparison_figures": "vtolpc.plots",
     "plot_comparison": "vtolpc.plots",
+    # references as functions of time (docs/references.md)
+    "AbstractReference": "vtolpc.references",
+    "ReferenceJet": "vtolpc.references",
+    "SetPoint": "vtolpc.references",
+    "Line": "vtolpc.references",
+    "Circle": "vtolpc.references",
+    "Ellipse": "vtolpc.references",
+    "Lemniscate": "vtolpc.references",
+    "Helix": "vtolpc.references",
+    "SmoothStep": "vtolpc.references",
+    "MinimumSnap": "vtolpc.references",
+    "AbstractHeading": "vtolpc.references",
+    "ConstantHeading": "vtolpc.references",
+    "VelocityHeading": "vtolpc.references",
+    "required_acceleration": "vtolpc.control.pmpc.tracking_authority",
+    "check_tracking_authority": "vtolpc.control.pmpc.tracking_authority",
+    "TrackingAuthorityError": "vtolpc.control.pmpc.tracking_authority",
 }
 
 __all__ = sorted(_EXPORTS)
