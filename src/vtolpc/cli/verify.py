@@ -196,6 +196,8 @@ def execute(plan: VerifyPlan, *, max_chunks: Optional[int] = None) -> Optional[d
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
+    import numpy as np
+
     from vtolpc.plots.verify import write_verify_report
     from vtolpc.verify.run import run_verify
 
