@@ -1,4 +1,4 @@
-"""The native engine (:mod:`vtolpc.engines.native`): a traced loop body compiled to SIMD C++.
+"""The native engine (:mod:`vtolpc.engines`): a traced loop body compiled to SIMD C++.
 
 What must hold:
 
@@ -20,6 +20,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import vtolpc.engines.native as _native
+import vtolpc.engines.toolchain as _toolchain
 from vtolpc.sim.batch import batch_summaries
 from vtolpc.analysis.compare import CONTROLLERS, build_comparison_controller
 from vtolpc.model.disturbances import ConstantDisturbance
@@ -232,8 +233,8 @@ def test_perturbed_loops_run_on_xla_and_say_so(case1):
 
 def test_without_a_compiler_auto_falls_back(case1, monkeypatch):
     sc, ic = case1
-    monkeypatch.setattr(_native, "_compiler", lambda: None)
-    monkeypatch.setattr(_native, "_toolchain", {})
+    monkeypatch.setattr(_toolchain, "_compiler", lambda: None)
+    monkeypatch.setattr(_toolchain, "_toolchain", {})
     cfg = SimulationConfig.make(0.05, 1e-3, "digital", 1000.0)
     ctl = build_comparison_controller("lee-ac", sc)
     args = (ctl, sc.vehicle, ic.x, ic.v, ic.rotations(), ic.w, cfg)

@@ -1,25 +1,39 @@
 """What runs a closed loop: XLA (``lax.scan``) or the native engine (the traced loop body
-compiled to SIMD C++), and the policy that chooses between them."""
+compiled to SIMD C++), and the policy that chooses between them.
 
+The native engine is four parts along its data path: :mod:`~vtolpc.engines.scalarise` (jaxpr to
+a scalar program), :mod:`~vtolpc.engines.emit` (program to C++), :mod:`~vtolpc.engines.toolchain`
+(compiler, flags, the kernel cache on disk) and :mod:`~vtolpc.engines.native` (the loop runner).
+None of them imports the domain: only JAX, NumPy, the standard library and :mod:`vtolpc.cache`.
+"""
+
+from vtolpc.engines.errors import NativeUnsupported
 from vtolpc.engines.native import (
     NativeLoop,
-    NativeUnsupported,
     cached_loop,
     clear_loop_cache,
-    native_available,
     packed_call,
     structure_key,
 )
-from vtolpc.engines.policy import ENGINES, EngineReport, auto_declines, check_engine, perturbed_engine, run_engine
+from vtolpc.engines.policy import (
+    ENGINES,
+    EngineReport,
+    auto_declines,
+    check_engine,
+    perturbed_engine,
+    run_engine,
+)
+from vtolpc.engines.toolchain import build_cache_disabled, native_available
 
 __all__ = [
     "ENGINES",
     "EngineReport",
-    "auto_declines",
-    "check_engine",
     "NativeLoop",
     "NativeUnsupported",
+    "auto_declines",
+    "build_cache_disabled",
     "cached_loop",
+    "check_engine",
     "clear_loop_cache",
     "native_available",
     "packed_call",

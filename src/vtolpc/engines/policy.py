@@ -10,7 +10,7 @@ import dataclasses
 
 import jax
 
-from vtolpc.engines.native import NativeUnsupported
+from vtolpc.engines.errors import NativeUnsupported
 
 __all__ = ["ENGINES", "EngineReport", "auto_declines", "check_engine", "perturbed_engine", "run_engine"]
 

@@ -1,0 +1,165 @@
+"""C++ source of a native kernel from a scalarised loop body (:func:`vtolpc.engines.scalarise.scalarize`).
+
+:func:`emit` writes a kernel ``vtolpc_run`` that loads the carry of ``L`` vehicles, applies the
+body ``n_iter`` times in registers and stores it back. GCC's vector extensions give one SIMD
+instruction per scalar statement (``L`` = 8 lanes in float32, 4 in float64 on AVX2); the vector
+math library of glibc (libmvec) supplies ``tanh``, ``exp``, ``log``, ``sin`` and ``cos`` where
+it links. The run-time parameters ``p0, p1, ...`` (the non-zero float leaves of the controller
+and the plant) are read from an array, so one kernel serves every gain with the same zero
+pattern.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vtolpc.engines.scalarise import Program, scalar_kinds
+
+__all__ = ["emit"]
+
+_PRELUDE = r"""
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#if defined(__x86_64__) && defined(__SSE__)
+#include <xmmintrin.h>
+#endif
+typedef @T@ T;
+typedef @TI@ TI;
+#define L @L@
+typedef T V __attribute__((vector_size(sizeof(T) * L)));
+typedef TI I __attribute__((vector_size(sizeof(TI) * L)));
+static inline V vf(T x) { V r = {}; return r + x; }
+static inline I vi(TI x) { I r = {}; return r + x; }
+#define LANEWISE1(name, fn) static inline V name(V a) { V r; for (int l = 0; l < L; ++l) r[l] = fn(a[l]); return r; }
+#define LANEWISE2(name, fn) static inline V name(V a, V b) { V r; for (int l = 0; l < L; ++l) r[l] = fn(a[l], b[l]); return r; }
+LANEWISE1(v_sqrt, std::sqrt)
+static inline V v_rsqrt(V a) { return vf(1) / v_sqrt(a); }
+LANEWISE1(v_abs, std::fabs)
+LANEWISE1(v_floor, std::floor)
+LANEWISE1(v_ceil, std::ceil)
+LANEWISE1(v_round, std::round)
+LANEWISE1(v_rint, std::nearbyint)
+LANEWISE1(v_tan, std::tan)
+LANEWISE1(v_asin, std::asin)
+LANEWISE1(v_acos, std::acos)
+LANEWISE1(v_atan, std::atan)
+LANEWISE1(v_sinh, std::sinh)
+LANEWISE1(v_cosh, std::cosh)
+LANEWISE1(v_asinh, std::asinh)
+LANEWISE1(v_acosh, std::acosh)
+LANEWISE1(v_atanh, std::atanh)
+LANEWISE1(v_log1p, std::log1p)
+LANEWISE1(v_expm1, std::expm1)
+LANEWISE1(v_exp2, std::exp2)
+LANEWISE1(v_cbrt, std::cbrt)
+LANEWISE1(v_erf, std::erf)
+LANEWISE2(v_atan2, std::atan2)
+LANEWISE2(v_pow, std::pow)
+LANEWISE2(v_rem, std::fmod)
+#if @MVEC@
+extern "C" {
+@MVEC_DECLS@
+}
+static inline V v_tanh(V a) { return @MV@v_tanh@S@(a); }
+static inline V v_exp(V a) { return @MV@v_exp@S@(a); }
+static inline V v_log(V a) { return @MV@v_log@S@(a); }
+static inline V v_sin(V a) { return @MV@v_sin@S@(a); }
+static inline V v_cos(V a) { return @MV@v_cos@S@(a); }
+#else
+LANEWISE1(v_tanh, std::tanh)
+LANEWISE1(v_exp, std::exp)
+LANEWISE1(v_log, std::log)
+LANEWISE1(v_sin, std::sin)
+LANEWISE1(v_cos, std::cos)
+#endif
+static inline V v_logistic(V a) { return vf(1) / (vf(1) + v_exp(-a)); }
+static inline V v_sign(V a) { return a > vf(0) ? vf(1) : (a < vf(0) ? vf(-1) : a); }
+/* NaN-propagating, as XLA's max and min */
+static inline V v_max(V a, V b) { return (a != a) ? a : ((b != b) ? b : (a > b ? a : b)); }
+static inline V v_min(V a, V b) { return (a != a) ? a : ((b != b) ? b : (a < b ? a : b)); }
+"""
+
+_KERNEL = r"""
+extern "C" void vtolpc_run(T* fs, TI* is, long stride, long b0, long b1, long n_iter, T* flog, TI* ilog, const T* P) {
+@PARAMS@
+#if defined(__x86_64__) && defined(__SSE__)
+  const unsigned int csr = _mm_getcsr();
+  _mm_setcsr(csr | 0x8040); /* flush denormals to zero, as XLA does */
+#endif
+  for (long b = b0; b < b1; ++b) {
+    T* f = fs + b * L;
+    TI* ii = is + b * L;
+@LOAD@
+    for (long it = 0; it < n_iter; ++it) {
+@BODY@
+@ASSIGN@
+    }
+@STORE@
+  }
+#if defined(__x86_64__) && defined(__SSE__)
+  _mm_setcsr(csr);
+#endif
+}
+"""
+
+
+def emit(prog: Program, names, outputs, *, lanes: int, mvec: bool, log_layout=()) -> str:
+    """C++ source of the kernel ``vtolpc_run`` for a scalarised body (see :func:`scalarize`).
+
+    ``vtolpc_run(fs, is, stride, b0, b1, n_iter, flog, ilog)`` runs SIMD blocks ``b0 .. b1 - 1``
+    of ``L`` vehicles: the float and integer carry scalars are rows of ``fs`` and ``is`` (row
+    length ``stride``), and iteration ``it`` writes its float and integer log scalars ``j`` at
+    ``flog[(it * nf + j) * stride + b L]`` (and so for ``ilog``); ``P`` holds the run-time
+    parameters ``p0, p1, ...``.
+    """
+    f32 = prog.float_dtype == np.float32
+    T, TI = ("float", "int32_t") if f32 else ("double", "int64_t")
+    fslot, islot = {}, {}
+    for n in names:
+        (fslot if prog.kind[n] == "f" else islot)[n] = len(fslot if prog.kind[n] == "f" else islot)
+    load, store, assign, finals = [], [], [], []
+    for n in names:
+        kind = prog.kind[n]
+        if kind == "f":
+            load.append(f"    V {n}; std::memcpy(&{n}, f + {fslot[n]} * stride, sizeof(V));")
+            store.append(f"    std::memcpy(f + {fslot[n]} * stride, &{n}, sizeof(V));")
+        else:
+            load.append(f"    I {n}; std::memcpy(&{n}, ii + {islot[n]} * stride, sizeof(I));")
+            if kind == "b":
+                load.append(f"    {n} = ({n} != vi(0));")
+                store.append(f"    {{ I s_ = {n} & vi(1); std::memcpy(ii + {islot[n]} * stride, &s_, sizeof(I)); }}")
+            else:
+                store.append(f"    std::memcpy(ii + {islot[n]} * stride, &{n}, sizeof(I));")
+    for j, (n, o) in enumerate(zip(names, outputs)):
+        ctype = "V" if prog.kind[n] == "f" else "I"
+        finals.append(f"      const {ctype} o{j} = {prog.ref(o, prog.kind[n])};")
+        assign.append(f"      {n} = o{j};")
+    logs = outputs[len(names):]
+    kinds = scalar_kinds(log_layout)
+    nlf = sum(k == "f" for k in kinds)
+    nli = len(kinds) - nlf
+    jf = ji = 0
+    for e, kind in zip(logs, kinds):
+        if kind == "f":
+            finals.append(f"      {{ const V l_ = {prog.ref(e, kind)}; std::memcpy(flog + (it * {nlf} + {jf}) * stride + b * L, &l_, sizeof(V)); }}")
+            jf += 1
+        else:
+            val = f"({prog.ref(e, kind)} & vi(1))" if kind == "b" else prog.ref(e, kind)
+            finals.append(f"      {{ const I l_ = {val}; std::memcpy(ilog + (it * {nli} + {ji}) * stride + b * L, &l_, sizeof(I)); }}")
+            ji += 1
+    body = "\n".join("      " + s for s in prog.lines)
+    params = "\n".join(f"  const V p{j} = vf(P[{j}]);" for j in range(prog.n_params))
+    suffix = "f" if f32 else ""
+    mv = f"_ZGVdN{lanes}v_"  # glibc's AVX2 vector functions (libmvec), e.g. _ZGVdN8v_tanhf
+    decls = "\n".join(f"V {mv}{fn}{suffix}(V);" for fn in ("tanh", "exp", "log", "sin", "cos"))
+    prelude = (
+        _PRELUDE.replace("@T@", T).replace("@TI@", TI).replace("@L@", str(lanes)).replace("@MVEC@", "1" if mvec else "0")
+        .replace("@MVEC_DECLS@", decls).replace("@MV@v_", mv).replace("@S@", suffix)
+    )
+    kernel = (
+        _KERNEL.replace("@LOAD@", "\n".join(load)).replace("@STORE@", "\n".join(store))
+        .replace("@BODY@", body + "\n" + "\n".join(finals)).replace("@ASSIGN@", "\n".join(assign))
+        .replace("@PARAMS@", params)
+    )
+    return prelude + kernel
