@@ -155,7 +155,7 @@ def _both(sc, ic, ctl, cfg, **kw):
     args = (ctl, sc.vehicle, ic.x, ic.v, ic.rotations(), ic.w, cfg)
     rep: dict = {}
     native = batch_summaries(*args, eps_x=0.05, eps_R_deg=2.0, engine="native", report=rep, **kw)
-    assert rep == {"engine": "native"}
+    assert set(rep) == {"engine", "engine_toolchain"} and rep["engine"] == "native"
     xla = batch_summaries(*args, eps_x=0.05, eps_R_deg=2.0, engine="xla", **kw)
     return native, xla
 

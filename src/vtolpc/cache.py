@@ -42,19 +42,17 @@ def cache_dir() -> Path | None:
     return base / "vtolpc" / "jax"
 
 
-def native_cache_dir() -> Path:
-    """Where the native engine keeps its compiled kernels (:mod:`vtolpc.engines.native`).
+def native_cache_dir() -> Path | None:
+    """Where the native engine keeps its compiled kernels (:mod:`vtolpc.engines.toolchain`).
 
     ``$VTOLPC_CACHE_DIR/native`` when that is set, else ``native`` beside the JAX cache
-    (``~/.cache/vtolpc/native``); with the cache off, a directory of this user under the
-    system's temporary directory (a kernel must live in a file to be loaded).
+    (``~/.cache/vtolpc/native``); ``None`` with the cache off (the engine then uses a private
+    temporary directory of the process).
     """
-    import tempfile
-
     override = os.environ.get(ENV_VAR, "").strip()
     base = cache_dir()
     if base is None:
-        return Path(tempfile.gettempdir()) / f"vtolpc-native-{os.getuid() if hasattr(os, 'getuid') else 'user'}"
+        return None
     return base / "native" if override else base.parent / "native"
 
 

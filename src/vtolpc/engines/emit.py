@@ -11,6 +11,8 @@ pattern.
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 
 from vtolpc.engines.scalarise import Program, scalar_kinds
@@ -88,8 +90,6 @@ extern "C" void vtolpc_run(T* fs, TI* is, long stride, long b0, long b1, long n_
   _mm_setcsr(csr | 0x8040); /* flush denormals to zero, as XLA does */
 #endif
   for (long b = b0; b < b1; ++b) {
-    T* f = fs + b * L;
-    TI* ii = is + b * L;
 @LOAD@
     for (long it = 0; it < n_iter; ++it) {
 @BODY@
@@ -104,6 +104,22 @@ extern "C" void vtolpc_run(T* fs, TI* is, long stride, long b0, long b1, long n_
 """
 
 
+_NAMES = re.compile(r"\b[tp]\d+\b")  # the program's temporaries and parameters (not hex-float digits)
+
+
+def _live(lines, roots: str):
+    """The statements of ``lines`` whose values reach the C++ text ``roots``, in order, and the
+    names they and ``roots`` read (a dead statement would be a ``-Wunused-variable`` warning)."""
+    used = set(_NAMES.findall(roots))
+    keep = []
+    for line in reversed(lines):
+        name, expr = line.split(" ", 2)[2].split(" = ", 1)  # "const V t7 = expr;"
+        if name in used:
+            keep.append(line)
+            used.update(_NAMES.findall(expr))
+    return keep[::-1], used
+
+
 def emit(prog: Program, names, outputs, *, lanes: int, mvec: bool, log_layout=()) -> str:
     """C++ source of the kernel ``vtolpc_run`` for a scalarised body (see :func:`scalarize`).
 
@@ -111,7 +127,7 @@ def emit(prog: Program, names, outputs, *, lanes: int, mvec: bool, log_layout=()
     of ``L`` vehicles: the float and integer carry scalars are rows of ``fs`` and ``is`` (row
     length ``stride``), and iteration ``it`` writes its float and integer log scalars ``j`` at
     ``flog[(it * nf + j) * stride + b L]`` (and so for ``ilog``); ``P`` holds the run-time
-    parameters ``p0, p1, ...``.
+    parameters ``p0, p1, ...``. Statements and parameters that no output needs are left out.
     """
     f32 = prog.float_dtype == np.float32
     T, TI = ("float", "int32_t") if f32 else ("double", "int64_t")
@@ -119,6 +135,10 @@ def emit(prog: Program, names, outputs, *, lanes: int, mvec: bool, log_layout=()
     for n in names:
         (fslot if prog.kind[n] == "f" else islot)[n] = len(fslot if prog.kind[n] == "f" else islot)
     load, store, assign, finals = [], [], [], []
+    if fslot:
+        load.append("    T* f = fs + b * L;")
+    if islot:
+        load.append("    TI* ii = is + b * L;")
     for n in names:
         kind = prog.kind[n]
         if kind == "f":
@@ -148,8 +168,9 @@ def emit(prog: Program, names, outputs, *, lanes: int, mvec: bool, log_layout=()
             val = f"({prog.ref(e, kind)} & vi(1))" if kind == "b" else prog.ref(e, kind)
             finals.append(f"      {{ const I l_ = {val}; std::memcpy(ilog + (it * {nli} + {ji}) * stride + b * L, &l_, sizeof(I)); }}")
             ji += 1
-    body = "\n".join("      " + s for s in prog.lines)
-    params = "\n".join(f"  const V p{j} = vf(P[{j}]);" for j in range(prog.n_params))
+    lines, used = _live(prog.lines, "\n".join(finals))
+    body = "\n".join("      " + s for s in lines)
+    params = "\n".join(f"  const V p{j} = vf(P[{j}]);" for j in range(prog.n_params) if f"p{j}" in used)
     suffix = "f" if f32 else ""
     mv = f"_ZGVdN{lanes}v_"  # glibc's AVX2 vector functions (libmvec), e.g. _ZGVdN8v_tanhf
     decls = "\n".join(f"V {mv}{fn}{suffix}(V);" for fn in ("tanh", "exp", "log", "sin", "cos"))

@@ -29,8 +29,9 @@ over the batch, ``L`` vehicles per SIMD vector (8 in float32, 4 in float64 on AV
    kernel cache (:mod:`vtolpc.engines.toolchain`), and runs it through :mod:`ctypes` (which
    releases the GIL, so threads run chunks side by side).
 
-Rounding differs from XLA's (FMA contraction, libmvec's ``tanh``), by a few units in the last
-place per operation; tests compare the two engines. A body that uses a primitive this module
+Rounding differs from XLA's (libmvec's ``tanh``, the order of some sums), by a few units in the
+last place per operation; no multiply-add is fused (``-ffp-contract=off``). Tests compare the
+two engines. A body that uses a primitive this module
 does not know (random-number generation, ``while`` loops, linear-algebra calls) raises
 :class:`NativeUnsupported`, and :func:`vtolpc.sim.batch.batch_summaries` with ``engine="auto"``
 then runs the XLA loop.
@@ -121,7 +122,7 @@ class NativeLoop:
         self.n_ops = len(prog.lines)
         self.mvec = bool(toolchain_info()["mvec"])
         self.source = emit(prog, names, outputs, lanes=self.lanes, mvec=self.mvec, log_layout=self.log_layout)
-        self._lib, self.path = load_kernel(self.source, ("-lmvec",) if self.mvec else ())
+        self._lib, self.path = load_kernel(self.source)
         fn = self._lib.vtolpc_run
         fn.restype = None
         fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_long, ctypes.c_long,

@@ -11,6 +11,7 @@ import dataclasses
 import jax
 
 from vtolpc.engines.errors import NativeUnsupported
+from vtolpc.engines.toolchain import toolchain_record
 
 __all__ = ["ENGINES", "EngineReport", "auto_declines", "check_engine", "perturbed_engine", "run_engine"]
 
@@ -21,15 +22,25 @@ PERTURBED_NOTE = "perturbed loop (random streams): run by XLA"
 
 @dataclasses.dataclass(frozen=True)
 class EngineReport:
-    """Which engine ran a loop, and why ``"auto"`` fell back to XLA (``note``, else ``None``)."""
+    """Which engine ran a loop, why ``"auto"`` fell back to XLA (``note``, else ``None``) and,
+    for the native engine, what built its kernel (``toolchain``: the compiler's path and
+    version, the flags, whether libmvec is linked; see
+    :func:`vtolpc.engines.toolchain.toolchain_record`)."""
 
     engine: str
     note: str | None = None
+    toolchain: dict | None = None
 
     def as_dict(self) -> dict:
-        """``{"engine": ...}`` plus ``"engine_note"`` when there is a note (the keys of
-        ``Trajectory.meta`` and of ``summary.json``)."""
-        return {"engine": self.engine} if self.note is None else {"engine": self.engine, "engine_note": self.note}
+        """``{"engine": ...}`` plus ``"engine_note"`` when there is a note and
+        ``"engine_toolchain"`` when there is a toolchain (the keys of ``Trajectory.meta`` and of
+        ``summary.json``)."""
+        out = {"engine": self.engine}
+        if self.note is not None:
+            out["engine_note"] = self.note
+        if self.toolchain is not None:
+            out["engine_toolchain"] = self.toolchain
+        return out
 
 
 def check_engine(engine) -> str:
@@ -63,8 +74,8 @@ def run_engine(engine: str, native, xla):
     """``native()`` or ``xla()`` as ``engine`` (``"auto"``, ``"native"``, ``"xla"``) asks.
 
     Returns ``(result, report)``, an :class:`EngineReport` (with, when ``"auto"`` ran XLA, the
-    reason). With ``"native"``, a loop the native engine cannot run raises
-    ``ValueError`` naming the reason.
+    reason; when the native engine ran, its toolchain). With ``"native"``, a loop the native
+    engine cannot run raises ``ValueError`` naming the reason.
     """
     check_engine(engine)
     if engine == "xla":
@@ -74,10 +85,11 @@ def run_engine(engine: str, native, xla):
         if why:
             return xla(), EngineReport("xla", why)
     try:
-        return native(), EngineReport("native")
+        result = native()
     except NativeUnsupported as e:
         if engine == "native":
             raise ValueError(f"engine='native' cannot run this loop: {e}. Use engine='auto' or engine='xla'.") from e
         return xla(), EngineReport("xla", f"native engine unavailable: {e}")
+    return result, EngineReport("native", toolchain=toolchain_record())
 
 

@@ -1,22 +1,41 @@
 """The C++ toolchain of the native engine: compiler discovery, flags, builds and the kernel cache.
 
-A kernel is compiled once with the system's C++ compiler (``$CXX``, else ``g++``, ``c++`` or
-``clang++``) into a cache directory (:func:`vtolpc.cache.native_cache_dir`) under a name keyed
-by its source, the flags, the compiler and the CPU, and loaded with :mod:`ctypes`
-(:func:`load_kernel`).
+A kernel is compiled with the system's C++ compiler (``$CXX``, else ``g++``, ``c++`` or
+``clang++``) into a cache directory (:func:`vtolpc.cache.native_cache_dir`), under a name keyed
+by its source, the flags, the compiler and its ``--version``, and the CPU; it is loaded with
+:mod:`ctypes` (:func:`load_kernel`). Loading a shared library runs its code, so the cache is
+held to a loader's standard:
+
+* the directory is private: created with mode 0700, and refused (:class:`UnsafeKernelCache`)
+  when it belongs to another user or is writable by group or others; with
+  ``VTOLPC_CACHE_DIR=off``, a fresh private directory of this process
+  (:func:`tempfile.mkdtemp`, removed at exit);
+* a build goes to a temporary file in that directory and is renamed into place
+  (:func:`os.replace`), so no one loads a half-written kernel; its SHA-256 is recorded beside it
+  (``loop-<key>.sha256``, written the same way), and a kernel is loaded only when its SHA-256
+  still matches the record; otherwise it is rebuilt, with a warning;
+* the compiler runs with ``-Wall`` (its warnings are re-issued as :class:`CompilerWarning`;
+  ``VTOLPC_CXX_WERROR=1`` adds ``-Werror``), within a time limit (``VTOLPC_CXX_TIMEOUT``
+  seconds, 120 by default), and with floating-point contraction off (``-ffp-contract=off``: no
+  fused multiply-adds the jaxpr does not have, as XLA on the CPU computes it); its temporary
+  directories are removed whether it succeeds or fails.
 """
 
 from __future__ import annotations
 
+import atexit
 import contextlib
+import contextvars
 import ctypes
 import hashlib
 import os
 import platform
 import shutil
+import stat
 import subprocess
 import tempfile
 import threading
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -24,13 +43,45 @@ import numpy as np
 from vtolpc.cache import native_cache_dir
 from vtolpc.engines.errors import NativeUnsupported
 
-__all__ = ["build_cache_disabled", "load_kernel", "native_available", "toolchain_info"]
+__all__ = [
+    "TIMEOUT_ENV",
+    "WERROR_ENV",
+    "CompilerWarning",
+    "UnsafeKernelCache",
+    "build_cache_disabled",
+    "check_private",
+    "load_kernel",
+    "native_available",
+    "toolchain_info",
+    "toolchain_record",
+]
 
-_CXXFLAGS = ("-O2", "-std=c++17", "-shared", "-fPIC", "-fno-math-errno", "-march=native", "-w")
+TIMEOUT_ENV = "VTOLPC_CXX_TIMEOUT"
+WERROR_ENV = "VTOLPC_CXX_WERROR"
+DEFAULT_TIMEOUT_S = 120.0
+NO_COMPILER = "no C++ compiler found (set $CXX, or install g++)"
+
+_CXXFLAGS = (
+    "-O2", "-std=c++17", "-shared", "-fPIC", "-fno-math-errno", "-ffp-contract=off", "-march=native", "-Wall",
+)
+_MVEC = ("-lmvec",)
 _lock = threading.Lock()
 _toolchain: dict = {}
+_process_dir: list = []  # this process's private kernel directory, when the disk cache is off
+_cold = contextvars.ContextVar("vtolpc_native_cold_build", default=False)
 
 
+class UnsafeKernelCache(NativeUnsupported):
+    """The kernel cache directory is not private (another user's, or writable by group or others)."""
+
+
+class CompilerWarning(UserWarning):
+    """The C++ compiler warned while building a native kernel, or a cached kernel was rebuilt."""
+
+
+# ---------------------------------------------------------------------------------------------
+# The compiler
+# ---------------------------------------------------------------------------------------------
 def _compiler() -> str | None:
     for cand in (os.environ.get("CXX", ""), "g++", "c++", "clang++"):
         if cand and shutil.which(cand):
@@ -38,15 +89,134 @@ def _compiler() -> str | None:
     return None
 
 
-def _cache_root() -> Path:
-    root = native_cache_dir()
+def _timeout_s() -> float:
+    raw = os.environ.get(TIMEOUT_ENV, "").strip()
+    if not raw:
+        return DEFAULT_TIMEOUT_S
     try:
-        root.mkdir(parents=True, exist_ok=True)
-    except OSError:  # an unwritable cache: build in a fresh temporary directory instead
-        root = Path(tempfile.mkdtemp(prefix="vtolpc-native-"))
-    return root
+        value = float(raw)
+    except ValueError:
+        value = -1.0
+    if not value > 0:
+        raise ValueError(f"{TIMEOUT_ENV} must be a positive number of seconds, got {raw!r}; unset it for {DEFAULT_TIMEOUT_S:g} s.")
+    return value
 
 
+def _flags() -> list[str]:
+    """The compiler's flags: ``-Werror`` added when ``VTOLPC_CXX_WERROR`` is set (it does not
+    change a kernel, so it is not part of the cache key)."""
+    werror = os.environ.get(WERROR_ENV, "").strip().lower() not in ("", "0", "no", "false", "off")
+    return [*_CXXFLAGS, *(["-Werror"] if werror else [])]
+
+
+def _run_compiler(args: list[str], what: str) -> subprocess.CompletedProcess:
+    timeout = _timeout_s()
+    try:
+        return subprocess.run(args, capture_output=True, text=True, timeout=timeout, check=False)
+    except subprocess.TimeoutExpired:
+        raise NativeUnsupported(
+            f"the C++ compiler {args[0]} did not finish {what} within {timeout:g} s; set {TIMEOUT_ENV} to allow longer (seconds)"
+        ) from None
+    except OSError as e:
+        raise NativeUnsupported(f"the C++ compiler {args[0]} could not be run: {e}") from None
+
+
+def _compile(source: str, out: Path, extra=()) -> None:
+    """Compile ``source`` into the shared library ``out``; :class:`NativeUnsupported` if that fails.
+
+    The source is written to a temporary directory, removed whatever happens; the compiler's
+    warnings are re-issued as :class:`CompilerWarning`.
+    """
+    cxx = _compiler()
+    if cxx is None:
+        raise NativeUnsupported(NO_COMPILER)
+    with tempfile.TemporaryDirectory(prefix="vtolpc-build-") as tmp:
+        src = Path(tmp) / "kernel.cpp"
+        src.write_text(source)
+        r = _run_compiler([cxx, *_flags(), str(src), "-o", str(out), *extra], "a kernel")
+    if r.returncode != 0:
+        raise NativeUnsupported(f"the C++ compiler failed: {r.stderr[-2000:]}")
+    if r.stderr.strip():
+        warnings.warn(f"the C++ compiler warned building {out.name}: {r.stderr.strip()[-2000:]}", CompilerWarning, stacklevel=4)
+
+
+def _version(cxx: str) -> str:
+    r = _run_compiler([cxx, "--version"], "--version")
+    return r.stdout.strip() if r.returncode == 0 else ""
+
+
+_PROBE_MVEC = (
+    "#ifndef __AVX2__\n#error no AVX2\n#endif\n"
+    "typedef float V __attribute__((vector_size(32)));\n"
+    "extern \"C\" V _ZGVdN8v_tanhf(V);\n"
+    "extern \"C\" float vtolpc_probe(float x) { V v = {x}; return _ZGVdN8v_tanhf(v)[0]; }\n"
+)
+
+
+def _probe_mvec(tmp: Path) -> bool:
+    """Whether glibc's AVX2 vector math (libmvec) links and computes ``tanh``."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", CompilerWarning)
+            _compile(_PROBE_MVEC, tmp / "m.so", _MVEC)
+        lib = ctypes.CDLL(str(tmp / "m.so"))
+    except (NativeUnsupported, OSError):
+        return False
+    lib.vtolpc_probe.restype = ctypes.c_float
+    lib.vtolpc_probe.argtypes = [ctypes.c_float]
+    return bool(abs(lib.vtolpc_probe(0.5) - np.tanh(0.5)) < 1e-6)
+
+
+def toolchain_info() -> dict:
+    """The compiler (``cxx``, its ``version``), whether it builds (``ok``, else ``why``) and whether
+    libmvec links (``mvec``); probed once per process."""
+    with _lock:
+        if _toolchain:
+            return _toolchain
+        cxx = _compiler()
+        info = {"cxx": cxx, "version": "", "mvec": False, "ok": False, "why": ""}
+        if cxx is None:
+            info["why"] = NO_COMPILER
+        else:
+            with tempfile.TemporaryDirectory(prefix="vtolpc-probe-") as tmp:
+                try:
+                    info["version"] = _version(cxx)
+                    _compile("extern \"C\" int vtolpc_probe() { return 1; }\n", Path(tmp) / "p.so")
+                    info["ok"] = True
+                except NativeUnsupported as e:
+                    info["why"] = str(e)
+                if info["ok"]:
+                    info["mvec"] = _probe_mvec(Path(tmp))
+        _toolchain.update(info)
+        return _toolchain
+
+
+def native_available() -> tuple[bool, str]:
+    """Whether the native engine can compile here, and if not why."""
+    info = toolchain_info()
+    return bool(info["ok"]), info["why"]
+
+
+def _extra(info: dict) -> tuple[str, ...]:
+    return _MVEC if info["mvec"] else ()
+
+
+def toolchain_record() -> dict:
+    """What builds the kernels, for a run's record (``EngineReport.toolchain``): the compiler's
+    path and first ``--version`` line, the flags and whether libmvec is linked."""
+    info = toolchain_info()
+    version = info["version"].splitlines()
+    return {
+        "cxx": info["cxx"],
+        "version": version[0] if version else "",
+        "flags": [*_CXXFLAGS, *_extra(info)],
+        "mvec": bool(info["mvec"]),
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# The kernel cache
+# ---------------------------------------------------------------------------------------------
 def _cpu_signature() -> str:
     try:
         with open("/proc/cpuinfo") as f:
@@ -58,89 +228,138 @@ def _cpu_signature() -> str:
     return platform.processor() or platform.machine()
 
 
-_DISK_CACHE = [True]
+def _private_process_dir() -> Path:
+    """A private directory of this process (mode 0700, removed at exit)."""
+    with _lock:
+        if not _process_dir:
+            path = Path(tempfile.mkdtemp(prefix="vtolpc-native-"))
+            atexit.register(shutil.rmtree, path, True)
+            _process_dir.append(path)
+        return _process_dir[0]
+
+
+def check_private(path: Path) -> Path:
+    """``path`` if it is a directory of this user that group and others cannot write, else
+    :class:`UnsafeKernelCache` naming it and what to do."""
+    st = os.stat(path)
+    fix = "or set VTOLPC_CACHE_DIR to a directory of your own (or to 'off' for a private temporary one)"
+    if not stat.S_ISDIR(st.st_mode):
+        raise UnsafeKernelCache(f"the native kernel cache {path} is not a directory: remove it, {fix}.")
+    if hasattr(os, "getuid") and st.st_uid != os.getuid():
+        raise UnsafeKernelCache(
+            f"the native kernel cache {path} belongs to another user (uid {st.st_uid}), so its kernels are not loaded: "
+            f"remove it, {fix}."
+        )
+    if st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+        raise UnsafeKernelCache(
+            f"the native kernel cache {path} is writable by group or others (mode {stat.S_IMODE(st.st_mode):o}), so its "
+            f"kernels are not loaded: run 'chmod 700 {path}', {fix}."
+        )
+    return path
+
+
+def _cache_root() -> Path:
+    """The kernel directory: the configured cache (created 0700, checked private), else, when
+    the cache is off or cannot be created, this process's private temporary directory."""
+    root = native_cache_dir()
+    if root is None:
+        return _private_process_dir()
+    try:
+        root.mkdir(mode=0o700, parents=True, exist_ok=True)
+    except OSError:  # an unwritable cache: build in this process's private directory instead
+        return _private_process_dir()
+    return check_private(root)
+
+
+def _sha256(path: Path) -> str:
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
+
+
+def _record_path(kernel: Path) -> Path:
+    return kernel.with_suffix(".sha256")
+
+
+def _temporary_beside(path: Path) -> Path:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    return Path(tmp)
+
+
+def _replace_atomically(path: Path, write) -> None:
+    """``write(tmp)`` to a temporary file beside ``path``, then rename it to ``path``; the
+    temporary file is removed if anything fails."""
+    tmp = _temporary_beside(path)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _verified(kernel: Path) -> bool:
+    """Whether ``kernel`` exists and matches the SHA-256 recorded when it was built. A kernel
+    or a record missing (an interrupted build) is rebuilt silently; one that does not match its
+    record, with a :class:`CompilerWarning`."""
+    try:
+        recorded = _record_path(kernel).read_text().strip()
+        actual = _sha256(kernel)
+    except OSError:
+        return False
+    if recorded == actual:
+        return True
+    warnings.warn(
+        f"the native kernel {kernel} does not match the SHA-256 recorded when it was built: rebuilding it",
+        CompilerWarning,
+        stacklevel=4,
+    )
+    return False
+
+
+def _build(source: str, kernel: Path, extra) -> None:
+    """Build ``kernel`` and its SHA-256 record, each renamed into place when complete."""
+    digest = []
+
+    def compile_to(tmp):
+        _compile(source, tmp, extra)
+        digest.append(_sha256(tmp))
+
+    _replace_atomically(kernel, compile_to)
+    _replace_atomically(_record_path(kernel), lambda tmp: tmp.write_text(digest[0] + "\n"))
+
+
+def _key(source: str, info: dict, extra) -> str:
+    parts = [source, " ".join(_CXXFLAGS), " ".join(extra), str(info["cxx"]), info["version"], _cpu_signature()]
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:24]
 
 
 @contextlib.contextmanager
 def build_cache_disabled():
-    """Build kernels afresh (not from the disk cache) inside this context (``vtolpc bench``'s cold compile)."""
-    _DISK_CACHE[0] = False
+    """Build kernels afresh (not from the disk cache) inside this context (``vtolpc bench``'s
+    cold compile). It applies to the calling thread's context only: other threads keep the cache."""
+    token = _cold.set(True)
     try:
         yield
     finally:
-        _DISK_CACHE[0] = True
+        _cold.reset(token)
 
 
-def _build(source: str, out: Path, extra=()) -> tuple[bool, str]:
-    cxx = _compiler()
-    if cxx is None:
-        return False, "no C++ compiler found (set $CXX, or install g++)"
-    with tempfile.TemporaryDirectory() as tmp:
-        src = Path(tmp) / "k.cpp"
-        src.write_text(source)
-        lib = Path(tmp) / "k.so"
-        r = subprocess.run([cxx, *_CXXFLAGS, str(src), "-o", str(lib), *extra], capture_output=True, text=True)
-        if r.returncode != 0:
-            return False, r.stderr[-2000:]
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp_out = out.with_name(out.name + f".{os.getpid()}.{threading.get_ident()}.tmp")
-        shutil.copyfile(lib, tmp_out)
-        os.replace(tmp_out, out)
-    return True, ""
+def load_kernel(source: str) -> tuple[ctypes.CDLL, Path]:
+    """The kernel compiled from ``source`` (found in the kernel cache, else built), loaded; and
+    its path (a removed temporary file inside :func:`build_cache_disabled`).
 
-
-def toolchain_info() -> dict:
-    """Compiler, and whether glibc's AVX2 vector math (libmvec) links; probed once per process."""
-    with _lock:
-        if _toolchain:
-            return _toolchain
-        cxx = _compiler()
-        info = {"cxx": cxx, "mvec": False, "ok": False, "why": ""}
-        if cxx is None:
-            info["why"] = "no C++ compiler found (set $CXX, or install g++)"
-        else:
-            with tempfile.TemporaryDirectory() as tmp:
-                ok, why = _build("extern \"C\" int vtolpc_probe() { return 1; }\n", Path(tmp) / "p.so")
-                info["ok"], info["why"] = ok, why
-                if ok:
-                    probe = (
-                        "#ifndef __AVX2__\n#error no AVX2\n#endif\n"
-                        "typedef float V __attribute__((vector_size(32)));\n"
-                        "extern \"C\" V _ZGVdN8v_tanhf(V);\n"
-                        "extern \"C\" float vtolpc_probe(float x) { V v = {x}; return _ZGVdN8v_tanhf(v)[0]; }\n"
-                    )
-                    ok2, _ = _build(probe, Path(tmp) / "m.so", ("-lmvec",))
-                    if ok2:
-                        try:
-                            lib = ctypes.CDLL(str(Path(tmp) / "m.so"))
-                            lib.vtolpc_probe.restype = ctypes.c_float
-                            lib.vtolpc_probe.argtypes = [ctypes.c_float]
-                            info["mvec"] = abs(lib.vtolpc_probe(0.5) - np.tanh(0.5)) < 1e-6
-                        except OSError:
-                            info["mvec"] = False
-        _toolchain.update(info)
-        return _toolchain
-
-
-def native_available() -> tuple[bool, str]:
-    """Whether the native engine can compile here, and if not why."""
-    info = toolchain_info()
-    return bool(info["ok"]), info["why"]
-
-
-def load_kernel(source: str, extra=()) -> tuple[ctypes.CDLL, Path]:
-    """The compiled ``source`` (built, or found in the kernel cache) loaded; and its path.
-
-    ``extra``: further arguments of the compiler (libraries to link). Raises
-    :class:`NativeUnsupported` when the compiler fails.
+    Raises :class:`NativeUnsupported` when the compiler fails or times out, and
+    :class:`UnsafeKernelCache` when the cache directory is not private.
     """
     info = toolchain_info()
-    key = hashlib.sha256("\n".join([source, " ".join(_CXXFLAGS), str(info["cxx"]), _cpu_signature()]).encode()).hexdigest()[:24]
-    path = _cache_root() / f"loop-{key}.so"
-    if not _DISK_CACHE[0]:
-        path = Path(tempfile.mkdtemp(prefix="vtolpc-cold-")) / path.name
-    if not path.exists():
-        ok, why = _build(source, path, extra)
-        if not ok:
-            raise NativeUnsupported(f"the C++ compiler failed: {why}")
-    return ctypes.CDLL(str(path)), path
+    extra = _extra(info)
+    name = f"loop-{_key(source, info, extra)}.so"
+    if _cold.get():
+        with tempfile.TemporaryDirectory(prefix="vtolpc-cold-") as tmp:
+            kernel = Path(tmp) / name
+            _compile(source, kernel, extra)
+            return ctypes.CDLL(str(kernel)), kernel  # the loaded library outlives its file
+    kernel = _cache_root() / name
+    if not _verified(kernel):
+        _build(source, kernel, extra)
+    return ctypes.CDLL(str(kernel)), kernel
