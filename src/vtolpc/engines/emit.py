@@ -121,7 +121,7 @@ def _live(lines, roots: str):
 
 
 def emit(prog: Program, names, outputs, *, lanes: int, mvec: bool, log_layout=()) -> str:
-    """C++ source of the kernel ``vtolpc_run`` for a scalarised body (see :func:`scalarize`).
+    """C++ source of the kernel ``vtolpc_run`` for a scalarised body (see :func:`vtolpc.engines.scalarise.scalarize`).
 
     ``vtolpc_run(fs, is, stride, b0, b1, n_iter, flog, ilog)`` runs SIMD blocks ``b0 .. b1 - 1``
     of ``L`` vehicles: the float and integer carry scalars are rows of ``fs`` and ``is`` (row

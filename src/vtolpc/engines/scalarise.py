@@ -555,9 +555,9 @@ def scalarize(closed_jaxpr, float_dtype, params=()):
 
     ``params`` are the values of the jaxpr's first inputs (the parameters: gains, inertia, ...),
     which are not part of the carry. A float parameter is read by the kernel at run time (C++
-    ``p0, p1, ...``, from :func:`param_vector`), except an exact zero, which is folded (a diagonal
+    ``p0, p1, ...``, from :func:`vtolpc.engines.native.param_vector`), except an exact zero, which is folded (a diagonal
     gain's zeros cost nothing); integer and boolean parameters are folded. So one kernel serves
-    every value of the gains with the same zero pattern (:func:`structure_key`).
+    every value of the gains with the same zero pattern (:func:`vtolpc.engines.native.structure_key`).
     """
     prog = Program(float_dtype)
     jaxpr = closed_jaxpr.jaxpr
