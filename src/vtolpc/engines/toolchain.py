@@ -16,9 +16,12 @@ held to a loader's standard:
   still matches the record; otherwise it is rebuilt, with a warning;
 * the compiler runs with ``-Wall`` (its warnings are re-issued as :class:`CompilerWarning`;
   ``VTOLPC_CXX_WERROR=1`` adds ``-Werror``), within a time limit (``VTOLPC_CXX_TIMEOUT``
-  seconds, 120 by default), and with floating-point contraction off (``-ffp-contract=off``: no
-  fused multiply-adds the jaxpr does not have, as XLA on the CPU computes it); its temporary
-  directories are removed whether it succeeds or fails.
+  seconds, 120 by default), and with floating-point contraction pinned on
+  (``-ffp-contract=fast``: the compiler may fuse a multiply and an add into one FMA, rounded
+  once). That is the one place the kernel rounds differently from XLA's CPU code: measured over
+  every registered controller, native and XLA summaries differ by at most 2e-12 (1.6e-12 with
+  contraction off), and the tests hold them to 1e-9; contraction off costs about 10 % of the
+  batch throughput. Its temporary directories are removed whether it succeeds or fails.
 """
 
 from __future__ import annotations
@@ -62,7 +65,7 @@ DEFAULT_TIMEOUT_S = 120.0
 NO_COMPILER = "no C++ compiler found (set $CXX, or install g++)"
 
 _CXXFLAGS = (
-    "-O2", "-std=c++17", "-shared", "-fPIC", "-fno-math-errno", "-ffp-contract=off", "-march=native", "-Wall",
+    "-O2", "-std=c++17", "-shared", "-fPIC", "-fno-math-errno", "-ffp-contract=fast", "-march=native", "-Wall",
 )
 _MVEC = ("-lmvec",)
 _lock = threading.Lock()
