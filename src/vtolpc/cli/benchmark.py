@@ -35,7 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from vtolpc import __version__
-import vtolpc.engines.native as _native
+import vtolpc.engines as engines
 from vtolpc.cache import compilation_cache_disabled
 from vtolpc.scenarios.library import get_scenario
 from vtolpc.sim.simulate import SimulationConfig, _run, simulate
@@ -216,9 +216,9 @@ def run_benchmark(
 
     # --- cold compile: empty in-memory caches, persistent cache off -------------------------
     jax.clear_caches()
-    _native.clear_loop_cache()
+    engines.clear_loop_cache()
     first = {}
-    with compilation_cache_disabled(), _native.build_cache_disabled():
+    with compilation_cache_disabled(), engines.build_cache_disabled():
         for control in ("continuous", "digital"):
             say(f"compiling the {control} closed loop (persistent cache disabled) ...")
             t0 = time.perf_counter()
