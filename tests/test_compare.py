@@ -27,7 +27,7 @@ import vtolpc as v
 from _support import central_diff, central_diff_tolerance
 from vtolpc.control.baselines import LeeGeometricController, PX4Cascade, _quat
 from vtolpc.cli.compare import compare_command, controllers_command
-from vtolpc.analysis.compare import METRIC_COLUMNS, build_comparison_controller, compare, comparison_metrics
+from vtolpc.analysis.comparison import METRIC_COLUMNS, build_comparison_controller, compare, comparison_metrics
 from vtolpc.control.registry import CONTROLLERS, UnknownController
 from vtolpc.plots.compare import write_comparison_figures
 
@@ -124,7 +124,7 @@ def test_compare_table_equals_metrics_of_the_same_runs(comparison):
 
 
 def test_compare_reports_a_divergence_as_a_row(monkeypatch):
-    _compare = importlib.import_module("vtolpc.analysis.compare")  # the package attribute is the function compare
+    _compare = importlib.import_module("vtolpc.analysis.comparison")  # the package attribute is the function compare
 
     def boom(*a, **k):
         raise v.SimulationDiverged("simulation diverged at t = 1 s", 1.0, None)
@@ -164,7 +164,7 @@ def test_cli_controllers_lists_every_controller_on_one_line():
     ],
 )
 def test_cli_compare_bad_input_exits_2_before_simulating(args, message, tmp_path, monkeypatch):
-    _compare = importlib.import_module("vtolpc.analysis.compare")  # the package attribute is the function compare
+    _compare = importlib.import_module("vtolpc.analysis.comparison")  # the package attribute is the function compare
 
     monkeypatch.setattr(_compare, "simulate", lambda *a, **k: pytest.fail("simulated despite bad input"))
     res = runner.invoke(_app(), ["compare", "--out", str(tmp_path / "o"), *args])

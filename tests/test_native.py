@@ -22,7 +22,7 @@ from hypothesis import strategies as st
 import vtolpc.engines.native as _native
 import vtolpc.engines.toolchain as _toolchain
 from vtolpc.sim.batch import batch_summaries
-from vtolpc.analysis.compare import build_comparison_controller
+from vtolpc.analysis.comparison import build_comparison_controller
 from vtolpc.control.registry import CONTROLLERS
 from vtolpc.model.disturbances import ConstantDisturbance
 from vtolpc.scenarios.library import get_scenario

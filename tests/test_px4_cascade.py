@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 
 import vtolpc as v
-from vtolpc.analysis.compare import comparison_metrics
+from vtolpc.analysis.comparison import comparison_metrics
 from _support import central_diff, rodrigues_np
 
 D_OFF = dict(mpc_xy_vel_d_acc=0.0, mpc_z_vel_d_acc=0.0, mc_rollrate_d=0.0, mc_pitchrate_d=0.0, mc_yawrate_d=0.0)

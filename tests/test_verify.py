@@ -444,7 +444,7 @@ def test_float32_keeps_every_registered_controller_in_float32():
     import jax
 
     from vtolpc.sim.batch import _batch, cast_floats
-    from vtolpc.analysis.compare import build_comparison_controller
+    from vtolpc.analysis.comparison import build_comparison_controller
     from vtolpc.control.registry import CONTROLLERS
 
     sc = vtolpc.get_scenario("paper-case2")
@@ -630,7 +630,7 @@ def test_tilt_criterion_for_a_heading_hold_law(tmp_path):
     """Heading hold keeps its yaw: judged against R* it 'fails' on samples that start yawed; judged on
     the thrust axis only (attitude='tilt') the same runs converge. The tilt cosine equals
     (R* e3).(R e3) of the final state of a single simulation."""
-    from vtolpc.analysis.compare import build_comparison_controller
+    from vtolpc.analysis.comparison import build_comparison_controller
 
     sc = vtolpc.get_scenario("paper-case1")
     ctl = build_comparison_controller("heading-hold", sc)

@@ -18,7 +18,7 @@ from vtolpc.analysis.laws import (
     position_law_metrics,
     compare_position_laws,
 )
-from vtolpc.analysis.compare import (
+from vtolpc.analysis.comparison import (
     build_comparison_controller,
     comparison_metrics,
     scenario_simulation_kwargs,

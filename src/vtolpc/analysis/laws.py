@@ -89,7 +89,7 @@ def simulate_position_laws(
     """
     sc = _scenario(scenario)
     t_final = sc.t_final if t_final is None else t_final
-    out = {}
+    out: dict[str, Trajectory | SimulationDiverged] = {}
     for label, law in _laws(laws, saturation).items():
         ctl = sc.build_controller(pmpc=law)
         meta = {"scenario": sc.name, "pmpc": label, "pmpc_class": type(law).__name__, "saturation": _saturation_name(law)}

@@ -1,6 +1,6 @@
 """Metrics of one closed-loop run: settling time and peak tilt.
 
-The tables of :mod:`vtolpc.analysis.laws` and :mod:`vtolpc.analysis.compare` summarise a
+The tables of :mod:`vtolpc.analysis.laws` and :mod:`vtolpc.analysis.comparison` summarise a
 :class:`~vtolpc.Trajectory` with these functions, so that a "settling time" or a "peak tilt" means
 the same number in every table.
 """

@@ -68,7 +68,7 @@ def _machine() -> dict:
     try:
         usable = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):  # pragma: no cover - not Linux
-        usable = os.cpu_count()
+        usable = os.cpu_count() or 1
     return {
         "platform": platform.platform(),
         "machine": platform.machine(),

@@ -46,7 +46,7 @@ def compare_command(
 
     Writes DIR/table.md, DIR/table.csv (one row per controller x scenario) and DIR/<scenario>.png (overlays of |x - x*|, attitude error and thrust), and prints the table.
     """
-    from vtolpc.analysis.compare import compare, comparison_table
+    from vtolpc.analysis.comparison import compare, comparison_table
     from vtolpc.control.registry import CONTROLLERS
     from vtolpc.cache import enable_compilation_cache
     from vtolpc.scenarios.library import SCENARIOS, get_scenario

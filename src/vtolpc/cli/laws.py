@@ -114,7 +114,7 @@ def hover_analysis(pmpc, scenario) -> dict:
     The same analysis as :func:`vtolpc.compare_position_laws` (``pmpc.hover_equilibrium``)."""
     nominal = scenario.nominal or scenario.vehicle
     ratio = float(scenario.vehicle.mass) / float(nominal.mass)
-    out = {"mass_ratio": ratio, "holds_hover": None, "predicted_offset": None}
+    out: dict[str, object] = {"mass_ratio": ratio, "holds_hover": None, "predicted_offset": None}
     try:
         eq = pmpc.hover_equilibrium(ratio, nominal)
     except NotImplementedError as exc:

@@ -100,7 +100,7 @@ def _scenario_or_file(scenario: Optional[str], config: Optional[Path]):
     if (scenario is None) == (config is None):
         raise CLIError("give exactly one of SCENARIO (a name or FILE.toml) and --config FILE.toml; see `vtolpc scenarios`.")
     try:
-        return resolve_scenario(str(config) if config is not None else scenario)
+        return resolve_scenario(str(config) if config is not None else str(scenario))
     except ValueError as exc:
         raise CLIError(str(exc)) from None
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated, Any, Optional
 
 import typer
 
@@ -23,10 +23,10 @@ __all__ = ["VerifyPlan", "prepare", "execute", "summary_text", "verify_command"]
 
 @dataclasses.dataclass
 class VerifyPlan:
-    controller: object
-    plant: object
-    ic: object
-    vcfg: object
+    controller: dict
+    plant: Any
+    ic: Any
+    vcfg: Any
     describe: dict
     out: Path
     resume: bool
@@ -170,7 +170,7 @@ def _backend(threads, workers, scheduler):
 def _controllers(names, sc) -> dict:
     """``{name: controller}`` for --controller NAME ... (the registry of `vtolpc controllers`);
     without any, the scenario's own controller, named ``scenario``."""
-    from vtolpc.analysis.compare import build_comparison_controller
+    from vtolpc.analysis.comparison import build_comparison_controller
     from vtolpc.control.registry import UnknownController
 
     if not names:

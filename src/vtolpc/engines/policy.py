@@ -35,7 +35,7 @@ class EngineReport:
         """``{"engine": ...}`` plus ``"engine_note"`` when there is a note and
         ``"engine_toolchain"`` when there is a toolchain (the keys of ``Trajectory.meta`` and of
         ``summary.json``)."""
-        out = {"engine": self.engine}
+        out: dict[str, object] = {"engine": self.engine}
         if self.note is not None:
             out["engine_note"] = self.note
         if self.toolchain is not None:

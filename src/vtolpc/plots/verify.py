@@ -379,8 +379,8 @@ def _title_suffix(data: Mapping) -> str:
 
 def _settle_max(data: Mapping) -> float:
     """Largest finite settling time of a converged sample over all controllers (1 s if none)."""
-    vals = [d["settle"][d["converged"] & np.isfinite(d["settle"])] for d in data.values()]
-    vals = np.concatenate(vals) if vals else np.zeros(0)
+    parts = [d["settle"][d["converged"] & np.isfinite(d["settle"])] for d in data.values()]
+    vals = np.concatenate(parts) if parts else np.zeros(0)
     m = float(vals.max()) if vals.size else 0.0
     return m if m > 0 else 1.0
 

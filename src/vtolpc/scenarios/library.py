@@ -99,7 +99,7 @@ class Scenario:
     def simulation_kwargs(self, seed: int = 0) -> dict:
         """Keyword arguments of :func:`vtolpc.simulate` for this scenario's plant and perturbations:
         ``simulate(ctl, sc.initial, **sc.simulation_kwargs(seed), t_final=..., ...)``."""
-        kw = {"plant": self.vehicle}
+        kw: dict[str, object] = {"plant": self.vehicle}
         if self.perturbed:
             kw.update(disturbance=self.disturbance, measurement=self.measurement, actuator=self.actuator, seed=check_seed(seed))
         return kw

@@ -442,7 +442,7 @@ def _write_report(out_dir: Path, manifest: dict, ic: InitialConditions, m: dict,
     st = m["settle_time"][m["converged"]]
     st = st[np.isfinite(st)]
     q = (0.5, 0.9, 0.95, 0.99)
-    quant = {f"p{int(round(p * 100))}": float(np.quantile(st, p)) for p in q} if st.size else {f"p{int(round(p * 100))}": None for p in q}
+    quant: dict[str, float | None] = {f"p{int(round(p * 100))}": float(np.quantile(st, p)) if st.size else None for p in q}
     quant["max"] = float(st.max()) if st.size else None
     table = ic.table()
 

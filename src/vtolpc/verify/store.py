@@ -63,7 +63,7 @@ class OutputDirectoryError(ValueError):
 
 
 # ----------------------------------------------------------------------------- atomic writes
-def write_atomic(path, write: Callable[[Path], None]) -> None:
+def write_atomic(path, write: Callable[[Path], object]) -> None:
     """Write ``path`` all at once: ``write(tmp)`` fills a temporary file of the same folder, which
     is flushed to disk and renamed over ``path`` (``os.replace``, atomic on POSIX).
 

@@ -224,8 +224,9 @@ def compare(
             if progress is not None:
                 progress(f"{name} on {sc.name} ({tf:g} s) ...")
             meta = {"scenario": sc.name, "controller": name}
+            run: Trajectory | SimulationDiverged
             try:
-                run = simulate(ctl, sc.initial, t_final=tf, dt=dt, control=control, control_rate=control_rate,
+                run = simulate(ctl, sc.initial, t_final=tf, dt=dt, control=control, control_rate=control_rate,  # type: ignore[arg-type]
                                meta=meta, **scenario_simulation_kwargs(sc, seed))
             except SimulationDiverged as exc:
                 run = exc
