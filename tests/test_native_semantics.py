@@ -1,0 +1,419 @@
+"""Every primitive the native scalariser handles computes what XLA computes, special values included.
+
+The scalariser (:mod:`vtolpc.engines.native`) turns each primitive of a traced loop body into C++;
+its rule table is the dictionaries ``_UNARY_F`` and ``_BINARY`` plus the primitive names its
+``_Scalarizer.eqn`` and ``_Scalarizer.unary`` dispatch on (read here from the source, so a rule
+added later is a rule this module must exercise). Four loop bodies -- floating-point, integer,
+boolean and structural -- use every one of them; hypothesis draws their inputs with NaN, +-inf,
++-0.0 and subnormals among ordinary values, and each body runs once through a
+:class:`NativeLoop` and once through ``jax.vmap`` of the same function, in float64 and float32.
+Results must agree: NaN where XLA gives NaN, the same infinities, the same sign of a zero,
+finite values to the dtype's rounding.
+"""
+
+from __future__ import annotations
+
+import ast
+import inspect
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import vtolpc.engines.native as _native
+
+pytestmark = pytest.mark.skipif(not _native.native_available()[0], reason="no working C++ compiler")
+
+LANES = 5  # not a whole SIMD vector in either precision: the padding lanes are exercised too
+WIDTH = 4  # elements per drawn vector
+
+# Names the table accepts for other JAX versions or spellings; this JAX never emits them.
+_ALIASES = {"core_call", "closed_call", "copy_p", "custom_vjp_call_jaxpr", "custom_lin", "checkpoint", "scatter_add", "remat", "pjit",
+            "expand_dims"}  # remat: this JAX names jax.checkpoint "remat2", which the table lacks
+
+
+# ----------------------------------------------------------------------------- the rule table
+def _names_in(node, tables) -> set[str]:
+    """String constants (or the keys of a named table) that ``name`` is compared with in ``node``."""
+    found = set()
+    for cmp in ast.walk(node):
+        if not (isinstance(cmp, ast.Compare) and isinstance(cmp.left, ast.Name) and cmp.left.id == "name"):
+            continue
+        for op, right in zip(cmp.ops, cmp.comparators):
+            if isinstance(op, ast.Eq) and isinstance(right, ast.Constant):
+                found.add(right.value)
+            elif isinstance(op, ast.In) and isinstance(right, (ast.Tuple, ast.Set, ast.List)):
+                found |= {e.value for e in right.elts if isinstance(e, ast.Constant)}
+            elif isinstance(op, ast.In) and isinstance(right, ast.Name) and right.id in tables:
+                found |= set(tables[right.id])
+    return found
+
+
+def handled_primitives() -> set[str]:
+    """The primitive names the scalariser has a rule for."""
+    tree = ast.parse(inspect.getsource(_native._Scalarizer))
+    tables = {"_UNARY_F": _native._UNARY_F, "_BINARY": _native._BINARY}
+    methods = {f.name: f for f in ast.walk(tree) if isinstance(f, ast.FunctionDef)}
+    return _names_in(methods["eqn"], tables) | _names_in(methods["unary"], tables)
+
+
+def used_primitives(fn, *args) -> set[str]:
+    """The primitive names in the jaxpr of ``fn(*args)``, sub-jaxprs (jit, cond, scan, custom rules) included."""
+    seen = set()
+
+    def walk(jaxpr):
+        for eqn in jaxpr.eqns:
+            seen.add(eqn.primitive.name)
+            for v in eqn.params.values():
+                for sub in v if isinstance(v, (tuple, list)) else (v,):
+                    if hasattr(sub, "eqns"):
+                        walk(sub)
+                    elif hasattr(sub, "jaxpr") and hasattr(sub.jaxpr, "eqns"):
+                        walk(sub.jaxpr)
+
+    walk(jax.make_jaxpr(fn)(*args).jaxpr)
+    return seen
+
+
+# ----------------------------------------------------------------------------- the bodies
+@jax.custom_vjp
+def _custom_vjp_square(x):
+    return x * x
+
+
+_custom_vjp_square.defvjp(lambda x: (x * x, x), lambda x, g: (2.0 * x * g,))
+
+
+_FLOAT_OPS = {  # name -> f(a, b); one row of _float_body's output each
+    "sqrt": lambda a, b: jnp.sqrt(a), "rsqrt": lambda a, b: jax.lax.rsqrt(a), "exp": lambda a, b: jnp.exp(a),
+    "log": lambda a, b: jnp.log(a), "tanh": lambda a, b: jnp.tanh(a), "sin": lambda a, b: jnp.sin(a),
+    "cos": lambda a, b: jnp.cos(a), "tan": lambda a, b: jnp.tan(a), "asin": lambda a, b: jnp.arcsin(a),
+    "acos": lambda a, b: jnp.arccos(a), "atan": lambda a, b: jnp.arctan(a), "sinh": lambda a, b: jnp.sinh(a),
+    "cosh": lambda a, b: jnp.cosh(a), "asinh": lambda a, b: jnp.arcsinh(a), "acosh": lambda a, b: jnp.arccosh(a),
+    "atanh": lambda a, b: jnp.arctanh(a), "log1p": lambda a, b: jnp.log1p(a), "expm1": lambda a, b: jnp.expm1(a),
+    "exp2": lambda a, b: jnp.exp2(a), "cbrt": lambda a, b: jnp.cbrt(a), "erf": lambda a, b: jax.lax.erf(a),
+    "abs": lambda a, b: jnp.abs(a), "floor": lambda a, b: jnp.floor(a), "ceil": lambda a, b: jnp.ceil(a),
+    "logistic": lambda a, b: jax.nn.sigmoid(a), "sign": lambda a, b: jnp.sign(a), "neg": lambda a, b: -a,
+    "square": lambda a, b: jnp.square(a), "is_finite": lambda a, b: jnp.isfinite(a).astype(a.dtype),
+    "integer_pow3": lambda a, b: a**3, "integer_pow-2": lambda a, b: a**-2, "round_even": lambda a, b: jnp.round(a),
+    "round_away": lambda a, b: jax.lax.round(a), "trunc": lambda a, b: jnp.trunc(a),
+    "relu": lambda a, b: jax.nn.relu(a),
+    "add": lambda a, b: a + b, "sub": lambda a, b: a - b, "mul": lambda a, b: a * b, "div": lambda a, b: a / b,
+    "max": lambda a, b: jnp.maximum(a, b), "min": lambda a, b: jnp.minimum(a, b),
+    "atan2": lambda a, b: jnp.arctan2(a, b), "pow": lambda a, b: jnp.power(a, b), "rem": lambda a, b: jnp.fmod(a, b),
+    "clamp": lambda a, b: jnp.clip(a, -1.0, b),
+    "eq": lambda a, b: jnp.where(a == b, a, b), "ne": lambda a, b: jnp.where(a != b, a, b),
+    "lt": lambda a, b: jnp.where(a < b, a, b), "le": lambda a, b: jnp.where(a <= b, a, b),
+    "gt": lambda a, b: jnp.where(a > b, a, b), "ge": lambda a, b: jnp.where(a >= b, a, b),
+}
+_FLOAT_ROWS = list(_FLOAT_OPS)
+
+# Known differences from XLA, each reproduced by a strict xfail below and masked in the property
+# tests so that they check everything else: the vector log reads a subnormal input as a number
+# (XLA flushes it to zero: -inf), max / min / clamp do not order -0.0 below +0.0, and a sum
+# of -0.0 terms is -0.0 (XLA's reduction starts from +0.0).
+_SUBNORMAL_INPUT_DIFFERS = {"log"}
+_ZERO_SIGN_DIFFERS = {"max", "min", "clamp"}
+
+
+def _float_body(c):
+    """Every floating-point unary and binary rule on special values: ``(a, b, out) -> (a, b, out')``."""
+    a, b, _ = c
+    return a, b, jnp.stack([f(a, b) for f in _FLOAT_OPS.values()])
+
+
+def _int_body(c):
+    """The integer rules (``d`` is never zero: XLA's integer division by zero is not C++'s)."""
+    i, d, _ = c
+    ops = [
+        i + d, i - d, i * d, i // d, jax.lax.div(i, d), jax.lax.rem(i, d), i % d, jnp.maximum(i, d), jnp.minimum(i, d),
+        i & d, i | d, i ^ d, ~i, -i, jnp.abs(i), jnp.sign(i), i**2, jnp.clip(i, -7, d),
+        jnp.where(i < d, 1, 0), jnp.where(i <= d, 1, 0), jnp.where(i == d, 1, 0), jnp.where(i != d, 1, 0),
+        jnp.where(i > d, 1, 0), jnp.where(i >= d, 1, 0), jnp.int32(3) * i - 1,
+    ]
+    return i, d, jnp.stack([o.astype(i.dtype) for o in ops])
+
+
+def _bool_body(c):
+    """Boolean rules and conversions between bool, int and float (``x`` floats with specials)."""
+    p, q, x, _ = c
+    ops = [p & q, p | q, p ^ q, ~p, x.astype(bool), jnp.all(p) & q, jnp.any(q) | p, jnp.isnan(x), jnp.isinf(x)]
+    back = [o.astype(x.dtype) + o.astype(jnp.int32).astype(x.dtype) for o in ops]
+    return p, q, x, jnp.stack(back + [x.astype(jnp.int32).astype(x.dtype) * 0 + jnp.where(jnp.isfinite(x), 1.0, 2.0)])
+
+
+def _struct_body(c):
+    """Shape, indexing, reduction, control-flow and call rules; ``a`` is a (WIDTH,) vector with specials."""
+    a, M, k, _ = c
+    S = jnp.reshape(jnp.concatenate([a, a[::-1]]), (2, WIDTH))  # concatenate, rev, reshape
+    T = jnp.transpose(M) @ M + jnp.einsum("i,j->ij", a, a)  # transpose, dot_general
+    lo, hi = jnp.split(a, 2)  # split
+    st_ = jnp.stack([lo, hi])  # stack
+    sl = jax.lax.slice(a, (1,), (3,))
+    red = jnp.stack([jnp.sum(a), jnp.max(a), jnp.min(a), jnp.prod(a), jnp.sum(S[0] * S[1])])
+    iota = jnp.arange(WIDTH, dtype=a.dtype)
+    j = jnp.clip(k, -1, WIDTH)  # an index computed in the loop, out of range included (XLA clamps)
+    dyn = jax.lax.dynamic_slice(a, (j,), (2,))
+    upd = jax.lax.dynamic_update_slice(a, jnp.stack([a[0], a[0]]), (j,))
+    g = a[jnp.array([3, 0, 2])]  # gather at constant indices
+    sc = a.at[1].set(a[2])  # scatter (scatter-add: _scatter_add_body)
+    am = jnp.stack([jnp.argmax(a), jnp.argmin(a)]).astype(a.dtype)
+    br = jax.lax.cond(k > 1, lambda v: v * 2.0, lambda v: -v, a)
+    sw = jax.lax.switch(jnp.clip(k, 0, 2), [lambda v: v, lambda v: v + 1.0, lambda v: v * v], a)
+    loop = jax.lax.fori_loop(0, 3, lambda n, v: v * 0.5 + n, a)
+    sel = jax.lax.select_n(jnp.clip(k, 0, 2).astype(jnp.int32), a, -a, a * a)
+    call = jax.jit(lambda v: v + 1.0)(a) + _custom_vjp_square(a)
+    grad = jax.grad(lambda v: jnp.sum(v * v + jnp.sin(v)))(a)  # add_any
+    misc = jax.lax.optimization_barrier(a) + jnp.copy(a) + jax.lax.reduce_precision(
+        a, exponent_bits=np.finfo(a.dtype).nexp, mantissa_bits=np.finfo(a.dtype).nmant)
+    ex = jnp.expand_dims(a, 0)[0] + jnp.squeeze(a[None, :], 0)
+    flat = jnp.concatenate([
+        S.reshape(-1), T.reshape(-1), st_.reshape(-1), sl, red, iota, dyn, upd, g, sc, am, br, sw, loop, sel, call,
+        grad, misc, ex, jnp.broadcast_to(a[0], (2,)),
+    ])
+    return a, M, k, flat
+
+
+# ----------------------------------------------------------------------------- inputs
+def _specials(dtype):
+    fi = np.finfo(dtype)
+    tiny_sub = fi.smallest_subnormal
+    return [np.nan, np.inf, -np.inf, 0.0, -0.0, tiny_sub, -tiny_sub, 7 * tiny_sub, fi.tiny, -fi.tiny, 1.0, -1.0,
+            0.5, -0.5, 2.5, -2.5, 3.0]
+
+
+def _floats(dtype):
+    """Finite moderate values (so that libm and XLA's approximations agree to rounding) or a special one."""
+    return st.one_of(st.sampled_from(_specials(dtype)), st.floats(-40.0, 40.0, width=np.finfo(dtype).bits))
+
+
+def _array(draw, elements, shape, dtype):
+    n = int(np.prod(shape))
+    return np.asarray(draw(st.lists(elements, min_size=n, max_size=n)), dtype).reshape(shape)
+
+
+@st.composite
+def _float_carry(draw, dtype):
+    e = _floats(dtype)
+    a = _array(draw, e, (LANES, WIDTH), dtype)
+    b = _array(draw, e, (LANES, WIDTH), dtype)
+    return a, b, np.zeros((LANES,) + jax.eval_shape(_float_body, (a[0], b[0], 0))[2].shape, dtype)
+
+
+@st.composite
+def _int_carry(draw):
+    i = _array(draw, st.integers(-1000, 1000), (LANES, WIDTH), np.int32)
+    d = _array(draw, st.integers(-50, 50).filter(bool), (LANES, WIDTH), np.int32)
+    return i, d, np.zeros((LANES,) + jax.eval_shape(_int_body, (i[0], d[0], 0))[2].shape, np.int32)
+
+
+@st.composite
+def _bool_carry(draw, dtype):
+    p = _array(draw, st.booleans(), (LANES, WIDTH), bool)
+    q = _array(draw, st.booleans(), (LANES, WIDTH), bool)
+    x = _array(draw, _floats(dtype), (LANES, WIDTH), dtype)
+    return p, q, x, np.zeros((LANES,) + jax.eval_shape(_bool_body, (p[0], q[0], x[0], 0))[3].shape, dtype)
+
+
+@st.composite
+def _struct_carry(draw, dtype):
+    a = _array(draw, _floats(dtype), (LANES, WIDTH), dtype)
+    M = _array(draw, st.floats(-3.0, 3.0, width=np.finfo(dtype).bits), (LANES, WIDTH, WIDTH), dtype)
+    k = _array(draw, st.integers(-3, WIDTH + 2), (LANES,), np.int32)
+    return a, M, k, np.zeros((LANES,) + jax.eval_shape(_struct_body, (a[0], M[0], k[0], 0))[3].shape, dtype)
+
+
+# ----------------------------------------------------------------------------- checks
+_TOL = {np.dtype(np.float64): 1e-12, np.dtype(np.float32): 3e-5}
+_LOOPS: dict = {}
+_REFERENCE: dict = {}
+
+
+def _run_both(body, carry, dtype):
+    """``body`` applied once by the native kernel and by XLA, to a batched carry."""
+    key = (body.__name__, np.dtype(dtype).name)
+    if key not in _LOOPS:  # one C++ build per body and precision, shared by every example
+        one = jax.tree_util.tree_map(lambda x: x[0], carry)
+        _LOOPS[key] = _native.NativeLoop(body, one, dtype)
+        _REFERENCE[key] = jax.jit(jax.vmap(body))
+    return _LOOPS[key](carry, 1), _REFERENCE[key](carry)
+
+
+def assert_same_values(got, want, rtol, *, zero_sign=True):
+    """Same NaNs, same infinities, same sign of zeros, finite values within ``rtol`` (relative and absolute)."""
+    got, want = np.asarray(got), np.asarray(want)
+    assert got.dtype == want.dtype and got.shape == want.shape, (got.dtype, want.dtype, got.shape, want.shape)
+    if not np.issubdtype(want.dtype, np.floating):
+        np.testing.assert_array_equal(got, want)
+        return
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(want), err_msg="NaN pattern")
+    np.testing.assert_array_equal(np.isposinf(got), np.isposinf(want), err_msg="+inf pattern")
+    np.testing.assert_array_equal(np.isneginf(got), np.isneginf(want), err_msg="-inf pattern")
+    if zero_sign:
+        zeros = (got == 0) & (want == 0)
+        np.testing.assert_array_equal(np.signbit(got[zeros]), np.signbit(want[zeros]), err_msg="sign of zero")
+    fin = np.isfinite(want)
+    np.testing.assert_allclose(got[fin], want[fin], rtol=rtol, atol=rtol)
+
+
+def _check(body, carry, dtype):
+    got, want = _run_both(body, carry, dtype)
+    rtol = _TOL[np.dtype(dtype)]
+    if body is not _float_body:  # the sums of the structural body may differ in the sign of a zero (see below)
+        for g, w in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(want)):
+            assert_same_values(g, w, rtol, zero_sign=body is not _struct_body)
+        return
+    a = carry[0]
+    subnormal = (a != 0) & (np.abs(a) < np.finfo(dtype).tiny)
+    g_out, w_out = np.asarray(got[2]).copy(), np.asarray(want[2]).copy()
+    for row, name in enumerate(_FLOAT_ROWS):
+        g, w = g_out[:, row], w_out[:, row]
+        if name in _SUBNORMAL_INPUT_DIFFERS:
+            g[subnormal] = w[subnormal] = 0
+        try:
+            assert_same_values(g, w, rtol, zero_sign=name not in _ZERO_SIGN_DIFFERS)
+        except AssertionError as e:
+            raise AssertionError(f"{name}: {e}") from None
+    for g, w in zip(got[:2], want[:2]):
+        assert_same_values(g, w, 0)
+
+
+DTYPES = pytest.mark.parametrize("dtype", [np.float64, np.float32], ids=["float64", "float32"])
+FEW = settings(max_examples=12, deadline=None)
+
+
+@DTYPES
+@FEW
+@given(data=st.data())
+def test_float_rules_follow_xla_on_special_values(dtype, data):
+    _check(_float_body, data.draw(_float_carry(dtype)), dtype)
+
+
+@DTYPES
+@FEW
+@given(carry=_int_carry())
+def test_integer_rules_follow_xla(dtype, carry):
+    _check(_int_body, carry, dtype)
+
+
+@DTYPES
+@FEW
+@given(data=st.data())
+def test_boolean_rules_and_conversions_follow_xla(dtype, data):
+    _check(_bool_body, data.draw(_bool_carry(dtype)), dtype)
+
+
+@DTYPES
+@FEW
+@given(data=st.data())
+def test_structural_rules_follow_xla_on_special_values(dtype, data):
+    _check(_struct_body, data.draw(_struct_carry(dtype)), dtype)
+
+
+def _sign(c):
+    return jnp.sign(c)
+
+
+@DTYPES
+def test_sign_at_zero_and_nan(dtype):
+    """``sign(+-0) = +-0`` and ``sign(NaN) = NaN``, as XLA gives them, on every lane."""
+    a = np.array([0.0, -0.0, np.nan, -np.nan, np.inf, -np.inf, 3.0, -np.finfo(dtype).tiny], dtype)
+    got, want = _run_both(_sign, a, dtype)
+    np.testing.assert_array_equal(np.signbit(np.asarray(want)[:2]), [False, True])
+    assert_same_values(got, want, 0)
+
+
+@pytest.mark.xfail(strict=True, reason="the native float64 log reads a subnormal as a number; XLA flushes it to zero (log = -inf)")
+def test_log_of_a_subnormal_is_minus_infinity():
+    tiny = np.finfo(np.float64).smallest_subnormal
+    got, want = _run_both(_log, np.array([tiny, 7 * tiny, -tiny], np.float64), np.float64)
+    assert_same_values(got, want, 0)
+
+
+@DTYPES
+@pytest.mark.xfail(strict=True, reason="native sign of a subnormal returns the subnormal itself (it compares equal to "
+                   "zero with denormals flushed); XLA gives a signed zero")
+def test_sign_of_a_subnormal_is_a_signed_zero(dtype):
+    tiny = np.finfo(dtype).smallest_subnormal
+    got, want = _run_both(_sign, np.array([tiny, -tiny, 3 * tiny], dtype), dtype)
+    assert_same_values(got, want, 0)
+
+
+@DTYPES
+@pytest.mark.xfail(strict=True, reason="native max/min pick the second operand on a tie, so max(+0, -0) can be -0; XLA orders -0 < +0")
+def test_max_and_min_order_signed_zeros(dtype):
+    a = np.array([0.0, -0.0, 0.0, -0.0], dtype)
+    b = np.array([-0.0, 0.0, 0.0, -0.0], dtype)
+    got, want = _run_both(_max_min, (a, b), dtype)
+    for g, w in zip(got, want):
+        assert_same_values(g, w, 0)
+
+
+@pytest.mark.xfail(strict=True, reason="a native sum of -0.0 terms is -0.0; XLA's reduce_sum starts from +0.0 and gives +0.0")
+def test_sum_of_negative_zeros_is_positive_zero():
+    a = np.full((LANES, WIDTH), -0.0)
+    got, want = _run_both(_sum, a, np.float64)
+    assert_same_values(got, want, 0)
+
+
+def _scatter_add_body(c):
+    """``.at[...].add`` twice at one index: scatter-add."""
+    return c.at[jnp.array([0, 0, 2])].add(c[3])
+
+
+@FEW
+@given(data=st.data())
+def test_scatter_add_follows_xla(data):
+    dtype = np.float64  # float32: see test_scatter_add_builds_in_float32
+    a = _array(data.draw, _floats(dtype), (LANES, WIDTH), dtype)
+    got, want = _run_both(_scatter_add_body, a, dtype)
+    assert_same_values(got, want, _TOL[np.dtype(dtype)], zero_sign=False)
+
+
+@pytest.mark.xfail(strict=True, reason="scatter-add in a float32 loop: the scalariser binds the index map with "
+                   "float64 operands and fails with an MLIR verifier error")
+def test_scatter_add_builds_in_float32():
+    _native.NativeLoop(_scatter_add_body, np.zeros(WIDTH, np.float32), np.float32)
+
+
+def _sum(c):
+    return jnp.sum(c) + c * 0
+
+
+def _log(c):
+    return jnp.log(c)
+
+
+def _max_min(c):
+    a, b = c
+    return jnp.maximum(a, b), jnp.minimum(a, b)
+
+
+@pytest.mark.xfail(strict=True, reason="the scalariser folds x * 0 (a literal zero) to 0, but NaN * 0 and inf * 0 are NaN in XLA")
+def test_multiplying_by_a_literal_zero_keeps_nan():
+    def body(c):
+        return c * 0.0 + 1.0
+
+    x = np.array([np.nan, np.inf, 1.0, -np.inf], np.float64)
+    got = _native.NativeLoop(body, x[0], np.float64)(x, 1)
+    assert_same_values(got, jax.vmap(body)(x), 0)
+
+
+def test_every_handled_primitive_is_exercised():
+    """The bodies above use every primitive of the rule table (the aliases of other JAX versions aside)."""
+    f, i, b, s = np.float64, np.int32, bool, np.float64
+    a = np.zeros(WIDTH, f)
+    used = (
+        used_primitives(_float_body, (a, a, 0))
+        | used_primitives(_int_body, (np.zeros(WIDTH, i), np.ones(WIDTH, i), 0))
+        | used_primitives(_bool_body, (np.zeros(WIDTH, b), np.zeros(WIDTH, b), a, 0))
+        | used_primitives(_struct_body, (np.zeros(WIDTH, s), np.zeros((WIDTH, WIDTH), s), np.int32(0), 0))
+        | used_primitives(_scatter_add_body, a)
+    )
+    table = handled_primitives()
+    assert {"sign", "add", "scan", "cond", "dot_general"} <= table  # the table was read
+    missing = table - _ALIASES - used
+    assert not missing, f"handled but never exercised: {sorted(missing)}"
