@@ -11,7 +11,6 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import jax
@@ -96,15 +95,14 @@ def test_simulate_out_is_a_directory(no_simulation, tmp_path):
     assert_one_line_error(invoke("simulate", "paper-case1", "--out", d), 2, "is a directory")
 
 
-@pytest.mark.skipif(not hasattr(os, "geteuid") or os.geteuid() == 0, reason="root can write anywhere")
-def test_simulate_out_unwritable_directory(no_simulation, tmp_path):
-    d = tmp_path / "ro"
-    d.mkdir()
-    d.chmod(0o500)
-    try:
-        assert_one_line_error(invoke("simulate", "paper-case1", "--out", d / "run.npz"), 2, "not writable")
-    finally:
-        d.chmod(0o700)
+@pytest.mark.parametrize(
+    "where, words",
+    [("file.txt/run.npz", ["is not a directory"]), ("file.txt/sub/run.npz", ["does not exist"])],
+)
+def test_simulate_out_unwritable_location(no_simulation, tmp_path, where, words):
+    """A path under a regular file can be created by no user, root included: refused before simulating."""
+    (tmp_path / "file.txt").write_text("")
+    assert_one_line_error(invoke("simulate", "paper-case1", "--out", tmp_path / where), 2, "--out", *words)
 
 
 def test_typer_usage_errors_exit_2(no_simulation):
@@ -378,18 +376,19 @@ def test_enable_compilation_cache_unusable_dir(tmp_path):
 
 @pytest.mark.slow
 def test_second_run_uses_the_persistent_cache(tmp_path):
+    """The second identical run compiles nothing: it writes no cache entry and rebuilds no kernel
+    (every entry keeps its modification time), so it was served from the cache."""
     cache = tmp_path / "cache"
     env = {**os.environ, _cache.ENV_VAR: str(cache)}
     cmd = [sys.executable, "-c", "from vtolpc.cli.main import main; main()", "simulate", "paper-case1", "--t-final", "0.5"]
-    times = []
+    entries = []
     for _ in range(2):
-        t0 = time.perf_counter()
         proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
-        times.append(time.perf_counter() - t0)
         assert proc.returncode == 0, proc.stderr
         # the native engine's kernel (or, without a compiler, XLA's compiled scan) is cached
         assert list((cache / "native").glob("loop-*.so")) or list(cache.glob("jit__run-*")), "no cache entry"
-    assert times[1] < times[0], times
+        entries.append({p: p.stat().st_mtime_ns for p in cache.rglob("*") if p.is_file()})
+    assert entries[1] == entries[0]
 
 
 # ----------------------------------------------------------------------------- helpers

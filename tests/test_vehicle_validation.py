@@ -117,8 +117,17 @@ def test_vertical_saturation_bound_must_be_below_gravity(M3, g):
 
 
 def test_horizontal_saturation_bounds_are_free():
+    """Only M3 < g is required: horizontal bounds far above g are accepted and are the ones in force."""
+    veh = v.Vehicle.paper()
     pmpc = v.NestedSaturation(saturation=v.TanhSaturation([50.0, 50.0, 9.0]))
-    v.PositionController(pmpc, v.FixedHeadingExtraction(), v.ChaturvediAttitude(), v.Vehicle.paper(), v.Target())
+    assert 50.0 > float(veh.gravity) > 9.0
+    assert pmpc.check_vehicle(veh) is None
+    ctl = v.PositionController(pmpc, v.FixedHeadingExtraction(), v.ChaturvediAttitude(), veh, v.Target())
+    np.testing.assert_array_equal(np.asarray(ctl.pmpc.saturation.bound), [50.0, 50.0, 9.0])
+    out = ctl(v.State(np.array([100.0, 0.0, 0.0]), np.zeros(3), np.eye(3), np.zeros(3)), np.zeros(ctl.integral_dim))
+    assert np.isfinite(float(out.thrust)) and np.all(np.isfinite(np.asarray(out.torque)))
+    with raises("M3"):  # the vertical bound alone is constrained
+        v.NestedSaturation(saturation=v.TanhSaturation([50.0, 50.0, 10.0])).check_vehicle(veh)
 
 
 # ----------------------------------------------------------------------------- attitude stabiliser
