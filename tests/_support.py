@@ -15,6 +15,25 @@ import vtolpc
 E3 = np.array([0.0, 0.0, 1.0])
 
 
+# ----------------------------------------------------------------------------- hover closed forms
+def tanh_level_inverse(y, lam=1.0, M=5.0):
+    """The input of the level ``lam sigma(s / lam)``, ``sigma = M tanh(s / M)``, that outputs ``y``:
+    ``lam M atanh(y / (lam M))``."""
+    return lam * M * np.arctanh(y / (lam * M))
+
+
+def static_offset(d, level_inverse=tanh_level_inverse, lam=0.4, K2=0.4):
+    """Hover offset of eq. (9) for the deficit ``d = g (rho - 1)``: ``K2 xt3 = lam sigma^-1(sigma^-1(d) / lam)``."""
+    return level_inverse(level_inverse(d), lam) / K2
+
+
+def pid_tanh_offset(d, Kg=0.5, Kq=1.0, M=5.0):
+    """Hover offset of eq. (11) with ``sigma = M tanh(s / M)``: ``sigma(yc) + v1 = sigma^-1(d)`` with
+    ``yc = d``, so the anti-windup level supplies ``sigma^-1(d) - sigma(d)`` and
+    ``Kq qe = Kg sigma^-1((sigma^-1(d) - sigma(d)) / Kg)``."""
+    return tanh_level_inverse(tanh_level_inverse(d, M=M) - M * np.tanh(d / M), Kg, M) / Kq
+
+
 # ----------------------------------------------------------------------------- SO(3), NumPy
 def hat_np(w):
     w = np.asarray(w, dtype=float)

@@ -19,6 +19,7 @@ import pytest
 
 import vtolpc
 from _cli_support import assert_one_line_error, cache_dir, invoke  # noqa: F401  (cache_dir: an autouse fixture)
+from _support import static_offset
 import vtolpc.analysis.laws as laws_module
 from vtolpc import SimulationDiverged, State, Trajectory
 from vtolpc.analysis.laws import PMPC_LAWS, SATURATIONS, build_pmpc, position_law_metrics
@@ -179,11 +180,12 @@ def test_simulate_defaults_are_the_scenarios(fake_simulate):
     assert type(call["controller"].pmpc) is vtolpc.NestedSaturation
     assert type(call["controller"].pmpc.saturation) is vtolpc.TanhSaturation
     assert float(call["controller"].vehicle.mass) == 1.8 and float(call["plant"].mass) == 2.0
-    # eq. (9) keeps a ~3.12 m offset under the 10 % mass error: a warning on stderr, not an error
+    # eq. (9) keeps a ~3 m offset under the 10 % mass error: a warning on stderr, not an error
+    offset = f"{static_offset(2.0 / 1.8 * 9.81 - 9.81):.4g} m"  # the closed form, printed as the CLI prints it
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("vtolpc: warning: ")
-    assert "3.12 m" in lines[0] and "by design" in lines[0]
-    assert "predicted steady offset 3.12 m" in result.stdout
+    assert offset in lines[0] and "by design" in lines[0]
+    assert f"predicted steady offset {offset}" in result.stdout
 
 
 def test_simulate_saturation_alone_keeps_the_papers_law(fake_simulate, tmp_path):
@@ -194,7 +196,9 @@ def test_simulate_saturation_alone_keeps_the_papers_law(fake_simulate, tmp_path)
     assert type(pmpc) is vtolpc.NestedSaturation and type(pmpc.saturation) is vtolpc.LinearZoneSaturation
     p = Trajectory.load(out).meta["parameters"]
     assert (p["pmpc"], p["saturation"]) == ("nested-saturation", "linear-zone")
-    assert "2.725 m" in result.stderr  # the hover analysis of eq. (9) with the linear zone: a 2.725 m offset
+    # eq. (9) with the linear zone: every level works in its linear part (|s| <= 3), so K2 xt3 = d
+    d = 9.81 * (2.0 / 1.8 - 1.0)
+    assert f"{static_offset(d, level_inverse=lambda y, lam=1.0: y):.4g} m" in result.stderr
 
 
 def test_simulate_paper_case_has_no_warning(fake_simulate):

@@ -207,11 +207,17 @@ def test_perturbed_trajectory_saves_with_its_perturbation_metadata(forced, tmp_p
     assert p["seed"] == 1 and p["disturbance"]["type"] == "RandomDisturbance" and p["disturbance"]["force_bound"] == 0.5
 
 
-def test_disturbance_changes_the_motion_by_the_expected_amount(plain, forced):
-    """Over 0.75 s a force <= 0.5 N on 2 kg moves the vehicle by at most 0.5/2 t^2/2 ~ 7 cm (plus the
-    closed loop's reaction, small over so short a time), and visibly more than rounding."""
-    dx = np.abs(forced[0].x - plain.x).max()
-    assert 1e-5 < dx < 0.15
+def test_disturbance_changes_the_motion_by_the_expected_amount(case1, plain, forced):
+    """Over T = 0.75 s a force <= F = 0.5 N on m = 2 kg moves the vehicle by at most (F/m) T^2/2, and a
+    torque <= 0.5 N m tilts its thrust by at most (M/J) t^2/2, which moves it by at most
+    g (M/J) T^4/24 (the worst case, held in one direction; the loop only opposes it); and visibly
+    more than the rounding of a 1 ms step (1e-12 m)."""
+    veh = case1[1].vehicle
+    m, g, J = float(veh.mass), float(veh.gravity), float(np.min(np.linalg.eigvalsh(np.asarray(veh.inertia))))
+    bound = 0.5 / m * T_SHORT**2 / 2 + g * (0.5 / J) * T_SHORT**4 / 24
+    for run in forced.values():
+        dx = np.abs(run.x - plain.x).max()
+        assert 1e-9 < dx < bound, (dx, bound)
 
 
 def test_invalid_perturbation_arguments(case1):

@@ -42,6 +42,7 @@ from vtolpc.analysis.laws import (
 )
 from vtolpc.control.pmpc.paper import NestedSaturation, NestedSaturationIntegral, SaturatedPID
 from vtolpc.control.saturation import LinearZoneSaturation, TanhSaturation
+from _support import pid_tanh_offset, static_offset, tanh_level_inverse
 
 G = 9.81
 J_PAPER = 1.2416 * np.eye(3)
@@ -53,6 +54,12 @@ def vehicle(mass):
 
 
 NOMINAL = vehicle(1.8)  # the mass-mismatch scenario's controller model; the plant is 2 kg
+
+
+def _d(rho):
+    """The hover deficit ``g (rho - 1)`` (m/s^2) for ``rho = m_true / m_nominal``."""
+    return G * (rho - 1.0)
+
 
 LAWS = {
     "nested-saturation": NestedSaturation(),  # eq. (9), paper gains
@@ -254,18 +261,12 @@ def test_hover_equilibrium_is_an_equilibrium(law, rho):
     np.testing.assert_allclose(np.asarray(law.integral_rate(xt, jnp.zeros(3), z, NOMINAL)), 0.0, atol=1e-9)
 
 
-def _static_offset_tanh(d, M=5.0, lam=0.4, K2=0.4):
-    """(9) with sigma = M tanh(s/M): K2 xt3 = lam M atanh(M atanh(d/M) / (lam M))."""
-    s0 = M * math.atanh(d / M)
-    return lam * M * math.atanh(s0 / (lam * M)) / K2
-
-
 def test_static_law_offset_formula():
     """(9), paper gains, 10 % light nominal: the ~3 m offset, from the closed form."""
     eq = NestedSaturation().hover_equilibrium(10 / 9, NOMINAL)
     assert eq.exists
-    assert eq.offset[2] == pytest.approx(_static_offset_tanh(G / 9), rel=1e-12)
-    assert eq.offset[2] == pytest.approx(3.12, abs=0.01)
+    assert eq.offset[2] == pytest.approx(static_offset(G / 9), rel=1e-12)
+    assert eq.offset[2] > 3.0  # the ~3 m of the scenario's description
     assert eq.offset[:2].tolist() == [0.0, 0.0]
     # lighter than believed: it hovers above the set point (e3 is down)
     assert NestedSaturation().hover_equilibrium(0.9, NOMINAL).offset[2] < 0
@@ -274,12 +275,8 @@ def test_static_law_offset_formula():
 def test_pid_tanh_offset_and_linear_zone_removes_it():
     """SPEC section 5: with tanh sigma(yc) != yc, so qe (= the offset) is 3.47 cm at 10 %; a linear zone gives 0."""
     tanh = SaturatedPID().hover_equilibrium(10 / 9, NOMINAL)
-    d = G / 9
-    sig, sig_inv = 5 * math.tanh(d / 5), 5 * math.atanh(d / 5)
-    expected = 0.5 * 5 * math.atanh((sig_inv - sig) / (0.5 * 5)) / 1.0  # (Kg/Kq) sigma^-1((sigma^-1(d) - sigma(d))/Kg)
-    assert tanh.offset[2] == pytest.approx(expected, rel=1e-12)
-    assert tanh.offset[2] == pytest.approx(0.0347, abs=1e-4)
-    assert SaturatedPID().hover_equilibrium(1.25, NOMINAL).offset[2] == pytest.approx(0.414, abs=1e-3)
+    assert tanh.offset[2] == pytest.approx(pid_tanh_offset(_d(10 / 9)), rel=1e-12)
+    assert SaturatedPID().hover_equilibrium(1.25, NOMINAL).offset[2] == pytest.approx(pid_tanh_offset(_d(1.25)), rel=1e-12)
     lz = SaturatedPID(saturation=LinearZoneSaturation(5.0, 3.0)).hover_equilibrium(1.25, NOMINAL)
     assert lz.offset.tolist() == [0.0, 0.0, 0.0]
     np.testing.assert_allclose(lz.integral_state[:3], [0, 0, hover_deficit(1.25, G) / 1.0])
@@ -299,7 +296,8 @@ def test_static_law_cannot_hold_hover_at_20_percent():
     assert info.value.equilibrium.failing_level.name == "lam sigma (lam*M3)"
     # the lighter end fails too, by less
     low = NestedSaturation().hover_equilibrium(0.8, NOMINAL)
-    assert not low.exists and low.failing_level.shortfall == pytest.approx(0.0732, abs=1e-4)
+    # the inner level must output sigma^-1(|d|) but supplies at most lam M3 = 2
+    assert not low.exists and low.failing_level.shortfall == pytest.approx(tanh_level_inverse(-_d(0.8)) - 2.0, rel=1e-9)
 
 
 def test_integral_laws_pass_the_default_range():
@@ -316,17 +314,18 @@ def test_max_offset_rejects_the_tanh_pid_and_the_static_law():
     with pytest.raises(HoverAuthorityError, match=r"offset 3.12 m"):
         check_hover_authority(NestedSaturation(), NOMINAL, 10 / 9, max_offset=1.0)
     (eq,) = check_hover_authority(NestedSaturation(), NOMINAL, 10 / 9)
-    assert eq.offset_norm == pytest.approx(3.12, abs=0.01)
+    assert eq.offset_norm == pytest.approx(static_offset(G / 9), rel=1e-12)
 
 
 @pytest.mark.parametrize(
     "law, rho, level, needed, available",
-    [
-        (NestedSaturationIntegral(lam2=0.5), 1.25, "lam2 sigma (lam2*M3)", 2.751, 2.5),
-        (NestedSaturationIntegral(lam1=0.25), 1.25, "lam1 sigma (lam1*M3)", 2.684, 1.25),
-        (SaturatedPID(Kg=0.05), 1.25, "anti-windup Kg sigma(Kg^-1 Kq qe) (Kg3*M3)", 0.4103, 0.25),
-        (SaturatedPID(saturation=LinearZoneSaturation(5.0, 3.0)), 1.6, "outer sigma(sigma(yc) + v1) (M3)", 5.886, 5.0),
-        (NestedSaturationIntegral(), 0.45, "outer sigma (M3)", 5.3955, 5.0),
+    [  # needed: what the failing level must output, from the chain of level inverses (sigma = 5 tanh(s/5))
+        (NestedSaturationIntegral(lam2=0.5), 1.25, "lam2 sigma (lam2*M3)", tanh_level_inverse(tanh_level_inverse(_d(1.25)), 2.0), 2.5),
+        (NestedSaturationIntegral(lam1=0.25), 1.25, "lam1 sigma (lam1*M3)", tanh_level_inverse(_d(1.25)), 1.25),
+        (SaturatedPID(Kg=0.05), 1.25, "anti-windup Kg sigma(Kg^-1 Kq qe) (Kg3*M3)",
+         tanh_level_inverse(_d(1.25)) - 5.0 * math.tanh(_d(1.25) / 5.0), 0.25),
+        (SaturatedPID(saturation=LinearZoneSaturation(5.0, 3.0)), 1.6, "outer sigma(sigma(yc) + v1) (M3)", _d(1.6), 5.0),
+        (NestedSaturationIntegral(), 0.45, "outer sigma (M3)", -_d(0.45), 5.0),
     ],
 )
 def test_rejects_designs_that_cannot_hold_hover(law, rho, level, needed, available):
@@ -334,7 +333,7 @@ def test_rejects_designs_that_cannot_hold_hover(law, rho, level, needed, availab
         law.check_hover_authority(NOMINAL, rho)
     bad = info.value.equilibrium.failing_level
     assert bad.name == level
-    assert bad.needed == pytest.approx(needed, abs=1e-3) and bad.available == pytest.approx(available)
+    assert bad.needed == pytest.approx(needed, rel=1e-9) and bad.available == pytest.approx(available)
     assert f"shortfall of {bad.shortfall:.4g} m/s^2" in str(info.value) and level in str(info.value)
     assert not law.check_hover_authority(NOMINAL, rho, raise_on_failure=False)[0].exists
 
@@ -504,7 +503,7 @@ def test_full_vehicle_static_law_offset(mismatch):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("error, offset", [("10%", 0.0347), ("20%", 0.414)])
+@pytest.mark.parametrize("error, offset", [("10%", pid_tanh_offset(_d(2.0 / 1.8))), ("20%", pid_tanh_offset(_d(2.0 / 1.6)))])
 def test_full_vehicle_tanh_pid_keeps_the_spec_offset(mismatch, error, offset):
     """(11) with tanh: sigma(yc) != yc, so the equilibrium has qe = xt != 0 (SPEC section 5)."""
     sc, runs = mismatch[error]
