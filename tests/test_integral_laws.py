@@ -290,8 +290,10 @@ def test_static_law_cannot_hold_hover_at_20_percent():
         check_hover_authority(NestedSaturation(), NOMINAL, (0.8, 1.25))
     msg = str(info.value)
     assert isinstance(info.value, ValueError)
-    for part in ("NestedSaturation", "m_true/m_nominal = 1.25", "level 'lam sigma (lam*M3)'", "must supply 2.684 m/s^2",
-                 "authority is 2 m/s^2", "shortfall of 0.6836 m/s^2", "(1.23 N)"):
+    needed = tanh_level_inverse(_d(1.25))  # sigma^-1(d): what the inner level must output
+    short = needed - 2.0
+    for part in ("NestedSaturation", "m_true/m_nominal = 1.25", "level 'lam sigma (lam*M3)'", f"must supply {needed:.4g} m/s^2",
+                 "authority is 2 m/s^2", f"shortfall of {short:.4g} m/s^2", f"({short * 1.8:.4g} N)"):
         assert part in msg, (part, msg)
     assert info.value.equilibrium.failing_level.name == "lam sigma (lam*M3)"
     # the lighter end fails too, by less
@@ -309,9 +311,10 @@ def test_integral_laws_pass_the_default_range():
 
 
 def test_max_offset_rejects_the_tanh_pid_and_the_static_law():
-    with pytest.raises(HoverAuthorityError, match=r"steady position offset 0.4143 m, more than max_offset = 0.01 m by 0.4043 m"):
+    worst = pid_tanh_offset(_d(1.25))  # the larger offset of the default range (0.8, 1.25)
+    with pytest.raises(HoverAuthorityError, match=rf"steady position offset {worst:.4g} m, more than max_offset = 0.01 m by {worst - 0.01:.4g} m"):
         check_hover_authority(SaturatedPID(), NOMINAL, max_offset=0.01)
-    with pytest.raises(HoverAuthorityError, match=r"offset 3.12 m"):
+    with pytest.raises(HoverAuthorityError, match=rf"offset {static_offset(_d(10 / 9)):.3g} m"):
         check_hover_authority(NestedSaturation(), NOMINAL, 10 / 9, max_offset=1.0)
     (eq,) = check_hover_authority(NestedSaturation(), NOMINAL, 10 / 9)
     assert eq.offset_norm == pytest.approx(static_offset(G / 9), rel=1e-12)
