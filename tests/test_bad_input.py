@@ -29,6 +29,24 @@ def _bad_initial(tmp_path):
     return f
 
 
+_HEADER = "x,y,z,vx,vy,vz,qw,qx,qy,qz,wx,wy,wz\n"
+BAD_INITIAL_FILES = pytest.mark.parametrize(
+    "rows, words",
+    [
+        ("nan,0,0,0,0,0,1,0,0,0,0,0,0\n", ["line 2", "column x", "not finite"]),
+        ("0,0,0,0,0,0,0,0,0,0,0,0,0\n", ["line 2", "quaternion", "zero"]),
+        ("", ["no initial conditions"]),
+    ],
+    ids=["nan", "zero-quaternion", "header-only"],
+)
+
+
+def _initial_file(tmp_path, rows):
+    f = tmp_path / "initial.csv"
+    f.write_text(_HEADER + rows)
+    return f
+
+
 # ----------------------------------------------------------------------------- verify
 @pytest.mark.parametrize(
     "extra, words",
@@ -42,6 +60,14 @@ def _bad_initial(tmp_path):
         (["--dt", "0"], ["--dt"]),
         (["--threads", "0"], ["--threads"]),
         (["--initial", "no-such-file.csv"], ["no-such-file.csv", "cannot read"]),
+        (["--samples", "-5"], ["--samples", ">= 1"]),
+        (["--chunk", "-3"], ["--chunk", ">= 1"]),
+        (["--t-hold", "-1"], ["--t-hold"]),
+        (["--eps-deg", "0"], ["--eps-deg"]),
+        (["--control-rate", "-1"], ["--control-rate"]),
+        (["--radius", "nan"], ["--radius", "finite"]),
+        (["--max-rate", "inf"], ["--max-rate", "finite"]),
+        (["--dt", "nan"], ["--dt", "finite"]),
     ],
 )
 def test_verify_bad_option(out, extra, words):
@@ -52,7 +78,36 @@ def test_verify_malformed_initial_file(out, tmp_path):
     assert_one_line_error(invoke("verify", "--out", out, *FAST_VERIFY, "--initial", _bad_initial(tmp_path)), 2, "bad.csv", "column")
 
 
+@BAD_INITIAL_FILES
+def test_verify_bad_initial_rows(out, tmp_path, rows, words):
+    assert_one_line_error(invoke("verify", "--out", out, *FAST_VERIFY, "--initial", _initial_file(tmp_path, rows)), 2, *words)
+
+
+@BAD_INITIAL_FILES
+def test_simulate_bad_initial_rows(tmp_path, rows, words):
+    result = invoke("simulate", "paper-case1", "--t-final", "0.01", "--initial", _initial_file(tmp_path, rows))
+    assert_one_line_error(result, 2, "--initial", *words)
+
+
 # ----------------------------------------------------------------------------- simulate, compare
+@pytest.mark.parametrize("extra, words", [(["--mass", "nan"], ["--mass", "finite"]), (["--seed", "-3"], ["--seed"])])
+def test_simulate_bad_option(extra, words):
+    assert_one_line_error(invoke("simulate", "paper-case1", "--t-final", "0.01", *extra), 2, *words)
+
+
+@pytest.mark.parametrize(
+    "extra, words",
+    [(["--t-final", "-1"], ["--t-final"]), (["-s", "nope"], ["unknown scenario 'nope'"])],
+)
+def test_compare_bad_option(out, extra, words):
+    assert_one_line_error(invoke("compare", "--out", out, "--t-final", "0.01", "--no-plots", *extra), 2, *words)
+
+
+@pytest.mark.xfail(strict=True, reason="compare's error for a bad --dt names the Python parameter 'dt', not the option --dt")
+def test_compare_bad_dt_names_the_option(out):
+    assert_one_line_error(invoke("compare", "--out", out, "--t-final", "0.01", "--no-plots", "--dt", "nan"), 2, "--dt")
+
+
 def test_simulate_row_without_initial():
     assert_one_line_error(invoke("simulate", "paper-case1", "--t-final", "0.01", "--row", "0"), 2, "--row", "--initial")
 
