@@ -10,10 +10,9 @@ status 1 with ``result.exception`` set, so that is checked too).
 from __future__ import annotations
 
 import pytest
+from _cli_support import assert_one_line_error, cache_dir, invoke  # noqa: F401  (cache_dir: an autouse fixture)
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from _cli_support import assert_one_line_error, cache_dir, invoke  # noqa: F401  (cache_dir: an autouse fixture)
 
 FAST_VERIFY = ("--samples", "2", "--chunk", "2", "--t-final", "0.01", "--t-hold", "0.005", "--no-plots", "--threads", "1")
 

@@ -19,11 +19,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _support import assert_eq8, closed_loop_rhs, pack, unpack
 from scipy.integrate import solve_ivp
 
 import vtolpc
 import vtolpc.engines.native as _native
-from _support import assert_eq8, closed_loop_rhs, pack, unpack
 from vtolpc.analysis.compare import CONTROLLERS, build_comparison_controller
 from vtolpc.model.actuators import QuadrotorMixer
 from vtolpc.model.disturbances import ConstantDisturbance, MeasurementNoise
@@ -104,7 +104,7 @@ def test_batch_equals_simulate_with_several_plant_steps_per_period(case2, contro
 
 
 # ----------------------------------------------------------------------------- zero perturbations
-def _zero_perturbations(sc):
+def _zero_perturbations():
     return {
         "zero disturbance": dict(disturbance=ConstantDisturbance(force=(0.0, 0.0, 0.0), torque=(0.0, 0.0, 0.0))),
         "zero-noise measurement": dict(measurement=MeasurementNoise()),
@@ -119,7 +119,7 @@ def test_zero_perturbation_is_the_plain_digital_run(case2, controllers, name, wh
     sc, _ = case2
     ctl = controllers[name]
     plain = vtolpc.simulate(ctl, sc.initial, t_final=2.0, engine="xla", **HELD)
-    zero = vtolpc.simulate(ctl, sc.initial, t_final=2.0, engine="xla", **HELD, **_zero_perturbations(sc)[what])
+    zero = vtolpc.simulate(ctl, sc.initial, t_final=2.0, engine="xla", **HELD, **_zero_perturbations()[what])
     assert np.ptp(plain.z, axis=0).max() > 1e-3  # the integral state moves: its update is tested
     for field in ("x", "v", "R", "w", "z", "u", "tau"):
         np.testing.assert_allclose(getattr(zero, field), getattr(plain, field), rtol=1e-12, atol=1e-12, err_msg=field)
@@ -132,7 +132,7 @@ def test_batched_zero_disturbance_is_the_plain_batch(case2, controllers, name):
     cfg = SimulationConfig.make(2.0, DT, "digital", RATE)
     args = (controllers[name], sc.vehicle, ic.x, ic.v, ic.rotations(), ic.w, cfg)
     plain = batch_summaries(*args, eps_x=EPS_X, eps_R_deg=EPS_R, engine="xla")
-    zero = batch_summaries(*args, eps_x=EPS_X, eps_R_deg=EPS_R, **_zero_perturbations(sc)["zero disturbance"])
+    zero = batch_summaries(*args, eps_x=EPS_X, eps_R_deg=EPS_R, **_zero_perturbations()["zero disturbance"])
     for k in plain:
         np.testing.assert_allclose(zero[k], plain[k], rtol=1e-12, atol=1e-12, err_msg=k)
 
