@@ -1,6 +1,6 @@
 """Every primitive the native scalariser handles computes what XLA computes, special values included.
 
-The scalariser (:mod:`vtolpc.engines.native`) turns each primitive of a traced loop body into C++;
+The scalariser (:mod:`vtolpc.engines.scalarise`) turns each primitive of a traced loop body into C++;
 its rule table is the dictionaries ``_UNARY_F`` and ``_BINARY`` plus the primitive names its
 ``_Scalarizer.eqn`` and ``_Scalarizer.unary`` dispatch on (read here from the source, so a rule
 added later is a rule this module must exercise). Four loop bodies -- floating-point, integer,
@@ -24,6 +24,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import vtolpc.engines.native as _native
+import vtolpc.engines.scalarise as _scalarise
 
 pytestmark = pytest.mark.skipif(not _native.native_available()[0], reason="no working C++ compiler")
 
@@ -54,8 +55,8 @@ def _names_in(node, tables) -> set[str]:
 
 def handled_primitives() -> set[str]:
     """The primitive names the scalariser has a rule for."""
-    tree = ast.parse(inspect.getsource(_native._Scalarizer))
-    tables = {"_UNARY_F": _native._UNARY_F, "_BINARY": _native._BINARY}
+    tree = ast.parse(inspect.getsource(_scalarise._Scalarizer))
+    tables = {"_UNARY_F": _scalarise._UNARY_F, "_BINARY": _scalarise._BINARY}
     methods = {f.name: f for f in ast.walk(tree) if isinstance(f, ast.FunctionDef)}
     return _names_in(methods["eqn"], tables) | _names_in(methods["unary"], tables)
 
