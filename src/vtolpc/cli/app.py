@@ -7,6 +7,7 @@ at once (a test checks that none of them is imported here).
 
 import typer
 
+from vtolpc.cli.animate import animate
 from vtolpc.cli.bench import bench
 from vtolpc.cli.compare import compare_command, controllers_command
 from vtolpc.cli.compare_laws import compare_laws
@@ -43,5 +44,6 @@ for _name, _command in (
     ("compare", compare_command),
     ("controllers", controllers_command),
     ("verify", verify_command),
+    ("animate", animate),
 ):
     app.command(_name, epilog=EPILOG)(_command)

@@ -2,8 +2,8 @@
 
 Figure 3 of Sec. VII (trajectories in three planes, speed, and the body axes ``b1, b2, b3`` on
 the unit sphere), a one-page summary of a run, ``|x - x*|`` of several position laws on one
-log-scale plot, and the Monte Carlo verify figures. Everything draws on Matplotlib ``Figure``
-objects and never touches ``matplotlib.pyplot``.
+log-scale plot, the Monte Carlo verify figures, and an animation of one run (:func:`animate`).
+Everything draws on Matplotlib ``Figure`` objects and never touches ``matplotlib.pyplot``.
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from vtolpc.plots.trajectory import (
     ALLOWED_FORMATS,
 )
 from vtolpc.plots.compare import plot_comparison, write_comparison_figures
+from vtolpc.plots.animate import animate
 from vtolpc.plots.position_laws import (
     plot_position_error_overlay,
 )
@@ -34,6 +35,7 @@ __all__ = [
     "ALLOWED_FORMATS",
     "plot_position_error_overlay",
     "plot_comparison",
+    "animate",
     "write_comparison_figures",
     "write_verify_plots",
     "write_verify_report",

@@ -1,0 +1,279 @@
+"""An animation of one run: the vehicle as a 3-D body flying its trajectory.
+
+Each frame draws the vehicle at one sample of a :class:`~vtolpc.sim.trajectory.Trajectory`: its
+four arms and rotors in the body plane ``(b1, b2)``, its body axes ``b1, b2, b3`` (the columns of
+``R``, eq. 1), and the thrust vector ``u (-b3)`` (eq. 2), over the path flown so far (a trail) and
+the set point ``x*``. A caption gives the time, ``|x - x*|`` and the attitude error
+``angle(R*^T R)``.
+
+Frames are spaced in *video* time: ``fps`` frames per second of video, each advancing the run by
+``speed / fps`` seconds, so a 45 s run at ``speed=3`` and ``fps=25`` is 375 frames (15 s of video);
+each frame shows the nearest logged sample. The vehicle is drawn at a display scale (a fixed
+fraction of the scene's extent, or ``arm_length`` metres), not at its physical size, so that it
+stays visible over a path of tens of metres.
+
+The inertial frame has ``e3`` pointing down (paper Sec. III); as in every figure of
+:mod:`vtolpc.plots`, the vertical axis is the altitude ``-z``. Drawing uses a
+:class:`matplotlib.figure.Figure` on the Agg canvas and never touches ``matplotlib.pyplot``. GIFs
+are written by Pillow (``PillowWriter``); MP4 needs ``ffmpeg`` on the ``PATH``.
+"""
+
+from __future__ import annotations
+
+import math
+import pathlib
+from typing import NamedTuple
+
+import numpy as np
+from matplotlib import animation
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from mpl_toolkits.mplot3d import Axes3D
+
+from vtolpc.sim.trajectory import Trajectory
+
+__all__ = ["animate", "frame_indices", "vehicle_outline", "VehicleOutline", "ANIMATION_FORMATS"]
+
+ANIMATION_FORMATS = (".gif", ".mp4")
+"""File types :func:`animate` writes (by the path's suffix)."""
+
+_UP = np.diag([1.0, 1.0, -1.0])  # inertial (e1, e2, e3) -> plotted (e1, e2, -e3): altitude up
+_ROTOR_POINTS = 24  # vertices of each rotor disc's outline
+_ROTOR_RADIUS = 0.45  # rotor radius, a fraction of the arm length
+_AXIS_LENGTH = 1.3  # body-axis arrows, a fraction of the arm length
+_THRUST_LENGTH = 1.5  # thrust arrow at hover thrust (m g), a fraction of the arm length
+_SCALE = 0.08  # default arm length, a fraction of the scene's largest extent
+_AXIS_COLOURS = ("tab:red", "tab:green", "tab:blue")  # b1, b2, b3
+_ROTOR_COLOURS = ("tab:red", "0.25", "0.25", "0.25")  # the front rotor (along b1) in red
+
+
+class VehicleOutline(NamedTuple):
+    """The drawn vehicle at one sample, in plotted coordinates ``(x, y, -z)``.
+
+    Attributes
+    ----------
+    centre : (3,) the position ``x``.
+    rotors : (4, 3) rotor centres ``x + L R d_i``, ``d_i = (+-e1, +-e2)`` (front, left, back, right).
+    discs : (4, K, 3) closed outlines of the rotor discs, in the body plane ``(b1, b2)``.
+    axes : (3, 3) rows ``b1, b2, b3`` scaled to the drawn axis length.
+    thrust : (3,) the thrust vector ``-(u / m g) b3``, scaled to the drawn thrust length.
+    """
+
+    centre: np.ndarray
+    rotors: np.ndarray
+    discs: np.ndarray
+    axes: np.ndarray
+    thrust: np.ndarray
+
+
+_ARM_DIRECTIONS = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+_DISC_ANGLES = np.linspace(0.0, 2.0 * np.pi, _ROTOR_POINTS + 1)
+_DISC_UNIT = np.stack([np.cos(_DISC_ANGLES), np.sin(_DISC_ANGLES), np.zeros_like(_DISC_ANGLES)], axis=-1)
+
+
+def vehicle_outline(position, attitude, arm_length: float, thrust_ratio: float = 1.0) -> VehicleOutline:
+    """Where the vehicle's parts are drawn for position ``x`` and attitude ``R`` (eq. 1).
+
+    Parameters
+    ----------
+    position : (3,) array
+        ``x``, inertial frame (m, ``e3`` down).
+    attitude : (3, 3) array
+        ``R``, body to inertial.
+    arm_length : float
+        Drawn arm length ``L`` (> 0), in the units of ``position``.
+    thrust_ratio : float
+        ``u / (m g)``: the thrust as a multiple of the hover thrust (sets the arrow's length).
+
+    Returns
+    -------
+    VehicleOutline
+        Every part in plotted coordinates ``(x, y, -z)``.
+    """
+    if not arm_length > 0:
+        raise ValueError(f"arm_length must be > 0 (the drawn arm, in metres), got {arm_length!r}.")
+    to_plot = _UP @ np.asarray(attitude, dtype=float)  # body frame -> plotted frame
+    centre = _UP @ np.asarray(position, dtype=float)
+    rotors = centre + arm_length * _ARM_DIRECTIONS @ to_plot.T
+    discs = rotors[:, None, :] + (_ROTOR_RADIUS * arm_length) * (_DISC_UNIT @ to_plot.T)[None]
+    axes = _AXIS_LENGTH * arm_length * to_plot.T
+    thrust = -_THRUST_LENGTH * arm_length * float(thrust_ratio) * to_plot[:, 2]
+    return VehicleOutline(centre, rotors, discs, axes, thrust)
+
+
+def frame_indices(t, fps: float, speed: float) -> np.ndarray:
+    """The sample shown in each frame: frames ``speed / fps`` s of run time apart, from ``t[0]`` to ``t[-1]``.
+
+    Parameters
+    ----------
+    t : (N,) increasing sample times (s).
+    fps : float
+        Frames per second of video (> 0).
+    speed : float
+        Seconds of run per second of video (> 0).
+
+    Returns
+    -------
+    (F,) int array
+        Indices into ``t`` (the sample nearest each frame's time), ``F = floor((t[-1] - t[0]) fps / speed) + 1``.
+    """
+    if not (math.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps must be a positive number of frames per second, got {fps!r}.")
+    if not (math.isfinite(speed) and speed > 0):
+        raise ValueError(f"speed must be a positive multiple of real time (e.g. 3 for 3x), got {speed!r}.")
+    t = np.asarray(t, dtype=float)
+    if t.ndim != 1 or len(t) < 1:
+        raise ValueError("the trajectory has no samples to animate; simulate a run with t_final > 0.")
+    n = int(math.floor((t[-1] - t[0]) * fps / speed + 1e-9)) + 1
+    times = t[0] + np.arange(n) * (speed / fps)
+    right = np.clip(np.searchsorted(t, times), 1, max(len(t) - 1, 1))
+    left = right - 1
+    nearest = np.where(np.abs(t[left] - times) <= np.abs(t[np.minimum(right, len(t) - 1)] - times), left, right)
+    return np.clip(nearest, 0, len(t) - 1)
+
+
+def _target(traj: Trajectory) -> tuple[np.ndarray, np.ndarray]:
+    target = traj.meta.get("target", {})
+    return np.asarray(target.get("position", np.zeros(3)), float), np.asarray(target.get("attitude", np.eye(3)), float)
+
+
+def _thrust_ratio(traj: Trajectory) -> np.ndarray:
+    """``u / (m g)`` from the plant in ``meta`` (else ``u`` over its median: 1 near hover)."""
+    plant = traj.meta.get("plant", {})
+    hover = plant.get("mass", 0.0) * plant.get("gravity", 0.0)
+    if not hover > 0:
+        hover = float(np.median(traj.u)) or 1.0
+    return np.asarray(traj.u, float) / hover
+
+
+def _scene_limits(points: np.ndarray, margin: float) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper corners of the cube (equal scales) that holds ``points`` with ``margin``."""
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    half = 0.5 * max(float(np.max(hi - lo)), 1e-3) + margin
+    mid = 0.5 * (lo + hi)
+    return mid - half, mid + half
+
+
+class _Scene:
+    """The figure and its artists; :meth:`show` moves them to one sample."""
+
+    def __init__(self, traj: Trajectory, arm_length: float, size: tuple[float, float], title: str):
+        self.traj = traj
+        self.arm = arm_length
+        self.path = traj.x @ _UP
+        self.ratio = _thrust_ratio(traj)
+        self.target_x, self.target_R = _target(traj)
+        self.error_x = traj.position_error(self.target_x)
+        self.error_R = traj.attitude_error_deg(self.target_R)
+
+        self.fig = Figure(figsize=size)
+        FigureCanvasAgg(self.fig)
+        ax: Axes3D = self.fig.add_subplot(projection="3d")
+        self.fig.subplots_adjust(left=0.0, right=0.95, bottom=0.08, top=0.95)
+        lo, hi = _scene_limits(np.vstack([self.path, _UP @ self.target_x]), 2.0 * arm_length)
+        ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), zlim=(lo[2], hi[2]))
+        ax.set_box_aspect((1.0, 1.0, 1.0))
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_zlabel("altitude −z (m)")
+        self.fig.suptitle(title, fontsize=10, y=0.99)
+        ax.plot(*self.path.T, color="0.8", lw=0.8)  # the whole path, faint
+        tx = _UP @ self.target_x
+        ax.plot(
+            [tx[0]], [tx[1]], [tx[2]], marker="*", color="gold", markersize=14, markeredgecolor="k", linestyle="none"
+        )
+        (self.trail,) = ax.plot([], [], [], color="tab:blue", lw=1.5)
+        (self.arms,) = ax.plot([], [], [], color="k", lw=2.5, solid_capstyle="round")
+        self.discs = [ax.plot([], [], [], color=c, lw=1.5)[0] for c in _ROTOR_COLOURS]
+        self.body_axes = [ax.plot([], [], [], color=c, lw=1.8)[0] for c in _AXIS_COLOURS]
+        (self.thrust,) = ax.plot([], [], [], color="darkorange", lw=2.5)
+        self.caption = self.fig.text(0.02, 0.02, "", fontsize=8, family="monospace", va="bottom")
+        self.ax = ax
+
+    def show(self, k: int) -> None:
+        traj = self.traj
+        body = vehicle_outline(traj.x[k], traj.R[k], self.arm, self.ratio[k])
+        c = body.centre
+        self.trail.set_data_3d(*self.path[: k + 1].T)
+        cross = np.array([body.rotors[0], body.rotors[2], [np.nan] * 3, body.rotors[1], body.rotors[3]])
+        self.arms.set_data_3d(*cross.T)
+        for line, disc in zip(self.discs, body.discs):
+            line.set_data_3d(*disc.T)
+        for line, axis in zip(self.body_axes, body.axes):
+            line.set_data_3d(*np.stack([c, c + axis]).T)
+        self.thrust.set_data_3d(*np.stack([c, c + body.thrust]).T)
+        self.caption.set_text(
+            f"t = {traj.t[k]:6.2f} s  |x - x*| = {self.error_x[k]:6.3f} m  attitude error = {self.error_R[k]:5.1f} deg"
+        )
+
+
+def _writer(path: pathlib.Path, fps: float):
+    suffix = path.suffix.lower()
+    if suffix == ".gif":
+        return animation.PillowWriter(fps=fps)
+    if suffix == ".mp4":
+        if not animation.writers.is_available("ffmpeg"):
+            raise ValueError(
+                f"writing {path.name!r} needs ffmpeg, which is not on the PATH: install ffmpeg or write a .gif."
+            )
+        return animation.FFMpegWriter(fps=fps)
+    raise ValueError(f"unknown animation file type {path.suffix!r} for {path.name!r}: use .gif or .mp4.")
+
+
+def animate(
+    trajectory: Trajectory,
+    path,
+    *,
+    fps: float = 25.0,
+    speed: float = 1.0,
+    arm_length: float | None = None,
+    size: tuple[float, float] = (6.0, 5.0),
+    dpi: int = 80,
+    title: str | None = None,
+) -> pathlib.Path:
+    """Write an animation of ``trajectory`` to ``path`` (``.gif`` by Pillow, ``.mp4`` by ffmpeg).
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+        The run (``simulate``'s result, or :meth:`Trajectory.load` of a ``.npz``).
+    path : str or Path
+        Output file; its suffix picks the format (``.gif`` or ``.mp4``).
+    fps : float
+        Frames per second of video.
+    speed : float
+        Seconds of run per second of video (``3`` plays a 45 s run in 15 s, 375 frames at 25 fps).
+    arm_length : float, optional
+        Drawn arm length in metres; default 8 % of the scene's largest extent.
+    size : (float, float)
+        Figure size in inches; the frames are ``size * dpi`` pixels.
+    dpi : int
+        Pixels per inch.
+    title : str, optional
+        Title above the axes; default the scenario's name from ``meta``.
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Raises
+    ------
+    ValueError
+        An unknown suffix, ``.mp4`` without ffmpeg, or a non-positive ``fps``, ``speed`` or ``arm_length``.
+    """
+    path = pathlib.Path(path)
+    writer = _writer(path, fps)
+    frames = frame_indices(trajectory.t, fps, speed)
+    if arm_length is None:
+        extent = np.ptp(np.vstack([trajectory.x, _target(trajectory)[0]]), axis=0).max()
+        arm_length = _SCALE * max(float(extent), 1.0)
+    if not arm_length > 0:
+        raise ValueError(f"arm_length must be > 0 (the drawn arm, in metres), got {arm_length!r}.")
+    name = title if title is not None else str(trajectory.meta.get("scenario", {}).get("name", "") or "vtolpc run")
+    scene = _Scene(trajectory, float(arm_length), size, f"{name}  ({speed:g}x)")
+    with writer.saving(scene.fig, str(path), dpi):
+        for k in frames:
+            scene.show(int(k))
+            writer.grab_frame()
+    return path
