@@ -3,12 +3,14 @@
 #   make test   -> sets up .venv and runs the test suite
 # and one for CI and reviewers:
 #   make lint   -> ruff (lint and format), mypy on src/, and the import layers (lint-imports)
+#   make docs   -> the documentation site into site/ (mkdocs build --strict: broken links fail)
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
+DOCS_STAMP := $(VENV)/.docs-stamp
 
-.PHONY: demo test test-fast lint bench clean
+.PHONY: demo test test-fast lint docs bench clean
 
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
@@ -31,8 +33,15 @@ lint: $(STAMP)
 	$(BIN)/mypy src
 	$(BIN)/lint-imports
 
+$(DOCS_STAMP): $(STAMP)
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e ".[docs]"
+	touch $(DOCS_STAMP)
+
+docs: $(DOCS_STAMP)
+	$(BIN)/mkdocs build --strict
+
 bench: $(STAMP)
 	$(BIN)/vtolpc bench
 
 clean:
-	rm -rf $(VENV) figures laws compare verify .pytest_cache .hypothesis .mypy_cache .ruff_cache .import_linter_cache
+	rm -rf $(VENV) site figures laws compare verify .pytest_cache .hypothesis .mypy_cache .ruff_cache .import_linter_cache

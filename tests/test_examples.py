@@ -12,6 +12,8 @@ import sys
 
 import pytest
 
+import vtolpc
+
 EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
 SRC = pathlib.Path(__file__).resolve().parents[1] / "src"
 
@@ -57,3 +59,23 @@ def test_output_directory_argument_wins_over_the_environment(tmp_path, monkeypat
     assert output_dir() == tmp_path / "env"
     monkeypatch.setattr(sys, "argv", ["example.py", str(tmp_path / "arg")])
     assert output_dir() == tmp_path / "arg" and (tmp_path / "arg").is_dir()
+
+
+DOCS = EXAMPLES.parent / "docs"
+
+
+def test_every_example_is_included_in_the_docs():
+    """The how-to pages include the scripts themselves (pymdownx snippets), so they cannot drift."""
+    pages = "\n".join(p.read_text() for p in DOCS.rglob("*.md"))
+    for script in OUTPUTS:
+        assert f'--8<-- "examples/{script}"' in pages, script
+
+
+def test_api_reference_documents_every_public_name():
+    documented = {
+        line.split()[1].rsplit(".", 1)[1]
+        for p in (DOCS / "api").glob("*.md")
+        for line in p.read_text().splitlines()
+        if line.startswith("::: ")
+    }
+    assert sorted(set(vtolpc._EXPORTS) - documented) == []

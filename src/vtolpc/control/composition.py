@@ -187,6 +187,8 @@ class PositionController(AbstractController):
     target : Target
         Set point ``(x*, R*)``.
 
+    Notes
+    -----
     Calling the controller with a (measured) :class:`State` and internal state ``z`` returns a
     :class:`ControlOutput`; ``z`` is the PMPC's integral state followed by the extraction map's
     state, if it has one (:attr:`AbstractExtraction.state_dim`). With it the attitude error obeys
