@@ -4,10 +4,10 @@ import jax
 
 jax.config.update("jax_enable_x64", True)  # vtolpc computes in float64; it sets no JAX option itself
 
-from _output import output_dir  # noqa: E402
+from _output import output_dir
 
-import vtolpc as vp  # noqa: E402
-from vtolpc.plots import plot_trajectory  # noqa: E402
+import vtolpc as vp
+from vtolpc.plots import plot_trajectory
 
 out = output_dir()
 scenario = vp.get_scenario("paper-case1")  # x0 = (1, 1, 1) m, level, R* a 90 deg heading

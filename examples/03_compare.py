@@ -8,10 +8,10 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-from _output import output_dir  # noqa: E402
+from _output import output_dir
 
-import vtolpc as vp  # noqa: E402
-from vtolpc.plots import write_comparison_figures  # noqa: E402
+import vtolpc as vp
+from vtolpc.plots import write_comparison_figures
 
 out = output_dir() / "compare"
 result = vp.compare(["paper", "px4"], ["setpoint-step"], t_final=6.0, dt=0.005, out_dir=out)

@@ -8,10 +8,10 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-from _output import output_dir  # noqa: E402
+from _output import output_dir
 
-import vtolpc as vp  # noqa: E402
-from vtolpc.plots import animate  # noqa: E402
+import vtolpc as vp
+from vtolpc.plots import animate
 
 out = output_dir()
 scenario = vp.get_scenario("paper-case2")
