@@ -1,6 +1,6 @@
 """Animate case 2 (the upside-down start): the vehicle flips over, falls, and climbs back.
 
-``vtolpc simulate paper-case2 --out run.npz`` then ``vtolpc animate run.npz --out run.gif --speed 3``
+``vtolpc simulate paper-case2 --t-final 12 --out run.npz`` then ``vtolpc animate run.npz --out run.gif --speed 3``
 does the same from the command line.
 """
 

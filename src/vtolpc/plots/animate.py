@@ -182,7 +182,7 @@ class _Scene:
         ax.plot(
             [tx[0]], [tx[1]], [tx[2]], marker="*", color="gold", markersize=14, markeredgecolor="k", linestyle="none"
         )
-        (self.trail,) = ax.plot([], [], [], color="tab:blue", lw=1.5)
+        (self.trail,) = ax.plot([], [], [], color="tab:purple", lw=1.5)  # not b3's blue
         (self.arms,) = ax.plot([], [], [], color="k", lw=2.5, solid_capstyle="round")
         self.discs = [ax.plot([], [], [], color=c, lw=1.5)[0] for c in _ROTOR_COLOURS]
         self.body_axes = [ax.plot([], [], [], color=c, lw=1.8)[0] for c in _AXIS_COLOURS]
