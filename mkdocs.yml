@@ -5,6 +5,11 @@ site_description: Modular two-stage position control of underactuated VTOL vehic
 docs_dir: docs
 site_dir: site
 strict: true
+# The hook is build code, not a page.
+exclude_docs: |
+  _hooks/
+hooks:
+  - docs/_hooks/sphinx_roles.py
 
 theme:
   name: material
