@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import shutil
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -142,3 +144,18 @@ def test_cli_bad_input_is_one_line_exit_2(tmp_path, monkeypatch, args, words):
 def test_cli_mp4_without_ffmpeg_says_so(tmp_path):
     run = _trajectory(np.zeros((2, 3)), np.array([0.0, 1.0])).save(tmp_path / "run.npz")
     assert_one_line_error(invoke("animate", run, "--out", tmp_path / "run.mp4"), 2, "ffmpeg")
+
+
+def test_cli_help_imports_no_numerical_module():
+    """``vtolpc animate --help`` answers without importing Matplotlib, NumPy or JAX."""
+    code = (
+        "import sys\n"
+        "sys.argv = ['vtolpc', 'animate', '--help']\n"
+        "from vtolpc.cli.main import main\n"
+        "try:\n    main()\nexcept SystemExit:\n    pass\n"
+        "print(sorted(m for m in ('jax', 'matplotlib', 'numpy') if m in sys.modules), file=sys.stderr)\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "--speed" in proc.stdout and "--fps" in proc.stdout
+    assert proc.stderr.strip().splitlines()[-1] == "[]", proc.stderr
