@@ -102,7 +102,6 @@ def test_compare_bad_option(out, extra, words):
     assert_one_line_error(invoke("compare", "--out", out, "--t-final", "0.01", "--no-plots", *extra), 2, *words)
 
 
-@pytest.mark.xfail(strict=True, reason="compare's error for a bad --dt names the Python parameter 'dt', not the option --dt")
 def test_compare_bad_dt_names_the_option(out):
     assert_one_line_error(invoke("compare", "--out", out, "--t-final", "0.01", "--no-plots", "--dt", "nan"), 2, "--dt")
 
