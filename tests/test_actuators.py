@@ -1,4 +1,4 @@
-"""The quadrotor mixer of SPEC section 2: exact inverse, achievability and priority under limits."""
+"""The quadrotor mixer of the paper's Sec. III: exact inverse, achievability and priority under limits."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ FREE = v.QuadrotorMixer(c=C, d=D)
 
 
 def _paper_map(r):
-    """SPEC section 2, written out independently of the library."""
+    """The mixer of Sec. III, written out independently of the library."""
     r1, r2, r3, r4 = r
     return np.array([C * (r1 + r2 + r3 + r4), C * D * (-r2 + r4), C * D * (r1 - r3), r1 - r2 + r3 - r4])
 

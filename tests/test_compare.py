@@ -1,4 +1,4 @@
-"""`compare` and the baselines (issue 6).
+"""`compare` and the baselines.
 
 * the numbers ``compare`` writes (``table.csv``) EQUAL the metrics of the same runs flown again
   with :func:`vtolpc.simulate`, and agree with an independent re-implementation of each metric;

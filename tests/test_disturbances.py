@@ -1,4 +1,4 @@
-"""Disturbances, measurement noise, digital delay, seeds (GitHub issue 4).
+"""Disturbances, measurement noise, digital delay, seeds.
 
 Distribution checks use many samples drawn by the same pure functions the simulator calls.
 Closed-loop runs share a few compiled simulators (module-scoped fixtures, 750 steps, as in

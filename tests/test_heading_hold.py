@@ -1,4 +1,4 @@
-"""The heading-hold extraction map (issue 6, item 2): an extraction map with its own state.
+"""The heading-hold extraction map: an extraction map with its own state.
 
 ``HeadingHoldExtraction`` carries a horizontal heading ``h`` with ``h' = k_h P_h(b1_h)`` and gives
 eq. (12) with ``b1d ∝ h``. Checked here:

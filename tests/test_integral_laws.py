@@ -1,6 +1,6 @@
 """Integral action and anti-windup: the PMPC laws (9), (10), (11) under a mass error.
 
-SPEC section 5. Three layers:
+Three layers:
 
 * the point mass ``x' = v, m v' = m g e3 + Td(x, v, z)``, ``z' = phi`` (integrated here by a
   small RK4, jitted once per law structure; the law only sees its nominal mass ``m_hat``):
@@ -264,7 +264,7 @@ def test_static_law_offset_formula():
 
 
 def test_pid_tanh_offset_and_linear_zone_removes_it():
-    """SPEC section 5: with tanh sigma(yc) != yc, so qe (= the offset) is 3.47 cm at 10 %; a linear zone gives 0."""
+    """With tanh sigma(yc) != yc, so qe (= the offset) is 3.47 cm at 10 %; a linear zone gives 0."""
     tanh = SaturatedPID().hover_equilibrium(10 / 9, NOMINAL)
     assert tanh.offset[2] == pytest.approx(pid_tanh_offset(_d(10 / 9)), rel=1e-12)
     assert SaturatedPID().hover_equilibrium(1.25, NOMINAL).offset[2] == pytest.approx(pid_tanh_offset(_d(1.25)), rel=1e-12)
@@ -499,7 +499,7 @@ def test_full_vehicle_static_law_offset(mismatch):
 @pytest.mark.slow
 @pytest.mark.parametrize("error, offset", [("10%", pid_tanh_offset(_d(2.0 / 1.8))), ("20%", pid_tanh_offset(_d(2.0 / 1.6)))])
 def test_full_vehicle_tanh_pid_keeps_the_spec_offset(mismatch, error, offset):
-    """(11) with tanh: sigma(yc) != yc, so the equilibrium has qe = xt != 0 (SPEC section 5)."""
+    """(11) with tanh: sigma(yc) != yc, so the equilibrium has qe = xt != 0."""
     sc, runs = mismatch[error]
     traj = runs["pid-tanh"]
     eq = SaturatedPID().hover_equilibrium(float(sc.vehicle.mass / sc.nominal.mass), sc.nominal)

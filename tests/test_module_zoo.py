@@ -1,4 +1,4 @@
-"""Interchangeable modules (issue 6): more AC laws, extraction maps and position laws.
+"""Interchangeable modules: more AC laws, extraction maps and position laws.
 
 * every AC law makes the bare rigid-body error dynamics (eq. 8) converge from random attitudes,
   except its documented equilibria at 180 deg, where it stays;

@@ -253,7 +253,7 @@ def distinct_weights(draw):
 
 @given(rotations, arrays(np.float64, 3, elements=st.floats(-3, 3)), st.floats(1, 300), spd(0.5, 10), distinct_weights(), spd(0.3, 2))
 def test_lyapunov_rate_identity_pointwise(R, w, K_R, K_w, a, J):
-    """V' = -w . K_w w exactly for the gradient form and scalar K_R (SPEC eq. 13 erratum)."""
+    """V' = -w . K_w w exactly for the gradient form and scalar K_R (the eq. (13) erratum, docs/derivations.md)."""
     ac = v.ChaturvediAttitude(K_R=K_R, K_w=K_w, a=a)
     dV = float(_lyapunov_rate(ac, K_R, jnp.asarray(J), jnp.asarray(R), jnp.asarray(w)))
     assert dV == pytest.approx(-w @ K_w @ w, abs=1e-9 * (1 + K_R + w @ K_w @ w))

@@ -1,4 +1,4 @@
-"""D terms of the PX4-style cascade (issue 6, item 4).
+"""D terms of the PX4-style cascade.
 
 The velocity D (``MPC_XY_VEL_D_ACC``, ``MPC_Z_VEL_D_ACC``) and rate D (``MC_*RATE_D``) act on
 filtered derivatives of the measured velocity and body rate, first-order filter states in ``z``

@@ -1,4 +1,4 @@
-"""Saturation functions (paper Sec. VI-A conditions (i)-(iv), SPEC section 5).
+"""Saturation functions (paper Sec. VI-A conditions (i)-(iv)).
 
 Every member of the family is checked for the class conditions: odd, ``s sigma(s) > 0``,
 ``sigma'(0) = 1``, ``|sigma| <= M``; the linear-zone saturation also for exactness on
@@ -128,7 +128,7 @@ def test_linear_zone_joins_are_exact_at_the_breakpoints():
 
 @given(saturations(kinds=("tanh",)))
 def test_tanh_has_no_linear_zone(sat):
-    # the reason the saturated PID (11) keeps an offset with tanh (SPEC section 5)
+    # the reason the saturated PID (11) keeps an offset with tanh
     s = jnp.array([1e-3, 0.5, 2.0]) * sat.bound[0]
     assert np.all(np.asarray(sat(s)) < np.asarray(s))
 

@@ -1,5 +1,5 @@
 """TOML scenario files: round trip of every built-in scenario, rejection of malformed files
-naming the field, the CLI helper functions and the disturbed scenario's definition (SPEC section 6)."""
+naming the field, the CLI helper functions and the disturbed scenario's definition."""
 
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 
 The reference angular velocity and acceleration are obtained by forward-mode automatic
 differentiation of whichever PMPC and extraction map are plugged in, along the closed-loop
-flow (SPEC section 4). No module supplies derivative code and nothing is differenced in time.
+flow (docs/derivations.md). No module supplies derivative code and nothing is differenced in time.
 """
 
 from __future__ import annotations
@@ -59,7 +59,7 @@ def reference_jet(reference, pmpc_rate, x, v, z, R, w, mass, gravity, *, rate_us
     """Value and first two time derivatives of ``reference(x, v, z)`` along the closed loop.
 
     The flow of ``(x, v, z)`` under ``u = |Td|`` is known to second order from the state
-    alone (SPEC section 4)::
+    alone::
 
         x' = v,   v' = g e3 - (u/m) R e3,   z' = phi
         x'' = v', v'' = -(u'/m) R e3 - (u/m) R (w x e3),   z'' = d/dt phi,   u' = Td.Td'/|Td|

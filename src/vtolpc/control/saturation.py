@@ -1,4 +1,4 @@
-"""Saturation functions (paper Sec. VI, SPEC section 5).
+"""Saturation functions (paper Sec. VI).
 
 A saturation ``sigma(s) = (sigma_1(s_1), sigma_2(s_2), sigma_3(s_3))`` is smooth, odd-signed
 (``s_i sigma_i(s_i) > 0`` for ``s_i != 0``), has unit slope at zero (``sigma'(0) = I``) and is
@@ -11,7 +11,7 @@ Two members are provided:
     ``M tanh(s / M)``, the paper's choice (Sec. VII). It is nowhere exactly linear: ``sigma(s) < s``
     for every ``s > 0``.
 :class:`LinearZoneSaturation`
-    exactly ``sigma(s) = s`` on ``|s| <= L`` and a smooth bounded tail beyond. SPEC section 5
+    exactly ``sigma(s) = s`` on ``|s| <= L`` and a smooth bounded tail beyond.
     explains why the saturated PID (11) needs it to reject a mass error with zero offset.
 
 Both are *homogeneous*: ``lam * sigma(s / lam)`` is the same family with every breakpoint scaled
@@ -119,7 +119,7 @@ class LinearZoneSaturation(AbstractSaturation):
         \end{cases}
         \qquad c_i = M_i - L_i,\quad h(t) = \frac{t}{(1 + t^n)^{1/n}}.
 
-    Design (SPEC section 5). The tail ``h`` is the algebraic "soft-min" ``min(t, 1)``:
+    Design. The tail ``h`` is the algebraic "soft-min" ``min(t, 1)``:
 
     * ``h(0) = 0`` and ``h(t) = t - t^{n+1}/n + O(t^{2n+1})``, so at the joins ``|s| = L`` the
       derivatives of orders ``1..n`` equal those of the identity (1, then zeros): ``sigma`` is

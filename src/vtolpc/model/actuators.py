@@ -1,4 +1,4 @@
-"""Quadrotor actuation (SPEC section 2, paper Sec. III): mixer, rotor limits and rotor lag.
+"""Quadrotor actuation (paper Sec. III): mixer, rotor limits and rotor lag.
 
 The paper's map from the rotor reaction torques ``r = (tau_r1, .., tau_r4)`` to the inputs::
 

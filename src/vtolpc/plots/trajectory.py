@@ -1,6 +1,6 @@
 """Figures: the paper's Figure 3 and a one-page summary of a single run.
 
-Figure 3 of Roza & Maggiore (IEEE TAC 2014, Sec. VII; SPEC section 6) shows, per case, the
+Figure 3 of Roza & Maggiore (IEEE TAC 2014, Sec. VII) shows, per case, the
 vehicle trajectory projected on the ``x-y``, ``y-z`` and ``x-z`` planes, the speed ``|v|`` over
 time, and the three body axes ``b1, b2, b3`` (the columns of ``R``, eq. 1) traced on the unit
 sphere. :func:`write_figure3` reproduces it; :func:`plot_trajectory` draws the summary page used
@@ -267,7 +267,7 @@ def _save(fig: Figure, path: pathlib.Path) -> pathlib.Path:
 def write_figure3(
     trajectories: Mapping[str, Trajectory], out_dir, formats: Iterable[str] = ("png",)
 ) -> list[pathlib.Path]:
-    """Reproduce the paper's Figure 3 (Sec. VII; SPEC section 6).
+    """Reproduce the paper's Figure 3 (Sec. VII).
 
     For each case: the trajectory projected on the ``x-y``, ``y-z`` and ``x-z`` planes (start,
     end and set point ``x*`` marked; the vertical axis is the altitude ``-z`` since ``e3``

@@ -1,4 +1,4 @@
-"""Named scenarios: the paper's simulations (Sec. VII, SPEC section 6).
+"""Named scenarios: the paper's simulations (Sec. VII).
 
 A :class:`Scenario` bundles the initial state, the set point, the vehicle and the default
 module composition. ``build_controller()`` returns the paper's composition (eq. 9, 12, 13 with
@@ -158,7 +158,7 @@ def _mass_mismatch() -> Scenario:
     """Paper case 1 flown by a controller that believes the 2 kg vehicle weighs 1.8 kg.
 
     ``m / m_hat = 10/9``: the outer saturation must supply ``g (m/m_hat - 1) = 1.09 m/s^2`` at
-    hover (SPEC section 5). The paper's static law (9) keeps a steady offset of about 3.1 m
+    hover. The paper's static law (9) keeps a steady offset of about 3.1 m
     (:meth:`NestedSaturation.hover_equilibrium`); the integral laws (10), (11) remove it.
     """
     case1 = _paper_case1()
@@ -166,15 +166,15 @@ def _mass_mismatch() -> Scenario:
         case1,
         name="mass-mismatch",
         description=(
-            "Paper case 1 with an unknown mass: plant m = 2 kg, controller's nominal m_hat = 1.8 kg "
-            "(SPEC section 7). Eq. (9) keeps a ~3.1 m offset; integral action (10)/(11) removes it."
+            "Paper case 1 with an unknown mass: plant m = 2 kg, controller's nominal m_hat = 1.8 kg. "
+            "Eq. (9) keeps a ~3.1 m offset; integral action (10)/(11) removes it."
         ),
         nominal=Vehicle(1.8, case1.vehicle.inertia, case1.vehicle.gravity),
         t_final=60.0,
     )
 
 
-# SPEC section 6, disturbed case 1: bounds of the paper's Sec. VII.
+# Disturbed case 1: bounds of the paper's Sec. VII.
 DISTURBED_FORCE_BOUND = 0.5  # N, |F| <= 0.5 (uniform in the ball)
 DISTURBED_TORQUE_BOUND = 0.5  # N m, |M| <= 0.5 (uniform in the ball)
 DISTURBED_ATTITUDE_BOUND = 0.5  # rad, per roll / pitch / yaw angle (uniform)
@@ -184,7 +184,7 @@ DISTURBED_RATE = 1000.0  # Hz: the controller's rate (continuous control: resamp
 
 
 def _paper_case1_disturbed() -> Scenario:
-    """Paper case 1 with the paper's disturbances (SPEC section 6).
+    """Paper case 1 with the paper's disturbances.
 
     Random plant force (``|F| <= 0.5 N``) and torque (``|M| <= 0.5 N m``), uniform in the ball;
     measured attitude perturbed by random roll, pitch and yaw (each uniform in ``[-0.5, 0.5]``

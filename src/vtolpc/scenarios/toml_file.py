@@ -497,5 +497,5 @@ def scenario_toml(name_or_scenario, settings: SimulationSettings | None = None) 
             ("rotor_max", a.rotor_max, "N m"),
             *([("time_constant", a.time_constant, "s, first-order rotor lag")] if a.time_constant is not None else []),
         ]
-        parts.append(_table("actuator", rows, "Quadrotor mixer (SPEC section 2)."))
+        parts.append(_table("actuator", rows, "Quadrotor mixer (paper Sec. III)."))
     return "\n".join(parts)

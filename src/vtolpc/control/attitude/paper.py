@@ -33,7 +33,7 @@ class AbstractAC(eqx.Module):
 class ChaturvediAttitude(AbstractAC):
     r"""Attitude stabiliser of Chaturvedi, Sanyal & McClamroch (2011), paper eq. (13).
 
-    Gradient form (default; SPEC erratum):
+    Gradient form (default; the erratum of docs/derivations.md):
 
     .. math::
         \tau_d(R, w) = -K_R \sum_i a_i\,(R^T e_i) \times e_i - K_\omega\,\omega

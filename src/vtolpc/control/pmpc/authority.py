@@ -11,7 +11,7 @@ the *thrust deficit* per unit nominal mass (m/s^2; multiply by ``m_hat`` for new
 saturation level is bounded, so an equilibrium exists only if every level can produce the value
 it must take at hover. Walking inwards from the outer level, each needed value is the inverse
 image of the previous one through that level; the first level whose bound is not larger than its
-needed value has no hover equilibrium. The per-law conditions (SPEC section 5) are derived in the
+needed value has no hover equilibrium. The per-law conditions are derived in the
 ``hover_equilibrium`` methods of :class:`~vtolpc.NestedSaturation` (eq. 9),
 :class:`~vtolpc.NestedSaturationIntegral` (eq. 10) and :class:`~vtolpc.SaturatedPID` (eq. 11).
 
@@ -148,7 +148,7 @@ class HoverEquilibrium:
 def hover_deficit(mass_ratio: float, gravity: float) -> float:
     """``d = g (rho - 1)``: the vertical output the outer saturation must supply at hover (m/s^2).
 
-    From ``Td = -m_hat g e3 - m_hat sigma(.) = -m g e3`` (SPEC section 5, eq. 9-11)."""
+    From ``Td = -m_hat g e3 - m_hat sigma(.) = -m g e3`` (eq. 9-11)."""
     return float(gravity) * (float(mass_ratio) - 1.0)
 
 

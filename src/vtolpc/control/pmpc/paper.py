@@ -5,7 +5,7 @@ desired thrust ``T = Td(x, v, z)`` that globally stabilises the point mass
 ``x' = v, m v' = m g e3 + T`` with bounded thrust whose vertical component always points up
 (``sup e3 . Td < 0``). Laws see the position error ``xt = x - x*``.
 
-The three sample laws of the paper's Sec. VI-A (SPEC section 5) are here:
+The three sample laws of the paper's Sec. VI-A are here:
 
 * :class:`NestedSaturation`, eq. (9), static;
 * :class:`NestedSaturationIntegral`, eq. (10), nested saturation with integral action, ``p = 3``;
@@ -196,7 +196,7 @@ class NestedSaturation(AbstractPMPC):
 
 # --------------------------------------------------------------------------- eq. (10)
 class NestedSaturationIntegral(AbstractPMPC):
-    r"""Nested saturation with integral action, paper eq. (10) (structure per SPEC section 5).
+    r"""Nested saturation with integral action, paper eq. (10).
 
     Teel's nested saturation for the triple integrator ``z -> xt -> v``, one level per integrator:
 
@@ -227,7 +227,7 @@ class NestedSaturationIntegral(AbstractPMPC):
     K11, K12, K22, K13, K23, K33 : float, (3,) or diagonal (3, 3)
         Positive definite diagonal gains: the outer level sees ``K11 v``, level ``lam1``
         ``K12 xt + K22 v``, level ``lam2`` ``K13 z + K23 xt + K33 v``.
-        Defaults ``K11 = 2, K12 = 1, K22 = 1, K13 = 0.2, K23 = 0.6, K33 = 0.4`` (SPEC section 5):
+        Defaults ``K11 = 2, K12 = 1, K22 = 1, K13 = 0.2, K23 = 0.6, K33 = 0.4``:
         linearisation poles ``-0.23, -0.31, -2.87`` per axis.
     lam1, lam2 : float
         Level bounds ``lam_k > 0``; defaults ``lam1 = 2``, ``lam2 = 1.5``.
@@ -236,7 +236,7 @@ class NestedSaturationIntegral(AbstractPMPC):
 
     Notes
     -----
-    The SPEC defaults were kept after checking them on the full vehicle (scenario
+    These defaults were kept after checking them on the full vehicle (scenario
     ``mass-mismatch``: paper case 1, 2 kg plant, dt = 10 ms): with a 1.8 kg / 1.6 kg / 2.5 kg
     nominal mass the error stays within 1 cm after 27.0 / 32.6 / 32.5 s and is 7e-6 / 6e-5 /
     3e-5 m at 60 s, with peak tilt 11-12 deg and peak thrust 20.8 / 19.9 / 28.9 N (hover: 19.6 N).
@@ -317,7 +317,7 @@ class SaturatedPID(AbstractPMPC):
         \xi' &= \tilde x - q_e, \qquad
         \ddot q_e = y_c - \sigma\big(\sigma(y_c) + v_1\big).
 
-    **Erratum (SPEC section 5).** The paper prints ``qe'' = sigma(sigma(yc) + v1) - yc``. With
+    **Erratum (docs/derivations.md).** The paper prints ``qe'' = sigma(sigma(yc) + v1) - yc``. With
     the paper's own sign of ``Td`` (``v' = -sigma(sigma(yc) + v1)`` for the nominal point mass)
     that makes ``qe`` unstable: where the saturations are linear it reads ``qe'' = +v1 =
     Kq qe + Kqd qe'``, whose characteristic polynomial ``s^2 - Kqd s - Kq`` has the root
