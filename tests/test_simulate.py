@@ -237,6 +237,33 @@ def test_non_finite_values_raise_simulation_diverged(scenario1, controller1):
     assert err.value.time <= 2e-3
 
 
+@pytest.mark.parametrize(
+    "control, rate, perturbed", [("continuous", None, False), ("digital", 250.0, False), ("digital", 250.0, True)]
+)
+def test_batch_and_simulate_apply_the_same_divergence_rule(scenario1, controller1, control, rate, perturbed):
+    """A heavy plant falls through a tight position bound: ``simulate`` raises at the time of the
+    batch's ``bad_step``, and both freeze the run at the same last good state."""
+    from vtolpc.sim.config import SimulationConfig
+
+    heavy = v.Vehicle(20.0, 1.2416 * np.eye(3))
+    x0 = np.asarray(scenario1.initial.x, float)
+    bounds = v.DivergenceBounds(position=float(np.linalg.norm(x0)) + 1.0)
+    kw = dict(disturbance=v.ConstantDisturbance(force=(0.5, 0.0, 0.0)), delay=True) if perturbed else {}
+    with pytest.raises(v.SimulationDiverged) as err:
+        v.simulate(controller1, scenario1.initial, plant=heavy, t_final=1.0, dt=4e-3, control=control, control_rate=rate,
+                   bounds=bounds, engine="xla", **kw)
+    e = err.value
+    cfg = SimulationConfig.make(1.0, 4e-3, control, rate)
+    s0 = scenario1.initial
+    s = v.batch_summaries(controller1, heavy, x0[None], np.asarray(s0.v)[None], np.asarray(s0.R)[None],
+                          np.asarray(s0.w)[None], cfg, eps_x=0.05, eps_R_deg=2.0, bounds=bounds, engine="xla", **kw)
+    k = int(s["bad_step"][0])
+    assert k > 0 and e.time == pytest.approx(k * 4e-3, abs=1e-12)
+    frozen = np.linalg.norm(e.state.x - np.asarray(controller1.target.position))
+    assert s["final_error"][0] == pytest.approx(frozen, abs=1e-12)
+    np.testing.assert_array_equal(e.trajectory.x[k:], np.broadcast_to(e.state.x, e.trajectory.x[k:].shape))
+
+
 def test_nan_initial_state_raises_value_error(scenario1, controller1):
     for field in ("x", "v", "w"):
         bad = scenario1.initial._replace(**{field: np.array([0.0, np.nan, 0.0])})

@@ -1,0 +1,330 @@
+r"""The closed loop of the paper's eq. (1)-(2) under a composed feedback (eq. 6): one definition,
+run by :func:`vtolpc.simulate` and by the batch (:func:`vtolpc.sim.batch.batch_summaries`), on
+either engine.
+
+:func:`closed_loop` returns a :class:`Program` ``(init, body, finish, n_iter)``: ``init`` builds
+the :class:`Carry` of one run, ``body(carry) -> (carry, logs)`` advances it by one loop iteration,
+``finish(carry)`` closes it. What the run keeps (every sample, or running summaries) is the
+*observer*'s business (:mod:`vtolpc.sim.observers`); divergence and freezing follow the one rule
+of :mod:`vtolpc.sim.divergence`.
+
+Control modes
+-------------
+``continuous``
+    The feedback is evaluated at every Runge-Kutta stage: a true fourth-order integration of the
+    continuous closed loop (the paper's setting); the integral state ``z`` is integrated with the
+    plant. One iteration is one plant step.
+``digital``
+    The feedback is sampled once per control period ``T_s = substeps dt`` and held (zero-order
+    hold) over ``substeps`` plant steps; the integral state is updated at the samples,
+    ``z_{j+1} = z_j + T_s \dot z_j`` (forward Euler, as an embedded controller does). One
+    iteration is one control period.
+
+The plant step is the RKMK4 method of :mod:`vtolpc.sim.integrate` (the attitude stays on SO(3)).
+
+Perturbations
+-------------
+Each is optional, and one that is absent costs nothing: it adds no operation, no random key and
+no carry entry (the unperturbed loop is the plain closed loop above).
+
+* A plant disturbance adds a force (inertial) and a torque (body) at every RK stage; its
+  piecewise-constant parts (random samples, steps) are held once per plant step at the step's
+  start time ``k dt`` (float64), so the four stages of a step see the same value.
+* Measurement noise: the controller (and so its integral state) sees the measured state,
+  resampled at every control sample (digital) or at ``noise_rate`` Hz, the sample holding at each
+  plant step's start being used by all its stages (continuous).
+* ``delay`` (digital only): the controller at sample ``j`` uses the measurement of sample ``j - 1``
+  (at ``j = 0`` its own); the carry holds it (``Carry.held``).
+* The actuator maps the command ``(u, tau)`` through the quadrotor mixer with rotor limits, or
+  through first-order rotor lag, whose rotor torques ``r`` are then integrated with the plant.
+* Randomness: ``key``; the disturbance uses ``fold_in(key, 0)``, the measurement
+  ``fold_in(key, 1)`` (then one stream per source and sample index): a run is a deterministic
+  function of its key.
+
+Engines
+-------
+The program is written once for both engines: XLA runs ``body`` in a ``lax.scan`` (``vmap`` over a
+batch), the native engine (:mod:`vtolpc.engines`) traces the same ``body`` with the
+:class:`LoopParams` as run-time parameters (a new gain, plant or ``dt`` does not rebuild it).
+Every argument that varies between runs is in :class:`LoopParams` or the :class:`Carry`; what
+shapes the trace (mode, step counts, delay, noise rate) is in :class:`LoopShape`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from vtolpc.model.disturbances import sample_index
+from vtolpc.model.vehicle import State, rigid_body_rates
+from vtolpc.sim.divergence import NON_FINITE, OUT_OF_BOUNDS, health
+from vtolpc.sim.integrate import rkmk4_step
+from vtolpc.sim.perturbations import DEFAULT_NOISE_RATE
+
+__all__ = ["Carry", "LoopParams", "LoopShape", "Program", "closed_loop"]
+
+
+class Carry(NamedTuple):
+    """The state of one run between loop iterations.
+
+    An entry that a run does not use is the empty pytree ``()``: it has no leaves, so it costs
+    nothing in XLA or in the native kernel.
+
+    Attributes
+    ----------
+    R, x, v, w : the plant state at plant step ``k`` (eq. 1-2).
+    z : (p,) the controller's internal (integral) state.
+    r : (4,) rotor torques under rotor lag, else ``()``.
+    k : int32, the plant step of this state (``t_k = k dt``).
+    held : the measurement of the previous control sample under ``delay``, else ``()``.
+    keys : ``(disturbance key, measurement key)`` (``()`` for an absent source), ``()`` unperturbed.
+    bad_step, bad_cause : int32, the first bad step (``-1``: none) and why
+        (:data:`~vtolpc.sim.divergence.NON_FINITE` or ``OUT_OF_BOUNDS``), see
+        :mod:`vtolpc.sim.divergence`.
+    summary : the observer's running state (``()`` for the logging observer).
+    reference : a time-varying reference's state; ``()`` (the reference is the controller's target).
+    estimator : a state estimator's state; ``()`` (the controller sees the measurement).
+    """
+
+    R: Any
+    x: Any
+    v: Any
+    w: Any
+    z: Any
+    r: Any
+    k: Any
+    held: Any
+    keys: Any
+    bad_step: Any
+    bad_cause: Any
+    summary: Any
+    reference: Any = ()
+    estimator: Any = ()
+
+
+class LoopParams(NamedTuple):
+    """What a run reads at run time (traced; the native engine's parameters)."""
+
+    controller: Any
+    plant: Any
+    dt: Any
+    bounds: Any  # (b_x, b_v, b_w), the :class:`~vtolpc.sim.divergence.DivergenceBounds`
+    disturbance: Any = None
+    measurement: Any = None
+    actuator: Any = None
+
+
+@dataclasses.dataclass(frozen=True)
+class LoopShape:
+    """What shapes the trace of a run (static: a new value compiles a new loop)."""
+
+    control: str
+    substeps: int
+    n_steps: int
+    delay: bool = False
+    noise_rate: float = DEFAULT_NOISE_RATE
+
+    @property
+    def n_iter(self) -> int:
+        """Loop iterations for ``n_steps`` plant steps: one per plant step (continuous) or per
+        control period of ``substeps`` plant steps (digital)."""
+        return self.n_steps if self.control == "continuous" else self.n_steps // self.substeps
+
+
+class Program(NamedTuple):
+    """One run as ``init(state0, z0, rotor0=(), key=None) -> Carry``, ``body(carry) -> (carry,
+    logs)``, ``finish(carry)`` (the observer's result) and ``n_iter`` calls of ``body``."""
+
+    init: Any
+    body: Any
+    finish: Any
+    n_iter: int
+
+
+def _freeze(keep, new, old):
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b), new, old)
+
+
+def closed_loop(p: LoopParams, observer, shape: LoopShape) -> Program:
+    """The closed loop of ``p`` observed by ``observer`` (see the module docstring).
+
+    ``observer`` has ``start(dtype)`` (its initial running state), ``sample(summary, k, active,
+    record) -> (summary, log)`` (called with the record of every plant step's start: the state
+    ``x, v, R, w, z``, the controller output ``out`` in force, and when the perturbation is on
+    the applied ``u, tau``, the rotors ``r``, the disturbance ``F, M``) and ``finish(summary, k,
+    active, record, carry)`` (with the record at ``t = n_steps dt``, the controller re-evaluated
+    there). ``active`` is false once the run has gone bad.
+    """
+    controller, plant, dt = p.controller, p.plant, p.dt
+    disturbance, measurement, actuator = p.disturbance, p.measurement, p.actuator
+    lag = actuator is not None and actuator.time_constant is not None
+    substeps = shape.substeps
+    perturbed = not (disturbance is None and measurement is None and actuator is None and not shape.delay)
+
+    def measure(state, index, keys):
+        if measurement is None:
+            return state
+        return measurement.apply(state, measurement.sample(index, keys[1]))
+
+    def hold(t, keys):
+        return () if disturbance is None else disturbance.hold(t, keys[0])
+
+    def actuate(thrust, torque, r):
+        """Applied ``(u, tau)`` and ``r'`` for a command and the rotor state."""
+        if actuator is None:
+            return thrust, torque, ()
+        if not lag:
+            u, tau = actuator(thrust, torque)
+            return u, tau, ()
+        u, tau = actuator.wrench(r)
+        return u, tau, (actuator.allocate(thrust, torque) - r) * (1.0 / actuator.time_constant)
+
+    def disturb(t, state, held):
+        """The disturbance ``(F, M)`` at time ``t``, ``None`` without one."""
+        return None if disturbance is None else disturbance(t, state, held)
+
+    def rates(state, thrust, torque, dist):
+        """``(x', v', w')`` under the applied input and the disturbance ``dist``."""
+        if dist is None:
+            return rigid_body_rates(plant, state, thrust, torque)
+        force, dtorque = dist
+        x_dot, v_dot, w_dot = rigid_body_rates(plant, state, thrust, torque + dtorque)
+        return x_dot, v_dot + force * (1.0 / plant.mass), w_dot
+
+    # The Euclidean part of the integrated state: (x, v, w, z), then r under rotor lag, then the
+    # stage time t (t' = 1, reset to k dt at each step) when a disturbance needs it.
+    def pack(c: Carry, t0):
+        y = (c.x, c.v, c.w, c.z)
+        y = y + ((c.r,) if lag else ())
+        return y + ((t0.astype(c.x.dtype),) if disturbance is not None else ())
+
+    def unpack(y):
+        x, v, w, z = y[:4]
+        r = y[4] if lag else ()
+        t = y[-1] if disturbance is not None else None
+        return x, v, w, z, r, t
+
+    def derivative(x_dot, v_dot, w_dot, z_dot, r_dot, t):
+        d = (x_dot, v_dot, w_dot, z_dot) + ((r_dot,) if lag else ())
+        return d + ((jnp.ones((), t.dtype),) if disturbance is not None else ())
+
+    def record(c: Carry, out, applied, dist):
+        """The observer's record of the step start ``c``; ``applied`` is ``None`` without an actuator
+        (the command is applied), ``dist`` ``None`` without a disturbance."""
+        rec = dict(x=c.x, v=c.v, R=c.R, w=c.w, z=c.z, out=out)
+        if perturbed:
+            u, tau = (out.thrust, out.torque) if applied is None else applied
+            rec.update(u=u, tau=tau)
+        if lag:
+            rec["r"] = c.r
+        if dist is not None:
+            rec.update(F=dist[0], M=dist[1])
+        return rec
+
+    def advance(c: Carry, R1, y1, rec, z1=None):
+        """Observe the step's start ``c`` (``rec``), then move to ``(R1, y1)`` (with ``z1`` for
+        ``z`` if given) unless that state is bad (the rule of :mod:`vtolpc.sim.divergence`)."""
+        x1, v1, w1, z_int, r1, _ = unpack(y1)
+        z1 = z_int if z1 is None else z1
+        active = c.bad_step < 0
+        summary, log = observer.sample(c.summary, c.k, active, rec)
+        finite, inside = health(R1, x1, v1, w1, z1, r1, p.bounds)
+        k1 = c.k + 1
+        newly = active & ~(finite & inside)
+        cause = jnp.where(finite, OUT_OF_BOUNDS, NON_FINITE).astype(jnp.int32)
+        keep = active & finite & inside
+        R, x, v, w, z, r = _freeze(keep, (R1, x1, v1, w1, z1, r1), (c.R, c.x, c.v, c.w, c.z, c.r))
+        c = c._replace(
+            R=R, x=x, v=v, w=w, z=z, r=r, k=k1, summary=summary,
+            bad_step=jnp.where(newly, k1, c.bad_step), bad_cause=jnp.where(newly, cause, c.bad_cause),
+        )
+        return c, log
+
+    def init(state0, z0, rotor0=(), key=None):
+        keys = ()
+        if perturbed:
+            keys = (
+                jax.random.fold_in(key, 0) if disturbance is not None else (),
+                jax.random.fold_in(key, 1) if measurement is not None else (),
+            )
+        finite, inside = health(state0.R, state0.x, state0.v, state0.w, z0, rotor0, p.bounds)
+        ok = finite & inside
+        return Carry(
+            R=state0.R, x=state0.x, v=state0.v, w=state0.w, z=z0, r=rotor0 if lag else (),
+            k=jnp.zeros((), jnp.int32),
+            held=measure(state0, 0, keys) if shape.delay else (),
+            keys=keys,
+            bad_step=jnp.where(ok, -1, 0).astype(jnp.int32),
+            bad_cause=jnp.where(ok, 0, jnp.where(finite, OUT_OF_BOUNDS, NON_FINITE)).astype(jnp.int32),
+            summary=observer.start(state0.x.dtype),
+        )
+
+    def feedback(c: Carry, t):
+        """The controller output at the state of ``c`` (time ``t``, measured as the mode says)."""
+        s = State(c.x, c.v, c.R, c.w)
+        if shape.control == "continuous":
+            return controller(measure(s, sample_index(t, shape.noise_rate), c.keys), c.z), None
+        now = measure(s, c.k // substeps, c.keys)
+        return controller(c.held if shape.delay else now, c.z), now
+
+    def finish(c: Carry):
+        t_end = c.k * dt
+        out, _ = feedback(c, t_end)
+        u, tau, _ = actuate(out.thrust, out.torque, c.r)
+        dist = disturb(t_end, State(c.x, c.v, c.R, c.w), hold(t_end, c.keys))
+        applied = None if actuator is None else (u, tau)
+        return observer.finish(c.summary, c.k, c.bad_step < 0, record(c, out, applied, dist), c)
+
+    if shape.control == "continuous":
+
+        def body(c: Carry):
+            t_k = c.k * dt if perturbed else None  # float64: the same noise and gust samples whatever the state's dtype
+            held = hold(t_k, c.keys)
+            index = sample_index(t_k, shape.noise_rate) if measurement is not None else None
+
+            def field(Rs, ys):
+                x, v, w, z, r, t = unpack(ys)
+                s = State(x, v, Rs, w)
+                out = controller(measure(s, index, c.keys), z)
+                u, tau, r_dot = actuate(out.thrust, out.torque, r)
+                dist = disturb(t, s, held)
+                x_dot, v_dot, w_dot = rates(s, u, tau, dist)
+                applied = None if actuator is None else (u, tau)
+                return w, derivative(x_dot, v_dot, w_dot, out.z_dot, r_dot, t), (out, applied, dist)
+
+            R1, y1, (out, applied, dist) = rkmk4_step(field, c.R, pack(c, t_k), dt)
+            return advance(c, R1, y1, record(c, out, applied, dist))
+
+        return Program(init, body, finish, shape.n_iter)
+
+    period = dt * substeps
+
+    def body(c: Carry):
+        out, now = feedback(c, None)
+        z_next = c.z + period * out.z_dot
+
+        def sub(cs: Carry, i):
+            t0 = cs.k * dt if perturbed else None  # float64, as above
+            held = hold(t0, cs.keys)
+
+            def field(Rf, yf):
+                x, v, w, z, r, t = unpack(yf)
+                s = State(x, v, Rf, w)
+                u, tau, r_dot = actuate(out.thrust, out.torque, r)
+                dist = disturb(t, s, held)
+                x_dot, v_dot, w_dot = rates(s, u, tau, dist)
+                applied = None if actuator is None else (u, tau)
+                return w, derivative(x_dot, v_dot, w_dot, jnp.zeros_like(z), r_dot, t), (applied, dist)
+
+            R1, y1, (applied, dist) = rkmk4_step(field, cs.R, pack(cs, t0), dt)
+            # the integral state moves at the sample instants: with the last plant step of the period
+            z1 = z_next if substeps == 1 else jnp.where(i == substeps - 1, z_next, unpack(y1)[3])
+            return advance(cs, R1, y1, record(cs, out, applied, dist), z1)
+
+        c, logs = jax.lax.scan(sub, c, jnp.arange(substeps, dtype=jnp.int32))
+        return (c._replace(held=now) if shape.delay else c), logs
+
+    return Program(init, body, finish, shape.n_iter)

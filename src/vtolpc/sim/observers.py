@@ -1,0 +1,130 @@
+r"""Observers of a closed-loop run (:func:`vtolpc.sim.loop.closed_loop`): what a run keeps.
+
+:class:`Log` keeps every plant-step sample (for :func:`vtolpc.simulate`); :class:`Summaries`
+keeps a handful of running reductions (for :func:`vtolpc.sim.batch.batch_summaries`). Both are
+pytrees (their parameters are the native engine's run-time parameters).
+
+The summaries are taken over the ``N = n_steps + 1`` samples ``t_k = k dt`` that
+:func:`vtolpc.simulate` logs (the last one with the controller re-evaluated at the final state),
+the healthy ones only (the divergence rule of :mod:`vtolpc.sim.divergence`):
+
+``last_out_x``
+    Largest ``k`` with ``|x_k - x*| >= eps_x`` (``-1`` if none): the settling time is ``t_{k+1}``.
+``last_violation``
+    Largest ``k`` with ``|x_k - x*| >= eps_x`` or ``angle(R*^T R_k) >= eps_R`` (``-1`` if none).
+``min_b3z``
+    ``min_k e3 . R_k e3`` (the peak tilt is its arccos).
+``max_thrust, min_thrust, max_torque, max_z``
+    Extremes of the applied ``u``, ``|tau|`` and of ``e3 . x`` (e3 points down: the largest fall).
+``bad_step``
+    First ``k`` whose state is not finite or leaves the :class:`DivergenceBounds` (``-1`` if
+    never); the sample is frozen from there and its reductions stop.
+``final_error, final_cos``
+    ``|x_N - x*|`` and ``(tr(R*^T R_N) - 1) / 2`` at the end (or at the frozen state); with the
+    tilt criterion the cosine is ``(R* e3) . (R_N e3)`` (and so for ``last_violation``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import equinox as eqx
+import jax.numpy as jnp
+
+__all__ = ["Log", "Summaries", "SUMMARY_FIELDS"]
+
+SUMMARY_FIELDS = (
+    "last_out_x",
+    "last_violation",
+    "min_b3z",
+    "max_thrust",
+    "min_thrust",
+    "max_torque",
+    "max_z",
+    "bad_step",
+    "final_error",
+    "final_cos",
+)
+
+
+class Log(eqx.Module):
+    """Keep every sample: ``body`` returns the record of each plant step's start, ``finish`` the
+    record at the final time (the caller stacks them into a trajectory)."""
+
+    def start(self, dtype):
+        return ()
+
+    def sample(self, summary, k, active, record):
+        return summary, record
+
+    def finish(self, summary, k, active, record, carry):
+        return record
+
+
+class Summaries(eqx.Module):
+    """Running summaries of one run (see the module docstring).
+
+    Parameters
+    ----------
+    target : (3,) ``x*``.
+    W, a, b : the attitude criterion, cosine ``a tr(W^T R) + b``: ``(R*, 1/2, -1/2)`` is the
+        geodesic angle of ``R*^T R`` (full attitude); ``W`` = ``R*`` with only its third column,
+        ``a = 1, b = 0`` the angle between ``R e3`` and ``R* e3`` (tilt, any heading).
+    eps_x : position tolerance (m).
+    cos_eps : ``cos(eps_R)``, the attitude tolerance.
+    """
+
+    target: Any
+    W: Any
+    a: Any
+    b: Any
+    eps_x: Any
+    cos_eps: Any
+
+    def cosine(self, R):
+        """Cosine of the attitude error of ``R`` under the criterion."""
+        return self.a * jnp.sum(self.W * R) + self.b
+
+    def start(self, dtype):
+        i = lambda v: jnp.asarray(v, jnp.int32)  # noqa: E731
+        f = lambda v: jnp.asarray(v, dtype)  # noqa: E731
+        return dict(
+            last_out_x=i(-1),
+            last_violation=i(-1),
+            min_b3z=f(jnp.inf),
+            max_thrust=f(-jnp.inf),
+            min_thrust=f(jnp.inf),
+            max_torque=f(-jnp.inf),
+            max_z=f(-jnp.inf),
+        )
+
+    def sample(self, acc, k, active, record):
+        """Fold sample ``k`` into ``acc`` (when ``active``); the applied ``u, tau`` if recorded,
+        else the command."""
+        R, x, out = record["R"], record["x"], record["out"]
+        e = jnp.sqrt(jnp.sum((x - self.target) ** 2))
+        c = self.cosine(R)
+        out_x = e >= self.eps_x
+        viol = out_x | (c <= self.cos_eps)
+        thrust = record.get("u", out.thrust)
+        tau = jnp.sqrt(jnp.sum(record.get("tau", out.torque) ** 2))
+        w = lambda cond, new, old: jnp.where(active & cond, new, old)  # noqa: E731
+        return dict(
+            last_out_x=w(out_x, k, acc["last_out_x"]),
+            last_violation=w(viol, k, acc["last_violation"]),
+            min_b3z=w(True, jnp.minimum(acc["min_b3z"], R[2, 2]), acc["min_b3z"]),
+            max_thrust=w(True, jnp.maximum(acc["max_thrust"], thrust), acc["max_thrust"]),
+            min_thrust=w(True, jnp.minimum(acc["min_thrust"], thrust), acc["min_thrust"]),
+            max_torque=w(True, jnp.maximum(acc["max_torque"], tau), acc["max_torque"]),
+            max_z=w(True, jnp.maximum(acc["max_z"], x[2]), acc["max_z"]),
+        ), ()
+
+    def finish(self, acc, k, active, record, carry):
+        acc, _ = self.sample(acc, k, active, record)
+        x = record["x"]
+        return dict(
+            acc,
+            bad_step=carry.bad_step,
+            final_error=jnp.sqrt(jnp.sum((x - self.target) ** 2)),
+            final_cos=self.cosine(record["R"]),
+        )
