@@ -156,8 +156,8 @@ def batch_summaries(
         verdicts of ``vtolpc verify`` agree with float64, which a test checks). Summaries come
         back as float64 either way.
     disturbance, measurement, actuator, delay
-        Perturbations as in :func:`vtolpc.simulate`; with any of them the loop of ``simulate``'s
-        perturbed path runs (thrust and torque summaries are then the applied ones).
+        Perturbations as in :func:`vtolpc.simulate` (the same loop; thrust and torque summaries
+        are then the applied ones). Perturbed batches run on XLA.
     seeds : (B,) ints, optional
         Sample ``i``'s random streams are those of ``simulate(..., seed=seeds[i])``, so a sample
         re-runs exactly on its own (default: ``0`` for all).

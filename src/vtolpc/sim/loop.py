@@ -266,12 +266,13 @@ def closed_loop(p: LoopParams, observer, shape: LoopShape) -> Program:
         """The controller output at the state of ``c`` (time ``t``, measured as the mode says)."""
         s = State(c.x, c.v, c.R, c.w)
         if shape.control == "continuous":
-            return controller(measure(s, sample_index(t, shape.noise_rate), c.keys), c.z), None
+            index = sample_index(t, shape.noise_rate) if measurement is not None else None
+            return controller(measure(s, index, c.keys), c.z), None
         now = measure(s, c.k // substeps, c.keys)
         return controller(c.held if shape.delay else now, c.z), now
 
     def finish(c: Carry):
-        t_end = c.k * dt
+        t_end = c.k * dt if perturbed else None
         out, _ = feedback(c, t_end)
         u, tau, _ = actuate(out.thrust, out.torque, c.r)
         dist = disturb(t_end, State(c.x, c.v, c.R, c.w), hold(t_end, c.keys))
@@ -283,12 +284,12 @@ def closed_loop(p: LoopParams, observer, shape: LoopShape) -> Program:
         def body(c: Carry):
             t_k = c.k * dt if perturbed else None  # float64: the same noise and gust samples whatever the state's dtype
             held = hold(t_k, c.keys)
-            index = sample_index(t_k, shape.noise_rate) if measurement is not None else None
+            noise_index = sample_index(t_k, shape.noise_rate) if measurement is not None else None
 
             def field(Rs, ys):
                 x, v, w, z, r, t = unpack(ys)
                 s = State(x, v, Rs, w)
-                out = controller(measure(s, index, c.keys), z)
+                out = controller(measure(s, noise_index, c.keys), z)
                 u, tau, r_dot = actuate(out.thrust, out.torque, r)
                 dist = disturb(t, s, held)
                 x_dot, v_dot, w_dot = rates(s, u, tau, dist)

@@ -164,7 +164,8 @@ def simulate(
         Initial internal state (default: ``controller.initial_integral_state_at(initial)``, which
         lets a controller start its filters or held heading from the initial state).
     bounds : DivergenceBounds
-        A run leaving these bounds (or producing NaN) raises :class:`SimulationDiverged`.
+        A run whose state leaves these bounds (or becomes non-finite) raises
+        :class:`SimulationDiverged` (the rule of :mod:`vtolpc.sim.divergence`).
     meta : dict, optional
         Extra JSON-serialisable description stored in the trajectory.
     disturbance : AbstractDisturbance, optional
@@ -192,8 +193,8 @@ def simulate(
         ``meta["engine_note"]`` why ``"auto"`` fell back).
 
     With none of ``disturbance, measurement, actuator, delay`` (a measurement model whose bounds
-    and bias are all zero counts as none) the unperturbed simulator runs: the same compiled code
-    as before these options existed. A zero disturbance or an unlimited mixer without lag gives a
+    and bias are all zero counts as none) the loop has no perturbation code at all (no random
+    key, no rotor state; :mod:`vtolpc.sim.loop`). A zero disturbance or an unlimited mixer without lag gives a
     trajectory bit-identical to the unperturbed run on ``engine="xla"`` (adding an exact zero
     changes no floating-point value; the native engine's agrees with it to rounding).
 
@@ -207,7 +208,8 @@ def simulate(
     ValueError
         Bad settings or initial state.
     SimulationDiverged
-        The state became non-finite or left ``bounds``; the error names the time and state.
+        The state became non-finite or left ``bounds`` at ``t_k``; the error names ``t_k`` and the
+        last good state, and carries the trajectory (frozen at that state from ``t_k`` on).
     """
     if not isinstance(controller, AbstractController):
         raise TypeError(
