@@ -99,7 +99,7 @@ def _run_native(controller, plant, x0, v0, R0, w0, z0, dt, eps_x, cos_eps, bound
     shape = LoopShape(control, substeps, n_steps)
     carry0 = jax.device_get(_init_batch(*runtime, x0, v0, R0, w0, z0, shape=shape))
     leaf_shapes = tuple((np.shape(x)[1:], np.asarray(x).dtype.str) for x in jax.tree_util.tree_leaves(carry0))
-    key = ("batch", structure_key(runtime, dtype), shape, leaf_shapes)
+    key = ("batch", structure_key(runtime, dtype), shape.body_key, leaf_shapes)
 
     def body(p, carry):
         return closed_loop(p[0], p[1], shape).body(carry)[0]

@@ -22,7 +22,7 @@ import numpy as np
 
 from vtolpc.model.vehicle import State
 
-__all__ = ["DivergenceBounds", "SimulationDiverged", "health", "NON_FINITE", "OUT_OF_BOUNDS", "diverged_error"]
+__all__ = ["DivergenceBounds", "SimulationDiverged", "health", "bad_cause", "NON_FINITE", "OUT_OF_BOUNDS", "diverged_error"]
 
 NON_FINITE, OUT_OF_BOUNDS = 1, 2  # the cause of a bad step (0: none)
 
@@ -60,6 +60,12 @@ def health(R, x, v, w, z, r, bounds):
     bp, bv, bw = bounds
     inside = (jnp.sum(x * x) <= bp * bp) & (jnp.sum(v * v) <= bv * bv) & (jnp.sum(w * w) <= bw * bw)
     return finite, inside
+
+
+def bad_cause(finite):
+    """The cause (int32) of a bad state: :data:`NON_FINITE` unless it is ``finite`` (then it left
+    the bounds, :data:`OUT_OF_BOUNDS`)."""
+    return jnp.where(finite, OUT_OF_BOUNDS, NON_FINITE).astype(jnp.int32)
 
 
 def diverged_error(traj, bad_step: int, cause: int) -> SimulationDiverged:

@@ -60,9 +60,9 @@ import jax.numpy as jnp
 
 from vtolpc.model.disturbances import sample_index
 from vtolpc.model.vehicle import State, rigid_body_rates
-from vtolpc.sim.divergence import NON_FINITE, OUT_OF_BOUNDS, health
+from vtolpc.sim.divergence import bad_cause, health
 from vtolpc.sim.integrate import rkmk4_step
-from vtolpc.sim.perturbations import DEFAULT_NOISE_RATE
+from vtolpc.sim.perturbations import DEFAULT_NOISE_RATE, is_perturbed
 
 __all__ = ["Carry", "LoopParams", "LoopShape", "Program", "closed_loop"]
 
@@ -128,6 +128,12 @@ class LoopShape:
     noise_rate: float = DEFAULT_NOISE_RATE
 
     @property
+    def body_key(self) -> tuple:
+        """What shapes ``body`` (not ``n_steps``, which sets only the iteration count and the final
+        time): the key of a compiled native loop, so a new duration does not rebuild it."""
+        return (self.control, self.substeps, self.delay, self.noise_rate)
+
+    @property
     def n_iter(self) -> int:
         """Loop iterations for ``n_steps`` plant steps: one per plant step (continuous) or per
         control period of ``substeps`` plant steps (digital)."""
@@ -162,7 +168,7 @@ def closed_loop(p: LoopParams, observer, shape: LoopShape) -> Program:
     disturbance, measurement, actuator = p.disturbance, p.measurement, p.actuator
     lag = actuator is not None and actuator.time_constant is not None
     substeps = shape.substeps
-    perturbed = not (disturbance is None and measurement is None and actuator is None and not shape.delay)
+    perturbed = is_perturbed(disturbance, measurement, actuator, shape.delay)
 
     def measure(state, index, keys):
         if measurement is None:
@@ -234,12 +240,11 @@ def closed_loop(p: LoopParams, observer, shape: LoopShape) -> Program:
         finite, inside = health(R1, x1, v1, w1, z1, r1, p.bounds)
         k1 = c.k + 1
         newly = active & ~(finite & inside)
-        cause = jnp.where(finite, OUT_OF_BOUNDS, NON_FINITE).astype(jnp.int32)
         keep = active & finite & inside
         R, x, v, w, z, r = _freeze(keep, (R1, x1, v1, w1, z1, r1), (c.R, c.x, c.v, c.w, c.z, c.r))
         c = c._replace(
             R=R, x=x, v=v, w=w, z=z, r=r, k=k1, summary=summary,
-            bad_step=jnp.where(newly, k1, c.bad_step), bad_cause=jnp.where(newly, cause, c.bad_cause),
+            bad_step=jnp.where(newly, k1, c.bad_step), bad_cause=jnp.where(newly, bad_cause(finite), c.bad_cause),
         )
         return c, log
 
@@ -258,7 +263,7 @@ def closed_loop(p: LoopParams, observer, shape: LoopShape) -> Program:
             held=measure(state0, 0, keys) if shape.delay else (),
             keys=keys,
             bad_step=jnp.where(ok, -1, 0).astype(jnp.int32),
-            bad_cause=jnp.where(ok, 0, jnp.where(finite, OUT_OF_BOUNDS, NON_FINITE)).astype(jnp.int32),
+            bad_cause=jnp.where(ok, 0, bad_cause(finite)).astype(jnp.int32),
             summary=observer.start(state0.x.dtype),
         )
 

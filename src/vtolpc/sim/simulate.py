@@ -101,7 +101,7 @@ def _run_native(params, state0, z0, *, shape):
     carry0 = jax.device_get(_init_native(params, state0, z0, shape=shape))
     # read at run time: a new gain, dt or bound does not recompile
     runtime = params._replace(dt=np.float64(params.dt), bounds=np.asarray(params.bounds, np.float64))
-    key = ("simulate", structure_key(runtime, np.float64), shape, np.shape(z0))
+    key = ("simulate", structure_key(runtime, np.float64), shape.body_key, np.shape(z0))
 
     def body(p, carry):
         return closed_loop(p, Log(), shape).body(carry)
