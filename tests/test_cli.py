@@ -228,7 +228,9 @@ def test_figure3_wiring(monkeypatch, tmp_path):
     """figure3 simulates the paper's three columns (case 1, case 1 disturbed from --seed, case 2;
     continuous, dt = 1 ms, their t_final) and plots them."""
     plots = pytest.importorskip("vtolpc.plots.trajectory")
-    import vtolpc.sim.simulate as simulate_module
+    import importlib
+
+    simulate_module = importlib.import_module("vtolpc.sim.simulate")  # the module: vtolpc.sim.simulate is the function
 
     calls, written = [], {}
 
