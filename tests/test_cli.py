@@ -270,7 +270,9 @@ def test_figure3_wiring(monkeypatch, tmp_path):
     """figure3 simulates the paper's three columns (case 1, case 1 disturbed from --seed, case 2;
     continuous, dt = 1 ms, their t_final) and plots them."""
     plots = pytest.importorskip("vtolpc.plots.trajectory")
-    import vtolpc.scenarios.library as library_module  # figure3_trajectories calls its simulate
+    import importlib
+
+    library_module = importlib.import_module("vtolpc.scenarios.library")  # figure3_trajectories calls its simulate
 
     calls, written = [], {}
 
