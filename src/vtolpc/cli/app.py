@@ -9,6 +9,7 @@ import typer
 
 from vtolpc.cli.animate import animate
 from vtolpc.cli.bench import bench
+from vtolpc.cli.cache import cache_app
 from vtolpc.cli.compare import compare_command, controllers_command
 from vtolpc.cli.compare_laws import compare_laws
 from vtolpc.cli.figure3 import figure3
@@ -47,3 +48,4 @@ for _name, _command in (
     ("animate", animate),
 ):
     app.command(_name, epilog=EPILOG)(_command)
+app.add_typer(cache_app, name="cache")

@@ -44,6 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from vtolpc.cache import native_cache_dir
+from vtolpc.engines import kernel_cache
 from vtolpc.engines.errors import NativeUnsupported
 
 __all__ = [
@@ -52,6 +53,7 @@ __all__ = [
     "CompilerWarning",
     "UnsafeKernelCache",
     "build_cache_disabled",
+    "check_owned",
     "check_private",
     "load_kernel",
     "native_available",
@@ -241,22 +243,32 @@ def _private_process_dir() -> Path:
         return _process_dir[0]
 
 
-def check_private(path: Path) -> Path:
-    """``path`` if it is a directory of this user that group and others cannot write, else
-    :class:`UnsafeKernelCache` naming it and what to do."""
+_UNSAFE_FIX = "or set VTOLPC_CACHE_DIR to a directory of your own (or to 'off' for a private temporary one)"
+
+
+def check_owned(
+    path: Path, what: str = "the native kernel cache", so: str = "its kernels are not loaded"
+) -> os.stat_result:
+    """The status of ``path`` if it is a directory of this user, else :class:`UnsafeKernelCache`
+    naming it (``what``), the consequence (``so``) and what to do."""
     st = os.stat(path)
-    fix = "or set VTOLPC_CACHE_DIR to a directory of your own (or to 'off' for a private temporary one)"
     if not stat.S_ISDIR(st.st_mode):
-        raise UnsafeKernelCache(f"the native kernel cache {path} is not a directory: remove it, {fix}.")
+        raise UnsafeKernelCache(f"{what} {path} is not a directory: remove it, {_UNSAFE_FIX}.")
     if hasattr(os, "getuid") and st.st_uid != os.getuid():
         raise UnsafeKernelCache(
-            f"the native kernel cache {path} belongs to another user (uid {st.st_uid}), so its kernels are not loaded: "
-            f"remove it, {fix}."
+            f"{what} {path} belongs to another user (uid {st.st_uid}), so {so}: remove it, {_UNSAFE_FIX}."
         )
+    return st
+
+
+def check_private(path: Path) -> Path:
+    """``path`` if it is a directory of this user (:func:`check_owned`) that group and others
+    cannot write, else :class:`UnsafeKernelCache` naming it and what to do."""
+    st = check_owned(path)
     if st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
         raise UnsafeKernelCache(
             f"the native kernel cache {path} is writable by group or others (mode {stat.S_IMODE(st.st_mode):o}), so its "
-            f"kernels are not loaded: run 'chmod 700 {path}', {fix}."
+            f"kernels are not loaded: run 'chmod 700 {path}', {_UNSAFE_FIX}."
         )
     return path
 
@@ -365,4 +377,6 @@ def load_kernel(source: str) -> tuple[ctypes.CDLL, Path]:
     kernel = _cache_root() / name
     if not _verified(kernel):
         _build(source, kernel, extra)
+        kernel_cache.evict(kernel.parent, kernel_cache.max_bytes(), keep=(kernel,))
+    kernel_cache.touch(kernel)
     return ctypes.CDLL(str(kernel)), kernel
