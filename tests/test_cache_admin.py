@@ -121,6 +121,14 @@ def test_a_build_holds_the_cache_to_its_bound(cache, monkeypatch):
     assert os.stat(first).st_mtime > 1000.0
 
 
+@pytest.mark.skipif(not tc.native_available()[0], reason="no working C++ compiler")
+def test_a_bad_bound_fails_a_load_before_building(cache, monkeypatch):
+    monkeypatch.setenv(kc.MAX_MB_ENV, "lots")
+    with pytest.raises(ValueError, match=kc.MAX_MB_ENV):
+        tc.load_kernel('extern "C" int vtolpc_answer() { return 2; }\n')
+    assert kc.entries(cache[1]) == []
+
+
 # ----------------------------------------------------------------------------- info and clear
 def _fill(cache) -> None:
     jax_dir, kernels = cache

@@ -374,9 +374,10 @@ def load_kernel(source: str) -> tuple[ctypes.CDLL, Path]:
             kernel = Path(tmp) / name
             _compile(source, kernel, extra)
             return ctypes.CDLL(str(kernel)), kernel  # the loaded library outlives its file
+    bound = kernel_cache.max_bytes()  # checked before a build, not after
     kernel = _cache_root() / name
     if not _verified(kernel):
         _build(source, kernel, extra)
-        kernel_cache.evict(kernel.parent, kernel_cache.max_bytes(), keep=(kernel,))
+        kernel_cache.evict(kernel.parent, bound, keep=(kernel,))
     kernel_cache.touch(kernel)
     return ctypes.CDLL(str(kernel)), kernel
