@@ -42,6 +42,10 @@ def _directories() -> dict:
     return {"kernels": native_cache_dir(), "jax": cache_dir()}
 
 
+def _path(directory: Path | None) -> str | None:
+    return None if directory is None else str(directory)
+
+
 def _jax_bound() -> int | None:
     size = int(jax.config.jax_compilation_cache_max_size)
     return size if size >= 0 else None
@@ -50,7 +54,7 @@ def _jax_bound() -> int | None:
 def _kernels_info(directory: Path | None) -> dict:
     found = kernel_cache.entries(directory) if directory is not None else []
     return {
-        "path": None if directory is None else str(directory),
+        "path": _path(directory),
         "entries": len(found),
         "bytes": sum(e.size for e in found),
         "max_bytes": kernel_cache.max_bytes(),
@@ -60,7 +64,7 @@ def _kernels_info(directory: Path | None) -> dict:
 def _jax_info(directory: Path | None) -> dict:
     files = _jax_files(directory) if directory is not None else []
     return {
-        "path": None if directory is None else str(directory),
+        "path": _path(directory),
         "entries": sum(p.name.endswith(_JAX_SUFFIXES[0]) for p in files),
         "bytes": sum(p.stat().st_size for p in files),
         "max_bytes": _jax_bound(),
@@ -132,7 +136,7 @@ def clear_cache(which: str = "all") -> dict[str, dict]:
     present = {name: dirs[name] is not None and _refuse_foreign(dirs[name], name) for name in chosen}
     return {
         name: {
-            "path": None if dirs[name] is None else str(dirs[name]),
+            "path": _path(dirs[name]),
             "removed": _CLEAR[name](dirs[name]) if present[name] else [],
         }
         for name in chosen
