@@ -37,7 +37,7 @@ def no_simulation(monkeypatch):
 
 
 # ----------------------------------------------------------------------------- help
-COMMANDS = ["simulate", "compare-laws", "figure3", "scenarios", "bench", "compare", "controllers", "verify"]
+COMMANDS = ["simulate", "compare-laws", "figure3", "scenarios", "bench", "compare", "controllers", "verify", "animate", "cache"]
 
 
 @pytest.mark.parametrize("command", [[], *([c] for c in COMMANDS)])
