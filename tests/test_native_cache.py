@@ -216,6 +216,7 @@ def test_generated_kernels_compile_without_warnings(cache, monkeypatch):
 def test_the_report_names_the_toolchain():
     _, report = run_engine("native", lambda: 1, lambda: 0)
     rec = report.toolchain
-    assert rec["cxx"] and rec["version"] and "-Wall" in rec["flags"] and "-ffp-contract=off" in rec["flags"]
+    assert rec["cxx"] and rec["version"] and "-Wall" in rec["flags"] and "-ffp-contract=fast" in rec["flags"]
+    assert rec["isa"] in ("generic", "avx2", "avx512") and rec["lanes"]["float32"] == 2 * rec["lanes"]["float64"]
     assert report.as_dict() == {"engine": "native", "engine_toolchain": rec}
     assert EngineReport("xla", "why").as_dict() == {"engine": "xla", "engine_note": "why"}

@@ -2,9 +2,10 @@
 
 :func:`emit` writes a kernel ``vtolpc_run`` that loads the carry of ``L`` vehicles, applies the
 body ``n_iter`` times in registers and stores it back. GCC's vector extensions give one SIMD
-instruction per scalar statement (``L`` = 8 lanes in float32, 4 in float64 on AVX2); the vector
-math library of glibc (libmvec) supplies ``tanh``, ``exp``, ``log``, ``sin`` and ``cos`` where
-it links. The run-time parameters ``p0, p1, ...`` (the non-zero float leaves of the controller
+instruction per scalar statement (``L`` lanes: the machine's width, see
+:func:`vtolpc.engines.toolchain.kernel_target`); the vector math library of glibc (libmvec)
+supplies ``tanh``, ``exp``, ``log``, ``sin`` and ``cos`` on AVX2 and AVX-512 where it links
+(the generic path calls the scalar libm per lane). The run-time parameters ``p0, p1, ...`` (the non-zero float leaves of the controller
 and the plant) are read from an array, so one kernel serves every gain with the same zero
 pattern.
 """
@@ -28,13 +29,18 @@ _PRELUDE = r"""
 #endif
 typedef @T@ T;
 typedef @TI@ TI;
+typedef @TU@ TU;
 #define L @L@
 typedef T V __attribute__((vector_size(sizeof(T) * L)));
 typedef TI I __attribute__((vector_size(sizeof(TI) * L)));
+typedef TU U __attribute__((vector_size(sizeof(TU) * L)));
 static inline V vf(T x) { V r = {}; return r + x; }
 static inline I vi(TI x) { I r = {}; return r + x; }
-#define LANEWISE1(name, fn) static inline V name(V a) { V r; for (int l = 0; l < L; ++l) r[l] = fn(a[l]); return r; }
-#define LANEWISE2(name, fn) static inline V name(V a, V b) { V r; for (int l = 0; l < L; ++l) r[l] = fn(a[l], b[l]); return r; }
+/* the scalar libm reads a subnormal argument bit by bit: flush it first, as the vector unit
+   (denormals-are-zero) and XLA do */
+static inline T s_daz(T x) { return std::fabs(x) < (T)@TINY@ ? x * (T)0 : x; }
+#define LANEWISE1(name, fn) static inline V name(V a) { V r = {}; for (int l = 0; l < L; ++l) r[l] = fn(s_daz(a[l])); return r; }
+#define LANEWISE2(name, fn) static inline V name(V a, V b) { V r = {}; for (int l = 0; l < L; ++l) r[l] = fn(s_daz(a[l]), s_daz(b[l])); return r; }
 LANEWISE1(v_sqrt, std::sqrt)
 static inline V v_rsqrt(V a) { return vf(1) / v_sqrt(a); }
 LANEWISE1(v_abs, std::fabs)
@@ -77,9 +83,10 @@ LANEWISE1(v_cos, std::cos)
 #endif
 static inline V v_logistic(V a) { return vf(1) / (vf(1) + v_exp(-a)); }
 static inline V v_sign(V a) { return a > vf(0) ? vf(1) : (a < vf(0) ? vf(-1) : a); }
-/* NaN-propagating, as XLA's max and min */
-static inline V v_max(V a, V b) { return (a != a) ? a : ((b != b) ? b : (a > b ? a : b)); }
-static inline V v_min(V a, V b) { return (a != a) ? a : ((b != b) ? b : (a < b ? a : b)); }
+/* NaN-propagating, as XLA's max and min; of equal values the bitwise AND (max) or OR (min),
+   so that max(-0, +0) = +0 and min(-0, +0) = -0 in either order */
+static inline V v_max(V a, V b) { return (a != a) ? a : ((b != b) ? b : (a > b ? a : (b > a ? b : (V)((I)a & (I)b)))); }
+static inline V v_min(V a, V b) { return (a != a) ? a : ((b != b) ? b : (a < b ? a : (b < a ? b : (V)((I)a | (I)b)))); }
 """
 
 _KERNEL = r"""
@@ -120,7 +127,7 @@ def _live(lines, roots: str):
     return keep[::-1], used
 
 
-def emit(prog: Program, names, outputs, *, lanes: int, mvec: bool, log_layout=()) -> str:
+def emit(prog: Program, names, outputs, *, lanes: int, mvec: str | None, log_layout=()) -> str:
     """C++ source of the kernel ``vtolpc_run`` for a scalarised body (see :func:`vtolpc.engines.scalarise.scalarize`).
 
     ``vtolpc_run(fs, is, stride, b0, b1, n_iter, flog, ilog)`` runs SIMD blocks ``b0 .. b1 - 1``
@@ -128,9 +135,12 @@ def emit(prog: Program, names, outputs, *, lanes: int, mvec: bool, log_layout=()
     length ``stride``), and iteration ``it`` writes its float and integer log scalars ``j`` at
     ``flog[(it * nf + j) * stride + b L]`` (and so for ``ilog``); ``P`` holds the run-time
     parameters ``p0, p1, ...``. Statements and parameters that no output needs are left out.
+
+    ``lanes`` is ``L``; ``mvec`` the ISA letter of glibc's vector-function names (``"d"``: AVX2,
+    ``_ZGVdN4v_tanh``; ``"e"``: AVX-512, ``_ZGVeN8v_tanh``), or ``None`` for the scalar libm.
     """
     f32 = prog.float_dtype == np.float32
-    T, TI = ("float", "int32_t") if f32 else ("double", "int64_t")
+    T, TI, TU = ("float", "int32_t", "uint32_t") if f32 else ("double", "int64_t", "uint64_t")
     fslot, islot = {}, {}
     for n in names:
         (fslot if prog.kind[n] == "f" else islot)[n] = len(fslot if prog.kind[n] == "f" else islot)
@@ -172,10 +182,12 @@ def emit(prog: Program, names, outputs, *, lanes: int, mvec: bool, log_layout=()
     body = "\n".join("      " + s for s in lines)
     params = "\n".join(f"  const V p{j} = vf(P[{j}]);" for j in range(prog.n_params) if f"p{j}" in used)
     suffix = "f" if f32 else ""
-    mv = f"_ZGVdN{lanes}v_"  # glibc's AVX2 vector functions (libmvec), e.g. _ZGVdN8v_tanhf
-    decls = "\n".join(f"V {mv}{fn}{suffix}(V);" for fn in ("tanh", "exp", "log", "sin", "cos"))
+    mv = f"_ZGV{mvec}N{lanes}v_" if mvec else ""  # glibc's vector functions (libmvec), e.g. _ZGVdN8v_tanhf
+    decls = "\n".join(f"V {mv}{fn}{suffix}(V);" for fn in ("tanh", "exp", "log", "sin", "cos")) if mvec else ""
     prelude = (
-        _PRELUDE.replace("@T@", T).replace("@TI@", TI).replace("@L@", str(lanes)).replace("@MVEC@", "1" if mvec else "0")
+        _PRELUDE.replace("@T@", T).replace("@TI@", TI).replace("@TU@", TU).replace("@L@", str(lanes))
+        .replace("@TINY@", float.hex(float(np.finfo(prog.float_dtype).tiny)))
+        .replace("@MVEC@", "1" if mvec else "0")
         .replace("@MVEC_DECLS@", decls).replace("@MV@v_", mv).replace("@S@", suffix)
     )
     kernel = (

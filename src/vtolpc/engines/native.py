@@ -9,7 +9,8 @@ over memory that recomputes shared sub-expressions; about 1 us per vehicle-step 
 loop body of one vehicle, however, is a straight-line program of some 3,000 scalar operations
 (the eq. (6) feedback with its autodiff reference jet, four RK4 stages and the running
 summaries) that fits in registers. This module compiles **that program** into C++ and runs it
-over the batch, ``L`` vehicles per SIMD vector (8 in float32, 4 in float64 on AVX2):
+over the batch, ``L`` vehicles per SIMD vector (the machine's width: 8 float64 / 16 float32 on
+AVX-512, 4 / 8 on AVX2, 2 / 4 on the generic path; :func:`vtolpc.engines.toolchain.kernel_target`):
 
 1. the body is traced by JAX (``jax.make_jaxpr``), so autodiff, the plugged-in modules and the
    summaries are exactly those of the XLA loop: the native engine does not re-implement any of
@@ -50,9 +51,9 @@ from vtolpc.engines.errors import NativeUnsupported
 from vtolpc.engines.scalarise import scalar_kinds, scalarize
 from vtolpc.engines.toolchain import (
     build_cache_disabled,
+    kernel_target,
     load_kernel,
     native_available,
-    toolchain_info,
 )
 
 __all__ = [
@@ -118,11 +119,13 @@ class NativeLoop:
         self.n_params = prog.n_params
         self._slots = _slots(scalar_kinds(self.layout))
         self._log_slots = _slots(scalar_kinds(self.log_layout))
-        self.lanes = 8 if self.float_dtype == np.float32 else 4
+        self.target = kernel_target(self.float_dtype)
+        self.lanes = self.target["lanes"]
+        self.isa = self.target["isa"]
         self.n_ops = len(prog.lines)
-        self.mvec = bool(toolchain_info()["mvec"])
-        self.source = emit(prog, names, outputs, lanes=self.lanes, mvec=self.mvec, log_layout=self.log_layout)
-        self._lib, self.path = load_kernel(self.source)
+        self.mvec = bool(self.target["mvec"])
+        self.source = emit(prog, names, outputs, lanes=self.lanes, mvec=self.target["mvec"], log_layout=self.log_layout)
+        self._lib, self.path = load_kernel(self.source, self.target)
         fn = self._lib.vtolpc_run
         fn.restype = None
         fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_long, ctypes.c_long,

@@ -21,6 +21,7 @@ import jax
 import jax.extend.core as jex
 import numpy as np
 
+from vtolpc.engines import integers
 from vtolpc.engines.errors import NativeUnsupported
 
 __all__ = ["Program", "scalar_kinds", "scalarize"]
@@ -75,8 +76,14 @@ class Program:
         self.float_dtype = np.dtype(float_dtype)
         self.lines: list[str] = []
         self.kind: dict[str, str] = {}
+        self.bounds: dict[str, tuple[int, int]] = {}  # the known range of integer variables
         self.count = 0
         self.n_params = 0
+
+    @property
+    def int_bits(self) -> int:
+        """The width of the integer lanes (``TI``): 32 in a float32 loop, 64 in a float64 loop."""
+        return 32 if self.float_dtype == np.float32 else 64
 
     def new(self, expr: str, kind: str) -> str:
         name = f"t{self.count}"
@@ -99,7 +106,7 @@ class Program:
             return f"vf({s})"
         if kind == "b":
             return "vi(-1)" if bool(c) else "vi(0)"
-        return f"vi({int(c)})"
+        return f"vi({integers.int_literal(int(c), self.int_bits)})"
 
     def ref(self, a, kind: str) -> str:
         return a if _is_sym(a) else self.lit(a, kind)
@@ -118,14 +125,25 @@ class _Scalarizer:
         p = self.p
         kind = _kind(out_dtype)
         if not _is_sym(a):
+            if name in ("integer_pow", "square") and kind == "i":
+                return integers.fold("mul", 1, int(a) ** (2 if name == "square" else int(params["y"])), out_dtype)
+            if name == "neg" and kind == "i":
+                return integers.fold("sub", 0, a, out_dtype)
             if name == "integer_pow":
                 return _const(np.power(a, params["y"]), out_dtype)
             if name == "round":
                 return _const(np.round(a) if params.get("rounding_method", 0) == 1 else np.trunc(a + np.copysign(0.5, a)), out_dtype)
+            if name == "convert_element_type" and kind == "i":
+                if np.issubdtype(np.asarray(a).dtype, np.floating):
+                    return integers.fold_from_float(a, out_dtype)
+                return integers.fold("add", 0, a, out_dtype)
             if name == "convert_element_type":
                 return _const(a, out_dtype)
             return _const(_NUMPY_UNARY[name](np.asarray(a)), out_dtype)
         in_kind = p.kind[a]
+        if kind == "i" and name in ("neg", "not", "square", "abs"):  # results wrapped to the type
+            expr = {"neg": f"-{a}", "not": f"~{a}", "square": f"{a} * {a}", "abs": f"({a} < vi(0) ? -{a} : {a})"}[name]
+            return integers.wrap(p, p.new(expr, kind), out_dtype)
         if name == "neg":
             return p.new(f"-{a}", kind)
         if name == "not":
@@ -145,8 +163,6 @@ class _Scalarizer:
             return self.convert(a, in_kind, out_dtype)
         if name in _UNARY_F:
             if kind != "f":
-                if name == "abs":
-                    return p.new(f"({a} < vi(0) ? -{a} : {a})", kind)
                 if name == "sign":
                     return p.new(f"(({a} > vi(0)) & vi(1)) - (({a} < vi(0)) & vi(1))", kind)
                 raise NativeUnsupported(f"{name} of integers")
@@ -160,21 +176,31 @@ class _Scalarizer:
         if y == 1:
             return a
         half = self._pow(a, y // 2, kind, out_dtype)
-        sq = self.p.new(f"{half} * {half}", kind)
-        return self.p.new(f"{sq} * {a}", kind) if y % 2 else sq
+        sq = self._wrapped(self.p.new(f"{half} * {half}", kind), kind, out_dtype)
+        return self._wrapped(self.p.new(f"{sq} * {a}", kind), kind, out_dtype) if y % 2 else sq
+
+    def _wrapped(self, x, kind, out_dtype):
+        return integers.wrap(self.p, x, out_dtype) if kind == "i" else x
 
     def convert(self, a, in_kind, out_dtype):
         p = self.p
         out_kind = _kind(out_dtype)
         if out_kind == "f" and np.dtype(out_dtype) != p.float_dtype:
             raise NativeUnsupported(f"a {np.dtype(out_dtype)} value in a {p.float_dtype} loop")
+        if in_kind == out_kind == "i":
+            info, rng = np.iinfo(out_dtype), integers.bounds(p, a)
+            if rng is not None and info.min <= rng[0] and rng[1] <= info.max:
+                return a  # a known range inside the new type: nothing to wrap
+            return integers.wrap(p, a, out_dtype)
         if in_kind == out_kind:
             return a
         if out_kind == "b":
             zero = "vf(0)" if in_kind == "f" else "vi(0)"
             return p.new(f"({a} != {zero})", "b")
         if in_kind == "b":
-            return p.new(f"({a} ? vf(1) : vf(0))" if out_kind == "f" else f"({a} & vi(1))", out_kind)
+            return integers.with_bounds(p, p.new(f"({a} ? vf(1) : vf(0))" if out_kind == "f" else f"({a} & vi(1))", out_kind), (0, 1))
+        if out_kind == "i":
+            return integers.from_float(p, a, out_dtype)
         return p.new(f"__builtin_convertvector({a}, {'V' if out_kind == 'f' else 'I'})", out_kind)
 
     def binary(self, name, a, b, out_dtype):
@@ -182,6 +208,8 @@ class _Scalarizer:
         kind = _kind(out_dtype)
         sa, sb = _is_sym(a), _is_sym(b)
         if not sa and not sb:
+            if kind == "i" and name in ("add", "add_any", "sub", "mul", *integers.INT_BINARY):
+                return integers.fold(name, a, b, out_dtype)
             if name == "div":
                 r = np.trunc(np.divide(a, b)) if kind == "i" else np.divide(a, b)
             elif name in ("and", "or", "xor"):
@@ -225,18 +253,25 @@ class _Scalarizer:
                     if name == "and":
                         return y if bool(x) else _const(False, out_dtype)
                     return _const(True, out_dtype) if bool(x) else y
-        op = _BINARY[name][0]
         ra, rb = p.ref(a, in_kind), p.ref(b, in_kind)
+        if kind == "i" and name in integers.INT_BINARY:
+            return integers.lowered(p, name, ra, rb, out_dtype)
+        if kind == "i" and name in ("add", "add_any", "sub", "mul", "max", "min"):
+            return integers.with_bounds(p, self._int_binary(name, ra, rb, out_dtype), _bounds2(name, p, a, b, out_dtype))
+        op = _BINARY[name][0]
         if op.startswith("v_"):
             if in_kind != "f":
-                if name in ("max", "min"):
-                    cmp = ">" if name == "max" else "<"
-                    return p.new(f"({ra} {cmp} {rb} ? {ra} : {rb})", kind)
-                if name == "rem":
-                    return p.new(f"({ra} % {rb})", kind)
+                if name in ("max", "min"):  # of masks
+                    return self._int_binary(name, ra, rb, out_dtype)
                 raise NativeUnsupported(f"{name} of integers")
             return p.new(f"{op}({ra}, {rb})", kind)
         return p.new(f"({ra} {op} {rb})", "b" if name in _COMPARISONS else kind)
+
+    def _int_binary(self, name, ra, rb, out_dtype):
+        p = self.p
+        if name in ("max", "min"):
+            return p.new(f"({ra} {'>' if name == 'max' else '<'} {rb} ? {ra} : {rb})", "i")
+        return integers.wrap(p, p.new(f"({ra} {_BINARY[name][0]} {rb})", "i"), out_dtype)
 
     def select(self, pred, cases, out_dtype):
         p = self.p
@@ -247,12 +282,16 @@ class _Scalarizer:
             return cases[int(pred)]
         if all((_is_sym(c) and c == cases[0]) or (not _is_sym(c) and not _is_sym(cases[0]) and c == cases[0]) for c in cases):
             return cases[0]
+        rng = None
+        if kind == "i":
+            rs = [integers.bounds(p, c) for c in cases]
+            rng = None if None in rs else (min(r[0] for r in rs), max(r[1] for r in rs))
         if p.kind[pred] == "b":
-            return p.new(f"({pred} ? {p.ref(cases[1], kind)} : {p.ref(cases[0], kind)})", kind)
+            return integers.with_bounds(p, p.new(f"({pred} ? {p.ref(cases[1], kind)} : {p.ref(cases[0], kind)})", kind), rng)
         r = cases[0]
         for i in range(1, len(cases)):
             r = p.new(f"(({pred} == vi({i})) ? {p.ref(cases[i], kind)} : {p.ref(r, kind)})", kind)
-        return r
+        return integers.with_bounds(p, r, rng)
 
     # -- evaluation of a jaxpr ----------------------------------------------------------------
     def read(self, env, v):
@@ -271,6 +310,8 @@ class _Scalarizer:
             outs = self.eqn(eqn, ins)
             for v, o in zip(eqn.outvars, outs):
                 o = np.asarray(o, dtype=object).reshape(v.aval.shape)
+                if np.issubdtype(v.aval.dtype, np.integer):
+                    integers.check_held(self.p, v.aval.dtype, o.reshape(-1))
                 env[v] = o
         return [self.read(env, v) for v in jaxpr.outvars]
 
@@ -291,7 +332,7 @@ class _Scalarizer:
             if hasattr(sub, "consts"):
                 return self.call(sub, ins[: len(sub.jaxpr.invars)] if name.startswith("custom") else ins)
             return self.run(sub, [], ins)
-        if name in _BINARY:
+        if name in _BINARY or name in integers.SHIFTS:
             a, b = ins
             return [_elementwise(lambda x, y: self.binary(name, x, y, out_dtype), shape, a, b)]
         if name in _UNARY_F or name in ("neg", "not", "is_finite", "integer_pow", "round", "convert_element_type", "square"):
@@ -517,6 +558,24 @@ class _Scalarizer:
         return list(carry) + stacked
 
 
+def _bounds2(name, p, a, b, out_dtype):
+    """The range of the integer ``name`` (add, sub, mul, max, min) of ``a`` and ``b`` when both are
+    known and the result cannot wrap in ``out_dtype``; else ``None``."""
+    ra, rb = integers.bounds(p, a), integers.bounds(p, b)
+    if ra is None or rb is None:
+        return None
+    if name in ("max", "min"):
+        f = max if name == "max" else min
+        return (f(ra[0], rb[0]), f(ra[1], rb[1]))
+    if name == "mul":
+        ends = [x * y for x in ra for y in rb]
+    else:
+        ends = [x + y for x in ra for y in rb] if name != "sub" else [x - y for x in ra for y in rb]
+    lo, hi = min(ends), max(ends)
+    info = np.iinfo(out_dtype)
+    return (lo, hi) if info.min <= lo and hi <= info.max else None
+
+
 def _to_elements(value, dtype):
     arr = np.asarray(value, dtype=dtype)
     out = np.empty(arr.shape, dtype=object)
@@ -539,6 +598,8 @@ def _leaf_layout(avals, float_dtype, what):
         kind = _kind(a.dtype)
         if kind == "f" and np.dtype(a.dtype) != np.dtype(float_dtype):
             raise NativeUnsupported(f"a {a.dtype} {what} in a {np.dtype(float_dtype)} loop")
+        if kind == "i":
+            integers.check_int(a.dtype, 32 if np.dtype(float_dtype) == np.float32 else 64)
         layout.append((tuple(a.shape), np.dtype(a.dtype), count))
         count += int(np.prod(a.shape))
     return layout

@@ -22,6 +22,14 @@ held to a loader's standard:
   every registered controller, native and XLA summaries differ by at most 2e-12 (1.6e-12 with
   contraction off), and the tests hold them to 1e-9; contraction off costs about 10 % of the
   batch throughput. Its temporary directories are removed whether it succeeds or fails.
+
+The kernel's instruction set and lane width follow the machine (:func:`kernel_target`):
+AVX-512 (``avx512f`` in ``/proc/cpuinfo``) gives 8 float64 / 16 float32 lanes and libmvec's
+AVX-512 functions (``_ZGVeN8v_tanh``), AVX2 4 / 8 lanes and its AVX2 functions
+(``_ZGVdN4v_tanh``), anything else a generic path: 16-byte GCC vectors (2 / 4 lanes) compiled
+for the baseline of the architecture (no ``-march=native``) and the scalar libm.
+``VTOLPC_NATIVE_ISA=generic|avx2|avx512`` forces one (an error if this machine cannot run it).
+The ISA, the lane width and the flags are part of the kernel's cache key and of its record.
 """
 
 from __future__ import annotations
@@ -49,24 +57,32 @@ from vtolpc.engines.errors import NativeUnsupported
 __all__ = [
     "TIMEOUT_ENV",
     "WERROR_ENV",
+    "ISAS",
+    "ISA_ENV",
     "CompilerWarning",
     "UnsafeKernelCache",
     "build_cache_disabled",
     "check_private",
+    "kernel_target",
+    "machine_isas",
+    "selected_isa",
     "load_kernel",
     "native_available",
     "toolchain_info",
     "toolchain_record",
 ]
 
+ISA_ENV = "VTOLPC_NATIVE_ISA"
+ISAS = ("generic", "avx2", "avx512")
 TIMEOUT_ENV = "VTOLPC_CXX_TIMEOUT"
 WERROR_ENV = "VTOLPC_CXX_WERROR"
 DEFAULT_TIMEOUT_S = 120.0
 NO_COMPILER = "no C++ compiler found (set $CXX, or install g++)"
 
-_CXXFLAGS = (
-    "-O2", "-std=c++17", "-shared", "-fPIC", "-fno-math-errno", "-ffp-contract=fast", "-march=native", "-Wall",
-)
+_CXXFLAGS = ("-O2", "-std=c++17", "-shared", "-fPIC", "-fno-math-errno", "-ffp-contract=fast", "-fwrapv", "-Wall")
+_ISA_FLAGS = {"generic": (), "avx2": ("-march=native",), "avx512": ("-march=native",)}
+_ISA_BYTES = {"generic": 16, "avx2": 32, "avx512": 64}  # the SIMD vector's size
+_ISA_MVEC = {"generic": None, "avx2": "d", "avx512": "e"}  # glibc's vector-function ISA letter
 _MVEC = ("-lmvec",)
 _lock = threading.Lock()
 _toolchain: dict = {}
@@ -106,10 +122,62 @@ def _timeout_s() -> float:
 
 
 def _flags() -> list[str]:
-    """The compiler's flags: ``-Werror`` added when ``VTOLPC_CXX_WERROR`` is set (it does not
-    change a kernel, so it is not part of the cache key)."""
+    """The compiler's common flags: ``-Werror`` added when ``VTOLPC_CXX_WERROR`` is set (it does
+    not change a kernel, so it is not part of the cache key)."""
     werror = os.environ.get(WERROR_ENV, "").strip().lower() not in ("", "0", "no", "false", "off")
     return [*_CXXFLAGS, *(["-Werror"] if werror else [])]
+
+
+# ---------------------------------------------------------------------------------------------
+# The instruction set and the lane width
+# ---------------------------------------------------------------------------------------------
+def _cpu_flags() -> frozenset:
+    """The CPU's feature flags (``/proc/cpuinfo``), empty where it cannot be read."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith(("flags", "Features")):
+                    return frozenset(line.split(":", 1)[1].split())
+    except OSError:  # pragma: no cover - not Linux
+        pass
+    return frozenset()
+
+
+def machine_isas() -> tuple[str, ...]:
+    """The kernel ISAs this machine runs, widest last (``generic`` always)."""
+    flags = _cpu_flags() if platform.machine().lower() in ("x86_64", "amd64") else frozenset()
+    isas = ["generic"]
+    if {"avx2", "fma"} <= flags:
+        isas.append("avx2")
+        if {"avx512f", "avx512dq"} <= flags:
+            isas.append("avx512")
+    return tuple(isas)
+
+
+def selected_isa() -> str:
+    """The ISA of the kernels: ``VTOLPC_NATIVE_ISA`` when set, else the machine's widest.
+    ``ValueError`` for an unknown name, or one this machine cannot run."""
+    raw = os.environ.get(ISA_ENV, "").strip().lower()
+    have = machine_isas()
+    if not raw:
+        return have[-1]
+    if raw not in ISAS:
+        raise ValueError(f"{ISA_ENV} must be one of {', '.join(ISAS)}, got {raw!r}; unset it to use this machine's widest.")
+    if raw not in have:
+        raise ValueError(
+            f"{ISA_ENV}={raw}: this machine cannot run {raw} kernels (it runs {', '.join(have)}); unset it or choose one of those."
+        )
+    return raw
+
+
+def kernel_target(float_dtype, isa: str | None = None) -> dict:
+    """How kernels of ``float_dtype`` are built: ``isa``, ``lanes`` (``L``), ``mvec`` (glibc's
+    vector-function ISA letter, or ``None``: libmvec is not used) and the ISA's ``flags``.
+    ``isa`` defaults to :func:`selected_isa`."""
+    isa = selected_isa() if isa is None else isa
+    lanes = _ISA_BYTES[isa] // np.dtype(float_dtype).itemsize
+    mvec = _ISA_MVEC[isa] if _mvec_links(isa) else None
+    return {"isa": isa, "lanes": lanes, "mvec": mvec, "flags": list(_ISA_FLAGS[isa])}
 
 
 def _run_compiler(args: list[str], what: str) -> subprocess.CompletedProcess:
@@ -149,35 +217,45 @@ def _version(cxx: str) -> str:
 
 
 _PROBE_MVEC = (
-    "#ifndef __AVX2__\n#error no AVX2\n#endif\n"
-    "typedef float V __attribute__((vector_size(32)));\n"
-    "extern \"C\" V _ZGVdN8v_tanhf(V);\n"
-    "extern \"C\" float vtolpc_probe(float x) { V v = {x}; return _ZGVdN8v_tanhf(v)[0]; }\n"
+    "typedef float V __attribute__((vector_size(@B@)));\n"
+    "extern \"C\" V _ZGV@X@N@L@v_tanhf(V);\n"
+    "extern \"C\" float vtolpc_probe(float x) { V v = {x}; return _ZGV@X@N@L@v_tanhf(v)[0]; }\n"
 )
+_mvec_probed: dict = {}
 
 
-def _probe_mvec(tmp: Path) -> bool:
-    """Whether glibc's AVX2 vector math (libmvec) links and computes ``tanh``."""
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", CompilerWarning)
-            _compile(_PROBE_MVEC, tmp / "m.so", _MVEC)
-        lib = ctypes.CDLL(str(tmp / "m.so"))
-    except (NativeUnsupported, OSError):
+def _mvec_links(isa: str) -> bool:
+    """Whether glibc's vector math (libmvec) of ``isa`` links and computes ``tanh`` (probed once)."""
+    letter = _ISA_MVEC[isa]
+    if letter is None or not toolchain_info()["ok"]:
         return False
-    lib.vtolpc_probe.restype = ctypes.c_float
-    lib.vtolpc_probe.argtypes = [ctypes.c_float]
-    return bool(abs(lib.vtolpc_probe(0.5) - np.tanh(0.5)) < 1e-6)
+    with _lock:
+        if isa not in _mvec_probed:
+            nbytes = _ISA_BYTES[isa]
+            src = _PROBE_MVEC.replace("@B@", str(nbytes)).replace("@X@", letter).replace("@L@", str(nbytes // 4))
+            with tempfile.TemporaryDirectory(prefix="vtolpc-probe-") as tmp:
+                try:
+                    with warnings.catch_warnings():
+                        warnings.simplefilter("ignore", CompilerWarning)
+                        _compile(src, Path(tmp) / "m.so", (*_ISA_FLAGS[isa], *_MVEC))
+                    lib = ctypes.CDLL(str(Path(tmp) / "m.so"))
+                    lib.vtolpc_probe.restype = ctypes.c_float
+                    lib.vtolpc_probe.argtypes = [ctypes.c_float]
+                    ok = bool(abs(lib.vtolpc_probe(0.5) - np.tanh(0.5)) < 1e-6)
+                except (NativeUnsupported, OSError):
+                    ok = False
+            _mvec_probed[isa] = ok
+        return _mvec_probed[isa]
 
 
 def toolchain_info() -> dict:
-    """The compiler (``cxx``, its ``version``), whether it builds (``ok``, else ``why``) and whether
-    libmvec links (``mvec``); probed once per process."""
+    """The compiler (``cxx``, its ``version``) and whether it builds (``ok``, else ``why``);
+    probed once per process."""
     with _lock:
         if _toolchain:
             return _toolchain
         cxx = _compiler()
-        info = {"cxx": cxx, "version": "", "mvec": False, "ok": False, "why": ""}
+        info = {"cxx": cxx, "version": "", "ok": False, "why": ""}
         if cxx is None:
             info["why"] = NO_COMPILER
         else:
@@ -188,8 +266,6 @@ def toolchain_info() -> dict:
                     info["ok"] = True
                 except NativeUnsupported as e:
                     info["why"] = str(e)
-                if info["ok"]:
-                    info["mvec"] = _probe_mvec(Path(tmp))
         _toolchain.update(info)
         return _toolchain
 
@@ -200,20 +276,25 @@ def native_available() -> tuple[bool, str]:
     return bool(info["ok"]), info["why"]
 
 
-def _extra(info: dict) -> tuple[str, ...]:
-    return _MVEC if info["mvec"] else ()
+def _extra(target: dict) -> tuple[str, ...]:
+    """The flags of ``target`` (:func:`kernel_target`) after the common ones."""
+    return (*target["flags"], *(_MVEC if target["mvec"] else ()))
 
 
 def toolchain_record() -> dict:
     """What builds the kernels, for a run's record (``EngineReport.toolchain``): the compiler's
-    path and first ``--version`` line, the flags and whether libmvec is linked."""
+    path and first ``--version`` line, the flags, whether libmvec is linked, the ISA and the
+    lane width of each float type (``lanes``: ``{"float64": ..., "float32": ...}``)."""
     info = toolchain_info()
+    target = kernel_target(np.float64)
     version = info["version"].splitlines()
     return {
         "cxx": info["cxx"],
         "version": version[0] if version else "",
-        "flags": [*_CXXFLAGS, *_extra(info)],
-        "mvec": bool(info["mvec"]),
+        "flags": [*_CXXFLAGS, *_extra(target)],
+        "mvec": bool(target["mvec"]),
+        "isa": target["isa"],
+        "lanes": {"float64": target["lanes"], "float32": kernel_target(np.float32, target["isa"])["lanes"]},
     }
 
 
@@ -331,8 +412,9 @@ def _build(source: str, kernel: Path, extra) -> None:
     _replace_atomically(_record_path(kernel), lambda tmp: tmp.write_text(digest[0] + "\n"))
 
 
-def _key(source: str, info: dict, extra) -> str:
-    parts = [source, " ".join(_CXXFLAGS), " ".join(extra), str(info["cxx"]), info["version"], _cpu_signature()]
+def _key(source: str, info: dict, target: dict) -> str:
+    parts = [source, " ".join(_CXXFLAGS), " ".join(_extra(target)), target["isa"], str(target["lanes"]), str(info["cxx"]),
+             info["version"], _cpu_signature()]
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:24]
 
 
@@ -347,16 +429,19 @@ def build_cache_disabled():
         _cold.reset(token)
 
 
-def load_kernel(source: str) -> tuple[ctypes.CDLL, Path]:
-    """The kernel compiled from ``source`` (found in the kernel cache, else built), loaded; and
-    its path (a removed temporary file inside :func:`build_cache_disabled`).
+def load_kernel(source: str, target: dict | None = None) -> tuple[ctypes.CDLL, Path]:
+    """The kernel compiled from ``source`` for ``target`` (:func:`kernel_target`, by default that
+    of float64 kernels; found in the
+    kernel cache, else built), loaded; and its path (a removed temporary file inside
+    :func:`build_cache_disabled`).
 
     Raises :class:`NativeUnsupported` when the compiler fails or times out, and
     :class:`UnsafeKernelCache` when the cache directory is not private.
     """
     info = toolchain_info()
-    extra = _extra(info)
-    name = f"loop-{_key(source, info, extra)}.so"
+    target = kernel_target(np.float64) if target is None else target
+    extra = _extra(target)
+    name = f"loop-{_key(source, info, target)}.so"
     if _cold.get():
         with tempfile.TemporaryDirectory(prefix="vtolpc-cold-") as tmp:
             kernel = Path(tmp) / name
