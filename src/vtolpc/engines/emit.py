@@ -12,11 +12,9 @@ pattern.
 
 from __future__ import annotations
 
-import re
-
 import numpy as np
 
-from vtolpc.engines.scalarise import Program, scalar_kinds
+from vtolpc.engines.scalarise import Program, live, scalar_kinds
 
 __all__ = ["emit"]
 
@@ -111,22 +109,6 @@ extern "C" void vtolpc_run(T* fs, TI* is, long stride, long b0, long b1, long n_
 """
 
 
-_NAMES = re.compile(r"\b[tp]\d+\b")  # the program's temporaries and parameters (not hex-float digits)
-
-
-def _live(lines, roots: str):
-    """The statements of ``lines`` whose values reach the C++ text ``roots``, in order, and the
-    names they and ``roots`` read (a dead statement would be a ``-Wunused-variable`` warning)."""
-    used = set(_NAMES.findall(roots))
-    keep = []
-    for line in reversed(lines):
-        name, expr = line.split(" ", 2)[2].split(" = ", 1)  # "const V t7 = expr;"
-        if name in used:
-            keep.append(line)
-            used.update(_NAMES.findall(expr))
-    return keep[::-1], used
-
-
 def emit(prog: Program, names, outputs, *, lanes: int, mvec: str | None, log_layout=()) -> str:
     """C++ source of the kernel ``vtolpc_run`` for a scalarised body (see :func:`vtolpc.engines.scalarise.scalarize`).
 
@@ -178,8 +160,8 @@ def emit(prog: Program, names, outputs, *, lanes: int, mvec: str | None, log_lay
             val = f"({prog.ref(e, kind)} & vi(1))" if kind == "b" else prog.ref(e, kind)
             finals.append(f"      {{ const I l_ = {val}; std::memcpy(ilog + (it * {nli} + {ji}) * stride + b * L, &l_, sizeof(I)); }}")
             ji += 1
-    lines, used = _live(prog.lines, "\n".join(finals))
-    body = "\n".join("      " + s for s in lines)
+    lines, used = live(prog.lines, "\n".join(finals))
+    body = "\n".join("      " + s.replace("\n", "\n      ") for s in lines)
     params = "\n".join(f"  const V p{j} = vf(P[{j}]);" for j in range(prog.n_params) if f"p{j}" in used)
     suffix = "f" if f32 else ""
     mv = f"_ZGV{mvec}N{lanes}v_" if mvec else ""  # glibc's vector functions (libmvec), e.g. _ZGVdN8v_tanhf

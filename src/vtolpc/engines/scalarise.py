@@ -16,6 +16,7 @@ the name of a C++ variable, whose kind (``'f'`` float, ``'i'`` integer, ``'b'`` 
 from __future__ import annotations
 
 import itertools
+import re
 
 import jax
 import jax.extend.core as jex
@@ -24,7 +25,7 @@ import numpy as np
 from vtolpc.engines import integers
 from vtolpc.engines.errors import NativeUnsupported
 
-__all__ = ["Program", "scalar_kinds", "scalarize"]
+__all__ = ["Program", "live", "scalar_kinds", "scalarize"]
 
 _UNARY_F = {  # primitive -> lane-wise C++ function (emitted in the prelude)
     "sqrt": "v_sqrt", "rsqrt": "v_rsqrt", "exp": "v_exp", "log": "v_log", "tanh": "v_tanh",
@@ -51,7 +52,30 @@ _BINARY = {  # primitive -> (C++ operator or function, NumPy function)
     "atan2": ("v_atan2", np.arctan2), "pow": ("v_pow", np.power), "rem": ("v_rem", None),
 }
 _COMPARISONS = {"eq", "ne", "lt", "le", "gt", "ge"}
-_MAX_UNROLL = 64  # longest scan that is unrolled
+_MAX_UNROLL = 64  # longest scan that is unrolled; a longer one becomes a C loop over its body
+_NAMES = re.compile(r"\b[tp]\d+\b")  # the program's variables and parameters (not hex-float digits)
+_BLOCK = "// defines:"  # the first line of a compound statement (a loop) and the names it sets
+
+
+def live(lines, roots: str):
+    """The statements of ``lines`` whose values reach the C++ text ``roots``, in order, and the
+    names they and ``roots`` read (a dead statement would be a ``-Wunused-variable`` warning).
+
+    A statement is ``const V t7 = expr;`` or a compound statement (a loop) whose first line is
+    ``// defines: t3 t4`` (the names it sets), kept whole when one of them is read."""
+    used = set(_NAMES.findall(roots))
+    keep = []
+    for line in reversed(lines):
+        if line.startswith(_BLOCK):
+            head, expr = line.split("\n", 1)
+            defined = head[len(_BLOCK):].split()
+        else:
+            name, expr = line.split(" ", 2)[2].split(" = ", 1)  # "const V t7 = expr;"
+            defined = [name]
+        if used.intersection(defined):
+            keep.append(line)
+            used.update(_NAMES.findall(expr))
+    return keep[::-1], used
 
 
 def _kind(dtype) -> str:
@@ -86,10 +110,14 @@ class Program:
         return 32 if self.float_dtype == np.float32 else 64
 
     def new(self, expr: str, kind: str) -> str:
+        name = self.name(kind)
+        self.lines.append(f"const {'V' if kind == 'f' else 'I'} {name} = {expr};")
+        return name
+
+    def name(self, kind: str) -> str:
+        """A fresh variable name of ``kind`` (declared by the caller)."""
         name = f"t{self.count}"
         self.count += 1
-        ctype = "V" if kind == "f" else "I"
-        self.lines.append(f"const {ctype} {name} = {expr};")
         self.kind[name] = kind
         return name
 
@@ -541,9 +569,9 @@ class _Scalarizer:
 
     def scan(self, prm, ins):
         length = prm["length"]
-        if length > _MAX_UNROLL:
-            raise NativeUnsupported(f"a scan of length {length} (> {_MAX_UNROLL}) inside the loop body")
         nc, ncarry = prm["num_consts"], prm["num_carry"]
+        if length > _MAX_UNROLL:
+            return self.scan_loop(prm, ins[:nc], ins[nc: nc + ncarry], ins[nc + ncarry:])
         consts, carry, xs = ins[:nc], ins[nc: nc + ncarry], ins[nc + ncarry:]
         ys = []
         order = range(length - 1, -1, -1) if prm["reverse"] else range(length)
@@ -556,6 +584,60 @@ class _Scalarizer:
         n_y = len(prm["jaxpr"].jaxpr.outvars) - ncarry
         stacked = [np.stack([y[j] for y in ys]) if ys else np.empty((0,), object) for j in range(n_y)]
         return list(carry) + stacked
+
+    def scan_loop(self, prm, consts, carry, xs):
+        """A long ``scan`` as a C loop over its body, its carry in mutable variables.
+
+        Carry elements that the body maps to the same constant (a structural zero) stay
+        constants; the others are loop variables. Per-iteration inputs or outputs (``xs``,
+        ``ys``) of a long scan are refused."""
+        p = self.p
+        length, ncarry = prm["length"], prm["num_carry"]
+        if xs or len(prm["jaxpr"].jaxpr.outvars) > ncarry:
+            raise NativeUnsupported(
+                f"a scan of length {length} (> {_MAX_UNROLL}) with per-iteration inputs or outputs inside the loop body"
+            )
+        avals = [v.aval for v in prm["jaxpr"].jaxpr.invars[len(consts):]]
+        flat = [e for c in carry for e in np.asarray(c, dtype=object).reshape(-1)]
+        kinds = [_kind(a.dtype) for a in avals for _ in range(int(np.prod(a.shape)))]
+        variable = [_is_sym(e) for e in flat]
+        while True:
+            names = [p.name(k) if v else None for k, v in zip(kinds, variable)]
+            outer, p.lines = p.lines, []
+            args, start = [], 0
+            for a in avals:
+                n = int(np.prod(a.shape))
+                part = [names[j] if variable[j] else flat[j] for j in range(start, start + n)]
+                args.append(np.asarray(part, dtype=object).reshape(a.shape))
+                start += n
+            res = self.call(prm["jaxpr"], list(consts) + args)
+            body, p.lines = p.lines, outer
+            new = [e for r in res for e in np.asarray(r, dtype=object).reshape(-1)]
+            changed = [j for j, (v, e) in enumerate(zip(variable, new))
+                       if not v and (_is_sym(e) or not np.array_equal(e, flat[j], equal_nan=True))]
+            if not changed:
+                break
+            for j in changed:
+                variable[j] = True
+        loop_vars = [j for j, v in enumerate(variable) if v]
+        nexts = {j: p.name(kinds[j]) for j in loop_vars}
+        finals = [f"  const {'V' if kinds[j] == 'f' else 'I'} {nexts[j]} = {p.ref(new[j], kinds[j])};" for j in loop_vars]
+        kept, _ = live(body, "\n".join(finals))
+        counter = p.name("i")
+        block = [f"{_BLOCK} {' '.join(names[j] for j in loop_vars)}"]
+        block += [f"{'V' if kinds[j] == 'f' else 'I'} {names[j]} = {p.ref(flat[j], kinds[j])};" for j in loop_vars]
+        block.append(f"for (long {counter} = 0; {counter} < {length}; ++{counter}) {{")
+        block += ["  " + line.replace("\n", "\n  ") for line in kept] + finals
+        block += [f"  {names[j]} = {nexts[j]};" for j in loop_vars]
+        block.append("}")
+        p.lines.append("\n".join(block))
+        out = [names[j] if variable[j] else flat[j] for j in range(len(flat))]
+        results, start = [], 0
+        for a in avals:
+            n = int(np.prod(a.shape))
+            results.append(np.asarray(out[start: start + n], dtype=object).reshape(a.shape))
+            start += n
+        return results
 
 
 def _bounds2(name, p, a, b, out_dtype):

@@ -1,0 +1,61 @@
+"""A scan longer than the unrolling limit runs natively, as a C loop over its body.
+
+Digital control at 10 Hz with ``dt = 1 ms`` holds each control sample for 100 plant steps:
+the loop body holds a ``scan`` of length 100, which the native engine runs (it used to leave
+the whole loop to XLA), with XLA's summaries.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import vtolpc.engines.native as _native
+from test_native import _assert_summaries_equal, _both
+from vtolpc.analysis.compare import build_comparison_controller
+from vtolpc.scenarios.library import get_scenario
+from vtolpc.sim.simulate import SimulationConfig
+from vtolpc.verify.run import sample_initial_conditions
+
+pytestmark = pytest.mark.skipif(not _native.native_available()[0], reason="no working C++ compiler")
+
+
+def test_digital_10_hz_at_1_ms_runs_natively_and_equals_xla():
+    sc = get_scenario("paper-case2")
+    ic = sample_initial_conditions(13, np.asarray(sc.initial.x), seed=2)
+    cfg = SimulationConfig.make(0.5, 1e-3, "digital", 10.0)  # 100 plant steps per control period
+    assert cfg.substeps == 100
+    native, xla = _both(sc, ic, build_comparison_controller("paper", sc), cfg)  # asserts the report says native
+    _assert_summaries_equal(native, xla, 1e-9)
+
+
+def _long_scan(c):
+    x, k, zero = c
+
+    def step(s, _):
+        y, j, z = s
+        return (0.999 * y + 0.001 * jnp.sin(y) + z, j + 1, z * 0.0), None  # z stays a structural zero
+
+    (x, k, zero), _ = jax.lax.scan(step, (x, k, zero), None, length=150)
+    return x, k, zero
+
+
+def test_a_long_scan_is_a_loop_with_the_scan_result():
+    rng = np.random.default_rng(0)
+    carry = (rng.normal(size=(11, 3)), np.arange(11, dtype=np.int32), np.zeros(11))
+    loop = _native.NativeLoop(_long_scan, jax.tree_util.tree_map(lambda a: a[0], carry), np.float64)
+    assert "for (long" in loop.source
+    got = loop(carry, 2)
+    want = jax.vmap(lambda c: _long_scan(_long_scan(c)))(carry)
+    for g, w in zip(got, want):
+        np.testing.assert_allclose(g, w, rtol=1e-13, atol=1e-13)
+
+
+def test_a_long_scan_over_inputs_is_refused_with_the_reason():
+    def body(x):
+        return jax.lax.scan(lambda s, u: (s + u, None), x, jnp.arange(100.0))[0]
+
+    with pytest.raises(_native.NativeUnsupported, match="scan of length 100 .* per-iteration inputs"):
+        _native.NativeLoop(body, jnp.zeros(()), np.float64)
