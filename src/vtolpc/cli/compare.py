@@ -49,6 +49,7 @@ def compare_command(
     from vtolpc.analysis.compare import compare, comparison_table
     from vtolpc.control.registry import CONTROLLERS
     from vtolpc.cache import enable_compilation_cache
+    from vtolpc.engines.policy import fallback_lines
     from vtolpc.scenarios.library import SCENARIOS, get_scenario
     from vtolpc.sim.simulate import SimulationConfig
 
@@ -73,6 +74,8 @@ def compare_command(
             result.files += write_comparison_figures(result, out)
     except OSError as exc:
         raise CLIError(f"could not write to --out {str(out)!r}: {exc.strerror or exc}", EXIT_FAILED) from None
+    for line in fallback_lines([getattr(run, "meta", None) for run in result.trajectories.values()]):
+        typer.echo(line, err=True)
     print_table(comparison_table(result.rows), 240)
     for p in result.files:
         typer.echo(f"wrote {p}")

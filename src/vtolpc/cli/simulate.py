@@ -266,6 +266,7 @@ def simulate(
 
     import vtolpc
     from vtolpc.cache import enable_compilation_cache
+    from vtolpc.engines.policy import fallback_lines
 
     enable_compilation_cache()
     meta = run_meta(sc, ctl, cfg, law, hover)
@@ -282,6 +283,8 @@ def simulate(
     except ValueError as exc:
         raise CLIError(option_names(str(exc))) from None
     wall = time.perf_counter() - t0
+    for line in fallback_lines([traj.meta]):
+        typer.echo(line, err=True)
 
     written = _write(traj, out, plot)
     print_table(_summary(sc, cfg, traj, wall, law, hover))

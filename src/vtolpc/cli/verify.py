@@ -299,6 +299,7 @@ def verify_command(
     from rich.console import Console
 
     from vtolpc.cache import enable_compilation_cache
+    from vtolpc.engines.policy import fallback_lines
 
     try:
         plan = prepare(
@@ -320,6 +321,8 @@ def verify_command(
     if summary is None:
         typer.echo(f"stopped after --max-chunks {max_chunks}; continue with --resume --out {out}", err=True)
         return
+    for line in fallback_lines([summary]):
+        typer.echo(line, err=True)
     table = comparison_table(summary)
     if table is not None:
         Console(width=200).print(table)

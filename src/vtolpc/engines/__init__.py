@@ -20,6 +20,7 @@ from vtolpc.engines.policy import (
     EngineReport,
     auto_declines,
     check_engine,
+    fallback_lines,
     perturbed_engine,
     run_engine,
 )
@@ -35,6 +36,7 @@ __all__ = [
     "cached_loop",
     "check_engine",
     "clear_loop_cache",
+    "fallback_lines",
     "native_available",
     "packed_call",
     "perturbed_engine",

@@ -13,7 +13,7 @@ import jax
 from vtolpc.engines.errors import NativeUnsupported
 from vtolpc.engines.toolchain import toolchain_record
 
-__all__ = ["ENGINES", "EngineReport", "auto_declines", "check_engine", "perturbed_engine", "run_engine"]
+__all__ = ["ENGINES", "EngineReport", "auto_declines", "check_engine", "fallback_lines", "perturbed_engine", "run_engine"]
 
 ENGINES = ("auto", "native", "xla")
 
@@ -61,13 +61,22 @@ def auto_declines() -> str | None:
 
 def perturbed_engine(engine: str) -> EngineReport:
     """The engine of a perturbed loop: XLA (its random streams, threefry, are not compiled
-    natively); ``engine="native"`` is refused with the reason."""
+    natively); ``engine="native"`` is refused with the reason. The note (a fallback) is given
+    for ``engine="auto"`` only."""
     if engine == "native":
         raise ValueError(
             "engine='native' runs only unperturbed loops: with a disturbance, sensor noise, an actuator or delay "
             "the loop carries random streams (threefry), which it does not compile; use engine='auto' or engine='xla'."
         )
-    return EngineReport("xla", PERTURBED_NOTE)
+    return EngineReport("xla", PERTURBED_NOTE if engine == "auto" else None)
+
+
+def fallback_lines(records) -> list[str]:
+    """What the CLI says on stderr when ``engine="auto"`` ran XLA: one line
+    ``vtolpc: note: ran on XLA: <reason>`` per distinct reason among ``records`` (mappings with
+    an ``"engine_note"``, as ``Trajectory.meta`` and ``summary.json`` hold it)."""
+    notes = dict.fromkeys(str(r["engine_note"]) for r in records if r and r.get("engine_note"))
+    return [f"vtolpc: note: ran on XLA: {note}" for note in notes]
 
 
 def run_engine(engine: str, native, xla):
