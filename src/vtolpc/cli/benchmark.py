@@ -37,6 +37,7 @@ import numpy as np
 from vtolpc import __version__
 import vtolpc.engines as engines
 from vtolpc.cache import compilation_cache_disabled
+from vtolpc.engines.toolchain import forced_isa, machine_isas, toolchain_record
 from vtolpc.scenarios.library import get_scenario
 from vtolpc.sim.simulate import SimulationConfig, _run, simulate
 from vtolpc.model.vehicle import State, check_state, rigid_body_rates
@@ -175,7 +176,8 @@ def run_benchmark(
         the default engine: native where it can run), ``batch_float32`` (the same loop in float32,
         ``vtolpc verify --precision float32``) and ``batch_xla`` (float64 on XLA's vmapped scan, the
         baseline), with ``batch_float32_speedup`` and ``batch_speedup_vs_xla`` the ratios per ``N``
-        measured in the same run.
+        measured in the same run; ``batch_isa`` the kernels' ISA and lane width, and on an
+        AVX-512 machine the native rows again at the AVX2 width with the ratios.
     progress : callable, optional
         Receives human-readable progress messages (the CLI sends them to stderr).
     """
@@ -293,16 +295,19 @@ def run_benchmark(
 
         workers = default_workers()
         say(f"timing the batched simulator for N = {list(batch_sizes)} ({workers} worker threads) ...")
-        rows = (("batch", "float64", "auto"), ("batch_float32", "float32", "auto"), ("batch_xla", "float64", "xla"))
-        for key, precision, engine in rows:
+        def batch_rows(precision, engine="auto"):
             tp = batch_throughput(
                 tuple(batch_sizes), t_final=batch_t_final, repeats=3, workers=workers, precision=precision, engine=engine
             )
-            result[key] = [
+            return [
                 {"n": int(n), "vehicle_steps_per_s": r["steps_per_s"], "seconds": r["seconds"], "compile_s": r["compile_s"],
                  "engine": r["engine"]}
                 for n, r in tp.items()
             ]
+
+        rows = (("batch", "float64", "auto"), ("batch_float32", "float32", "auto"), ("batch_xla", "float64", "xla"))
+        for key, precision, engine in rows:
+            result[key] = batch_rows(precision, engine)
         result["batch_workers"] = workers
         for key in ("batch", "batch_float32"):
             big = [b["vehicle_steps_per_s"] for b in result[key] if b["n"] >= 1000]
@@ -313,10 +318,32 @@ def run_benchmark(
         result["batch_float32_speedup"] = {str(b["n"]): f32[b["n"]] / b["vehicle_steps_per_s"] for b in result["batch"]}
         # the default engine (native where it runs) against XLA's vmapped scan, both float64, this run
         result["batch_speedup_vs_xla"] = {str(b["n"]): b["vehicle_steps_per_s"] / xla[b["n"]] for b in result["batch"]}
+        result["batch_isa"] = _batch_isa(result, batch_rows, say)
 
     result["targets"] = _targets(result)
     say("done.")
     return _finite(result)
+
+
+def _batch_isa(result: dict, batch_rows, say) -> dict:
+    """The native batch rows at the machine's own kernel width and, on an AVX-512 machine, at
+    the AVX2 width in the same run (``batch_rows(precision)``: the rows of one precision):
+    ``{"isa", "lanes", "avx2": {"batch": [...], "batch_float32": [...]}, "ratio_vs_avx2":
+    {"batch": {N: ratio}, "batch_float32": {N: ratio}}}`` (the ratio: vehicle-steps per second
+    at the machine's width over those at the AVX2 width)."""
+    rec = toolchain_record()
+    out: dict = {"isa": rec["isa"], "lanes": rec["lanes"]}
+    if rec["isa"] != "avx512" or "avx2" not in machine_isas():
+        out["note"] = f"the kernels are {rec['isa']}: no narrower width to compare with"
+        return out
+    say("timing the batched simulator again at the AVX2 width ...")
+    out["avx2"], out["ratio_vs_avx2"] = {}, {}
+    with forced_isa("avx2"):
+        for key, precision in (("batch", "float64"), ("batch_float32", "float32")):
+            out["avx2"][key] = batch_rows(precision)
+            own = {b["n"]: b["vehicle_steps_per_s"] for b in result[key]}
+            out["ratio_vs_avx2"][key] = {str(b["n"]): own[b["n"]] / b["vehicle_steps_per_s"] for b in out["avx2"][key]}
+    return out
 
 
 def _finite(obj):

@@ -31,8 +31,9 @@ AVX-512, 4 / 8 on AVX2, 2 / 4 on the generic path; :func:`vtolpc.engines.toolcha
    releases the GIL, so threads run chunks side by side).
 
 Rounding differs from XLA's (libmvec's ``tanh``, the order of some sums), by a few units in the
-last place per operation; no multiply-add is fused (``-ffp-contract=off``). Tests compare the
-two engines. A body that uses a primitive this module
+last place per operation, and a multiply and an add may be fused (``-ffp-contract=fast``, see
+:mod:`vtolpc.engines.toolchain`). Integer operations follow XLA exactly, edge cases included
+(:mod:`vtolpc.engines.integers`). Tests compare the two engines. A body that uses a primitive this module
 does not know (random-number generation, ``while`` loops, linear-algebra calls) raises
 :class:`NativeUnsupported`, and :func:`vtolpc.sim.batch.batch_summaries` with ``engine="auto"``
 then runs the XLA loop.
@@ -54,6 +55,7 @@ from vtolpc.engines.toolchain import (
     kernel_target,
     load_kernel,
     native_available,
+    selected_isa,
 )
 
 __all__ = [
@@ -298,8 +300,10 @@ def cached_loop(key, keep, build):
 
     ``key`` may hold ``id()`` of objects: ``keep`` (those objects) is stored with the entry so the
     ids cannot be reused while it lives. A :class:`NativeUnsupported` from ``build`` is cached
-    too, so the next chunk of a run does not trace the body again only to fail again.
+    too, so the next chunk of a run does not trace the body again only to fail again. The
+    selected ISA (:func:`~vtolpc.engines.toolchain.selected_isa`) is part of the key.
     """
+    key = (selected_isa(), key)
     with _LOOPS_LOCK:
         hit = _LOOPS.get(key)
         if hit is not None:

@@ -3,7 +3,8 @@
 :func:`scalarize` evaluates the jaxpr of one vehicle's loop body element by element, one C++
 variable per array element. Structural operations (slices, broadcasts, stacks, transposes)
 cost nothing; ``pjit``, ``custom_jvp_call`` and short ``scan`` loops (the RK4 stages of the
-RKMK4 step) are inlined; constants are folded, including the structural zeros and ones of the
+RKMK4 step) are inlined, a long one (more than 64 steps: the plant steps of a slow digital
+control period) becomes a C loop over its body; constants are folded, including the structural zeros and ones of the
 autodiff tangents of the eq. (6) reference jet. The program is then written out as C++ by
 :func:`vtolpc.engines.emit.emit`.
 

@@ -63,6 +63,7 @@ __all__ = [
     "UnsafeKernelCache",
     "build_cache_disabled",
     "check_private",
+    "forced_isa",
     "kernel_target",
     "machine_isas",
     "selected_isa",
@@ -168,6 +169,22 @@ def selected_isa() -> str:
             f"{ISA_ENV}={raw}: this machine cannot run {raw} kernels (it runs {', '.join(have)}); unset it or choose one of those."
         )
     return raw
+
+
+@contextlib.contextmanager
+def forced_isa(isa: str):
+    """Build kernels for ``isa`` inside this context (``VTOLPC_NATIVE_ISA`` set, then restored):
+    ``vtolpc bench`` times the AVX2 width beside the machine's own."""
+    saved = os.environ.get(ISA_ENV)
+    os.environ[ISA_ENV] = isa
+    try:
+        selected_isa()  # the clear error, before anything is built
+        yield
+    finally:
+        if saved is None:
+            os.environ.pop(ISA_ENV, None)
+        else:
+            os.environ[ISA_ENV] = saved
 
 
 def kernel_target(float_dtype, isa: str | None = None) -> dict:
