@@ -49,6 +49,7 @@ def _int_body(c, float_type=jnp.float64):
 def _float_body(c):
     x, y = c
     mod = jnp.clip(x, -40.0, 40.0)  # transcendental arguments in a range both libraries agree on
+    unit = jnp.clip(x, -1.0, 1.0)
     logs = {
         "exact": {
             "add": x + y, "sub": x - y, "mul": x * y, "div": x / y, "neg": -x, "abs": jnp.abs(x), "sign": jnp.sign(x),
@@ -61,7 +62,11 @@ def _float_body(c):
         "approx": {
             "exp": jnp.exp(mod), "log": jnp.log(x), "tanh": jnp.tanh(x), "sin": jnp.sin(mod), "cos": jnp.cos(mod),
             "atan2": jnp.arctan2(x, y), "pow": jnp.power(jnp.abs(x), jnp.clip(y, -4, 4)), "log1p": jnp.log1p(jnp.abs(x)),
-            "expm1": jnp.expm1(mod), "logistic": jax.nn.sigmoid(mod),
+            "expm1": jnp.expm1(mod), "logistic": jax.nn.sigmoid(mod), "tan": jnp.tan(unit), "asin": jnp.arcsin(unit),
+            "acos": jnp.arccos(unit), "atan": jnp.arctan(x), "sinh": jnp.sinh(mod), "cosh": jnp.cosh(mod),
+            "asinh": jnp.arcsinh(mod), "acosh": jnp.arccosh(2.0 + jnp.abs(mod)), "atanh": jnp.arctanh(0.99 * unit),
+            "exp2": jnp.exp2(mod), "cbrt": jnp.cbrt(x), "erf": jax.scipy.special.erf(mod), "rsqrt": lax.rsqrt(x),
+            "pow_int": lax.integer_pow(mod, -2), "pow5": lax.integer_pow(mod, 5),
         },
     }
     if x.dtype == jnp.float64:  # int64 and uint32 do not fit a float32 loop's lanes (refused, below)
