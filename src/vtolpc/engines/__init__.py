@@ -2,8 +2,10 @@
 compiled to SIMD C++), and the policy that chooses between them.
 
 The native engine is four parts along its data path: :mod:`~vtolpc.engines.scalarise` (jaxpr to
-a scalar program), :mod:`~vtolpc.engines.emit` (program to C++), :mod:`~vtolpc.engines.toolchain`
-(compiler, flags, the kernel cache on disk) and :mod:`~vtolpc.engines.native` (the loop runner).
+a scalar program, with :mod:`~vtolpc.engines.integers` for XLA's integer semantics),
+:mod:`~vtolpc.engines.emit` (program to C++), :mod:`~vtolpc.engines.toolchain` (compiler, flags,
+the instruction set and lane width, the kernel cache on disk) and :mod:`~vtolpc.engines.native`
+(the loop runner).
 None of them imports the domain: only JAX, NumPy, the standard library and :mod:`vtolpc.cache`.
 """
 
