@@ -9,7 +9,8 @@ over memory that recomputes shared sub-expressions; about 1 us per vehicle-step 
 loop body of one vehicle, however, is a straight-line program of some 3,000 scalar operations
 (the eq. (6) feedback with its autodiff reference jet, four RK4 stages and the running
 summaries) that fits in registers. This module compiles **that program** into C++ and runs it
-over the batch, ``L`` vehicles per SIMD vector (8 in float32, 4 in float64 on AVX2):
+over the batch, ``L`` vehicles per SIMD vector (the machine's width: 8 float64 / 16 float32 on
+AVX-512, 4 / 8 on AVX2, 2 / 4 on the generic path; :func:`vtolpc.engines.toolchain.kernel_target`):
 
 1. the body is traced by JAX (``jax.make_jaxpr``), so autodiff, the plugged-in modules and the
    summaries are exactly those of the XLA loop: the native engine does not re-implement any of
@@ -30,8 +31,9 @@ over the batch, ``L`` vehicles per SIMD vector (8 in float32, 4 in float64 on AV
    releases the GIL, so threads run chunks side by side).
 
 Rounding differs from XLA's (libmvec's ``tanh``, the order of some sums), by a few units in the
-last place per operation; no multiply-add is fused (``-ffp-contract=off``). Tests compare the
-two engines. A body that uses a primitive this module
+last place per operation, and a multiply and an add may be fused (``-ffp-contract=fast``, see
+:mod:`vtolpc.engines.toolchain`). Integer operations follow XLA exactly, edge cases included
+(:mod:`vtolpc.engines.integers`). Tests compare the two engines. A body that uses a primitive this module
 does not know (random-number generation, ``while`` loops, linear-algebra calls) raises
 :class:`NativeUnsupported`, and :func:`vtolpc.sim.batch.batch_summaries` with ``engine="auto"``
 then runs the XLA loop.
@@ -50,9 +52,10 @@ from vtolpc.engines.errors import NativeUnsupported
 from vtolpc.engines.scalarise import scalar_kinds, scalarize
 from vtolpc.engines.toolchain import (
     build_cache_disabled,
+    kernel_target,
     load_kernel,
     native_available,
-    toolchain_info,
+    selected_isa,
 )
 
 __all__ = [
@@ -118,11 +121,13 @@ class NativeLoop:
         self.n_params = prog.n_params
         self._slots = _slots(scalar_kinds(self.layout))
         self._log_slots = _slots(scalar_kinds(self.log_layout))
-        self.lanes = 8 if self.float_dtype == np.float32 else 4
+        self.target = kernel_target(self.float_dtype)
+        self.lanes = self.target["lanes"]
+        self.isa = self.target["isa"]
         self.n_ops = len(prog.lines)
-        self.mvec = bool(toolchain_info()["mvec"])
-        self.source = emit(prog, names, outputs, lanes=self.lanes, mvec=self.mvec, log_layout=self.log_layout)
-        self._lib, self.path = load_kernel(self.source)
+        self.mvec = bool(self.target["mvec"])
+        self.source = emit(prog, names, outputs, lanes=self.lanes, mvec=self.target["mvec"], log_layout=self.log_layout)
+        self._lib, self.path = load_kernel(self.source, self.target)
         fn = self._lib.vtolpc_run
         fn.restype = None
         fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_long, ctypes.c_long,
@@ -295,8 +300,10 @@ def cached_loop(key, keep, build):
 
     ``key`` may hold ``id()`` of objects: ``keep`` (those objects) is stored with the entry so the
     ids cannot be reused while it lives. A :class:`NativeUnsupported` from ``build`` is cached
-    too, so the next chunk of a run does not trace the body again only to fail again.
+    too, so the next chunk of a run does not trace the body again only to fail again. The
+    selected ISA (:func:`~vtolpc.engines.toolchain.selected_isa`) is part of the key.
     """
+    key = (selected_isa(), key)
     with _LOOPS_LOCK:
         hit = _LOOPS.get(key)
         if hit is not None:

@@ -3,7 +3,8 @@
 :func:`scalarize` evaluates the jaxpr of one vehicle's loop body element by element, one C++
 variable per array element. Structural operations (slices, broadcasts, stacks, transposes)
 cost nothing; ``pjit``, ``custom_jvp_call`` and short ``scan`` loops (the RK4 stages of the
-RKMK4 step) are inlined; constants are folded, including the structural zeros and ones of the
+RKMK4 step) are inlined, a long one (more than 64 steps: the plant steps of a slow digital
+control period) becomes a C loop over its body; constants are folded, including the structural zeros and ones of the
 autodiff tangents of the eq. (6) reference jet. The program is then written out as C++ by
 :func:`vtolpc.engines.emit.emit`.
 
@@ -16,14 +17,16 @@ the name of a C++ variable, whose kind (``'f'`` float, ``'i'`` integer, ``'b'`` 
 from __future__ import annotations
 
 import itertools
+import re
 
 import jax
 import jax.extend.core as jex
 import numpy as np
 
+from vtolpc.engines import integers
 from vtolpc.engines.errors import NativeUnsupported
 
-__all__ = ["Program", "scalar_kinds", "scalarize"]
+__all__ = ["Program", "live", "scalar_kinds", "scalarize"]
 
 _UNARY_F = {  # primitive -> lane-wise C++ function (emitted in the prelude)
     "sqrt": "v_sqrt", "rsqrt": "v_rsqrt", "exp": "v_exp", "log": "v_log", "tanh": "v_tanh",
@@ -50,7 +53,30 @@ _BINARY = {  # primitive -> (C++ operator or function, NumPy function)
     "atan2": ("v_atan2", np.arctan2), "pow": ("v_pow", np.power), "rem": ("v_rem", None),
 }
 _COMPARISONS = {"eq", "ne", "lt", "le", "gt", "ge"}
-_MAX_UNROLL = 64  # longest scan that is unrolled
+_MAX_UNROLL = 64  # longest scan that is unrolled; a longer one becomes a C loop over its body
+_NAMES = re.compile(r"\b[tp]\d+\b")  # the program's variables and parameters (not hex-float digits)
+_BLOCK = "// defines:"  # the first line of a compound statement (a loop) and the names it sets
+
+
+def live(lines, roots: str):
+    """The statements of ``lines`` whose values reach the C++ text ``roots``, in order, and the
+    names they and ``roots`` read (a dead statement would be a ``-Wunused-variable`` warning).
+
+    A statement is ``const V t7 = expr;`` or a compound statement (a loop) whose first line is
+    ``// defines: t3 t4`` (the names it sets), kept whole when one of them is read."""
+    used = set(_NAMES.findall(roots))
+    keep = []
+    for line in reversed(lines):
+        if line.startswith(_BLOCK):
+            head, expr = line.split("\n", 1)
+            defined = head[len(_BLOCK):].split()
+        else:
+            name, expr = line.split(" ", 2)[2].split(" = ", 1)  # "const V t7 = expr;"
+            defined = [name]
+        if used.intersection(defined):
+            keep.append(line)
+            used.update(_NAMES.findall(expr))
+    return keep[::-1], used
 
 
 def _kind(dtype) -> str:
@@ -75,14 +101,24 @@ class Program:
         self.float_dtype = np.dtype(float_dtype)
         self.lines: list[str] = []
         self.kind: dict[str, str] = {}
+        self.bounds: dict[str, tuple[int, int]] = {}  # the known range of integer variables
         self.count = 0
         self.n_params = 0
 
+    @property
+    def int_bits(self) -> int:
+        """The width of the integer lanes (``TI``): 32 in a float32 loop, 64 in a float64 loop."""
+        return 32 if self.float_dtype == np.float32 else 64
+
     def new(self, expr: str, kind: str) -> str:
+        name = self.name(kind)
+        self.lines.append(f"const {'V' if kind == 'f' else 'I'} {name} = {expr};")
+        return name
+
+    def name(self, kind: str) -> str:
+        """A fresh variable name of ``kind`` (declared by the caller)."""
         name = f"t{self.count}"
         self.count += 1
-        ctype = "V" if kind == "f" else "I"
-        self.lines.append(f"const {ctype} {name} = {expr};")
         self.kind[name] = kind
         return name
 
@@ -99,7 +135,7 @@ class Program:
             return f"vf({s})"
         if kind == "b":
             return "vi(-1)" if bool(c) else "vi(0)"
-        return f"vi({int(c)})"
+        return f"vi({integers.int_literal(int(c), self.int_bits)})"
 
     def ref(self, a, kind: str) -> str:
         return a if _is_sym(a) else self.lit(a, kind)
@@ -118,14 +154,25 @@ class _Scalarizer:
         p = self.p
         kind = _kind(out_dtype)
         if not _is_sym(a):
+            if name in ("integer_pow", "square") and kind == "i":
+                return integers.fold("mul", 1, int(a) ** (2 if name == "square" else int(params["y"])), out_dtype)
+            if name == "neg" and kind == "i":
+                return integers.fold("sub", 0, a, out_dtype)
             if name == "integer_pow":
                 return _const(np.power(a, params["y"]), out_dtype)
             if name == "round":
                 return _const(np.round(a) if params.get("rounding_method", 0) == 1 else np.trunc(a + np.copysign(0.5, a)), out_dtype)
+            if name == "convert_element_type" and kind == "i":
+                if np.issubdtype(np.asarray(a).dtype, np.floating):
+                    return integers.fold_from_float(a, out_dtype)
+                return integers.fold("add", 0, a, out_dtype)
             if name == "convert_element_type":
                 return _const(a, out_dtype)
             return _const(_NUMPY_UNARY[name](np.asarray(a)), out_dtype)
         in_kind = p.kind[a]
+        if kind == "i" and name in ("neg", "not", "square", "abs"):  # results wrapped to the type
+            expr = {"neg": f"-{a}", "not": f"~{a}", "square": f"{a} * {a}", "abs": f"({a} < vi(0) ? -{a} : {a})"}[name]
+            return integers.wrap(p, p.new(expr, kind), out_dtype)
         if name == "neg":
             return p.new(f"-{a}", kind)
         if name == "not":
@@ -145,8 +192,6 @@ class _Scalarizer:
             return self.convert(a, in_kind, out_dtype)
         if name in _UNARY_F:
             if kind != "f":
-                if name == "abs":
-                    return p.new(f"({a} < vi(0) ? -{a} : {a})", kind)
                 if name == "sign":
                     return p.new(f"(({a} > vi(0)) & vi(1)) - (({a} < vi(0)) & vi(1))", kind)
                 raise NativeUnsupported(f"{name} of integers")
@@ -160,21 +205,31 @@ class _Scalarizer:
         if y == 1:
             return a
         half = self._pow(a, y // 2, kind, out_dtype)
-        sq = self.p.new(f"{half} * {half}", kind)
-        return self.p.new(f"{sq} * {a}", kind) if y % 2 else sq
+        sq = self._wrapped(self.p.new(f"{half} * {half}", kind), kind, out_dtype)
+        return self._wrapped(self.p.new(f"{sq} * {a}", kind), kind, out_dtype) if y % 2 else sq
+
+    def _wrapped(self, x, kind, out_dtype):
+        return integers.wrap(self.p, x, out_dtype) if kind == "i" else x
 
     def convert(self, a, in_kind, out_dtype):
         p = self.p
         out_kind = _kind(out_dtype)
         if out_kind == "f" and np.dtype(out_dtype) != p.float_dtype:
             raise NativeUnsupported(f"a {np.dtype(out_dtype)} value in a {p.float_dtype} loop")
+        if in_kind == out_kind == "i":
+            info, rng = np.iinfo(out_dtype), integers.bounds(p, a)
+            if rng is not None and info.min <= rng[0] and rng[1] <= info.max:
+                return a  # a known range inside the new type: nothing to wrap
+            return integers.wrap(p, a, out_dtype)
         if in_kind == out_kind:
             return a
         if out_kind == "b":
             zero = "vf(0)" if in_kind == "f" else "vi(0)"
             return p.new(f"({a} != {zero})", "b")
         if in_kind == "b":
-            return p.new(f"({a} ? vf(1) : vf(0))" if out_kind == "f" else f"({a} & vi(1))", out_kind)
+            return integers.with_bounds(p, p.new(f"({a} ? vf(1) : vf(0))" if out_kind == "f" else f"({a} & vi(1))", out_kind), (0, 1))
+        if out_kind == "i":
+            return integers.from_float(p, a, out_dtype)
         return p.new(f"__builtin_convertvector({a}, {'V' if out_kind == 'f' else 'I'})", out_kind)
 
     def binary(self, name, a, b, out_dtype):
@@ -182,6 +237,8 @@ class _Scalarizer:
         kind = _kind(out_dtype)
         sa, sb = _is_sym(a), _is_sym(b)
         if not sa and not sb:
+            if kind == "i" and name in ("add", "add_any", "sub", "mul", *integers.INT_BINARY):
+                return integers.fold(name, a, b, out_dtype)
             if name == "div":
                 r = np.trunc(np.divide(a, b)) if kind == "i" else np.divide(a, b)
             elif name in ("and", "or", "xor"):
@@ -225,18 +282,25 @@ class _Scalarizer:
                     if name == "and":
                         return y if bool(x) else _const(False, out_dtype)
                     return _const(True, out_dtype) if bool(x) else y
-        op = _BINARY[name][0]
         ra, rb = p.ref(a, in_kind), p.ref(b, in_kind)
+        if kind == "i" and name in integers.INT_BINARY:
+            return integers.lowered(p, name, ra, rb, out_dtype)
+        if kind == "i" and name in ("add", "add_any", "sub", "mul", "max", "min"):
+            return integers.with_bounds(p, self._int_binary(name, ra, rb, out_dtype), _bounds2(name, p, a, b, out_dtype))
+        op = _BINARY[name][0]
         if op.startswith("v_"):
             if in_kind != "f":
-                if name in ("max", "min"):
-                    cmp = ">" if name == "max" else "<"
-                    return p.new(f"({ra} {cmp} {rb} ? {ra} : {rb})", kind)
-                if name == "rem":
-                    return p.new(f"({ra} % {rb})", kind)
+                if name in ("max", "min"):  # of masks
+                    return self._int_binary(name, ra, rb, out_dtype)
                 raise NativeUnsupported(f"{name} of integers")
             return p.new(f"{op}({ra}, {rb})", kind)
         return p.new(f"({ra} {op} {rb})", "b" if name in _COMPARISONS else kind)
+
+    def _int_binary(self, name, ra, rb, out_dtype):
+        p = self.p
+        if name in ("max", "min"):
+            return p.new(f"({ra} {'>' if name == 'max' else '<'} {rb} ? {ra} : {rb})", "i")
+        return integers.wrap(p, p.new(f"({ra} {_BINARY[name][0]} {rb})", "i"), out_dtype)
 
     def select(self, pred, cases, out_dtype):
         p = self.p
@@ -247,12 +311,16 @@ class _Scalarizer:
             return cases[int(pred)]
         if all((_is_sym(c) and c == cases[0]) or (not _is_sym(c) and not _is_sym(cases[0]) and c == cases[0]) for c in cases):
             return cases[0]
+        rng = None
+        if kind == "i":
+            rs = [integers.bounds(p, c) for c in cases]
+            rng = None if None in rs else (min(r[0] for r in rs), max(r[1] for r in rs))
         if p.kind[pred] == "b":
-            return p.new(f"({pred} ? {p.ref(cases[1], kind)} : {p.ref(cases[0], kind)})", kind)
+            return integers.with_bounds(p, p.new(f"({pred} ? {p.ref(cases[1], kind)} : {p.ref(cases[0], kind)})", kind), rng)
         r = cases[0]
         for i in range(1, len(cases)):
             r = p.new(f"(({pred} == vi({i})) ? {p.ref(cases[i], kind)} : {p.ref(r, kind)})", kind)
-        return r
+        return integers.with_bounds(p, r, rng)
 
     # -- evaluation of a jaxpr ----------------------------------------------------------------
     def read(self, env, v):
@@ -271,6 +339,8 @@ class _Scalarizer:
             outs = self.eqn(eqn, ins)
             for v, o in zip(eqn.outvars, outs):
                 o = np.asarray(o, dtype=object).reshape(v.aval.shape)
+                if np.issubdtype(v.aval.dtype, np.integer):
+                    integers.check_held(self.p, v.aval.dtype, o.reshape(-1))
                 env[v] = o
         return [self.read(env, v) for v in jaxpr.outvars]
 
@@ -291,7 +361,7 @@ class _Scalarizer:
             if hasattr(sub, "consts"):
                 return self.call(sub, ins[: len(sub.jaxpr.invars)] if name.startswith("custom") else ins)
             return self.run(sub, [], ins)
-        if name in _BINARY:
+        if name in _BINARY or name in integers.SHIFTS:
             a, b = ins
             return [_elementwise(lambda x, y: self.binary(name, x, y, out_dtype), shape, a, b)]
         if name in _UNARY_F or name in ("neg", "not", "is_finite", "integer_pow", "round", "convert_element_type", "square"):
@@ -500,9 +570,9 @@ class _Scalarizer:
 
     def scan(self, prm, ins):
         length = prm["length"]
-        if length > _MAX_UNROLL:
-            raise NativeUnsupported(f"a scan of length {length} (> {_MAX_UNROLL}) inside the loop body")
         nc, ncarry = prm["num_consts"], prm["num_carry"]
+        if length > _MAX_UNROLL:
+            return self.scan_loop(prm, ins[:nc], ins[nc: nc + ncarry], ins[nc + ncarry:])
         consts, carry, xs = ins[:nc], ins[nc: nc + ncarry], ins[nc + ncarry:]
         ys = []
         order = range(length - 1, -1, -1) if prm["reverse"] else range(length)
@@ -515,6 +585,78 @@ class _Scalarizer:
         n_y = len(prm["jaxpr"].jaxpr.outvars) - ncarry
         stacked = [np.stack([y[j] for y in ys]) if ys else np.empty((0,), object) for j in range(n_y)]
         return list(carry) + stacked
+
+    def scan_loop(self, prm, consts, carry, xs):
+        """A long ``scan`` as a C loop over its body, its carry in mutable variables.
+
+        Carry elements that the body maps to the same constant (a structural zero) stay
+        constants; the others are loop variables. Per-iteration inputs or outputs (``xs``,
+        ``ys``) of a long scan are refused."""
+        p = self.p
+        length, ncarry = prm["length"], prm["num_carry"]
+        if xs or len(prm["jaxpr"].jaxpr.outvars) > ncarry:
+            raise NativeUnsupported(
+                f"a scan of length {length} (> {_MAX_UNROLL}) with per-iteration inputs or outputs inside the loop body"
+            )
+        avals = [v.aval for v in prm["jaxpr"].jaxpr.invars[len(consts):]]
+        flat = [e for c in carry for e in np.asarray(c, dtype=object).reshape(-1)]
+        kinds = [_kind(a.dtype) for a in avals for _ in range(int(np.prod(a.shape)))]
+        variable = [_is_sym(e) for e in flat]
+        while True:
+            names = [p.name(k) if v else None for k, v in zip(kinds, variable)]
+            outer, p.lines = p.lines, []
+            args, start = [], 0
+            for a in avals:
+                n = int(np.prod(a.shape))
+                part = [names[j] if variable[j] else flat[j] for j in range(start, start + n)]
+                args.append(np.asarray(part, dtype=object).reshape(a.shape))
+                start += n
+            res = self.call(prm["jaxpr"], list(consts) + args)
+            body, p.lines = p.lines, outer
+            new = [e for r in res for e in np.asarray(r, dtype=object).reshape(-1)]
+            changed = [j for j, (v, e) in enumerate(zip(variable, new))
+                       if not v and (_is_sym(e) or not np.array_equal(e, flat[j], equal_nan=True))]
+            if not changed:
+                break
+            for j in changed:
+                variable[j] = True
+        loop_vars = [j for j, v in enumerate(variable) if v]
+        nexts = {j: p.name(kinds[j]) for j in loop_vars}
+        finals = [f"  const {'V' if kinds[j] == 'f' else 'I'} {nexts[j]} = {p.ref(new[j], kinds[j])};" for j in loop_vars]
+        kept, _ = live(body, "\n".join(finals))
+        counter = p.name("i")
+        block = [f"{_BLOCK} {' '.join(names[j] for j in loop_vars)}"]
+        block += [f"{'V' if kinds[j] == 'f' else 'I'} {names[j]} = {p.ref(flat[j], kinds[j])};" for j in loop_vars]
+        block.append(f"for (long {counter} = 0; {counter} < {length}; ++{counter}) {{")
+        block += ["  " + line.replace("\n", "\n  ") for line in kept] + finals
+        block += [f"  {names[j]} = {nexts[j]};" for j in loop_vars]
+        block.append("}")
+        p.lines.append("\n".join(block))
+        out = [names[j] if variable[j] else flat[j] for j in range(len(flat))]
+        results, start = [], 0
+        for a in avals:
+            n = int(np.prod(a.shape))
+            results.append(np.asarray(out[start: start + n], dtype=object).reshape(a.shape))
+            start += n
+        return results
+
+
+def _bounds2(name, p, a, b, out_dtype):
+    """The range of the integer ``name`` (add, sub, mul, max, min) of ``a`` and ``b`` when both are
+    known and the result cannot wrap in ``out_dtype``; else ``None``."""
+    ra, rb = integers.bounds(p, a), integers.bounds(p, b)
+    if ra is None or rb is None:
+        return None
+    if name in ("max", "min"):
+        f = max if name == "max" else min
+        return (f(ra[0], rb[0]), f(ra[1], rb[1]))
+    if name == "mul":
+        ends = [x * y for x in ra for y in rb]
+    else:
+        ends = [x + y for x in ra for y in rb] if name != "sub" else [x - y for x in ra for y in rb]
+    lo, hi = min(ends), max(ends)
+    info = np.iinfo(out_dtype)
+    return (lo, hi) if info.min <= lo and hi <= info.max else None
 
 
 def _to_elements(value, dtype):
@@ -539,6 +681,8 @@ def _leaf_layout(avals, float_dtype, what):
         kind = _kind(a.dtype)
         if kind == "f" and np.dtype(a.dtype) != np.dtype(float_dtype):
             raise NativeUnsupported(f"a {a.dtype} {what} in a {np.dtype(float_dtype)} loop")
+        if kind == "i":
+            integers.check_int(a.dtype, 32 if np.dtype(float_dtype) == np.float32 else 64)
         layout.append((tuple(a.shape), np.dtype(a.dtype), count))
         count += int(np.prod(a.shape))
     return layout
