@@ -161,6 +161,7 @@ def _write_run(tmp_path, n=7):
     )
     t = synthetic_table(n, seed=5, q=q, z=ic.x[:, 2])
     m = {c: t[c] for c in _verify._METRIC_COLUMNS}
+    m["reason"] = np.where(m["converged"], "converged", np.where(m["diverged"], "diverged at 1 s", "settled outside the tolerance"))
     m["max_z"] = m["max_z"].copy()
     m["max_z"][-1] = np.nan  # no healthy sample observed -> empty cell
     m["max_torque"] = m["max_torque"].copy()
@@ -172,7 +173,8 @@ def _write_run(tmp_path, n=7):
 def test_read_samples_csv_round_trips_write_report(tmp_path):
     ic, m = _write_run(tmp_path)
     back = read_samples_csv(tmp_path / "samples.csv")
-    assert list(back) == ["index", "label", *_verify._METRIC_COLUMNS, *INITIAL_COLUMNS]
+    assert list(back) == ["index", "label", *_verify._METRIC_COLUMNS, "reason", *INITIAL_COLUMNS]
+    assert back["reason"].tolist() == list(m["reason"])
     np.testing.assert_array_equal(back["index"], np.arange(len(ic)))
     assert back["label"].tolist() == list(ic.labels)
     for c in ("converged", "diverged"):

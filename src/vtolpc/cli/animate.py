@@ -9,9 +9,9 @@ from typing import Annotated
 
 import typer
 
-from vtolpc.cli import checks
+from vtolpc.cli import checks, options
 from vtolpc.cli.errors import EXIT_FAILED, CLIError, reports_errors
-from vtolpc.cli.output import progress
+from vtolpc.cli.output import progress_bar
 
 __all__ = ["animate"]
 
@@ -32,6 +32,7 @@ def animate(
     speed: Annotated[
         float, typer.Option("--speed", help="Seconds of run per second of video (3 plays a 45 s run in 15 s).")
     ] = 1.0,
+    quiet: options.Quiet = False,
 ):
     """Animate a saved run: the vehicle (arms, rotors, body axes, thrust) along its path, with the target and a trail.
 
@@ -54,9 +55,9 @@ def animate(
         trajectory = Trajectory.load(run)
     except (OSError, KeyError, ValueError) as exc:
         raise CLIError(f"RUN {str(run)!r} is not a run saved by `vtolpc simulate --out`: {exc}") from None
-    progress(f"rendering {str(out)!r} ...")
     try:
-        path = write_animation(trajectory, out, fps=fps, speed=speed)
+        with progress_bar(f"animate {out.name}", 0, quiet=quiet) as bar:
+            path = write_animation(trajectory, out, fps=fps, speed=speed, progress=bar.update)
     except ValueError as exc:
         raise CLIError(str(exc)) from None
     except OSError as exc:

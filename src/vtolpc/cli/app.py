@@ -12,6 +12,7 @@ from vtolpc.cli.bench import bench
 from vtolpc.cli.compare import compare_command, controllers_command
 from vtolpc.cli.compare_laws import compare_laws
 from vtolpc.cli.figure3 import figure3
+from vtolpc.cli.report import report
 from vtolpc.cli.scenarios import scenarios
 from vtolpc.cli.simulate import simulate
 from vtolpc.cli.verify import verify_command
@@ -45,5 +46,6 @@ for _name, _command in (
     ("controllers", controllers_command),
     ("verify", verify_command),
     ("animate", animate),
+    ("report", report),
 ):
     app.command(_name, epilog=EPILOG)(_command)

@@ -14,7 +14,7 @@ import typer
 from vtolpc.cli import checks, options
 from vtolpc.cli.errors import EXIT_FAILED, CLIError, option_names, reports_errors
 from vtolpc.cli.listing import Json, print_listing
-from vtolpc.cli.output import print_table, progress
+from vtolpc.cli.output import print_table, progress_bar
 
 __all__ = ["compare_command", "controllers_command"]
 
@@ -41,6 +41,7 @@ def compare_command(
     control_rate: options.control_rate() = None,
     plots: options.plots("the overlay figures") = True,
     seed: options.seed("a perturbed scenario's disturbances and noise, the same for every controller") = 0,
+    quiet: options.Quiet = False,
 ):
     """Fly controllers on scenarios and tabulate settling times, overshoot, tilt, thrust, torque, effort and fall.
 
@@ -63,10 +64,11 @@ def compare_command(
 
     enable_compilation_cache()
     try:
-        result = compare(
-            names, scs, t_final=t_final, dt=dt, control=control, control_rate=control_rate, out_dir=out,
-            progress=lambda msg: progress(f"[compare] {msg}"), seed=seed,
-        )
+        with progress_bar("compare", len(names) * len(scs), quiet=quiet) as bar:
+            result = compare(
+                names, scs, t_final=t_final, dt=dt, control=control, control_rate=control_rate, out_dir=out,
+                progress=bar.begin, seed=seed,
+            )
         if plots:
             from vtolpc.plots.compare import write_comparison_figures
 

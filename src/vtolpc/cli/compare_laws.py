@@ -12,7 +12,7 @@ import typer
 from vtolpc.cli import checks, options
 from vtolpc.cli.errors import EXIT_FAILED, CLIError, one_line, reports_errors
 from vtolpc.cli.laws import build_controller, build_law, law_label, law_names, saturation_choice, with_masses
-from vtolpc.cli.output import print_table, progress
+from vtolpc.cli.output import print_table, progress_bar
 
 __all__ = ["compare_laws"]
 
@@ -150,6 +150,7 @@ def compare_laws(
     dt: options.Dt = 0.01,
     out_dir: options.out_dir("laws.csv, laws.md and position_error.png") = Path("laws"),
     tolerance: Annotated[float, typer.Option("--tolerance", help="Settling band for the 'within' column, m (> 0).")] = 0.01,
+    quiet: options.Quiet = False,
 ):
     """Compare position laws on one scenario (default: mass-mismatch, a 10 % mass error).
 
@@ -179,9 +180,10 @@ def compare_laws(
 
     enable_compilation_cache()
     trajectories = {}
-    for name in names:
-        progress(f"simulating {sc.name} under {law_label(name)}: {cfg.t_final:g} s, dt = {cfg.dt:g} s ...")
-        trajectories.update(laws.simulate_position_laws(sc, {name: built[name]}, t_final=cfg.t_final, dt=cfg.dt))
+    with progress_bar(f"compare-laws on {sc.name} ({cfg.t_final:g} s, dt = {cfg.dt:g} s)", len(names), quiet=quiet) as bar:
+        for name in names:
+            bar.begin(law_label(name))
+            trajectories.update(laws.simulate_position_laws(sc, {name: built[name]}, t_final=cfg.t_final, dt=cfg.dt))
     rows = laws.compare_position_laws(sc, built, tolerance=tolerance, trajectories=trajectories)
     rows = [{**r, "saturation": sat} for r in rows]  # the --saturation name (pmpc_class names the law's class)
     for r in rows:

@@ -33,6 +33,7 @@ __all__ = [
     "saturation",
     "initial",
     "plots",
+    "Quiet",
 ]
 
 
@@ -153,3 +154,13 @@ def initial(use: str):
 def plots(what: str):
     """``--plots/--no-plots``; ``what`` names the figures."""
     return Annotated[bool, typer.Option("--plots/--no-plots", help=f"Write {what}.")]
+
+
+Quiet = Annotated[
+    bool,
+    typer.Option(
+        "--quiet", "-q",
+        help="No progress bar on stderr (it is shown only when stderr is a terminal, with the elapsed time and an ETA).",
+    ),
+]
+"""``--quiet``: no progress bar (:func:`vtolpc.cli.output.progress_bar`)."""

@@ -17,6 +17,7 @@ import typer
 
 from vtolpc.cli import options
 from vtolpc.cli.errors import EXIT_FAILED, CLIError, option_names, reports_errors
+from vtolpc.cli.output import progress_bar
 
 __all__ = ["VerifyPlan", "prepare", "execute", "summary_text", "verify_command"]
 
@@ -190,31 +191,19 @@ def _controllers(names, sc) -> dict:
     return out
 
 
-def execute(plan: VerifyPlan, *, max_chunks: Optional[int] = None) -> Optional[dict]:
-    """Run the plan with a progress bar on stderr, then (``plan.plots``, the run finished) write
-    the report's figures; the summary, or None if chunks remain."""
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-
+def execute(plan: VerifyPlan, *, max_chunks: Optional[int] = None, quiet: bool = False) -> Optional[dict]:
+    """Run the plan with a progress bar on stderr (not with ``quiet``), then (``plan.plots``, the
+    run finished) write the report's figures; the summary, or None if chunks remain."""
     import numpy as np
 
     from vtolpc.plots.verify import write_verify_report
     from vtolpc.verify.run import run_verify
 
-    console = Console(stderr=True)
-    with Progress(
-        TextColumn("verify"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn(),
-        console=console, disable=not console.is_terminal, transient=False,
-    ) as bar:
-        task = bar.add_task("samples", total=len(plan.ic))
-
-        def progress(done, total):
-            bar.update(task, completed=done)
-
+    with progress_bar("verify", len(plan.ic) * len(plan.controller), quiet=quiet) as bar:
         summary = run_verify(
             plan.controller, plan.plant, plan.ic, plan.vcfg, plan.out,
             resume=plan.resume, overwrite=plan.overwrite, max_chunks=max_chunks, describe=plan.describe,
-            progress=progress, backend=plan.backend, perturbations=plan.perturbations, seed=plan.seed,
+            progress=bar.update, backend=plan.backend, perturbations=plan.perturbations, seed=plan.seed,
         )
     if summary is not None and plan.plots:
         first = next(iter(plan.controller.values()))
@@ -235,6 +224,13 @@ def summary_text(summary: dict, out: Path) -> str:
     if failing:
         shown = ", ".join(map(str, failing[:20])) + (" ..." if len(failing) > 20 else "")
         lines.append(f"not converged: samples {shown}")
+        counts = {r: c for r, c in summary.get("reasons", {}).items() if c and r != "converged"}
+        lines.append("why: " + ", ".join(f"{r} {c}" for r, c in counts.items()) + " (the reason column of samples.csv)")
+    if summary.get("suggested_t_final"):
+        lines.append(
+            f"every failure was still settling at the end: try --t-final {summary['suggested_t_final']:g} "
+            f"(>= --t-final + --t-hold = {summary['settings']['t_final'] + summary['settings']['t_hold']:g} s)"
+        )
     if "comparison" in summary:
         lines.append(f"(the first controller, {summary['settings']['controller']}; all side by side in {out / 'comparison.md'})")
     if summary.get("engine_used"):
@@ -290,6 +286,7 @@ def verify_command(
     workers: Annotated[Optional[int], typer.Option("--workers", help="Run the chunks on a local Dask cluster of this many worker processes (needs vtolpc[dask]).", show_default=False)] = None,
     scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Run the chunks on the Dask cluster at this address, e.g. tcp://host:8786 (needs vtolpc[dask] there too).", show_default=False)] = None,
     plots: options.plots("the report's figures (settling time vs initial attitude error, fall vs initial tilt, settling-time histogram)") = True,
+    quiet: options.Quiet = False,
     max_chunks: Annotated[Optional[int], typer.Option("--max-chunks", hidden=True, min=0, help="Stop after this many chunks (tests).")] = None,
 ):
     """Verify almost-global stability by batched Monte Carlo.
@@ -312,7 +309,7 @@ def verify_command(
         raise CLIError(str(exc)) from None
     enable_compilation_cache()
     try:
-        summary = execute(plan, max_chunks=max_chunks)
+        summary = execute(plan, max_chunks=max_chunks, quiet=quiet)
     except ValueError as exc:  # e.g. --resume onto a run with other settings
         raise CLIError(str(exc)) from None
     except OSError as exc:

@@ -16,13 +16,16 @@ The inertial frame has ``e3`` pointing down (paper Sec. III); as in every figure
 :mod:`vtolpc.plots`, the vertical axis is the altitude ``-z``. Drawing uses a
 :class:`matplotlib.figure.Figure` on the Agg canvas and never touches ``matplotlib.pyplot``. GIFs
 are written by Pillow (``PillowWriter``); MP4 needs ``ffmpeg`` on the ``PATH``.
+:func:`animate_side_by_side` draws several runs in one video, one panel each, on a common clock
+(the paper's two cases of Fig. 3, Sec. VII).
 """
 
 from __future__ import annotations
 
 import math
 import pathlib
-from typing import NamedTuple
+from collections.abc import Callable, Mapping
+from typing import NamedTuple, Optional
 
 import numpy as np
 from matplotlib import animation
@@ -32,7 +35,7 @@ from mpl_toolkits.mplot3d import Axes3D
 
 from vtolpc.sim.trajectory import Trajectory
 
-__all__ = ["animate", "frame_indices", "vehicle_outline", "VehicleOutline", "ANIMATION_FORMATS"]
+__all__ = ["animate", "animate_side_by_side", "frame_indices", "vehicle_outline", "VehicleOutline", "ANIMATION_FORMATS"]
 
 ANIMATION_FORMATS = (".gif", ".mp4")
 """File types :func:`animate` writes (by the path's suffix)."""
@@ -154,10 +157,30 @@ def _scene_limits(points: np.ndarray, margin: float) -> tuple[np.ndarray, np.nda
     return mid - half, mid + half
 
 
-class _Scene:
-    """The figure and its artists; :meth:`show` moves them to one sample."""
+def _figure(size: tuple[float, float], title: str) -> Figure:
+    """A figure on the Agg canvas with ``title`` above its panels."""
+    fig = Figure(figsize=size)
+    FigureCanvasAgg(fig)
+    fig.subplots_adjust(left=0.0, right=0.95, bottom=0.08, top=0.95)
+    fig.suptitle(title, fontsize=10, y=0.99)
+    return fig
 
-    def __init__(self, traj: Trajectory, arm_length: float, size: tuple[float, float], title: str):
+
+def _arm_length(traj: Trajectory, arm_length: float | None) -> float:
+    """The drawn arm: ``arm_length`` if given, else 8 % of the scene's largest extent."""
+    if arm_length is None:
+        extent = np.ptp(np.vstack([traj.x, _target(traj)[0]]), axis=0).max()
+        arm_length = _SCALE * max(float(extent), 1.0)
+    if not arm_length > 0:
+        raise ValueError(f"arm_length must be > 0 (the drawn arm, in metres), got {arm_length!r}.")
+    return float(arm_length)
+
+
+class _Scene:
+    """One panel of ``fig`` (the ``panel``-th of ``panels`` side by side) and its artists;
+    :meth:`show` moves them to one sample."""
+
+    def __init__(self, fig: Figure, traj: Trajectory, arm_length: float, panel: int = 0, panels: int = 1, label: str = ""):
         self.traj = traj
         self.arm = arm_length
         self.path = traj.x @ _UP
@@ -166,17 +189,15 @@ class _Scene:
         self.error_x = traj.position_error(self.target_x)
         self.error_R = traj.attitude_error_deg(self.target_R)
 
-        self.fig = Figure(figsize=size)
-        FigureCanvasAgg(self.fig)
-        ax: Axes3D = self.fig.add_subplot(projection="3d")
-        self.fig.subplots_adjust(left=0.0, right=0.95, bottom=0.08, top=0.95)
+        ax: Axes3D = fig.add_subplot(1, panels, panel + 1, projection="3d")
         lo, hi = _scene_limits(np.vstack([self.path, _UP @ self.target_x]), 2.0 * arm_length)
         ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), zlim=(lo[2], hi[2]))
         ax.set_box_aspect((1.0, 1.0, 1.0))
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         ax.set_zlabel("altitude −z (m)")
-        self.fig.suptitle(title, fontsize=10, y=0.99)
+        if label:
+            ax.set_title(label, fontsize=9)
         ax.plot(*self.path.T, color="0.8", lw=0.8)  # the whole path, faint
         tx = _UP @ self.target_x
         ax.plot(
@@ -187,7 +208,8 @@ class _Scene:
         self.discs = [ax.plot([], [], [], color=c, lw=1.5)[0] for c in _ROTOR_COLOURS]
         self.body_axes = [ax.plot([], [], [], color=c, lw=1.8)[0] for c in _AXIS_COLOURS]
         (self.thrust,) = ax.plot([], [], [], color="darkorange", lw=2.5)
-        self.caption = self.fig.text(0.02, 0.02, "", fontsize=8, family="monospace", va="bottom")
+        self.narrow = panels > 1  # the caption on two lines
+        self.caption = fig.text((0.02 + panel) / panels, 0.02, "", fontsize=8, family="monospace", va="bottom")
         self.ax = ax
 
     def show(self, k: int) -> None:
@@ -202,8 +224,9 @@ class _Scene:
         for line, axis in zip(self.body_axes, body.axes):
             line.set_data_3d(*np.stack([c, c + axis]).T)
         self.thrust.set_data_3d(*np.stack([c, c + body.thrust]).T)
+        sep = "\n" if self.narrow else "  "
         self.caption.set_text(
-            f"t = {traj.t[k]:6.2f} s  |x - x*| = {self.error_x[k]:6.3f} m  attitude error = {self.error_R[k]:5.1f} deg"
+            f"t = {traj.t[k]:6.2f} s  |x - x*| = {self.error_x[k]:6.3f} m{sep}attitude error = {self.error_R[k]:5.1f} deg"
         )
 
 
@@ -230,6 +253,7 @@ def animate(
     size: tuple[float, float] = (6.0, 5.0),
     dpi: int = 80,
     title: str | None = None,
+    progress: Optional[Callable[[int, int], None]] = None,
 ) -> pathlib.Path:
     """Write an animation of ``trajectory`` to ``path`` (``.gif`` by Pillow, ``.mp4`` by ffmpeg).
 
@@ -251,6 +275,8 @@ def animate(
         Pixels per inch.
     title : str, optional
         Title above the axes; default the scenario's name from ``meta``.
+    progress : callable, optional
+        Called as ``progress(frames_written, frames_total)`` after each frame.
 
     Returns
     -------
@@ -265,15 +291,76 @@ def animate(
     path = pathlib.Path(path)
     writer = _writer(path, fps)
     frames = frame_indices(trajectory.t, fps, speed)
-    if arm_length is None:
-        extent = np.ptp(np.vstack([trajectory.x, _target(trajectory)[0]]), axis=0).max()
-        arm_length = _SCALE * max(float(extent), 1.0)
-    if not arm_length > 0:
-        raise ValueError(f"arm_length must be > 0 (the drawn arm, in metres), got {arm_length!r}.")
+    arm = _arm_length(trajectory, arm_length)
     name = title if title is not None else str(trajectory.meta.get("scenario", {}).get("name", "") or "vtolpc run")
-    scene = _Scene(trajectory, float(arm_length), size, f"{name}  ({speed:g}x)")
-    with writer.saving(scene.fig, str(path), dpi):
-        for k in frames:
-            scene.show(int(k))
+    fig = _figure(size, f"{name}  ({speed:g}x)")
+    scene = _Scene(fig, trajectory, arm)
+    return _write(fig, [scene], frames[:, None], writer, path, dpi, progress)
+
+
+def animate_side_by_side(
+    trajectories: Mapping[str, Trajectory],
+    path,
+    *,
+    fps: float = 25.0,
+    speed: float = 1.0,
+    size_per_run: tuple[float, float] = (5.0, 5.0),
+    dpi: int = 80,
+    title: str = "",
+    progress: Optional[Callable[[int, int], None]] = None,
+) -> pathlib.Path:
+    """Write one animation of several runs, one panel each, left to right, on a common clock.
+
+    Each panel is the scene of :func:`animate` (its own axes and arm length) with its label above
+    it; frame ``j`` shows every run at time ``j speed / fps`` after its start, and a run that ended
+    earlier stays at its last sample. With the two cases of Fig. 3 (Sec. VII) it shows the upright
+    and the upside-down start recovering together.
+
+    Parameters
+    ----------
+    trajectories : mapping of str to Trajectory
+        Panel label to run, in panel order (at least one).
+    path : str or Path
+        Output file, ``.gif`` or ``.mp4`` (as :func:`animate`).
+    fps, speed, dpi
+        As :func:`animate`.
+    size_per_run : (float, float)
+        Size of each panel in inches.
+    title : str
+        Title above the panels (the speed is appended).
+    progress : callable, optional
+        Called as ``progress(frames_written, frames_total)`` after each frame.
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Raises
+    ------
+    ValueError
+        No trajectories, or as :func:`animate`.
+    """
+    path = pathlib.Path(path)
+    writer = _writer(path, fps)
+    runs = list(trajectories.items())
+    if not runs:
+        raise ValueError("animate_side_by_side needs at least one trajectory (a mapping label -> Trajectory).")
+    per_run = [frame_indices(traj.t, fps, speed) for _, traj in runs]
+    count = max(len(f) for f in per_run)
+    frames = np.stack([np.concatenate([f, np.full(count - len(f), f[-1])]) for f in per_run], axis=1)
+    fig = _figure((size_per_run[0] * len(runs), size_per_run[1]), f"{title}  ({speed:g}x)".strip())
+    scenes = [_Scene(fig, traj, _arm_length(traj, None), j, len(runs), label) for j, (label, traj) in enumerate(runs)]
+    return _write(fig, scenes, frames, writer, path, dpi, progress)
+
+
+def _write(fig: Figure, scenes: list, frames: np.ndarray, writer, path: pathlib.Path, dpi: int, progress) -> pathlib.Path:
+    """Write the video of ``fig`` with ``writer``: frame ``j`` shows scene ``i`` at its sample ``frames[j, i]``."""
+    with writer.saving(fig, str(path), dpi):
+        for j, row in enumerate(frames):
+            for scene, k in zip(scenes, row):
+                scene.show(int(k))
             writer.grab_frame()
+            if progress is not None:
+                progress(j + 1, len(frames))
     return path

@@ -62,6 +62,7 @@ FIGURE_NAMES = ("settle_vs_attitude", "fall_vs_tilt", "settle_histogram")
 _REQUIRED = ("converged", "settle_time", "max_z", "z", "qw", "qx", "qy", "qz")
 _QUAT = ("qw", "qx", "qy", "qz")
 _BOOL_COLUMNS = ("converged", "diverged")
+_TEXT_COLUMNS = ("label", "reason")  # read as strings
 # One style per controller (cycled beyond nine): colours avoid red, which marks "not converged"
 # when a single controller is plotted; filled markers for samples, line markers for failures.
 _COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:gray")
@@ -194,7 +195,7 @@ def read_samples_csv(path) -> dict:
     -------
     dict of str to numpy.ndarray
         One array per column, in the file's order: ``index`` (int), ``label`` (str; ``""`` for a
-        sample that is not a special attitude), ``converged`` and ``diverged`` (bool), every
+        sample that is not a special attitude) and ``reason`` (str), ``converged`` and ``diverged`` (bool), every
         other column float, an empty cell read as NaN (``None`` in ``summary.json``).
 
     Raises
@@ -214,7 +215,7 @@ def read_samples_csv(path) -> dict:
         if len(row) != len(header):
             raise ValueError(f"{path} line {line}: {len(row)} cells, the header has {len(header)}.")
         for c, cell in zip(header, row):
-            if c == "label":
+            if c in _TEXT_COLUMNS:
                 cells[c].append(cell)
             elif c in _BOOL_COLUMNS:
                 cells[c].append(_bool_cell(cell, path, line, c))
@@ -225,7 +226,7 @@ def read_samples_csv(path) -> dict:
                     raise ValueError(f"{path} line {line}: column index must be an integer, got {cell!r}.") from None
             else:
                 cells[c].append(_float_cell(cell, path, line, c))
-    dtypes = {"label": str, "index": int, **{c: bool for c in _BOOL_COLUMNS}}
+    dtypes = {"index": int, **{c: str for c in _TEXT_COLUMNS}, **{c: bool for c in _BOOL_COLUMNS}}
     return {c: np.array(v, dtype=dtypes.get(c, float)) for c, v in cells.items()}
 
 
@@ -258,6 +259,8 @@ def samples_table(ic, metrics: Mapping) -> dict:
             raise ValueError(f"metric {c!r} has {len(v)} values, the initial conditions {n}.")
         if c in _BOOL_COLUMNS:
             out[c] = _as_bool(v)
+        elif c in _TEXT_COLUMNS:
+            out[c] = v.astype(str)
         else:
             v = v.astype(float)
             out[c] = np.where(np.isfinite(v), v, np.nan)

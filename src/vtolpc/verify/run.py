@@ -33,6 +33,28 @@ A sample **converged** when it never diverged and ``|x - x*| < eps_x`` and the g
 holds to the end (``None`` if it is still outside at ``t_final``). A sample **diverged** when its
 state became non-finite or left the :class:`~vtolpc.DivergenceBounds` (its time is reported).
 
+Why a sample did not converge (``reason``)
+------------------------------------------
+With ``N`` the number of steps, ``H = round(t_hold / dt)`` and ``L`` the last logged instant at
+which a tolerance was violated (``last_violation``), each sample gets one of :data:`REASONS`:
+
+``converged``
+    Never diverged and ``L < N - H``: both tolerances hold over the last ``t_hold``.
+``diverged``
+    It diverged (the cell reads ``diverged at T s``, ``T`` its ``diverge_time``).
+``not settled within the horizon``
+    ``N - H <= L < N``: it is within both tolerances at ``t_final`` but entered them less than
+    ``t_hold`` before the end, so it was still settling. A horizon of ``t_final + t_hold`` gives
+    every such sample a whole ``t_hold`` inside (if it stays there); ``summary.json`` suggests it
+    (``suggested_t_final``, see :func:`suggested_horizon`) when these are the only failures.
+``settled outside the tolerance``
+    ``L = N``: it ends outside a tolerance, e.g. at a steady offset or at another equilibrium (the
+    hover with a heading error of pi). The summaries keep no velocity, so a sample still on its
+    way at ``t_final`` is counted here too; re-run it alone (``vtolpc simulate --initial
+    samples.csv --row I``) to see which.
+
+``summary.json`` counts them in ``reasons``.
+
 Output (``out_dir``)
 --------------------
 ``manifest.json``
@@ -131,6 +153,8 @@ __all__ = [
     "default_workers",
     "SPECIAL_ATTITUDES",
     "INITIAL_COLUMNS",
+    "REASONS",
+    "suggested_horizon",
 ]
 
 INITIAL_COLUMNS = ("x", "y", "z", "vx", "vy", "vz", "qw", "qx", "qy", "qz", "wx", "wy", "wz")
@@ -145,6 +169,9 @@ SPECIAL_ATTITUDES = (
 )
 
 _SUMMARY_VERSION = 1
+
+REASONS = ("converged", "diverged", "not settled within the horizon", "settled outside the tolerance")
+"""Why a sample did (not) converge, in the order of ``summary.json``'s ``reasons`` (module docstring)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -395,10 +422,16 @@ def _per_sample(s: dict, cfg, vcfg: VerifyConfig) -> dict:
     # settle at t_{k+1} after the last sample k outside; None when still outside at t_final or diverged
     settle = np.where(diverged | (s["last_out_x"] >= n), np.nan, (s["last_out_x"] + 1) * dt)
     final_angle = np.degrees(np.arccos(np.clip(s["final_cos"], -1.0, 1.0)))
+    diverge_time = np.where(diverged, s["bad_step"] * dt, np.nan)
+    ends_outside = s["last_violation"] >= n
+    reason = np.where(
+        converged, REASONS[0], np.where(ends_outside, REASONS[3], REASONS[2])
+    ).astype(object)
+    reason[diverged] = [f"{REASONS[1]} at {t:.6g} s" for t in diverge_time[diverged]]
     return {
         "converged": converged,
         "diverged": diverged,
-        "diverge_time": np.where(diverged, s["bad_step"] * dt, np.nan),
+        "diverge_time": diverge_time,
         "settle_time": settle,
         "max_tilt_deg": np.where(  # inf: no healthy sample observed (bad initial state)
             np.isfinite(s["min_b3z"]), np.degrees(np.arccos(np.clip(s["min_b3z"], -1.0, 1.0))), np.nan
@@ -409,6 +442,7 @@ def _per_sample(s: dict, cfg, vcfg: VerifyConfig) -> dict:
         "max_torque": s["max_torque"],
         "final_error": s["final_error"],
         "final_attitude_error_deg": final_angle,
+        "reason": reason,
     }
 
 
@@ -416,6 +450,28 @@ _METRIC_COLUMNS = (
     "converged", "diverged", "diverge_time", "settle_time", "max_tilt_deg", "max_z",
     "max_thrust", "min_thrust", "max_torque", "final_error", "final_attitude_error_deg",
 )
+
+
+_TEXT_COLUMNS = ("reason",)  # after the metrics in samples.csv
+
+
+def _reason_counts(reasons) -> dict:
+    """``{reason: count}`` over :data:`REASONS` (a ``diverged at T s`` cell counts as ``diverged``)."""
+    kinds = [REASONS[1] if r.startswith(REASONS[1]) else r for r in reasons]
+    return {r: kinds.count(r) for r in REASONS}
+
+
+def suggested_horizon(counts: Mapping, t_final: float, t_hold: float) -> Optional[float]:
+    """A ``t_final`` under which the samples that were still settling would be judged, or ``None``.
+
+    Only when every failure is ``not settled within the horizon`` (``counts`` as ``summary.json``'s
+    ``reasons``, with at least one): each entered both tolerances after ``t_final - t_hold`` and by
+    ``t_final``, so ``t_final + t_hold`` gives each a whole ``t_hold`` inside; the suggestion adds a
+    margin of 10 % and rounds up to a multiple of 5 s.
+    """
+    if not t_final > 0 or not counts.get(REASONS[2]) or any(counts.get(r) for r in REASONS[1:] if r != REASONS[2]):
+        return None
+    return 5.0 * math.ceil(1.1 * (t_final + t_hold) / 5.0)
 
 
 def _num(v):
@@ -456,6 +512,7 @@ def _write_report(out_dir: Path, manifest: dict, ic: InitialConditions, m: dict,
         for c in _METRIC_COLUMNS:
             v = m[c][i]
             d[c] = bool(v) if c in ("converged", "diverged") else _num(v)
+        d["reason"] = str(m["reason"][i])
         return d
 
     # worst first: diverged (earliest first), then not converged (largest final error), then slowest settling
@@ -469,6 +526,7 @@ def _write_report(out_dir: Path, manifest: dict, ic: InitialConditions, m: dict,
         ),
     )
     failing = [i for i in range(n) if not m["converged"][i]]
+    reasons = _reason_counts([str(r) for r in m["reason"]])
     summary = {
         "version": _SUMMARY_VERSION,
         "settings": manifest,
@@ -481,6 +539,8 @@ def _write_report(out_dir: Path, manifest: dict, ic: InitialConditions, m: dict,
         "settle_time_quantiles": quant,
         "special": [case(i) for i in range(n) if ic.labels[i]],
         "failing_indices": failing,
+        "reasons": reasons,
+        "suggested_t_final": suggested_horizon(reasons, float(manifest.get("t_final", 0.0)), float(manifest.get("t_hold", 0.0))),
         "worst_cases": [case(i) for i in order[:worst]],
         "extremes": {  # over the samples' healthy parts (None when no sample has one)
             "max_tilt_deg": _extreme(m["max_tilt_deg"], np.max),
@@ -493,11 +553,12 @@ def _write_report(out_dir: Path, manifest: dict, ic: InitialConditions, m: dict,
     }
     text = json.dumps(summary, indent=2, allow_nan=False) + "\n"
     write_atomic(out_dir / "summary.json", lambda p: p.write_text(text))
-    lines = [",".join(("index", "label") + _METRIC_COLUMNS + INITIAL_COLUMNS)]
+    lines = [",".join(("index", "label") + _METRIC_COLUMNS + _TEXT_COLUMNS + INITIAL_COLUMNS)]
     for i in range(n):
         lines.append(
             ",".join(
-                [str(i), ic.labels[i]] + [_fmt(m[c][i]) for c in _METRIC_COLUMNS] + [repr(float(a)) for a in table[i]]
+                [str(i), ic.labels[i]] + [_fmt(m[c][i]) for c in _METRIC_COLUMNS] + [str(m[c][i]) for c in _TEXT_COLUMNS]
+                + [repr(float(a)) for a in table[i]]
             )
         )
     csv_text = "\n".join(lines) + "\n"
