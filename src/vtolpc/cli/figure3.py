@@ -19,7 +19,7 @@ __all__ = ["figure3", "ANIMATED_CASES"]
 ANIMATED_CASES = ("Case 1 (upright)", "Case 2 (upside-down)")
 """The columns of Fig. 3 that ``--animate`` flies side by side: the paper's two cases."""
 
-_ANIMATION = {"fps": 15.0, "speed": 3.0}  # a 45 s run in 15 s of video, 225 frames
+_FPS, _SPEED = 15.0, 3.0  # the animation: a 45 s run in 15 s of video, 225 frames
 
 
 def _formats(values: Optional[list[str]], allowed: tuple[str, ...]) -> tuple[str, ...]:
@@ -90,5 +90,5 @@ def _animation(trajectories: dict, path: Path, quiet: bool) -> Path:
     with progress_bar(f"animate {path.name}", 0, quiet=quiet) as bar:
         return animate_side_by_side(
             {label: trajectories[label] for label in ANIMATED_CASES}, path,
-            title="Fig. 3: case 1 (upright) and case 2 (upside-down)", progress=bar.update, **_ANIMATION,
+            title="Fig. 3: case 1 (upright) and case 2 (upside-down)", progress=bar.update, fps=_FPS, speed=_SPEED,
         )

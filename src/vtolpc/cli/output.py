@@ -11,7 +11,6 @@ from __future__ import annotations
 import contextlib
 import sys
 from collections.abc import Iterator
-from typing import Optional
 
 import typer
 from rich.console import Console
@@ -40,7 +39,7 @@ class ProgressBar:
         self._task = bar.add_task(label, total=total)
         self._begun = 0
 
-    def update(self, done: int, total: Optional[int] = None) -> None:
+    def update(self, done: int, total: int | None = None) -> None:
         """``done`` steps of ``total`` (default: the total given to :func:`progress_bar`) are finished."""
         self._bar.update(self._task, completed=done, total=total)
 

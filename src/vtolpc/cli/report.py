@@ -19,7 +19,11 @@ __all__ = ["report"]
 def report(
     run_dir: Annotated[
         Path,
-        typer.Argument(metavar="DIR", help="An output folder of `vtolpc verify --out DIR` or `vtolpc compare --out DIR`.", show_default=False),
+        typer.Argument(
+            metavar="DIR",
+            help="An output folder of `vtolpc verify --out DIR` or `vtolpc compare --out DIR`.",
+            show_default=False,
+        ),
     ],
     out: options.out("The HTML page. Default: DIR/report.html.") = None,
 ):

@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 import pathlib
 from collections.abc import Callable, Mapping
-from typing import NamedTuple, Optional
+from typing import NamedTuple
 
 import numpy as np
 from matplotlib import animation
@@ -253,7 +253,7 @@ def animate(
     size: tuple[float, float] = (6.0, 5.0),
     dpi: int = 80,
     title: str | None = None,
-    progress: Optional[Callable[[int, int], None]] = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> pathlib.Path:
     """Write an animation of ``trajectory`` to ``path`` (``.gif`` by Pillow, ``.mp4`` by ffmpeg).
 
@@ -307,7 +307,7 @@ def animate_side_by_side(
     size_per_run: tuple[float, float] = (5.0, 5.0),
     dpi: int = 80,
     title: str = "",
-    progress: Optional[Callable[[int, int], None]] = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> pathlib.Path:
     """Write one animation of several runs, one panel each, left to right, on a common clock.
 
@@ -350,6 +350,7 @@ def animate_side_by_side(
     count = max(len(f) for f in per_run)
     frames = np.stack([np.concatenate([f, np.full(count - len(f), f[-1])]) for f in per_run], axis=1)
     fig = _figure((size_per_run[0] * len(runs), size_per_run[1]), f"{title}  ({speed:g}x)".strip())
+    fig.subplots_adjust(left=0.02, right=0.95, bottom=0.16, top=0.85, wspace=0.2)  # room for the labels and captions
     scenes = [_Scene(fig, traj, _arm_length(traj, None), j, len(runs), label) for j, (label, traj) in enumerate(runs)]
     return _write(fig, scenes, frames, writer, path, dpi, progress)
 

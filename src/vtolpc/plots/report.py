@@ -37,12 +37,37 @@ _TABLE = "table.csv"
 
 # The command-line option of each manifest setting that `vtolpc verify` takes as given.
 _VERIFY_OPTIONS = (
-    ("t_final", "--t-final"), ("dt", "--dt"), ("control", "--control"), ("control_rate", "--control-rate"),
-    ("eps_x", "--eps-x"), ("eps_R_deg", "--eps-deg"), ("t_hold", "--t-hold"), ("chunk", "--chunk"),
-    ("precision", "--precision"), ("attitude", "--attitude"), ("engine", "--engine"),
+    ("t_final", "--t-final"),
+    ("dt", "--dt"),
+    ("control", "--control"),
+    ("control_rate", "--control-rate"),
+    ("eps_x", "--eps-x"),
+    ("eps_R_deg", "--eps-deg"),
+    ("t_hold", "--t-hold"),
+    ("chunk", "--chunk"),
+    ("precision", "--precision"),
+    ("attitude", "--attitude"),
+    ("engine", "--engine"),
 )
-_SAMPLING_OPTIONS = (("seed", "--seed"), ("radius", "--radius"), ("max_speed", "--max-speed"), ("max_rate", "--max-rate"), ("center", "--center"))
-_WORST_COLUMNS = ("index", "label", "reason", "converged", "diverged", "diverge_time", "settle_time", "final_error", "final_attitude_error_deg", "max_tilt_deg")
+_SAMPLING_OPTIONS = (
+    ("seed", "--seed"),
+    ("radius", "--radius"),
+    ("max_speed", "--max-speed"),
+    ("max_rate", "--max-rate"),
+    ("center", "--center"),
+)
+_WORST_COLUMNS = (
+    "index",
+    "label",
+    "reason",
+    "converged",
+    "diverged",
+    "diverge_time",
+    "settle_time",
+    "final_error",
+    "final_attitude_error_deg",
+    "max_tilt_deg",
+)
 
 _STYLE = """
 body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1100px; color: #222; }
@@ -88,7 +113,7 @@ def report_html(run_dir) -> str:
     kind = folder_kind(d)
     title, body = _verify_page(d) if kind == "verify" else _compare_page(d)
     return (
-        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
+        '<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
         f"<title>{_esc(title)}</title>\n<style>{_STYLE}</style>\n</head>\n<body>\n"
         f"<h1>{_esc(title)}</h1>\n" + "\n".join(body) + _figures(d) + "\n</body>\n</html>\n"
     )
@@ -175,10 +200,19 @@ def _options(settings: Mapping, options: Iterable[tuple[str, str]]) -> list[str]
 def _compare_page(d: pathlib.Path) -> tuple[str, list[str]]:
     head, cells = _csv(d / _TABLE)
     if not {"controller", "scenario"} <= set(head):
-        raise NotAnOutputFolder(f"{d / _TABLE} is not a table written by `vtolpc compare` (it needs the columns controller, scenario).")
+        raise NotAnOutputFolder(
+            f"{d / _TABLE} is not a table written by `vtolpc compare` (it needs the columns controller, scenario)."
+        )
     controllers = list(dict.fromkeys(r[head.index("controller")] for r in cells))
     scenarios = list(dict.fromkeys(r[head.index("scenario")] for r in cells))
-    words = ["vtolpc", "compare", *(w for c in controllers for w in ("-c", c)), *(w for s in scenarios for w in ("-s", s)), "--out", d.name]
+    words = [
+        "vtolpc",
+        "compare",
+        *(w for c in controllers for w in ("-c", c)),
+        *(w for s in scenarios for w in ("-s", s)),
+        "--out",
+        d.name,
+    ]
     body = [
         "<h2>Command</h2>",
         f"<pre>{_esc(shlex.join(words))}</pre>",
@@ -187,7 +221,11 @@ def _compare_page(d: pathlib.Path) -> tuple[str, list[str]]:
         _table(head, cells),
     ]
     if (d / "table.md").is_file():
-        notes = [line for line in (d / "table.md").read_text(encoding="utf-8").splitlines() if line and not line.startswith("|")]
+        notes = [
+            line
+            for line in (d / "table.md").read_text(encoding="utf-8").splitlines()
+            if line and not line.startswith("|")
+        ]
         if notes:
             body += ["<h2>Notes (table.md)</h2>", "\n".join(f"<p>{_esc(n)}</p>" for n in notes)]
     return f"vtolpc compare: {', '.join(scenarios)}", body
@@ -200,7 +238,9 @@ def _figures(d: pathlib.Path) -> str:
     for png in sorted(d.rglob("*.png")):
         data = base64.b64encode(png.read_bytes()).decode("ascii")
         name = png.relative_to(d).as_posix()
-        parts.append(f'<figure><img src="data:image/png;base64,{data}" alt="{_esc(name)}"><figcaption>{_esc(name)}</figcaption></figure>')
+        parts.append(
+            f'<figure><img src="data:image/png;base64,{data}" alt="{_esc(name)}"><figcaption>{_esc(name)}</figcaption></figure>'
+        )
     return "\n<h2>Figures</h2>\n" + "\n".join(parts) if parts else ""
 
 
@@ -256,7 +296,9 @@ def _is_text(v) -> bool:
 def _table(head: Sequence, rows: Iterable[Sequence]) -> str:
     lines = ["<table>", "<tr>" + "".join(f"<th>{_esc(h)}</th>" for h in head) + "</tr>"]
     for row in rows:
-        tds = "".join(f'<td class="text">{_esc(_cell(v))}</td>' if _is_text(v) else f"<td>{_esc(_cell(v))}</td>" for v in row)
+        tds = "".join(
+            f'<td class="text">{_esc(_cell(v))}</td>' if _is_text(v) else f"<td>{_esc(_cell(v))}</td>" for v in row
+        )
         lines.append(f"<tr>{tds}</tr>")
     return "\n".join(lines + ["</table>"])
 
