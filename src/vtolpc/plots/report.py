@@ -74,7 +74,8 @@ body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1100px; 
 h1 { font-size: 1.6em; } h2 { font-size: 1.2em; margin-top: 1.6em; border-bottom: 1px solid #ccc; }
 table { border-collapse: collapse; margin: 0.5em 0; font-size: 0.9em; }
 th, td { border: 1px solid #ccc; padding: 0.2em 0.6em; text-align: right; }
-th { background: #f0f0f0; } td.text, th.text { text-align: left; }
+th { background: #f0f0f0; text-align: left; } td.text { text-align: left; }
+div.wide { overflow-x: auto; }
 pre { background: #f6f6f6; padding: 0.6em; white-space: pre-wrap; word-break: break-all; }
 figure { margin: 1em 0; } img { max-width: 100%; border: 1px solid #ddd; }
 figcaption { font-size: 0.85em; color: #555; }
@@ -216,7 +217,8 @@ def _compare_page(d: pathlib.Path) -> tuple[str, list[str]]:
     body = [
         "<h2>Command</h2>",
         f"<pre>{_esc(shlex.join(words))}</pre>",
-        f"<p>{len(controllers)} controller(s) x {len(scenarios)} scenario(s); the table keeps every number at full precision.</p>",
+        f"<p>{len(controllers)} controller(s) x {len(scenarios)} scenario(s); the table keeps every number at full precision. "
+        "A compare folder records no other setting (--t-final, --dt, --control, --seed): the command shows what the table names.</p>",
         "<h2>Table (table.csv)</h2>",
         _table(head, cells),
     ]
@@ -294,20 +296,20 @@ def _is_text(v) -> bool:
 
 
 def _table(head: Sequence, rows: Iterable[Sequence]) -> str:
-    lines = ["<table>", "<tr>" + "".join(f"<th>{_esc(h)}</th>" for h in head) + "</tr>"]
+    lines = ['<div class="wide"><table>', "<tr>" + "".join(f"<th>{_esc(h)}</th>" for h in head) + "</tr>"]
     for row in rows:
         tds = "".join(
             f'<td class="text">{_esc(_cell(v))}</td>' if _is_text(v) else f"<td>{_esc(_cell(v))}</td>" for v in row
         )
         lines.append(f"<tr>{tds}</tr>")
-    return "\n".join(lines + ["</table>"])
+    return "\n".join(lines + ["</table></div>"])
 
 
 def _pairs(rows: Iterable[tuple]) -> str:
     """A two-column table: name, value."""
     lines = ["<table>"]
     for name, value in rows:
-        lines.append(f'<tr><th class="text">{_esc(name)}</th><td class="text">{_esc(_cell(value))}</td></tr>')
+        lines.append(f'<tr><th>{_esc(name)}</th><td class="text">{_esc(_cell(value))}</td></tr>')
     return "\n".join(lines + ["</table>"])
 
 
