@@ -174,7 +174,9 @@ def pack(state, z=None):
 
 def unpack(y):
     y = np.asarray(y)
-    return vtolpc.State(y[..., 0:3], y[..., 3:6], y[..., 6:15].reshape(y.shape[:-1] + (3, 3)), y[..., 15:18]), y[..., 18:]
+    return vtolpc.State(y[..., 0:3], y[..., 3:6], y[..., 6:15].reshape(y.shape[:-1] + (3, 3)), y[..., 15:18]), y[
+        ..., 18:
+    ]
 
 
 @st.composite

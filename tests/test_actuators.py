@@ -47,9 +47,7 @@ def test_no_limits_passes_through_exactly():
     assert ua is u and ta is tau
 
 
-wrenches = st.tuples(
-    st.floats(-10.0, 60.0), st.floats(-5.0, 5.0), st.floats(-5.0, 5.0), st.floats(-0.5, 0.5)
-)
+wrenches = st.tuples(st.floats(-10.0, 60.0), st.floats(-5.0, 5.0), st.floats(-5.0, 5.0), st.floats(-0.5, 0.5))
 
 
 @given(wrenches)

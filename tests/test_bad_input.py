@@ -10,11 +10,24 @@ status 1 with ``result.exception`` set, so that is checked too).
 from __future__ import annotations
 
 import pytest
-from _cli_support import assert_one_line_error, cache_dir, invoke  # noqa: F401  (cache_dir: an autouse fixture)
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-FAST_VERIFY = ("--samples", "2", "--chunk", "2", "--t-final", "0.01", "--t-hold", "0.005", "--no-plots", "--threads", "1")
+from _cli_support import assert_one_line_error, cache_dir, invoke  # noqa: F401  (cache_dir: an autouse fixture)
+
+FAST_VERIFY = (
+    "--samples",
+    "2",
+    "--chunk",
+    "2",
+    "--t-final",
+    "0.01",
+    "--t-hold",
+    "0.005",
+    "--no-plots",
+    "--threads",
+    "1",
+)
 
 
 @pytest.fixture
@@ -74,12 +87,16 @@ def test_verify_bad_option(out, extra, words):
 
 
 def test_verify_malformed_initial_file(out, tmp_path):
-    assert_one_line_error(invoke("verify", "--out", out, *FAST_VERIFY, "--initial", _bad_initial(tmp_path)), 2, "bad.csv", "column")
+    assert_one_line_error(
+        invoke("verify", "--out", out, *FAST_VERIFY, "--initial", _bad_initial(tmp_path)), 2, "bad.csv", "column"
+    )
 
 
 @BAD_INITIAL_FILES
 def test_verify_bad_initial_rows(out, tmp_path, rows, words):
-    assert_one_line_error(invoke("verify", "--out", out, *FAST_VERIFY, "--initial", _initial_file(tmp_path, rows)), 2, *words)
+    assert_one_line_error(
+        invoke("verify", "--out", out, *FAST_VERIFY, "--initial", _initial_file(tmp_path, rows)), 2, *words
+    )
 
 
 @BAD_INITIAL_FILES
@@ -145,10 +162,19 @@ gravity = 9.81
         (_GOOD.replace("mass = 2.0\n", "mass = 2.0\nmass = 3.0\n"), ["not valid TOML", "line 14"]),
         (_GOOD.replace("x = [1.0, 1.0, 1.0]", "x = [1.0, 1.0]"), ["x"]),
         (_GOOD.replace("R = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]", "R = [[1.0, 0.0], [0.0, 1.0, 0.0]"), ["R"]),
-        (_GOOD.replace("inertia = [[1.2416, 0.0, 0.0], [0.0, 1.2416, 0.0], [0.0, 0.0, 1.2416]]",
-                       "inertia = [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0]]"), ["inertia", "positive definite"]),
-        (_GOOD.replace("inertia = [[1.2416, 0.0, 0.0], [0.0, 1.2416, 0.0], [0.0, 0.0, 1.2416]]",
-                       "inertia = [1.0, 0.0, 1.0]"), ["inertia"]),
+        (
+            _GOOD.replace(
+                "inertia = [[1.2416, 0.0, 0.0], [0.0, 1.2416, 0.0], [0.0, 0.0, 1.2416]]",
+                "inertia = [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0]]",
+            ),
+            ["inertia", "positive definite"],
+        ),
+        (
+            _GOOD.replace(
+                "inertia = [[1.2416, 0.0, 0.0], [0.0, 1.2416, 0.0], [0.0, 0.0, 1.2416]]", "inertia = [1.0, 0.0, 1.0]"
+            ),
+            ["inertia"],
+        ),
     ],
     ids=["empty", "duplicate-key", "short-vector", "ragged-matrix", "indefinite-inertia", "singular-inertia"],
 )
@@ -188,17 +214,44 @@ FUZZ = settings(max_examples=8, deadline=None)
 
 
 @FUZZ
-@given(opts=_options({"--dt": _NUMBERS, "--control": _WORDS, "--control-rate": _NUMBERS, "--seed": _NUMBERS,
-                      "--mass": _NUMBERS, "--engine": _WORDS, "--pmpc": _WORDS, "--saturation": _WORDS}))
+@given(
+    opts=_options(
+        {
+            "--dt": _NUMBERS,
+            "--control": _WORDS,
+            "--control-rate": _NUMBERS,
+            "--seed": _NUMBERS,
+            "--mass": _NUMBERS,
+            "--engine": _WORDS,
+            "--pmpc": _WORDS,
+            "--saturation": _WORDS,
+        }
+    )
+)
 def test_fuzz_simulate(tmp_path_factory, opts):
     args = [a for pair in opts for a in pair]
     assert_cli_contract(invoke("simulate", "paper-case1", "--t-final", "0.01", *args))
 
 
 @FUZZ
-@given(opts=_options({"--dt": _NUMBERS, "--control": _WORDS, "--control-rate": _NUMBERS, "--seed": _NUMBERS,
-                      "--radius": _NUMBERS, "--max-speed": _NUMBERS, "--eps-x": _NUMBERS, "--eps-deg": _NUMBERS,
-                      "--precision": _WORDS, "--engine": _WORDS, "--attitude": _WORDS, "--center": _WORDS}))
+@given(
+    opts=_options(
+        {
+            "--dt": _NUMBERS,
+            "--control": _WORDS,
+            "--control-rate": _NUMBERS,
+            "--seed": _NUMBERS,
+            "--radius": _NUMBERS,
+            "--max-speed": _NUMBERS,
+            "--eps-x": _NUMBERS,
+            "--eps-deg": _NUMBERS,
+            "--precision": _WORDS,
+            "--engine": _WORDS,
+            "--attitude": _WORDS,
+            "--center": _WORDS,
+        }
+    )
+)
 def test_fuzz_verify(tmp_path_factory, opts):
     args = [a for pair in opts for a in pair]
     out = tmp_path_factory.mktemp("fuzz-verify")
@@ -206,8 +259,11 @@ def test_fuzz_verify(tmp_path_factory, opts):
 
 
 @FUZZ
-@given(opts=_options({"--dt": _NUMBERS, "--control": _WORDS, "--control-rate": _NUMBERS, "--seed": _NUMBERS,
-                      "--controller": _WORDS}))
+@given(
+    opts=_options(
+        {"--dt": _NUMBERS, "--control": _WORDS, "--control-rate": _NUMBERS, "--seed": _NUMBERS, "--controller": _WORDS}
+    )
+)
 def test_fuzz_compare(tmp_path_factory, opts):
     args = [a for pair in opts for a in pair]
     out = tmp_path_factory.mktemp("fuzz-compare")
@@ -215,8 +271,17 @@ def test_fuzz_compare(tmp_path_factory, opts):
 
 
 @FUZZ
-@given(opts=_options({"--dt": _NUMBERS, "--t-final": st.sampled_from(["0.01", "0", "-1", "nan", "x"]),
-                      "--tolerance": _NUMBERS, "--mass": _NUMBERS, "--saturation": _WORDS}))
+@given(
+    opts=_options(
+        {
+            "--dt": _NUMBERS,
+            "--t-final": st.sampled_from(["0.01", "0", "-1", "nan", "x"]),
+            "--tolerance": _NUMBERS,
+            "--mass": _NUMBERS,
+            "--saturation": _WORDS,
+        }
+    )
+)
 def test_fuzz_compare_laws(tmp_path_factory, opts):
     args = [a for pair in opts for a in pair]
     if "--t-final" not in args:

@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 
 import vtolpc
+import vtolpc.cache as _cache
 from _cli_support import assert_one_line_error, cache_dir, invoke  # noqa: F401  (cache_dir: an autouse fixture)
 from vtolpc import SimulationDiverged, State
-import vtolpc.cache as _cache
 from vtolpc.analysis.metrics import settling_time
 from vtolpc.cli.meta import describe
 
@@ -35,9 +35,19 @@ def no_simulation(monkeypatch):
     monkeypatch.setattr(vtolpc, "simulate", forbidden)
 
 
-
 # ----------------------------------------------------------------------------- help
-COMMANDS = ["simulate", "compare-laws", "figure3", "scenarios", "bench", "compare", "controllers", "verify", "animate", "cache"]
+COMMANDS = [
+    "simulate",
+    "compare-laws",
+    "figure3",
+    "scenarios",
+    "bench",
+    "compare",
+    "controllers",
+    "verify",
+    "animate",
+    "cache",
+]
 
 
 @pytest.mark.parametrize("command", [[], *([c] for c in COMMANDS)])
@@ -125,7 +135,10 @@ def test_listings_plain_in_a_pipe_and_json(command):
         (["paper-case1", "--out", "no/such/dir/run.npz"], ["--out", "does not exist"]),
         (["paper-case1", "--plot", "fig.xyz"], ["--plot", "'.xyz'"]),
         (["paper-case1", "--plot", "no/such/dir/fig.png"], ["--plot", "does not exist"]),
-        (["paper-case1", "--plot", "fig.eps"], ["--plot", "'.eps'", ".png, .pdf, .svg"]),  # what the plot writers accept
+        (
+            ["paper-case1", "--plot", "fig.eps"],
+            ["--plot", "'.eps'", ".png, .pdf, .svg"],
+        ),  # what the plot writers accept
     ],
 )
 def test_simulate_bad_input(args, words, no_simulation, tmp_path, monkeypatch):
@@ -161,7 +174,10 @@ def test_bad_input_in_a_real_process(tmp_path):
     for args, word in ((["simulate", "nope"], "known scenarios"), (["simulate", "paper-case1", "--dt", "-1"], "--dt")):
         proc = subprocess.run(
             [sys.executable, "-c", "from vtolpc.cli.main import main; main()", *args],
-            capture_output=True, text=True, env=env, timeout=120,
+            capture_output=True,
+            text=True,
+            env=env,
+            timeout=120,
         )
         assert proc.returncode == 2, proc.stderr
         lines = proc.stderr.strip().splitlines()
@@ -173,7 +189,8 @@ def test_simulate_diverged_exits_1(monkeypatch):
     def diverging(controller, initial, **kwargs):
         raise SimulationDiverged(
             "simulation diverged at t = 3.5 s (the divergence bounds); last good state at t = 3 s: x = [1, 2, 3]",
-            time=3.5, state=State(*initial),
+            time=3.5,
+            state=State(*initial),
         )
 
     monkeypatch.setattr(vtolpc, "simulate", diverging)
@@ -189,8 +206,15 @@ def test_simulate_really_diverges_with_a_huge_step():
 
 
 # ----------------------------------------------------------------------------- simulate
-REQUIRED = {"t": (1001,), "x": (1001, 3), "v": (1001, 3), "R": (1001, 3, 3), "omega": (1001, 3),
-            "thrust": (1001,), "torque": (1001, 3)}
+REQUIRED = {
+    "t": (1001,),
+    "x": (1001, 3),
+    "v": (1001, 3),
+    "R": (1001, 3, 3),
+    "omega": (1001, 3),
+    "thrust": (1001,),
+    "torque": (1001, 3),
+}
 
 
 def test_simulate_writes_npz_with_meta(tmp_path):
@@ -208,10 +232,18 @@ def test_simulate_writes_npz_with_meta(tmp_path):
     assert meta["vtolpc_version"] == vtolpc.__version__
     assert meta["scenario"] == vtolpc.get_scenario("paper-case1").to_dict()
     assert meta["parameters"] == {
-        "scenario": "paper-case1", "t_final": 1.0, "dt": 0.001, "control": "continuous",
-        "control_rate": None, "n_steps": 1000,
-        "pmpc": "nested-saturation", "saturation": "tanh", "mass": 2.0, "nominal_mass": 2.0,
-        "seed": 0, "delay": False,
+        "scenario": "paper-case1",
+        "t_final": 1.0,
+        "dt": 0.001,
+        "control": "continuous",
+        "control_rate": None,
+        "n_steps": 1000,
+        "pmpc": "nested-saturation",
+        "saturation": "tanh",
+        "mass": 2.0,
+        "nominal_mass": 2.0,
+        "seed": 0,
+        "delay": False,
     }
     assert meta["hover_analysis"]["holds_hover"] is True and meta["hover_analysis"]["predicted_offset"] == 0.0
     ctl = meta["controller"]
@@ -234,7 +266,7 @@ def test_simulate_writes_csv(tmp_path):
         meta_line = fh.readline()
         header = fh.readline().strip().split(",")
     assert meta_line.startswith("# meta: ")
-    meta = json.loads(meta_line[len("# meta: "):])
+    meta = json.loads(meta_line[len("# meta: ") :])
     assert meta["parameters"]["t_final"] == 1.0
     assert header[:4] == ["t", "x", "y", "z"] and "thrust" in header
     data = np.loadtxt(out, delimiter=",", skiprows=2, ndmin=2)
@@ -254,7 +286,9 @@ def test_simulate_plot(tmp_path):
 @pytest.mark.slow
 def test_simulate_digital(tmp_path):
     out = tmp_path / "digital.npz"
-    result = invoke("simulate", "paper-case1", "--t-final", "1", "--control", "digital", "--control-rate", "500", "--out", out)
+    result = invoke(
+        "simulate", "paper-case1", "--t-final", "1", "--control", "digital", "--control-rate", "500", "--out", out
+    )
     assert result.exit_code == 0, result.output
     assert "digital, 500 Hz" in result.stdout
     with np.load(out) as data:
@@ -318,8 +352,15 @@ def test_figure3_end_to_end(tmp_path):
 
 
 # ----------------------------------------------------------------------------- bench
-BENCH_KEYS = ("compile_s", "continuous_steps_per_s", "digital_steps_per_s", "controller_call_us", "baseline",
-              "machine", "targets")
+BENCH_KEYS = (
+    "compile_s",
+    "continuous_steps_per_s",
+    "digital_steps_per_s",
+    "controller_call_us",
+    "baseline",
+    "machine",
+    "targets",
+)
 
 
 def test_bench_prints_only_json(monkeypatch):
@@ -352,7 +393,19 @@ def test_bench_targets():
 
 @pytest.mark.slow
 def test_bench_schema_short_workload():
-    result = invoke("bench", "--repeats", "1", "--t-final", "0.2", "--controller-calls", "50", "--batch-size", "1", "--batch-size", "8")
+    result = invoke(
+        "bench",
+        "--repeats",
+        "1",
+        "--t-final",
+        "0.2",
+        "--controller-calls",
+        "50",
+        "--batch-size",
+        "1",
+        "--batch-size",
+        "8",
+    )
     assert result.exit_code == 0, result.output
     data = json.loads(result.stdout)  # stdout holds exactly one JSON object
     for key in BENCH_KEYS:
@@ -369,7 +422,11 @@ def test_bench_schema_short_workload():
         assert base["scipy_dop853_s"] > 0 and base["speedup_vs_scipy"] > 0
         assert base["final_x_difference_m"] < 1e-6  # RK4 at 1 ms and DOP853 agree
     assert set(data["targets"]) == {
-        "continuous_steps_per_s", "digital_steps_per_s", "compile_s", "controller_call_us", "batch_vehicle_steps_per_s_at_1000",
+        "continuous_steps_per_s",
+        "digital_steps_per_s",
+        "compile_s",
+        "controller_call_us",
+        "batch_vehicle_steps_per_s_at_1000",
         "batch_float32_vehicle_steps_per_s_at_1000",
     }
     for key in ("batch", "batch_float32", "batch_xla"):
@@ -426,7 +483,15 @@ def test_second_run_uses_the_persistent_cache(tmp_path):
     (every entry keeps its modification time), so it was served from the cache."""
     cache = tmp_path / "cache"
     env = {**os.environ, _cache.ENV_VAR: str(cache)}
-    cmd = [sys.executable, "-c", "from vtolpc.cli.main import main; main()", "simulate", "paper-case1", "--t-final", "0.5"]
+    cmd = [
+        sys.executable,
+        "-c",
+        "from vtolpc.cli.main import main; main()",
+        "simulate",
+        "paper-case1",
+        "--t-final",
+        "0.5",
+    ]
     entries = []
     for _ in range(2):
         proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
@@ -448,9 +513,18 @@ def test_settle_time():
 @pytest.mark.parametrize(
     "message, expected",
     [
-        ("control='digital' needs control_rate (Hz), e.g. 1000.", "--control digital needs --control-rate (Hz), e.g. 1000."),
-        ("control must be 'continuous' or 'digital', got 'x'.", "--control must be 'continuous' or 'digital', got 'x'."),
-        ("t_final = 1 s must be a whole number of steps dt = 0.3 s.", "--t-final = 1 s must be a whole number of steps --dt = 0.3 s."),
+        (
+            "control='digital' needs control_rate (Hz), e.g. 1000.",
+            "--control digital needs --control-rate (Hz), e.g. 1000.",
+        ),
+        (
+            "control must be 'continuous' or 'digital', got 'x'.",
+            "--control must be 'continuous' or 'digital', got 'x'.",
+        ),
+        (
+            "t_final = 1 s must be a whole number of steps dt = 0.3 s.",
+            "--t-final = 1 s must be a whole number of steps --dt = 0.3 s.",
+        ),
         ("engine='native' runs only unperturbed loops", "--engine native runs only unperturbed loops"),
         ("the --dt and --control options", "the --dt and --control options"),  # already option names: unchanged
     ],

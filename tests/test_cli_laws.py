@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 
 import vtolpc
+import vtolpc.analysis.laws as laws_module
 from _cli_support import assert_one_line_error, cache_dir, invoke  # noqa: F401  (cache_dir: an autouse fixture)
 from _support import static_offset
-import vtolpc.analysis.laws as laws_module
 from vtolpc import SimulationDiverged, State, Trajectory
 from vtolpc.analysis.laws import position_law_metrics
 from vtolpc.control.registry import PMPC_LAWS, SATURATIONS, build_pmpc
@@ -88,8 +88,21 @@ def test_compare_laws_help():
     result = invoke("compare-laws", "--help")
     assert result.exit_code == 0, result.output
     text = " ".join(result.stdout.split())
-    for word in ("--pmpc", "--saturation", "--nominal-mass", "--t-final", "--dt", "--out-dir", "--tolerance",
-                 "laws.csv", "laws.md", "position_error.png", "mass-mismatch", "diverges", *LAWS):
+    for word in (
+        "--pmpc",
+        "--saturation",
+        "--nominal-mass",
+        "--t-final",
+        "--dt",
+        "--out-dir",
+        "--tolerance",
+        "laws.csv",
+        "laws.md",
+        "position_error.png",
+        "mass-mismatch",
+        "diverges",
+        *LAWS,
+    ):
         assert word in text, word
 
 
@@ -138,8 +151,13 @@ def test_compare_laws_bad_input(args, words, no_simulation, tmp_path):
 
 
 def test_simulate_takes_one_law(no_simulation):
-    assert_one_line_error(invoke("simulate", "mass-mismatch", "--pmpc", "nested-saturation,pid-antiwindup"), 2,
-                          "--pmpc", "one position law", "compare-laws")
+    assert_one_line_error(
+        invoke("simulate", "mass-mismatch", "--pmpc", "nested-saturation,pid-antiwindup"),
+        2,
+        "--pmpc",
+        "one position law",
+        "compare-laws",
+    )
 
 
 def test_compare_laws_out_dir_is_a_file(no_simulation, tmp_path):
@@ -153,8 +171,21 @@ def test_compare_laws_out_dir_is_a_file(no_simulation, tmp_path):
 @pytest.mark.parametrize("saturation", list(SATURATIONS))
 def test_simulate_builds_the_law_and_masses(law, saturation, fake_simulate, tmp_path):
     out = tmp_path / "run.npz"
-    result = invoke("simulate", "mass-mismatch", "--pmpc", law, "--saturation", saturation, "--nominal-mass", "1.9",
-                    "--mass", "2.1", *SHORT, "--out", out)
+    result = invoke(
+        "simulate",
+        "mass-mismatch",
+        "--pmpc",
+        law,
+        "--saturation",
+        saturation,
+        "--nominal-mass",
+        "1.9",
+        "--mass",
+        "2.1",
+        *SHORT,
+        "--out",
+        out,
+    )
     assert result.exit_code == 0, result.output
     (call,) = fake_simulate
     ctl = call["controller"]
@@ -235,8 +266,12 @@ def test_compare_laws_reports_a_divergence_as_a_row(monkeypatch, tmp_path):
         n = int(round(kwargs["t_final"] / kwargs["dt"])) + 1
         traj = synthetic_trajectory(n, kwargs["dt"], controller.integral_dim, meta=kwargs.get("meta"))
         if isinstance(controller.pmpc, vtolpc.NestedSaturationIntegral):
-            raise SimulationDiverged("simulation diverged at t = 0.5 s (the divergence bounds)", time=0.5,
-                                     state=State(*initial), trajectory=traj)
+            raise SimulationDiverged(
+                "simulation diverged at t = 0.5 s (the divergence bounds)",
+                time=0.5,
+                state=State(*initial),
+                trajectory=traj,
+            )
         return traj
 
     monkeypatch.setattr(laws_module, "simulate", fake)
@@ -255,7 +290,9 @@ def test_compare_laws_reports_a_divergence_as_a_row(monkeypatch, tmp_path):
         assert rows[law]["status"] == "ok"
         assert float(rows[law]["final_error_m"]) == m["final_error"]
         assert float(rows[law]["settle_time_s"]) == m["settle_time"]
-    assert any("nested-integral (eq. 10)" in line and "diverged at t = 0.5 s" in line for line in result.stdout.splitlines())
+    assert any(
+        "nested-integral (eq. 10)" in line and "diverged at t = 0.5 s" in line for line in result.stdout.splitlines()
+    )
     assert "nested-integral: simulation diverged at t = 0.5 s" in result.stdout
     assert "diverged" in (out / "laws.md").read_text()
     assert (out / "position_error.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -265,15 +302,37 @@ def test_compare_laws_selected_laws_and_masses(monkeypatch, tmp_path):
     seen = []
 
     def fake(controller, initial, **kwargs):
-        seen.append((type(controller.pmpc), type(controller.pmpc.saturation), float(controller.vehicle.mass),
-                     float(kwargs["plant"].mass), kwargs["t_final"], kwargs["dt"]))
+        seen.append(
+            (
+                type(controller.pmpc),
+                type(controller.pmpc.saturation),
+                float(controller.vehicle.mass),
+                float(kwargs["plant"].mass),
+                kwargs["t_final"],
+                kwargs["dt"],
+            )
+        )
         n = int(round(kwargs["t_final"] / kwargs["dt"])) + 1
         return synthetic_trajectory(n, kwargs["dt"], controller.integral_dim)
 
     monkeypatch.setattr(laws_module, "simulate", fake)
     out = tmp_path / "out"
-    result = invoke("compare-laws", "paper-case1", "--pmpc", "pid-antiwindup", "--pmpc", "nested-saturation,pid-antiwindup",
-                    "--saturation", "linear-zone", "--nominal-mass", "1.6", "--t-final", "0.5", "--out-dir", out)
+    result = invoke(
+        "compare-laws",
+        "paper-case1",
+        "--pmpc",
+        "pid-antiwindup",
+        "--pmpc",
+        "nested-saturation,pid-antiwindup",
+        "--saturation",
+        "linear-zone",
+        "--nominal-mass",
+        "1.6",
+        "--t-final",
+        "0.5",
+        "--out-dir",
+        out,
+    )
     assert result.exit_code == 0, result.output
     assert seen == [
         (vtolpc.SaturatedPID, vtolpc.LinearZoneSaturation, 1.6, 2.0, 0.5, 0.01),
@@ -352,8 +411,10 @@ def test_compare_laws_equals_independent_simulate_runs(runs, tmp_path):
         eq = build_pmpc(law).hover_equilibrium(2.0 / 1.8, sc.nominal)
         assert cell(row["predicted_offset_m"]) == eq.offset_norm and cell(row["holds_hover"]) is eq.exists
         assert row["status"] == "ok" and cell(row["tolerance_m"]) == tolerance
-        assert any(line.lstrip("│ ").startswith(law) and f"{expected['final_error']:.3e}" in line
-                   for line in result.stdout.splitlines()), result.stdout
+        assert any(
+            line.lstrip("│ ").startswith(law) and f"{expected['final_error']:.3e}" in line
+            for line in result.stdout.splitlines()
+        ), result.stdout
     assert any(settled) and not all(settled)  # both branches of the settling column are exercised
     md = (out / "laws.md").read_text()
     assert md.count("\n| ") == 1 + len(LAWS) and "never" in md and "within 100 cm" not in md

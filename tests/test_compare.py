@@ -25,9 +25,9 @@ from typer.testing import CliRunner
 
 import vtolpc as v
 from _support import central_diff, central_diff_tolerance
-from vtolpc.control.baselines import LeeGeometricController, PX4Cascade, _quat
-from vtolpc.cli.compare import compare_command, controllers_command
 from vtolpc.analysis.comparison import METRIC_COLUMNS, build_comparison_controller, compare, comparison_metrics
+from vtolpc.cli.compare import compare_command, controllers_command
+from vtolpc.control.baselines import LeeGeometricController, PX4Cascade, _quat
 from vtolpc.control.registry import CONTROLLERS, UnknownController
 from vtolpc.plots.compare import write_comparison_figures
 
@@ -100,7 +100,9 @@ def _independent_metrics(traj, sc):
 def test_compare_table_equals_metrics_of_the_same_runs(comparison):
     res, out = comparison
     rows = _read_csv(out / "table.csv")
-    assert [(r["controller"], r["scenario"]) for r in rows] == [(c, s) for s in SCENARIOS_UNDER_TEST for c in CONTROLLERS_UNDER_TEST]
+    assert [(r["controller"], r["scenario"]) for r in rows] == [
+        (c, s) for s in SCENARIOS_UNDER_TEST for c in CONTROLLERS_UNDER_TEST
+    ]
     for row in rows:
         assert row["status"] == "ok"
         sc = v.get_scenario(row["scenario"])
@@ -176,12 +178,30 @@ def test_cli_compare_writes_table_and_prints_it(tmp_path, comparison):
     """Same controllers and duration as the module fixture, so the compiled simulators are reused."""
     out = tmp_path / "cmp"
     res = runner.invoke(
-        _app(), ["compare", "-c", "px4", "-s", "setpoint-step", "--t-final", str(T_SHORT), "--dt", str(DT), "--out", str(out), "--no-plots"]
+        _app(),
+        [
+            "compare",
+            "-c",
+            "px4",
+            "-s",
+            "setpoint-step",
+            "--t-final",
+            str(T_SHORT),
+            "--dt",
+            str(DT),
+            "--out",
+            str(out),
+            "--no-plots",
+        ],
     )
     assert res.exit_code == 0, res.output
     rows = _read_csv(out / "table.csv")
     assert len(rows) == 1 and rows[0]["controller"] == "px4"
-    fixture_row = next(r for r in _read_csv(comparison[1] / "table.csv") if r["controller"] == "px4" and r["scenario"] == "setpoint-step")
+    fixture_row = next(
+        r
+        for r in _read_csv(comparison[1] / "table.csv")
+        if r["controller"] == "px4" and r["scenario"] == "setpoint-step"
+    )
     assert rows[0] == fixture_row
     assert "px4" in res.output and f"wrote {out / 'table.csv'}" in res.output
     assert not (out / "setpoint-step.png").exists()
@@ -206,7 +226,9 @@ def test_px4_quaternion_and_validation():
     np.testing.assert_allclose(np.asarray(q), np.asarray(v.quaternion_from_rotation(Rs)), atol=1e-12)
     # exactly upside down at the set point: the thrust axes are opposite; PX4 falls back to the full
     # setpoint and rolls at the rate limit MC_ROLLRATE_MAX
-    out = PX4Cascade()(v.State(jnp.zeros(3), jnp.zeros(3), jnp.asarray(np.diag([1.0, -1.0, -1.0])), jnp.zeros(3)), jnp.zeros(12))
+    out = PX4Cascade()(
+        v.State(jnp.zeros(3), jnp.zeros(3), jnp.asarray(np.diag([1.0, -1.0, -1.0])), jnp.zeros(3)), jnp.zeros(12)
+    )
     np.testing.assert_allclose(np.abs(np.asarray(out.wr)), [np.radians(220.0), 0.0, 0.0], atol=1e-12)
     assert np.all(np.isfinite(np.asarray(out.torque)))
     with pytest.raises(TypeError, match="unknown parameters"):

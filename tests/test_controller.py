@@ -15,6 +15,7 @@ differences of Rr along a closed-loop path integrated by the test's own RK4.
 from __future__ import annotations
 
 import dataclasses
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -37,6 +38,7 @@ from _support import (
     tT,
     vee_skew_np,
 )
+
 
 # ============================================================================= modules defined here
 class PDAttitude(v.AbstractAC):
@@ -149,7 +151,7 @@ def test_tolerances_are_small(paper_case):
     0.1% of the signal's peak, typically 1e-5 of it), so eq. (8) is checked, not assumed."""
     _, ctl, traj = paper_case
     dt = traj.t[1] - traj.t[0]
-    for name, (res, tol, scale) in eq8_residuals(traj, ctl.vehicle.inertia, dt).items():
+    for name, (_res, tol, scale) in eq8_residuals(traj, ctl.vehicle.inertia, dt).items():
         assert np.max(tol) < 1e-3 * scale, name
         assert np.median(tol) < 1e-5 * scale, name
 
@@ -334,7 +336,10 @@ def test_autodiff_reference_matches_integrated_path_swapped(swapped_runs, state,
 def heading_hold_controller():
     """A composition whose extraction map has a state (h' depends on R): z = (PMPC z, h)."""
     return v.PositionController(
-        IntegralSaturatedPD(), v.HeadingHoldExtraction(k_h=2.0), PDAttitude(), v.Vehicle(1.5, np.diag([0.8, 1.0, 1.4])),
+        IntegralSaturatedPD(),
+        v.HeadingHoldExtraction(k_h=2.0),
+        PDAttitude(),
+        v.Vehicle(1.5, np.diag([0.8, 1.0, 1.4])),
         v.Target([0.5, -0.5, -1.0], rot_z(-0.6)),
     )
 
@@ -360,7 +365,9 @@ def test_swapped_dynamic_run_agrees_with_dop853(swapped_runs):
     rhs = closed_loop_rhs(ctl)
     t_eval = np.arange(0.0, 4.0 + 1e-9, 0.25)
     y0 = pack(v.State(traj.x[0], traj.v[0], traj.R[0], traj.w[0]), z0)
-    sol = solve_ivp(lambda t, y: np.asarray(rhs(y)), (0.0, 4.0), y0, method="DOP853", rtol=1e-12, atol=1e-12, t_eval=t_eval)
+    sol = solve_ivp(
+        lambda t, y: np.asarray(rhs(y)), (0.0, 4.0), y0, method="DOP853", rtol=1e-12, atol=1e-12, t_eval=t_eval
+    )
     assert sol.success
     ref, z_ref = unpack(sol.y.T)
     idx = np.round(t_eval / 1e-3).astype(int)

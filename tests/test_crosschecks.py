@@ -19,11 +19,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _support import assert_eq8, closed_loop_rhs, pack, unpack
 from scipy.integrate import solve_ivp
 
 import vtolpc
 import vtolpc.engines.native as _native
+from _support import assert_eq8, closed_loop_rhs, pack, unpack
 from vtolpc.analysis.compare import CONTROLLERS, build_comparison_controller
 from vtolpc.model.actuators import QuadrotorMixer
 from vtolpc.model.disturbances import ConstantDisturbance, MeasurementNoise
@@ -92,7 +92,9 @@ def test_batch_equals_simulate_with_several_plant_steps_per_period(case2, contro
     ctl = controllers[name]
     t_final = 2.0
     cfg = SimulationConfig.make(t_final, DT, "digital", RATE)
-    s = batch_summaries(ctl, sc.vehicle, ic.x, ic.v, ic.rotations(), ic.w, cfg, eps_x=EPS_X, eps_R_deg=EPS_R, engine=engine)
+    s = batch_summaries(
+        ctl, sc.vehicle, ic.x, ic.v, ic.rotations(), ic.w, cfg, eps_x=EPS_X, eps_R_deg=EPS_R, engine=engine
+    )
     xs = np.asarray(sc.target.position)
     for i in range(len(ic)):
         traj = vtolpc.simulate(ctl, _state(ic, i), plant=sc.vehicle, t_final=t_final, engine="xla", **HELD)
@@ -198,8 +200,15 @@ def reference(request):
     ctl = sc.build_controller()
     rhs = closed_loop_rhs(ctl)
     t_eval = np.arange(0.0, REF_T + 1e-9, 0.25)
-    sol = solve_ivp(lambda t, y: np.asarray(rhs(y)), (0.0, REF_T), pack(sc.initial), method="DOP853",
-                    rtol=1e-12, atol=1e-12, t_eval=t_eval)
+    sol = solve_ivp(
+        lambda t, y: np.asarray(rhs(y)),
+        (0.0, REF_T),
+        pack(sc.initial),
+        method="DOP853",
+        rtol=1e-12,
+        atol=1e-12,
+        t_eval=t_eval,
+    )
     assert sol.success, sol.message
     return sc, ctl, t_eval, unpack(sol.y.T)[0]
 

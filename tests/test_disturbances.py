@@ -46,7 +46,13 @@ def test_uniform_box_bound_and_moments():
 
 
 def test_measurement_noise_within_bounds_and_uniform():
-    m = v.MeasurementNoise(attitude_bound=[0.5, 0.3, 0.1], gyro_bound=0.5, gyro_bias=[0.1, 0.1, 0.1], position_bound=0.2, velocity_bound=0.3)
+    m = v.MeasurementNoise(
+        attitude_bound=[0.5, 0.3, 0.1],
+        gyro_bound=0.5,
+        gyro_bias=[0.1, 0.1, 0.1],
+        position_bound=0.2,
+        velocity_bound=0.3,
+    )
     key = jax.random.PRNGKey(0)
     nx, nv, rpy, nw = (np.asarray(a) for a in jax.jit(jax.vmap(lambda i: m.sample(i, key)))(jnp.arange(N_SAMPLES)))
     assert np.all(np.abs(rpy) <= [0.5, 0.3, 0.1])
@@ -154,7 +160,12 @@ def _forced(case1, bound, seed):
     """Random force and torque plus an unlimited mixer: one compiled perturbed simulator."""
     sc, ctl = case1
     return v.simulate(
-        ctl, sc.initial, t_final=T_SHORT, disturbance=v.RandomDisturbance(bound, bound), actuator=v.QuadrotorMixer(), seed=seed
+        ctl,
+        sc.initial,
+        t_final=T_SHORT,
+        disturbance=v.RandomDisturbance(bound, bound),
+        actuator=v.QuadrotorMixer(),
+        seed=seed,
     )
 
 
@@ -235,7 +246,13 @@ def digital_delayed(case1):
     sc, ctl = case1
     mixer = v.QuadrotorMixer(c=50.0, d=0.25, rotor_min=0.0, rotor_max=0.2, time_constant=0.02)
     return mixer, v.simulate(
-        ctl, sc.initial, t_final=T_SHORT, control="digital", control_rate=500.0, delay=True, actuator=mixer,
+        ctl,
+        sc.initial,
+        t_final=T_SHORT,
+        control="digital",
+        control_rate=500.0,
+        delay=True,
+        actuator=mixer,
     )
 
 
@@ -281,7 +298,11 @@ SEEDS = (0, 1, 2)
 def disturbed():
     sc = v.get_scenario("paper-case1-disturbed")
     ctl = sc.build_controller()
-    return sc, ctl, {seed: v.simulate(ctl, sc.initial, t_final=sc.t_final, **sc.simulation_kwargs(seed)) for seed in SEEDS}
+    return (
+        sc,
+        ctl,
+        {seed: v.simulate(ctl, sc.initial, t_final=sc.t_final, **sc.simulation_kwargs(seed)) for seed in SEEDS},
+    )
 
 
 @pytest.mark.slow

@@ -25,10 +25,10 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 import vtolpc as v
-from vtolpc.sim.batch import cast_floats
+from _support import E3, assert_eq8, eq8_residuals, rodrigues_np, rot_z, upward_thrusts
 from vtolpc.control import HeadingHoldExtraction
 from vtolpc.control.registry import EXTRACTION_MAPS, build_extraction
-from _support import E3, assert_eq8, eq8_residuals, rodrigues_np, rot_z, upward_thrusts
+from vtolpc.sim.batch import cast_floats
 
 VEH = v.Vehicle.paper()
 YAW0 = np.radians(60.0)
@@ -77,7 +77,9 @@ def test_definition_4_3_a_heading_and_smoothness(fns, T, x, angle, scale, psi, p
     b1h = Rr[:2, 0]
     assert abs(b1h[0] * h[1] - b1h[1] * h[0]) <= 1e-9 * scale and b1h @ h[:2] > 0
     # smooth on the domain: first and second derivatives in (T, x, h), and of the rate in (h, R), finite
-    leaves = jax.tree_util.tree_leaves((jac(T, x, h, np.zeros(3), Rs), hess(T, x, h, np.zeros(3), Rs), drate(h, R, np.zeros(3), Rs)))
+    leaves = jax.tree_util.tree_leaves(
+        (jac(T, x, h, np.zeros(3), Rs), hess(T, x, h, np.zeros(3), Rs), drate(h, R, np.zeros(3), Rs))
+    )
     for d in leaves:
         assert np.all(np.isfinite(np.asarray(d)))
 
@@ -99,7 +101,9 @@ def test_definition_4_3_b_at_h_along_target_heading(fns, xs, psi, scale, mass, g
     np.testing.assert_allclose(np.asarray(f(-mass * g * E3, xs, other[:, 0], xs, Rs)), other, atol=1e-12)
 
 
-@given(angle=st.floats(-np.pi, np.pi), phi=arrays(np.float64, 3, elements=st.floats(-3.1, 3.1)), scale=st.floats(0.1, 10.0))
+@given(
+    angle=st.floats(-np.pi, np.pi), phi=arrays(np.float64, 3, elements=st.floats(-3.1, 3.1)), scale=st.floats(0.1, 10.0)
+)
 def test_state_rate_is_the_tangent_projection(fns, angle, phi, scale):
     ex, _, _, _, rate, _ = fns
     h, R = _heading(angle, scale), rodrigues_np(phi)
@@ -135,7 +139,9 @@ def test_initial_state_and_validation():
     np.testing.assert_allclose(np.asarray(ex.initial_state(tgt)), rot_z(0.5)[:, 0], atol=1e-15)
     R0 = rot_z(1.2) @ rodrigues_np([0.0, 0.7, 0.0])
     np.testing.assert_allclose(np.asarray(ex.initial_state(tgt, R0)), _heading(1.2), atol=1e-12)
-    np.testing.assert_allclose(np.asarray(ex.initial_state(tgt, rodrigues_np([0.0, np.pi / 2, 0.0]))), rot_z(0.5)[:, 0], atol=1e-12)
+    np.testing.assert_allclose(
+        np.asarray(ex.initial_state(tgt, rodrigues_np([0.0, np.pi / 2, 0.0]))), rot_z(0.5)[:, 0], atol=1e-12
+    )
     fixed = HeadingHoldExtraction(initial_heading=[0.0, -2.0, 5.0])
     np.testing.assert_allclose(np.asarray(fixed.initial_state(tgt, R0)), [0.0, -1.0, 0.0], atol=1e-15)
     # the composition's state is (PMPC state, h)
@@ -153,17 +159,23 @@ def test_initial_state_and_validation():
 
 def test_float32_controller_stays_float32():
     """No float64 constant in the traced code: a float32 controller and state give float32 outputs."""
-    ctl = v.PositionController(v.NestedSaturationIntegral(), HeadingHoldExtraction(), v.ChaturvediAttitude(), VEH, v.Target())
+    ctl = v.PositionController(
+        v.NestedSaturationIntegral(), HeadingHoldExtraction(), v.ChaturvediAttitude(), VEH, v.Target()
+    )
     ctl32 = cast_floats(ctl, jnp.float32)
     f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
-    state = v.State(f32([1.0, -0.5, 0.3]), f32([0.2, 0.1, -0.3]), f32(rodrigues_np([0.3, -0.2, 1.0])), f32([0.5, -0.4, 0.3]))
+    state = v.State(
+        f32([1.0, -0.5, 0.3]), f32([0.2, 0.1, -0.3]), f32(rodrigues_np([0.3, -0.2, 1.0])), f32([0.5, -0.4, 0.3])
+    )
     z = f32([0.1, 0.0, -0.1, *_heading(0.4)])
     f = jax.jit(lambda c, s, zz: c(s, zz))
     out = f(ctl32, state, z)
     ref = f(ctl, v.State(*(jnp.asarray(a, jnp.float64) for a in state)), jnp.asarray(z, jnp.float64))
     for name, a, b in zip(out._fields, out, ref):
         assert a.dtype == jnp.float32, name
-        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=2e-3, atol=2e-3 * (1 + np.abs(np.asarray(b)).max()), err_msg=name)
+        np.testing.assert_allclose(
+            np.asarray(a), np.asarray(b), rtol=2e-3, atol=2e-3 * (1 + np.abs(np.asarray(b)).max()), err_msg=name
+        )
 
 
 # ----------------------------------------------------------------------------- closed loop
@@ -201,7 +213,9 @@ def test_eq8_and_the_heading_state_along_a_heading_hold_run(held_run):
     # h' = k_h P_h(b1_h) with the logged R: central differences of the logged h
     b1h = traj.R[:, :, 0] * [1.0, 1.0, 0.0]
     h = traj.z
-    rate = float(ctl.extraction.k_h) * (b1h - np.einsum("ni,ni->n", b1h, h)[:, None] / np.einsum("ni,ni->n", h, h)[:, None] * h)
+    rate = float(ctl.extraction.k_h) * (
+        b1h - np.einsum("ni,ni->n", b1h, h)[:, None] / np.einsum("ni,ni->n", h, h)[:, None] * h
+    )
     fd = (h[2:] - h[:-2]) / (2 * DT_RUN)
     assert np.abs(fd - rate[1:-1]).max() < 1e-6 * (1 + np.abs(rate).max())
 

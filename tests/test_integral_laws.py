@@ -27,13 +27,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import vtolpc
-from vtolpc.control.pmpc.authority import HoverAuthorityError, check_hover_authority, hover_deficit
-from vtolpc.analysis import compare_position_laws, position_law_metrics, settling_time, simulate_position_laws
-from vtolpc.control.registry import PMPC_LAWS, SATURATIONS, UnknownLaw, build_pmpc, build_saturation
-from vtolpc.plots import plot_position_error_overlay
-from vtolpc.control.pmpc.paper import NestedSaturation, NestedSaturationIntegral, SaturatedPID
-from vtolpc.control.saturation import LinearZoneSaturation, TanhSaturation
 from _support import pid_tanh_offset, static_offset, tanh_level_inverse
+from vtolpc.analysis import compare_position_laws, position_law_metrics, settling_time, simulate_position_laws
+from vtolpc.control.pmpc.authority import HoverAuthorityError, check_hover_authority, hover_deficit
+from vtolpc.control.pmpc.paper import NestedSaturation, NestedSaturationIntegral, SaturatedPID
+from vtolpc.control.registry import PMPC_LAWS, SATURATIONS, UnknownLaw, build_pmpc, build_saturation
+from vtolpc.control.saturation import LinearZoneSaturation, TanhSaturation
+from vtolpc.plots import plot_position_error_overlay
 
 G = 9.81
 J_PAPER = 1.2416 * np.eye(3)
@@ -122,7 +122,12 @@ def test_point_mass_reaches_set_point_from_anywhere(name, ic):
 # level runs out of authority at rho ~ 0.81 and 1.19; near those ends the saturated levels leave
 # almost no restoring stiffness (from 50 m away it is still 2-10 cm off after 300 s at 0.85 and
 # 1.15), so its range stops at 12 %
-RATIO_RANGE = {"nested-saturation": (0.88, 1.12), "nested-integral": (0.8, 1.25), "pid-tanh": (0.8, 1.25), "pid-linear-zone": (0.8, 1.25)}
+RATIO_RANGE = {
+    "nested-saturation": (0.88, 1.12),
+    "nested-integral": (0.8, 1.25),
+    "pid-tanh": (0.8, 1.25),
+    "pid-linear-zone": (0.8, 1.25),
+}
 
 
 @pytest.mark.parametrize("name", list(LAWS))
@@ -201,10 +206,14 @@ def test_printed_sign_of_eq_11_is_unstable():
     assert_same_spectrum(eig, expected)
     assert eig.real.max() == pytest.approx((3.0 + math.sqrt(17.0)) / 2.0, rel=1e-9)
     # the defaults: 1 + sqrt(2) per second, as the docstring says
-    assert _linearisation_eigenvalues(SaturatedPID(printed_sign=True)).real.max() == pytest.approx(1 + math.sqrt(2), rel=1e-6)
+    assert _linearisation_eigenvalues(SaturatedPID(printed_sign=True)).real.max() == pytest.approx(
+        1 + math.sqrt(2), rel=1e-6
+    )
     # nonlinear: from the paper's x0 = (1, 1, 1) m the corrected law converges, the printed one runs away
     x_ok, *_ = run_point_mass(SaturatedPID(), [1.0, 1.0, 1.0], [0.0, 0.0, 0.0], n_steps=1500)
-    x_bad, _, z_bad, peak = run_point_mass(SaturatedPID(printed_sign=True), [1.0, 1.0, 1.0], [0.0, 0.0, 0.0], n_steps=1500)
+    x_bad, _, z_bad, peak = run_point_mass(
+        SaturatedPID(printed_sign=True), [1.0, 1.0, 1.0], [0.0, 0.0, 0.0], n_steps=1500
+    )
     assert np.linalg.norm(x_ok) < 1e-2
     assert peak > 1e3 and np.linalg.norm(z_bad[3:6]) > 1e3
 
@@ -231,7 +240,15 @@ def random_laws(draw):
         K13 = 0.5 * (K11 + K22 + K33) * (K12 + K23) * draw(st.floats(0.01, 0.99))  # Hurwitz
         return NestedSaturationIntegral(K11, K12, K22, K13, K23, K33, lam1=gain(), lam2=gain(), saturation=sat)
     KP, KD = gain(), gain()
-    return SaturatedPID(KP=KP, KD=KD, KI=KP * KD * draw(st.floats(0.01, 0.99)), Kq=gain(), Kg=draw(st.floats(0.05, 0.95)), Kqd=gain(), saturation=sat)
+    return SaturatedPID(
+        KP=KP,
+        KD=KD,
+        KI=KP * KD * draw(st.floats(0.01, 0.99)),
+        Kq=gain(),
+        Kg=draw(st.floats(0.05, 0.95)),
+        Kqd=gain(),
+        saturation=sat,
+    )
 
 
 @settings(max_examples=60)
@@ -243,7 +260,11 @@ def test_hover_equilibrium_is_an_equilibrium(law, rho):
     assert eq.deficit == pytest.approx(G * (rho - 1.0))
     if not eq.exists:
         bad = eq.failing_level
-        assert bad is eq.levels[-1] and bad.needed >= bad.available and bad.shortfall == pytest.approx(bad.needed - bad.available)
+        assert (
+            bad is eq.levels[-1]
+            and bad.needed >= bad.available
+            and bad.shortfall == pytest.approx(bad.needed - bad.available)
+        )
         assert eq.offset is None and eq.integral_state is None
         return
     xt, z = jnp.asarray(eq.offset), jnp.asarray(eq.integral_state)
@@ -267,7 +288,9 @@ def test_pid_tanh_offset_and_linear_zone_removes_it():
     """With tanh sigma(yc) != yc, so qe (= the offset) is 3.47 cm at 10 %; a linear zone gives 0."""
     tanh = SaturatedPID().hover_equilibrium(10 / 9, NOMINAL)
     assert tanh.offset[2] == pytest.approx(pid_tanh_offset(_d(10 / 9)), rel=1e-12)
-    assert SaturatedPID().hover_equilibrium(1.25, NOMINAL).offset[2] == pytest.approx(pid_tanh_offset(_d(1.25)), rel=1e-12)
+    assert SaturatedPID().hover_equilibrium(1.25, NOMINAL).offset[2] == pytest.approx(
+        pid_tanh_offset(_d(1.25)), rel=1e-12
+    )
     lz = SaturatedPID(saturation=LinearZoneSaturation(5.0, 3.0)).hover_equilibrium(1.25, NOMINAL)
     assert lz.offset.tolist() == [0.0, 0.0, 0.0]
     np.testing.assert_allclose(lz.integral_state[:3], [0, 0, hover_deficit(1.25, G) / 1.0])
@@ -283,8 +306,15 @@ def test_static_law_cannot_hold_hover_at_20_percent():
     assert isinstance(info.value, ValueError)
     needed = tanh_level_inverse(_d(1.25))  # sigma^-1(d): what the inner level must output
     short = needed - 2.0
-    for part in ("NestedSaturation", "m_true/m_nominal = 1.25", "level 'lam sigma (lam*M3)'", f"must supply {needed:.4g} m/s^2",
-                 "authority is 2 m/s^2", f"shortfall of {short:.4g} m/s^2", f"({short * 1.8:.4g} N)"):
+    for part in (
+        "NestedSaturation",
+        "m_true/m_nominal = 1.25",
+        "level 'lam sigma (lam*M3)'",
+        f"must supply {needed:.4g} m/s^2",
+        "authority is 2 m/s^2",
+        f"shortfall of {short:.4g} m/s^2",
+        f"({short * 1.8:.4g} N)",
+    ):
         assert part in msg, (part, msg)
     assert info.value.equilibrium.failing_level.name == "lam sigma (lam*M3)"
     # the lighter end fails too, by less
@@ -296,14 +326,19 @@ def test_static_law_cannot_hold_hover_at_20_percent():
 def test_integral_laws_pass_the_default_range():
     for name in ("nested-integral", "pid-tanh", "pid-linear-zone"):
         eqs = LAWS[name].check_hover_authority(NOMINAL)  # default (0.8, 1.25)
-        assert [e.mass_ratio for e in eqs][0] == 0.8 and eqs[-1].mass_ratio == 1.25 and 1.0 in [e.mass_ratio for e in eqs]
+        assert (
+            [e.mass_ratio for e in eqs][0] == 0.8 and eqs[-1].mass_ratio == 1.25 and 1.0 in [e.mass_ratio for e in eqs]
+        )
         assert all(e.exists for e in eqs)
     check_hover_authority(LAWS["pid-linear-zone"], NOMINAL, max_offset=0.0)
 
 
 def test_max_offset_rejects_the_tanh_pid_and_the_static_law():
     worst = pid_tanh_offset(_d(1.25))  # the larger offset of the default range (0.8, 1.25)
-    with pytest.raises(HoverAuthorityError, match=rf"steady position offset {worst:.4g} m, more than max_offset = 0.01 m by {worst - 0.01:.4g} m"):
+    with pytest.raises(
+        HoverAuthorityError,
+        match=rf"steady position offset {worst:.4g} m, more than max_offset = 0.01 m by {worst - 0.01:.4g} m",
+    ):
         check_hover_authority(SaturatedPID(), NOMINAL, max_offset=0.01)
     with pytest.raises(HoverAuthorityError, match=rf"offset {static_offset(_d(10 / 9)):.3g} m"):
         check_hover_authority(NestedSaturation(), NOMINAL, 10 / 9, max_offset=1.0)
@@ -314,11 +349,28 @@ def test_max_offset_rejects_the_tanh_pid_and_the_static_law():
 @pytest.mark.parametrize(
     "law, rho, level, needed, available",
     [  # needed: what the failing level must output, from the chain of level inverses (sigma = 5 tanh(s/5))
-        (NestedSaturationIntegral(lam2=0.5), 1.25, "lam2 sigma (lam2*M3)", tanh_level_inverse(tanh_level_inverse(_d(1.25)), 2.0), 2.5),
+        (
+            NestedSaturationIntegral(lam2=0.5),
+            1.25,
+            "lam2 sigma (lam2*M3)",
+            tanh_level_inverse(tanh_level_inverse(_d(1.25)), 2.0),
+            2.5,
+        ),
         (NestedSaturationIntegral(lam1=0.25), 1.25, "lam1 sigma (lam1*M3)", tanh_level_inverse(_d(1.25)), 1.25),
-        (SaturatedPID(Kg=0.05), 1.25, "anti-windup Kg sigma(Kg^-1 Kq qe) (Kg3*M3)",
-         tanh_level_inverse(_d(1.25)) - 5.0 * math.tanh(_d(1.25) / 5.0), 0.25),
-        (SaturatedPID(saturation=LinearZoneSaturation(5.0, 3.0)), 1.6, "outer sigma(sigma(yc) + v1) (M3)", _d(1.6), 5.0),
+        (
+            SaturatedPID(Kg=0.05),
+            1.25,
+            "anti-windup Kg sigma(Kg^-1 Kq qe) (Kg3*M3)",
+            tanh_level_inverse(_d(1.25)) - 5.0 * math.tanh(_d(1.25) / 5.0),
+            0.25,
+        ),
+        (
+            SaturatedPID(saturation=LinearZoneSaturation(5.0, 3.0)),
+            1.6,
+            "outer sigma(sigma(yc) + v1) (M3)",
+            _d(1.6),
+            5.0,
+        ),
         (NestedSaturationIntegral(), 0.45, "outer sigma (M3)", -_d(0.45), 5.0),
     ],
 )
@@ -352,8 +404,14 @@ def test_rejected_design_fails_in_simulation_by_the_predicted_shortfall():
 @pytest.mark.parametrize(
     "make, match",
     [
-        (lambda: NestedSaturationIntegral(K13=10.0), r"not Hurwitz in component 1 .* a2\*a1 = 5.44 <= a0 = 10, short by 4.56"),
-        (lambda: SaturatedPID(KP=3.0, KD=3.0, KI=10.0), r"s\^3 \+ KD s\^2 \+ KP s \+ KI, is not Hurwitz .* a2\*a1 = 9 <= a0 = 10"),
+        (
+            lambda: NestedSaturationIntegral(K13=10.0),
+            r"not Hurwitz in component 1 .* a2\*a1 = 5.44 <= a0 = 10, short by 4.56",
+        ),
+        (
+            lambda: SaturatedPID(KP=3.0, KD=3.0, KI=10.0),
+            r"s\^3 \+ KD s\^2 \+ KP s \+ KI, is not Hurwitz .* a2\*a1 = 9 <= a0 = 10",
+        ),
         (lambda: SaturatedPID(Kg=1.0), r"Kg must have every diagonal entry in \(0, 1\).*component 1 is 1"),
         (lambda: SaturatedPID(Kg=[0.5, 0.5, 1.5]), r"component 3 is 1.5, above the limit by 0.5"),
         (lambda: SaturatedPID(Kqd=lambda qe, qd: jnp.ones(2)), r"Kqd\(qe, qe_dot\) must return shape \(3,\)"),
@@ -390,7 +448,9 @@ def test_registry_builds_every_law_with_every_saturation():
             assert isinstance(law, vtolpc.AbstractPMPC) and isinstance(law.saturation, SATURATIONS[sat])
     assert float(build_saturation("linear-zone").linear[0]) == 3.0
     assert float(build_pmpc("pid-antiwindup", KI=0.5).KI[0]) == 0.5
-    with pytest.raises(UnknownLaw, match="unknown position law 'pid'; known: nested-saturation, nested-integral, pid-antiwindup"):
+    with pytest.raises(
+        UnknownLaw, match="unknown position law 'pid'; known: nested-saturation, nested-integral, pid-antiwindup"
+    ):
         build_pmpc("pid")
     with pytest.raises(UnknownLaw, match="unknown saturation 'atan'; known: tanh, linear-zone"):
         build_pmpc("nested-integral", "atan")
@@ -412,8 +472,17 @@ def _synthetic(error, R=None, u=None):
     x = np.zeros((n, 3))
     x[:, 0] = error
     R = np.broadcast_to(np.eye(3), (n, 3, 3)).copy() if R is None else R
-    return vtolpc.Trajectory(t=t, x=x, v=np.zeros((n, 3)), R=R, w=np.zeros((n, 3)), z=np.zeros((n, 0)),
-                             u=np.full(n, 19.62) if u is None else u, tau=np.zeros((n, 3)), diagnostics={})
+    return vtolpc.Trajectory(
+        t=t,
+        x=x,
+        v=np.zeros((n, 3)),
+        R=R,
+        w=np.zeros((n, 3)),
+        z=np.zeros((n, 0)),
+        u=np.full(n, 19.62) if u is None else u,
+        tau=np.zeros((n, 3)),
+        diagnostics={},
+    )
 
 
 def test_settling_time_and_metrics():
@@ -435,7 +504,9 @@ def test_settling_time_and_metrics():
 def test_compare_position_laws_from_given_trajectories():
     """Laws by name with one saturation; the rows carry the hover prediction (no simulation here)."""
     runs = {"nested-saturation": _synthetic(np.full(20, 2.7)), "pid-antiwindup": _synthetic(np.linspace(1.0, 0.0, 20))}
-    rows = compare_position_laws("mass-mismatch", ["nested-saturation", "pid-antiwindup"], "linear-zone", trajectories=runs)
+    rows = compare_position_laws(
+        "mass-mismatch", ["nested-saturation", "pid-antiwindup"], "linear-zone", trajectories=runs
+    )
     static, pid = rows
     assert [static["law"], pid["law"]] == ["nested-saturation", "pid-antiwindup"]
     assert static["saturation"] == pid["saturation"] == "LinearZoneSaturation"
@@ -497,7 +568,9 @@ def test_full_vehicle_static_law_offset(mismatch):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("error, offset", [("10%", pid_tanh_offset(_d(2.0 / 1.8))), ("20%", pid_tanh_offset(_d(2.0 / 1.6)))])
+@pytest.mark.parametrize(
+    "error, offset", [("10%", pid_tanh_offset(_d(2.0 / 1.8))), ("20%", pid_tanh_offset(_d(2.0 / 1.6)))]
+)
 def test_full_vehicle_tanh_pid_keeps_the_spec_offset(mismatch, error, offset):
     """(11) with tanh: sigma(yc) != yc, so the equilibrium has qe = xt != 0."""
     sc, runs = mismatch[error]
@@ -518,7 +591,11 @@ def test_compare_position_laws(mismatch, tmp_path):
         assert r["status"] == "ok" and r["final_error"] < 1e-3 and r["predicted_offset"] == 0.0 and r["holds_hover"]
         assert 5.0 < r["settle_time"] < 40.0
     static = rows["nested-saturation"]
-    assert static["holds_hover"] and static["settle_time"] is None and static["final_error"] == pytest.approx(static["predicted_offset"], abs=2e-3)
+    assert (
+        static["holds_hover"]
+        and static["settle_time"] is None
+        and static["final_error"] == pytest.approx(static["predicted_offset"], abs=2e-3)
+    )
     for r in rows.values():
         assert r["mass_ratio"] == pytest.approx(2.0 / 1.8)
         assert 19.0 < r["peak_thrust"] < 30.0 and 0.0 < r["peak_tilt_deg"] < 30.0

@@ -23,8 +23,16 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 import vtolpc as v
+from _support import hat_np, rodrigues_np, rot_z, upward_thrusts
 from vtolpc.analysis import build_comparison_controller
-from vtolpc.control import LeeAttitude, LinearPD, OutsideClassWarning, QuaternionAttitude, SaturatedPD, TargetFacingExtraction
+from vtolpc.control import (
+    LeeAttitude,
+    LinearPD,
+    OutsideClassWarning,
+    QuaternionAttitude,
+    SaturatedPD,
+    TargetFacingExtraction,
+)
 from vtolpc.control.registry import (
     ATTITUDE_LAWS,
     CONTROLLERS,
@@ -35,7 +43,6 @@ from vtolpc.control.registry import (
     controller_kind,
 )
 from vtolpc.sim.integrate import rkmk4_step
-from _support import hat_np, rodrigues_np, rot_z, upward_thrusts
 
 VEH = v.Vehicle.paper()
 J_ODD = v.Vehicle(2.0, np.diag([1.0, 1.5, 2.2]))  # a non-spherical body for the rigid-body runs
@@ -84,7 +91,9 @@ def test_ac_law_documented_180_degree_equilibrium_and_its_instability(name):
     ac = build_attitude(name)
     Rpi = np.diag([-1.0, -1.0, 1.0])
     np.testing.assert_array_equal(np.asarray(ac.torque(jnp.asarray(Rpi), jnp.zeros(3), VEH)), 0.0)
-    R, _ = _bare_rigid_body(name, 2400, 0.005)(jnp.asarray(np.stack([Rpi, Rpi @ rodrigues_np([0.0, 0.0, 1e-3])])), jnp.zeros((2, 3)))
+    R, _ = _bare_rigid_body(name, 2400, 0.005)(
+        jnp.asarray(np.stack([Rpi, Rpi @ rodrigues_np([0.0, 0.0, 1e-3])])), jnp.zeros((2, 3))
+    )
     angle = np.degrees(np.asarray(v.geodesic_angle(R)))
     assert angle[0] == pytest.approx(180.0, abs=1e-9)  # stays on the equilibrium
     assert angle[1] < 1e-3  # a 1 mrad perturbation converges
@@ -181,7 +190,9 @@ def test_target_facing_turns_toward_far_target_near_hover_only():
     tgt = v.Target(np.array([0.0, 100.0, 0.0]), np.eye(3))  # target abeam (+e2), R* e1 = e1
     hover = np.array([0.0, 0.0, -19.62])
     b1 = np.asarray(ex.reference_attitude(jnp.asarray(hover), jnp.zeros(3), tgt))[:, 0]
-    assert np.degrees(np.arctan2(b1[1], b1[0])) == pytest.approx(np.degrees(np.arctan(0.9 * 100 / np.sqrt(1e4 + 1))), abs=1e-9)
+    assert np.degrees(np.arctan2(b1[1], b1[0])) == pytest.approx(
+        np.degrees(np.arctan(0.9 * 100 / np.sqrt(1e4 + 1))), abs=1e-9
+    )
     tilted = np.array([30.0, 0.0, -5.0])  # strongly tilted demand: beta = 25/925, little turn
     b1t = np.asarray(ex.reference_attitude(jnp.asarray(tilted), jnp.zeros(3), tgt))[:, 0]
     assert abs(np.degrees(np.arctan2(b1t[1], np.hypot(b1t[0], b1t[2])))) < 2.0
@@ -208,7 +219,9 @@ def test_saturated_pd_is_bounded_with_upward_thrust(xt, vel):
 
 def test_saturated_pd_validation_and_hover_offset():
     with pytest.raises(ValueError, match="M3"):
-        v.PositionController(SaturatedPD(saturation=v.TanhSaturation(10.0)), v.FixedHeadingExtraction(), v.ChaturvediAttitude(), VEH)
+        v.PositionController(
+            SaturatedPD(saturation=v.TanhSaturation(10.0)), v.FixedHeadingExtraction(), v.ChaturvediAttitude(), VEH
+        )
     with pytest.raises(ValueError, match="SaturatedPD Kd"):
         SaturatedPD(Kd=0.0)
     eq = SaturatedPD().hover_equilibrium(10 / 9, VEH)
@@ -239,7 +252,12 @@ def test_every_registered_controller_builds_and_evaluates(name):
         warnings.simplefilter("error", OutsideClassWarning)  # the factory itself must not leak it
         ctl = build_comparison_controller(name, sc)
     z = ctl.initial_integral_state()
-    state = v.State(np.array([1.0, -2.0, 0.5]), np.array([0.3, 0.1, -0.2]), rodrigues_np([0.4, -0.3, 2.0]), np.array([0.5, -1.0, 2.0]))
+    state = v.State(
+        np.array([1.0, -2.0, 0.5]),
+        np.array([0.3, 0.1, -0.2]),
+        rodrigues_np([0.4, -0.3, 2.0]),
+        np.array([0.5, -1.0, 2.0]),
+    )
     out = ctl(v.State(*(jnp.asarray(a) for a in state)), z)  # eager: compiling 11 controllers costs more than it saves
     for leaf in out:
         assert np.all(np.isfinite(np.asarray(leaf)))

@@ -99,9 +99,7 @@ def _thrust(pmpc_gains):
     return pm, jax.jit(lambda xt, vv: pm.thrust(xt, vv, Z0, VEH))
 
 
-gains = st.tuples(
-    st.floats(0.1, 10), st.floats(0.01, 5), st.floats(0.01, 5), st.floats(0.05, 5), st.floats(0.5, 9.5)
-)
+gains = st.tuples(st.floats(0.1, 10), st.floats(0.01, 5), st.floats(0.01, 5), st.floats(0.05, 5), st.floats(0.5, 9.5))
 
 
 @given(
@@ -136,7 +134,8 @@ def test_nested_saturation_hover_and_linearisation():
     # the law uses the vehicle it is given (the controller's nominal mass)
     heavy = v.Vehicle(3.0, np.eye(3))
     np.testing.assert_allclose(
-        np.asarray(pm.thrust(jnp.ones(3), jnp.ones(3), Z0, heavy)), 1.5 * np.asarray(pm.thrust(jnp.ones(3), jnp.ones(3), Z0, VEH))
+        np.asarray(pm.thrust(jnp.ones(3), jnp.ones(3), Z0, heavy)),
+        1.5 * np.asarray(pm.thrust(jnp.ones(3), jnp.ones(3), Z0, VEH)),
     )
 
 
@@ -247,11 +246,22 @@ def spd(draw, lo, hi):
 
 @st.composite
 def distinct_weights(draw):
-    a = draw(st.lists(st.floats(0.3, 2.0), min_size=3, max_size=3).filter(lambda a: np.min(np.abs(np.subtract.outer(a, a)) + 9 * np.eye(3)) > 0.05))
+    a = draw(
+        st.lists(st.floats(0.3, 2.0), min_size=3, max_size=3).filter(
+            lambda a: np.min(np.abs(np.subtract.outer(a, a)) + 9 * np.eye(3)) > 0.05
+        )
+    )
     return np.array(a)
 
 
-@given(rotations, arrays(np.float64, 3, elements=st.floats(-3, 3)), st.floats(1, 300), spd(0.5, 10), distinct_weights(), spd(0.3, 2))
+@given(
+    rotations,
+    arrays(np.float64, 3, elements=st.floats(-3, 3)),
+    st.floats(1, 300),
+    spd(0.5, 10),
+    distinct_weights(),
+    spd(0.3, 2),
+)
 def test_lyapunov_rate_identity_pointwise(R, w, K_R, K_w, a, J):
     """V' = -w . K_w w exactly for the gradient form and scalar K_R (the eq. (13) erratum, docs/derivations.md)."""
     ac = v.ChaturvediAttitude(K_R=K_R, K_w=K_w, a=a)
@@ -300,7 +310,14 @@ def _rigid_body_energy(ac, J, K_R, R0, w0):
     return jnp.concatenate([V(y0)[None], Vs]), jnp.concatenate([jnp.zeros(1), E])
 
 
-@given(rotations, arrays(np.float64, 3, elements=st.floats(-3, 3)), st.floats(1, 300), spd(0.5, 10), distinct_weights(), spd(0.5, 2))
+@given(
+    rotations,
+    arrays(np.float64, 3, elements=st.floats(-3, 3)),
+    st.floats(1, 300),
+    spd(0.5, 10),
+    distinct_weights(),
+    spd(0.5, 2),
+)
 @settings(max_examples=25)
 def test_lyapunov_decreases_along_simulated_rigid_body(R0, w0, K_R, K_w, a, J):
     ac = v.ChaturvediAttitude(K_R=K_R, K_w=K_w, a=a)

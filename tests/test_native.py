@@ -21,11 +21,11 @@ from hypothesis import strategies as st
 
 import vtolpc.engines.native as _native
 import vtolpc.engines.toolchain as _toolchain
-from vtolpc.sim.batch import batch_summaries
 from vtolpc.analysis.comparison import build_comparison_controller
 from vtolpc.control.registry import CONTROLLERS
 from vtolpc.model.disturbances import ConstantDisturbance
 from vtolpc.scenarios.library import get_scenario
+from vtolpc.sim.batch import batch_summaries
 from vtolpc.sim.simulate import SimulationConfig
 from vtolpc.verify.run import sample_initial_conditions
 
@@ -197,7 +197,9 @@ def test_float32_native_agrees_with_float64():
     np.testing.assert_array_equal(s32["bad_step"], s64["bad_step"])
     assert np.all(np.abs(s32["last_violation"] - s64["last_violation"]) <= 5)  # control periods
     np.testing.assert_allclose(s32["max_z"], s64["max_z"], atol=1e-3)
-    np.testing.assert_allclose(np.arccos(np.clip(s32["min_b3z"], -1, 1)), np.arccos(np.clip(s64["min_b3z"], -1, 1)), atol=1e-3)
+    np.testing.assert_allclose(
+        np.arccos(np.clip(s32["min_b3z"], -1, 1)), np.arccos(np.clip(s64["min_b3z"], -1, 1)), atol=1e-3
+    )
 
 
 def test_lanes_are_independent(case1):
@@ -250,20 +252,33 @@ def test_bad_engine_is_refused(case1):
     sc, ic = case1
     cfg = SimulationConfig.make(0.05, 1e-3, "digital", 1000.0)
     with pytest.raises(ValueError, match="engine must be one of auto, native, xla"):
-        batch_summaries(sc.build_controller(), sc.vehicle, ic.x, ic.v, ic.rotations(), ic.w, cfg, eps_x=0.05, eps_R_deg=2.0, engine="gpu")
+        batch_summaries(
+            sc.build_controller(),
+            sc.vehicle,
+            ic.x,
+            ic.v,
+            ic.rotations(),
+            ic.w,
+            cfg,
+            eps_x=0.05,
+            eps_R_deg=2.0,
+            engine="gpu",
+        )
 
 
 # ----------------------------------------------------------------------------- verify
 def test_verify_engines_give_the_same_report(tmp_path):
-    from vtolpc.verify.run import VerifyConfig, run_verify
     from vtolpc.plots.verify import read_samples_csv
+    from vtolpc.verify.run import VerifyConfig, run_verify
 
     sc = get_scenario("paper-case2")
     ic = sample_initial_conditions(10, np.asarray(sc.initial.x), seed=2)
     base = dict(t_final=24.0, t_hold=2.0, chunk=4)  # case 2 settles in ~20 s, its upside-down starts in ~30 s
     reports = {}
     for engine in ("native", "xla"):
-        reports[engine] = run_verify(sc.build_controller(), sc.vehicle, ic, VerifyConfig(**base, engine=engine), tmp_path / engine)
+        reports[engine] = run_verify(
+            sc.build_controller(), sc.vehicle, ic, VerifyConfig(**base, engine=engine), tmp_path / engine
+        )
         assert reports[engine]["engine_used"] == engine
     a, b = (read_samples_csv(tmp_path / e / "samples.csv") for e in ("native", "xla"))
     np.testing.assert_array_equal(a["converged"], b["converged"])
@@ -271,7 +286,9 @@ def test_verify_engines_give_the_same_report(tmp_path):
     for col in ("settle_time", "max_tilt_deg", "max_z", "max_thrust", "max_torque", "final_error"):
         np.testing.assert_allclose(a[col], b[col], rtol=1e-9, atol=1e-9, err_msg=col)
     with pytest.raises(ValueError, match="other settings \\(engine\\)"):
-        run_verify(sc.build_controller(), sc.vehicle, ic, VerifyConfig(**base, engine="xla"), tmp_path / "native", resume=True)
+        run_verify(
+            sc.build_controller(), sc.vehicle, ic, VerifyConfig(**base, engine="xla"), tmp_path / "native", resume=True
+        )
 
 
 # ----------------------------------------------------------------------------- simulate
@@ -304,8 +321,11 @@ def test_new_gains_reuse_the_kernel_and_are_read_at_run_time():
 
     sc = get_scenario("paper-case1")
     slow = vtolpc.PositionController(
-        vtolpc.NestedSaturation(), vtolpc.FixedHeadingExtraction(),
-        vtolpc.ChaturvediAttitude(K_R=120.0, K_w=np.diag([5.0, 6.0, 7.0]), a=(1.2, 1.5, 1.9)), sc.vehicle, sc.target,
+        vtolpc.NestedSaturation(),
+        vtolpc.FixedHeadingExtraction(),
+        vtolpc.ChaturvediAttitude(K_R=120.0, K_w=np.diag([5.0, 6.0, 7.0]), a=(1.2, 1.5, 1.9)),
+        sc.vehicle,
+        sc.target,
     )
     kw = dict(t_final=1.0, control="digital", control_rate=500.0)
     first = vtolpc.simulate(sc.build_controller(), sc.initial, engine="native", **kw)
@@ -323,7 +343,13 @@ def test_simulate_engine_is_checked():
     with pytest.raises(ValueError, match="engine must be 'auto', 'native' or 'xla'"):
         vtolpc.simulate(sc.build_controller(), sc.initial, t_final=0.1, engine="fast")
     with pytest.raises(ValueError, match="engine='native' runs only unperturbed"):
-        vtolpc.simulate(sc.build_controller(), sc.initial, t_final=0.1, engine="native", disturbance=ConstantDisturbance(force=(1.0, 0, 0)))
+        vtolpc.simulate(
+            sc.build_controller(),
+            sc.initial,
+            t_final=0.1,
+            engine="native",
+            disturbance=ConstantDisturbance(force=(1.0, 0, 0)),
+        )
 
 
 def test_cli_engine_option(tmp_path):
@@ -342,7 +368,22 @@ def test_cli_engine_option(tmp_path):
     import vtolpc
 
     assert vtolpc.Trajectory.load(out).meta["engine"] == "native"
-    bad = runner.invoke(app, ["verify", "--samples", "4", "--t-final", "0.1", "--t-hold", "0.05", "--engine", "fast", "--out", str(tmp_path / "v")])
+    bad = runner.invoke(
+        app,
+        [
+            "verify",
+            "--samples",
+            "4",
+            "--t-final",
+            "0.1",
+            "--t-hold",
+            "0.05",
+            "--engine",
+            "fast",
+            "--out",
+            str(tmp_path / "v"),
+        ],
+    )
     assert bad.exit_code == 2 and "--engine must be" in bad.output
 
 
@@ -364,7 +405,9 @@ def test_new_tolerances_and_step_reuse_the_batch_kernel(case1):
     sc, ic = case1
     ctl = build_comparison_controller("lee-ac", sc)
     args = (ctl, sc.vehicle, ic.x, ic.v, ic.rotations(), ic.w)
-    batch_summaries(*args, SimulationConfig.make(0.2, 1e-3, "digital", 500.0), eps_x=0.05, eps_R_deg=2.0, engine="native")
+    batch_summaries(
+        *args, SimulationConfig.make(0.2, 1e-3, "digital", 500.0), eps_x=0.05, eps_R_deg=2.0, engine="native"
+    )
     n_loops = len(_native._LOOPS)
     cfg = SimulationConfig.make(0.2, 5e-4, "digital", 1000.0)  # the same two plant steps per control period
     kw = dict(eps_x=0.3, eps_R_deg=7.0)

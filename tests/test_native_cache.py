@@ -116,7 +116,11 @@ def test_a_tampered_kernel_is_rebuilt_not_loaded(cache, monkeypatch):
     _plant(path, bad)
     loaded = []
     real = tc.ctypes.CDLL
-    monkeypatch.setattr(tc.ctypes, "CDLL", lambda p, *a, **k: (loaded.append(hashlib.sha256(Path(p).read_bytes()).hexdigest()), real(p, *a, **k))[1])
+    monkeypatch.setattr(
+        tc.ctypes,
+        "CDLL",
+        lambda p, *a, **k: (loaded.append(hashlib.sha256(Path(p).read_bytes()).hexdigest()), real(p, *a, **k))[1],
+    )
     with pytest.warns(tc.CompilerWarning, match="does not match the SHA-256 recorded when it was built: rebuilding it"):
         tc.load_kernel(ANSWER)
     record = path.with_suffix(".sha256").read_text().strip()
@@ -146,7 +150,9 @@ def test_a_compiler_that_hangs_times_out(cache, monkeypatch, tmp_path):
     slow.chmod(0o755)
     monkeypatch.setenv("CXX", str(slow))
     monkeypatch.setenv(tc.TIMEOUT_ENV, "0.5")
-    with pytest.raises(NativeUnsupported, match=f"{slow} did not finish a kernel within 0.5 s; set VTOLPC_CXX_TIMEOUT") as e:
+    with pytest.raises(
+        NativeUnsupported, match=f"{slow} did not finish a kernel within 0.5 s; set VTOLPC_CXX_TIMEOUT"
+    ) as e:
         tc.load_kernel(ANSWER)
     assert "\n" not in str(e.value)
     assert list(root.iterdir()) == [] and list(scratch.iterdir()) == []

@@ -21,14 +21,37 @@ def test_an_explicit_xla_engine_or_a_native_run_says_nothing(tmp_path):
 
 
 def test_verify_says_a_perturbed_run_went_to_xla(tmp_path):
-    result = invoke("verify", "paper-case1-disturbed", "--samples", "4", "--t-final", "0.1", "--t-hold", "0.05",
-                    "--no-plots", "--out", tmp_path / "v")
+    result = invoke(
+        "verify",
+        "paper-case1-disturbed",
+        "--samples",
+        "4",
+        "--t-final",
+        "0.1",
+        "--t-hold",
+        "0.05",
+        "--no-plots",
+        "--out",
+        tmp_path / "v",
+    )
     assert result.exit_code == 0, result.output
     assert result.stderr.count(NOTE) == 1
 
 
 def test_compare_says_it_once_for_all_its_perturbed_runs(tmp_path):
-    result = invoke("compare", "-c", "paper", "-c", "px4", "-s", "paper-case1-disturbed", "--t-final", "0.05",
-                    "--no-plots", "--out", tmp_path / "c")
+    result = invoke(
+        "compare",
+        "-c",
+        "paper",
+        "-c",
+        "px4",
+        "-s",
+        "paper-case1-disturbed",
+        "--t-final",
+        "0.05",
+        "--no-plots",
+        "--out",
+        tmp_path / "c",
+    )
     assert result.exit_code == 0, result.output
     assert result.stderr.count(NOTE) == 1

@@ -30,14 +30,33 @@ def _int_body(c, float_type=jnp.float64):
     dt = a.dtype
     small = b % jnp.asarray(70, dt)  # shift amounts around the bit width
     logs = {
-        "add": a + b, "sub": a - b, "mul": a * b, "neg": -a, "abs": jnp.abs(a), "sign": jnp.sign(a),
-        "div": lax.div(a, b), "rem": lax.rem(a, b), "max": jnp.maximum(a, b), "min": jnp.minimum(a, b),
-        "and": a & b, "or": a | b, "xor": a ^ b, "not": ~a, "pow3": lax.integer_pow(a, 3), "square": lax.square(a),
-        "shl": lax.shift_left(a, b), "shrl": lax.shift_right_logical(a, b), "shra": lax.shift_right_arithmetic(a, b),
-        "shl_s": lax.shift_left(a, small), "shrl_s": lax.shift_right_logical(a, small),
+        "add": a + b,
+        "sub": a - b,
+        "mul": a * b,
+        "neg": -a,
+        "abs": jnp.abs(a),
+        "sign": jnp.sign(a),
+        "div": lax.div(a, b),
+        "rem": lax.rem(a, b),
+        "max": jnp.maximum(a, b),
+        "min": jnp.minimum(a, b),
+        "and": a & b,
+        "or": a | b,
+        "xor": a ^ b,
+        "not": ~a,
+        "pow3": lax.integer_pow(a, 3),
+        "square": lax.square(a),
+        "shl": lax.shift_left(a, b),
+        "shrl": lax.shift_right_logical(a, b),
+        "shra": lax.shift_right_arithmetic(a, b),
+        "shl_s": lax.shift_left(a, small),
+        "shrl_s": lax.shift_right_logical(a, small),
         "shra_s": lax.shift_right_arithmetic(a, small),
-        "lt": a < b, "eq": a == b, "ge": a >= b,
-        "to_i32": a.astype(jnp.int32), "to_f": a.astype(float_type),
+        "lt": a < b,
+        "eq": a == b,
+        "ge": a >= b,
+        "to_i32": a.astype(jnp.int32),
+        "to_f": a.astype(float_type),
         "to_b": a.astype(jnp.bool_),
         "const_div": lax.div(a, jnp.asarray(-3 if jnp.issubdtype(dt, jnp.signedinteger) else 3, dt)),
     }
@@ -52,21 +71,53 @@ def _float_body(c):
     unit = jnp.clip(x, -1.0, 1.0)
     logs = {
         "exact": {
-            "add": x + y, "sub": x - y, "mul": x * y, "div": x / y, "neg": -x, "abs": jnp.abs(x), "sign": jnp.sign(x),
-            "max": jnp.maximum(x, y), "min": jnp.minimum(x, y), "floor": jnp.floor(x), "ceil": jnp.ceil(x),
-            "round": jnp.round(x), "round_away": lax.round(x), "rem": lax.rem(x, y), "sqrt": jnp.sqrt(x),
-            "clamp": jnp.clip(x, -1.0, 2.0), "select": jnp.where(x > y, x, y), "square": x * x,
+            "add": x + y,
+            "sub": x - y,
+            "mul": x * y,
+            "div": x / y,
+            "neg": -x,
+            "abs": jnp.abs(x),
+            "sign": jnp.sign(x),
+            "max": jnp.maximum(x, y),
+            "min": jnp.minimum(x, y),
+            "floor": jnp.floor(x),
+            "ceil": jnp.ceil(x),
+            "round": jnp.round(x),
+            "round_away": lax.round(x),
+            "rem": lax.rem(x, y),
+            "sqrt": jnp.sqrt(x),
+            "clamp": jnp.clip(x, -1.0, 2.0),
+            "select": jnp.where(x > y, x, y),
+            "square": x * x,
         },
         "masks": {"isfinite": jnp.isfinite(x), "lt": x < y, "eq": x == y, "ne": x != y, "to_b": x.astype(jnp.bool_)},
         "ints": {"i32": x.astype(jnp.int32)},
         "approx": {
-            "exp": jnp.exp(mod), "log": jnp.log(x), "tanh": jnp.tanh(x), "sin": jnp.sin(mod), "cos": jnp.cos(mod),
-            "atan2": jnp.arctan2(x, y), "pow": jnp.power(jnp.abs(x), jnp.clip(y, -4, 4)), "log1p": jnp.log1p(jnp.abs(x)),
-            "expm1": jnp.expm1(mod), "logistic": jax.nn.sigmoid(mod), "tan": jnp.tan(unit), "asin": jnp.arcsin(unit),
-            "acos": jnp.arccos(unit), "atan": jnp.arctan(x), "sinh": jnp.sinh(mod), "cosh": jnp.cosh(mod),
-            "asinh": jnp.arcsinh(mod), "acosh": jnp.arccosh(2.0 + jnp.abs(mod)), "atanh": jnp.arctanh(0.99 * unit),
-            "exp2": jnp.exp2(mod), "cbrt": jnp.cbrt(x), "erf": jax.scipy.special.erf(mod), "rsqrt": lax.rsqrt(x),
-            "pow_int": lax.integer_pow(mod, -2), "pow5": lax.integer_pow(mod, 5),
+            "exp": jnp.exp(mod),
+            "log": jnp.log(x),
+            "tanh": jnp.tanh(x),
+            "sin": jnp.sin(mod),
+            "cos": jnp.cos(mod),
+            "atan2": jnp.arctan2(x, y),
+            "pow": jnp.power(jnp.abs(x), jnp.clip(y, -4, 4)),
+            "log1p": jnp.log1p(jnp.abs(x)),
+            "expm1": jnp.expm1(mod),
+            "logistic": jax.nn.sigmoid(mod),
+            "tan": jnp.tan(unit),
+            "asin": jnp.arcsin(unit),
+            "acos": jnp.arccos(unit),
+            "atan": jnp.arctan(x),
+            "sinh": jnp.sinh(mod),
+            "cosh": jnp.cosh(mod),
+            "asinh": jnp.arcsinh(mod),
+            "acosh": jnp.arccosh(2.0 + jnp.abs(mod)),
+            "atanh": jnp.arctanh(0.99 * unit),
+            "exp2": jnp.exp2(mod),
+            "cbrt": jnp.cbrt(x),
+            "erf": jax.scipy.special.erf(mod),
+            "rsqrt": lax.rsqrt(x),
+            "pow_int": lax.integer_pow(mod, -2),
+            "pow5": lax.integer_pow(mod, 5),
         },
     }
     if x.dtype == jnp.float64:  # int64 and uint32 do not fit a float32 loop's lanes (refused, below)
@@ -105,17 +156,43 @@ def _ints(dtype):
 
 def _floats(dtype):
     fi = np.finfo(dtype)
-    edges = [np.nan, np.inf, -np.inf, 0.0, -0.0, 1.0, -1.0, 0.5, -2.5, float(fi.tiny) / 4, -float(fi.tiny) / 4, float(fi.max),
-             -float(fi.max), 2.0**31, -(2.0**31), 2.0**32, 2.0**63, -(2.0**63), 3e9, -0.7]
+    edges = [
+        np.nan,
+        np.inf,
+        -np.inf,
+        0.0,
+        -0.0,
+        1.0,
+        -1.0,
+        0.5,
+        -2.5,
+        float(fi.tiny) / 4,
+        -float(fi.tiny) / 4,
+        float(fi.max),
+        -float(fi.max),
+        2.0**31,
+        -(2.0**31),
+        2.0**32,
+        2.0**63,
+        -(2.0**63),
+        3e9,
+        -0.7,
+    ]
     width = 32 if dtype == np.float32 else 64
     one = st.one_of(st.sampled_from(edges), st.floats(allow_nan=True, allow_infinity=True, width=width))
     return st.lists(one, min_size=N, max_size=N).map(lambda v: np.array(v, dtype))
 
 
 # ----------------------------------------------------------------------------- integers
-@pytest.mark.parametrize("dtype, float_dtype", [
-    (np.int32, np.float64), (np.int64, np.float64), (np.uint32, np.float64), (np.int32, np.float32),
-])
+@pytest.mark.parametrize(
+    "dtype, float_dtype",
+    [
+        (np.int32, np.float64),
+        (np.int64, np.float64),
+        (np.uint32, np.float64),
+        (np.int32, np.float32),
+    ],
+)
 @settings(max_examples=25, deadline=None)
 @given(data=st.data())
 def test_integer_primitives_follow_xla(dtype, float_dtype, data):
@@ -164,22 +241,34 @@ def test_float_primitives_follow_xla(dtype, rtol, data):
     normal = (_flushed(x) == x) | np.isnan(x)
     normal &= (_flushed(y) == y) | np.isnan(y)
     for name, w in want["approx"].items():
-        np.testing.assert_allclose(_flushed(got["approx"][name])[normal], _flushed(w)[normal], rtol=rtol, atol=rtol,
-                                   equal_nan=True, err_msg=name)
+        np.testing.assert_allclose(
+            _flushed(got["approx"][name])[normal],
+            _flushed(w)[normal],
+            rtol=rtol,
+            atol=rtol,
+            equal_nan=True,
+            err_msg=name,
+        )
 
 
 def test_float_to_integer_saturates_as_xla():
     x = np.array([np.nan, np.inf, -np.inf, 1e300, -1e300, 2.0**31, -(2.0**31), 2.0**32, 2.0**63, -0.7, 2.9, -2.9] * 2)
     got, _ = _run(_float_body, (x, x), np.float64)
-    np.testing.assert_array_equal(got["ints"]["i32"][:12], [0, 2**31 - 1, -(2**31), 2**31 - 1, -(2**31), 2**31 - 1, -(2**31),
-                                                            2**31 - 1, 2**31 - 1, 0, 2, -2])
-    np.testing.assert_array_equal(got["ints"]["u32"][:12], [0, 2**32 - 1, 0, 2**32 - 1, 0, 2**31, 0, 2**32 - 1, 2**32 - 1, 0, 2, 0])
+    np.testing.assert_array_equal(
+        got["ints"]["i32"][:12],
+        [0, 2**31 - 1, -(2**31), 2**31 - 1, -(2**31), 2**31 - 1, -(2**31), 2**31 - 1, 2**31 - 1, 0, 2, -2],
+    )
+    np.testing.assert_array_equal(
+        got["ints"]["u32"][:12], [0, 2**32 - 1, 0, 2**32 - 1, 0, 2**31, 0, 2**32 - 1, 2**32 - 1, 0, 2, 0]
+    )
     i64 = np.iinfo(np.int64)
     np.testing.assert_array_equal(got["ints"]["i64"][:5], [0, i64.max, i64.min, i64.max, i64.min])
 
 
 # ----------------------------------------------------------------------------- refusals
-@pytest.mark.parametrize("dtype, float_dtype", [(np.int64, np.float32), (np.uint32, np.float32), (np.uint64, np.float64)])
+@pytest.mark.parametrize(
+    "dtype, float_dtype", [(np.int64, np.float32), (np.uint32, np.float32), (np.uint64, np.float64)]
+)
 def test_integers_the_lanes_cannot_hold_are_refused(dtype, float_dtype):
     carry = (np.zeros((), dtype), np.ones((), dtype))
     with pytest.raises(_native.NativeUnsupported, match=np.dtype(dtype).name):

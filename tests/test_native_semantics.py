@@ -32,8 +32,18 @@ LANES = 5  # not a whole SIMD vector in either precision: the padding lanes are 
 WIDTH = 4  # elements per drawn vector
 
 # Names the table accepts for other JAX versions or spellings; this JAX never emits them.
-_ALIASES = {"core_call", "closed_call", "copy_p", "custom_vjp_call_jaxpr", "custom_lin", "checkpoint", "scatter_add", "remat", "pjit",
-            "expand_dims"}  # remat: this JAX names jax.checkpoint "remat2", which the table lacks
+_ALIASES = {
+    "core_call",
+    "closed_call",
+    "copy_p",
+    "custom_vjp_call_jaxpr",
+    "custom_lin",
+    "checkpoint",
+    "scatter_add",
+    "remat",
+    "pjit",
+    "expand_dims",
+}  # remat: this JAX names jax.checkpoint "remat2", which the table lacks
 
 
 # ----------------------------------------------------------------------------- the rule table
@@ -89,26 +99,57 @@ _custom_vjp_square.defvjp(lambda x: (x * x, x), lambda x, g: (2.0 * x * g,))
 
 
 _FLOAT_OPS = {  # name -> f(a, b); one row of _float_body's output each
-    "sqrt": lambda a, b: jnp.sqrt(a), "rsqrt": lambda a, b: jax.lax.rsqrt(a), "exp": lambda a, b: jnp.exp(a),
-    "log": lambda a, b: jnp.log(a), "tanh": lambda a, b: jnp.tanh(a), "sin": lambda a, b: jnp.sin(a),
-    "cos": lambda a, b: jnp.cos(a), "tan": lambda a, b: jnp.tan(a), "asin": lambda a, b: jnp.arcsin(a),
-    "acos": lambda a, b: jnp.arccos(a), "atan": lambda a, b: jnp.arctan(a), "sinh": lambda a, b: jnp.sinh(a),
-    "cosh": lambda a, b: jnp.cosh(a), "asinh": lambda a, b: jnp.arcsinh(a), "acosh": lambda a, b: jnp.arccosh(a),
-    "atanh": lambda a, b: jnp.arctanh(a), "log1p": lambda a, b: jnp.log1p(a), "expm1": lambda a, b: jnp.expm1(a),
-    "exp2": lambda a, b: jnp.exp2(a), "cbrt": lambda a, b: jnp.cbrt(a), "erf": lambda a, b: jax.lax.erf(a),
-    "abs": lambda a, b: jnp.abs(a), "floor": lambda a, b: jnp.floor(a), "ceil": lambda a, b: jnp.ceil(a),
-    "logistic": lambda a, b: jax.nn.sigmoid(a), "sign": lambda a, b: jnp.sign(a), "neg": lambda a, b: -a,
-    "square": lambda a, b: jnp.square(a), "is_finite": lambda a, b: jnp.isfinite(a).astype(a.dtype),
-    "integer_pow3": lambda a, b: a**3, "integer_pow-2": lambda a, b: a**-2, "round_even": lambda a, b: jnp.round(a),
-    "round_away": lambda a, b: jax.lax.round(a), "trunc": lambda a, b: jnp.trunc(a),
+    "sqrt": lambda a, b: jnp.sqrt(a),
+    "rsqrt": lambda a, b: jax.lax.rsqrt(a),
+    "exp": lambda a, b: jnp.exp(a),
+    "log": lambda a, b: jnp.log(a),
+    "tanh": lambda a, b: jnp.tanh(a),
+    "sin": lambda a, b: jnp.sin(a),
+    "cos": lambda a, b: jnp.cos(a),
+    "tan": lambda a, b: jnp.tan(a),
+    "asin": lambda a, b: jnp.arcsin(a),
+    "acos": lambda a, b: jnp.arccos(a),
+    "atan": lambda a, b: jnp.arctan(a),
+    "sinh": lambda a, b: jnp.sinh(a),
+    "cosh": lambda a, b: jnp.cosh(a),
+    "asinh": lambda a, b: jnp.arcsinh(a),
+    "acosh": lambda a, b: jnp.arccosh(a),
+    "atanh": lambda a, b: jnp.arctanh(a),
+    "log1p": lambda a, b: jnp.log1p(a),
+    "expm1": lambda a, b: jnp.expm1(a),
+    "exp2": lambda a, b: jnp.exp2(a),
+    "cbrt": lambda a, b: jnp.cbrt(a),
+    "erf": lambda a, b: jax.lax.erf(a),
+    "abs": lambda a, b: jnp.abs(a),
+    "floor": lambda a, b: jnp.floor(a),
+    "ceil": lambda a, b: jnp.ceil(a),
+    "logistic": lambda a, b: jax.nn.sigmoid(a),
+    "sign": lambda a, b: jnp.sign(a),
+    "neg": lambda a, b: -a,
+    "square": lambda a, b: jnp.square(a),
+    "is_finite": lambda a, b: jnp.isfinite(a).astype(a.dtype),
+    "integer_pow3": lambda a, b: a**3,
+    "integer_pow-2": lambda a, b: a**-2,
+    "round_even": lambda a, b: jnp.round(a),
+    "round_away": lambda a, b: jax.lax.round(a),
+    "trunc": lambda a, b: jnp.trunc(a),
     "relu": lambda a, b: jax.nn.relu(a),
-    "add": lambda a, b: a + b, "sub": lambda a, b: a - b, "mul": lambda a, b: a * b, "div": lambda a, b: a / b,
-    "max": lambda a, b: jnp.maximum(a, b), "min": lambda a, b: jnp.minimum(a, b),
-    "atan2": lambda a, b: jnp.arctan2(a, b), "pow": lambda a, b: jnp.power(a, b), "rem": lambda a, b: jnp.fmod(a, b),
+    "add": lambda a, b: a + b,
+    "sub": lambda a, b: a - b,
+    "mul": lambda a, b: a * b,
+    "div": lambda a, b: a / b,
+    "max": lambda a, b: jnp.maximum(a, b),
+    "min": lambda a, b: jnp.minimum(a, b),
+    "atan2": lambda a, b: jnp.arctan2(a, b),
+    "pow": lambda a, b: jnp.power(a, b),
+    "rem": lambda a, b: jnp.fmod(a, b),
     "clamp": lambda a, b: jnp.clip(a, -1.0, b),
-    "eq": lambda a, b: jnp.where(a == b, a, b), "ne": lambda a, b: jnp.where(a != b, a, b),
-    "lt": lambda a, b: jnp.where(a < b, a, b), "le": lambda a, b: jnp.where(a <= b, a, b),
-    "gt": lambda a, b: jnp.where(a > b, a, b), "ge": lambda a, b: jnp.where(a >= b, a, b),
+    "eq": lambda a, b: jnp.where(a == b, a, b),
+    "ne": lambda a, b: jnp.where(a != b, a, b),
+    "lt": lambda a, b: jnp.where(a < b, a, b),
+    "le": lambda a, b: jnp.where(a <= b, a, b),
+    "gt": lambda a, b: jnp.where(a > b, a, b),
+    "ge": lambda a, b: jnp.where(a >= b, a, b),
 }
 _FLOAT_ROWS = list(_FLOAT_OPS)
 
@@ -130,10 +171,31 @@ def _int_body(c):
     """The integer rules (``d`` is never zero: XLA's integer division by zero is not C++'s)."""
     i, d, _ = c
     ops = [
-        i + d, i - d, i * d, i // d, jax.lax.div(i, d), jax.lax.rem(i, d), i % d, jnp.maximum(i, d), jnp.minimum(i, d),
-        i & d, i | d, i ^ d, ~i, -i, jnp.abs(i), jnp.sign(i), i**2, jnp.clip(i, -7, d),
-        jnp.where(i < d, 1, 0), jnp.where(i <= d, 1, 0), jnp.where(i == d, 1, 0), jnp.where(i != d, 1, 0),
-        jnp.where(i > d, 1, 0), jnp.where(i >= d, 1, 0), jnp.int32(3) * i - 1,
+        i + d,
+        i - d,
+        i * d,
+        i // d,
+        jax.lax.div(i, d),
+        jax.lax.rem(i, d),
+        i % d,
+        jnp.maximum(i, d),
+        jnp.minimum(i, d),
+        i & d,
+        i | d,
+        i ^ d,
+        ~i,
+        -i,
+        jnp.abs(i),
+        jnp.sign(i),
+        i**2,
+        jnp.clip(i, -7, d),
+        jnp.where(i < d, 1, 0),
+        jnp.where(i <= d, 1, 0),
+        jnp.where(i == d, 1, 0),
+        jnp.where(i != d, 1, 0),
+        jnp.where(i > d, 1, 0),
+        jnp.where(i >= d, 1, 0),
+        jnp.int32(3) * i - 1,
     ]
     return i, d, jnp.stack([o.astype(i.dtype) for o in ops])
 
@@ -168,13 +230,36 @@ def _struct_body(c):
     sel = jax.lax.select_n(jnp.clip(k, 0, 2).astype(jnp.int32), a, -a, a * a)
     call = jax.jit(lambda v: v + 1.0)(a) + _custom_vjp_square(a)
     grad = jax.grad(lambda v: jnp.sum(v * v + jnp.sin(v)))(a)  # add_any
-    misc = jax.lax.optimization_barrier(a) + jnp.copy(a) + jax.lax.reduce_precision(
-        a, exponent_bits=np.finfo(a.dtype).nexp, mantissa_bits=np.finfo(a.dtype).nmant)
+    misc = (
+        jax.lax.optimization_barrier(a)
+        + jnp.copy(a)
+        + jax.lax.reduce_precision(a, exponent_bits=np.finfo(a.dtype).nexp, mantissa_bits=np.finfo(a.dtype).nmant)
+    )
     ex = jnp.expand_dims(a, 0)[0] + jnp.squeeze(a[None, :], 0)
-    flat = jnp.concatenate([
-        S.reshape(-1), T.reshape(-1), st_.reshape(-1), sl, red, iota, dyn, upd, g, sc, am, br, sw, loop, sel, call,
-        grad, misc, ex, jnp.broadcast_to(a[0], (2,)),
-    ])
+    flat = jnp.concatenate(
+        [
+            S.reshape(-1),
+            T.reshape(-1),
+            st_.reshape(-1),
+            sl,
+            red,
+            iota,
+            dyn,
+            upd,
+            g,
+            sc,
+            am,
+            br,
+            sw,
+            loop,
+            sel,
+            call,
+            grad,
+            misc,
+            ex,
+            jnp.broadcast_to(a[0], (2,)),
+        ]
+    )
     return a, M, k, flat
 
 
@@ -182,8 +267,25 @@ def _struct_body(c):
 def _specials(dtype):
     fi = np.finfo(dtype)
     tiny_sub = fi.smallest_subnormal
-    return [np.nan, np.inf, -np.inf, 0.0, -0.0, tiny_sub, -tiny_sub, 7 * tiny_sub, fi.tiny, -fi.tiny, 1.0, -1.0,
-            0.5, -0.5, 2.5, -2.5, 3.0]
+    return [
+        np.nan,
+        np.inf,
+        -np.inf,
+        0.0,
+        -0.0,
+        tiny_sub,
+        -tiny_sub,
+        7 * tiny_sub,
+        fi.tiny,
+        -fi.tiny,
+        1.0,
+        -1.0,
+        0.5,
+        -0.5,
+        2.5,
+        -2.5,
+        3.0,
+    ]
 
 
 def _floats(dtype):
@@ -327,7 +429,9 @@ def test_sign_at_zero_and_nan(dtype):
     assert_same_values(got, want, 0)
 
 
-@pytest.mark.xfail(strict=True, reason="the native float64 log reads a subnormal as a number; XLA flushes it to zero (log = -inf)")
+@pytest.mark.xfail(
+    strict=True, reason="the native float64 log reads a subnormal as a number; XLA flushes it to zero (log = -inf)"
+)
 def test_log_of_a_subnormal_is_minus_infinity():
     tiny = np.finfo(np.float64).smallest_subnormal
     got, want = _run_both(_log, np.array([tiny, 7 * tiny, -tiny], np.float64), np.float64)
@@ -335,8 +439,11 @@ def test_log_of_a_subnormal_is_minus_infinity():
 
 
 @DTYPES
-@pytest.mark.xfail(strict=True, reason="native sign of a subnormal returns the subnormal itself (it compares equal to "
-                   "zero with denormals flushed); XLA gives a signed zero")
+@pytest.mark.xfail(
+    strict=True,
+    reason="native sign of a subnormal returns the subnormal itself (it compares equal to "
+    "zero with denormals flushed); XLA gives a signed zero",
+)
 def test_sign_of_a_subnormal_is_a_signed_zero(dtype):
     tiny = np.finfo(dtype).smallest_subnormal
     got, want = _run_both(_sign, np.array([tiny, -tiny, 3 * tiny], dtype), dtype)
@@ -344,7 +451,9 @@ def test_sign_of_a_subnormal_is_a_signed_zero(dtype):
 
 
 @DTYPES
-@pytest.mark.xfail(strict=True, reason="native max/min pick the second operand on a tie, so max(+0, -0) can be -0; XLA orders -0 < +0")
+@pytest.mark.xfail(
+    strict=True, reason="native max/min pick the second operand on a tie, so max(+0, -0) can be -0; XLA orders -0 < +0"
+)
 def test_max_and_min_order_signed_zeros(dtype):
     a = np.array([0.0, -0.0, 0.0, -0.0], dtype)
     b = np.array([-0.0, 0.0, 0.0, -0.0], dtype)
@@ -353,7 +462,9 @@ def test_max_and_min_order_signed_zeros(dtype):
         assert_same_values(g, w, 0)
 
 
-@pytest.mark.xfail(strict=True, reason="a native sum of -0.0 terms is -0.0; XLA's reduce_sum starts from +0.0 and gives +0.0")
+@pytest.mark.xfail(
+    strict=True, reason="a native sum of -0.0 terms is -0.0; XLA's reduce_sum starts from +0.0 and gives +0.0"
+)
 def test_sum_of_negative_zeros_is_positive_zero():
     a = np.full((LANES, WIDTH), -0.0)
     got, want = _run_both(_sum, a, np.float64)
@@ -374,8 +485,11 @@ def test_scatter_add_follows_xla(data):
     assert_same_values(got, want, _TOL[np.dtype(dtype)], zero_sign=False)
 
 
-@pytest.mark.xfail(strict=True, reason="scatter-add in a float32 loop: the scalariser binds the index map with "
-                   "float64 operands and fails with an MLIR verifier error")
+@pytest.mark.xfail(
+    strict=True,
+    reason="scatter-add in a float32 loop: the scalariser binds the index map with "
+    "float64 operands and fails with an MLIR verifier error",
+)
 def test_scatter_add_builds_in_float32():
     _native.NativeLoop(_scatter_add_body, np.zeros(WIDTH, np.float32), np.float32)
 
@@ -393,7 +507,9 @@ def _max_min(c):
     return jnp.maximum(a, b), jnp.minimum(a, b)
 
 
-@pytest.mark.xfail(strict=True, reason="the scalariser folds x * 0 (a literal zero) to 0, but NaN * 0 and inf * 0 are NaN in XLA")
+@pytest.mark.xfail(
+    strict=True, reason="the scalariser folds x * 0 (a literal zero) to 0, but NaN * 0 and inf * 0 are NaN in XLA"
+)
 def test_multiplying_by_a_literal_zero_keeps_nan():
     def body(c):
         return c * 0.0 + 1.0

@@ -32,7 +32,7 @@ def _rotation(axis, angle) -> np.ndarray:
     return np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * (K @ K)
 
 
-def synthetic_trajectory(n=401, t_final=2.0, R0=np.eye(3), target_attitude=HEADING_90, manoeuvre=1.0, meta=True):
+def synthetic_trajectory(n=401, t_final=2.0, R0=np.eye(3), target_attitude=HEADING_90, manoeuvre=1.0, meta=True):  # noqa: B008  (never mutated)
     """A smooth run from x0 = (1, 1, 1) to 0 whose attitude turns from ``R0`` to ``target_attitude``.
 
     The rotation is complete after the fraction ``manoeuvre`` of the run (then holds).
@@ -50,8 +50,14 @@ def synthetic_trajectory(n=401, t_final=2.0, R0=np.eye(3), target_attitude=HEADI
     s = np.clip(t / (manoeuvre * t_final), 0.0, 1.0)
     R = R0 @ _rotation(axis, angle * s)
     return Trajectory(
-        t=t, x=x, v=v, R=R, w=np.zeros((n, 3)), z=np.zeros((n, 3)),
-        u=np.full(n, 19.62) + np.exp(-t), tau=np.column_stack([np.sin(5 * t), np.cos(5 * t), t]) * np.exp(-t)[:, None],
+        t=t,
+        x=x,
+        v=v,
+        R=R,
+        w=np.zeros((n, 3)),
+        z=np.zeros((n, 3)),
+        u=np.full(n, 19.62) + np.exp(-t),
+        tau=np.column_stack([np.sin(5 * t), np.cos(5 * t), t]) * np.exp(-t)[:, None],
         diagnostics={},
         meta={"target": {"position": [0.0, 0.0, 0.0], "attitude": target_attitude.tolist()}} if meta else {},
     )
@@ -149,7 +155,8 @@ def test_empty_and_clashing_labels_raise(cases, tmp_path):
 
 
 @pytest.mark.parametrize(
-    "label, slug", [("Case 1 (upright)", "case-1-upright"), ("Disturbed case 1!", "disturbed-case-1"), ("A_b  C", "a-b-c")]
+    "label, slug",
+    [("Case 1 (upright)", "case-1-upright"), ("Disturbed case 1!", "disturbed-case-1"), ("A_b  C", "a-b-c")],
 )
 def test_slug(label, slug):
     assert _slug(label) == slug
@@ -213,7 +220,9 @@ def test_decimation_keeps_ends_and_bounds_the_count(n):
 
 def test_decimation_follows_fast_manoeuvres():
     """A flip in the first 1 % of the run keeps far more than 1 % of the samples."""
-    traj = synthetic_trajectory(n=45001, t_final=45.0, R0=np.diag([1.0, -1.0, -1.0]), target_attitude=np.eye(3), manoeuvre=0.01)
+    traj = synthetic_trajectory(
+        n=45001, t_final=45.0, R0=np.diag([1.0, -1.0, -1.0]), target_attitude=np.eye(3), manoeuvre=0.01
+    )
     idx = _decimation_indices(traj)
     in_flip = np.count_nonzero(traj.t[idx] <= 0.45)
     assert in_flip > 0.2 * len(idx)

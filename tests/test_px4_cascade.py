@@ -24,8 +24,8 @@ import numpy as np
 import pytest
 
 import vtolpc as v
-from vtolpc.analysis.comparison import comparison_metrics
 from _support import central_diff, rodrigues_np
+from vtolpc.analysis.comparison import comparison_metrics
 
 D_OFF = dict(mpc_xy_vel_d_acc=0.0, mpc_z_vel_d_acc=0.0, mc_rollrate_d=0.0, mc_pitchrate_d=0.0, mc_yawrate_d=0.0)
 DT = 5e-3
@@ -52,7 +52,9 @@ def test_filtered_derivatives_match_the_first_order_filter_in_closed_form():
     ctl = v.PX4Cascade()
     A, om, B, om2 = 2.0, 3.0, 1.5, 20.0
     a_v, a_w = ctl.velocity_cutoff, ctl.rate_cutoff
-    assert a_v == pytest.approx(2 * np.pi * 5.0) and a_w == pytest.approx(2 * np.pi * 30.0)  # MPC_VELD_LP, IMU_DGYRO_CUTOFF
+    assert a_v == pytest.approx(2 * np.pi * 5.0) and a_w == pytest.approx(
+        2 * np.pi * 30.0
+    )  # MPC_VELD_LP, IMU_DGYRO_CUTOFF
     axes = jnp.array([1.0, 0.0, 1.0])
 
     def signals(t):
@@ -79,7 +81,9 @@ def test_filtered_derivatives_match_the_first_order_filter_in_closed_form():
     np.testing.assert_allclose(s[:, 3], sw, atol=1e-9)
     np.testing.assert_array_equal(s[:, [1, 4]], 0.0)
     # the estimates the D terms use, at the integrated filter states
-    est = jax.jit(jax.vmap(lambda tt, ss: ctl.derivative_estimates(state(tt), jnp.concatenate([jnp.zeros(6), ss]))))(t, s)
+    est = jax.jit(jax.vmap(lambda tt, ss: ctl.derivative_estimates(state(tt), jnp.concatenate([jnp.zeros(6), ss]))))(
+        t, s
+    )
     vd, wd = (np.asarray(e) for e in est)
     for d, amp, w_, a, tail in ((vd, A, om, a_v, t > 20 / a_v), (wd, B, om2, a_w, t > 20 / a_w)):
         true = amp * w_ * np.cos(w_ * t)
@@ -112,7 +116,9 @@ def test_d_terms_enter_only_through_the_derivative_estimates():
         a, b, c = f_off(st, z_meas), f_off(st, z_other), f_on(st, z_meas)
         for k in ("thrust", "torque", "Td", "Rr", "wr"):
             np.testing.assert_array_equal(np.asarray(getattr(a, k)), np.asarray(getattr(b, k)), err_msg=k)
-            np.testing.assert_allclose(np.asarray(getattr(c, k)), np.asarray(getattr(a, k)), rtol=1e-13, atol=1e-13, err_msg=k)
+            np.testing.assert_allclose(
+                np.asarray(getattr(c, k)), np.asarray(getattr(a, k)), rtol=1e-13, atol=1e-13, err_msg=k
+            )
         np.testing.assert_allclose(np.asarray(c.z_dot[:6]), np.asarray(a.z_dot[:6]), rtol=1e-13, atol=1e-13)
         np.testing.assert_allclose(np.asarray(c.z_dot[6:]), 0.0, atol=1e-13)  # s = y: filters at rest
         # the rate D on its own: same velocity filter (estimate 0), rate filter off the measurement
@@ -187,7 +193,9 @@ def _rate_step(ctl, tau_m, t_final=1.0, h=1e-4):
         st = v.State(jnp.zeros(3), jnp.zeros(3), jnp.eye(3), w)
         _, w_dot = ctl.derivative_estimates(st, jnp.concatenate([jnp.zeros(9), s]))
         tau, i_dot = ctl.rate_control(rate_sp, w, i, w_dot)
-        return jnp.concatenate([jnp.linalg.solve(J, applied - jnp.cross(w, J @ w)), i_dot, w_dot, (tau - applied) / tau_m])
+        return jnp.concatenate(
+            [jnp.linalg.solve(J, applied - jnp.cross(w, J @ w)), i_dot, w_dot, (tau - applied) / tau_m]
+        )
 
     return np.asarray(jax.jit(lambda: _rk4(f, jnp.zeros(12), h, round(t_final / h)))())[:, 0]
 
@@ -224,7 +232,16 @@ def test_documented_digital_period_bound():
     bound = 2.0 / ((1.0 + ctl.torque_authority * ctl.mc_rollrate_d) * ctl.rate_cutoff)
     assert 1 / 200 < bound < 1 / 125
     sc = v.get_scenario("paper-case1")
-    traj = v.simulate(v.PX4Cascade(sc.vehicle, sc.target), sc.initial, t_final=20.0, dt=2.5e-3, control="digital", control_rate=200.0)
+    traj = v.simulate(
+        v.PX4Cascade(sc.vehicle, sc.target), sc.initial, t_final=20.0, dt=2.5e-3, control="digital", control_rate=200.0
+    )
     assert comparison_metrics(traj)["final_error_m"] < 0.01
     with pytest.raises(v.SimulationDiverged):
-        v.simulate(v.PX4Cascade(sc.vehicle, sc.target), sc.initial, t_final=20.0, dt=4e-3, control="digital", control_rate=125.0)
+        v.simulate(
+            v.PX4Cascade(sc.vehicle, sc.target),
+            sc.initial,
+            t_final=20.0,
+            dt=4e-3,
+            control="digital",
+            control_rate=125.0,
+        )

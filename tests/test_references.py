@@ -22,6 +22,11 @@ from hypothesis import strategies as st
 from numpy.polynomial import polynomial as npoly
 
 import vtolpc as vp
+from vtolpc.control.pmpc.tracking_authority import (
+    TrackingAuthorityError,
+    check_tracking_authority,
+    required_acceleration,
+)
 from vtolpc.references import (
     AbstractReference,
     Circle,
@@ -40,7 +45,6 @@ from vtolpc.references import (
     time_derivatives,
 )
 from vtolpc.references.minimum_snap import hermite_segments, snap_cost
-from vtolpc.control.pmpc.tracking_authority import TrackingAuthorityError, check_tracking_authority, required_acceleration
 
 ORDER = 4
 PLANES = ["xy", "xz", "yz", [[1.0, 1.0, 0.0], [0.0, 1.0, 1.0]]]
@@ -92,7 +96,9 @@ def test_figure_eight_derivatives_match_closed_form():
         for k in range(ORDER + 1):
             _, s1 = _rotate(np.cos(th), np.sin(th), k)
             _, s2 = _rotate(np.cos(2 * th), np.sin(2 * th), k)
-            expected = np.array([3.0 * w**k * s1, 1.0 * (2 * w) ** k * s2, 0.0]) + (np.array([0, 0, -2.0]) if k == 0 else 0)
+            expected = np.array([3.0 * w**k * s1, 1.0 * (2 * w) ** k * s2, 0.0]) + (
+                np.array([0, 0, -2.0]) if k == 0 else 0
+            )
             np.testing.assert_allclose(pos[k], expected, rtol=1e-12, atol=1e-12)
 
 
@@ -200,7 +206,9 @@ def _derivative_scale(times, waypoints, order):
     """A size for derivatives ``0..order`` of a curve through the waypoints: ``max|p|`` and
     ``max|p_{i+1} - p_i| / min T^k`` (never 0, so that "relative" means something at a zero)."""
     step = max(np.max(np.abs(np.diff(waypoints, axis=0))), 1.0)
-    return np.concatenate([[max(1.0, np.max(np.abs(waypoints)))], step / np.min(np.diff(times)) ** np.arange(1, order + 1)])
+    return np.concatenate(
+        [[max(1.0, np.max(np.abs(waypoints)))], step / np.min(np.diff(times)) ** np.arange(1, order + 1)]
+    )
 
 
 @eqx.filter_jit
@@ -332,7 +340,9 @@ def test_min_snap_from_csv_equals_python(tmp_path):
     yaw = [0.0, 0.5, 1.0, 0.2]
     with_yaw = tmp_path / "path.csv"
     with_yaw.write_text(
-        "t,x,y,z,yaw\n# comment\n" + "".join(f"{t},{p[0]},{p[1]},{p[2]},{y}\n" for t, p, y in zip(times, wp, yaw)) + "\n"
+        "t,x,y,z,yaw\n# comment\n"
+        + "".join(f"{t},{p[0]},{p[1]},{p[2]},{y}\n" for t, p, y in zip(times, wp, yaw))
+        + "\n"
     )
     bare = tmp_path / "bare.csv"
     bare.write_text("".join(f"{t}, {p[0]}, {p[1]}, {p[2]}\n" for t, p in zip(times, wp)))
@@ -447,7 +457,9 @@ def test_waypoint_times_must_increase_strictly(data, draw):
     i = draw.draw(st.integers(1, len(times) - 1))
     bad = times.copy()
     bad[i] = bad[i - 1] - draw.draw(st.sampled_from([0.0, 0.5]))
-    _raises(rf"times must be strictly increasing: waypoint {i} has t = .* not after waypoint {i - 1}", MinimumSnap, bad, wp)
+    _raises(
+        rf"times must be strictly increasing: waypoint {i} has t = .* not after waypoint {i - 1}", MinimumSnap, bad, wp
+    )
 
 
 @given(waypoint_sets(min_size=2, max_size=6), st.data())
@@ -560,7 +572,9 @@ def test_tracking_authority_input_checks():
     law, vehicle, ref = vp.NestedSaturation(), vp.Vehicle.paper(), SetPoint()
     with pytest.raises(TypeError, match="LinearPD has no outer saturation"):
         check_tracking_authority(vp.LinearPD(), ref, vehicle, [0.0])
-    _raises("mass_ratio must be m_true/m_nominal > 0", check_tracking_authority, law, ref, vehicle, [0.0], mass_ratio=-1.0)
+    _raises(
+        "mass_ratio must be m_true/m_nominal > 0", check_tracking_authority, law, ref, vehicle, [0.0], mass_ratio=-1.0
+    )
     _raises("reserve must be a finite number >= 0", check_tracking_authority, law, ref, vehicle, [0.0], reserve=-1.0)
     _raises("t_grid must be a non-empty 1-D array", required_acceleration, ref, [])
     with pytest.raises(TypeError, match="reference must be an AbstractReference"):

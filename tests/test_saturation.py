@@ -13,11 +13,11 @@ import math
 
 import jax
 import jax.numpy as jnp
-from jax.experimental import jet
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from jax.experimental import jet
 
 from vtolpc.control.saturation import AbstractSaturation, LinearZoneSaturation, TanhSaturation
 

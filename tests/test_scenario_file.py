@@ -23,7 +23,9 @@ def test_example_file_round_trips(name, tmp_path):
     assert sc.t_final == ref.t_final and settings.t_final == ref.t_final
     for k in ("disturbance", "measurement", "actuator"):
         assert describe_perturbation(getattr(sc, k)) == describe_perturbation(getattr(ref, k))
-    assert settings.kwargs() == dict(t_final=ref.t_final, dt=1e-3, control="continuous", control_rate=None, seed=0, delay=False)
+    assert settings.kwargs() == dict(
+        t_final=ref.t_final, dt=1e-3, control="continuous", control_rate=None, seed=0, delay=False
+    )
     assert "#" in text  # documented
 
 
@@ -53,7 +55,13 @@ BASE = v.scenario_toml("paper-case1")
         (lambda t: t.replace("mass = 2.0", "mass = -2.0"), "vehicle.mass"),
         (lambda t: t.replace("x = [1.0, 1.0, 1.0]", "x = [1.0, 1.0]"), "initial.x"),
         (lambda t: t.replace("R = [[1.0, 0.0, 0.0]", "R = [[2.0, 0.0, 0.0]"), "initial.R"),
-        (lambda t: t.replace("attitude = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]", "attitude = [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]"), "target.attitude"),
+        (
+            lambda t: t.replace(
+                "attitude = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]",
+                "attitude = [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]",
+            ),
+            "target.attitude",
+        ),
         (lambda t: t + "\n[controller]\nsaturation_bound = 10.0\n", "controller.saturation_bound"),
         (lambda t: t + "\n[controller]\ngains = { K9 = 1.0 }\n", "controller.gains"),
         (lambda t: t + '\n[[disturbance]]\ntype = "random"\nforce_bound = -0.5\n', "disturbance[0].force_bound"),
@@ -75,7 +83,10 @@ def test_malformed_files_are_rejected_naming_the_field(edit, field):
 
 
 def test_file_with_every_section_loads(tmp_path):
-    text = (BASE + """
+    text = (
+        (
+            BASE
+            + """
 [nominal]
 mass = 1.8
 inertia = [1.2416, 1.2416, 1.2416]
@@ -112,7 +123,11 @@ gyro_bias = [0.0, 0.0, 0.05]
 rotor_min = 0.0
 rotor_max = 0.2
 time_constant = 0.02
-""").replace('control = "continuous"', 'control = "digital"\ncontrol_rate = 500.0').replace("delay = false", "delay = true")
+"""
+        )
+        .replace('control = "continuous"', 'control = "digital"\ncontrol_rate = 500.0')
+        .replace("delay = false", "delay = true")
+    )
     sc, st = parse_scenario_toml(text)
     assert isinstance(sc.disturbance, v.Sum) and len(sc.disturbance.terms) == 3
     assert isinstance(sc.pmpc, v.NestedSaturationIntegral) and float(sc.nominal.mass) == 1.8
@@ -139,4 +154,8 @@ def test_cli_helpers(tmp_path):
     with pytest.raises(ValueError, match="--seed"):
         _cli_config.check_seed(-3)
     assert _cli_config.simulation_kwargs(sc, 3)["seed"] == 3
-    assert [label for label, _ in _cli_config.FIGURE3_CASES] == ["Case 1 (upright)", "Case 1 (disturbed)", "Case 2 (upside-down)"]
+    assert [label for label, _ in _cli_config.FIGURE3_CASES] == [
+        "Case 1 (upright)",
+        "Case 1 (disturbed)",
+        "Case 2 (upside-down)",
+    ]

@@ -22,9 +22,7 @@ from conftest import PAPER_DT, PAPER_T_FINAL
 
 def _max_state_error(a, b, stride_a=1, stride_b=1):
     """Largest difference in x, v, R, w between two trajectories at their common sample times."""
-    return max(
-        np.abs(getattr(a, k)[::stride_a] - getattr(b, k)[::stride_b]).max() for k in ("x", "v", "R", "w")
-    )
+    return max(np.abs(getattr(a, k)[::stride_a] - getattr(b, k)[::stride_b]).max() for k in ("x", "v", "R", "w"))
 
 
 # ----------------------------------------------------------------------------- order of accuracy
@@ -180,7 +178,9 @@ def test_closed_loop_is_equivariant_under_quarter_turns_and_translations(scenari
     Q = rot_z(np.pi / 2).round()  # exactly [[0,-1,0],[1,0,0],[0,0,1]]
     s0 = scenario1.initial
     tgt = v.Target(np.zeros(3), Q @ np.asarray(scenario1.target.attitude))
-    ctl_q = v.PositionController(controller1.pmpc, controller1.extraction, controller1.attitude, controller1.vehicle, tgt)
+    ctl_q = v.PositionController(
+        controller1.pmpc, controller1.extraction, controller1.attitude, controller1.vehicle, tgt
+    )
     init_q = v.State(Q @ np.asarray(s0.x), Q @ np.asarray(s0.v), Q @ np.asarray(s0.R), np.asarray(s0.w))
     rot = v.simulate(ctl_q, init_q, **kw)
     np.testing.assert_allclose(rot.x, base.x @ Q.T, atol=1e-10)
@@ -189,7 +189,9 @@ def test_closed_loop_is_equivariant_under_quarter_turns_and_translations(scenari
     np.testing.assert_allclose(rot.tau, base.tau, atol=1e-9)
     shift = np.array([10.0, -20.0, 5.0])
     tgt_s = v.Target(shift, scenario1.target.attitude)
-    ctl_s = v.PositionController(controller1.pmpc, controller1.extraction, controller1.attitude, controller1.vehicle, tgt_s)
+    ctl_s = v.PositionController(
+        controller1.pmpc, controller1.extraction, controller1.attitude, controller1.vehicle, tgt_s
+    )
     moved = v.simulate(ctl_s, s0._replace(x=np.asarray(s0.x) + shift), **kw)
     np.testing.assert_allclose(moved.x, base.x + shift, atol=1e-10)
     np.testing.assert_allclose(moved.R, base.R, atol=1e-12)
@@ -209,7 +211,9 @@ def test_falling_plant_raises_simulation_diverged(scenario1, controller1):
     it falls with acceleration in [8.33, 9.81] m/s^2, so |x| passes 50 m between 3.1 s and 3.5 s."""
     heavy = v.Vehicle(20.0, 1.2416 * np.eye(3))
     with pytest.raises(v.SimulationDiverged) as err:
-        v.simulate(controller1, scenario1.initial, plant=heavy, t_final=6.0, dt=4e-3, bounds=v.DivergenceBounds(position=50.0))
+        v.simulate(
+            controller1, scenario1.initial, plant=heavy, t_final=6.0, dt=4e-3, bounds=v.DivergenceBounds(position=50.0)
+        )
     e = err.value
     assert 3.1 < e.time < 3.5
     assert f"t = {e.time:.6g} s" in str(e)
@@ -250,13 +254,35 @@ def test_batch_and_simulate_apply_the_same_divergence_rule(scenario1, controller
     bounds = v.DivergenceBounds(position=float(np.linalg.norm(x0)) + 1.0)
     kw = dict(disturbance=v.ConstantDisturbance(force=(0.5, 0.0, 0.0)), delay=True) if perturbed else {}
     with pytest.raises(v.SimulationDiverged) as err:
-        v.simulate(controller1, scenario1.initial, plant=heavy, t_final=1.0, dt=4e-3, control=control, control_rate=rate,
-                   bounds=bounds, engine="xla", **kw)
+        v.simulate(
+            controller1,
+            scenario1.initial,
+            plant=heavy,
+            t_final=1.0,
+            dt=4e-3,
+            control=control,
+            control_rate=rate,
+            bounds=bounds,
+            engine="xla",
+            **kw,
+        )
     e = err.value
     cfg = SimulationConfig.make(1.0, 4e-3, control, rate)
     s0 = scenario1.initial
-    s = v.batch_summaries(controller1, heavy, x0[None], np.asarray(s0.v)[None], np.asarray(s0.R)[None],
-                          np.asarray(s0.w)[None], cfg, eps_x=0.05, eps_R_deg=2.0, bounds=bounds, engine="xla", **kw)
+    s = v.batch_summaries(
+        controller1,
+        heavy,
+        x0[None],
+        np.asarray(s0.v)[None],
+        np.asarray(s0.R)[None],
+        np.asarray(s0.w)[None],
+        cfg,
+        eps_x=0.05,
+        eps_R_deg=2.0,
+        bounds=bounds,
+        engine="xla",
+        **kw,
+    )
     k = int(s["bad_step"][0])
     assert k > 0 and e.time == pytest.approx(k * 4e-3, abs=1e-12)
     frozen = np.linalg.norm(e.state.x - np.asarray(controller1.target.position))

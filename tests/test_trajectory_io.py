@@ -86,7 +86,7 @@ def test_csv_header_columns_and_values(trajectory, tmp_path):
     path = trajectory.save(tmp_path / "run.csv")
     lines = path.read_text().splitlines()
     assert lines[0].startswith("# meta: ")
-    assert json.loads(lines[0][len("# meta: "):]) == trajectory.meta
+    assert json.loads(lines[0][len("# meta: ") :]) == trajectory.meta
     p = trajectory.z.shape[1]
     expected = (
         ["t", "x", "y", "z", "vx", "vy", "vz"]

@@ -146,8 +146,12 @@ def test_batched_summaries_equal_single_simulation(case2, ic, report, index):
     row = _rows(out)[index]
     R = ic.rotations()
     traj = vtolpc.simulate(
-        ctl, vtolpc.State(ic.x[index], ic.v[index], R[index], ic.w[index]),
-        t_final=T_FINAL, dt=DT, control="digital", control_rate=RATE,
+        ctl,
+        vtolpc.State(ic.x[index], ic.v[index], R[index], ic.w[index]),
+        t_final=T_FINAL,
+        dt=DT,
+        control="digital",
+        control_rate=RATE,
     )
     err = np.linalg.norm(traj.x, axis=1)
     outside = np.flatnonzero(err >= VCFG.eps_x)
@@ -263,7 +267,9 @@ def test_nan_sample_does_not_poison_its_chunk(case2, ic, report):
             np.testing.assert_array_equal(s[k][[0, 1, 3]], ref[k][[0, 1, 3]])
     # a sample that leaves the bounds mid-run is flagged with its step and frozen
     tight = vtolpc.DivergenceBounds(position=1.9)
-    s = batch_summaries(ctl, sc.vehicle, ic.x[:4], ic.v[:4], R[:4], ic.w[:4], cfg, eps_x=0.05, eps_R_deg=2.0, bounds=tight)
+    s = batch_summaries(
+        ctl, sc.vehicle, ic.x[:4], ic.v[:4], R[:4], ic.w[:4], cfg, eps_x=0.05, eps_R_deg=2.0, bounds=tight
+    )
     assert s["bad_step"][1] > 0 and s["bad_step"][0] == -1  # upside-down falls past |x| = 1.9 m
     assert np.all(np.isfinite(s["max_z"]))
 
@@ -274,9 +280,26 @@ def test_cli_verify(report, tmp_path):
 
     runner = CliRunner()
     args = [
-        "verify", "paper-case2", "--samples", str(N), "--t-final", str(T_FINAL), "--dt", str(DT),
-        "--control-rate", str(RATE), "--chunk", str(CHUNK), "--seed", "3", "--max-speed", "0.5",
-        "--max-rate", "1.0", "--out", str(tmp_path / "v"),
+        "verify",
+        "paper-case2",
+        "--samples",
+        str(N),
+        "--t-final",
+        str(T_FINAL),
+        "--dt",
+        str(DT),
+        "--control-rate",
+        str(RATE),
+        "--chunk",
+        str(CHUNK),
+        "--seed",
+        "3",
+        "--max-speed",
+        "0.5",
+        "--max-rate",
+        "1.0",
+        "--out",
+        str(tmp_path / "v"),
     ]
     res = runner.invoke(app, args + ["--max-chunks", "1"])
     assert res.exit_code == 0, res.output
@@ -286,7 +309,9 @@ def test_cli_verify(report, tmp_path):
     assert "converged 8/8" in res.stdout
     summary = json.loads((tmp_path / "v" / "summary.json").read_text())
     assert summary["fraction_converged"] == 1.0
-    assert (tmp_path / "v" / "samples.csv").read_text().splitlines()[1:] == (report[0] / "samples.csv").read_text().splitlines()[1:]
+    assert (tmp_path / "v" / "samples.csv").read_text().splitlines()[1:] == (
+        report[0] / "samples.csv"
+    ).read_text().splitlines()[1:]
     # re-run the samples from the CSV
     res = runner.invoke(app, args[:-1] + [str(tmp_path / "w"), "--initial", str(report[0] / "samples.csv")])
     assert res.exit_code == 0, res.output
@@ -369,7 +394,15 @@ def test_paired_comparison_reports_each_controller_as_alone(paired, report):
     ref_out, ref = report
     assert (out / "paper" / "samples.csv").read_bytes() == (ref_out / "samples.csv").read_bytes()
     assert (out / "samples.csv").read_bytes() == (ref_out / "samples.csv").read_bytes()
-    for key in ("samples", "converged", "fraction_converged", "ci95", "settle_time_quantiles", "failing_indices", "worst_cases"):
+    for key in (
+        "samples",
+        "converged",
+        "fraction_converged",
+        "ci95",
+        "settle_time_quantiles",
+        "failing_indices",
+        "worst_cases",
+    ):
         assert summary[key] == ref[key], key
     alone = json.loads((out / "hemisphere" / "summary.json").read_text())
     rows = {r["controller"]: r for r in summary["comparison"]["rows"]}
@@ -389,7 +422,10 @@ def test_paired_counts_and_mcnemar(paired):
     (p,) = summary["comparison"]["paired"]
     a, b = conv["paper"], conv["hemisphere"]
     assert (p["both"], p["only_reference"], p["only_other"], p["neither"]) == (
-        int(np.sum(a & b)), int(np.sum(a & ~b)), int(np.sum(~a & b)), int(np.sum(~a & ~b))
+        int(np.sum(a & b)),
+        int(np.sum(a & ~b)),
+        int(np.sum(~a & b)),
+        int(np.sum(~a & ~b)),
     )
     assert p["only_reference"] >= 2 and 1 in p["only_reference_indices"] and 2 in p["only_reference_indices"]
     m = p["only_reference"] + p["only_other"]
@@ -443,9 +479,9 @@ def test_float32_keeps_every_registered_controller_in_float32():
     silently run in float64, or fail the loop's carry types)."""
     import jax
 
-    from vtolpc.sim.batch import _batch, cast_floats
     from vtolpc.analysis.comparison import build_comparison_controller
     from vtolpc.control.registry import CONTROLLERS
+    from vtolpc.sim.batch import _batch, cast_floats
 
     sc = vtolpc.get_scenario("paper-case2")
     f32 = lambda *shape: jax.ShapeDtypeStruct(shape, jnp.float32)  # noqa: E731
@@ -457,10 +493,29 @@ def test_float32_keeps_every_registered_controller_in_float32():
             with jax.numpy_dtype_promotion("strict"):
                 out = jax.eval_shape(
                     lambda c, pl, x, v, R, w, z: _batch(
-                        c, pl, x, v, R, w, z, 1e-3, 0.05, 0.99, (1e3, 1e3, 1e3), (jnp.eye(3, dtype=jnp.float32), 0.5, -0.5),
-                        n_steps=4, substeps=substeps, control=control,
+                        c,
+                        pl,
+                        x,
+                        v,
+                        R,
+                        w,
+                        z,
+                        1e-3,
+                        0.05,
+                        0.99,
+                        (1e3, 1e3, 1e3),
+                        (jnp.eye(3, dtype=jnp.float32), 0.5, -0.5),
+                        n_steps=4,
+                        substeps=substeps,
+                        control=control,
                     ),
-                    ctl, plant, f32(2, 3), f32(2, 3), f32(2, 3, 3), f32(2, 3), f32(2, p),
+                    ctl,
+                    plant,
+                    f32(2, 3),
+                    f32(2, 3),
+                    f32(2, 3, 3),
+                    f32(2, 3),
+                    f32(2, p),
                 )
             for key, leaf in out.items():
                 assert leaf.dtype in (jnp.float32, jnp.int32), (name, control, key, leaf.dtype)
@@ -543,10 +598,27 @@ def test_worst_case_reruns_with_simulate_initial(report, tmp_path):
     rows = _rows(out)
     k = 1  # upside-down: the largest fall
     traj_path = tmp_path / "k.npz"
-    res = CliRunner().invoke(app, [
-        "simulate", "paper-case2", "--initial", str(out / "samples.csv"), "--row", str(k), "--t-final", str(T_FINAL),
-        "--dt", str(DT), "--control", "digital", "--control-rate", str(RATE), "--out", str(traj_path),
-    ])
+    res = CliRunner().invoke(
+        app,
+        [
+            "simulate",
+            "paper-case2",
+            "--initial",
+            str(out / "samples.csv"),
+            "--row",
+            str(k),
+            "--t-final",
+            str(T_FINAL),
+            "--dt",
+            str(DT),
+            "--control",
+            "digital",
+            "--control-rate",
+            str(RATE),
+            "--out",
+            str(traj_path),
+        ],
+    )
     assert res.exit_code == 0, res.output
     traj = vtolpc.Trajectory.load(traj_path)
     assert np.max(traj.x[:, 2]) == pytest.approx(float(rows[k]["max_z"]), rel=1e-9, abs=1e-9)
@@ -574,15 +646,24 @@ def test_batched_perturbed_summaries_equal_simulate_with_the_samples_seed(contro
     s = batch_summaries(ctl, sc.vehicle, ic.x, ic.v, R, ic.w, cfg, eps_x=0.05, eps_R_deg=2.0, seeds=seeds, **kw)
     for i in range(3):
         traj = vtolpc.simulate(
-            ctl, vtolpc.State(ic.x[i], ic.v[i], R[i], ic.w[i]), plant=sc.vehicle, t_final=1.0, dt=DT, control=control,
-            control_rate=rate, seed=int(seeds[i]), **kw,
+            ctl,
+            vtolpc.State(ic.x[i], ic.v[i], R[i], ic.w[i]),
+            plant=sc.vehicle,
+            t_final=1.0,
+            dt=DT,
+            control=control,
+            control_rate=rate,
+            seed=int(seeds[i]),
+            **kw,
         )
         assert s["max_z"][i] == pytest.approx(traj.x[:, 2].max(), rel=1e-12)
         assert s["max_thrust"][i] == pytest.approx(traj.u.max(), rel=1e-12)
         assert s["min_thrust"][i] == pytest.approx(traj.u.min(), rel=1e-12)
         assert s["max_torque"][i] == pytest.approx(np.linalg.norm(traj.tau, axis=1).max(), rel=1e-12)
         assert s["min_b3z"][i] == pytest.approx(traj.R[:, 2, 2].min(), abs=1e-12)
-        assert s["final_error"][i] == pytest.approx(np.linalg.norm(traj.x[-1] - np.asarray(sc.target.position)), rel=1e-9)
+        assert s["final_error"][i] == pytest.approx(
+            np.linalg.norm(traj.x[-1] - np.asarray(sc.target.position)), rel=1e-9
+        )
         assert s["bad_step"][i] == -1
     other = batch_summaries(ctl, sc.vehicle, ic.x, ic.v, R, ic.w, cfg, eps_x=0.05, eps_R_deg=2.0, seeds=seeds + 1, **kw)
     assert not np.array_equal(other["max_torque"], s["max_torque"])  # the seed matters
@@ -595,13 +676,18 @@ def test_verify_perturbed_scenario_names_each_samples_seed(tmp_path):
     ctl = sc.build_controller()
     pert = {"disturbance": sc.disturbance, "measurement": sc.measurement}
     ic4 = sample_initial_conditions(4, np.asarray(sc.initial.x), seed=2)
-    short = VerifyConfig(t_final=0.5, dt=DT, control="digital", control_rate=RATE, chunk=4, t_hold=0.1, eps_x=5.0, eps_R_deg=90.0)
+    short = VerifyConfig(
+        t_final=0.5, dt=DT, control="digital", control_rate=RATE, chunk=4, t_hold=0.1, eps_x=5.0, eps_R_deg=90.0
+    )
     a = run_verify(ctl, sc.vehicle, ic4, short, tmp_path / "a", perturbations=pert, seed=41)
-    b = run_verify(ctl, sc.vehicle, ic4, short, tmp_path / "b", perturbations=pert, seed=41)
+    run_verify(ctl, sc.vehicle, ic4, short, tmp_path / "b", perturbations=pert, seed=41)
     c = run_verify(ctl, sc.vehicle, ic4, short, tmp_path / "c", perturbations=pert, seed=42)
     assert _files(tmp_path / "a") == _files(tmp_path / "b")
     assert _files(tmp_path / "a")[1] != _files(tmp_path / "c")[1]
-    assert a["settings"]["perturbation_seed"] == 41 and set(a["settings"]["perturbations"]) == {"disturbance", "measurement"}
+    assert a["settings"]["perturbation_seed"] == 41 and set(a["settings"]["perturbations"]) == {
+        "disturbance",
+        "measurement",
+    }
     assert all(w["seed"] == 41 + w["index"] for w in a["worst_cases"])
     assert c["settings"]["perturbation_seed"] == 42
     with pytest.raises(ValueError, match="unknown perturbation"):
@@ -618,7 +704,9 @@ def test_float32_perturbed_loop_tracks_float64():
     cfg = SimulationConfig.make(2.0, DT, "digital", RATE)
     ic = sample_initial_conditions(3, np.asarray(sc.initial.x), radius=0.5, seed=4, special=False)
     R = ic.rotations()
-    kw = dict(eps_x=0.05, eps_R_deg=2.0, seeds=np.array([3, 4, 5]), disturbance=sc.disturbance, measurement=sc.measurement)
+    kw = dict(
+        eps_x=0.05, eps_R_deg=2.0, seeds=np.array([3, 4, 5]), disturbance=sc.disturbance, measurement=sc.measurement
+    )
     s64 = batch_summaries(ctl, sc.vehicle, ic.x, ic.v, R, ic.w, cfg, **kw)
     s32 = batch_summaries(ctl, sc.vehicle, ic.x, ic.v, R, ic.w, cfg, precision="float32", **kw)
     assert np.array_equal(s32["bad_step"], s64["bad_step"])
@@ -643,12 +731,21 @@ def test_tilt_criterion_for_a_heading_hold_law(tmp_path):
     tilt = run_verify(ctl, sc.vehicle, ic2, VerifyConfig(**base, attitude="tilt"), tmp_path / "tilt")
     assert full["converged"] == 0 and tilt["converged"] == 2
     R = ic2.rotations()
-    traj = vtolpc.simulate(ctl, vtolpc.State(x0[0], np.zeros(3), R[0], np.zeros(3)), plant=sc.vehicle,
-                           t_final=20.0, dt=DT, control="digital", control_rate=RATE)
+    traj = vtolpc.simulate(
+        ctl,
+        vtolpc.State(x0[0], np.zeros(3), R[0], np.zeros(3)),
+        plant=sc.vehicle,
+        t_final=20.0,
+        dt=DT,
+        control="digital",
+        control_rate=RATE,
+    )
     Rs = np.asarray(sc.target.attitude)  # paper case 1: R* = Rz(90 deg), so the held 60 deg is 30 deg off
     cos_tilt = float(Rs[:, 2] @ traj.R[-1][:, 2])
     cos_full = 0.5 * (float(np.trace(Rs.T @ traj.R[-1])) - 1.0)
     row = _rows(tmp_path / "tilt")[0]
     assert float(row["final_attitude_error_deg"]) == pytest.approx(np.degrees(np.arccos(min(1.0, cos_tilt))), abs=1e-6)
     full_deg = float(_rows(tmp_path / "full")[0]["final_attitude_error_deg"])
-    assert full_deg == pytest.approx(np.degrees(np.arccos(cos_full)), abs=1e-6) and full_deg == pytest.approx(30.0, abs=0.5)
+    assert full_deg == pytest.approx(np.degrees(np.arccos(cos_full)), abs=1e-6) and full_deg == pytest.approx(
+        30.0, abs=0.5
+    )

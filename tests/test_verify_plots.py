@@ -15,7 +15,6 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import vtolpc.verify.run as _verify
-from vtolpc.verify.run import INITIAL_COLUMNS, SPECIAL_ATTITUDES, InitialConditions
 from vtolpc.plots.verify import (
     FIGURE_NAMES,
     attitude_error_deg,
@@ -25,6 +24,7 @@ from vtolpc.plots.verify import (
     verify_figures,
     write_verify_plots,
 )
+from vtolpc.verify.run import INITIAL_COLUMNS, SPECIAL_ATTITUDES, InitialConditions
 
 # ----------------------------------------------------------------------------- helpers
 angles = st.floats(0.0, 180.0)
@@ -156,12 +156,17 @@ def _write_run(tmp_path, n=7):
     special = np.array([qq for _, qq in SPECIAL_ATTITUDES[:2]])
     q = np.concatenate([special, random_quats(n - 2, rng)])
     ic = InitialConditions(
-        x=rng.normal(size=(n, 3)), v=rng.normal(size=(n, 3)), q=q, w=rng.normal(size=(n, 3)),
+        x=rng.normal(size=(n, 3)),
+        v=rng.normal(size=(n, 3)),
+        q=q,
+        w=rng.normal(size=(n, 3)),
         labels=(SPECIAL_ATTITUDES[0][0], SPECIAL_ATTITUDES[1][0]) + ("",) * (n - 2),
     )
     t = synthetic_table(n, seed=5, q=q, z=ic.x[:, 2])
     m = {c: t[c] for c in _verify._METRIC_COLUMNS}
-    m["reason"] = np.where(m["converged"], "converged", np.where(m["diverged"], "diverged at 1 s", "settled outside the tolerance"))
+    m["reason"] = np.where(
+        m["converged"], "converged", np.where(m["diverged"], "diverged at 1 s", "settled outside the tolerance")
+    )
     m["max_z"] = m["max_z"].copy()
     m["max_z"][-1] = np.nan  # no healthy sample observed -> empty cell
     m["max_torque"] = m["max_torque"].copy()
@@ -210,7 +215,9 @@ def test_plots_regenerate_from_a_run_directory(tmp_path):
     assert [p.name for p in paths] == [f"{s}.png" for s in FIGURE_NAMES]
     ax = verify_figures({"paper": table})["settle_vs_attitude"].axes[0]
     ok = m["converged"] & np.isfinite(m["settle_time"])
-    np.testing.assert_allclose(offsets(by_gid(ax, "paper/converged")), np.column_stack([attitude_error_deg(ic.q)[ok], m["settle_time"][ok]]))
+    np.testing.assert_allclose(
+        offsets(by_gid(ax, "paper/converged")), np.column_stack([attitude_error_deg(ic.q)[ok], m["settle_time"][ok]])
+    )
 
 
 @pytest.mark.parametrize(
@@ -240,14 +247,18 @@ def test_settle_vs_attitude_plots_the_inputs():
     ax = fig.axes[0]
     angle = attitude_error_deg(np.column_stack([t[c] for c in ("qw", "qx", "qy", "qz")]))
     ok = t["converged"] & np.isfinite(t["settle_time"])
-    np.testing.assert_array_equal(offsets(by_gid(ax, "paper/converged")), np.column_stack([angle[ok], t["settle_time"][ok]]))
+    np.testing.assert_array_equal(
+        offsets(by_gid(ax, "paper/converged")), np.column_stack([angle[ok], t["settle_time"][ok]])
+    )
     fail = offsets(by_gid(ax, "paper/not_converged"))
     np.testing.assert_array_equal(fail[:, 0], angle[~t["converged"]])
     # failures all in one row above every settling time, inside the axes
     assert len(set(fail[:, 1])) == 1 and t["settle_time"][ok].max() < fail[0, 1] < ax.get_ylim()[1]
     assert ax.get_xlim() == (0.0, 180.0) and ax.get_ylim()[0] == 0.0
     assert legend_texts(ax) == [f"converged ({ok.sum()})", f"not converged ({(~t['converged']).sum()})"]
-    assert by_gid(ax, "paper/not_converged").get_facecolor()[0][:3] == pytest.approx((0.839, 0.153, 0.157), abs=1e-3)  # red
+    assert by_gid(ax, "paper/not_converged").get_facecolor()[0][:3] == pytest.approx(
+        (0.839, 0.153, 0.157), abs=1e-3
+    )  # red
     assert "(deg)" in ax.get_xlabel() and "(s)" in ax.get_ylabel() and "attitude error" in ax.get_title()
     assert ax.get_title().endswith("(paper)")  # a lone controller is named in the title
     assert any("left out" in s and "1" in s for s in all_texts(fig))
@@ -286,7 +297,8 @@ def test_histogram_uses_common_bins_and_counts_failures():
     pooled = np.concatenate([t["settle_time"][t["converged"]] for t in tables.values()])
     assert edges[0] <= pooled.min() and edges[-1] >= pooled.max()
     assert legend_texts(ax) == [
-        f"{name}: {t['converged'].sum()} converged, {(~t['converged']).sum()} not converged" for name, t in tables.items()
+        f"{name}: {t['converged'].sum()} converged, {(~t['converged']).sum()} not converged"
+        for name, t in tables.items()
     ]
     assert ax.get_xlabel() == "settling time (s)"
 
@@ -323,7 +335,10 @@ def test_all_samples_failed_still_draws_with_a_note(tmp_path):
     for stem in ("settle_vs_attitude", "settle_histogram"):
         assert any("no sample converged" in s for s in all_texts(figs[stem])), stem
     hist = figs["settle_histogram"].axes[0]
-    assert not hist.patches and legend_texts(hist) == ["a: 0 converged, 20 not converged", "b: 0 converged, 20 not converged"]
+    assert not hist.patches and legend_texts(hist) == [
+        "a: 0 converged, 20 not converged",
+        "b: 0 converged, 20 not converged",
+    ]
     assert offsets(by_gid(figs["settle_vs_attitude"].axes[0], "a/converged")).shape == (0, 2)
 
 

@@ -26,8 +26,27 @@ from vtolpc.verify.store import OutputDirectoryError, RunLock, chunk_sha256, loa
 
 VCFG = VerifyConfig(t_final=1.0, dt=0.01, control="digital", control_rate=100.0, t_hold=0.5, chunk=4, engine="xla")
 N = 8
-CLI_TINY = ["verify", "paper-case2", "--samples", str(N), "--t-final", "1", "--t-hold", "0.5", "--dt", "0.01",
-            "--control-rate", "100", "--chunk", "4", "--engine", "xla", "--threads", "1", "--no-plots"]
+CLI_TINY = [
+    "verify",
+    "paper-case2",
+    "--samples",
+    str(N),
+    "--t-final",
+    "1",
+    "--t-hold",
+    "0.5",
+    "--dt",
+    "0.01",
+    "--control-rate",
+    "100",
+    "--chunk",
+    "4",
+    "--engine",
+    "xla",
+    "--threads",
+    "1",
+    "--no-plots",
+]
 
 
 @pytest.fixture(scope="module")
@@ -46,7 +65,8 @@ def _snapshot(out: Path) -> dict:
     """Every file under ``out`` (the lock file aside): its bytes and modification time."""
     return {
         p.relative_to(out): (p.read_bytes(), p.stat().st_mtime_ns)
-        for p in sorted(out.rglob("*")) if p.is_file() and p.name != ".lock"
+        for p in sorted(out.rglob("*"))
+        if p.is_file() and p.name != ".lock"
     }
 
 
@@ -73,7 +93,9 @@ def _report(out: Path):
 def test_rerun_without_resume_or_overwrite_refuses_and_touches_nothing(case2, finished, tmp_path):
     out = _copy(finished, tmp_path / "run")
     before = _snapshot(out)
-    with pytest.raises(OutputDirectoryError, match=r"run.* holds the results of another verify run.*--resume.*--overwrite"):
+    with pytest.raises(
+        OutputDirectoryError, match=r"run.* holds the results of another verify run.*--resume.*--overwrite"
+    ):
         _run(case2, out)
     assert _snapshot(out) == before
     res = invoke(*CLI_TINY, "--seed", "3", "--max-speed", "0.5", "--out", out)
@@ -209,14 +231,36 @@ def test_the_cli_draws_the_figures_unless_no_plots(tmp_path):
 
 
 # ----------------------------------------------------------------------------- killed processes
-KILL_ARGS = ["paper-case2", "--samples", "64", "--t-final", "60", "--t-hold", "1", "--dt", "0.01",
-             "--control-rate", "100", "--chunk", "8", "--engine", "xla", "--no-plots", "--seed", "5"]
+KILL_ARGS = [
+    "paper-case2",
+    "--samples",
+    "64",
+    "--t-final",
+    "60",
+    "--t-hold",
+    "1",
+    "--dt",
+    "0.01",
+    "--control-rate",
+    "100",
+    "--chunk",
+    "8",
+    "--engine",
+    "xla",
+    "--no-plots",
+    "--seed",
+    "5",
+]
 
 
 def _cli(args, env, **kw):
     return subprocess.Popen(
-        [sys.executable, "-m", "vtolpc", "verify", *args], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-        start_new_session=True, **kw,
+        [sys.executable, "-m", "vtolpc", "verify", *args],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+        **kw,
     )
 
 

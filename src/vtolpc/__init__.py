@@ -156,18 +156,130 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 if TYPE_CHECKING:
-    from vtolpc.analysis import build_comparison_controller, compare, compare_position_laws, comparison_metrics, comparison_table, ComparisonResult, position_law_metrics, settling_time, simulate_position_laws, write_comparison
-    from vtolpc.control import AbstractAC, AbstractController, AbstractExtraction, AbstractPMPC, AbstractSaturation, ATTITUDE_LAWS, AuthorityLevel, build_attitude, build_controller, build_extraction, build_pmpc, build_position_law, build_saturation, ChaturvediAttitude, check_hover_authority, CONTROLLERS, controller_summary, ControllerSpec, ControlOutput, extract_attitude, EXTRACTION_MAPS, FixedHeadingExtraction, HeadingHoldExtraction, hover_deficit, HoverAuthorityError, HoverEquilibrium, LeeAttitude, LeeGeometricController, LinearPD, LinearZoneSaturation, NestedSaturation, NestedSaturationIntegral, OutsideClassWarning, PMPC_LAWS, POSITION_LAWS, PositionController, PositionLaw, PX4Cascade, QuaternionAttitude, reference_jet, SaturatedPD, SaturatedPID, SATURATIONS, TanhSaturation, TargetFacingExtraction, UnknownController, UnknownLaw
+    from vtolpc.analysis import (
+        ComparisonResult,
+        build_comparison_controller,
+        compare,
+        compare_position_laws,
+        comparison_metrics,
+        comparison_table,
+        position_law_metrics,
+        settling_time,
+        simulate_position_laws,
+        write_comparison,
+    )
+    from vtolpc.control import (
+        ATTITUDE_LAWS,
+        CONTROLLERS,
+        EXTRACTION_MAPS,
+        PMPC_LAWS,
+        POSITION_LAWS,
+        SATURATIONS,
+        AbstractAC,
+        AbstractController,
+        AbstractExtraction,
+        AbstractPMPC,
+        AbstractSaturation,
+        AuthorityLevel,
+        ChaturvediAttitude,
+        ControllerSpec,
+        ControlOutput,
+        FixedHeadingExtraction,
+        HeadingHoldExtraction,
+        HoverAuthorityError,
+        HoverEquilibrium,
+        LeeAttitude,
+        LeeGeometricController,
+        LinearPD,
+        LinearZoneSaturation,
+        NestedSaturation,
+        NestedSaturationIntegral,
+        OutsideClassWarning,
+        PositionController,
+        PositionLaw,
+        PX4Cascade,
+        QuaternionAttitude,
+        SaturatedPD,
+        SaturatedPID,
+        TanhSaturation,
+        TargetFacingExtraction,
+        UnknownController,
+        UnknownLaw,
+        build_attitude,
+        build_controller,
+        build_extraction,
+        build_pmpc,
+        build_position_law,
+        build_saturation,
+        check_hover_authority,
+        controller_summary,
+        extract_attitude,
+        hover_deficit,
+        reference_jet,
+    )
     from vtolpc.deploy import compile_feedback
-    from vtolpc.geometry import check_rotation, exp_so3, geodesic_angle, hat, is_rotation, log_so3, orthogonality_error, quaternion_from_rotation, random_rotation, rotation_from_quaternion, rotation_from_rpy, rpy_from_rotation, vee
-    from vtolpc.model import AbstractDisturbance, ConstantDisturbance, FunctionDisturbance, MeasurementNoise, QuadrotorMixer, RandomDisturbance, rigid_body_rates, SinusoidalGust, State, StepDisturbance, Sum, Target, Vehicle
-    from vtolpc.plots import plot_position_error_overlay, plot_trajectory, read_samples_csv, write_figure3, write_verify_plots
-    from vtolpc.scenarios import FIGURE3_CASES, figure3_trajectories, get_scenario, load_scenario_file, Scenario, scenario_names, scenario_toml, ScenarioFileError, SCENARIOS, UnknownScenario
+    from vtolpc.geometry import (
+        check_rotation,
+        exp_so3,
+        geodesic_angle,
+        hat,
+        is_rotation,
+        log_so3,
+        orthogonality_error,
+        quaternion_from_rotation,
+        random_rotation,
+        rotation_from_quaternion,
+        rotation_from_rpy,
+        rpy_from_rotation,
+        vee,
+    )
+    from vtolpc.model import (
+        AbstractDisturbance,
+        ConstantDisturbance,
+        FunctionDisturbance,
+        MeasurementNoise,
+        QuadrotorMixer,
+        RandomDisturbance,
+        SinusoidalGust,
+        State,
+        StepDisturbance,
+        Sum,
+        Target,
+        Vehicle,
+        rigid_body_rates,
+    )
+    from vtolpc.plots import (
+        plot_position_error_overlay,
+        plot_trajectory,
+        read_samples_csv,
+        write_figure3,
+        write_verify_plots,
+    )
+    from vtolpc.scenarios import (
+        FIGURE3_CASES,
+        SCENARIOS,
+        Scenario,
+        ScenarioFileError,
+        UnknownScenario,
+        figure3_trajectories,
+        get_scenario,
+        load_scenario_file,
+        scenario_names,
+        scenario_toml,
+    )
     from vtolpc.sim.batch import batch_summaries
-    from vtolpc.sim.simulate import DivergenceBounds, simulate, SimulationDiverged
+    from vtolpc.sim.simulate import DivergenceBounds, SimulationDiverged, simulate
     from vtolpc.sim.trajectory import Trajectory
     from vtolpc.verify.backends import DaskBackend, ThreadBackend
-    from vtolpc.verify.run import batch_throughput, InitialConditions, read_initial_csv, run_verify, sample_initial_conditions, VerifyConfig, wilson_interval
+    from vtolpc.verify.run import (
+        InitialConditions,
+        VerifyConfig,
+        batch_throughput,
+        read_initial_csv,
+        run_verify,
+        sample_initial_conditions,
+        wilson_interval,
+    )
 
 
 def __getattr__(name: str):

@@ -8,25 +8,25 @@ flown on every scenario, tabulated.
 
 from __future__ import annotations
 
-from vtolpc.analysis.metrics import (
-    settling_time,
-    tilt_deg,
-    peak_tilt_deg,
+from vtolpc.analysis.comparison import (
+    METRIC_COLUMNS,
+    ComparisonResult,
+    build_comparison_controller,
+    compare,
+    comparison_metrics,
+    comparison_table,
+    scenario_simulation_kwargs,
+    write_comparison,
 )
 from vtolpc.analysis.laws import (
-    simulate_position_laws,
-    position_law_metrics,
     compare_position_laws,
+    position_law_metrics,
+    simulate_position_laws,
 )
-from vtolpc.analysis.comparison import (
-    build_comparison_controller,
-    comparison_metrics,
-    scenario_simulation_kwargs,
-    compare,
-    ComparisonResult,
-    write_comparison,
-    comparison_table,
-    METRIC_COLUMNS,
+from vtolpc.analysis.metrics import (
+    peak_tilt_deg,
+    settling_time,
+    tilt_deg,
 )
 
 __all__ = [

@@ -219,15 +219,25 @@ def compare(
         for name, factory in ctls.items():
             ctl = factory(sc)
             if not isinstance(ctl, AbstractController):
-                raise TypeError(f"controller factory {name!r} returned {type(ctl).__name__}, not an AbstractController.")
+                raise TypeError(
+                    f"controller factory {name!r} returned {type(ctl).__name__}, not an AbstractController."
+                )
             tf = sc.t_final if t_final is None else t_final
             if progress is not None:
                 progress(f"{name} on {sc.name} ({tf:g} s) ...")
             meta = {"scenario": sc.name, "controller": name}
             run: Trajectory | SimulationDiverged
             try:
-                run = simulate(ctl, sc.initial, t_final=tf, dt=dt, control=control, control_rate=control_rate,  # type: ignore[arg-type]
-                               meta=meta, **scenario_simulation_kwargs(sc, seed))
+                run = simulate(
+                    ctl,
+                    sc.initial,
+                    t_final=tf,
+                    dt=dt,
+                    control=control,  # type: ignore[arg-type]
+                    control_rate=control_rate,
+                    meta=meta,
+                    **scenario_simulation_kwargs(sc, seed),
+                )
             except SimulationDiverged as exc:
                 run = exc
             runs[(name, sc.name)] = run

@@ -92,9 +92,16 @@ def simulate_position_laws(
     out: dict[str, Trajectory | SimulationDiverged] = {}
     for label, law in _laws(laws, saturation).items():
         ctl = sc.build_controller(pmpc=law)
-        meta = {"scenario": sc.name, "pmpc": label, "pmpc_class": type(law).__name__, "saturation": _saturation_name(law)}
+        meta = {
+            "scenario": sc.name,
+            "pmpc": label,
+            "pmpc_class": type(law).__name__,
+            "saturation": _saturation_name(law),
+        }
         try:
-            out[label] = simulate(ctl, sc.initial, plant=sc.vehicle, t_final=t_final, dt=dt, meta=meta, **simulate_kwargs)
+            out[label] = simulate(
+                ctl, sc.initial, plant=sc.vehicle, t_final=t_final, dt=dt, meta=meta, **simulate_kwargs
+            )
         except SimulationDiverged as exc:
             out[label] = exc
     return out
@@ -184,10 +191,13 @@ def compare_position_laws(
         }
         if isinstance(run, SimulationDiverged):
             row["status"] = f"diverged: {run}"
-            row.update(dict.fromkeys(("final_error", "settle_time", "peak_thrust", "peak_tilt_deg", "final_attitude_error_deg")))
+            row.update(
+                dict.fromkeys(
+                    ("final_error", "settle_time", "peak_thrust", "peak_tilt_deg", "final_attitude_error_deg")
+                )
+            )
         else:
             row["status"] = "ok"
             row.update(position_law_metrics(run, tolerance=tolerance))
         rows.append(row)
     return rows
-

@@ -5,7 +5,7 @@ The benchmark (and with it JAX) is imported inside the function (the start-up ti
 """
 
 import json
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 
@@ -19,12 +19,17 @@ _BATCH_SIZES = (1, 100, 1000, 10000)
 
 @reports_errors
 def bench(
-    repeats: Annotated[int, typer.Option("--repeats", min=1, help="Timed runs per measurement (the median is reported).")] = 5,
+    repeats: Annotated[
+        int, typer.Option("--repeats", min=1, help="Timed runs per measurement (the median is reported).")
+    ] = 5,
     t_final: options.t_final(hidden=True) = 30.0,
-    baseline: Annotated[bool, typer.Option("--baseline/--no-baseline", hidden=True, help="Time the SciPy reference.")] = True,
+    baseline: Annotated[
+        bool, typer.Option("--baseline/--no-baseline", hidden=True, help="Time the SciPy reference.")
+    ] = True,
     controller_calls: Annotated[int, typer.Option("--controller-calls", hidden=True, min=1)] = 2000,
     batch_sizes: Annotated[
-        Optional[list[int]], typer.Option("--batch-size", hidden=True, min=1, help="Batch sizes of the batched simulator (tests).")
+        list[int] | None,
+        typer.Option("--batch-size", hidden=True, min=1, help="Batch sizes of the batched simulator (tests)."),
     ] = None,
     batch: Annotated[bool, typer.Option("--batch/--no-batch", hidden=True, help="Time the batched simulator.")] = True,
 ):

@@ -28,19 +28,19 @@ import platform
 import statistics
 import sys
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from vtolpc import __version__
 import vtolpc.engines as engines
+from vtolpc import __version__
 from vtolpc.cache import compilation_cache_disabled
 from vtolpc.engines.toolchain import forced_isa, machine_isas, toolchain_record
+from vtolpc.model.vehicle import State, check_state, rigid_body_rates
 from vtolpc.scenarios.library import get_scenario
 from vtolpc.sim.simulate import SimulationConfig, _run, simulate
-from vtolpc.model.vehicle import State, check_state, rigid_body_rates
 
 __all__ = ["run_benchmark", "TARGETS"]
 
@@ -193,7 +193,9 @@ def run_benchmark(
 
     def sim(control, engine="auto"):
         rate = None if control == "continuous" else control_rate
-        return simulate(ctl, sc.initial, plant=plant, t_final=t_final, dt=dt, control=control, control_rate=rate, engine=engine)
+        return simulate(
+            ctl, sc.initial, plant=plant, t_final=t_final, dt=dt, control=control, control_rate=rate, engine=engine
+        )
 
     initial = check_state(sc.initial)  # as simulate() passes it, so the compiled scan is shared
 
@@ -295,13 +297,24 @@ def run_benchmark(
 
         workers = default_workers()
         say(f"timing the batched simulator for N = {list(batch_sizes)} ({workers} worker threads) ...")
+
         def batch_rows(precision, engine="auto"):
             tp = batch_throughput(
-                tuple(batch_sizes), t_final=batch_t_final, repeats=3, workers=workers, precision=precision, engine=engine
+                tuple(batch_sizes),
+                t_final=batch_t_final,
+                repeats=3,
+                workers=workers,
+                precision=precision,
+                engine=engine,
             )
             return [
-                {"n": int(n), "vehicle_steps_per_s": r["steps_per_s"], "seconds": r["seconds"], "compile_s": r["compile_s"],
-                 "engine": r["engine"]}
+                {
+                    "n": int(n),
+                    "vehicle_steps_per_s": r["steps_per_s"],
+                    "seconds": r["seconds"],
+                    "compile_s": r["compile_s"],
+                    "engine": r["engine"],
+                }
                 for n, r in tp.items()
             ]
 

@@ -9,7 +9,6 @@ from __future__ import annotations
 import math
 import os
 from pathlib import Path
-from typing import Optional
 
 from vtolpc.cli.errors import EXIT_FAILED, CLIError, option_names
 
@@ -39,7 +38,7 @@ def scenario(name: str):
         raise CLIError(str(exc)) from None
 
 
-def simulation_config(t_final: float, dt: float, control: str, control_rate: Optional[float]):
+def simulation_config(t_final: float, dt: float, control: str, control_rate: float | None):
     """The :class:`~vtolpc.sim.simulate.SimulationConfig` of ``--t-final --dt --control --control-rate``."""
     from vtolpc.sim.simulate import SimulationConfig
 

@@ -7,7 +7,7 @@ start-up time of ``vtolpc --help``).
 """
 
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 
@@ -31,10 +31,17 @@ def _known(names: list[str], registry, what: str) -> list[str]:
 def compare_command(
     controller: options.controllers("", "all", "-c") = None,
     scenario: Annotated[
-        Optional[list[str]],
-        typer.Option("--scenario", "-s", help="Scenario name (see `vtolpc scenarios`); repeat for several. Default: paper-case1.", show_default=False),
+        list[str] | None,
+        typer.Option(
+            "--scenario",
+            "-s",
+            help="Scenario name (see `vtolpc scenarios`); repeat for several. Default: paper-case1.",
+            show_default=False,
+        ),
     ] = None,
-    out: options.out("Output directory for table.md, table.csv and <scenario>.png (created if missing).") = Path("compare"),
+    out: options.out("Output directory for table.md, table.csv and <scenario>.png (created if missing).") = Path(
+        "compare"
+    ),
     t_final: options.t_final("each scenario's") = None,
     dt: options.Dt = 0.005,
     control: options.control() = "continuous",
@@ -48,8 +55,8 @@ def compare_command(
     Writes DIR/table.md, DIR/table.csv (one row per controller x scenario) and DIR/<scenario>.png (overlays of |x - x*|, attitude error and thrust), and prints the table.
     """
     from vtolpc.analysis.comparison import compare, comparison_table
-    from vtolpc.control.registry import CONTROLLERS
     from vtolpc.cache import enable_compilation_cache
+    from vtolpc.control.registry import CONTROLLERS
     from vtolpc.engines.policy import fallback_lines
     from vtolpc.scenarios.library import SCENARIOS, get_scenario
     from vtolpc.sim.simulate import SimulationConfig
@@ -67,8 +74,15 @@ def compare_command(
     try:
         with progress_bar("compare", len(names) * len(scs), quiet=quiet) as bar:
             result = compare(
-                names, scs, t_final=t_final, dt=dt, control=control, control_rate=control_rate, out_dir=out,
-                progress=bar.begin, seed=seed,
+                names,
+                scs,
+                t_final=t_final,
+                dt=dt,
+                control=control,
+                control_rate=control_rate,
+                out_dir=out,
+                progress=bar.begin,
+                seed=seed,
             )
         if plots:
             from vtolpc.plots.compare import write_comparison_figures

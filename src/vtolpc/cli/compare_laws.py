@@ -55,7 +55,15 @@ def _law_cells(row: dict) -> list[str]:
     offset = "none" if row["predicted_offset"] is None else f"{row['predicted_offset']:.3g}"
     if row["status"] != "ok":
         at = row.get("diverged_at")
-        return [law_label(row["law"]), "diverged" if at is None else f"diverged at t = {at:g} s", "-", "-", "-", offset, hover]
+        return [
+            law_label(row["law"]),
+            "diverged" if at is None else f"diverged at t = {at:g} s",
+            "-",
+            "-",
+            "-",
+            offset,
+            hover,
+        ]
     t_in = row["settle_time"]
     return [
         law_label(row["law"]),
@@ -71,7 +79,7 @@ def _law_cells(row: dict) -> list[str]:
 def _failure(row: dict) -> str:
     """The reason a law has no numbers (its status without the 'diverged: ' prefix)."""
     status = row["status"]
-    return status[len("diverged: "):] if status.startswith("diverged: ") else status
+    return status[len("diverged: ") :] if status.startswith("diverged: ") else status
 
 
 def _law_headers(tolerance: float) -> list[str]:
@@ -112,7 +120,11 @@ def _write_laws_csv(path: Path, rows, sc, tolerance: float) -> None:
     import csv
 
     nominal = sc.nominal or sc.vehicle
-    extra = {"plant_mass_kg": float(sc.vehicle.mass), "nominal_mass_kg": float(nominal.mass), "tolerance_m": float(tolerance)}
+    extra = {
+        "plant_mass_kg": float(sc.vehicle.mass),
+        "nominal_mass_kg": float(nominal.mass),
+        "tolerance_m": float(tolerance),
+    }
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow([h for h, _ in _LAW_CSV_COLUMNS] + list(extra))
@@ -149,7 +161,9 @@ def compare_laws(
     t_final: options.t_final("the scenario's (60 s for mass-mismatch)") = None,
     dt: options.Dt = 0.01,
     out_dir: options.out_dir("laws.csv, laws.md and position_error.png") = Path("laws"),
-    tolerance: Annotated[float, typer.Option("--tolerance", help="Settling band for the 'within' column, m (> 0).")] = 0.01,
+    tolerance: Annotated[
+        float, typer.Option("--tolerance", help="Settling band for the 'within' column, m (> 0).")
+    ] = 0.01,
     quiet: options.Quiet = False,
 ):
     """Compare position laws on one scenario (default: mass-mismatch, a 10 % mass error).
@@ -180,7 +194,9 @@ def compare_laws(
 
     enable_compilation_cache()
     trajectories = {}
-    with progress_bar(f"compare-laws on {sc.name} ({cfg.t_final:g} s, dt = {cfg.dt:g} s)", len(names), quiet=quiet) as bar:
+    with progress_bar(
+        f"compare-laws on {sc.name} ({cfg.t_final:g} s, dt = {cfg.dt:g} s)", len(names), quiet=quiet
+    ) as bar:
         for name in names:
             bar.begin(law_label(name))
             trajectories.update(laws.simulate_position_laws(sc, {name: built[name]}, t_final=cfg.t_final, dt=cfg.dt))

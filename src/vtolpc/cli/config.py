@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from vtolpc.scenarios.toml_file import ScenarioFileError, SimulationSettings, load_scenario_file, scenario_toml
 from vtolpc.scenarios.library import FIGURE3_CASES, Scenario, UnknownScenario, figure3_trajectories, get_scenario
+from vtolpc.scenarios.toml_file import ScenarioFileError, SimulationSettings, load_scenario_file, scenario_toml
 
 __all__ = [
     "resolve_scenario",

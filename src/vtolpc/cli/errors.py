@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import functools
 import re
-from typing import Callable, NoReturn, TypeVar
+from collections.abc import Callable
+from typing import NoReturn, TypeVar
 
 import typer
 

@@ -5,7 +5,7 @@ The numerical modules are imported inside the function (the start-up time of ``v
 """
 
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 
@@ -22,7 +22,7 @@ ANIMATED_CASES = ("Case 1 (upright)", "Case 2 (upside-down)")
 _FPS, _SPEED = 15.0, 3.0  # the animation: a 45 s run in 15 s of video, 225 frames
 
 
-def _formats(values: Optional[list[str]], allowed: tuple[str, ...]) -> tuple[str, ...]:
+def _formats(values: list[str] | None, allowed: tuple[str, ...]) -> tuple[str, ...]:
     """The image formats of repeated and/or comma-separated ``--format`` values (deduplicated)."""
     fmts = []
     for item in values or ["png"]:
@@ -39,12 +39,19 @@ def _formats(values: Optional[list[str]], allowed: tuple[str, ...]) -> tuple[str
 def figure3(
     out_dir: options.out_dir("the figures") = Path("figures"),
     formats: Annotated[
-        Optional[list[str]],
-        typer.Option("--format", help="Image format: png, pdf or svg; repeat (or separate by commas) for several. Default: png.", show_default=False),
+        list[str] | None,
+        typer.Option(
+            "--format",
+            help="Image format: png, pdf or svg; repeat (or separate by commas) for several. Default: png.",
+            show_default=False,
+        ),
     ] = None,
     seed: options.seed("the disturbed case's noise") = 0,
     animate: Annotated[
-        bool, typer.Option("--animate", help="Also write DIR/figure3.gif: the paper's two cases flown side by side (3x real time).")
+        bool,
+        typer.Option(
+            "--animate", help="Also write DIR/figure3.gif: the paper's two cases flown side by side (3x real time)."
+        ),
     ] = False,
     quiet: options.Quiet = False,
 ):
@@ -89,6 +96,10 @@ def _animation(trajectories: dict, path: Path, quiet: bool) -> Path:
 
     with progress_bar(f"animate {path.name}", 0, quiet=quiet) as bar:
         return animate_side_by_side(
-            {label: trajectories[label] for label in ANIMATED_CASES}, path,
-            title="Fig. 3: case 1 (upright) and case 2 (upside-down)", progress=bar.update, fps=_FPS, speed=_SPEED,
+            {label: trajectories[label] for label in ANIMATED_CASES},
+            path,
+            title="Fig. 3: case 1 (upright) and case 2 (upside-down)",
+            progress=bar.update,
+            fps=_FPS,
+            speed=_SPEED,
         )

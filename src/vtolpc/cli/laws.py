@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Optional
 
 from vtolpc.cli.errors import CLIError
 
@@ -42,7 +41,7 @@ def law_choices() -> str:
     return ", ".join(labels[:-1]) + " or " + labels[-1]
 
 
-def law_names(values: Optional[list[str]], *, default: list[str]) -> list[str]:
+def law_names(values: list[str] | None, *, default: list[str]) -> list[str]:
     """Position-law names from repeated and/or comma-separated ``--pmpc`` values (deduplicated)."""
     from vtolpc.control.registry import PMPC_LAWS
 
@@ -86,12 +85,12 @@ def build_controller(sc, pmpc, label: str):
         raise CLIError(f"{label}: {exc}") from None
 
 
-def _check_mass(value: Optional[float], option: str) -> None:
+def _check_mass(value: float | None, option: str) -> None:
     if value is not None and not (math.isfinite(value) and value > 0):
         raise CLIError(f"{option} must be a finite mass > 0 (kg), got {value:g}.")
 
 
-def with_masses(sc, mass: Optional[float], nominal_mass: Optional[float]):
+def with_masses(sc, mass: float | None, nominal_mass: float | None):
     """``sc`` with the plant's true mass and the controller's nominal mass replaced where given.
 
     The plant keeps the scenario's inertia and gravity, and so does the nominal vehicle (the
@@ -131,7 +130,7 @@ def hover_analysis(pmpc, scenario) -> dict:
     return out
 
 
-def hover_warning(pmpc, hover: dict) -> Optional[str]:
+def hover_warning(pmpc, hover: dict) -> str | None:
     """A warning line when the law cannot hold hover or keeps a steady offset (else None)."""
     if hover["holds_hover"] is False:
         return f"{hover['description']}; simulating anyway."

@@ -15,7 +15,9 @@ from rich.console import Console
 
 __all__ = ["Json", "print_listing"]
 
-Json = Annotated[bool, typer.Option("--json", help="Print a JSON array of objects (name, kind, description, ...) instead.")]
+Json = Annotated[
+    bool, typer.Option("--json", help="Print a JSON array of objects (name, kind, description, ...) instead.")
+]
 
 
 def _plain(title: str, rows: list[dict]) -> str:

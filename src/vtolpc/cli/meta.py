@@ -7,7 +7,6 @@ The numerical modules are imported inside the functions (the start-up time of ``
 from __future__ import annotations
 
 import dataclasses
-from typing import Optional
 
 __all__ = ["describe", "run_meta"]
 
@@ -19,7 +18,11 @@ def describe(obj):
 
     if isinstance(obj, eqx.Module):
         cls = type(obj)
-        name = f"vtolpc.{cls.__qualname__}" if cls.__module__.startswith("vtolpc.") else f"{cls.__module__}.{cls.__qualname__}"
+        name = (
+            f"vtolpc.{cls.__qualname__}"
+            if cls.__module__.startswith("vtolpc.")
+            else f"{cls.__module__}.{cls.__qualname__}"
+        )
         out = {"type": name}
         for f in dataclasses.fields(obj):
             out[f.name] = describe(getattr(obj, f.name))
@@ -36,7 +39,7 @@ def describe(obj):
     return repr(obj)
 
 
-def run_meta(scenario, controller, cfg, law: Optional[dict] = None, hover: Optional[dict] = None) -> dict:
+def run_meta(scenario, controller, cfg, law: dict | None = None, hover: dict | None = None) -> dict:
     """The ``meta`` of one run.
 
     Parameters

@@ -9,7 +9,7 @@ module imports only Typer (the start-up time of ``vtolpc --help``).
 """
 
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 
@@ -37,49 +37,49 @@ __all__ = [
 ]
 
 
-def _help(text: str, omitted: Optional[str]) -> dict:
+def _help(text: str, omitted: str | None) -> dict:
     """``typer.Option`` keywords: ``text``, and what leaving the option out means (when given)."""
     if omitted is None:
         return {"help": text}
     return {"help": f"{text} Default: {omitted}.", "show_default": False}
 
 
-def t_final(omitted: Optional[str] = None, *, hidden: bool = False):
+def t_final(omitted: str | None = None, *, hidden: bool = False):
     """``--t-final SECONDS``: the simulated duration."""
     text = "Simulated duration, s (> 0, a whole number of steps)."
-    return Annotated[Optional[float], typer.Option("--t-final", hidden=hidden, **_help(text, omitted))]
+    return Annotated[float | None, typer.Option("--t-final", hidden=hidden, **_help(text, omitted))]
 
 
-def dt(omitted: Optional[str] = None):
+def dt(omitted: str | None = None):
     """``--dt SECONDS``: the plant's integration step."""
-    return Annotated[Optional[float], typer.Option("--dt", **_help("Plant integration step, s (> 0).", omitted))]
+    return Annotated[float | None, typer.Option("--dt", **_help("Plant integration step, s (> 0).", omitted))]
 
 
 Dt = dt()
 """``--dt`` with its default value in the signature."""
 
 
-def control(omitted: Optional[str] = None):
+def control(omitted: str | None = None):
     """``--control continuous|digital``."""
     text = "'continuous' (feedback at every RK stage) or 'digital' (sampled, zero-order hold)."
-    return Annotated[Optional[str], typer.Option("--control", **_help(text, omitted))]
+    return Annotated[str | None, typer.Option("--control", **_help(text, omitted))]
 
 
-def control_rate(omitted: Optional[str] = None):
+def control_rate(omitted: str | None = None):
     """``--control-rate HZ``: the sample rate of digital control."""
     text = "Controller rate in Hz for --control digital; --dt must divide its period."
-    return Annotated[Optional[float], typer.Option("--control-rate", **_help(text, omitted))]
+    return Annotated[float | None, typer.Option("--control-rate", **_help(text, omitted))]
 
 
-def seed(of: str, omitted: Optional[str] = None):
+def seed(of: str, omitted: str | None = None):
     """``--seed N``; ``of`` names what it seeds."""
     text = f"Seed of {of}; an integer in [0, 2**32)."
-    return Annotated[Optional[int], typer.Option("--seed", **_help(text, omitted))]
+    return Annotated[int | None, typer.Option("--seed", **_help(text, omitted))]
 
 
 def out(what: str):
     """``--out PATH``; ``what`` says what is written there."""
-    return Annotated[Optional[Path], typer.Option("--out", help=what)]
+    return Annotated[Path | None, typer.Option("--out", help=what)]
 
 
 def out_dir(files: str):
@@ -101,7 +101,7 @@ Engine = Annotated[
 def scenario_argument(extra: str = "", *, optional: bool = True):
     """The ``SCENARIO`` argument (``[SCENARIO]`` when ``optional``); ``extra`` ends its help."""
     return Annotated[
-        Optional[str],
+        str | None,
         typer.Argument(
             metavar="[SCENARIO]" if optional else "SCENARIO",
             help=f"Scenario name (see `vtolpc scenarios`){extra}.",
@@ -112,16 +112,16 @@ def scenario_argument(extra: str = "", *, optional: bool = True):
 def controllers(extra: str, omitted: str, *names: str):
     """``--controller NAME`` (repeatable; also spelled ``names``); ``extra`` follows the first sentence."""
     text = f"Controller name (see `vtolpc controllers`){extra}; repeat for several."
-    return Annotated[Optional[list[str]], typer.Option("--controller", *names, **_help(text, omitted))]
+    return Annotated[list[str] | None, typer.Option("--controller", *names, **_help(text, omitted))]
 
 
 Mass = Annotated[
-    Optional[float],
+    float | None,
     typer.Option("--mass", help="The plant's true mass, kg (> 0). Default: the scenario's.", show_default=False),
 ]
 
 NominalMass = Annotated[
-    Optional[float],
+    float | None,
     typer.Option(
         "--nominal-mass",
         help="The controller's nominal mass, kg (> 0); the plant keeps its true mass. Default: the scenario's nominal.",
@@ -134,21 +134,22 @@ def pmpc(many: bool, omitted: str):
     """``--pmpc LAW``: one position law, or (``many``) several, repeated or separated by commas."""
     if many:
         text = f"Position law to compare: {law_choices()}; repeat (or separate by commas) for several."
-        return Annotated[Optional[list[str]], typer.Option("--pmpc", **_help(text, omitted))]
-    return Annotated[Optional[str], typer.Option("--pmpc", **_help(f"Position law: {law_choices()}.", omitted))]
+        return Annotated[list[str] | None, typer.Option("--pmpc", **_help(text, omitted))]
+    return Annotated[str | None, typer.Option("--pmpc", **_help(f"Position law: {law_choices()}.", omitted))]
 
 
-def saturation(omitted: Optional[str] = None):
+def saturation(omitted: str | None = None):
     """``--saturation NAME`` of the position law."""
     return Annotated[
-        Optional[str], typer.Option("--saturation", **_help("Saturation of the position law: tanh or linear-zone.", omitted))
+        str | None,
+        typer.Option("--saturation", **_help("Saturation of the position law: tanh or linear-zone.", omitted)),
     ]
 
 
 def initial(use: str):
     """``--initial FILE.csv`` of initial conditions; ``use`` says what the command does with it."""
     text = f"CSV of initial conditions x,y,z,vx,vy,vz,qw,qx,qy,qz,wx,wy,wz (e.g. the samples.csv of `vtolpc verify`): {use}."
-    return Annotated[Optional[Path], typer.Option("--initial", help=text, show_default=False)]
+    return Annotated[Path | None, typer.Option("--initial", help=text, show_default=False)]
 
 
 def plots(what: str):
@@ -159,7 +160,8 @@ def plots(what: str):
 Quiet = Annotated[
     bool,
     typer.Option(
-        "--quiet", "-q",
+        "--quiet",
+        "-q",
         help="No progress bar on stderr (it is shown only when stderr is a terminal, with the elapsed time and an ETA).",
     ),
 ]

@@ -3,7 +3,7 @@
 The scenario library is imported inside the function (the start-up time of ``vtolpc --help``).
 """
 
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 
@@ -16,8 +16,13 @@ __all__ = ["scenarios"]
 @reports_errors
 def scenarios(
     show: Annotated[
-        Optional[str],
-        typer.Option("--show", metavar="NAME", help="Print the documented TOML file of scenario NAME (for `simulate --config`).", show_default=False),
+        str | None,
+        typer.Option(
+            "--show",
+            metavar="NAME",
+            help="Print the documented TOML file of scenario NAME (for `simulate --config`).",
+            show_default=False,
+        ),
     ] = None,
     as_json: Json = False,
 ):

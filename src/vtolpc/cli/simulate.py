@@ -8,7 +8,7 @@ import dataclasses
 import json
 import time
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 
@@ -46,7 +46,7 @@ def _registered_name(registry, obj) -> str:
     return next((k for k, cls in registry.items() if type(obj) is cls), type(obj).__name__)
 
 
-def _scenario_law(sc, pmpc: Optional[str], saturation: Optional[str]):
+def _scenario_law(sc, pmpc: str | None, saturation: str | None):
     """``(position law, {"pmpc": name, "saturation": name})``.
 
     Without --pmpc and --saturation: the scenario's own law if it defines one, else the paper's
@@ -57,19 +57,24 @@ def _scenario_law(sc, pmpc: Optional[str], saturation: Optional[str]):
     if pmpc is not None:
         names = law_names([pmpc], default=[])
         if len(names) != 1:
-            raise CLIError(f"--pmpc takes one position law here, got {pmpc!r} (compare several with `vtolpc compare-laws`).")
+            raise CLIError(
+                f"--pmpc takes one position law here, got {pmpc!r} (compare several with `vtolpc compare-laws`)."
+            )
         pmpc = names[0]
     if saturation is not None:
         saturation = saturation_choice(saturation)
     own = getattr(sc, "pmpc", None)  # a scenario may carry its own law
     if own is not None and pmpc is None and saturation is None:
         sat = getattr(own, "saturation", None)
-        return own, {"pmpc": _registered_name(PMPC_LAWS, own), "saturation": None if sat is None else _registered_name(SATURATIONS, sat)}
+        return own, {
+            "pmpc": _registered_name(PMPC_LAWS, own),
+            "saturation": None if sat is None else _registered_name(SATURATIONS, sat),
+        }
     name, sat = pmpc or "nested-saturation", saturation or "tanh"
     return build_law(name, sat), {"pmpc": name, "saturation": sat}
 
 
-def _with_initial(sc, initial: Optional[Path], row: Optional[int]):
+def _with_initial(sc, initial: Path | None, row: int | None):
     """``sc`` starting from row ``row`` of an initial-conditions CSV (e.g. a ``verify`` samples.csv,
     whose ``index`` column is the row number)."""
     if initial is None:
@@ -85,7 +90,9 @@ def _with_initial(sc, initial: Optional[Path], row: Optional[int]):
         raise CLIError(f"--initial: {exc}") from None
     if row is None:
         if len(ic) != 1:
-            raise CLIError(f"--initial {initial} has {len(ic)} rows; choose one with --row K (0 to {len(ic) - 1}, the index column of a samples.csv).")
+            raise CLIError(
+                f"--initial {initial} has {len(ic)} rows; choose one with --row K (0 to {len(ic) - 1}, the index column of a samples.csv)."
+            )
         row = 0
     if not 0 <= row < len(ic):
         raise CLIError(f"--row must be in 0..{len(ic) - 1} for {initial}, got {row}.")
@@ -93,12 +100,14 @@ def _with_initial(sc, initial: Optional[Path], row: Optional[int]):
     return dataclasses.replace(sc, initial=state)
 
 
-def _scenario_or_file(scenario: Optional[str], config: Optional[Path]):
+def _scenario_or_file(scenario: str | None, config: Path | None):
     """``(Scenario, SimulationSettings or None)`` from the SCENARIO argument or ``--config``."""
     from vtolpc.cli.config import resolve_scenario
 
     if (scenario is None) == (config is None):
-        raise CLIError("give exactly one of SCENARIO (a name or FILE.toml) and --config FILE.toml; see `vtolpc scenarios`.")
+        raise CLIError(
+            "give exactly one of SCENARIO (a name or FILE.toml) and --config FILE.toml; see `vtolpc scenarios`."
+        )
     try:
         return resolve_scenario(str(config) if config is not None else str(scenario))
     except ValueError as exc:
@@ -154,7 +163,7 @@ def _verify_npz(path: Path, n: int) -> None:
         raise CLIError(f"could not read back {path}: {exc}", EXIT_FAILED) from None
 
 
-def _summary(scenario, cfg, traj, wall_s: float, law: Optional[dict] = None, hover: Optional[dict] = None):
+def _summary(scenario, cfg, traj, wall_s: float, law: dict | None = None, hover: dict | None = None):
     """The summary table: the numbers `compare-laws` reports (settling band 1 cm), and the run's cost."""
     import numpy as np
     from rich.table import Table
@@ -192,7 +201,7 @@ def _summary(scenario, cfg, traj, wall_s: float, law: Optional[dict] = None, hov
     return table
 
 
-def _write(traj, out: Optional[Path], plot: Optional[Path]) -> list[Path]:
+def _write(traj, out: Path | None, plot: Path | None) -> list[Path]:
     """Save the trajectory to ``out`` (read back when .npz) and plot it to ``plot``; the paths written."""
     written = []
     if out is not None:
@@ -217,27 +226,42 @@ def _write(traj, out: Optional[Path], plot: Optional[Path]) -> list[Path]:
 def simulate(
     scenario: options.scenario_argument(" or a scenario file FILE.toml") = None,
     config: Annotated[
-        Optional[Path],
-        typer.Option("--config", help="Scenario file (TOML; `vtolpc scenarios --show NAME` prints an example). Its simulation table sets the defaults of the options below.", show_default=False),
+        Path | None,
+        typer.Option(
+            "--config",
+            help="Scenario file (TOML; `vtolpc scenarios --show NAME` prints an example). Its simulation table sets the defaults of the options below.",
+            show_default=False,
+        ),
     ] = None,
     t_final: options.t_final("30") = None,
     dt: options.dt("0.001") = None,
     control: options.control("continuous") = None,
     seed: options.seed("every random source (disturbances, sensor noise)", "0") = None,
     delay: Annotated[
-        Optional[bool], typer.Option("--delay/--no-delay", help="Digital control: use the measurement of the previous sample.", show_default=False)
+        bool | None,
+        typer.Option(
+            "--delay/--no-delay",
+            help="Digital control: use the measurement of the previous sample.",
+            show_default=False,
+        ),
     ] = None,
     control_rate: options.control_rate() = None,
     out: options.out("Save the trajectory: FILE.npz (arrays + JSON meta) or FILE.csv.") = None,
-    plot: Annotated[Optional[Path], typer.Option("--plot", help="Plot the trajectory to FILE.png (or .pdf, .svg).", show_default=False)] = None,
+    plot: Annotated[
+        Path | None, typer.Option("--plot", help="Plot the trajectory to FILE.png (or .pdf, .svg).", show_default=False)
+    ] = None,
     pmpc: options.pmpc(False, "the scenario's, i.e. the paper's nested-saturation") = None,
     saturation: options.saturation("tanh") = None,
     mass: options.Mass = None,
     nominal_mass: options.NominalMass = None,
     initial: options.initial("start from one of its rows instead of the scenario's initial state") = None,
     row: Annotated[
-        Optional[int],
-        typer.Option("--row", help="The row of --initial (0-based; the `index` column of a samples.csv). Needed when the file has several rows.", show_default=False),
+        int | None,
+        typer.Option(
+            "--row",
+            help="The row of --initial (0-based; the `index` column of a samples.csv). Needed when the file has several rows.",
+            show_default=False,
+        ),
     ] = None,
     engine: options.Engine = "auto",
 ):
@@ -247,7 +271,9 @@ def simulate(
     """
     checks.engine_choice(engine)
     sc, file_settings = _scenario_or_file(scenario, config)
-    t_final, dt, control, control_rate, seed, delay = _settings(file_settings, t_final, dt, control, control_rate, seed, delay)
+    t_final, dt, control, control_rate, seed, delay = _settings(
+        file_settings, t_final, dt, control, control_rate, seed, delay
+    )
     cfg = checks.simulation_config(t_final, dt, control, control_rate)
     sim_kwargs = _perturbation_kwargs(sc, seed, delay, cfg)
     position_law, law = _scenario_law(sc, pmpc, saturation)
@@ -275,8 +301,15 @@ def simulate(
     t0 = time.perf_counter()
     try:
         traj = vtolpc.simulate(
-            ctl, sc.initial, t_final=cfg.t_final, dt=cfg.dt, control=cfg.control,
-            control_rate=cfg.control_rate, meta=meta, engine=engine, **{**sim_kwargs, "plant": sc.vehicle},
+            ctl,
+            sc.initial,
+            t_final=cfg.t_final,
+            dt=cfg.dt,
+            control=cfg.control,
+            control_rate=cfg.control_rate,
+            meta=meta,
+            engine=engine,
+            **{**sim_kwargs, "plant": sc.vehicle},
         )
     except vtolpc.SimulationDiverged as exc:
         raise CLIError(str(exc), EXIT_FAILED) from None

@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
-from typing import Annotated, Any, Optional
+from typing import Annotated, Any
 
 import typer
 
@@ -34,7 +34,7 @@ class VerifyPlan:
     overwrite: bool = False
     backend: object = None
     plots: bool = True
-    perturbations: Optional[dict] = None
+    perturbations: dict | None = None
     seed: int = 0
 
 
@@ -42,15 +42,15 @@ def prepare(
     scenario: str,
     *,
     samples: int,
-    t_final: Optional[float],
+    t_final: float | None,
     dt: float,
     control: str,
-    control_rate: Optional[float],
+    control_rate: float | None,
     seed: int,
     out: Path,
     resume: bool,
     chunk: int,
-    initial: Optional[Path],
+    initial: Path | None,
     radius: float,
     max_speed: float,
     max_rate: float,
@@ -59,11 +59,11 @@ def prepare(
     eps_x: float,
     eps_deg: float,
     t_hold: float,
-    controllers: Optional[list] = None,
+    controllers: list | None = None,
     precision: str = "float64",
-    threads: Optional[int] = None,
-    workers: Optional[int] = None,
-    scheduler: Optional[str] = None,
+    threads: int | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
     plots: bool = True,
     attitude: str = "full",
     engine: str = "auto",
@@ -82,9 +82,13 @@ def prepare(
     if precision not in ("float64", "float32"):
         raise ValueError(f"--precision must be 'float64' or 'float32', got {precision!r}.")
     if engine not in ("auto", "native", "xla"):
-        raise ValueError(f"--engine must be 'auto' (native where it can run, else XLA), 'native' or 'xla', got {engine!r}.")
+        raise ValueError(
+            f"--engine must be 'auto' (native where it can run, else XLA), 'native' or 'xla', got {engine!r}."
+        )
     if attitude not in ("full", "tilt"):
-        raise ValueError(f"--attitude must be 'full' (the attitude R*) or 'tilt' (the thrust axis R* e3, any heading), got {attitude!r}.")
+        raise ValueError(
+            f"--attitude must be 'full' (the attitude R*) or 'tilt' (the thrust axis R* e3, any heading), got {attitude!r}."
+        )
     backend = _backend(threads, workers, scheduler)
     ctls = _controllers(controllers, sc)
     if control not in ("digital", "continuous"):
@@ -96,8 +100,13 @@ def prepare(
     if center not in ("initial", "target"):
         raise ValueError(f"--center must be 'initial' (the scenario's x0) or 'target' (x*), got {center!r}.")
     for name, val, strict in (
-        ("--radius", radius, False), ("--max-speed", max_speed, False), ("--max-rate", max_rate, False),
-        ("--eps-x", eps_x, True), ("--eps-deg", eps_deg, True), ("--t-hold", t_hold, True), ("--dt", dt, True),
+        ("--radius", radius, False),
+        ("--max-speed", max_speed, False),
+        ("--max-rate", max_rate, False),
+        ("--eps-x", eps_x, True),
+        ("--eps-deg", eps_deg, True),
+        ("--t-hold", t_hold, True),
+        ("--dt", dt, True),
     ):
         if not math.isfinite(val) or val < 0 or (strict and val == 0):
             raise ValueError(f"{name} must be a finite number {'>' if strict else '>='} 0, got {val:g}.")
@@ -115,35 +124,65 @@ def prepare(
     if t_hold > t_final:
         raise ValueError(f"--t-hold {t_hold:g} s must not exceed --t-final {t_final:g} s.")
     vcfg = VerifyConfig(
-        t_final=float(t_final), dt=float(dt), control=control,
+        t_final=float(t_final),
+        dt=float(dt),
+        control=control,
         control_rate=None if control_rate is None else float(control_rate),
-        eps_x=float(eps_x), eps_R_deg=float(eps_deg), t_hold=float(t_hold), chunk=int(chunk),
-        precision=precision, attitude=attitude, engine=engine,
+        eps_x=float(eps_x),
+        eps_R_deg=float(eps_deg),
+        t_hold=float(t_hold),
+        chunk=int(chunk),
+        precision=precision,
+        attitude=attitude,
+        engine=engine,
     )
     try:
         vcfg.simulation()
     except ValueError as exc:
         raise ValueError(option_names(str(exc))) from None
-    check_destination(out, resume=bool(resume), overwrite=bool(overwrite))  # busy, another run's results, nothing to resume
+    check_destination(
+        out, resume=bool(resume), overwrite=bool(overwrite)
+    )  # busy, another run's results, nothing to resume
     centre = np.asarray(sc.initial.x if center == "initial" else sc.target.position, float)
     if initial is not None:
         ic = read_initial_csv(initial)
         sampling = {"initial_file": str(initial)}
     else:
         ic = sample_initial_conditions(
-            int(samples), centre, radius=float(radius), max_speed=float(max_speed), max_rate=float(max_rate),
-            seed=int(seed), sobol=bool(sobol),
+            int(samples),
+            centre,
+            radius=float(radius),
+            max_speed=float(max_speed),
+            max_rate=float(max_rate),
+            seed=int(seed),
+            sobol=bool(sobol),
         )
         sampling = {
-            "seed": int(seed), "sobol": bool(sobol), "center": center, "center_point": centre.tolist(),
-            "radius": float(radius), "max_speed": float(max_speed), "max_rate": float(max_rate),
+            "seed": int(seed),
+            "sobol": bool(sobol),
+            "center": center,
+            "center_point": centre.tolist(),
+            "radius": float(radius),
+            "max_speed": float(max_speed),
+            "max_rate": float(max_rate),
         }
     describe = {"scenario": sc.name, "sampling": sampling}
     perturbations = None
     if sc.perturbed:
         perturbations = {"disturbance": sc.disturbance, "measurement": sc.measurement, "actuator": sc.actuator}
     return VerifyPlan(
-        ctls, sc.vehicle, ic, vcfg, describe, out, bool(resume), bool(overwrite), backend, bool(plots), perturbations, int(seed)
+        ctls,
+        sc.vehicle,
+        ic,
+        vcfg,
+        describe,
+        out,
+        bool(resume),
+        bool(overwrite),
+        backend,
+        bool(plots),
+        perturbations,
+        int(seed),
     )
 
 
@@ -187,11 +226,13 @@ def _controllers(names, sc) -> dict:
         try:
             out[name] = build_comparison_controller(name, sc)
         except UnknownController as exc:
-            raise ValueError(f"{exc} (or 'scenario', the scenario's own controller); see `vtolpc controllers`.") from None
+            raise ValueError(
+                f"{exc} (or 'scenario', the scenario's own controller); see `vtolpc controllers`."
+            ) from None
     return out
 
 
-def execute(plan: VerifyPlan, *, max_chunks: Optional[int] = None, quiet: bool = False) -> Optional[dict]:
+def execute(plan: VerifyPlan, *, max_chunks: int | None = None, quiet: bool = False) -> dict | None:
     """Run the plan with a progress bar on stderr (not with ``quiet``), then (``plan.plots``, the
     run finished) write the report's figures; the summary, or None if chunks remain."""
     import numpy as np
@@ -201,9 +242,19 @@ def execute(plan: VerifyPlan, *, max_chunks: Optional[int] = None, quiet: bool =
 
     with progress_bar("verify", len(plan.ic) * len(plan.controller), quiet=quiet) as bar:
         summary = run_verify(
-            plan.controller, plan.plant, plan.ic, plan.vcfg, plan.out,
-            resume=plan.resume, overwrite=plan.overwrite, max_chunks=max_chunks, describe=plan.describe,
-            progress=bar.update, backend=plan.backend, perturbations=plan.perturbations, seed=plan.seed,
+            plan.controller,
+            plan.plant,
+            plan.ic,
+            plan.vcfg,
+            plan.out,
+            resume=plan.resume,
+            overwrite=plan.overwrite,
+            max_chunks=max_chunks,
+            describe=plan.describe,
+            progress=bar.update,
+            backend=plan.backend,
+            perturbations=plan.perturbations,
+            seed=plan.seed,
         )
     if summary is not None and plan.plots:
         first = next(iter(plan.controller.values()))
@@ -232,7 +283,9 @@ def summary_text(summary: dict, out: Path) -> str:
             f"(>= --t-final + --t-hold = {summary['settings']['t_final'] + summary['settings']['t_hold']:g} s)"
         )
     if "comparison" in summary:
-        lines.append(f"(the first controller, {summary['settings']['controller']}; all side by side in {out / 'comparison.md'})")
+        lines.append(
+            f"(the first controller, {summary['settings']['controller']}; all side by side in {out / 'comparison.md'})"
+        )
     if summary.get("engine_used"):
         note = f" ({summary['engine_note']})" if summary.get("engine_note") else ""
         lines.append(f"engine: {summary['engine_used']}{note}")
@@ -258,36 +311,103 @@ def comparison_table(summary: dict):
 
 @reports_errors
 def verify_command(
-    scenario: options.scenario_argument("; its plant, mass error and perturbations (wind, sensor noise, mixer) are flown") = "paper-case2",
-    samples: Annotated[int, typer.Option("--samples", help="Number of initial conditions (the first 4 are the special attitudes).")] = 1000,
+    scenario: options.scenario_argument(
+        "; its plant, mass error and perturbations (wind, sensor noise, mixer) are flown"
+    ) = "paper-case2",
+    samples: Annotated[
+        int, typer.Option("--samples", help="Number of initial conditions (the first 4 are the special attitudes).")
+    ] = 1000,
     t_final: options.t_final("the scenario's") = None,
-    seed: options.seed("the sampling (jax.random, or the Sobol scrambling); for a perturbed scenario sample i also uses seed + i for its disturbances and noise") = 0,
+    seed: options.seed(
+        "the sampling (jax.random, or the Sobol scrambling); for a perturbed scenario sample i also uses seed + i for its disturbances and noise"
+    ) = 0,
     out: options.out("Output directory: summary.json, samples.csv, chunks/.") = Path("verify"),
-    resume: Annotated[bool, typer.Option("--resume", help="Keep the chunks already in --out (same settings) and run the rest.")] = False,
-    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace the run already in --out (its manifest, chunks and report are removed first). Without it (or --resume) a folder holding a run's results is refused.")] = False,
-    chunk: Annotated[int, typer.Option("--chunk", help="Samples simulated at once (bounds memory; one compiled shape).")] = 256,
+    resume: Annotated[
+        bool, typer.Option("--resume", help="Keep the chunks already in --out (same settings) and run the rest.")
+    ] = False,
+    overwrite: Annotated[
+        bool,
+        typer.Option(
+            "--overwrite",
+            help="Replace the run already in --out (its manifest, chunks and report are removed first). Without it (or --resume) a folder holding a run's results is refused.",
+        ),
+    ] = False,
+    chunk: Annotated[
+        int, typer.Option("--chunk", help="Samples simulated at once (bounds memory; one compiled shape).")
+    ] = 256,
     control: options.control() = "digital",
     control_rate: options.control_rate("1000") = None,
     dt: options.Dt = 1e-3,
     initial: options.initial("fly these instead of sampling (the sampling options are then ignored)") = None,
-    radius: Annotated[float, typer.Option("--radius", help="Positions uniform in the ball of this radius (m) about --center.")] = 1.0,
-    center: Annotated[str, typer.Option("--center", help="Ball centre: 'initial' (the scenario's x0) or 'target' (x*).")] = "initial",
-    max_speed: Annotated[float, typer.Option("--max-speed", help="Velocities uniform in the ball of this radius, m/s.")] = 0.0,
-    max_rate: Annotated[float, typer.Option("--max-rate", help="Angular velocities uniform in the ball of this radius, rad/s.")] = 0.0,
-    sobol: Annotated[bool, typer.Option("--sobol", help="Scrambled Sobol points instead of pseudo-random ones.")] = False,
+    radius: Annotated[
+        float, typer.Option("--radius", help="Positions uniform in the ball of this radius (m) about --center.")
+    ] = 1.0,
+    center: Annotated[
+        str, typer.Option("--center", help="Ball centre: 'initial' (the scenario's x0) or 'target' (x*).")
+    ] = "initial",
+    max_speed: Annotated[
+        float, typer.Option("--max-speed", help="Velocities uniform in the ball of this radius, m/s.")
+    ] = 0.0,
+    max_rate: Annotated[
+        float, typer.Option("--max-rate", help="Angular velocities uniform in the ball of this radius, rad/s.")
+    ] = 0.0,
+    sobol: Annotated[
+        bool, typer.Option("--sobol", help="Scrambled Sobol points instead of pseudo-random ones.")
+    ] = False,
     eps_x: Annotated[float, typer.Option("--eps-x", help="Convergence tolerance on |x - x*|, m.")] = 0.05,
-    eps_deg: Annotated[float, typer.Option("--eps-deg", help="Convergence tolerance on the attitude error to R*, deg.")] = 2.0,
-    t_hold: Annotated[float, typer.Option("--t-hold", help="Both tolerances must hold for the last T_HOLD seconds.")] = 5.0,
+    eps_deg: Annotated[
+        float, typer.Option("--eps-deg", help="Convergence tolerance on the attitude error to R*, deg.")
+    ] = 2.0,
+    t_hold: Annotated[
+        float, typer.Option("--t-hold", help="Both tolerances must hold for the last T_HOLD seconds.")
+    ] = 5.0,
     controller: options.controllers(" or 'scenario' (the scenario's own)", "the scenario's own") = None,
-    attitude: Annotated[str, typer.Option("--attitude", help="Attitude test of convergence: 'full' (within --eps-deg of R*) or 'tilt' (thrust axis within --eps-deg of R* e3, any heading; for heading-hold laws).")] = "full",
-    precision: Annotated[str, typer.Option("--precision", help="'float64', or 'float32' for throughput (its verdicts agree with float64; a test checks).")] = "float64",
+    attitude: Annotated[
+        str,
+        typer.Option(
+            "--attitude",
+            help="Attitude test of convergence: 'full' (within --eps-deg of R*) or 'tilt' (thrust axis within --eps-deg of R* e3, any heading; for heading-hold laws).",
+        ),
+    ] = "full",
+    precision: Annotated[
+        str,
+        typer.Option(
+            "--precision",
+            help="'float64', or 'float32' for throughput (its verdicts agree with float64; a test checks).",
+        ),
+    ] = "float64",
     engine: options.Engine = "auto",
-    threads: Annotated[Optional[int], typer.Option("--threads", help="Chunks simulated side by side in threads of this process. Default: the usable CPU cores.", show_default=False)] = None,
-    workers: Annotated[Optional[int], typer.Option("--workers", help="Run the chunks on a local Dask cluster of this many worker processes (needs vtolpc[dask]).", show_default=False)] = None,
-    scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Run the chunks on the Dask cluster at this address, e.g. tcp://host:8786 (needs vtolpc[dask] there too).", show_default=False)] = None,
-    plots: options.plots("the report's figures (settling time vs initial attitude error, fall vs initial tilt, settling-time histogram)") = True,
+    threads: Annotated[
+        int | None,
+        typer.Option(
+            "--threads",
+            help="Chunks simulated side by side in threads of this process. Default: the usable CPU cores.",
+            show_default=False,
+        ),
+    ] = None,
+    workers: Annotated[
+        int | None,
+        typer.Option(
+            "--workers",
+            help="Run the chunks on a local Dask cluster of this many worker processes (needs vtolpc[dask]).",
+            show_default=False,
+        ),
+    ] = None,
+    scheduler: Annotated[
+        str | None,
+        typer.Option(
+            "--scheduler",
+            help="Run the chunks on the Dask cluster at this address, e.g. tcp://host:8786 (needs vtolpc[dask] there too).",
+            show_default=False,
+        ),
+    ] = None,
+    plots: options.plots(
+        "the report's figures (settling time vs initial attitude error, fall vs initial tilt, settling-time histogram)"
+    ) = True,
     quiet: options.Quiet = False,
-    max_chunks: Annotated[Optional[int], typer.Option("--max-chunks", hidden=True, min=0, help="Stop after this many chunks (tests).")] = None,
+    max_chunks: Annotated[
+        int | None, typer.Option("--max-chunks", hidden=True, min=0, help="Stop after this many chunks (tests).")
+    ] = None,
 ):
     """Verify almost-global stability by batched Monte Carlo.
 
@@ -300,11 +420,34 @@ def verify_command(
 
     try:
         plan = prepare(
-            scenario, samples=samples, t_final=t_final, dt=dt, control=control, control_rate=control_rate,
-            seed=seed, out=out, resume=resume, chunk=chunk, initial=initial, radius=radius, max_speed=max_speed,
-            max_rate=max_rate, center=center, sobol=sobol, eps_x=eps_x, eps_deg=eps_deg, t_hold=t_hold,
-            controllers=controller, precision=precision, threads=threads, workers=workers, scheduler=scheduler,
-            plots=plots, attitude=attitude, engine=engine, overwrite=overwrite,
+            scenario,
+            samples=samples,
+            t_final=t_final,
+            dt=dt,
+            control=control,
+            control_rate=control_rate,
+            seed=seed,
+            out=out,
+            resume=resume,
+            chunk=chunk,
+            initial=initial,
+            radius=radius,
+            max_speed=max_speed,
+            max_rate=max_rate,
+            center=center,
+            sobol=sobol,
+            eps_x=eps_x,
+            eps_deg=eps_deg,
+            t_hold=t_hold,
+            controllers=controller,
+            precision=precision,
+            threads=threads,
+            workers=workers,
+            scheduler=scheduler,
+            plots=plots,
+            attitude=attitude,
+            engine=engine,
+            overwrite=overwrite,
         )
     except ValueError as exc:
         raise CLIError(str(exc)) from None

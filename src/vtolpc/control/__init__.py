@@ -12,20 +12,40 @@ name (:mod:`vtolpc.control.registry`). Nothing here simulates: the layer imports
 
 from __future__ import annotations
 
-from vtolpc.control.saturation import (
-    AbstractSaturation,
-    TanhSaturation,
-    LinearZoneSaturation,
+from vtolpc.control.attitude.lee import (
+    LeeAttitude,
+    QuaternionAttitude,
 )
-from vtolpc.control.composition import (
-    AbstractController,
-    PositionController,
-    ControlOutput,
-    reference_jet,
+from vtolpc.control.attitude.paper import (
+    AbstractAC,
+    ChaturvediAttitude,
 )
 from vtolpc.control.baselines import (
     LeeGeometricController,
     PX4Cascade,
+)
+from vtolpc.control.composition import (
+    AbstractController,
+    ControlOutput,
+    PositionController,
+    reference_jet,
+)
+from vtolpc.control.extraction.heading import (
+    HeadingHoldExtraction,
+    TargetFacingExtraction,
+)
+from vtolpc.control.extraction.paper import (
+    AbstractExtraction,
+    FixedHeadingExtraction,
+    extract_attitude,
+)
+from vtolpc.control.pmpc.authority import (
+    AuthorityLevel,
+    HoverAuthorityError,
+    HoverEquilibrium,
+    check_hover_authority,
+    hover_deficit,
+    propagate_levels,
 )
 from vtolpc.control.pmpc.paper import (
     AbstractPMPC,
@@ -34,55 +54,35 @@ from vtolpc.control.pmpc.paper import (
     SaturatedPID,
 )
 from vtolpc.control.pmpc.pd import (
-    SaturatedPD,
     LinearPD,
     OutsideClassWarning,
-)
-from vtolpc.control.pmpc.authority import (
-    AuthorityLevel,
-    HoverEquilibrium,
-    HoverAuthorityError,
-    check_hover_authority,
-    hover_deficit,
-    propagate_levels,
-)
-from vtolpc.control.extraction.paper import (
-    AbstractExtraction,
-    FixedHeadingExtraction,
-    extract_attitude,
-)
-from vtolpc.control.extraction.heading import (
-    TargetFacingExtraction,
-    HeadingHoldExtraction,
-)
-from vtolpc.control.attitude.paper import (
-    AbstractAC,
-    ChaturvediAttitude,
-)
-from vtolpc.control.attitude.lee import (
-    LeeAttitude,
-    QuaternionAttitude,
+    SaturatedPD,
 )
 from vtolpc.control.registry import (
-    PositionLaw,
-    POSITION_LAWS,
-    PMPC_LAWS,
-    SATURATIONS,
-    EXTRACTION_MAPS,
     ATTITUDE_LAWS,
-    ControllerSpec,
     CONTROLLERS,
-    UnknownLaw,
+    EXTRACTION_MAPS,
+    PMPC_LAWS,
+    POSITION_LAWS,
+    SATURATIONS,
+    ControllerSpec,
+    PositionLaw,
     UnknownController,
-    build_position_law,
-    build_pmpc,
-    build_saturation,
-    build_extraction,
+    UnknownLaw,
     build_attitude,
     build_controller,
+    build_extraction,
+    build_pmpc,
+    build_position_law,
+    build_saturation,
+    controller_kind,
     controller_spec,
     controller_summary,
-    controller_kind,
+)
+from vtolpc.control.saturation import (
+    AbstractSaturation,
+    LinearZoneSaturation,
+    TanhSaturation,
 )
 
 __all__ = [

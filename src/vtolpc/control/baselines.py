@@ -33,8 +33,8 @@ from vtolpc.control.composition import AbstractController, ControlOutput, nomina
 from vtolpc.geometry.linalg import E3_EXACT, columns, cross, dot, matvec, norm, normalize, tmatmul, tmatvec
 from vtolpc.geometry.rotations import skew_part_vee
 from vtolpc.model.target import Target
-from vtolpc.validation import nonnegative_scalar, positive_scalar, spd_matrix
 from vtolpc.model.vehicle import State, Vehicle
+from vtolpc.validation import nonnegative_scalar, positive_scalar, spd_matrix
 
 __all__ = ["LeeGeometricController", "PX4Cascade"]
 
@@ -383,7 +383,9 @@ class PX4Cascade(AbstractController):
         i_acc = jnp.array([self.mpc_xy_vel_i_acc, self.mpc_xy_vel_i_acc, self.mpc_z_vel_i_acc], v.dtype)
         a_sp = p_acc * e_v + i_vel
         if self.mpc_xy_vel_d_acc or self.mpc_z_vel_d_acc:  # D on the measured velocity (PX4 _vel_dot)
-            a_sp = a_sp - jnp.array([self.mpc_xy_vel_d_acc, self.mpc_xy_vel_d_acc, self.mpc_z_vel_d_acc], v.dtype) * v_dot
+            a_sp = (
+                a_sp - jnp.array([self.mpc_xy_vel_d_acc, self.mpc_xy_vel_d_acc, self.mpc_z_vel_d_acc], v.dtype) * v_dot
+            )
         # _accelerationControl: tilt-limited body z, collective thrust along it
         b3 = normalize(jnp.array([-a_sp[0], -a_sp[1], g]))
         b3 = _limit_tilt(b3, math.radians(self.mpc_tiltmax_air_deg))
@@ -438,7 +440,9 @@ class PX4Cascade(AbstractController):
         qe = _canonical(_qmul(_qconj(q), qd_full))
         eq = 2.0 * qe[1:]
         gain = jnp.array([self.mc_roll_p, self.mc_pitch_p, rp], R.dtype)  # PX4 sets the yaw gain to the roll/pitch gain
-        lim = jnp.array(np.radians([self.mc_rollrate_max_deg, self.mc_pitchrate_max_deg, self.mc_yawrate_max_deg]), R.dtype)
+        lim = jnp.array(
+            np.radians([self.mc_rollrate_max_deg, self.mc_pitchrate_max_deg, self.mc_yawrate_max_deg]), R.dtype
+        )
         return jnp.clip(gain * eq, -lim, lim)
 
     # ------------------------------------------------------------------ rate loop
@@ -452,7 +456,9 @@ class PX4Cascade(AbstractController):
         ki = jnp.array([self.mc_rollrate_i, self.mc_pitchrate_i, self.mc_yawrate_i], w.dtype)
         torque_n = kp * e_w + i_rate
         if self.mc_rollrate_d or self.mc_pitchrate_d or self.mc_yawrate_d:
-            torque_n = torque_n - jnp.array([self.mc_rollrate_d, self.mc_pitchrate_d, self.mc_yawrate_d], w.dtype) * w_dot
+            torque_n = (
+                torque_n - jnp.array([self.mc_rollrate_d, self.mc_pitchrate_d, self.mc_yawrate_d], w.dtype) * w_dot
+            )
         lim = self.mc_rr_int_lim
         grow = ki * e_w
         i_rate_dot = jnp.where((jnp.abs(i_rate) >= lim) & (i_rate * grow > 0.0), 0.0, grow)

@@ -16,8 +16,8 @@ import jax.numpy as jnp
 
 from vtolpc.control.attitude.paper import AbstractAC
 from vtolpc.control.extraction.paper import AbstractExtraction
-from vtolpc.geometry.linalg import E3_EXACT, cross, dot, inv_norm, matmul, matvec, norm, tmatmul, tmatvec
 from vtolpc.control.pmpc.paper import AbstractPMPC
+from vtolpc.geometry.linalg import E3_EXACT, cross, dot, inv_norm, matmul, matvec, norm, tmatmul, tmatvec
 from vtolpc.geometry.rotations import hat, skew_part_vee
 from vtolpc.model.target import Target
 from vtolpc.model.vehicle import State, Vehicle
@@ -251,7 +251,16 @@ class PositionController(AbstractController):
             return jnp.concatenate([pmpc_rate(xx, vv, zz[:p]), ex.state_rate(zz[p:], RR, tgt)])
 
         (Td, Rr), (_, Rr_dot), (_, Rr_ddot), z_dot = reference_jet(
-            reference, rate if stateful else pmpc_rate, x, v, z, R, w, veh.mass, veh.gravity, rate_uses_attitude=stateful
+            reference,
+            rate if stateful else pmpc_rate,
+            x,
+            v,
+            z,
+            R,
+            w,
+            veh.mass,
+            veh.gravity,
+            rate_uses_attitude=stateful,
         )
         wr = skew_part_vee(tmatmul(Rr, Rr_dot))
         wr_dot = skew_part_vee(tmatmul(Rr_dot, Rr_dot) + tmatmul(Rr, Rr_ddot))
@@ -261,9 +270,6 @@ class PositionController(AbstractController):
         tau_d = self.attitude.torque(Rt, wt, veh)
         J = veh.inertia
         tau = (
-            tau_d
-            - cross(wt, matvec(J, wt))
-            + cross(w, matvec(J, w))
-            - matvec(J, cross(wt, wr_b) - tmatvec(Rt, wr_dot))
+            tau_d - cross(wt, matvec(J, wt)) + cross(w, matvec(J, w)) - matvec(J, cross(wt, wr_b) - tmatvec(Rt, wr_dot))
         )
         return ControlOutput(norm(Td), tau, z_dot, Td, Rr, wr, wr_dot, Rt, wt, tau_d)

@@ -216,7 +216,9 @@ class ControllerSpec:
             _lookup(EXTRACTION_MAPS, self.extraction, "extraction map")
             _lookup(ATTITUDE_LAWS, self.attitude, "attitude law")
         elif not callable(self.baseline):
-            raise TypeError(f"ControllerSpec baseline must be a controller class or factory(vehicle, target), got {self.baseline!r}.")
+            raise TypeError(
+                f"ControllerSpec baseline must be a controller class or factory(vehicle, target), got {self.baseline!r}."
+            )
 
     @property
     def kind(self) -> str:
@@ -233,17 +235,27 @@ class ControllerSpec:
             if not POSITION_LAWS[self.pmpc].in_class:  # registered as outside the class: no warning to repeat
                 warnings.simplefilter("ignore", OutsideClassWarning)
             return PositionController(
-                build_position_law(self.pmpc), build_extraction(self.extraction), build_attitude(self.attitude), vehicle, target
+                build_position_law(self.pmpc),
+                build_extraction(self.extraction),
+                build_attitude(self.attitude),
+                vehicle,
+                target,
             )
 
 
 CONTROLLERS: dict[str, ControllerSpec] = {
-    "paper": ControllerSpec("Paper: nested saturation (9) + fixed-heading extraction (12) + Chaturvedi (13, gradient form)."),
+    "paper": ControllerSpec(
+        "Paper: nested saturation (9) + fixed-heading extraction (12) + Chaturvedi (13, gradient form)."
+    ),
     "paper-printed": ControllerSpec(
         "Paper's modules with eq. (13) as printed (-K_R sum a_i e_i x (R e_i) - K_w w).", attitude="chaturvedi-printed"
     ),
-    "lee-ac": ControllerSpec("Paper's (9) + (12) with Lee et al.'s attitude law tau = -k_R vee(R - R^T)/2 - K_w w.", attitude="lee"),
-    "quaternion-ac": ControllerSpec("Paper's (9) + (12) with the smooth quaternion law tau = -k_q q_w q_v - K_w w.", attitude="quaternion"),
+    "lee-ac": ControllerSpec(
+        "Paper's (9) + (12) with Lee et al.'s attitude law tau = -k_R vee(R - R^T)/2 - K_w w.", attitude="lee"
+    ),
+    "quaternion-ac": ControllerSpec(
+        "Paper's (9) + (12) with the smooth quaternion law tau = -k_q q_w q_v - K_w w.", attitude="quaternion"
+    ),
     "target-facing": ControllerSpec(
         "Paper's (9) + (13) with a heading that turns toward the target near hover thrust.", extraction="target-facing"
     ),
@@ -252,9 +264,15 @@ CONTROLLERS: dict[str, ControllerSpec] = {
         extraction="heading-hold",
     ),
     "saturated-pd": ControllerSpec("Single-level saturated PD (class PMPC) + (12) + (13).", pmpc="saturated-pd"),
-    "linear-pd": ControllerSpec("Unbounded linear PD, OUTSIDE class PMPC (no thrust bound) + (12) + (13).", pmpc="linear-pd"),
-    "nested-integral": ControllerSpec("Nested saturation with integral action (10) + (12) + (13).", pmpc="nested-integral"),
-    "pid-antiwindup": ControllerSpec("Saturated PID with anti-windup (11, corrected sign) + (12) + (13).", pmpc="pid-antiwindup"),
+    "linear-pd": ControllerSpec(
+        "Unbounded linear PD, OUTSIDE class PMPC (no thrust bound) + (12) + (13).", pmpc="linear-pd"
+    ),
+    "nested-integral": ControllerSpec(
+        "Nested saturation with integral action (10) + (12) + (13).", pmpc="nested-integral"
+    ),
+    "pid-antiwindup": ControllerSpec(
+        "Saturated PID with anti-windup (11, corrected sign) + (12) + (13).", pmpc="pid-antiwindup"
+    ),
     "lee-geometric": ControllerSpec(
         "Baseline: Lee, Leok & McClamroch (2010) geometric SE(3) controller (unsaturated, b1d = R* e1).",
         baseline=LeeGeometricController,

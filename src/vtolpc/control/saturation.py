@@ -45,7 +45,7 @@ class AbstractSaturation(eqx.Module):
     def __call__(self, s):
         """Apply the saturation componentwise to ``s`` of shape (3,) (or (..., 3))."""
 
-    def scaled(self, factor) -> "AbstractSaturation":
+    def scaled(self, factor) -> AbstractSaturation:
         """The same shape of saturation with bounds ``factor * M``."""
         return eqx.tree_at(lambda sat: sat.bound, self, self.bound * factor)
 
@@ -180,7 +180,7 @@ class LinearZoneSaturation(AbstractSaturation):
         tail = jnp.sign(s) * (L + c * _knee(r * (1.0 / c), self.order))
         return jnp.where(inside, s, tail)
 
-    def scaled(self, factor) -> "LinearZoneSaturation":
+    def scaled(self, factor) -> LinearZoneSaturation:
         """The same saturation with bounds ``factor * M`` and linear zone ``factor * L``."""
         return eqx.tree_at(lambda sat: (sat.bound, sat.linear), self, (self.bound * factor, self.linear * factor))
 

@@ -147,18 +147,22 @@ def emit(prog: Program, names, outputs, *, lanes: int, mvec: str | None, log_lay
         ctype = "V" if prog.kind[n] == "f" else "I"
         finals.append(f"      const {ctype} o{j} = {prog.ref(o, prog.kind[n])};")
         assign.append(f"      {n} = o{j};")
-    logs = outputs[len(names):]
+    logs = outputs[len(names) :]
     kinds = scalar_kinds(log_layout)
     nlf = sum(k == "f" for k in kinds)
     nli = len(kinds) - nlf
     jf = ji = 0
     for e, kind in zip(logs, kinds):
         if kind == "f":
-            finals.append(f"      {{ const V l_ = {prog.ref(e, kind)}; std::memcpy(flog + (it * {nlf} + {jf}) * stride + b * L, &l_, sizeof(V)); }}")
+            finals.append(
+                f"      {{ const V l_ = {prog.ref(e, kind)}; std::memcpy(flog + (it * {nlf} + {jf}) * stride + b * L, &l_, sizeof(V)); }}"
+            )
             jf += 1
         else:
             val = f"({prog.ref(e, kind)} & vi(1))" if kind == "b" else prog.ref(e, kind)
-            finals.append(f"      {{ const I l_ = {val}; std::memcpy(ilog + (it * {nli} + {ji}) * stride + b * L, &l_, sizeof(I)); }}")
+            finals.append(
+                f"      {{ const I l_ = {val}; std::memcpy(ilog + (it * {nli} + {ji}) * stride + b * L, &l_, sizeof(I)); }}"
+            )
             ji += 1
     lines, used = live(prog.lines, "\n".join(finals))
     body = "\n".join("      " + s.replace("\n", "\n      ") for s in lines)
@@ -167,14 +171,21 @@ def emit(prog: Program, names, outputs, *, lanes: int, mvec: str | None, log_lay
     mv = f"_ZGV{mvec}N{lanes}v_" if mvec else ""  # glibc's vector functions (libmvec), e.g. _ZGVdN8v_tanhf
     decls = "\n".join(f"V {mv}{fn}{suffix}(V);" for fn in ("tanh", "exp", "log", "sin", "cos")) if mvec else ""
     prelude = (
-        _PRELUDE.replace("@T@", T).replace("@TI@", TI).replace("@TU@", TU).replace("@L@", str(lanes))
+        _PRELUDE.replace("@T@", T)
+        .replace("@TI@", TI)
+        .replace("@TU@", TU)
+        .replace("@L@", str(lanes))
         .replace("@TINY@", float.hex(float(np.finfo(prog.float_dtype).tiny)))
         .replace("@MVEC@", "1" if mvec else "0")
-        .replace("@MVEC_DECLS@", decls).replace("@MV@v_", mv).replace("@S@", suffix)
+        .replace("@MVEC_DECLS@", decls)
+        .replace("@MV@v_", mv)
+        .replace("@S@", suffix)
     )
     kernel = (
-        _KERNEL.replace("@LOAD@", "\n".join(load)).replace("@STORE@", "\n".join(store))
-        .replace("@BODY@", body + "\n" + "\n".join(finals)).replace("@ASSIGN@", "\n".join(assign))
+        _KERNEL.replace("@LOAD@", "\n".join(load))
+        .replace("@STORE@", "\n".join(store))
+        .replace("@BODY@", body + "\n" + "\n".join(finals))
+        .replace("@ASSIGN@", "\n".join(assign))
         .replace("@PARAMS@", params)
     )
     return prelude + kernel

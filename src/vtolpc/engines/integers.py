@@ -31,7 +31,20 @@ import numpy as np
 
 from vtolpc.engines.errors import NativeUnsupported
 
-__all__ = ["INT_BINARY", "SHIFTS", "bounds", "check_held", "check_int", "with_bounds", "fold", "fold_from_float", "from_float", "int_literal", "lowered", "wrap"]
+__all__ = [
+    "INT_BINARY",
+    "SHIFTS",
+    "bounds",
+    "check_held",
+    "check_int",
+    "with_bounds",
+    "fold",
+    "fold_from_float",
+    "from_float",
+    "int_literal",
+    "lowered",
+    "wrap",
+]
 
 SHIFTS = ("shift_left", "shift_right_logical", "shift_right_arithmetic")
 INT_BINARY = ("div", "rem", *SHIFTS)  # the integer operations with XLA-defined edge cases
@@ -152,7 +165,10 @@ def from_float(p, x: str, dtype) -> str:
     under = p.new(f"({x} <= vf({lo!r}))", "b")
     inside = p.new(f"(({over} | {under} | ({x} != {x})) ? vf(0) : {x})", "f")
     r = p.new(f"__builtin_convertvector({inside}, I)", "i")
-    return p.new(f"({over} ? vi({int_literal(info.max, p.int_bits)}) : ({under} ? vi({int_literal(info.min, p.int_bits)}) : {r}))", "i")
+    return p.new(
+        f"({over} ? vi({int_literal(info.max, p.int_bits)}) : ({under} ? vi({int_literal(info.min, p.int_bits)}) : {r}))",
+        "i",
+    )
 
 
 def int_literal(v: int, lane: int) -> str:

@@ -130,8 +130,17 @@ class NativeLoop:
         self._lib, self.path = load_kernel(self.source, self.target)
         fn = self._lib.vtolpc_run
         fn.restype = None
-        fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_long, ctypes.c_long,
-                       ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+        fn.argtypes = [
+            ctypes.c_void_p,
+            ctypes.c_void_p,
+            ctypes.c_long,
+            ctypes.c_long,
+            ctypes.c_long,
+            ctypes.c_long,
+            ctypes.c_void_p,
+            ctypes.c_void_p,
+            ctypes.c_void_p,
+        ]
         self._fn = fn
         self._int = np.int32 if self.float_dtype == np.float32 else np.int64
 
@@ -159,7 +168,7 @@ class NativeLoop:
         fs = np.empty((max(nf, 1), Bp), self.float_dtype)
         iis = np.empty((max(len(slots) - nf, 1), Bp), self._int)
         pad = np.minimum(np.arange(Bp), B - 1)  # padded lanes repeat the last vehicle
-        for a, (shape, dtype, start) in zip(leaves, self.layout):
+        for a, (_shape, _dtype, start) in zip(leaves, self.layout):
             cols = a.reshape(B, -1)[pad]
             for j in range(cols.shape[1]):
                 kind, s = slots[start + j]
@@ -173,8 +182,17 @@ class NativeLoop:
         threads = max(1, min(int(threads), nb))
         edges = np.linspace(0, nb, threads + 1).astype(int)
         calls = [
-            (fs.ctypes.data, iis.ctypes.data, Bp, int(edges[i]), int(edges[i + 1]), n_iter, flog.ctypes.data, ilog.ctypes.data,
-             P.ctypes.data)
+            (
+                fs.ctypes.data,
+                iis.ctypes.data,
+                Bp,
+                int(edges[i]),
+                int(edges[i + 1]),
+                n_iter,
+                flog.ctypes.data,
+                ilog.ctypes.data,
+                P.ctypes.data,
+            )
             for i in range(threads)
         ]
         if threads == 1:
@@ -221,7 +239,7 @@ def packed_call(loop: NativeLoop, params=None):
             fn(*args)
             return fs[:, 0].copy()
 
-    call.buffers = (fs, spare, flog, P)  # alive as long as the callable
+    call.buffers = (fs, spare, flog, P)  # type: ignore[attr-defined]  # alive as long as the callable
     return call
 
 
@@ -244,8 +262,11 @@ def structure_key(params, float_dtype):
 def param_vector(params, float_dtype):
     """The run-time parameters ``p0, p1, ...`` of :func:`scalarize`: the non-zero floats of the
     leaves, in order."""
-    vals = [np.asarray(a).reshape(-1) for a in jax.tree_util.tree_leaves(params)
-            if np.asarray(a).dtype == np.dtype(float_dtype)]
+    vals = [
+        np.asarray(a).reshape(-1)
+        for a in jax.tree_util.tree_leaves(params)
+        if np.asarray(a).dtype == np.dtype(float_dtype)
+    ]
     flat = np.concatenate(vals) if vals else np.zeros(0, float_dtype)
     flat = flat[flat != 0]
     return np.ascontiguousarray(flat if flat.size else np.zeros(1, float_dtype))

@@ -13,7 +13,15 @@ import jax
 from vtolpc.engines.errors import NativeUnsupported
 from vtolpc.engines.toolchain import toolchain_record
 
-__all__ = ["ENGINES", "EngineReport", "auto_declines", "check_engine", "fallback_lines", "perturbed_engine", "run_engine"]
+__all__ = [
+    "ENGINES",
+    "EngineReport",
+    "auto_declines",
+    "check_engine",
+    "fallback_lines",
+    "perturbed_engine",
+    "run_engine",
+]
 
 ENGINES = ("auto", "native", "xla")
 
@@ -100,5 +108,3 @@ def run_engine(engine: str, native, xla):
             raise ValueError(f"engine='native' cannot run this loop: {e}. Use engine='auto' or engine='xla'.") from e
         return xla(), EngineReport("xla", f"native engine unavailable: {e}")
     return result, EngineReport("native", toolchain=toolchain_record())
-
-

@@ -29,28 +29,84 @@ from vtolpc.engines.errors import NativeUnsupported
 __all__ = ["Program", "live", "scalar_kinds", "scalarize"]
 
 _UNARY_F = {  # primitive -> lane-wise C++ function (emitted in the prelude)
-    "sqrt": "v_sqrt", "rsqrt": "v_rsqrt", "exp": "v_exp", "log": "v_log", "tanh": "v_tanh",
-    "sin": "v_sin", "cos": "v_cos", "tan": "v_tan", "asin": "v_asin", "acos": "v_acos", "atan": "v_atan",
-    "sinh": "v_sinh", "cosh": "v_cosh", "asinh": "v_asinh", "acosh": "v_acosh", "atanh": "v_atanh",
-    "log1p": "v_log1p", "expm1": "v_expm1", "exp2": "v_exp2", "cbrt": "v_cbrt", "erf": "v_erf",
-    "abs": "v_abs", "floor": "v_floor", "ceil": "v_ceil", "logistic": "v_logistic", "sign": "v_sign",
+    "sqrt": "v_sqrt",
+    "rsqrt": "v_rsqrt",
+    "exp": "v_exp",
+    "log": "v_log",
+    "tanh": "v_tanh",
+    "sin": "v_sin",
+    "cos": "v_cos",
+    "tan": "v_tan",
+    "asin": "v_asin",
+    "acos": "v_acos",
+    "atan": "v_atan",
+    "sinh": "v_sinh",
+    "cosh": "v_cosh",
+    "asinh": "v_asinh",
+    "acosh": "v_acosh",
+    "atanh": "v_atanh",
+    "log1p": "v_log1p",
+    "expm1": "v_expm1",
+    "exp2": "v_exp2",
+    "cbrt": "v_cbrt",
+    "erf": "v_erf",
+    "abs": "v_abs",
+    "floor": "v_floor",
+    "ceil": "v_ceil",
+    "logistic": "v_logistic",
+    "sign": "v_sign",
 }
 _NUMPY_UNARY = {
-    "sqrt": np.sqrt, "rsqrt": lambda a: 1 / np.sqrt(a), "exp": np.exp, "log": np.log, "tanh": np.tanh,
-    "sin": np.sin, "cos": np.cos, "tan": np.tan, "asin": np.arcsin, "acos": np.arccos, "atan": np.arctan,
-    "sinh": np.sinh, "cosh": np.cosh, "asinh": np.arcsinh, "acosh": np.arccosh, "atanh": np.arctanh,
-    "log1p": np.log1p, "expm1": np.expm1, "exp2": np.exp2, "cbrt": np.cbrt, "abs": np.abs, "floor": np.floor,
-    "ceil": np.ceil, "logistic": lambda a: 1 / (1 + np.exp(-a)), "sign": np.sign, "neg": np.negative,
-    "not": lambda a: np.logical_not(a) if a.dtype == bool else np.invert(a), "is_finite": np.isfinite,
+    "sqrt": np.sqrt,
+    "rsqrt": lambda a: 1 / np.sqrt(a),
+    "exp": np.exp,
+    "log": np.log,
+    "tanh": np.tanh,
+    "sin": np.sin,
+    "cos": np.cos,
+    "tan": np.tan,
+    "asin": np.arcsin,
+    "acos": np.arccos,
+    "atan": np.arctan,
+    "sinh": np.sinh,
+    "cosh": np.cosh,
+    "asinh": np.arcsinh,
+    "acosh": np.arccosh,
+    "atanh": np.arctanh,
+    "log1p": np.log1p,
+    "expm1": np.expm1,
+    "exp2": np.exp2,
+    "cbrt": np.cbrt,
+    "abs": np.abs,
+    "floor": np.floor,
+    "ceil": np.ceil,
+    "logistic": lambda a: 1 / (1 + np.exp(-a)),
+    "sign": np.sign,
+    "neg": np.negative,
+    "not": lambda a: np.logical_not(a) if a.dtype == bool else np.invert(a),
+    "is_finite": np.isfinite,
     "square": np.square,
 }
 _BINARY = {  # primitive -> (C++ operator or function, NumPy function)
-    "add": ("+", np.add), "add_any": ("+", np.add), "sub": ("-", np.subtract), "mul": ("*", np.multiply),
-    "div": ("/", None), "max": ("v_max", np.maximum), "min": ("v_min", np.minimum),
-    "and": ("&", None), "or": ("|", None), "xor": ("^", None),
-    "eq": ("==", np.equal), "ne": ("!=", np.not_equal), "lt": ("<", np.less), "le": ("<=", np.less_equal),
-    "gt": (">", np.greater), "ge": (">=", np.greater_equal),
-    "atan2": ("v_atan2", np.arctan2), "pow": ("v_pow", np.power), "rem": ("v_rem", None),
+    "add": ("+", np.add),
+    "add_any": ("+", np.add),
+    "sub": ("-", np.subtract),
+    "mul": ("*", np.multiply),
+    "div": ("/", None),
+    "max": ("v_max", np.maximum),
+    "min": ("v_min", np.minimum),
+    "and": ("&", None),
+    "or": ("|", None),
+    "xor": ("^", None),
+    "eq": ("==", np.equal),
+    "ne": ("!=", np.not_equal),
+    "lt": ("<", np.less),
+    "le": ("<=", np.less_equal),
+    "gt": (">", np.greater),
+    "ge": (">=", np.greater_equal),
+    "atan2": ("v_atan2", np.arctan2),
+    "pow": ("v_pow", np.power),
+    "rem": ("v_rem", None),
 }
 _COMPARISONS = {"eq", "ne", "lt", "le", "gt", "ge"}
 _MAX_UNROLL = 64  # longest scan that is unrolled; a longer one becomes a C loop over its body
@@ -69,7 +125,7 @@ def live(lines, roots: str):
     for line in reversed(lines):
         if line.startswith(_BLOCK):
             head, expr = line.split("\n", 1)
-            defined = head[len(_BLOCK):].split()
+            defined = head[len(_BLOCK) :].split()
         else:
             name, expr = line.split(" ", 2)[2].split(" = ", 1)  # "const V t7 = expr;"
             defined = [name]
@@ -161,7 +217,10 @@ class _Scalarizer:
             if name == "integer_pow":
                 return _const(np.power(a, params["y"]), out_dtype)
             if name == "round":
-                return _const(np.round(a) if params.get("rounding_method", 0) == 1 else np.trunc(a + np.copysign(0.5, a)), out_dtype)
+                return _const(
+                    np.round(a) if params.get("rounding_method", 0) == 1 else np.trunc(a + np.copysign(0.5, a)),
+                    out_dtype,
+                )
             if name == "convert_element_type" and kind == "i":
                 if np.issubdtype(np.asarray(a).dtype, np.floating):
                     return integers.fold_from_float(a, out_dtype)
@@ -227,7 +286,9 @@ class _Scalarizer:
             zero = "vf(0)" if in_kind == "f" else "vi(0)"
             return p.new(f"({a} != {zero})", "b")
         if in_kind == "b":
-            return integers.with_bounds(p, p.new(f"({a} ? vf(1) : vf(0))" if out_kind == "f" else f"({a} & vi(1))", out_kind), (0, 1))
+            return integers.with_bounds(
+                p, p.new(f"({a} ? vf(1) : vf(0))" if out_kind == "f" else f"({a} & vi(1))", out_kind), (0, 1)
+            )
         if out_kind == "i":
             return integers.from_float(p, a, out_dtype)
         return p.new(f"__builtin_convertvector({a}, {'V' if out_kind == 'f' else 'I'})", out_kind)
@@ -286,7 +347,9 @@ class _Scalarizer:
         if kind == "i" and name in integers.INT_BINARY:
             return integers.lowered(p, name, ra, rb, out_dtype)
         if kind == "i" and name in ("add", "add_any", "sub", "mul", "max", "min"):
-            return integers.with_bounds(p, self._int_binary(name, ra, rb, out_dtype), _bounds2(name, p, a, b, out_dtype))
+            return integers.with_bounds(
+                p, self._int_binary(name, ra, rb, out_dtype), _bounds2(name, p, a, b, out_dtype)
+            )
         op = _BINARY[name][0]
         if op.startswith("v_"):
             if in_kind != "f":
@@ -309,14 +372,19 @@ class _Scalarizer:
             return cases[0]
         if not _is_sym(pred):
             return cases[int(pred)]
-        if all((_is_sym(c) and c == cases[0]) or (not _is_sym(c) and not _is_sym(cases[0]) and c == cases[0]) for c in cases):
+        if all(
+            (_is_sym(c) and c == cases[0]) or (not _is_sym(c) and not _is_sym(cases[0]) and c == cases[0])
+            for c in cases
+        ):
             return cases[0]
         rng = None
         if kind == "i":
             rs = [integers.bounds(p, c) for c in cases]
             rng = None if None in rs else (min(r[0] for r in rs), max(r[1] for r in rs))
         if p.kind[pred] == "b":
-            return integers.with_bounds(p, p.new(f"({pred} ? {p.ref(cases[1], kind)} : {p.ref(cases[0], kind)})", kind), rng)
+            return integers.with_bounds(
+                p, p.new(f"({pred} ? {p.ref(cases[1], kind)} : {p.ref(cases[0], kind)})", kind), rng
+            )
         r = cases[0]
         for i in range(1, len(cases)):
             r = p.new(f"(({pred} == vi({i})) ? {p.ref(cases[i], kind)} : {p.ref(r, kind)})", kind)
@@ -353,8 +421,18 @@ class _Scalarizer:
         outs = eqn.outvars
         out_dtype = outs[0].aval.dtype if outs else None
         shape = outs[0].aval.shape if outs else None
-        if name in ("pjit", "jit", "closed_call", "core_call", "custom_jvp_call", "custom_vjp_call",
-                    "custom_vjp_call_jaxpr", "remat", "checkpoint", "custom_lin"):
+        if name in (
+            "pjit",
+            "jit",
+            "closed_call",
+            "core_call",
+            "custom_jvp_call",
+            "custom_vjp_call",
+            "custom_vjp_call_jaxpr",
+            "remat",
+            "checkpoint",
+            "custom_lin",
+        ):
             sub = prm.get("jaxpr") or prm.get("call_jaxpr") or prm.get("fun_jaxpr")
             if sub is None:
                 raise NativeUnsupported(f"primitive {name}")
@@ -364,7 +442,15 @@ class _Scalarizer:
         if name in _BINARY or name in integers.SHIFTS:
             a, b = ins
             return [_elementwise(lambda x, y: self.binary(name, x, y, out_dtype), shape, a, b)]
-        if name in _UNARY_F or name in ("neg", "not", "is_finite", "integer_pow", "round", "convert_element_type", "square"):
+        if name in _UNARY_F or name in (
+            "neg",
+            "not",
+            "is_finite",
+            "integer_pow",
+            "round",
+            "convert_element_type",
+            "square",
+        ):
             return [_elementwise(lambda x: self.unary(name, x, out_dtype, prm), shape, ins[0])]
         if name in ("copy", "copy_p", "optimization_barrier", "reduce_precision"):
             if name == "reduce_precision":
@@ -413,8 +499,14 @@ class _Scalarizer:
             tmp[prm["dimension"]] = shape[prm["dimension"]]
             return [np.broadcast_to(ar.reshape(tmp), shape).astype(object)]
         if name in ("reduce_sum", "reduce_max", "reduce_min", "reduce_prod", "reduce_and", "reduce_or"):
-            op = {"reduce_sum": "add", "reduce_max": "max", "reduce_min": "min", "reduce_prod": "mul",
-                  "reduce_and": "and", "reduce_or": "or"}[name]
+            op = {
+                "reduce_sum": "add",
+                "reduce_max": "max",
+                "reduce_min": "min",
+                "reduce_prod": "mul",
+                "reduce_and": "and",
+                "reduce_or": "or",
+            }[name]
             a = ins[0]
             axes = tuple(prm["axes"])
             keep = [d for d in range(a.ndim) if d not in axes]
@@ -445,8 +537,12 @@ class _Scalarizer:
             idx, *ops = ins
             results = [self.call(br, ops) for br in prm["branches"]]
             return [
-                _elementwise(lambda pr, *cs, dt=o.aval.dtype: self.select(pr, cs, dt), o.aval.shape,
-                             np.broadcast_to(idx, o.aval.shape), *[r[j] for r in results])
+                _elementwise(
+                    lambda pr, *cs, dt=o.aval.dtype: self.select(pr, cs, dt),
+                    o.aval.shape,
+                    np.broadcast_to(idx, o.aval.shape),
+                    *[r[j] for r in results],
+                )
                 for j, o in enumerate(outs)
             ]
         raise NativeUnsupported(f"primitive {name}")
@@ -460,7 +556,11 @@ class _Scalarizer:
         if any(_is_sym(i) for i in indices.reshape(-1)):
             raise NativeUnsupported(f"{name} at indices computed in the loop")
         idx = np.asarray(list(indices.reshape(-1)), dtype=eqn.invars[1].aval.dtype).reshape(indices.shape)
-        bind = lambda op, *rest: np.asarray(eqn.primitive.bind(jax.numpy.asarray(op), jax.numpy.asarray(idx), *map(jax.numpy.asarray, rest), **eqn.params))
+        bind = lambda op, *rest: np.asarray(  # noqa: E731  (a one-use closure over eqn and idx)
+            eqn.primitive.bind(
+                jax.numpy.asarray(op), jax.numpy.asarray(idx), *map(jax.numpy.asarray, rest), **eqn.params
+            )
+        )
         out_dtype = eqn.outvars[0].aval.dtype
         n = operand.size
         flat = operand.reshape(-1)
@@ -472,7 +572,10 @@ class _Scalarizer:
         updates = ins[2]
         m = updates.size
         if name == "scatter":
-            ids = bind(np.arange(n, dtype=np.float64).reshape(operand.shape), np.arange(n, n + m, dtype=np.float64).reshape(updates.shape))
+            ids = bind(
+                np.arange(n, dtype=np.float64).reshape(operand.shape),
+                np.arange(n, n + m, dtype=np.float64).reshape(updates.shape),
+            )
             src = np.concatenate([flat, updates.reshape(-1)])
             return src[ids.astype(np.int64)].reshape(operand.shape)
         out = operand.copy().reshape(-1)
@@ -560,7 +663,7 @@ class _Scalarizer:
         B = B.reshape(B.shape[: nb + nrf] + (csize,))
         out = np.empty(shape, dtype=object)
         for idx in np.ndindex(shape):
-            bi, li, ri = idx[:nb], idx[nb: nb + nlf], idx[nb + nlf:]
+            bi, li, ri = idx[:nb], idx[nb : nb + nlf], idx[nb + nlf :]
             acc = None
             for k in range(csize):
                 t = self.binary("mul", A[bi + li + (k,)], B[bi + ri + (k,)], out_dtype)
@@ -572,8 +675,8 @@ class _Scalarizer:
         length = prm["length"]
         nc, ncarry = prm["num_consts"], prm["num_carry"]
         if length > _MAX_UNROLL:
-            return self.scan_loop(prm, ins[:nc], ins[nc: nc + ncarry], ins[nc + ncarry:])
-        consts, carry, xs = ins[:nc], ins[nc: nc + ncarry], ins[nc + ncarry:]
+            return self.scan_loop(prm, ins[:nc], ins[nc : nc + ncarry], ins[nc + ncarry :])
+        consts, carry, xs = ins[:nc], ins[nc : nc + ncarry], ins[nc + ncarry :]
         ys = []
         order = range(length - 1, -1, -1) if prm["reverse"] else range(length)
         for i in order:
@@ -598,7 +701,7 @@ class _Scalarizer:
             raise NativeUnsupported(
                 f"a scan of length {length} (> {_MAX_UNROLL}) with per-iteration inputs or outputs inside the loop body"
             )
-        avals = [v.aval for v in prm["jaxpr"].jaxpr.invars[len(consts):]]
+        avals = [v.aval for v in prm["jaxpr"].jaxpr.invars[len(consts) :]]
         flat = [e for c in carry for e in np.asarray(c, dtype=object).reshape(-1)]
         kinds = [_kind(a.dtype) for a in avals for _ in range(int(np.prod(a.shape)))]
         variable = [_is_sym(e) for e in flat]
@@ -614,15 +717,20 @@ class _Scalarizer:
             res = self.call(prm["jaxpr"], list(consts) + args)
             body, p.lines = p.lines, outer
             new = [e for r in res for e in np.asarray(r, dtype=object).reshape(-1)]
-            changed = [j for j, (v, e) in enumerate(zip(variable, new))
-                       if not v and (_is_sym(e) or not np.array_equal(e, flat[j], equal_nan=True))]
+            changed = [
+                j
+                for j, (v, e) in enumerate(zip(variable, new))
+                if not v and (_is_sym(e) or not np.array_equal(e, flat[j], equal_nan=True))
+            ]
             if not changed:
                 break
             for j in changed:
                 variable[j] = True
         loop_vars = [j for j, v in enumerate(variable) if v]
         nexts = {j: p.name(kinds[j]) for j in loop_vars}
-        finals = [f"  const {'V' if kinds[j] == 'f' else 'I'} {nexts[j]} = {p.ref(new[j], kinds[j])};" for j in loop_vars]
+        finals = [
+            f"  const {'V' if kinds[j] == 'f' else 'I'} {nexts[j]} = {p.ref(new[j], kinds[j])};" for j in loop_vars
+        ]
         kept, _ = live(body, "\n".join(finals))
         counter = p.name("i")
         block = [f"{_BLOCK} {' '.join(names[j] for j in loop_vars)}"]
@@ -636,7 +744,7 @@ class _Scalarizer:
         results, start = [], 0
         for a in avals:
             n = int(np.prod(a.shape))
-            results.append(np.asarray(out[start: start + n], dtype=object).reshape(a.shape))
+            results.append(np.asarray(out[start : start + n], dtype=object).reshape(a.shape))
             start += n
         return results
 
@@ -722,9 +830,9 @@ def scalarize(closed_jaxpr, float_dtype, params=()):
         env_params.append(elems.reshape(arr.shape))
     carry_vars = jaxpr.invars[n_par:]
     layout = _leaf_layout([v.aval for v in carry_vars], float_dtype, "carry")
-    log_layout = _leaf_layout([v.aval for v in jaxpr.outvars[len(carry_vars):]], float_dtype, "log")
+    log_layout = _leaf_layout([v.aval for v in jaxpr.outvars[len(carry_vars) :]], float_dtype, "log")
     args, names = list(env_params), []
-    for (shape, dtype, _), v in zip(layout, carry_vars):
+    for (shape, dtype, _), _v in zip(layout, carry_vars):
         size = int(np.prod(shape))
         elems = np.empty(size, dtype=object)
         for j in range(size):

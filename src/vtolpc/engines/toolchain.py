@@ -120,7 +120,9 @@ def _timeout_s() -> float:
     except ValueError:
         value = -1.0
     if not value > 0:
-        raise ValueError(f"{TIMEOUT_ENV} must be a positive number of seconds, got {raw!r}; unset it for {DEFAULT_TIMEOUT_S:g} s.")
+        raise ValueError(
+            f"{TIMEOUT_ENV} must be a positive number of seconds, got {raw!r}; unset it for {DEFAULT_TIMEOUT_S:g} s."
+        )
     return value
 
 
@@ -165,7 +167,9 @@ def selected_isa() -> str:
     if not raw:
         return have[-1]
     if raw not in ISAS:
-        raise ValueError(f"{ISA_ENV} must be one of {', '.join(ISAS)}, got {raw!r}; unset it to use this machine's widest.")
+        raise ValueError(
+            f"{ISA_ENV} must be one of {', '.join(ISAS)}, got {raw!r}; unset it to use this machine's widest."
+        )
     if raw not in have:
         raise ValueError(
             f"{ISA_ENV}={raw}: this machine cannot run {raw} kernels (it runs {', '.join(have)}); unset it or choose one of those."
@@ -227,7 +231,9 @@ def _compile(source: str, out: Path, extra=()) -> None:
     if r.returncode != 0:
         raise NativeUnsupported(f"the C++ compiler failed: {r.stderr[-2000:]}")
     if r.stderr.strip():
-        warnings.warn(f"the C++ compiler warned building {out.name}: {r.stderr.strip()[-2000:]}", CompilerWarning, stacklevel=4)
+        warnings.warn(
+            f"the C++ compiler warned building {out.name}: {r.stderr.strip()[-2000:]}", CompilerWarning, stacklevel=4
+        )
 
 
 def _version(cxx: str) -> str:
@@ -237,8 +243,8 @@ def _version(cxx: str) -> str:
 
 _PROBE_MVEC = (
     "typedef float V __attribute__((vector_size(@B@)));\n"
-    "extern \"C\" V _ZGV@X@N@L@v_tanhf(V);\n"
-    "extern \"C\" float vtolpc_probe(float x) { V v = {x}; return _ZGV@X@N@L@v_tanhf(v)[0]; }\n"
+    'extern "C" V _ZGV@X@N@L@v_tanhf(V);\n'
+    'extern "C" float vtolpc_probe(float x) { V v = {x}; return _ZGV@X@N@L@v_tanhf(v)[0]; }\n'
 )
 _mvec_probed: dict = {}
 
@@ -281,7 +287,7 @@ def toolchain_info() -> dict:
             with tempfile.TemporaryDirectory(prefix="vtolpc-probe-") as tmp:
                 try:
                     info["version"] = _version(cxx)
-                    _compile("extern \"C\" int vtolpc_probe() { return 1; }\n", Path(tmp) / "p.so")
+                    _compile('extern "C" int vtolpc_probe() { return 1; }\n', Path(tmp) / "p.so")
                     info["ok"] = True
                 except NativeUnsupported as e:
                     info["why"] = str(e)
@@ -442,8 +448,16 @@ def _build(source: str, kernel: Path, extra) -> None:
 
 
 def _key(source: str, info: dict, target: dict) -> str:
-    parts = [source, " ".join(_CXXFLAGS), " ".join(_extra(target)), target["isa"], str(target["lanes"]), str(info["cxx"]),
-             info["version"], _cpu_signature()]
+    parts = [
+        source,
+        " ".join(_CXXFLAGS),
+        " ".join(_extra(target)),
+        target["isa"],
+        str(target["lanes"]),
+        str(info["cxx"]),
+        info["version"],
+        _cpu_signature(),
+    ]
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:24]
 
 

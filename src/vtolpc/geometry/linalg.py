@@ -12,7 +12,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["E3_EXACT", "cross", "matvec", "tmatvec", "matmul", "tmatmul", "dot", "norm", "inv_norm", "normalize", "columns"]
+__all__ = [
+    "E3_EXACT",
+    "cross",
+    "matvec",
+    "tmatvec",
+    "matmul",
+    "tmatmul",
+    "dot",
+    "norm",
+    "inv_norm",
+    "normalize",
+    "columns",
+]
 
 # e3 for traced code: float32 holds it exactly and a float32 constant promotes to the operand's
 # dtype, so the same code keeps float64 states float64 and float32 states float32 (NumPy code

@@ -8,32 +8,32 @@ commands, and the force/torque disturbances and measurement noise of the disturb
 
 from __future__ import annotations
 
-from vtolpc.model.vehicle import (
-    Vehicle,
-    State,
-    rigid_body_rates,
-    E3,
-    check_state,
-)
-from vtolpc.model.target import (
-    Target,
-)
 from vtolpc.model.actuators import (
     QuadrotorMixer,
 )
 from vtolpc.model.disturbances import (
     AbstractDisturbance,
-    RandomDisturbance,
     ConstantDisturbance,
-    StepDisturbance,
-    SinusoidalGust,
     FunctionDisturbance,
-    Sum,
     MeasurementNoise,
+    RandomDisturbance,
+    SinusoidalGust,
+    StepDisturbance,
+    Sum,
+    describe_perturbation,
+    sample_index,
     uniform_ball,
     uniform_box,
-    sample_index,
-    describe_perturbation,
+)
+from vtolpc.model.target import (
+    Target,
+)
+from vtolpc.model.vehicle import (
+    E3,
+    State,
+    Vehicle,
+    check_state,
+    rigid_body_rates,
 )
 
 __all__ = [

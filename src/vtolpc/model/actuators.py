@@ -61,9 +61,13 @@ class QuadrotorMixer(eqx.Module):
                 raise ValueError(f"QuadrotorMixer {name} must be a finite number > 0, got {val!r}.")
         lo, hi = float(rotor_min), float(rotor_max)
         if np.isnan(lo) or np.isnan(hi) or not lo < hi or lo == np.inf or hi == -np.inf:
-            raise ValueError(f"QuadrotorMixer needs rotor_min < rotor_max, got rotor_min = {rotor_min!r}, rotor_max = {rotor_max!r}.")
+            raise ValueError(
+                f"QuadrotorMixer needs rotor_min < rotor_max, got rotor_min = {rotor_min!r}, rotor_max = {rotor_max!r}."
+            )
         if time_constant is not None and not (np.isfinite(float(time_constant)) and float(time_constant) > 0):
-            raise ValueError(f"QuadrotorMixer time_constant must be a finite time > 0 s (or None), got {time_constant!r}.")
+            raise ValueError(
+                f"QuadrotorMixer time_constant must be a finite time > 0 s (or None), got {time_constant!r}."
+            )
         self.c, self.d = jnp.asarray(float(c)), jnp.asarray(float(d))
         self.rotor_min, self.rotor_max = jnp.asarray(lo), jnp.asarray(hi)
         self.time_constant = None if time_constant is None else float(time_constant)

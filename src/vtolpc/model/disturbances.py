@@ -35,7 +35,8 @@ step sees the same measurement error). See :func:`vtolpc.simulate`.
 from __future__ import annotations
 
 import abc
-from typing import Callable, Literal
+from collections.abc import Callable
+from typing import Literal
 
 import equinox as eqx
 import jax
@@ -217,7 +218,15 @@ class SinusoidalGust(AbstractDisturbance):
     torque_amplitude: jnp.ndarray
     torque_axis: jnp.ndarray
 
-    def __init__(self, amplitude, frequency, phase=0.0, direction=(1.0, 0.0, 0.0), torque_amplitude=0.0, torque_axis=(0.0, 0.0, 1.0)):
+    def __init__(
+        self,
+        amplitude,
+        frequency,
+        phase=0.0,
+        direction=(1.0, 0.0, 0.0),
+        torque_amplitude=0.0,
+        torque_axis=(0.0, 0.0, 1.0),
+    ):
         amp = _bound(amplitude, "SinusoidalGust amplitude")
         tamp = _bound(torque_amplitude, "SinusoidalGust torque_amplitude")
         f = float(frequency)
@@ -253,7 +262,9 @@ class FunctionDisturbance(AbstractDisturbance):
 
     def __init__(self, fn):
         if not callable(fn):
-            raise TypeError(f"FunctionDisturbance needs a callable (t, state) -> (force, torque), got {type(fn).__name__}.")
+            raise TypeError(
+                f"FunctionDisturbance needs a callable (t, state) -> (force, torque), got {type(fn).__name__}."
+            )
         self.fn = fn
 
     def __call__(self, t, state, held):

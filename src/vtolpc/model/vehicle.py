@@ -83,9 +83,7 @@ class Vehicle(eqx.Module):
             raise ValueError("inertia must be symmetric (J == J^T); got an asymmetric matrix.")
         eig = np.linalg.eigvalsh(J)
         if eig.min() <= 0:
-            raise ValueError(
-                f"inertia must be positive definite; its smallest eigenvalue is {eig.min():.4g}."
-            )
+            raise ValueError(f"inertia must be positive definite; its smallest eigenvalue is {eig.min():.4g}.")
         g = as_float_array(gravity, "gravity")
         if g.shape != () or not np.isfinite(g) or g <= 0:
             raise ValueError(f"gravity must be a finite scalar > 0 (m/s^2), got {gravity!r}.")
@@ -95,7 +93,7 @@ class Vehicle(eqx.Module):
         self.gravity = jnp.asarray(g)
 
     @classmethod
-    def paper(cls) -> "Vehicle":
+    def paper(cls) -> Vehicle:
         """The vehicle of the paper's Sec. VII: ``m = 2 kg``, ``J = 1.2416 I``, ``g = 9.81``."""
         return cls(2.0, 1.2416 * np.eye(3), 9.81)
 

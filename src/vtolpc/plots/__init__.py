@@ -8,25 +8,25 @@ Everything draws on Matplotlib ``Figure`` objects and never touches ``matplotlib
 
 from __future__ import annotations
 
-from vtolpc.plots.trajectory import (
-    write_figure3,
-    plot_trajectory,
-    ALLOWED_FORMATS,
-)
-from vtolpc.plots.compare import plot_comparison, write_comparison_figures
 from vtolpc.plots.animate import animate
+from vtolpc.plots.compare import plot_comparison, write_comparison_figures
 from vtolpc.plots.position_laws import (
     plot_position_error_overlay,
 )
+from vtolpc.plots.trajectory import (
+    ALLOWED_FORMATS,
+    plot_trajectory,
+    write_figure3,
+)
 from vtolpc.plots.verify import (
-    write_verify_plots,
-    write_verify_report,
-    verify_figures,
+    FIGURE_NAMES,
+    attitude_error_deg,
     read_samples_csv,
     samples_table,
-    attitude_error_deg,
     tilt_deg,
-    FIGURE_NAMES,
+    verify_figures,
+    write_verify_plots,
+    write_verify_report,
 )
 
 __all__ = [

@@ -180,7 +180,9 @@ class _Scene:
     """One panel of ``fig`` (the ``panel``-th of ``panels`` side by side) and its artists;
     :meth:`show` moves them to one sample."""
 
-    def __init__(self, fig: Figure, traj: Trajectory, arm_length: float, panel: int = 0, panels: int = 1, label: str = ""):
+    def __init__(
+        self, fig: Figure, traj: Trajectory, arm_length: float, panel: int = 0, panels: int = 1, label: str = ""
+    ):
         self.traj = traj
         self.arm = arm_length
         self.path = traj.x @ _UP
@@ -355,7 +357,9 @@ def animate_side_by_side(
     return _write(fig, scenes, frames, writer, path, dpi, progress)
 
 
-def _write(fig: Figure, scenes: list, frames: np.ndarray, writer, path: pathlib.Path, dpi: int, progress) -> pathlib.Path:
+def _write(
+    fig: Figure, scenes: list, frames: np.ndarray, writer, path: pathlib.Path, dpi: int, progress
+) -> pathlib.Path:
     """Write the video of ``fig`` with ``writer``: frame ``j`` shows scene ``i`` at its sample ``frames[j, i]``."""
     with writer.saving(fig, str(path), dpi):
         for j, row in enumerate(frames):

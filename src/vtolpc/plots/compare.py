@@ -54,5 +54,3 @@ def plot_comparison(runs: Mapping, path, *, title: str | None = None) -> pathlib
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     return path
-
-

@@ -21,7 +21,11 @@ __all__ = ["plot_position_error_overlay"]
 
 
 def plot_position_error_overlay(
-    trajs: Mapping[str, Trajectory | SimulationDiverged], path, *, tolerance: float | None = 0.01, title: str | None = None
+    trajs: Mapping[str, Trajectory | SimulationDiverged],
+    path,
+    *,
+    tolerance: float | None = 0.01,
+    title: str | None = None,
 ) -> pathlib.Path:
     """Overlay ``|x - x*|`` over time (log scale) for several runs, one curve per label.
 
@@ -42,7 +46,9 @@ def plot_position_error_overlay(
     path = pathlib.Path(path)
     fmt = path.suffix.lower().lstrip(".")
     if fmt not in ALLOWED_FORMATS:
-        raise ValueError(f"unsupported figure format {path.suffix!r} for {path.name!r}: use {', '.join(ALLOWED_FORMATS)}.")
+        raise ValueError(
+            f"unsupported figure format {path.suffix!r} for {path.name!r}: use {', '.join(ALLOWED_FORMATS)}."
+        )
     if not trajs:
         raise ValueError("plot_position_error_overlay needs at least one trajectory.")
     fig = Figure(figsize=(7.5, 4.5), layout="constrained")

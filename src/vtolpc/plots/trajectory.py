@@ -68,7 +68,6 @@ class _Case(NamedTuple):
     target_axes: np.ndarray  # (3, 3) columns of R*, components (e1, e2, -e3)
 
 
-
 def _target(traj: Trajectory) -> tuple[np.ndarray, np.ndarray]:
     """Set point ``(x*, R*)`` from ``traj.meta["target"]`` (default ``(0, I)``, as :class:`Trajectory`)."""
     target = traj.meta.get("target", {})
@@ -169,8 +168,12 @@ def _unit_sphere(ax: Axes3D, n: int = 25) -> None:
     """Faint wireframe unit sphere on a 3-D axes."""
     lon, lat = np.meshgrid(np.linspace(0, 2 * np.pi, n), np.linspace(0, np.pi, n // 2 + 1))
     ax.plot_wireframe(
-        np.cos(lon) * np.sin(lat), np.sin(lon) * np.sin(lat), np.cos(lat),
-        color="0.6", linewidth=0.3, alpha=0.35,
+        np.cos(lon) * np.sin(lat),
+        np.sin(lon) * np.sin(lat),
+        np.cos(lat),
+        color="0.6",
+        linewidth=0.3,
+        alpha=0.35,
     )
 
 
@@ -395,6 +398,8 @@ def plot_trajectory(traj: Trajectory, path) -> pathlib.Path:
     ax.legend(fontsize="small", loc="upper left")
 
     scenario = traj.meta.get("scenario")
-    fig.suptitle(f"Closed-loop run{f': {scenario}' if scenario else ''}  (t = {t[0]:g} … {t[-1]:g} s)", fontsize="x-large")
+    fig.suptitle(
+        f"Closed-loop run{f': {scenario}' if scenario else ''}  (t = {t[0]:g} … {t[-1]:g} s)", fontsize="x-large"
+    )
     path.parent.mkdir(parents=True, exist_ok=True)
     return _save(fig, path)

@@ -65,7 +65,17 @@ _BOOL_COLUMNS = ("converged", "diverged")
 _TEXT_COLUMNS = ("label", "reason")  # read as strings
 # One style per controller (cycled beyond nine): colours avoid red, which marks "not converged"
 # when a single controller is plotted; filled markers for samples, line markers for failures.
-_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:gray")
+_COLOURS = (
+    "tab:blue",
+    "tab:orange",
+    "tab:green",
+    "tab:purple",
+    "tab:brown",
+    "tab:pink",
+    "tab:olive",
+    "tab:cyan",
+    "tab:gray",
+)
 _MARKERS = ("o", "s", "^", "D", "v", "P", "<", ">", "h")
 _FAIL_MARKERS = ("x", "+", "1", "2", "3", "4", "x", "+", "1")
 _SINGLE_FAIL_COLOUR = "tab:red"
@@ -133,7 +143,9 @@ def attitude_error_deg(q, target_attitude=None) -> np.ndarray:
     """
     R, batch = _rotations(q)
     E = np.einsum("ji,njk->nik", _target_matrix(target_attitude), R)  # R*^T R0
-    s = 0.5 * np.linalg.norm(np.stack([E[:, 2, 1] - E[:, 1, 2], E[:, 0, 2] - E[:, 2, 0], E[:, 1, 0] - E[:, 0, 1]], -1), axis=-1)
+    s = 0.5 * np.linalg.norm(
+        np.stack([E[:, 2, 1] - E[:, 1, 2], E[:, 0, 2] - E[:, 2, 0], E[:, 1, 0] - E[:, 0, 1]], -1), axis=-1
+    )
     c = 0.5 * (np.trace(E, axis1=1, axis2=2) - 1.0)
     return np.degrees(np.arctan2(s, c)).reshape(batch)
 
@@ -359,8 +371,14 @@ def _angle_axis(ax: Axes, label: str) -> None:
     ax.set_xlabel(label)
     ax.axvspan(165.0, 180.0, color="0.92", zorder=0, linewidth=0)
     ax.text(
-        172.5, 0.015, "≈180°", transform=blended_transform_factory(ax.transData, ax.transAxes),
-        ha="center", va="bottom", fontsize="x-small", color="0.4",
+        172.5,
+        0.015,
+        "≈180°",
+        transform=blended_transform_factory(ax.transData, ax.transAxes),
+        ha="center",
+        va="bottom",
+        fontsize="x-small",
+        color="0.4",
     )
     ax.grid(True, alpha=0.3)
 
@@ -371,8 +389,17 @@ def _legend(ax: Axes) -> None:
 
 
 def _no_data_note(ax: Axes, text: str) -> None:
-    ax.text(0.5, 0.5, text, transform=ax.transAxes, ha="center", va="center", fontsize="medium", color="0.35",
-            bbox=dict(boxstyle="round", facecolor="white", edgecolor="0.7"))
+    ax.text(
+        0.5,
+        0.5,
+        text,
+        transform=ax.transAxes,
+        ha="center",
+        va="center",
+        fontsize="medium",
+        color="0.35",
+        bbox=dict(boxstyle="round", facecolor="white", edgecolor="0.7"),
+    )
 
 
 def _title_suffix(data: Mapping) -> str:
@@ -402,20 +429,41 @@ def _figure_settle_vs_attitude(data: Mapping, styles: Mapping) -> Figure:
         omitted[name] = int(d["n"] - ok.sum() - fail.sum())
         any_points |= bool(ok.any())
         ax.scatter(
-            d["angle"][ok], d["settle"][ok], s=14, marker=st["marker"], color=st["colour"], alpha=0.7, linewidths=0,
-            label=f"{st['prefix']}converged ({int(ok.sum())})", gid=f"{name}/converged", zorder=3,
+            d["angle"][ok],
+            d["settle"][ok],
+            s=14,
+            marker=st["marker"],
+            color=st["colour"],
+            alpha=0.7,
+            linewidths=0,
+            label=f"{st['prefix']}converged ({int(ok.sum())})",
+            gid=f"{name}/converged",
+            zorder=3,
         )
         y_fail = (1.0 + _STRIP_FIRST + i * _STRIP_STEP) * M
         ax.scatter(
-            d["angle"][fail], np.full(int(fail.sum()), y_fail), s=30, marker=st["fail_marker"], color=st["fail_colour"],
-            linewidths=1.2, label=f"{st['prefix']}not converged ({int(fail.sum())})", gid=f"{name}/not_converged",
-            zorder=4, clip_on=False,
+            d["angle"][fail],
+            np.full(int(fail.sum()), y_fail),
+            s=30,
+            marker=st["fail_marker"],
+            color=st["fail_colour"],
+            linewidths=1.2,
+            label=f"{st['prefix']}not converged ({int(fail.sum())})",
+            gid=f"{name}/not_converged",
+            zorder=4,
+            clip_on=False,
         )
     top = (1.0 + _STRIP_FIRST + (len(data) - 1) * _STRIP_STEP + 0.05) * M
     ax.axhline((1.0 + _STRIP_GAP) * M, color="0.5", linestyle="--", linewidth=0.8)
     ax.text(
-        0.995, (1.0 + _STRIP_GAP) * M, "not converged ↑ ", transform=blended_transform_factory(ax.transAxes, ax.transData),
-        ha="right", va="bottom", fontsize="x-small", color="0.35",
+        0.995,
+        (1.0 + _STRIP_GAP) * M,
+        "not converged ↑ ",
+        transform=blended_transform_factory(ax.transAxes, ax.transData),
+        ha="right",
+        va="bottom",
+        fontsize="x-small",
+        color="0.35",
     )
     ax.set_ylim(0.0, top)
     ax.set_yticks([t for t in ax.get_yticks() if 0 <= t <= M * (1 + 1e-9)] or [0.0, M])
@@ -440,8 +488,16 @@ def _figure_fall_vs_tilt(data: Mapping, styles: Mapping) -> Figure:
         if ok.any():
             top = max(top, float(d["fall"][ok].max()))
         ax.scatter(
-            d["tilt"][ok], d["fall"][ok], s=14, marker=st["marker"], color=st["colour"], alpha=0.7, linewidths=0,
-            label=f"{name} ({int(ok.sum())} samples)", gid=f"{name}/fall", zorder=3,
+            d["tilt"][ok],
+            d["fall"][ok],
+            s=14,
+            marker=st["marker"],
+            color=st["colour"],
+            alpha=0.7,
+            linewidths=0,
+            label=f"{name} ({int(ok.sum())} samples)",
+            gid=f"{name}/fall",
+            zorder=3,
         )
     top = top if top > 0 else 1.0
     ax.set_ylim(-0.02 * top, 1.08 * top)  # a margin below 0 keeps the zero falls' markers whole
@@ -476,8 +532,14 @@ def _figure_settle_histogram(data: Mapping, styles: Mapping) -> Figure:
         if pooled.size:
             counts, edges = np.histogram(settled[name], bins=_histogram_edges(pooled))
             ax.stairs(
-                counts, edges, fill=single, color=st["colour"], alpha=0.6 if single else 1.0,
-                linewidth=1.6, label=label, gid=f"{name}/histogram",
+                counts,
+                edges,
+                fill=single,
+                color=st["colour"],
+                alpha=0.6 if single else 1.0,
+                linewidth=1.6,
+                label=label,
+                gid=f"{name}/histogram",
             )
         else:  # nothing to bin: a legend entry still carries the counts
             ax.plot([], [], color=st["colour"], linewidth=1.6, label=label, gid=f"{name}/histogram")
@@ -574,9 +636,7 @@ def write_verify_plots(
     return [_save_reproducible(figures[stem], out_dir / f"{stem}.{fmt}") for fmt in formats for stem in FIGURE_NAMES]
 
 
-def write_verify_report(
-    out_dir, *, target_attitude=None, formats: Iterable[str] = ("png",)
-) -> list[pathlib.Path]:
+def write_verify_report(out_dir, *, target_attitude=None, formats: Iterable[str] = ("png",)) -> list[pathlib.Path]:
     """Write the figures of the finished ``vtolpc verify`` run in ``out_dir`` into it.
 
     Reads the ``samples.csv`` of every controller its ``manifest.json`` names (``out_dir`` for

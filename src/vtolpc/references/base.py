@@ -67,7 +67,9 @@ def time_derivatives(fn: Callable, t, order: int) -> tuple:
 
         return next_order
 
-    g = lambda s: (fn(s),)
+    def g(s):
+        return (fn(s),)
+
     for _ in range(order):
         g = lift(g)
     return g(jnp.asarray(t, dtype=jnp.result_type(float)))

@@ -123,7 +123,9 @@ def as_heading(heading, owner: str) -> AbstractHeading:
     if isinstance(heading, str) and heading == "velocity":
         return VelocityHeading()
     if isinstance(heading, str) or np.ndim(heading) != 0:
-        raise ValueError(f"{owner} heading must be a yaw angle (rad), 'velocity' or an AbstractHeading, got {heading!r}.")
+        raise ValueError(
+            f"{owner} heading must be a yaw angle (rad), 'velocity' or an AbstractHeading, got {heading!r}."
+        )
     return ConstantHeading(finite_scalar(heading, f"{owner} heading"))
 
 

@@ -201,7 +201,9 @@ class MinimumSnap(AbstractPathReference):
         """
         checked = read_waypoints_csv(path)
         if checked.yaw is not None and heading is not None:
-            raise ValueError(f"MinimumSnap.from_csv: {str(path)!r} has a yaw column, so heading must not also be given.")
+            raise ValueError(
+                f"MinimumSnap.from_csv: {str(path)!r} has a yaw column, so heading must not also be given."
+            )
         if checked.yaw is not None:
             return cls(checked.times, checked.positions, checked.yaw)
         return cls(checked.times, checked.positions, 0.0 if heading is None else heading)

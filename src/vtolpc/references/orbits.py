@@ -167,7 +167,9 @@ class Lemniscate(AbstractPlanarOrbit):
     def __init__(self, centre, half_length, period, half_width=None, plane="xy", phase=0.0, heading=0.0):
         a = positive_scalar(half_length, "Lemniscate half_length")
         self.half_length = jnp.asarray(a)
-        self.half_width = jnp.asarray(a / 2 if half_width is None else positive_scalar(half_width, "Lemniscate half_width"))
+        self.half_width = jnp.asarray(
+            a / 2 if half_width is None else positive_scalar(half_width, "Lemniscate half_width")
+        )
         self._init_orbit("Lemniscate", centre, period, plane, phase, heading)
 
     def coordinates(self, theta):

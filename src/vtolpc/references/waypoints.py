@@ -114,7 +114,9 @@ def read_waypoints_csv(path, owner: str = "MinimumSnap") -> Waypoints:
         if width is None and not rows and cells[0].lower() == "t":
             names = tuple(c.lower() for c in cells)
             if names not in (_COLUMNS[:4], _COLUMNS):
-                raise ValueError(f"{owner} {where}: the header must be 't,x,y,z' or 't,x,y,z,yaw', got {','.join(cells)!r}.")
+                raise ValueError(
+                    f"{owner} {where}: the header must be 't,x,y,z' or 't,x,y,z,yaw', got {','.join(cells)!r}."
+                )
             width = len(names)
             continue
         if len(cells) not in (4, 5) or (width is not None and len(cells) != width):

@@ -10,20 +10,20 @@ files (TOML) describe the same in text.
 from __future__ import annotations
 
 from vtolpc.scenarios.library import (
-    Scenario,
+    FIGURE3_CASES,
     SCENARIOS,
-    get_scenario,
-    scenario_names,
+    Scenario,
     UnknownScenario,
     figure3_trajectories,
-    FIGURE3_CASES,
+    get_scenario,
+    scenario_names,
 )
 from vtolpc.scenarios.toml_file import (
-    load_scenario_file,
-    scenario_toml,
     ScenarioFileError,
     SimulationSettings,
+    load_scenario_file,
     parse_scenario_toml,
+    scenario_toml,
 )
 
 __all__ = [

@@ -8,15 +8,16 @@ the paper's gains) unless other modules are given.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
 from vtolpc.control.attitude.paper import ChaturvediAttitude
 from vtolpc.control.composition import PositionController
-from vtolpc.model.disturbances import MeasurementNoise, RandomDisturbance, describe_perturbation
 from vtolpc.control.extraction.paper import FixedHeadingExtraction
 from vtolpc.control.pmpc.paper import NestedSaturation
+from vtolpc.model.disturbances import MeasurementNoise, RandomDisturbance, describe_perturbation
 from vtolpc.model.target import Target
 from vtolpc.model.vehicle import State, Vehicle
 from vtolpc.sim.simulate import simulate
@@ -101,7 +102,12 @@ class Scenario:
         ``simulate(ctl, sc.initial, **sc.simulation_kwargs(seed), t_final=..., ...)``."""
         kw: dict[str, object] = {"plant": self.vehicle}
         if self.perturbed:
-            kw.update(disturbance=self.disturbance, measurement=self.measurement, actuator=self.actuator, seed=check_seed(seed))
+            kw.update(
+                disturbance=self.disturbance,
+                measurement=self.measurement,
+                actuator=self.actuator,
+                seed=check_seed(seed),
+            )
         return kw
 
     def to_dict(self) -> dict:
@@ -227,9 +233,7 @@ def get_scenario(name: str) -> Scenario:
     try:
         factory = SCENARIOS[name]
     except KeyError:
-        raise UnknownScenario(
-            f"unknown scenario {name!r}; known scenarios: {', '.join(SCENARIOS)}"
-        ) from None
+        raise UnknownScenario(f"unknown scenario {name!r}; known scenarios: {', '.join(SCENARIOS)}") from None
     return factory()
 
 
@@ -319,7 +323,11 @@ def figure3_trajectories(seed: int = 0, *, dt: float = 1e-3, meta=None) -> dict:
         sc = get_scenario(name)
         ctl = sc.build_controller()
         out[label] = simulate(
-            ctl, sc.initial, t_final=sc.t_final, dt=dt, meta=None if meta is None else meta(sc, ctl),
+            ctl,
+            sc.initial,
+            t_final=sc.t_final,
+            dt=dt,
+            meta=None if meta is None else meta(sc, ctl),
             **sc.simulation_kwargs(seed),
         )
     return out

@@ -28,12 +28,13 @@ import dataclasses
 import math
 import tomllib
 from pathlib import Path
-from typing import Annotated, Literal, Optional, Union
+from typing import Annotated, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from vtolpc.control import ChaturvediAttitude, build_pmpc, build_saturation
+from vtolpc.geometry.rotations import check_rotation
 from vtolpc.model.actuators import QuadrotorMixer
 from vtolpc.model.disturbances import (
     ConstantDisturbance,
@@ -43,10 +44,9 @@ from vtolpc.model.disturbances import (
     StepDisturbance,
     Sum,
 )
-from vtolpc.geometry.rotations import check_rotation
-from vtolpc.scenarios.library import Scenario, get_scenario
 from vtolpc.model.target import Target
 from vtolpc.model.vehicle import State, Vehicle
+from vtolpc.scenarios.library import Scenario, get_scenario
 from vtolpc.sim.simulate import SimulationConfig
 from vtolpc.validation import SEED_BOUND
 
@@ -87,13 +87,13 @@ class _Target(_Model):
 
 class _Vehicle(_Model):
     mass: Pos
-    inertia: Union[Mat3, Vec3]
+    inertia: Mat3 | Vec3
     gravity: Pos = 9.81
 
 
 class _Attitude(_Model):
-    K_R: Union[Pos, Vec3, Mat3] = 200.0
-    K_w: Union[Pos, Vec3, Mat3] = 8.0
+    K_R: Pos | Vec3 | Mat3 = 200.0
+    K_w: Pos | Vec3 | Mat3 = 8.0
     a: Vec3 = [0.9, 1.0, 1.1]
     form: Literal["gradient", "printed"] = "gradient"
 
@@ -101,15 +101,15 @@ class _Attitude(_Model):
 class _Controller(_Model):
     law: Literal["nested-saturation", "nested-integral", "pid-antiwindup"] = "nested-saturation"
     saturation: Literal["tanh", "linear-zone"] = "tanh"
-    saturation_bound: Union[Pos, Vec3] = 5.0
-    gains: dict[str, Union[float, Vec3, bool]] = {}
-    attitude: Optional[_Attitude] = None
+    saturation_bound: Pos | Vec3 = 5.0
+    gains: dict[str, float | Vec3 | bool] = {}
+    attitude: _Attitude | None = None
 
 
 class _Simulation(_Model):
     dt: Pos = 1e-3
     control: Literal["continuous", "digital"] = "continuous"
-    control_rate: Optional[Pos] = None
+    control_rate: Pos | None = None
     seed: Annotated[int, Field(ge=0, lt=SEED_BOUND)] = 0
     delay: bool = False
 
@@ -145,16 +145,16 @@ class _Gust(_Model):
     torque_axis: Vec3 = [0.0, 0.0, 1.0]
 
 
-_Disturbance = Annotated[Union[_Random, _Constant, _Step, _Gust], Field(discriminator="type")]
+_Disturbance = Annotated[_Random | _Constant | _Step | _Gust, Field(discriminator="type")]
 
 
 class _Measurement(_Model):
-    attitude_bound: Union[NonNeg, Annotated[list[NonNeg], Field(min_length=3, max_length=3)]] = 0.0
+    attitude_bound: NonNeg | Annotated[list[NonNeg], Field(min_length=3, max_length=3)] = 0.0
     gyro_bound: NonNeg = 0.0
     gyro_bias: Vec3 = [0.0, 0.0, 0.0]
     position_bound: NonNeg = 0.0
     velocity_bound: NonNeg = 0.0
-    rate: Optional[Pos] = None
+    rate: Pos | None = None
     gyro_shape: Literal["ball", "box"] = "ball"
 
 
@@ -163,7 +163,7 @@ class _Actuator(_Model):
     d: Pos = 0.25
     rotor_min: float = -math.inf
     rotor_max: float = math.inf
-    time_constant: Optional[Pos] = None
+    time_constant: Pos | None = None
 
 
 class _File(_Model):
@@ -171,12 +171,12 @@ class _File(_Model):
     initial: _Initial
     target: _Target = _Target()
     vehicle: _Vehicle
-    nominal: Optional[_Vehicle] = None
-    controller: Optional[_Controller] = None
+    nominal: _Vehicle | None = None
+    controller: _Controller | None = None
     simulation: _Simulation = _Simulation()
     disturbance: list[_Disturbance] = []
-    measurement: Optional[_Measurement] = None
-    actuator: Optional[_Actuator] = None
+    measurement: _Measurement | None = None
+    actuator: _Actuator | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -268,7 +268,16 @@ def _disturbance(items: list) -> object:
             built.append(_build(field, StepDisturbance, d.time, d.force, d.torque))
         else:
             built.append(
-                _build(field, SinusoidalGust, d.amplitude, d.frequency, d.phase, d.direction, d.torque_amplitude, d.torque_axis)
+                _build(
+                    field,
+                    SinusoidalGust,
+                    d.amplitude,
+                    d.frequency,
+                    d.phase,
+                    d.direction,
+                    d.torque_amplitude,
+                    d.torque_axis,
+                )
             )
     if not built:
         return None
@@ -303,8 +312,15 @@ def _assemble(f: _File) -> tuple[Scenario, SimulationSettings]:
     if f.measurement is not None:
         m = f.measurement
         meas = _build(
-            "measurement", MeasurementNoise, m.attitude_bound, m.gyro_bound, m.gyro_bias, m.position_bound,
-            m.velocity_bound, m.rate, m.gyro_shape,
+            "measurement",
+            MeasurementNoise,
+            m.attitude_bound,
+            m.gyro_bound,
+            m.gyro_bias,
+            m.position_bound,
+            m.velocity_bound,
+            m.rate,
+            m.gyro_shape,
         )
     act = None
     if f.actuator is not None:
@@ -405,7 +421,12 @@ def _disturbance_tables(d) -> list[str]:
         elif isinstance(t, ConstantDisturbance):
             rows = [("type", "constant", None), ("force", t.force, "N, inertial"), ("torque", t.torque, "N m, body")]
         elif isinstance(t, StepDisturbance):
-            rows = [("type", "step", None), ("time", t.time, "s"), ("force", t.force, "N, inertial"), ("torque", t.torque, "N m, body")]
+            rows = [
+                ("type", "step", None),
+                ("time", t.time, "s"),
+                ("force", t.force, "N, inertial"),
+                ("torque", t.torque, "N m, body"),
+            ]
         elif isinstance(t, SinusoidalGust):
             rows = [
                 ("type", "gust", "F = amplitude sin(2 pi frequency t + phase) direction"),
@@ -433,7 +454,10 @@ def scenario_toml(name_or_scenario, settings: SimulationSettings | None = None) 
         f"# vtolpc scenario file for {sc.name!r}. Load with vtolpc.load_scenario_file(path).\n"
         "# Frames: inertial e3 points DOWN (gravity +g e3); R maps body to inertial (columns b1, b2, b3).\n"
         "# Unknown keys are rejected.\n",
-        _table("scenario", [("name", sc.name, None), ("description", sc.description, None), ("t_final", sc.t_final, "s, > 0")]),
+        _table(
+            "scenario",
+            [("name", sc.name, None), ("description", sc.description, None), ("t_final", sc.t_final, "s, > 0")],
+        ),
         _table(
             "initial",
             [
@@ -446,19 +470,24 @@ def scenario_toml(name_or_scenario, settings: SimulationSettings | None = None) 
         ),
         _table(
             "target",
-            [("position", sc.target.position, "x*, m"), ("attitude", sc.target.attitude, "R*, a pure heading (R* e3 = e3)")],
+            [
+                ("position", sc.target.position, "x*, m"),
+                ("attitude", sc.target.attitude, "R*, a pure heading (R* e3 = e3)"),
+            ],
             "Set point.",
         ),
         _table("vehicle", _vehicle_rows(sc.vehicle), "The simulated plant."),
     ]
     if sc.nominal is not None:
-        parts.append(_table("nominal", _vehicle_rows(sc.nominal), "The controller's nominal vehicle (unknown-mass studies)."))
+        parts.append(
+            _table("nominal", _vehicle_rows(sc.nominal), "The controller's nominal vehicle (unknown-mass studies).")
+        )
     if sc.pmpc is not None or sc.attitude is not None:
         raise ValueError("scenario_toml writes scenarios with the default controller modules only.")
     parts.append(
         "# Optional controller modules (default: the paper's eq. 9, 12, 13). Example:\n"
-        "# [controller]\n# law = \"nested-saturation\"  # or \"nested-integral\", \"pid-antiwindup\"\n"
-        "# saturation = \"tanh\"         # or \"linear-zone\"\n# saturation_bound = 5.0      # M_i; M3 < g\n"
+        '# [controller]\n# law = "nested-saturation"  # or "nested-integral", "pid-antiwindup"\n'
+        '# saturation = "tanh"         # or "linear-zone"\n# saturation_bound = 5.0      # M_i; M3 < g\n'
         "# gains = { K1 = 2.0, K2 = 0.4, K3 = 0.2, lam = 0.4 }\n"
         "# [controller.attitude]\n# K_R = 200.0\n# K_w = 8.0\n# a = [0.9, 1.0, 1.1]\n"
     )
@@ -484,7 +513,11 @@ def scenario_toml(name_or_scenario, settings: SimulationSettings | None = None) 
             ("gyro_bias", m.gyro_bias, "rad/s, constant"),
             ("position_bound", m.position_bound, "m"),
             ("velocity_bound", m.velocity_bound, "m/s"),
-            *([("rate", m.rate, "Hz, resampling under continuous control (default 1000)")] if m.rate is not None else []),
+            *(
+                [("rate", m.rate, "Hz, resampling under continuous control (default 1000)")]
+                if m.rate is not None
+                else []
+            ),
             ("gyro_shape", m.gyro_shape, "'ball' or 'box'"),
         ]
         parts.append(_table("measurement", rows, "What the controller measures."))

@@ -8,4 +8,12 @@ from vtolpc.sim.integrate import rkmk4_step
 from vtolpc.sim.simulate import simulate
 from vtolpc.sim.trajectory import Trajectory
 
-__all__ = ["simulate", "batch_summaries", "SimulationDiverged", "DivergenceBounds", "SimulationConfig", "Trajectory", "rkmk4_step"]
+__all__ = [
+    "simulate",
+    "batch_summaries",
+    "SimulationDiverged",
+    "DivergenceBounds",
+    "SimulationConfig",
+    "Trajectory",
+    "rkmk4_step",
+]

@@ -39,6 +39,7 @@ def cast_floats(tree, dtype):
     Python-float constants in the code are weakly typed and the module constants (``E3``, the
     identity) are exact float32 arrays, so a float32 tree keeps the whole loop in float32.
     """
+
     def cast(a):
         if isinstance(a, (jax.Array, np.ndarray)) and jnp.issubdtype(a.dtype, jnp.floating):
             return jnp.asarray(a, dtype)
@@ -54,14 +55,36 @@ def _observer(controller, eps_x, cos_eps, crit):
 
 @functools.partial(jax.jit, static_argnames=("n_steps", "substeps", "control", "delay", "noise_rate"))
 def _batch(
-    controller, plant, x0, v0, R0, w0, z0, dt, eps_x, cos_eps, bounds, crit, keys=None, rotor0=(),
-    disturbance=None, measurement=None, actuator=None,
-    *, n_steps, substeps, control, delay=False, noise_rate=DEFAULT_NOISE_RATE,
+    controller,
+    plant,
+    x0,
+    v0,
+    R0,
+    w0,
+    z0,
+    dt,
+    eps_x,
+    cos_eps,
+    bounds,
+    crit,
+    keys=None,
+    rotor0=(),
+    disturbance=None,
+    measurement=None,
+    actuator=None,
+    *,
+    n_steps,
+    substeps,
+    control,
+    delay=False,
+    noise_rate=DEFAULT_NOISE_RATE,
 ):
     """The summaries of a batch on XLA: ``vmap`` over the samples (and their ``keys``, when
     perturbed) of the loop in a ``lax.scan``."""
     params = LoopParams(controller, plant, dt, bounds, disturbance, measurement, actuator)
-    program = closed_loop(params, _observer(controller, eps_x, cos_eps, crit), LoopShape(control, substeps, n_steps, delay, noise_rate))
+    program = closed_loop(
+        params, _observer(controller, eps_x, cos_eps, crit), LoopShape(control, substeps, n_steps, delay, noise_rate)
+    )
 
     def one(x, v, R, w, z, key):
         carry = program.init(State(x, v, R, w), z, rotor0, key)
@@ -91,7 +114,9 @@ def _finish_batch(params, observer, carry, *, shape):
     return jax.vmap(closed_loop(params, observer, shape).finish)(carry)
 
 
-def _run_native(controller, plant, x0, v0, R0, w0, z0, dt, eps_x, cos_eps, bounds, crit, *, n_steps, substeps, control, threads):
+def _run_native(
+    controller, plant, x0, v0, R0, w0, z0, dt, eps_x, cos_eps, bounds, crit, *, n_steps, substeps, control, threads
+):
     """:func:`_batch` (unperturbed) on the native engine: ``init`` and ``finish`` in JAX, the loop
     ``body`` in C++."""
     dtype = np.asarray(crit[0]).dtype
@@ -211,4 +236,7 @@ def batch_summaries(
         )
     report.update(ran.as_dict())
     out = jax.device_get(out)
-    return {k: np.asarray(out[k], np.float64 if np.issubdtype(out[k].dtype, np.floating) else out[k].dtype) for k in SUMMARY_FIELDS}
+    return {
+        k: np.asarray(out[k], np.float64 if np.issubdtype(out[k].dtype, np.floating) else out[k].dtype)
+        for k in SUMMARY_FIELDS
+    }

@@ -22,7 +22,15 @@ import numpy as np
 
 from vtolpc.model.vehicle import State
 
-__all__ = ["DivergenceBounds", "SimulationDiverged", "health", "bad_cause", "NON_FINITE", "OUT_OF_BOUNDS", "diverged_error"]
+__all__ = [
+    "DivergenceBounds",
+    "SimulationDiverged",
+    "health",
+    "bad_cause",
+    "NON_FINITE",
+    "OUT_OF_BOUNDS",
+    "diverged_error",
+]
 
 NON_FINITE, OUT_OF_BOUNDS = 1, 2  # the cause of a bad step (0: none)
 

@@ -243,8 +243,16 @@ def closed_loop(p: LoopParams, observer, shape: LoopShape) -> Program:
         keep = active & finite & inside
         R, x, v, w, z, r = _freeze(keep, (R1, x1, v1, w1, z1, r1), (c.R, c.x, c.v, c.w, c.z, c.r))
         c = c._replace(
-            R=R, x=x, v=v, w=w, z=z, r=r, k=k1, summary=summary,
-            bad_step=jnp.where(newly, k1, c.bad_step), bad_cause=jnp.where(newly, bad_cause(finite), c.bad_cause),
+            R=R,
+            x=x,
+            v=v,
+            w=w,
+            z=z,
+            r=r,
+            k=k1,
+            summary=summary,
+            bad_step=jnp.where(newly, k1, c.bad_step),
+            bad_cause=jnp.where(newly, bad_cause(finite), c.bad_cause),
         )
         return c, log
 
@@ -258,7 +266,12 @@ def closed_loop(p: LoopParams, observer, shape: LoopShape) -> Program:
         finite, inside = health(state0.R, state0.x, state0.v, state0.w, z0, rotor0, p.bounds)
         ok = finite & inside
         return Carry(
-            R=state0.R, x=state0.x, v=state0.v, w=state0.w, z=z0, r=rotor0 if lag else (),
+            R=state0.R,
+            x=state0.x,
+            v=state0.v,
+            w=state0.w,
+            z=z0,
+            r=rotor0 if lag else (),
             k=jnp.zeros((), jnp.int32),
             held=measure(state0, 0, keys) if shape.delay else (),
             keys=keys,
@@ -308,7 +321,7 @@ def closed_loop(p: LoopParams, observer, shape: LoopShape) -> Program:
 
     period = dt * substeps
 
-    def body(c: Carry):
+    def body(c: Carry):  # type: ignore[no-redef]  # the digital loop's body, the continuous one above
         out, now = feedback(c, None)
         z_next = c.z + period * out.z_dot
 

@@ -81,7 +81,9 @@ def _with_final(params, shape, carry, logs):
     appended) and the divergence record ``(bad_step, bad_cause)``."""
     final = closed_loop(params, Log(), shape).finish(carry)
     n = shape.n_steps
-    logs = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a.reshape((n,) + b.shape), b[None]], axis=0), logs, final)
+    logs = jax.tree_util.tree_map(
+        lambda a, b: jnp.concatenate([a.reshape((n,) + b.shape), b[None]], axis=0), logs, final
+    )
     return logs, (carry.bad_step, carry.bad_cause)
 
 
@@ -237,7 +239,9 @@ def simulate(
         )
     else:
         ran = perturbed_engine(engine)
-        key, rotor0, noise_rate = check_perturbations(cfg, plant, disturbance, measurement, actuator, delay, seed, rotor0)
+        key, rotor0, noise_rate = check_perturbations(
+            cfg, plant, disturbance, measurement, actuator, delay, seed, rotor0
+        )
         shape = LoopShape(cfg.control, cfg.substeps, cfg.n_steps, bool(delay), noise_rate)
         logs, bad = _run_xla(params, initial, z0, rotor0, key, shape=shape)
         meta = {
@@ -245,7 +249,9 @@ def simulate(
             "perturbations": {
                 "seed": int(seed),
                 "delay": bool(delay),
-                "measurement_rate": None if measurement is None else (cfg.control_rate if cfg.control == "digital" else noise_rate),
+                "measurement_rate": None
+                if measurement is None
+                else (cfg.control_rate if cfg.control == "digital" else noise_rate),
                 "disturbance": describe_perturbation(disturbance),
                 "measurement": describe_perturbation(measurement),
                 "actuator": describe_perturbation(actuator),

@@ -56,14 +56,20 @@ class Trajectory:
 
     def position_error(self, target_position=None) -> np.ndarray:
         """``|x - x*|`` (m); ``x*`` from ``meta['target']`` unless given."""
-        xs = np.asarray(self.meta.get("target", {}).get("position", np.zeros(3)) if target_position is None else target_position)
+        xs = np.asarray(
+            self.meta.get("target", {}).get("position", np.zeros(3)) if target_position is None else target_position
+        )
         return np.linalg.norm(self.x - xs, axis=-1)
 
     def attitude_error_deg(self, target_attitude=None) -> np.ndarray:
         """Geodesic angle between ``R`` and ``R*`` (degrees)."""
-        Rs = np.asarray(self.meta.get("target", {}).get("attitude", np.eye(3)) if target_attitude is None else target_attitude)
+        Rs = np.asarray(
+            self.meta.get("target", {}).get("attitude", np.eye(3)) if target_attitude is None else target_attitude
+        )
         M = np.einsum("ji,njk->nik", Rs, self.R)
-        s = 0.5 * np.linalg.norm(np.stack([M[:, 2, 1] - M[:, 1, 2], M[:, 0, 2] - M[:, 2, 0], M[:, 1, 0] - M[:, 0, 1]], -1), axis=-1)
+        s = 0.5 * np.linalg.norm(
+            np.stack([M[:, 2, 1] - M[:, 1, 2], M[:, 0, 2] - M[:, 2, 0], M[:, 1, 0] - M[:, 0, 1]], -1), axis=-1
+        )
         c = 0.5 * (np.trace(M, axis1=1, axis2=2) - 1.0)
         return np.degrees(np.arctan2(s, c))
 
@@ -92,7 +98,16 @@ class Trajectory:
         """Write one row per sample: ``t, x, y, z, vx, vy, vz, R11..R33, wx, wy, wz, thrust,
         tau1..tau3`` and the integral state ``z1..zp``; ``meta`` goes to a ``# meta:`` comment line."""
         path = Path(path)
-        cols = [self.t[:, None], self.x, self.v, self.R.reshape(len(self), 9), self.w, self.u[:, None], self.tau, self.z]
+        cols = [
+            self.t[:, None],
+            self.x,
+            self.v,
+            self.R.reshape(len(self), 9),
+            self.w,
+            self.u[:, None],
+            self.tau,
+            self.z,
+        ]
         names = (
             ["t", "x", "y", "z", "vx", "vy", "vz"]
             + [f"R{i}{j}" for i in range(1, 4) for j in range(1, 4)]
@@ -104,7 +119,7 @@ class Trajectory:
         return path
 
     @classmethod
-    def load(cls, path) -> "Trajectory":
+    def load(cls, path) -> Trajectory:
         """Read a trajectory written by :meth:`save` to ``.npz``."""
         path = Path(path)
         if path.suffix != ".npz":

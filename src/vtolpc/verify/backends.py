@@ -23,8 +23,9 @@ Backends
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
-from typing import Any, Callable, Iterator, Optional, Sequence
+from typing import Any
 
 import jax
 import numpy as np
@@ -60,15 +61,17 @@ class ThreadBackend:
 class DaskBackend:
     """Run tasks on a Dask cluster: ``scheduler`` address, or a local cluster of ``workers`` processes."""
 
-    scheduler: Optional[str] = None
-    workers: Optional[int] = None
+    scheduler: str | None = None
+    workers: int | None = None
 
     def __post_init__(self):
         if self.scheduler is not None and self.workers is not None:
             raise ValueError("give either a scheduler address or a number of local workers, not both.")
         if self.scheduler is not None and (not isinstance(self.scheduler, str) or not self.scheduler.strip()):
             raise ValueError(f"scheduler must be an address such as 'tcp://host:8786', got {self.scheduler!r}.")
-        if self.workers is not None and (isinstance(self.workers, bool) or not isinstance(self.workers, int) or self.workers < 1):
+        if self.workers is not None and (
+            isinstance(self.workers, bool) or not isinstance(self.workers, int) or self.workers < 1
+        ):
             raise ValueError(f"workers must be an integer >= 1, got {self.workers!r}.")
 
     def describe(self) -> str:
@@ -152,7 +155,10 @@ def _run_dask(tasks, shared, backend: DaskBackend):
     cluster = None
     if backend.scheduler is None:
         cluster = distributed.LocalCluster(
-            n_workers=backend.workers or 1, threads_per_worker=1, processes=True, dashboard_address=None,
+            n_workers=backend.workers or 1,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
         )
         client = distributed.Client(cluster)
     else:

@@ -110,10 +110,9 @@ import os
 import statistics
 import time
 import warnings
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Callable, Optional
 
 import jax
 import numpy as np
@@ -236,7 +235,9 @@ def _uniforms(n, seed, sobol):
         return np.zeros((0, 12))
     if sobol:
         if qmc is None:
-            raise ValueError("Sobol sampling needs scipy, which is not installed: pip install scipy (or sample without --sobol).")
+            raise ValueError(
+                "Sobol sampling needs scipy, which is not installed: pip install scipy (or sample without --sobol)."
+            )
         eng = qmc.Sobol(d=12, scramble=True, seed=seed)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # "balance properties" warning for n not a power of 2
@@ -329,7 +330,7 @@ class VerifyConfig:
     t_final: float
     dt: float = 1e-3
     control: str = "digital"
-    control_rate: Optional[float] = 1000.0
+    control_rate: float | None = 1000.0
     eps_x: float = 0.05
     eps_R_deg: float = 2.0
     t_hold: float = 5.0
@@ -403,9 +404,22 @@ def _simulate_chunk(controller, plant, x, v, R, w, vcfg: VerifyConfig, bounds, p
         seeds = None if seeds is None else seeds[idx]
     report: dict = {}
     s = batch_summaries(
-        controller, plant, x, v, R, w, vcfg.simulation(),
-        eps_x=vcfg.eps_x, eps_R_deg=vcfg.eps_R_deg, bounds=bounds, precision=vcfg.precision,
-        seeds=seeds, attitude=vcfg.attitude, engine=vcfg.engine, report=report, **(perturbations or {}),
+        controller,
+        plant,
+        x,
+        v,
+        R,
+        w,
+        vcfg.simulation(),
+        eps_x=vcfg.eps_x,
+        eps_R_deg=vcfg.eps_R_deg,
+        bounds=bounds,
+        precision=vcfg.precision,
+        seeds=seeds,
+        attitude=vcfg.attitude,
+        engine=vcfg.engine,
+        report=report,
+        **(perturbations or {}),
     )
     out = {k: val[:n] for k, val in s.items()}
     out["engine"] = np.asarray(report["engine"])  # which engine ran the chunk (reported in summary.json)
@@ -424,9 +438,7 @@ def _per_sample(s: dict, cfg, vcfg: VerifyConfig) -> dict:
     final_angle = np.degrees(np.arccos(np.clip(s["final_cos"], -1.0, 1.0)))
     diverge_time = np.where(diverged, s["bad_step"] * dt, np.nan)
     ends_outside = s["last_violation"] >= n
-    reason = np.where(
-        converged, REASONS[0], np.where(ends_outside, REASONS[3], REASONS[2])
-    ).astype(object)
+    reason = np.where(converged, REASONS[0], np.where(ends_outside, REASONS[3], REASONS[2])).astype(object)
     reason[diverged] = [f"{REASONS[1]} at {t:.6g} s" for t in diverge_time[diverged]]
     return {
         "converged": converged,
@@ -447,8 +459,17 @@ def _per_sample(s: dict, cfg, vcfg: VerifyConfig) -> dict:
 
 
 _METRIC_COLUMNS = (
-    "converged", "diverged", "diverge_time", "settle_time", "max_tilt_deg", "max_z",
-    "max_thrust", "min_thrust", "max_torque", "final_error", "final_attitude_error_deg",
+    "converged",
+    "diverged",
+    "diverge_time",
+    "settle_time",
+    "max_tilt_deg",
+    "max_z",
+    "max_thrust",
+    "min_thrust",
+    "max_torque",
+    "final_error",
+    "final_attitude_error_deg",
 )
 
 
@@ -461,7 +482,7 @@ def _reason_counts(reasons) -> dict:
     return {r: kinds.count(r) for r in REASONS}
 
 
-def suggested_horizon(counts: Mapping, t_final: float, t_hold: float) -> Optional[float]:
+def suggested_horizon(counts: Mapping, t_final: float, t_hold: float) -> float | None:
     """A ``t_final`` under which the samples that were still settling would be judged, or ``None``.
 
     Only when every failure is ``not settled within the horizon`` (``counts`` as ``summary.json``'s
@@ -492,13 +513,17 @@ def _fmt(v) -> str:
     return "" if not math.isfinite(v) else repr(v)
 
 
-def _write_report(out_dir: Path, manifest: dict, ic: InitialConditions, m: dict, worst: int, extra=None, seeds=None) -> dict:
+def _write_report(
+    out_dir: Path, manifest: dict, ic: InitialConditions, m: dict, worst: int, extra=None, seeds=None
+) -> dict:
     n = len(ic)
     k = int(np.sum(m["converged"]))
     st = m["settle_time"][m["converged"]]
     st = st[np.isfinite(st)]
     q = (0.5, 0.9, 0.95, 0.99)
-    quant: dict[str, float | None] = {f"p{int(round(p * 100))}": float(np.quantile(st, p)) if st.size else None for p in q}
+    quant: dict[str, float | None] = {
+        f"p{int(round(p * 100))}": float(np.quantile(st, p)) if st.size else None for p in q
+    }
     quant["max"] = float(st.max()) if st.size else None
     table = ic.table()
 
@@ -521,7 +546,9 @@ def _write_report(out_dir: Path, manifest: dict, ic: InitialConditions, m: dict,
         key=lambda i: (
             0 if m["diverged"][i] else (1 if not m["converged"][i] else 2),
             m["diverge_time"][i] if m["diverged"][i] else 0.0,
-            -m["final_error"][i] if not m["converged"][i] else -(m["settle_time"][i] if np.isfinite(m["settle_time"][i]) else np.inf),
+            -m["final_error"][i]
+            if not m["converged"][i]
+            else -(m["settle_time"][i] if np.isfinite(m["settle_time"][i]) else np.inf),
             i,
         ),
     )
@@ -540,7 +567,9 @@ def _write_report(out_dir: Path, manifest: dict, ic: InitialConditions, m: dict,
         "special": [case(i) for i in range(n) if ic.labels[i]],
         "failing_indices": failing,
         "reasons": reasons,
-        "suggested_t_final": suggested_horizon(reasons, float(manifest.get("t_final", 0.0)), float(manifest.get("t_hold", 0.0))),
+        "suggested_t_final": suggested_horizon(
+            reasons, float(manifest.get("t_final", 0.0)), float(manifest.get("t_hold", 0.0))
+        ),
         "worst_cases": [case(i) for i in order[:worst]],
         "extremes": {  # over the samples' healthy parts (None when no sample has one)
             "max_tilt_deg": _extreme(m["max_tilt_deg"], np.max),
@@ -557,7 +586,9 @@ def _write_report(out_dir: Path, manifest: dict, ic: InitialConditions, m: dict,
     for i in range(n):
         lines.append(
             ",".join(
-                [str(i), ic.labels[i]] + [_fmt(m[c][i]) for c in _METRIC_COLUMNS] + [str(m[c][i]) for c in _TEXT_COLUMNS]
+                [str(i), ic.labels[i]]
+                + [_fmt(m[c][i]) for c in _METRIC_COLUMNS]
+                + [str(m[c][i]) for c in _TEXT_COLUMNS]
                 + [repr(float(a)) for a in table[i]]
             )
         )
@@ -603,41 +634,58 @@ def _comparison(names, metrics, summaries, ic) -> dict:
     for name in names:
         m, sm = metrics[name], summaries[name]
         fall = np.asarray(m["max_z"], float) - z0
-        rows.append({
-            "controller": name,
-            "samples": sm["samples"],
-            "converged": sm["converged"],
-            "fraction_converged": sm["fraction_converged"],
-            "ci95": sm["ci95"],
-            "diverged": sm["diverged"],
-            "settle_p50": sm["settle_time_quantiles"]["p50"],
-            "settle_p90": sm["settle_time_quantiles"]["p90"],
-            "settle_max": sm["settle_time_quantiles"]["max"],
-            "max_tilt_deg": sm["extremes"]["max_tilt_deg"],
-            "max_fall": _extreme(fall, np.max),
-            "max_thrust": sm["extremes"]["max_thrust"],
-            "max_torque": sm["extremes"]["max_torque"],
-        })
+        rows.append(
+            {
+                "controller": name,
+                "samples": sm["samples"],
+                "converged": sm["converged"],
+                "fraction_converged": sm["fraction_converged"],
+                "ci95": sm["ci95"],
+                "diverged": sm["diverged"],
+                "settle_p50": sm["settle_time_quantiles"]["p50"],
+                "settle_p90": sm["settle_time_quantiles"]["p90"],
+                "settle_max": sm["settle_time_quantiles"]["max"],
+                "max_tilt_deg": sm["extremes"]["max_tilt_deg"],
+                "max_fall": _extreme(fall, np.max),
+                "max_thrust": sm["extremes"]["max_thrust"],
+                "max_torque": sm["extremes"]["max_torque"],
+            }
+        )
     ref = names[0]
     a = np.asarray(metrics[ref]["converged"], bool)
     paired = []
     for name in names[1:]:
         b = np.asarray(metrics[name]["converged"], bool)
         only_a, only_b = int(np.sum(a & ~b)), int(np.sum(~a & b))
-        paired.append({
-            "reference": ref, "other": name, "both": int(np.sum(a & b)), "only_reference": only_a,
-            "only_other": only_b, "neither": int(np.sum(~a & ~b)), "mcnemar_p": _mcnemar_p(only_a, only_b),
-            "only_reference_indices": [int(i) for i in np.flatnonzero(a & ~b)][:100],
-            "only_other_indices": [int(i) for i in np.flatnonzero(~a & b)][:100],
-        })
+        paired.append(
+            {
+                "reference": ref,
+                "other": name,
+                "both": int(np.sum(a & b)),
+                "only_reference": only_a,
+                "only_other": only_b,
+                "neither": int(np.sum(~a & ~b)),
+                "mcnemar_p": _mcnemar_p(only_a, only_b),
+                "only_reference_indices": [int(i) for i in np.flatnonzero(a & ~b)][:100],
+                "only_other_indices": [int(i) for i in np.flatnonzero(~a & b)][:100],
+            }
+        )
     return {"rows": rows, "paired": paired}
 
 
 _COMPARISON_COLUMNS = (
-    ("controller", "controller"), ("converged", "converged"), ("samples", "samples"),
-    ("fraction_converged", "fraction"), ("ci95", "95% CI"), ("diverged", "diverged"),
-    ("settle_p50", "settle p50 s"), ("settle_p90", "settle p90 s"), ("settle_max", "settle max s"),
-    ("max_tilt_deg", "max tilt deg"), ("max_fall", "max fall m"), ("max_thrust", "max u N"),
+    ("controller", "controller"),
+    ("converged", "converged"),
+    ("samples", "samples"),
+    ("fraction_converged", "fraction"),
+    ("ci95", "95% CI"),
+    ("diverged", "diverged"),
+    ("settle_p50", "settle p50 s"),
+    ("settle_p90", "settle p90 s"),
+    ("settle_max", "settle max s"),
+    ("max_tilt_deg", "max tilt deg"),
+    ("max_fall", "max fall m"),
+    ("max_thrust", "max u N"),
     ("max_torque", "max torque N m"),
 )
 
@@ -665,9 +713,14 @@ def _write_comparison(out_dir: Path, comparison: dict) -> None:
     md = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
     md += ["| " + " | ".join(comparison_cells(r)) + " |" for r in comparison["rows"]]
     if comparison["paired"]:
-        md += ["", "Paired against the first controller (same samples): converged by both / only the first /",
-               "only the other / neither, and the exact McNemar p-value.", "",
-               "| reference | other | both | only reference | only other | neither | McNemar p |", "|---|---|---|---|---|---|---|"]
+        md += [
+            "",
+            "Paired against the first controller (same samples): converged by both / only the first /",
+            "only the other / neither, and the exact McNemar p-value.",
+            "",
+            "| reference | other | both | only reference | only other | neither | McNemar p |",
+            "|---|---|---|---|---|---|---|",
+        ]
         md += [
             f"| {p['reference']} | {p['other']} | {p['both']} | {p['only_reference']} | {p['only_other']} | {p['neither']} | {p['mcnemar_p']:.3g} |"
             for p in comparison["paired"]
@@ -692,16 +745,16 @@ def run_verify(
     *,
     resume: bool = False,
     overwrite: bool = False,
-    max_chunks: Optional[int] = None,
-    describe: Optional[dict] = None,
+    max_chunks: int | None = None,
+    describe: dict | None = None,
     worst: int = 10,
-    progress: Optional[Callable[[int, int], None]] = None,
+    progress: Callable[[int, int], None] | None = None,
     bounds=None,
-    threads: Optional[int] = None,
+    threads: int | None = None,
     backend=None,
-    perturbations: Optional[dict] = None,
+    perturbations: dict | None = None,
     seed: int = 0,
-) -> Optional[dict]:
+) -> dict | None:
     """Verify by Monte Carlo; write the chunk files and, once all exist, the report.
 
     The stability claim checked is that of Theorem 4.6 for the composed feedback, eq. (6).
@@ -782,8 +835,16 @@ def run_verify(
         tasks = []
         for name, i in todo:
             lo, hi = span(i)
-            args = (ic.x[lo:hi], ic.v[lo:hi], R[lo:hi], ic.w[lo:hi], vcfg, bounds, perturbations or None,
-                    None if seeds is None else seeds[lo:hi])
+            args = (
+                ic.x[lo:hi],
+                ic.v[lo:hi],
+                R[lo:hi],
+                ic.w[lo:hi],
+                vcfg,
+                bounds,
+                perturbations or None,
+                None if seeds is None else seeds[lo:hi],
+            )
             tasks.append(Task((name, i), _simulate_chunk, (f"controller:{name}", "plant"), args))
         shared = {f"controller:{name}": c for name, c in controllers.items()}
         shared["plant"] = plant
@@ -804,7 +865,9 @@ def run_verify(
             for i in range(n_chunks):
                 arrays = load_chunk(path(name, i), *span(i))
                 if arrays is None:
-                    raise ValueError(f"{path(name, i)} changed while the run held {out_dir / '.lock'}; run again with --resume.")
+                    raise ValueError(
+                        f"{path(name, i)} changed while the run held {out_dir / '.lock'}; run again with --resume."
+                    )
                 for k, a in arrays.items():
                     if k in ("engine", "engine_note"):
                         (engines if k == "engine" else notes).add(str(a))
@@ -812,7 +875,9 @@ def run_verify(
                         raw.setdefault(k, []).append(a)
             raw = {k: np.concatenate(v) for k, v in raw.items()}
             if len(raw["bad_step"]) != n:
-                raise ValueError(f"{out_dir}: the chunk files of {name} hold {len(raw['bad_step'])} samples, expected {n}.")
+                raise ValueError(
+                    f"{out_dir}: the chunk files of {name} hold {len(raw['bad_step'])} samples, expected {n}."
+                )
             metrics[name] = _per_sample(raw, cfg, vcfg)
         ran = {"engine_used": "+".join(sorted(engines)) or None}
         if notes - {""}:
@@ -862,7 +927,9 @@ def _manifest(controllers, plant, ic, vcfg, cfg, bounds, describe, perturbations
             k: (bool(v) if k == "delay" else describe_perturbation(v)) for k, v in sorted(perturbations.items())
         }
         manifest["perturbation_seed"] = int(seed)
-        manifest["perturbations_sha256"] = _pytree_sha256([perturbations.get(k) for k in ("disturbance", "measurement", "actuator")])
+        manifest["perturbations_sha256"] = _pytree_sha256(
+            [perturbations.get(k) for k in ("disturbance", "measurement", "actuator")]
+        )
     return manifest
 
 
@@ -900,11 +967,18 @@ def _write_reports(out_dir: Path, manifest: dict, ic, metrics: dict, worst: int,
     summaries = {}
     for name, d in report_dirs(out_dir, names).items():
         d.mkdir(exist_ok=True)
-        summaries[name] = _write_report(d, {**manifest, "controller": name}, ic, metrics[name], worst, extra=ran, seeds=seeds)
+        summaries[name] = _write_report(
+            d, {**manifest, "controller": name}, ic, metrics[name], worst, extra=ran, seeds=seeds
+        )
     comparison = _comparison(names, metrics, summaries, ic)
     summary = _write_report(
-        out_dir, {**manifest, "controller": names[0]}, ic, metrics[names[0]], worst,
-        extra={**ran, "comparison": comparison}, seeds=seeds,
+        out_dir,
+        {**manifest, "controller": names[0]},
+        ic,
+        metrics[names[0]],
+        worst,
+        extra={**ran, "comparison": comparison},
+        seeds=seeds,
     )
     _write_comparison(out_dir, comparison)
     return summary
@@ -912,8 +986,15 @@ def _write_reports(out_dir: Path, manifest: dict, ic, metrics: dict, worst: int,
 
 # ----------------------------------------------------------------------------- throughput
 def batch_throughput(
-    ns=(1, 100, 1000), *, t_final: float = 1.0, scenario: str = "paper-case2", repeats: int = 3, seed: int = 0,
-    workers: int = 1, precision: str = "float64", engine: str = "auto",
+    ns=(1, 100, 1000),
+    *,
+    t_final: float = 1.0,
+    scenario: str = "paper-case2",
+    repeats: int = 3,
+    seed: int = 0,
+    workers: int = 1,
+    precision: str = "float64",
+    engine: str = "auto",
 ) -> dict:
     """Vehicle-steps per second of :func:`vtolpc.sim.batch.batch_summaries` per batch size ``N``.
 
@@ -944,8 +1025,18 @@ def batch_throughput(
 
         def call(sl):
             return batch_summaries(
-                ctl, sc.vehicle, ic.x[sl], ic.v[sl], R[sl], ic.w[sl], cfg, eps_x=0.05, eps_R_deg=2.0, precision=precision,
-                engine=engine, report=ran,
+                ctl,
+                sc.vehicle,
+                ic.x[sl],
+                ic.v[sl],
+                R[sl],
+                ic.w[sl],
+                cfg,
+                eps_x=0.05,
+                eps_R_deg=2.0,
+                precision=precision,
+                engine=engine,
+                report=ran,
             )
 
         def run():
@@ -965,7 +1056,11 @@ def batch_throughput(
             times.append(time.perf_counter() - t0)
         med = statistics.median(times)
         out[n] = {
-            "steps_per_s": part * k * cfg.n_steps / med, "seconds": med, "compile_s": compile_s, "workers": k, "times": times,
+            "steps_per_s": part * k * cfg.n_steps / med,
+            "seconds": med,
+            "compile_s": compile_s,
+            "workers": k,
+            "times": times,
             "engine": ran.get("engine"),
         }
     return out

@@ -28,8 +28,8 @@ import os
 import secrets
 import warnings
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable, Optional
 
 import numpy as np
 
@@ -125,7 +125,7 @@ def save_chunk(path, arrays: dict) -> None:
     write_atomic(path, write)
 
 
-def load_chunk(path, lo: int, hi: int) -> Optional[dict]:
+def load_chunk(path, lo: int, hi: int) -> dict | None:
     """The arrays of the chunk file ``path`` covering samples ``lo:hi``, or ``None`` when it is
     missing or cannot be trusted (unreadable, truncated, no or wrong checksum, other samples): a
     ``RuntimeWarning`` then names the file and why, and the chunk is to be recomputed."""
@@ -147,7 +147,7 @@ def load_chunk(path, lo: int, hi: int) -> Optional[dict]:
     return arrays
 
 
-def _distrust(path: Path, why: str) -> Optional[dict]:
+def _distrust(path: Path, why: str) -> dict | None:
     """Warn that the chunk file ``path`` is not trusted (``why``); ``None``, the missing chunk."""
     warnings.warn(f"verify: recomputing the chunk {path}: {why}.", RuntimeWarning, stacklevel=3)
     return None
@@ -167,9 +167,9 @@ class RunLock:
     def __init__(self, out_dir):
         self.out_dir = Path(out_dir)
         self.path = self.out_dir / self.NAME
-        self._fd: Optional[int] = None
+        self._fd: int | None = None
 
-    def __enter__(self) -> "RunLock":
+    def __enter__(self) -> RunLock:
         self.out_dir.mkdir(parents=True, exist_ok=True)
         fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
         try:

@@ -6,13 +6,13 @@ two more smooth laws of the class: Lee, Leok & McClamroch's geometric law and a 
 
 from __future__ import annotations
 
-from vtolpc.control.attitude.paper import (
-    AbstractAC,
-    ChaturvediAttitude,
-)
 from vtolpc.control.attitude.lee import (
     LeeAttitude,
     QuaternionAttitude,
+)
+from vtolpc.control.attitude.paper import (
+    AbstractAC,
+    ChaturvediAttitude,
 )
 
 __all__ = [

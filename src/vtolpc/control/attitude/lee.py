@@ -117,4 +117,3 @@ class QuaternionAttitude(AbstractAC):
 
     def torque(self, R, w, vehicle):
         return -self.k_q * self.qw_qv(R) - matvec(self.K_w, w)
-

@@ -16,8 +16,8 @@ import numpy as np
 
 from vtolpc.geometry.linalg import dot, matvec
 from vtolpc.geometry.rotations import skew_part_vee
-from vtolpc.validation import check_choice, positive_diagonal, spd_matrix
 from vtolpc.model.vehicle import Vehicle
+from vtolpc.validation import check_choice, positive_diagonal, spd_matrix
 
 __all__ = ["AbstractAC", "ChaturvediAttitude"]
 

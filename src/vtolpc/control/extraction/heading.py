@@ -189,4 +189,3 @@ class HeadingHoldExtraction(AbstractExtraction):
     def reference_attitude(self, thrust, x, target, state=None):
         h = self.initial_state(target) if state is None else state
         return extract_attitude(thrust, _heading_normal(h))
-

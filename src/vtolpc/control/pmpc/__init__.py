@@ -8,6 +8,14 @@ analysis that says whether a law holds hover under a mass error and with what st
 
 from __future__ import annotations
 
+from vtolpc.control.pmpc.authority import (
+    AuthorityLevel,
+    HoverAuthorityError,
+    HoverEquilibrium,
+    check_hover_authority,
+    hover_deficit,
+    propagate_levels,
+)
 from vtolpc.control.pmpc.paper import (
     AbstractPMPC,
     NestedSaturation,
@@ -15,17 +23,9 @@ from vtolpc.control.pmpc.paper import (
     SaturatedPID,
 )
 from vtolpc.control.pmpc.pd import (
-    SaturatedPD,
     LinearPD,
     OutsideClassWarning,
-)
-from vtolpc.control.pmpc.authority import (
-    AuthorityLevel,
-    HoverEquilibrium,
-    HoverAuthorityError,
-    check_hover_authority,
-    hover_deficit,
-    propagate_levels,
+    SaturatedPD,
 )
 
 __all__ = [

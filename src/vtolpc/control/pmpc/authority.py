@@ -21,7 +21,7 @@ This module is pure NumPy: it analyses gains, it does not simulate.
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -44,7 +44,7 @@ class HoverAuthorityError(ValueError):
         The worst failing case (its ``failing_level`` names the saturation level).
     """
 
-    def __init__(self, message: str, equilibrium: "HoverEquilibrium"):
+    def __init__(self, message: str, equilibrium: HoverEquilibrium):
         super().__init__(message)
         self.equilibrium = equilibrium
 

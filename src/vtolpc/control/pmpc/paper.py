@@ -18,7 +18,7 @@ Each also derives its hover equilibrium under a mass error (``hover_equilibrium`
 from __future__ import annotations
 
 import abc
-from typing import Callable
+from collections.abc import Callable
 
 import equinox as eqx
 import jax.numpy as jnp
@@ -27,9 +27,9 @@ import numpy as np
 import vtolpc.control.pmpc.authority as _authority
 from vtolpc.control.pmpc.authority import HoverEquilibrium, hover_deficit, propagate_levels
 from vtolpc.control.saturation import AbstractSaturation, TanhSaturation
-from vtolpc.validation import positive_diagonal, positive_scalar
 from vtolpc.geometry.linalg import E3_EXACT
 from vtolpc.model.vehicle import E3, Vehicle
+from vtolpc.validation import positive_diagonal, positive_scalar
 
 __all__ = ["AbstractPMPC", "NestedSaturation", "NestedSaturationIntegral", "SaturatedPID"]
 

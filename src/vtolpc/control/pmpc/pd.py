@@ -20,11 +20,11 @@ import warnings
 import jax.numpy as jnp
 import numpy as np
 
-from vtolpc.control.saturation import AbstractSaturation
 from vtolpc.control.pmpc.paper import AbstractPMPC, _check_saturation, _check_vertical_bound, _hover, _vertical_level
-from vtolpc.validation import positive_diagonal
+from vtolpc.control.saturation import AbstractSaturation
 from vtolpc.geometry.linalg import E3_EXACT
 from vtolpc.model.vehicle import E3
+from vtolpc.validation import positive_diagonal
 
 __all__ = ["SaturatedPD", "LinearPD", "OutsideClassWarning"]
 
@@ -110,4 +110,3 @@ class LinearPD(AbstractPMPC):
             OutsideClassWarning,
             stacklevel=3,
         )
-
