@@ -31,7 +31,7 @@ lint: $(STAMP)
 	$(BIN)/ruff check src tests
 	$(BIN)/ruff format --check src tests
 	$(BIN)/mypy src
-	$(BIN)/lint-imports
+	PYTHONPATH=src $(BIN)/lint-imports  # this checkout's src, whatever the venv's editable install points at
 
 $(DOCS_STAMP): $(STAMP)
 	$(BIN)/python -m pip install --quiet -c constraints.txt -e ".[docs]"
