@@ -24,7 +24,8 @@ from scipy.integrate import solve_ivp
 import vtolpc
 import vtolpc.engines.native as _native
 from _support import assert_eq8, closed_loop_rhs, pack, unpack
-from vtolpc.analysis.compare import CONTROLLERS, build_comparison_controller
+from vtolpc.analysis.comparison import build_comparison_controller
+from vtolpc.control.registry import CONTROLLERS
 from vtolpc.model.actuators import QuadrotorMixer
 from vtolpc.model.disturbances import ConstantDisturbance, MeasurementNoise
 from vtolpc.scenarios.library import get_scenario

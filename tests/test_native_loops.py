@@ -14,7 +14,7 @@ import pytest
 
 import vtolpc.engines.native as _native
 from test_native import _assert_summaries_equal, _both
-from vtolpc.analysis.compare import build_comparison_controller
+from vtolpc.analysis.comparison import build_comparison_controller
 from vtolpc.scenarios.library import get_scenario
 from vtolpc.sim.simulate import SimulationConfig
 from vtolpc.verify.run import sample_initial_conditions

@@ -451,9 +451,6 @@ def test_sign_of_a_subnormal_is_a_signed_zero(dtype):
 
 
 @DTYPES
-@pytest.mark.xfail(
-    strict=True, reason="native max/min pick the second operand on a tie, so max(+0, -0) can be -0; XLA orders -0 < +0"
-)
 def test_max_and_min_order_signed_zeros(dtype):
     a = np.array([0.0, -0.0, 0.0, -0.0], dtype)
     b = np.array([-0.0, 0.0, 0.0, -0.0], dtype)

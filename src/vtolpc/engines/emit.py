@@ -60,8 +60,9 @@ LANEWISE1(v_expm1, std::expm1)
 LANEWISE1(v_exp2, std::exp2)
 LANEWISE1(v_cbrt, std::cbrt)
 LANEWISE1(v_erf, std::erf)
-LANEWISE2(v_atan2, std::atan2)
-LANEWISE2(v_pow, std::pow)
+static inline V v_atan2(V a, V b) { V r = {}; for (int l = 0; l < L; ++l) r[l] = std::atan2(a[l], b[l]); return r; }
+/* pow and atan2 read subnormals as they are, as XLA does (pow(nan, 5e-324) = nan, atan2(5e-324, 0) = pi/2) */
+static inline V v_pow(V a, V b) { V r = {}; for (int l = 0; l < L; ++l) r[l] = std::pow(a[l], b[l]); return r; }
 LANEWISE2(v_rem, std::fmod)
 #if @MVEC@
 extern "C" {
