@@ -554,8 +554,6 @@ def test_dask_local_cluster_gives_the_same_report(case2, ic, report, tmp_path):
 
     sc, ctl = case2
     run_verify(ctl, sc.vehicle, ic, VCFG, tmp_path, describe={"scenario": sc.name}, backend=DaskBackend(workers=2))
-    la = _files(tmp_path)[0].decode().splitlines(); lb = _files(report[0])[0].decode().splitlines()
-    print("NDIFF", [(x, y) for x, y in zip(la, lb) if x != y][:8])
     assert _files(tmp_path) == _files(report[0])
 
 
