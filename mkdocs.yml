@@ -33,6 +33,9 @@ nav:
   - Home: index.md
   - Getting started: getting-started.md
   - Theory in brief: theory.md
+  - Modules and baselines: modules.md
+  - Integral action and the unknown mass: integral-action.md
+  - Disturbances, sensors and actuators: perturbations.md
   - How-to:
       - Write your own module: how-to/own-module.md
       - Compare controllers: how-to/compare.md
@@ -40,7 +43,10 @@ nav:
       - Scenario files: how-to/scenario-files.md
       - The native engine and its cache: how-to/native-engine.md
       - Animate a run: how-to/animate.md
+  - Verify, decisions and measurements: verify-decisions.md
+  - Conventions, errata and design: design.md
   - Architecture: architecture.md
+  - Tests: testing.md
   - Derivations: derivations.md
   - References: references.md
   - Performance: performance.md
