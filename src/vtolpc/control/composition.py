@@ -22,7 +22,7 @@ from vtolpc.geometry.rotations import hat, skew_part_vee
 from vtolpc.model.target import Target
 from vtolpc.model.vehicle import State, Vehicle
 
-__all__ = ["AbstractController", "PositionController", "ControlOutput", "reference_jet"]
+__all__ = ["AbstractController", "PositionController", "ControlOutput", "compose", "reference_jet"]
 
 
 class ControlOutput(NamedTuple):
@@ -170,6 +170,15 @@ class AbstractController(eqx.Module):
     def __call__(self, state: State, z) -> ControlOutput:
         """Evaluate the feedback at a (measured) state."""
 
+    def reference_samples(self, t) -> dict:
+        """Samples of a time-varying reference at the times ``t`` (s) for a trajectory's
+        diagnostics (e.g. ``x_ref``); none for a set point."""
+        return {}
+
+    def describe_reference(self) -> dict | None:
+        """A JSON-serialisable description of a time-varying reference; ``None`` for a set point."""
+        return None
+
 
 class PositionController(AbstractController):
     """The paper's composed feedback, eq. (6), from any PMPC, extraction map and AC.
@@ -236,7 +245,6 @@ class PositionController(AbstractController):
 
     def __call__(self, state: State, z) -> ControlOutput:
         veh, tgt = self.vehicle, self.target
-        x, v, R, w = state
         ex, p = self.extraction, self.pmpc.integral_dim
         stateful = ex.state_dim > 0  # z = (PMPC state, extraction state)
 
@@ -250,26 +258,47 @@ class PositionController(AbstractController):
         def rate(xx, vv, zz, RR):
             return jnp.concatenate([pmpc_rate(xx, vv, zz[:p]), ex.state_rate(zz[p:], RR, tgt)])
 
-        (Td, Rr), (_, Rr_dot), (_, Rr_ddot), z_dot = reference_jet(
-            reference,
-            rate if stateful else pmpc_rate,
-            x,
-            v,
-            z,
-            R,
-            w,
-            veh.mass,
-            veh.gravity,
-            rate_uses_attitude=stateful,
-        )
-        wr = skew_part_vee(tmatmul(Rr, Rr_dot))
-        wr_dot = skew_part_vee(tmatmul(Rr_dot, Rr_dot) + tmatmul(Rr, Rr_ddot))
-        Rt = tmatmul(Rr, R)
-        wr_b = tmatvec(Rt, wr)  # Rt^T wr
-        wt = w - wr_b
-        tau_d = self.attitude.torque(Rt, wt, veh)
-        J = veh.inertia
-        tau = (
-            tau_d - cross(wt, matvec(J, wt)) + cross(w, matvec(J, w)) - matvec(J, cross(wt, wr_b) - tmatvec(Rt, wr_dot))
-        )
-        return ControlOutput(norm(Td), tau, z_dot, Td, Rr, wr, wr_dot, Rt, wt, tau_d)
+        return compose(reference, rate if stateful else pmpc_rate, stateful, state, z, self.attitude, veh)
+
+
+def compose(reference, rate, rate_uses_attitude, state: State, z, attitude: AbstractAC, vehicle: Vehicle):
+    r"""Eq. (6) from a thrust/attitude reference and the internal state's rate.
+
+    ``Rr`` and its first two derivatives along the closed loop (:func:`reference_jet`) give
+    ``wr = vee(Rr^T Rr')`` and ``wr' = vee(Rr'^T Rr' + Rr^T Rr'')``; then
+
+    .. math:: \tau = \tau_d - \tilde w \times J \tilde w + w \times J w
+              - J(\tilde w \times R_t^T w_r - R_t^T \dot w_r), \tag{6}
+
+    with ``Rt = Rr^T R`` and ``wt = w - Rt^T wr``, so that the attitude error obeys eq. (8).
+
+    Parameters
+    ----------
+    reference : callable ``(x, v, z) -> (Td, Rr)``
+    rate : callable ``(x, v, z) -> z'`` (``(x, v, z, R) -> z'`` with ``rate_uses_attitude``)
+    rate_uses_attitude : bool
+    state : State
+        The (measured) state.
+    z : (p,) internal state.
+    attitude : AbstractAC
+        The stabiliser ``tau_d(Rt, wt)``.
+    vehicle : Vehicle
+        The nominal vehicle (``m_hat``, ``J_hat``, ``g``).
+
+    Returns
+    -------
+    ControlOutput
+    """
+    x, v, R, w = state
+    (Td, Rr), (_, Rr_dot), (_, Rr_ddot), z_dot = reference_jet(
+        reference, rate, x, v, z, R, w, vehicle.mass, vehicle.gravity, rate_uses_attitude=rate_uses_attitude
+    )
+    wr = skew_part_vee(tmatmul(Rr, Rr_dot))
+    wr_dot = skew_part_vee(tmatmul(Rr_dot, Rr_dot) + tmatmul(Rr, Rr_ddot))
+    Rt = tmatmul(Rr, R)
+    wr_b = tmatvec(Rt, wr)  # Rt^T wr
+    wt = w - wr_b
+    tau_d = attitude.torque(Rt, wt, vehicle)
+    J = vehicle.inertia
+    tau = tau_d - cross(wt, matvec(J, wt)) + cross(w, matvec(J, w)) - matvec(J, cross(wt, wr_b) - tmatvec(Rt, wr_dot))
+    return ControlOutput(norm(Td), tau, z_dot, Td, Rr, wr, wr_dot, Rt, wt, tau_d)

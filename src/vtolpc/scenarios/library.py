@@ -14,12 +14,15 @@ from typing import Any
 import numpy as np
 
 from vtolpc.control.attitude.paper import ChaturvediAttitude
-from vtolpc.control.composition import PositionController
+from vtolpc.control.composition import AbstractController, PositionController
 from vtolpc.control.extraction.paper import FixedHeadingExtraction
 from vtolpc.control.pmpc.paper import NestedSaturation
+from vtolpc.control.tracking import TrackingController, reference_initial_state
 from vtolpc.model.disturbances import MeasurementNoise, RandomDisturbance, describe_perturbation
 from vtolpc.model.target import Target
 from vtolpc.model.vehicle import State, Vehicle
+from vtolpc.references.minimum_snap import MinimumSnap
+from vtolpc.references.orbits import Circle, Helix, Lemniscate
 from vtolpc.sim.simulate import simulate
 from vtolpc.validation import check_seed
 
@@ -66,6 +69,9 @@ class Scenario:
         Rotor mixer / limits / lag (``None``: ``(u, tau)`` applied exactly).
     pmpc, attitude : modules or None
         Default position law and attitude stabiliser of :meth:`build_controller` (``None``: the paper's).
+    reference : AbstractReference or None
+        A time-varying reference to track (``None``: the set point ``target``); ``target`` is then
+        the reference at ``t = 0``.
     """
 
     name: str
@@ -80,18 +86,24 @@ class Scenario:
     actuator: Any = None
     pmpc: Any = None
     attitude: Any = None
+    reference: Any = None
 
-    def build_controller(self, pmpc=None, extraction=None, attitude=None) -> PositionController:
-        """The composed controller for this scenario; modules default to the scenario's, else the paper's (eq. 9, 12, 13)."""
+    def build_controller(self, pmpc=None, extraction=None, attitude=None) -> AbstractController:
+        """The composed controller for this scenario; modules default to the scenario's, else the paper's (eq. 9, 12, 13).
+
+        With a ``reference`` it is the tracking composition (:class:`~vtolpc.control.tracking.TrackingController`,
+        law T1), otherwise the set-point one (:class:`PositionController`)."""
         pmpc = self.pmpc if pmpc is None else pmpc
         attitude = self.attitude if attitude is None else attitude
-        return PositionController(
+        modules = (
             NestedSaturation() if pmpc is None else pmpc,
             FixedHeadingExtraction() if extraction is None else extraction,
             ChaturvediAttitude() if attitude is None else attitude,
-            self.vehicle if self.nominal is None else self.nominal,
-            self.target,
         )
+        nominal = self.vehicle if self.nominal is None else self.nominal
+        if self.reference is not None:
+            return TrackingController(*modules, self.reference, nominal)
+        return PositionController(*modules, nominal, self.target)
 
     @property
     def perturbed(self) -> bool:
@@ -131,6 +143,7 @@ class Scenario:
             },
             "vehicle": self.vehicle.to_dict(),
             "nominal": (self.nominal or self.vehicle).to_dict(),
+            **({} if self.reference is None else {"reference": self.build_controller().describe_reference()}),
         }
 
 
@@ -301,6 +314,77 @@ SCENARIOS.update(
         "heading-reversal": _heading_reversal,
     }
 )
+
+
+# --------------------------------------------------------------------------- tracking scenarios
+# Six timed waypoints (s, m; e3 down: negative z is up) of the min-snap scenario, a loop back to the start.
+MIN_SNAP_TIMES = np.array([0.0, 3.0, 6.0, 9.0, 12.0, 15.0])
+MIN_SNAP_WAYPOINTS = np.array(
+    [[0.0, 0.0, 0.0], [2.0, 0.0, -1.0], [2.0, 2.0, -1.5], [0.0, 2.0, -1.0], [-1.0, 1.0, -0.5], [0.0, 0.0, 0.0]]
+)
+
+
+def _tracking(name: str, description: str, reference, t_final: float, *, on_reference: bool) -> Scenario:
+    """A scenario that tracks ``reference`` with the paper's modules (law T1, eqs. 12, 13).
+
+    ``on_reference``: start on the reference with its attitude and angular velocity
+    (:func:`~vtolpc.control.tracking.reference_initial_state`); otherwise at rest at ``x*(0)``,
+    upright (right for a reference that starts at rest).
+    """
+    start = Scenario(
+        name, description, State(np.zeros(3), np.zeros(3), np.eye(3), np.zeros(3)), Target(), Vehicle.paper()
+    )
+    scenario = dataclasses.replace(start, t_final=t_final, reference=reference)
+    ctl = scenario.build_controller()
+    initial = (
+        reference_initial_state(ctl)
+        if on_reference
+        else State(np.asarray(ctl.target.position), np.zeros(3), np.eye(3), np.zeros(3))
+    )
+    return dataclasses.replace(scenario, initial=initial, target=ctl.target)
+
+
+def _circle() -> Scenario:
+    return _tracking(
+        "circle",
+        "Track a horizontal circle of radius 2 m, period 8 s, heading 0, from its start state: law T1 with the paper's gains.",
+        Circle(np.zeros(3), 2.0, 8.0),
+        45.0,
+        on_reference=True,
+    )
+
+
+def _lemniscate() -> Scenario:
+    return _tracking(
+        "lemniscate",
+        "Track a horizontal figure eight (Gerono, 2 m by 1 m, period 12 s, heading 0) from its start state.",
+        Lemniscate(np.zeros(3), 2.0, 12.0),
+        45.0,
+        on_reference=True,
+    )
+
+
+def _min_snap() -> Scenario:
+    return _tracking(
+        "min-snap",
+        "Fly the minimum-snap path through six waypoints in 15 s (a loop, up to 1.5 m up) from hover at the first, then hold.",
+        MinimumSnap(MIN_SNAP_TIMES, MIN_SNAP_WAYPOINTS),
+        30.0,
+        on_reference=False,
+    )
+
+
+def _helix_climb() -> Scenario:
+    return _tracking(
+        "helix-climb",
+        "Climb a helix (radius 2 m, period 8 s, 0.5 m/s up) with b1 along the velocity, from its start state.",
+        Helix(np.zeros(3), 2.0, 8.0, 0.5, heading="velocity"),
+        30.0,
+        on_reference=True,
+    )
+
+
+SCENARIOS.update({"circle": _circle, "lemniscate": _lemniscate, "min-snap": _min_snap, "helix-climb": _helix_climb})
 
 
 FIGURE3_CASES = (

@@ -259,8 +259,10 @@ def simulate(
         }
     logs, (bad_step, bad_cause) = jax.device_get((logs, bad))
     traj = _trajectory(cfg, logs, perturbed)
+    reference = controller.describe_reference()
     traj = dataclasses.replace(
         traj,
+        diagnostics={**traj.diagnostics, **controller.reference_samples(traj.t)},
         meta={
             **(meta or {}),
             **ran.as_dict(),
@@ -270,6 +272,7 @@ def simulate(
                 "position": np.asarray(controller.target.position).tolist(),
                 "attitude": np.asarray(controller.target.attitude).tolist(),
             },
+            **({} if reference is None else {"reference": reference}),
         },
     )
     if bad_step >= 0:

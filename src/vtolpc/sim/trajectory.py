@@ -13,7 +13,7 @@ __all__ = ["Trajectory"]
 # Array fields saved to .npz, in order; ``omega``, ``thrust`` and ``torque`` are the file names of
 # ``w``, ``u`` and ``tau``.
 _FILE_NAMES = {"w": "omega", "u": "thrust", "tau": "torque"}
-_DIAGNOSTICS = ("Td", "Rr", "wr", "wr_dot", "Rt", "wt", "tau_d")
+_DIAGNOSTICS = ("Td", "Rr", "wr", "wr_dot", "Rt", "wt", "tau_d", "x_ref", "psi_ref")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -30,7 +30,8 @@ class Trajectory:
     u : (N,) thrust applied over ``[t_k, t_k+1)`` (N).
     tau : (N, 3) torque applied over ``[t_k, t_k+1)`` (N m).
     diagnostics : dict of (N, ...) arrays: ``Td, Rr, wr, wr_dot, Rt, wt, tau_d`` of the controller
-        evaluation that produced ``u, tau`` (in digital mode, the last sample's).
+        evaluation that produced ``u, tau`` (in digital mode, the last sample's); a tracking run
+        adds the reference ``x_ref`` (N, 3) and ``psi_ref`` (N,) at ``t``.
     meta : dict, JSON-serialisable description of the run (scenario, parameters, version).
     """
 
@@ -55,7 +56,10 @@ class Trajectory:
         return np.linalg.norm(self.v, axis=-1)
 
     def position_error(self, target_position=None) -> np.ndarray:
-        """``|x - x*|`` (m); ``x*`` from ``meta['target']`` unless given."""
+        """``|x - x*|`` (m); unless ``target_position`` is given, ``x*`` is the reference ``x*(t)``
+        of a tracking run (``diagnostics['x_ref']``), else the set point ``meta['target']``."""
+        if target_position is None and "x_ref" in self.diagnostics:
+            return np.linalg.norm(self.x - np.asarray(self.diagnostics["x_ref"]), axis=-1)
         xs = np.asarray(
             self.meta.get("target", {}).get("position", np.zeros(3)) if target_position is None else target_position
         )

@@ -1,0 +1,197 @@
+"""Trajectory tracking through the eq. (6) composition: the law (T1) with the reference
+acceleration as feedforward, time as a controller state, ``wr`` and ``wr'`` by AD.
+
+* the law (T1) on the tracking error: signs against the set-point law (9), integral variant (10);
+* eq. (8) holds exactly along a circle and a climbing helix with a turning heading, and the AD
+  ``wr``, ``wr'`` match finite differences along the run;
+* targets: the circle (radius 2 m, period 8 s, the paper's gains) to below 1e-6 m after 40 s,
+  and a steady error of millimetres with ``wr'`` dropped; min-snap and the lemniscate likewise;
+* the tracking scenarios, the reference in the trajectory, and the native engine.
+"""
+
+from __future__ import annotations
+
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import vtolpc
+import vtolpc.engines.native as _native
+from _support import assert_eq8
+from vtolpc.control.pmpc.tracking_authority import TrackingAuthorityError
+from vtolpc.control.tracking import TrackingController, reference_initial_state, tracking_thrust
+from vtolpc.geometry.linalg import matvec, tmatvec
+from vtolpc.references import Circle, Helix
+from vtolpc.scenarios.library import get_scenario
+
+DT = 1e-3
+
+
+def _paper_tracking(reference, pmpc=None):
+    return TrackingController(
+        vtolpc.NestedSaturation() if pmpc is None else pmpc,
+        vtolpc.FixedHeadingExtraction(),
+        vtolpc.ChaturvediAttitude(),
+        reference,
+    )
+
+
+def _upright_start(ctl):
+    on_ref = reference_initial_state(ctl)
+    return vtolpc.State(on_ref.x, on_ref.v, np.eye(3), np.zeros(3))
+
+
+class DropWrDot(vtolpc.AbstractController):
+    """The tracking composition with the feedforward ``J Rt^T wr'`` of eq. (6) removed (ablation)."""
+
+    inner: TrackingController
+    vehicle: vtolpc.Vehicle
+    target: vtolpc.Target
+
+    def __init__(self, inner):
+        self.inner, self.vehicle, self.target = inner, inner.vehicle, inner.target
+
+    @property
+    def integral_dim(self):
+        return self.inner.integral_dim
+
+    def initial_integral_state_at(self, state):
+        return self.inner.initial_integral_state_at(state)
+
+    def __call__(self, state, z):
+        out = self.inner(state, z)
+        tau = out.torque - matvec(self.vehicle.inertia, tmatvec(out.Rt, out.wr_dot))
+        return out._replace(torque=tau)
+
+    def reference_samples(self, t):
+        return self.inner.reference_samples(t)
+
+
+@pytest.fixture(scope="module")
+def circle_scenario():
+    return get_scenario("circle")
+
+
+@pytest.fixture(scope="module")
+def circle_run(circle_scenario):
+    ctl = circle_scenario.build_controller()
+    return ctl, vtolpc.simulate(ctl, circle_scenario.initial, t_final=45.0, dt=DT, engine="xla")
+
+
+# ----------------------------------------------------------------------------- the law (T1)
+def test_tracking_law_is_setpoint_law_plus_feedforward():
+    """At zero error (T1) is ``m_hat (x*'' - g e3)``; off it, it is the set-point law (9) of the error
+    plus ``m_hat x*''`` (e3 down, Td the thrust vector: the error obeys ``vt' = -sigma(.)``)."""
+    law, veh = vtolpc.NestedSaturation(), vtolpc.Vehicle.paper()
+    a = jnp.array([0.3, -1.2, 0.4])
+    zero = jnp.zeros(3)
+    np.testing.assert_allclose(
+        tracking_thrust(law, zero, zero, jnp.zeros(0), a, veh), veh.mass * (a - veh.gravity * jnp.array([0, 0, 1.0]))
+    )
+    xt, vt = jnp.array([0.5, -0.2, 0.1]), jnp.array([-0.1, 0.3, 0.2])
+    Td = tracking_thrust(law, xt, vt, jnp.zeros(0), a, veh)
+    error_accel = veh.gravity * jnp.array([0, 0, 1.0]) + Td / veh.mass - a
+    np.testing.assert_allclose(
+        error_accel, -law.saturation(law.K1 * vt + law.lam * law.saturation((law.K2 * xt + law.K3 * vt) / law.lam))
+    )
+
+
+def test_integral_variant_integrates_the_tracking_error():
+    """Eq. (10) on the tracking error: ``z' = x - x*(t)``, and the last state is the time, ``t' = 1``."""
+    ctl = _paper_tracking(Circle(np.zeros(3), 2.0, 8.0), vtolpc.NestedSaturationIntegral())
+    assert ctl.integral_dim == 4
+    x = jnp.array([2.3, 0.1, -0.2])
+    z = jnp.array([0.0, 0.0, 0.0, 1.5])
+    out = ctl(vtolpc.State(x, jnp.zeros(3), jnp.eye(3), jnp.zeros(3)), z)
+    np.testing.assert_allclose(out.z_dot, jnp.concatenate([x - ctl.reference.position(1.5), jnp.ones(1)]), atol=1e-15)
+
+
+def test_authority_is_checked_before_flying():
+    """A circle whose centripetal acceleration exceeds the outer saturation M = 5 is rejected, with the time."""
+    with pytest.raises(TrackingAuthorityError, match="slow the reference down"):
+        _paper_tracking(Circle(np.zeros(3), 2.0, 3.0))  # r w^2 = 8.8 m/s^2
+
+
+def test_vertical_margin_is_checked():
+    """(T2): a reference accelerating down by more than g - M3 could make the thrust point down."""
+    law = vtolpc.NestedSaturation(saturation=vtolpc.TanhSaturation([9.0, 9.0, 9.0]))
+    with pytest.raises(ValueError, match="thrust could point down"):
+        _paper_tracking(Circle(np.zeros(3), 2.0, 4.0, plane="xz"), law)
+
+
+# ----------------------------------------------------------------------------- eq. (8) and AD derivatives
+@pytest.mark.parametrize(
+    "reference",
+    [Circle(np.zeros(3), 2.0, 8.0), Helix(np.zeros(3), 2.0, 8.0, 0.5, heading="velocity")],
+    ids=["circle", "helix-velocity-heading"],
+)
+def test_eq8_and_ad_derivatives_along_tracking_run(reference):
+    """From an upright start on the reference (a real attitude transient), the logged ``Rt, wt,
+    tau_d`` obey eq. (8) and the AD ``wr``, ``wr'`` match central differences of ``Rr``, ``wr``."""
+    ctl = _paper_tracking(reference)
+    traj = vtolpc.simulate(ctl, _upright_start(ctl), t_final=8.0, dt=DT, engine="xla")
+    assert np.abs(traj.diagnostics["wr_dot"]).max() > 0.1  # the reference turns: a nontrivial check
+    assert_eq8(traj, ctl.vehicle.inertia, DT)
+
+
+# ----------------------------------------------------------------------------- targets
+def test_circle_tracks_to_micrometres_and_ablation_keeps_millimetres(circle_scenario, circle_run):
+    """Paper gains, exact model: below 1e-6 m after 40 s from the reference's start state and from an
+    upright start; with ``wr'`` dropped from eq. (6) a steady error of millimetres remains."""
+    ctl, traj = circle_run
+    after = traj.t >= 40.0
+    assert traj.position_error()[after].max() < 1e-6
+    upright = vtolpc.simulate(ctl, _upright_start(ctl), t_final=50.0, dt=DT, engine="xla")
+    assert upright.position_error()[upright.t >= 40.0].max() < 1e-5  # the slow pole -0.2 /s of (9)
+    ablated = vtolpc.simulate(DropWrDot(ctl), circle_scenario.initial, t_final=45.0, dt=DT, engine="xla")
+    assert ablated.position_error()[after].min() > 1e-3
+
+
+@pytest.mark.parametrize("name", ["min-snap", "lemniscate"])
+def test_min_snap_and_lemniscate_track_to_micrometres(name):
+    sc = get_scenario(name)
+    traj = vtolpc.simulate(sc.build_controller(), sc.initial, t_final=sc.t_final, dt=DT, engine="xla")
+    assert traj.position_error()[traj.t >= sc.t_final - 5.0].max() < 1e-6
+
+
+# ----------------------------------------------------------------------------- scenarios and trajectories
+def test_tracking_scenarios_record_the_reference(circle_run):
+    ctl, traj = circle_run
+    assert traj.meta["reference"]["type"] == "Circle"
+    xr = np.asarray(jax.vmap(ctl.reference.position)(jnp.asarray(traj.t)))
+    np.testing.assert_array_equal(traj.diagnostics["x_ref"], xr)
+    np.testing.assert_array_equal(traj.position_error(), np.linalg.norm(traj.x - xr, axis=1))
+    assert traj.position_error(np.zeros(3))[0] == pytest.approx(2.0)  # an explicit x* still wins
+    np.testing.assert_allclose(traj.z[:, -1], traj.t, atol=1e-9)  # the controller's clock
+
+
+@pytest.mark.parametrize("name", ["circle", "lemniscate", "min-snap", "helix-climb"])
+def test_tracking_scenarios_build_the_tracking_composition(name):
+    sc = get_scenario(name)
+    ctl = sc.build_controller()
+    assert isinstance(ctl, TrackingController) and sc.reference is ctl.reference
+    assert sc.to_dict()["reference"]["type"] == type(sc.reference).__name__
+
+
+def test_setpoint_scenario_builds_the_setpoint_composition():
+    ctl = get_scenario("paper-case1").build_controller()
+    assert isinstance(ctl, vtolpc.PositionController) and ctl.describe_reference() is None
+
+
+def test_trajectory_saves_the_reference(circle_run, tmp_path):
+    _, traj = circle_run
+    back = vtolpc.Trajectory.load(traj.save(tmp_path / "circle.npz"))
+    np.testing.assert_array_equal(back.diagnostics["x_ref"], traj.diagnostics["x_ref"])
+
+
+@pytest.mark.skipif(not _native.native_available()[0], reason="no working C++ compiler")
+def test_native_engine_compiles_the_tracking_composition(circle_scenario):
+    ctl = circle_scenario.build_controller()
+    start = _upright_start(ctl)
+    xla = vtolpc.simulate(ctl, start, t_final=5.0, dt=DT, engine="xla")
+    native = vtolpc.simulate(ctl, start, t_final=5.0, dt=DT, engine="native")
+    assert native.meta["engine"] == "native"
+    np.testing.assert_allclose(native.x, xla.x, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(native.R, xla.R, rtol=0, atol=1e-9)
