@@ -11,7 +11,6 @@ acceleration as feedforward, time as a controller state, ``wr`` and ``wr'`` by A
 
 from __future__ import annotations
 
-
 import jax
 import jax.numpy as jnp
 import numpy as np
