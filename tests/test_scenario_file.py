@@ -9,10 +9,11 @@ import pytest
 import vtolpc as v
 import vtolpc.cli.config as _cli_config
 from vtolpc.model.disturbances import describe_perturbation
+from vtolpc.scenarios.library import TRACKING_SCENARIOS
 from vtolpc.scenarios.toml_file import parse_scenario_toml
 
 
-@pytest.mark.parametrize("name", v.scenario_names())
+@pytest.mark.parametrize("name", [n for n in v.scenario_names() if n not in TRACKING_SCENARIOS])
 def test_example_file_round_trips(name, tmp_path):
     text = v.scenario_toml(name)
     path = tmp_path / f"{name}.toml"

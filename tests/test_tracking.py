@@ -23,7 +23,7 @@ from vtolpc.control.pmpc.tracking_authority import TrackingAuthorityError
 from vtolpc.control.tracking import TrackingController, reference_initial_state, tracking_thrust
 from vtolpc.geometry.linalg import matvec, tmatvec
 from vtolpc.references import Circle, Helix
-from vtolpc.scenarios.library import get_scenario
+from vtolpc.scenarios.library import TRACKING_SCENARIOS, get_scenario
 
 DT = 1e-3
 
@@ -166,12 +166,18 @@ def test_tracking_scenarios_record_the_reference(circle_run):
     np.testing.assert_allclose(traj.z[:, -1], traj.t, atol=1e-9)  # the controller's clock
 
 
-@pytest.mark.parametrize("name", ["circle", "lemniscate", "min-snap", "helix-climb"])
+@pytest.mark.parametrize("name", list(TRACKING_SCENARIOS))
 def test_tracking_scenarios_build_the_tracking_composition(name):
     sc = get_scenario(name)
     ctl = sc.build_controller()
     assert isinstance(ctl, TrackingController) and sc.reference is ctl.reference
     assert sc.to_dict()["reference"]["type"] == type(sc.reference).__name__
+
+
+def test_tracking_scenario_is_not_written_as_a_scenario_file():
+    """A scenario file cannot express a reference: writing one says so instead of dropping it."""
+    with pytest.raises(ValueError, match="set-point scenarios only; 'circle' tracks"):
+        vtolpc.scenario_toml("circle")
 
 
 def test_setpoint_scenario_builds_the_setpoint_composition():

@@ -29,6 +29,7 @@ from vtolpc.validation import check_seed
 __all__ = [
     "Scenario",
     "SCENARIOS",
+    "TRACKING_SCENARIOS",
     "get_scenario",
     "scenario_names",
     "UnknownScenario",
@@ -384,7 +385,15 @@ def _helix_climb() -> Scenario:
     )
 
 
-SCENARIOS.update({"circle": _circle, "lemniscate": _lemniscate, "min-snap": _min_snap, "helix-climb": _helix_climb})
+TRACKING_SCENARIOS: dict[str, Callable[[], Scenario]] = {
+    "circle": _circle,
+    "lemniscate": _lemniscate,
+    "min-snap": _min_snap,
+    "helix-climb": _helix_climb,
+}
+"""The scenarios that track a time-varying reference (``Scenario.reference`` set)."""
+
+SCENARIOS.update(TRACKING_SCENARIOS)
 
 
 FIGURE3_CASES = (

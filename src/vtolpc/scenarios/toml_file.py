@@ -484,6 +484,11 @@ def scenario_toml(name_or_scenario, settings: SimulationSettings | None = None) 
         )
     if sc.pmpc is not None or sc.attitude is not None:
         raise ValueError("scenario_toml writes scenarios with the default controller modules only.")
+    if sc.reference is not None:
+        raise ValueError(
+            f"scenario_toml writes set-point scenarios only; {sc.name!r} tracks a time-varying reference, "
+            "which a scenario file cannot express: fly it by name (vtolpc simulate NAME)."
+        )
     parts.append(
         "# Optional controller modules (default: the paper's eq. 9, 12, 13). Example:\n"
         '# [controller]\n# law = "nested-saturation"  # or "nested-integral", "pid-antiwindup"\n'
