@@ -4,7 +4,8 @@ Point-mass position controllers (class PMPC, Def. 4.1, :mod:`vtolpc.control.pmpc
 saturation functions (Sec. VI), attitude extraction maps (Def. 4.3,
 :mod:`vtolpc.control.extraction`), attitude stabilisers (class AC, Def. 4.2,
 :mod:`vtolpc.control.attitude`), the composition :class:`PositionController` (Def. 4.5, eq. 6,
-whose reference angular velocity and acceleration come from automatic differentiation), two
+whose reference angular velocity and acceleration come from automatic differentiation), its
+tracking form :class:`TrackingController` (a time-varying reference, law T1), two
 baseline controllers from outside the architecture, and the registry that builds any of them by
 name (:mod:`vtolpc.control.registry`). Nothing here simulates: the layer imports neither
 :mod:`vtolpc.sim` nor :mod:`vtolpc.engines`.
@@ -84,6 +85,13 @@ from vtolpc.control.saturation import (
     LinearZoneSaturation,
     TanhSaturation,
 )
+from vtolpc.control.tracking import (
+    InstantTarget,
+    TrackingController,
+    heading_attitude,
+    reference_initial_state,
+    tracking_thrust,
+)
 
 __all__ = [
     "AbstractSaturation",
@@ -93,6 +101,11 @@ __all__ = [
     "PositionController",
     "ControlOutput",
     "reference_jet",
+    "TrackingController",
+    "InstantTarget",
+    "heading_attitude",
+    "reference_initial_state",
+    "tracking_thrust",
     "LeeGeometricController",
     "PX4Cascade",
     "AbstractPMPC",
