@@ -18,6 +18,7 @@ import pytest
 
 import vtolpc
 import vtolpc.engines.native as _native
+from _cli_support import cache_dir, invoke  # noqa: F401  (cache_dir: an autouse fixture)
 from _support import assert_eq8
 from vtolpc.control.pmpc.tracking_authority import TrackingAuthorityError
 from vtolpc.control.tracking import TrackingController, reference_initial_state, tracking_thrust
@@ -183,6 +184,16 @@ def test_tracking_scenario_is_not_written_as_a_scenario_file():
 def test_setpoint_scenario_builds_the_setpoint_composition():
     ctl = get_scenario("paper-case1").build_controller()
     assert isinstance(ctl, vtolpc.PositionController) and ctl.describe_reference() is None
+
+
+def test_cli_simulates_a_tracking_scenario(tmp_path):
+    """``vtolpc simulate circle`` flies the tracking composition; the saved run records the reference."""
+    out = tmp_path / "circle.npz"
+    result = invoke("simulate", "circle", "--t-final", 2.0, "--engine", "xla", "--out", out)
+    assert result.exit_code == 0, result.output
+    traj = vtolpc.Trajectory.load(out)
+    assert traj.meta["reference"]["type"] == "Circle" and traj.diagnostics["x_ref"].shape == (2001, 3)
+    assert traj.position_error().max() < 1e-9
 
 
 def test_trajectory_saves_the_reference(circle_run, tmp_path):
