@@ -39,6 +39,7 @@ nav:
   - How-to:
       - Write your own module: how-to/own-module.md
       - Compare controllers: how-to/compare.md
+      - Track a trajectory: how-to/tracking.md
       - Verify almost-global stability: how-to/verify.md
       - Scenario files: how-to/scenario-files.md
       - The native engine and its cache: how-to/native-engine.md
