@@ -2,7 +2,8 @@
 compiled to SIMD C++), and the policy that chooses between them.
 
 The native engine is four parts along its data path: :mod:`~vtolpc.engines.scalarise` (jaxpr to
-a scalar program, with :mod:`~vtolpc.engines.integers` for XLA's integer semantics),
+a scalar program, with :mod:`~vtolpc.engines.integers` for XLA's integer semantics and
+:mod:`~vtolpc.engines.random` for JAX's random streams),
 :mod:`~vtolpc.engines.emit` (program to C++), :mod:`~vtolpc.engines.toolchain` (compiler, flags,
 the instruction set and lane width, the kernel cache on disk) and :mod:`~vtolpc.engines.native`
 (the loop runner).
@@ -23,7 +24,6 @@ from vtolpc.engines.policy import (
     auto_declines,
     check_engine,
     fallback_lines,
-    perturbed_engine,
     run_engine,
 )
 from vtolpc.engines.toolchain import build_cache_disabled, native_available
@@ -41,7 +41,6 @@ __all__ = [
     "fallback_lines",
     "native_available",
     "packed_call",
-    "perturbed_engine",
     "run_engine",
     "structure_key",
 ]

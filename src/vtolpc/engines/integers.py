@@ -4,10 +4,15 @@ The kernel holds every integer of a loop in one lane type ``TI`` (``int64_t`` in
 loop, ``int32_t`` in a float32 loop, :mod:`vtolpc.engines.emit`). A narrower integer type
 (``int32`` or ``uint32`` in a float64 loop, ``int8`` ...) is held *normalised*: sign-extended
 (signed) or zero-extended (unsigned) from its own width, and every operation that can leave
-that range wraps its result back (two's complement, as XLA does). An integer type the lane
-cannot hold exactly (``int64`` in a float32 loop, an unsigned type as wide as the lane) is
-refused with :class:`~vtolpc.engines.errors.NativeUnsupported`, unless the scalariser knows
-the value's range and it fits the lane (:func:`check_held`: an ``argmax`` index, a count).
+that range wraps its result back (two's complement, as XLA does). An unsigned type as wide as
+the lane (``uint32`` in a float32 loop, ``uint64`` in a float64 loop: the random bits of
+:mod:`vtolpc.engines.random`) is held as its bit pattern: addition, multiplication, the bitwise
+operations, the shifts, equality and bitcasts are those of the unsigned type, and the operations
+that read the pattern's order or value (:data:`SIGNED_ONLY`: ``lt``, ``max``, ``div``, a float
+conversion, ...) are refused (:func:`check_signedness`). A type wider than the lane (``int64``
+in a float32 loop) is refused with :class:`~vtolpc.engines.errors.NativeUnsupported`, unless the
+scalariser knows the value's range and it fits the lane (:func:`check_held`: an ``argmax``
+index, a count).
 
 Where C++ is undefined or traps XLA (on the CPU) defines a value, and the kernel computes it:
 
@@ -34,7 +39,10 @@ from vtolpc.engines.errors import NativeUnsupported
 __all__ = [
     "INT_BINARY",
     "SHIFTS",
+    "SIGNED_ONLY",
+    "bit_pattern",
     "bounds",
+    "check_signedness",
     "check_held",
     "check_int",
     "with_bounds",
@@ -48,11 +56,34 @@ __all__ = [
 
 SHIFTS = ("shift_left", "shift_right_logical", "shift_right_arithmetic")
 INT_BINARY = ("div", "rem", *SHIFTS)  # the integer operations with XLA-defined edge cases
+SIGNED_ONLY = (  # the operations whose result depends on more than an integer's bit pattern
+    *("lt", "le", "gt", "ge", "max", "min", "clamp", "div", "rem", "sign", "abs"),
+    *("argmax", "argmin", "reduce_max", "reduce_min", "convert_element_type"),
+)
 
 
 def _fits(dtype, lane_bits: int) -> bool:
-    info = np.iinfo(dtype)
-    return info.bits < lane_bits or (info.bits == lane_bits and info.min < 0)
+    return np.iinfo(dtype).bits <= lane_bits
+
+
+def bit_pattern(dtype, lane_bits: int) -> bool:
+    """Whether ``dtype`` is an unsigned type as wide as the lanes (held as its bit pattern)."""
+    dtype = np.dtype(dtype)
+    return np.issubdtype(dtype, np.unsignedinteger) and dtype.itemsize * 8 == lane_bits
+
+
+def check_signedness(name: str, in_dtype, out_dtype, lane_bits: int) -> None:
+    """``NativeUnsupported`` if the primitive ``name`` of :data:`SIGNED_ONLY` reads or makes an
+    unsigned integer held as its bit pattern (a conversion between integer types is exact)."""
+    dts = [np.dtype(d) for d in (in_dtype, out_dtype)]
+    held = [d for d in dts if np.issubdtype(d, np.integer) and bit_pattern(d, lane_bits)]
+    if not held or (name == "convert_element_type" and not any(np.issubdtype(d, np.floating) for d in dts)):
+        return
+    loop = "float32" if lane_bits == 32 else "float64"
+    raise NativeUnsupported(
+        f"{name} of {held[0].name} in a {loop} loop (its int{lane_bits} lanes hold the bits of a "
+        f"{held[0].name}, not its order); use a narrower unsigned type"
+    )
 
 
 def _refuse(dtype, lane_bits: int):
@@ -172,7 +203,10 @@ def from_float(p, x: str, dtype) -> str:
 
 
 def int_literal(v: int, lane: int) -> str:
-    """The C++ text of the integer ``v`` in ``lane``-bit lanes (the lane minimum has no literal)."""
+    """The C++ text of the integer ``v`` in ``lane``-bit lanes (the lane minimum has no literal; an
+    unsigned value above the lane's maximum is written as its bit pattern)."""
+    if v >= 1 << (lane - 1):
+        v -= 1 << lane
     return _lit_min(lane) if v == -(1 << (lane - 1)) else str(v)
 
 

@@ -1,6 +1,6 @@
 """The engine policy: which engine runs a loop (``"auto"``, ``"native"``, ``"xla"``), and why.
 
-Every runner asks :func:`run_engine` (or :func:`perturbed_engine`) and gets back an
+Every runner, perturbed or not, asks :func:`run_engine` and gets back an
 :class:`EngineReport`, the value that ``Trajectory.meta`` and ``summary.json`` record.
 """
 
@@ -19,13 +19,10 @@ __all__ = [
     "auto_declines",
     "check_engine",
     "fallback_lines",
-    "perturbed_engine",
     "run_engine",
 ]
 
 ENGINES = ("auto", "native", "xla")
-
-PERTURBED_NOTE = "perturbed loop (random streams): run by XLA"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,18 +62,6 @@ def auto_declines() -> str | None:
     the loop to XLA there (``engine="native"`` still runs it on the CPU)."""
     backend = jax.default_backend()
     return None if backend == "cpu" else f"JAX's default backend is {backend}: XLA runs the loop there"
-
-
-def perturbed_engine(engine: str) -> EngineReport:
-    """The engine of a perturbed loop: XLA (its random streams, threefry, are not compiled
-    natively); ``engine="native"`` is refused with the reason. The note (a fallback) is given
-    for ``engine="auto"`` only."""
-    if engine == "native":
-        raise ValueError(
-            "engine='native' runs only unperturbed loops: with a disturbance, sensor noise, an actuator or delay "
-            "the loop carries random streams (threefry), which it does not compile; use engine='auto' or engine='xla'."
-        )
-    return EngineReport("xla", PERTURBED_NOTE if engine == "auto" else None)
 
 
 def fallback_lines(records) -> list[str]:

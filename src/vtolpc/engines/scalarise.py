@@ -23,7 +23,7 @@ import jax
 import jax.extend.core as jex
 import numpy as np
 
-from vtolpc.engines import integers
+from vtolpc.engines import integers, random
 from vtolpc.engines.errors import NativeUnsupported
 
 __all__ = ["Program", "live", "scalar_kinds", "scalarize"]
@@ -50,6 +50,7 @@ _UNARY_F = {  # primitive -> lane-wise C++ function (emitted in the prelude)
     "exp2": "v_exp2",
     "cbrt": "v_cbrt",
     "erf": "v_erf",
+    "erf_inv": "v_erfinv",
     "abs": "v_abs",
     "floor": "v_floor",
     "ceil": "v_ceil",
@@ -82,6 +83,7 @@ _NUMPY_UNARY = {
     "ceil": np.ceil,
     "logistic": lambda a: 1 / (1 + np.exp(-a)),
     "sign": np.sign,
+    "erf_inv": lambda a: np.asarray(jax.scipy.special.erfinv(a)),
     "neg": np.negative,
     "not": lambda a: np.logical_not(a) if a.dtype == bool else np.invert(a),
     "is_finite": np.isfinite,
@@ -293,6 +295,25 @@ class _Scalarizer:
             return integers.from_float(p, a, out_dtype)
         return p.new(f"__builtin_convertvector({a}, {'V' if out_kind == 'f' else 'I'})", out_kind)
 
+    def bitcast(self, a, in_dtype, out_dtype):
+        """``bitcast_convert_type`` between types of one width: the same bits read as ``out_dtype``
+        (an integer narrower than the lane is wrapped to its type; a float must be the loop's)."""
+        p = self.p
+        in_dtype, out_dtype = np.dtype(in_dtype), np.dtype(out_dtype)
+        if in_dtype.itemsize != out_dtype.itemsize or np.bool_ in (in_dtype, out_dtype):
+            raise NativeUnsupported(f"bitcast_convert_type from {in_dtype} to {out_dtype}")
+        if not _is_sym(a):
+            return np.asarray(a, in_dtype).view(out_dtype)[()]
+        in_kind, out_kind = p.kind[a], _kind(out_dtype)
+        if in_kind == out_kind == "i":
+            return integers.wrap(p, a, out_dtype)
+        for dt in (in_dtype, out_dtype):
+            if dt.itemsize * 8 != p.int_bits:
+                raise NativeUnsupported(
+                    f"bitcast_convert_type from {in_dtype} to {out_dtype} in a {p.float_dtype} loop"
+                )
+        return p.new(f"(({'V' if out_kind == 'f' else 'I'}){a})", out_kind)
+
     def binary(self, name, a, b, out_dtype):
         p = self.p
         kind = _kind(out_dtype)
@@ -406,8 +427,8 @@ class _Scalarizer:
             ins = [self.read(env, v) for v in eqn.invars]
             outs = self.eqn(eqn, ins)
             for v, o in zip(eqn.outvars, outs):
-                o = np.asarray(o, dtype=object).reshape(v.aval.shape)
-                if np.issubdtype(v.aval.dtype, np.integer):
+                o = np.asarray(o, dtype=object).reshape(random.physical_shape(v.aval))
+                if not random.is_key(v.aval.dtype) and np.issubdtype(v.aval.dtype, np.integer):
                     integers.check_held(self.p, v.aval.dtype, o.reshape(-1))
                 env[v] = o
         return [self.read(env, v) for v in jaxpr.outvars]
@@ -439,6 +460,13 @@ class _Scalarizer:
             if hasattr(sub, "consts"):
                 return self.call(sub, ins[: len(sub.jaxpr.invars)] if name.startswith("custom") else ins)
             return self.run(sub, [], ins)
+        if name in random.PRIMITIVES:
+            sub = random.expansion(eqn)
+            return ins if sub is None else self.call(sub, ins)
+        if name == "bitcast_convert_type":
+            return [_elementwise(lambda x: self.bitcast(x, eqn.invars[0].aval.dtype, out_dtype), shape, ins[0])]
+        if eqn.invars and name in integers.SIGNED_ONLY:
+            integers.check_signedness(name, eqn.invars[0].aval.dtype, out_dtype, self.p.int_bits)
         if name in _BINARY or name in integers.SHIFTS:
             a, b = ins
             return [_elementwise(lambda x, y: self.binary(name, x, y, out_dtype), shape, a, b)]

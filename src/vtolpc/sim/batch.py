@@ -7,8 +7,9 @@ hold and perturbations of :func:`vtolpc.simulate`) with the running-summary obse
 those computed from ``simulate``'s trajectory. Divergence follows the one rule of
 :mod:`vtolpc.sim.divergence`: a sample that goes bad is frozen at its last good state (a NaN never
 reaches the other samples) and reports ``bad_step``. The same loop ``body`` runs vmapped in XLA
-(:func:`_batch`) or, unperturbed, compiled to SIMD C++ by :mod:`vtolpc.engines`
-(:func:`_run_native`; ``engine``, see :func:`batch_summaries`).
+(:func:`_batch`) or compiled to SIMD C++ by :mod:`vtolpc.engines` (:func:`_run_native`;
+``engine``, see :func:`batch_summaries`), perturbed or not: the native engine draws the same
+random streams, bit for bit (:mod:`vtolpc.engines.random`).
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from vtolpc.engines import NativeLoop, cached_loop, perturbed_engine, run_engine, structure_key
+from vtolpc.engines import NativeLoop, cached_loop, run_engine, structure_key
 from vtolpc.model.vehicle import State
 from vtolpc.sim.divergence import DivergenceBounds
 from vtolpc.sim.loop import LoopParams, LoopShape, closed_loop
@@ -94,19 +95,23 @@ def _batch(
     return jax.vmap(one, in_axes=(0, 0, 0, 0, 0, None if keys is None else 0))(x0, v0, R0, w0, z0, keys)
 
 
-def _native_params(controller, plant, dt, eps_x, cos_eps, bounds, crit, dtype):
+def _native_params(controller, plant, dt, eps_x, cos_eps, bounds, crit, perturbations, dtype):
     """The loop's parameters and the observer with every float an array of the loop's type: the
-    native kernel reads them at run time, so new gains, tolerances or a new ``dt`` do not recompile."""
+    native kernel reads them at run time, so new gains, tolerances, perturbation sizes or a new
+    ``dt`` do not recompile."""
     W, a, b = crit
     f = lambda v: np.asarray(v, dtype)  # noqa: E731
-    params = LoopParams(controller, plant, f(dt), f(bounds))
+    params = LoopParams(controller, plant, f(dt), f(bounds), *perturbations)
     return params, Summaries(controller.target.position, W, f(a), f(b), f(eps_x), f(cos_eps))
 
 
 @functools.partial(jax.jit, static_argnames=("shape",))
-def _init_batch(params, observer, x0, v0, R0, w0, z0, *, shape):
+def _init_batch(params, observer, x0, v0, R0, w0, z0, keys, rotor0, *, shape):
     program = closed_loop(params, observer, shape)
-    return jax.vmap(lambda x, v, R, w, z: program.init(State(x, v, R, w), z))(x0, v0, R0, w0, z0)
+    return jax.vmap(
+        lambda x, v, R, w, z, key: program.init(State(x, v, R, w), z, rotor0, key),
+        in_axes=(0, 0, 0, 0, 0, None if keys is None else 0),
+    )(x0, v0, R0, w0, z0, keys)
 
 
 @functools.partial(jax.jit, static_argnames=("shape",))
@@ -115,14 +120,39 @@ def _finish_batch(params, observer, carry, *, shape):
 
 
 def _run_native(
-    controller, plant, x0, v0, R0, w0, z0, dt, eps_x, cos_eps, bounds, crit, *, n_steps, substeps, control, threads
+    controller,
+    plant,
+    x0,
+    v0,
+    R0,
+    w0,
+    z0,
+    dt,
+    eps_x,
+    cos_eps,
+    bounds,
+    crit,
+    keys=None,
+    rotor0=(),
+    disturbance=None,
+    measurement=None,
+    actuator=None,
+    *,
+    n_steps,
+    substeps,
+    control,
+    delay=False,
+    noise_rate=DEFAULT_NOISE_RATE,
+    threads,
 ):
-    """:func:`_batch` (unperturbed) on the native engine: ``init`` and ``finish`` in JAX, the loop
-    ``body`` in C++."""
+    """:func:`_batch` on the native engine: ``init`` and ``finish`` in JAX, the loop ``body`` in
+    C++ (the random keys in the carry, the perturbation modules among the run-time parameters)."""
     dtype = np.asarray(crit[0]).dtype
-    runtime = _native_params(controller, plant, dt, eps_x, cos_eps, bounds, crit, dtype)
-    shape = LoopShape(control, substeps, n_steps)
-    carry0 = jax.device_get(_init_batch(*runtime, x0, v0, R0, w0, z0, shape=shape))
+    runtime = _native_params(
+        controller, plant, dt, eps_x, cos_eps, bounds, crit, (disturbance, measurement, actuator), dtype
+    )
+    shape = LoopShape(control, substeps, n_steps, delay, noise_rate)
+    carry0 = jax.device_get(_init_batch(*runtime, x0, v0, R0, w0, z0, keys, rotor0, shape=shape))
     leaf_shapes = tuple((np.shape(x)[1:], np.asarray(x).dtype.str) for x in jax.tree_util.tree_leaves(carry0))
     key = ("batch", structure_key(runtime, dtype), shape.body_key, leaf_shapes)
 
@@ -182,7 +212,7 @@ def batch_summaries(
         back as float64 either way.
     disturbance, measurement, actuator, delay
         Perturbations as in :func:`vtolpc.simulate` (the same loop; thrust and torque summaries
-        are then the applied ones). Perturbed batches run on XLA.
+        are then the applied ones), on either engine.
     seeds : (B,) ints, optional
         Sample ``i``'s random streams are those of ``simulate(..., seed=seeds[i])``, so a sample
         re-runs exactly on its own (default: ``0`` for all).
@@ -220,20 +250,18 @@ def batch_summaries(
     steps = dict(n_steps=cfg.n_steps, substeps=cfg.substeps, control=cfg.control)
     measurement = active_measurement(measurement)
     if is_perturbed(disturbance, measurement, actuator, delay):
-        ran = perturbed_engine(engine)
         _, rotor0, noise_rate = check_perturbations(cfg, plant, disturbance, measurement, actuator, delay, 0, None)
         seeds = np.zeros(B, np.uint32) if seeds is None else np.asarray(seeds)
         if seeds.shape != (B,) or not np.all((seeds >= 0) & (seeds < 2**32)):
             raise ValueError(f"seeds must be {B} integers in [0, 2**32).")
         keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds.astype(np.uint32)))
-        perturbations = tuple(cast_floats(m, dtype) for m in (rotor0, disturbance, measurement, actuator))
-        out = _batch(*args, keys, *perturbations, delay=bool(delay), noise_rate=noise_rate, **steps)
-    else:
-        out, ran = run_engine(
-            engine,
-            lambda: _run_native(*args, threads=threads, **steps),
-            lambda: _batch(*args, **steps),
-        )
+        args += (keys, *(cast_floats(m, dtype) for m in (rotor0, disturbance, measurement, actuator)))
+        steps.update(delay=bool(delay), noise_rate=noise_rate)
+    out, ran = run_engine(
+        engine,
+        lambda: _run_native(*args, threads=threads, **steps),
+        lambda: _batch(*args, **steps),
+    )
     report.update(ran.as_dict())
     out = jax.device_get(out)
     return {

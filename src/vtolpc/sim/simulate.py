@@ -9,11 +9,12 @@ initial state are traced arguments, so changing them does not recompile.
 
 Engines
 -------
-The unperturbed loop runs either in XLA (:func:`_run_xla`, a ``lax.scan``) or compiled to C++ by
+The loop runs either in XLA (:func:`_run_xla`, a ``lax.scan``) or compiled to C++ by
 :mod:`vtolpc.engines` (:func:`_run_native`, the same ``body``, with its logs written at every
-iteration; gains, vehicle, ``dt`` and bounds are read by the kernel at run time, so they do not
-rebuild it either). ``engine="auto"`` takes the native one where it can run; perturbed loops run
-on XLA. ``Trajectory.meta["engine"]`` records which ran.
+iteration; gains, vehicle, perturbation modules, ``dt`` and bounds are read by the kernel at run
+time, so they do not rebuild it either; the random keys are part of the carry and the native
+engine draws JAX's streams bit for bit, :mod:`vtolpc.engines.random`). ``engine="auto"`` takes
+the native one where it can run. ``Trajectory.meta["engine"]`` records which ran.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from vtolpc.control.composition import AbstractController
-from vtolpc.engines import NativeLoop, cached_loop, perturbed_engine, run_engine, structure_key
+from vtolpc.engines import NativeLoop, cached_loop, run_engine, structure_key
 from vtolpc.model.actuators import QuadrotorMixer
 from vtolpc.model.disturbances import AbstractDisturbance, MeasurementNoise, describe_perturbation
 from vtolpc.model.vehicle import State, Vehicle, check_state
@@ -97,11 +98,11 @@ def _run_xla(params, state0, z0, rotor0, key, *, shape):
 _finish_native = jax.jit(_with_final, static_argnames=("shape",))
 
 
-def _run_native(params, state0, z0, *, shape):
-    """:func:`_run_xla` (unperturbed) on the native engine: the same ``body``, compiled to C++ with
-    its logs written at every iteration; ``init`` and the final sample in JAX."""
-    carry0 = jax.device_get(_init_native(params, state0, z0, shape=shape))
-    # read at run time: a new gain, dt or bound does not recompile
+def _run_native(params, state0, z0, rotor0, key, *, shape):
+    """:func:`_run_xla` on the native engine: the same ``body``, compiled to C++ with its logs
+    written at every iteration; ``init`` and the final sample in JAX."""
+    carry0 = jax.device_get(_init_native(params, state0, z0, rotor0, key, shape=shape))
+    # read at run time: a new gain, dt, bound or perturbation does not recompile
     runtime = params._replace(dt=np.float64(params.dt), bounds=np.asarray(params.bounds, np.float64))
     key = ("simulate", structure_key(runtime, np.float64), shape.body_key, np.shape(z0))
 
@@ -116,8 +117,8 @@ def _run_native(params, state0, z0, *, shape):
 
 
 @functools.partial(jax.jit, static_argnames=("shape",))
-def _init_native(params, state0, z0, *, shape):
-    return closed_loop(params, Log(), shape).init(state0, z0)
+def _init_native(params, state0, z0, rotor0, key, *, shape):
+    return closed_loop(params, Log(), shape).init(state0, z0, rotor0, key)
 
 
 def _run(controller, plant, state0, z0, dt, bounds=DivergenceBounds(), *, n_steps, substeps, control):
@@ -191,7 +192,7 @@ def simulate(
         What runs the unperturbed loop: XLA's ``lax.scan``, or the same step compiled to C++ by
         :mod:`vtolpc.engines.native` (many times faster; a C++ compiler is needed; the gains are read at
         run time, so a new gain does not recompile); ``"auto"``: native where it can run, else XLA.
-        Perturbed runs always use XLA. ``Trajectory.meta["engine"]`` says which ran (and
+        Perturbed runs too (the same random streams, bit for bit). ``Trajectory.meta["engine"]`` says which ran (and
         ``meta["engine_note"]`` why ``"auto"`` fell back).
 
     With none of ``disturbance, measurement, actuator, delay`` (a measurement model whose bounds
@@ -230,20 +231,19 @@ def simulate(
     measurement = active_measurement(measurement)
     perturbed = is_perturbed(disturbance, measurement, actuator, delay)
     params = LoopParams(controller, plant, cfg.dt, bounds.as_tuple(), disturbance, measurement, actuator)
-    if not perturbed:
-        shape = LoopShape(cfg.control, cfg.substeps, cfg.n_steps)
-        (logs, bad), ran = run_engine(
-            engine,
-            lambda: _run_native(params, initial, z0, shape=shape),
-            lambda: _run_xla(params, initial, z0, (), None, shape=shape),
-        )
-    else:
-        ran = perturbed_engine(engine)
+    if perturbed:
         key, rotor0, noise_rate = check_perturbations(
             cfg, plant, disturbance, measurement, actuator, delay, seed, rotor0
         )
         shape = LoopShape(cfg.control, cfg.substeps, cfg.n_steps, bool(delay), noise_rate)
-        logs, bad = _run_xla(params, initial, z0, rotor0, key, shape=shape)
+    else:
+        key, rotor0, shape = None, (), LoopShape(cfg.control, cfg.substeps, cfg.n_steps)
+    (logs, bad), ran = run_engine(
+        engine,
+        lambda: _run_native(params, initial, z0, rotor0, key, shape=shape),
+        lambda: _run_xla(params, initial, z0, rotor0, key, shape=shape),
+    )
+    if perturbed:
         meta = {
             **(meta or {}),
             "perturbations": {
