@@ -222,16 +222,21 @@ def test_lanes_are_independent(case1):
         np.testing.assert_array_equal(alone[k][0], good[k][7], err_msg=k)
 
 
-def test_perturbed_loops_run_on_xla_and_say_so(case1):
+def test_perturbed_loops_run_natively(case1):
+    """A perturbed batch runs on the native engine (``auto`` takes it, ``native`` runs it) with
+    XLA's summaries (the random streams: tests/test_native_random.py)."""
     sc, ic = case1
     cfg = SimulationConfig.make(0.05, 1e-3, "digital", 1000.0)
     args = (sc.build_controller(), sc.vehicle, ic.x, ic.v, ic.rotations(), ic.w, cfg)
     wind = ConstantDisturbance(force=(0.5, 0.0, 0.0))
-    with pytest.raises(ValueError, match="engine='native' runs only unperturbed"):
-        batch_summaries(*args, eps_x=0.05, eps_R_deg=2.0, engine="native", disturbance=wind)
+    native = batch_summaries(*args, eps_x=0.05, eps_R_deg=2.0, engine="native", disturbance=wind)
     rep: dict = {}
-    batch_summaries(*args, eps_x=0.05, eps_R_deg=2.0, disturbance=wind, report=rep)
-    assert rep["engine"] == "xla" and "perturbed" in rep["engine_note"]
+    auto = batch_summaries(*args, eps_x=0.05, eps_R_deg=2.0, disturbance=wind, report=rep)
+    assert rep["engine"] == "native" and "engine_note" not in rep
+    xla = batch_summaries(*args, eps_x=0.05, eps_R_deg=2.0, engine="xla", disturbance=wind)
+    for k in xla:
+        np.testing.assert_array_equal(native[k], auto[k], err_msg=k)
+        np.testing.assert_allclose(native[k], xla[k], rtol=1e-9, atol=1e-9, err_msg=k)
 
 
 def test_without_a_compiler_auto_falls_back(case1, monkeypatch):
@@ -342,14 +347,14 @@ def test_simulate_engine_is_checked():
     sc = get_scenario("paper-case1")
     with pytest.raises(ValueError, match="engine must be 'auto', 'native' or 'xla'"):
         vtolpc.simulate(sc.build_controller(), sc.initial, t_final=0.1, engine="fast")
-    with pytest.raises(ValueError, match="engine='native' runs only unperturbed"):
-        vtolpc.simulate(
-            sc.build_controller(),
-            sc.initial,
-            t_final=0.1,
-            engine="native",
-            disturbance=ConstantDisturbance(force=(1.0, 0, 0)),
-        )
+    perturbed = vtolpc.simulate(
+        sc.build_controller(),
+        sc.initial,
+        t_final=0.1,
+        engine="native",
+        disturbance=ConstantDisturbance(force=(1.0, 0, 0)),
+    )
+    assert perturbed.meta["engine"] == "native"
 
 
 def test_cli_engine_option(tmp_path):
@@ -361,7 +366,7 @@ def test_cli_engine_option(tmp_path):
     bad = runner.invoke(app, ["simulate", "paper-case1", "--t-final", "0.1", "--engine", "gpu"])
     assert bad.exit_code == 2 and "--engine must be 'auto', 'native' or 'xla'" in bad.output
     perturbed = runner.invoke(app, ["simulate", "paper-case1-disturbed", "--t-final", "0.1", "--engine", "native"])
-    assert perturbed.exit_code == 2 and "--engine native runs only unperturbed loops" in perturbed.output
+    assert perturbed.exit_code == 0, perturbed.output  # perturbed loops run natively too
     out = tmp_path / "t.npz"
     ok = runner.invoke(app, ["simulate", "paper-case1", "--t-final", "0.1", "--engine", "native", "--out", str(out)])
     assert ok.exit_code == 0, ok.output

@@ -266,10 +266,37 @@ def test_float_to_integer_saturates_as_xla():
 
 
 # ----------------------------------------------------------------------------- refusals
-@pytest.mark.parametrize(
-    "dtype, float_dtype", [(np.int64, np.float32), (np.uint32, np.float32), (np.uint64, np.float64)]
-)
-def test_integers_the_lanes_cannot_hold_are_refused(dtype, float_dtype):
-    carry = (np.zeros((), dtype), np.ones((), dtype))
-    with pytest.raises(_native.NativeUnsupported, match=np.dtype(dtype).name):
-        _native.NativeLoop(lambda c: (c[0] + c[1], c[1]), carry, float_dtype)
+def test_integers_the_lanes_cannot_hold_are_refused():
+    carry = (np.zeros((), np.int64), np.ones((), np.int64))
+    with pytest.raises(_native.NativeUnsupported, match="int64"):
+        _native.NativeLoop(lambda c: (c[0] + c[1], c[1]), carry, np.float32)
+
+
+@pytest.mark.parametrize("dtype, float_dtype", [(np.uint32, np.float32), (np.uint64, np.float64)])
+def test_lane_wide_unsigned_integers_are_bit_patterns(dtype, float_dtype):
+    """An unsigned type as wide as the lanes is held as its bits: wrap-around arithmetic, bitwise
+    operations and logical shifts are exact; what reads its order or value (a comparison, a
+    division, a float conversion) is refused, naming the primitive and the type."""
+    bits = np.iinfo(dtype).bits
+    a = np.array([0, 1, 2**bits - 1, 2 ** (bits - 1), 12345, 2 ** (bits - 1) + 7] * 2, dtype)
+    b = np.array([3, 2**bits - 1, 1, 5, bits - 1, 2 ** (bits - 1)] * 2, dtype)
+
+    def body(c):
+        x, y = c
+        s = lax.shift_right_logical(y, dtype(bits - 5))  # shift amounts 0 .. 31
+        logs = {"add": x + y, "mul": x * y, "xor": x ^ y, "or": x | y, "shl": lax.shift_left(x, s)}
+        logs.update(shr=lax.shift_right_logical(x, s), eq=x == y, narrow=x.astype(jnp.uint8))
+        return (x, y), logs
+
+    loop = _native.NativeLoop(body, (a[0], b[0]), float_dtype, logged=True)
+    (_, got), (_, want) = loop((a, b), 1), jax.jit(jax.vmap(body))((a, b))
+    for k in want:
+        assert got[k].dtype == want[k].dtype, k
+        np.testing.assert_array_equal(got[k][:, 0], want[k], err_msg=k)
+    for name, op in (
+        ("lt", lambda x, y: x < y),
+        ("div", lax.div),
+        ("convert_element_type", lambda x, y: x.astype(float_dtype)),
+    ):
+        with pytest.raises(_native.NativeUnsupported, match=f"{name} of {np.dtype(dtype).name}"):
+            _native.NativeLoop(lambda c, op=op: (c, op(*c)), (a[0], b[0]), float_dtype, logged=True)

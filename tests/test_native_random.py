@@ -1,0 +1,211 @@
+"""Perturbed loops on the native engine draw XLA's random streams.
+
+* a loop body drawing ``jax.random.bits``, ``uniform`` and ``normal`` from ``fold_in`` keys gives
+  the same bits and the same uniforms as XLA, exactly (``uint32`` and ``float64``/``float32``
+  loops), and normals within a few units in the last place (``erf_inv``);
+* ``erf_inv`` agrees with ``jax.scipy.special.erfinv`` on [-1, 1], the ends and NaN included;
+* ``simulate`` of ``paper-case1-disturbed`` (also with a mixer and rotor lag, and with delay) and a
+  perturbed ``run_verify`` give the same results on both engines;
+* an operation the lanes cannot do exactly on a lane-wide unsigned integer is refused, naming it,
+  and ``engine="auto"`` then runs XLA and says so.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import vtolpc
+import vtolpc.engines.native as _native
+from vtolpc.sim.batch import batch_summaries
+from vtolpc.sim.simulate import SimulationConfig
+from vtolpc.verify.run import VerifyConfig, run_verify, sample_initial_conditions
+
+pytestmark = pytest.mark.skipif(not _native.native_available()[0], reason="no working C++ compiler")
+
+B = 11  # vehicles: more than one SIMD vector, and a padded one
+
+
+def _draws(float_dtype):
+    """A loop body ``(key, step) -> (key, step + 1)`` logging the draws of step ``step``."""
+    int_type = jnp.int32 if float_dtype == np.float32 else jnp.int64
+
+    def body(c):
+        key, step = c
+        k = jax.random.fold_in(key, step)
+        k1, k2, k3 = jax.random.split(k, 3)
+        logs = {
+            "bits": jax.random.bits(k1, (3,), jnp.uint32),
+            "uniform": jax.random.uniform(k2, (4,), float_dtype, minval=-1.0, maxval=2.0),
+            "normal": jax.random.normal(k3, (5,), float_dtype),
+        }
+        return (key, step + jnp.asarray(1, int_type)), logs
+
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(B, dtype=jnp.uint32) * 7919)
+    return body, (np.asarray(keys), np.arange(B).astype(int_type) * 3)
+
+
+def _xla_logs(body, carry, n):
+    def run(c):
+        return jax.lax.scan(lambda c, _: body(c), c, None, length=n)
+
+    return jax.jit(jax.vmap(run))(carry)
+
+
+@pytest.mark.parametrize("float_dtype", [np.float64, np.float32])
+def test_random_streams_bit_for_bit(float_dtype):
+    body, carry = _draws(float_dtype)
+    loop = _native.NativeLoop(body, jax.tree_util.tree_map(lambda a: a[0], carry), float_dtype, logged=True)
+    n = 6
+    (got_carry, got), (want_carry, want) = loop(carry, n), _xla_logs(body, carry, n)
+    np.testing.assert_array_equal(got_carry[1], want_carry[1])
+    assert got["bits"].dtype == np.uint32
+    np.testing.assert_array_equal(got["bits"], want["bits"])
+    np.testing.assert_array_equal(got["uniform"], want["uniform"])
+    eps = np.finfo(float_dtype).eps
+    np.testing.assert_allclose(got["normal"], want["normal"], rtol=8 * eps, atol=8 * eps)
+
+
+@pytest.mark.parametrize("float_dtype", [np.float64, np.float32])
+def test_erf_inv_within_xla_accuracy(float_dtype):
+    x = np.concatenate(
+        [
+            np.linspace(-1, 1, 2001),
+            [-1.0, 1.0, 0.0, -0.0, 0.5, -0.5, np.nan, 1.5, -2.0, np.inf],
+            1 - np.logspace(-1, np.log10(np.finfo(float_dtype).eps), 40),
+            -(1 - np.logspace(-1, np.log10(np.finfo(float_dtype).eps), 40)),
+        ]
+    ).astype(float_dtype)
+    loop = _native.NativeLoop(lambda c: (c, jax.lax.erf_inv(c)), x[0], float_dtype, logged=True)
+    _, got = loop(x, 1)
+    want = np.asarray(jax.jit(jax.scipy.special.erfinv)(x))
+    got = got[:, 0]
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+    np.testing.assert_array_equal(got[np.isinf(want)], want[np.isinf(want)])
+    ok = np.isfinite(want)
+    # the two agree closely; towards |x| = 1, where erf_inv is ill-conditioned, XLA's own error
+    # grows (to about 1e-10 relative in float64, 5e-6 in float32), and the native value is at least as accurate:
+    # its residual erf(y) - x (erfc beyond 1/2, where 1 - |x| is exact) is no larger than XLA's
+    np.testing.assert_allclose(got[ok], want[ok], rtol=(1e-9 if float_dtype == np.float64 else 1e-5), atol=0)
+    xs = np.asarray(x[ok], np.float64)
+
+    def residual(y):
+        y = np.asarray(y, np.float64)
+        return np.array(
+            [abs(math.erf(b) - a) if abs(a) < 0.5 else abs(math.erfc(abs(b)) - (1 - abs(a))) for a, b in zip(xs, y)]
+        )
+
+    ulp = np.spacing(np.maximum(np.abs(xs), np.abs(1 - np.abs(xs))).astype(float_dtype)).astype(np.float64)
+    assert np.all(residual(got[ok]) <= residual(want[ok]) + 4 * ulp)
+
+
+def _pair(**kw):
+    sc = vtolpc.get_scenario("paper-case1-disturbed")
+    ctl = sc.build_controller()
+    args = {**sc.simulation_kwargs(), "t_final": 0.3, **kw}
+    xla = vtolpc.simulate(ctl, sc.initial, engine="xla", **args)
+    native = vtolpc.simulate(ctl, sc.initial, engine="native", **args)
+    return xla, native
+
+
+@pytest.mark.parametrize(
+    "extra",
+    [
+        {},
+        {"actuator": vtolpc.QuadrotorMixer(rotor_min=0.0, rotor_max=8.0, time_constant=0.02)},
+        {"delay": True, "control": "digital", "control_rate": 500.0},
+    ],
+    ids=["disturbed", "mixer-lag", "delay"],
+)
+def test_simulate_perturbed_native_equals_xla(extra):
+    xla, native = _pair(**extra)
+    assert native.meta["engine"] == "native" and xla.meta["engine"] == "xla"
+    assert native.meta["perturbations"] == xla.meta["perturbations"]
+    for f in ("x", "v", "R", "w", "z", "u", "tau"):
+        np.testing.assert_allclose(getattr(native, f), getattr(xla, f), rtol=0, atol=1e-9, err_msg=f)
+    for k, a in xla.diagnostics.items():
+        np.testing.assert_allclose(native.diagnostics[k], a, rtol=0, atol=1e-9, err_msg=k)
+
+
+def test_auto_runs_perturbed_loops_natively():
+    sc = vtolpc.get_scenario("paper-case1-disturbed")
+    traj = vtolpc.simulate(sc.build_controller(), sc.initial, **{**sc.simulation_kwargs(), "t_final": 0.05})
+    assert traj.meta["engine"] == "native" and "engine_note" not in traj.meta
+
+
+def _batch_args(n):
+    sc = vtolpc.get_scenario("paper-case1-disturbed")
+    cfg = SimulationConfig.make(0.5, 1e-3, "digital", 1000.0)
+    ic = sample_initial_conditions(n, np.asarray(sc.initial.x), radius=0.5, seed=4, special=False)
+    mixer = vtolpc.QuadrotorMixer(rotor_min=0.0, rotor_max=8.0, time_constant=0.02)
+    kw = dict(
+        eps_x=0.05,
+        eps_R_deg=2.0,
+        seeds=np.arange(n) + 5,
+        disturbance=sc.disturbance,
+        measurement=sc.measurement,
+        actuator=mixer,
+    )
+    return (sc.build_controller(), sc.vehicle, ic.x, ic.v, ic.rotations(), ic.w, cfg), kw
+
+
+def test_perturbed_batch_native_equals_xla():
+    args, kw = _batch_args(9)
+    rep_n, rep_x = {}, {}
+    native = batch_summaries(*args, engine="native", report=rep_n, **kw)
+    xla = batch_summaries(*args, engine="xla", report=rep_x, **kw)
+    assert rep_n["engine"] == "native" and rep_x["engine"] == "xla"
+    for k in native:
+        np.testing.assert_allclose(native[k], xla[k], rtol=1e-9, atol=1e-9, err_msg=k)
+
+
+def test_float32_perturbed_batch_falls_back_to_xla_and_says_why():
+    """The disturbance and noise modules draw float64 samples (64-bit random bits) and cast them:
+    a float32 loop's int32 lanes cannot hold the bits, so the native engine refuses the loop,
+    naming the type, and ``auto`` runs XLA."""
+    args, kw = _batch_args(3)
+    rep: dict = {}
+    batch_summaries(*args, precision="float32", report=rep, **kw)
+    assert rep["engine"] == "xla" and "uint64" in rep["engine_note"]
+    with pytest.raises(ValueError, match="engine='native' cannot run this loop: uint64"):
+        batch_summaries(*args, precision="float32", engine="native", **kw)
+
+
+def test_perturbed_verify_same_verdicts_on_both_engines(tmp_path):
+    sc = vtolpc.get_scenario("paper-case1-disturbed")
+    ctl = sc.build_controller()
+    pert = {"disturbance": sc.disturbance, "measurement": sc.measurement}
+    ic = sample_initial_conditions(6, np.asarray(sc.initial.x), seed=2)
+    base = dict(t_final=0.5, dt=1e-3, control="digital", control_rate=1000.0, chunk=6, t_hold=0.1)
+    out = {}
+    for engine in ("native", "xla"):
+        vcfg = VerifyConfig(**base, eps_x=2.0, eps_R_deg=30.0, engine=engine)  # some converge, some do not
+        out[engine] = run_verify(ctl, sc.vehicle, ic, vcfg, tmp_path / engine, perturbations=pert, seed=3)
+    assert out["native"]["engine_used"] == "native" and out["xla"]["engine_used"] == "xla"
+    assert 0 < out["xla"]["converged"] < 6
+    rows = {e: (tmp_path / e / "samples.csv").read_text().splitlines() for e in out}
+    head = rows["xla"][0].split(",")
+    assert rows["native"][0] == rows["xla"][0] and len(rows["native"]) == len(rows["xla"])
+    for a, b in zip(rows["native"][1:], rows["xla"][1:]):
+        for name, u, v in zip(head, a.split(","), b.split(",")):
+            try:
+                fu, fv = float(u), float(v)
+            except ValueError:
+                assert u == v, name
+                continue
+            assert fu == pytest.approx(fv, rel=1e-9, abs=1e-9), name
+    for key in ("converged", "not_converged", "diverged", "failing_indices", "reasons"):
+        assert json.dumps(out["native"][key]) == json.dumps(out["xla"][key]), key
+
+
+def test_lane_wide_unsigned_order_is_refused_and_auto_falls_back():
+    """A ``uint64`` comparison in a float64 loop (its lanes hold the bits, not the order) is
+    refused naming the primitive."""
+    carry = (np.zeros((), np.uint64), np.ones((), np.uint64))
+    with pytest.raises(_native.NativeUnsupported, match="lt of uint64"):
+        _native.NativeLoop(lambda c: (jnp.where(c[0] < c[1], c[1], c[0]), c[1]), carry, np.float64)
