@@ -42,7 +42,10 @@ from vtolpc.model.vehicle import State, check_state, rigid_body_rates
 from vtolpc.scenarios.library import get_scenario
 from vtolpc.sim.simulate import SimulationConfig, _run, simulate
 
-__all__ = ["run_benchmark", "TARGETS"]
+__all__ = ["run_benchmark", "TARGETS", "PERTURBED_SCENARIO"]
+
+#: The scenario of the perturbed batch rows (``batch_perturbed``, ``batch_perturbed_xla``).
+PERTURBED_SCENARIO = "paper-case1-disturbed"
 
 #: Performance targets recorded with every benchmark: (metric, comparison, value).
 TARGETS = {
@@ -176,7 +179,9 @@ def run_benchmark(
         the default engine: native where it can run), ``batch_float32`` (the same loop in float32,
         ``vtolpc verify --precision float32``) and ``batch_xla`` (float64 on XLA's vmapped scan, the
         baseline), with ``batch_float32_speedup`` and ``batch_speedup_vs_xla`` the ratios per ``N``
-        measured in the same run; ``batch_isa`` the kernels' ISA and lane width, and on an
+        measured in the same run; ``batch_perturbed`` and ``batch_perturbed_xla`` the same two
+        float64 rows for :data:`PERTURBED_SCENARIO` (disturbances and sensor noise, random streams
+        drawn in the loop), with ``batch_perturbed_speedup_vs_xla``; ``batch_isa`` the kernels' ISA and lane width, and on an
         AVX-512 machine the native rows again at the AVX2 width with the ratios.
     progress : callable, optional
         Receives human-readable progress messages (the CLI sends them to stderr).
@@ -298,7 +303,7 @@ def run_benchmark(
         workers = default_workers()
         say(f"timing the batched simulator for N = {list(batch_sizes)} ({workers} worker threads) ...")
 
-        def batch_rows(precision, engine="auto"):
+        def batch_rows(precision, engine="auto", scenario=None):
             tp = batch_throughput(
                 tuple(batch_sizes),
                 t_final=batch_t_final,
@@ -306,6 +311,7 @@ def run_benchmark(
                 workers=workers,
                 precision=precision,
                 engine=engine,
+                **({} if scenario is None else {"scenario": scenario, "perturbed": True}),
             )
             return [
                 {
@@ -318,19 +324,27 @@ def run_benchmark(
                 for n, r in tp.items()
             ]
 
-        rows = (("batch", "float64", "auto"), ("batch_float32", "float32", "auto"), ("batch_xla", "float64", "xla"))
-        for key, precision, engine in rows:
-            result[key] = batch_rows(precision, engine)
+        rows = (
+            ("batch", "float64", "auto", None),
+            ("batch_float32", "float32", "auto", None),
+            ("batch_xla", "float64", "xla", None),
+            ("batch_perturbed", "float64", "auto", PERTURBED_SCENARIO),
+            ("batch_perturbed_xla", "float64", "xla", PERTURBED_SCENARIO),
+        )
+        for key, precision, engine, batch_scenario in rows:
+            result[key] = batch_rows(precision, engine, batch_scenario)
         result["batch_workers"] = workers
         for key in ("batch", "batch_float32"):
             big = [b["vehicle_steps_per_s"] for b in result[key] if b["n"] >= 1000]
             if big:
                 result[f"{key}_vehicle_steps_per_s_at_1000"] = max(big)
         per_n = lambda key: {b["n"]: b["vehicle_steps_per_s"] for b in result[key]}  # noqa: E731
-        f32, xla = per_n("batch_float32"), per_n("batch_xla")
+        f32 = per_n("batch_float32")
         result["batch_float32_speedup"] = {str(b["n"]): f32[b["n"]] / b["vehicle_steps_per_s"] for b in result["batch"]}
         # the default engine (native where it runs) against XLA's vmapped scan, both float64, this run
-        result["batch_speedup_vs_xla"] = {str(b["n"]): b["vehicle_steps_per_s"] / xla[b["n"]] for b in result["batch"]}
+        for key in ("batch", "batch_perturbed"):
+            xla = per_n(f"{key}_xla")
+            result[f"{key}_speedup_vs_xla"] = {str(b["n"]): b["vehicle_steps_per_s"] / xla[b["n"]] for b in result[key]}
         result["batch_isa"] = _batch_isa(result, batch_rows, say)
 
     result["targets"] = _targets(result)

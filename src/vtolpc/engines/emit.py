@@ -60,16 +60,17 @@ LANEWISE1(v_expm1, std::expm1)
 LANEWISE1(v_exp2, std::exp2)
 LANEWISE1(v_cbrt, std::cbrt)
 LANEWISE1(v_erf, std::erf)
-/* erf_inv: the x with erf(x) = y, in double (then rounded to T): Winitzki's closed form, then
-   three Halley steps x -= u / (1 + x u), u = f / f', on f = erf(x) - |y| (on f = (1 - |y|) -
-   erfc(x) beyond |y| = 1/2, where 1 - |y| is exact); each step triples the correct digits */
+/* erf_inv: the x with erf(x) = y, in double (then rounded to T): Winitzki's closed form (relative
+   error below 2e-3), then two Halley steps x -= u / (1 + x u), u = f / f', on f = erf(x) - |y|
+   (on f = (1 - |y|) - erfc(x) beyond |y| = 1/2, where 1 - |y| is exact); each step triples the
+   correct digits */
 static inline double s_erfinv(double y) {
   const double a = std::fabs(y);
   if (!(a < 1)) return a == 1 ? std::copysign((double)INFINITY, y) : (double)NAN;
   if (a == 0) return y;
   const double q = 1 - a, l = std::log(q * (1 + a)), k = 0.147, c = 2 / (3.14159265358979323846 * k) + l / 2;
   double x = std::sqrt(std::sqrt(c * c - l / k) - c);
-  for (int i = 0; i < 3; ++i) {
+  for (int i = 0; i < 2; ++i) {
     const double f = a < 0.5 ? std::erf(x) - a : q - std::erfc(x);
     const double u = f * 0.88622692545275801365 * std::exp(x * x);
     x -= u / (1 + x * u);

@@ -995,6 +995,7 @@ def batch_throughput(
     workers: int = 1,
     precision: str = "float64",
     engine: str = "auto",
+    perturbed: bool = False,
 ) -> dict:
     """Vehicle-steps per second of :func:`vtolpc.sim.batch.batch_summaries` per batch size ``N``.
 
@@ -1003,7 +1004,8 @@ def batch_throughput(
     ``N`` samples run as ``k`` calls of ``ceil(N / k)`` in ``k`` threads (as ``run_verify`` runs
     chunks side by side). Each shape is compiled first (not timed, reported as ``compile_s``), then
     run ``repeats`` times; the median is reported (and every time in ``"times"``). ``precision`` as
-    and ``engine`` as in :func:`vtolpc.sim.batch.batch_summaries`.
+    and ``engine`` as in :func:`vtolpc.sim.batch.batch_summaries`; ``perturbed``: with the
+    scenario's disturbance, sensor noise and actuator (sample ``i`` seeded ``seed + i``).
 
     Returns ``{N: {"steps_per_s": ..., "seconds": ..., "compile_s": ..., "times": [...], "engine": ...}}``
     (``engine``: the one that ran).
@@ -1012,6 +1014,7 @@ def batch_throughput(
     ctl = sc.build_controller()
     cfg = SimulationConfig.make(t_final, 1e-3, "digital", 1000.0)
     workers = max(1, int(workers))
+    pert = dict(disturbance=sc.disturbance, measurement=sc.measurement, actuator=sc.actuator) if perturbed else {}
     out = {}
     for n in ns:
         n = int(n)
@@ -1037,6 +1040,8 @@ def batch_throughput(
                 precision=precision,
                 engine=engine,
                 report=ran,
+                seeds=(seed + np.arange(sl.start, sl.stop)) % 2**32 if perturbed else None,
+                **pert,
             )
 
         def run():
