@@ -77,24 +77,30 @@ def expansion(eqn):
 def _traced(name, params, avals, key_ndims):
     prm = dict(params)
     impl = prng.threefry_prng_impl
+    ndim = key_ndims[0]
     if name == "threefry2x32":
         fn = functools.partial(prng._threefry2x32_lowering, use_rolled_loops=False)
     elif name == "iota_2x32_shape":  # the row-major index of each element as (high, low) 32-bit words
         index = np.arange(int(np.prod(prm["shape"])), dtype=np.uint64).reshape(prm["shape"])
         words = ((index >> np.uint64(32)).astype(np.uint32), (index & np.uint64(0xFFFFFFFF)).astype(np.uint32))
-        fn = lambda: tuple(jax.numpy.asarray(w) for w in words)  # noqa: E731
+
+        def fn():
+            return tuple(jax.numpy.asarray(w) for w in words)
     elif name == "random_fold_in":
-        fn = (
-            lambda keys, msgs: prng.random_fold_in_impl_base(  # noqa: E731
-                impl, keys, msgs, avals[0].shape[: key_ndims[0]]
-            )
-        )
+
+        def fn(keys, msgs):
+            return prng.random_fold_in_impl_base(impl, keys, msgs, avals[0].shape[:ndim])
     elif name == "random_split":
-        fn = lambda keys: prng.random_split_impl_base(impl, keys, key_ndims[0], shape=prm["shape"])  # noqa: E731
+
+        def fn(keys):
+            return prng.random_split_impl_base(impl, keys, ndim, shape=prm["shape"])
     elif name == "random_bits":
-        fn = lambda keys: prng.random_bits_impl_base(  # noqa: E731
-            impl, keys, key_ndims[0], bit_width=prm["bit_width"], shape=prm["shape"]
-        )
+
+        def fn(keys):
+            return prng.random_bits_impl_base(impl, keys, ndim, bit_width=prm["bit_width"], shape=prm["shape"])
     else:  # random_seed
-        fn = lambda seeds: prng.random_seed_impl_base(seeds, impl=impl)  # noqa: E731
+
+        def fn(seeds):
+            return prng.random_seed_impl_base(seeds, impl=impl)
+
     return jax.make_jaxpr(fn)(*avals)
