@@ -77,7 +77,7 @@ def expansion(eqn):
 def _traced(name, params, avals, key_ndims):
     prm = dict(params)
     impl = prng.threefry_prng_impl
-    ndim = key_ndims[0]
+    ndim = key_ndims[0] if key_ndims else None  # the first input's key dimensions
     if name == "threefry2x32":
         fn = functools.partial(prng._threefry2x32_lowering, use_rolled_loops=False)
     elif name == "iota_2x32_shape":  # the row-major index of each element as (high, low) 32-bit words
