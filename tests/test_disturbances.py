@@ -156,7 +156,7 @@ def plain(case1):
     return v.simulate(ctl, sc.initial, t_final=T_SHORT)
 
 
-def _forced(case1, bound, seed):
+def _forced(case1, bound, seed, engine="auto"):
     """Random force and torque plus an unlimited mixer: one compiled perturbed simulator."""
     sc, ctl = case1
     return v.simulate(
@@ -166,6 +166,7 @@ def _forced(case1, bound, seed):
         disturbance=v.RandomDisturbance(bound, bound),
         actuator=v.QuadrotorMixer(),
         seed=seed,
+        engine=engine,
     )
 
 
@@ -180,8 +181,9 @@ _FIELDS = ("t", "x", "v", "R", "w", "z", "u", "tau")
 def test_all_off_is_identical_to_the_undisturbed_run(case1):
     """A zero disturbance through the perturbed simulator, an unlimited mixer and an all-zero
     measurement model reproduce the undisturbed run bit for bit (on the same engine, XLA: the
-    perturbed loop always runs there)."""
-    zero = _forced(case1, 0.0, 0)
+    native engine's perturbed and unperturbed kernels are different programs, which agree to
+    rounding, tests/test_native_random.py)."""
+    zero = _forced(case1, 0.0, 0, engine="xla")
     sc, ctl = case1
     plain = v.simulate(ctl, sc.initial, t_final=T_SHORT, engine="xla")
     meas_off = v.simulate(ctl, sc.initial, t_final=T_SHORT, measurement=v.MeasurementNoise(), engine="xla")
