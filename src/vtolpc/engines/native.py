@@ -33,10 +33,12 @@ AVX-512, 4 / 8 on AVX2, 2 / 4 on the generic path; :func:`vtolpc.engines.toolcha
 Rounding differs from XLA's (libmvec's ``tanh``, the order of some sums), by a few units in the
 last place per operation, and a multiply and an add may be fused (``-ffp-contract=fast``, see
 :mod:`vtolpc.engines.toolchain`). Integer operations follow XLA exactly, edge cases included
-(:mod:`vtolpc.engines.integers`). Tests compare the two engines. A body that uses a primitive this module
-does not know (random-number generation, ``while`` loops, linear-algebra calls) raises
-:class:`NativeUnsupported`, and :func:`vtolpc.sim.batch.batch_summaries` with ``engine="auto"``
-then runs the XLA loop.
+(:mod:`vtolpc.engines.integers`), and so do JAX's random streams (``fold_in``, ``split``,
+``bits``, ``uniform``: bit for bit, :mod:`vtolpc.engines.random`; ``normal`` to the accuracy of
+``erf_inv``). Tests compare the two engines. A body that uses a primitive this module does not
+know (``while`` loops, linear-algebra calls) or a value its lanes cannot hold (the 64-bit random
+bits of a float64 draw in a float32 loop) raises :class:`NativeUnsupported`, naming it, and
+``engine="auto"`` then runs the XLA loop.
 """
 
 from __future__ import annotations
