@@ -189,11 +189,11 @@ def simulate(
     rotor0 : (4,), optional
         Initial rotor torques with rotor lag (default: the clipped hover at ``plant.mass * g``).
     engine : ``"auto"`` (default), ``"native"`` or ``"xla"``
-        What runs the unperturbed loop: XLA's ``lax.scan``, or the same step compiled to C++ by
-        :mod:`vtolpc.engines.native` (many times faster; a C++ compiler is needed; the gains are read at
-        run time, so a new gain does not recompile); ``"auto"``: native where it can run, else XLA.
-        Perturbed runs too (the same random streams, bit for bit). ``Trajectory.meta["engine"]`` says which ran (and
-        ``meta["engine_note"]`` why ``"auto"`` fell back).
+        What runs the loop, perturbed or not: XLA's ``lax.scan``, or the same step compiled to C++
+        by :mod:`vtolpc.engines.native` (many times faster; a C++ compiler is needed; the gains are
+        read at run time, so a new gain does not recompile; the random streams are XLA's, bit for
+        bit); ``"auto"``: native where it can run, else XLA. ``Trajectory.meta["engine"]`` says
+        which ran (and ``meta["engine_note"]`` why ``"auto"`` fell back).
 
     With none of ``disturbance, measurement, actuator, delay`` (a measurement model whose bounds
     and bias are all zero counts as none) the loop has no perturbation code at all (no random
