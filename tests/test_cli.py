@@ -504,8 +504,18 @@ def test_second_run_uses_the_persistent_cache(tmp_path):
         assert proc.returncode == 0, proc.stderr
         # the native engine's kernel (or, without a compiler, XLA's compiled scan) is cached
         assert list((cache / "native").glob("loop-*.so")) or list(cache.glob("jit__run-*")), "no cache entry"
-        entries.append({p: p.stat().st_mtime_ns for p in cache.rglob("*") if p.is_file()})
+        entries.append({p: _unchanged_signature(p) for p in cache.rglob("*") if p.is_file()})
     assert entries[1] == entries[0]
+
+
+def _unchanged_signature(path):
+    """What a rebuild or a new entry would change: a kernel's inode (a build renames a new file into
+    place; a load only touches it, for the cache's least-recently-used order), and every other
+    entry's modification time. JAX's ``*-atime`` files record use, not content, and are left out."""
+    if path.name.endswith("-atime"):
+        return None
+    st = path.stat()
+    return st.st_ino if path.suffix == ".so" else st.st_mtime_ns
 
 
 # ----------------------------------------------------------------------------- helpers

@@ -325,7 +325,7 @@ def closed_loop(p: LoopParams, observer, shape: LoopShape) -> Program:
         out, now = feedback(c, None)
         z_next = c.z + period * out.z_dot
 
-        def sub(cs: Carry, i):
+        def sub(cs: Carry, _):
             t0 = cs.k * dt if perturbed else None  # float64, as above
             held = hold(t0, cs.keys)
 
@@ -340,10 +340,12 @@ def closed_loop(p: LoopParams, observer, shape: LoopShape) -> Program:
 
             R1, y1, (applied, dist) = rkmk4_step(field, cs.R, pack(cs, t0), dt)
             # the integral state moves at the sample instants: with the last plant step of the period
-            z1 = z_next if substeps == 1 else jnp.where(i == substeps - 1, z_next, unpack(y1)[3])
+            # (the sub-step's index is the step count modulo the period: a scan without inputs, which
+            # the native engine turns into a C loop however long the period)
+            z1 = z_next if substeps == 1 else jnp.where(cs.k % substeps == substeps - 1, z_next, unpack(y1)[3])
             return advance(cs, R1, y1, record(cs, out, applied, dist), z1)
 
-        c, logs = jax.lax.scan(sub, c, jnp.arange(substeps, dtype=jnp.int32))
+        c, logs = jax.lax.scan(sub, c, None, length=substeps)
         return (c._replace(held=now) if shape.delay else c), logs
 
     return Program(init, body, finish, shape.n_iter)
