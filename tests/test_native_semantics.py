@@ -516,6 +516,14 @@ def test_multiplying_by_a_literal_zero_keeps_nan():
     assert_same_values(got, jax.vmap(body)(x), 0)
 
 
+def _random_body(c):
+    """Normal draws: the random bits become floats by ``bitcast_convert_type`` and normals by
+    ``erf_inv`` (their values against XLA's are checked in test_native_random.py)."""
+    x, k = c
+    draw = jax.random.normal(jax.random.fold_in(jax.random.PRNGKey(0), k), x.shape, x.dtype)
+    return x + draw, k + 1
+
+
 def test_every_handled_primitive_is_exercised():
     """The bodies above use every primitive of the rule table (the aliases of other JAX versions aside)."""
     f, i, b, s = np.float64, np.int32, bool, np.float64
@@ -526,6 +534,7 @@ def test_every_handled_primitive_is_exercised():
         | used_primitives(_bool_body, (np.zeros(WIDTH, b), np.zeros(WIDTH, b), a, 0))
         | used_primitives(_struct_body, (np.zeros(WIDTH, s), np.zeros((WIDTH, WIDTH), s), np.int32(0), 0))
         | used_primitives(_scatter_add_body, a)
+        | used_primitives(_random_body, (a, np.int32(0)))
     )
     table = handled_primitives()
     assert {"sign", "add", "scan", "cond", "dot_general"} <= table  # the table was read
