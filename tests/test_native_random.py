@@ -1,11 +1,14 @@
 """Perturbed loops on the native engine draw XLA's random streams.
 
 * a loop body drawing ``jax.random.bits``, ``uniform`` and ``normal`` from ``fold_in`` keys gives
-  the same bits and the same uniforms as XLA, exactly (``uint32`` and ``float64``/``float32``
-  loops), and normals within a few units in the last place (``erf_inv``);
-* ``erf_inv`` agrees with ``jax.scipy.special.erfinv`` on [-1, 1], the ends and NaN included;
+  the same bits, uniforms and normals as XLA, exactly (``uint32`` and ``float64``/``float32``
+  loops; on the generic kernel, whose CPU path rounds each product where XLA's code fuses a
+  multiply-add, normals within a few units in the last place);
+* ``erf_inv`` is XLA's bit for bit on [-1, 1] (hypothesis), at its ends, beyond them, at NaN and at
+  the tiny values that flush to zero;
 * ``simulate`` of ``paper-case1-disturbed`` (also with a mixer and rotor lag, and with delay) and a
-  perturbed ``run_verify`` give the same results on both engines;
+  perturbed ``run_verify`` give the same results on both engines, and a float32 perturbed batch
+  runs natively, equal to XLA's to float32 rounding;
 * an operation the lanes cannot do exactly on a lane-wide unsigned integer is refused, naming it,
   and ``engine="auto"`` then runs XLA and says so.
 """
@@ -13,15 +16,18 @@
 from __future__ import annotations
 
 import json
-import math
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
 
 import vtolpc
 import vtolpc.engines.native as _native
+from vtolpc.engines.toolchain import kernel_target
 from vtolpc.sim.batch import batch_summaries
 from vtolpc.sim.simulate import SimulationConfig
 from vtolpc.verify.run import VerifyConfig, run_verify, sample_initial_conditions
@@ -57,6 +63,27 @@ def _xla_logs(body, carry, n):
     return jax.jit(jax.vmap(run))(carry)
 
 
+def _ulps(float_dtype) -> float:
+    """How far a native value may be from XLA's: 0 on a kernel with FMA (XLA's code fuses the same
+    multiply-adds), a few units in the last place on the generic kernel."""
+    return 0.0 if kernel_target(float_dtype)["isa"] != "generic" else 8.0
+
+
+def _assert_same(got, want, float_dtype):
+    got, want = np.asarray(got), np.asarray(want)
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+    ok = ~np.isnan(want)
+    ulps = _ulps(float_dtype)
+    if ulps == 0:
+        width = np.uint64 if float_dtype == np.float64 else np.uint32
+        np.testing.assert_array_equal(got[ok].view(width), want[ok].view(width))
+    else:
+        np.testing.assert_array_equal(np.isinf(got), np.isinf(want))
+        fin = ok & np.isfinite(want)
+        tol = ulps * np.spacing(np.abs(want[fin]).astype(float_dtype)).astype(np.float64)
+        assert np.all(np.abs(got[fin].astype(np.float64) - want[fin]) <= tol)
+
+
 @pytest.mark.parametrize("float_dtype", [np.float64, np.float32])
 def test_random_streams_bit_for_bit(float_dtype):
     body, carry = _draws(float_dtype)
@@ -67,41 +94,54 @@ def test_random_streams_bit_for_bit(float_dtype):
     assert got["bits"].dtype == np.uint32
     np.testing.assert_array_equal(got["bits"], want["bits"])
     np.testing.assert_array_equal(got["uniform"], want["uniform"])
-    eps = np.finfo(float_dtype).eps
-    np.testing.assert_allclose(got["normal"], want["normal"], rtol=8 * eps, atol=8 * eps)
+    _assert_same(got["normal"], want["normal"], float_dtype)
+
+
+_ERF_INV_LOOPS: dict = {}
+
+
+def _erf_inv_loop(float_dtype):
+    """One compiled ``y -> erf_inv(y)`` per dtype, shared by the examples."""
+    if float_dtype not in _ERF_INV_LOOPS:
+        body = lambda c: (c, jax.lax.erf_inv(c))  # noqa: E731
+        _ERF_INV_LOOPS[float_dtype] = _native.NativeLoop(body, np.zeros((), float_dtype), float_dtype, logged=True)
+    return _ERF_INV_LOOPS[float_dtype]
+
+
+def _check_erf_inv(x, float_dtype):
+    x = np.asarray(x, float_dtype)
+    _, got = _erf_inv_loop(float_dtype)(x, 1)
+    _assert_same(got[:, 0], jax.jit(jax.lax.erf_inv)(x), float_dtype)
 
 
 @pytest.mark.parametrize("float_dtype", [np.float64, np.float32])
-def test_erf_inv_within_xla_accuracy(float_dtype):
+def test_erf_inv_is_xlas_at_the_edges(float_dtype):
+    """The ends (+-inf), beyond them and NaN (NaN), the signed zeros, the boundaries of Giles'
+    polynomials (w = 5, 6.25, 16), the ``log1p`` switch at ``y^2 = sqrt(2) - 1``, values towards
+    +-1 down to one ulp, and the tiny values whose result is subnormal (flushed to zero, as XLA does)."""
+    fi = np.finfo(float_dtype)
+    near1 = 1 - np.logspace(-1, np.log10(float(fi.eps)), 60)
+    switch = np.sqrt(np.sqrt(2.0) - 1)
+    w = np.array([5.0, 6.25, 16.0])
     x = np.concatenate(
         [
-            np.linspace(-1, 1, 2001),
-            [-1.0, 1.0, 0.0, -0.0, 0.5, -0.5, np.nan, 1.5, -2.0, np.inf],
-            1 - np.logspace(-1, np.log10(np.finfo(float_dtype).eps), 40),
-            -(1 - np.logspace(-1, np.log10(np.finfo(float_dtype).eps), 40)),
+            [-1.0, 1.0, 0.0, -0.0, 0.5, -0.5, np.nan, 1.5, -2.0, np.inf, -np.inf],
+            np.sqrt(-np.expm1(-w)),  # y with -log1p(-y^2) = w
+            [switch, np.nextafter(switch, 0), np.nextafter(switch, 1)],
+            [float(fi.tiny), 2 * float(fi.tiny), float(fi.smallest_subnormal), 1e-20],
+            near1,
+            -near1,
         ]
-    ).astype(float_dtype)
-    loop = _native.NativeLoop(lambda c: (c, jax.lax.erf_inv(c)), x[0], float_dtype, logged=True)
-    _, got = loop(x, 1)
-    want = np.asarray(jax.jit(jax.scipy.special.erfinv)(x))
-    got = got[:, 0]
-    np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
-    np.testing.assert_array_equal(got[np.isinf(want)], want[np.isinf(want)])
-    ok = np.isfinite(want)
-    # the two agree closely; towards |x| = 1, where erf_inv is ill-conditioned, XLA's own error
-    # grows (to about 1e-10 relative in float64, 5e-6 in float32), and the native value is at least as accurate:
-    # its residual erf(y) - x (erfc beyond 1/2, where 1 - |x| is exact) is no larger than XLA's
-    np.testing.assert_allclose(got[ok], want[ok], rtol=(1e-9 if float_dtype == np.float64 else 1e-5), atol=0)
-    xs = np.asarray(x[ok], np.float64)
+    )
+    _check_erf_inv(x, float_dtype)
 
-    def residual(y):
-        y = np.asarray(y, np.float64)
-        return np.array(
-            [abs(math.erf(b) - a) if abs(a) < 0.5 else abs(math.erfc(abs(b)) - (1 - abs(a))) for a, b in zip(xs, y)]
-        )
 
-    ulp = np.spacing(np.maximum(np.abs(xs), np.abs(1 - np.abs(xs))).astype(float_dtype)).astype(np.float64)
-    assert np.all(residual(got[ok]) <= residual(want[ok]) + 4 * ulp)
+@pytest.mark.parametrize("float_dtype", [np.float64, np.float32])
+@given(data=st.data())
+def test_erf_inv_is_xlas_bit_for_bit(float_dtype, data):
+    elements = st.floats(-1.0, 1.0, width=32 if float_dtype == np.float32 else 64)
+    x = data.draw(hnp.arrays(float_dtype, st.integers(1, 64), elements=elements))
+    _check_erf_inv(x, float_dtype)
 
 
 def _pair(**kw):

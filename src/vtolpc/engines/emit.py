@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from vtolpc.engines import erfinv
 from vtolpc.engines.scalarise import Program, live, scalar_kinds
 
 __all__ = ["emit"]
@@ -60,24 +61,6 @@ LANEWISE1(v_expm1, std::expm1)
 LANEWISE1(v_exp2, std::exp2)
 LANEWISE1(v_cbrt, std::cbrt)
 LANEWISE1(v_erf, std::erf)
-/* erf_inv: the x with erf(x) = y, in double (then rounded to T): Winitzki's closed form (relative
-   error below 2e-3), then two Halley steps x -= u / (1 + x u), u = f / f', on f = erf(x) - |y|
-   (on f = (1 - |y|) - erfc(x) beyond |y| = 1/2, where 1 - |y| is exact); each step triples the
-   correct digits */
-static inline double s_erfinv(double y) {
-  const double a = std::fabs(y);
-  if (!(a < 1)) return a == 1 ? std::copysign((double)INFINITY, y) : (double)NAN;
-  if (a == 0) return y;
-  const double q = 1 - a, l = std::log(q * (1 + a)), k = 0.147, c = 2 / (3.14159265358979323846 * k) + l / 2;
-  double x = std::sqrt(std::sqrt(c * c - l / k) - c);
-  for (int i = 0; i < 2; ++i) {
-    const double f = a < 0.5 ? std::erf(x) - a : q - std::erfc(x);
-    const double u = f * 0.88622692545275801365 * std::exp(x * x);
-    x -= u / (1 + x * u);
-  }
-  return std::copysign(x, y);
-}
-LANEWISE1(v_erfinv, s_erfinv)
 static inline V v_atan2(V a, V b) { V r = {}; for (int l = 0; l < L; ++l) r[l] = std::atan2(a[l], b[l]); return r; }
 /* pow and atan2 read subnormals as they are, as XLA does (pow(nan, 5e-324) = nan, atan2(5e-324, 0) = pi/2) */
 static inline V v_pow(V a, V b) { V r = {}; for (int l = 0; l < L; ++l) r[l] = std::pow(a[l], b[l]); return r; }
@@ -98,6 +81,7 @@ LANEWISE1(v_log, std::log)
 LANEWISE1(v_sin, std::sin)
 LANEWISE1(v_cos, std::cos)
 #endif
+@ERFINV@
 static inline V v_logistic(V a) { return vf(1) / (vf(1) + v_exp(-a)); }
 static inline V v_sign(V a) { return a > vf(0) ? vf(1) : (a < vf(0) ? vf(-1) : a); }
 /* NaN-propagating, as XLA's max and min; of equal values the bitwise AND (max) or OR (min),
@@ -199,6 +183,7 @@ def emit(prog: Program, names, outputs, *, lanes: int, mvec: str | None, log_lay
         .replace("@MVEC_DECLS@", decls)
         .replace("@MV@v_", mv)
         .replace("@S@", suffix)
+        .replace("@ERFINV@", erfinv.source(prog.float_dtype))
     )
     kernel = (
         _KERNEL.replace("@LOAD@", "\n".join(load))
