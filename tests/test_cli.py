@@ -443,12 +443,13 @@ def test_bench_schema_short_workload():
     for b64, b32, bx in zip(data["batch"], data["batch_float32"], data["batch_xla"]):
         assert speedup[str(b64["n"])] == pytest.approx(b32["vehicle_steps_per_s"] / b64["vehicle_steps_per_s"])
         assert vs_xla[str(b64["n"])] == pytest.approx(b64["vehicle_steps_per_s"] / bx["vehicle_steps_per_s"])
-    assert {b["engine"] for b in data["batch_perturbed_xla"]} == {"xla"}  # perturbed rows: the same pair
-    for bp, bx in zip(data["batch_perturbed"], data["batch_perturbed_xla"]):
-        assert bp["n"] == bx["n"] and bp["engine"] in ("native", "xla")
-        assert data["batch_perturbed_speedup_vs_xla"][str(bp["n"])] == pytest.approx(
-            bp["vehicle_steps_per_s"] / bx["vehicle_steps_per_s"]
-        )
+    for key in ("batch_perturbed", "batch_perturbed_float32"):  # perturbed rows: the same pair, each precision
+        assert {b["engine"] for b in data[f"{key}_xla"]} == {"xla"}
+        for bp, bx in zip(data[key], data[f"{key}_xla"]):
+            assert bp["n"] == bx["n"] and bp["engine"] in ("native", "xla")
+            assert data[f"{key}_speedup_vs_xla"][str(bp["n"])] == pytest.approx(
+                bp["vehicle_steps_per_s"] / bx["vehicle_steps_per_s"]
+            )
 
 
 # ----------------------------------------------------------------------------- cache

@@ -24,11 +24,13 @@ def _draw(fn, n=N_SAMPLES):
 
 
 # ----------------------------------------------------------------------------- distributions
-def test_uniform_ball_bound_and_moments():
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_uniform_ball_bound_and_moments(dtype):
     key = jax.random.PRNGKey(3)
-    p = _draw(lambda i: uniform_ball(jax.random.fold_in(key, i), 0.5))
-    r = np.linalg.norm(p, axis=1)
-    assert r.max() <= 0.5 + 1e-12
+    p = _draw(lambda i: uniform_ball(jax.random.fold_in(key, i), np.asarray(0.5, dtype)))
+    assert p.dtype == dtype
+    r = np.linalg.norm(p.astype(np.float64), axis=1)
+    assert r.max() <= 0.5 * (1 + 4 * np.finfo(dtype).eps)
     # uniform in the ball: mean 0, per-component variance R^2/5, P(|p| <= R/2) = 1/8
     se = np.sqrt(0.05 / N_SAMPLES)
     assert np.all(np.abs(p.mean(axis=0)) < 5 * se)
@@ -36,13 +38,37 @@ def test_uniform_ball_bound_and_moments():
     assert abs(np.mean(r <= 0.25) - 1 / 8) < 0.01
 
 
-def test_uniform_box_bound_and_moments():
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_uniform_box_bound_and_moments(dtype):
     key = jax.random.PRNGKey(4)
-    half = jnp.array([0.5, 0.2, 1.0])
+    half = jnp.array([0.5, 0.2, 1.0], dtype)
     p = _draw(lambda i: uniform_box(jax.random.fold_in(key, i), half))
-    assert np.all(np.abs(p) <= np.asarray(half))
+    assert p.dtype == dtype and np.all(np.abs(p) <= np.asarray(half))
     np.testing.assert_allclose(p.var(axis=0), np.asarray(half) ** 2 / 3, rtol=0.05)
     assert np.all(np.abs(p.mean(axis=0)) < 5 * np.asarray(half) / np.sqrt(3 * N_SAMPLES))
+
+
+def _random_bit_widths(jaxpr) -> set:
+    """The ``bit_width`` of every ``random_bits`` in ``jaxpr`` and the jaxprs nested in it."""
+    widths = set()
+    for eqn in jaxpr.eqns:
+        if eqn.primitive.name == "random_bits":
+            widths.add(eqn.params["bit_width"])
+        for sub in eqn.params.values():
+            inner = getattr(sub, "jaxpr", sub)
+            if hasattr(inner, "eqns"):
+                widths |= _random_bit_widths(inner)
+    return widths
+
+
+@pytest.mark.parametrize("draw", [uniform_ball, uniform_box])
+@pytest.mark.parametrize("dtype, width", [(np.float64, 64), (np.float32, 32)])
+def test_a_sample_is_drawn_in_its_bounds_dtype(draw, dtype, width):
+    """A float32 bound (a float32 run's modules) draws from 32-bit random words, a float64 bound
+    from 64-bit ones: a float32 loop holds no 64-bit value, so it fits the native engine's lanes."""
+    bound = np.full(3, 0.5, dtype)
+    jaxpr = jax.make_jaxpr(draw)(jax.random.PRNGKey(0), bound).jaxpr
+    assert _random_bit_widths(jaxpr) == {width}
 
 
 def test_measurement_noise_within_bounds_and_uniform():

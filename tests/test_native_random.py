@@ -204,16 +204,17 @@ def test_perturbed_batch_native_equals_xla():
         np.testing.assert_allclose(native[k], xla[k], rtol=1e-9, atol=1e-9, err_msg=k)
 
 
-def test_float32_perturbed_batch_falls_back_to_xla_and_says_why():
-    """The disturbance and noise modules draw float64 samples (64-bit random bits) and cast them:
-    a float32 loop's int32 lanes cannot hold the bits, so the native engine refuses the loop,
-    naming the type, and ``auto`` runs XLA."""
-    args, kw = _batch_args(3)
-    rep: dict = {}
-    batch_summaries(*args, precision="float32", report=rep, **kw)
-    assert rep["engine"] == "xla" and "uint64" in rep["engine_note"]
-    with pytest.raises(ValueError, match="engine='native' cannot run this loop: uint64"):
-        batch_summaries(*args, precision="float32", engine="native", **kw)
+def test_float32_perturbed_batch_runs_natively_equal_to_xla():
+    """The disturbance and noise modules draw in the loop's dtype (32-bit random words in float32),
+    so a float32 perturbed loop fits the int32 lanes: it runs natively, with no fallback note, and
+    its summaries are XLA's to float32 rounding (the same draws; FMA elsewhere in the loop)."""
+    args, kw = _batch_args(5)
+    rep_n, rep_x = {}, {}
+    native = batch_summaries(*args, precision="float32", engine="native", report=rep_n, **kw)
+    xla = batch_summaries(*args, precision="float32", engine="xla", report=rep_x, **kw)
+    assert rep_n["engine"] == "native" and "engine_note" not in rep_n and rep_x["engine"] == "xla"
+    for k in native:
+        np.testing.assert_allclose(native[k], xla[k], rtol=1e-5, atol=1e-5, err_msg=k)
 
 
 def test_perturbed_verify_same_verdicts_on_both_engines(tmp_path):

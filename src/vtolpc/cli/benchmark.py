@@ -44,7 +44,8 @@ from vtolpc.sim.simulate import SimulationConfig, _run, simulate
 
 __all__ = ["run_benchmark", "TARGETS", "PERTURBED_SCENARIO"]
 
-#: The scenario of the perturbed batch rows (``batch_perturbed``, ``batch_perturbed_xla``).
+#: The scenario of the perturbed batch rows (``batch_perturbed``, ``batch_perturbed_xla`` and
+#: their float32 pair ``batch_perturbed_float32``, ``batch_perturbed_float32_xla``).
 PERTURBED_SCENARIO = "paper-case1-disturbed"
 
 #: Performance targets recorded with every benchmark: (metric, comparison, value).
@@ -181,7 +182,9 @@ def run_benchmark(
         baseline), with ``batch_float32_speedup`` and ``batch_speedup_vs_xla`` the ratios per ``N``
         measured in the same run; ``batch_perturbed`` and ``batch_perturbed_xla`` the same two
         float64 rows for :data:`PERTURBED_SCENARIO` (disturbances and sensor noise, random streams
-        drawn in the loop), with ``batch_perturbed_speedup_vs_xla``; ``batch_isa`` the kernels' ISA and lane width, and on an
+        drawn in the loop), with ``batch_perturbed_speedup_vs_xla``, and in float32
+        ``batch_perturbed_float32`` and ``batch_perturbed_float32_xla``, with
+        ``batch_perturbed_float32_speedup_vs_xla``; ``batch_isa`` the kernels' ISA and lane width, and on an
         AVX-512 machine the native rows again at the AVX2 width with the ratios.
     progress : callable, optional
         Receives human-readable progress messages (the CLI sends them to stderr).
@@ -330,6 +333,8 @@ def run_benchmark(
             ("batch_xla", "float64", "xla", None),
             ("batch_perturbed", "float64", "auto", PERTURBED_SCENARIO),
             ("batch_perturbed_xla", "float64", "xla", PERTURBED_SCENARIO),
+            ("batch_perturbed_float32", "float32", "auto", PERTURBED_SCENARIO),
+            ("batch_perturbed_float32_xla", "float32", "xla", PERTURBED_SCENARIO),
         )
         for key, precision, engine, batch_scenario in rows:
             result[key] = batch_rows(precision, engine, batch_scenario)
@@ -342,7 +347,7 @@ def run_benchmark(
         f32 = per_n("batch_float32")
         result["batch_float32_speedup"] = {str(b["n"]): f32[b["n"]] / b["vehicle_steps_per_s"] for b in result["batch"]}
         # the default engine (native where it runs) against XLA's vmapped scan, both float64, this run
-        for key in ("batch", "batch_perturbed"):
+        for key in ("batch", "batch_perturbed", "batch_perturbed_float32"):
             xla = per_n(f"{key}_xla")
             result[f"{key}_speedup_vs_xla"] = {str(b["n"]): b["vehicle_steps_per_s"] / xla[b["n"]] for b in result[key]}
         result["batch_isa"] = _batch_isa(result, batch_rows, say)

@@ -73,20 +73,22 @@ def sample_index(t, rate):
 
 def uniform_ball(key, radius):
     """A point drawn uniformly from the ball ``|p| <= radius`` in R^3 (per-component variance ``radius^2/5``)."""
+    dtype = _float_dtype(radius)
     k1, k2 = jax.random.split(key)
-    d = jax.random.normal(k1, (3,))
+    d = jax.random.normal(k1, (3,), dtype)
     d = d / jnp.sqrt(jnp.sum(d * d))
-    return ((radius * jax.random.uniform(k2) ** (1.0 / 3.0)) * d).astype(_float_dtype(radius))
+    return ((radius * jax.random.uniform(k2, (), dtype) ** (1.0 / 3.0)) * d).astype(dtype)
 
 
 def uniform_box(key, half_width):
     """A point drawn uniformly from the box ``|p_i| <= half_width_i`` (variance ``half_width^2/3``)."""
-    return (jax.random.uniform(key, (3,), minval=-1.0, maxval=1.0) * half_width).astype(_float_dtype(half_width))
+    dtype = _float_dtype(half_width)
+    return (jax.random.uniform(key, (3,), dtype, minval=-1.0, maxval=1.0) * half_width).astype(dtype)
 
 
 def _float_dtype(a):
-    """The dtype of a draw: that of its bound. The draw itself is always made in float64 (the default)
-    and rounded, so a float32 run sees the float64 run's noise, rounded."""
+    """The dtype of a draw: that of its bound, in which the draw is made (32 random bits for a
+    float32 sample, 64 for float64), so that a float32 run draws in float32 throughout."""
     dt = jnp.result_type(a)
     return dt if jnp.issubdtype(dt, jnp.floating) else jnp.float64
 
