@@ -10,7 +10,10 @@ What must hold:
 * builds are atomic: a failing or timed-out compiler leaves no temporary file or directory;
 * the compiler runs with ``-Wall`` and ``-ffp-contract=off``, its warnings surface (or fail the
   build with ``VTOLPC_CXX_WERROR``), and the engine's report names the toolchain;
-* :func:`build_cache_disabled` applies to its own thread and nests.
+* :func:`build_cache_disabled` applies to its own thread and nests;
+* without a compiler (none on ``PATH``, or a ``$CXX`` naming no executable) nothing is built or
+  loaded, ``auto`` runs XLA and says why, and ``native`` is refused in one line. On such a machine
+  the directory checks and these refusals run; the tests that build a kernel skip, saying so.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
+import re
 import stat
 import tempfile
 import threading
@@ -33,10 +37,14 @@ from vtolpc.engines import (
     NativeLoop,
     NativeUnsupported,
     build_cache_disabled,
+    clear_loop_cache,
     run_engine,
 )
 
-pytestmark = pytest.mark.skipif(not tc.native_available()[0], reason="no working C++ compiler")
+HAVE_CXX = tc.native_available()[0]
+#: the tests that build a kernel; the directory checks, the time-limit parsing and the
+#: no-compiler refusals run on every machine
+needs_cxx = pytest.mark.skipif(not HAVE_CXX, reason="no working C++ compiler: no kernel is built, so none is loaded")
 
 ANSWER = 'extern "C" int vtolpc_answer() { return 42; }\n'
 
@@ -65,6 +73,7 @@ def _plant(path: Path, data: bytes) -> None:
     os.replace(new, path)
 
 
+@needs_cxx
 def test_the_cache_directory_is_created_private(cache):
     root, scratch = cache
     lib, path = _answer()
@@ -92,7 +101,11 @@ def test_a_group_writable_directory_is_refused(cache):
     with pytest.raises(tc.UnsafeKernelCache, match=f"{root} is writable by group or others .*chmod 700 {root}"):
         tc.load_kernel(ANSWER)
     os.chmod(root, 0o755)  # readable by others is fine: only writing lets them plant a kernel
-    assert _answer()[0].vtolpc_answer() == 42
+    if HAVE_CXX:
+        assert _answer()[0].vtolpc_answer() == 42
+    else:  # past the directory check, the missing compiler is the reason
+        with pytest.raises(NativeUnsupported, match=r"C\+\+ compiler|\$CXX"):
+            tc.load_kernel(ANSWER)
 
 
 def test_an_unsafe_cache_is_the_reason_auto_runs_xla(cache):
@@ -109,6 +122,7 @@ def test_an_unsafe_cache_is_the_reason_auto_runs_xla(cache):
         run_engine("native", native, lambda: None)
 
 
+@needs_cxx
 def test_a_tampered_kernel_is_rebuilt_not_loaded(cache, monkeypatch):
     _, path = _answer()
     good = path.read_bytes()
@@ -128,6 +142,7 @@ def test_a_tampered_kernel_is_rebuilt_not_loaded(cache, monkeypatch):
     assert path.read_bytes() != bad
 
 
+@needs_cxx
 def test_a_kernel_without_its_record_is_rebuilt(cache):
     _, path = _answer()
     path.with_suffix(".sha256").unlink()
@@ -136,6 +151,7 @@ def test_a_kernel_without_its_record_is_rebuilt(cache):
     assert path.with_suffix(".sha256").read_text().strip() == hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+@needs_cxx
 def test_a_failed_build_leaves_nothing_behind(cache):
     root, scratch = cache
     with pytest.raises(NativeUnsupported, match="the C\\+\\+ compiler failed"):
@@ -146,7 +162,7 @@ def test_a_failed_build_leaves_nothing_behind(cache):
 def test_a_compiler_that_hangs_times_out(cache, monkeypatch, tmp_path):
     root, scratch = cache
     slow = tmp_path / "slow-cxx"
-    slow.write_text("#!/bin/sh\nexec sleep 30\n")
+    slow.write_text("#!/bin/sh\nexec /bin/sleep 30\n")  # a compiler of its own: runs without one on PATH
     slow.chmod(0o755)
     monkeypatch.setenv("CXX", str(slow))
     monkeypatch.setenv(tc.TIMEOUT_ENV, "0.5")
@@ -165,6 +181,7 @@ def test_a_bad_timeout_is_named(monkeypatch, raw):
         tc._timeout_s()
 
 
+@needs_cxx
 def test_with_the_cache_off_kernels_live_in_a_private_directory_of_the_process(cache, monkeypatch):
     _, scratch = cache
     monkeypatch.setenv("VTOLPC_CACHE_DIR", "off")
@@ -176,6 +193,7 @@ def test_with_the_cache_off_kernels_live_in_a_private_directory_of_the_process(c
     assert stat.S_IMODE(os.stat(a.parent).st_mode) == 0o700
 
 
+@needs_cxx
 def test_cold_builds_leave_no_directory_behind(cache):
     root, scratch = cache
     with build_cache_disabled():
@@ -197,6 +215,7 @@ def test_build_cache_disabled_is_per_thread_and_nests():
     assert seen == [True, False, False]
 
 
+@needs_cxx
 def test_compiler_warnings_surface_and_can_fail_the_build(cache, monkeypatch):
     source = 'extern "C" int vtolpc_answer() { int unused = 1; return 42; }\n'
     with pytest.warns(tc.CompilerWarning, match="unused"):
@@ -206,6 +225,7 @@ def test_compiler_warnings_surface_and_can_fail_the_build(cache, monkeypatch):
         _answer(source + "// rebuilt\n")
 
 
+@needs_cxx
 def test_generated_kernels_compile_without_warnings(cache, monkeypatch):
     """Dead statements, unused parameters and an all-float carry emit nothing the compiler warns about."""
     monkeypatch.setenv(tc.WERROR_ENV, "1")
@@ -219,6 +239,7 @@ def test_generated_kernels_compile_without_warnings(cache, monkeypatch):
     np.testing.assert_allclose(out, np.full((5, 3), 1.75))
 
 
+@needs_cxx
 def test_the_report_names_the_toolchain():
     _, report = run_engine("native", lambda: 1, lambda: 0)
     rec = report.toolchain
@@ -226,3 +247,46 @@ def test_the_report_names_the_toolchain():
     assert rec["isa"] in ("generic", "avx2", "avx512") and rec["lanes"]["float32"] == 2 * rec["lanes"]["float64"]
     assert report.as_dict() == {"engine": "native", "engine_toolchain": rec}
     assert EngineReport("xla", "why").as_dict() == {"engine": "xla", "engine_note": "why"}
+
+
+@pytest.fixture
+def without_a_compiler(monkeypatch, tmp_path):
+    """A machine without a C++ compiler, as the toolchain finds it: nothing on ``PATH``, and the
+    toolchain probed afresh (no loop compiled earlier in this process is reused)."""
+    empty = tmp_path / "bin"
+    empty.mkdir()
+    monkeypatch.setenv("PATH", str(empty))
+    monkeypatch.delenv("CXX", raising=False)
+    monkeypatch.setattr(tc, "_toolchain", {})
+    clear_loop_cache()
+    yield
+    clear_loop_cache()
+
+
+@pytest.mark.parametrize("cxx", [None, "missing-g++"])
+def test_without_a_compiler_nothing_is_built_or_loaded_and_auto_says_why(cache, without_a_compiler, monkeypatch, cxx):
+    """No compiler on ``PATH``, or a ``$CXX`` that names no executable (never replaced by another
+    compiler): the engine is unavailable with that reason, a kernel is refused before anything is
+    built or loaded, ``auto`` runs XLA and says why, ``native`` is refused in one line."""
+    root, scratch = cache
+    if cxx is not None:
+        monkeypatch.setenv("CXX", cxx)
+    why = tc.NO_COMPILER if cxx is None else f"$CXX ({cxx}) is not an executable; set CXX"
+    ok, reason = tc.native_available()
+    assert not ok and reason.startswith(why)
+    loaded = []
+    monkeypatch.setattr(tc.ctypes, "CDLL", lambda *a, **k: loaded.append(a))
+    with pytest.raises(NativeUnsupported, match=re.escape(why)):
+        tc.load_kernel(ANSWER)
+    with pytest.raises(NativeUnsupported, match=re.escape(why)):
+        NativeLoop(lambda c: c + 1.0, np.zeros(2), np.float64)
+    assert loaded == [] and list(scratch.iterdir()) == [] and (not root.exists() or list(root.iterdir()) == [])
+
+    def native():
+        return NativeLoop(lambda c: c + 1.0, np.zeros(2), np.float64)
+
+    result, report = run_engine("auto", native, lambda: "xla ran")
+    assert result == "xla ran" and report.engine == "xla" and why in report.note
+    with pytest.raises(ValueError, match="engine='native' cannot run this loop: " + re.escape(why)) as e:
+        run_engine("native", native, lambda: None)
+    assert "\n" not in str(e.value)

@@ -36,11 +36,20 @@ def test_simulate_says_a_perturbed_run_went_to_xla(tmp_path, no_compiler):
     assert NOTE not in result.stdout
 
 
-def test_an_explicit_xla_engine_or_a_native_run_says_nothing(tmp_path):
-    for args in (("paper-case1-disturbed", "--engine", "xla"), ("paper-case1",), ("paper-case1-disturbed",)):
-        result = invoke("simulate", *args, "--t-final", "0.05", "--out", tmp_path / "run.npz")
-        assert result.exit_code == 0, result.output
-        assert "vtolpc: note:" not in result.stderr
+def _says_nothing(tmp_path, *args):
+    result = invoke("simulate", *args, "--t-final", "0.05", "--out", tmp_path / "run.npz")
+    assert result.exit_code == 0, result.output
+    assert "vtolpc: note:" not in result.stderr
+
+
+def test_an_explicit_xla_engine_says_nothing(tmp_path):
+    _says_nothing(tmp_path, "paper-case1-disturbed", "--engine", "xla")
+
+
+@pytest.mark.skipif(not _native.native_available()[0], reason="no working C++ compiler: auto runs XLA and says so")
+@pytest.mark.parametrize("scenario", ["paper-case1", "paper-case1-disturbed"])
+def test_a_native_run_says_nothing(tmp_path, scenario):
+    _says_nothing(tmp_path, scenario)
 
 
 def test_verify_says_a_perturbed_run_went_to_xla(tmp_path, no_compiler):

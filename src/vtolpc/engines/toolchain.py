@@ -105,10 +105,23 @@ class CompilerWarning(UserWarning):
 # The compiler
 # ---------------------------------------------------------------------------------------------
 def _compiler() -> str | None:
-    for cand in (os.environ.get("CXX", ""), "g++", "c++", "clang++"):
-        if cand and shutil.which(cand):
+    """``$CXX`` when set (``None`` if it names no executable: another compiler is not silently
+    substituted), else the first of ``g++``, ``c++``, ``clang++`` on ``PATH``."""
+    chosen = os.environ.get("CXX", "").strip()
+    for cand in (chosen,) if chosen else ("g++", "c++", "clang++"):
+        if shutil.which(cand):
             return shutil.which(cand)
     return None
+
+
+def _no_compiler() -> str:
+    """Why :func:`_compiler` found none."""
+    chosen = os.environ.get("CXX", "").strip()
+    if chosen:
+        return (
+            f"$CXX ({chosen}) is not an executable; set CXX to a C++ compiler, or unset it to use g++, c++ or clang++"
+        )
+    return NO_COMPILER
 
 
 def _timeout_s() -> float:
@@ -223,7 +236,7 @@ def _compile(source: str, out: Path, extra=()) -> None:
     """
     cxx = _compiler()
     if cxx is None:
-        raise NativeUnsupported(NO_COMPILER)
+        raise NativeUnsupported(_no_compiler())
     with tempfile.TemporaryDirectory(prefix="vtolpc-build-") as tmp:
         src = Path(tmp) / "kernel.cpp"
         src.write_text(source)
@@ -282,7 +295,7 @@ def toolchain_info() -> dict:
         cxx = _compiler()
         info = {"cxx": cxx, "version": "", "ok": False, "why": ""}
         if cxx is None:
-            info["why"] = NO_COMPILER
+            info["why"] = _no_compiler()
         else:
             with tempfile.TemporaryDirectory(prefix="vtolpc-probe-") as tmp:
                 try:
