@@ -269,7 +269,10 @@ def simulate(
 
     The position law and its saturation are chosen with --pmpc and --saturation (extraction eq. 12 and attitude stabiliser eq. 13 as in the paper). Before simulating, the law's hover analysis for the actual mass ratio m/m_nominal is printed in the summary, with a warning on stderr when the law cannot hold hover or keeps a steady offset (eq. 9 does under a mass error, by design). Options left out take the values of the scenario file's simulation table, if any. Exits 2 on bad input (checked before simulating) and 1 if the simulation diverges (the message gives the time and the last good state).
     """
+    from vtolpc.cache import enable_compilation_cache
+
     checks.engine_choice(engine)
+    enable_compilation_cache()  # before building the scenario: its small JAX operations are cached too
     sc, file_settings = _scenario_or_file(scenario, config)
     t_final, dt, control, control_rate, seed, delay = _settings(
         file_settings, t_final, dt, control, control_rate, seed, delay
@@ -291,10 +294,8 @@ def simulate(
         warn(warning)
 
     import vtolpc
-    from vtolpc.cache import enable_compilation_cache
     from vtolpc.engines.policy import fallback_lines
 
-    enable_compilation_cache()
     meta = run_meta(sc, ctl, cfg, law, hover)
     meta["parameters"].update(seed=seed, delay=bool(delay))
     progress(f"simulating {sc.name}: {cfg.t_final:g} s, dt = {cfg.dt:g} s, {cfg.control} control ...")

@@ -152,7 +152,8 @@ def evict(directory, max_bytes: int, keep=()) -> list[Path]:
 
 
 def clear(directory) -> list[Path]:
-    """Remove every kernel and record of ``directory`` (a stray one too); temporaries stay.
+    """Remove every kernel and record of ``directory`` (a stray one too), and the warm-start
+    entries of ``directory/warm`` (:mod:`vtolpc.engines.warm`); temporaries stay.
 
     Returns
     -------
@@ -163,6 +164,10 @@ def clear(directory) -> list[Path]:
         files = sorted(p for p in Path(directory).iterdir() if _is_entry_file(p))
     except FileNotFoundError:
         return []
+    try:
+        files += sorted(p for p in (Path(directory) / "warm").iterdir() if p.suffix in (".pkl", _RECORD_SUFFIX))
+    except FileNotFoundError:
+        pass
     for path in files:
         path.unlink(missing_ok=True)
     return files

@@ -91,7 +91,11 @@ class NativeLoop:
         If the body uses a primitive the scalariser does not know, or no compiler works.
     """
 
+    extras: dict  # compiled XLA executables that belong to the loop (:func:`vtolpc.engines.warm.warm_extra`)
+    warm_digest: str | None = None  # its structure key (:func:`vtolpc.engines.warm.warm_loop`)
+
     def __init__(self, body, carry, float_dtype, *, logged: bool = False, params=None):
+        self.extras = {}
         ok, why = native_available()
         if not ok:  # before tracing: nothing to build with
             raise NativeUnsupported(why)
@@ -121,14 +125,63 @@ class NativeLoop:
         closed = jax.make_jaxpr(flat)(*param_leaves, *leaves)
         prog, names, outputs, self.layout, self.log_layout = scalarize(closed, self.float_dtype, param_leaves)
         self.n_params = prog.n_params
+        self.target = kernel_target(self.float_dtype)
+        self.n_ops = len(prog.lines)
+        lanes, mvec = self.target["lanes"], self.target["mvec"]
+        self.source = emit(prog, names, outputs, lanes=lanes, mvec=mvec, log_layout=self.log_layout)
+        self._load()
+
+    _STATE = (
+        "float_dtype",
+        "logged",
+        "has_params",
+        "param_key",
+        "log_treedef",
+        "layout",
+        "log_layout",
+        "n_params",
+        "target",
+        "n_ops",
+        "source",
+    )
+
+    def warm_state(self) -> dict:
+        """What :meth:`restore` needs to call this loop's kernel in another process without
+        tracing (the kernel's source, its packing of carry, logs and parameters): plain values and
+        treedefs, picklable (:mod:`vtolpc.engines.warm`)."""
+        return {name: getattr(self, name) for name in self._STATE}
+
+    @classmethod
+    def restore(cls, state: dict, carry) -> NativeLoop | None:
+        """The loop of :meth:`warm_state` for an example ``carry`` of one vehicle, its kernel loaded
+        from the kernel cache (or built again from the source); ``None`` when ``state`` does not
+        fit (another carry layout, or this machine builds kernels of another target)."""
+        ok, why = native_available()
+        if not ok:
+            raise NativeUnsupported(why)
+        self = cls.__new__(cls)
+        self.extras = {}
+        try:
+            for name in cls._STATE:
+                setattr(self, name, state[name])
+            leaves, self.treedef = jax.tree_util.tree_flatten(carry)
+            fits = [(tuple(np.shape(a)), np.asarray(a).dtype) for a in leaves] == [
+                (tuple(shape), np.dtype(dtype)) for shape, dtype, _ in self.layout
+            ]
+        except (KeyError, TypeError, ValueError):
+            return None
+        if not fits or self.target != kernel_target(self.float_dtype):
+            return None
+        self._load()
+        return self
+
+    def _load(self) -> None:
+        """Load (or build) the kernel of ``self.source`` and bind its entry point."""
         self._slots = _slots(scalar_kinds(self.layout))
         self._log_slots = _slots(scalar_kinds(self.log_layout))
-        self.target = kernel_target(self.float_dtype)
         self.lanes = self.target["lanes"]
         self.isa = self.target["isa"]
-        self.n_ops = len(prog.lines)
         self.mvec = bool(self.target["mvec"])
-        self.source = emit(prog, names, outputs, lanes=self.lanes, mvec=self.target["mvec"], log_layout=self.log_layout)
         self._lib, self.path = load_kernel(self.source, self.target)
         fn = self._lib.vtolpc_run
         fn.restype = None

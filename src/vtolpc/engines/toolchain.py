@@ -73,6 +73,8 @@ __all__ = [
     "native_available",
     "toolchain_info",
     "toolchain_record",
+    "probe_record",
+    "adopt_probes",
 ]
 
 ISA_ENV = "VTOLPC_NATIVE_ISA"
@@ -293,6 +295,47 @@ def toolchain_info() -> dict:
                     info["why"] = str(e)
         _toolchain.update(info)
         return _toolchain
+
+
+def _identity() -> str | None:
+    """What the probes of :func:`toolchain_info` and :func:`_mvec_links` depend on: the compiler
+    (its resolved path, size and modification time), the C library and the CPU; ``None`` without
+    a compiler."""
+    cxx = _compiler()
+    if cxx is None:
+        return None
+    try:
+        real = os.path.realpath(cxx)
+        st = os.stat(real)
+    except OSError:
+        return None
+    return "|".join((real, str(st.st_size), str(st.st_mtime_ns), *platform.libc_ver(), _cpu_signature()))
+
+
+def probe_record() -> dict:
+    """The results of this process's toolchain probes, for :func:`adopt_probes` in a later process
+    (kept with a warm-start entry, :mod:`vtolpc.engines.warm`): probing runs the compiler twice."""
+    info = toolchain_info()
+    with _lock:
+        return {"identity": _identity(), "info": dict(info), "mvec": dict(_mvec_probed)}
+
+
+def adopt_probes(record) -> bool:
+    """Take the probe results of :func:`probe_record` when they are of this very toolchain (the
+    same compiler file, C library and CPU) and this process has not probed yet; whether taken."""
+    try:
+        identity, info, mvec = record["identity"], dict(record["info"]), dict(record["mvec"])
+    except (KeyError, TypeError, ValueError):
+        return False
+    if identity is None or identity != _identity() or not info.get("ok"):
+        return False
+    with _lock:
+        if _toolchain:
+            return False
+        _toolchain.update(info)
+        for isa, ok in mvec.items():
+            _mvec_probed.setdefault(isa, bool(ok))
+    return True
 
 
 def native_available() -> tuple[bool, str]:

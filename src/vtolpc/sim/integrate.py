@@ -22,11 +22,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from vtolpc.geometry.linalg import cross, dot, matmul
-from vtolpc.geometry.rotations import hat
 
 __all__ = ["rkmk4_step", "cayley"]
 
-_GENERATORS = np.stack([np.asarray(hat(e)) for e in np.eye(3)]).astype(np.float32)  # hat(e_i), exact in float32
+# hat(e_i), exact in float32; written out (not computed with jnp) so that importing runs no JAX op
+_GENERATORS = np.array(
+    [[[0, 0, 0], [0, 0, -1], [0, 1, 0]], [[0, 0, 1], [0, 0, 0], [-1, 0, 0]], [[0, -1, 0], [1, 0, 0], [0, 0, 0]]],
+    dtype=np.float32,
+)
 
 
 def cayley(theta):

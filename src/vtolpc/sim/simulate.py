@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import hashlib
 from typing import Literal
 
 import jax
@@ -28,7 +29,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from vtolpc.control.composition import AbstractController
-from vtolpc.engines import NativeLoop, cached_loop, run_engine, structure_key
+from vtolpc.engines import cached_loop, run_engine, structure_key
+from vtolpc.engines.warm import warm_extra, warm_loop
 from vtolpc.model.actuators import QuadrotorMixer
 from vtolpc.model.disturbances import AbstractDisturbance, MeasurementNoise, describe_perturbation
 from vtolpc.model.vehicle import State, Vehicle, check_state
@@ -95,12 +97,11 @@ def _run_xla(params, state0, z0, rotor0, key, *, shape):
     return _with_final(params, shape, carry, logs)
 
 
-_finish_native = jax.jit(_with_final, static_argnames=("shape",))
-
-
 def _run_native(params, state0, z0, rotor0, key, *, shape):
     """:func:`_run_xla` on the native engine: the same ``body``, compiled to C++ with its logs
-    written at every iteration; ``init`` and the final sample in JAX."""
+    written at every iteration; ``init`` and the final sample in JAX (the final sample's
+    executable kept with the loop, so that a warm process neither traces nor compiles it,
+    :mod:`vtolpc.engines.warm`)."""
     carry0 = jax.device_get(_init_native(params, state0, z0, rotor0, key, shape=shape))
     # read at run time: a new gain, dt, bound or perturbation does not recompile
     runtime = params._replace(dt=np.float64(params.dt), bounds=np.asarray(params.bounds, np.float64))
@@ -109,11 +110,21 @@ def _run_native(params, state0, z0, rotor0, key, *, shape):
     def body(p, carry):
         return closed_loop(p, Log(), shape).body(carry)
 
-    loop = cached_loop(key, None, lambda: NativeLoop(body, carry0, np.float64, logged=True, params=runtime))
+    loop = cached_loop(key, None, lambda: warm_loop(body, carry0, np.float64, key=key, params=runtime, logged=True))
     batched = jax.tree_util.tree_map(lambda a: a[None], carry0)
     carry, logs = loop(batched, shape.n_iter, params=runtime)
     carry, logs = jax.tree_util.tree_map(lambda a: a[0], (carry, logs))
-    return _finish_native(params, shape, carry, logs)
+    # the final sample and the logs in one program, as before (XLA's fusion of the two sets its
+    # rounding), over flat leaves: an executable of plain arguments can be kept on disk
+    args, treedef = jax.tree_util.tree_flatten((params, carry, logs))
+    avals = ",".join(str(jax.typeof(a)) for a in args)
+    name = "final-" + hashlib.sha256(f"{shape}|{avals}".encode()).hexdigest()[:16]
+
+    def final(*leaves):
+        p, c, logged = treedef.unflatten(leaves)
+        return _with_final(p, shape, c, logged)
+
+    return warm_extra(loop, name, lambda: jax.jit(final).lower(*args).compile())(*args)
 
 
 @functools.partial(jax.jit, static_argnames=("shape",))
