@@ -9,7 +9,8 @@ What must hold:
 * a class whose source cannot be found, or a source file modified after the process started,
   gives no structure key (the loop is traced as before);
 * a corrupted entry is ignored (with a warning when it does not match its record) and rebuilt;
-* the integrator's constant generators are ``hat(e_i)``.
+* the integrator's constant generators are ``hat(e_i)``, and simulating a named scenario reads
+  no scenario file: the file reader (pydantic models) is not imported.
 """
 
 from __future__ import annotations
@@ -204,3 +205,23 @@ def test_the_key_is_equal_exactly_when_the_structure_is(a, b, dtypes):
     db = warm.structure_digest((np.ones(b[0]), np.zeros(b[1])), ("k",), dtypes[1])
     assert (da == db) == (a == b and dtypes[0] == dtypes[1])
     assert warm.structure_digest((np.ones(a[0]), np.zeros(a[1])), ("other",), dtypes[0]) != da
+
+
+def test_a_named_scenario_does_not_import_the_file_reader():
+    code = (
+        "import sys\n"
+        "import jax\n"
+        "jax.config.update('jax_enable_x64', True)\n"
+        "from vtolpc.cli.config import resolve_scenario\n"
+        "import vtolpc.cli.simulate, vtolpc.analysis.laws, vtolpc.sim.simulate\n"
+        "sc, settings = resolve_scenario('paper-case1')\n"
+        "assert settings is None and sc.name == 'paper-case1'\n"
+        "print('vtolpc.scenarios.toml_file' in sys.modules)\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.strip() == "False"
+    from vtolpc.scenarios import load_scenario_file
+    from vtolpc.scenarios.toml_file import load_scenario_file as reader
+
+    assert load_scenario_file is reader  # still importable from the package, on first use

@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from vtolpc.scenarios.library import FIGURE3_CASES, Scenario, UnknownScenario, figure3_trajectories, get_scenario
-from vtolpc.scenarios.toml_file import ScenarioFileError, SimulationSettings, load_scenario_file, scenario_toml
+from vtolpc.scenarios.settings import ScenarioFileError, SimulationSettings
 
 __all__ = [
     "resolve_scenario",
@@ -30,6 +30,8 @@ def resolve_scenario(name_or_path: str) -> tuple[Scenario, SimulationSettings | 
     unknown scenario or the bad field of the file.
     """
     if name_or_path.lower().endswith(".toml") or Path(name_or_path).is_file():
+        from vtolpc.scenarios.toml_file import load_scenario_file  # pydantic: only for a file
+
         return load_scenario_file(name_or_path)
     try:
         return get_scenario(name_or_path), None
@@ -39,6 +41,8 @@ def resolve_scenario(name_or_path: str) -> tuple[Scenario, SimulationSettings | 
 
 def show_scenario(name: str) -> str:
     """The documented TOML example of a built-in scenario (``vtolpc scenarios --show NAME``)."""
+    from vtolpc.scenarios.toml_file import scenario_toml
+
     try:
         return scenario_toml(name)
     except UnknownScenario as exc:

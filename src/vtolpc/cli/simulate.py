@@ -116,7 +116,7 @@ def _scenario_or_file(scenario: str | None, config: Path | None):
 
 def _settings(file_settings, t_final, dt, control, control_rate, seed, delay):
     """Command-line options override the scenario file's [simulation] table, which overrides the defaults."""
-    from vtolpc.scenarios.toml_file import SimulationSettings
+    from vtolpc.scenarios.settings import SimulationSettings
 
     base = file_settings if file_settings is not None else SimulationSettings()
     pick = lambda given, default: default if given is None else given  # noqa: E731

@@ -9,6 +9,8 @@ files (TOML) describe the same in text.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from vtolpc.scenarios.library import (
     FIGURE3_CASES,
     SCENARIOS,
@@ -18,13 +20,23 @@ from vtolpc.scenarios.library import (
     get_scenario,
     scenario_names,
 )
-from vtolpc.scenarios.toml_file import (
-    ScenarioFileError,
-    SimulationSettings,
-    load_scenario_file,
-    parse_scenario_toml,
-    scenario_toml,
-)
+from vtolpc.scenarios.settings import ScenarioFileError, SimulationSettings
+
+if TYPE_CHECKING:
+    from vtolpc.scenarios.toml_file import load_scenario_file, parse_scenario_toml, scenario_toml
+
+# The file reader (pydantic) is imported on first use (PEP 562): naming a built-in scenario
+# does not pay for it.
+_FILE_READER = ("load_scenario_file", "parse_scenario_toml", "scenario_toml")
+
+
+def __getattr__(name: str):
+    if name in _FILE_READER:
+        from vtolpc.scenarios import toml_file
+
+        return getattr(toml_file, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "Scenario",

@@ -24,7 +24,6 @@ User-function disturbances (:class:`FunctionDisturbance`) cannot be written in a
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import tomllib
 from pathlib import Path
@@ -47,14 +46,11 @@ from vtolpc.model.disturbances import (
 from vtolpc.model.target import Target
 from vtolpc.model.vehicle import State, Vehicle
 from vtolpc.scenarios.library import Scenario, get_scenario
+from vtolpc.scenarios.settings import ScenarioFileError, SimulationSettings
 from vtolpc.sim.simulate import SimulationConfig
 from vtolpc.validation import SEED_BOUND
 
 __all__ = ["load_scenario_file", "scenario_toml", "ScenarioFileError", "SimulationSettings", "parse_scenario_toml"]
-
-
-class ScenarioFileError(ValueError):
-    """A scenario file that cannot be read or is invalid; the message names the field."""
 
 
 NonNeg = Annotated[float, Field(ge=0)]
@@ -177,22 +173,6 @@ class _File(_Model):
     disturbance: list[_Disturbance] = []
     measurement: _Measurement | None = None
     actuator: _Actuator | None = None
-
-
-@dataclasses.dataclass(frozen=True)
-class SimulationSettings:
-    """The ``[simulation]`` table: keyword arguments of :func:`vtolpc.simulate` (with the
-    scenario's ``t_final``); :meth:`kwargs` returns them."""
-
-    t_final: float = 30.0
-    dt: float = 1e-3
-    control: str = "continuous"
-    control_rate: float | None = None
-    seed: int = 0
-    delay: bool = False
-
-    def kwargs(self) -> dict:
-        return dataclasses.asdict(self)
 
 
 def _loc(loc) -> str:
