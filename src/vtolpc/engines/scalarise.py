@@ -824,7 +824,7 @@ def _leaf_layout(avals, float_dtype, what):
     return layout
 
 
-def scalarize(closed_jaxpr, float_dtype, params=()):
+def scalarize(closed_jaxpr, float_dtype, params=(), *, fold_zero_params: bool = True):
     """Scalarise a loop body ``carry -> (carry, logs)``: a closed jaxpr whose first outputs match
     its inputs (the new carry) and whose other outputs, if any, are logged at every iteration.
 
@@ -838,6 +838,8 @@ def scalarize(closed_jaxpr, float_dtype, params=()):
     ``p0, p1, ...``, from :func:`vtolpc.engines.native.param_vector`), except an exact zero, which is folded (a diagonal
     gain's zeros cost nothing); integer and boolean parameters are folded. So one kernel serves
     every value of the gains with the same zero pattern (:func:`vtolpc.engines.native.structure_key`).
+    With ``fold_zero_params=False`` every float parameter is read at run time, zeros included
+    (the C99 export, whose parameters are tuned after it is generated: :mod:`vtolpc.engines.emit_c`).
     """
     prog = Program(float_dtype)
     jaxpr = closed_jaxpr.jaxpr
@@ -848,7 +850,7 @@ def scalarize(closed_jaxpr, float_dtype, params=()):
         arr = np.asarray(value, dtype=v.aval.dtype)
         elems = np.empty(arr.size, dtype=object)
         for j, x in enumerate(arr.reshape(-1)):
-            if arr.dtype == prog.float_dtype and x != 0:
+            if arr.dtype == prog.float_dtype and (x != 0 or not fold_zero_params):
                 name = f"p{count}"
                 count += 1
                 prog.kind[name] = "f"
