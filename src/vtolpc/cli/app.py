@@ -11,6 +11,7 @@ from vtolpc.cli.animate import animate
 from vtolpc.cli.bench import bench
 from vtolpc.cli.cache import cache_app
 from vtolpc.cli.compare import compare_command, controllers_command
+from vtolpc.cli.export import export
 from vtolpc.cli.compare_laws import compare_laws
 from vtolpc.cli.figure3 import figure3
 from vtolpc.cli.report import report
@@ -48,6 +49,7 @@ for _name, _command in (
     ("verify", verify_command),
     ("animate", animate),
     ("report", report),
+    ("export", export),
 ):
     app.command(_name, epilog=EPILOG)(_command)
 app.add_typer(cache_app, name="cache")

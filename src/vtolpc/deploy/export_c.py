@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import re
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -37,7 +38,7 @@ from vtolpc.geometry.rotations import rotation_from_quaternion
 from vtolpc.model.vehicle import State
 from vtolpc.validation import require_x64
 
-__all__ = ["CExport", "CField", "PRECISIONS", "check_prefix", "export_c"]
+__all__ = ["CExport", "CField", "PRECISIONS", "check_prefix", "export_c", "param_values"]
 
 PRECISIONS = ("float64", "float32")
 _IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
@@ -95,25 +96,42 @@ class CExport:
     n_statements: int
 
     def write(self, out_dir: str | os.PathLike) -> list[Path]:
-        """Write ``<prefix>.h`` and ``<prefix>.c`` into ``out_dir`` (created if missing), each to a
-        temporary file renamed into place: a failure leaves no half-written file behind."""
+        """Write ``<prefix>.h`` and ``<prefix>.c`` into ``out_dir``; nothing half-written is left
+        behind: a new directory is filled under a temporary name and renamed into place, and into
+        an existing one each file goes to a temporary file renamed over it."""
         out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
+        files = ((f"{self.prefix}.h", self.header), (f"{self.prefix}.c", self.source))
+        if not out.exists():
+            out.parent.mkdir(parents=True, exist_ok=True)
+            tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
+            try:
+                for name, text in files:
+                    (tmp / name).write_text(text)
+                tmp.chmod(0o777 & ~_umask())
+                os.rename(tmp, out)
+            except BaseException:
+                shutil.rmtree(tmp, ignore_errors=True)
+                raise
+            return [out / name for name, _ in files]
         paths = []
-        for suffix, text in ((".h", self.header), (".c", self.source)):
-            path = out / f"{self.prefix}{suffix}"
-            fd, tmp = tempfile.mkstemp(prefix=f".{self.prefix}", suffix=suffix, dir=out)
+        for name, text in files:
+            fd, tmp_name = tempfile.mkstemp(prefix=f".{name}-", dir=out)
             try:
                 with os.fdopen(fd, "w") as fh:
                     fh.write(text)
-                os.replace(tmp, path)
+                os.chmod(tmp_name, 0o666 & ~_umask())
+                os.replace(tmp_name, out / name)
             except BaseException:
-                Path(tmp).unlink(missing_ok=True)
-                for done in paths:
-                    done.unlink(missing_ok=True)
+                Path(tmp_name).unlink(missing_ok=True)
                 raise
-            paths.append(path)
+            paths.append(out / name)
         return paths
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def check_prefix(prefix: str) -> str:
@@ -198,11 +216,7 @@ def export_c(
     dtype = np.dtype(precision)
     T, TI, _ = c_types(dtype)
     p = int(controller.integral_dim)
-    tree = jax.tree_util.tree_map(
-        lambda a: np.asarray(a, dtype) if np.issubdtype(np.asarray(a).dtype, np.floating) else a,
-        (controller, np.asarray(period, dtype)),
-    )
-    with_paths, treedef = jax.tree_util.tree_flatten_with_path(tree)
+    with_paths, treedef = _params_tree(controller, period, dtype)
     leaves = [np.asarray(a) for _, a in with_paths]
     params = _param_fields(with_paths, dtype)
     inputs = (
@@ -262,6 +276,25 @@ def export_c(
     header = _header(prefix, T, params, inputs, outputs, p, controller, name, precision, gains, fn.n_statements)
     source = _source(prefix, T, TI, params, inputs, outputs, fn, quat)
     return CExport(prefix, precision, header, source, params, inputs, outputs, fn.n_statements)
+
+
+def _params_tree(controller, period, dtype):
+    """The traced parameters ``(controller, period)``, float leaves cast to ``dtype``, with paths."""
+    tree = jax.tree_util.tree_map(
+        lambda a: np.asarray(a, dtype) if np.issubdtype(np.asarray(a).dtype, np.floating) else a,
+        (controller, np.asarray(period, dtype)),
+    )
+    return jax.tree_util.tree_flatten_with_path(tree)
+
+
+def param_values(controller: AbstractController, *, precision: str = "float64", period: float = 0.002) -> np.ndarray:
+    """The ``<prefix>_params`` struct of ``controller`` as a flat array, in field order: the
+    parameters of an export of a controller of the same structure (another scenario's target or
+    nominal vehicle, other gains) without generating it again."""
+    dtype = np.dtype(precision)
+    with_paths, _ = _params_tree(controller, period, dtype)
+    fields = _param_fields(with_paths, dtype)
+    return np.concatenate([np.asarray(f.default, dtype) for f in fields])
 
 
 def _param_fields(with_paths, dtype) -> tuple[CField, ...]:
