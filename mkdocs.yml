@@ -43,6 +43,7 @@ nav:
       - Verify almost-global stability: how-to/verify.md
       - Scenario files: how-to/scenario-files.md
       - The native engine and its cache: how-to/native-engine.md
+      - Export a controller as C99: how-to/export-c.md
       - Animate a run: how-to/animate.md
   - Verify, decisions and measurements: verify-decisions.md
   - Conventions, errata and design: design.md

@@ -95,6 +95,9 @@ _EXPORTS = {
     "comparison_metrics": "vtolpc.analysis",
     "comparison_table": "vtolpc.analysis",
     "compile_feedback": "vtolpc.deploy",
+    "export_c": "vtolpc.deploy",
+    "CompiledExport": "vtolpc.deploy",
+    "ExportedController": "vtolpc.deploy",
     "controller_summary": "vtolpc.control",
     "exp_so3": "vtolpc.geometry",
     "extract_attitude": "vtolpc.control",
@@ -217,7 +220,7 @@ if TYPE_CHECKING:
         hover_deficit,
         reference_jet,
     )
-    from vtolpc.deploy import compile_feedback
+    from vtolpc.deploy import CompiledExport, ExportedController, compile_feedback, export_c
     from vtolpc.geometry import (
         check_rotation,
         exp_so3,

@@ -11,8 +11,8 @@ from vtolpc.cli.animate import animate
 from vtolpc.cli.bench import bench
 from vtolpc.cli.cache import cache_app
 from vtolpc.cli.compare import compare_command, controllers_command
-from vtolpc.cli.export import export
 from vtolpc.cli.compare_laws import compare_laws
+from vtolpc.cli.export import export
 from vtolpc.cli.figure3 import figure3
 from vtolpc.cli.report import report
 from vtolpc.cli.scenarios import scenarios

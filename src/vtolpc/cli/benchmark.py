@@ -15,6 +15,9 @@
     ``*_speedup_vs_xla`` the ratio) and ``*_kernel_steps_per_s`` times XLA's jitted scan alone.
 ``controller_call_us``
     Median time of one jitted controller evaluation called from Python with NumPy inputs.
+``export_call_ns``
+    Median time of one call of the controller's float64 C export, timed in C
+    (:mod:`vtolpc.deploy.export_bench`).
 ``baseline``
     An adaptive SciPy DOP853 integration (``rtol = atol = 1e-9``) of the same closed loop, with
     the feedback and rigid-body equations jitted and called from Python: the reference
@@ -37,6 +40,7 @@ import numpy as np
 import vtolpc.engines as engines
 from vtolpc import __version__
 from vtolpc.cache import compilation_cache_disabled
+from vtolpc.deploy.export_bench import export_call_row
 from vtolpc.engines.toolchain import forced_isa, machine_isas, toolchain_record
 from vtolpc.model.vehicle import State, check_state, rigid_body_rates
 from vtolpc.scenarios.library import get_scenario
@@ -53,6 +57,7 @@ TARGETS = {
     "digital_steps_per_s": (">=", 200_000.0),
     "compile_s": ("<", 5.0),
     "controller_call_us": ("<", 50.0),
+    "export_call_ns": ("<", 2_000.0),
     "batch_vehicle_steps_per_s_at_1000": (">=", 3_000_000.0),
     "batch_float32_vehicle_steps_per_s_at_1000": (">=", 3_000_000.0),
 }
@@ -282,6 +287,8 @@ def run_benchmark(
     result["controller_call_plain_jit_us"] = statistics.median(plain) / 1e3
     result["controller_call_us"] = statistics.median(calls) / 1e3
     result["controller_call_us_p90"] = float(np.percentile(calls, 90)) / 1e3
+    say("timing one call of the float64 C export (vtolpc export; clock_gettime in C) ...")
+    result.update(export_call_row(ctl, sc.initial))
 
     # --- reference adaptive integration --------------------------------------------------
     if baseline:

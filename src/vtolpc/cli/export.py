@@ -46,22 +46,42 @@ def export(
     out: Annotated[Path, typer.Option("--out", help="Directory for <prefix>.h and <prefix>.c (created if missing).")],
     scenario: Annotated[
         str | None,
-        typer.Option("--scenario", help="Scenario whose nominal vehicle and target the controller is built for. Default: paper-case1.", show_default=False),
+        typer.Option(
+            "--scenario",
+            help="Scenario whose nominal vehicle and target the controller is built for. Default: paper-case1.",
+            show_default=False,
+        ),
     ] = None,
     config: Annotated[
         Path | None,
-        typer.Option("--config", help="Scenario file (TOML) instead of --scenario; its control_rate is the default period.", show_default=False),
+        typer.Option(
+            "--config",
+            help="Scenario file (TOML) instead of --scenario; its control_rate is the default period.",
+            show_default=False,
+        ),
     ] = None,
     precision: Annotated[
-        str, typer.Option("--precision", help="'float64' (double) or 'float32' (float literals and the f functions of <math.h>, for an FPU without double).")
+        str,
+        typer.Option(
+            "--precision",
+            help="'float64' (double) or 'float32' (float literals and the f functions of <math.h>, for an FPU without double).",
+        ),
     ] = "float64",
     prefix: Annotated[
         str | None,
-        typer.Option("--prefix", help="Prefix of the files and of every C name (a C identifier). Default: vtolpc_<controller>.", show_default=False),
+        typer.Option(
+            "--prefix",
+            help="Prefix of the files and of every C name (a C identifier). Default: vtolpc_<controller>.",
+            show_default=False,
+        ),
     ] = None,
     control_rate: Annotated[
         float | None,
-        typer.Option("--control-rate", help="Controller rate in Hz: the default period T_s = 1/rate of the controller-state update. Default: the scenario file's, else 500.", show_default=False),
+        typer.Option(
+            "--control-rate",
+            help="Controller rate in Hz: the default period T_s = 1/rate of the controller-state update. Default: the scenario file's, else 500.",
+            show_default=False,
+        ),
     ] = None,
 ):
     """Export a controller as a dependency-free C99 function: DIR/<prefix>.h and DIR/<prefix>.c.
@@ -71,7 +91,7 @@ def export(
     from vtolpc.analysis.comparison import build_comparison_controller
     from vtolpc.cli.config import resolve_scenario
     from vtolpc.control.registry import CONTROLLERS
-    from vtolpc.deploy.export_c import check_prefix, export_c
+    from vtolpc.deploy.c_export import check_prefix, export_c
     from vtolpc.engines import NativeUnsupported
 
     if controller not in CONTROLLERS:

@@ -1,4 +1,4 @@
-"""A C99 export (:func:`vtolpc.deploy.export_c.export_c`) compiled and called from Python.
+"""A C99 export (:func:`vtolpc.deploy.c_export.export_c`) compiled and called from Python.
 
 For checking an export against JAX and in the loop, and for timing it: the export is compiled
 with the strict flags a flight stack would use (:data:`STRICT_FLAGS`) into a shared library,
@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vtolpc.deploy.export_c import CExport
+from vtolpc.deploy.c_export import CExport
 
 __all__ = ["STRICT_FLAGS", "CompiledExport", "c_compiler"]
 
@@ -91,8 +91,8 @@ class CompiledExport:
         if cc is None:
             raise RuntimeError("no C compiler found: set CC or install cc, gcc or clang")
         self.export = export
-        self._tmp = None if directory is not None else tempfile.TemporaryDirectory(prefix="vtolpc-export-")
-        d = Path(directory if directory is not None else self._tmp.name)
+        self._tmp = tempfile.TemporaryDirectory(prefix="vtolpc-export-") if directory is None else None
+        d = Path(self._tmp.name if self._tmp is not None else directory)
         export.write(d)
         P = export.prefix
         (d / f"{P}_driver.c").write_text(_DRIVER.replace("@P@", P))

@@ -21,7 +21,7 @@ import numpy as np
 
 from vtolpc.control.composition import AbstractController, ControlOutput
 from vtolpc.deploy.c_binding import CompiledExport
-from vtolpc.deploy.export_c import param_values
+from vtolpc.deploy.c_export import param_values
 from vtolpc.model.target import Target
 from vtolpc.model.vehicle import State, Vehicle
 
@@ -41,7 +41,7 @@ class ExportedController(AbstractController):
         The controller the export was generated from (nominal vehicle, target, initial state).
     compiled : CompiledExport
         Its compiled export (or that of any controller of the same structure): the parameters
-        are ``source``'s (:func:`~vtolpc.deploy.export_c.param_values`), passed at run time, so
+        are ``source``'s (:func:`~vtolpc.deploy.c_export.param_values`), passed at run time, so
         one compiled loop serves every scenario.
 
     Notes

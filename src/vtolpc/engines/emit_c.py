@@ -125,7 +125,9 @@ def _translate(text: str, prog: Program, prefix: str, used_helpers: set[str]) ->
     for m in _BITCAST.finditer(text):
         want, name = m.group(1), m.group(2)
         if (want == "V") != (prog.kind.get(name) == "f"):
-            raise NativeUnsupported("bitcast_convert_type (a float read as the bits of an integer) has no portable C99 form")
+            raise NativeUnsupported(
+                "bitcast_convert_type (a float read as the bits of an integer) has no portable C99 form"
+            )
     for fn in _LANE_FN.findall(text):
         if fn in _REFUSED:
             raise NativeUnsupported(f"primitive {_REFUSED[fn]} has no C99 library function")

@@ -1,0 +1,296 @@
+"""The C99 export (``vtolpc export``): compiled with strict flags, compared with the JAX controller.
+
+Every registered controller is exported once per module (float64), compiled with
+``cc -std=c99 -Wall -Wextra -Werror -pedantic -O2`` and loaded with ctypes; the C step is
+compared with the JAX controller on random states with upside-down and near-singular attitudes
+(a rotation by pi, by pi - 1e-7 and the identity about random axes). Bounds: float64 1e-12
+relative to each output field's size; float32 1e-4 relative (thrust and torque: each element of
+the error vector against the field's largest element, the thrust against |Td|, of which it is a
+projection for the baselines), the accumulated rounding of ~1,000 float32 operations with unit
+roundoff 6e-8 and the condition of the reference jet, measured below 1e-4 over 10,000 states.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import shutil
+import subprocess
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+import vtolpc
+from _cli_support import assert_one_line_error, cache_dir, invoke  # noqa: F401  (cache_dir: an autouse fixture)
+from vtolpc.analysis.comparison import build_comparison_controller
+from vtolpc.control.registry import CONTROLLERS
+from vtolpc.deploy.c_binding import STRICT_FLAGS, CompiledExport, c_compiler
+from vtolpc.deploy.c_export import check_prefix, export_c, param_values
+from vtolpc.engines import NativeUnsupported
+from vtolpc.engines.emit_c import emit_c
+from vtolpc.engines.scalarise import scalarize
+from vtolpc.geometry.rotations import exp_so3, random_rotation, rotation_from_quaternion
+from vtolpc.model.vehicle import State
+from vtolpc.sim.batch import cast_floats
+
+pytestmark = pytest.mark.skipif(c_compiler() is None, reason="no C compiler (cc, gcc or clang) on the PATH")
+
+ARM_CC = shutil.which("arm-none-eabi-gcc")
+ARM_FLAGS = ("-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-O2")
+FIELDS = ("thrust", "torque", "Td", "Rr", "wr", "wr_dot", "z_dot")
+
+
+def states(n: int, p: int, seed: int):
+    """``(x, v, R, w, z)``: random states, a quarter of them with the attitudes a controller finds
+    hardest (upside down: rotations by pi; within 1e-7 of it; the identity)."""
+    rng = np.random.default_rng(seed)
+    R = np.array(random_rotation(jax.random.PRNGKey(seed), (n,)))
+    axes = rng.normal(size=(n, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    k = n // 12
+    for j, angle in enumerate((np.pi, np.pi - 1e-7, 0.0)):
+        idx = slice(j * k, (j + 1) * k)
+        R[idx] = np.asarray(jax.vmap(exp_so3)(jnp.asarray(angle * axes[idx])))
+    x = rng.normal(0, 3, (n, 3))
+    v = rng.normal(0, 2, (n, 3))
+    w = rng.normal(0, 2, (n, 3))
+    return x, v, R, w, rng.normal(0, 0.5, (n, p))
+
+
+CHUNK = 500  # the JAX reference runs in chunks of one size: one compilation per controller structure
+
+
+@jax.jit
+def _reference(ctl, rows):
+    return jax.vmap(lambda q: ctl(State(q[0:3], q[3:6], q[6:15].reshape(3, 3), q[15:18]), q[18:]))(rows)
+
+
+def jax_outputs(ctl, rows, dtype):
+    """The JAX controller (cast to ``dtype``) at the input rows."""
+    c = cast_floats(ctl, dtype)
+    chunks = [_reference(c, jnp.asarray(rows[i : i + CHUNK], dtype)) for i in range(0, len(rows), CHUNK)]
+    return jax.tree_util.tree_map(lambda *a: np.concatenate(a), *chunks)
+
+
+def relative_errors(out, ref, n):
+    """Per field: the largest error of a state over the size of that state's field (its largest
+    element, at least 1 in SI units: a relative and an absolute tolerance, as ``np.allclose``; a
+    reference rate far below 1 rad/s is the difference of larger terms and is held absolutely)."""
+    errs = {}
+    for name in FIELDS:
+        if name not in out:
+            continue
+        a = out[name].reshape(n, -1).astype(float)
+        b = np.asarray(getattr(ref, name), float).reshape(n, -1)
+        scale = np.max(np.abs(b), axis=1)
+        if name == "thrust":
+            scale = np.maximum(scale, np.linalg.norm(np.asarray(ref.Td, float), axis=1))
+        errs[name] = float(np.max(np.max(np.abs(a - b), axis=1) / np.maximum(scale, 1.0)))
+    return errs
+
+
+@pytest.fixture(scope="module")
+def compiled(tmp_path_factory):
+    """Every registered controller, exported (float64) and compiled once."""
+    out = {}
+    for name in CONTROLLERS:
+        ctl = build_comparison_controller(name, "paper-case1")
+        ex = export_c(ctl, name=name, prefix="ctl_" + name.replace("-", "_"))
+        out[name] = (ctl, CompiledExport(ex, tmp_path_factory.mktemp(name)))
+    return out
+
+
+@pytest.fixture(scope="module")
+def paper32(tmp_path_factory):
+    ctl = build_comparison_controller("paper", "paper-case1")
+    ex = export_c(ctl, name="paper", precision="float32", prefix="paper32")
+    return ctl, ex, CompiledExport(ex, tmp_path_factory.mktemp("paper32"))
+
+
+def check_against_jax(ctl, lib, n, seed, bound, fields=FIELDS):
+    p = ctl.integral_dim
+    rows = lib.pack(*states(n, p, seed))
+    out, rc = lib(rows)
+    assert np.all(rc == 0), np.bincount(rc)
+    errs = relative_errors(out, jax_outputs(ctl, rows, lib.dtype), n)
+    assert all(errs[f] <= bound for f in fields if f in errs), errs
+    return rows, out
+
+
+@pytest.mark.parametrize("name", list(CONTROLLERS))
+def test_float64_export_equals_jax(compiled, name):
+    ctl, lib = compiled[name]
+    rows, out = check_against_jax(ctl, lib, CHUNK, 1, 1e-12)
+    if ctl.integral_dim:  # the controller state moves by one forward-Euler step of the period
+        z = rows[:, 18:]
+        np.testing.assert_array_equal(out["z_next"], z + 0.002 * out["z_dot"])
+
+
+def test_float32_export_within_bound(paper32):
+    ctl, ex, lib = paper32
+    check_against_jax(ctl, lib, CHUNK, 2, 1e-4, ("thrust", "torque"))
+
+
+@pytest.mark.slow
+def test_every_export_on_10000_states(compiled, paper32):
+    for ctl, lib in compiled.values():
+        check_against_jax(ctl, lib, 10_000, 3, 1e-12)
+    ctl, _, lib32 = paper32
+    check_against_jax(ctl, lib32, 10_000, 4, 1e-4, ("thrust", "torque"))
+
+
+def test_parameters_are_read_at_run_time(compiled):
+    """Other gains and another target through the params struct equal a controller built with them."""
+    ctl, lib = compiled["paper"]
+    other = eqx.tree_at(lambda c: (c.pmpc.K1, c.target.position), ctl, (ctl.pmpc.K1 * 1.7, jnp.array([1.0, -2.0, 0.5])))
+    rows = lib.pack(*states(CHUNK, 0, 5))
+    out, rc = lib(rows, param_values(other))
+    assert np.all(rc == 0)
+    errs = relative_errors(out, jax_outputs(other, rows, np.float64), CHUNK)
+    assert max(errs.values()) <= 1e-12, errs
+
+
+@given(
+    where=st.integers(0, 17),
+    bad=st.sampled_from([np.nan, np.inf, -np.inf]),
+    field=st.sampled_from(["input", "param"]),
+)
+def test_non_finite_input_gives_a_code_and_zero_outputs(compiled, where, bad, field):
+    ctl, lib = compiled["nested-integral"]
+    rows = lib.pack(*states(1, ctl.integral_dim, 6))
+    params = lib.default_params.copy()
+    if field == "input":
+        rows[0, where] = bad
+    else:
+        params[where] = bad
+    out, rc = lib(rows, params)
+    assert rc[0] == (1 if field == "input" else 2)
+    for value in out.values():
+        assert np.all(value == 0)
+
+
+def test_non_finite_result_gives_code_3(compiled):
+    """A zero mass gives an infinite thrust direction: code 3, outputs zero."""
+    ctl, lib = compiled["paper"]
+    params = param_values(eqx.tree_at(lambda c: c.vehicle.mass, ctl, jnp.asarray(0.0)))
+    out, rc = lib(lib.pack(*states(1, 0, 7)), params)
+    assert rc[0] == 3 and all(np.all(v == 0) for v in out.values())
+
+
+def test_quaternion_to_rotation_equals_jax(tmp_path):
+    """The generated scalar-first quaternion map against vtolpc's, unnormalised quaternions included."""
+    ex = export_c(build_comparison_controller("linear-pd", "paper-case1"), prefix="q")
+    lib = CompiledExport(ex, tmp_path)
+    fn = lib._lib.q_rotation_from_quaternion
+    fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+    rng = np.random.default_rng(8)
+    for q in [*rng.normal(size=(50, 4)) * 3, np.array([0.0, 1.0, 0.0, 0.0])]:
+        R = np.zeros((3, 3))
+        assert fn(q.ctypes.data, R.ctypes.data) == 0
+        np.testing.assert_allclose(R, np.asarray(rotation_from_quaternion(q)), rtol=0, atol=1e-15)
+    for q in (np.zeros(4), np.array([1.0, np.nan, 0.0, 0.0])):
+        R = np.ones((3, 3))
+        assert fn(q.ctypes.data, R.ctypes.data) == 1 and np.all(R == 0)
+
+
+def test_float32_source_has_no_double(paper32, tmp_path):
+    """No double type, literal or function: the source compiles under -Wdouble-promotion -Werror."""
+    _, ex, _ = paper32
+    assert "double" not in ex.source and "double" not in ex.header
+    ex.write(tmp_path)
+    cmd = [c_compiler(), *STRICT_FLAGS, "-Wdouble-promotion", "-Wfloat-conversion", "-c", str(tmp_path / "paper32.c")]
+    subprocess.run(cmd + ["-o", str(tmp_path / "p.o")], check=True, capture_output=True)
+
+
+@pytest.mark.skipif(ARM_CC is None, reason="arm-none-eabi-gcc not installed (Debian package gcc-arm-none-eabi)")
+def test_cortex_m4_build_has_no_double_operation(paper32, tmp_path):
+    """The float32 export cross-compiles for a Cortex-M4F with no double-precision helper call,
+    under 16 KiB of code and 4,000 floating-point instructions."""
+    _, ex, _ = paper32
+    ex.write(tmp_path)
+    obj = tmp_path / "paper32.o"
+    subprocess.run(
+        [ARM_CC, *STRICT_FLAGS[:-1], *ARM_FLAGS, "-c", str(tmp_path / "paper32.c"), "-o", str(obj)], check=True
+    )
+    symbols = subprocess.run(["arm-none-eabi-nm", str(obj)], check=True, capture_output=True, text=True).stdout
+    assert "__aeabi_d" not in symbols and "sqrtf" in symbols
+    assert not any(s.split()[-1] in ("sqrt", "tanh", "exp", "sin", "cos") for s in symbols.splitlines())
+    sizes = subprocess.run(["arm-none-eabi-size", "-A", str(obj)], check=True, capture_output=True, text=True).stdout
+    text = int(next(line.split()[1] for line in sizes.splitlines() if line.startswith(".text")))
+    asm = subprocess.run(
+        ["arm-none-eabi-objdump", "-d", "--no-show-raw-insn", str(obj)], check=True, capture_output=True, text=True
+    ).stdout
+    mnemonics = [line.split("\t")[1].split()[0] for line in asm.splitlines() if line.count("\t") >= 1 and ":\t" in line]
+    fp = [m for m in mnemonics if m.startswith("v")]
+    assert not any(m.endswith(".f64") for m in fp)
+    assert text < 16 * 1024 and len(fp) < 4000, (text, len(fp))
+
+
+def test_an_unsupported_primitive_is_named():
+    """A program with the inverse error function (no C99 function) is refused, naming it."""
+    closed = jax.make_jaxpr(lambda a, b: [a, jax.scipy.special.erfinv(a)])(np.zeros(1), np.zeros(1))
+    prog, _, flat, _, _ = scalarize(closed, np.float64)
+    with pytest.raises(NativeUnsupported, match="erf_inv"):
+        emit_c(prog, flat[1:], inputs=["a"], params=[], targets=["b"], prefix="x_")
+
+
+@pytest.mark.parametrize("prefix", ["1abc", "a-b", "int", "__x", "_Abc", "", "x" * 41])
+def test_bad_prefix_is_refused(prefix):
+    with pytest.raises(ValueError, match="prefix"):
+        check_prefix(prefix)
+
+
+@pytest.mark.slow
+def test_software_in_the_loop_equals_jax_trajectory(compiled):
+    """The exported float64 C flies the digital loop (500 Hz) on the paper's cases: its
+    trajectory equals the JAX controller's to 1e-9 m."""
+    from vtolpc.deploy.sil import ExportedController
+    from vtolpc.scenarios.library import get_scenario
+
+    _, lib = compiled["paper"]
+    for case in ("paper-case1", "paper-case2"):
+        sc = get_scenario(case)
+        ctl = build_comparison_controller("paper", sc)
+        kw = dict(plant=sc.vehicle, t_final=1.0, dt=0.002, control="digital", control_rate=500.0)
+        sil = vtolpc.simulate(ExportedController(ctl, lib), sc.initial, engine="xla", **kw)
+        ref = vtolpc.simulate(ctl, sc.initial, **kw)
+        assert np.max(np.abs(sil.x - ref.x)) <= 1e-9
+        assert np.max(np.abs(sil.R - ref.R)) <= 1e-9
+
+
+def test_cli_writes_the_two_files(tmp_path):
+    out = tmp_path / "gen"
+    result = invoke("export", "nested-integral", "--out", out, "--prefix", "ni", "--precision", "float32")
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in out.iterdir()) == ["ni.c", "ni.h"]
+    header = (out / "ni.h").read_text()
+    assert "ni_params" in header and "NI_PARAMS_DEFAULT" in header and "NestedSaturationIntegral" in header
+
+
+@pytest.mark.parametrize(
+    ("args", "words"),
+    [
+        (("nope",), ("unknown controller", "paper")),
+        (("paper", "--prefix", "9x"), ("--prefix", "C identifier")),
+        (("paper", "--precision", "half"), ("--precision",)),
+        (("paper", "--scenario", "nowhere"), ("nowhere",)),
+        (("paper", "--scenario", "paper-case1", "--config", "x.toml"), ("not both",)),
+        (("paper", "--control-rate", "0"), ("--control-rate",)),
+    ],
+)
+def test_cli_bad_input(tmp_path, args, words):
+    out = tmp_path / "gen"
+    assert_one_line_error(invoke("export", *args, "--out", out), 2, *words)
+    assert not out.exists()
+
+
+def test_cli_unwritable_out(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    assert_one_line_error(invoke("export", "paper", "--out", blocker), 2, "not a directory")
+    assert_one_line_error(invoke("export", "paper", "--out", blocker / "sub"), 2, "cannot be written")
+    assert blocker.read_text() == ""
