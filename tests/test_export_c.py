@@ -3,11 +3,11 @@
 Every registered controller is exported once per module (float64), compiled with
 ``cc -std=c99 -Wall -Wextra -Werror -pedantic -O2`` and loaded with ctypes; the C step is
 compared with the JAX controller on random states with upside-down and near-singular attitudes
-(a rotation by pi, by pi - 1e-7 and the identity about random axes). Bounds: float64 1e-12
-relative to each output field's size; float32 1e-4 relative (thrust and torque: each element of
-the error vector against the field's largest element, the thrust against |Td|, of which it is a
-projection for the baselines), the accumulated rounding of ~1,000 float32 operations with unit
-roundoff 6e-8 and the condition of the reference jet, measured below 1e-4 over 10,000 states.
+(a rotation by pi, by pi - 1e-7 and the identity about random axes). An error is taken per state
+and field against the field's largest element, floored at 1 in SI units (``relative_errors``).
+Bounds: float64 1e-12; float32 1e-4 on thrust and torque, the accumulated rounding of ~1,000
+float32 operations (unit roundoff 6e-8) through the reference jet, measured below 1.4e-5 for
+every controller but the PX4 cascade over 10,000 states (docs/how-to/export-c.md).
 """
 
 from __future__ import annotations
@@ -294,3 +294,10 @@ def test_cli_unwritable_out(tmp_path):
     assert_one_line_error(invoke("export", "paper", "--out", blocker), 2, "not a directory")
     assert_one_line_error(invoke("export", "paper", "--out", blocker / "sub"), 2, "cannot be written")
     assert blocker.read_text() == ""
+
+
+def test_cli_help():
+    result = invoke("export", "--help")
+    assert result.exit_code == 0 and "Usage" in result.stdout
+    for word in ("issue", "SPEC", "GitHub"):
+        assert word not in result.stdout, word
