@@ -28,13 +28,16 @@ import vtolpc
 from _cli_support import assert_one_line_error, cache_dir, invoke  # noqa: F401  (cache_dir: an autouse fixture)
 from vtolpc.analysis.comparison import build_comparison_controller
 from vtolpc.control.registry import CONTROLLERS
+from vtolpc.deploy import c_export
 from vtolpc.deploy.c_binding import STRICT_FLAGS, CompiledExport, c_compiler
 from vtolpc.deploy.c_export import check_prefix, export_c, param_values
+from vtolpc.deploy.sil import ExportedController
 from vtolpc.engines import NativeUnsupported
 from vtolpc.engines.emit_c import emit_c
 from vtolpc.engines.scalarise import scalarize
 from vtolpc.geometry.rotations import exp_so3, random_rotation, rotation_from_quaternion
 from vtolpc.model.vehicle import State
+from vtolpc.scenarios.library import get_scenario
 from vtolpc.sim.batch import cast_floats
 
 pytestmark = pytest.mark.skipif(c_compiler() is None, reason="no C compiler (cc, gcc or clang) on the PATH")
@@ -248,9 +251,6 @@ def test_bad_prefix_is_refused(prefix):
 def test_software_in_the_loop_equals_jax_trajectory(compiled):
     """The exported float64 C flies the digital loop (500 Hz) on the paper's cases: its
     trajectory equals the JAX controller's to 1e-9 m."""
-    from vtolpc.deploy.sil import ExportedController
-    from vtolpc.scenarios.library import get_scenario
-
     _, lib = compiled["paper"]
     for case in ("paper-case1", "paper-case2"):
         sc = get_scenario(case)
@@ -301,3 +301,15 @@ def test_cli_help():
     assert result.exit_code == 0 and "Usage" in result.stdout
     for word in ("issue", "SPEC", "GitHub"):
         assert word not in result.stdout, word
+
+
+def test_cli_unsupported_primitive_is_named(tmp_path, monkeypatch):
+    """A controller the exporter cannot write: the primitive named, exit 2, nothing written."""
+
+    def refuse(*args, **kwargs):
+        raise NativeUnsupported("primitive le_to")
+
+    monkeypatch.setattr(c_export, "export_c", refuse)
+    out = tmp_path / "gen"
+    assert_one_line_error(invoke("export", "paper", "--out", out), 2, "cannot be exported", "le_to")
+    assert not out.exists()
