@@ -14,6 +14,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from vtolpc.control.attitude.hybrid import AbstractHybridAC
 from vtolpc.control.attitude.paper import AbstractAC
 from vtolpc.control.extraction.paper import AbstractExtraction
 from vtolpc.control.pmpc.paper import AbstractPMPC
@@ -170,6 +171,19 @@ class AbstractController(eqx.Module):
     def __call__(self, state: State, z) -> ControlOutput:
         """Evaluate the feedback at a (measured) state."""
 
+    @property
+    def hybrid(self) -> bool:
+        """Whether the controller has a logic state with a jump map (:meth:`jump`); ``False`` for a
+        purely continuous feedback."""
+        return False
+
+    def jump(self, state: State, z):
+        """The internal state after the jump map at the (measured) ``state``: ``z`` itself for a
+        continuous feedback. The simulator calls it (for a :attr:`hybrid` controller only) at each
+        plant step boundary (continuous control) or sample (digital control), before the feedback
+        is evaluated there; the last entry of a hybrid controller's ``z`` counts its jumps."""
+        return z
+
     def reference_samples(self, t) -> dict:
         """Samples of a time-varying reference at the times ``t`` (s) for a trajectory's
         diagnostics (e.g. ``x_ref``); none for a set point."""
@@ -200,8 +214,10 @@ class PositionController(AbstractController):
     -----
     Calling the controller with a (measured) :class:`State` and internal state ``z`` returns a
     :class:`ControlOutput`; ``z`` is the PMPC's integral state followed by the extraction map's
-    state, if it has one (:attr:`AbstractExtraction.state_dim`). With it the attitude error obeys
-    exactly (eq. 8) ``Rt' = Rt hat(wt)``, ``J wt' + wt x J wt = tau_d(Rt, wt)``.
+    state, if it has one (:attr:`AbstractExtraction.state_dim`), then a hybrid AC law's state
+    (:class:`~vtolpc.control.attitude.hybrid.AbstractHybridAC`: its logic variables and jump
+    counter, rate zero, changed only by :meth:`jump`). With it the attitude error obeys
+    exactly (eq. 8) ``Rt' = Rt hat(wt)``, ``J wt' + wt x J wt = tau_d(Rt, wt)`` (between jumps).
     """
 
     pmpc: AbstractPMPC
@@ -227,9 +243,20 @@ class PositionController(AbstractController):
         self.target = target
 
     @property
-    def integral_dim(self) -> int:
-        """``p + q``: the PMPC's integral state, then the extraction map's state."""
+    def hybrid(self) -> bool:
+        """Whether the AC law is hybrid (an :class:`AbstractHybridAC`)."""
+        return isinstance(self.attitude, AbstractHybridAC)
+
+    @property
+    def flow_dim(self) -> int:
+        """``p + q``: the PMPC's integral state, then the extraction map's state (the part of ``z``
+        that the reference and its derivatives depend on)."""
         return self.pmpc.integral_dim + self.extraction.state_dim
+
+    @property
+    def integral_dim(self) -> int:
+        """``p + q``, plus the hybrid AC law's state (logic variables and jump counter) if any."""
+        return self.flow_dim + (self.attitude.state_dim if self.hybrid else 0)
 
     def initial_integral_state(self):
         return self._initial_state(None)
@@ -239,11 +266,36 @@ class PositionController(AbstractController):
 
     def _initial_state(self, R):
         z = self.pmpc.initial_integral_state()
-        if not self.extraction.state_dim:
-            return z
-        return jnp.concatenate([z, self.extraction.initial_state(self.target, R)])
+        if self.extraction.state_dim:
+            z = jnp.concatenate([z, self.extraction.initial_state(self.target, R)])
+        if self.hybrid:
+            z = jnp.concatenate([z, self.attitude.initial_state()])
+        return z
 
     def __call__(self, state: State, z) -> ControlOutput:
+        if not self.hybrid:
+            return self._compose(state, z, self.attitude)
+        n = self.flow_dim
+        out = self._compose(state, z[:n], self.attitude.at(z[n:]))
+        return out._replace(z_dot=jnp.concatenate([out.z_dot, jnp.zeros((self.attitude.state_dim,), z.dtype)]))
+
+    def jump(self, state: State, z):
+        """``z`` with the hybrid AC law's state after its jump map at the attitude error
+        ``Rt = Rr^T R`` of the (measured) ``state`` (the jump sets depend on the attitude only, so
+        the reference's derivatives are not needed); ``z`` itself for a smooth AC law."""
+        if not self.hybrid:
+            return z
+        n = self.flow_dim
+        reference, _, _ = self._reference_and_rate()
+        _, Rr = reference(state.x, state.v, z[:n])
+        return jnp.concatenate([z[:n], self.attitude.jump(tmatmul(Rr, state.R), z[n:])])
+
+    def _compose(self, state: State, z, attitude: AbstractAC) -> ControlOutput:
+        reference, rate, stateful = self._reference_and_rate()
+        return compose(reference, rate, stateful, state, z, attitude, self.vehicle)
+
+    def _reference_and_rate(self):
+        """``(reference, rate, rate_uses_attitude)`` for :func:`compose`."""
         veh, tgt = self.vehicle, self.target
         ex, p = self.extraction, self.pmpc.integral_dim
         stateful = ex.state_dim > 0  # z = (PMPC state, extraction state)
@@ -258,7 +310,7 @@ class PositionController(AbstractController):
         def rate(xx, vv, zz, RR):
             return jnp.concatenate([pmpc_rate(xx, vv, zz[:p]), ex.state_rate(zz[p:], RR, tgt)])
 
-        return compose(reference, rate if stateful else pmpc_rate, stateful, state, z, self.attitude, veh)
+        return reference, (rate if stateful else pmpc_rate), stateful
 
 
 def compose(reference, rate, rate_uses_attitude, state: State, z, attitude: AbstractAC, vehicle: Vehicle):

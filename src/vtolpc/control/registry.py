@@ -10,7 +10,8 @@ constructor with working defaults, and nothing else in :mod:`vtolpc.control` imp
   the paper's sample laws (eqs. 9-11), which :func:`build_pmpc` builds with any saturation;
 * :data:`SATURATIONS` (Sec. VI): ``tanh`` (the paper's) and ``linear-zone``;
 * :data:`EXTRACTION_MAPS` (Def. 4.3): eq. (12) and two heading laws;
-* :data:`ATTITUDE_LAWS` (Def. 4.2): eq. (13) in gradient and printed form, Lee's and a quaternion law;
+* :data:`ATTITUDE_LAWS` (Def. 4.2): eq. (13) in gradient and printed form, Lee's and a quaternion law,
+  and two hybrid laws (synergistic potentials, hysteretic quaternion);
 * :data:`CONTROLLERS`: compositions by eq. (6) that differ from the paper's (9) + (12) + (13) in
   one module each, named by the module registries above, and two complete baselines from outside
   the architecture. :func:`build_controller` builds one from the controller's nominal vehicle
@@ -26,8 +27,10 @@ import dataclasses
 import warnings
 from collections.abc import Callable, Mapping
 
+from vtolpc.control.attitude.hysteretic import HystereticQuaternionAttitude
 from vtolpc.control.attitude.lee import LeeAttitude, QuaternionAttitude
 from vtolpc.control.attitude.paper import AbstractAC, ChaturvediAttitude
+from vtolpc.control.attitude.synergistic import SynergisticAttitude
 from vtolpc.control.baselines import LeeGeometricController, PX4Cascade
 from vtolpc.control.composition import AbstractController, PositionController
 from vtolpc.control.extraction.heading import HeadingHoldExtraction, TargetFacingExtraction
@@ -174,12 +177,16 @@ ATTITUDE_LAWS: dict[str, Callable[[], AbstractAC]] = {
     "chaturvedi-printed": lambda: ChaturvediAttitude(form="printed"),
     "lee": LeeAttitude,
     "quaternion": QuaternionAttitude,
+    "synergistic": SynergisticAttitude,
+    "hysteretic-quaternion": HystereticQuaternionAttitude,
 }
 """Name -> factory of an AC module (Def. 4.2) with default gains.
 
 ``chaturvedi`` is eq. (13) in gradient form (the erratum), ``chaturvedi-printed`` the form
 printed in the paper (``-K_R sum a_i e_i x (R e_i) - K_w w``: the same linearisation, not an exact
-gradient, so the Lyapunov identity ``V' = -w.K_w w`` fails away from ``I``)."""
+gradient, so the Lyapunov identity ``V' = -w.K_w w`` fails away from ``I``). ``synergistic`` and
+``hysteretic-quaternion`` are hybrid (a logic state with jumps, global stability:
+:mod:`vtolpc.control.attitude.hybrid`)."""
 
 
 def build_extraction(name: str) -> AbstractExtraction:
@@ -255,6 +262,14 @@ CONTROLLERS: dict[str, ControllerSpec] = {
     ),
     "quaternion-ac": ControllerSpec(
         "Paper's (9) + (12) with the smooth quaternion law tau = -k_q q_w q_v - K_w w.", attitude="quaternion"
+    ),
+    "synergistic-ac": ControllerSpec(
+        "Paper's (9) + (12) with hybrid switching among four central synergistic potentials (global, hysteresis 0.4).",
+        attitude="synergistic",
+    ),
+    "hysteretic-ac": ControllerSpec(
+        "Paper's (9) + (12) with the hysteretic quaternion law tau = -c h eps - K_w w (global, hysteresis 0.2).",
+        attitude="hysteretic-quaternion",
     ),
     "target-facing": ControllerSpec(
         "Paper's (9) + (13) with a heading that turns toward the target near hover thrust.", extraction="target-facing"

@@ -51,7 +51,7 @@ def cast_floats(tree, dtype):
 
 def _observer(controller, eps_x, cos_eps, crit):
     W, a, b = crit
-    return Summaries(controller.target.position, W, a, b, eps_x, cos_eps)
+    return Summaries(controller.target.position, W, a, b, eps_x, cos_eps, switches=controller.hybrid)
 
 
 @functools.partial(jax.jit, static_argnames=("n_steps", "substeps", "control", "delay", "noise_rate"))
@@ -102,7 +102,9 @@ def _native_params(controller, plant, dt, eps_x, cos_eps, bounds, crit, perturba
     W, a, b = crit
     f = lambda v: np.asarray(v, dtype)  # noqa: E731
     params = LoopParams(controller, plant, f(dt), f(bounds), *perturbations)
-    return params, Summaries(controller.target.position, W, f(a), f(b), f(eps_x), f(cos_eps))
+    return params, Summaries(
+        controller.target.position, W, f(a), f(b), f(eps_x), f(cos_eps), switches=controller.hybrid
+    )
 
 
 @functools.partial(jax.jit, static_argnames=("shape",))
@@ -223,7 +225,8 @@ def batch_summaries(
 
     Returns
     -------
-    dict of NumPy arrays of shape (B,), keys :data:`SUMMARY_FIELDS`.
+    dict of NumPy arrays of shape (B,), keys :data:`SUMMARY_FIELDS`, and ``switches`` (the number
+    of jumps of each sample) for a hybrid controller.
     """
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}.")
@@ -266,5 +269,5 @@ def batch_summaries(
     out = jax.device_get(out)
     return {
         k: np.asarray(out[k], np.float64 if np.issubdtype(out[k].dtype, np.floating) else out[k].dtype)
-        for k in SUMMARY_FIELDS
+        for k in SUMMARY_FIELDS + (("switches",) if controller.hybrid else ())
     }

@@ -22,6 +22,14 @@ Control modes
 
 The plant step is the RKMK4 method of :mod:`vtolpc.sim.integrate` (the attitude stays on SO(3)).
 
+Hybrid controllers
+------------------
+A controller with a logic state (``controller.hybrid``, e.g. a composition with a hybrid AC law)
+keeps it in ``z`` with zero rate; ``controller.jump(measured state, z)`` is applied at the start
+of every plant step (continuous; its four RK stages then flow with the logic held) or at every
+sample (digital), before the feedback there. Jumps are thus deterministic functions of the
+carry and the same on both engines; a continuous controller traces no jump at all.
+
 Perturbations
 -------------
 Each is optional, and one that is absent costs nothing: it adds no operation, no random key and
@@ -169,6 +177,7 @@ def closed_loop(p: LoopParams, observer, shape: LoopShape) -> Program:
     lag = actuator is not None and actuator.time_constant is not None
     substeps = shape.substeps
     perturbed = is_perturbed(disturbance, measurement, actuator, shape.delay)
+    hybrid = getattr(controller, "hybrid", False)  # a logic state with jumps (else no jump is traced)
 
     def measure(state, index, keys):
         if measurement is None:
@@ -280,14 +289,19 @@ def closed_loop(p: LoopParams, observer, shape: LoopShape) -> Program:
             summary=observer.start(state0.x.dtype),
         )
 
+    def sampled(c: Carry):
+        """Digital control: the measurement the controller sees at this sample (the previous one
+        under ``delay``) and the one taken now."""
+        now = measure(State(c.x, c.v, c.R, c.w), c.k // substeps, c.keys)
+        return (c.held if shape.delay else now), now
+
     def feedback(c: Carry, t):
         """The controller output at the state of ``c`` (time ``t``, measured as the mode says)."""
-        s = State(c.x, c.v, c.R, c.w)
         if shape.control == "continuous":
             index = sample_index(t, shape.noise_rate) if measurement is not None else None
-            return controller(measure(s, index, c.keys), c.z), None
-        now = measure(s, c.k // substeps, c.keys)
-        return controller(c.held if shape.delay else now, c.z), now
+            return controller(measure(State(c.x, c.v, c.R, c.w), index, c.keys), c.z), None
+        seen, now = sampled(c)
+        return controller(seen, c.z), now
 
     def finish(c: Carry):
         t_end = c.k * dt if perturbed else None
@@ -303,6 +317,8 @@ def closed_loop(p: LoopParams, observer, shape: LoopShape) -> Program:
             t_k = c.k * dt if perturbed else None  # float64: the same noise and gust samples whatever the state's dtype
             held = hold(t_k, c.keys)
             noise_index = sample_index(t_k, shape.noise_rate) if measurement is not None else None
+            if hybrid:  # the jump map at the step's start, from the measurement its stages see
+                c = c._replace(z=controller.jump(measure(State(c.x, c.v, c.R, c.w), noise_index, c.keys), c.z))
 
             def field(Rs, ys):
                 x, v, w, z, r, t = unpack(ys)
@@ -322,6 +338,8 @@ def closed_loop(p: LoopParams, observer, shape: LoopShape) -> Program:
     period = dt * substeps
 
     def body(c: Carry):  # type: ignore[no-redef]  # the digital loop's body, the continuous one above
+        if hybrid:  # the jump map at the sample, from the measurement the controller sees
+            c = c._replace(z=controller.jump(sampled(c)[0], c.z))
         out, now = feedback(c, None)
         z_next = c.z + period * out.z_dot
 

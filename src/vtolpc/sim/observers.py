@@ -22,6 +22,8 @@ the healthy ones only (the divergence rule of :mod:`vtolpc.sim.divergence`):
 ``final_error, final_cos``
     ``|x_N - x*|`` and ``(tr(R*^T R_N) - 1) / 2`` at the end (or at the frozen state); with the
     tilt criterion the cosine is ``(R* e3) . (R_N e3)`` (and so for ``last_violation``).
+``switches`` (hybrid controllers only, :attr:`Summaries.switches`)
+    The number of jumps of the logic state: the counter in the last entry of ``z`` at the end.
 """
 
 from __future__ import annotations
@@ -72,6 +74,8 @@ class Summaries(eqx.Module):
         ``a = 1, b = 0`` the angle between ``R e3`` and ``R* e3`` (tilt, any heading).
     eps_x : position tolerance (m).
     cos_eps : ``cos(eps_R)``, the attitude tolerance.
+    switches : bool
+        Also report ``switches`` (a hybrid controller's jump counter, the last entry of ``z``).
     """
 
     target: Any
@@ -80,6 +84,7 @@ class Summaries(eqx.Module):
     b: Any
     eps_x: Any
     cos_eps: Any
+    switches: bool = eqx.field(static=True, default=False)
 
     def cosine(self, R):
         """Cosine of the attitude error of ``R`` under the criterion."""
@@ -122,9 +127,11 @@ class Summaries(eqx.Module):
     def finish(self, acc, k, active, record, carry):
         acc, _ = self.sample(acc, k, active, record)
         x = record["x"]
+        extra = dict(switches=carry.z[-1]) if self.switches else {}
         return dict(
             acc,
             bad_step=carry.bad_step,
             final_error=jnp.sqrt(jnp.sum((x - self.target) ** 2)),
             final_cos=self.cosine(record["R"]),
+            **extra,
         )

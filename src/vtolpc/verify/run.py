@@ -440,7 +440,9 @@ def _per_sample(s: dict, cfg, vcfg: VerifyConfig) -> dict:
     ends_outside = s["last_violation"] >= n
     reason = np.where(converged, REASONS[0], np.where(ends_outside, REASONS[3], REASONS[2])).astype(object)
     reason[diverged] = [f"{REASONS[1]} at {t:.6g} s" for t in diverge_time[diverged]]
+    hybrid = {"switches": s["switches"]} if "switches" in s else {}  # a hybrid controller's jumps
     return {
+        **hybrid,
         "converged": converged,
         "diverged": diverged,
         "diverge_time": diverge_time,
@@ -474,6 +476,12 @@ _METRIC_COLUMNS = (
 
 
 _TEXT_COLUMNS = ("reason",)  # after the metrics in samples.csv
+
+
+def _switch_counts(switches) -> dict:
+    """A hybrid controller's jumps per sample: the largest, the mean and how many samples jumped."""
+    n = np.asarray(switches, float)
+    return {"max": int(n.max()), "mean": float(n.mean()), "samples_with_switches": int(np.sum(n > 0))}
 
 
 def _reason_counts(reasons) -> dict:
@@ -538,6 +546,8 @@ def _write_report(
             v = m[c][i]
             d[c] = bool(v) if c in ("converged", "diverged") else _num(v)
         d["reason"] = str(m["reason"][i])
+        if "switches" in m:
+            d["switches"] = int(m["switches"][i])
         return d
 
     # worst first: diverged (earliest first), then not converged (largest final error), then slowest settling
@@ -578,6 +588,7 @@ def _write_report(
             "min_thrust": _extreme(m["min_thrust"], np.min),
             "max_torque": _extreme(m["max_torque"], np.max),
         },
+        **({"switches": _switch_counts(m["switches"])} if "switches" in m else {}),
         **(extra or {}),
     }
     text = json.dumps(summary, indent=2, allow_nan=False) + "\n"

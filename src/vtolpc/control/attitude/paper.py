@@ -19,7 +19,20 @@ from vtolpc.geometry.rotations import skew_part_vee
 from vtolpc.model.vehicle import Vehicle
 from vtolpc.validation import check_choice, positive_diagonal, spd_matrix
 
-__all__ = ["AbstractAC", "ChaturvediAttitude"]
+__all__ = ["AbstractAC", "ChaturvediAttitude", "distinct_weights"]
+
+
+def distinct_weights(a, name: str) -> np.ndarray:
+    """The weights ``a_1, a_2, a_3`` of a modified trace function ``tr(A (I - R))``, ``A = diag(a)``:
+    positive and distinct (then ``I`` is its only minimum and its other critical points, the
+    rotations by pi about ``e_1, e_2, e_3``, are isolated)."""
+    a = positive_diagonal(a, name)
+    if np.min(np.abs(np.subtract.outer(a, a)) + np.eye(3) * 1e300) <= 1e-12 * np.max(a):
+        raise ValueError(
+            f"{name} must have three distinct entries (a_i != a_j), got {a.tolist()}; "
+            "equal weights make U(R) degenerate and the stabiliser only stable, not asymptotically."
+        )
+    return a
 
 
 class AbstractAC(eqx.Module):
@@ -61,12 +74,7 @@ class ChaturvediAttitude(AbstractAC):
     def __init__(self, K_R=200.0, K_w=8.0, a=(0.9, 1.0, 1.1), form: Literal["gradient", "printed"] = "gradient"):
         self.K_R = jnp.asarray(spd_matrix(K_R, "ChaturvediAttitude K_R"))
         self.K_w = jnp.asarray(spd_matrix(K_w, "ChaturvediAttitude K_w"))
-        a = positive_diagonal(a, "ChaturvediAttitude a")
-        if np.min(np.abs(np.subtract.outer(a, a)) + np.eye(3) * 1e300) <= 1e-12 * np.max(a):
-            raise ValueError(
-                f"ChaturvediAttitude a must have three distinct entries (a_i != a_j), got {a.tolist()}; "
-                "equal weights make U(R) degenerate and the stabiliser only stable, not asymptotically."
-            )
+        a = distinct_weights(a, "ChaturvediAttitude a")
         check_choice("ChaturvediAttitude form", form, ("gradient", "printed"))
         self.a = jnp.asarray(a)
         self.form = form

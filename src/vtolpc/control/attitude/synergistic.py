@@ -1,0 +1,253 @@
+r"""A central synergistic family of potentials on SO(3) with hysteresis switching.
+
+Mayhew & Teel ("Synergistic potential functions for hybrid control of rigid-body attitude",
+ACC 2011) and Berkane, Abdessameud & Tayebi ("Construction of synergistic potential functions on
+SO(3) with application to velocity-free hybrid attitude stabilization", IEEE TAC 62(1), 2017)
+build a family ``{U_q}`` of potentials, all with their one minimum at ``I`` ("central"), by
+*angular warping* of a modified trace function:
+
+.. math::
+    U_0(R) = \operatorname{tr}(A(I - R)), \qquad
+    U_q(R) = \operatorname{tr}\big(A(I - R D_q(R))\big), \qquad
+    D_q(R) = \exp\big(k\,U_0(R)\,\hat u_q\big),
+
+with ``A = diag(a)`` (distinct positive weights), a warping gain ``k > 0`` and unit directions
+``u_q``. Since ``D_q(I) = I``, every ``U_q`` vanishes only at ``I`` and has there the Hessian of
+``U_0`` (the linearisation of the paper's eq. (13) with the same ``a``).
+
+Critical points. With ``Gamma_q(R) = R D_q(R)``, a body variation ``w`` moves ``Gamma_q`` by
+``D_q^T (I + k u_q g_0^T) w`` (``g_0`` the gradient of ``U_0``), invertible when
+``1 + k u_q . g_0 != 0``; ``|g_0| <= tr A`` gives the sufficient condition ``k tr A < 1``. Then
+``Gamma_q`` is a local diffeomorphism and the critical points of ``U_q = U_0 o Gamma_q`` are the
+preimages of those of ``U_0``: ``I`` and ``R_{q,i} = R_i exp(-theta_{q,i} hat u_q)``, where ``R_i``
+is the rotation by pi about ``e_i`` and ``theta_{q,i} = k U_0(R_{q,i})`` is the unique fixed
+point of a contraction; there ``U_q = U_0(R_i) = 2 (tr A - a_i)``.
+
+Synergy gap (Mayhew & Teel's definition). With ``mu(R, q) = U_q(R) - min_p U_p(R)``, the family
+is synergistic with gap
+
+.. math:: \delta^* = \min_{q,\,i} \mu(R_{q,i}, q) > 0,
+
+i.e. at every critical point of ``U_q`` other than ``I`` another member of the family is lower
+by at least ``delta*``. The hysteresis switching with margin ``0 < delta < delta*``:
+
+* flow while ``mu(R, q) < delta`` (``q' = 0``, ``tau_d = -k_R grad U_q(R) - K_w w``);
+* jump when ``mu(R, q) >= delta``, to ``q+ = argmin_p U_p(R)`` (the lowest index among ties).
+
+Along the flow ``V = k_R U_q(R) + w . J w / 2`` has ``V' = -w . K_w w``; a jump lowers ``U`` by
+``mu >= delta`` and leaves ``w``; the flow set holds no critical point but ``I``: ``(I, 0)`` is
+globally asymptotically stable with finitely many jumps (``V`` is bounded from the start), and
+robust to measurement noise smaller than the margin.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from vtolpc.control.attitude.hybrid import AbstractHybridAC
+from vtolpc.control.attitude.paper import distinct_weights
+from vtolpc.geometry.linalg import dot, matmul, matvec
+from vtolpc.geometry.rotations import hat, skew_part_vee
+from vtolpc.validation import as_float_array, positive_scalar, spd_matrix
+
+__all__ = ["SynergisticAttitude", "synergy_gap", "warped_critical_points"]
+
+# the vertices of a regular tetrahedron: the four warping axes of the default family
+_DEFAULT_DIRECTIONS = ((1.0, 1.0, 1.0), (1.0, -1.0, -1.0), (-1.0, 1.0, -1.0), (-1.0, -1.0, 1.0))
+
+
+def _rotation(theta, u):
+    """Rodrigues' formula: the rotation by ``theta`` about the unit vector ``u``."""
+    K = hat(u)
+    return jnp.eye(3) + jnp.sin(theta)[..., None, None] * K + (1.0 - jnp.cos(theta))[..., None, None] * matmul(K, K)
+
+
+def _trace_potential(a, R):
+    """``U_0(R) = tr(A (I - R))``."""
+    return a[0] * (1.0 - R[..., 0, 0]) + a[1] * (1.0 - R[..., 1, 1]) + a[2] * (1.0 - R[..., 2, 2])
+
+
+def _trace_gradient(a, R):
+    """Body gradient of ``U_0``: ``2 vee(skew(A R)) = sum_i a_i (R^T e_i) x e_i``."""
+    return 2.0 * skew_part_vee(a[:, None] * R)
+
+
+def _np_rotation(theta, u):
+    K = np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
+    return np.eye(3) + np.sin(theta) * K + (1.0 - np.cos(theta)) * K @ K
+
+
+def _np_potential(a, k, u, R):
+    u0 = float(np.sum(a * (1.0 - np.diag(R))))
+    return float(np.sum(a * (1.0 - np.diag(R @ _np_rotation(k * u0, u)))))
+
+
+def warped_critical_points(a, k, u, iterations: int = 200) -> np.ndarray:
+    """The critical points ``R_{q,i} = R_i exp(-theta hat u)``, ``i = 1, 2, 3``, of the warped
+    potential ``U_q`` other than ``I`` (module docstring), shape (3, 3, 3); ``theta`` by the
+    fixed-point iteration ``theta <- k U_0(R_i exp(-theta hat u))`` (a contraction for
+    ``k tr A < 1``)."""
+    a, u = np.asarray(a, float), np.asarray(u, float)
+    out = []
+    for i in range(3):
+        Ri = _np_rotation(np.pi, np.eye(3)[i])
+        theta = 0.0
+        for _ in range(iterations):
+            theta = k * float(np.sum(a * (1.0 - np.diag(Ri @ _np_rotation(-theta, u)))))
+        out.append(Ri @ _np_rotation(-theta, u))
+    return np.stack(out)
+
+
+def synergy_gap(a, k, directions) -> float:
+    """The synergy gap ``delta* = min_{q,i} (U_q - min_p U_p)(R_{q,i})`` of the family (module
+    docstring); ``<= 0`` when the family is not synergistic."""
+    a = np.asarray(a, float)
+    dirs = [np.asarray(u, float) / np.linalg.norm(u) for u in directions]
+    gap = np.inf
+    for q, u in enumerate(dirs):
+        for R in warped_critical_points(a, k, u):
+            values = [_np_potential(a, k, v, R) for v in dirs]
+            gap = min(gap, values[q] - min(values))
+    return float(gap)
+
+
+class SynergisticAttitude(AbstractHybridAC):
+    r"""Hysteresis switching among the central synergistic potentials ``U_q`` (module docstring).
+
+    .. math::
+        \tau_d(R, \omega, q) = -k_R \nabla U_q(R) - K_\omega \omega, \qquad
+        \nabla U_q(R) = D_q\, g_0(R D_q) + k\,(u_q \cdot g_0(R D_q))\, g_0(R)
+
+    (``g_0(R) = 2 vee(skew(A R))``, the gradient of ``U_0``; chain rule through ``Gamma_q``), and
+    ``q`` jumps to ``argmin_p U_p(R)`` when ``U_q(R) - min_p U_p(R) >= delta``.
+
+    Conditions (checked here): ``k_R > 0``, ``K_w`` symmetric positive definite, ``a`` distinct
+    and positive, ``k > 0`` with ``k tr A < 1`` (the warping is a local diffeomorphism, so the
+    critical points are those computed by :func:`warped_critical_points`), at least two
+    directions, a synergy gap ``delta* > 0`` (:func:`synergy_gap`) and ``0 < delta < delta*``.
+
+    Parameters
+    ----------
+    k_R : float
+        Potential gain (``> 0``). Default 200 (the paper's ``K_R``).
+    K_w : float, (3,) or (3, 3)
+        Angular-velocity gain, symmetric positive definite. Default ``8 I``.
+    a : (3,)
+        Weights of ``A = diag(a)``. Default ``(0.9, 1, 1.1)`` (the paper's, so the linearisation
+        at ``I`` is that of eq. (13)).
+    k : float
+        Warping gain. Default 0.3 (``k tr A = 0.9``).
+    directions : sequence of 3-vectors
+        The warping axes ``u_q`` (normalised here). Default the four vertices of a regular
+        tetrahedron, ``(1, 1, 1)/sqrt(3)`` and its images under the rotations by pi about the
+        axes: synergy gap 1.70 with the default ``a`` and ``k`` (two opposite axes
+        ``+-(1, 1, 1)/sqrt(3)`` give 0.81; axes along ``e_i`` give none).
+    delta : float
+        Hysteresis margin, ``0 < delta < delta*``. Default 0.4.
+    """
+
+    k_R: jnp.ndarray
+    K_w: jnp.ndarray
+    a: jnp.ndarray
+    k: jnp.ndarray
+    directions: jnp.ndarray
+    delta: jnp.ndarray
+
+    def __init__(self, k_R=200.0, K_w=8.0, a=(0.9, 1.0, 1.1), k=0.3, directions=_DEFAULT_DIRECTIONS, delta=0.4):
+        name = "SynergisticAttitude"
+        self.k_R = jnp.asarray(positive_scalar(k_R, f"{name} k_R"))
+        self.K_w = jnp.asarray(spd_matrix(K_w, f"{name} K_w"))
+        a = distinct_weights(a, f"{name} a")
+        k = float(positive_scalar(k, f"{name} k"))
+        if k * a.sum() >= 1.0:
+            raise ValueError(
+                f"{name} k tr(A) = {k * a.sum():.4g} must be < 1 (k = {k:g}, tr A = {a.sum():g}): "
+                f"the warping is then a local diffeomorphism; take k < {1.0 / a.sum():.4g}."
+            )
+        dirs = as_float_array(directions, f"{name} directions")
+        if dirs.ndim != 2 or dirs.shape[1] != 3 or dirs.shape[0] < 2:
+            raise ValueError(f"{name} directions must be at least two 3-vectors, got shape {dirs.shape}.")
+        norms = np.linalg.norm(dirs, axis=1)
+        if not np.all(np.isfinite(dirs)) or np.any(norms <= 0):
+            raise ValueError(f"{name} directions must be finite and nonzero, got {dirs.tolist()}.")
+        dirs = dirs / norms[:, None]
+        gap = synergy_gap(a, k, dirs)
+        if gap <= 0:
+            raise ValueError(
+                f"{name}: the family (a = {a.tolist()}, k = {k:g}, directions = {np.round(dirs, 4).tolist()}) "
+                f"has synergy gap {gap:.4g} <= 0 (some critical point is not undercut by another potential); "
+                "choose directions off the principal axes of A."
+            )
+        delta = float(positive_scalar(delta, f"{name} delta"))
+        if delta >= gap:
+            raise ValueError(
+                f"{name} delta = {delta:g} must be below the synergy gap {gap:.4g} of the family "
+                f"(a = {a.tolist()}, k = {k:g}); take 0 < delta < {gap:.4g}."
+            )
+        self.a = jnp.asarray(a)
+        self.k = jnp.asarray(k)
+        self.directions = jnp.asarray(dirs)
+        self.delta = jnp.asarray(delta)
+
+    @property
+    def logic_dim(self) -> int:
+        return 1
+
+    @property
+    def family_size(self) -> int:
+        """Number of potentials ``U_q``."""
+        return self.directions.shape[0]
+
+    def gap(self) -> float:
+        """The synergy gap ``delta*`` of this family."""
+        return synergy_gap(np.asarray(self.a), float(self.k), np.asarray(self.directions))
+
+    def initial_logic(self):
+        return jnp.zeros((1,))
+
+    def _direction(self, q):
+        """``u_q`` for the (float) index ``q``, by selection (no gather)."""
+        return sum(jnp.where(q == j, 1.0, 0.0) * self.directions[j] for j in range(self.family_size))
+
+    def potential(self, R, q):
+        """``U_q(R)`` for the index ``q`` (a float, the logic variable)."""
+        u = self._direction(q)
+        D = _rotation(self.k * _trace_potential(self.a, R), u)
+        return _trace_potential(self.a, matmul(R, D))
+
+    def potentials(self, R):
+        """``(U_0(R), ..., U_{N-1}(R))`` of the family, a list of scalars."""
+        U0 = _trace_potential(self.a, R)
+        return [
+            _trace_potential(self.a, matmul(R, _rotation(self.k * U0, self.directions[j])))
+            for j in range(self.family_size)
+        ]
+
+    def gradient(self, R, q):
+        """Body gradient of ``U_q`` at ``R`` (``d/ds U_q(R exp(s hat w)) = gradient . w``)."""
+        u = self._direction(q)
+        g0 = _trace_gradient(self.a, R)
+        D = _rotation(self.k * _trace_potential(self.a, R), u)
+        g = _trace_gradient(self.a, matmul(R, D))
+        return matvec(D, g) + (self.k * dot(u, g)) * g0
+
+    def flow_torque(self, R, w, logic, vehicle):
+        return -self.k_R * self.gradient(R, logic[0]) - matvec(self.K_w, w)
+
+    def switch(self, R, logic):
+        q = logic[0]
+        values = self.potentials(R)
+        best, index = values[0], jnp.zeros_like(q)
+        current = jnp.where(q == 0, values[0], 0.0)
+        for j in range(1, self.family_size):
+            lower = values[j] < best
+            best = jnp.where(lower, values[j], best)
+            index = jnp.where(lower, float(j), index)
+            current = current + jnp.where(q == j, values[j], 0.0)
+        jumped = current - best >= self.delta
+        return jnp.where(jumped, index, q)[None], jnp.where(jumped, 1.0, 0.0).astype(q.dtype)
+
+    def lyapunov(self, R, w, q, inertia):
+        """``V = k_R U_q(R) + w . J w / 2`` (``V' = -w . K_w w`` between jumps on the rigid body)."""
+        return self.k_R * self.potential(R, q) + 0.5 * dot(w, matvec(inertia, w))
