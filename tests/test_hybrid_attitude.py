@@ -1,0 +1,201 @@
+"""The hybrid AC laws on their own: potentials, gradients, jump maps, Lyapunov identities.
+
+* The synergistic law's closed-form gradient equals the derivative of its potential along
+  ``R exp(s hat(e_i))`` (AD), and ``V = k_R U_q + w.Jw/2`` has ``V' = -w.K_w w`` on the rigid
+  body with the logic held (computed by AD along the vector field, not from the code's formula).
+* The computed critical points of each warped potential are critical (central differences of the
+  potential vanish) with the value ``2 (tr A - a_i)``; the synergy gap is what its definition says.
+* Jump maps: a jump lowers the potential by at least ``delta`` and lands in the flow set (no jump
+  right after a jump: no chattering); the hysteretic quaternion law's projector is ``Q Q^T`` of
+  SciPy's quaternion, its jumps obey ``h eta < -delta`` and lower ``V`` by more than ``4 c delta``.
+* Bad parameters: a family without a synergy gap, a margin at or above it, ``k tr A >= 1``, a
+  non-positive gain or margin are refused with a message naming the condition and the values.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation as SciRot
+
+import vtolpc as v
+from vtolpc.control.attitude.hysteretic import HystereticQuaternionAttitude, quaternion_projector
+from vtolpc.control.attitude.synergistic import SynergisticAttitude, synergy_gap, warped_critical_points
+from vtolpc.geometry.rotations import exp_so3, hat
+
+SYN = SynergisticAttitude()
+HYS = HystereticQuaternionAttitude()
+J = np.asarray(v.Vehicle.paper().inertia)
+VEH = v.Vehicle.paper()
+
+rotations = st.integers(0, 2**31 - 1).map(lambda s: SciRot.random(random_state=s).as_matrix())
+vectors = st.lists(st.floats(-3.0, 3.0), min_size=3, max_size=3).map(np.array)
+modes = st.integers(0, SYN.family_size - 1).map(float)
+
+
+def _rigid_body_V_dot(V, torque):
+    """``dV/dt(R, w, logic)`` along ``R' = R hat(w)``, ``J w' = tau - w x J w`` with the logic held
+    (forward-mode AD)."""
+
+    def rate(R, w, logic):
+        w_dot = np.linalg.solve(J, np.eye(3)) @ (torque(R, w, logic) - jnp.cross(w, J @ w))
+        return jax.jvp(lambda RR, ww: V(RR, ww, logic), (R, w), (R @ hat(w), w_dot))[1]
+
+    return jax.jit(rate)
+
+
+@jax.jit
+def _syn_directional(R, q):
+    return jnp.stack([jax.jvp(lambda s: SYN.potential(R @ exp_so3(s * e), q), (0.0,), (1.0,))[1] for e in jnp.eye(3)])
+
+
+_syn_potentials = jax.jit(lambda R: jnp.stack(SYN.potentials(R)))
+_syn_potential = jax.jit(lambda R, q: SYN.potential(R, q))
+_syn_gradient = jax.jit(lambda R, q: SYN.gradient(R, q))
+_syn_switch = jax.jit(lambda R, logic: SYN.switch(R, logic))
+_syn_V_dot = _rigid_body_V_dot(
+    lambda R, w, logic: SYN.lyapunov(R, w, logic[0], J), lambda R, w, logic: SYN.flow_torque(R, w, logic, VEH)
+)
+
+
+@settings(max_examples=10)
+@given(rotations, modes)
+def test_synergistic_gradient_is_the_derivative_of_the_potential(R, q):
+    np.testing.assert_allclose(_syn_gradient(R, q), _syn_directional(R, q), rtol=1e-9, atol=1e-9)
+
+
+@settings(max_examples=10)
+@given(rotations, vectors, st.integers(0, 3))
+def test_synergistic_lyapunov_decreases_between_jumps(R, w, q):
+    K_w = np.asarray(SYN.K_w)
+    np.testing.assert_allclose(_syn_V_dot(R, w, jnp.array([float(q)])), -w @ K_w @ w, rtol=1e-9, atol=1e-7)
+
+
+def test_warped_critical_points_are_critical_with_the_trace_values():
+    a, k = np.asarray(SYN.a), float(SYN.k)
+    for q in range(SYN.family_size):
+        Rs = warped_critical_points(a, k, np.asarray(SYN.directions[q]))
+        for i, R in enumerate(Rs):
+            h = 1e-5  # central differences of U_q along the three body directions
+            g = [
+                (float(_syn_potential(R @ exp_so3(h * e), q)) - float(_syn_potential(R @ exp_so3(-h * e), q))) / (2 * h)
+                for e in np.eye(3)
+            ]
+            assert np.max(np.abs(g)) < 1e-7
+            assert float(_syn_potential(R, q)) == pytest.approx(2 * (a.sum() - a[i]), abs=1e-12)
+
+
+def test_synergy_gap_is_the_smallest_undercut_at_the_critical_points():
+    a, k, dirs = np.asarray(SYN.a), float(SYN.k), np.asarray(SYN.directions)
+    worst = np.inf
+    for q in range(len(dirs)):
+        for R in warped_critical_points(a, k, dirs[q]):
+            U = list(np.asarray(_syn_potentials(R)))
+            worst = min(worst, U[q] - min(U))
+    assert synergy_gap(a, k, dirs) == pytest.approx(worst, abs=1e-12)
+    assert 0 < float(SYN.delta) < worst
+
+
+@settings(max_examples=20)
+@given(rotations, modes)
+def test_synergistic_jump_lowers_the_potential_by_delta_and_lands_in_the_flow_set(R, q):
+    new, jumped = _syn_switch(R, jnp.array([q]))
+    q = int(q)
+    U = np.asarray(_syn_potentials(R))
+    if jumped:
+        assert U[q] - U[int(new[0])] >= float(SYN.delta)
+        assert int(new[0]) == int(np.argmin(U))
+        again, twice = _syn_switch(R, new)
+        assert not twice and float(again[0]) == float(new[0])  # no chattering
+    else:
+        assert float(new[0]) == q and U[q] - min(U) < float(SYN.delta)
+
+
+@settings(max_examples=10)
+@given(rotations)
+def test_quaternion_projector_is_q_q_transpose(R):
+    x, y, z, w = SciRot.from_matrix(R).as_quat()  # SciPy: scalar last
+    Q = np.array([w, x, y, z])
+    np.testing.assert_allclose(_projector(R), np.outer(Q, Q), atol=1e-12)
+
+
+_projector = jax.jit(quaternion_projector)
+_hys_switch = jax.jit(lambda R, logic: HYS.switch(R, logic))
+_hys_lift = jax.jit(lambda R, m: HYS.lift(R, m))
+
+
+@settings(max_examples=20)
+@given(rotations, st.sampled_from([-1.0, 1.0]))
+def test_hysteretic_jump_rule_and_decrease(R, h):
+    x, y, z, w = SciRot.from_matrix(R).as_quat()
+    Q = np.array([w, x, y, z])
+    m = h * Q  # the memory of a lift that has followed the motion
+    p = np.asarray(_hys_lift(R, m))
+    np.testing.assert_allclose(p, m, atol=1e-12)
+    new, jumped = _hys_switch(R, jnp.asarray(m))
+    assert bool(jumped) == (p[0] < -float(HYS.delta))
+    c, zero = float(HYS.c), np.zeros(3)
+    if jumped:
+        np.testing.assert_allclose(new, -p, atol=1e-12)
+        drop = float(HYS.lyapunov(R, zero, m, J)) - float(HYS.lyapunov(R, zero, new, J))
+        assert drop > 4 * c * float(HYS.delta)
+        assert not _hys_switch(R, new)[1]  # after a jump, h eta > delta: in the flow set
+    else:
+        np.testing.assert_allclose(new, p, atol=1e-12)
+
+
+def test_hysteretic_lift_at_an_error_of_exactly_pi():
+    R = np.diag([1.0, -1.0, -1.0])  # Q = (0, 1, 0, 0): orthogonal to the initial memory (1, 0, 0, 0)
+    p = np.asarray(_hys_lift(R, jnp.asarray(HYS.initial_logic())))
+    assert np.all(np.isfinite(p)) and abs(abs(p[1]) - 1.0) < 1e-12
+    tau = HYS.flow_torque(jnp.asarray(R), jnp.zeros(3), jnp.asarray(HYS.initial_logic()), VEH)
+    assert np.linalg.norm(tau) == pytest.approx(float(HYS.c))  # full torque, where smooth laws give none
+
+
+_hys_V_dot = _rigid_body_V_dot(
+    lambda R, w, m: HYS.lyapunov(R, w, m, J), lambda R, w, m: HYS.flow_torque(R, w, m, VEH)
+)
+
+
+@settings(max_examples=10)
+@given(rotations, vectors)
+def test_hysteretic_lyapunov_decreases_between_jumps(R, w):
+    K_w = np.asarray(HYS.K_w)
+    x, y, z, q0 = SciRot.from_matrix(R).as_quat()
+    m = jnp.array([q0, x, y, z])
+    np.testing.assert_allclose(_hys_V_dot(R, w, m), -w @ K_w @ w, rtol=1e-9, atol=1e-7)
+
+
+@pytest.mark.parametrize(
+    "kwargs, words",
+    [
+        (dict(directions=[(1, 0, 0), (-1, 0, 0)]), ["synergy gap", "<= 0", "directions"]),
+        (dict(delta=2.0), ["delta = 2", "synergy gap 1.7"]),
+        (dict(k=0.4), ["k tr(A) = 1.2", "< 1"]),
+        (dict(k_R=0.0), ["k_R", "> 0"]),
+        (dict(delta=-0.1), ["delta", "> 0"]),
+        (dict(a=(1.0, 1.0, 2.0)), ["distinct"]),
+        (dict(directions=[(1, 1, 1)]), ["at least two"]),
+    ],
+)
+def test_synergistic_bad_parameters(kwargs, words):
+    with pytest.raises(ValueError) as err:
+        SynergisticAttitude(**kwargs)
+    msg = str(err.value)
+    assert "\n" not in msg and msg.startswith("SynergisticAttitude")
+    for word in words:
+        assert word in msg
+
+
+@pytest.mark.parametrize(
+    "kwargs, words", [(dict(delta=1.0), ["delta = 1", "< 1"]), (dict(c=-1.0), ["c", "> 0"]), (dict(delta=0.0), ["delta"])]
+)
+def test_hysteretic_bad_parameters(kwargs, words):
+    with pytest.raises(ValueError) as err:
+        HystereticQuaternionAttitude(**kwargs)
+    for word in words:
+        assert word in str(err.value)

@@ -1,0 +1,157 @@
+"""Hybrid AC laws in the closed loop: jumps in the one loop, eq. (8) between them, global reach.
+
+* A smooth controller traces no jump: its loop body never calls ``jump`` and (where the
+  integrator's checkout is present) its jaxpr is the one the loop had before hybrid laws.
+* From the exact upside-down start of ``paper-case1`` (pi about e1, where eq. (13)'s torque
+  vanishes) both hybrid compositions turn over at once: the fall stays under 10 m and the vehicle
+  is upright within a few seconds; from the exact heading reversal ``Rz(pi)`` (an equilibrium of
+  every smooth law) they turn the heading.
+* Along those runs eq. (8) holds between jumps, ``wr, wr'`` are the time derivatives of ``Rr``, and
+  the jump counter in ``z`` counts changes of the logic variable.
+* Digital control jumps at the samples: native == XLA (the registry parametrisation of
+  ``test_native.py`` also flies both hybrid controllers on both engines).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+import vtolpc as v
+from _support import eq8_residuals
+from vtolpc.analysis.comparison import build_comparison_controller
+from vtolpc.control.composition import AbstractController
+from vtolpc.model.vehicle import State
+from vtolpc.scenarios.library import get_scenario
+from vtolpc.sim.loop import LoopParams, LoopShape, closed_loop
+from vtolpc.sim.observers import Log
+
+DT, T_FINAL = 2e-3, 6.0
+UPSIDE_DOWN = np.diag([1.0, -1.0, -1.0])
+HYBRID = ("synergistic-ac", "hysteretic-ac")
+
+_TRACE = textwrap.dedent(
+    """
+    import jax, numpy as np
+    jax.config.update("jax_enable_x64", True)
+    from vtolpc.analysis.comparison import build_comparison_controller
+    from vtolpc.model.vehicle import State
+    from vtolpc.scenarios.library import get_scenario
+    from vtolpc.sim.loop import LoopParams, LoopShape, closed_loop
+    from vtolpc.sim.observers import Log
+    sc = get_scenario("paper-case1-disturbed")
+    ctl = build_comparison_controller("paper", sc)
+    s0 = State(np.ones(3), np.zeros(3), np.eye(3), np.zeros(3))
+    for control, sub, noisy in (("continuous", 1, False), ("digital", 4, True)):
+        p = LoopParams(ctl, sc.vehicle, 1e-3, (1e5, 1e4, 1e4), measurement=sc.measurement if noisy else None)
+        prog = closed_loop(p, Log(), LoopShape(control, sub, 8))
+        c = prog.init(s0, ctl.initial_integral_state(), (), jax.random.PRNGKey(0))
+        print(jax.make_jaxpr(prog.body)(c))
+    """
+)
+
+
+def _jaxprs_of(src: Path) -> str:
+    """The loop bodies' jaxprs as the checkout ``src`` traces them (in a fresh interpreter)."""
+    env = {**os.environ, "PYTHONPATH": str(src)}
+    return subprocess.run(
+        [sys.executable, "-c", _TRACE], env=env, capture_output=True, text=True, check=True, timeout=300
+    ).stdout
+
+
+def _jaxprs_here() -> str:
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        exec(_TRACE, {})
+    return out.getvalue()
+
+
+def test_a_smooth_controller_traces_no_jump(monkeypatch):
+    def refuse(self, state, z):
+        raise AssertionError("a smooth controller's loop called jump")
+
+    monkeypatch.setattr(AbstractController, "jump", refuse)
+    sc = get_scenario("paper-case1")
+    ctl = build_comparison_controller("paper", sc)
+    assert not ctl.hybrid
+    s0 = State(np.ones(3), np.zeros(3), np.eye(3), np.zeros(3))
+    for control, sub in (("continuous", 1), ("digital", 4)):
+        prog = closed_loop(LoopParams(ctl, sc.vehicle, 1e-3, (1e5, 1e4, 1e4)), Log(), LoopShape(control, sub, 8))
+        jax.make_jaxpr(prog.body)(prog.init(s0, ctl.initial_integral_state()))
+
+
+_MAIN = Path("/work/main/src")
+
+
+@pytest.mark.skipif(not (_MAIN / "vtolpc").is_dir(), reason="no integrator checkout to compare with")
+def test_a_smooth_controller_traces_the_loop_it_traced_before():
+    if Path(v.__file__).parent.parent.resolve() == _MAIN.resolve():
+        pytest.skip("running in the integrator's checkout itself")
+    assert _jaxprs_here() == _jaxprs_of(_MAIN)
+
+
+@pytest.fixture(scope="module", params=HYBRID)
+def runs(request):
+    """``(name, {start: (controller, trajectory)})``: a hybrid composition from the exact upside-down
+    start of paper-case1 and from the exact heading reversal, 6 s at 2 ms (one compiled simulator)."""
+    case1, reversal = get_scenario("paper-case1"), get_scenario("heading-reversal")
+    starts = {
+        "upside-down": (case1, State(case1.initial.x, case1.initial.v, UPSIDE_DOWN, case1.initial.w)),
+        "heading-reversal": (reversal, reversal.initial),
+    }
+    out = {}
+    for start, (sc, s0) in starts.items():
+        ctl = build_comparison_controller(request.param, sc)
+        out[start] = (ctl, v.simulate(ctl, s0, plant=sc.vehicle, t_final=T_FINAL, dt=DT, engine="xla"))
+    return request.param, out
+
+
+@pytest.mark.slow
+def test_upside_down_start_falls_less_than_10_m_and_turns_over(runs):
+    _, traj = runs[1]["upside-down"]
+    fall = traj.x[:, 2].max() - traj.x[0, 2]  # e3 points down
+    assert fall < 10.0
+    tilt = np.degrees(np.arccos(np.clip(traj.R[:, 2, 2], -1, 1)))
+    assert tilt[0] == pytest.approx(180.0) and tilt[-1] < 5.0
+
+
+@pytest.mark.slow
+def test_heading_reversal_turns_the_heading(runs):
+    ctl, traj = runs[1]["heading-reversal"]
+    Rs = np.asarray(ctl.target.attitude)
+    angle = lambda R: np.degrees(np.arccos(np.clip((np.trace(Rs.T @ R) - 1) / 2, -1, 1)))  # noqa: E731
+    assert angle(traj.R[0]) == pytest.approx(180.0)
+    assert angle(traj.R[-1]) < 5.0
+    assert np.linalg.norm(traj.x[-1] - np.asarray(ctl.target.position)) < 0.5
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("start", ["upside-down", "heading-reversal"])
+def test_eq8_holds_between_jumps_and_the_counter_counts_them(runs, start):
+    name, (ctl, traj) = runs[0], runs[1][start]
+    z = np.asarray(traj.z)
+    logic = z[:, ctl.flow_dim : -1]
+    count = z[:, -1]
+    if name == "synergistic-ac":
+        changed = np.any(logic[1:] != logic[:-1], axis=1)
+        np.testing.assert_array_equal(np.diff(count), changed.astype(float))  # one count per change of q
+    else:  # the memory m = h Q follows the motion; a jump reverses it
+        flips = np.sum(logic[1:] * logic[:-1], axis=1) < 0
+        np.testing.assert_array_equal(np.diff(count), flips.astype(float))
+    jumps = np.flatnonzero(np.diff(count) > 0) + 1  # samples whose logic differs from the previous one
+    # a central difference at sample k uses k - 1 and k + 1: drop the samples next to a jump
+    near = np.zeros(len(traj.t) - 2, bool)
+    for j in jumps:
+        near[max(0, j - 3) : j + 2] = True
+    for what, (res, tol, _) in eq8_residuals(traj, v.Vehicle.paper().inertia, DT).items():
+        ok = (res <= tol) | near
+        assert np.all(ok), f"{what}: residual {res[~ok].max():.3g} between jumps"
