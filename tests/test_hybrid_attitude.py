@@ -156,9 +156,7 @@ def test_hysteretic_lift_at_an_error_of_exactly_pi():
     assert np.linalg.norm(tau) == pytest.approx(float(HYS.c))  # full torque, where smooth laws give none
 
 
-_hys_V_dot = _rigid_body_V_dot(
-    lambda R, w, m: HYS.lyapunov(R, w, m, J), lambda R, w, m: HYS.flow_torque(R, w, m, VEH)
-)
+_hys_V_dot = _rigid_body_V_dot(lambda R, w, m: HYS.lyapunov(R, w, m, J), lambda R, w, m: HYS.flow_torque(R, w, m, VEH))
 
 
 @settings(max_examples=10)
@@ -192,7 +190,8 @@ def test_synergistic_bad_parameters(kwargs, words):
 
 
 @pytest.mark.parametrize(
-    "kwargs, words", [(dict(delta=1.0), ["delta = 1", "< 1"]), (dict(c=-1.0), ["c", "> 0"]), (dict(delta=0.0), ["delta"])]
+    "kwargs, words",
+    [(dict(delta=1.0), ["delta = 1", "< 1"]), (dict(c=-1.0), ["c", "> 0"]), (dict(delta=0.0), ["delta"])],
 )
 def test_hysteretic_bad_parameters(kwargs, words):
     with pytest.raises(ValueError) as err:

@@ -14,6 +14,7 @@ from vtolpc.cli.compare import compare_command, controllers_command
 from vtolpc.cli.compare_laws import compare_laws
 from vtolpc.cli.figure3 import figure3
 from vtolpc.cli.report import report
+from vtolpc.cli.saddles import saddles_command
 from vtolpc.cli.scenarios import scenarios
 from vtolpc.cli.simulate import simulate
 from vtolpc.cli.verify import verify_command
@@ -46,6 +47,7 @@ for _name, _command in (
     ("compare", compare_command),
     ("controllers", controllers_command),
     ("verify", verify_command),
+    ("saddles", saddles_command),
     ("animate", animate),
     ("report", report),
 ):

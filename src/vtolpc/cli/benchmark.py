@@ -37,6 +37,7 @@ import numpy as np
 import vtolpc.engines as engines
 from vtolpc import __version__
 from vtolpc.cache import compilation_cache_disabled
+from vtolpc.cli.benchmark_hybrid import hybrid_rows
 from vtolpc.engines.toolchain import forced_isa, machine_isas, toolchain_record
 from vtolpc.model.vehicle import State, check_state, rigid_body_rates
 from vtolpc.scenarios.library import get_scenario
@@ -55,6 +56,7 @@ TARGETS = {
     "controller_call_us": ("<", 50.0),
     "batch_vehicle_steps_per_s_at_1000": (">=", 3_000_000.0),
     "batch_float32_vehicle_steps_per_s_at_1000": (">=", 3_000_000.0),
+    "batch_hybrid_ratio_at_1000": (">=", 0.8),
 }
 
 
@@ -181,7 +183,9 @@ def run_benchmark(
         baseline), with ``batch_float32_speedup`` and ``batch_speedup_vs_xla`` the ratios per ``N``
         measured in the same run; ``batch_perturbed`` and ``batch_perturbed_xla`` the same two
         float64 rows for :data:`PERTURBED_SCENARIO` (disturbances and sensor noise, random streams
-        drawn in the loop), with ``batch_perturbed_speedup_vs_xla``; ``batch_isa`` the kernels' ISA and lane width, and on an
+        drawn in the loop), with ``batch_perturbed_speedup_vs_xla``; ``batch_hybrid`` (and
+        ``batch_hybrid_quaternion``) the ``batch`` row with a hybrid AC law, with
+        ``batch_hybrid_ratio`` its throughput over the smooth law's (:mod:`vtolpc.cli.benchmark_hybrid`); ``batch_isa`` the kernels' ISA and lane width, and on an
         AVX-512 machine the native rows again at the AVX2 width with the ratios.
     progress : callable, optional
         Receives human-readable progress messages (the CLI sends them to stderr).
@@ -303,7 +307,7 @@ def run_benchmark(
         workers = default_workers()
         say(f"timing the batched simulator for N = {list(batch_sizes)} ({workers} worker threads) ...")
 
-        def batch_rows(precision, engine="auto", scenario=None):
+        def batch_rows(precision, engine="auto", scenario=None, controller=None):
             tp = batch_throughput(
                 tuple(batch_sizes),
                 t_final=batch_t_final,
@@ -311,6 +315,7 @@ def run_benchmark(
                 workers=workers,
                 precision=precision,
                 engine=engine,
+                controller=controller,
                 **({} if scenario is None else {"scenario": scenario, "perturbed": True}),
             )
             return [
@@ -333,6 +338,7 @@ def run_benchmark(
         )
         for key, precision, engine, batch_scenario in rows:
             result[key] = batch_rows(precision, engine, batch_scenario)
+        result.update(hybrid_rows(result["batch"], lambda name: batch_rows("float64", controller=name)))
         result["batch_workers"] = workers
         for key in ("batch", "batch_float32"):
             big = [b["vehicle_steps_per_s"] for b in result[key] if b["n"] >= 1000]

@@ -264,12 +264,17 @@ CONTROLLERS: dict[str, ControllerSpec] = {
         "Paper's (9) + (12) with the smooth quaternion law tau = -k_q q_w q_v - K_w w.", attitude="quaternion"
     ),
     "synergistic-ac": ControllerSpec(
-        "Paper's (9) + (12) with hybrid switching among four central synergistic potentials (global, hysteresis 0.4).",
+        "Paper's (9) + (12) with hybrid switching among four central synergistic potentials (global, hysteresis 0.8).",
         attitude="synergistic",
     ),
     "hysteretic-ac": ControllerSpec(
-        "Paper's (9) + (12) with the hysteretic quaternion law tau = -c h eps - K_w w (global, hysteresis 0.2).",
+        "Paper's (9) + (12) with the hysteretic quaternion law tau = -c h eps - K_w w (global, hysteresis 0.4).",
         attitude="hysteretic-quaternion",
+    ),
+    "synergistic-integral": ControllerSpec(
+        "Nested saturation with integral action (10) + (12) + the synergistic hybrid AC law.",
+        pmpc="nested-integral",
+        attitude="synergistic",
     ),
     "target-facing": ControllerSpec(
         "Paper's (9) + (13) with a heading that turns toward the target near hover thrust.", extraction="target-facing"

@@ -117,6 +117,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from vtolpc.analysis.comparison import build_comparison_controller
 from vtolpc.model.disturbances import describe_perturbation
 from vtolpc.scenarios.library import get_scenario
 from vtolpc.sim.batch import batch_summaries
@@ -1007,11 +1008,13 @@ def batch_throughput(
     precision: str = "float64",
     engine: str = "auto",
     perturbed: bool = False,
+    controller: str | None = None,
 ) -> dict:
     """Vehicle-steps per second of :func:`vtolpc.sim.batch.batch_summaries` per batch size ``N``.
 
-    Digital control at 1 kHz with ``dt = 1 ms`` (one plant step per control sample), the paper's
-    controller, random initial conditions about the scenario's ``x0``. With ``workers = k > 1`` the
+    Digital control at 1 kHz with ``dt = 1 ms`` (one plant step per control sample), the
+    scenario's controller (or the registered ``controller``, built for the scenario), random
+    initial conditions about the scenario's ``x0``. With ``workers = k > 1`` the
     ``N`` samples run as ``k`` calls of ``ceil(N / k)`` in ``k`` threads (as ``run_verify`` runs
     chunks side by side). Each shape is compiled first (not timed, reported as ``compile_s``), then
     run ``repeats`` times; the median is reported (and every time in ``"times"``). ``precision`` as
@@ -1022,7 +1025,7 @@ def batch_throughput(
     (``engine``: the one that ran).
     """
     sc = get_scenario(scenario)
-    ctl = sc.build_controller()
+    ctl = sc.build_controller() if controller is None else build_comparison_controller(controller, sc)
     cfg = SimulationConfig.make(t_final, 1e-3, "digital", 1000.0)
     workers = max(1, int(workers))
     pert = dict(disturbance=sc.disturbance, measurement=sc.measurement, actuator=sc.actuator) if perturbed else {}

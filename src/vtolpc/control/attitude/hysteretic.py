@@ -65,14 +65,16 @@ class HystereticQuaternionAttitude(AbstractHybridAC):
     K_w : float, (3,) or (3, 3)
         Angular-velocity gain, symmetric positive definite. Default ``8 I``.
     delta : float
-        Hysteresis margin, ``0 < delta < 1``. Default 0.2.
+        Hysteresis margin, ``0 < delta < 1``. Default 0.4: the law keeps its direction of turn
+        while ``h eta >= -delta``, i.e. up to an error of ``2 pi - 2 arccos(delta)`` (the long way
+        round past pi), so a larger margin tolerates more noise at the price of longer turns.
     """
 
     c: jnp.ndarray
     K_w: jnp.ndarray
     delta: jnp.ndarray
 
-    def __init__(self, c=400.0, K_w=8.0, delta=0.2):
+    def __init__(self, c=400.0, K_w=8.0, delta=0.4):
         name = "HystereticQuaternionAttitude"
         self.c = jnp.asarray(positive_scalar(c, f"{name} c"))
         self.K_w = jnp.asarray(spd_matrix(K_w, f"{name} K_w"))
@@ -80,7 +82,7 @@ class HystereticQuaternionAttitude(AbstractHybridAC):
         if delta >= 1.0:
             raise ValueError(
                 f"{name} delta = {delta:g} must be < 1 (0 < delta < 1: h eta lies in [-1, 1], "
-                "so a margin of 1 or more never jumps); take e.g. delta = 0.2."
+                "so a margin of 1 or more never jumps); take e.g. delta = 0.4."
             )
         self.delta = jnp.asarray(delta)
 
