@@ -41,6 +41,7 @@ nav:
       - Compare controllers: how-to/compare.md
       - Track a trajectory: how-to/tracking.md
       - Verify almost-global stability: how-to/verify.md
+      - Hybrid attitude stabilisers: how-to/hybrid.md
       - Scenario files: how-to/scenario-files.md
       - The native engine and its cache: how-to/native-engine.md
       - Animate a run: how-to/animate.md

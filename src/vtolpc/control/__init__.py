@@ -13,6 +13,8 @@ name (:mod:`vtolpc.control.registry`). Nothing here simulates: the layer imports
 
 from __future__ import annotations
 
+from vtolpc.control.attitude.hybrid import AbstractHybridAC
+from vtolpc.control.attitude.hysteretic import HystereticQuaternionAttitude
 from vtolpc.control.attitude.lee import (
     LeeAttitude,
     QuaternionAttitude,
@@ -21,6 +23,7 @@ from vtolpc.control.attitude.paper import (
     AbstractAC,
     ChaturvediAttitude,
 )
+from vtolpc.control.attitude.synergistic import SynergisticAttitude
 from vtolpc.control.baselines import (
     LeeGeometricController,
     PX4Cascade,
@@ -130,6 +133,9 @@ __all__ = [
     "ChaturvediAttitude",
     "LeeAttitude",
     "QuaternionAttitude",
+    "AbstractHybridAC",
+    "SynergisticAttitude",
+    "HystereticQuaternionAttitude",
     "PositionLaw",
     "POSITION_LAWS",
     "PMPC_LAWS",

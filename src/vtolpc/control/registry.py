@@ -264,7 +264,7 @@ CONTROLLERS: dict[str, ControllerSpec] = {
         "Paper's (9) + (12) with the smooth quaternion law tau = -k_q q_w q_v - K_w w.", attitude="quaternion"
     ),
     "synergistic-ac": ControllerSpec(
-        "Paper's (9) + (12) with hybrid switching among four central synergistic potentials (global, hysteresis 0.8).",
+        "Paper's (9) + (12) with hybrid switching among four central synergistic potentials (global, hysteresis 0.6).",
         attitude="synergistic",
     ),
     "hysteretic-ac": ControllerSpec(

@@ -144,9 +144,11 @@ class SynergisticAttitude(AbstractHybridAC):
         axes: synergy gap 1.70 with the default ``a`` and ``k`` (two opposite axes
         ``+-(1, 1, 1)/sqrt(3)`` give 0.81; axes along ``e_i`` give none).
     delta : float
-        Hysteresis margin, ``0 < delta < delta*``. Default 0.8, about ``delta*/2``: measurement
-        noise must stay below both ``delta`` (or it makes the logic switch back and forth) and
-        ``delta* - delta`` (or a critical point can look like a point of the flow set).
+        Hysteresis margin, ``0 < delta < delta*``. Default 0.6: measurement noise must stay below
+        both ``delta`` (or it makes the logic switch back and forth) and ``delta* - delta`` (or a
+        critical point can look like a point of the flow set); a smaller margin switches sooner
+        (the exact upside-down start of ``paper-case1`` jumps at once for ``delta <= 0.6``, and
+        falls 1.3 m instead of 9.8 m at ``delta = 0.8``).
     """
 
     k_R: jnp.ndarray
@@ -156,7 +158,7 @@ class SynergisticAttitude(AbstractHybridAC):
     directions: jnp.ndarray
     delta: jnp.ndarray
 
-    def __init__(self, k_R=200.0, K_w=8.0, a=(0.9, 1.0, 1.1), k=0.3, directions=_DEFAULT_DIRECTIONS, delta=0.8):
+    def __init__(self, k_R=200.0, K_w=8.0, a=(0.9, 1.0, 1.1), k=0.3, directions=_DEFAULT_DIRECTIONS, delta=0.6):
         name = "SynergisticAttitude"
         self.k_R = jnp.asarray(positive_scalar(k_R, f"{name} k_R"))
         self.K_w = jnp.asarray(spd_matrix(K_w, f"{name} K_w"))
