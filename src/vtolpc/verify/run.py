@@ -117,6 +117,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from vtolpc.analysis.comparison import build_comparison_controller
 from vtolpc.model.disturbances import describe_perturbation
 from vtolpc.scenarios.library import get_scenario
 from vtolpc.sim.batch import batch_summaries
@@ -440,7 +441,9 @@ def _per_sample(s: dict, cfg, vcfg: VerifyConfig) -> dict:
     ends_outside = s["last_violation"] >= n
     reason = np.where(converged, REASONS[0], np.where(ends_outside, REASONS[3], REASONS[2])).astype(object)
     reason[diverged] = [f"{REASONS[1]} at {t:.6g} s" for t in diverge_time[diverged]]
+    hybrid = {"switches": s["switches"]} if "switches" in s else {}  # a hybrid controller's jumps
     return {
+        **hybrid,
         "converged": converged,
         "diverged": diverged,
         "diverge_time": diverge_time,
@@ -474,6 +477,12 @@ _METRIC_COLUMNS = (
 
 
 _TEXT_COLUMNS = ("reason",)  # after the metrics in samples.csv
+
+
+def _switch_counts(switches) -> dict:
+    """A hybrid controller's jumps per sample: the largest, the mean and how many samples jumped."""
+    n = np.asarray(switches, float)
+    return {"max": int(n.max()), "mean": float(n.mean()), "samples_with_switches": int(np.sum(n > 0))}
 
 
 def _reason_counts(reasons) -> dict:
@@ -538,6 +547,8 @@ def _write_report(
             v = m[c][i]
             d[c] = bool(v) if c in ("converged", "diverged") else _num(v)
         d["reason"] = str(m["reason"][i])
+        if "switches" in m:
+            d["switches"] = int(m["switches"][i])
         return d
 
     # worst first: diverged (earliest first), then not converged (largest final error), then slowest settling
@@ -578,6 +589,7 @@ def _write_report(
             "min_thrust": _extreme(m["min_thrust"], np.min),
             "max_torque": _extreme(m["max_torque"], np.max),
         },
+        **({"switches": _switch_counts(m["switches"])} if "switches" in m else {}),
         **(extra or {}),
     }
     text = json.dumps(summary, indent=2, allow_nan=False) + "\n"
@@ -996,11 +1008,13 @@ def batch_throughput(
     precision: str = "float64",
     engine: str = "auto",
     perturbed: bool = False,
+    controller: str | None = None,
 ) -> dict:
     """Vehicle-steps per second of :func:`vtolpc.sim.batch.batch_summaries` per batch size ``N``.
 
-    Digital control at 1 kHz with ``dt = 1 ms`` (one plant step per control sample), the paper's
-    controller, random initial conditions about the scenario's ``x0``. With ``workers = k > 1`` the
+    Digital control at 1 kHz with ``dt = 1 ms`` (one plant step per control sample), the
+    scenario's controller (or the registered ``controller``, built for the scenario), random
+    initial conditions about the scenario's ``x0``. With ``workers = k > 1`` the
     ``N`` samples run as ``k`` calls of ``ceil(N / k)`` in ``k`` threads (as ``run_verify`` runs
     chunks side by side). Each shape is compiled first (not timed, reported as ``compile_s``), then
     run ``repeats`` times; the median is reported (and every time in ``"times"``). ``precision`` as
@@ -1011,7 +1025,7 @@ def batch_throughput(
     (``engine``: the one that ran).
     """
     sc = get_scenario(scenario)
-    ctl = sc.build_controller()
+    ctl = sc.build_controller() if controller is None else build_comparison_controller(controller, sc)
     cfg = SimulationConfig.make(t_final, 1e-3, "digital", 1000.0)
     workers = max(1, int(workers))
     pert = dict(disturbance=sc.disturbance, measurement=sc.measurement, actuator=sc.actuator) if perturbed else {}
