@@ -426,9 +426,11 @@ def test_bench_schema_short_workload():
         "digital_steps_per_s",
         "compile_s",
         "controller_call_us",
+        "export_call_ns",
         "batch_vehicle_steps_per_s_at_1000",
         "batch_float32_vehicle_steps_per_s_at_1000",
     }
+    assert data["export_call_ns"] is None or data["export_call_ns"] > 0  # one C call, timed in C
     for key in ("batch", "batch_float32", "batch_xla"):
         assert [b["n"] for b in data[key]] == [1, 8] and all(b["vehicle_steps_per_s"] > 0 for b in data[key])
         assert all(b["engine"] in ("native", "xla") for b in data[key])
