@@ -148,6 +148,8 @@ def test_eq8_holds_between_jumps_and_the_counter_counts_them(runs, start):
         flips = np.sum(logic[1:] * logic[:-1], axis=1) < 0
         np.testing.assert_array_equal(np.diff(count), flips.astype(float))
     jumps = np.flatnonzero(np.diff(count) > 0) + 1  # samples whose logic differs from the previous one
+    # no chattering: without noise a few jumps (each lowers V by delta), far apart
+    assert len(jumps) <= 2 and np.all(np.diff(traj.t[jumps]) > 0.1)
     # a central difference at sample k uses k - 1 and k + 1: drop the samples next to a jump
     near = np.zeros(len(traj.t) - 2, bool)
     for j in jumps:
