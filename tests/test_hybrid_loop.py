@@ -27,13 +27,17 @@ import numpy as np
 import pytest
 
 import vtolpc as v
+import vtolpc.engines.native as _native
 from _support import eq8_residuals
+from test_native import _assert_summaries_equal, _both
 from vtolpc.analysis.comparison import build_comparison_controller
 from vtolpc.control.composition import AbstractController
 from vtolpc.model.vehicle import State
 from vtolpc.scenarios.library import get_scenario
 from vtolpc.sim.loop import LoopParams, LoopShape, closed_loop
 from vtolpc.sim.observers import Log
+from vtolpc.sim.simulate import SimulationConfig
+from vtolpc.verify.run import sample_initial_conditions
 
 DT, T_FINAL = 2e-3, 6.0
 UPSIDE_DOWN = np.diag([1.0, -1.0, -1.0])
@@ -157,3 +161,16 @@ def test_eq8_holds_between_jumps_and_the_counter_counts_them(runs, start):
     for what, (res, tol, _) in eq8_residuals(traj, v.Vehicle.paper().inertia, DT).items():
         ok = (res <= tol) | near
         assert np.all(ok), f"{what}: residual {res[~ok].max():.3g} between jumps"
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not _native.native_available()[0], reason="no working C++ compiler")
+def test_jumps_at_step_boundaries_are_the_same_on_both_engines():
+    """Continuous control (the digital case is in test_native.py): the special attitudes, which
+    make the synergistic law jump at its first step, and random ones; the jump counts agree."""
+    sc = get_scenario("paper-case1")
+    ic = sample_initial_conditions(13, np.asarray(sc.initial.x), seed=3)
+    cfg = SimulationConfig.make(0.3, 1e-3, "continuous", None)
+    native, xla = _both(sc, ic, build_comparison_controller("synergistic-ac", sc), cfg)
+    assert np.any(xla["switches"] > 0)
+    _assert_summaries_equal(native, xla, 1e-9)
