@@ -28,7 +28,7 @@ A controller with a logic state (``controller.hybrid``, e.g. a composition with 
 keeps it in ``z`` with zero rate; ``controller.jump(measured state, z)`` is applied at the start
 of every plant step (continuous; its four RK stages then flow with the logic held) or at every
 sample (digital), before the feedback there. Jumps are thus deterministic functions of the
-carry and the same on both engines; a continuous controller traces no jump at all.
+carry and the same on both engines; a controller without a logic state traces no jump at all.
 
 Perturbations
 -------------
