@@ -13,6 +13,7 @@ from vtolpc.cli.cache import cache_app
 from vtolpc.cli.compare import compare_command, controllers_command
 from vtolpc.cli.compare_laws import compare_laws
 from vtolpc.cli.figure3 import figure3
+from vtolpc.cli.flightlogs import refly_command, replay_command
 from vtolpc.cli.report import report
 from vtolpc.cli.scenarios import scenarios
 from vtolpc.cli.simulate import simulate
@@ -48,6 +49,8 @@ for _name, _command in (
     ("verify", verify_command),
     ("animate", animate),
     ("report", report),
+    ("replay", replay_command),
+    ("refly", refly_command),
 ):
     app.command(_name, epilog=EPILOG)(_command)
 app.add_typer(cache_app, name="cache")

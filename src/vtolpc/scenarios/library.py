@@ -19,6 +19,7 @@ from vtolpc.control.extraction.paper import FixedHeadingExtraction
 from vtolpc.control.pmpc.paper import NestedSaturation
 from vtolpc.control.tracking import TrackingController, reference_initial_state
 from vtolpc.model.disturbances import MeasurementNoise, RandomDisturbance, describe_perturbation
+from vtolpc.model.presets import crazyflie_mixer, crazyflie_vehicle
 from vtolpc.model.target import Target
 from vtolpc.model.vehicle import State, Vehicle
 from vtolpc.references.minimum_snap import MinimumSnap
@@ -35,6 +36,7 @@ __all__ = [
     "UnknownScenario",
     "figure3_trajectories",
     "FIGURE3_CASES",
+    "crazyflie_modules",
 ]
 
 
@@ -394,6 +396,52 @@ TRACKING_SCENARIOS: dict[str, Callable[[], Scenario]] = {
 """The scenarios that track a time-varying reference (``Scenario.reference`` set)."""
 
 SCENARIOS.update(TRACKING_SCENARIOS)
+
+
+# --------------------------------------------------------------------------- the Crazyflie
+# The paper's position gains (eq. 9: K1 = 2, K2 = 0.4, K3 = 0.2) time-scaled by c = sqrt(7 / 0.4), so that
+# c^2 K2 = 7 1/s^2, the firmware Lee controller's default Kpos_P; the saturation bounds (accelerations
+# below g) are kept. The attitude law (13) with the paper's gains scaled by inertia alone (ratio 1.3e-5)
+# is four times too slow and, with 0.18 damping, unstable behind a 30 ms rotor lag; its gains are set
+# instead so that its linearisation at R = I (torque -2 K_R theta - K_w w) is the firmware's default
+# Lee attitude loop (-KR theta - Kw w, KR = 0.007 N m, Kw = 0.00115 N m s).
+_CF_POSITION_SCALE = float(np.sqrt(7.0 / 0.4))
+_CF_ATTITUDE_K_R = 0.007 / 2.0
+_CF_ATTITUDE_K_W = 0.00115
+
+
+def crazyflie_modules() -> tuple[NestedSaturation, FixedHeadingExtraction, ChaturvediAttitude]:
+    """The paper's modules (eq. 9, 12, 13) with gains scaled to the Crazyflie 2.1.
+
+    Position law (9): ``K1 = 2 c``, ``K2 = 0.4 c^2``, ``K3 = 0.2 c`` with ``c = sqrt(7 / 0.4) = 4.18``,
+    the paper's closed loop run ``c`` times faster (the saturation bounds are the paper's). Attitude
+    law (13): ``K_R = 0.0035 N m``, ``K_w = 0.00115 N m s``, whose linearisation is the firmware's
+    default Lee attitude loop. Returns ``(pmpc, extraction, attitude)``.
+    """
+    c = _CF_POSITION_SCALE
+    pmpc = NestedSaturation(K1=2.0 * c, K2=0.4 * c * c, K3=0.2 * c)
+    return pmpc, FixedHeadingExtraction(), ChaturvediAttitude(K_R=_CF_ATTITUDE_K_R, K_w=_CF_ATTITUDE_K_W)
+
+
+def _crazyflie_hover() -> Scenario:
+    pmpc, _, attitude = crazyflie_modules()
+    return Scenario(
+        name="crazyflie-hover",
+        description=(
+            "Crazyflie 2.1 (34 g, Foerster's inertia, rotor limits and a 30 ms rotor lag): return to a 1 m hover "
+            "from 0.3 m away, the paper's modules with gains scaled to it."
+        ),
+        initial=State(np.array([0.3, -0.2, -0.8]), np.zeros(3), np.eye(3), np.zeros(3)),
+        target=Target(np.array([0.0, 0.0, -1.0])),
+        vehicle=crazyflie_vehicle(),
+        t_final=5.0,
+        actuator=crazyflie_mixer(),
+        pmpc=pmpc,
+        attitude=attitude,
+    )
+
+
+SCENARIOS["crazyflie-hover"] = _crazyflie_hover
 
 
 FIGURE3_CASES = (

@@ -33,7 +33,7 @@ from typing import Annotated, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from vtolpc.control import ChaturvediAttitude, build_pmpc, build_saturation
+from vtolpc.control import ChaturvediAttitude, NestedSaturation, TanhSaturation, build_pmpc, build_saturation
 from vtolpc.geometry.rotations import check_rotation
 from vtolpc.model.actuators import QuadrotorMixer
 from vtolpc.model.disturbances import (
@@ -443,6 +443,32 @@ def _disturbance_tables(d) -> list[str]:
     return out
 
 
+def _controller_tables(pmpc, attitude) -> list[str]:
+    """``[controller]`` (the nested saturation, eq. 9, with a tanh saturation) and
+    ``[controller.attitude]`` (eq. 13) of a scenario with its own modules."""
+    if pmpc is not None and not (isinstance(pmpc, NestedSaturation) and isinstance(pmpc.saturation, TanhSaturation)):
+        raise ValueError(
+            "scenario_toml writes a scenario's own position law only as the nested saturation (9) with tanh, "
+            f"got {type(pmpc).__name__}."
+        )
+    out = []
+    if pmpc is not None:
+        rows = [
+            ("law", "nested-saturation", None),
+            ("saturation", "tanh", None),
+            ("saturation_bound", pmpc.saturation.bound, "M_i; M3 < g"),
+        ]
+        out.append(_table("controller", rows, "Controller modules: eq. (9) with these gains."))
+        gains = [("K1", pmpc.K1, None), ("K2", pmpc.K2, None), ("K3", pmpc.K3, None), ("lam", pmpc.lam, None)]
+        out.append(_table("controller.gains", gains))
+    else:
+        out.append(_table("controller", [("law", "nested-saturation", None)], "Controller modules."))
+    if attitude is not None:
+        rows = [("K_R", attitude.K_R, None), ("K_w", attitude.K_w, None), ("a", attitude.a, None)]
+        out.append(_table("controller.attitude", rows + [("form", attitude.form, None)], "Eq. (13)."))
+    return out
+
+
 def scenario_toml(name_or_scenario, settings: SimulationSettings | None = None) -> str:
     """A documented TOML file for a scenario (a built-in name or a :class:`Scenario`).
 
@@ -482,20 +508,21 @@ def scenario_toml(name_or_scenario, settings: SimulationSettings | None = None) 
         parts.append(
             _table("nominal", _vehicle_rows(sc.nominal), "The controller's nominal vehicle (unknown-mass studies).")
         )
-    if sc.pmpc is not None or sc.attitude is not None:
-        raise ValueError("scenario_toml writes scenarios with the default controller modules only.")
     if sc.reference is not None:
         raise ValueError(
             f"scenario_toml writes set-point scenarios only; {sc.name!r} tracks a time-varying reference, "
             "which a scenario file cannot express: fly it by name (vtolpc simulate NAME)."
         )
-    parts.append(
-        "# Optional controller modules (default: the paper's eq. 9, 12, 13). Example:\n"
-        '# [controller]\n# law = "nested-saturation"  # or "nested-integral", "pid-antiwindup"\n'
-        '# saturation = "tanh"         # or "linear-zone"\n# saturation_bound = 5.0      # M_i; M3 < g\n'
-        "# gains = { K1 = 2.0, K2 = 0.4, K3 = 0.2, lam = 0.4 }\n"
-        "# [controller.attitude]\n# K_R = 200.0\n# K_w = 8.0\n# a = [0.9, 1.0, 1.1]\n"
-    )
+    if sc.pmpc is not None or sc.attitude is not None:
+        parts += _controller_tables(sc.pmpc, sc.attitude)
+    else:
+        parts.append(
+            "# Optional controller modules (default: the paper's eq. 9, 12, 13). Example:\n"
+            '# [controller]\n# law = "nested-saturation"  # or "nested-integral", "pid-antiwindup"\n'
+            '# saturation = "tanh"         # or "linear-zone"\n# saturation_bound = 5.0      # M_i; M3 < g\n'
+            "# gains = { K1 = 2.0, K2 = 0.4, K3 = 0.2, lam = 0.4 }\n"
+            "# [controller.attitude]\n# K_R = 200.0\n# K_w = 8.0\n# a = [0.9, 1.0, 1.1]\n"
+        )
     parts.append(
         _table(
             "simulation",
