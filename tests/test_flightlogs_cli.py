@@ -19,9 +19,10 @@ ULOG = DATA / "px4-ulog" / "sample_log_small_trimmed.ulg"
 
 @pytest.mark.slow
 def test_replay_writes_the_firmware_comparison(tmp_path):
-    """log145 (the older ``thrustSi`` spelling, an info mass of 37.5 g the firmware did not use):
-    the replayed thrust in the table within 0.6 % of hover RMS (measured 0.21 %, 30.6 % with the
-    info mass and integrals from zero)."""
+    """log145 (the older ``thrustSi`` spelling; a logged thrust 30 % below the info file's weight,
+    the position integral gathered before the log): the replayed thrust in the table within 0.6 %
+    of the mean logged thrust RMS (measured 0.38 %; 0.27 % of hover, 30.6 % with the integrals
+    from zero)."""
     res = invoke("replay", LOG145, "--info", INFO145, "--out-dir", tmp_path, "--no-plot")
     assert res.exit_code == 0, res.output
     assert "fitted mass" in res.stdout

@@ -2,12 +2,16 @@ r"""The firmware Lee controller replayed against its own commands: what a log do
 
 A log starts in flight: the firmware's integrals ``i_p``, ``i_R`` already hold what they gathered
 since take-off, and the mass the firmware used (its ``ctrlLee.mass`` parameter) is not logged and
-is not always the info file's. The commanded thrust of (L1) is linear in both,
+is not always the info file's. The firmware logged its thrust ``f`` and its desired attitude,
+whose thrust axis ``b_{3d}`` is along ``-A`` of (L1), with ``f = m |A| (b_{3d} \cdot b_3)``; so at
+every sample
 
-.. math:: f_k = m\, q_k - (m K_I \circ i_{p,0}) \cdot b_{3,k}, \qquad q_k = -A^0_k \cdot b_{3,k}, \tag{C1}
+.. math:: A^0_k + K_I \circ i_{p,0} = -\frac{f_k}{m\, (b_{3d,k} \cdot b_{3,k})}\, b_{3d,k}, \tag{C1}
 
-with ``A^0_k`` the acceleration of (L1) replayed from ``i_p = 0``; so ``m`` and ``i_{p,0}`` (on the
-axes with ``K_I > 0``) follow from the logged thrust by linear least squares. The torque of (L4) is
+with ``A^0_k`` the acceleration of (L1) replayed from ``i_p = 0``: three equations a sample, linear
+in ``K_I \circ i_{p,0}`` (on the axes with ``K_I > 0``) and ``1/m``, solved by least squares. The
+tilt of the logged ``b_{3d}`` separates the mass from the vertical integral, which the thrust alone
+cannot (both scale a thrust close to ``m g``). The torque of (L4) is
 then offset by ``-K_{IR} \circ i_{R,0}`` at every sample: ``i_{R,0}`` is the mean of the residual
 over ``-K_{IR}`` (C2). :func:`calibrate_lee` fits (C1), (C2) and replays again; a report gives the
 RMS differences before (the info file's mass, integrals from zero) and after, relative to the
@@ -77,15 +81,23 @@ def calibrate_lee(
     log.require("state", "setpoint", "commands", command="the firmware calibration")
     m0 = float(controller.vehicle.mass)
     first = replay(log, controller, jnp.zeros(7))
-    q = first.thrust / m0
     b3 = log.R[:, :, 2]
     ki = np.asarray(controller.Kpos_I)
+    # (C1): A^0_k + K_I o i_p0 = -(f_k / (m c_k)) b3d_k on every axis, linear in (K_I o i_p0, 1/m)
+    b3d = log.R_cmd[:, :, 2]
+    g = (log.thrust / np.einsum("ni,ni->n", b3d, b3))[:, None] * b3d
+    rd0 = first.Rr[:, :, 2]
+    A0 = -(first.thrust / (m0 * np.einsum("ni,ni->n", rd0, b3)))[:, None] * rd0
     axes = np.nonzero(ki > 0)[0]
-    A = np.concatenate([q[:, None], -b3[:, axes]], axis=1)
-    sol = np.linalg.lstsq(A, log.thrust, rcond=None)[0]
-    mass = float(sol[0])
+    n = len(log)
+    design = np.zeros((3 * n, 1 + axes.size))
+    design[:, 0] = -g.reshape(-1)
+    for j, axis in enumerate(axes):
+        design[axis::3, 1 + j] = -1.0
+    sol = np.linalg.lstsq(design, A0.reshape(-1), rcond=None)[0]
+    mass = 1.0 / float(sol[0])
     i_p0 = np.zeros(3)
-    i_p0[axes] = sol[1:] / (mass * ki[axes])
+    i_p0[axes] = sol[1:] / ki[axes]
     ctl = _with_mass(controller, mass)
     z0 = np.concatenate([i_p0, np.zeros(4)])
     second = replay(log, ctl, z0)
