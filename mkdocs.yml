@@ -44,6 +44,7 @@ nav:
       - Scenario files: how-to/scenario-files.md
       - The native engine and its cache: how-to/native-engine.md
       - Animate a run: how-to/animate.md
+      - Replay and re-fly real flights: how-to/flight-logs.md
   - Verify, decisions and measurements: verify-decisions.md
   - Conventions, errata and design: design.md
   - Architecture: architecture.md
@@ -58,6 +59,7 @@ nav:
       - References: api/references.md
       - Simulation: api/sim.md
       - Deployment: api/deploy.md
+      - Flight logs: api/flightlogs.md
       - Scenarios: api/scenarios.md
       - Analysis: api/analysis.md
       - Verification: api/verify.md

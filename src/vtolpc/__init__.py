@@ -151,6 +151,14 @@ _EXPORTS = {
     "required_acceleration": "vtolpc.control.pmpc.tracking_authority",
     "check_tracking_authority": "vtolpc.control.pmpc.tracking_authority",
     "TrackingAuthorityError": "vtolpc.control.pmpc.tracking_authority",
+    # real flight logs (docs/how-to/flight-logs.md)
+    "FlightLog": "vtolpc.flightlogs",
+    "FlightLogError": "vtolpc.flightlogs",
+    "load_flight_log": "vtolpc.flightlogs",
+    "CrazyflieLee": "vtolpc.control.lee_firmware",
+    "SampledReference": "vtolpc.references.sampled",
+    "crazyflie_vehicle": "vtolpc.model.presets",
+    "crazyflie_mixer": "vtolpc.model.presets",
 }
 
 __all__ = sorted(_EXPORTS)
@@ -217,7 +225,9 @@ if TYPE_CHECKING:
         hover_deficit,
         reference_jet,
     )
+    from vtolpc.control.lee_firmware import CrazyflieLee
     from vtolpc.deploy import compile_feedback
+    from vtolpc.flightlogs import FlightLog, FlightLogError, load_flight_log
     from vtolpc.geometry import (
         check_rotation,
         exp_so3,
@@ -248,6 +258,7 @@ if TYPE_CHECKING:
         Vehicle,
         rigid_body_rates,
     )
+    from vtolpc.model.presets import crazyflie_mixer, crazyflie_vehicle
     from vtolpc.plots import (
         plot_position_error_overlay,
         plot_trajectory,
@@ -255,6 +266,7 @@ if TYPE_CHECKING:
         write_figure3,
         write_verify_plots,
     )
+    from vtolpc.references.sampled import SampledReference
     from vtolpc.scenarios import (
         FIGURE3_CASES,
         SCENARIOS,
