@@ -17,7 +17,7 @@ from vtolpc.cli.errors import EXIT_FAILED, CLIError, reports_errors, warn
 
 __all__ = ["replay_command", "refly_command"]
 
-LogArgument = Annotated[Path, typer.Argument(help="A Crazyflie SD-card log or a PX4 ULog (.ulg) file.")]
+LogArgument = Annotated[Path, typer.Argument(metavar="LOG", help="A Crazyflie SD-card log or a PX4 ULog (.ulg) file.")]
 Info = Annotated[
     Path | None,
     typer.Option(
@@ -95,11 +95,7 @@ def replay_command(
 ):
     """Replay a flight log through a controller: at every logged sample, what it commands on the logged state.
 
-    Open loop: the log is not changed; the controller's own states (integrals, the time along the
-    set point) are propagated along the log. Writes LOG-CONTROLLER-replay.csv (its thrust, torques
-    and desired attitude next to the firmware's) and a figure with the actuator limits. With
-    lee-firmware it also fits what the log does not hold (the mass the firmware used, its integrals
-    at the first sample) and prints the RMS differences from the logged commands.
+    Open loop: the log is not changed; the controller's own states (integrals, the time along the set point) are propagated along the log. Writes LOG-CONTROLLER-replay.csv (its thrust, torques and desired attitude next to the firmware's) and a figure with the actuator limits. With lee-firmware it also fits what the log does not hold (the firmware's integrals at the first sample and its mass) and prints the RMS differences from the logged commands. A CRC mismatch is a warning. Exits 2 on bad input (a damaged or unknown file, missing variables or gains).
     """
     import numpy as np
 
@@ -163,10 +159,7 @@ def refly_command(
 ):
     """Fly a log's set-point trajectory again in simulation, from its first state, and compare with the real flight.
 
-    The Crazyflie 2.1 model (the mass of the info file or --mass; inertia, rotor limits and lag:
-    docs/how-to/flight-logs.md), the controller digital at 500 Hz (the firmware's rate), plant step
-    1 ms. Prints the RMS and the largest distance between the simulated position and the
-    motion-capture one (else the on-board estimate) and writes LOG-CONTROLLER-refly.csv.
+    The Crazyflie 2.1 model (the mass of the info file or --mass; inertia, rotor limits and lag: docs/how-to/flight-logs.md), the controller digital at 500 Hz (the firmware's rate), plant step 1 ms. Prints the RMS and the largest distance between the simulated position and the motion-capture one (else the on-board estimate) and writes LOG-CONTROLLER-refly.csv and a figure. Exits 2 on bad input and 1 if the simulation diverges.
     """
     from vtolpc.flightlogs.firmware import calibrate_lee
     from vtolpc.flightlogs.refly import refly
