@@ -161,7 +161,6 @@ def refly_command(
 
     The Crazyflie 2.1 model (the mass of the info file or --mass; inertia, rotor limits and lag: docs/how-to/flight-logs.md), the controller digital at 500 Hz (the firmware's rate), plant step 1 ms. Prints the RMS and the largest distance between the simulated position and the motion-capture one (else the on-board estimate) and writes LOG-CONTROLLER-refly.csv and a figure. Exits 2 on bad input and 1 if the simulation diverges.
     """
-    from vtolpc.flightlogs.firmware import calibrate_lee
     from vtolpc.flightlogs.refly import refly
     from vtolpc.sim.simulate import SimulationDiverged
 
@@ -170,12 +169,9 @@ def refly_command(
     checks.engine_choice(engine)
     if t_final is not None and not (t_final > 0 and t_final < float("inf")):
         raise CLIError(f"--t-final must be a finite number of seconds > 0, got {t_final:g}.")
-    flight, ctl, z0 = inputs.log, inputs.controller, None
-    if controller == "lee-firmware" and flight.has("commands"):
-        ctl, z0, cal, _ = calibrate_lee(flight, ctl)  # the firmware's mass and integrals at the first sample
-        typer.echo(f"{flight.name}: the firmware's mass {1e3 * cal.mass:.1f} g and integrals fitted from the log")
-    try:
-        result = refly(flight, ctl, inputs.vehicle, inputs.mixer, z0=z0, t_final=t_final, engine=engine)
+    flight = inputs.log
+    try:  # the controller's integrals start from zero: see docs/how-to/flight-logs.md, "Re-fly"
+        result = refly(flight, inputs.controller, inputs.vehicle, inputs.mixer, t_final=t_final, engine=engine)
     except SimulationDiverged as exc:
         raise CLIError(f"the re-flown {flight.name} diverged: {exc}", EXIT_FAILED) from None
     except ValueError as exc:
