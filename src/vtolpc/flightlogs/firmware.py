@@ -29,6 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from vtolpc.control.lee_firmware import CrazyflieLee
+from vtolpc.flightlogs.errors import FlightLogError
 from vtolpc.flightlogs.log import FlightLog
 from vtolpc.flightlogs.replay import ReplayResult, replay
 from vtolpc.model.vehicle import Vehicle
@@ -79,6 +80,8 @@ def calibrate_lee(
 ) -> tuple[CrazyflieLee, np.ndarray, Calibration, ReplayResult]:
     """Fit (C1) and (C2), then replay: ``(controller with the fitted mass, z0, Calibration, result)``."""
     log.require("state", "setpoint", "commands", command="the firmware calibration")
+    if log.R_cmd is None or log.thrust is None or log.torque is None:
+        raise FlightLogError(f"{log.name}: the firmware calibration needs the logged desired attitude (ctrlLee.rpyd*).")
     m0 = float(controller.vehicle.mass)
     first = replay(log, controller, jnp.zeros(7))
     b3 = log.R[:, :, 2]
