@@ -290,3 +290,35 @@ def test_preset_rotor_limits_in_closed_form():
     assert u_max == pytest.approx(4 * 3.1582e-10 * 21702.0**2, rel=1e-12)
     assert 1.5 < u_max / (CRAZYFLIE_21.mass * 9.81) < 2.0  # the thrust to weight of a Crazyflie
     assert float(mixer.c) * float(mixer.d) == pytest.approx(np.sqrt(2) * 0.03973 * 3.1582e-10 / 7.9379e-12)
+
+
+def test_setpoint_law_on_a_constant_reference_is_the_set_point_law():
+    """:class:`SetpointOnReference` on a reference that stands still at ``p`` commands what the
+    registered controller built for the set point ``p`` does (the error shift is exact)."""
+    from vtolpc.control.registry import build_controller
+    from vtolpc.flightlogs.controllers import SetpointOnReference
+    from vtolpc.model.target import Target
+    from vtolpc.model.vehicle import State
+    from vtolpc.references.points import SetPoint
+
+    p = np.array([0.3, -0.2, -1.0])
+    veh = crazyflie_vehicle()
+    ref_ctl = build_controller("px4", veh, Target(p))
+    wrapped = SetpointOnReference(build_controller("px4", veh, Target(np.zeros(3))), SetPoint(p))
+    R = np.asarray(rotation_from_rpy(0.1, -0.05, 0.3))
+    state = State(
+        jnp.array([0.1, 0.2, -0.8]), jnp.array([0.3, 0.0, -0.1]), jnp.asarray(R), jnp.array([0.2, -0.1, 0.05])
+    )
+    a = ref_ctl(state, ref_ctl.initial_integral_state())
+    b = wrapped(state, wrapped.initial_integral_state())
+    np.testing.assert_allclose(float(b.thrust), float(a.thrust), rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(b.torque), np.asarray(a.torque), atol=1e-15)
+    assert float(b.z_dot[-1]) == 1.0  # the time along the reference
+
+
+def test_refly_needs_one_control_period(log204):
+    from vtolpc.flightlogs.refly import refly
+
+    log, _, ctl = log204
+    with pytest.raises(ValueError, match="at least one control period"):
+        refly(log, ctl, crazyflie_vehicle(), None, t_final=1e-4)
