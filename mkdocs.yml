@@ -46,6 +46,7 @@ nav:
       - The native engine and its cache: how-to/native-engine.md
       - Export a controller as C99: how-to/export-c.md
       - Animate a run: how-to/animate.md
+      - Replay and re-fly real flights: how-to/flight-logs.md
   - Verify, decisions and measurements: verify-decisions.md
   - Conventions, errata and design: design.md
   - Architecture: architecture.md
@@ -60,6 +61,7 @@ nav:
       - References: api/references.md
       - Simulation: api/sim.md
       - Deployment: api/deploy.md
+      - Flight logs: api/flightlogs.md
       - Scenarios: api/scenarios.md
       - Analysis: api/analysis.md
       - Verification: api/verify.md

@@ -157,6 +157,14 @@ _EXPORTS = {
     "required_acceleration": "vtolpc.control.pmpc.tracking_authority",
     "check_tracking_authority": "vtolpc.control.pmpc.tracking_authority",
     "TrackingAuthorityError": "vtolpc.control.pmpc.tracking_authority",
+    # real flight logs (docs/how-to/flight-logs.md)
+    "FlightLog": "vtolpc.flightlogs",
+    "FlightLogError": "vtolpc.flightlogs",
+    "load_flight_log": "vtolpc.flightlogs",
+    "CrazyflieLee": "vtolpc.control.lee_firmware",
+    "SampledReference": "vtolpc.references.sampled",
+    "crazyflie_vehicle": "vtolpc.model.presets",
+    "crazyflie_mixer": "vtolpc.model.presets",
 }
 
 __all__ = sorted(_EXPORTS)
@@ -227,6 +235,8 @@ if TYPE_CHECKING:
         reference_jet,
     )
     from vtolpc.deploy import CompiledExport, ExportedController, compile_feedback, export_c
+    from vtolpc.control.lee_firmware import CrazyflieLee
+    from vtolpc.flightlogs import FlightLog, FlightLogError, load_flight_log
     from vtolpc.geometry import (
         check_rotation,
         exp_so3,
@@ -257,6 +267,7 @@ if TYPE_CHECKING:
         Vehicle,
         rigid_body_rates,
     )
+    from vtolpc.model.presets import crazyflie_mixer, crazyflie_vehicle
     from vtolpc.plots import (
         plot_position_error_overlay,
         plot_trajectory,
@@ -264,6 +275,7 @@ if TYPE_CHECKING:
         write_figure3,
         write_verify_plots,
     )
+    from vtolpc.references.sampled import SampledReference
     from vtolpc.scenarios import (
         FIGURE3_CASES,
         SCENARIOS,

@@ -14,6 +14,7 @@ from vtolpc.cli.compare import compare_command, controllers_command
 from vtolpc.cli.compare_laws import compare_laws
 from vtolpc.cli.export import export
 from vtolpc.cli.figure3 import figure3
+from vtolpc.cli.flightlogs import refly_command, replay_command
 from vtolpc.cli.report import report
 from vtolpc.cli.saddles import saddles_command
 from vtolpc.cli.scenarios import scenarios
@@ -52,6 +53,8 @@ for _name, _command in (
     ("animate", animate),
     ("report", report),
     ("export", export),
+    ("replay", replay_command),
+    ("refly", refly_command),
 ):
     app.command(_name, epilog=EPILOG)(_command)
 app.add_typer(cache_app, name="cache")
