@@ -140,7 +140,7 @@ def test_erf_inv_is_xlas_at_the_edges(float_dtype):
 @given(data=st.data())
 def test_erf_inv_is_xlas_bit_for_bit(float_dtype, data):
     elements = st.floats(-1.0, 1.0, width=32 if float_dtype == np.float32 else 64)
-    x = data.draw(hnp.arrays(float_dtype, st.integers(1, 64), elements=elements))
+    x = data.draw(hnp.arrays(float_dtype, 64, elements=elements))  # one shape: XLA compiles once
     _check_erf_inv(x, float_dtype)
 
 
