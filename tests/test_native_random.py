@@ -2,8 +2,8 @@
 
 * a loop body drawing ``jax.random.bits``, ``uniform`` and ``normal`` from ``fold_in`` keys gives
   the same bits, uniforms and normals as XLA, exactly (``uint32`` and ``float64``/``float32``
-  loops; on the generic kernel, whose CPU path rounds each product where XLA's code fuses a
-  multiply-add, normals within a few units in the last place);
+  loops; on the generic kernel, which rounds each product where XLA's code fuses a multiply-add,
+  the scaled uniforms and the normals within a few units in the last place);
 * ``erf_inv`` is XLA's bit for bit on [-1, 1] (hypothesis), at its ends, beyond them, at NaN and at
   the tiny values that flush to zero;
 * ``simulate`` of ``paper-case1-disturbed`` (also with a mixer and rotor lag, and with delay) and a
@@ -93,7 +93,7 @@ def test_random_streams_bit_for_bit(float_dtype):
     np.testing.assert_array_equal(got_carry[1], want_carry[1])
     assert got["bits"].dtype == np.uint32
     np.testing.assert_array_equal(got["bits"], want["bits"])
-    np.testing.assert_array_equal(got["uniform"], want["uniform"])
+    _assert_same(got["uniform"], want["uniform"], float_dtype)
     _assert_same(got["normal"], want["normal"], float_dtype)
 
 
