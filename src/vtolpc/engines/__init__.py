@@ -4,7 +4,8 @@ compiled to SIMD C++), and the policy that chooses between them.
 The native engine is four parts along its data path: :mod:`~vtolpc.engines.scalarise` (jaxpr to
 a scalar program, with :mod:`~vtolpc.engines.integers` for XLA's integer semantics and
 :mod:`~vtolpc.engines.random` for JAX's random streams),
-:mod:`~vtolpc.engines.emit` (program to C++), :mod:`~vtolpc.engines.toolchain` (compiler, flags,
+:mod:`~vtolpc.engines.emit` (program to C++, with :mod:`~vtolpc.engines.erfinv` for XLA's
+``erf_inv``), :mod:`~vtolpc.engines.toolchain` (compiler, flags,
 the instruction set and lane width, the kernel cache on disk) and :mod:`~vtolpc.engines.native`
 (the loop runner).
 None of them imports the domain: only JAX, NumPy, the standard library and :mod:`vtolpc.cache`.

@@ -34,8 +34,9 @@ Rounding differs from XLA's (libmvec's ``tanh``, the order of some sums), by a f
 last place per operation, and a multiply and an add may be fused (``-ffp-contract=fast``, see
 :mod:`vtolpc.engines.toolchain`). Integer operations follow XLA exactly, edge cases included
 (:mod:`vtolpc.engines.integers`), and so do JAX's random streams (``fold_in``, ``split``,
-``bits``, ``uniform``: bit for bit, :mod:`vtolpc.engines.random`; ``normal`` to the accuracy of
-``erf_inv``). Tests compare the two engines. A body that uses a primitive this module does not
+``bits``, ``uniform``: bit for bit, :mod:`vtolpc.engines.random`; ``normal`` too on a kernel with
+FMA, its ``erf_inv`` being XLA's own expansion, :mod:`vtolpc.engines.erfinv`). Tests compare the
+two engines. A body that uses a primitive this module does not
 know (``while`` loops, linear-algebra calls) or a value its lanes cannot hold (the 64-bit random
 bits of a float64 draw in a float32 loop) raises :class:`NativeUnsupported`, naming it, and
 ``engine="auto"`` then runs the XLA loop.
