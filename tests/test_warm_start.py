@@ -225,3 +225,22 @@ def test_a_named_scenario_does_not_import_the_file_reader():
     from vtolpc.scenarios.toml_file import load_scenario_file as reader
 
     assert load_scenario_file is reader  # still importable from the package, on first use
+
+
+def test_an_executable_that_does_not_load_is_built_again_and_stored_whole(tmp_path, monkeypatch):
+    import jax
+
+    monkeypatch.setenv("VTOLPC_CACHE_DIR", str(tmp_path))
+    digest, x = "f" * 32, np.linspace(-1.0, 1.0, 5)
+
+    def build():
+        return jax.jit(lambda a: 2.0 * a + 1.0).lower(x).compile()
+
+    def refuse():
+        raise AssertionError("built again although a good executable was stored")
+
+    assert warm.store_entry(f"{digest}-affine", {"executable": (b"not an executable", None, None)})
+    loop = types.SimpleNamespace(extras={}, warm_digest=digest)
+    np.testing.assert_array_equal(warm.warm_call(loop, "affine", build, (x,)), 2.0 * x + 1.0)
+    later = types.SimpleNamespace(extras={}, warm_digest=digest)  # another process, as it were
+    np.testing.assert_array_equal(warm.warm_call(later, "affine", refuse, (x,)), 2.0 * x + 1.0)

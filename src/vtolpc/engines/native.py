@@ -91,7 +91,7 @@ class NativeLoop:
         If the body uses a primitive the scalariser does not know, or no compiler works.
     """
 
-    extras: dict  # compiled XLA executables that belong to the loop (:func:`vtolpc.engines.warm.warm_extra`)
+    extras: dict  # compiled XLA executables that belong to the loop (:func:`vtolpc.engines.warm.warm_call`)
     warm_digest: str | None = None  # its structure key (:func:`vtolpc.engines.warm.warm_loop`)
 
     def __init__(self, body, carry, float_dtype, *, logged: bool = False, params=None):

@@ -5,7 +5,7 @@ jaxpr and scalarises it, about a second of a short run, in every process, even w
 itself is found in the kernel cache. This module keeps, beside the kernels, what a later process
 needs to call the kernel without tracing: the kernel's source (its cache name) and calling
 metadata (the packing of the carry, the logs and the parameters), and any compiled XLA
-executables the caller attaches (the final sample of :func:`vtolpc.simulate`), under a
+executables the caller attaches (the final sample of :func:`vtolpc.simulate`, :func:`warm_call`), under a
 **structure key** (:func:`structure_digest`), a SHA-256 of everything the traced program
 depends on apart from the run-time values:
 
@@ -45,6 +45,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from vtolpc.cache import compilation_cache_disabled
 from vtolpc.engines import kernel_cache
 from vtolpc.engines.native import NativeLoop
 from vtolpc.engines.toolchain import (
@@ -67,7 +68,7 @@ __all__ = [
     "load_entry",
     "store_entry",
     "warm_loop",
-    "warm_extra",
+    "warm_call",
 ]
 
 FORMAT = 1
@@ -332,7 +333,7 @@ def warm_loop(body, carry, float_dtype, *, key, params=None, logged=False) -> Na
     Returns
     -------
     NativeLoop
-        With ``warm_digest``, its structure key (``None``: no warm start), for :func:`warm_extra`.
+        With ``warm_digest``, its structure key (``None``: no warm start), for :func:`warm_call`.
     """
     digest = structure_digest((params, carry), key, float_dtype)
     entry = load_entry(digest) if digest else None
@@ -348,30 +349,53 @@ def warm_loop(body, carry, float_dtype, *, key, params=None, logged=False) -> Na
     return loop
 
 
-def warm_extra(loop: NativeLoop, name: str, build):
-    """A compiled XLA executable that belongs to ``loop`` (its final step, say), kept with it.
+def warm_call(loop: NativeLoop, name: str, build, args):
+    """Call a compiled XLA executable that belongs to ``loop`` (its final step, say) on ``args``,
+    the executable kept with the loop; the outputs as NumPy arrays.
 
-    ``build()`` returns it (``jax.jit(f).lower(...).compile()``); it is called once per process
-    and, for a loop of :func:`warm_loop`, once per structure key: a later process loads the
-    executable from the entry ``<key>-<name>`` instead of tracing and compiling (``name`` must
-    say what else the executable depends on, e.g. the shapes of its arguments)."""
-    hit = loop.extras.get(name)
-    if hit is not None:
-        return hit
-    digest = getattr(loop, "warm_digest", None)
+    ``build()`` returns the executable (``jax.jit(f).lower(*args).compile()``); it is called once
+    per process and, for a loop of :func:`warm_loop`, once per structure key: a later process
+    loads the executable from the entry ``<key>-<name>`` instead of tracing and compiling it
+    (``name`` must say what else the executable depends on, e.g. the shapes of its arguments).
+
+    An executable that XLA loaded from JAX's persistent compilation cache cannot be serialised
+    again (the payload lacks its functions), so ``build`` runs with that cache off; the
+    serialised executable is loaded back and must give bit-identical outputs on ``args`` before
+    it is stored, and a stored one that fails to load or run is built again.
+    """
+    fn = loop.extras.get(name)
+    if fn is not None:
+        return jax.device_get(fn(*args))
+    digest = loop.warm_digest
     entry = load_entry(f"{digest}-{name}") if digest else None
     if entry is not None:
         try:
-            loop.extras[name] = _deserialize(entry["executable"])
-            return loop.extras[name]
-        except Exception:  # an executable this jaxlib cannot load: build it again
+            fn = _deserialize(entry["executable"])
+            out = jax.device_get(fn(*args))
+        except Exception:  # an executable this jaxlib cannot load or run: build it again
             pass
-    compiled = build()
-    loop.extras[name] = compiled
+        else:
+            loop.extras[name] = fn
+            return out
+    with compilation_cache_disabled():
+        fn = build()
+    out = jax.device_get(fn(*args))
+    loop.extras[name] = fn
     if digest is not None:
-        try:
-            blob = _serialize(compiled)
-        except Exception:  # an executable that cannot be serialised: no warm start for it
-            return compiled
-        store_entry(f"{digest}-{name}", {"executable": blob})
-    return compiled
+        _store_executable(f"{digest}-{name}", fn, args, out)
+    return out
+
+
+def _store_executable(name: str, fn, args, out) -> None:
+    """Store ``fn`` under ``name`` if its serialised form loads back and reproduces ``out`` bit for bit."""
+    try:
+        blob = _serialize(fn)
+        again = jax.device_get(_deserialize(blob)(*args))
+    except Exception:  # an executable that cannot be serialised: no warm start for it
+        return
+    same = jax.tree_util.tree_structure(again) == jax.tree_util.tree_structure(out) and all(
+        np.array_equal(a, b, equal_nan=True)
+        for a, b in zip(jax.tree_util.tree_leaves(again), jax.tree_util.tree_leaves(out))
+    )
+    if same:
+        store_entry(name, {"executable": blob})

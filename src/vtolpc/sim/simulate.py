@@ -30,7 +30,7 @@ import numpy as np
 
 from vtolpc.control.composition import AbstractController
 from vtolpc.engines import cached_loop, run_engine, structure_key
-from vtolpc.engines.warm import warm_extra, warm_loop
+from vtolpc.engines.warm import warm_call, warm_loop
 from vtolpc.model.actuators import QuadrotorMixer
 from vtolpc.model.disturbances import AbstractDisturbance, MeasurementNoise, describe_perturbation
 from vtolpc.model.vehicle import State, Vehicle, check_state
@@ -124,7 +124,7 @@ def _run_native(params, state0, z0, rotor0, key, *, shape):
         p, c, logged = treedef.unflatten(leaves)
         return _with_final(p, shape, c, logged)
 
-    return warm_extra(loop, name, lambda: jax.jit(final).lower(*args).compile())(*args)
+    return warm_call(loop, name, lambda: jax.jit(final).lower(*args).compile(), args)
 
 
 @functools.partial(jax.jit, static_argnames=("shape",))
