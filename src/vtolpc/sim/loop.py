@@ -38,8 +38,18 @@ no carry entry (the unperturbed loop is the plain closed loop above).
 * The actuator maps the command ``(u, tau)`` through the quadrotor mixer with rotor limits, or
   through first-order rotor lag, whose rotor torques ``r`` are then integrated with the plant.
 * Randomness: ``key``; the disturbance uses ``fold_in(key, 0)``, the measurement
-  ``fold_in(key, 1)`` (then one stream per source and sample index): a run is a deterministic
-  function of its key.
+  ``fold_in(key, 1)``, the sensors ``fold_in(key, 2)`` (then one stream per source and sample
+  index): a run is a deterministic function of its key.
+
+Observers in the loop
+---------------------
+With ``sensors`` and an ``estimator`` (:mod:`vtolpc.estimation`), the controller sees the
+estimate, not the state: after every plant step that ends at an IMU sample instant the sensors
+are read (:meth:`vtolpc.model.sensors.Sensors.read`, the accelerometer with the thrust and force
+of that step) and the estimator is updated over the IMU period; the estimator's and the sensors'
+states are ``Carry.estimator``. The estimate changes only at those instants, so the feedback is
+sampled at each plant step and held over it (under ``continuous`` control too: the loop then runs
+as ``digital`` with one plant step per sample, the integral state by forward Euler).
 
 Engines
 -------
@@ -58,6 +68,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from vtolpc.geometry.linalg import E3_EXACT, tmatvec
 from vtolpc.model.disturbances import sample_index
 from vtolpc.model.vehicle import State, rigid_body_rates
 from vtolpc.sim.divergence import bad_cause, health
@@ -86,7 +97,8 @@ class Carry(NamedTuple):
         :mod:`vtolpc.sim.divergence`.
     summary : the observer's running state (``()`` for the logging observer).
     reference : a time-varying reference's state; ``()`` (the reference is the controller's target).
-    estimator : a state estimator's state; ``()`` (the controller sees the measurement).
+    estimator : ``(sensors' state, estimator's state)`` with an estimator, else ``()`` (the
+        controller sees the measurement).
     """
 
     R: Any
@@ -115,6 +127,8 @@ class LoopParams(NamedTuple):
     disturbance: Any = None
     measurement: Any = None
     actuator: Any = None
+    sensors: Any = None  # :class:`~vtolpc.model.sensors.Sensors`, with ``estimator``
+    estimator: Any = None  # an :class:`~vtolpc.estimation.AbstractEstimator` (not the pass-through)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -126,12 +140,14 @@ class LoopShape:
     n_steps: int
     delay: bool = False
     noise_rate: float = DEFAULT_NOISE_RATE
+    sensor_periods: tuple | None = None  # :class:`~vtolpc.model.sensors.SensorPeriods` with an estimator
 
     @property
     def body_key(self) -> tuple:
         """What shapes ``body`` (not ``n_steps``, which sets only the iteration count and the final
         time): the key of a compiled native loop, so a new duration does not rebuild it."""
-        return (self.control, self.substeps, self.delay, self.noise_rate)
+        key = (self.control, self.substeps, self.delay, self.noise_rate)
+        return key if self.sensor_periods is None else key + (tuple(self.sensor_periods),)
 
     @property
     def n_iter(self) -> int:
@@ -141,7 +157,7 @@ class LoopShape:
 
 
 class Program(NamedTuple):
-    """One run as ``init(state0, z0, rotor0=(), key=None) -> Carry``, ``body(carry) -> (carry,
+    """One run as ``init(state0, z0, rotor0=(), key=None, estimate0=None) -> Carry``, ``body(carry) -> (carry,
     logs)``, ``finish(carry)`` (the observer's result) and ``n_iter`` calls of ``body``."""
 
     init: Any
@@ -168,7 +184,10 @@ def closed_loop(p: LoopParams, observer, shape: LoopShape) -> Program:
     disturbance, measurement, actuator = p.disturbance, p.measurement, p.actuator
     lag = actuator is not None and actuator.time_constant is not None
     substeps = shape.substeps
-    perturbed = is_perturbed(disturbance, measurement, actuator, shape.delay)
+    sensors, estimator, periods = p.sensors, p.estimator, shape.sensor_periods
+    observing = estimator is not None
+    perturbed = observing or is_perturbed(disturbance, measurement, actuator, shape.delay)
+    digital = observing or shape.control == "digital"
 
     def measure(state, index, keys):
         if measurement is None:
@@ -221,6 +240,11 @@ def closed_loop(p: LoopParams, observer, shape: LoopShape) -> Program:
         """The observer's record of the step start ``c``; ``applied`` is ``None`` without an actuator
         (the command is applied), ``dist`` ``None`` without a disturbance."""
         rec = dict(x=c.x, v=c.v, R=c.R, w=c.w, z=c.z, out=out)
+        if observing:
+            est = estimator.estimate(c.estimator[1])
+            rec.update(x_hat=est.x, v_hat=est.v, R_hat=est.R, w_hat=est.w, gyro_bias=sensors.true_bias(c.estimator[0]))
+            if hasattr(estimator, "bias"):
+                rec["gyro_bias_hat"] = estimator.bias(c.estimator[1])
         if perturbed:
             u, tau = (out.thrust, out.torque) if applied is None else applied
             rec.update(u=u, tau=tau)
@@ -256,13 +280,30 @@ def closed_loop(p: LoopParams, observer, shape: LoopShape) -> Program:
         )
         return c, log
 
-    def init(state0, z0, rotor0=(), key=None):
+    def observe(c: Carry, rec):
+        """Read the sensors at the step ``c.k`` just reached and update the estimator, if ``c.k``
+        is an IMU sample instant (the step's thrust and force ``rec`` give the specific force)."""
+        sens, est = c.estimator
+        force = -rec["u"] * E3_EXACT
+        if "F" in rec:
+            force = force + tmatvec(c.R, rec["F"])
+        truth = State(c.x, c.v, c.R, c.w)
+        sens1, meas = sensors.read(sens, c.k, truth, force * (1.0 / plant.mass), dt, c.keys[2], periods)
+        new = (sens1, estimator.update(est, meas, dt * periods.imu))
+        if periods.imu > 1:
+            new = _freeze(c.k % periods.imu == 0, new, c.estimator)
+        return c._replace(estimator=new)
+
+    def init(state0, z0, rotor0=(), key=None, estimate0=None):
         keys = ()
         if perturbed:
             keys = (
                 jax.random.fold_in(key, 0) if disturbance is not None else (),
                 jax.random.fold_in(key, 1) if measurement is not None else (),
             )
+            if observing:
+                keys = keys + (jax.random.fold_in(key, 2),)
+        first = state0 if estimate0 is None else estimate0  # the estimator's initial estimate
         finite, inside = health(state0.R, state0.x, state0.v, state0.w, z0, rotor0, p.bounds)
         ok = finite & inside
         return Carry(
@@ -273,16 +314,20 @@ def closed_loop(p: LoopParams, observer, shape: LoopShape) -> Program:
             z=z0,
             r=rotor0 if lag else (),
             k=jnp.zeros((), jnp.int32),
-            held=measure(state0, 0, keys) if shape.delay else (),
+            held=(first if observing else measure(state0, 0, keys)) if shape.delay else (),
             keys=keys,
             bad_step=jnp.where(ok, -1, 0).astype(jnp.int32),
             bad_cause=jnp.where(ok, 0, bad_cause(finite)).astype(jnp.int32),
             summary=observer.start(state0.x.dtype),
+            estimator=((sensors.start(state0, periods), estimator.init(first)) if observing else ()),
         )
 
     def feedback(c: Carry, t):
         """The controller output at the state of ``c`` (time ``t``, measured as the mode says)."""
         s = State(c.x, c.v, c.R, c.w)
+        if observing:
+            now = estimator.estimate(c.estimator[1])
+            return controller(c.held if shape.delay else now, c.z), now
         if shape.control == "continuous":
             index = sample_index(t, shape.noise_rate) if measurement is not None else None
             return controller(measure(s, index, c.keys), c.z), None
@@ -297,7 +342,7 @@ def closed_loop(p: LoopParams, observer, shape: LoopShape) -> Program:
         applied = None if actuator is None else (u, tau)
         return observer.finish(c.summary, c.k, c.bad_step < 0, record(c, out, applied, dist), c)
 
-    if shape.control == "continuous":
+    if not digital:
 
         def body(c: Carry):
             t_k = c.k * dt if perturbed else None  # float64: the same noise and gust samples whatever the state's dtype
@@ -343,7 +388,9 @@ def closed_loop(p: LoopParams, observer, shape: LoopShape) -> Program:
             # (the sub-step's index is the step count modulo the period: a scan without inputs, which
             # the native engine turns into a C loop however long the period)
             z1 = z_next if substeps == 1 else jnp.where(cs.k % substeps == substeps - 1, z_next, unpack(y1)[3])
-            return advance(cs, R1, y1, record(cs, out, applied, dist), z1)
+            rec = record(cs, out, applied, dist)
+            cs, log = advance(cs, R1, y1, rec, z1)
+            return (observe(cs, rec) if observing else cs), log
 
         c, logs = jax.lax.scan(sub, c, None, length=substeps)
         return (c._replace(held=now) if shape.delay else c), logs

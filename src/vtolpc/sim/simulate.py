@@ -29,11 +29,14 @@ import numpy as np
 
 from vtolpc.control.composition import AbstractController
 from vtolpc.engines import NativeLoop, cached_loop, run_engine, structure_key
+from vtolpc.estimation import AbstractEstimator
 from vtolpc.model.actuators import QuadrotorMixer
 from vtolpc.model.disturbances import AbstractDisturbance, MeasurementNoise, describe_perturbation
+from vtolpc.model.sensors import Sensors
 from vtolpc.model.vehicle import State, Vehicle, check_state
 from vtolpc.sim.config import SimulationConfig
 from vtolpc.sim.divergence import DivergenceBounds, SimulationDiverged, diverged_error
+from vtolpc.sim.estimators import check_estimation
 from vtolpc.sim.loop import LoopParams, LoopShape, closed_loop
 from vtolpc.sim.observers import Log
 from vtolpc.sim.perturbations import active_measurement, check_perturbations, is_perturbed
@@ -42,6 +45,15 @@ from vtolpc.sim.trajectory import Trajectory
 __all__ = ["simulate", "SimulationDiverged", "DivergenceBounds", "SimulationConfig"]
 
 _DIAGNOSTICS = ("Td", "Rr", "wr", "wr_dot", "Rt", "wt", "tau_d")
+# an estimator's records and the diagnostics they become
+_ESTIMATES = (
+    ("x_hat", "estimate_x"),
+    ("v_hat", "estimate_v"),
+    ("R_hat", "estimate_R"),
+    ("w_hat", "estimate_w"),
+    ("gyro_bias", "gyro_bias"),
+    ("gyro_bias_hat", "gyro_bias_estimate"),
+)
 
 # XLA's CPU runtime runs a loop body's kernels one after another on the calling thread only
 # while every buffer the body touches is small (about 512 bytes); a body that writes into the
@@ -89,19 +101,20 @@ def _with_final(params, shape, carry, logs):
 
 
 @functools.partial(jax.jit, static_argnames=("shape",))
-def _run_xla(params, state0, z0, rotor0, key, *, shape):
+def _run_xla(params, state0, z0, rotor0, key, estimate0=None, *, shape):
     program = closed_loop(params, Log(), shape)
-    carry, logs = _scan_logged(lambda c, _: program.body(c), program.init(state0, z0, rotor0, key), program.n_iter)
+    carry0 = program.init(state0, z0, rotor0, key, estimate0)
+    carry, logs = _scan_logged(lambda c, _: program.body(c), carry0, program.n_iter)
     return _with_final(params, shape, carry, logs)
 
 
 _finish_native = jax.jit(_with_final, static_argnames=("shape",))
 
 
-def _run_native(params, state0, z0, rotor0, key, *, shape):
+def _run_native(params, state0, z0, rotor0, key, estimate0=None, *, shape):
     """:func:`_run_xla` on the native engine: the same ``body``, compiled to C++ with its logs
     written at every iteration; ``init`` and the final sample in JAX."""
-    carry0 = jax.device_get(_init_native(params, state0, z0, rotor0, key, shape=shape))
+    carry0 = jax.device_get(_init_native(params, state0, z0, rotor0, key, estimate0, shape=shape))
     # read at run time: a new gain, dt, bound or perturbation does not recompile
     runtime = params._replace(dt=np.float64(params.dt), bounds=np.asarray(params.bounds, np.float64))
     key = ("simulate", structure_key(runtime, np.float64), shape.body_key, np.shape(z0))
@@ -117,8 +130,8 @@ def _run_native(params, state0, z0, rotor0, key, *, shape):
 
 
 @functools.partial(jax.jit, static_argnames=("shape",))
-def _init_native(params, state0, z0, rotor0, key, *, shape):
-    return closed_loop(params, Log(), shape).init(state0, z0, rotor0, key)
+def _init_native(params, state0, z0, rotor0, key, estimate0=None, *, shape):
+    return closed_loop(params, Log(), shape).init(state0, z0, rotor0, key, estimate0)
 
 
 def _run(controller, plant, state0, z0, dt, bounds=DivergenceBounds(), *, n_steps, substeps, control):
@@ -146,6 +159,9 @@ def simulate(
     seed: int = 0,
     rotor0=None,
     engine: str = "auto",
+    sensors: Sensors | None = None,
+    estimator: AbstractEstimator | None = None,
+    estimate0: State | None = None,
 ) -> Trajectory:
     """Simulate the closed loop of the paper's eq. (1)-(2) under ``controller``.
 
@@ -194,6 +210,16 @@ def simulate(
         read at run time, so a new gain does not recompile; the random streams are XLA's, bit for
         bit); ``"auto"``: native where it can run, else XLA. ``Trajectory.meta["engine"]`` says
         which ran (and ``meta["engine_note"]`` why ``"auto"`` fell back).
+    sensors : Sensors, optional
+        The IMU, magnetometer and position sensor an ``estimator`` reads (:mod:`vtolpc.model.sensors`;
+        their streams are ``fold_in(key, 2)``).
+    estimator : AbstractEstimator, optional
+        The controller flies on its estimate (:mod:`vtolpc.estimation`; the loop's "Observers in
+        the loop"); :class:`~vtolpc.estimation.PassThrough` is the same as none. The estimates
+        are in ``diagnostics["estimate_x"], ["estimate_v"], ["estimate_R"], ["estimate_w"]``, the
+        gyro's true bias in ``["gyro_bias"]`` and its estimate in ``["gyro_bias_estimate"]``.
+    estimate0 : State, optional
+        The estimator's initial estimate (default: the true initial state).
 
     With none of ``disturbance, measurement, actuator, delay`` (a measurement model whose bounds
     and bias are all zero counts as none) the loop has no perturbation code at all (no random
@@ -229,19 +255,22 @@ def simulate(
     if z0.shape != (controller.integral_dim,):
         raise ValueError(f"z0 must have shape ({controller.integral_dim},), got {z0.shape}.")
     measurement = active_measurement(measurement)
-    perturbed = is_perturbed(disturbance, measurement, actuator, delay)
+    sensors, estimator, periods, estimate0 = check_estimation(cfg, sensors, estimator, measurement, estimate0)
+    perturbed = estimator is not None or is_perturbed(disturbance, measurement, actuator, delay)
     params = LoopParams(controller, plant, cfg.dt, bounds.as_tuple(), disturbance, measurement, actuator)
+    if estimator is not None:
+        params = params._replace(sensors=sensors, estimator=estimator)
     if perturbed:
         key, rotor0, noise_rate = check_perturbations(
             cfg, plant, disturbance, measurement, actuator, delay, seed, rotor0
         )
-        shape = LoopShape(cfg.control, cfg.substeps, cfg.n_steps, bool(delay), noise_rate)
+        shape = LoopShape(cfg.control, cfg.substeps, cfg.n_steps, bool(delay), noise_rate, periods)
     else:
         key, rotor0, shape = None, (), LoopShape(cfg.control, cfg.substeps, cfg.n_steps)
     (logs, bad), ran = run_engine(
         engine,
-        lambda: _run_native(params, initial, z0, rotor0, key, shape=shape),
-        lambda: _run_xla(params, initial, z0, rotor0, key, shape=shape),
+        lambda: _run_native(params, initial, z0, rotor0, key, estimate0, shape=shape),
+        lambda: _run_xla(params, initial, z0, rotor0, key, estimate0, shape=shape),
     )
     if perturbed:
         meta = {
@@ -255,6 +284,11 @@ def simulate(
                 "disturbance": describe_perturbation(disturbance),
                 "measurement": describe_perturbation(measurement),
                 "actuator": describe_perturbation(actuator),
+                **(
+                    {}
+                    if estimator is None
+                    else {"sensors": describe_perturbation(sensors), "estimator": describe_perturbation(estimator)}
+                ),
             },
         }
     logs, (bad_step, bad_cause) = jax.device_get((logs, bad))
@@ -295,6 +329,9 @@ def _trajectory(cfg: SimulationConfig, logs: dict, perturbed: bool) -> Trajector
         }
         if "r" in logs:
             extra["rotor_torques"] = np.asarray(logs["r"])
+        for log, name in _ESTIMATES:
+            if log in logs:
+                extra[name] = np.asarray(logs[log])
     return Trajectory(
         t=np.arange(n) * cfg.dt,
         x=logs["x"],

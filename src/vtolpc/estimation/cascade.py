@@ -1,0 +1,48 @@
+"""The estimator the controller flies on: the complementary filter's attitude and gyro bias, then
+the Kalman filter's position and velocity driven by the accelerometer rotated by that attitude."""
+
+from __future__ import annotations
+
+from vtolpc.estimation.base import AbstractEstimator
+from vtolpc.estimation.complementary import ComplementaryFilter
+from vtolpc.estimation.kalman import PositionKalmanFilter
+from vtolpc.model.sensors import Measurements
+from vtolpc.model.vehicle import State
+
+__all__ = ["Observer"]
+
+
+class Observer(AbstractEstimator):
+    """Attitude by :class:`ComplementaryFilter`, then position by :class:`PositionKalmanFilter`
+    (each IMU period: the attitude update first, its new ``Rh`` rotating the accelerometer).
+
+    ``estimate`` is ``(xh, vh, Rh, w_y - bh)``.
+    """
+
+    attitude: ComplementaryFilter
+    position: PositionKalmanFilter
+
+    def __init__(self, attitude=None, position=None):
+        if attitude is not None and not isinstance(attitude, ComplementaryFilter):
+            raise TypeError(f"Observer attitude must be a ComplementaryFilter, got {type(attitude).__name__}.")
+        if position is not None and not isinstance(position, PositionKalmanFilter):
+            raise TypeError(f"Observer position must be a PositionKalmanFilter, got {type(position).__name__}.")
+        self.attitude = ComplementaryFilter() if attitude is None else attitude
+        self.position = PositionKalmanFilter() if position is None else position
+
+    def init(self, initial: State):
+        return (self.attitude.init(initial), self.position.init(initial))
+
+    def update(self, state, measurements: Measurements, dt):
+        att = self.attitude.update(state[0], measurements, dt)
+        R_hat = self.attitude.estimate(att).R
+        return (att, self.position.update(state[1], measurements._replace(attitude=R_hat), dt))
+
+    def estimate(self, state) -> State:
+        a = self.attitude.estimate(state[0])
+        p = self.position.estimate(state[1])
+        return State(p.x, p.v, a.R, a.w)
+
+    def bias(self, state):
+        """The gyro bias estimate."""
+        return self.attitude.bias(state[0])

@@ -1,0 +1,145 @@
+"""The estimators on their own: the complementary filter's Lyapunov function (Mahony, Hamel &
+Pflimlin 2008, Thm. 5.1) and its convergence with exact sensors, and the Kalman filter's
+covariance against the Riccati equation solved by SciPy."""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.linalg
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from _support import rodrigues_np
+from vtolpc.estimation import ComplementaryFilter, PositionKalmanFilter, expm_so3, mahony_lyapunov
+from vtolpc.geometry.rotations import geodesic_angle
+from vtolpc.model.sensors import Magnetometer, Measurements
+from vtolpc.model.vehicle import State
+
+FIELD = np.asarray(Magnetometer().field)
+E3 = np.array([0.0, 0.0, 1.0])
+T = 1e-3  # the IMU period (s)
+W_TRUE = np.array([0.3, -0.2, 0.5])  # the true body rate (rad/s), constant
+BIAS = np.array([0.05, -0.08, 0.1])  # the gyro's constant bias (rad/s)
+
+
+def _exact(R, w):
+    """Noise-free readings of a vehicle at attitude ``R`` whose specific force is ``-g R^T e3``."""
+    zero = jnp.zeros(3)
+    return Measurements(w + BIAS, -9.81 * (R.T @ E3), R.T @ FIELD, zero, False, None, jnp.asarray(FIELD))
+
+
+@functools.partial(jax.jit, static_argnames="n")
+def _run_filter(cf, R0, R_hat0, n):
+    """``n`` IMU periods of the filter on the exact readings of ``R(t) = R0 exp(t hat(W_TRUE))``;
+    returns the Lyapunov function at every period and the final filter state."""
+    step = expm_so3(T * jnp.asarray(W_TRUE))
+    z = jnp.zeros(3)
+    state0 = cf.init(State(z, z, R_hat0, jnp.asarray(W_TRUE)))
+
+    def body(c, _):
+        R, s = c
+        V = mahony_lyapunov(s[0], R, cf.bias(s), BIAS, FIELD, cf.k_a, cf.k_m, cf.k_I)
+        s = cf.update(s, _exact(R, jnp.asarray(W_TRUE)), T)
+        return (R @ step, s), V
+
+    (R, s), V = jax.lax.scan(body, (R0, state0), None, length=n)
+    return V, R, s
+
+
+rotvec = st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3).filter(lambda v: 1e-3 < np.linalg.norm(v) <= 1.0)
+
+
+@settings(max_examples=10)
+@given(rotvec, st.floats(0.3, 3.0))
+def test_complementary_filter_lyapunov_function_decreases_with_exact_sensors(axis, angle):
+    """V = sum k_i (1 - v0_i . Rh R^T v0_i) + |b - bh|^2 / (2 k_I) has V' = -k_P |w_mes|^2 <= 0
+    (Thm. 5.1); the discrete filter may gain at most the O(T^2) of one period's integration."""
+    cf = ComplementaryFilter(k_P=1.0, k_I=0.3, k_a=1.0, k_m=1.0)
+    axis = np.asarray(axis) / np.linalg.norm(axis)
+    R_hat0 = jnp.asarray(rodrigues_np(angle * axis))
+    V, _, _ = _run_filter(cf, jnp.eye(3), R_hat0, 2000)
+    V = np.asarray(V)
+    assert np.all(np.diff(V) <= 1e-7 * T), np.max(np.diff(V))
+    assert V[-1] < V[0]
+
+
+def test_complementary_filter_converges_from_a_wrong_attitude_with_exact_sensors():
+    """From 150 degrees off and a zero bias estimate, the estimate reaches the true attitude and
+    the gyro's bias (almost global convergence, Thm. 5.1)."""
+    cf = ComplementaryFilter(k_P=5.0, k_I=2.0, k_a=2.0, k_m=2.0)
+    R_hat0 = jnp.asarray(rodrigues_np(np.radians(150.0) * np.array([0.6, 0.0, 0.8])))
+    V, R, s = _run_filter(cf, jnp.eye(3), R_hat0, 40_000)
+    assert float(geodesic_angle(s[0], R)) < 1e-6
+    np.testing.assert_allclose(np.asarray(cf.bias(s)), BIAS, atol=1e-6)
+    assert float(V[-1]) < 1e-9 * float(V[0])
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2))
+def _kf_steady(kf, m, n):
+    """The filter's covariance after ``n`` corrections, each after ``m`` predictions."""
+    z = jnp.zeros(3)
+
+    def cycle(state, _):
+        state = jax.lax.fori_loop(0, m, lambda i, s: kf.predict(s, z, T), state)
+        return kf.correct(state, z), None
+
+    state, _ = jax.lax.scan(cycle, kf.init(State(z, z, jnp.eye(3), z)), None, length=n)
+    return kf.covariance(state)
+
+
+@settings(max_examples=6)
+@given(st.integers(1, 4), st.floats(0.05, 5.0), st.floats(1e-4, 0.1))
+def test_kalman_covariance_is_the_riccati_solution(m, accel_std, position_std):
+    """With a reading every ``m`` IMU periods the posterior covariance converges to that of the
+    discrete algebraic Riccati equation of the ``m``-period system ``(F^m, sum F^i Q F^iT, H)``
+    (scipy.linalg.solve_discrete_are gives the prior one)."""
+    kf = PositionKalmanFilter(accel_std=accel_std, position_std=position_std)
+    F = np.array([[1.0, T], [0.0, 1.0]])
+    G = np.array([[T * T / 2.0], [T]])
+    Q = accel_std**2 * (G @ G.T)
+    Fm = np.linalg.matrix_power(F, m)
+    Qm = sum(np.linalg.matrix_power(F, i) @ Q @ np.linalg.matrix_power(F, i).T for i in range(m))
+    H = np.array([[1.0, 0.0]])
+    r = np.array([[position_std**2]])
+    prior = scipy.linalg.solve_discrete_are(Fm.T, H.T, Qm, r)
+    K = prior @ H.T / (H @ prior @ H.T + r)
+    posterior = (np.eye(2) - K @ H) @ prior
+    P = np.asarray(_kf_steady(kf, m, 20_000))
+    np.testing.assert_allclose(P, posterior, rtol=1e-6, atol=1e-14)
+
+
+def test_kalman_latency_buffer_corrects_against_the_estimate_taken_with_the_reading():
+    """A reading of latency ``m`` samples is compared with the estimate kept from ``m`` samples
+    ago; the correction also moves the kept estimates (a reading corrects an error once)."""
+    kf = PositionKalmanFilter(latency=2)
+    z = jnp.zeros(3)
+    state = kf.init(State(z, z, jnp.eye(3), z))
+    x, v, P, buf = state
+    state = (x + 1.0, v, P, buf.at[0].set(jnp.full(3, 0.5)))
+    x1, _, P1, buf1 = kf.correct(state, jnp.zeros(3))
+    k0 = float(P[0] / (P[0] + kf.position_std**2))
+    np.testing.assert_allclose(np.asarray(x1), 1.0 - k0 * 0.5)  # innovation 0 - 0.5, not 0 - 1
+    np.testing.assert_allclose(np.asarray(buf1[0]), -k0 * 0.5)  # the old buf[1] (0) moved by the correction
+    np.testing.assert_allclose(np.asarray(buf1[1]), np.asarray(x1))
+
+
+@pytest.mark.parametrize(
+    "make, match",
+    [
+        (lambda: ComplementaryFilter(k_P=-1.0), "k_P must be a finite number > 0"),
+        (lambda: ComplementaryFilter(k_I=-0.1), "k_I must be a finite number >= 0"),
+        (lambda: ComplementaryFilter(boost=0.5), "boost must be >= 1"),
+        (lambda: PositionKalmanFilter(P0=[[1.0, 2.0], [2.0, 1.0]]), "P0 must be positive definite"),
+        (lambda: PositionKalmanFilter(P0=[[1.0, 0.1], [0.0, 1.0]]), "P0 must be symmetric"),
+        (lambda: PositionKalmanFilter(position_std=0.0), "position_std must be a finite number > 0"),
+        (lambda: PositionKalmanFilter(latency=-1), "latency must be an integer >= 0"),
+    ],
+)
+def test_estimator_gains_are_validated(make, match):
+    with pytest.raises(ValueError, match=match):
+        make()

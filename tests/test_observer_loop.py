@@ -1,0 +1,135 @@
+"""The estimator in the closed loop: the pass-through one changes nothing, the loop with sensors
+and filters runs on both engines with the same result, and bad sensor settings are refused."""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+import pytest
+
+import vtolpc.engines.native as _native
+from vtolpc import simulate
+from vtolpc.estimation import ComplementaryFilter, Observer, PassThrough, PositionKalmanFilter
+from vtolpc.model.disturbances import MeasurementNoise, RandomDisturbance
+from vtolpc.model.sensors import Accelerometer, Gyroscope, Magnetometer, PositionSensor, Sensors
+from vtolpc.model.vehicle import State
+from vtolpc.sim.config import SimulationConfig
+from vtolpc.sim.divergence import DivergenceBounds
+from vtolpc.sim.estimators import check_estimation
+from vtolpc.sim.loop import LoopParams, LoopShape, closed_loop
+from vtolpc.sim.observers import Log
+
+SENSORS = Sensors(
+    Gyroscope(7e-3, bias=[0.1, 0.1, 0.1], bias_walk=1e-3),
+    Accelerometer(0.09),
+    Magnetometer(noise=0.05, rate=500.0),
+    PositionSensor.mocap(rate=100.0, latency=0.02),
+    imu_rate=1000.0,
+)
+OBSERVER = Observer(
+    ComplementaryFilter(0.4, 0.04, 1.0, 4.0, boost=5.0, boost_time=8.0), PositionKalmanFilter(3.0, latency=2)
+)
+
+
+@pytest.fixture(scope="module")
+def case1(scenario1, controller1):
+    return scenario1, controller1
+
+
+@pytest.mark.slow
+def test_pass_through_estimator_adds_no_operation(case1):
+    """With the pass-through estimator ``simulate`` traces the very loop it traces without one
+    (measurement noise on): the same operations, so the same trajectory bit for bit."""
+    sc, ctl = case1
+    noise = MeasurementNoise(attitude_bound=0.1, gyro_bound=0.2, rate=1000.0)
+    cfg = SimulationConfig.make(0.2, 1e-3, "digital", 1000.0)
+    resolved = check_estimation(cfg, SENSORS, PassThrough(), noise, None)
+    assert resolved == (None, None, None, None)
+
+    def jaxpr(sensors, estimator):
+        params = LoopParams(
+            ctl, ctl.vehicle, 1e-3, DivergenceBounds().as_tuple(), None, noise, None, sensors, estimator
+        )
+        shape = LoopShape("digital", 1, cfg.n_steps)
+        program = closed_loop(params, Log(), shape)
+        carry = program.init(State(*sc.initial), ctl.initial_integral_state_at(sc.initial), (), jax.random.PRNGKey(0))
+        return str(jax.make_jaxpr(program.body)(carry))
+
+    assert jaxpr(*resolved[:2]) == jaxpr(None, None)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not _native.native_available()[0], reason="no working C++ compiler")
+def test_observer_loop_runs_natively_and_equals_xla(case1):
+    """The sensors' random streams, the latency buffers and both filters on the native engine."""
+    sc, ctl = case1
+    kw = dict(t_final=0.3, disturbance=RandomDisturbance(0.5, 0.5), sensors=SENSORS, estimator=OBSERVER, seed=1)
+    xla = simulate(ctl, sc.initial, engine="xla", **kw)
+    native = simulate(ctl, sc.initial, engine="native", **kw)
+    assert native.meta["engine"] == "native"
+    for name in ("x", "R", "u"):
+        np.testing.assert_allclose(getattr(native, name), getattr(xla, name), rtol=0, atol=1e-12)
+    for name in ("estimate_R", "estimate_x", "gyro_bias_estimate", "gyro_bias"):
+        np.testing.assert_allclose(native.diagnostics[name], xla.diagnostics[name], rtol=0, atol=1e-12)
+    # the estimate is not the truth, and the true bias walks
+    assert np.max(np.abs(xla.diagnostics["estimate_R"] - xla.R)) > 0
+    assert np.ptp(xla.diagnostics["gyro_bias"][:, 0]) > 0
+
+
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        (dict(sensors=Sensors(imu_rate=300.0)), "imu_rate period .* whole number of plant steps"),
+        (dict(sensors=Sensors(position=PositionSensor(rate=300.0))), "PositionSensor rate period .* IMU periods"),
+        (dict(sensors=Sensors(position=PositionSensor(rate=10.0, latency=0.3))), "latency = 0.3 s must be shorter"),
+        (dict(sensors=None), "estimator needs sensors"),
+        (dict(measurement=MeasurementNoise(gyro_bound=0.1)), "measurement noise and an estimator exclude"),
+        (dict(estimate0=State(np.zeros(3), np.zeros(3), np.ones((3, 3)), np.zeros(3))), "estimate0"),
+    ],
+)
+def test_bad_observer_settings_are_refused(case1, kw, match):
+    sc, ctl = case1
+    args = dict(t_final=0.2, sensors=SENSORS, estimator=OBSERVER) | kw
+    with pytest.raises(ValueError, match=match):
+        simulate(ctl, sc.initial, **args)
+
+
+@pytest.mark.parametrize(
+    "make, match",
+    [
+        (lambda: Gyroscope(noise_density=-1e-3), "Gyroscope noise_density must be a finite number >= 0"),
+        (lambda: Accelerometer(noise_density=-1.0), "Accelerometer noise_density must be"),
+        (lambda: Gyroscope(bias_walk=-1.0), "bias_walk must be"),
+        (lambda: Magnetometer(field=[0.0, 0.0, 2.0]), "parallel to gravity .* heading is unobservable"),
+        (lambda: PositionSensor(rate=100.0, latency=0.015), "latency = 0.015 s must be a whole number"),
+        (lambda: PositionSensor(rate=0.0), "rate must be a finite rate in Hz > 0"),
+    ],
+)
+def test_bad_sensors_are_refused(make, match):
+    with pytest.raises(ValueError, match=match):
+        make()
+
+
+def test_sensor_model_reads_what_it_says():
+    """Noise-free sensors: the gyro reads ``w + b``, the accelerometer the specific force, the
+    magnetometer ``R^T m0``, the position sensor ``x`` of ``latency`` samples ago."""
+    s = Sensors(
+        Gyroscope(0.0, bias=[0.1, 0.2, 0.3]),
+        Accelerometer(0.0),
+        Magnetometer(noise=0.0),
+        PositionSensor(0.0, latency=0.02),
+    )
+    periods = s.periods(1e-3, 1.0)
+    assert periods == (1, 10, 10, 2)
+    R = np.eye(3)
+    x0 = np.array([1.0, 2.0, 3.0])
+    state = s.start(State(x0, np.zeros(3), R, np.zeros(3)), periods)
+    key = jax.random.PRNGKey(0)
+    read = jax.jit(lambda st, k, truth, f, key: s.read(st, k, truth, f, 1e-3, key, periods))
+    for j, k in enumerate((10, 20, 30)):
+        truth = State(x0 + k, np.zeros(3), R, np.array([1.0, 0.0, 0.0]))
+        state, m = read(state, k, truth, np.array([0.0, 0.0, -9.81]), key)
+        np.testing.assert_allclose(np.asarray(m.gyro), [1.1, 0.2, 0.3])
+        np.testing.assert_allclose(np.asarray(m.accel), [0.0, 0.0, -9.81])
+        np.testing.assert_allclose(np.asarray(m.mag), np.asarray(s.mag.field))
+        np.testing.assert_allclose(np.asarray(m.position), x0 + (10 * (j - 1) if j >= 2 else 0))
