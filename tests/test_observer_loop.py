@@ -13,6 +13,7 @@ from vtolpc.estimation import ComplementaryFilter, Observer, PassThrough, Positi
 from vtolpc.model.disturbances import MeasurementNoise, RandomDisturbance
 from vtolpc.model.sensors import Accelerometer, Gyroscope, Magnetometer, PositionSensor, Sensors
 from vtolpc.model.vehicle import State
+from vtolpc.scenarios.toml_file import ScenarioFileError, parse_scenario_toml, scenario_toml
 from vtolpc.sim.config import SimulationConfig
 from vtolpc.sim.divergence import DivergenceBounds
 from vtolpc.sim.estimators import check_estimation
@@ -133,3 +134,22 @@ def test_sensor_model_reads_what_it_says():
         np.testing.assert_allclose(np.asarray(m.accel), [0.0, 0.0, -9.81])
         np.testing.assert_allclose(np.asarray(m.mag), np.asarray(s.mag.field))
         np.testing.assert_allclose(np.asarray(m.position), x0 + (10 * (j - 1) if j >= 2 else 0))
+
+
+@pytest.mark.parametrize(
+    "table, match",
+    [
+        ("[sensors.gyro]\nnoise_density = -0.1\n", r"sensors\.gyro\.noise_density"),
+        ("[sensors.mag]\nfield = [0.0, 0.0, 1.0]\n", "field 'sensors.mag': .*heading is unobservable"),
+        (
+            "[estimator.position]\nP0 = [[1.0, 2.0], [2.0, 1.0]]\n",
+            "field 'estimator.position': .*P0 must be positive definite",
+        ),
+    ],
+)
+def test_observer_scenario_file_errors_name_the_field(table, match):
+    text = scenario_toml("paper-case1-observer")
+    head, _, _ = text.partition("[sensors]")
+    good = "[sensors]\n[estimator]\n"
+    with pytest.raises(ScenarioFileError, match=match):
+        parse_scenario_toml(head + good + table)

@@ -18,7 +18,9 @@ from vtolpc.control.composition import AbstractController, PositionController
 from vtolpc.control.extraction.paper import FixedHeadingExtraction
 from vtolpc.control.pmpc.paper import NestedSaturation
 from vtolpc.control.tracking import TrackingController, reference_initial_state
+from vtolpc.estimation import ComplementaryFilter, Observer, PositionKalmanFilter
 from vtolpc.model.disturbances import MeasurementNoise, RandomDisturbance, describe_perturbation
+from vtolpc.model.sensors import Accelerometer, Gyroscope, Magnetometer, PositionSensor, Sensors
 from vtolpc.model.target import Target
 from vtolpc.model.vehicle import State, Vehicle
 from vtolpc.references.minimum_snap import MinimumSnap
@@ -73,6 +75,8 @@ class Scenario:
     reference : AbstractReference or None
         A time-varying reference to track (``None``: the set point ``target``); ``target`` is then
         the reference at ``t = 0``.
+    sensors, estimator : Sensors and AbstractEstimator, or None
+        The controller flies on the estimator's estimate from these sensors (:mod:`vtolpc.estimation`).
     """
 
     name: str
@@ -88,6 +92,8 @@ class Scenario:
     pmpc: Any = None
     attitude: Any = None
     reference: Any = None
+    sensors: Any = None
+    estimator: Any = None
 
     def build_controller(self, pmpc=None, extraction=None, attitude=None) -> AbstractController:
         """The composed controller for this scenario; modules default to the scenario's, else the paper's (eq. 9, 12, 13).
@@ -108,7 +114,9 @@ class Scenario:
 
     @property
     def perturbed(self) -> bool:
-        return not (self.disturbance is None and self.measurement is None and self.actuator is None)
+        return not (
+            self.disturbance is None and self.measurement is None and self.actuator is None and self.estimator is None
+        )
 
     def simulation_kwargs(self, seed: int = 0) -> dict:
         """Keyword arguments of :func:`vtolpc.simulate` for this scenario's plant and perturbations:
@@ -121,6 +129,8 @@ class Scenario:
                 actuator=self.actuator,
                 seed=check_seed(seed),
             )
+        if self.estimator is not None:
+            kw.update(sensors=self.sensors, estimator=self.estimator)
         return kw
 
     def to_dict(self) -> dict:
@@ -131,6 +141,9 @@ class Scenario:
                 "measurement": describe_perturbation(self.measurement),
                 "actuator": describe_perturbation(self.actuator),
             }
+            if self.estimator is not None:
+                out["perturbations"]["sensors"] = describe_perturbation(self.sensors)
+                out["perturbations"]["estimator"] = describe_perturbation(self.estimator)
         return out
 
     def _base_dict(self) -> dict:
@@ -230,9 +243,85 @@ def _paper_case1_disturbed() -> Scenario:
     )
 
 
+# The disturbed case's sensor errors as sensors: the per-component standard deviation of the
+# uniform gyro ball (radius / sqrt 5) and of the uniform attitude angles (bound / sqrt 3), at 1 kHz.
+_SIGMA_GYRO = DISTURBED_GYRO_BOUND / np.sqrt(5.0)  # rad/s per sample
+_SIGMA_ANGLE = DISTURBED_ATTITUDE_BOUND / np.sqrt(3.0)  # rad per sample
+
+
+def observer_filters(position_std=5e-4, latency=0) -> Observer:
+    """The filters of the observer scenarios: the complementary filter with start-up gains (5x,
+    relaxing over 8 s) and the Kalman filter for a position sensor of ``position_std`` (m) and
+    ``latency`` (its periods). The gains were chosen on ``paper-case1-observer`` (docs/how-to/observers.md)."""
+    return Observer(
+        ComplementaryFilter(k_P=0.4, k_I=0.04, k_a=1.0, k_m=3.0, boost=5.0, boost_time=8.0),
+        PositionKalmanFilter(accel_std=3.0, position_std=position_std, latency=latency),
+    )
+
+
+def _paper_case1_observer() -> Scenario:
+    """Paper case 1 disturbed, the controller flying on the filters' estimates.
+
+    The plant disturbance is the disturbed case's; its measurement errors become sensors at 1 kHz
+    with the same per-sample spread: gyro noise of standard deviation ``0.5/sqrt(5)`` rad/s and
+    the 0.1 rad/s bias on each axis, accelerometer and magnetometer directions with the attitude
+    noise's ``0.5/sqrt(3)`` rad, and a motion-capture position (0.5 mm, 100 Hz, no latency).
+    """
+    disturbed = _paper_case1_disturbed()
+    root_rate = np.sqrt(DISTURBED_RATE)
+    sensors = Sensors(
+        Gyroscope(_SIGMA_GYRO / root_rate, bias=np.full(3, DISTURBED_GYRO_BIAS)),
+        Accelerometer(disturbed.vehicle.gravity * _SIGMA_ANGLE / root_rate),
+        Magnetometer(noise=_SIGMA_ANGLE, rate=DISTURBED_RATE),
+        PositionSensor(5e-4, rate=100.0),
+        imu_rate=DISTURBED_RATE,
+    )
+    return dataclasses.replace(
+        disturbed,
+        name="paper-case1-observer",
+        description=(
+            "Paper case 1 disturbed, flying on estimates: the disturbed case's sensor errors (0.1 rad/s gyro bias "
+            "included) read by a complementary filter on SO(3) and a Kalman filter, mocap position at 100 Hz."
+        ),
+        measurement=None,
+        sensors=sensors,
+        estimator=observer_filters(),
+    )
+
+
+def _observer_mocap() -> Scenario:
+    """Paper case 1 with an MPU-9250 IMU and motion capture: 0.5 mm at 100 Hz, 10 ms latency."""
+    case1 = _paper_case1()
+    mocap = PositionSensor.mocap()
+    return dataclasses.replace(
+        case1,
+        name="observer-mocap",
+        description="Paper case 1 on estimates: MPU-9250 IMU at 1 kHz, magnetometer at 100 Hz, motion capture 0.5 mm at 100 Hz with 10 ms latency.",
+        sensors=Sensors(position=mocap),
+        estimator=observer_filters(float(mocap.noise), mocap.latency_periods),
+    )
+
+
+def _observer_gps() -> Scenario:
+    """Paper case 1 with an MPU-9250 IMU and a GPS-like position: 1.5 m at 10 Hz, 100 ms latency."""
+    case1 = _paper_case1()
+    gps = PositionSensor.gps()
+    return dataclasses.replace(
+        case1,
+        name="observer-gps",
+        description="Paper case 1 on estimates: MPU-9250 IMU at 1 kHz, magnetometer at 100 Hz, GPS-like position 1.5 m at 10 Hz with 100 ms latency.",
+        t_final=60.0,
+        sensors=Sensors(position=gps),
+        estimator=observer_filters(float(gps.noise), gps.latency_periods),
+    )
+
+
 SCENARIOS: dict[str, Callable[[], Scenario]] = {
     "paper-case1": _paper_case1,
     "paper-case1-disturbed": _paper_case1_disturbed,
+    "paper-case1-observer": _paper_case1_observer,
+    "observer-mocap": _observer_mocap,
+    "observer-gps": _observer_gps,
     "paper-case2": _paper_case2,
     "mass-mismatch": _mass_mismatch,
 }

@@ -18,6 +18,10 @@ Layout (every table except ``[scenario]``, ``[initial]``, ``[target]`` and ``[ve
     [[disturbance]] type = "random" | "constant" | "step" | "gust" and that type's keys (several add up)
     [measurement]   attitude_bound, gyro_bound, gyro_bias, position_bound, velocity_bound, rate, gyro_shape
     [actuator]      c, d, rotor_min, rotor_max, time_constant
+    [sensors]       imu_rate; [sensors.gyro] noise_density, bias, bias_walk; [sensors.accel] noise_density,
+                    bias; [sensors.mag] field, noise, rate; [sensors.position] noise, rate, latency
+    [estimator]     type = "observer" | "pass-through"; [estimator.attitude] k_P, k_I, k_a, k_m, boost,
+                    boost_time, mag_heading_only; [estimator.position] accel_std, position_std, P0, gravity, latency
 
 User-function disturbances (:class:`FunctionDisturbance`) cannot be written in a file.
 """
@@ -34,6 +38,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from vtolpc.control import ChaturvediAttitude, build_pmpc, build_saturation
+from vtolpc.estimation import ComplementaryFilter, Observer, PassThrough, PositionKalmanFilter
 from vtolpc.geometry.rotations import check_rotation
 from vtolpc.model.actuators import QuadrotorMixer
 from vtolpc.model.disturbances import (
@@ -43,6 +48,15 @@ from vtolpc.model.disturbances import (
     SinusoidalGust,
     StepDisturbance,
     Sum,
+)
+from vtolpc.model.sensors import (
+    MPU9250_ACCEL_DENSITY,
+    MPU9250_GYRO_DENSITY,
+    Accelerometer,
+    Gyroscope,
+    Magnetometer,
+    PositionSensor,
+    Sensors,
 )
 from vtolpc.model.target import Target
 from vtolpc.model.vehicle import State, Vehicle
@@ -166,6 +180,66 @@ class _Actuator(_Model):
     time_constant: Pos | None = None
 
 
+class _Gyro(_Model):
+    noise_density: NonNeg = MPU9250_GYRO_DENSITY
+    bias: Vec3 = [0.0, 0.0, 0.0]
+    bias_walk: NonNeg = 0.0
+
+
+class _Accel(_Model):
+    noise_density: NonNeg = MPU9250_ACCEL_DENSITY
+    bias: Vec3 = [0.0, 0.0, 0.0]
+
+
+class _Mag(_Model):
+    field: Vec3 = [0.5, 0.0, math.sqrt(3.0) / 2.0]
+    noise: NonNeg = 0.01
+    rate: Pos = 100.0
+
+
+class _Position(_Model):
+    noise: NonNeg = 5e-4
+    rate: Pos = 100.0
+    latency: NonNeg = 0.0
+
+
+class _Sensors(_Model):
+    imu_rate: Pos = 1000.0
+    gyro: _Gyro = _Gyro()
+    accel: _Accel = _Accel()
+    mag: _Mag = _Mag()
+    position: _Position = _Position()
+
+
+class _AttitudeFilter(_Model):
+    k_P: Pos = 1.0
+    k_I: NonNeg = 0.3
+    k_a: Pos = 1.0
+    k_m: Pos = 1.0
+    boost: Annotated[float, Field(ge=1)] = 1.0
+    boost_time: Pos = 1.0
+    mag_heading_only: bool = False
+
+
+class _PositionFilter(_Model):
+    accel_std: Pos = 0.5
+    position_std: Pos = 5e-4
+    P0: Annotated[
+        list[Annotated[list[float], Field(min_length=2, max_length=2)]], Field(min_length=2, max_length=2)
+    ] = [
+        [1.0, 0.0],
+        [0.0, 1.0],
+    ]
+    gravity: Pos = 9.81
+    latency: Annotated[int, Field(ge=0)] = 0
+
+
+class _Estimator(_Model):
+    type: Literal["observer", "pass-through"] = "observer"
+    attitude: _AttitudeFilter = _AttitudeFilter()
+    position: _PositionFilter = _PositionFilter()
+
+
 class _File(_Model):
     scenario: _ScenarioMeta
     initial: _Initial
@@ -177,6 +251,8 @@ class _File(_Model):
     disturbance: list[_Disturbance] = []
     measurement: _Measurement | None = None
     actuator: _Actuator | None = None
+    sensors: _Sensors | None = None
+    estimator: _Estimator | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -347,9 +423,109 @@ def _assemble(f: _File) -> tuple[Scenario, SimulationSettings]:
         actuator=act,
         pmpc=pmpc,
         attitude=attitude,
+        sensors=_sensors(f.sensors),
+        estimator=_estimator(f.estimator),
     )
+    if (scenario.sensors is None) != (scenario.estimator is None):
+        raise ScenarioFileError("fields 'sensors' and 'estimator': give both tables (the estimator reads the sensors).")
     settings = SimulationSettings(f.scenario.t_final, s.dt, s.control, s.control_rate, s.seed, s.delay)
     return scenario, settings
+
+
+def _sensors(t: _Sensors | None):
+    if t is None:
+        return None
+    g, a, m, p = t.gyro, t.accel, t.mag, t.position
+    return Sensors(
+        _build("sensors.gyro", Gyroscope, g.noise_density, g.bias, g.bias_walk),
+        _build("sensors.accel", Accelerometer, a.noise_density, a.bias),
+        _build("sensors.mag", Magnetometer, m.field, m.noise, m.rate),
+        _build("sensors.position", PositionSensor, p.noise, p.rate, p.latency),
+        t.imu_rate,
+    )
+
+
+def _estimator(t: _Estimator | None):
+    if t is None:
+        return None
+    if t.type == "pass-through":
+        return PassThrough()
+    a, p = t.attitude, t.position
+    att = _build(
+        "estimator.attitude", ComplementaryFilter, a.k_P, a.k_I, a.k_a, a.k_m, a.boost, a.boost_time, a.mag_heading_only
+    )
+    pos = _build("estimator.position", PositionKalmanFilter, p.accel_std, p.position_std, p.P0, p.gravity, p.latency)
+    return Observer(att, pos)
+
+
+def _observer_tables(sc: Scenario) -> list[str]:
+    """The ``[sensors]`` and ``[estimator]`` tables of a scenario that flies on estimates."""
+    if sc.estimator is None:
+        return []
+    s = sc.sensors
+    out = [
+        _table("sensors", [("imu_rate", s.imu_rate, "Hz, the estimator's rate")], "Sensors the estimator reads."),
+        _table(
+            "sensors.gyro",
+            [
+                ("noise_density", s.gyro.noise_density, "rad/s/sqrt(Hz)"),
+                ("bias", s.gyro.bias, "rad/s, constant"),
+                ("bias_walk", s.gyro.bias_walk, "rad/s^2/sqrt(Hz)"),
+            ],
+        ),
+        _table(
+            "sensors.accel",
+            [("noise_density", s.accel.noise_density, "m/s^2/sqrt(Hz)"), ("bias", s.accel.bias, "m/s^2")],
+        ),
+        _table(
+            "sensors.mag",
+            [
+                ("field", s.mag.field, "inertial unit field, not parallel to e3"),
+                ("noise", s.mag.noise, "per sample, units of the field"),
+                ("rate", s.mag.rate, "Hz"),
+            ],
+        ),
+        _table(
+            "sensors.position",
+            [
+                ("noise", s.position.noise, "m per sample"),
+                ("rate", s.position.rate, "Hz"),
+                ("latency", s.position.latency, "s, whole periods"),
+            ],
+        ),
+    ]
+    e = sc.estimator
+    if isinstance(e, PassThrough):
+        return out + [_table("estimator", [("type", "pass-through", "the controller sees the state")])]
+    a, p = e.attitude, e.position
+    out.append(_table("estimator", [("type", "observer", "complementary filter + Kalman filter")], "The estimator."))
+    out.append(
+        _table(
+            "estimator.attitude",
+            [
+                ("k_P", a.k_P, "1/s"),
+                ("k_I", a.k_I, "bias gain, 0 = off"),
+                ("k_a", a.k_a, "accelerometer weight"),
+                ("k_m", a.k_m, "magnetometer weight"),
+                ("boost", a.boost, "start-up gain factor >= 1"),
+                ("boost_time", a.boost_time, "s"),
+                ("mag_heading_only", a.mag_heading_only, ""),
+            ],
+        )
+    )
+    out.append(
+        _table(
+            "estimator.position",
+            [
+                ("accel_std", p.accel_std, "m/s^2 per IMU period"),
+                ("position_std", p.position_std, "m"),
+                ("P0", np.asarray(p.P0), "initial covariance of (x_i, v_i), SPD"),
+                ("gravity", p.gravity, "m/s^2"),
+                ("latency", p.latency, "position sensor periods"),
+            ],
+        )
+    )
+    return out
 
 
 def load_scenario_file(path) -> tuple[Scenario, SimulationSettings]:
@@ -536,4 +712,5 @@ def scenario_toml(name_or_scenario, settings: SimulationSettings | None = None) 
             *([("time_constant", a.time_constant, "s, first-order rotor lag")] if a.time_constant is not None else []),
         ]
         parts.append(_table("actuator", rows, "Quadrotor mixer (paper Sec. III)."))
+    parts += _observer_tables(sc)
     return "\n".join(parts)
