@@ -46,6 +46,9 @@ __all__ = ["run_benchmark", "TARGETS", "PERTURBED_SCENARIO"]
 
 #: The scenario of the perturbed batch rows (``batch_perturbed``, ``batch_perturbed_xla``).
 PERTURBED_SCENARIO = "paper-case1-disturbed"
+#: The scenario of the ``batch_observer`` row: the controller on the filters' estimates, no plant
+#: disturbance (so the row measures what the sensors and the estimator cost).
+OBSERVER_SCENARIO = "observer-mocap"
 
 #: Performance targets recorded with every benchmark: (metric, comparison, value).
 TARGETS = {
@@ -55,6 +58,7 @@ TARGETS = {
     "controller_call_us": ("<", 50.0),
     "batch_vehicle_steps_per_s_at_1000": (">=", 3_000_000.0),
     "batch_float32_vehicle_steps_per_s_at_1000": (">=", 3_000_000.0),
+    "batch_observer_fraction_of_unperturbed": (">=", 0.5),
 }
 
 
@@ -181,7 +185,9 @@ def run_benchmark(
         baseline), with ``batch_float32_speedup`` and ``batch_speedup_vs_xla`` the ratios per ``N``
         measured in the same run; ``batch_perturbed`` and ``batch_perturbed_xla`` the same two
         float64 rows for :data:`PERTURBED_SCENARIO` (disturbances and sensor noise, random streams
-        drawn in the loop), with ``batch_perturbed_speedup_vs_xla``; ``batch_isa`` the kernels' ISA and lane width, and on an
+        drawn in the loop), with ``batch_perturbed_speedup_vs_xla``; ``batch_observer`` the native
+        row for :data:`OBSERVER_SCENARIO` (sensors and filters in the loop), with
+        ``batch_observer_vs_unperturbed`` its ratio to ``batch`` per ``N``; ``batch_isa`` the kernels' ISA and lane width, and on an
         AVX-512 machine the native rows again at the AVX2 width with the ratios.
     progress : callable, optional
         Receives human-readable progress messages (the CLI sends them to stderr).
@@ -330,6 +336,7 @@ def run_benchmark(
             ("batch_xla", "float64", "xla", None),
             ("batch_perturbed", "float64", "auto", PERTURBED_SCENARIO),
             ("batch_perturbed_xla", "float64", "xla", PERTURBED_SCENARIO),
+            ("batch_observer", "float64", "auto", OBSERVER_SCENARIO),
         )
         for key, precision, engine, batch_scenario in rows:
             result[key] = batch_rows(precision, engine, batch_scenario)
@@ -345,6 +352,13 @@ def run_benchmark(
         for key in ("batch", "batch_perturbed"):
             xla = per_n(f"{key}_xla")
             result[f"{key}_speedup_vs_xla"] = {str(b["n"]): b["vehicle_steps_per_s"] / xla[b["n"]] for b in result[key]}
+        base = per_n("batch")
+        result["batch_observer_vs_unperturbed"] = {
+            str(b["n"]): b["vehicle_steps_per_s"] / base[b["n"]] for b in result["batch_observer"]
+        }
+        result["batch_observer_fraction_of_unperturbed"] = result["batch_observer_vs_unperturbed"][
+            str(max(b["n"] for b in result["batch_observer"]))
+        ]
         result["batch_isa"] = _batch_isa(result, batch_rows, say)
 
     result["targets"] = _targets(result)

@@ -3,9 +3,14 @@ r"""Onboard sensors: an IMU (gyroscope and accelerometer), a magnetometer and a 
 What a real vehicle measures instead of its state (the paper's Sec. V point 6 and its conclusion
 leave the controller's robustness to measurement errors, and the observers that the two-stage
 architecture accommodates, open). Every sensor is seeded and sampled at its own rate; its noise is
-white and Gaussian, drawn from ``fold_in(fold_in(key, i), n)`` for sensor ``i`` (0 gyroscope,
-1 accelerometer, 2 magnetometer, 3 position, 4 gyro bias walk) and sample ``n``, so a run is a
-deterministic function of its key whatever the step size.
+white, of zero mean and the given variance: at IMU sample ``n`` one draw from ``fold_in(key, n)`` gives the gyroscope's, the accelerometer's, the magnetometer's and the position
+sensor's noise (three each, in that order; the last two used only at their own samples) and the
+gyro bias walk's (three more, when it walks), so a run is a deterministic function of its key
+whatever the step size. The draws are uniform (variance matched: ``sigma`` is the standard
+deviation), not Gaussian: the paper's own noise model is bounded and uniform, a filter's error
+covariance depends only on the noise's covariance, and a uniform draw is one 32-bit word with
+no inverse error function (a Gaussian draw made the sensors cost several times the controller
+in the native loop).
 
 Models (``e3`` points down, gravity is ``g e3``, as in eq. 1)
 ---------------------------------------------------------------
@@ -90,8 +95,14 @@ def _rate(value, name):
     return r
 
 
-def _normal(key, index):
-    return jax.random.normal(jax.random.fold_in(key, index), (3,))
+_UNIT_UNIFORM = math.sqrt(3.0) * 2.0**-31  # a uint32 word to a uniform of unit variance
+
+
+def _normals(key, index, n, dtype):
+    """``n`` independent draws of zero mean and unit variance for IMU sample ``index``: uniform on
+    ``[-sqrt 3, sqrt 3)`` from one 32-bit word each (see the module docstring for why not Gaussian)."""
+    bits = jax.random.bits(jax.random.fold_in(key, index), (n,), jnp.uint32)
+    return bits.astype(dtype) * _UNIT_UNIFORM - math.sqrt(3.0)
 
 
 class Measurements(NamedTuple):
@@ -134,11 +145,13 @@ class Gyroscope(eqx.Module):
     noise_density: jnp.ndarray
     bias: jnp.ndarray
     bias_walk: jnp.ndarray
+    walks: bool = eqx.field(static=True)  # bias_walk > 0: the walk is drawn (else it costs nothing)
 
     def __init__(self, noise_density=MPU9250_GYRO_DENSITY, bias=_ZERO3, bias_walk=0.0):
         self.noise_density = _nonnegative(noise_density, "Gyroscope noise_density")
         self.bias = jnp.asarray(finite_vector(bias, "Gyroscope bias"))
         self.bias_walk = _nonnegative(bias_walk, "Gyroscope bias_walk")
+        self.walks = bool(self.bias_walk > 0)
 
 
 class Accelerometer(eqx.Module):
@@ -271,23 +284,25 @@ class Sensors(eqx.Module):
     def read(self, state, k, truth: State, specific_force, dt, key, periods: SensorPeriods):
         """The readings at plant step ``k`` (an IMU sample instant): ``(state, Measurements)``.
 
-        ``specific_force`` is the true ``R^T (v' - g e3)``, ``dt`` the plant step (s).
+        ``specific_force`` is the true ``R^T (v' - g e3)``, ``dt`` the plant step (s), ``key``
+        the sensors' stream.
         """
         walk, mag_held, buffer, pos_held = state
         period = dt * periods.imu
         root = 1.0 / jnp.sqrt(period)
         n = k // periods.imu
-        keys = [jax.random.fold_in(key, i) for i in range(5)]
-        walk = walk + (self.gyro.bias_walk * jnp.sqrt(period)) * _normal(keys[4], n)
-        gyro = truth.w + self.gyro.bias + walk + (self.gyro.noise_density * root) * _normal(keys[0], n)
-        accel = specific_force + self.accel.bias + (self.accel.noise_density * root) * _normal(keys[1], n)
+        z = _normals(key, n, 15 if self.gyro.walks else 12, truth.x.dtype)
+        if self.gyro.walks:
+            walk = walk + (self.gyro.bias_walk * jnp.sqrt(period)) * z[12:15]
+        gyro = truth.w + self.gyro.bias + walk + (self.gyro.noise_density * root) * z[0:3]
+        accel = specific_force + self.accel.bias + (self.accel.noise_density * root) * z[3:6]
         mag_fresh = k % periods.mag == 0
-        mag_new = tmatvec(truth.R, self.mag.field) + self.mag.noise * _normal(keys[2], k // periods.mag)
+        mag_new = tmatvec(truth.R, self.mag.field) + self.mag.noise * z[6:9]
         mag = jnp.where(mag_fresh, mag_new, mag_held)
         fresh = k % periods.position == 0
         shifted = jnp.concatenate([buffer[1:], truth.x[None]], axis=0)
         buffer = jnp.where(fresh, shifted, buffer)
-        pos_new = buffer[0] + self.position.noise * _normal(keys[3], k // periods.position)
+        pos_new = buffer[0] + self.position.noise * z[9:12]
         position = jnp.where(fresh, pos_new, pos_held)
         meas = Measurements(gyro, accel, mag, position, fresh, truth, self.mag.field)
         return (walk, mag, buffer, position), meas

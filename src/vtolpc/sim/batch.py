@@ -23,6 +23,7 @@ import numpy as np
 from vtolpc.engines import NativeLoop, cached_loop, run_engine, structure_key
 from vtolpc.model.vehicle import State
 from vtolpc.sim.divergence import DivergenceBounds
+from vtolpc.sim.estimators import check_estimation
 from vtolpc.sim.loop import LoopParams, LoopShape, closed_loop
 from vtolpc.sim.observers import SUMMARY_FIELDS, Summaries
 from vtolpc.sim.perturbations import DEFAULT_NOISE_RATE, active_measurement, check_perturbations, is_perturbed
@@ -54,7 +55,7 @@ def _observer(controller, eps_x, cos_eps, crit):
     return Summaries(controller.target.position, W, a, b, eps_x, cos_eps)
 
 
-@functools.partial(jax.jit, static_argnames=("n_steps", "substeps", "control", "delay", "noise_rate"))
+@functools.partial(jax.jit, static_argnames=("n_steps", "substeps", "control", "delay", "noise_rate", "sensor_periods"))
 def _batch(
     controller,
     plant,
@@ -73,26 +74,31 @@ def _batch(
     disturbance=None,
     measurement=None,
     actuator=None,
+    sensors=None,
+    estimator=None,
+    estimate0=None,
     *,
     n_steps,
     substeps,
     control,
     delay=False,
     noise_rate=DEFAULT_NOISE_RATE,
+    sensor_periods=None,
 ):
     """The summaries of a batch on XLA: ``vmap`` over the samples (and their ``keys``, when
-    perturbed) of the loop in a ``lax.scan``."""
-    params = LoopParams(controller, plant, dt, bounds, disturbance, measurement, actuator)
-    program = closed_loop(
-        params, _observer(controller, eps_x, cos_eps, crit), LoopShape(control, substeps, n_steps, delay, noise_rate)
-    )
+    perturbed, and initial estimates ``estimate0``, a batched State or ``None``) of the loop in a
+    ``lax.scan``."""
+    params = LoopParams(controller, plant, dt, bounds, disturbance, measurement, actuator, sensors, estimator)
+    shape = LoopShape(control, substeps, n_steps, delay, noise_rate, sensor_periods)
+    program = closed_loop(params, _observer(controller, eps_x, cos_eps, crit), shape)
 
-    def one(x, v, R, w, z, key):
-        carry = program.init(State(x, v, R, w), z, rotor0, key)
+    def one(x, v, R, w, z, key, est0):
+        carry = program.init(State(x, v, R, w), z, rotor0, key, est0)
         carry, _ = jax.lax.scan(lambda c, _: program.body(c), carry, None, length=program.n_iter)
         return program.finish(carry)
 
-    return jax.vmap(one, in_axes=(0, 0, 0, 0, 0, None if keys is None else 0))(x0, v0, R0, w0, z0, keys)
+    axes = (0, 0, 0, 0, 0, None if keys is None else 0, None if estimate0 is None else 0)
+    return jax.vmap(one, in_axes=axes)(x0, v0, R0, w0, z0, keys, estimate0)
 
 
 def _native_params(controller, plant, dt, eps_x, cos_eps, bounds, crit, perturbations, dtype):
@@ -106,12 +112,12 @@ def _native_params(controller, plant, dt, eps_x, cos_eps, bounds, crit, perturba
 
 
 @functools.partial(jax.jit, static_argnames=("shape",))
-def _init_batch(params, observer, x0, v0, R0, w0, z0, keys, rotor0, *, shape):
+def _init_batch(params, observer, x0, v0, R0, w0, z0, keys, rotor0, estimate0=None, *, shape):
     program = closed_loop(params, observer, shape)
     return jax.vmap(
-        lambda x, v, R, w, z, key: program.init(State(x, v, R, w), z, rotor0, key),
-        in_axes=(0, 0, 0, 0, 0, None if keys is None else 0),
-    )(x0, v0, R0, w0, z0, keys)
+        lambda x, v, R, w, z, key, est0: program.init(State(x, v, R, w), z, rotor0, key, est0),
+        in_axes=(0, 0, 0, 0, 0, None if keys is None else 0, None if estimate0 is None else 0),
+    )(x0, v0, R0, w0, z0, keys, estimate0)
 
 
 @functools.partial(jax.jit, static_argnames=("shape",))
@@ -137,22 +143,34 @@ def _run_native(
     disturbance=None,
     measurement=None,
     actuator=None,
+    sensors=None,
+    estimator=None,
+    estimate0=None,
     *,
     n_steps,
     substeps,
     control,
     delay=False,
     noise_rate=DEFAULT_NOISE_RATE,
+    sensor_periods=None,
     threads,
 ):
     """:func:`_batch` on the native engine: ``init`` and ``finish`` in JAX, the loop ``body`` in
     C++ (the random keys in the carry, the perturbation modules among the run-time parameters)."""
     dtype = np.asarray(crit[0]).dtype
     runtime = _native_params(
-        controller, plant, dt, eps_x, cos_eps, bounds, crit, (disturbance, measurement, actuator), dtype
+        controller,
+        plant,
+        dt,
+        eps_x,
+        cos_eps,
+        bounds,
+        crit,
+        (disturbance, measurement, actuator, sensors, estimator),
+        dtype,
     )
-    shape = LoopShape(control, substeps, n_steps, delay, noise_rate)
-    carry0 = jax.device_get(_init_batch(*runtime, x0, v0, R0, w0, z0, keys, rotor0, shape=shape))
+    shape = LoopShape(control, substeps, n_steps, delay, noise_rate, sensor_periods)
+    carry0 = jax.device_get(_init_batch(*runtime, x0, v0, R0, w0, z0, keys, rotor0, estimate0, shape=shape))
     leaf_shapes = tuple((np.shape(x)[1:], np.asarray(x).dtype.str) for x in jax.tree_util.tree_leaves(carry0))
     key = ("batch", structure_key(runtime, dtype), shape.body_key, leaf_shapes)
 
@@ -190,6 +208,9 @@ def batch_summaries(
     engine: str = "auto",
     threads: int = 1,
     report: dict | None = None,
+    sensors=None,
+    estimator=None,
+    estimate0=None,
 ) -> dict:
     """Running summaries of a batch of closed-loop runs (see the module docstring).
 
@@ -220,6 +241,10 @@ def batch_summaries(
         The attitude error measured against ``eps_R_deg`` (and in ``final_cos``): the geodesic
         angle of ``R*^T R``, or only the angle between the thrust axes ``R e3`` and ``R* e3`` (any
         heading; for laws that do not enforce ``R*``'s yaw, such as heading hold).
+    sensors, estimator
+        The controller flies on the estimator's estimate (as in :func:`vtolpc.simulate`).
+    estimate0 : State of (B, ...) arrays, optional
+        Each sample's initial estimate (default: its true initial state).
 
     Returns
     -------
@@ -249,7 +274,10 @@ def batch_summaries(
     args = (*loop, cfg.dt, *eps, bounds.as_tuple(), crit)
     steps = dict(n_steps=cfg.n_steps, substeps=cfg.substeps, control=cfg.control)
     measurement = active_measurement(measurement)
-    if is_perturbed(disturbance, measurement, actuator, delay):
+    sensors, estimator, periods, _ = check_estimation(cfg, sensors, estimator, measurement, None)
+    if estimator is None and estimate0 is not None:
+        raise ValueError("estimate0 applies only with an estimator other than the pass-through one.")
+    if estimator is not None or is_perturbed(disturbance, measurement, actuator, delay):
         _, rotor0, noise_rate = check_perturbations(cfg, plant, disturbance, measurement, actuator, delay, 0, None)
         seeds = np.zeros(B, np.uint32) if seeds is None else np.asarray(seeds)
         if seeds.shape != (B,) or not np.all((seeds >= 0) & (seeds < 2**32)):
@@ -257,6 +285,10 @@ def batch_summaries(
         keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds.astype(np.uint32)))
         args += (keys, *(cast_floats(m, dtype) for m in (rotor0, disturbance, measurement, actuator)))
         steps.update(delay=bool(delay), noise_rate=noise_rate)
+        if estimator is not None:
+            est0 = None if estimate0 is None else State(*(jnp.asarray(a, dtype) for a in estimate0))
+            args += (cast_floats(sensors, dtype), cast_floats(estimator, dtype), est0)
+            steps.update(sensor_periods=periods)
     out, ran = run_engine(
         engine,
         lambda: _run_native(*args, threads=threads, **steps),

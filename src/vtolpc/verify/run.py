@@ -1005,7 +1005,8 @@ def batch_throughput(
     chunks side by side). Each shape is compiled first (not timed, reported as ``compile_s``), then
     run ``repeats`` times; the median is reported (and every time in ``"times"``). ``precision`` as
     and ``engine`` as in :func:`vtolpc.sim.batch.batch_summaries`; ``perturbed``: with the
-    scenario's disturbance, sensor noise and actuator (sample ``i`` seeded ``seed + i``).
+    scenario's disturbance, sensor noise and actuator, and its sensors and estimator (sample ``i``
+    seeded ``seed + i``).
 
     Returns ``{N: {"steps_per_s": ..., "seconds": ..., "compile_s": ..., "times": [...], "engine": ...}}``
     (``engine``: the one that ran).
@@ -1015,6 +1016,8 @@ def batch_throughput(
     cfg = SimulationConfig.make(t_final, 1e-3, "digital", 1000.0)
     workers = max(1, int(workers))
     pert = dict(disturbance=sc.disturbance, measurement=sc.measurement, actuator=sc.actuator) if perturbed else {}
+    if perturbed and sc.estimator is not None:
+        pert.update(sensors=sc.sensors, estimator=sc.estimator)
     out = {}
     for n in ns:
         n = int(n)
