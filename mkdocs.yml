@@ -40,6 +40,7 @@ nav:
       - Write your own module: how-to/own-module.md
       - Compare controllers: how-to/compare.md
       - Track a trajectory: how-to/tracking.md
+      - Fly on estimates (sensors and observers): how-to/observers.md
       - Verify almost-global stability: how-to/verify.md
       - Scenario files: how-to/scenario-files.md
       - The native engine and its cache: how-to/native-engine.md

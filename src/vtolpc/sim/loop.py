@@ -140,7 +140,7 @@ class LoopShape:
     n_steps: int
     delay: bool = False
     noise_rate: float = DEFAULT_NOISE_RATE
-    sensor_periods: tuple | None = None  # :class:`~vtolpc.model.sensors.SensorPeriods` with an estimator
+    sensor_periods: Any = None  # :class:`~vtolpc.model.sensors.SensorPeriods` with an estimator
 
     @property
     def body_key(self) -> tuple:
