@@ -250,11 +250,11 @@ _SIGMA_ANGLE = DISTURBED_ATTITUDE_BOUND / np.sqrt(3.0)  # rad per sample
 
 
 def observer_filters(position_std=5e-4, latency=0) -> Observer:
-    """The filters of the observer scenarios: the complementary filter with start-up gains (5x,
+    """The filters of the observer scenarios: the complementary filter with start-up gains (3x,
     relaxing over 8 s) and the Kalman filter for a position sensor of ``position_std`` (m) and
     ``latency`` (its periods). The gains were chosen on ``paper-case1-observer`` (docs/how-to/observers.md)."""
     return Observer(
-        ComplementaryFilter(k_P=0.4, k_I=0.04, k_a=1.0, k_m=3.0, boost=5.0, boost_time=8.0),
+        ComplementaryFilter(k_P=1.0, k_I=0.1, k_a=1.5, k_m=2.0, boost=3.0, boost_time=8.0),
         PositionKalmanFilter(accel_std=3.0, position_std=position_std, latency=latency),
     )
 
