@@ -428,6 +428,7 @@ def test_bench_schema_short_workload():
         "controller_call_us",
         "batch_vehicle_steps_per_s_at_1000",
         "batch_float32_vehicle_steps_per_s_at_1000",
+        "batch_observer_fraction_of_unperturbed",
     }
     for key in ("batch", "batch_float32", "batch_xla"):
         assert [b["n"] for b in data[key]] == [1, 8] and all(b["vehicle_steps_per_s"] > 0 for b in data[key])
@@ -449,6 +450,11 @@ def test_bench_schema_short_workload():
         assert data["batch_perturbed_speedup_vs_xla"][str(bp["n"])] == pytest.approx(
             bp["vehicle_steps_per_s"] / bx["vehicle_steps_per_s"]
         )
+    for bo, b in zip(data["batch_observer"], data["batch"]):  # the estimators' row against the unperturbed one
+        assert data["batch_observer_vs_unperturbed"][str(bo["n"])] == pytest.approx(
+            bo["vehicle_steps_per_s"] / b["vehicle_steps_per_s"]
+        )
+    assert data["batch_observer_fraction_of_unperturbed"] == data["batch_observer_vs_unperturbed"]["8"]
 
 
 # ----------------------------------------------------------------------------- cache
