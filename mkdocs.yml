@@ -58,6 +58,7 @@ nav:
       - Control: api/control.md
       - References: api/references.md
       - Simulation: api/sim.md
+      - Sensors and estimators: api/estimation.md
       - Deployment: api/deploy.md
       - Scenarios: api/scenarios.md
       - Analysis: api/analysis.md

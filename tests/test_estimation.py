@@ -1,6 +1,6 @@
 """The estimators on their own: the complementary filter's Lyapunov function (Mahony, Hamel &
-Pflimlin 2008, Thm. 5.1) and its convergence with exact sensors, and the Kalman filter's
-covariance against the Riccati equation solved by SciPy."""
+Pflimlin 2008, Thm. 5.1) and its convergence with exact sensors, the Kalman filter's
+covariance against the Riccati equation solved by SciPy, and the estimation-error figure."""
 
 from __future__ import annotations
 
@@ -13,12 +13,15 @@ import pytest
 import scipy.linalg
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
 
 from _support import rodrigues_np
 from vtolpc.estimation import ComplementaryFilter, PositionKalmanFilter, expm_so3, mahony_lyapunov
 from vtolpc.geometry.rotations import geodesic_angle
 from vtolpc.model.sensors import Magnetometer, Measurements
 from vtolpc.model.vehicle import State
+from vtolpc.plots import estimation_errors, plot_estimation_errors
+from vtolpc.sim.trajectory import Trajectory
 
 FIELD = np.asarray(Magnetometer().field)
 E3 = np.array([0.0, 0.0, 1.0])
@@ -143,3 +146,26 @@ def test_kalman_latency_buffer_corrects_against_the_estimate_taken_with_the_read
 def test_estimator_gains_are_validated(make, match):
     with pytest.raises(ValueError, match=match):
         make()
+
+
+def test_estimation_errors_figure_reads_the_estimates(tmp_path):
+    """The figure's errors are those of the diagnostics, the attitude one checked against
+    SciPy's rotation magnitude of ``Rh^T R``."""
+    rng = np.random.default_rng(0)
+    n = 50
+    R = Rotation.random(n, random_state=1).as_matrix()
+    R_hat = Rotation.random(n, random_state=2).as_matrix()
+    x, x_hat = rng.normal(size=(n, 3)), rng.normal(size=(n, 3))
+    b, b_hat = rng.normal(size=(n, 3)), rng.normal(size=(n, 3))
+    z = np.zeros((n, 3))
+    diag = dict(estimate_R=R_hat, estimate_x=x_hat, gyro_bias=b, gyro_bias_estimate=b_hat)
+    traj = Trajectory(np.arange(n) * 0.1, x, z, R, z, z, np.ones(n), z, diag)
+    e = estimation_errors(traj)
+    expected = np.degrees((Rotation.from_matrix(R_hat).inv() * Rotation.from_matrix(R)).magnitude())
+    np.testing.assert_allclose(e["attitude_deg"], expected, atol=1e-8)
+    np.testing.assert_allclose(e["position_m"], np.linalg.norm(x_hat - x, axis=1))
+    np.testing.assert_allclose(e["bias_rad_s"], np.linalg.norm(b_hat - b, axis=1))
+    out = plot_estimation_errors({"run": traj}, tmp_path / "est.png")
+    assert out.stat().st_size > 0
+    with pytest.raises(ValueError, match="unsupported figure format"):
+        plot_estimation_errors({"run": traj}, tmp_path / "est.jpg")

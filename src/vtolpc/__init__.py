@@ -18,6 +18,17 @@ from typing import TYPE_CHECKING
 __version__ = "0.1.0"
 
 _EXPORTS = {
+    "AbstractEstimator": "vtolpc.estimation",
+    "PassThrough": "vtolpc.estimation",
+    "ComplementaryFilter": "vtolpc.estimation",
+    "PositionKalmanFilter": "vtolpc.estimation",
+    "Observer": "vtolpc.estimation",
+    "Sensors": "vtolpc.model.sensors",
+    "Gyroscope": "vtolpc.model.sensors",
+    "Accelerometer": "vtolpc.model.sensors",
+    "Magnetometer": "vtolpc.model.sensors",
+    "PositionSensor": "vtolpc.model.sensors",
+    "plot_estimation_errors": "vtolpc.plots",
     "ATTITUDE_LAWS": "vtolpc.control",
     "AbstractAC": "vtolpc.control",
     "AbstractController": "vtolpc.control",
@@ -218,6 +229,7 @@ if TYPE_CHECKING:
         reference_jet,
     )
     from vtolpc.deploy import compile_feedback
+    from vtolpc.estimation import AbstractEstimator, ComplementaryFilter, Observer, PassThrough, PositionKalmanFilter
     from vtolpc.geometry import (
         check_rotation,
         exp_so3,
@@ -248,7 +260,9 @@ if TYPE_CHECKING:
         Vehicle,
         rigid_body_rates,
     )
+    from vtolpc.model.sensors import Accelerometer, Gyroscope, Magnetometer, PositionSensor, Sensors
     from vtolpc.plots import (
+        plot_estimation_errors,
         plot_position_error_overlay,
         plot_trajectory,
         read_samples_csv,

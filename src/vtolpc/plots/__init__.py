@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from vtolpc.plots.animate import animate
 from vtolpc.plots.compare import plot_comparison, write_comparison_figures
+from vtolpc.plots.estimation import estimation_errors, plot_estimation_errors
 from vtolpc.plots.position_laws import (
     plot_position_error_overlay,
 )
@@ -35,6 +36,8 @@ __all__ = [
     "ALLOWED_FORMATS",
     "plot_position_error_overlay",
     "plot_comparison",
+    "estimation_errors",
+    "plot_estimation_errors",
     "animate",
     "write_comparison_figures",
     "write_verify_plots",
