@@ -90,6 +90,8 @@ class ComplementaryFilter(AbstractEstimator):
     mag_heading_only : bool
         Project the magnetometer's correction on the vertical (see the module docstring).
 
+    Notes
+    -----
     Its state is ``(Rh, bh, wh, x, v, t)``: attitude, gyro bias, the latest bias-corrected rate,
     the initial position and velocity, and the time since the start.
     ``estimate`` gives ``(Rh, wh)`` (position and velocity: those of the initial estimate; the

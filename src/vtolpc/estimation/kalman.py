@@ -75,6 +75,8 @@ class PositionKalmanFilter(AbstractEstimator):
     latency : int >= 0
         The position reading's latency in sensor periods (the length of the buffer of past estimates).
 
+    Notes
+    -----
     ``update`` needs ``measurements.attitude`` (the attitude estimate; the cascade
     :class:`~vtolpc.estimation.cascade.Observer` passes the complementary filter's).
     """
