@@ -40,6 +40,7 @@ nav:
       - Write your own module: how-to/own-module.md
       - Compare controllers: how-to/compare.md
       - Track a trajectory: how-to/tracking.md
+      - Fly on estimates (sensors and observers): how-to/observers.md
       - Verify almost-global stability: how-to/verify.md
       - Hybrid attitude stabilisers: how-to/hybrid.md
       - Scenario files: how-to/scenario-files.md
@@ -60,6 +61,7 @@ nav:
       - Control: api/control.md
       - References: api/references.md
       - Simulation: api/sim.md
+      - Sensors and estimators: api/estimation.md
       - Deployment: api/deploy.md
       - Flight logs: api/flightlogs.md
       - Scenarios: api/scenarios.md

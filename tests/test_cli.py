@@ -429,6 +429,7 @@ def test_bench_schema_short_workload():
         "export_call_ns",
         "batch_vehicle_steps_per_s_at_1000",
         "batch_float32_vehicle_steps_per_s_at_1000",
+        "batch_observer_fraction_of_unperturbed",
     }
     assert data["export_call_ns"] is None or data["export_call_ns"] > 0  # one C call, timed in C
     for key in ("batch", "batch_float32", "batch_xla"):
@@ -452,6 +453,11 @@ def test_bench_schema_short_workload():
             assert data[f"{key}_speedup_vs_xla"][str(bp["n"])] == pytest.approx(
                 bp["vehicle_steps_per_s"] / bx["vehicle_steps_per_s"]
             )
+    for bo, b in zip(data["batch_observer"], data["batch"]):  # the estimators' row against the unperturbed one
+        assert data["batch_observer_vs_unperturbed"][str(bo["n"])] == pytest.approx(
+            bo["vehicle_steps_per_s"] / b["vehicle_steps_per_s"]
+        )
+    assert data["batch_observer_fraction_of_unperturbed"] == data["batch_observer_vs_unperturbed"]["8"]
 
 
 # ----------------------------------------------------------------------------- cache

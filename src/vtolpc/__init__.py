@@ -18,6 +18,17 @@ from typing import TYPE_CHECKING
 __version__ = "0.1.0"
 
 _EXPORTS = {
+    "AbstractEstimator": "vtolpc.estimation",
+    "PassThrough": "vtolpc.estimation",
+    "ComplementaryFilter": "vtolpc.estimation",
+    "PositionKalmanFilter": "vtolpc.estimation",
+    "Observer": "vtolpc.estimation",
+    "Sensors": "vtolpc.model.sensors",
+    "Gyroscope": "vtolpc.model.sensors",
+    "Accelerometer": "vtolpc.model.sensors",
+    "Magnetometer": "vtolpc.model.sensors",
+    "PositionSensor": "vtolpc.model.sensors",
+    "plot_estimation_errors": "vtolpc.plots",
     "ATTITUDE_LAWS": "vtolpc.control",
     "AbstractAC": "vtolpc.control",
     "AbstractController": "vtolpc.control",
@@ -237,6 +248,7 @@ if TYPE_CHECKING:
     from vtolpc.deploy import CompiledExport, ExportedController, compile_feedback, export_c
     from vtolpc.control.lee_firmware import CrazyflieLee
     from vtolpc.flightlogs import FlightLog, FlightLogError, load_flight_log
+    from vtolpc.estimation import AbstractEstimator, ComplementaryFilter, Observer, PassThrough, PositionKalmanFilter
     from vtolpc.geometry import (
         check_rotation,
         exp_so3,
@@ -268,7 +280,9 @@ if TYPE_CHECKING:
         rigid_body_rates,
     )
     from vtolpc.model.presets import crazyflie_mixer, crazyflie_vehicle
+    from vtolpc.model.sensors import Accelerometer, Gyroscope, Magnetometer, PositionSensor, Sensors
     from vtolpc.plots import (
+        plot_estimation_errors,
         plot_position_error_overlay,
         plot_trajectory,
         read_samples_csv,
