@@ -48,7 +48,7 @@ def quaternion_projector(R):
     """``P = Q Q^T`` (4 x 4) for either unit quaternion ``Q`` (scalar first) of ``R``."""
     t = R[0, 0] + R[1, 1] + R[2, 2]
     v = 2.0 * skew_part_vee(R)  # vee(R - R^T) = 4 eta eps
-    S = R + R.T + (1.0 - t) * jnp.eye(3)  # 4 eps eps^T
+    S = R + R.T + (1.0 - t) * jnp.eye(3, dtype=jnp.float32)  # 4 eps eps^T (an exact float32 I promotes)
     top = jnp.concatenate([(1.0 + t)[None], v])
     return 0.25 * jnp.concatenate([top[None, :], jnp.concatenate([v[:, None], S], axis=1)], axis=0)
 

@@ -60,7 +60,8 @@ _DEFAULT_DIRECTIONS = ((1.0, 1.0, 1.0), (1.0, -1.0, -1.0), (-1.0, 1.0, -1.0), (-
 def _rotation(theta, u):
     """Rodrigues' formula: the rotation by ``theta`` about the unit vector ``u``."""
     K = hat(u)
-    return jnp.eye(3) + jnp.sin(theta)[..., None, None] * K + (1.0 - jnp.cos(theta))[..., None, None] * matmul(K, K)
+    eye = jnp.eye(3, dtype=jnp.float32)  # exact; promotes to the operand dtype
+    return eye + jnp.sin(theta)[..., None, None] * K + (1.0 - jnp.cos(theta))[..., None, None] * matmul(K, K)
 
 
 def _trace_potential(a, R):
