@@ -30,6 +30,7 @@ from vtolpc.control import (
     controller_kind,
     controller_spec,
 )
+from vtolpc.control.registry import ReferenceNotSupported
 from vtolpc.scenarios import Scenario, get_scenario
 from vtolpc.sim.simulate import SimulationDiverged, simulate
 from vtolpc.sim.trajectory import Trajectory
@@ -49,9 +50,10 @@ __all__ = [
 
 def build_comparison_controller(name: str, scenario: Scenario | str) -> AbstractController:
     """The controller registered as ``name`` (:data:`vtolpc.CONTROLLERS`), built for ``scenario``:
-    for its nominal vehicle (the plant's if it has none) and its target."""
+    for its nominal vehicle (the plant's if it has none) and its target, or tracking its
+    reference, or following it as a path (a baseline then raises :class:`~vtolpc.control.registry.ReferenceNotSupported`)."""
     sc = get_scenario(scenario) if isinstance(scenario, str) else scenario
-    return build_controller(name, sc.nominal or sc.vehicle, sc.target)
+    return build_controller(name, sc.nominal or sc.vehicle, sc.target, sc.reference, sc.path_speed)
 
 
 # ----------------------------------------------------------------------------- metrics
@@ -67,6 +69,8 @@ METRIC_COLUMNS = (
     ("max_fall_m", "max fall m"),
     ("final_error_m", "final |x-x*| m"),
     ("final_attitude_error_deg", "final att. err deg"),
+    ("rms_error_m", "RMS |x-x*| after m"),
+    ("max_error_m", "max |x-x*| after m"),
     ("converged", "converged"),
 )
 """``(key, header)`` of the per-run metrics, in table order."""
@@ -91,13 +95,21 @@ def comparison_metrics(traj: Trajectory) -> dict:
     * ``max_fall_m``: ``max(0, max_t z - max(z(0), z*))``, e3 down: how far the vehicle dropped
       below both its start and its target;
     * ``final_error_m``, ``final_attitude_error_deg``: at the end;
+    * ``rms_error_m``, ``max_error_m``: RMS and maximum of ``|x - x*|`` after the transient, from
+      ``t_5cm_s`` on (``None`` if it never stays within 5 cm): for a tracking run, the tracking
+      error once the vehicle is on the reference;
     * ``converged``: final errors within 1 cm and 1 deg.
+
+    A tracking run (``diagnostics['x_ref']``) measures every error against the reference:
+    ``x* = x*(t)`` and the attitude error of eq. (8) (:meth:`Trajectory.attitude_error_deg`).
     """
     t = np.asarray(traj.t)
     x_star = np.asarray(traj.meta.get("target", {}).get("position", np.zeros(3)), dtype=float)
     err = traj.position_error()
     att = traj.attitude_error_deg()
-    e = traj.x - x_star
+    e = traj.x - np.asarray(traj.diagnostics.get("x_ref", x_star), dtype=float)
+    t_5cm = settling_time(t, err, 0.05)
+    after = err[t >= t_5cm] if t_5cm is not None else None
     e0 = e[0]
     n0 = float(np.linalg.norm(e0))
     if n0 > 0:
@@ -110,7 +122,7 @@ def comparison_metrics(traj: Trajectory) -> dict:
     fall = float(max(0.0, np.max(traj.x[:, 2]) - max(float(traj.x[0, 2]), float(x_star[2]))))
     final_err, final_att = float(err[-1]), float(att[-1])
     return {
-        "t_5cm_s": settling_time(t, err, 0.05),
+        "t_5cm_s": t_5cm,
         "t_1cm_s": settling_time(t, err, 0.01),
         "overshoot_m": overshoot,
         "peak_tilt_deg": peak_tilt_deg(traj.R),
@@ -121,6 +133,8 @@ def comparison_metrics(traj: Trajectory) -> dict:
         "max_fall_m": fall,
         "final_error_m": final_err,
         "final_attitude_error_deg": final_att,
+        "rms_error_m": None if after is None else float(np.sqrt(np.mean(after**2))),
+        "max_error_m": None if after is None else float(np.max(after)),
         "converged": bool(final_err <= CONVERGED_POSITION and final_att <= CONVERGED_ATTITUDE),
     }
 
@@ -217,7 +231,12 @@ def compare(
     rows, runs = [], {}
     for sc in scs:
         for name, factory in ctls.items():
-            ctl = factory(sc)
+            row = {"controller": name, "scenario": sc.name}
+            try:
+                ctl = factory(sc)
+            except ReferenceNotSupported as exc:
+                rows.append(_not_flown(row, controller_kind(name), str(exc)))
+                continue
             if not isinstance(ctl, AbstractController):
                 raise TypeError(
                     f"controller factory {name!r} returned {type(ctl).__name__}, not an AbstractController."
@@ -241,11 +260,9 @@ def compare(
             except SimulationDiverged as exc:
                 run = exc
             runs[(name, sc.name)] = run
-            row = {"controller": name, "kind": controller_kind(name, ctl), "scenario": sc.name}
+            row["kind"] = controller_kind(name, ctl)
             if isinstance(run, SimulationDiverged):
-                row["status"] = "diverged: " + " ".join(str(run).split())
-                row.update({k: None for k, _ in METRIC_COLUMNS})
-                row["converged"] = False
+                _not_flown(row, row["kind"], "diverged: " + " ".join(str(run).split()))
             else:
                 row["status"] = "ok"
                 row.update(comparison_metrics(run))
@@ -254,6 +271,13 @@ def compare(
     if out_dir is not None:
         result.files = write_comparison(result, out_dir)
     return result
+
+
+def _not_flown(row: dict, kind: str, status: str) -> dict:
+    """``row`` of a run that has no metrics (it diverged, or the controller cannot fly the scenario)."""
+    row.update(kind=kind, status=status, **{k: None for k, _ in METRIC_COLUMNS})
+    row["converged"] = False
+    return row
 
 
 def scenario_simulation_kwargs(sc: Scenario, seed: int = 0) -> dict:
@@ -320,6 +344,7 @@ def write_comparison(result: ComparisonResult, out_dir) -> list[pathlib.Path]:
         text += "\n" + "\n".join(notes) + "\n"
     text += (
         "\nt(5 cm), t(1 cm): time after which |x - x*| stays within 5 cm / 1 cm (- : not at the end). "
+        "RMS, max |x-x*| after: from t(5 cm) on. A tracking scenario measures against x*(t) and eq. (8)'s Rr. "
         "max fall: how far below both start and target the vehicle went (e3 down). "
         f"converged: final |x - x*| <= {CONVERGED_POSITION:g} m and attitude error <= {CONVERGED_ATTITUDE:g} deg.\n"
     )

@@ -177,8 +177,13 @@ def _summary(scenario, cfg, traj, wall_s: float, law: dict | None = None, hover:
     table.add_column("quantity", style="bold")
     table.add_column("value")
     table.add_row("simulated", f"{cfg.t_final:g} s, dt = {cfg.dt:g} s ({cfg.n_steps} steps), {mode} control")
+    reference = traj.meta.get("reference")
+    timing = 0 if reference is None else int(reference.get("timing_states", 0))
+    z = traj.z[:, : traj.z.shape[1] - timing]  # the clock of a tracking run is not an integral state
+    if reference is not None:
+        table.add_row("reference", f"{reference['type']}, tracked from t = 0 (errors against x*(t) and eq. (8)'s Rr)")
     if law is not None:
-        p = traj.z.shape[1]
+        p = z.shape[1]
         state = "static" if p == 0 else f"integral state p = {p}"
         table.add_row("position law", f"{law_label(law['pmpc'])}, {law['saturation']} saturation, {state}")
         nominal = scenario.nominal or scenario.vehicle
@@ -189,14 +194,14 @@ def _summary(scenario, cfg, traj, wall_s: float, law: dict | None = None, hover:
         )
     if hover is not None:
         table.add_row("hover analysis", hover["summary"])
-    table.add_row("final |x - x*|", f"{mt['final_error']:.3e} m")
+    table.add_row("final |x - x*(t)|" if reference else "final |x - x*|", f"{mt['final_error']:.3e} m")
     table.add_row("final attitude error", f"{mt['final_attitude_error_deg']:.3e} deg")
     table.add_row("within 1 cm from", "never (not within 1 cm at the end)" if t_in is None else f"t = {t_in:.3f} s")
     k = int(np.argmax(traj.u))
     table.add_row("peak thrust", f"{mt['peak_thrust']:.4g} N at t = {traj.t[k]:.3f} s")
     table.add_row("peak tilt", f"{mt['peak_tilt_deg']:.4g} deg")
-    if traj.z.shape[1]:
-        table.add_row("final integral state", f"|z| = {float(np.linalg.norm(traj.z[-1])):.4g}")
+    if z.shape[1]:
+        table.add_row("final integral state", f"|z| = {float(np.linalg.norm(z[-1])):.4g}")
     table.add_row("wall time", f"{wall_s:.3f} s ({cfg.n_steps / wall_s:,.0f} steps/s, incl. any compilation)")
     return table
 

@@ -152,6 +152,12 @@ class AbstractController(eqx.Module):
     target: eqx.AbstractVar[Target]
 
     @property
+    def follows_reference(self) -> bool:
+        """Whether the controller steers to a moving point (:meth:`reference_point`) rather than to
+        the set point ``target``: what the simulator's summaries then measure the errors against."""
+        return False
+
+    @property
     def integral_dim(self) -> int:
         return 0
 
@@ -170,14 +176,19 @@ class AbstractController(eqx.Module):
     def __call__(self, state: State, z) -> ControlOutput:
         """Evaluate the feedback at a (measured) state."""
 
-    def reference_samples(self, t) -> dict:
-        """Samples of a time-varying reference at the times ``t`` (s) for a trajectory's
-        diagnostics (e.g. ``x_ref``); none for a set point."""
+    def reference_samples(self, t, z=None) -> dict:
+        """Samples of a time-varying reference at the times ``t`` (s), the internal states being
+        ``z`` (N, p), for a trajectory's diagnostics (e.g. ``x_ref``); none for a set point."""
         return {}
 
     def describe_reference(self) -> dict | None:
         """A JSON-serialisable description of a time-varying reference; ``None`` for a set point."""
         return None
+
+    def reference_point(self, t, z):
+        """The point ``x*`` the controller steers the vehicle to at time ``t`` (s) with internal
+        state ``z``: the set point ``target.position`` unless :attr:`follows_reference`."""
+        return self.target.position
 
 
 class PositionController(AbstractController):

@@ -49,9 +49,12 @@ def cast_floats(tree, dtype):
     return jax.tree_util.tree_map(cast, tree)
 
 
-def _observer(controller, eps_x, cos_eps, crit):
+def _observer(controller, eps_x, cos_eps, crit, dt):
+    """The summaries' observer: against the set point, or the moving reference of a controller
+    that follows one (:mod:`vtolpc.sim.observers`)."""
     W, a, b = crit
-    return Summaries(controller.target.position, W, a, b, eps_x, cos_eps)
+    moving = controller if controller.follows_reference else None
+    return Summaries(controller.target.position, W, a, b, eps_x, cos_eps, moving, dt if moving is not None else None)
 
 
 @functools.partial(jax.jit, static_argnames=("n_steps", "substeps", "control", "delay", "noise_rate"))
@@ -84,7 +87,9 @@ def _batch(
     perturbed) of the loop in a ``lax.scan``."""
     params = LoopParams(controller, plant, dt, bounds, disturbance, measurement, actuator)
     program = closed_loop(
-        params, _observer(controller, eps_x, cos_eps, crit), LoopShape(control, substeps, n_steps, delay, noise_rate)
+        params,
+        _observer(controller, eps_x, cos_eps, crit, dt),
+        LoopShape(control, substeps, n_steps, delay, noise_rate),
     )
 
     def one(x, v, R, w, z, key):
@@ -99,10 +104,9 @@ def _native_params(controller, plant, dt, eps_x, cos_eps, bounds, crit, perturba
     """The loop's parameters and the observer with every float an array of the loop's type: the
     native kernel reads them at run time, so new gains, tolerances, perturbation sizes or a new
     ``dt`` do not recompile."""
-    W, a, b = crit
     f = lambda v: np.asarray(v, dtype)  # noqa: E731
     params = LoopParams(controller, plant, f(dt), f(bounds), *perturbations)
-    return params, Summaries(controller.target.position, W, f(a), f(b), f(eps_x), f(cos_eps))
+    return params, _observer(controller, f(eps_x), f(cos_eps), (crit[0], f(crit[1]), f(crit[2])), f(dt))
 
 
 @functools.partial(jax.jit, static_argnames=("shape",))
@@ -219,7 +223,9 @@ def batch_summaries(
     attitude : ``"full"`` (default) or ``"tilt"``
         The attitude error measured against ``eps_R_deg`` (and in ``final_cos``): the geodesic
         angle of ``R*^T R``, or only the angle between the thrust axes ``R e3`` and ``R* e3`` (any
-        heading; for laws that do not enforce ``R*``'s yaw, such as heading hold).
+        heading; for laws that do not enforce ``R*``'s yaw, such as heading hold). A controller
+        that follows a moving reference is judged against it: ``|x - x*(t)|`` and the attitude
+        error ``Rt = Rr^T R`` of eq. (8) (:mod:`vtolpc.sim.observers`).
 
     Returns
     -------
@@ -237,7 +243,8 @@ def batch_summaries(
     B = f64[0].shape[0]
     if z0 is None:  # per sample: a controller may start its filters or held heading from the state
         z0 = jax.vmap(lambda x, v, R, w: controller.initial_integral_state_at(State(x, v, R, w)))(*f64)
-    Rs = np.asarray(controller.target.attitude, float)
+    # a moving reference: the criterion applies to eq. (8)'s Rt = Rr^T R, so its R* is I
+    Rs = np.eye(3) if controller.follows_reference else np.asarray(controller.target.attitude, float)
     if attitude == "full":
         crit = (jnp.asarray(Rs, dtype), 0.5, -0.5)
     else:

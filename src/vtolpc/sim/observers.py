@@ -22,6 +22,13 @@ the healthy ones only (the divergence rule of :mod:`vtolpc.sim.divergence`):
 ``final_error, final_cos``
     ``|x_N - x*|`` and ``(tr(R*^T R_N) - 1) / 2`` at the end (or at the frozen state); with the
     tilt criterion the cosine is ``(R* e3) . (R_N e3)`` (and so for ``last_violation``).
+
+A controller that follows a moving reference (``follows_reference``, e.g. the tracking
+composition) is judged against it: ``x*`` is its :meth:`reference_point` at ``t_k = k dt`` (and
+its internal state), and the attitude error is that of eq. (8), ``Rt = Rr^T R`` (``Rr`` the
+controller's reference attitude; the criterion's ``W`` is then ``I``, or ``e3 e3^T`` for the
+tilt), which along the reference is the attitude the reference's acceleration and heading
+require, so both errors vanish exactly when the vehicle flies the reference.
 """
 
 from __future__ import annotations
@@ -72,6 +79,9 @@ class Summaries(eqx.Module):
         ``a = 1, b = 0`` the angle between ``R e3`` and ``R* e3`` (tilt, any heading).
     eps_x : position tolerance (m).
     cos_eps : ``cos(eps_R)``, the attitude tolerance.
+    moving : the controller when it follows a moving reference (``None``: the set point
+        ``target``); its :meth:`reference_point` gives ``x*`` and ``W`` applies to ``Rt``.
+    dt : the plant step (s), for ``t_k = k dt`` (with ``moving``).
     """
 
     target: Any
@@ -80,10 +90,20 @@ class Summaries(eqx.Module):
     b: Any
     eps_x: Any
     cos_eps: Any
+    moving: Any = None
+    dt: Any = None
 
     def cosine(self, R):
         """Cosine of the attitude error of ``R`` under the criterion."""
         return self.a * jnp.sum(self.W * R) + self.b
+
+    def errors(self, k, record):
+        """``(|x - x*|, cosine of the attitude error)`` of the record of step ``k``."""
+        if self.moving is None:
+            x_star, R = self.target, record["R"]
+        else:
+            x_star, R = self.moving.reference_point(k * self.dt, record["z"]), record["out"].Rt
+        return jnp.sqrt(jnp.sum((record["x"] - x_star) ** 2)), self.cosine(R)
 
     def start(self, dtype):
         i = lambda v: jnp.asarray(v, jnp.int32)  # noqa: E731
@@ -102,8 +122,7 @@ class Summaries(eqx.Module):
         """Fold sample ``k`` into ``acc`` (when ``active``); the applied ``u, tau`` if recorded,
         else the command."""
         R, x, out = record["R"], record["x"], record["out"]
-        e = jnp.sqrt(jnp.sum((x - self.target) ** 2))
-        c = self.cosine(R)
+        e, c = self.errors(k, record)
         out_x = e >= self.eps_x
         viol = out_x | (c <= self.cos_eps)
         thrust = record.get("u", out.thrust)
@@ -121,10 +140,5 @@ class Summaries(eqx.Module):
 
     def finish(self, acc, k, active, record, carry):
         acc, _ = self.sample(acc, k, active, record)
-        x = record["x"]
-        return dict(
-            acc,
-            bad_step=carry.bad_step,
-            final_error=jnp.sqrt(jnp.sum((x - self.target) ** 2)),
-            final_cos=self.cosine(record["R"]),
-        )
+        final_error, final_cos = self.errors(k, record)
+        return dict(acc, bad_step=carry.bad_step, final_error=final_error, final_cos=final_cos)

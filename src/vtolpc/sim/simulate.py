@@ -262,7 +262,7 @@ def simulate(
     reference = controller.describe_reference()
     traj = dataclasses.replace(
         traj,
-        diagnostics={**traj.diagnostics, **controller.reference_samples(traj.t)},
+        diagnostics={**traj.diagnostics, **controller.reference_samples(traj.t, traj.z)},
         meta={
             **(meta or {}),
             **ran.as_dict(),

@@ -66,11 +66,17 @@ class Trajectory:
         return np.linalg.norm(self.x - xs, axis=-1)
 
     def attitude_error_deg(self, target_attitude=None) -> np.ndarray:
-        """Geodesic angle between ``R`` and ``R*`` (degrees)."""
-        Rs = np.asarray(
-            self.meta.get("target", {}).get("attitude", np.eye(3)) if target_attitude is None else target_attitude
-        )
-        M = np.einsum("ji,njk->nik", Rs, self.R)
+        """Geodesic angle between ``R`` and ``R*`` (degrees); unless ``target_attitude`` is given,
+        a tracking run (``diagnostics['x_ref']``) measures the attitude error of eq. (8), the angle
+        of ``Rt = Rr^T R`` (``diagnostics['Rt']``), ``Rr`` being the attitude the reference needs
+        once the vehicle is on it."""
+        if target_attitude is None and "x_ref" in self.diagnostics:
+            M = np.asarray(self.diagnostics["Rt"])
+        else:
+            Rs = np.asarray(
+                self.meta.get("target", {}).get("attitude", np.eye(3)) if target_attitude is None else target_attitude
+            )
+            M = np.einsum("ji,njk->nik", Rs, self.R)
         s = 0.5 * np.linalg.norm(
             np.stack([M[:, 2, 1] - M[:, 1, 2], M[:, 0, 2] - M[:, 2, 0], M[:, 1, 0] - M[:, 0, 1]], -1), axis=-1
         )

@@ -1,0 +1,166 @@
+"""Judging a tracking run against its moving reference: the point-mass error system, the batch's
+summaries, ``verify`` and ``compare`` on a tracking scenario, and the CLI summary.
+
+* the law (T1) on the exact point mass: the tracking error obeys the set-point closed loop, so
+  its trajectory from any initial error equals the set-point law's from the same error (SciPy);
+* ``verify circle`` converges from the special attitudes (upside down included) and random
+  starts, measuring ``|x - x*(t)|`` and the eq. (8) attitude error as recomputed from
+  ``simulate``'s trajectory and the reference;
+* ``compare`` on a tracking scenario flies the compositions tracking it, reports the tracking
+  error after the transient, and does not fly a baseline that cannot track;
+* the ``simulate`` summary does not report the controller's clock as an integral state.
+"""
+
+from __future__ import annotations
+
+import csv
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from rich.console import Console
+from scipy.integrate import solve_ivp
+
+import vtolpc
+from vtolpc.analysis.comparison import compare
+from vtolpc.cli.simulate import _summary
+from vtolpc.control.registry import ReferenceNotSupported, build_controller
+from vtolpc.control.tracking import tracking_thrust
+from vtolpc.references import Circle
+from vtolpc.references.base import time_derivatives
+from vtolpc.scenarios.library import get_scenario
+from vtolpc.sim.simulate import SimulationConfig
+from vtolpc.verify.run import VerifyConfig, run_verify, sample_initial_conditions
+
+DT = 5e-3
+EPS_X = 0.05  # verify's default position tolerance (m)
+T_VERIFY = 35.0  # the slowest special attitude settles at about 25 s, then a 5 s hold
+
+
+@pytest.fixture(scope="module")
+def circle():
+    sc = get_scenario("circle")
+    return sc, sc.build_controller()
+
+
+# ----------------------------------------------------------------------------- the point mass
+_LAW, _VEH = vtolpc.NestedSaturation(), vtolpc.Vehicle.paper()
+_REF = Circle(np.zeros(3), 2.0, 8.0)
+_E3 = np.array([0.0, 0.0, 1.0])
+
+
+@jax.jit
+def _tracking_rhs(t, y):
+    """Exact point mass ``x' = v, v' = g e3 + Td / m`` under (T1) on the circle."""
+    x, v = y[:3], y[3:]
+    xr, vr, ar = time_derivatives(_REF.position, t, 2)
+    Td = tracking_thrust(_LAW, x - xr, v - vr, jnp.zeros(0), ar, _VEH)
+    return jnp.concatenate([v, _VEH.gravity * _E3 + Td / _VEH.mass])
+
+
+@jax.jit
+def _setpoint_rhs(t, y):
+    """The set-point law (9) at ``x* = 0`` on the same point mass."""
+    Td = _LAW.thrust(y[:3], y[3:], jnp.zeros(0), _VEH)
+    return jnp.concatenate([y[3:], _VEH.gravity * _E3 + Td / _VEH.mass])
+
+
+def _solve(rhs, y0, ts):
+    sol = solve_ivp(
+        lambda t, y: np.asarray(rhs(jnp.asarray(t), jnp.asarray(y))),
+        (0.0, ts[-1]),
+        y0,
+        t_eval=ts,
+        rtol=1e-11,
+        atol=1e-12,
+    )
+    assert sol.success
+    return sol.y.T
+
+
+@settings(max_examples=5, deadline=None)
+@given(
+    st.lists(st.floats(-3.0, 3.0), min_size=3, max_size=3),
+    st.lists(st.floats(-2.0, 2.0), min_size=3, max_size=3),
+)
+def test_point_mass_tracking_error_is_the_setpoint_closed_loop(xt0, vt0):
+    """(T1) on the exact point mass gives ``vt' = -sigma(.)``: the tracking error of the circle from
+    ``(xt0, vt0)`` is the set-point law's trajectory from ``(xt0, vt0)`` (large errors included,
+    both integrated by SciPy), and it decreases to zero."""
+    ts = np.linspace(0.0, 12.0, 61)
+    ref = np.asarray(jax.vmap(_REF.position)(jnp.asarray(ts)))
+    vref = np.asarray(jax.vmap(_REF.velocity)(jnp.asarray(ts)))
+    y0 = np.concatenate([ref[0] + np.asarray(xt0), vref[0] + np.asarray(vt0)])
+    tracked = _solve(_tracking_rhs, y0, ts)
+    setpoint = _solve(_setpoint_rhs, np.concatenate([xt0, vt0]), ts)
+    np.testing.assert_allclose(tracked[:, :3] - ref, setpoint[:, :3], atol=1e-7)
+    np.testing.assert_allclose(tracked[:, 3:] - vref, setpoint[:, 3:], atol=1e-7)
+
+
+# ----------------------------------------------------------------------------- verify
+@pytest.mark.slow
+def test_verify_judges_convergence_to_the_moving_reference(circle, tmp_path):
+    """``verify circle``: the four special attitudes at ``x*(0)`` (upside down included) and random
+    starts within 1 m all converge to the circle within 5 cm and 2 deg over the last 5 s; a
+    sample's ``final_error`` and ``settle_time`` are those recomputed from ``simulate``'s run of
+    the same start against the reference's own position ``x*(t)``."""
+    sc, ctl = circle
+    ic = sample_initial_conditions(8, sc.initial.x, radius=1.0, seed=3)
+    vcfg = VerifyConfig(t_final=T_VERIFY, dt=DT, control="continuous", control_rate=None, chunk=8, engine="xla")
+    summary = run_verify(ctl, sc.vehicle, ic, vcfg, tmp_path / "v", threads=1)
+    assert summary["converged"] == 8, summary["worst_cases"]
+    rows = list(csv.DictReader(open(tmp_path / "v" / "samples.csv")))
+    for i in (1,):  # upside down
+        traj = vtolpc.simulate(
+            ctl, vtolpc.State(ic.x[i], ic.v[i], ic.rotations()[i], ic.w[i]), t_final=T_VERIFY, dt=DT, engine="xla"
+        )
+        err = np.linalg.norm(traj.x - np.asarray(jax.vmap(ctl.reference.position)(jnp.asarray(traj.t))), axis=1)
+        out = np.flatnonzero(err >= EPS_X)
+        assert float(rows[i]["final_error"]) == pytest.approx(err[-1], rel=1e-9, abs=1e-12)
+        assert float(rows[i]["settle_time"]) == pytest.approx((out[-1] + 1) * DT)
+        Rt = traj.diagnostics["Rt"][-1]  # eq. (8)'s attitude error against Rr, not against R*
+        angle = np.degrees(np.arccos(np.clip((np.trace(Rt) - 1) / 2, -1, 1)))
+        assert float(rows[i]["final_attitude_error_deg"]) == pytest.approx(angle, abs=1e-6)
+
+
+# ----------------------------------------------------------------------------- compare
+@pytest.fixture(scope="module")
+def comparison(circle):
+    return compare(["paper", "lee-geometric"], [circle[0]], t_final=4.0, dt=DT)
+
+
+def test_compare_tracks_with_the_compositions_and_skips_set_point_baselines(circle, comparison):
+    """On ``circle`` the paper's composition tracks the reference (an error after the transient near
+    rounding from its start state); ``lee-geometric`` is a row that was not flown."""
+    sc, _ = circle
+    rows = {r["controller"]: r for r in comparison.rows}
+    r = rows["paper"]
+    assert r["status"] == "ok" and r["converged"]
+    assert r["t_5cm_s"] == 0.0 and r["rms_error_m"] <= r["max_error_m"] < 1e-8
+    traj = comparison.trajectories[("paper", "circle")]
+    np.testing.assert_allclose(traj.diagnostics["x_ref"][-1], sc.reference.position(4.0), atol=1e-12)
+    assert rows["lee-geometric"]["status"].startswith("the baseline LeeGeometricController flies to set points only")
+    assert rows["lee-geometric"]["rms_error_m"] is None and ("lee-geometric", "circle") not in comparison.trajectories
+
+
+def test_baseline_refuses_a_reference():
+    with pytest.raises(ReferenceNotSupported, match="cannot track a time-varying reference"):
+        build_controller("px4", vtolpc.Vehicle.paper(), vtolpc.Target(), _REF)
+
+
+# ----------------------------------------------------------------------------- the CLI summary
+def test_simulate_summary_does_not_report_the_clock_as_an_integral_state(circle, comparison):
+    """Under (9) the circle's controller state is only the clock ``t``: the ``simulate`` summary
+    reports no integral state (``static``), and the error against ``x*(t)``."""
+    sc, _ = circle
+    traj = comparison.trajectories[("paper", "circle")]
+    assert traj.z.shape[1] == 1
+    cfg = SimulationConfig.make(4.0, DT, "continuous", None)
+    console = Console(record=True, width=200)
+    console.print(_summary(sc, cfg, traj, 1.0, {"pmpc": "nested-saturation", "saturation": "tanh"}))
+    text = " ".join(console.export_text().replace("│", " ").split())
+    assert "tanh saturation, static" in text and "final integral state" not in text
+    assert "final |x - x*(t)|" in text
