@@ -20,6 +20,7 @@ import vtolpc
 import vtolpc.engines.native as _native
 from _cli_support import cache_dir, invoke  # noqa: F401  (cache_dir: an autouse fixture)
 from _support import assert_eq8
+from vtolpc.control.path_following import PathFollowingController
 from vtolpc.control.pmpc.tracking_authority import TrackingAuthorityError
 from vtolpc.control.tracking import TrackingController, reference_initial_state, tracking_thrust
 from vtolpc.geometry.linalg import matvec, tmatvec
@@ -65,8 +66,8 @@ class DropWrDot(vtolpc.AbstractController):
         tau = out.torque - matvec(self.vehicle.inertia, tmatvec(out.Rt, out.wr_dot))
         return out._replace(torque=tau)
 
-    def reference_samples(self, t):
-        return self.inner.reference_samples(t)
+    def reference_samples(self, t, z=None):
+        return self.inner.reference_samples(t, z)
 
 
 @pytest.fixture(scope="module")
@@ -171,8 +172,11 @@ def test_tracking_scenarios_record_the_reference(circle_run):
 def test_tracking_scenarios_build_the_tracking_composition(name):
     sc = get_scenario(name)
     ctl = sc.build_controller()
-    assert isinstance(ctl, TrackingController) and sc.reference is ctl.reference
-    assert sc.to_dict()["reference"]["type"] == type(sc.reference).__name__
+    if sc.path_speed is None:
+        assert isinstance(ctl, TrackingController) and sc.reference is ctl.reference
+    else:  # follow the reference's curve as a path
+        assert isinstance(ctl, PathFollowingController) and sc.reference is ctl.path
+    assert sc.to_dict()["reference"]["type"].endswith(type(sc.reference).__name__)
 
 
 def test_tracking_scenario_is_not_written_as_a_scenario_file():

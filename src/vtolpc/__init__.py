@@ -151,6 +151,7 @@ _EXPORTS = {
     "required_acceleration": "vtolpc.control.pmpc.tracking_authority",
     "check_tracking_authority": "vtolpc.control.pmpc.tracking_authority",
     "TrackingAuthorityError": "vtolpc.control.pmpc.tracking_authority",
+    "PathFollowingController": "vtolpc.control.path_following",
 }
 
 __all__ = sorted(_EXPORTS)

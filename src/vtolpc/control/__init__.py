@@ -40,6 +40,7 @@ from vtolpc.control.extraction.paper import (
     FixedHeadingExtraction,
     extract_attitude,
 )
+from vtolpc.control.path_following import PathFollowingController
 from vtolpc.control.pmpc.authority import (
     AuthorityLevel,
     HoverAuthorityError,
@@ -102,6 +103,7 @@ __all__ = [
     "ControlOutput",
     "reference_jet",
     "TrackingController",
+    "PathFollowingController",
     "InstantTarget",
     "heading_attitude",
     "reference_initial_state",

@@ -32,9 +32,12 @@ from vtolpc.control.baselines import LeeGeometricController, PX4Cascade
 from vtolpc.control.composition import AbstractController, PositionController
 from vtolpc.control.extraction.heading import HeadingHoldExtraction, TargetFacingExtraction
 from vtolpc.control.extraction.paper import AbstractExtraction, FixedHeadingExtraction
+from vtolpc.control.goals import compose_for
+from vtolpc.control.path_following import PathFollowingController
 from vtolpc.control.pmpc.paper import AbstractPMPC, NestedSaturation, NestedSaturationIntegral, SaturatedPID
 from vtolpc.control.pmpc.pd import LinearPD, OutsideClassWarning, SaturatedPD
 from vtolpc.control.saturation import AbstractSaturation, LinearZoneSaturation, TanhSaturation
+from vtolpc.control.tracking import TrackingController
 from vtolpc.model.target import Target
 from vtolpc.model.vehicle import Vehicle
 
@@ -49,6 +52,7 @@ __all__ = [
     "CONTROLLERS",
     "UnknownLaw",
     "UnknownController",
+    "ReferenceNotSupported",
     "build_position_law",
     "build_pmpc",
     "build_saturation",
@@ -85,6 +89,11 @@ def _lookup(registry: Mapping, name, what: str, error: type[KeyError] = UnknownL
 
 
 # ----------------------------------------------------------------------------- position laws
+class ReferenceNotSupported(ValueError):
+    """Raised when a registered controller that flies only to set points (a baseline) is asked to
+    track a time-varying reference."""
+
+
 @dataclasses.dataclass(frozen=True)
 class PositionLaw:
     """A registered point-mass position law.
@@ -227,19 +236,25 @@ class ControllerSpec:
             return "baseline"
         return "composition" if POSITION_LAWS[self.pmpc].in_class else "composition (outside PMPC)"
 
-    def build(self, vehicle: Vehicle, target: Target) -> AbstractController:
-        """The controller for the nominal ``vehicle`` and the set point ``target``."""
+    def build(self, vehicle: Vehicle, target: Target, reference=None, path_speed=None) -> AbstractController:
+        """The controller for the nominal ``vehicle`` and the set point ``target``, or, given a
+        time-varying ``reference``, the same modules tracking it (or following it as a path at
+        ``path_speed``, :func:`~vtolpc.control.goals.compose_for`); a baseline then raises
+        :class:`ReferenceNotSupported`."""
         if self.baseline is not None:
+            if reference is not None:
+                raise ReferenceNotSupported(
+                    f"the baseline {getattr(self.baseline, '__name__', 'controller')} flies to set points only; "
+                    "it cannot track a time-varying reference."
+                )
             return self.baseline(vehicle, target)
         with warnings.catch_warnings():
             if not POSITION_LAWS[self.pmpc].in_class:  # registered as outside the class: no warning to repeat
                 warnings.simplefilter("ignore", OutsideClassWarning)
-            return PositionController(
-                build_position_law(self.pmpc),
-                build_extraction(self.extraction),
-                build_attitude(self.attitude),
-                vehicle,
-                target,
+            modules = (build_position_law(self.pmpc), build_extraction(self.extraction), build_attitude(self.attitude))
+            # a law outside the class has no authority to check
+            return compose_for(
+                *modules, vehicle, target, reference, path_speed, check_authority=POSITION_LAWS[self.pmpc].in_class
             )
 
 
@@ -290,10 +305,13 @@ def controller_spec(name: str) -> ControllerSpec:
     return _lookup(CONTROLLERS, name, "controller", UnknownController, "known controllers")
 
 
-def build_controller(name: str, vehicle: Vehicle, target: Target) -> AbstractController:
+def build_controller(
+    name: str, vehicle: Vehicle, target: Target, reference=None, path_speed=None
+) -> AbstractController:
     """The controller registered as ``name`` for the nominal ``vehicle`` (the one the controller
-    believes it flies) and the set point ``target``."""
-    return controller_spec(name).build(vehicle, target)
+    believes it flies) and the set point ``target``, tracking ``reference`` if one is given, or
+    following it as a path at ``path_speed`` (:meth:`ControllerSpec.build`)."""
+    return controller_spec(name).build(vehicle, target, reference, path_speed)
 
 
 def controller_summary(name: str) -> str:
@@ -309,4 +327,5 @@ def controller_kind(name: str, controller: AbstractController | None = None) -> 
     """
     if name in CONTROLLERS or controller is None:
         return controller_spec(name).kind
-    return "composition" if isinstance(controller, PositionController) else "baseline"
+    compositions = (PositionController, TrackingController, PathFollowingController)
+    return "composition" if isinstance(controller, compositions) else "baseline"

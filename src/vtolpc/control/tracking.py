@@ -39,7 +39,14 @@ from vtolpc.model.target import Target
 from vtolpc.model.vehicle import State, Vehicle
 from vtolpc.references.base import AbstractReference, time_derivatives
 
-__all__ = ["TrackingController", "InstantTarget", "heading_attitude", "reference_initial_state", "tracking_thrust"]
+__all__ = [
+    "TrackingController",
+    "InstantTarget",
+    "check_modules",
+    "heading_attitude",
+    "reference_initial_state",
+    "tracking_thrust",
+]
 
 _AUTHORITY_SAMPLES = 2001
 
@@ -80,6 +87,19 @@ def tracking_thrust(pmpc: AbstractPMPC, xt, vt, z, acceleration, vehicle: Vehicl
         The nominal vehicle.
     """
     return pmpc.thrust(xt, vt, z, vehicle) + vehicle.mass * acceleration
+
+
+def check_modules(owner: str, pmpc, extraction, attitude, reference: tuple[str, object]) -> None:
+    """``TypeError`` naming the field unless the three modules and the reference (``(field name,
+    value)``) are of their interface classes."""
+    for name, obj, cls in (
+        ("pmpc", pmpc, AbstractPMPC),
+        ("extraction", extraction, AbstractExtraction),
+        ("attitude", attitude, AbstractAC),
+        (*reference, AbstractReference),
+    ):
+        if not isinstance(obj, cls):
+            raise TypeError(f"{owner} {name} must be an {cls.__name__}, got {type(obj).__name__}.")
 
 
 def _vertical_margin(pmpc, reference: AbstractReference, vehicle: Vehicle, ts) -> None:
@@ -127,15 +147,13 @@ class TrackingController(AbstractController):
     vehicle: Vehicle
     target: Target
 
+    @property
+    def follows_reference(self) -> bool:
+        """True: errors are measured against the reference ``x*(t)``."""
+        return True
+
     def __init__(self, pmpc, extraction, attitude, reference, vehicle=None, check_authority=True):
-        for name, obj, cls in (
-            ("pmpc", pmpc, AbstractPMPC),
-            ("extraction", extraction, AbstractExtraction),
-            ("attitude", attitude, AbstractAC),
-            ("reference", reference, AbstractReference),
-        ):
-            if not isinstance(obj, cls):
-                raise TypeError(f"TrackingController {name} must be an {cls.__name__}, got {type(obj).__name__}.")
+        check_modules("TrackingController", pmpc, extraction, attitude, ("reference", reference))
         start = reference.jet(0.0, order=0)
         target = Target(np.asarray(start.position[0]), np.asarray(heading_attitude(start.heading[0])))
         vehicle, target = nominal_vehicle_and_target("TrackingController", vehicle, target)
@@ -193,16 +211,23 @@ class TrackingController(AbstractController):
 
         return compose(reference, rate, True, state, z, self.attitude, veh)
 
+    def reference_point(self, t, z):
+        """``x*(t)``: the reference's position at time ``t`` (s)."""
+        return self.reference.position(t)
+
     def describe_reference(self) -> dict:
-        """The reference's class, span and start (what ``meta['reference']`` records)."""
+        """The reference's class, span and start (what ``meta['reference']`` records), and
+        ``timing_states``: how many trailing entries of ``z`` are timing (the clock ``t``), not
+        integral states."""
         lo, hi = self.reference.span()
         return {
             "type": type(self.reference).__name__,
             "span": [float(lo), float(hi)],
             "start": np.asarray(self.target.position).tolist(),
+            "timing_states": 1,
         }
 
-    def reference_samples(self, t) -> dict:
+    def reference_samples(self, t, z=None) -> dict:
         """``x_ref`` (N, 3) and ``psi_ref`` (N,) at the times ``t`` (s), for a trajectory's diagnostics."""
         ts = jnp.asarray(t, dtype=float)
         return {

@@ -14,10 +14,11 @@ from typing import Any
 import numpy as np
 
 from vtolpc.control.attitude.paper import ChaturvediAttitude
-from vtolpc.control.composition import AbstractController, PositionController
+from vtolpc.control.composition import AbstractController
 from vtolpc.control.extraction.paper import FixedHeadingExtraction
+from vtolpc.control.goals import compose_for
 from vtolpc.control.pmpc.paper import NestedSaturation
-from vtolpc.control.tracking import TrackingController, reference_initial_state
+from vtolpc.control.tracking import reference_initial_state
 from vtolpc.model.disturbances import MeasurementNoise, RandomDisturbance, describe_perturbation
 from vtolpc.model.target import Target
 from vtolpc.model.vehicle import State, Vehicle
@@ -73,6 +74,10 @@ class Scenario:
     reference : AbstractReference or None
         A time-varying reference to track (``None``: the set point ``target``); ``target`` is then
         the reference at ``t = 0``.
+    path_speed : float or None
+        With a ``reference``: follow it as a closed path at this speed (m/s), with no time
+        schedule (:class:`~vtolpc.control.path_following.PathFollowingController`), instead of
+        tracking it in time.
     """
 
     name: str
@@ -88,12 +93,14 @@ class Scenario:
     pmpc: Any = None
     attitude: Any = None
     reference: Any = None
+    path_speed: float | None = None
 
     def build_controller(self, pmpc=None, extraction=None, attitude=None) -> AbstractController:
         """The composed controller for this scenario; modules default to the scenario's, else the paper's (eq. 9, 12, 13).
 
         With a ``reference`` it is the tracking composition (:class:`~vtolpc.control.tracking.TrackingController`,
-        law T1), otherwise the set-point one (:class:`PositionController`)."""
+        law T1) or, with a ``path_speed``, the path follower; otherwise the set-point one
+        (:class:`PositionController`); :func:`~vtolpc.control.goals.compose_for` chooses."""
         pmpc = self.pmpc if pmpc is None else pmpc
         attitude = self.attitude if attitude is None else attitude
         modules = (
@@ -102,9 +109,7 @@ class Scenario:
             ChaturvediAttitude() if attitude is None else attitude,
         )
         nominal = self.vehicle if self.nominal is None else self.nominal
-        if self.reference is not None:
-            return TrackingController(*modules, self.reference, nominal)
-        return PositionController(*modules, nominal, self.target)
+        return compose_for(*modules, nominal, self.target, self.reference, self.path_speed)
 
     @property
     def perturbed(self) -> bool:
@@ -325,23 +330,28 @@ MIN_SNAP_WAYPOINTS = np.array(
 )
 
 
-def _tracking(name: str, description: str, reference, t_final: float, *, on_reference: bool) -> Scenario:
-    """A scenario that tracks ``reference`` with the paper's modules (law T1, eqs. 12, 13).
+def _tracking(
+    name: str, description: str, reference, t_final: float, *, on_reference: bool, start=None, path_speed=None
+) -> Scenario:
+    """A scenario that tracks ``reference`` (or follows it as a path at ``path_speed``) with the
+    paper's modules (law T1, eqs. 12, 13).
 
     ``on_reference``: start on the reference with its attitude and angular velocity
-    (:func:`~vtolpc.control.tracking.reference_initial_state`); otherwise at rest at ``x*(0)``,
-    upright (right for a reference that starts at rest).
+    (:func:`~vtolpc.control.tracking.reference_initial_state`); otherwise ``start`` (a
+    :class:`State`), by default at rest at ``x*(0)``, upright (right for a reference that starts
+    at rest).
     """
-    start = Scenario(
+    blank = Scenario(
         name, description, State(np.zeros(3), np.zeros(3), np.eye(3), np.zeros(3)), Target(), Vehicle.paper()
     )
-    scenario = dataclasses.replace(start, t_final=t_final, reference=reference)
+    scenario = dataclasses.replace(blank, t_final=t_final, reference=reference, path_speed=path_speed)
     ctl = scenario.build_controller()
-    initial = (
-        reference_initial_state(ctl)
-        if on_reference
-        else State(np.asarray(ctl.target.position), np.zeros(3), np.eye(3), np.zeros(3))
-    )
+    if on_reference:
+        initial = reference_initial_state(ctl)
+    else:
+        initial = (
+            State(np.asarray(ctl.target.position), np.zeros(3), np.eye(3), np.zeros(3)) if start is None else start
+        )
     return dataclasses.replace(scenario, initial=initial, target=ctl.target)
 
 
@@ -385,11 +395,58 @@ def _helix_climb() -> Scenario:
     )
 
 
+# The aggressive circle: r w^2 = 2 (2 pi / 4.2)^2 = 4.48 m/s^2 of the outer saturation's M = 5 (tilt 24.5 deg).
+AGGRESSIVE_PERIOD = 4.2
+# The path-circle's speed: the circle scenario's, 2 pi r / T = pi / 2 m/s; its start is 10 m off the path.
+PATH_SPEED = np.pi / 2.0
+PATH_START = np.array([12.0, 0.0, 0.0])
+
+
+def _aggressive_circle() -> Scenario:
+    return _tracking(
+        "aggressive-circle",
+        "Track a circle of radius 2 m in 4.2 s (4.5 m/s^2 of the law's 5 m/s^2, 24.5 deg tilt) from its start state.",
+        Circle(np.zeros(3), 2.0, AGGRESSIVE_PERIOD),
+        30.0,
+        on_reference=True,
+    )
+
+
+def _circle_upside_down() -> Scenario:
+    circle = Circle(np.zeros(3), 2.0, 8.0)
+    start = State(
+        np.asarray(circle.position(0.0)), np.asarray(circle.velocity(0.0)), np.diag([1.0, -1.0, -1.0]), np.zeros(3)
+    )
+    return _tracking(
+        "circle-upside-down",
+        "Track the circle (radius 2 m, period 8 s) from its start point and velocity, upside down.",
+        circle,
+        45.0,
+        on_reference=False,
+        start=start,
+    )
+
+
+def _path_circle() -> Scenario:
+    return _tracking(
+        "path-circle",
+        "Follow the circle of radius 2 m as a path at pi/2 m/s, no time schedule, from rest 10 m off it, upright.",
+        Circle(np.zeros(3), 2.0, 8.0),
+        60.0,
+        on_reference=False,
+        start=State(PATH_START, np.zeros(3), np.eye(3), np.zeros(3)),
+        path_speed=PATH_SPEED,
+    )
+
+
 TRACKING_SCENARIOS: dict[str, Callable[[], Scenario]] = {
     "circle": _circle,
     "lemniscate": _lemniscate,
     "min-snap": _min_snap,
     "helix-climb": _helix_climb,
+    "aggressive-circle": _aggressive_circle,
+    "circle-upside-down": _circle_upside_down,
+    "path-circle": _path_circle,
 }
 """The scenarios that track a time-varying reference (``Scenario.reference`` set)."""
 

@@ -1,0 +1,129 @@
+"""Path following (Remark V.5): a closed path at an assigned speed with no time schedule, laws
+(P1), (P2) of :mod:`vtolpc.control.path_following` with (T1).
+
+* on the exact point mass the error to the moving path point obeys the set-point closed loop
+  (SciPy, against the set-point law from the same error), the distance to the path and the
+  speed error go to zero from 10 m off;
+* the vehicle does the same from 10 m off upside down, and eq. (8) holds along the run;
+* bad paths and speeds are refused with the field named.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import vtolpc
+from _support import assert_eq8
+from vtolpc.control.path_following import PathFollowingController
+from vtolpc.control.tracking import tracking_thrust
+from vtolpc.references import Circle, Helix, MinimumSnap, SetPoint
+from vtolpc.scenarios.library import MIN_SNAP_TIMES, MIN_SNAP_WAYPOINTS, PATH_SPEED, get_scenario
+
+RADIUS = 2.0
+_E3 = np.array([0.0, 0.0, 1.0])
+
+
+def _follower(path, speed=PATH_SPEED, **kw):
+    return PathFollowingController(
+        vtolpc.NestedSaturation(), vtolpc.FixedHeadingExtraction(), vtolpc.ChaturvediAttitude(), path, speed, **kw
+    )
+
+
+def _circle_distance(x):
+    """Closed form: the distance of ``x`` (N, 3) to the horizontal circle of radius 2 about 0."""
+    return np.hypot(np.hypot(x[:, 0], x[:, 1]) - RADIUS, x[:, 2])
+
+
+# ----------------------------------------------------------------------------- the point mass
+@pytest.fixture(scope="module")
+def point_mass_runs():
+    """The point mass under (T1) + (P1), (P2) from rest 10 m off the circle, and the set-point law (9)
+    from the same initial error (both SciPy)."""
+    ctl = _follower(Circle(np.zeros(3), RADIUS, 8.0))
+    law, veh, p = ctl.pmpc, ctl.vehicle, ctl.pmpc.integral_dim
+
+    @jax.jit
+    def follow(y):
+        x, v, z = y[:3], y[3:6], y[6:]
+        (xr, vr, ar), _, theta_ddot = ctl.instant(x, z)
+        Td = tracking_thrust(law, x - xr, v - vr, z[:p], ar, veh)
+        return jnp.concatenate([v, veh.gravity * _E3 + Td / veh.mass, jnp.stack([z[-1], theta_ddot])]), xr, vr
+
+    @jax.jit
+    def setpoint(y):
+        Td = law.thrust(y[:3], y[3:], jnp.zeros(0), veh)
+        return jnp.concatenate([y[3:], veh.gravity * _E3 + Td / veh.mass])
+
+    x0 = np.array([12.0, 0.0, 0.0])
+    z0 = np.asarray(ctl.initial_integral_state_at(vtolpc.State(x0, np.zeros(3), np.eye(3), np.zeros(3))))
+    ts = np.linspace(0.0, 60.0, 241)
+    kw = dict(t_eval=ts, rtol=1e-11, atol=1e-12)
+    a = solve_ivp(
+        lambda t, y: np.asarray(follow(jnp.asarray(y))[0]), (0, 60.0), np.concatenate([x0, np.zeros(3), z0]), **kw
+    )
+    refs = [follow(jnp.asarray(y)) for y in a.y.T]
+    xr, vr = (np.array([r[k] for r in refs]) for k in (1, 2))
+    e0 = np.concatenate([x0 - xr[0], -vr[0]])
+    b = solve_ivp(lambda t, y: np.asarray(setpoint(jnp.asarray(y))), (0, 60.0), e0, **kw)
+    assert a.success and b.success
+    return ts, a.y.T, xr, vr, b.y.T
+
+
+def test_point_mass_error_to_the_path_point_is_the_setpoint_closed_loop(point_mass_runs):
+    """``x - gamma(theta)`` and ``v - gamma' theta'`` equal the set-point law's error trajectory from
+    the same initial error, though the point's motion depends on the vehicle's position (P1)."""
+    _, y, xr, vr, e = point_mass_runs
+    np.testing.assert_allclose(y[:, :3] - xr, e[:, :3], atol=1e-6)
+    np.testing.assert_allclose(y[:, 3:6] - vr, e[:, 3:], atol=1e-6)
+
+
+def test_point_mass_reaches_the_path_at_the_assigned_speed(point_mass_runs):
+    """From 10 m off: the distance to the circle (closed form) and the speed error decrease to
+    below 1e-3 by 60 s (the slowest pole of the paper's gains is 0.2 /s)."""
+    ts, y, _, _, _ = point_mass_runs
+    d = _circle_distance(y[:, :3])
+    speed_error = np.abs(np.linalg.norm(y[:, 3:6], axis=1) - PATH_SPEED)
+    assert d[0] == pytest.approx(10.0)
+    late = ts >= 55.0
+    assert d[late].max() < 1e-3 and speed_error[late].max() < 1e-3
+
+
+# ----------------------------------------------------------------------------- the vehicle
+@pytest.mark.slow
+def test_vehicle_follows_the_path_from_10_m_off_upside_down():
+    """``path-circle`` started upside down 10 m off the path: the distance (closed form) and the
+    speed error go to zero, and along the whole run (the flip included) ``Rt, wt, tau_d`` obey
+    eq. (8) and the AD ``wr``, ``wr'`` (through the timing states' flow) match central differences."""
+    sc = get_scenario("path-circle")
+    ctl = sc.build_controller()
+    start = vtolpc.State(sc.initial.x, sc.initial.v, np.diag([1.0, -1.0, -1.0]), sc.initial.w)
+    dt = 1e-3
+    traj = vtolpc.simulate(ctl, start, t_final=60.0, dt=dt, engine="xla")
+    d = _circle_distance(traj.x)
+    late = traj.t >= 55.0
+    assert d[0] == pytest.approx(10.0) and d[late].max() < 1e-3
+    assert np.abs(traj.speed[late] - PATH_SPEED).max() < 1e-3
+    assert traj.position_error()[late].max() < 1e-3  # against gamma(theta): the trajectory's x_ref
+    assert np.abs(traj.diagnostics["wr_dot"]).max() > 0.1
+    assert_eq8(traj, ctl.vehicle.inertia, dt)
+
+
+# ----------------------------------------------------------------------------- bad input
+@pytest.mark.parametrize(
+    ("path", "speed", "match"),
+    [
+        (SetPoint([0.0, 0.0, 0.0]), PATH_SPEED, "has no span"),
+        (Helix(np.zeros(3), 2.0, 8.0, 0.5), PATH_SPEED, "is not closed: its position differs"),
+        (MinimumSnap(MIN_SNAP_TIMES, MIN_SNAP_WAYPOINTS), PATH_SPEED, "has a zero tangent at theta = "),
+        (Circle(np.zeros(3), RADIUS, 8.0), 0.0, "speed must be a finite number > 0"),
+        (Circle(np.zeros(3), RADIUS, 8.0), 4.0, "beyond the outer saturation M1 = 5"),
+    ],
+    ids=["set-point", "helix", "min-snap-at-rest", "zero-speed", "too-fast"],
+)
+def test_bad_paths_are_refused(path, speed, match):
+    with pytest.raises(ValueError, match=match):
+        _follower(path, speed)
