@@ -44,6 +44,7 @@ COMMANDS = [
     "bench",
     "compare",
     "controllers",
+    "references",
     "verify",
     "animate",
     "cache",
@@ -448,6 +449,11 @@ def test_bench_schema_short_workload():
         assert bp["n"] == bx["n"] and bp["engine"] in ("native", "xla")
         assert data["batch_perturbed_speedup_vs_xla"][str(bp["n"])] == pytest.approx(
             bp["vehicle_steps_per_s"] / bx["vehicle_steps_per_s"]
+        )
+    for bt, b in zip(data["batch_tracking"], data["batch"]):  # the tracking loop against the set point
+        assert bt["n"] == b["n"] and bt["vehicle_steps_per_s"] > 0
+        assert data["batch_tracking_vs_setpoint"][str(b["n"])] == pytest.approx(
+            bt["vehicle_steps_per_s"] / b["vehicle_steps_per_s"]
         )
 
 

@@ -13,6 +13,7 @@ from vtolpc.cli.cache import cache_app
 from vtolpc.cli.compare import compare_command, controllers_command
 from vtolpc.cli.compare_laws import compare_laws
 from vtolpc.cli.figure3 import figure3
+from vtolpc.cli.references import references_command
 from vtolpc.cli.report import report
 from vtolpc.cli.scenarios import scenarios
 from vtolpc.cli.simulate import simulate
@@ -45,6 +46,7 @@ for _name, _command in (
     ("bench", bench),
     ("compare", compare_command),
     ("controllers", controllers_command),
+    ("references", references_command),
     ("verify", verify_command),
     ("animate", animate),
     ("report", report),

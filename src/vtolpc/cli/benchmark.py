@@ -42,10 +42,13 @@ from vtolpc.model.vehicle import State, check_state, rigid_body_rates
 from vtolpc.scenarios.library import get_scenario
 from vtolpc.sim.simulate import SimulationConfig, _run, simulate
 
-__all__ = ["run_benchmark", "TARGETS", "PERTURBED_SCENARIO"]
+__all__ = ["run_benchmark", "TARGETS", "PERTURBED_SCENARIO", "TRACKING_SCENARIO"]
 
 #: The scenario of the perturbed batch rows (``batch_perturbed``, ``batch_perturbed_xla``).
 PERTURBED_SCENARIO = "paper-case1-disturbed"
+
+#: The scenario of the tracking batch row (``batch_tracking``: time as controller state, the reference by AD).
+TRACKING_SCENARIO = "circle"
 
 #: Performance targets recorded with every benchmark: (metric, comparison, value).
 TARGETS = {
@@ -181,7 +184,10 @@ def run_benchmark(
         baseline), with ``batch_float32_speedup`` and ``batch_speedup_vs_xla`` the ratios per ``N``
         measured in the same run; ``batch_perturbed`` and ``batch_perturbed_xla`` the same two
         float64 rows for :data:`PERTURBED_SCENARIO` (disturbances and sensor noise, random streams
-        drawn in the loop), with ``batch_perturbed_speedup_vs_xla``; ``batch_isa`` the kernels' ISA and lane width, and on an
+        drawn in the loop), with ``batch_perturbed_speedup_vs_xla``; ``batch_tracking`` the default
+        engine on :data:`TRACKING_SCENARIO` (a moving reference: time as controller state, the
+        reference and its derivatives by AD in the loop), with ``batch_tracking_vs_setpoint`` its
+        ratio to ``batch`` per ``N``; ``batch_isa`` the kernels' ISA and lane width, and on an
         AVX-512 machine the native rows again at the AVX2 width with the ratios.
     progress : callable, optional
         Receives human-readable progress messages (the CLI sends them to stderr).
@@ -303,7 +309,7 @@ def run_benchmark(
         workers = default_workers()
         say(f"timing the batched simulator for N = {list(batch_sizes)} ({workers} worker threads) ...")
 
-        def batch_rows(precision, engine="auto", scenario=None):
+        def batch_rows(precision, engine="auto", scenario=None, perturbed=True):
             tp = batch_throughput(
                 tuple(batch_sizes),
                 t_final=batch_t_final,
@@ -311,7 +317,7 @@ def run_benchmark(
                 workers=workers,
                 precision=precision,
                 engine=engine,
-                **({} if scenario is None else {"scenario": scenario, "perturbed": True}),
+                **({} if scenario is None else {"scenario": scenario, "perturbed": perturbed}),
             )
             return [
                 {
@@ -345,6 +351,12 @@ def run_benchmark(
         for key in ("batch", "batch_perturbed"):
             xla = per_n(f"{key}_xla")
             result[f"{key}_speedup_vs_xla"] = {str(b["n"]): b["vehicle_steps_per_s"] / xla[b["n"]] for b in result[key]}
+        # the tracking loop (the circle) against the set-point loop, same engine and sizes
+        result["batch_tracking"] = batch_rows("float64", "auto", TRACKING_SCENARIO, perturbed=False)
+        tracking = per_n("batch_tracking")
+        result["batch_tracking_vs_setpoint"] = {
+            str(b["n"]): tracking[b["n"]] / b["vehicle_steps_per_s"] for b in result["batch"]
+        }
         result["batch_isa"] = _batch_isa(result, batch_rows, say)
 
     result["targets"] = _targets(result)

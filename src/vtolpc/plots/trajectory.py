@@ -339,7 +339,9 @@ def plot_trajectory(traj: Trajectory, path) -> pathlib.Path:
 
     Panels: position components and the distance ``|x - x*|`` to the set point (log scale),
     attitude error ``angle(R*^T R)`` in degrees (log scale), thrust ``u`` and torques ``tau``
-    (the inputs of the paper's eq. 1-2), and the 3-D path (altitude ``-z`` up).
+    (the inputs of the paper's eq. 1-2), and the 3-D path (altitude ``-z`` up). A run that
+    recorded a reference (``diagnostics['x_ref']``: tracking, path following) shows the distance
+    to ``x*(t)``, the attitude error of eq. (8) and the reference dashed on the 3-D path.
 
     Parameters
     ----------
@@ -370,13 +372,21 @@ def plot_trajectory(traj: Trajectory, path) -> pathlib.Path:
     _plot_components(ax, t, np.column_stack([case.pos[k] for k in "xyh"]), ("x", "y", "altitude −z"))
     _time_axes(ax, t, "position (m)", "position")
 
+    moving = "x_ref" in traj.diagnostics  # a tracking or path-following run: errors against x*(t) and Rr
     ax = fig.add_subplot(grid[0, 1])
     ax.semilogy(t, _positive(traj.position_error()[idx]), color=_PATH_COLOUR, linewidth=1.3)
-    _time_axes(ax, t, "|x − x*| (m)", "distance to the set point")
+    _time_axes(
+        ax,
+        t,
+        "|x − x*(t)| (m)" if moving else "|x − x*| (m)",
+        f"distance to the {'reference' if moving else 'set point'}",
+    )
 
     ax = fig.add_subplot(grid[0, 2])
     ax.semilogy(t, _positive(traj.attitude_error_deg()[idx]), color=_PATH_COLOUR, linewidth=1.3)
-    _time_axes(ax, t, "attitude error ∠(R*ᵀR) (deg)", "attitude error")
+    _time_axes(
+        ax, t, "attitude error ∠(Rrᵀ R), eq. (8) (deg)" if moving else "attitude error ∠(R*ᵀR) (deg)", "attitude error"
+    )
 
     ax = fig.add_subplot(grid[1, 0])
     ax.plot(t, np.asarray(traj.u)[idx], color="k", linewidth=1.3)
@@ -388,9 +398,12 @@ def plot_trajectory(traj: Trajectory, path) -> pathlib.Path:
 
     ax = fig.add_subplot(grid[1, 2], projection="3d")
     ax.plot(case.pos["x"], case.pos["y"], case.pos["h"], color=_PATH_COLOUR, linewidth=1.4, label="trajectory")
+    if moving:
+        ref = _to_plot(np.asarray(traj.diagnostics["x_ref"])[idx])
+        ax.plot(ref["x"], ref["y"], ref["h"], color="k", linestyle="--", linewidth=1.0, label="reference $x^*(t)$")
     _mark(ax, [case.pos[k][0] for k in "xyh"], "start", "start $x_0$")
     _mark(ax, [case.pos[k][-1] for k in "xyh"], "end", "end")
-    _mark(ax, [case.target_pos[k] for k in "xyh"], "target", "set point $x^*$")
+    _mark(ax, [case.target_pos[k] for k in "xyh"], "target", "reference at t = 0" if moving else "set point $x^*$")
     ax.set_xlabel(_LABELS["x"])
     ax.set_ylabel(_LABELS["y"])
     ax.set_zlabel(_LABELS["h"])

@@ -18,6 +18,7 @@ Layout (every table except ``[scenario]``, ``[initial]``, ``[target]`` and ``[ve
     [[disturbance]] type = "random" | "constant" | "step" | "gust" and that type's keys (several add up)
     [measurement]   attitude_bound, gyro_bound, gyro_bias, position_bound, velocity_bound, rate, gyro_shape
     [actuator]      c, d, rotor_min, rotor_max, time_constant
+    [reference]     kind and its parameters, start, path_speed (:mod:`vtolpc.scenarios.reference_table`)
 
 User-function disturbances (:class:`FunctionDisturbance`) cannot be written in a file.
 """
@@ -47,6 +48,7 @@ from vtolpc.model.disturbances import (
 from vtolpc.model.target import Target
 from vtolpc.model.vehicle import State, Vehicle
 from vtolpc.scenarios.library import Scenario, get_scenario
+from vtolpc.scenarios.reference_table import ReferenceTable, with_reference
 from vtolpc.sim.simulate import SimulationConfig
 from vtolpc.validation import SEED_BOUND
 
@@ -177,6 +179,7 @@ class _File(_Model):
     disturbance: list[_Disturbance] = []
     measurement: _Measurement | None = None
     actuator: _Actuator | None = None
+    reference: ReferenceTable | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -284,8 +287,11 @@ def _disturbance(items: list) -> object:
     return built[0] if len(built) == 1 else Sum(*built)
 
 
-def parse_scenario_toml(text: str, source: str = "<string>") -> tuple[Scenario, SimulationSettings]:
-    """:func:`load_scenario_file` for TOML text (``source`` names it in error messages)."""
+def parse_scenario_toml(
+    text: str, source: str = "<string>", base_dir: Path | None = None
+) -> tuple[Scenario, SimulationSettings]:
+    """:func:`load_scenario_file` for TOML text (``source`` names it in error messages; a
+    ``[reference]`` csv path is relative to ``base_dir``, default the current directory)."""
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -295,12 +301,12 @@ def parse_scenario_toml(text: str, source: str = "<string>") -> tuple[Scenario, 
     except ValidationError as exc:
         raise ScenarioFileError(f"{source}: {_pydantic_message(exc)}") from None
     try:
-        return _assemble(f)
+        return _assemble(f, base_dir)
     except ScenarioFileError as exc:
         raise ScenarioFileError(f"{source}: {exc}") from None
 
 
-def _assemble(f: _File) -> tuple[Scenario, SimulationSettings]:
+def _assemble(f: _File, base_dir: Path | None = None) -> tuple[Scenario, SimulationSettings]:
     R0 = _rotation("initial.R", f.initial.R)
     initial = State(np.asarray(f.initial.x, float), np.asarray(f.initial.v, float), R0, np.asarray(f.initial.w, float))
     _rotation("target.attitude", f.target.attitude)
@@ -348,6 +354,11 @@ def _assemble(f: _File) -> tuple[Scenario, SimulationSettings]:
         pmpc=pmpc,
         attitude=attitude,
     )
+    if f.reference is not None:
+        try:  # its messages name the field (reference, reference.start)
+            scenario = with_reference(scenario, f.reference, base_dir)
+        except ValueError as exc:
+            raise ScenarioFileError(str(exc)) from None
     settings = SimulationSettings(f.scenario.t_final, s.dt, s.control, s.control_rate, s.seed, s.delay)
     return scenario, settings
 
@@ -369,7 +380,7 @@ def load_scenario_file(path) -> tuple[Scenario, SimulationSettings]:
         raise ScenarioFileError(f"{path}: cannot read the scenario file: {exc.strerror or exc}") from None
     except UnicodeDecodeError:
         raise ScenarioFileError(f"{path}: not a UTF-8 text file.") from None
-    return parse_scenario_toml(text, str(path))
+    return parse_scenario_toml(text, str(path), path.parent)
 
 
 # ----------------------------------------------------------------------------- writing
