@@ -181,7 +181,7 @@ def _summary(scenario, cfg, traj, wall_s: float, law: dict | None = None, hover:
     timing = 0 if reference is None else int(reference.get("timing_states", 0))
     z = traj.z[:, : traj.z.shape[1] - timing]  # the clock of a tracking run is not an integral state
     if reference is not None:
-        table.add_row("reference", f"{reference['type']}, tracked from t = 0 (errors against x*(t) and eq. (8)'s Rr)")
+        table.add_row("reference", f"{reference['type']} (errors against its point x*(t) and eq. (8)'s Rr)")
     if law is not None:
         p = z.shape[1]
         state = "static" if p == 0 else f"integral state p = {p}"
