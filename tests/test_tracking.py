@@ -20,10 +20,10 @@ import vtolpc
 import vtolpc.engines.native as _native
 from _cli_support import cache_dir, invoke  # noqa: F401  (cache_dir: an autouse fixture)
 from _support import assert_eq8
+from vtolpc.control.ablation import WithoutAngularAccelerationFeedforward
 from vtolpc.control.path_following import PathFollowingController
 from vtolpc.control.pmpc.tracking_authority import TrackingAuthorityError
 from vtolpc.control.tracking import TrackingController, reference_initial_state, tracking_thrust
-from vtolpc.geometry.linalg import matvec, tmatvec
 from vtolpc.references import Circle, Helix
 from vtolpc.scenarios.library import TRACKING_SCENARIOS, get_scenario
 
@@ -42,32 +42,6 @@ def _paper_tracking(reference, pmpc=None):
 def _upright_start(ctl):
     on_ref = reference_initial_state(ctl)
     return vtolpc.State(on_ref.x, on_ref.v, np.eye(3), np.zeros(3))
-
-
-class DropWrDot(vtolpc.AbstractController):
-    """The tracking composition with the feedforward ``J Rt^T wr'`` of eq. (6) removed (ablation)."""
-
-    inner: TrackingController
-    vehicle: vtolpc.Vehicle
-    target: vtolpc.Target
-
-    def __init__(self, inner):
-        self.inner, self.vehicle, self.target = inner, inner.vehicle, inner.target
-
-    @property
-    def integral_dim(self):
-        return self.inner.integral_dim
-
-    def initial_integral_state_at(self, state):
-        return self.inner.initial_integral_state_at(state)
-
-    def __call__(self, state, z):
-        out = self.inner(state, z)
-        tau = out.torque - matvec(self.vehicle.inertia, tmatvec(out.Rt, out.wr_dot))
-        return out._replace(torque=tau)
-
-    def reference_samples(self, t, z=None):
-        return self.inner.reference_samples(t, z)
 
 
 @pytest.fixture(scope="module")
@@ -146,7 +120,9 @@ def test_circle_tracks_to_micrometres_and_ablation_keeps_millimetres(circle_scen
     assert traj.position_error()[after].max() < 1e-6
     upright = vtolpc.simulate(ctl, _upright_start(ctl), t_final=50.0, dt=DT, engine="xla")
     assert upright.position_error()[upright.t >= 40.0].max() < 1e-5  # the slow pole -0.2 /s of (9)
-    ablated = vtolpc.simulate(DropWrDot(ctl), circle_scenario.initial, t_final=45.0, dt=DT, engine="xla")
+    ablated = vtolpc.simulate(
+        WithoutAngularAccelerationFeedforward(ctl), circle_scenario.initial, t_final=45.0, dt=DT, engine="xla"
+    )
     assert ablated.position_error()[after].min() > 1e-3
 
 
