@@ -404,6 +404,10 @@ def plot_trajectory(traj: Trajectory, path) -> pathlib.Path:
     _mark(ax, [case.pos[k][0] for k in "xyh"], "start", "start $x_0$")
     _mark(ax, [case.pos[k][-1] for k in "xyh"], "end", "end")
     _mark(ax, [case.target_pos[k] for k in "xyh"], "target", "reference at t = 0" if moving else "set point $x^*$")
+    lo, hi = ax.get_zlim()
+    if hi - lo < 1e-3:  # a level flight: do not blow rounding noise up to the full axis
+        mid = 0.5 * (lo + hi)
+        ax.set_zlim(mid - 1.0, mid + 1.0)
     ax.set_xlabel(_LABELS["x"])
     ax.set_ylabel(_LABELS["y"])
     ax.set_zlabel(_LABELS["h"])
@@ -411,6 +415,8 @@ def plot_trajectory(traj: Trajectory, path) -> pathlib.Path:
     ax.legend(fontsize="small", loc="upper left")
 
     scenario = traj.meta.get("scenario")
+    if isinstance(scenario, dict):  # the CLI records the whole scenario; the title names it
+        scenario = scenario.get("name")
     fig.suptitle(
         f"Closed-loop run{f': {scenario}' if scenario else ''}  (t = {t[0]:g} … {t[-1]:g} s)", fontsize="x-large"
     )
