@@ -44,6 +44,7 @@ COMMANDS = [
     "bench",
     "compare",
     "controllers",
+    "references",
     "verify",
     "animate",
     "cache",
@@ -458,6 +459,11 @@ def test_bench_schema_short_workload():
             bo["vehicle_steps_per_s"] / b["vehicle_steps_per_s"]
         )
     assert data["batch_observer_fraction_of_unperturbed"] == data["batch_observer_vs_unperturbed"]["8"]
+    for bt, b in zip(data["batch_tracking"], data["batch"]):  # the tracking loop against the set point
+        assert bt["n"] == b["n"] and bt["vehicle_steps_per_s"] > 0
+        assert data["batch_tracking_vs_setpoint"][str(b["n"])] == pytest.approx(
+            bt["vehicle_steps_per_s"] / b["vehicle_steps_per_s"]
+        )
 
 
 # ----------------------------------------------------------------------------- cache

@@ -176,6 +176,7 @@ _EXPORTS = {
     "SampledReference": "vtolpc.references.sampled",
     "crazyflie_vehicle": "vtolpc.model.presets",
     "crazyflie_mixer": "vtolpc.model.presets",
+    "PathFollowingController": "vtolpc.control.path_following",
 }
 
 __all__ = sorted(_EXPORTS)

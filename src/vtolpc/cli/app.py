@@ -15,6 +15,7 @@ from vtolpc.cli.compare_laws import compare_laws
 from vtolpc.cli.export import export
 from vtolpc.cli.figure3 import figure3
 from vtolpc.cli.flightlogs import refly_command, replay_command
+from vtolpc.cli.references import references_command
 from vtolpc.cli.report import report
 from vtolpc.cli.saddles import saddles_command
 from vtolpc.cli.scenarios import scenarios
@@ -48,6 +49,7 @@ for _name, _command in (
     ("bench", bench),
     ("compare", compare_command),
     ("controllers", controllers_command),
+    ("references", references_command),
     ("verify", verify_command),
     ("saddles", saddles_command),
     ("animate", animate),

@@ -47,7 +47,7 @@ from vtolpc.model.vehicle import State, check_state, rigid_body_rates
 from vtolpc.scenarios.library import get_scenario
 from vtolpc.sim.simulate import SimulationConfig, _run, simulate
 
-__all__ = ["run_benchmark", "TARGETS", "PERTURBED_SCENARIO"]
+__all__ = ["run_benchmark", "TARGETS", "PERTURBED_SCENARIO", "TRACKING_SCENARIO"]
 
 #: The scenario of the perturbed batch rows (``batch_perturbed``, ``batch_perturbed_xla`` and
 #: their float32 pair ``batch_perturbed_float32``, ``batch_perturbed_float32_xla``).
@@ -55,6 +55,9 @@ PERTURBED_SCENARIO = "paper-case1-disturbed"
 #: The scenario of the ``batch_observer`` row: the controller on the filters' estimates, no plant
 #: disturbance (so the row measures what the sensors and the estimator cost).
 OBSERVER_SCENARIO = "observer-mocap"
+
+#: The scenario of the tracking batch row (``batch_tracking``: time as controller state, the reference by AD).
+TRACKING_SCENARIO = "circle"
 
 #: Performance targets recorded with every benchmark: (metric, comparison, value).
 TARGETS = {
@@ -199,8 +202,10 @@ def run_benchmark(
         ``batch_hybrid_quaternion``) the ``batch`` row with a hybrid AC law, with
         ``batch_hybrid_ratio`` its throughput over the smooth law's (:mod:`vtolpc.cli.benchmark_hybrid`);
         ``batch_observer`` the native row for :data:`OBSERVER_SCENARIO` (sensors and filters in the
-        loop), with ``batch_observer_vs_unperturbed`` its ratio to ``batch`` per ``N``; ``batch_isa`` the
-        kernels' ISA and lane width, and on an
+        loop), with ``batch_observer_vs_unperturbed`` its ratio to ``batch`` per ``N``; ``batch_tracking`` the
+        default engine on :data:`TRACKING_SCENARIO` (a moving reference: time as controller state, the
+        reference and its derivatives by AD in the loop), with ``batch_tracking_vs_setpoint`` its ratio
+        to ``batch`` per ``N``; ``batch_isa`` the kernels' ISA and lane width, and on an
         AVX-512 machine the native rows again at the AVX2 width with the ratios.
     progress : callable, optional
         Receives human-readable progress messages (the CLI sends them to stderr).
@@ -324,7 +329,7 @@ def run_benchmark(
         workers = default_workers()
         say(f"timing the batched simulator for N = {list(batch_sizes)} ({workers} worker threads) ...")
 
-        def batch_rows(precision, engine="auto", scenario=None, controller=None):
+        def batch_rows(precision, engine="auto", scenario=None, controller=None, perturbed=True):
             tp = batch_throughput(
                 tuple(batch_sizes),
                 t_final=batch_t_final,
@@ -333,7 +338,7 @@ def run_benchmark(
                 precision=precision,
                 engine=engine,
                 controller=controller,
-                **({} if scenario is None else {"scenario": scenario, "perturbed": True}),
+                **({} if scenario is None else {"scenario": scenario, "perturbed": perturbed}),
             )
             return [
                 {
@@ -378,6 +383,12 @@ def run_benchmark(
         result["batch_observer_fraction_of_unperturbed"] = result["batch_observer_vs_unperturbed"][
             str(max(b["n"] for b in result["batch_observer"]))
         ]
+        # the tracking loop (the circle) against the set-point loop, same engine and sizes
+        result["batch_tracking"] = batch_rows("float64", "auto", TRACKING_SCENARIO, perturbed=False)
+        tracking = per_n("batch_tracking")
+        result["batch_tracking_vs_setpoint"] = {
+            str(b["n"]): tracking[b["n"]] / b["vehicle_steps_per_s"] for b in result["batch"]
+        }
         result["batch_isa"] = _batch_isa(result, batch_rows, say)
 
     result["targets"] = _targets(result)

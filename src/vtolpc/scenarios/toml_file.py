@@ -22,6 +22,7 @@ Layout (every table except ``[scenario]``, ``[initial]``, ``[target]`` and ``[ve
                     bias; [sensors.mag] field, noise, rate; [sensors.position] noise, rate, latency
     [estimator]     type = "observer" | "pass-through"; [estimator.attitude] k_P, k_I, k_a, k_m, boost,
                     boost_time, mag_heading_only; [estimator.position] accel_std, position_std, P0, gravity, latency
+    [reference]     kind and its parameters, start, path_speed (:mod:`vtolpc.scenarios.reference_table`)
 
 User-function disturbances (:class:`FunctionDisturbance`) cannot be written in a file.
 """
@@ -61,6 +62,7 @@ from vtolpc.model.target import Target
 from vtolpc.model.vehicle import State, Vehicle
 from vtolpc.scenarios.library import Scenario, get_scenario
 from vtolpc.scenarios.settings import ScenarioFileError, SimulationSettings
+from vtolpc.scenarios.reference_table import ReferenceTable, with_reference
 from vtolpc.sim.simulate import SimulationConfig
 from vtolpc.validation import SEED_BOUND
 
@@ -249,6 +251,7 @@ class _File(_Model):
     actuator: _Actuator | None = None
     sensors: _Sensors | None = None
     estimator: _Estimator | None = None
+    reference: ReferenceTable | None = None
 
 
 def _loc(loc) -> str:
@@ -340,8 +343,11 @@ def _disturbance(items: list) -> object:
     return built[0] if len(built) == 1 else Sum(*built)
 
 
-def parse_scenario_toml(text: str, source: str = "<string>") -> tuple[Scenario, SimulationSettings]:
-    """:func:`load_scenario_file` for TOML text (``source`` names it in error messages)."""
+def parse_scenario_toml(
+    text: str, source: str = "<string>", base_dir: Path | None = None
+) -> tuple[Scenario, SimulationSettings]:
+    """:func:`load_scenario_file` for TOML text (``source`` names it in error messages; a
+    ``[reference]`` csv path is relative to ``base_dir``, default the current directory)."""
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -351,12 +357,12 @@ def parse_scenario_toml(text: str, source: str = "<string>") -> tuple[Scenario, 
     except ValidationError as exc:
         raise ScenarioFileError(f"{source}: {_pydantic_message(exc)}") from None
     try:
-        return _assemble(f)
+        return _assemble(f, base_dir)
     except ScenarioFileError as exc:
         raise ScenarioFileError(f"{source}: {exc}") from None
 
 
-def _assemble(f: _File) -> tuple[Scenario, SimulationSettings]:
+def _assemble(f: _File, base_dir: Path | None = None) -> tuple[Scenario, SimulationSettings]:
     R0 = _rotation("initial.R", f.initial.R)
     initial = State(np.asarray(f.initial.x, float), np.asarray(f.initial.v, float), R0, np.asarray(f.initial.w, float))
     _rotation("target.attitude", f.target.attitude)
@@ -408,6 +414,11 @@ def _assemble(f: _File) -> tuple[Scenario, SimulationSettings]:
     )
     if (scenario.sensors is None) != (scenario.estimator is None):
         raise ScenarioFileError("fields 'sensors' and 'estimator': give both tables (the estimator reads the sensors).")
+    if f.reference is not None:
+        try:  # its messages name the field (reference, reference.start)
+            scenario = with_reference(scenario, f.reference, base_dir)
+        except ValueError as exc:
+            raise ScenarioFileError(str(exc)) from None
     settings = SimulationSettings(f.scenario.t_final, s.dt, s.control, s.control_rate, s.seed, s.delay)
     return scenario, settings
 
@@ -525,7 +536,7 @@ def load_scenario_file(path) -> tuple[Scenario, SimulationSettings]:
         raise ScenarioFileError(f"{path}: cannot read the scenario file: {exc.strerror or exc}") from None
     except UnicodeDecodeError:
         raise ScenarioFileError(f"{path}: not a UTF-8 text file.") from None
-    return parse_scenario_toml(text, str(path))
+    return parse_scenario_toml(text, str(path), path.parent)
 
 
 # ----------------------------------------------------------------------------- writing

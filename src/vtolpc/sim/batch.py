@@ -50,9 +50,22 @@ def cast_floats(tree, dtype):
     return jax.tree_util.tree_map(cast, tree)
 
 
-def _observer(controller, eps_x, cos_eps, crit):
+def _observer(controller, eps_x, cos_eps, crit, dt):
+    """The summaries' observer: against the set point, or the moving reference of a controller
+    that follows one (:mod:`vtolpc.sim.observers`)."""
     W, a, b = crit
-    return Summaries(controller.target.position, W, a, b, eps_x, cos_eps, switches=controller.hybrid)
+    moving = controller if controller.follows_reference else None
+    return Summaries(
+        controller.target.position,
+        W,
+        a,
+        b,
+        eps_x,
+        cos_eps,
+        moving,
+        dt if moving is not None else None,
+        switches=controller.hybrid,
+    )
 
 
 @functools.partial(jax.jit, static_argnames=("n_steps", "substeps", "control", "delay", "noise_rate", "sensor_periods"))
@@ -90,7 +103,7 @@ def _batch(
     ``lax.scan``."""
     params = LoopParams(controller, plant, dt, bounds, disturbance, measurement, actuator, sensors, estimator)
     shape = LoopShape(control, substeps, n_steps, delay, noise_rate, sensor_periods)
-    program = closed_loop(params, _observer(controller, eps_x, cos_eps, crit), shape)
+    program = closed_loop(params, _observer(controller, eps_x, cos_eps, crit, dt), shape)
 
     def one(x, v, R, w, z, key, est0):
         carry = program.init(State(x, v, R, w), z, rotor0, key, est0)
@@ -105,12 +118,9 @@ def _native_params(controller, plant, dt, eps_x, cos_eps, bounds, crit, perturba
     """The loop's parameters and the observer with every float an array of the loop's type: the
     native kernel reads them at run time, so new gains, tolerances, perturbation sizes or a new
     ``dt`` do not recompile."""
-    W, a, b = crit
     f = lambda v: np.asarray(v, dtype)  # noqa: E731
     params = LoopParams(controller, plant, f(dt), f(bounds), *perturbations)
-    return params, Summaries(
-        controller.target.position, W, f(a), f(b), f(eps_x), f(cos_eps), switches=controller.hybrid
-    )
+    return params, _observer(controller, f(eps_x), f(cos_eps), (crit[0], f(crit[1]), f(crit[2])), f(dt))
 
 
 @functools.partial(jax.jit, static_argnames=("shape",))
@@ -242,7 +252,9 @@ def batch_summaries(
     attitude : ``"full"`` (default) or ``"tilt"``
         The attitude error measured against ``eps_R_deg`` (and in ``final_cos``): the geodesic
         angle of ``R*^T R``, or only the angle between the thrust axes ``R e3`` and ``R* e3`` (any
-        heading; for laws that do not enforce ``R*``'s yaw, such as heading hold).
+        heading; for laws that do not enforce ``R*``'s yaw, such as heading hold). A controller
+        that follows a moving reference is judged against it: ``|x - x*(t)|`` and the attitude
+        error ``Rt = Rr^T R`` of eq. (8) (:mod:`vtolpc.sim.observers`).
     sensors, estimator
         The controller flies on the estimator's estimate (as in :func:`vtolpc.simulate`).
     estimate0 : State of (B, ...) arrays, optional
@@ -265,7 +277,8 @@ def batch_summaries(
     B = f64[0].shape[0]
     if z0 is None:  # per sample: a controller may start its filters or held heading from the state
         z0 = jax.vmap(lambda x, v, R, w: controller.initial_integral_state_at(State(x, v, R, w)))(*f64)
-    Rs = np.asarray(controller.target.attitude, float)
+    # a moving reference: the criterion applies to eq. (8)'s Rt = Rr^T R, so its R* is I
+    Rs = np.eye(3) if controller.follows_reference else np.asarray(controller.target.attitude, float)
     if attitude == "full":
         crit = (jnp.asarray(Rs, dtype), 0.5, -0.5)
     else:
