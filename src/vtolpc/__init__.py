@@ -246,10 +246,10 @@ if TYPE_CHECKING:
         hover_deficit,
         reference_jet,
     )
-    from vtolpc.deploy import CompiledExport, ExportedController, compile_feedback, export_c
     from vtolpc.control.lee_firmware import CrazyflieLee
-    from vtolpc.flightlogs import FlightLog, FlightLogError, load_flight_log
+    from vtolpc.deploy import CompiledExport, ExportedController, compile_feedback, export_c
     from vtolpc.estimation import AbstractEstimator, ComplementaryFilter, Observer, PassThrough, PositionKalmanFilter
+    from vtolpc.flightlogs import FlightLog, FlightLogError, load_flight_log
     from vtolpc.geometry import (
         check_rotation,
         exp_so3,

@@ -18,7 +18,7 @@ from vtolpc.control.composition import AbstractController
 from vtolpc.control.extraction.paper import FixedHeadingExtraction
 from vtolpc.control.goals import compose_for
 from vtolpc.control.pmpc.paper import NestedSaturation
-from vtolpc.control.tracking import TrackingController, reference_initial_state
+from vtolpc.control.tracking import reference_initial_state
 from vtolpc.estimation import ComplementaryFilter, Observer, PositionKalmanFilter
 from vtolpc.model.disturbances import MeasurementNoise, RandomDisturbance, describe_perturbation
 from vtolpc.model.presets import crazyflie_mixer, crazyflie_vehicle

@@ -61,8 +61,8 @@ from vtolpc.model.sensors import (
 from vtolpc.model.target import Target
 from vtolpc.model.vehicle import State, Vehicle
 from vtolpc.scenarios.library import Scenario, get_scenario
-from vtolpc.scenarios.settings import ScenarioFileError, SimulationSettings
 from vtolpc.scenarios.reference_table import ReferenceTable, with_reference
+from vtolpc.scenarios.settings import ScenarioFileError, SimulationSettings
 from vtolpc.sim.simulate import SimulationConfig
 from vtolpc.validation import SEED_BOUND
 
