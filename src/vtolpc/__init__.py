@@ -151,6 +151,12 @@ _EXPORTS = {
     "required_acceleration": "vtolpc.control.pmpc.tracking_authority",
     "check_tracking_authority": "vtolpc.control.pmpc.tracking_authority",
     "TrackingAuthorityError": "vtolpc.control.pmpc.tracking_authority",
+    # gain tuning (docs/how-to/tune.md)
+    "tune": "vtolpc.tuning",
+    "TuneSettings": "vtolpc.tuning",
+    "TuneResult": "vtolpc.tuning",
+    "controller_gains": "vtolpc.tuning",
+    "cma_es": "vtolpc.tuning",
 }
 
 __all__ = sorted(_EXPORTS)
@@ -270,6 +276,7 @@ if TYPE_CHECKING:
     from vtolpc.sim.batch import batch_summaries
     from vtolpc.sim.simulate import DivergenceBounds, SimulationDiverged, simulate
     from vtolpc.sim.trajectory import Trajectory
+    from vtolpc.tuning import TuneResult, TuneSettings, cma_es, controller_gains, tune
     from vtolpc.verify.backends import DaskBackend, ThreadBackend
     from vtolpc.verify.run import (
         InitialConditions,

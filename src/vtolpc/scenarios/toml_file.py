@@ -34,6 +34,8 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from vtolpc.control import ChaturvediAttitude, build_pmpc, build_saturation
+from vtolpc.control.pmpc.paper import NestedSaturation
+from vtolpc.control.saturation import TanhSaturation
 from vtolpc.geometry.rotations import check_rotation
 from vtolpc.model.actuators import QuadrotorMixer
 from vtolpc.model.disturbances import (
@@ -443,6 +445,56 @@ def _disturbance_tables(d) -> list[str]:
     return out
 
 
+def _controller_tables(pmpc, attitude) -> list[str]:
+    """The ``[controller]`` tables of a scenario's own modules (``[]`` for the default ones): eq. (9)
+    with the tanh saturation and eq. (13); other modules cannot be written to a file."""
+    if pmpc is None and attitude is None:
+        return []
+    if pmpc is not None and not (type(pmpc) is NestedSaturation and type(pmpc.saturation) is TanhSaturation):
+        raise ValueError(
+            "scenario_toml writes a scenario's own position law only for eq. (9) with the tanh saturation, "
+            f"got {type(pmpc).__name__}."
+        )
+    if attitude is not None and type(attitude) is not ChaturvediAttitude:
+        raise ValueError(
+            f"scenario_toml writes a scenario's own attitude law only for eq. (13), got {type(attitude).__name__}."
+        )
+    law = NestedSaturation() if pmpc is None else pmpc
+    tables = [
+        _table(
+            "controller",
+            [
+                ("law", "nested-saturation", "eq. (9)"),
+                ("saturation", "tanh", "sigma = M tanh(s / M)"),
+                ("saturation_bound", law.saturation.bound, "M_i; M3 < g (Def. 4.1)"),
+            ],
+            "The controller's own modules (eq. 9 and 13), e.g. gains found by `vtolpc tune`.",
+        ),
+        _table(
+            "controller.gains",
+            [
+                ("K1", law.K1, "diagonal, > 0"),
+                ("K2", law.K2, "diagonal, > 0"),
+                ("K3", law.K3, "diagonal, > 0"),
+                ("lam", law.lam, "> 0"),
+            ],
+        ),
+    ]
+    if attitude is not None:
+        tables.append(
+            _table(
+                "controller.attitude",
+                [
+                    ("K_R", attitude.K_R, "symmetric positive definite"),
+                    ("K_w", attitude.K_w, "symmetric positive definite"),
+                    ("a", attitude.a, "distinct, > 0"),
+                    ("form", attitude.form, "'gradient' or 'printed'"),
+                ],
+            )
+        )
+    return tables
+
+
 def scenario_toml(name_or_scenario, settings: SimulationSettings | None = None) -> str:
     """A documented TOML file for a scenario (a built-in name or a :class:`Scenario`).
 
@@ -482,20 +534,22 @@ def scenario_toml(name_or_scenario, settings: SimulationSettings | None = None) 
         parts.append(
             _table("nominal", _vehicle_rows(sc.nominal), "The controller's nominal vehicle (unknown-mass studies).")
         )
-    if sc.pmpc is not None or sc.attitude is not None:
-        raise ValueError("scenario_toml writes scenarios with the default controller modules only.")
+    controller = _controller_tables(sc.pmpc, sc.attitude)
     if sc.reference is not None:
         raise ValueError(
             f"scenario_toml writes set-point scenarios only; {sc.name!r} tracks a time-varying reference, "
             "which a scenario file cannot express: fly it by name (vtolpc simulate NAME)."
         )
-    parts.append(
-        "# Optional controller modules (default: the paper's eq. 9, 12, 13). Example:\n"
-        '# [controller]\n# law = "nested-saturation"  # or "nested-integral", "pid-antiwindup"\n'
-        '# saturation = "tanh"         # or "linear-zone"\n# saturation_bound = 5.0      # M_i; M3 < g\n'
-        "# gains = { K1 = 2.0, K2 = 0.4, K3 = 0.2, lam = 0.4 }\n"
-        "# [controller.attitude]\n# K_R = 200.0\n# K_w = 8.0\n# a = [0.9, 1.0, 1.1]\n"
-    )
+    if controller:
+        parts += controller
+    else:
+        parts.append(
+            "# Optional controller modules (default: the paper's eq. 9, 12, 13). Example:\n"
+            '# [controller]\n# law = "nested-saturation"  # or "nested-integral", "pid-antiwindup"\n'
+            '# saturation = "tanh"         # or "linear-zone"\n# saturation_bound = 5.0      # M_i; M3 < g\n'
+            "# gains = { K1 = 2.0, K2 = 0.4, K3 = 0.2, lam = 0.4 }\n"
+            "# [controller.attitude]\n# K_R = 200.0\n# K_w = 8.0\n# a = [0.9, 1.0, 1.1]\n"
+        )
     parts.append(
         _table(
             "simulation",

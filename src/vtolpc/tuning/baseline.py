@@ -1,0 +1,112 @@
+r"""A derivative-free baseline: CMA-ES (Hansen's ``cma`` package) on the same loss and budget.
+
+:func:`cma_es` minimises the same :func:`~vtolpc.tuning.problem.penalised_loss` in the same
+unconstrained ``theta`` (so its iterates are in the paper's classes too), from the same start,
+with the same minibatches (each generation's candidates see one minibatch: a paired comparison
+within the generation), for a given wall-clock budget: pass the gradient run's
+:attr:`~vtolpc.tuning.optimise.TuneResult.wall_s` and both methods have had the same time. A
+generation's candidates fly in one call (``vmap`` over ``theta``). The result is CMA-ES's mean
+or its best candidate, whichever ranks first on all training samples (as the gradient run ranks
+its iterates: meeting every limit first, then by loss).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import cma
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from vtolpc.control.composition import PositionController
+from vtolpc.model.vehicle import Vehicle
+from vtolpc.tuning.optimise import (
+    TuneSettings,
+    _positive_float,
+    _rank,
+    _subset,
+    all_costs,
+    evaluate,
+    minibatches,
+    reference_limits,
+    training_problem,
+)
+from vtolpc.tuning.parametrisation import controller_gains
+from vtolpc.tuning.problem import penalised_loss
+from vtolpc.verify.run import InitialConditions
+
+__all__ = ["BaselineResult", "cma_es"]
+
+SIGMA0 = 0.5
+"""CMA-ES's initial step size in ``theta`` (``theta = 0`` is the reference gains; 0.5 moves a
+gain by about a third)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class BaselineResult:
+    """``controller`` (validated by the constructors), ``theta``, ``gains`` by name, ``history``
+    (one dict per generation: ``generation, evaluations, best_loss, wall_s``), ``evaluations``
+    and ``wall_s``."""
+
+    controller: PositionController
+    theta: np.ndarray
+    gains: dict
+    history: list
+    evaluations: int
+    wall_s: float
+
+
+@eqx.filter_jit
+def _population_loss(problem, thetas, limits, objective, cvar):
+    return jax.vmap(lambda t: penalised_loss(problem.costs(t), limits, objective, cvar)[0])(thetas)
+
+
+def cma_es(
+    controller, plant: Vehicle, ic: InitialConditions, settings: TuneSettings, budget_s: float, *, seed: int = 0
+) -> BaselineResult:
+    """CMA-ES on ``controller``'s gains for ``budget_s`` seconds of wall time (see the module docstring)."""
+    budget_s = _positive_float("budget_s", budget_s)
+    t_start = time.perf_counter()
+    gains = controller_gains(controller)
+    problem = training_problem(controller, plant, ic, settings, gains)
+    theta0 = gains.encode(controller)
+    limits = reference_limits(all_costs(problem, theta0, settings.batch), settings)
+    es = cma.CMAEvolutionStrategy(theta0, SIGMA0, {"seed": int(seed) + 1, "verbose": -9})
+    draws = minibatches(len(ic), settings.batch, 4096, settings.seed)  # Adam's first draws, then more
+    history, evaluations, generation = [], 0, 0
+    while time.perf_counter() - t_start < budget_s:
+        idx = jnp.asarray(draws[generation % len(draws)])
+        candidates = es.ask()
+        losses = _population_loss(
+            _subset(problem, idx),
+            jnp.asarray(np.stack(candidates)),
+            limits,
+            settings.objective,
+            settings.cvar,
+        )
+        losses = np.nan_to_num(np.asarray(losses), nan=1e300, posinf=1e300)
+        es.tell(candidates, losses.tolist())
+        generation += 1
+        evaluations += len(candidates)
+        history.append(
+            {
+                "generation": generation,
+                "evaluations": evaluations,
+                "best_loss": float(np.min(losses)),
+                "wall_s": time.perf_counter() - t_start,
+            }
+        )
+    options = [np.asarray(es.result.xfavorite), np.asarray(es.result.xbest if es.result.xbest is not None else theta0)]
+    ranks = [_rank(*evaluate(all_costs(problem, t, settings.batch), limits, settings)) for t in options]
+    theta = options[min(range(len(options)), key=lambda i: ranks[i])]
+    return BaselineResult(
+        controller=gains.build(controller, theta),
+        theta=theta,
+        gains=gains.table(theta),
+        history=history,
+        evaluations=evaluations,
+        wall_s=time.perf_counter() - t_start,
+    )

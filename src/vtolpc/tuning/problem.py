@@ -1,0 +1,133 @@
+r"""The tuning problem: a batch of closed-loop runs as a differentiable function of ``theta``.
+
+:class:`TuningProblem` holds what stays fixed while the gains move: the controller whose gains are
+tuned (its other modules, its nominal vehicle and set point), the :class:`ControllerGains` that
+map ``theta`` to gains, the plant, the training initial conditions and the simulation step. Its
+:meth:`~TuningProblem.costs` flies the batch with the one closed loop of :mod:`vtolpc.sim.loop`,
+observed by :class:`~vtolpc.tuning.objectives.Costs`, ``vmap`` over the samples. By default the
+control is digital with one plant step per control period (the feedback evaluated once per step
+and held, as ``vtolpc verify`` flies it at its own rate): the loop body then holds one evaluation
+of eq. (6) instead of four (one per Runge-Kutta stage in continuous control), which makes the
+forward pass, its gradient and their compilation about three times cheaper.
+
+Gradients are taken in reverse mode (``jax.grad``) through the ``lax.scan`` of the loop, with
+:func:`jax.checkpoint` over its body: the backward pass stores one carry per step (a few dozen
+numbers per sample) and recomputes each step's internals, instead of storing them (thousands of
+intermediates per step, for the nested JVPs of eq. (6)), at the price of one more forward pass.
+Forward mode (``jax.jacfwd``) would need one tangent per gain (14 for the paper's controller), each
+costing more than a forward pass; see ``docs/how-to/tune.md`` for the measured ratio.
+
+:func:`penalised_loss` turns the per-sample costs into the scalar that is minimised.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from vtolpc.control.composition import PositionController
+from vtolpc.model.vehicle import State, Vehicle
+from vtolpc.sim.divergence import DivergenceBounds
+from vtolpc.sim.loop import LoopParams, LoopShape, closed_loop
+from vtolpc.tuning.objectives import CONSTRAINTS, OBJECTIVES, Costs, soft_peaks
+from vtolpc.tuning.parametrisation import ControllerGains
+from vtolpc.validation import check_choice
+
+__all__ = ["TuningProblem", "Limits", "penalised_loss", "PENALTY_WEIGHT"]
+
+PENALTY_WEIGHT = 1000.0
+"""Weight of a squared relative violation of a limit, against an objective normalised to 1."""
+
+
+class TuningProblem(eqx.Module):
+    """A batch of runs of ``controller`` with the gains of ``theta`` (see the module docstring).
+
+    Parameters
+    ----------
+    controller : PositionController
+        The controller to tune (its gains are the starting point, ``gains.encode(controller)``).
+    gains : ControllerGains
+    plant : Vehicle
+    x0, v0, R0, w0 : (B, 3), (B, 3), (B, 3, 3), (B, 3) training initial states.
+    dt : float, the step (s).
+    n_steps : int, steps per run.
+    control : ``"digital"`` (default: the feedback sampled once per step and held, as an embedded
+        controller and ``vtolpc verify`` fly it) or ``"continuous"`` (at every Runge-Kutta stage).
+    """
+
+    controller: PositionController
+    gains: ControllerGains
+    plant: Vehicle
+    x0: Any
+    v0: Any
+    R0: Any
+    w0: Any
+    dt: float = eqx.field(static=True)
+    n_steps: int = eqx.field(static=True)
+    control: str = eqx.field(static=True, default="digital")
+
+    def costs(self, theta) -> dict:
+        """Per-sample :class:`Costs` results (each of shape (B,)) for the gains ``theta``."""
+        ctl = self.gains.apply(self.controller, theta)
+        observer = Costs(ctl.target.position, self.dt, ctl.vehicle.mass * ctl.vehicle.gravity)
+        params = LoopParams(ctl, self.plant, self.dt, DivergenceBounds().as_tuple())
+        program = closed_loop(params, observer, LoopShape(self.control, 1, self.n_steps))
+        body = jax.checkpoint(lambda c, _: (program.body(c)[0], None))
+
+        def one(x, v, R, w):
+            state = State(x, v, R, w)
+            carry = program.init(state, ctl.initial_integral_state_at(state))
+            carry, _ = jax.lax.scan(body, carry, None, length=program.n_iter)
+            return program.finish(carry)
+
+        return jax.vmap(one)(self.x0, self.v0, self.R0, self.w0)
+
+
+class Limits(eqx.Module):
+    """Upper limits of the soft peaks of every sample: ``thrust`` (N), ``torque`` (N m), ``tilt``
+    (``1 - cos``); ``objective_scale`` normalises the objective."""
+
+    thrust: Any
+    torque: Any
+    tilt: Any
+    objective_scale: Any
+
+
+def _aggregate(values, cvar: float):
+    """The mean (``cvar = 0``) or the mean of the worst ``1 - cvar`` fraction (conditional value at risk)."""
+    if cvar <= 0:
+        return jnp.mean(values)
+    n = values.shape[0]
+    worst = max(1, int(np.ceil((1.0 - cvar) * n)))
+    return jnp.mean(jnp.sort(values)[n - worst :])
+
+
+def penalised_loss(costs: dict, limits: Limits, objective: str, cvar: float = 0.0):
+    """``(loss, aux)`` of the per-sample ``costs`` (:meth:`TuningProblem.costs`): the aggregated
+    objective (divided by ``limits.objective_scale``) plus :data:`PENALTY_WEIGHT` times the mean
+    squared relative excess of each soft peak over its limit.
+
+    ``aux`` holds the objective, the penalty and each constraint's margin (limit minus the largest
+    soft peak; negative: violated) for the progress display.
+    """
+    objective_value = _aggregate(costs[objective], cvar) / limits.objective_scale
+    peaks = soft_peaks(costs)
+    penalty = jnp.zeros(())
+    margins = {}
+    for name in CONSTRAINTS:
+        limit = getattr(limits, name)
+        excess = jax.nn.relu(peaks[name] - limit) / jnp.maximum(limit, 1e-3)
+        penalty = penalty + PENALTY_WEIGHT * jnp.mean(excess**2)
+        margins[name] = limit - jnp.max(peaks[name])
+    return objective_value + penalty, dict(objective=objective_value, penalty=penalty, **margins)
+
+
+def check_objective(objective: str, cvar: float) -> None:
+    """``ValueError`` for an unknown objective or a ``cvar`` outside ``[0, 1)``."""
+    check_choice("objective", objective, OBJECTIVES)
+    if not (isinstance(cvar, (int, float)) and 0.0 <= cvar < 1.0):
+        raise ValueError(f"cvar must be a fraction in [0, 1) (0: the mean over the samples), got {cvar!r}.")
