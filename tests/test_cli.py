@@ -47,6 +47,7 @@ COMMANDS = [
     "verify",
     "animate",
     "cache",
+    "tune",
 ]
 
 
@@ -59,7 +60,7 @@ def test_help(command):
         assert word not in result.stdout, word
 
 
-@pytest.mark.parametrize("command", [[], ["verify"], ["simulate"]])
+@pytest.mark.parametrize("command", [[], ["verify"], ["simulate"], ["tune"]])
 def test_help_imports_no_numerical_module(command):
     """Building the command line (and its help) imports neither JAX, Equinox, Matplotlib nor NumPy."""
     code = (

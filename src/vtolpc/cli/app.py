@@ -16,6 +16,7 @@ from vtolpc.cli.figure3 import figure3
 from vtolpc.cli.report import report
 from vtolpc.cli.scenarios import scenarios
 from vtolpc.cli.simulate import simulate
+from vtolpc.cli.tune import tune_command
 from vtolpc.cli.verify import verify_command
 
 __all__ = ["app", "EPILOG"]
@@ -48,6 +49,7 @@ for _name, _command in (
     ("verify", verify_command),
     ("animate", animate),
     ("report", report),
+    ("tune", tune_command),
 ):
     app.command(_name, epilog=EPILOG)(_command)
 app.add_typer(cache_app, name="cache")

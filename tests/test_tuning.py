@@ -1,0 +1,205 @@
+"""Gain tuning (:mod:`vtolpc.tuning`): the parametrisation keeps every iterate in the paper's
+classes, the gradient through the loop matches finite differences, Adam lowers the objective, and
+bad input fails clearly.
+
+One tiny problem (2 training samples, 1 s at dt = 0.02) is shared by the module: its gradient is
+compiled once (``eqx.filter_jit`` caches on the shapes; about 30 s of CPU, the price of reverse
+mode through eq. (6)'s nested JVPs), and ``tune`` reuses it, so the three tests that need it are
+marked slow and run together.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+import vtolpc
+from _cli_support import assert_one_line_error, cache_dir, invoke  # noqa: F401  (cache_dir: an autouse fixture)
+from vtolpc.control.attitude.lee import LeeAttitude
+from vtolpc.control.extraction.paper import FixedHeadingExtraction
+from vtolpc.control.pmpc.pd import SaturatedPD
+from vtolpc.control.registry import build_controller
+from vtolpc.scenarios.toml_file import parse_scenario_toml, scenario_toml
+from vtolpc.tuning import baseline, optimise
+from vtolpc.tuning.parametrisation import NoTunableGains, controller_gains
+from vtolpc.tuning.report import tuned_scenario
+from vtolpc.verify.run import sample_initial_conditions
+
+SC = vtolpc.get_scenario("paper-case2")
+PAPER = SC.build_controller()
+GAINS = controller_gains(PAPER)
+TINY = optimise.TuneSettings(steps=12, batch=2, t_final=1.0, dt=0.02, eval_every=4)
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    """The upside-down start (paper case 2) and one uniform draw: ``(ic, problem, limits)``."""
+    ic = sample_initial_conditions(6, SC.initial.x, seed=3)
+    ic = type(ic)(*(a[[1, 5]] for a in (ic.x, ic.v, ic.q, ic.w)), ic.labels[1:2] + ("",))
+    problem = optimise.training_problem(PAPER, SC.vehicle, ic, TINY)
+    theta0 = GAINS.encode(PAPER)
+    limits = optimise.reference_limits(optimise.all_costs(problem, theta0, TINY.batch), TINY)
+    return ic, problem, limits
+
+
+# ----------------------------------------------------------------------------- parametrisation
+def _assert_in_class(ctl):
+    """The class conditions, read off the built modules: positive gains, M3 < g, distinct ordered a."""
+    p, a = ctl.pmpc, ctl.attitude
+    for k in (p.K1, p.K2, p.K3, p.saturation.bound):
+        assert np.all(np.isfinite(k)) and np.all(np.asarray(k) > 0)
+    assert float(p.lam) > 0 and float(p.saturation.bound[2]) < float(ctl.vehicle.gravity)
+    assert np.all(np.diff(np.asarray(a.a)) > 0) and np.all(np.linalg.eigvalsh(np.asarray(a.K_R)) > 0)
+
+
+@given(st.lists(st.floats(-1e300, 1e300, allow_nan=False), min_size=GAINS.size, max_size=GAINS.size))
+def test_every_unconstrained_vector_builds_a_valid_controller(theta):
+    """Even extreme vectors give finite gains inside the classes, accepted by the constructors."""
+    _assert_in_class(GAINS.build(PAPER, np.asarray(theta)))
+
+
+@given(st.lists(st.floats(-4.0, 4.0), min_size=GAINS.size, max_size=GAINS.size))
+def test_round_trip_theta_gains_theta(theta):
+    theta = np.asarray(theta)
+    np.testing.assert_allclose(GAINS.encode(GAINS.build(PAPER, theta)), theta, atol=1e-6)
+
+
+def test_the_start_is_the_paper_controller_and_apply_matches_build():
+    """``encode`` of the paper's gains gives back exactly those gains, and the traced ``apply``
+    puts the same values in place as the validated ``build``."""
+    theta0 = GAINS.encode(PAPER)
+    table = GAINS.table(theta0)
+    for name, value in dict(
+        K1_h=2.0, K2_v=0.4, K3_h=0.2, lam=0.4, M_h=5.0, M_v=5.0, K_R=200.0, K_w=8.0, a2=1.0
+    ).items():
+        assert table[name] == pytest.approx(value, rel=1e-12), name
+    theta = theta0 + np.linspace(-1.0, 1.0, GAINS.size)
+    built, applied = GAINS.build(PAPER, theta), GAINS.apply(PAPER, jnp.asarray(theta))
+    for path in (
+        lambda c: c.pmpc.K2,
+        lambda c: c.pmpc.saturation.bound,
+        lambda c: c.attitude.a,
+        lambda c: c.attitude.K_R,
+    ):
+        np.testing.assert_allclose(np.asarray(path(applied)), np.asarray(path(built)), rtol=1e-12)
+
+
+def test_tuned_scenario_file_round_trips_through_the_constructors():
+    theta = GAINS.encode(PAPER) + 0.3
+    ctl = GAINS.build(PAPER, theta)
+    text = scenario_toml(tuned_scenario(SC, ctl, "settle"))
+    sc, _ = parse_scenario_toml(text, "tuned.toml")
+    np.testing.assert_allclose(sc.pmpc.K1, ctl.pmpc.K1, rtol=1e-15)
+    np.testing.assert_allclose(sc.pmpc.saturation.bound, ctl.pmpc.saturation.bound, rtol=1e-15)
+    np.testing.assert_allclose(sc.attitude.a, ctl.attitude.a, rtol=1e-15)
+    np.testing.assert_allclose(sc.attitude.K_w, ctl.attitude.K_w, rtol=1e-15)
+
+
+# ----------------------------------------------------------------------------- gradient and descent
+@pytest.mark.slow  # shares one compiled gradient (~30 s of CPU to compile) with the two tests below
+def test_gradient_matches_central_differences(tiny):
+    """Reverse mode through the checkpointed loop against central differences of the same loss
+    (each a forward run), along three directions: the PMPC's K2, the AC's K_R and a mixed one."""
+    _, problem, limits = tiny
+    theta0 = jnp.asarray(GAINS.encode(PAPER)) + 0.1
+    (_, _), grad = optimise._value_and_grad(problem, theta0, limits, "settle", 0.0)
+    rng = np.random.default_rng(0)
+    names = GAINS.names
+    directions = [
+        np.eye(GAINS.size)[names.index("K2_h")],
+        np.eye(GAINS.size)[names.index("K_R")],
+        rng.normal(size=GAINS.size),
+    ]
+    h = 1e-5
+    for d in directions:
+        d = jnp.asarray(d)
+        loss = lambda t: optimise.evaluate(optimise.all_costs(problem, t, TINY.batch), limits, TINY)[0]  # noqa: E731
+        fd = (loss(theta0 + h * d) - loss(theta0 - h * d)) / (2 * h)
+        assert float(jnp.dot(grad, d)) == pytest.approx(fd, rel=1e-5, abs=1e-9)
+
+
+@pytest.mark.slow
+def test_adam_lowers_the_objective_and_keeps_the_limits(tiny):
+    ic, _, _ = tiny
+    result = optimise.tune(PAPER, SC.vehicle, ic, TINY)
+    full = [r["full_loss"] for r in result.history if "full_loss" in r]
+    assert min(full) < 1.0  # the start's loss is its normalised objective, 1 (it meets its own limits)
+    assert result.feasible and all(v >= 0 for v in result.margins.values())
+    _assert_in_class(result.controller)
+
+
+@pytest.mark.slow
+def test_a_limit_no_gains_can_meet_is_reported(tiny):
+    """A 1 deg tilt limit from an upside-down start cannot be met: the result says so, with the
+    best margin found (about 1 - 180 deg), instead of returning gains as if they met it."""
+    ic, _, _ = tiny
+    settings = optimise.TuneSettings(**{**TINY.__dict__, "steps": 2, "eval_every": 1, "max_tilt_deg": 1.0})
+    result = optimise.tune(PAPER, SC.vehicle, ic, settings)
+    assert not result.feasible
+    assert -180 < result.best_margins["tilt"] < -170
+
+
+# ----------------------------------------------------------------------------- bad input
+@pytest.mark.parametrize(
+    "change, words",
+    [
+        (dict(objective="fastest"), ["objective", "'settle'", "'ise'", "'effort'"]),
+        (dict(steps=0), ["steps", "positive"]),
+        (dict(batch=-1), ["batch", "positive"]),
+        (dict(learning_rate=0.0), ["learning_rate", "> 0"]),
+        (dict(cvar=1.0), ["cvar", "[0, 1)"]),
+        (dict(t_final=0.61, dt=0.02), ["t_final", "whole number"]),
+        (dict(control="hybrid"), ["control", "'digital'"]),
+        (dict(max_tilt_deg=270.0), ["max_tilt_deg", "180"]),
+    ],
+)
+def test_bad_settings(change, words):
+    with pytest.raises(ValueError) as err:
+        optimise.TuneSettings(**change)
+    for w in words:
+        assert w in str(err.value)
+
+
+def test_non_positive_budget_of_the_baseline(tiny):
+    ic, _, _ = tiny
+    with pytest.raises(ValueError, match="budget_s must be a finite number > 0"):
+        baseline.cma_es(PAPER, SC.vehicle, ic, TINY, 0.0)
+
+
+@pytest.mark.parametrize("name", ["px4", "lee-geometric"])
+def test_baselines_have_no_module_gains(name):
+    ctl = build_controller(name, SC.vehicle, SC.target)
+    with pytest.raises(NoTunableGains, match="not a composition of eq. \\(6\\)"):
+        controller_gains(ctl, name)
+
+
+def test_composition_without_tunable_modules():
+    ctl = vtolpc.PositionController(SaturatedPD(), FixedHeadingExtraction(), LeeAttitude(), SC.vehicle, SC.target)
+    with pytest.raises(NoTunableGains, match="no tunable gains.*SaturatedPD.*LeeAttitude"):
+        controller_gains(ctl)
+
+
+@pytest.mark.parametrize(
+    "extra, words",
+    [
+        (["--controller", "px4"], ["--controller px4", "no module gains"]),
+        (["--controller", "nope"], ["--controller", "unknown controller 'nope'"]),
+        (["--objective", "fastest"], ["--objective", "'settle'"]),
+        (["--steps", "0"], ["--steps", "positive"]),
+        (["--samples", "0"], ["--samples", "positive"]),
+        (["--batch", "300"], ["--batch 300", "--samples 256"]),
+        (["--lr", "-1"], ["--lr", "> 0"]),
+        (["--eval-rate", "0"], ["--eval-rate"]),
+    ],
+)
+def test_cli_bad_input(tmp_path, extra, words):
+    result = invoke("tune", "paper-case2", *extra, "--out", tmp_path / "t")
+    assert_one_line_error(result, 2, *words)
+
+
+def test_cli_rejects_a_perturbed_scenario(tmp_path):
+    result = invoke("tune", "paper-case1-disturbed", "--out", tmp_path / "t")
+    assert_one_line_error(result, 2, "not a plain set-point scenario")
