@@ -41,6 +41,7 @@ nav:
       - Compare controllers: how-to/compare.md
       - Track a trajectory: how-to/tracking.md
       - Verify almost-global stability: how-to/verify.md
+      - Tune gains: how-to/tune.md
       - Scenario files: how-to/scenario-files.md
       - The native engine and its cache: how-to/native-engine.md
       - Animate a run: how-to/animate.md
@@ -61,6 +62,7 @@ nav:
       - Scenarios: api/scenarios.md
       - Analysis: api/analysis.md
       - Verification: api/verify.md
+      - Tuning: api/tuning.md
       - Plots and animation: api/plots.md
       - Geometry: api/geometry.md
   - Changelog: changelog.md
