@@ -123,10 +123,11 @@ def test_gradient_matches_central_differences(tiny):
 
 @pytest.mark.slow
 def test_adam_lowers_the_objective_and_keeps_the_limits(tiny):
-    ic, _, _ = tiny
+    ic, problem, limits = tiny
+    start, _ = optimise.evaluate(optimise.all_costs(problem, GAINS.encode(PAPER), TINY.batch), limits, TINY)
     result = optimise.tune(PAPER, SC.vehicle, ic, TINY)
     full = [r["full_loss"] for r in result.history if "full_loss" in r]
-    assert min(full) < 1.0  # the start's loss is its normalised objective, 1 (it meets its own limits)
+    assert full[-1] < start and result.history[-1]["objective"] < 1.0  # the start's objective is 1
     assert result.feasible and all(v >= 0 for v in result.margins.values())
     _assert_in_class(result.controller)
 

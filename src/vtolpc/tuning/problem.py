@@ -37,10 +37,15 @@ from vtolpc.tuning.objectives import CONSTRAINTS, OBJECTIVES, Costs, soft_peaks
 from vtolpc.tuning.parametrisation import ControllerGains
 from vtolpc.validation import check_choice
 
-__all__ = ["TuningProblem", "Limits", "penalised_loss", "PENALTY_WEIGHT"]
+__all__ = ["TuningProblem", "Limits", "penalised_loss", "PENALTY_WEIGHT", "BACKOFF"]
 
 PENALTY_WEIGHT = 1000.0
 """Weight of a squared relative violation of a limit, against an objective normalised to 1."""
+
+BACKOFF = 0.01
+"""The penalty starts at ``(1 - BACKOFF)`` times each limit: a penalty balances the objective's
+pull at a small excess over where it starts, so starting it 1 % inside puts that balance inside
+the limit itself, and the iterates that end there meet the limit (checked against the limit)."""
 
 
 class TuningProblem(eqx.Module):
@@ -109,7 +114,7 @@ def _aggregate(values, cvar: float):
 def penalised_loss(costs: dict, limits: Limits, objective: str, cvar: float = 0.0):
     """``(loss, aux)`` of the per-sample ``costs`` (:meth:`TuningProblem.costs`): the aggregated
     objective (divided by ``limits.objective_scale``) plus :data:`PENALTY_WEIGHT` times the mean
-    squared relative excess of each soft peak over its limit.
+    squared relative excess of each soft peak over ``1 - BACKOFF`` times its limit.
 
     ``aux`` holds the objective, the penalty and each constraint's margin (limit minus the largest
     soft peak; negative: violated) for the progress display.
@@ -120,7 +125,7 @@ def penalised_loss(costs: dict, limits: Limits, objective: str, cvar: float = 0.
     margins = {}
     for name in CONSTRAINTS:
         limit = getattr(limits, name)
-        excess = jax.nn.relu(peaks[name] - limit) / jnp.maximum(limit, 1e-3)
+        excess = jax.nn.relu(peaks[name] - (1.0 - BACKOFF) * limit) / jnp.maximum(limit, 1e-3)
         penalty = penalty + PENALTY_WEIGHT * jnp.mean(excess**2)
         margins[name] = limit - jnp.max(peaks[name])
     return objective_value + penalty, dict(objective=objective_value, penalty=penalty, **margins)
