@@ -43,6 +43,7 @@ nav:
       - Fly on estimates (sensors and observers): how-to/observers.md
       - Verify almost-global stability: how-to/verify.md
       - Hybrid attitude stabilisers: how-to/hybrid.md
+      - Tune gains: how-to/tune.md
       - Scenario files: how-to/scenario-files.md
       - The native engine and its cache: how-to/native-engine.md
       - Export a controller as C99: how-to/export-c.md
@@ -67,6 +68,7 @@ nav:
       - Scenarios: api/scenarios.md
       - Analysis: api/analysis.md
       - Verification: api/verify.md
+      - Tuning: api/tuning.md
       - Plots and animation: api/plots.md
       - Geometry: api/geometry.md
   - Changelog: changelog.md

@@ -177,6 +177,12 @@ _EXPORTS = {
     "crazyflie_vehicle": "vtolpc.model.presets",
     "crazyflie_mixer": "vtolpc.model.presets",
     "PathFollowingController": "vtolpc.control.path_following",
+    # gain tuning (docs/how-to/tune.md)
+    "tune": "vtolpc.tuning",
+    "TuneSettings": "vtolpc.tuning",
+    "TuneResult": "vtolpc.tuning",
+    "controller_gains": "vtolpc.tuning",
+    "cma_es": "vtolpc.tuning",
 }
 
 __all__ = sorted(_EXPORTS)
@@ -306,6 +312,7 @@ if TYPE_CHECKING:
     from vtolpc.sim.batch import batch_summaries
     from vtolpc.sim.simulate import DivergenceBounds, SimulationDiverged, simulate
     from vtolpc.sim.trajectory import Trajectory
+    from vtolpc.tuning import TuneResult, TuneSettings, cma_es, controller_gains, tune
     from vtolpc.verify.backends import DaskBackend, ThreadBackend
     from vtolpc.verify.run import (
         InitialConditions,

@@ -20,6 +20,7 @@ from vtolpc.cli.report import report
 from vtolpc.cli.saddles import saddles_command
 from vtolpc.cli.scenarios import scenarios
 from vtolpc.cli.simulate import simulate
+from vtolpc.cli.tune import tune_command
 from vtolpc.cli.verify import verify_command
 
 __all__ = ["app", "EPILOG"]
@@ -57,6 +58,7 @@ for _name, _command in (
     ("export", export),
     ("replay", replay_command),
     ("refly", refly_command),
+    ("tune", tune_command),
 ):
     app.command(_name, epilog=EPILOG)(_command)
 app.add_typer(cache_app, name="cache")

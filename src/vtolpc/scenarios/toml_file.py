@@ -611,29 +611,53 @@ def _disturbance_tables(d) -> list[str]:
 
 
 def _controller_tables(pmpc, attitude) -> list[str]:
-    """``[controller]`` (the nested saturation, eq. 9, with a tanh saturation) and
-    ``[controller.attitude]`` (eq. 13) of a scenario with its own modules."""
-    if pmpc is not None and not (isinstance(pmpc, NestedSaturation) and isinstance(pmpc.saturation, TanhSaturation)):
+    """The ``[controller]`` tables of a scenario's own modules (``[]`` for the default ones): eq. (9)
+    with the tanh saturation and eq. (13); other modules cannot be written to a file."""
+    if pmpc is None and attitude is None:
+        return []
+    if pmpc is not None and not (type(pmpc) is NestedSaturation and type(pmpc.saturation) is TanhSaturation):
         raise ValueError(
-            "scenario_toml writes a scenario's own position law only as the nested saturation (9) with tanh, "
+            "scenario_toml writes a scenario's own position law only for eq. (9) with the tanh saturation, "
             f"got {type(pmpc).__name__}."
         )
-    out = []
-    if pmpc is not None:
-        rows = [
-            ("law", "nested-saturation", None),
-            ("saturation", "tanh", None),
-            ("saturation_bound", pmpc.saturation.bound, "M_i; M3 < g"),
-        ]
-        out.append(_table("controller", rows, "Controller modules: eq. (9) with these gains."))
-        gains = [("K1", pmpc.K1, None), ("K2", pmpc.K2, None), ("K3", pmpc.K3, None), ("lam", pmpc.lam, None)]
-        out.append(_table("controller.gains", gains))
-    else:
-        out.append(_table("controller", [("law", "nested-saturation", None)], "Controller modules."))
+    if attitude is not None and type(attitude) is not ChaturvediAttitude:
+        raise ValueError(
+            f"scenario_toml writes a scenario's own attitude law only for eq. (13), got {type(attitude).__name__}."
+        )
+    law = NestedSaturation() if pmpc is None else pmpc
+    tables = [
+        _table(
+            "controller",
+            [
+                ("law", "nested-saturation", "eq. (9)"),
+                ("saturation", "tanh", "sigma = M tanh(s / M)"),
+                ("saturation_bound", law.saturation.bound, "M_i; M3 < g (Def. 4.1)"),
+            ],
+            "The controller's own modules (eq. 9 and 13), e.g. gains found by `vtolpc tune`.",
+        ),
+        _table(
+            "controller.gains",
+            [
+                ("K1", law.K1, "diagonal, > 0"),
+                ("K2", law.K2, "diagonal, > 0"),
+                ("K3", law.K3, "diagonal, > 0"),
+                ("lam", law.lam, "> 0"),
+            ],
+        ),
+    ]
     if attitude is not None:
-        rows = [("K_R", attitude.K_R, None), ("K_w", attitude.K_w, None), ("a", attitude.a, None)]
-        out.append(_table("controller.attitude", rows + [("form", attitude.form, None)], "Eq. (13)."))
-    return out
+        tables.append(
+            _table(
+                "controller.attitude",
+                [
+                    ("K_R", attitude.K_R, "symmetric positive definite"),
+                    ("K_w", attitude.K_w, "symmetric positive definite"),
+                    ("a", attitude.a, "distinct, > 0"),
+                    ("form", attitude.form, "'gradient' or 'printed'"),
+                ],
+            )
+        )
+    return tables
 
 
 def scenario_toml(name_or_scenario, settings: SimulationSettings | None = None) -> str:
@@ -675,13 +699,14 @@ def scenario_toml(name_or_scenario, settings: SimulationSettings | None = None) 
         parts.append(
             _table("nominal", _vehicle_rows(sc.nominal), "The controller's nominal vehicle (unknown-mass studies).")
         )
+    controller = _controller_tables(sc.pmpc, sc.attitude)
     if sc.reference is not None:
         raise ValueError(
             f"scenario_toml writes set-point scenarios only; {sc.name!r} tracks a time-varying reference, "
             "which a scenario file cannot express: fly it by name (vtolpc simulate NAME)."
         )
-    if sc.pmpc is not None or sc.attitude is not None:
-        parts += _controller_tables(sc.pmpc, sc.attitude)
+    if controller:
+        parts += controller
     else:
         parts.append(
             "# Optional controller modules (default: the paper's eq. 9, 12, 13). Example:\n"
