@@ -81,11 +81,11 @@ class Summaries(eqx.Module):
         ``a = 1, b = 0`` the angle between ``R e3`` and ``R* e3`` (tilt, any heading).
     eps_x : position tolerance (m).
     cos_eps : ``cos(eps_R)``, the attitude tolerance.
-    switches : bool
-        Also report ``switches`` (a hybrid controller's jump counter, the last entry of ``z``).
     moving : the controller when it follows a moving reference (``None``: the set point
         ``target``); its :meth:`reference_point` gives ``x*`` and ``W`` applies to ``Rt``.
     dt : the plant step (s), for ``t_k = k dt`` (with ``moving``).
+    switches : bool
+        Also report ``switches`` (a hybrid controller's jump counter, the last entry of ``z``).
     """
 
     target: Any
@@ -94,9 +94,9 @@ class Summaries(eqx.Module):
     b: Any
     eps_x: Any
     cos_eps: Any
-    switches: bool = eqx.field(static=True, default=False)
     moving: Any = None
     dt: Any = None
+    switches: bool = eqx.field(static=True, default=False)
 
     def cosine(self, R):
         """Cosine of the attitude error of ``R`` under the criterion."""
