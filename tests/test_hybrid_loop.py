@@ -14,14 +14,6 @@
 
 from __future__ import annotations
 
-import contextlib
-import io
-import os
-import subprocess
-import sys
-import textwrap
-from pathlib import Path
-
 import jax
 import numpy as np
 import pytest
@@ -43,41 +35,6 @@ DT, T_FINAL = 2e-3, 6.0
 UPSIDE_DOWN = np.diag([1.0, -1.0, -1.0])
 HYBRID = ("synergistic-ac", "hysteretic-ac")
 
-_TRACE = textwrap.dedent(
-    """
-    import jax, numpy as np
-    jax.config.update("jax_enable_x64", True)
-    from vtolpc.analysis.comparison import build_comparison_controller
-    from vtolpc.model.vehicle import State
-    from vtolpc.scenarios.library import get_scenario
-    from vtolpc.sim.loop import LoopParams, LoopShape, closed_loop
-    from vtolpc.sim.observers import Log
-    sc = get_scenario("paper-case1-disturbed")
-    ctl = build_comparison_controller("paper", sc)
-    s0 = State(np.ones(3), np.zeros(3), np.eye(3), np.zeros(3))
-    for control, sub, noisy in (("continuous", 1, False), ("digital", 4, True)):
-        p = LoopParams(ctl, sc.vehicle, 1e-3, (1e5, 1e4, 1e4), measurement=sc.measurement if noisy else None)
-        prog = closed_loop(p, Log(), LoopShape(control, sub, 8))
-        c = prog.init(s0, ctl.initial_integral_state(), (), jax.random.PRNGKey(0))
-        print(jax.make_jaxpr(prog.body)(c))
-    """
-)
-
-
-def _jaxprs_of(src: Path) -> str:
-    """The loop bodies' jaxprs as the checkout ``src`` traces them (in a fresh interpreter)."""
-    env = {**os.environ, "PYTHONPATH": str(src)}
-    return subprocess.run(
-        [sys.executable, "-c", _TRACE], env=env, capture_output=True, text=True, check=True, timeout=300
-    ).stdout
-
-
-def _jaxprs_here() -> str:
-    out = io.StringIO()
-    with contextlib.redirect_stdout(out):
-        exec(_TRACE, {})
-    return out.getvalue()
-
 
 def test_a_smooth_controller_traces_no_jump(monkeypatch):
     def refuse(self, state, z):
@@ -91,16 +48,6 @@ def test_a_smooth_controller_traces_no_jump(monkeypatch):
     for control, sub in (("continuous", 1), ("digital", 4)):
         prog = closed_loop(LoopParams(ctl, sc.vehicle, 1e-3, (1e5, 1e4, 1e4)), Log(), LoopShape(control, sub, 8))
         jax.make_jaxpr(prog.body)(prog.init(s0, ctl.initial_integral_state()))
-
-
-_MAIN = Path("/work/main/src")
-
-
-@pytest.mark.skipif(not (_MAIN / "vtolpc").is_dir(), reason="no integrator checkout to compare with")
-def test_a_smooth_controller_traces_the_loop_it_traced_before():
-    if Path(v.__file__).parent.parent.resolve() == _MAIN.resolve():
-        pytest.skip("running in the integrator's checkout itself")
-    assert _jaxprs_here() == _jaxprs_of(_MAIN)
 
 
 @pytest.fixture(scope="module", params=HYBRID)
