@@ -271,10 +271,27 @@ def test_cli_writes_the_two_files(tmp_path):
     assert "ni_params" in header and "NI_PARAMS_DEFAULT" in header and "NestedSaturationIntegral" in header
 
 
+def test_cli_exports_a_scenarios_own_gains(tmp_path):
+    """``scenario`` exports the scenario's own modules: crazyflie-hover's gains, scaled to the
+    Crazyflie, not the paper's (which would be two orders of magnitude too stiff for its inertia)."""
+    out = tmp_path / "cf"
+    result = invoke("export", "scenario", "--scenario", "crazyflie-hover", "--out", out)
+    assert result.exit_code == 0, result.output
+    header = (out / "vtolpc_crazyflie_hover.h").read_text()
+    listed = {}
+    for line in header.splitlines():
+        name, eq, values = line.lstrip(" *").partition("=")
+        if eq and name.strip() in ("attitude_K_R", "vehicle_mass"):
+            listed[name.strip()] = np.array([float(v) for v in values.split(",")])
+    sc = vtolpc.get_scenario("crazyflie-hover")
+    np.testing.assert_allclose(listed["attitude_K_R"], np.ravel(sc.attitude.K_R), rtol=1e-9)
+    np.testing.assert_allclose(listed["vehicle_mass"], [sc.vehicle.mass], rtol=1e-9)
+
+
 @pytest.mark.parametrize(
     ("args", "words"),
     [
-        (("nope",), ("unknown controller", "paper")),
+        (("nope",), ("unknown controller", "paper", "'scenario'")),
         (("paper", "--prefix", "9x"), ("--prefix", "C identifier")),
         (("paper", "--precision", "half"), ("--precision",)),
         (("paper", "--scenario", "nowhere"), ("nowhere",)),

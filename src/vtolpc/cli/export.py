@@ -1,4 +1,4 @@
-"""``vtolpc export``: a registered controller as dependency-free C99 (``DIR/<prefix>.h``, ``.c``).
+"""``vtolpc export``: a registered controller, or a scenario's own, as dependency-free C99 (``DIR/<prefix>.h``, ``.c``).
 
 Bad input (an unknown controller or scenario, a bad scenario file, a prefix that is not a C
 identifier, an output directory that cannot be written, a controller with a primitive the
@@ -40,9 +40,29 @@ def _check_out(out: Path) -> Path:
     return out
 
 
+SCENARIO_CONTROLLER = "scenario"
+"""The controller name that exports the scenario's own composition (:meth:`Scenario.build_controller`)."""
+
+
+def _check_prefix(prefix: str) -> None:
+    from vtolpc.deploy.c_export import check_prefix
+
+    try:
+        check_prefix(prefix)
+    except ValueError as exc:
+        raise CLIError(f"--{exc}") from None
+
+
 @reports_errors
 def export(
-    controller: Annotated[str, typer.Argument(help="Controller name (see `vtolpc controllers`).", show_default=False)],
+    controller: Annotated[
+        str,
+        typer.Argument(
+            help="Controller name (see `vtolpc controllers`), or 'scenario' for the scenario's own modules and "
+            "gains (e.g. crazyflie-hover's, scaled to the Crazyflie, or a tuned scenario file's).",
+            show_default=False,
+        ),
+    ],
     out: Annotated[Path, typer.Option("--out", help="Directory for <prefix>.h and <prefix>.c (created if missing).")],
     scenario: Annotated[
         str | None,
@@ -91,20 +111,20 @@ def export(
     from vtolpc.analysis.comparison import build_comparison_controller
     from vtolpc.cli.config import resolve_scenario
     from vtolpc.control.registry import CONTROLLERS
-    from vtolpc.deploy.c_export import check_prefix, export_c
+    from vtolpc.deploy.c_export import export_c
     from vtolpc.engines import NativeUnsupported
 
-    if controller not in CONTROLLERS:
-        raise CLIError(f"unknown controller {controller!r}; known controllers: {', '.join(CONTROLLERS)}")
+    if controller != SCENARIO_CONTROLLER and controller not in CONTROLLERS:
+        raise CLIError(
+            f"unknown controller {controller!r}; known controllers: {', '.join(CONTROLLERS)}, "
+            f"or {SCENARIO_CONTROLLER!r} (the scenario's own)"
+        )
     if scenario is not None and config is not None:
         raise CLIError("give --scenario NAME or --config FILE.toml, not both.")
     if precision not in _PRECISIONS:
         raise CLIError(f"--precision must be 'float64' or 'float32', got {precision!r}.")
-    prefix = prefix if prefix is not None else "vtolpc_" + controller.replace("-", "_")
-    try:
-        check_prefix(prefix)
-    except ValueError as exc:
-        raise CLIError(f"--{exc}") from None
+    if prefix is not None:
+        _check_prefix(prefix)
     if control_rate is not None and not (math.isfinite(control_rate) and control_rate > 0):
         raise CLIError(f"--control-rate must be a finite rate in Hz > 0, got {control_rate:g}.")
     try:
@@ -112,8 +132,12 @@ def export(
     except ValueError as exc:
         raise CLIError(str(exc)) from None
     rate = control_rate or (settings.control_rate if settings is not None and settings.control_rate else _DEFAULT_RATE)
+    own = controller == SCENARIO_CONTROLLER
+    if prefix is None:
+        prefix = "vtolpc_" + (sc.name if own else controller).replace("-", "_")
+        _check_prefix(prefix)
     _check_out(out)
-    ctl = build_comparison_controller(controller, sc)
+    ctl = sc.build_controller() if own else build_comparison_controller(controller, sc)
     try:
         exported = export_c(ctl, name=controller, precision=precision, prefix=prefix, period=1.0 / rate)
     except NativeUnsupported as exc:
