@@ -277,7 +277,6 @@ def simulate(
     from vtolpc.cache import enable_compilation_cache
 
     checks.engine_choice(engine)
-    enable_compilation_cache()  # before building the scenario: its small JAX operations are cached too
     sc, file_settings = _scenario_or_file(scenario, config)
     t_final, dt, control, control_rate, seed, delay = _settings(
         file_settings, t_final, dt, control, control_rate, seed, delay
@@ -292,6 +291,9 @@ def simulate(
     if plot is not None:
         checks.check_plot(plot)
     ctl = build_controller(sc, position_law, f"--pmpc {law['pmpc']} --saturation {law['saturation']}")
+    # after every check: bad input answers with its one line before any compiled program is loaded
+    # (XLA logs a line on stderr for each executable it loads from the cache on some CPUs)
+    enable_compilation_cache()
 
     hover = hover_analysis(position_law, sc)
     warning = hover_warning(position_law, hover)
