@@ -525,13 +525,14 @@ def test_second_run_uses_the_persistent_cache(tmp_path):
 
 
 def _unchanged_signature(path):
-    """What a rebuild or a new entry would change: a kernel's inode (a build renames a new file into
-    place; a load only touches it, for the cache's least-recently-used order), and every other
-    entry's modification time. JAX's ``*-atime`` files record use, not content, and are left out."""
+    """What a rebuild or a new entry would change: a kernel's or a warm-start entry's inode (a build
+    renames a new file into place; a load only touches it, for the cache's least-recently-used
+    order), and every other entry's modification time. JAX's ``*-atime`` files record use, not
+    content, and are left out."""
     if path.name.endswith("-atime"):
         return None
     st = path.stat()
-    return st.st_ino if path.suffix == ".so" else st.st_mtime_ns
+    return st.st_ino if path.suffix == ".so" or path.parent.name == "warm" else st.st_mtime_ns
 
 
 # ----------------------------------------------------------------------------- helpers
