@@ -431,6 +431,7 @@ def test_bench_schema_short_workload():
         "export_call_ns",
         "batch_vehicle_steps_per_s_at_1000",
         "batch_float32_vehicle_steps_per_s_at_1000",
+        "batch_hybrid_ratio_at_1000",
         "batch_observer_fraction_of_unperturbed",
     }
     assert data["export_call_ns"] is None or data["export_call_ns"] > 0  # one C call, timed in C
