@@ -132,7 +132,14 @@ def test_lee_lyapunov_rate_identity(phi, w):
 
 
 def test_ac_registry_and_validation():
-    assert set(ATTITUDE_LAWS) == {"chaturvedi", "chaturvedi-printed", "lee", "quaternion"}
+    assert set(ATTITUDE_LAWS) == {
+        "chaturvedi",
+        "chaturvedi-printed",
+        "lee",
+        "quaternion",
+        "synergistic",
+        "hysteretic-quaternion",
+    }
     assert build_attitude("chaturvedi-printed").form == "printed"
     with pytest.raises(v.UnknownLaw, match="known: chaturvedi"):
         build_attitude("nope")
