@@ -282,13 +282,18 @@ def test_every_registered_controller_builds_and_evaluates(name):
 def test_exact_heading_reversal_is_an_equilibrium_of_every_smooth_law(name):
     """Scenario ``heading-reversal``: hover at x* with R* = Rz(pi). Every smooth composition (and Lee's
     geometric controller, whose e_R vanishes at pi) applies exactly the hover input there and
-    stays; only the PX4 cascade (discontinuous hemisphere choice) produces a torque."""
+    stays; only the PX4 cascade (discontinuous hemisphere choice) and the hybrid laws, after their
+    jump map, produce a torque (a yaw torque: the thrust is still the hover thrust)."""
     sc = v.get_scenario("heading-reversal")
     ctl = build_comparison_controller(name, sc)
-    out = ctl(v.State(*(jnp.asarray(a) for a in sc.initial)), ctl.initial_integral_state())
+    state = v.State(*(jnp.asarray(a) for a in sc.initial))
+    z = ctl.jump(state, ctl.initial_integral_state()) if ctl.hybrid else ctl.initial_integral_state()
+    out = ctl(state, z)
     assert float(out.thrust) == pytest.approx(2.0 * 9.81, rel=1e-14)
     if name == "px4":
         assert abs(float(out.torque[2])) > 1.0
+    elif ctl.hybrid:  # it leaves the smooth laws' equilibrium: a torque with a yaw part
+        assert abs(float(out.torque[2])) > 0.0
     else:
         np.testing.assert_array_equal(np.asarray(out.torque), 0.0)
         np.testing.assert_array_equal(np.asarray(out.z_dot), 0.0)
