@@ -695,18 +695,21 @@ def test_verify_perturbed_scenario_names_each_samples_seed(tmp_path):
 
 
 def test_float32_perturbed_loop_tracks_float64():
-    """Disturbances and sensor noise in float32: the same random draws (indices from the integer
-    step count), so the summaries follow the float64 run closely. Random attitudes only: from the
-    special ones (saddles of the attitude error, e.g. upside-down) the escape amplifies any
-    rounding difference, which is physics, not an error of the float32 loop."""
+    """A disturbance in float32: the perturbed loop's plumbing (held samples, stage times, the
+    applied force and torque) follows the float64 run closely. The disturbance is a deterministic
+    gust, since random draws are made in the loop's dtype (32-bit words in float32, so float32 and
+    float64 runs of one seed fly different noise; ``test_native_random`` checks each stream).
+    Random attitudes only: from the special ones (saddles of the attitude error, e.g. upside-down)
+    the escape amplifies any rounding difference, which is physics, not an error of the float32 loop."""
     sc = vtolpc.get_scenario("paper-case1-disturbed")
     ctl = sc.build_controller()
     cfg = SimulationConfig.make(2.0, DT, "digital", RATE)
     ic = sample_initial_conditions(3, np.asarray(sc.initial.x), radius=0.5, seed=4, special=False)
     R = ic.rotations()
-    kw = dict(
-        eps_x=0.05, eps_R_deg=2.0, seeds=np.array([3, 4, 5]), disturbance=sc.disturbance, measurement=sc.measurement
+    gust = vtolpc.SinusoidalGust(
+        2.0, 0.5, direction=(1.0, 1.0, 0.0), torque_amplitude=0.05, torque_axis=(0.0, 0.0, 1.0)
     )
+    kw = dict(eps_x=0.05, eps_R_deg=2.0, seeds=np.array([3, 4, 5]), disturbance=gust)
     s64 = batch_summaries(ctl, sc.vehicle, ic.x, ic.v, R, ic.w, cfg, **kw)
     s32 = batch_summaries(ctl, sc.vehicle, ic.x, ic.v, R, ic.w, cfg, precision="float32", **kw)
     assert np.array_equal(s32["bad_step"], s64["bad_step"])
