@@ -42,8 +42,25 @@ from vtolpc.sim.batch import cast_floats
 
 pytestmark = pytest.mark.skipif(c_compiler() is None, reason="no C compiler (cc, gcc or clang) on the PATH")
 
-ARM_CC = shutil.which("arm-none-eabi-gcc")
 ARM_FLAGS = ("-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-O2")
+
+
+def _arm_compiler() -> str | None:
+    """``arm-none-eabi-gcc`` when it is installed with a C library (newlib's ``<math.h>``)."""
+    cc = shutil.which("arm-none-eabi-gcc")
+    if cc is None:
+        return None
+    probe = subprocess.run(
+        [cc, *ARM_FLAGS, "-x", "c", "-fsyntax-only", "-"],
+        input="#include <math.h>\n#include <stdint.h>\n",
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    return cc if probe.returncode == 0 else None
+
+
+ARM_CC = _arm_compiler()
 FIELDS = ("thrust", "torque", "Td", "Rr", "wr", "wr_dot", "z_dot")
 
 
@@ -209,7 +226,10 @@ def test_float32_source_has_no_double(paper32, tmp_path):
     subprocess.run(cmd + ["-o", str(tmp_path / "p.o")], check=True, capture_output=True)
 
 
-@pytest.mark.skipif(ARM_CC is None, reason="arm-none-eabi-gcc not installed (Debian package gcc-arm-none-eabi)")
+@pytest.mark.skipif(
+    ARM_CC is None,
+    reason="arm-none-eabi-gcc with newlib not installed (Debian packages gcc-arm-none-eabi, libnewlib-arm-none-eabi)",
+)
 def test_cortex_m4_build_has_no_double_operation(paper32, tmp_path):
     """The float32 export cross-compiles for a Cortex-M4F with no double-precision helper call,
     under 16 KiB of code and 4,000 floating-point instructions."""
