@@ -84,3 +84,16 @@ def paper_case(request):
 @pytest.fixture
 def rng():
     return np.random.default_rng(20140901)
+
+
+@pytest.fixture(autouse=True)
+def _persistent_cache_off_after_each_test():
+    """A command run in-process (Typer's CliRunner) turns JAX's persistent compilation cache on for
+    the whole worker; turn it off again after the test, so that later tests compile in memory only
+    (jaxlib 0.10 on AVX-512 Intel CPUs can crash writing executables to that cache)."""
+    yield
+    if jax.config.jax_enable_compilation_cache and jax.config.jax_compilation_cache_dir:
+        from vtolpc.cache import _reset
+
+        jax.config.update("jax_enable_compilation_cache", False)
+        _reset()
