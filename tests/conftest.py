@@ -21,6 +21,11 @@ from hypothesis import HealthCheck, settings
 
 sys.path.insert(0, str(Path(__file__).parent))  # the test helpers in _support.py
 
+# The commands run by the tests (in-process and as subprocesses, which inherit this) leave JAX's
+# persistent compilation cache off: each program compiles once per worker anyway, and jaxlib 0.10
+# can crash writing an executable to that cache on AVX-512 CPUs. The native kernels stay cached.
+os.environ.setdefault("VTOLPC_JAX_CACHE", "off")
+
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)  # the library sets no JAX option; its users enable float64
@@ -88,9 +93,8 @@ def rng():
 
 @pytest.fixture(autouse=True)
 def _persistent_cache_off_after_each_test():
-    """A command run in-process (Typer's CliRunner) turns JAX's persistent compilation cache on for
-    the whole worker; turn it off again after the test, so that later tests compile in memory only
-    (jaxlib 0.10 on AVX-512 Intel CPUs can crash writing executables to that cache)."""
+    """A test that turns JAX's persistent compilation cache on leaves it on for the whole worker;
+    turn it off again after the test, so that later tests compile in memory only."""
     yield
     if jax.config.jax_enable_compilation_cache and jax.config.jax_compilation_cache_dir:
         from vtolpc.cache import _reset

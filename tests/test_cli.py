@@ -482,6 +482,18 @@ def test_cache_dir_from_environment(monkeypatch, tmp_path):
     assert _cache.enable_compilation_cache() is None
 
 
+def test_jax_cache_can_be_left_off_alone(tmp_path, monkeypatch):
+    """``VTOLPC_JAX_CACHE=off`` keeps JAX's cache off and the kernel cache where it was."""
+    monkeypatch.setenv(_cache.ENV_VAR, str(tmp_path / "c"))
+    monkeypatch.setenv(_cache.JAX_ENV_VAR, "off")
+    before = jax.config.jax_compilation_cache_dir
+    assert _cache.enable_compilation_cache() is None
+    assert jax.config.jax_compilation_cache_dir == before  # JAX's settings untouched
+    assert _cache.native_cache_dir() == tmp_path / "c" / "native"
+    monkeypatch.setenv(_cache.JAX_ENV_VAR, "on")
+    assert _cache.enable_compilation_cache() == (tmp_path / "c").resolve()
+
+
 def test_enable_compilation_cache_settings(tmp_path):
     path = _cache.enable_compilation_cache(tmp_path / "c")
     assert path == (tmp_path / "c").resolve() and path.is_dir()
@@ -506,6 +518,7 @@ def test_second_run_uses_the_persistent_cache(tmp_path):
     (every entry keeps its modification time), so it was served from the cache."""
     cache = tmp_path / "cache"
     env = {**os.environ, _cache.ENV_VAR: str(cache)}
+    env.pop(_cache.JAX_ENV_VAR, None)  # the suite keeps JAX's cache off; this test is about it
     cmd = [
         sys.executable,
         "-c",

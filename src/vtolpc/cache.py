@@ -8,6 +8,10 @@ Python tracing and lowering remain). The cache lives in
 * else ``$XDG_CACHE_HOME/vtolpc/jax``,
 * else ``~/.cache/vtolpc/jax``.
 
+``VTOLPC_JAX_CACHE=off`` leaves JAX's cache off while keeping the native engine's kernel cache
+(the test suite does this: jaxlib 0.10 can crash while writing an executable to the cache on
+some AVX-512 CPUs, and a suite that compiles each program once per process gains little from it).
+
 The native engine's compiled kernels live beside it (:func:`native_cache_dir`).
 
 Every compilation is cached (``jax_persistent_cache_min_compile_time_secs = 0`` and no
@@ -24,10 +28,12 @@ from pathlib import Path
 
 import jax
 
-__all__ = ["ENV_VAR", "cache_dir", "native_cache_dir", "enable_compilation_cache", "compilation_cache_disabled"]
+__all__ = ["ENV_VAR", "JAX_ENV_VAR", "cache_dir", "native_cache_dir", "enable_compilation_cache", "compilation_cache_disabled"]
 
 ENV_VAR = "VTOLPC_CACHE_DIR"
+JAX_ENV_VAR = "VTOLPC_JAX_CACHE"
 _DISABLED = ("off", "none", "disabled")
+_JAX_OFF = ("off", "none", "disabled", "0", "false", "no")
 
 
 def cache_dir() -> Path | None:
@@ -78,9 +84,12 @@ def enable_compilation_cache(path=None) -> Path | None:
     Returns
     -------
     Path or None
-        ``None`` (and the cache left off) when disabled by ``VTOLPC_CACHE_DIR=off`` or when the
-        directory cannot be created: the cache is an optimisation, never a reason to fail.
+        ``None`` (and the cache left off) when disabled by ``VTOLPC_CACHE_DIR=off`` (or, for the
+        default directory, ``VTOLPC_JAX_CACHE=off``) or when the directory cannot be created: the
+        cache is an optimisation, never a reason to fail.
     """
+    if path is None and os.environ.get(JAX_ENV_VAR, "").strip().lower() in _JAX_OFF:
+        return None
     path = cache_dir() if path is None else Path(path).expanduser()
     if path is None:
         return None
