@@ -37,6 +37,22 @@ def test_import_does_not_import_jax():
     assert out.split()[0] == "False"
 
 
+def test_importing_every_module_computes_nothing():
+    """No module builds an array when imported: JAX's backend is still uninitialised after every
+    module of the package is imported (a module-level ``jnp.array`` would initialise it)."""
+    out = _ok("""
+        import importlib, pkgutil
+        import vtolpc
+        names = [m.name for m in pkgutil.walk_packages(vtolpc.__path__, "vtolpc.") if m.name != "vtolpc.__main__"]
+        for name in names:
+            importlib.import_module(name)
+        from jax._src import xla_bridge
+        print(len(names), xla_bridge.backends_are_initialized())
+    """)
+    count, initialised = out.split()
+    assert int(count) > 50 and initialised == "False"
+
+
 def test_import_and_first_use_change_no_jax_option():
     out = _ok("""
         import jax

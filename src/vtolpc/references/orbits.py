@@ -36,7 +36,6 @@ _PLANES = {
     "xz": ((1.0, 0.0, 0.0), (0.0, 0.0, 1.0)),
     "yz": ((0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
 }
-_E3 = jnp.array([0.0, 0.0, 1.0])
 
 
 def plane_axes(plane, name: str) -> np.ndarray:
@@ -201,4 +200,4 @@ class Helix(AbstractPlanarOrbit):
         return _circle(self.radius, theta)
 
     def position(self, t):
-        return super().position(t) - (self.climb_rate * t) * _E3
+        return super().position(t).at[2].add(-self.climb_rate * t)  # climbs: -z is up
