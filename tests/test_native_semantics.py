@@ -154,11 +154,9 @@ _FLOAT_OPS = {  # name -> f(a, b); one row of _float_body's output each
 _FLOAT_ROWS = list(_FLOAT_OPS)
 
 # Known differences from XLA, each reproduced by a strict xfail below and masked in the property
-# tests so that they check everything else: the vector log reads a subnormal input as a number
-# (XLA flushes it to zero: -inf), max / min / clamp do not order -0.0 below +0.0, and a sum
-# of -0.0 terms is -0.0 (XLA's reduction starts from +0.0).
-_SUBNORMAL_INPUT_DIFFERS = {"log"}
-_ZERO_SIGN_DIFFERS = {"max", "min", "clamp"}
+# tests so that they check everything else (none among the elementwise rules).
+_SUBNORMAL_INPUT_DIFFERS: set[str] = set()
+_ZERO_SIGN_DIFFERS: set[str] = set()
 
 
 def _float_body(c):
@@ -365,7 +363,11 @@ def assert_same_values(got, want, rtol, *, zero_sign=True):
 def _check(body, carry, dtype):
     got, want = _run_both(body, carry, dtype)
     rtol = _TOL[np.dtype(dtype)]
-    if body is not _float_body:  # the sums of the structural body may differ in the sign of a zero (see below)
+    if body is not _float_body:
+        # The sign of a zero that a reduction or a dot product gives is not defined by XLA: its
+        # float32 max / min reductions are vectorised without ordering -0.0 and +0.0, and a fused
+        # multiply-add rounds an underflowing product to a signed zero of its own (so does the
+        # kernel, compiled with contraction on, in another order).
         for g, w in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(want)):
             assert_same_values(g, w, rtol, zero_sign=body is not _struct_body)
         return
@@ -429,9 +431,6 @@ def test_sign_at_zero_and_nan(dtype):
     assert_same_values(got, want, 0)
 
 
-@pytest.mark.xfail(
-    strict=True, reason="the native float64 log reads a subnormal as a number; XLA flushes it to zero (log = -inf)"
-)
 def test_log_of_a_subnormal_is_minus_infinity():
     tiny = np.finfo(np.float64).smallest_subnormal
     got, want = _run_both(_log, np.array([tiny, 7 * tiny, -tiny], np.float64), np.float64)
@@ -439,11 +438,6 @@ def test_log_of_a_subnormal_is_minus_infinity():
 
 
 @DTYPES
-@pytest.mark.xfail(
-    strict=True,
-    reason="native sign of a subnormal returns the subnormal itself (it compares equal to "
-    "zero with denormals flushed); XLA gives a signed zero",
-)
 def test_sign_of_a_subnormal_is_a_signed_zero(dtype):
     tiny = np.finfo(dtype).smallest_subnormal
     got, want = _run_both(_sign, np.array([tiny, -tiny, 3 * tiny], dtype), dtype)
@@ -459,9 +453,6 @@ def test_max_and_min_order_signed_zeros(dtype):
         assert_same_values(g, w, 0)
 
 
-@pytest.mark.xfail(
-    strict=True, reason="a native sum of -0.0 terms is -0.0; XLA's reduce_sum starts from +0.0 and gives +0.0"
-)
 def test_sum_of_negative_zeros_is_positive_zero():
     a = np.full((LANES, WIDTH), -0.0)
     got, want = _run_both(_sum, a, np.float64)
@@ -473,22 +464,13 @@ def _scatter_add_body(c):
     return c.at[jnp.array([0, 0, 2])].add(c[3])
 
 
+@DTYPES
 @FEW
 @given(data=st.data())
-def test_scatter_add_follows_xla(data):
-    dtype = np.float64  # float32: see test_scatter_add_builds_in_float32
+def test_scatter_add_follows_xla(dtype, data):
     a = _array(data.draw, _floats(dtype), (LANES, WIDTH), dtype)
     got, want = _run_both(_scatter_add_body, a, dtype)
     assert_same_values(got, want, _TOL[np.dtype(dtype)], zero_sign=False)
-
-
-@pytest.mark.xfail(
-    strict=True,
-    reason="scatter-add in a float32 loop: the scalariser binds the index map with "
-    "float64 operands and fails with an MLIR verifier error",
-)
-def test_scatter_add_builds_in_float32():
-    _native.NativeLoop(_scatter_add_body, np.zeros(WIDTH, np.float32), np.float32)
 
 
 def _sum(c):
@@ -505,7 +487,9 @@ def _max_min(c):
 
 
 @pytest.mark.xfail(
-    strict=True, reason="the scalariser folds x * 0 (a literal zero) to 0, but NaN * 0 and inf * 0 are NaN in XLA"
+    strict=True,
+    reason="the scalariser folds x * 0 (a literal zero) to 0, but NaN * 0 and inf * 0 are NaN in XLA "
+    "(the fold removes a third of the kernel; see docs/how-to/native-engine.md)",
 )
 def test_multiplying_by_a_literal_zero_keeps_nan():
     def body(c):

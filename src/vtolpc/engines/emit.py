@@ -69,11 +69,13 @@ LANEWISE2(v_rem, std::fmod)
 extern "C" {
 @MVEC_DECLS@
 }
-static inline V v_tanh(V a) { return @MV@v_tanh@S@(a); }
-static inline V v_exp(V a) { return @MV@v_exp@S@(a); }
-static inline V v_log(V a) { return @MV@v_log@S@(a); }
-static inline V v_sin(V a) { return @MV@v_sin@S@(a); }
-static inline V v_cos(V a) { return @MV@v_cos@S@(a); }
+/* glibc's vector math, like the scalar libm, reads a subnormal argument as a number: flush it */
+static inline V v_daz(V a) { return (a < vf((T)@TINY@) & a > vf(-(T)@TINY@)) ? a * vf(0) : a; }
+static inline V v_tanh(V a) { return @MV@v_tanh@S@(v_daz(a)); }
+static inline V v_exp(V a) { return @MV@v_exp@S@(v_daz(a)); }
+static inline V v_log(V a) { return @MV@v_log@S@(v_daz(a)); }
+static inline V v_sin(V a) { return @MV@v_sin@S@(v_daz(a)); }
+static inline V v_cos(V a) { return @MV@v_cos@S@(v_daz(a)); }
 #else
 LANEWISE1(v_tanh, std::tanh)
 LANEWISE1(v_exp, std::exp)
@@ -83,7 +85,8 @@ LANEWISE1(v_cos, std::cos)
 #endif
 @ERFINV@
 static inline V v_logistic(V a) { return vf(1) / (vf(1) + v_exp(-a)); }
-static inline V v_sign(V a) { return a > vf(0) ? vf(1) : (a < vf(0) ? vf(-1) : a); }
+/* a subnormal compares equal to zero (denormals-are-zero); a * 0 turns it into the signed zero XLA gives */
+static inline V v_sign(V a) { return a > vf(0) ? vf(1) : (a < vf(0) ? vf(-1) : a * vf(0)); }
 /* NaN-propagating, as XLA's max and min; of equal values the bitwise AND (max) or OR (min),
    so that max(-0, +0) = +0 and min(-0, +0) = -0 in either order */
 static inline V v_max(V a, V b) { return (a != a) ? a : ((b != b) ? b : (a > b ? a : (b > a ? b : (V)((I)a & (I)b)))); }

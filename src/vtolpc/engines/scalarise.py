@@ -549,6 +549,8 @@ class _Scalarizer:
                 acc = terms[0]
                 for t in terms[1:]:
                     acc = self.binary(op, acc, t, out_dtype)
+                if op == "add" and _kind(out_dtype) == "f":  # XLA's sum starts from +0.0: -0.0 terms sum to +0.0
+                    acc = self.p.new(f"({self.p.ref(acc, 'f')} + vf(0))", "f") if _is_sym(acc) else acc + 0.0
                 out[idx] = acc
             return [out]
         if name in ("gather", "scatter", "scatter-add", "scatter_add"):
@@ -607,9 +609,12 @@ class _Scalarizer:
             src = np.concatenate([flat, updates.reshape(-1)])
             return src[ids.astype(np.int64)].reshape(operand.shape)
         out = operand.copy().reshape(-1)
-        zero = np.zeros(operand.shape, np.float64)
+        # scatter-add carries its addition as a typed jaxpr: count the hits in the operand's own type
+        # (small whole numbers, exact in any of them)
+        count_dtype = eqn.invars[0].aval.dtype
+        zero = np.zeros(operand.shape, count_dtype)
         for j in range(m):
-            one_hot = np.zeros(m, np.float64)
+            one_hot = np.zeros(m, count_dtype)
             one_hot[j] = 1.0
             hits = bind(zero, one_hot.reshape(updates.shape)).reshape(-1)
             u = updates.reshape(-1)[j]
