@@ -29,7 +29,7 @@ from _cli_support import assert_one_line_error, cache_dir, invoke  # noqa: F401 
 from vtolpc.analysis.comparison import build_comparison_controller
 from vtolpc.control.registry import CONTROLLERS
 from vtolpc.deploy import c_export
-from vtolpc.deploy.c_binding import STRICT_FLAGS, CompiledExport, c_compiler
+from vtolpc.deploy.c_binding import STRICT_FLAGS, CompiledExport, EmulatedExport, c_compiler
 from vtolpc.deploy.c_export import check_prefix, export_c, param_values
 from vtolpc.deploy.sil import ExportedController
 from vtolpc.engines import NativeUnsupported
@@ -251,6 +251,27 @@ def test_cortex_m4_build_has_no_double_operation(paper32, tmp_path):
     fp = [m for m in mnemonics if m.startswith("v")]
     assert not any(m.endswith(".f64") for m in fp)
     assert text < 16 * 1024 and len(fp) < 4000, (text, len(fp))
+
+
+EMULATED_ARM = bool(shutil.which("arm-linux-gnueabihf-gcc") and shutil.which("qemu-arm"))
+
+
+@pytest.mark.skipif(
+    not EMULATED_ARM,
+    reason="arm-linux-gnueabihf-gcc or qemu-arm not installed (Debian packages gcc-arm-linux-gnueabihf, "
+    "libc6-dev-armhf-cross, qemu-user)",
+)
+@pytest.mark.parametrize(
+    ("precision", "bound", "fields"), [("float64", 1e-12, FIELDS), ("float32", 1e-4, ("thrust", "torque"))]
+)
+def test_export_on_emulated_arm_equals_jax(precision, bound, fields, tmp_path):
+    """The export cross-compiled for 32-bit ARM (hardware floating point) and run under QEMU gives
+    JAX's controller on the same random states, upside-down and near-singular attitudes included."""
+    ctl = build_comparison_controller("paper", "paper-case1")
+    ex = export_c(ctl, name="paper", precision=precision, prefix="paper_arm")
+    lib = EmulatedExport(ex, tmp_path)
+    assert lib.dtype == np.dtype(precision)
+    check_against_jax(ctl, lib, CHUNK, 3, bound, fields)
 
 
 def test_an_unsupported_primitive_is_named():
