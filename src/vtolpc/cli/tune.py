@@ -34,6 +34,8 @@ _OPTIONS = {
     "samples": "--samples",
     "budget_s": "--budget",
     "control": "--control",
+    "pool_horizon": "--pool-horizon",
+    "pool_slots": "--pool-slots",
 }
 
 
@@ -84,7 +86,11 @@ def tune_command(
     ] = 0.0,
     max_thrust: Annotated[
         float | None,
-        typer.Option("--max-thrust", help="Peak thrust limit, N. Default: the start's peak.", show_default=False),
+        typer.Option(
+            "--max-thrust",
+            help="Peak thrust limit, N: a cap of eq. (9)'s saturation levels, met on every state. Default: the start's peak.",
+            show_default=False,
+        ),
     ] = None,
     max_torque: Annotated[
         float | None,
@@ -94,10 +100,25 @@ def tune_command(
         float | None,
         typer.Option(
             "--max-tilt",
-            help="Peak tilt limit, deg, every sample. Default: each sample's peak under the start.",
+            help="Peak tilt limit, deg (largest over the samples; below 90 it also caps the tilt of Td). "
+            "Default: the start's largest peak, and the start's bound on the tilt of Td.",
             show_default=False,
         ),
     ] = None,
+    pool_samples: Annotated[
+        int,
+        typer.Option(
+            "--pool-samples",
+            help="Further initial conditions (verify's sampling, seed SEED + 2) on which the peak torque and tilt "
+            "limits are also checked, over --pool-horizon; 0: none.",
+        ),
+    ] = 1024,
+    pool_horizon: Annotated[
+        float, typer.Option("--pool-horizon", help="Horizon of the pool runs, s (the peak torque comes early).")
+    ] = 1.0,
+    pool_slots: Annotated[
+        int, typer.Option("--pool-slots", help="Minibatch places for the pool samples nearest their limits.")
+    ] = 4,
     baseline: Annotated[
         bool, typer.Option("--baseline/--no-baseline", help="Run CMA-ES for the same wall time.")
     ] = True,
@@ -126,6 +147,7 @@ def tune_command(
     from vtolpc.control.registry import UnknownController, controller_spec
     from vtolpc.plots.tuning import plot_convergence
     from vtolpc.tuning.baseline import cma_es
+    from vtolpc.tuning.caps import check_thrust_cap
     from vtolpc.tuning.evaluate import COMPARISON_COLUMNS, compare_fresh, write_comparison
     from vtolpc.tuning.optimise import TuneSettings, tune
     from vtolpc.tuning.parametrisation import NoTunableGains, controller_gains
@@ -156,6 +178,8 @@ def tune_command(
     for name, val in (("--samples", samples), ("--eval-samples", eval_samples)):
         if val < 1:
             raise CLIError(f"{name} must be a positive integer (a budget of at least 1), got {val}.")
+    if pool_samples < 0:
+        raise CLIError(f"--pool-samples must be an integer >= 0 (0: no pool), got {pool_samples}.")
     if batch > samples:
         raise CLIError(f"--batch {batch} must not exceed --samples {samples}.")
     try:
@@ -173,7 +197,11 @@ def tune_command(
             max_thrust=max_thrust,
             max_torque=max_torque,
             max_tilt_deg=max_tilt,
+            pool_horizon=pool_horizon,
+            pool_slots=pool_slots if pool_samples > 0 else 0,
         )
+        if max_thrust is not None:
+            check_thrust_cap(max_thrust, float(nominal.mass), float(nominal.gravity), "max_thrust")
         vcfg = VerifyConfig(t_final=sc.t_final, dt=eval_dt, control="digital", control_rate=eval_rate)
         vcfg.simulation()
     except ValueError as exc:
@@ -186,6 +214,9 @@ def tune_command(
     x0 = np.asarray(sc.initial.x, float)
     train = sample_initial_conditions(samples, x0, seed=settings.seed)
     fresh = sample_initial_conditions(eval_samples, x0, seed=(settings.seed + 1) % 2**32)
+    pool = None
+    if pool_samples > 0:  # the special attitudes are already among the training samples
+        pool = sample_initial_conditions(pool_samples, x0, seed=(settings.seed + 2) % 2**32, special=False)
 
     with progress_bar(f"tune {controller} on {sc.name}", steps, quiet=quiet) as bar:
 
@@ -193,13 +224,13 @@ def tune_command(
             margins = ", ".join(f"{k} {row[k]:+.3g}" for k in ("thrust", "torque", "tilt") if k in row)
             bar.begin(f"loss {row['loss']:.4g} (objective {row['objective']:.4g}); margins {margins}")
 
-        result = tune(start, sc.vehicle, train, settings, progress=shown)
+        result = tune(start, sc.vehicle, train, settings, pool=pool, progress=shown)
     runs = {controller: start, "tuned": result.controller}
     base = None
     if baseline:
         with progress_bar(f"CMA-ES for {result.wall_s:.0f} s", 1, quiet=quiet) as bar:
             bar.begin("same loss, same minibatches")
-            base = cma_es(start, sc.vehicle, train, settings, result.wall_s, seed=settings.seed)
+            base = cma_es(start, sc.vehicle, train, settings, result.wall_s, pool=pool, seed=settings.seed)
         runs["cma-es"] = base.controller
     with progress_bar("verify on fresh samples", eval_samples * len(runs), quiet=quiet) as bar:
         rows = compare_fresh(
@@ -232,6 +263,9 @@ def tune_command(
                     "tuned": result.gains,
                     "cma_es": None if base is None else base.gains,
                     "cma_es_evaluations": None if base is None else base.evaluations,
+                    "start_in_caps": result.start_gains,
+                    "limits": result.limits,
+                    "pool_samples": pool_samples,
                     "margins": result.margins,
                     "best_margins": result.best_margins,
                     "feasible": result.feasible,

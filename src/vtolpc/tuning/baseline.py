@@ -2,8 +2,9 @@ r"""A derivative-free baseline: CMA-ES (Hansen's ``cma`` package) on the same lo
 
 :func:`cma_es` minimises the same :func:`~vtolpc.tuning.problem.penalised_loss` in the same
 unconstrained ``theta`` (so its iterates are in the paper's classes too), from the same start,
-with the same minibatches (each generation's candidates see one minibatch: a paired comparison
-within the generation), for a given wall-clock budget: pass the gradient run's
+with the same minibatches and limits (:func:`~vtolpc.tuning.optimise.prepare`: the same caps of
+eq. (9)'s levels, the same pool; each generation's candidates see one minibatch, with the pool
+samples nearest their limits under the start: a paired comparison within the generation), for a given wall-clock budget: pass the gradient run's
 :attr:`~vtolpc.tuning.optimise.TuneResult.wall_s` and both methods have had the same time. A
 generation's candidates fly in one call (``vmap`` over ``theta``). The result is CMA-ES's mean
 or its best candidate, whichever ranks first on all training samples (as the gradient run ranks
@@ -23,18 +24,7 @@ import numpy as np
 
 from vtolpc.control.composition import PositionController
 from vtolpc.model.vehicle import Vehicle
-from vtolpc.tuning.optimise import (
-    TuneSettings,
-    _positive_float,
-    _rank,
-    _subset,
-    all_costs,
-    evaluate,
-    minibatches,
-    reference_limits,
-    training_problem,
-)
-from vtolpc.tuning.parametrisation import controller_gains
+from vtolpc.tuning.optimise import TuneSettings, _positive_float, _rank, _subset, minibatches, prepare
 from vtolpc.tuning.problem import penalised_loss
 from vtolpc.verify.run import InitialConditions
 
@@ -60,25 +50,30 @@ class BaselineResult:
 
 
 @eqx.filter_jit
-def _population_loss(problem, thetas, limits, objective, cvar):
-    return jax.vmap(lambda t: penalised_loss(problem.costs(t), limits, objective, cvar)[0])(thetas)
+def _population_loss(problem, thetas, limits, objective, cvar, n_objective=None):
+    return jax.vmap(lambda t: penalised_loss(problem.costs(t), limits, objective, cvar, n_objective)[0])(thetas)
 
 
 def cma_es(
-    controller, plant: Vehicle, ic: InitialConditions, settings: TuneSettings, budget_s: float, *, seed: int = 0
+    controller,
+    plant: Vehicle,
+    ic: InitialConditions,
+    settings: TuneSettings,
+    budget_s: float,
+    *,
+    pool: InitialConditions | None = None,
+    seed: int = 0,
 ) -> BaselineResult:
     """CMA-ES on ``controller``'s gains for ``budget_s`` seconds of wall time (see the module docstring)."""
     budget_s = _positive_float("budget_s", budget_s)
     t_start = time.perf_counter()
-    gains = controller_gains(controller)
-    problem = training_problem(controller, plant, ic, settings, gains)
-    theta0 = gains.encode(controller)
-    limits = reference_limits(all_costs(problem, theta0, settings.batch), settings)
-    es = cma.CMAEvolutionStrategy(theta0, SIGMA0, {"seed": int(seed) + 1, "verbose": -9})
+    prep = prepare(controller, plant, ic, settings, pool)
+    gains, problem, limits = prep.gains, prep.problem, prep.limits
+    es = cma.CMAEvolutionStrategy(prep.theta0, SIGMA0, {"seed": int(seed) + 1, "verbose": -9})
     draws = minibatches(len(ic), settings.batch, 4096, settings.seed)  # Adam's first draws, then more
     history, evaluations, generation = [], 0, 0
     while time.perf_counter() - t_start < budget_s:
-        idx = jnp.asarray(draws[generation % len(draws)])
+        idx = jnp.asarray(np.concatenate([draws[generation % len(draws)], prep.worst]))
         candidates = es.ask()
         losses = _population_loss(
             _subset(problem, idx),
@@ -86,6 +81,7 @@ def cma_es(
             limits,
             settings.objective,
             settings.cvar,
+            draws.shape[1],
         )
         losses = np.nan_to_num(np.asarray(losses), nan=1e300, posinf=1e300)
         es.tell(candidates, losses.tolist())
@@ -99,8 +95,9 @@ def cma_es(
                 "wall_s": time.perf_counter() - t_start,
             }
         )
-    options = [np.asarray(es.result.xfavorite), np.asarray(es.result.xbest if es.result.xbest is not None else theta0)]
-    ranks = [_rank(*evaluate(all_costs(problem, t, settings.batch), limits, settings)) for t in options]
+    best = es.result.xbest if es.result.xbest is not None else prep.theta0
+    options = [np.asarray(es.result.xfavorite), np.asarray(best)]
+    ranks = [_rank(*prep.evaluate(t)[:2]) for t in options]
     theta = options[min(range(len(options)), key=lambda i: ranks[i])]
     return BaselineResult(
         controller=gains.build(controller, theta),

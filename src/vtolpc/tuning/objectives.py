@@ -16,7 +16,9 @@ is zero almost everywhere. The tuner minimises smooth integrals of the position 
 The constrained quantities are *soft peaks*, ``(1/beta) log sum_k exp(beta q_k)``, which bound the
 peak ``max_k q_k`` from above by at most ``log(N)/beta``: of the thrust ``u`` (N), the torque
 ``|tau|`` (N m) and the tilt ``1 - e3 . R e3`` (the peak tilt is its ``arccos(1 - .)``). Being upper
-bounds, a gain that meets a limit on the soft peak meets it on the true peak.
+bounds, a gain that meets a limit on the soft peak meets it on the true peak. The true peak thrust
+``thrust_max`` is kept too: it sets the default peak-thrust cap (:mod:`vtolpc.tuning.caps`),
+which bounds the thrust by construction, not by a penalty.
 
 :class:`Costs` is an observer of :func:`vtolpc.sim.loop.closed_loop` (the interface of
 :mod:`vtolpc.sim.observers`): the integrals and soft peaks are running sums in the carry, so a batch
@@ -70,7 +72,7 @@ class Costs(eqx.Module):
     def start(self, dtype):
         z = jnp.zeros((), dtype)
         ninf = jnp.full((), -jnp.inf, dtype)
-        return dict(settle=z, ise=z, effort=z, thrust=ninf, torque=ninf, tilt=ninf)
+        return dict(settle=z, ise=z, effort=z, thrust=ninf, torque=ninf, tilt=ninf, thrust_max=ninf)
 
     def sample(self, acc, k, active, record):
         x, R, out = record["x"], record["R"], record["out"]
@@ -88,6 +90,7 @@ class Costs(eqx.Module):
             thrust=jnp.logaddexp(acc["thrust"], BETA["thrust"] * thrust),
             torque=jnp.logaddexp(acc["torque"], BETA["torque"] * tau_norm),
             tilt=jnp.logaddexp(acc["tilt"], BETA["tilt"] * (1.0 - R[2, 2])),
+            thrust_max=jnp.maximum(acc["thrust_max"], thrust),
         ), ()
 
     def finish(self, acc, k, active, record, carry):

@@ -11,6 +11,8 @@ exactly the set of admissible values:
   ``14.4 k_ref`` (a stiffer gain than that would also need a shorter step of the simulator);
 * the vertical saturation level ``M_3 = g (1 - delta) sigmoid(B tanh(t / B))``, strictly below ``g``
   as Def. 4.1 requires (``sup e3 . Td < 0``);
+* with a peak-thrust or tilt cap (:mod:`vtolpc.tuning.caps`), ``M_3`` below the lower of ``g`` and
+  the thrust cap's end, and ``M_h = below(theta, h(M_3))``: the caps hold for every ``theta``;
 * the distinct weights of eq. (13), ordered by a cumulative bounded softplus,
   ``a_1 = s_1, a_2 = a_1 + s_2, a_3 = a_2 + s_3``: ``a_1 < a_2 < a_3``, every gap at least
   ``6.5e-5`` times its reference.
@@ -34,6 +36,7 @@ from vtolpc.control.attitude.paper import AbstractAC, ChaturvediAttitude
 from vtolpc.control.composition import PositionController
 from vtolpc.control.pmpc.paper import AbstractPMPC, NestedSaturation
 from vtolpc.control.saturation import TanhSaturation
+from vtolpc.tuning.caps import LevelCaps
 
 __all__ = [
     "BOUND",
@@ -83,8 +86,9 @@ def below(theta, top):
 
 
 def below_inverse(value, top) -> np.ndarray:
-    """``theta`` with :func:`below` ``(theta, top) = value``."""
-    p = np.asarray(value, float) / (top * (1.0 - _MARGIN))
+    """``theta`` with :func:`below` ``(theta, top) = value``; a ``value`` outside ``(0, top)`` is
+    projected just inside (a start above a cap starts at the cap)."""
+    p = np.clip(np.asarray(value, float) / (np.asarray(top, float) * (1.0 - _MARGIN)), 1e-12, 1.0 - 1e-12)
     return _unsquash(np.log(p) - np.log1p(-p))
 
 
@@ -124,25 +128,43 @@ class NestedSaturationGains(AbstractGainBlock):
     r"""The gains of eq. (9): ``K1, K2, K3`` (a horizontal and a vertical entry each), ``lam`` and
     the saturation levels ``M_h`` (horizontal) and ``M_3 < g`` (Def. 4.1) of ``sigma = M tanh(s/M)``.
 
-    References are the paper's (``K1 = 2, K2 = 0.4, K3 = 0.2, lam = 0.4, M = 5``).
+    References are the paper's (``K1 = 2, K2 = 0.4, K3 = 0.2, lam = 0.4, M = 5``). With active
+    ``caps`` (:class:`~vtolpc.tuning.caps.LevelCaps`) the levels are ``M_3 = below(theta, top3)`` and
+    ``M_h = below(theta, h(M_3))``: every ``theta`` then meets the peak-thrust and tilt caps on
+    every state; without, ``M_h`` is a positive gain like the others.
     """
 
     names: ClassVar[tuple[str, ...]] = ("K1_h", "K1_v", "K2_h", "K2_v", "K3_h", "K3_v", "lam", "M_h", "M_v")
     gravity: float = eqx.field(static=True)
+    caps: LevelCaps | None = None
 
     def _refs(self):
         return np.array([2.0, 2.0, 0.4, 0.4, 0.2, 0.2, 0.4, 5.0])
 
+    def _active(self) -> LevelCaps | None:
+        return self.caps if self.caps is not None and self.caps.active else None
+
     def values(self, theta):
-        r = self._refs()
-        pos = positive(theta[:8], r)
-        return pos, below(theta[8], self.gravity)
+        """``(K1_h, ..., lam, M_h)`` (8,) and ``M_3`` of ``theta``."""
+        caps = self._active()
+        if caps is None:
+            return positive(theta[:8], self._refs()), below(theta[8], self.gravity)
+        m3 = below(theta[8], caps.top3())
+        m_h = below(theta[7], caps.top_h(m3))
+        return jnp.concatenate([positive(theta[:7], self._refs()[:7]), m_h[None]]), m3
 
     def encode(self, module: NestedSaturation) -> np.ndarray:
+        """``theta`` of ``module``'s gains; levels above active caps are projected onto them."""
         K1, K2, K3 = (np.asarray(k, float) for k in (module.K1, module.K2, module.K3))
         bound = np.asarray(module.saturation.bound, float)
         pos = np.array([K1[0], K1[2], K2[0], K2[2], K3[0], K3[2], float(module.lam), bound[0]])
-        return np.concatenate([positive_inverse(pos, self._refs()), [below_inverse(bound[2], self.gravity)]])
+        caps = self._active()
+        if caps is None:
+            return np.concatenate([positive_inverse(pos, self._refs()), [below_inverse(bound[2], self.gravity)]])
+        t3 = below_inverse(bound[2], caps.top3())
+        m3 = float(below(jnp.asarray(t3), caps.top3()))
+        t_h = below_inverse(bound[0], float(caps.top_h(m3)))
+        return np.concatenate([positive_inverse(pos[:7], self._refs()[:7]), [t_h, t3]])
 
     def apply(self, module, theta):
         pos, m3 = self.values(theta)
@@ -187,9 +209,9 @@ class ChaturvediGains(AbstractGainBlock):
         return ChaturvediAttitude(K_R=float(K_R), K_w=float(K_w), a=a, form=module.form)
 
 
-def _pmpc_block(pmpc: AbstractPMPC, gravity: float) -> AbstractGainBlock | None:
+def _pmpc_block(pmpc: AbstractPMPC, gravity: float, caps: LevelCaps | None) -> AbstractGainBlock | None:
     if type(pmpc) is NestedSaturation and type(pmpc.saturation) is TanhSaturation:
-        return NestedSaturationGains(gravity)
+        return NestedSaturationGains(gravity, caps)
     return None
 
 
@@ -262,16 +284,16 @@ class ControllerGains(eqx.Module):
         return out
 
 
-def controller_gains(controller, name: str = "the controller") -> ControllerGains:
-    """The :class:`ControllerGains` of a composition; :class:`NoTunableGains` (a ``ValueError``)
-    naming ``name`` when none of its modules has tunable gains."""
+def controller_gains(controller, name: str = "the controller", caps: LevelCaps | None = None) -> ControllerGains:
+    """The :class:`ControllerGains` of a composition, its eq. (9) levels inside ``caps`` (if any);
+    :class:`NoTunableGains` (a ``ValueError``) naming ``name`` when none of its modules has tunable gains."""
     if not isinstance(controller, PositionController):
         raise NoTunableGains(
             f"{name} is a {type(controller).__name__}, not a composition of eq. (6): it has no module gains to "
             "tune; choose a composition such as 'paper'."
         )
     gains = ControllerGains(
-        _pmpc_block(controller.pmpc, float(controller.vehicle.gravity)), _attitude_block(controller.attitude)
+        _pmpc_block(controller.pmpc, float(controller.vehicle.gravity), caps), _attitude_block(controller.attitude)
     )
     if gains.size == 0:
         raise NoTunableGains(

@@ -33,11 +33,11 @@ from vtolpc.control.composition import PositionController
 from vtolpc.model.vehicle import State, Vehicle
 from vtolpc.sim.divergence import DivergenceBounds
 from vtolpc.sim.loop import LoopParams, LoopShape, closed_loop
-from vtolpc.tuning.objectives import CONSTRAINTS, OBJECTIVES, Costs, soft_peaks
+from vtolpc.tuning.objectives import OBJECTIVES, Costs, soft_peaks
 from vtolpc.tuning.parametrisation import ControllerGains
 from vtolpc.validation import check_choice
 
-__all__ = ["TuningProblem", "Limits", "penalised_loss", "PENALTY_WEIGHT", "BACKOFF"]
+__all__ = ["TuningProblem", "Limits", "penalised_loss", "margins_of", "PENALISED", "PENALTY_WEIGHT", "BACKOFF"]
 
 PENALTY_WEIGHT = 1000.0
 """Weight of a squared relative violation of a limit, against an objective normalised to 1."""
@@ -93,8 +93,8 @@ class TuningProblem(eqx.Module):
 
 
 class Limits(eqx.Module):
-    """Upper limits of the soft peaks of every sample: ``thrust`` (N), ``torque`` (N m), ``tilt``
-    (``1 - cos``); ``objective_scale`` normalises the objective."""
+    """Upper limits over every sample: ``thrust`` (N, the cap of the parametrisation), and of the
+    soft peaks ``torque`` (N m) and ``tilt`` (``1 - cos``); ``objective_scale`` normalises the objective."""
 
     thrust: Any
     torque: Any
@@ -111,24 +111,38 @@ def _aggregate(values, cvar: float):
     return jnp.mean(jnp.sort(values)[n - worst :])
 
 
-def penalised_loss(costs: dict, limits: Limits, objective: str, cvar: float = 0.0):
-    """``(loss, aux)`` of the per-sample ``costs`` (:meth:`TuningProblem.costs`): the aggregated
-    objective (divided by ``limits.objective_scale``) plus :data:`PENALTY_WEIGHT` times the mean
-    squared relative excess of each soft peak over ``1 - BACKOFF`` times its limit.
+PENALISED = ("torque", "tilt")
+"""The limits kept by a penalty. The peak thrust is not among them: it is a cap of the
+parametrisation (:mod:`vtolpc.tuning.caps`), met by every iterate on every state."""
 
-    ``aux`` holds the objective, the penalty and each constraint's margin (limit minus the largest
-    soft peak; negative: violated) for the progress display.
+
+def margins_of(costs: dict, limits: Limits) -> dict:
+    """Each limit minus the largest peak over the samples of ``costs`` (negative: violated): the
+    true peak thrust (N), the soft peaks of the torque (N m) and of ``1 - cos`` of the tilt."""
+    peaks = soft_peaks(costs)
+    out = {"thrust": limits.thrust - jnp.max(costs["thrust_max"])}
+    out.update({name: getattr(limits, name) - jnp.max(peaks[name]) for name in PENALISED})
+    return out
+
+
+def penalised_loss(costs: dict, limits: Limits, objective: str, cvar: float = 0.0, n_objective: int | None = None):
+    """``(loss, aux)`` of the per-sample ``costs`` (:meth:`TuningProblem.costs`): the aggregated
+    objective of the first ``n_objective`` samples (all by default), divided by
+    ``limits.objective_scale``, plus :data:`PENALTY_WEIGHT` times the mean over every sample of the
+    squared relative excess of each :data:`PENALISED` soft peak over ``1 - BACKOFF`` times its limit
+    (the samples past ``n_objective`` are there for the limits only: see
+    :func:`~vtolpc.tuning.optimise.tune`).
+
+    ``aux`` holds the objective, the penalty and each limit's margin (:func:`margins_of`).
     """
-    objective_value = _aggregate(costs[objective], cvar) / limits.objective_scale
+    objective_value = _aggregate(costs[objective][:n_objective], cvar) / limits.objective_scale
     peaks = soft_peaks(costs)
     penalty = jnp.zeros(())
-    margins = {}
-    for name in CONSTRAINTS:
+    for name in PENALISED:
         limit = getattr(limits, name)
         excess = jax.nn.relu(peaks[name] - (1.0 - BACKOFF) * limit) / jnp.maximum(limit, 1e-3)
         penalty = penalty + PENALTY_WEIGHT * jnp.mean(excess**2)
-        margins[name] = limit - jnp.max(peaks[name])
-    return objective_value + penalty, dict(objective=objective_value, penalty=penalty, **margins)
+    return objective_value + penalty, dict(objective=objective_value, penalty=penalty, **margins_of(costs, limits))
 
 
 def check_objective(objective: str, cvar: float) -> None:
