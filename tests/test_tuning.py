@@ -2,10 +2,11 @@
 classes, the gradient through the loop matches finite differences, Adam lowers the objective, and
 bad input fails clearly.
 
-One tiny problem (2 training samples, 1 s at dt = 0.02) is shared by the module: its gradient is
-compiled once (``eqx.filter_jit`` caches on the shapes; about 30 s of CPU, the price of reverse
-mode through eq. (6)'s nested JVPs), and ``tune`` reuses it, so the three tests that need it are
-marked slow and run together.
+One tiny problem (2 training samples and a pool of 3, 1 s at dt = 0.02, the levels capped by the
+start's peak thrust) is shared by the module: its gradient is compiled once (``eqx.filter_jit``
+caches on the shapes; about 30 s of CPU, the price of reverse mode through eq. (6)'s nested JVPs),
+and ``tune`` reuses it, so the three tests that need it are marked slow and run together. The
+caps themselves are tested without simulation in ``test_tuning_caps.py``.
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ from vtolpc.control.pmpc.pd import SaturatedPD
 from vtolpc.control.registry import build_controller
 from vtolpc.scenarios.toml_file import parse_scenario_toml, scenario_toml
 from vtolpc.tuning import baseline, optimise
+from vtolpc.tuning.caps import thrust_bound
+from vtolpc.tuning.problem import penalised_loss
 from vtolpc.tuning.parametrisation import NoTunableGains, controller_gains
 from vtolpc.tuning.report import tuned_scenario
 from vtolpc.verify.run import sample_initial_conditions
@@ -31,18 +34,17 @@ from vtolpc.verify.run import sample_initial_conditions
 SC = vtolpc.get_scenario("paper-case2")
 PAPER = SC.build_controller()
 GAINS = controller_gains(PAPER)
-TINY = optimise.TuneSettings(steps=12, batch=2, t_final=1.0, dt=0.02, eval_every=4)
+TINY = optimise.TuneSettings(steps=12, batch=2, t_final=1.0, dt=0.02, eval_every=4, pool_horizon=0.4, pool_slots=1)
 
 
 @pytest.fixture(scope="module")
 def tiny():
-    """The upside-down start (paper case 2) and one uniform draw: ``(ic, problem, limits)``."""
+    """The upside-down start (paper case 2) and one uniform draw, a pool of three short runs:
+    ``(ic, pool, prepared)`` (:func:`optimise.prepare`)."""
     ic = sample_initial_conditions(6, SC.initial.x, seed=3)
     ic = type(ic)(*(a[[1, 5]] for a in (ic.x, ic.v, ic.q, ic.w)), ic.labels[1:2] + ("",))
-    problem = optimise.training_problem(PAPER, SC.vehicle, ic, TINY)
-    theta0 = GAINS.encode(PAPER)
-    limits = optimise.reference_limits(optimise.all_costs(problem, theta0, TINY.batch), TINY)
-    return ic, problem, limits
+    pool = sample_initial_conditions(3, SC.initial.x, seed=4, special=False)
+    return ic, pool, optimise.prepare(PAPER, SC.vehicle, ic, TINY, pool)
 
 
 # ----------------------------------------------------------------------------- parametrisation
@@ -102,45 +104,49 @@ def test_tuned_scenario_file_round_trips_through_the_constructors():
 @pytest.mark.slow  # shares one compiled gradient (~30 s of CPU to compile) with the two tests below
 def test_gradient_matches_central_differences(tiny):
     """Reverse mode through the checkpointed loop against central differences of the same loss
-    (each a forward run), along three directions: the PMPC's K2, the AC's K_R and a mixed one."""
-    _, problem, limits = tiny
-    theta0 = jnp.asarray(GAINS.encode(PAPER)) + 0.1
-    (_, _), grad = optimise._value_and_grad(problem, theta0, limits, "settle", 0.0)
-    rng = np.random.default_rng(0)
-    names = GAINS.names
-    directions = [
-        np.eye(GAINS.size)[names.index("K2_h")],
-        np.eye(GAINS.size)[names.index("K_R")],
-        rng.normal(size=GAINS.size),
-    ]
+    (each a forward run) on a minibatch of both training samples and the pool's worst one, along
+    three directions: the PMPC's K2, its capped level M_h, the AC's K_R, and a mixed one."""
+    _, _, prep = tiny
+    sub = optimise._subset(prep.problem, jnp.asarray(np.concatenate([[0, 1], prep.worst])))
+    theta0 = jnp.asarray(prep.theta0) + 0.1
+    (_, _), grad = optimise._value_and_grad(sub, theta0, prep.limits, "settle", 0.0, 2)
+
+    def loss(t):
+        return float(penalised_loss(optimise._costs(sub, t), prep.limits, "settle", 0.0, 2)[0])
+
+    names = prep.gains.names
+    eye = np.eye(prep.gains.size)
+    directions = [eye[names.index(n)] for n in ("K2_h", "M_h", "K_R")]
+    directions.append(np.random.default_rng(0).normal(size=prep.gains.size))
     h = 1e-5
     for d in directions:
         d = jnp.asarray(d)
-        loss = lambda t: optimise.evaluate(optimise.all_costs(problem, t, TINY.batch), limits, TINY)[0]  # noqa: E731
         fd = (loss(theta0 + h * d) - loss(theta0 - h * d)) / (2 * h)
         assert float(jnp.dot(grad, d)) == pytest.approx(fd, rel=1e-5, abs=1e-9)
 
 
 @pytest.mark.slow
 def test_adam_lowers_the_objective_and_keeps_the_limits(tiny):
-    ic, problem, limits = tiny
-    start, _ = optimise.evaluate(optimise.all_costs(problem, GAINS.encode(PAPER), TINY.batch), limits, TINY)
-    result = optimise.tune(PAPER, SC.vehicle, ic, TINY)
+    ic, pool, prep = tiny
+    start, _, _ = prep.evaluate(prep.theta0)
+    result = optimise.tune(PAPER, SC.vehicle, ic, TINY, pool=pool)
     full = [r["full_loss"] for r in result.history if "full_loss" in r]
     assert full[-1] < start and result.history[-1]["objective"] < 1.0  # the start's objective is 1
     assert result.feasible and all(v >= 0 for v in result.margins.values())
     _assert_in_class(result.controller)
+    bound = result.controller.pmpc.saturation.bound  # the thrust cap holds on every state, not only these
+    assert float(thrust_bound(bound[0], bound[2], 2.0, 9.81)) < result.limits["thrust"]
 
 
 @pytest.mark.slow
 def test_a_limit_no_gains_can_meet_is_reported(tiny):
-    """A 1 deg tilt limit from an upside-down start cannot be met: the result says so, with the
-    best margin found (about 1 - 180 deg), instead of returning gains as if they met it."""
-    ic, _, _ = tiny
-    settings = optimise.TuneSettings(**{**TINY.__dict__, "steps": 2, "eval_every": 1, "max_tilt_deg": 1.0})
-    result = optimise.tune(PAPER, SC.vehicle, ic, settings)
+    """A 1 N m torque limit cannot be met (flipping over takes torque): the result says so, with
+    the best margin found (hundreds of N m short), instead of returning gains as if they met it."""
+    ic, pool, _ = tiny
+    settings = optimise.TuneSettings(**{**TINY.__dict__, "steps": 2, "eval_every": 1, "max_torque": 1.0})
+    result = optimise.tune(PAPER, SC.vehicle, ic, settings, pool=pool)
     assert not result.feasible
-    assert -180 < result.best_margins["tilt"] < -170
+    assert result.best_margins["torque"] < -100
 
 
 # ----------------------------------------------------------------------------- bad input
@@ -155,6 +161,8 @@ def test_a_limit_no_gains_can_meet_is_reported(tiny):
         (dict(t_final=0.61, dt=0.02), ["t_final", "whole number"]),
         (dict(control="hybrid"), ["control", "'digital'"]),
         (dict(max_tilt_deg=270.0), ["max_tilt_deg", "180"]),
+        (dict(pool_horizon=2.0, t_final=1.0), ["pool_horizon", "must not exceed t_final"]),
+        (dict(pool_slots=-1), ["pool_slots", ">= 0"]),
     ],
 )
 def test_bad_settings(change, words):
@@ -164,8 +172,8 @@ def test_bad_settings(change, words):
         assert w in str(err.value)
 
 
-def test_non_positive_budget_of_the_baseline(tiny):
-    ic, _, _ = tiny
+def test_non_positive_budget_of_the_baseline():
+    ic = sample_initial_conditions(2, SC.initial.x, seed=3)
     with pytest.raises(ValueError, match="budget_s must be a finite number > 0"):
         baseline.cma_es(PAPER, SC.vehicle, ic, TINY, 0.0)
 
@@ -194,6 +202,9 @@ def test_composition_without_tunable_modules():
         (["--batch", "300"], ["--batch 300", "--samples 256"]),
         (["--lr", "-1"], ["--lr", "> 0"]),
         (["--eval-rate", "0"], ["--eval-rate"]),
+        (["--max-thrust", "15"], ["--max-thrust = 15 N", "hover thrust m g = 19.62 N"]),
+        (["--pool-samples", "-1"], ["--pool-samples", ">= 0"]),
+        (["--pool-horizon", "20"], ["--pool-horizon", "must not exceed --t-final"]),
     ],
 )
 def test_cli_bad_input(tmp_path, extra, words):

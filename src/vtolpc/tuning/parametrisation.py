@@ -40,6 +40,7 @@ from vtolpc.tuning.caps import LevelCaps
 
 __all__ = [
     "BOUND",
+    "PROJECTED",
     "AbstractGainBlock",
     "NestedSaturationGains",
     "ChaturvediGains",
@@ -86,10 +87,16 @@ def below(theta, top):
 
 
 def below_inverse(value, top) -> np.ndarray:
-    """``theta`` with :func:`below` ``(theta, top) = value``; a ``value`` outside ``(0, top)`` is
-    projected just inside (a start above a cap starts at the cap)."""
-    p = np.clip(np.asarray(value, float) / (np.asarray(top, float) * (1.0 - _MARGIN)), 1e-12, 1.0 - 1e-12)
+    """``theta`` with :func:`below` ``(theta, top) = value``. A ``value`` at or above the range's end
+    (a start above a cap) is projected to :data:`PROJECTED` of it: inside, where the sigmoid's slope
+    is not vanishing, so a gradient step can still move it."""
+    p = np.asarray(value, float) / (np.asarray(top, float) * (1.0 - _MARGIN))
+    p = np.clip(np.where(p >= 1.0, PROJECTED, p), 1e-12, 1.0 - 1e-12)
     return _unsquash(np.log(p) - np.log1p(-p))
+
+
+PROJECTED = 0.98
+"""Where :func:`below_inverse` puts a value above its range: this fraction of the range's end."""
 
 
 class AbstractGainBlock(eqx.Module):
