@@ -136,7 +136,7 @@ def tune_command(
 ):
     """Tune a controller's gains by gradient descent through the simulator, every iterate inside the paper's class conditions.
 
-    Minimises a smooth surrogate (ITAE for settling time, ISE or effort) over training initial conditions drawn as verify draws them, with penalties keeping the peak thrust, torque and tilt within limits (default: the starting gains' own peaks). Gains are parametrised so that every iterate is a valid module (positive gains, M3 < g, distinct a_i) and are validated by the modules' constructors. Then CMA-ES gets the same wall time, and all three (start, tuned, CMA-ES) fly FRESH samples with the verify machinery. Writes DIR/tuned.toml (fly it with `vtolpc simulate --config DIR/tuned.toml`), the convergence curve and the comparison table.
+    Minimises a smooth surrogate (ITAE for settling time, ISE or effort) over training initial conditions drawn as verify draws them, keeping the peak thrust, torque and tilt within limits (default: the starting gains' own peaks): the thrust limit, and the start's bound on the tilt of Td, are caps of the saturation levels that hold on every state; the torque and tilt limits are penalised on the training samples and on a pool of short runs. Gains are parametrised so that every iterate is a valid module (positive gains, M3 < g, distinct a_i) and are validated by the modules' constructors. Then CMA-ES gets the same wall time, and all three (start, tuned, CMA-ES) fly FRESH samples with the verify machinery. Writes DIR/tuned.toml (fly it with `vtolpc simulate --config DIR/tuned.toml`), the convergence curve and the comparison table.
     """
     import math
 
