@@ -26,8 +26,8 @@ from vtolpc.control.registry import build_controller
 from vtolpc.scenarios.toml_file import parse_scenario_toml, scenario_toml
 from vtolpc.tuning import baseline, optimise
 from vtolpc.tuning.caps import thrust_bound
-from vtolpc.tuning.problem import penalised_loss
 from vtolpc.tuning.parametrisation import NoTunableGains, controller_gains
+from vtolpc.tuning.problem import penalised_loss
 from vtolpc.tuning.report import tuned_scenario
 from vtolpc.verify.run import sample_initial_conditions
 

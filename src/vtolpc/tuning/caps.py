@@ -92,4 +92,3 @@ class LevelCaps(eqx.Module):
             lean = math.tan(math.radians(self.max_tilt_deg)) / math.sqrt(2.0)
             top = jnp.minimum(top, lean * (self.gravity - M_3))
         return top
-

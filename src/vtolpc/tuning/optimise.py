@@ -133,8 +133,14 @@ class TuneSettings:
                 raise ValueError(f"{name} = {value:g} s must be a whole number of steps dt = {self.dt:g} s.")
         if self.pool_horizon > self.t_final:
             raise ValueError(f"pool_horizon = {self.pool_horizon:g} s must not exceed t_final = {self.t_final:g} s.")
-        if isinstance(self.pool_slots, bool) or not isinstance(self.pool_slots, (int, np.integer)) or self.pool_slots < 0:
-            raise ValueError(f"pool_slots must be an integer >= 0 (0: no pool samples in the minibatches), got {self.pool_slots!r}.")
+        if (
+            isinstance(self.pool_slots, bool)
+            or not isinstance(self.pool_slots, (int, np.integer))
+            or self.pool_slots < 0
+        ):
+            raise ValueError(
+                f"pool_slots must be an integer >= 0 (0: no pool samples in the minibatches), got {self.pool_slots!r}."
+            )
         for name in ("max_thrust", "max_torque"):
             if getattr(self, name) is not None:
                 _positive_float(name, getattr(self, name))
@@ -221,7 +227,9 @@ def all_costs(problem: TuningProblem, theta, batch: int, idx=None) -> dict:
     n = len(idx)
     b = min(batch, problem.x0.shape[0])
     padded = idx[np.arange(-(-n // b) * b) % n]
-    chunks = [_costs(_subset(problem, jnp.asarray(padded[i : i + b])), jnp.asarray(theta)) for i in range(0, len(padded), b)]
+    chunks = [
+        _costs(_subset(problem, jnp.asarray(padded[i : i + b])), jnp.asarray(theta)) for i in range(0, len(padded), b)
+    ]
     return {k: jnp.concatenate([c[k] for c in chunks])[:n] for k in chunks[0]}
 
 
@@ -318,7 +326,6 @@ class Prepared:
         return self.n_train + _worst(pool_costs, self.limits, slots)
 
 
-
 def prepare(
     controller, plant: Vehicle, ic: InitialConditions, settings: TuneSettings, pool: InitialConditions | None = None
 ) -> Prepared:
@@ -340,7 +347,9 @@ def prepare(
     gains = controller_gains(controller, caps=caps)
     problem = training_problem(controller, plant, both, settings, gains)
     short = None if pool is None else training_problem(controller, plant, pool, settings, gains, settings.pool_steps)
-    prepared = Prepared(gains, problem, short, gains.encode(controller), limits, caps, len(ic), chunk, settings, np.zeros(0, int))
+    prepared = Prepared(
+        gains, problem, short, gains.encode(controller), limits, caps, len(ic), chunk, settings, np.zeros(0, int)
+    )
     return dataclasses.replace(prepared, worst=prepared._worst_of(costs0))
 
 
