@@ -238,11 +238,11 @@ def _concat(*costs: dict | None) -> dict:
     return {k: jnp.concatenate([c[k] for c in parts]) for k in parts[0]}
 
 
-def reference_limits(costs: dict, settings: TuneSettings) -> Limits:
+def reference_limits(costs: dict, settings: TuneSettings, n_objective: int | None = None) -> Limits:
     """The :class:`Limits` of ``settings``; the free ones are the largest peaks in ``costs`` (the
     starting controller's, over all training and pool samples: the true peak thrust, the soft peaks
-    of the others). The objective's scale is the mean over the training samples (``costs`` starts
-    with them)."""
+    of the others). The objective's scale is its mean over the first ``n_objective`` samples (the
+    training samples, which ``costs`` starts with; all by default), so the start scores 1."""
     peaks = soft_peaks(costs)
 
     def limit(name, given, peak):
@@ -253,7 +253,7 @@ def reference_limits(costs: dict, settings: TuneSettings) -> Limits:
         limit("thrust", settings.max_thrust, costs["thrust_max"]),
         limit("torque", settings.max_torque, peaks["torque"]),
         limit("tilt", tilt, peaks["tilt"]),
-        jnp.maximum(jnp.mean(costs[settings.objective]), 1e-12),
+        jnp.maximum(jnp.mean(costs[settings.objective][:n_objective]), 1e-12),
     )
 
 
@@ -342,7 +342,7 @@ def prepare(
         all_costs(problem, theta_free, chunk, np.arange(len(ic))),
         None if short is None else all_costs(short, theta_free, chunk),
     )
-    limits = reference_limits(costs0, settings)
+    limits = reference_limits(costs0, settings, len(ic))
     caps = level_caps(controller, limits, settings)
     gains = controller_gains(controller, caps=caps)
     problem = training_problem(controller, plant, both, settings, gains)
