@@ -2,10 +2,10 @@
 classes, the gradient through the loop matches finite differences, Adam lowers the objective, and
 bad input fails clearly.
 
-One tiny problem (2 training samples and a pool of 3, 1 s at dt = 0.02, the levels capped by the
-start's peak thrust) is shared by the module: its gradient is compiled once (``eqx.filter_jit``
-caches on the shapes; about 30 s of CPU, the price of reverse mode through eq. (6)'s nested JVPs),
-and ``tune`` reuses it, so the three tests that need it are marked slow and run together. The
+One tiny problem (2 training samples, 1 s at dt = 0.02, and a pool of 3, 0.4 s at 0.01; the
+levels capped by the start's peak thrust) is shared by the module: its gradient is compiled once
+(``eqx.filter_jit`` caches on the shapes; about 30 s of CPU, the price of reverse mode through
+eq. (6)'s nested JVPs), and ``tune`` reuses it, so the three tests that need it are marked slow and run together. The
 caps themselves are tested without simulation in ``test_tuning_caps.py``.
 """
 
@@ -34,7 +34,9 @@ from vtolpc.verify.run import sample_initial_conditions
 SC = vtolpc.get_scenario("paper-case2")
 PAPER = SC.build_controller()
 GAINS = controller_gains(PAPER)
-TINY = optimise.TuneSettings(steps=12, batch=2, t_final=1.0, dt=0.02, eval_every=4, pool_horizon=0.4, pool_slots=1)
+TINY = optimise.TuneSettings(
+    steps=12, batch=2, t_final=1.0, dt=0.02, eval_every=4, pool_horizon=0.4, pool_slots=1, pool_dt=0.01
+)
 
 
 @pytest.fixture(scope="module")
@@ -104,15 +106,17 @@ def test_tuned_scenario_file_round_trips_through_the_constructors():
 @pytest.mark.slow  # shares one compiled gradient (~30 s of CPU to compile) with the two tests below
 def test_gradient_matches_central_differences(tiny):
     """Reverse mode through the checkpointed loop against central differences of the same loss
-    (each a forward run) on a minibatch of both training samples and the pool's worst one, along
-    three directions: the PMPC's K2, its capped level M_h, the AC's K_R, and a mixed one."""
+    (each a forward run) on a minibatch of both training samples and the pool's worst one (its
+    own step and limits), along the PMPC's K2, its capped level M_h, the AC's K_R, and a mixed one."""
     _, _, prep = tiny
-    sub = optimise._subset(prep.problem, jnp.asarray(np.concatenate([[0, 1], prep.worst])))
+    sub, pool_sub = prep.minibatch([0, 1], prep.worst)
     theta0 = jnp.asarray(prep.theta0) + 0.1
-    (_, _), grad = optimise._value_and_grad(sub, theta0, prep.limits, "settle", 0.0, 2)
+    args = (prep.limits, prep.pool_limits, "settle", 0.0)
+    (_, _), grad = optimise._value_and_grad(sub, pool_sub, theta0, *args)
 
     def loss(t):
-        return float(penalised_loss(optimise._costs(sub, t), prep.limits, "settle", 0.0, 2)[0])
+        costs, pool = optimise._costs(sub, t), optimise._costs(pool_sub, t)
+        return float(penalised_loss(costs, prep.limits, "settle", 0.0, pool, prep.pool_limits)[0])
 
     names = prep.gains.names
     eye = np.eye(prep.gains.size)

@@ -36,6 +36,7 @@ _OPTIONS = {
     "control": "--control",
     "pool_horizon": "--pool-horizon",
     "pool_slots": "--pool-slots",
+    "pool_dt": "1 / --eval-rate",
 }
 
 
@@ -114,10 +115,14 @@ def tune_command(
         ),
     ] = 1024,
     pool_horizon: Annotated[
-        float, typer.Option("--pool-horizon", help="Horizon of the pool runs, s (the peak torque comes early).")
+        float,
+        typer.Option(
+            "--pool-horizon",
+            help="Horizon of the pool runs, s (the peak torque comes early); they fly at the comparison's rate --eval-rate.",
+        ),
     ] = 1.0,
     pool_slots: Annotated[
-        int, typer.Option("--pool-slots", help="Minibatch places for the pool samples nearest their limits.")
+        int, typer.Option("--pool-slots", help="Pool samples nearest their limits in each gradient step.")
     ] = 4,
     baseline: Annotated[
         bool, typer.Option("--baseline/--no-baseline", help="Run CMA-ES for the same wall time.")
@@ -199,6 +204,7 @@ def tune_command(
             max_tilt_deg=max_tilt,
             pool_horizon=pool_horizon,
             pool_slots=pool_slots if pool_samples > 0 else 0,
+            pool_dt=1.0 / eval_rate if math.isfinite(eval_rate) and eval_rate > 0 else None,
         )
         if max_thrust is not None:
             check_thrust_cap(max_thrust, float(nominal.mass), float(nominal.gravity), "max_thrust")
@@ -296,7 +302,9 @@ def tune_command(
     print_table(table, 160)
     typer.echo(
         f"tuning: {steps} Adam steps in {result.wall_s:.1f} s; one gradient = {result.grad_s / result.forward_s:.1f} "
-        f"forward passes ({result.grad_s:.3g} s vs {result.forward_s:.3g} s, {min(batch, samples)} samples)"
+        f"forward passes ({result.grad_s:.3g} s vs {result.forward_s:.3g} s: {min(batch, samples)} training runs of "
+        f"{settings.n_steps} steps"
+        + (f" and {pool_slots} pool runs of {settings.pool_steps})" if pool is not None else ")")
     )
     for p in files:
         typer.echo(f"wrote {p}")

@@ -3,7 +3,7 @@ r"""A derivative-free baseline: CMA-ES (Hansen's ``cma`` package) on the same lo
 :func:`cma_es` minimises the same :func:`~vtolpc.tuning.problem.penalised_loss` in the same
 unconstrained ``theta`` (so its iterates are in the paper's classes too), from the same start,
 with the same minibatches and limits (:func:`~vtolpc.tuning.optimise.prepare`: the same caps of
-eq. (9)'s levels, the same pool; each generation's candidates see one minibatch, with the pool
+eq. (9)'s levels, the same pool; each generation's candidates see one minibatch, and the pool
 samples nearest their limits under the start: a paired comparison within the generation), for a given wall-clock budget: pass the gradient run's
 :attr:`~vtolpc.tuning.optimise.TuneResult.wall_s` and both methods have had the same time. A
 generation's candidates fly in one call (``vmap`` over ``theta``). The result is CMA-ES's mean
@@ -24,7 +24,7 @@ import numpy as np
 
 from vtolpc.control.composition import PositionController
 from vtolpc.model.vehicle import Vehicle
-from vtolpc.tuning.optimise import TuneSettings, _positive_float, _rank, _subset, minibatches, prepare
+from vtolpc.tuning.optimise import TuneSettings, _positive_float, _rank, minibatches, prepare
 from vtolpc.tuning.problem import penalised_loss
 from vtolpc.verify.run import InitialConditions
 
@@ -50,8 +50,12 @@ class BaselineResult:
 
 
 @eqx.filter_jit
-def _population_loss(problem, thetas, limits, objective, cvar, n_objective=None):
-    return jax.vmap(lambda t: penalised_loss(problem.costs(t), limits, objective, cvar, n_objective)[0])(thetas)
+def _population_loss(problem, pool, thetas, limits, pool_limits, objective, cvar):
+    def loss(t):
+        pool_costs = None if pool is None else pool.costs(t)
+        return penalised_loss(problem.costs(t), limits, objective, cvar, pool_costs, pool_limits)[0]
+
+    return jax.vmap(loss)(thetas)
 
 
 def cma_es(
@@ -68,20 +72,21 @@ def cma_es(
     budget_s = _positive_float("budget_s", budget_s)
     t_start = time.perf_counter()
     prep = prepare(controller, plant, ic, settings, pool)
-    gains, problem, limits = prep.gains, prep.problem, prep.limits
+    gains, limits = prep.gains, prep.limits
     es = cma.CMAEvolutionStrategy(prep.theta0, SIGMA0, {"seed": int(seed) + 1, "verbose": -9})
     draws = minibatches(len(ic), settings.batch, 4096, settings.seed)  # Adam's first draws, then more
     history, evaluations, generation = [], 0, 0
     while time.perf_counter() - t_start < budget_s:
-        idx = jnp.asarray(np.concatenate([draws[generation % len(draws)], prep.worst]))
+        sub, pool_sub = prep.minibatch(draws[generation % len(draws)], prep.worst)
         candidates = es.ask()
         losses = _population_loss(
-            _subset(problem, idx),
+            sub,
+            pool_sub,
             jnp.asarray(np.stack(candidates)),
             limits,
+            prep.pool_limits,
             settings.objective,
             settings.cvar,
-            draws.shape[1],
         )
         losses = np.nan_to_num(np.asarray(losses), nan=1e300, posinf=1e300)
         es.tell(candidates, losses.tolist())

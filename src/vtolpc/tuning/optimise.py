@@ -16,14 +16,17 @@ result is no worse than the start on any of them.
   The default thrust cap is the start's true peak on the training samples; the default tilt cap of
   ``Td`` is the start's own bound ``arctan(sqrt(2) M_h / (g - M_3))``.
 * **Peak torque and peak tilt** of the vehicle are penalised soft peaks (log-sum-exp). A peak over
-  samples is an extreme: 256 training samples do not hold the worst attitudes of 1000 fresh ones.
-  So the limits are also checked on a *pool* of further initial conditions drawn like the
-  training ones, flown for a short horizon ``pool_horizon`` (the peak torque of eq. (6) comes in
-  the first second, at the start or during a flip); at every evaluation the ``pool_slots`` pool
-  samples nearest to (or furthest past) a limit join every minibatch of the next steps, for the
-  penalty only (the objective is the training samples'): an exchange method for a constraint on
-  the worst case over a set of initial conditions (Hettich & Kortanek, SIAM Review 35(3), 1993).
-  A pool run counts in the margins and in the choice of the result.
+  samples is an extreme: 256 training samples do not hold the worst attitudes of 1000 fresh ones;
+  and the peak torque depends on the control rate (the paper's gains peak about 25 N m higher at
+  100 Hz than at 500 Hz), so a limit met in the coarse training loop is not met at the rate flown.
+  So the limits are also kept on a *pool* of further initial conditions drawn like the training
+  ones, flown for a short horizon ``pool_horizon`` (the peak torque of eq. (6) comes in the first
+  second, at the start or during a flip) at the step ``pool_dt`` of the rate the result will fly
+  at. At every evaluation the ``pool_slots`` pool samples nearest to (or furthest past) a limit
+  are chosen, and each gradient step until the next evaluation includes their penalty: an
+  exchange method for a constraint on the worst case over a set of initial conditions (Hettich &
+  Kortanek, SIAM Review 35(3), 1993). Each set has its own limits (the start's peaks on it), and
+  the margins and the choice of the result count both.
 """
 
 from __future__ import annotations
@@ -44,7 +47,7 @@ from vtolpc.model.vehicle import Vehicle
 from vtolpc.tuning.caps import LevelCaps, check_thrust_cap, tilt_bound_deg
 from vtolpc.tuning.objectives import soft_peaks, tilt_from_soft
 from vtolpc.tuning.parametrisation import ControllerGains, controller_gains
-from vtolpc.tuning.problem import PENALISED, Limits, TuningProblem, check_objective, margins_of, penalised_loss
+from vtolpc.tuning.problem import PENALISED, Limits, TuningProblem, check_objective, penalised_loss
 from vtolpc.validation import check_choice, check_seed
 from vtolpc.verify.run import InitialConditions
 
@@ -95,10 +98,12 @@ class TuneSettings:
     eval_every : steps between evaluations on all training samples.
     seed : the minibatch draws.
     max_thrust, max_torque, max_tilt_deg : explicit limits (N, N m, deg); ``None``: the starting
-        controller's largest peak over the training samples (and the pool). ``max_thrust`` is a cap
+        controller's largest peak over the training samples (and, separately, the pool). ``max_thrust`` is a cap
         of the levels of eq. (9); ``max_tilt_deg`` below 90 also caps the tilt of ``Td``.
-    pool_horizon : the pool's horizon (s), a whole number of steps ``dt``, at most ``t_final``.
-    pool_slots : minibatch places for the pool samples nearest their limits (0: none).
+    pool_horizon : the pool's horizon (s), a whole number of steps ``pool_dt``, at most ``t_final``.
+    pool_slots : pool samples nearest their limits in each step's gradient (0: none).
+    pool_dt : the pool's step (s; digital control, the feedback held over each step); ``None``:
+        ``dt``. The peak torque depends on the control rate: give the rate the result will fly at.
     """
 
     objective: str = "settle"
@@ -116,6 +121,7 @@ class TuneSettings:
     max_tilt_deg: float | None = None
     pool_horizon: float = 1.0
     pool_slots: int = 4
+    pool_dt: float | None = None
 
     def __post_init__(self):
         check_objective(self.objective, self.cvar)
@@ -127,10 +133,12 @@ class TuneSettings:
         _positive_float("t_final", self.t_final)
         check_seed(self.seed)
         check_choice("control", self.control, ("digital", "continuous"))
-        for name in ("t_final", "pool_horizon"):
+        if self.pool_dt is not None:
+            _positive_float("pool_dt", self.pool_dt)
+        for name, step, step_name in (("t_final", self.dt, "dt"), ("pool_horizon", self.pool_step, "pool_dt")):
             value = _positive_float(name, getattr(self, name))
-            if round(value / self.dt) < 1 or abs(round(value / self.dt) * self.dt - value) > 1e-9:
-                raise ValueError(f"{name} = {value:g} s must be a whole number of steps dt = {self.dt:g} s.")
+            if round(value / step) < 1 or abs(round(value / step) * step - value) > 1e-9:
+                raise ValueError(f"{name} = {value:g} s must be a whole number of steps {step_name} = {step:g} s.")
         if self.pool_horizon > self.t_final:
             raise ValueError(f"pool_horizon = {self.pool_horizon:g} s must not exceed t_final = {self.t_final:g} s.")
         if (
@@ -152,8 +160,13 @@ class TuneSettings:
         return int(round(self.t_final / self.dt))
 
     @property
+    def pool_step(self) -> float:
+        """The pool's step (s): ``pool_dt``, else ``dt``."""
+        return self.dt if self.pool_dt is None else float(self.pool_dt)
+
+    @property
     def pool_steps(self) -> int:
-        return int(round(self.pool_horizon / self.dt))
+        return int(round(self.pool_horizon / self.pool_step))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -192,21 +205,15 @@ class TuneResult:
 
 
 def training_problem(
-    controller, plant: Vehicle, ic: InitialConditions, settings: TuneSettings, gains=None, n_steps: int | None = None
+    controller, plant: Vehicle, ic: InitialConditions, settings: TuneSettings, gains=None, *, pool: bool = False
 ):
-    """The :class:`TuningProblem` of ``controller`` on the initial conditions ``ic`` (``n_steps``:
-    the settings' horizon by default)."""
+    """The :class:`TuningProblem` of ``controller`` on the initial conditions ``ic``: the training
+    runs, or with ``pool`` the pool's (``pool_horizon`` at ``pool_dt``, digital control)."""
     gains = controller_gains(controller) if gains is None else gains
     arrays = [jnp.asarray(a, jnp.float64) for a in (ic.x, ic.v, ic.rotations(), ic.w)]
-    steps = settings.n_steps if n_steps is None else n_steps
-    return TuningProblem(controller, gains, plant, *arrays, settings.dt, steps, settings.control)
-
-
-def _join(a: InitialConditions, b: InitialConditions | None) -> InitialConditions:
-    if b is None:
-        return a
-    x, v, q, w = (np.concatenate([getattr(a, k), getattr(b, k)]) for k in "xvqw")
-    return InitialConditions(x, v, q, w, a.labels + b.labels)
+    if pool:
+        return TuningProblem(controller, gains, plant, *arrays, settings.pool_step, settings.pool_steps, "digital")
+    return TuningProblem(controller, gains, plant, *arrays, settings.dt, settings.n_steps, settings.control)
 
 
 def _subset(problem: TuningProblem, idx) -> TuningProblem:
@@ -238,22 +245,21 @@ def _concat(*costs: dict | None) -> dict:
     return {k: jnp.concatenate([c[k] for c in parts]) for k in parts[0]}
 
 
-def reference_limits(costs: dict, settings: TuneSettings, n_objective: int | None = None) -> Limits:
+def reference_limits(costs: dict, settings: TuneSettings, thrust=None) -> Limits:
     """The :class:`Limits` of ``settings``; the free ones are the largest peaks in ``costs`` (the
-    starting controller's, over all training and pool samples: the true peak thrust, the soft peaks
-    of the others). The objective's scale is its mean over the first ``n_objective`` samples (the
-    training samples, which ``costs`` starts with; all by default), so the start scores 1."""
+    starting controller's, over its samples: the soft peaks of torque and tilt; ``thrust``, else the
+    true peak thrust in ``costs``). The objective's scale is its mean, so the start scores 1."""
     peaks = soft_peaks(costs)
 
-    def limit(name, given, peak):
+    def limit(given, peak):
         return jnp.max(peak) if given is None else jnp.asarray(given, jnp.float64)
 
     tilt = None if settings.max_tilt_deg is None else 1.0 - np.cos(np.radians(settings.max_tilt_deg))
     return Limits(
-        limit("thrust", settings.max_thrust, costs["thrust_max"]),
-        limit("torque", settings.max_torque, peaks["torque"]),
-        limit("tilt", tilt, peaks["tilt"]),
-        jnp.maximum(jnp.mean(costs[settings.objective][:n_objective]), 1e-12),
+        limit(settings.max_thrust, costs["thrust_max"] if thrust is None else thrust),
+        limit(settings.max_torque, peaks["torque"]),
+        limit(tilt, peaks["tilt"]),
+        jnp.maximum(jnp.mean(costs[settings.objective]), 1e-12),
     )
 
 
@@ -269,14 +275,27 @@ def level_caps(controller, limits: Limits, settings: TuneSettings) -> LevelCaps:
     return LevelCaps(mass, g, float(limits.thrust), tilt if tilt is not None and tilt < 90.0 else None)
 
 
-def evaluate(costs: dict, limits: Limits, settings: TuneSettings, n_objective: int | None = None) -> tuple[float, dict]:
-    """``(loss, margins)`` on all samples of ``costs`` (the objective on the first ``n_objective``):
-    the penalised loss, and each constraint's margin in N, N m and degrees (the worst sample;
-    negative: violated)."""
-    loss, _ = penalised_loss(costs, limits, settings.objective, settings.cvar, n_objective)
-    margins = {k: float(v) for k, v in margins_of(costs, limits).items()}
-    margins["tilt"] = float(tilt_from_soft(limits.tilt) - jnp.max(tilt_from_soft(soft_peaks(costs)["tilt"])))
+def _tilt_margin(costs: dict, limits: Limits) -> float:
+    return float(tilt_from_soft(limits.tilt) - jnp.max(tilt_from_soft(soft_peaks(costs)["tilt"])))
+
+
+def evaluate(
+    costs: dict, limits: Limits, settings: TuneSettings, pool_costs: dict | None = None, pool_limits=None
+) -> tuple[float, dict]:
+    """``(loss, margins)``: the penalised loss, and each constraint's margin in N, N m and degrees
+    (the worst sample of the training runs ``costs`` and of the pool's; negative: violated)."""
+    loss, aux = penalised_loss(costs, limits, settings.objective, settings.cvar, pool_costs, pool_limits)
+    margins = {k: float(aux[k]) for k in ("thrust", *PENALISED)}
+    margins["tilt"] = _tilt_margin(costs, limits)
+    if pool_costs is not None:
+        margins["tilt"] = min(margins["tilt"], _tilt_margin(pool_costs, pool_limits))
     return float(loss), margins
+
+
+def _rank(loss: float, margins: dict) -> tuple:
+    """Order of iterates: feasible ones first (by loss), then by their worst margin."""
+    worst = min(margins.values())
+    return (0, loss) if worst >= 0 else (1, -worst)
 
 
 def _worst(costs: dict, limits: Limits, count: int) -> np.ndarray:
@@ -287,82 +306,93 @@ def _worst(costs: dict, limits: Limits, count: int) -> np.ndarray:
     return np.argsort(-ratio, kind="stable")[:count]
 
 
+POOL_CHUNK = 32
+"""Pool samples per compiled call when no gradient shape is to be reused (``pool_slots = 0``)."""
+
+
 @dataclasses.dataclass(frozen=True)
 class Prepared:
     """What :func:`tune` and :func:`~vtolpc.tuning.baseline.cma_es` share: the capped ``gains``, the
-    ``problem`` on the training then pool samples (``n_train`` of them first), the ``pool``
-    problem (short horizon; ``None`` without a pool), the start ``theta0`` (projected into the
-    caps), the ``limits``, the ``caps``, the evaluation ``chunk`` (the minibatch's size), the
-    ``settings`` and the pool samples ``worst`` for the start (indices into ``problem``)."""
+    training ``problem`` and its ``limits``; the ``pool`` problem (short runs at the pool's step;
+    ``None`` without a pool) and its ``pool_limits``; the start ``theta0`` (projected into the
+    ``caps``), the ``settings`` and the pool samples ``worst`` nearest their limits at the start."""
 
     gains: ControllerGains
     problem: TuningProblem
-    pool: TuningProblem | None
-    theta0: np.ndarray
     limits: Limits
+    pool: TuningProblem | None
+    pool_limits: Limits | None
+    theta0: np.ndarray
     caps: LevelCaps
-    n_train: int
-    chunk: int
     settings: TuneSettings
     worst: np.ndarray
 
-    def costs(self, theta) -> dict:
-        """Costs of ``theta`` on the training samples (full horizon), then the pool (short)."""
-        train = all_costs(self.problem, theta, self.chunk, np.arange(self.n_train))
-        return _concat(train, None if self.pool is None else all_costs(self.pool, theta, self.chunk))
+    @property
+    def chunk(self) -> int:
+        return min(self.settings.batch, self.problem.x0.shape[0])
+
+    @property
+    def pool_chunk(self) -> int:
+        return self.settings.pool_slots or POOL_CHUNK
+
+    def costs(self, theta) -> tuple[dict, dict | None]:
+        """Costs of ``theta`` on every training sample and every pool sample (``None``: no pool)."""
+        pool = None if self.pool is None else all_costs(self.pool, theta, self.pool_chunk)
+        return all_costs(self.problem, theta, self.chunk), pool
 
     def evaluate(self, theta) -> tuple[float, dict, np.ndarray]:
         """``(loss, margins, worst)``: :func:`evaluate` on every training and pool sample, and the
-        pool samples nearest their limits (indices into :attr:`problem`)."""
-        costs = self.costs(theta)
-        loss, margins = evaluate(costs, self.limits, self.settings, self.n_train)
-        return loss, margins, self._worst_of(costs)
+        ``pool_slots`` pool samples nearest their limits."""
+        costs, pool = self.costs(theta)
+        loss, margins = evaluate(costs, self.limits, self.settings, pool, self.pool_limits)
+        return loss, margins, self._worst_of(pool)
 
-    def _worst_of(self, costs: dict) -> np.ndarray:
-        slots = self.settings.pool_slots if self.pool is not None else 0
-        if slots == 0:
+    def _worst_of(self, pool: dict | None) -> np.ndarray:
+        if pool is None or self.pool_limits is None or self.settings.pool_slots == 0:
             return np.zeros(0, int)
-        pool_costs = {k: v[self.n_train :] for k, v in costs.items()}
-        return self.n_train + _worst(pool_costs, self.limits, slots)
+        return _worst(pool, self.pool_limits, self.settings.pool_slots)
+
+    def minibatch(self, idx, worst) -> tuple[TuningProblem, TuningProblem | None]:
+        """The training samples ``idx`` and the pool samples ``worst`` (``None``: none)."""
+        pool = None if self.pool is None or len(worst) == 0 else _subset(self.pool, jnp.asarray(worst))
+        return _subset(self.problem, jnp.asarray(idx)), pool
 
 
 def prepare(
     controller, plant: Vehicle, ic: InitialConditions, settings: TuneSettings, pool: InitialConditions | None = None
 ) -> Prepared:
-    """The limits from the start's peaks on ``ic`` and ``pool``, the caps, and the problems."""
+    """The limits from the start's peaks on ``ic`` and ``pool`` (each set its own), the caps
+    (the thrust cap: the start's true peak over both), and the problems."""
     free = controller_gains(controller)
     if settings.max_thrust is not None:
         check_thrust_cap(settings.max_thrust, float(controller.vehicle.mass), float(controller.vehicle.gravity))
-    chunk = min(settings.batch, len(ic)) + (settings.pool_slots if pool is not None else 0)
-    both = _join(ic, pool)
-    problem = training_problem(controller, plant, both, settings, free)
-    short = None if pool is None else training_problem(controller, plant, pool, settings, free, settings.pool_steps)
     theta_free = free.encode(controller)
-    costs0 = _concat(
-        all_costs(problem, theta_free, chunk, np.arange(len(ic))),
-        None if short is None else all_costs(short, theta_free, chunk),
+    problem = training_problem(controller, plant, ic, settings, free)
+    short = None if pool is None else training_problem(controller, plant, pool, settings, free, pool=True)
+    free_prep = Prepared(free, problem, None, short, None, theta_free, None, settings, np.zeros(0, int))  # type: ignore[arg-type]
+    costs0, pool0 = free_prep.costs(theta_free)
+    thrust = (
+        jnp.max(costs0["thrust_max"])
+        if pool0 is None
+        else jnp.maximum(jnp.max(costs0["thrust_max"]), jnp.max(pool0["thrust_max"]))
     )
-    limits = reference_limits(costs0, settings, len(ic))
+    limits = reference_limits(costs0, settings, thrust)
+    pool_limits = None if pool0 is None else reference_limits(pool0, settings, thrust)
     caps = level_caps(controller, limits, settings)
     gains = controller_gains(controller, caps=caps)
-    problem = training_problem(controller, plant, both, settings, gains)
-    short = None if pool is None else training_problem(controller, plant, pool, settings, gains, settings.pool_steps)
+    problem = training_problem(controller, plant, ic, settings, gains)
+    short = None if pool is None else training_problem(controller, plant, pool, settings, gains, pool=True)
     prepared = Prepared(
-        gains, problem, short, gains.encode(controller), limits, caps, len(ic), chunk, settings, np.zeros(0, int)
+        gains, problem, limits, short, pool_limits, gains.encode(controller), caps, settings, np.zeros(0, int)
     )
-    return dataclasses.replace(prepared, worst=prepared._worst_of(costs0))
-
-
-def _rank(loss: float, margins: dict) -> tuple:
-    """Order of iterates: feasible ones first (by loss), then by their worst margin."""
-    worst = min(margins.values())
-    return (0, loss) if worst >= 0 else (1, -worst)
+    return dataclasses.replace(prepared, worst=prepared._worst_of(pool0))
 
 
 @eqx.filter_jit
-def _value_and_grad(problem, theta, limits, objective, cvar, n_objective=None):
+def _value_and_grad(problem, pool, theta, limits, pool_limits, objective, cvar):
     def loss(t):
-        return penalised_loss(problem.costs(t), limits, objective, cvar, n_objective)
+        pool_costs = None if pool is None else pool.costs(t)
+        return penalised_loss(problem.costs(t), limits, objective, cvar, pool_costs, pool_limits)
 
     return jax.value_and_grad(loss, has_aux=True)(theta)
 
@@ -395,27 +425,28 @@ def tune(
     """
     t_start = time.perf_counter()
     prep = prepare(controller, plant, ic, settings, pool)
-    gains, problem, limits = prep.gains, prep.problem, prep.limits
+    gains, limits = prep.gains, prep.limits
     schedule = optax.cosine_decay_schedule(settings.learning_rate, settings.steps, alpha=0.1)
     opt = optax.chain(optax.clip_by_global_norm(CLIP), optax.adam(schedule))
     theta = jnp.asarray(prep.theta0)
     state = opt.init(theta)
     draws = minibatches(len(ic), settings.batch, settings.steps, settings.seed)
-    n_obj = draws.shape[1]
     history: list = []
     loss0, margins0, worst = prep.evaluate(prep.theta0)
     best = (_rank(loss0, margins0), np.asarray(prep.theta0), margins0)
     best_margins = dict(margins0)
     grad_s = forward_s = math.nan
     for step in range(settings.steps):
-        sub = _subset(problem, jnp.asarray(np.concatenate([draws[step], worst])))
+        sub, pool_sub = prep.minibatch(draws[step], worst)
         t0 = time.perf_counter()
-        (loss, aux), grad = _value_and_grad(sub, theta, limits, settings.objective, settings.cvar, n_obj)
+        (loss, aux), grad = _value_and_grad(
+            sub, pool_sub, theta, limits, prep.pool_limits, settings.objective, settings.cvar
+        )
         grad = jax.block_until_ready(grad)
         if step == 1:  # compiled by now: time one gradient and one forward pass of a minibatch
             grad_s = time.perf_counter() - t0
             t1 = time.perf_counter()
-            jax.block_until_ready(_costs(sub, theta))
+            jax.block_until_ready([_costs(p, theta) for p in (sub, pool_sub) if p is not None])
             forward_s = time.perf_counter() - t1
         updates, state = opt.update(jnp.nan_to_num(grad), state, theta)
         theta = optax.apply_updates(theta, updates)

@@ -37,7 +37,16 @@ from vtolpc.tuning.objectives import OBJECTIVES, Costs, soft_peaks
 from vtolpc.tuning.parametrisation import ControllerGains
 from vtolpc.validation import check_choice
 
-__all__ = ["TuningProblem", "Limits", "penalised_loss", "margins_of", "PENALISED", "PENALTY_WEIGHT", "BACKOFF"]
+__all__ = [
+    "TuningProblem",
+    "Limits",
+    "penalised_loss",
+    "penalty",
+    "margins_of",
+    "PENALISED",
+    "PENALTY_WEIGHT",
+    "BACKOFF",
+]
 
 PENALTY_WEIGHT = 1000.0
 """Weight of a squared relative violation of a limit, against an objective normalised to 1."""
@@ -125,24 +134,43 @@ def margins_of(costs: dict, limits: Limits) -> dict:
     return out
 
 
-def penalised_loss(costs: dict, limits: Limits, objective: str, cvar: float = 0.0, n_objective: int | None = None):
-    """``(loss, aux)`` of the per-sample ``costs`` (:meth:`TuningProblem.costs`): the aggregated
-    objective of the first ``n_objective`` samples (all by default), divided by
-    ``limits.objective_scale``, plus :data:`PENALTY_WEIGHT` times the mean over every sample of the
-    squared relative excess of each :data:`PENALISED` soft peak over ``1 - BACKOFF`` times its limit
-    (the samples past ``n_objective`` are there for the limits only: see
-    :func:`~vtolpc.tuning.optimise.tune`).
-
-    ``aux`` holds the objective, the penalty and each limit's margin (:func:`margins_of`).
-    """
-    objective_value = _aggregate(costs[objective][:n_objective], cvar) / limits.objective_scale
+def penalty(costs: dict, limits: Limits):
+    """:data:`PENALTY_WEIGHT` times the mean over the samples of ``costs`` of the squared relative
+    excess of each :data:`PENALISED` soft peak over ``1 - BACKOFF`` times its limit."""
     peaks = soft_peaks(costs)
-    penalty = jnp.zeros(())
+    total = jnp.zeros(())
     for name in PENALISED:
         limit = getattr(limits, name)
         excess = jax.nn.relu(peaks[name] - (1.0 - BACKOFF) * limit) / jnp.maximum(limit, 1e-3)
-        penalty = penalty + PENALTY_WEIGHT * jnp.mean(excess**2)
-    return objective_value + penalty, dict(objective=objective_value, penalty=penalty, **margins_of(costs, limits))
+        total = total + PENALTY_WEIGHT * jnp.mean(excess**2)
+    return total
+
+
+def penalised_loss(
+    costs: dict,
+    limits: Limits,
+    objective: str,
+    cvar: float = 0.0,
+    pool_costs: dict | None = None,
+    pool_limits: Limits | None = None,
+):
+    """``(loss, aux)`` of the per-sample ``costs`` (:meth:`TuningProblem.costs`): the aggregated
+    objective divided by ``limits.objective_scale``, plus the :func:`penalty` of ``costs`` under
+    ``limits`` and, given a pool, of ``pool_costs`` (short runs, for the limits only; see
+    :func:`~vtolpc.tuning.optimise.tune`) under ``pool_limits``.
+
+    ``aux`` holds the objective, the penalty and each limit's margin (:func:`margins_of`, the
+    smaller of the two sets').
+    """
+    objective_value = _aggregate(costs[objective], cvar) / limits.objective_scale
+    total = penalty(costs, limits)
+    margins = margins_of(costs, limits)
+    if pool_costs is not None and pool_limits is not None:
+        total = total + penalty(pool_costs, pool_limits)
+        margins = {
+            k: jnp.minimum(v, w) for (k, v), w in zip(margins.items(), margins_of(pool_costs, pool_limits).values())
+        }
+    return objective_value + total, dict(objective=objective_value, penalty=total, **margins)
 
 
 def check_objective(objective: str, cvar: float) -> None:
