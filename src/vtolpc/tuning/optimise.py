@@ -183,8 +183,9 @@ class TuneResult:
     margins : each constraint's margin on all training and pool samples at the result (limit
         minus peak, in N, N m, deg; negative: violated), ``feasible`` whether all are >= 0.
     best_margins : the largest margin of each constraint over the evaluated iterates.
-    limits : the limits (N, N m, deg) and ``caps`` (the tilt cap of ``Td``, deg, or ``None``);
-        ``theta0`` is the start projected into the caps (:attr:`start_gains` its gains).
+    limits : the limits (N, N m, deg) of the training runs, the pool's (``pool_torque``,
+        ``pool_tilt``) and the tilt cap of ``Td`` (deg, or ``None``); ``theta0`` is the start
+        projected into the caps (:attr:`start_gains` its gains).
     wall_s : seconds of the whole run; ``grad_s`` and ``forward_s`` one gradient and one forward
         evaluation of a minibatch (after compilation).
     """
@@ -479,6 +480,14 @@ def tune(
             "torque": float(limits.torque),
             "tilt": float(tilt_from_soft(limits.tilt)),
             "tilt_of_Td_cap": prep.caps.max_tilt_deg,
+            **(
+                {}
+                if prep.pool_limits is None
+                else {
+                    "pool_torque": float(prep.pool_limits.torque),
+                    "pool_tilt": float(tilt_from_soft(prep.pool_limits.tilt)),
+                }
+            ),
         },
         start_gains=gains.table(prep.theta0),
     )
