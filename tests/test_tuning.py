@@ -4,8 +4,8 @@ bad input fails clearly.
 
 One tiny problem (2 training samples, 1 s at dt = 0.02, and a pool of 3, 0.4 s at 0.01; the
 levels capped by the start's peak thrust) is shared by the module: its gradient is compiled once
-(``eqx.filter_jit`` caches on the shapes; about 30 s of CPU, the price of reverse mode through
-eq. (6)'s nested JVPs), and ``tune`` reuses it, so the three tests that need it are marked slow and run together. The
+(``eqx.filter_jit`` caches on the shapes; one to two minutes of CPU for its two scans, training
+and pool, the price of reverse mode through eq. (6)'s nested JVPs), and ``tune`` reuses it, so the three tests that need it are marked slow and run together. The
 caps themselves are tested without simulation in ``test_tuning_caps.py``.
 """
 
@@ -103,7 +103,7 @@ def test_tuned_scenario_file_round_trips_through_the_constructors():
 
 
 # ----------------------------------------------------------------------------- gradient and descent
-@pytest.mark.slow  # shares one compiled gradient (~30 s of CPU to compile) with the two tests below
+@pytest.mark.slow  # shares one compiled gradient (1-2 min of CPU to compile) with the two tests below
 def test_gradient_matches_central_differences(tiny):
     """Reverse mode through the checkpointed loop against central differences of the same loss
     (each a forward run) on a minibatch of both training samples and the pool's worst one (its
