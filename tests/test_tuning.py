@@ -209,6 +209,8 @@ def test_composition_without_tunable_modules():
         (["--max-thrust", "15"], ["--max-thrust = 15 N", "hover thrust m g = 19.62 N"]),
         (["--pool-samples", "-1"], ["--pool-samples", ">= 0"]),
         (["--pool-horizon", "20"], ["--pool-horizon", "must not exceed --t-final"]),
+        (["--pool-slots", "-1"], ["--pool-slots", ">= 0"]),
+        (["--eval-rate", "300"], ["--eval-dt = 0.001 s", "period of --eval-rate"]),
     ],
 )
 def test_cli_bad_input(tmp_path, extra, words):

@@ -40,9 +40,13 @@ _OPTIONS = {
 }
 
 
-def _options(message: str) -> str:
+_EVAL_OPTIONS = {"dt": "--eval-dt", "control_rate": "--eval-rate", "control period": "period of --eval-rate"}
+"""The comparison's (``VerifyConfig``) parameter names as this command's options."""
+
+
+def _options(message: str, names: dict[str, str] = _OPTIONS) -> str:
     """A library message with its parameter names spelled as this command's options."""
-    return re.sub(r"\b(" + "|".join(_OPTIONS) + r")\b", lambda m: _OPTIONS[m.group(1)], message)
+    return re.sub(r"\b(" + "|".join(names) + r")\b", lambda m: names[m.group(1)], message)
 
 
 def _margin_text(margins: dict) -> str:
@@ -187,6 +191,11 @@ def tune_command(
         raise CLIError(f"--pool-samples must be an integer >= 0 (0: no pool), got {pool_samples}.")
     if batch > samples:
         raise CLIError(f"--batch {batch} must not exceed --samples {samples}.")
+    try:  # the comparison's settings first: the pool flies at its rate
+        vcfg = VerifyConfig(t_final=sc.t_final, dt=eval_dt, control="digital", control_rate=eval_rate)
+        vcfg.simulation()
+    except ValueError as exc:
+        raise CLIError(_options(str(exc), _EVAL_OPTIONS)) from None
     try:
         settings = TuneSettings(
             objective=objective,
@@ -208,10 +217,8 @@ def tune_command(
         )
         if max_thrust is not None:
             check_thrust_cap(max_thrust, float(nominal.mass), float(nominal.gravity), "max_thrust")
-        vcfg = VerifyConfig(t_final=sc.t_final, dt=eval_dt, control="digital", control_rate=eval_rate)
-        vcfg.simulation()
     except ValueError as exc:
-        raise CLIError(_options(str(exc)).replace("control_rate", "--eval-rate")) from None
+        raise CLIError(_options(str(exc))) from None
     if not (math.isfinite(eval_dt) and eval_dt > 0):
         raise CLIError(f"--eval-dt must be a finite number of seconds > 0, got {eval_dt:g}.")
     checks.check_out_dir(out, "--out")

@@ -147,7 +147,7 @@ class TuneSettings:
             or self.pool_slots < 0
         ):
             raise ValueError(
-                f"pool_slots must be an integer >= 0 (0: no pool samples in the minibatches), got {self.pool_slots!r}."
+                f"pool_slots must be an integer >= 0 (0: the pool only checks the result), got {self.pool_slots!r}."
             )
         for name in ("max_thrust", "max_torque"):
             if getattr(self, name) is not None:
