@@ -13,12 +13,13 @@ result is no worse than the start on any of them.
 
 * **Peak thrust** (and the tilt of ``Td``) are caps of the parametrisation
   (:mod:`vtolpc.tuning.caps`): they hold on every state, so on samples never seen in training.
-  The default thrust cap is the start's true peak on the training samples; the default tilt cap of
+  The default thrust cap is the start's true peak on the training and pool samples; the default tilt cap of
   ``Td`` is the start's own bound ``arctan(sqrt(2) M_h / (g - M_3))``.
 * **Peak torque and peak tilt** of the vehicle are penalised soft peaks (log-sum-exp). A peak over
   samples is an extreme: 256 training samples do not hold the worst attitudes of 1000 fresh ones;
-  and the peak torque depends on the control rate (the paper's gains peak about 25 N m higher at
-  100 Hz than at 500 Hz), so a limit met in the coarse training loop is not met at the rate flown.
+  and the peak torque depends on the control rate (on paper-case2 the paper's gains' soft peak is
+  473.6 N m in the 100 Hz training loop, their true peak 447.9 N m at 500 Hz on fresh samples), so
+  a limit met in the coarse training loop is not met at the rate flown.
   So the limits are also kept on a *pool* of further initial conditions drawn like the training
   ones, flown for a short horizon ``pool_horizon`` (the peak torque of eq. (6) comes in the first
   second, at the start or during a flip) at the step ``pool_dt`` of the rate the result will fly
