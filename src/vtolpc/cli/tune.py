@@ -34,12 +34,19 @@ _OPTIONS = {
     "samples": "--samples",
     "budget_s": "--budget",
     "control": "--control",
+    "pool_horizon": "--pool-horizon",
+    "pool_slots": "--pool-slots",
+    "pool_dt": "1 / --eval-rate",
 }
 
 
-def _options(message: str) -> str:
+_EVAL_OPTIONS = {"dt": "--eval-dt", "control_rate": "--eval-rate", "control period": "period of --eval-rate"}
+"""The comparison's (``VerifyConfig``) parameter names as this command's options."""
+
+
+def _options(message: str, names: dict[str, str] = _OPTIONS) -> str:
     """A library message with its parameter names spelled as this command's options."""
-    return re.sub(r"\b(" + "|".join(_OPTIONS) + r")\b", lambda m: _OPTIONS[m.group(1)], message)
+    return re.sub(r"\b(" + "|".join(names) + r")\b", lambda m: names[m.group(1)], message)
 
 
 def _margin_text(margins: dict) -> str:
@@ -84,7 +91,11 @@ def tune_command(
     ] = 0.0,
     max_thrust: Annotated[
         float | None,
-        typer.Option("--max-thrust", help="Peak thrust limit, N. Default: the start's peak.", show_default=False),
+        typer.Option(
+            "--max-thrust",
+            help="Peak thrust limit, N: a cap of eq. (9)'s saturation levels, met on every state. Default: the start's peak.",
+            show_default=False,
+        ),
     ] = None,
     max_torque: Annotated[
         float | None,
@@ -94,10 +105,29 @@ def tune_command(
         float | None,
         typer.Option(
             "--max-tilt",
-            help="Peak tilt limit, deg, every sample. Default: each sample's peak under the start.",
+            help="Peak tilt limit, deg (largest over the samples; below 90 it also caps the tilt of Td). "
+            "Default: the start's largest peak, and the start's bound on the tilt of Td.",
             show_default=False,
         ),
     ] = None,
+    pool_samples: Annotated[
+        int,
+        typer.Option(
+            "--pool-samples",
+            help="Further initial conditions (verify's sampling, seed SEED + 2) on which the peak torque and tilt "
+            "limits are also checked, over --pool-horizon; 0: none.",
+        ),
+    ] = 1024,
+    pool_horizon: Annotated[
+        float,
+        typer.Option(
+            "--pool-horizon",
+            help="Horizon of the pool runs, s (the peak torque comes early); they fly at the comparison's rate --eval-rate.",
+        ),
+    ] = 1.0,
+    pool_slots: Annotated[
+        int, typer.Option("--pool-slots", help="Pool samples nearest their limits in each gradient step.")
+    ] = 4,
     baseline: Annotated[
         bool, typer.Option("--baseline/--no-baseline", help="Run CMA-ES for the same wall time.")
     ] = True,
@@ -115,7 +145,7 @@ def tune_command(
 ):
     """Tune a controller's gains by gradient descent through the simulator, every iterate inside the paper's class conditions.
 
-    Minimises a smooth surrogate (ITAE for settling time, ISE or effort) over training initial conditions drawn as verify draws them, with penalties keeping the peak thrust, torque and tilt within limits (default: the starting gains' own peaks). Gains are parametrised so that every iterate is a valid module (positive gains, M3 < g, distinct a_i) and are validated by the modules' constructors. Then CMA-ES gets the same wall time, and all three (start, tuned, CMA-ES) fly FRESH samples with the verify machinery. Writes DIR/tuned.toml (fly it with `vtolpc simulate --config DIR/tuned.toml`), the convergence curve and the comparison table.
+    Minimises a smooth surrogate (ITAE for settling time, ISE or effort) over training initial conditions drawn as verify draws them, keeping the peak thrust, torque and tilt within limits (default: the starting gains' own peaks): the thrust limit, and the start's bound on the tilt of Td, are caps of the saturation levels that hold on every state; the torque and tilt limits are penalised on the training samples and on a pool of short runs. Gains are parametrised so that every iterate is a valid module (positive gains, M3 < g, distinct a_i) and are validated by the modules' constructors. Then CMA-ES gets the same wall time, and all three (start, tuned, CMA-ES) fly FRESH samples with the verify machinery. Writes DIR/tuned.toml (fly it with `vtolpc simulate --config DIR/tuned.toml`), the convergence curve and the comparison table.
     """
     import math
 
@@ -126,6 +156,7 @@ def tune_command(
     from vtolpc.control.registry import UnknownController, controller_spec
     from vtolpc.plots.tuning import plot_convergence
     from vtolpc.tuning.baseline import cma_es
+    from vtolpc.tuning.caps import check_thrust_cap
     from vtolpc.tuning.evaluate import COMPARISON_COLUMNS, compare_fresh, write_comparison
     from vtolpc.tuning.optimise import TuneSettings, tune
     from vtolpc.tuning.parametrisation import NoTunableGains, controller_gains
@@ -156,8 +187,15 @@ def tune_command(
     for name, val in (("--samples", samples), ("--eval-samples", eval_samples)):
         if val < 1:
             raise CLIError(f"{name} must be a positive integer (a budget of at least 1), got {val}.")
+    if pool_samples < 0:
+        raise CLIError(f"--pool-samples must be an integer >= 0 (0: no pool), got {pool_samples}.")
     if batch > samples:
         raise CLIError(f"--batch {batch} must not exceed --samples {samples}.")
+    try:  # the comparison's settings first: the pool flies at its rate
+        vcfg = VerifyConfig(t_final=sc.t_final, dt=eval_dt, control="digital", control_rate=eval_rate)
+        vcfg.simulation()
+    except ValueError as exc:
+        raise CLIError(_options(str(exc), _EVAL_OPTIONS)) from None
     try:
         settings = TuneSettings(
             objective=objective,
@@ -173,11 +211,14 @@ def tune_command(
             max_thrust=max_thrust,
             max_torque=max_torque,
             max_tilt_deg=max_tilt,
+            pool_horizon=pool_horizon,
+            pool_slots=pool_slots if pool_samples > 0 else 0,
+            pool_dt=1.0 / eval_rate if math.isfinite(eval_rate) and eval_rate > 0 else None,
         )
-        vcfg = VerifyConfig(t_final=sc.t_final, dt=eval_dt, control="digital", control_rate=eval_rate)
-        vcfg.simulation()
+        if max_thrust is not None:
+            check_thrust_cap(max_thrust, float(nominal.mass), float(nominal.gravity), "max_thrust")
     except ValueError as exc:
-        raise CLIError(_options(str(exc)).replace("control_rate", "--eval-rate")) from None
+        raise CLIError(_options(str(exc))) from None
     if not (math.isfinite(eval_dt) and eval_dt > 0):
         raise CLIError(f"--eval-dt must be a finite number of seconds > 0, got {eval_dt:g}.")
     checks.check_out_dir(out, "--out")
@@ -186,6 +227,9 @@ def tune_command(
     x0 = np.asarray(sc.initial.x, float)
     train = sample_initial_conditions(samples, x0, seed=settings.seed)
     fresh = sample_initial_conditions(eval_samples, x0, seed=(settings.seed + 1) % 2**32)
+    pool = None
+    if pool_samples > 0:  # the special attitudes are already among the training samples
+        pool = sample_initial_conditions(pool_samples, x0, seed=(settings.seed + 2) % 2**32, special=False)
 
     with progress_bar(f"tune {controller} on {sc.name}", steps, quiet=quiet) as bar:
 
@@ -193,13 +237,13 @@ def tune_command(
             margins = ", ".join(f"{k} {row[k]:+.3g}" for k in ("thrust", "torque", "tilt") if k in row)
             bar.begin(f"loss {row['loss']:.4g} (objective {row['objective']:.4g}); margins {margins}")
 
-        result = tune(start, sc.vehicle, train, settings, progress=shown)
+        result = tune(start, sc.vehicle, train, settings, pool=pool, progress=shown)
     runs = {controller: start, "tuned": result.controller}
     base = None
     if baseline:
         with progress_bar(f"CMA-ES for {result.wall_s:.0f} s", 1, quiet=quiet) as bar:
             bar.begin("same loss, same minibatches")
-            base = cma_es(start, sc.vehicle, train, settings, result.wall_s, seed=settings.seed)
+            base = cma_es(start, sc.vehicle, train, settings, result.wall_s, pool=pool, seed=settings.seed)
         runs["cma-es"] = base.controller
     with progress_bar("verify on fresh samples", eval_samples * len(runs), quiet=quiet) as bar:
         rows = compare_fresh(
@@ -232,6 +276,9 @@ def tune_command(
                     "tuned": result.gains,
                     "cma_es": None if base is None else base.gains,
                     "cma_es_evaluations": None if base is None else base.evaluations,
+                    "start_in_caps": result.start_gains,
+                    "limits": result.limits,
+                    "pool_samples": pool_samples,
                     "margins": result.margins,
                     "best_margins": result.best_margins,
                     "feasible": result.feasible,
@@ -262,7 +309,9 @@ def tune_command(
     print_table(table, 160)
     typer.echo(
         f"tuning: {steps} Adam steps in {result.wall_s:.1f} s; one gradient = {result.grad_s / result.forward_s:.1f} "
-        f"forward passes ({result.grad_s:.3g} s vs {result.forward_s:.3g} s, {min(batch, samples)} samples)"
+        f"forward passes ({result.grad_s:.3g} s vs {result.forward_s:.3g} s: {min(batch, samples)} training runs of "
+        f"{settings.n_steps} steps"
+        + (f" and {pool_slots} pool runs of {settings.pool_steps})" if pool is not None else ")")
     )
     for p in files:
         typer.echo(f"wrote {p}")
