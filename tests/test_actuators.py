@@ -10,6 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import vtolpc as v
+from vtolpc.model.actuators import ThrustTorqueLimits
 
 C, D, RMIN, RMAX = 50.0, 0.25, 0.0, 0.2
 MIXER = v.QuadrotorMixer(c=C, d=D, rotor_min=RMIN, rotor_max=RMAX)
@@ -97,3 +98,42 @@ def test_yaw_is_dropped_before_roll_pitch():
 def test_bad_mixer_parameters(kwargs, field):
     with pytest.raises(ValueError, match=field):
         v.QuadrotorMixer(**kwargs)
+
+
+# ----------------------------------------------------------------------------- the thrust and torque range
+BOX = ThrustTorqueLimits(40.0, [2.0, 3.0, 0.5])
+_normal = dict(allow_subnormal=False)  # XLA on CPU flushes subnormals to zero
+box_wrenches = st.tuples(
+    st.floats(-20.0, 120.0, **_normal), st.floats(-10.0, 10.0, **_normal), st.floats(-10.0, 10.0, **_normal), st.floats(-1.0, 1.0, **_normal)
+)
+
+
+@given(box_wrenches)
+def test_thrust_torque_range_clips_to_the_box_and_keeps_what_fits(w):
+    """The achievable input lies in the box, equals the command where it fits, and is a projection
+    (achieving it again changes nothing): each component is the nearest value of its interval."""
+    u, tau = float(w[0]), np.array(w[1:])
+    ua, ta = (np.asarray(a) for a in BOX.achievable(jnp.asarray(u), jnp.asarray(tau)))
+    bound = np.array([2.0, 3.0, 0.5])
+    assert 0.0 <= ua <= 40.0 and np.all(np.abs(ta) <= bound)
+    assert ua == min(max(u, 0.0), 40.0)
+    np.testing.assert_array_equal(ta, np.where(np.abs(tau) <= bound, tau, np.sign(tau) * bound))
+    again = BOX.achievable(jnp.asarray(ua), jnp.asarray(ta))
+    assert float(again[0]) == ua and np.array_equal(np.asarray(again[1]), ta)
+
+
+def test_range_for_a_vehicle_is_the_px4_baselines_actuator_model():
+    """``u_max = m g / MPC_THR_HOVER`` (the PX4 cascade's T_max) and ``tau_max = J_ii torque_authority``."""
+    veh = v.Vehicle.paper()
+    box = ThrustTorqueLimits.for_vehicle(veh)
+    px4 = v.PX4Cascade(veh)
+    assert float(box.thrust_max) == pytest.approx(float(px4.thrust_max), rel=1e-15)
+    np.testing.assert_allclose(np.asarray(box.torque_max), px4.torque_authority * np.diag(np.asarray(veh.inertia)))
+
+
+@pytest.mark.parametrize(
+    "args, field", [((0.0, 1.0), "thrust_max"), ((np.inf, 1.0), "thrust_max"), ((1.0, [1.0, -1.0, 1.0]), "torque_max")]
+)
+def test_bad_range_parameters(args, field):
+    with pytest.raises(ValueError, match=field):
+        ThrustTorqueLimits(*args)

@@ -25,7 +25,14 @@ from typer.testing import CliRunner
 
 import vtolpc as v
 from _support import central_diff, central_diff_tolerance
-from vtolpc.analysis.comparison import METRIC_COLUMNS, build_comparison_controller, compare, comparison_metrics
+from vtolpc.analysis.comparison import (
+    METRIC_COLUMNS,
+    actuator_range,
+    build_comparison_controller,
+    compare,
+    comparison_metrics,
+    scenario_simulation_kwargs,
+)
 from vtolpc.cli.compare import compare_command, controllers_command
 from vtolpc.control.baselines import LeeGeometricController, PX4Cascade, _quat
 from vtolpc.control.registry import CONTROLLERS, UnknownController
@@ -107,8 +114,9 @@ def test_compare_table_equals_metrics_of_the_same_runs(comparison):
         assert row["status"] == "ok"
         sc = v.get_scenario(row["scenario"])
         ctl = build_comparison_controller(row["controller"], sc)
-        traj = v.simulate(ctl, sc.initial, plant=sc.vehicle, t_final=T_SHORT, dt=DT)
-        mine = comparison_metrics(traj)
+        assert row["actuators"] == "limited"  # by default through the scenario's actuator range
+        traj = v.simulate(ctl, sc.initial, t_final=T_SHORT, dt=DT, **scenario_simulation_kwargs(sc, limits=True))
+        mine = comparison_metrics(traj, actuator_range(sc))
         for key, _ in METRIC_COLUMNS:
             assert _parse(row[key]) == mine[key], (row["controller"], row["scenario"], key)  # exactly equal
         ref = _independent_metrics(traj, sc)
@@ -205,6 +213,32 @@ def test_cli_compare_writes_table_and_prints_it(tmp_path, comparison):
     assert rows[0] == fixture_row
     assert "px4" in res.output and f"wrote {out / 'table.csv'}" in res.output
     assert not (out / "setpoint-step.png").exists()
+
+
+# ----------------------------------------------------------------------------- actuator limits
+def test_lee_on_case2_commands_negative_thrust_flagged_and_limits_keep_it_from_the_plant(tmp_path):
+    """Lee's law asks for a negative thrust while upside down (paper case 2). Flown unlimited, the
+    run applies it and the table flags it; flown through the limits (the default), the plant only
+    receives ``0 <= u <= 2 m g`` and ``|tau_i| <= 150 J_ii`` while the commands are still flagged."""
+    sc = v.get_scenario("paper-case2")
+    m, g, J = float(sc.vehicle.mass), float(sc.vehicle.gravity), np.diag(np.asarray(sc.vehicle.inertia))
+    runs = {}
+    for limits in (False, True):
+        res = compare(["lee-geometric"], [sc], t_final=1.0, dt=0.01, limits=limits, out_dir=tmp_path / str(limits))
+        (row,) = res.rows
+        runs[limits] = res.trajectories[("lee-geometric", "paper-case2")]
+        assert row["actuators"] == ("limited" if limits else "unlimited")
+        assert row["min_thrust_command_N"] < 0 and row["outside_range_pct"] > 0
+        note = (tmp_path / str(limits) / "table.md").read_text()
+        assert "lee-geometric on paper-case2: commands outside the actuator range" in note
+        assert ("not flyable" in note) != limits
+    free, held = runs[False], runs[True]
+    assert free.u.min() < 0  # unlimited: the negative thrust reached the plant
+    assert held.u.min() >= 0.0 and held.u.max() <= 2.0 * m * g * (1 + 1e-15)
+    assert np.all(np.abs(held.tau) <= 150.0 * J * (1 + 1e-15))
+    cmd = held.diagnostics["thrust_command"]
+    np.testing.assert_array_equal(held.u, np.clip(cmd, 0.0, 2.0 * m * g))  # what is applied is the clipped command
+    assert cmd.min() < 0
 
 
 # ----------------------------------------------------------------------------- baselines

@@ -9,6 +9,12 @@ complete controllers from outside the architecture (:mod:`vtolpc.control.baselin
 :func:`compare` flies every controller on every scenario with :func:`vtolpc.simulate` and
 returns one row of :func:`comparison_metrics` per run; :func:`write_comparison` writes
 ``table.md``, ``table.csv`` and one overlay figure per scenario.
+
+A fair comparison: every controller flies through the same actuator range,
+:func:`actuator_range` (the scenario's mixer with its rotor limits, or the thrust in ``[0, u_max]``
+and each torque within its bound, :class:`~vtolpc.model.actuators.ThrustTorqueLimits`), and every
+command outside that range is flagged (``outside_range_pct`` and a note). ``limits=False`` flies
+the commands as they are, labelled ``unlimited`` in the table (``vtolpc compare --unlimited``).
 """
 
 from __future__ import annotations
@@ -31,6 +37,7 @@ from vtolpc.control import (
     controller_spec,
 )
 from vtolpc.control.registry import ReferenceNotSupported
+from vtolpc.model.actuators import ThrustTorqueLimits
 from vtolpc.scenarios import Scenario, get_scenario
 from vtolpc.sim.simulate import SimulationDiverged, simulate
 from vtolpc.sim.trajectory import Trajectory
@@ -40,6 +47,8 @@ __all__ = [
     "build_comparison_controller",
     "comparison_metrics",
     "scenario_simulation_kwargs",
+    "actuator_range",
+    "command_range",
     "compare",
     "ComparisonResult",
     "write_comparison",
@@ -72,6 +81,10 @@ METRIC_COLUMNS = (
     ("rms_error_m", "RMS |x-x*| after m"),
     ("max_error_m", "max |x-x*| after m"),
     ("converged", "converged"),
+    ("min_thrust_command_N", "min u cmd N"),
+    ("max_thrust_command_N", "max u cmd N"),
+    ("max_torque_command_Nm", "max |tau_i| cmd N m"),
+    ("outside_range_pct", "cmd outside range %"),
 )
 """``(key, header)`` of the per-run metrics, in table order."""
 
@@ -79,7 +92,41 @@ CONVERGED_POSITION = 0.01  # m
 CONVERGED_ATTITUDE = 1.0  # deg
 
 
-def comparison_metrics(traj: Trajectory) -> dict:
+def command_range(traj: Trajectory, actuator) -> dict:
+    """What the controller commanded against the actuator range ``actuator``.
+
+    The commands are ``diagnostics['thrust_command'], ['torque_command']`` of a run flown through
+    an actuator, else ``traj.u, traj.tau`` (applied as commanded). A command is outside the range
+    where it differs from ``actuator.achievable(u, tau)`` (beyond rounding, ``1e-9`` of the
+    command's scale): a negative or too large thrust, a torque beyond its bound, or for a mixer a
+    wrench its rotors cannot produce.
+
+    Returns
+    -------
+    dict
+        ``min_thrust_command_N``, ``max_thrust_command_N``, ``max_torque_command_Nm`` (the largest
+        ``|tau_i|``) and ``outside_range_pct``, the percentage of samples outside the range
+        (``None`` without an ``actuator``).
+    """
+    u = np.asarray(traj.diagnostics.get("thrust_command", traj.u), dtype=float)
+    tau = np.asarray(traj.diagnostics.get("torque_command", traj.tau), dtype=float)
+    out = {
+        "min_thrust_command_N": float(np.min(u)),
+        "max_thrust_command_N": float(np.max(u)),
+        "max_torque_command_Nm": float(np.max(np.abs(tau))),
+        "outside_range_pct": None,
+    }
+    if actuator is not None:
+        import jax
+
+        ua, taua = (np.asarray(a) for a in jax.vmap(actuator.achievable)(u, tau))
+        scale = 1e-9 * (1.0 + np.abs(u) + np.max(np.abs(tau), axis=1))
+        outside = (np.abs(ua - u) > scale) | np.any(np.abs(taua - tau) > scale[:, None], axis=1)
+        out["outside_range_pct"] = 100.0 * float(np.mean(outside))
+    return out
+
+
+def comparison_metrics(traj: Trajectory, actuator=None) -> dict:
     """The numbers of one run (:data:`METRIC_COLUMNS`).
 
     * ``t_5cm_s``, ``t_1cm_s``: time after which ``|x - x*|`` stays within 5 cm / 1 cm
@@ -98,7 +145,10 @@ def comparison_metrics(traj: Trajectory) -> dict:
     * ``rms_error_m``, ``max_error_m``: RMS and maximum of ``|x - x*|`` after the transient, from
       ``t_5cm_s`` on (``None`` if it never stays within 5 cm): for a tracking run, the tracking
       error once the vehicle is on the reference;
-    * ``converged``: final errors within 1 cm and 1 deg.
+    * ``converged``: final errors within 1 cm and 1 deg;
+    * the commands against the actuator range ``actuator`` (:func:`command_range`; the
+      ``outside_range_pct`` is ``None`` without one). ``peak_thrust_N`` and the other input
+      metrics are of the applied input.
 
     A tracking run (``diagnostics['x_ref']``) measures every error against the reference:
     ``x* = x*(t)`` and the attitude error of eq. (8) (:meth:`Trajectory.attitude_error_deg`).
@@ -136,6 +186,7 @@ def comparison_metrics(traj: Trajectory) -> dict:
         "rms_error_m": None if after is None else float(np.sqrt(np.mean(after**2))),
         "max_error_m": None if after is None else float(np.max(after)),
         "converged": bool(final_err <= CONVERGED_POSITION and final_att <= CONVERGED_ATTITUDE),
+        **command_range(traj, actuator),
     }
 
 
@@ -199,6 +250,7 @@ def compare(
     out_dir=None,
     progress: Callable[[str], None] | None = None,
     seed: int = 0,
+    limits: bool = True,
 ) -> ComparisonResult:
     """Fly every controller on every scenario and tabulate :func:`comparison_metrics`.
 
@@ -218,11 +270,17 @@ def compare(
     seed : int
         Seed of a perturbed scenario's random streams (disturbances, noise): every controller
         sees the same realisation.
+    limits : bool
+        Fly every controller through the scenario's :func:`actuator_range` (default), so that no
+        command outside it reaches the plant; ``False`` applies the commands as they are (the
+        scenario's own mixer, if it has one, still applies). Either way the commands outside the
+        range are flagged (``outside_range_pct``).
 
     Returns
     -------
     ComparisonResult
-        ``rows``: per run ``controller``, ``kind``, ``scenario``, ``status`` (``"ok"`` or
+        ``rows``: per run ``controller``, ``kind``, ``scenario``, ``actuators`` (``"limited"``:
+        through the range, ``"unlimited"``: as commanded), ``status`` (``"ok"`` or
         ``"diverged: ..."``) and the metrics (``None`` after a divergence, ``converged`` False).
     """
     ctls = _as_controllers(controllers)
@@ -230,8 +288,16 @@ def compare(
     seed = check_seed(seed)
     rows, runs = [], {}
     for sc in scs:
+        kwargs = scenario_simulation_kwargs(sc, seed, limits=limits)
+        bounded = kwargs.get("actuator") is not None and kwargs["actuator"].limited
+        span = describe_range(actuator_range(sc))
         for name, factory in ctls.items():
-            row = {"controller": name, "scenario": sc.name}
+            row = {
+                "controller": name,
+                "scenario": sc.name,
+                "actuators": "limited" if bounded else "unlimited",
+                "actuator_range": span,
+            }
             try:
                 ctl = factory(sc)
             except ReferenceNotSupported as exc:
@@ -255,7 +321,7 @@ def compare(
                     control=control,  # type: ignore[arg-type]
                     control_rate=control_rate,
                     meta=meta,
-                    **scenario_simulation_kwargs(sc, seed),
+                    **kwargs,
                 )
             except SimulationDiverged as exc:
                 run = exc
@@ -265,7 +331,7 @@ def compare(
                 _not_flown(row, row["kind"], "diverged: " + " ".join(str(run).split()))
             else:
                 row["status"] = "ok"
-                row.update(comparison_metrics(run))
+                row.update(comparison_metrics(run, actuator_range(sc)))
             rows.append(row)
     result = ComparisonResult(rows, runs)
     if out_dir is not None:
@@ -280,15 +346,38 @@ def _not_flown(row: dict, kind: str, status: str) -> dict:
     return row
 
 
-def scenario_simulation_kwargs(sc: Scenario, seed: int = 0) -> dict:
+def actuator_range(sc: Scenario):
+    """The actuator range of ``sc``'s vehicle: its mixer when that has rotor limits, otherwise
+    :meth:`ThrustTorqueLimits.for_vehicle <vtolpc.model.actuators.ThrustTorqueLimits.for_vehicle>`
+    of its plant (thrust in ``[0, 2 m g]``, ``|tau_i| <= 150 rad/s^2 J_ii``)."""
+    mixer = getattr(sc, "actuator", None)
+    if mixer is not None and mixer.limited:
+        return mixer
+    return ThrustTorqueLimits.for_vehicle(sc.vehicle)
+
+
+def describe_range(actuator) -> str:
+    """One line naming an actuator range (:func:`actuator_range`)."""
+    if isinstance(actuator, ThrustTorqueLimits):
+        bounds = ", ".join(f"{b:.4g}" for b in np.asarray(actuator.torque_max))
+        return f"u in [0, {float(actuator.thrust_max):.4g}] N, |tau_i| <= ({bounds}) N m"
+    lo, hi = float(actuator.rotor_min), float(actuator.rotor_max)
+    return f"quadrotor mixer, rotor torques in [{lo:.4g}, {hi:.4g}] N m"
+
+
+def scenario_simulation_kwargs(sc: Scenario, seed: int = 0, *, limits: bool = False) -> dict:
     """The plant (and, for a perturbed scenario, its disturbances, noise and actuators) of ``sc``
-    as keyword arguments of :func:`vtolpc.simulate`."""
-    kwargs = getattr(sc, "simulation_kwargs", None)
-    return {"plant": sc.vehicle} if kwargs is None else kwargs(seed)
+    as keyword arguments of :func:`vtolpc.simulate`; with ``limits``, also the
+    :func:`actuator_range` where the scenario has no actuator of its own."""
+    make = getattr(sc, "simulation_kwargs", None)
+    kwargs = {"plant": sc.vehicle} if make is None else make(seed)
+    if limits and kwargs.get("actuator") is None:
+        kwargs.update(actuator=actuator_range(sc), seed=check_seed(seed))
+    return kwargs
 
 
 # ----------------------------------------------------------------------------- output
-_ID_COLUMNS = ("controller", "kind", "scenario", "status")
+_ID_COLUMNS = ("controller", "kind", "scenario", "actuators", "status")
 
 
 def _fmt(value) -> str:
@@ -331,14 +420,22 @@ def write_comparison(result: ComparisonResult, out_dir) -> list[pathlib.Path]:
         for row in result.rows:
             w.writerow([_csv_value(row.get(k)) for k in keys])
     md_path = out / "table.md"
-    heads = ["controller", "kind", "scenario", *(h for _, h in METRIC_COLUMNS)]
+    heads = ["controller", "kind", "scenario", "actuators", *(h for _, h in METRIC_COLUMNS)]
     lines = ["| " + " | ".join(heads) + " |", "|" + "|".join("---" for _ in heads) + "|"]
     notes = []
     for row in result.rows:
-        cells = [row["controller"], row["kind"], row["scenario"], *(_fmt(row[k]) for k, _ in METRIC_COLUMNS)]
+        cells = [
+            row["controller"],
+            row["kind"],
+            row["scenario"],
+            row.get("actuators", "-"),
+            *(_fmt(row[k]) for k, _ in METRIC_COLUMNS),
+        ]
         lines.append("| " + " | ".join(cells) + " |")
         if row["status"] != "ok":
             notes.append(f"- {row['controller']} on {row['scenario']}: {row['status']}")
+        elif row.get("outside_range_pct"):
+            notes.append(range_note(row))
     text = "\n".join(lines) + "\n"
     if notes:
         text += "\n" + "\n".join(notes) + "\n"
@@ -346,10 +443,23 @@ def write_comparison(result: ComparisonResult, out_dir) -> list[pathlib.Path]:
         "\nt(5 cm), t(1 cm): time after which |x - x*| stays within 5 cm / 1 cm (- : not at the end). "
         "RMS, max |x-x*| after: from t(5 cm) on. A tracking scenario measures against x*(t) and eq. (8)'s Rr. "
         "max fall: how far below both start and target the vehicle went (e3 down). "
+        "u, |tau| are the applied inputs; cmd: the controller's commands, outside range: the share of samples whose "
+        "command the actuators cannot produce (limited: clipped before the plant; unlimited: flown as commanded). "
         f"converged: final |x - x*| <= {CONVERGED_POSITION:g} m and attitude error <= {CONVERGED_ATTITUDE:g} deg.\n"
     )
     md_path.write_text(text)
     return [md_path, csv_path]
+
+
+def range_note(row: dict) -> str:
+    """The table note of a run whose commands left the actuator range."""
+    fate = "clipped to the range" if row.get("actuators") == "limited" else "flown as commanded: not flyable"
+    return (
+        f"- {row['controller']} on {row['scenario']}: commands outside the actuator range in "
+        f"{row['outside_range_pct']:.3g} % of samples (u from {row['min_thrust_command_N']:.4g} to "
+        f"{row['max_thrust_command_N']:.4g} N, |tau_i| up to {row['max_torque_command_Nm']:.4g} N m; range "
+        f"{row.get('actuator_range', '?')}); {fate}"
+    )
 
 
 def comparison_table(rows, title: str = "vtolpc compare"):
@@ -357,8 +467,9 @@ def comparison_table(rows, title: str = "vtolpc compare"):
     from rich.table import Table
 
     table = Table(title=title, title_justify="left")
-    for head in ("controller", "scenario", *(h for _, h in METRIC_COLUMNS)):
-        table.add_column(head, no_wrap=True, justify="left" if head in ("controller", "scenario") else "right")
+    ids = ("controller", "scenario", "actuators")
+    for head in (*ids, *(h for _, h in METRIC_COLUMNS)):
+        table.add_column(head, no_wrap=True, justify="left" if head in ids else "right")
     for row in rows:
-        table.add_row(row["controller"], row["scenario"], *(_fmt(row[k]) for k, _ in METRIC_COLUMNS))
+        table.add_row(row["controller"], row["scenario"], row.get("actuators", "-"), *(_fmt(row[k]) for k, _ in METRIC_COLUMNS))
     return table

@@ -48,11 +48,20 @@ def compare_command(
     control_rate: options.control_rate() = None,
     plots: options.plots("the overlay figures") = True,
     seed: options.seed("a perturbed scenario's disturbances and noise, the same for every controller") = 0,
+    unlimited: Annotated[
+        bool,
+        typer.Option(
+            "--unlimited",
+            help="Apply every command as it is, even outside the actuator range (labelled 'unlimited' in the table). "
+            "Default: every controller flies through the same limits (the scenario's rotor limits, else thrust in "
+            "[0, 2 m g] and |tau_i| <= 150 rad/s^2 J_ii).",
+        ),
+    ] = False,
     quiet: options.Quiet = False,
 ):
     """Fly controllers on scenarios and tabulate settling times, overshoot, tilt, thrust, torque, effort and fall.
 
-    Writes DIR/table.md, DIR/table.csv (one row per controller x scenario) and DIR/<scenario>.png (overlays of |x - x*|, attitude error and thrust), and prints the table.
+    Every controller flies through the same actuator limits and every command outside them is flagged (--unlimited: flown as commanded). Writes DIR/table.md, DIR/table.csv (one row per controller x scenario) and DIR/<scenario>.png (overlays of |x - x*|, attitude error and thrust), and prints the table.
     """
     from vtolpc.analysis.comparison import compare, comparison_table
     from vtolpc.cache import enable_compilation_cache
@@ -83,6 +92,7 @@ def compare_command(
                 out_dir=out,
                 progress=bar.begin,
                 seed=seed,
+                limits=not unlimited,
             )
         if plots:
             from vtolpc.plots.compare import write_comparison_figures
@@ -92,7 +102,8 @@ def compare_command(
         raise CLIError(f"could not write to --out {str(out)!r}: {exc.strerror or exc}", EXIT_FAILED) from None
     for line in fallback_lines([getattr(run, "meta", None) for run in result.trajectories.values()]):
         typer.echo(line, err=True)
-    print_table(comparison_table(result.rows), 240)
+    title = "vtolpc compare (unlimited: commands applied as they are)" if unlimited else "vtolpc compare (actuator limits)"
+    print_table(comparison_table(result.rows, title), 240)
     for p in result.files:
         typer.echo(f"wrote {p}")
 

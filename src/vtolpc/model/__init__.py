@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from vtolpc.model.actuators import (
     QuadrotorMixer,
+    ThrustTorqueLimits,
 )
 from vtolpc.model.disturbances import (
     AbstractDisturbance,
@@ -44,6 +45,7 @@ __all__ = [
     "check_state",
     "Target",
     "QuadrotorMixer",
+    "ThrustTorqueLimits",
     "AbstractDisturbance",
     "RandomDisturbance",
     "ConstantDisturbance",

@@ -22,6 +22,12 @@ The result is mapped back to ``(u, tau)``, which is then achievable. Without lim
 Rotor lag: with ``time_constant = T`` each rotor follows its (clipped) command by
 ``r' = (r_cmd - r) / T``; the rotor torques are then part of the plant state and the plant gets
 ``(u, tau)`` of the actual rotors.
+
+:class:`ThrustTorqueLimits` is the actuator range of a vehicle without a rotor model: the thrust
+in ``[0, u_max]`` (a rotor cannot pull) and each body torque within ``|tau_i| <= tau_max_i``, a
+command outside clipped to it. Both classes answer :meth:`achievable`, the input the vehicle
+actually produces for a command; a command is outside the actuator range exactly where it differs
+from its achievable input (what ``vtolpc compare`` flags).
 """
 
 from __future__ import annotations
@@ -30,7 +36,7 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["QuadrotorMixer"]
+__all__ = ["QuadrotorMixer", "ThrustTorqueLimits"]
 
 
 class QuadrotorMixer(eqx.Module):
@@ -135,6 +141,72 @@ class QuadrotorMixer(eqx.Module):
             return u, tau
         return self.wrench(self.allocate(u, tau))
 
+    def achievable(self, u, tau):
+        """The ``(u, tau)`` the rotors produce for a command, once it settles (with or without lag)."""
+        return self.wrench(self.allocate(u, tau)) if self.limited else (u, tau)
+
     def hover_rotors(self, thrust):
         """Rotor torques (clipped) of a hover at thrust ``thrust`` with zero torque."""
         return self.allocate(jnp.asarray(thrust, float), jnp.zeros(3))
+
+
+class ThrustTorqueLimits(eqx.Module):
+    """Actuator range of a vehicle without a rotor model: ``0 <= u <= thrust_max``, ``|tau_i| <= torque_max_i``.
+
+    A command outside is clipped to the range (thrust first to ``[0, thrust_max]``, each torque
+    component to its bound), applied at once (no lag). It flies in the loop where a
+    :class:`QuadrotorMixer` does (``simulate(..., actuator=...)``).
+
+    Parameters
+    ----------
+    thrust_max : float
+        Largest thrust (N), > 0.
+    torque_max : float or (3,)
+        Largest magnitude of each body torque component (N m), > 0.
+    """
+
+    thrust_max: jnp.ndarray
+    torque_max: jnp.ndarray
+    time_constant: float | None = eqx.field(static=True, default=None)
+    limited: bool = eqx.field(static=True, default=True)
+
+    def __init__(self, thrust_max, torque_max):
+        u_max = np.asarray(thrust_max, dtype=float)
+        t_max = np.broadcast_to(np.asarray(torque_max, dtype=float), (3,))
+        if u_max.shape != () or not (np.isfinite(u_max) and u_max > 0):
+            raise ValueError(f"ThrustTorqueLimits thrust_max must be a finite thrust > 0 N, got {thrust_max!r}.")
+        if not (np.all(np.isfinite(t_max)) and np.all(t_max > 0)):
+            raise ValueError(
+                f"ThrustTorqueLimits torque_max must be finite torques > 0 N m (a number or 3), got {torque_max!r}."
+            )
+        self.thrust_max = jnp.asarray(float(u_max))
+        self.torque_max = jnp.asarray(t_max.copy())
+        self.time_constant = None
+        self.limited = True
+
+    DEFAULT_THRUST_TO_WEIGHT = 2.0
+    """``u_max / (m g)`` of :meth:`for_vehicle`: PX4's default hover thrust ``MPC_THR_HOVER = 0.5``."""
+    DEFAULT_ANGULAR_ACCELERATION = 150.0
+    """``tau_max_i / J_ii`` of :meth:`for_vehicle` (rad/s^2): the torque authority of the PX4 baseline's
+    unit normalised torque (:class:`~vtolpc.control.baselines.PX4Cascade` ``torque_authority``)."""
+
+    @classmethod
+    def for_vehicle(cls, vehicle, thrust_to_weight=None, angular_acceleration=None) -> ThrustTorqueLimits:
+        """The range ``u_max = thrust_to_weight m g``, ``tau_max_i = angular_acceleration J_ii``.
+
+        The defaults (:attr:`DEFAULT_THRUST_TO_WEIGHT`, :attr:`DEFAULT_ANGULAR_ACCELERATION`) are
+        the actuator model of the PX4 baseline, so every controller compared meets the limits that one
+        is designed for.
+        """
+        ratio = cls.DEFAULT_THRUST_TO_WEIGHT if thrust_to_weight is None else float(thrust_to_weight)
+        alpha = cls.DEFAULT_ANGULAR_ACCELERATION if angular_acceleration is None else float(angular_acceleration)
+        weight = float(vehicle.mass) * float(vehicle.gravity)
+        return cls(ratio * weight, alpha * np.diag(np.asarray(vehicle.inertia)))
+
+    def achievable(self, u, tau):
+        """The command clipped to the range."""
+        return jnp.clip(u, 0.0, self.thrust_max), jnp.clip(tau, -self.torque_max, self.torque_max)
+
+    def __call__(self, u, tau):
+        """The applied ``(u, tau)`` for a command: :meth:`achievable`."""
+        return self.achievable(u, tau)

@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from vtolpc.model.actuators import QuadrotorMixer
+from vtolpc.model.actuators import QuadrotorMixer, ThrustTorqueLimits
 from vtolpc.model.disturbances import AbstractDisturbance, MeasurementNoise
 
 __all__ = ["DEFAULT_NOISE_RATE", "active_measurement", "is_perturbed", "check_perturbations"]
@@ -38,8 +38,8 @@ def check_perturbations(cfg, plant, disturbance, measurement, actuator, delay, s
         raise TypeError(f"disturbance must be an AbstractDisturbance, got {type(disturbance).__name__}.")
     if measurement is not None and not isinstance(measurement, MeasurementNoise):
         raise TypeError(f"measurement must be a MeasurementNoise, got {type(measurement).__name__}.")
-    if actuator is not None and not isinstance(actuator, QuadrotorMixer):
-        raise TypeError(f"actuator must be a QuadrotorMixer, got {type(actuator).__name__}.")
+    if actuator is not None and not isinstance(actuator, (QuadrotorMixer, ThrustTorqueLimits)):
+        raise TypeError(f"actuator must be a QuadrotorMixer or ThrustTorqueLimits, got {type(actuator).__name__}.")
     if delay and cfg.control != "digital":
         raise ValueError("delay (one-sample measurement delay) applies to control='digital' only.")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= int(seed) < 2**32:

@@ -32,7 +32,7 @@ from vtolpc.control.composition import AbstractController
 from vtolpc.engines import cached_loop, run_engine, structure_key
 from vtolpc.engines.warm import warm_call, warm_loop
 from vtolpc.estimation import AbstractEstimator
-from vtolpc.model.actuators import QuadrotorMixer
+from vtolpc.model.actuators import QuadrotorMixer, ThrustTorqueLimits
 from vtolpc.model.disturbances import AbstractDisturbance, MeasurementNoise, describe_perturbation
 from vtolpc.model.sensors import Sensors
 from vtolpc.model.vehicle import State, Vehicle, check_state
@@ -165,7 +165,7 @@ def simulate(
     meta: dict | None = None,
     disturbance: AbstractDisturbance | None = None,
     measurement: MeasurementNoise | None = None,
-    actuator: QuadrotorMixer | None = None,
+    actuator: QuadrotorMixer | ThrustTorqueLimits | None = None,
     delay: bool = False,
     seed: int = 0,
     rotor0=None,
@@ -204,8 +204,9 @@ def simulate(
         The controller sees the measured state (its integral state runs on it). Noise is
         resampled at every control sample (digital) or at ``measurement.rate`` Hz, default
         1000 Hz, piecewise constant and indexed from each plant step's start (continuous).
-    actuator : QuadrotorMixer, optional
-        Rotor mixing, limits (priority: thrust, roll/pitch, then yaw) and optional rotor lag.
+    actuator : QuadrotorMixer or ThrustTorqueLimits, optional
+        Rotor mixing, limits (priority: thrust, roll/pitch, then yaw) and optional rotor lag, or
+        a thrust and torque range that clips the command.
         ``Trajectory.u, tau`` are then the *applied* inputs and the controller's commands are in
         ``diagnostics["thrust_command"], ["torque_command"]``.
     delay : bool
