@@ -22,6 +22,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 
 import vtolpc as v
 from _support import central_diff, rodrigues_np
@@ -245,3 +248,24 @@ def test_documented_digital_period_bound():
             control="digital",
             control_rate=125.0,
         )
+
+
+@given(
+    arrays(np.float64, 3, elements=st.floats(-0.5, 0.5, allow_subnormal=False)),
+    arrays(np.float64, 3, elements=st.floats(-0.5, 0.5, allow_subnormal=False)),
+)
+@settings(max_examples=25, deadline=None)
+def test_horizontal_anti_windup_is_silent_while_the_thrust_is_not_limited(x, vel):
+    """PX4's tracking anti-windup feeds back ``a_sp - a_produced``. The thrust along
+    ``normalize(-a_x, -a_y, g)`` with PX4's collective ``m (a_z - g) / b3_z`` produces the horizontal
+    acceleration ``T_xy / m = a_xy (g - a_z) / g`` (Td is the force): at the set-point height and
+    vertically at rest (``a_z = 0``), with the thrust inside its limits, that is ``a_sp``, so the
+    horizontal integrator integrates ``MPC_XY_VEL_I_ACC e_v`` exactly."""
+    x, vel = x * [1.0, 1.0, 0.0], vel * [1.0, 1.0, 0.0]
+    px4 = v.PX4Cascade(**D_OFF)
+    state = v.State(jnp.asarray(x), jnp.asarray(vel), jnp.eye(3), jnp.zeros(3))
+    z = px4.initial_integral_state_at(state)
+    out = px4(state, z)
+    e_v = px4.mpc_xy_p * (np.asarray(px4.target.position) - x)[:2] - vel[:2]
+    assert np.linalg.norm(np.asarray(out.Td)) < px4.thrust_max  # not limited: small errors near hover
+    np.testing.assert_allclose(np.asarray(out.z_dot[:2]), px4.mpc_xy_vel_i_acc * e_v, rtol=1e-12, atol=1e-15)

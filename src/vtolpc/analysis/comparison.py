@@ -60,7 +60,8 @@ __all__ = [
 def build_comparison_controller(name: str, scenario: Scenario | str) -> AbstractController:
     """The controller registered as ``name`` (:data:`vtolpc.CONTROLLERS`), built for ``scenario``:
     for its nominal vehicle (the plant's if it has none) and its target, or tracking its
-    reference, or following it as a path (a baseline then raises :class:`~vtolpc.control.registry.ReferenceNotSupported`)."""
+    reference, or following it as a path (a baseline, which tracks only in time, then raises
+    :class:`~vtolpc.control.registry.ReferenceNotSupported`)."""
     sc = get_scenario(scenario) if isinstance(scenario, str) else scenario
     return build_controller(name, sc.nominal or sc.vehicle, sc.target, sc.reference, sc.path_speed)
 

@@ -14,6 +14,15 @@ the error obey eq. (8).
     priority -> quaternion attitude P with tilt priority -> PID rate loop (D terms on the filtered
     derivative of the measurement, as PX4).
 
+Both track a time-varying reference ``(x*(t), psi*(t))`` when given one (``reference=``), with
+the clock ``t`` as the last entry of ``z`` (``t' = 1``), as the tracking composition
+(:class:`~vtolpc.control.tracking.TrackingController`) does: Lee's controller with
+``x_d = x*(t)``, its feedforward ``m x_d''`` and ``b1d(t) = (cos psi*, sin psi*, 0)``, the desired
+attitude's ``Omega_c, Omega_c'`` (the explicit time derivatives of the reference included) by
+nested forward-mode AD along the closed loop; the PX4 cascade with PX4's velocity and
+acceleration feed-forwards ``x*'(t)``, ``x*''(t)`` and the yaw setpoint ``psi*(t)``. Every
+derivative of the reference comes from AD (:func:`~vtolpc.references.base.time_derivatives`).
+
 ``ControlOutput`` fields: ``thrust``, ``torque``, ``z_dot`` as for the composition; ``Td`` is the
 controller's desired thrust vector, ``Rr`` its desired attitude, ``Rt = Rr^T R``, ``wr`` /
 ``wr_dot`` its desired angular velocity and its derivative, ``wt = w - Rt^T wr`` and ``tau_d``
@@ -30,17 +39,41 @@ import jax.numpy as jnp
 import numpy as np
 
 from vtolpc.control.composition import AbstractController, ControlOutput, nominal_vehicle_and_target
+from vtolpc.control.tracking import clock_reference_description, reference_samples, start_target
 from vtolpc.geometry.linalg import E3_EXACT, columns, cross, dot, matvec, norm, normalize, tmatmul, tmatvec
 from vtolpc.geometry.rotations import skew_part_vee
 from vtolpc.model.target import Target
 from vtolpc.model.vehicle import State, Vehicle
+from vtolpc.references.base import AbstractReference, time_derivatives
 from vtolpc.validation import nonnegative_scalar, positive_scalar, spd_matrix
 
 __all__ = ["LeeGeometricController", "PX4Cascade"]
 
 
+class _ClockedBaseline(AbstractController):
+    """A baseline that flies to the set point ``target``, or tracks ``reference`` with its clock
+    ``t`` as the last entry of ``z``: the reference's bookkeeping, shared by both baselines."""
+
+    reference: eqx.AbstractVar[AbstractReference | None]
+
+    @property
+    def follows_reference(self) -> bool:
+        """Whether it tracks a time-varying ``reference``."""
+        return self.reference is not None
+
+    def reference_point(self, t, z):
+        """``x*(t)`` when tracking, else the set point."""
+        return self.target.position if self.reference is None else self.reference.position(t)
+
+    def describe_reference(self) -> dict | None:
+        return None if self.reference is None else clock_reference_description(self.reference, self.target)
+
+    def reference_samples(self, t, z=None) -> dict:
+        return {} if self.reference is None else reference_samples(self.reference, t)
+
+
 # ============================================================================= Lee et al. 2010
-class LeeGeometricController(AbstractController):
+class LeeGeometricController(_ClockedBaseline):
     r"""Geometric SE(3) controller of Lee, Leok & McClamroch (IEEE CDC 2010), set-point form.
 
     The paper uses the same frame as here (e3 **down**, thrust ``-f R e3``). With
@@ -82,6 +115,10 @@ class LeeGeometricController(AbstractController):
     k_R, k_Omega : float
         Attitude gains. Default: the paper's ``k_R = 8.81``, ``k_Omega = 2.54`` for
         ``J ~ 0.0845`` kg m^2, scaled by ``J_max / 0.0845`` (same angular-acceleration response).
+    reference : AbstractReference, optional
+        Track ``x_d = x*(t)`` with ``b1d = (cos psi*(t), sin psi*(t), 0)``: Lee et al.'s tracking
+        form, ``A = -k_x e_x - k_v e_v - m g e3 + m x_d''`` with ``e_v = v - x_d'``. ``z = (t,)``;
+        ``target`` is then the reference's start.
     """
 
     vehicle: Vehicle
@@ -90,12 +127,16 @@ class LeeGeometricController(AbstractController):
     k_v: jnp.ndarray
     k_R: jnp.ndarray
     k_Omega: jnp.ndarray
+    reference: AbstractReference | None = None
 
     PAPER_MASS = 4.34
     PAPER_INERTIA = (0.0820, 0.0845, 0.1377)
     PAPER_GAINS = dict(k_x=16.0, k_v=5.6, k_R=8.81, k_Omega=2.54)
 
-    def __init__(self, vehicle=None, target=None, k_x=None, k_v=None, k_R=None, k_Omega=None):
+    def __init__(self, vehicle=None, target=None, k_x=None, k_v=None, k_R=None, k_Omega=None, *, reference=None):
+        reference = _check_reference("LeeGeometricController", reference)
+        if reference is not None:
+            target = start_target(reference)
         vehicle, target = nominal_vehicle_and_target("LeeGeometricController", vehicle, target)
         m = float(vehicle.mass)
         j_scale = float(np.max(np.linalg.eigvalsh(np.asarray(vehicle.inertia)))) / self.PAPER_INERTIA[1]
@@ -112,6 +153,7 @@ class LeeGeometricController(AbstractController):
             setattr(self, key, jnp.asarray(positive_scalar(val, f"LeeGeometricController {key}")))
         self.vehicle = vehicle
         self.target = target
+        self.reference = reference
 
     @classmethod
     def paper(cls, target=None):
@@ -119,28 +161,42 @@ class LeeGeometricController(AbstractController):
         veh = Vehicle(cls.PAPER_MASS, np.diag(cls.PAPER_INERTIA), 9.81)
         return cls(veh, target, **cls.PAPER_GAINS)
 
-    def _desired(self, x, v):
+    @property
+    def integral_dim(self) -> int:
+        """1 (the clock ``t``) when tracking a reference, else 0."""
+        return 0 if self.reference is None else 1
+
+    def _desired(self, x, v, t):
+        """``(A, Rc)`` at ``(x, v)`` and time ``t`` (``t`` unused for a set point)."""
         veh, tgt = self.vehicle, self.target
-        A = -self.k_x * (x - tgt.position) - self.k_v * v - (veh.mass * veh.gravity) * E3_EXACT
+        if self.reference is None:
+            A = -self.k_x * (x - tgt.position) - self.k_v * v - (veh.mass * veh.gravity) * E3_EXACT
+            b1d = tgt.attitude[:, 0]
+        else:
+            xd, vd, ad = time_derivatives(self.reference.position, t, 2)
+            A = -self.k_x * (x - xd) - self.k_v * (v - vd) + veh.mass * (ad - veh.gravity * E3_EXACT)
+            psi = self.reference.heading(t)
+            b1d = jnp.stack([jnp.cos(psi), jnp.sin(psi), jnp.zeros_like(psi)])
         b3 = -normalize(A)
-        b2 = normalize(cross(b3, tgt.attitude[:, 0]))
+        b2 = normalize(cross(b3, b1d))
         return A, columns(cross(b2, b3), b2, b3)
 
-    def _jet(self, x, v, R, w):
-        """``(A, Rc)`` and its first two time derivatives along the closed loop with ``f = -A.Re3``."""
+    def _jet(self, x, v, R, w, t):
+        """``(A, Rc)`` and its first two time derivatives along the closed loop with ``f = -A.Re3``
+        (and ``t' = 1``)."""
         m, g = self.vehicle.mass, self.vehicle.gravity
         b3 = R[:, 2]
         b3_dot = matvec(R, cross(w, E3_EXACT))
-        A, _ = self._desired(x, v)
+        A, _ = self._desired(x, v, t)
         f = -dot(A, b3)
         v_dot = g * E3_EXACT - (f / m) * b3
-        _, A_dot = jax.jvp(lambda s: self._desired(x + s * v, v + s * v_dot)[0], (0.0,), (1.0,))
+        _, A_dot = jax.jvp(lambda s: self._desired(x + s * v, v + s * v_dot, t + s)[0], (0.0,), (1.0,))
         f_dot = -dot(A_dot, b3) - dot(A, b3_dot)
         v_ddot = -(f_dot / m) * b3 - (f / m) * b3_dot
 
         def curve(s):
             s2 = 0.5 * s * s
-            return self._desired(x + s * v + s2 * v_dot, v + s * v_dot + s2 * v_ddot)
+            return self._desired(x + s * v + s2 * v_dot, v + s * v_dot + s2 * v_ddot, t + s)
 
         (val, d1), (_, d2) = jax.jvp(lambda s: jax.jvp(curve, (s,), (1.0,)), (0.0,), (1.0,))
         return val, d1, d2, f
@@ -148,7 +204,8 @@ class LeeGeometricController(AbstractController):
     def __call__(self, state: State, z) -> ControlOutput:
         x, v, R, w = state
         J = self.vehicle.inertia
-        (A, Rc), (_, Rc_dot), (_, Rc_ddot), f = self._jet(x, v, R, w)
+        t = z[-1] if self.reference is not None else jnp.zeros((), x.dtype)
+        (A, Rc), (_, Rc_dot), (_, Rc_ddot), f = self._jet(x, v, R, w, t)
         Wc = skew_part_vee(tmatmul(Rc, Rc_dot))
         Wc_dot = skew_part_vee(tmatmul(Rc_dot, Rc_dot) + tmatmul(Rc, Rc_ddot))
         Rt = tmatmul(Rc, R)  # Rc^T R
@@ -157,7 +214,15 @@ class LeeGeometricController(AbstractController):
         e_W = w - Wc_b
         tau_d = -self.k_R * e_R - self.k_Omega * e_W
         M = tau_d + cross(w, matvec(J, w)) - matvec(J, cross(w, Wc_b) - tmatvec(Rt, Wc_dot))
-        return ControlOutput(f, M, jnp.zeros((0,), M.dtype), A, Rc, Wc, Wc_dot, Rt, e_W, tau_d)
+        return ControlOutput(f, M, jnp.ones((self.integral_dim,), M.dtype), A, Rc, Wc, Wc_dot, Rt, e_W, tau_d)
+
+
+
+def _check_reference(owner: str, reference):
+    """``reference`` itself if it is ``None`` or an :class:`AbstractReference`, else ``TypeError``."""
+    if reference is not None and not isinstance(reference, AbstractReference):
+        raise TypeError(f"{owner} reference must be an AbstractReference (or None), got {type(reference).__name__}.")
+    return reference
 
 
 # ============================================================================= PX4 cascade
@@ -204,7 +269,7 @@ def _canonical(q):
     return jnp.where(q[0] < 0.0, -q, q)
 
 
-class PX4Cascade(AbstractController):
+class PX4Cascade(_ClockedBaseline):
     r"""A PX4-style multicopter cascade (the structure of PX4's ``PositionControl``,
     ``AttitudeControl`` and ``RateControl`` classes, v1.13-v1.14), in physical units.
 
@@ -314,13 +379,17 @@ class PX4Cascade(AbstractController):
     imu_dgyro_cutoff: float = eqx.field(static=True, default=30.0)
     mc_rr_int_lim: float = eqx.field(static=True, default=0.3)
     torque_authority: float = eqx.field(static=True, default=150.0)
+    reference: AbstractReference | None = None
 
     D_GAINS = ("mpc_xy_vel_d_acc", "mpc_z_vel_d_acc", "mc_rollrate_d", "mc_pitchrate_d", "mc_yawrate_d")
     """The parameters that may be 0 (a D term switched off)."""
 
-    def __init__(self, vehicle=None, target=None, **params):
+    def __init__(self, vehicle=None, target=None, *, reference=None, **params):
+        reference = _check_reference("PX4Cascade", reference)
+        if reference is not None:
+            target = start_target(reference)
         vehicle, target = nominal_vehicle_and_target("PX4Cascade", vehicle, target)
-        names = {f.name for f in self.__dataclass_fields__.values()} - {"vehicle", "target"}
+        names = {f.name for f in self.__dataclass_fields__.values()} - {"vehicle", "target", "reference"}
         unknown = set(params) - names
         if unknown:
             raise TypeError(f"PX4Cascade got unknown parameters {sorted(unknown)}; known: {sorted(names)}.")
@@ -338,15 +407,26 @@ class PX4Cascade(AbstractController):
         spd_matrix(vehicle.inertia, "PX4Cascade vehicle inertia")
         self.vehicle = vehicle
         self.target = target
+        self.reference = reference
 
     @property
     def integral_dim(self) -> int:
-        return 12
+        """12, and the clock ``t`` as a 13th state when tracking a reference."""
+        return 12 if self.reference is None else 13
 
     def initial_integral_state_at(self, state: State):
-        """Integrators at 0, derivative filters at the measured ``v`` and ``w`` (no kick at ``t = 0``)."""
+        """Integrators at 0, derivative filters at the measured ``v`` and ``w`` (no kick at ``t = 0``), clock at 0."""
         z = jnp.zeros(6, jnp.result_type(state.v))
-        return jnp.concatenate([z, jnp.asarray(state.v), jnp.asarray(state.w)])
+        clock = jnp.zeros(self.integral_dim - 12, z.dtype)
+        return jnp.concatenate([z, jnp.asarray(state.v), jnp.asarray(state.w), clock])
+
+    def setpoint(self, t):
+        """``(x*, x*', x*'', psi*)`` at time ``t``: the reference's by AD, or the set point at rest
+        (``x*' = x*'' = None``: no feed-forward; ``psi* = None``: ``R*``'s yaw)."""
+        if self.reference is None:
+            return self.target.position, None, None, None
+        xd, vd, ad = time_derivatives(self.reference.position, t, 2)
+        return xd, vd, ad, self.reference.heading(t)
 
     @property
     def velocity_cutoff(self) -> float:
@@ -370,13 +450,20 @@ class PX4Cascade(AbstractController):
         return self.vehicle.mass * self.vehicle.gravity / self.mpc_thr_hover
 
     # ------------------------------------------------------------------ position and velocity
-    def _thrust_setpoint(self, x, v, i_vel, v_dot):
+    def _thrust_setpoint(self, x, v, i_vel, v_dot, sp):
+        """``Td`` and the velocity integrator's rate for the setpoint ``sp = (x*, x*', x*'')``: PX4's
+        velocity feed-forward ``x*'`` is added to the P output before the velocity limits, the
+        acceleration feed-forward ``x*''`` to the velocity loop's output."""
         m, g = self.vehicle.mass, self.vehicle.gravity
-        err = self.target.position - x
+        xd, vd, ad = sp
+        err = xd - x
         v_xy = self.mpc_xy_p * err[:2]
+        if vd is not None:
+            v_xy = v_xy + vd[:2]
         n_xy = jnp.sqrt(_dot2(v_xy) + 1e-300)
         v_xy = v_xy * jnp.minimum(1.0, self.mpc_xy_vel_max / n_xy)
-        v_z = jnp.clip(self.mpc_z_p * err[2], -self.mpc_z_vel_max_up, self.mpc_z_vel_max_dn)
+        v_z = self.mpc_z_p * err[2] if vd is None else self.mpc_z_p * err[2] + vd[2]
+        v_z = jnp.clip(v_z, -self.mpc_z_vel_max_up, self.mpc_z_vel_max_dn)
         v_sp = jnp.concatenate([v_xy, v_z[None]])
         e_v = v_sp - v
         p_acc = jnp.array([self.mpc_xy_vel_p_acc, self.mpc_xy_vel_p_acc, self.mpc_z_vel_p_acc], v.dtype)
@@ -386,6 +473,8 @@ class PX4Cascade(AbstractController):
             a_sp = (
                 a_sp - jnp.array([self.mpc_xy_vel_d_acc, self.mpc_xy_vel_d_acc, self.mpc_z_vel_d_acc], v.dtype) * v_dot
             )
+        if ad is not None:  # PX4's acceleration feed-forward (_acc_sp)
+            a_sp = a_sp + ad
         # _accelerationControl: tilt-limited body z, collective thrust along it
         b3 = normalize(jnp.array([-a_sp[0], -a_sp[1], g]))
         b3 = _limit_tilt(b3, math.radians(self.mpc_tiltmax_air_deg))
@@ -403,7 +492,7 @@ class PX4Cascade(AbstractController):
         T_xy = T_xy * jnp.minimum(1.0, t_xy_max / n_txy)
         Td = jnp.concatenate([T_xy, Tz[None]])
         # integrators: vertical conditional freeze, horizontal tracking anti-windup (PX4)
-        acc_xy_produced = -T_xy / m  # acceleration the limited thrust produces (horizontal)
+        acc_xy_produced = T_xy / m  # acceleration the limited thrust produces (horizontal; Td is the force)
         arw = 2.0 / self.mpc_xy_vel_p_acc
         e_xy = e_v[:2] - arw * (a_sp[:2] - acc_xy_produced)
         e_z = jnp.where(freeze, 0.0, vz_err)
@@ -411,10 +500,13 @@ class PX4Cascade(AbstractController):
         return Td, i_dot
 
     # ------------------------------------------------------------------ attitude
-    def _attitude_setpoint(self, Td):
-        """``bodyzToAttitude``: ``b3 = -Td/|Td|``, yaw of ``R*``."""
+    def _attitude_setpoint(self, Td, psi):
+        """``bodyzToAttitude``: ``b3 = -Td/|Td|``, yaw ``psi`` (``R*``'s for a set point)."""
         b3 = -normalize(Td)
-        yaw_y = self.target.attitude[:, 1] * np.array([1.0, 1.0, 0.0], np.float32)  # (-sin psi, cos psi, 0)
+        if self.reference is None:
+            yaw_y = self.target.attitude[:, 1] * np.array([1.0, 1.0, 0.0], np.float32)  # (-sin psi, cos psi, 0)
+        else:
+            yaw_y = jnp.stack([-jnp.sin(psi), jnp.cos(psi), jnp.zeros_like(psi)])
         b1 = normalize(cross(yaw_y, b3))
         b2 = cross(b3, b1)
         return columns(b1, b2, b3)
@@ -468,13 +560,16 @@ class PX4Cascade(AbstractController):
         x, v, R, w = state
         i_vel, i_rate = z[:3], z[3:6]
         v_dot, w_dot = self.derivative_estimates(state, z)
-        Td, i_vel_dot = self._thrust_setpoint(x, v, i_vel, v_dot)
-        Rd = self._attitude_setpoint(Td)
+        xd, vd, ad, psi = self.setpoint(z[-1] if self.reference is not None else None)
+        Td, i_vel_dot = self._thrust_setpoint(x, v, i_vel, v_dot, (xd, vd, ad))
+        Rd = self._attitude_setpoint(Td, psi)
         rate_sp = self._rate_setpoint(R, Rd)
         tau, i_rate_dot = self.rate_control(rate_sp, w, i_rate, w_dot)
         Rt = tmatmul(Rd, R)
-        z_dot = jnp.concatenate([i_vel_dot, i_rate_dot, v_dot, w_dot])  # s' = omega_c (y - s) = the estimates
+        clock = jnp.ones((self.integral_dim - 12,), tau.dtype)
+        z_dot = jnp.concatenate([i_vel_dot, i_rate_dot, v_dot, w_dot, clock])  # s' = omega_c (y - s) = the estimates
         return ControlOutput(norm(Td), tau, z_dot, Td, Rd, rate_sp, jnp.zeros(3, tau.dtype), Rt, w - rate_sp, tau)
+
 
 
 def _dot2(a):

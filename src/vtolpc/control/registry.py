@@ -93,8 +93,8 @@ def _lookup(registry: Mapping, name, what: str, error: type[KeyError] = UnknownL
 
 # ----------------------------------------------------------------------------- position laws
 class ReferenceNotSupported(ValueError):
-    """Raised when a registered controller that flies only to set points (a baseline) is asked to
-    track a time-varying reference."""
+    """Raised when a registered controller cannot fly what a scenario asks: a baseline (which
+    tracks references in time) asked to follow a path with no time schedule."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -224,7 +224,7 @@ class ControllerSpec:
     pmpc: str = "nested-saturation"
     extraction: str = "fixed-heading"
     attitude: str = "chaturvedi"
-    baseline: Callable[[Vehicle, Target], AbstractController] | None = None
+    baseline: Callable[..., AbstractController] | None = None
 
     def __post_init__(self):
         if self.baseline is None:  # every module must be registered (UnknownLaw names the bad one)
@@ -246,14 +246,16 @@ class ControllerSpec:
     def build(self, vehicle: Vehicle, target: Target, reference=None, path_speed=None) -> AbstractController:
         """The controller for the nominal ``vehicle`` and the set point ``target``, or, given a
         time-varying ``reference``, the same modules tracking it (or following it as a path at
-        ``path_speed``, :func:`~vtolpc.control.goals.compose_for`); a baseline then raises
-        :class:`ReferenceNotSupported`."""
+        ``path_speed``, :func:`~vtolpc.control.goals.compose_for`); a baseline tracks the reference
+        too (its ``reference=`` argument) and raises :class:`ReferenceNotSupported` for a path."""
         if self.baseline is not None:
-            if reference is not None:
+            if path_speed is not None:
                 raise ReferenceNotSupported(
-                    f"the baseline {getattr(self.baseline, '__name__', 'controller')} flies to set points only; "
-                    "it cannot track a time-varying reference."
+                    f"the baseline {getattr(self.baseline, '__name__', 'controller')} tracks references in time "
+                    "only; it cannot follow a path without a time schedule."
                 )
+            if reference is not None:
+                return self.baseline(vehicle, target, reference=reference)
             return self.baseline(vehicle, target)
         with warnings.catch_warnings():
             if not POSITION_LAWS[self.pmpc].in_class:  # registered as outside the class: no warning to repeat

@@ -43,8 +43,11 @@ __all__ = [
     "TrackingController",
     "InstantTarget",
     "check_modules",
+    "clock_reference_description",
     "heading_attitude",
     "reference_initial_state",
+    "reference_samples",
+    "start_target",
     "tracking_thrust",
 ]
 
@@ -70,6 +73,34 @@ def heading_attitude(psi):
     c, s = jnp.cos(psi), jnp.sin(psi)
     o, i = jnp.zeros_like(c), jnp.ones_like(c)
     return jnp.stack([jnp.stack([c, -s, o]), jnp.stack([s, c, o]), jnp.stack([o, o, i])])
+
+
+def start_target(reference: AbstractReference) -> Target:
+    """The set point of the reference's start, ``(x*(0), Rz(psi*(0)))`` (``meta['target']`` of a run)."""
+    start = reference.jet(0.0, order=0)
+    return Target(np.asarray(start.position[0]), np.asarray(heading_attitude(start.heading[0])))
+
+
+def clock_reference_description(reference: AbstractReference, target: Target) -> dict:
+    """What ``meta['reference']`` records of a controller that tracks ``reference`` with its clock
+    ``t`` as the last entry of ``z``: the reference's class, span and start, and ``timing_states``
+    (how many trailing entries of ``z`` are timing, not integral states: 1)."""
+    lo, hi = reference.span()
+    return {
+        "type": type(reference).__name__,
+        "span": [float(lo), float(hi)],
+        "start": np.asarray(target.position).tolist(),
+        "timing_states": 1,
+    }
+
+
+def reference_samples(reference: AbstractReference, t) -> dict:
+    """``x_ref`` (N, 3) and ``psi_ref`` (N,) at the times ``t`` (s), for a trajectory's diagnostics."""
+    ts = jnp.asarray(t, dtype=float)
+    return {
+        "x_ref": np.asarray(jax.vmap(reference.position)(ts)),
+        "psi_ref": np.asarray(jax.vmap(reference.heading)(ts)),
+    }
 
 
 def tracking_thrust(pmpc: AbstractPMPC, xt, vt, z, acceleration, vehicle: Vehicle):
@@ -154,8 +185,7 @@ class TrackingController(AbstractController):
 
     def __init__(self, pmpc, extraction, attitude, reference, vehicle=None, check_authority=True):
         check_modules("TrackingController", pmpc, extraction, attitude, ("reference", reference))
-        start = reference.jet(0.0, order=0)
-        target = Target(np.asarray(start.position[0]), np.asarray(heading_attitude(start.heading[0])))
+        target = start_target(reference)
         vehicle, target = nominal_vehicle_and_target("TrackingController", vehicle, target)
         pmpc.check_vehicle(vehicle)
         if check_authority:
@@ -216,24 +246,12 @@ class TrackingController(AbstractController):
         return self.reference.position(t)
 
     def describe_reference(self) -> dict:
-        """The reference's class, span and start (what ``meta['reference']`` records), and
-        ``timing_states``: how many trailing entries of ``z`` are timing (the clock ``t``), not
-        integral states."""
-        lo, hi = self.reference.span()
-        return {
-            "type": type(self.reference).__name__,
-            "span": [float(lo), float(hi)],
-            "start": np.asarray(self.target.position).tolist(),
-            "timing_states": 1,
-        }
+        """:func:`clock_reference_description`: the reference's class, span, start and ``timing_states``."""
+        return clock_reference_description(self.reference, self.target)
 
     def reference_samples(self, t, z=None) -> dict:
         """``x_ref`` (N, 3) and ``psi_ref`` (N,) at the times ``t`` (s), for a trajectory's diagnostics."""
-        ts = jnp.asarray(t, dtype=float)
-        return {
-            "x_ref": np.asarray(jax.vmap(self.reference.position)(ts)),
-            "psi_ref": np.asarray(jax.vmap(self.reference.heading)(ts)),
-        }
+        return reference_samples(self.reference, t)
 
 
 def reference_initial_state(controller: TrackingController) -> State:
