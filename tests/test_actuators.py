@@ -104,7 +104,10 @@ def test_bad_mixer_parameters(kwargs, field):
 BOX = ThrustTorqueLimits(40.0, [2.0, 3.0, 0.5])
 _normal = dict(allow_subnormal=False)  # XLA on CPU flushes subnormals to zero
 box_wrenches = st.tuples(
-    st.floats(-20.0, 120.0, **_normal), st.floats(-10.0, 10.0, **_normal), st.floats(-10.0, 10.0, **_normal), st.floats(-1.0, 1.0, **_normal)
+    st.floats(-20.0, 120.0, **_normal),
+    st.floats(-10.0, 10.0, **_normal),
+    st.floats(-10.0, 10.0, **_normal),
+    st.floats(-1.0, 1.0, **_normal),
 )
 
 

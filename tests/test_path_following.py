@@ -4,6 +4,8 @@
 * on the exact point mass the error to the moving path point obeys the set-point closed loop
   (SciPy, against the set-point law from the same error), the distance to the path and the
   speed error go to zero from 10 m off;
+* a gust that delays the point mass makes the tracking law (T1) chase its schedule (back to
+  ``x*(t)``) while the path follower returns to the path at the speed V with its delay kept;
 * the vehicle does the same from 10 m off upside down, and eq. (8) holds along the run;
 * bad paths and speeds are refused with the field named.
 """
@@ -19,8 +21,9 @@ from scipy.integrate import solve_ivp
 import vtolpc
 from _support import assert_eq8
 from vtolpc.control.path_following import PathFollowingController
-from vtolpc.control.tracking import tracking_thrust
+from vtolpc.control.tracking import TrackingController, tracking_thrust
 from vtolpc.references import Circle, Helix, MinimumSnap, SetPoint
+from vtolpc.references.base import time_derivatives
 from vtolpc.scenarios.library import MIN_SNAP_TIMES, MIN_SNAP_WAYPOINTS, PATH_SPEED, get_scenario
 
 RADIUS = 2.0
@@ -90,6 +93,72 @@ def test_point_mass_reaches_the_path_at_the_assigned_speed(point_mass_runs):
     assert d[0] == pytest.approx(10.0)
     late = ts >= 55.0
     assert d[late].max() < 1e-3 and speed_error[late].max() < 1e-3
+
+
+GUST = (1.0, 2.5, 2.0)  # on from 1 s to 2.5 s, 2 m/s^2 against the velocity
+
+
+def _gust(t, v):
+    start, end, accel = GUST
+    return jnp.where((t >= start) & (t < end), -accel, 0.0) * v / jnp.linalg.norm(v)
+
+
+def _piecewise_solve(f, y0, ts):
+    """SciPy on the exact point mass, restarted at the gust's ends (where ``f`` jumps)."""
+    ys, cuts = [], (0.0, GUST[0], GUST[1], ts[-1])
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        last = b == ts[-1]
+        keep = ts[(ts >= a) & ((ts <= b) if last else (ts < b))]
+        t_eval = keep if last else np.append(keep, b)  # b: where the next segment starts
+        r = solve_ivp(lambda t, y: np.asarray(f(t, jnp.asarray(y))), (a, b), y0, t_eval=t_eval, rtol=1e-10, atol=1e-12)
+        assert r.success
+        ys.append(r.y.T if last else r.y.T[:-1])
+        y0 = r.y[:, -1]
+    return np.concatenate(ys)
+
+
+def test_a_gust_makes_tracking_chase_its_schedule_and_the_path_follower_keep_its_delay():
+    """The point mass on the circle from its start state, a 2 m/s^2 gust against the motion for
+    1.5 s. Both laws bring it back to the path (closed-form distance) at the speed V. The tracking
+    law (T1) also brings it back to its schedule: the phase lag behind ``x*(t)`` goes to zero. The
+    path follower has no schedule: the delay stays, constant over the last 10 s (it does not chase)."""
+    circle = Circle(np.zeros(3), RADIUS, 8.0)
+    modules = (vtolpc.NestedSaturation(), vtolpc.FixedHeadingExtraction(), vtolpc.ChaturvediAttitude())
+    track = TrackingController(*modules, circle)
+    follow = _follower(circle, coupling=1.0)
+    law, veh, p = track.pmpc, track.vehicle, follow.pmpc.integral_dim
+
+    @jax.jit
+    def f_track(t, y):
+        x, v = y[:3], y[3:]
+        xr, vr, ar = time_derivatives(circle.position, t, 2)
+        Td = tracking_thrust(law, x - xr, v - vr, jnp.zeros(0), ar, veh)
+        return jnp.concatenate([v, veh.gravity * _E3 + Td / veh.mass + _gust(t, v)])
+
+    @jax.jit
+    def f_follow(t, y):
+        x, v, z = y[:3], y[3:6], y[6:]
+        (xr, vr, ar), _, theta_ddot = follow.instant(x, z)
+        Td = tracking_thrust(law, x - xr, v - vr, z[:p], ar, veh)
+        return jnp.concatenate([v, veh.gravity * _E3 + Td / veh.mass + _gust(t, v), jnp.stack([z[-1], theta_ddot])])
+
+    x0, v0 = (np.asarray(d) for d in circle.jet(0.0, 1).position)
+    z0 = np.asarray(follow.initial_integral_state_at(vtolpc.State(x0, v0, np.eye(3), np.zeros(3))))
+    ts = np.linspace(0.0, 40.0, 401)
+    runs = {
+        "track": _piecewise_solve(f_track, np.concatenate([x0, v0]), ts),
+        "follow": _piecewise_solve(f_follow, np.concatenate([x0, v0, z0]), ts),
+    }
+    lag = {}
+    for name, y in runs.items():
+        x, v = y[:, :3], y[:, 3:6]
+        assert _circle_distance(x)[-1] < 2e-3 and abs(np.linalg.norm(v[-1]) / PATH_SPEED - 1) < 1e-3, name
+        lag[name] = 2 * np.pi / 8.0 * ts - np.unwrap(np.arctan2(x[:, 1], x[:, 0]))  # behind the schedule (rad)
+    at_end_of_gust = int(np.searchsorted(ts, GUST[1]))
+    assert lag["track"][at_end_of_gust] > 0.3 and lag["follow"][at_end_of_gust] > 0.3  # both delayed
+    assert abs(lag["track"][-1]) < 1e-3  # tracking: back on schedule
+    late = ts >= ts[-1] - 10.0
+    assert lag["follow"][-1] > 0.05 and np.ptp(lag["follow"][late]) < 0.01  # follower: delay kept, no chase
 
 
 # ----------------------------------------------------------------------------- the vehicle

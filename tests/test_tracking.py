@@ -6,11 +6,16 @@ acceleration as feedforward, time as a controller state, ``wr`` and ``wr'`` by A
   ``wr``, ``wr'`` match finite differences along the run;
 * targets: the circle (radius 2 m, period 8 s, the paper's gains) to below 1e-6 m after 40 s,
   and a steady error of millimetres with ``wr'`` dropped; min-snap and the lemniscate likewise;
-* the tracking scenarios, the reference in the trajectory, and the native engine.
+* the tracking scenarios, the reference in the trajectory, and the native engine;
+* the baselines track the same references: on the reference both command the feedforward thrust
+  ``m (x*'' - g e3)``, Lee's ``Omega_c'`` (explicit time derivatives by AD) matches central
+  differences of ``Omega_c``, and (slow) ``compare`` flies them on min-snap and the lemniscate,
+  Lee to below 1e-6 m, PX4 reported as it is.
 """
 
 from __future__ import annotations
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -19,8 +24,10 @@ import pytest
 import vtolpc
 import vtolpc.engines.native as _native
 from _cli_support import cache_dir, invoke  # noqa: F401  (cache_dir: an autouse fixture)
-from _support import assert_eq8
+from _support import assert_eq8, central_diff, central_diff_tolerance
+from vtolpc.analysis.comparison import compare
 from vtolpc.control.ablation import WithoutAngularAccelerationFeedforward
+from vtolpc.control.baselines import LeeGeometricController, PX4Cascade
 from vtolpc.control.path_following import PathFollowingController
 from vtolpc.control.pmpc.tracking_authority import TrackingAuthorityError
 from vtolpc.control.tracking import TrackingController, reference_initial_state, tracking_thrust
@@ -131,6 +138,68 @@ def test_min_snap_and_lemniscate_track_to_micrometres(name):
     sc = get_scenario(name)
     traj = vtolpc.simulate(sc.build_controller(), sc.initial, t_final=sc.t_final, dt=DT, engine="xla")
     assert traj.position_error()[traj.t >= sc.t_final - 5.0].max() < 1e-6
+
+
+# ----------------------------------------------------------------------------- baselines on the same references
+@pytest.mark.parametrize("cls", [LeeGeometricController, PX4Cascade])
+def test_baselines_on_the_reference_command_its_feedforward_thrust(cls):
+    """On a horizontal circle's state at ``t`` (no error, filters at rest) each baseline's thrust
+    vector is the reference's own, ``m (x*''(t) - g e3)``, with the heading ``psi*(t)``'s ``b1``
+    (the differential-flatness input), and its clock runs at ``t' = 1``."""
+    ref = Helix(np.zeros(3), 2.0, 8.0, 0.0, heading="velocity")
+    veh = vtolpc.Vehicle.paper()
+    ctl = cls(veh, reference=ref)
+    t = 1.3
+    x, v, a = (np.asarray(d) for d in ref.jet(t, 2).position)
+    state = vtolpc.State(jnp.asarray(x), jnp.asarray(v), jnp.eye(3), jnp.zeros(3))
+    z = ctl.initial_integral_state_at(state).at[-1].set(t)
+    out = eqx.filter_jit(lambda c, s, zz: c(s, zz))(ctl, state, z)  # compiled: faster than op by op
+    m, g = float(veh.mass), float(veh.gravity)
+    np.testing.assert_allclose(np.asarray(out.Td), m * (a - g * np.array([0.0, 0.0, 1.0])), rtol=1e-12, atol=1e-12)
+    psi = float(ref.heading(t))
+    b1 = np.asarray(out.Rr)[:, 0]
+    assert (
+        abs(np.cross(b1, np.asarray(out.Rr)[:, 2]) @ np.array([np.cos(psi), np.sin(psi), 0.0])) < 1e-12
+    )  # b1d in the b1-b3 plane
+    assert float(out.z_dot[-1]) == 1.0 and ctl.follows_reference
+
+
+@pytest.mark.slow
+def test_lee_tracking_angular_acceleration_includes_the_explicit_time_derivatives():
+    """Lee's ``Omega_c'`` from nested JVPs along the loop, ``t' = 1`` included, is the time
+    derivative of its ``Omega_c`` along a tracking run with a turning heading (central differences)."""
+    ref = Helix(np.zeros(3), 2.0, 8.0, 0.5, heading="velocity")
+    ctl = LeeGeometricController(vtolpc.Vehicle.paper(), reference=ref)
+    x0, v0 = (np.asarray(d) for d in ref.jet(0.0, 1).position)
+    traj = vtolpc.simulate(ctl, vtolpc.State(x0, v0, np.eye(3), np.zeros(3)), t_final=2.0, dt=DT, engine="xla")
+    wr, wr_dot = traj.diagnostics["wr"], traj.diagnostics["wr_dot"]
+    assert np.abs(wr_dot).max() > 0.1
+    tol = central_diff_tolerance(wr, DT, slack=3.0, floor=1e-6)
+    assert np.all(np.abs(central_diff(wr, DT) - wr_dot[1:-1]).max(axis=1) <= tol)
+
+
+@pytest.fixture(scope="module")
+def baseline_comparison():
+    return compare(["lee-geometric", "px4"], ["min-snap", "lemniscate"], dt=5e-3)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["min-snap", "lemniscate"])
+def test_compare_flies_the_baselines_on_the_references(baseline_comparison, name):
+    """Continuous mode, through the actuator limits (which they never reach here): Lee et al.'s
+    controller tracks to below 1e-6 m over the last 5 s; the PX4 cascade flies the same reference
+    (its error, from the lag of its attitude loop, is reported as it is)."""
+    sc = get_scenario(name)
+    rows = {r["controller"]: r for r in baseline_comparison.rows if r["scenario"] == name}
+    lee = baseline_comparison.trajectories[("lee-geometric", name)]
+    assert rows["lee-geometric"]["outside_range_pct"] == 0.0
+    assert lee.position_error()[lee.t >= sc.t_final - 5.0].max() < 1e-6
+    assert rows["px4"]["status"] == "ok" and np.isfinite(rows["px4"]["final_error_m"])
+    np.testing.assert_array_equal(
+        baseline_comparison.trajectories[("px4", name)].diagnostics["x_ref"], lee.diagnostics["x_ref"]
+    )
+    np.testing.assert_allclose(lee.z[:, -1], lee.t, atol=1e-9)  # its clock
+    assert lee.meta["reference"]["type"] == type(sc.reference).__name__
 
 
 # ----------------------------------------------------------------------------- scenarios and trajectories

@@ -6,8 +6,8 @@ summaries, ``verify`` and ``compare`` on a tracking scenario, and the CLI summar
 * ``verify circle`` converges from the special attitudes (upside down included) and random
   starts, measuring ``|x - x*(t)|`` and the eq. (8) attitude error as recomputed from
   ``simulate``'s trajectory and the reference;
-* ``compare`` on a tracking scenario flies the compositions tracking it, reports the tracking
-  error after the transient, and does not fly a baseline that cannot track;
+* ``compare`` on a tracking scenario flies the compositions and the baselines tracking it, reports
+  the tracking error after the transient, and does not fly a baseline on a path (no time schedule);
 * the ``simulate`` summary does not report the controller's clock as an integral state.
 """
 
@@ -129,12 +129,12 @@ def test_verify_judges_convergence_to_the_moving_reference(circle, tmp_path):
 # ----------------------------------------------------------------------------- compare
 @pytest.fixture(scope="module")
 def comparison(circle):
-    return compare(["paper", "lee-geometric"], [circle[0]], t_final=4.0, dt=DT)
+    return compare(["paper"], [circle[0]], t_final=4.0, dt=DT)
 
 
-def test_compare_tracks_with_the_compositions_and_skips_set_point_baselines(circle, comparison):
+def test_compare_tracks_with_the_compositions(circle, comparison):
     """On ``circle`` the paper's composition tracks the reference (an error after the transient near
-    rounding from its start state); ``lee-geometric`` is a row that was not flown."""
+    rounding from its start state). (The baselines on the same references: test_tracking.py.)"""
     sc, _ = circle
     rows = {r["controller"]: r for r in comparison.rows}
     r = rows["paper"]
@@ -142,13 +142,13 @@ def test_compare_tracks_with_the_compositions_and_skips_set_point_baselines(circ
     assert r["t_5cm_s"] == 0.0 and r["rms_error_m"] <= r["max_error_m"] < 1e-8
     traj = comparison.trajectories[("paper", "circle")]
     np.testing.assert_allclose(traj.diagnostics["x_ref"][-1], sc.reference.position(4.0), atol=1e-12)
-    assert rows["lee-geometric"]["status"].startswith("the baseline LeeGeometricController flies to set points only")
-    assert rows["lee-geometric"]["rms_error_m"] is None and ("lee-geometric", "circle") not in comparison.trajectories
 
 
-def test_baseline_refuses_a_reference():
-    with pytest.raises(ReferenceNotSupported, match="cannot track a time-varying reference"):
-        build_controller("px4", vtolpc.Vehicle.paper(), vtolpc.Target(), _REF)
+def test_baseline_refuses_a_path():
+    with pytest.raises(ReferenceNotSupported, match="cannot follow a path"):
+        build_controller("px4", vtolpc.Vehicle.paper(), vtolpc.Target(), _REF, path_speed=1.0)
+    row = compare(["lee-geometric"], ["path-circle"], t_final=0.1).rows[0]
+    assert row["status"].startswith("the baseline LeeGeometricController tracks references in time only")
 
 
 # ----------------------------------------------------------------------------- the CLI summary

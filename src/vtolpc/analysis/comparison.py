@@ -472,5 +472,7 @@ def comparison_table(rows, title: str = "vtolpc compare"):
     for head in (*ids, *(h for _, h in METRIC_COLUMNS)):
         table.add_column(head, no_wrap=True, justify="left" if head in ids else "right")
     for row in rows:
-        table.add_row(row["controller"], row["scenario"], row.get("actuators", "-"), *(_fmt(row[k]) for k, _ in METRIC_COLUMNS))
+        table.add_row(
+            row["controller"], row["scenario"], row.get("actuators", "-"), *(_fmt(row[k]) for k, _ in METRIC_COLUMNS)
+        )
     return table

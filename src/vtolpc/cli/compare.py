@@ -102,7 +102,9 @@ def compare_command(
         raise CLIError(f"could not write to --out {str(out)!r}: {exc.strerror or exc}", EXIT_FAILED) from None
     for line in fallback_lines([getattr(run, "meta", None) for run in result.trajectories.values()]):
         typer.echo(line, err=True)
-    title = "vtolpc compare (unlimited: commands applied as they are)" if unlimited else "vtolpc compare (actuator limits)"
+    title = (
+        "vtolpc compare (unlimited: commands applied as they are)" if unlimited else "vtolpc compare (actuator limits)"
+    )
     print_table(comparison_table(result.rows, title), 240)
     for p in result.files:
         typer.echo(f"wrote {p}")

@@ -217,7 +217,6 @@ class LeeGeometricController(_ClockedBaseline):
         return ControlOutput(f, M, jnp.ones((self.integral_dim,), M.dtype), A, Rc, Wc, Wc_dot, Rt, e_W, tau_d)
 
 
-
 def _check_reference(owner: str, reference):
     """``reference`` itself if it is ``None`` or an :class:`AbstractReference`, else ``TypeError``."""
     if reference is not None and not isinstance(reference, AbstractReference):
@@ -569,7 +568,6 @@ class PX4Cascade(_ClockedBaseline):
         clock = jnp.ones((self.integral_dim - 12,), tau.dtype)
         z_dot = jnp.concatenate([i_vel_dot, i_rate_dot, v_dot, w_dot, clock])  # s' = omega_c (y - s) = the estimates
         return ControlOutput(norm(Td), tau, z_dot, Td, Rd, rate_sp, jnp.zeros(3, tau.dtype), Rt, w - rate_sp, tau)
-
 
 
 def _dot2(a):
