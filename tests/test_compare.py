@@ -21,6 +21,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import typer
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 import vtolpc as v
@@ -29,6 +31,7 @@ from vtolpc.analysis.comparison import (
     METRIC_COLUMNS,
     actuator_range,
     build_comparison_controller,
+    command_range,
     compare,
     comparison_metrics,
     scenario_simulation_kwargs,
@@ -36,6 +39,7 @@ from vtolpc.analysis.comparison import (
 from vtolpc.cli.compare import compare_command, controllers_command
 from vtolpc.control.baselines import LeeGeometricController, PX4Cascade, _quat
 from vtolpc.control.registry import CONTROLLERS, UnknownController
+from vtolpc.model.actuators import ThrustTorqueLimits
 from vtolpc.plots.compare import write_comparison_figures
 
 T_SHORT, DT = 3.0, 0.005
@@ -216,6 +220,45 @@ def test_cli_compare_writes_table_and_prints_it(tmp_path, comparison):
 
 
 # ----------------------------------------------------------------------------- actuator limits
+@given(
+    st.lists(st.floats(-50.0, 80.0, allow_subnormal=False), min_size=1, max_size=30),
+    st.floats(-300.0, 300.0, allow_subnormal=False),
+)
+@settings(max_examples=30, deadline=None)
+def test_command_range_counts_exactly_the_commands_the_range_cannot_produce(thrusts, torque):
+    """The share flagged is the share of samples with ``u < 0``, ``u > u_max`` or some ``|tau_i| >
+    tau_max_i`` (written out here), whether the commands were applied or clipped by an actuator."""
+    veh = v.Vehicle.paper()
+    box = ThrustTorqueLimits.for_vehicle(veh)
+    u = np.asarray(thrusts)
+    n = len(u)
+    tau = np.outer(np.linspace(-1.0, 1.0, n), [torque, 0.5 * torque, 0.1 * torque])
+    u_max, t_max = float(box.thrust_max), np.asarray(box.torque_max)
+    # a command within rounding of a bound counts as inside: leave those ambiguous draws out
+    assume(np.all(np.abs(u) > 1e-6) and np.all(np.abs(u - u_max) > 1e-6))
+    assume(np.all(np.abs(np.abs(tau) - t_max) > 1e-6))
+    outside = (u < 0) | (u > u_max) | np.any(np.abs(tau) > t_max, axis=1)
+    blank = np.zeros((n, 3))
+    traj = v.Trajectory(np.arange(n) * 0.01, blank, blank, np.tile(np.eye(3), (n, 1, 1)), blank, blank, u, tau, {})
+    got = command_range(traj, box)
+    assert got["outside_range_pct"] == pytest.approx(100.0 * outside.mean(), abs=1e-12)
+    assert got["min_thrust_command_N"] == u.min() and got["max_torque_command_Nm"] == np.abs(tau).max()
+    clipped = v.Trajectory(
+        traj.t,
+        blank,
+        blank,
+        traj.R,
+        blank,
+        blank,
+        np.clip(u, 0, u_max),
+        np.clip(tau, -t_max, t_max),
+        {"thrust_command": u, "torque_command": tau},
+    )
+    assert command_range(clipped, box) == got  # the commands, not the applied inputs
+    assert command_range(traj, None)["outside_range_pct"] is None
+
+
+@pytest.mark.slow
 def test_lee_on_case2_commands_negative_thrust_flagged_and_limits_keep_it_from_the_plant(tmp_path):
     """Lee's law asks for a negative thrust while upside down (paper case 2). Flown unlimited, the
     run applies it and the table flags it; flown through the limits (the default), the plant only
