@@ -258,6 +258,24 @@ def test_command_range_counts_exactly_the_commands_the_range_cannot_produce(thru
     assert command_range(traj, None)["outside_range_pct"] is None
 
 
+@pytest.mark.parametrize("flag, limits", [([], True), (["--unlimited"], False)])
+def test_cli_compare_flies_through_the_limits_unless_unlimited(flag, limits, tmp_path, monkeypatch):
+    """``vtolpc compare`` asks for the actuator limits by default, ``--unlimited`` turns them off, and
+    the printed table's title says which."""
+    _compare = importlib.import_module("vtolpc.analysis.comparison")
+    seen = {}
+
+    def fake(*args, **kwargs):
+        seen.update(kwargs)
+        return _compare.ComparisonResult([], {})
+
+    monkeypatch.setattr(_compare, "compare", fake)
+    res = runner.invoke(_app(), ["compare", "--out", str(tmp_path / "o"), "--no-plots", *flag])
+    assert res.exit_code == 0, res.output
+    assert seen["limits"] is limits
+    assert ("unlimited: commands applied as they are" in res.output) != limits
+
+
 @pytest.mark.slow
 def test_lee_on_case2_commands_negative_thrust_flagged_and_limits_keep_it_from_the_plant(tmp_path):
     """Lee's law asks for a negative thrust while upside down (paper case 2). Flown unlimited, the
