@@ -258,6 +258,27 @@ def test_command_range_counts_exactly_the_commands_the_range_cannot_produce(thru
     assert command_range(traj, None)["outside_range_pct"] is None
 
 
+def test_the_range_is_the_scenarios_rotor_limited_mixer_where_it_has_one():
+    """``crazyflie-hover`` flies through its own mixer (not replaced by a box); a scenario without
+    one gets the box of its plant. Through the mixer, rotor torques within the limits give a
+    wrench inside the range and one rotor beyond its limit a wrench outside it."""
+    cf, case2 = v.get_scenario("crazyflie-hover"), v.get_scenario("paper-case2")
+    mixer = actuator_range(cf)
+    assert mixer is cf.actuator and scenario_simulation_kwargs(cf, limits=True)["actuator"] is mixer
+    assert isinstance(actuator_range(case2), ThrustTorqueLimits)
+    box = scenario_simulation_kwargs(case2, limits=True)["actuator"]
+    assert float(box.thrust_max) == 2.0 * float(case2.vehicle.mass) * float(case2.vehicle.gravity)
+    assert "actuator" not in scenario_simulation_kwargs(case2)
+    lo, hi = float(mixer.rotor_min), float(mixer.rotor_max)
+    rotors = np.array([[lo, hi, 0.5 * (lo + hi), 0.3 * hi], [lo, hi, 0.5 * (lo + hi), 1.5 * hi]])
+    wrenches = [mixer.wrench(jnp.asarray(r)) for r in rotors]  # the paper's map, no limits applied
+    u = np.array([float(w[0]) for w in wrenches])
+    tau = np.array([np.asarray(w[1]) for w in wrenches])
+    blank = np.zeros((2, 3))
+    traj = v.Trajectory(np.array([0.0, 0.01]), blank, blank, np.tile(np.eye(3), (2, 1, 1)), blank, blank, u, tau, {})
+    assert command_range(traj, mixer)["outside_range_pct"] == 50.0  # only the second sample
+
+
 @pytest.mark.parametrize("flag, limits", [([], True), (["--unlimited"], False)])
 def test_cli_compare_flies_through_the_limits_unless_unlimited(flag, limits, tmp_path, monkeypatch):
     """``vtolpc compare`` asks for the actuator limits by default, ``--unlimited`` turns them off, and
