@@ -21,14 +21,25 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import typer
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 import vtolpc as v
 from _support import central_diff, central_diff_tolerance
-from vtolpc.analysis.comparison import METRIC_COLUMNS, build_comparison_controller, compare, comparison_metrics
+from vtolpc.analysis.comparison import (
+    METRIC_COLUMNS,
+    actuator_range,
+    build_comparison_controller,
+    command_range,
+    compare,
+    comparison_metrics,
+    scenario_simulation_kwargs,
+)
 from vtolpc.cli.compare import compare_command, controllers_command
 from vtolpc.control.baselines import LeeGeometricController, PX4Cascade, _quat
 from vtolpc.control.registry import CONTROLLERS, UnknownController
+from vtolpc.model.actuators import ThrustTorqueLimits
 from vtolpc.plots.compare import write_comparison_figures
 
 T_SHORT, DT = 3.0, 0.005
@@ -107,8 +118,9 @@ def test_compare_table_equals_metrics_of_the_same_runs(comparison):
         assert row["status"] == "ok"
         sc = v.get_scenario(row["scenario"])
         ctl = build_comparison_controller(row["controller"], sc)
-        traj = v.simulate(ctl, sc.initial, plant=sc.vehicle, t_final=T_SHORT, dt=DT)
-        mine = comparison_metrics(traj)
+        assert row["actuators"] == "limited"  # by default through the scenario's actuator range
+        traj = v.simulate(ctl, sc.initial, t_final=T_SHORT, dt=DT, **scenario_simulation_kwargs(sc, limits=True))
+        mine = comparison_metrics(traj, actuator_range(sc))
         for key, _ in METRIC_COLUMNS:
             assert _parse(row[key]) == mine[key], (row["controller"], row["scenario"], key)  # exactly equal
         ref = _independent_metrics(traj, sc)
@@ -205,6 +217,110 @@ def test_cli_compare_writes_table_and_prints_it(tmp_path, comparison):
     assert rows[0] == fixture_row
     assert "px4" in res.output and f"wrote {out / 'table.csv'}" in res.output
     assert not (out / "setpoint-step.png").exists()
+
+
+# ----------------------------------------------------------------------------- actuator limits
+@given(
+    st.lists(st.floats(-50.0, 80.0, allow_subnormal=False), min_size=1, max_size=30),
+    st.floats(-300.0, 300.0, allow_subnormal=False),
+)
+@settings(max_examples=30, deadline=None)
+def test_command_range_counts_exactly_the_commands_the_range_cannot_produce(thrusts, torque):
+    """The share flagged is the share of samples with ``u < 0``, ``u > u_max`` or some ``|tau_i| >
+    tau_max_i`` (written out here), whether the commands were applied or clipped by an actuator."""
+    veh = v.Vehicle.paper()
+    box = ThrustTorqueLimits.for_vehicle(veh)
+    u = np.asarray(thrusts)
+    n = len(u)
+    tau = np.outer(np.linspace(-1.0, 1.0, n), [torque, 0.5 * torque, 0.1 * torque])
+    u_max, t_max = float(box.thrust_max), np.asarray(box.torque_max)
+    # a command within rounding of a bound counts as inside: leave those ambiguous draws out
+    assume(np.all(np.abs(u) > 1e-6) and np.all(np.abs(u - u_max) > 1e-6))
+    assume(np.all(np.abs(np.abs(tau) - t_max) > 1e-6))
+    outside = (u < 0) | (u > u_max) | np.any(np.abs(tau) > t_max, axis=1)
+    blank = np.zeros((n, 3))
+    traj = v.Trajectory(np.arange(n) * 0.01, blank, blank, np.tile(np.eye(3), (n, 1, 1)), blank, blank, u, tau, {})
+    got = command_range(traj, box)
+    assert got["outside_range_pct"] == pytest.approx(100.0 * outside.mean(), abs=1e-12)
+    assert got["min_thrust_command_N"] == u.min() and got["max_torque_command_Nm"] == np.abs(tau).max()
+    clipped = v.Trajectory(
+        traj.t,
+        blank,
+        blank,
+        traj.R,
+        blank,
+        blank,
+        np.clip(u, 0, u_max),
+        np.clip(tau, -t_max, t_max),
+        {"thrust_command": u, "torque_command": tau},
+    )
+    assert command_range(clipped, box) == got  # the commands, not the applied inputs
+    assert command_range(traj, None)["outside_range_pct"] is None
+
+
+def test_the_range_is_the_scenarios_rotor_limited_mixer_where_it_has_one():
+    """``crazyflie-hover`` flies through its own mixer (not replaced by a box); a scenario without
+    one gets the box of its plant. Through the mixer, rotor torques within the limits give a
+    wrench inside the range and one rotor beyond its limit a wrench outside it."""
+    cf, case2 = v.get_scenario("crazyflie-hover"), v.get_scenario("paper-case2")
+    mixer = actuator_range(cf)
+    assert mixer is cf.actuator and scenario_simulation_kwargs(cf, limits=True)["actuator"] is mixer
+    assert isinstance(actuator_range(case2), ThrustTorqueLimits)
+    box = scenario_simulation_kwargs(case2, limits=True)["actuator"]
+    assert float(box.thrust_max) == 2.0 * float(case2.vehicle.mass) * float(case2.vehicle.gravity)
+    assert "actuator" not in scenario_simulation_kwargs(case2)
+    lo, hi = float(mixer.rotor_min), float(mixer.rotor_max)
+    rotors = np.array([[lo, hi, 0.5 * (lo + hi), 0.3 * hi], [lo, hi, 0.5 * (lo + hi), 1.5 * hi]])
+    wrenches = [mixer.wrench(jnp.asarray(r)) for r in rotors]  # the paper's map, no limits applied
+    u = np.array([float(w[0]) for w in wrenches])
+    tau = np.array([np.asarray(w[1]) for w in wrenches])
+    blank = np.zeros((2, 3))
+    traj = v.Trajectory(np.array([0.0, 0.01]), blank, blank, np.tile(np.eye(3), (2, 1, 1)), blank, blank, u, tau, {})
+    assert command_range(traj, mixer)["outside_range_pct"] == 50.0  # only the second sample
+
+
+@pytest.mark.parametrize("flag, limits", [([], True), (["--unlimited"], False)])
+def test_cli_compare_flies_through_the_limits_unless_unlimited(flag, limits, tmp_path, monkeypatch):
+    """``vtolpc compare`` asks for the actuator limits by default, ``--unlimited`` turns them off, and
+    the printed table's title says which."""
+    _compare = importlib.import_module("vtolpc.analysis.comparison")
+    seen = {}
+
+    def fake(*args, **kwargs):
+        seen.update(kwargs)
+        return _compare.ComparisonResult([], {})
+
+    monkeypatch.setattr(_compare, "compare", fake)
+    res = runner.invoke(_app(), ["compare", "--out", str(tmp_path / "o"), "--no-plots", *flag])
+    assert res.exit_code == 0, res.output
+    assert seen["limits"] is limits
+    assert ("unlimited: commands applied as they are" in res.output) != limits
+
+
+@pytest.mark.slow
+def test_lee_on_case2_commands_negative_thrust_flagged_and_limits_keep_it_from_the_plant(tmp_path):
+    """Lee's law asks for a negative thrust while upside down (paper case 2). Flown unlimited, the
+    run applies it and the table flags it; flown through the limits (the default), the plant only
+    receives ``0 <= u <= 2 m g`` and ``|tau_i| <= 150 J_ii`` while the commands are still flagged."""
+    sc = v.get_scenario("paper-case2")
+    m, g, J = float(sc.vehicle.mass), float(sc.vehicle.gravity), np.diag(np.asarray(sc.vehicle.inertia))
+    runs = {}
+    for limits in (False, True):
+        res = compare(["lee-geometric"], [sc], t_final=1.0, dt=0.01, limits=limits, out_dir=tmp_path / str(limits))
+        (row,) = res.rows
+        runs[limits] = res.trajectories[("lee-geometric", "paper-case2")]
+        assert row["actuators"] == ("limited" if limits else "unlimited")
+        assert row["min_thrust_command_N"] < 0 and row["outside_range_pct"] > 0
+        note = (tmp_path / str(limits) / "table.md").read_text()
+        assert "lee-geometric on paper-case2: commands outside the actuator range" in note
+        assert ("not flyable" in note) != limits
+    free, held = runs[False], runs[True]
+    assert free.u.min() < 0  # unlimited: the negative thrust reached the plant
+    assert held.u.min() >= 0.0 and held.u.max() <= 2.0 * m * g * (1 + 1e-15)
+    assert np.all(np.abs(held.tau) <= 150.0 * J * (1 + 1e-15))
+    cmd = held.diagnostics["thrust_command"]
+    np.testing.assert_array_equal(held.u, np.clip(cmd, 0.0, 2.0 * m * g))  # what is applied is the clipped command
+    assert cmd.min() < 0
 
 
 # ----------------------------------------------------------------------------- baselines
