@@ -32,6 +32,7 @@ from vtolpc.control.path_following import PathFollowingController
 from vtolpc.control.pmpc.tracking_authority import TrackingAuthorityError
 from vtolpc.control.tracking import TrackingController, reference_initial_state, tracking_thrust
 from vtolpc.references import Circle, Helix
+from vtolpc.references.sampled import SampledReference
 from vtolpc.scenarios.library import TRACKING_SCENARIOS, get_scenario
 
 DT = 1e-3
@@ -260,3 +261,35 @@ def test_native_engine_compiles_the_tracking_composition(circle_scenario):
     assert native.meta["engine"] == "native"
     np.testing.assert_allclose(native.x, xla.x, rtol=0, atol=1e-9)
     np.testing.assert_allclose(native.R, xla.R, rtol=0, atol=1e-9)
+
+
+# ----------------------------------------------------------------------------- smoothness of the reference
+def _sampled_reference():
+    t = np.array([0.0, 1.0, 2.0])
+    p = np.array([[0.0, 0.0, 0.0], [1.0, 0.5, 0.0], [1.5, 2.0, -0.5]])
+    v = np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 0.0]])
+    return SampledReference(t, p, v, np.zeros((3, 3)))
+
+
+def test_a_c2_reference_declares_it_honestly():
+    """The sampled reference's jerk jumps at a knot (it is C2, as it declares), while its
+    acceleration does not."""
+    ref = _sampled_reference()
+    assert ref.continuity == 2
+    left, right = (np.asarray(ref.jet(1.0 + s * 1e-7, 3).position) for s in (-1, 1))
+    np.testing.assert_allclose(left[2], right[2], atol=1e-5)
+    assert np.max(np.abs(left[3] - right[3])) > 1.0
+
+
+def test_tracking_refuses_a_reference_without_four_continuous_derivatives():
+    sc = get_scenario("circle")
+    ctl = sc.build_controller()
+    modules = (ctl.pmpc, ctl.extraction, ctl.attitude)
+    with pytest.raises(ValueError, match=r"SampledReference is C2 .* needs C4 .* check_smoothness=False") as e:
+        TrackingController(*modules, _sampled_reference(), check_authority=False)
+    assert "\n" not in str(e.value)
+    flown = TrackingController(*modules, _sampled_reference(), check_authority=False, check_smoothness=False)
+    assert flown.reference.continuity == 2
+    with pytest.raises(ValueError, match=r"LeeGeometricController: .* C2 .* MinimumSnap through its points\.$"):
+        LeeGeometricController(reference=_sampled_reference())
+    PX4Cascade(reference=_sampled_reference())  # velocity and acceleration feedforward only: C2 is enough

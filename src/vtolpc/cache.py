@@ -28,7 +28,14 @@ from pathlib import Path
 
 import jax
 
-__all__ = ["ENV_VAR", "JAX_ENV_VAR", "cache_dir", "native_cache_dir", "enable_compilation_cache", "compilation_cache_disabled"]
+__all__ = [
+    "ENV_VAR",
+    "JAX_ENV_VAR",
+    "cache_dir",
+    "native_cache_dir",
+    "enable_compilation_cache",
+    "compilation_cache_disabled",
+]
 
 ENV_VAR = "VTOLPC_CACHE_DIR"
 JAX_ENV_VAR = "VTOLPC_JAX_CACHE"

@@ -44,7 +44,7 @@ from vtolpc.geometry.linalg import E3_EXACT, columns, cross, dot, matvec, norm, 
 from vtolpc.geometry.rotations import skew_part_vee
 from vtolpc.model.target import Target
 from vtolpc.model.vehicle import State, Vehicle
-from vtolpc.references.base import AbstractReference, time_derivatives
+from vtolpc.references.base import AbstractReference, require_continuity, time_derivatives
 from vtolpc.validation import nonnegative_scalar, positive_scalar, spd_matrix
 
 __all__ = ["LeeGeometricController", "PX4Cascade"]
@@ -151,6 +151,8 @@ class LeeGeometricController(_ClockedBaseline):
         for key, val in given.items():
             val = defaults[key] if val is None else val
             setattr(self, key, jnp.asarray(positive_scalar(val, f"LeeGeometricController {key}")))
+        if reference is not None:  # Omega_c' is the snap of the reference, through b3c
+            require_continuity("LeeGeometricController", reference, can_allow=False)
         self.vehicle = vehicle
         self.target = target
         self.reference = reference

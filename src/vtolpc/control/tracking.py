@@ -37,7 +37,7 @@ from vtolpc.control.pmpc.paper import AbstractPMPC
 from vtolpc.control.pmpc.tracking_authority import check_tracking_authority, required_acceleration
 from vtolpc.model.target import Target
 from vtolpc.model.vehicle import State, Vehicle
-from vtolpc.references.base import AbstractReference, time_derivatives
+from vtolpc.references.base import AbstractReference, require_continuity, time_derivatives
 
 __all__ = [
     "TrackingController",
@@ -164,6 +164,9 @@ class TrackingController(AbstractController):
     check_authority : bool
         Check (T2) and eq. (A2) (:func:`~vtolpc.check_tracking_authority`, ``mass_ratio = 1``) on
         the reference's span before flying (default True).
+    check_smoothness : bool
+        Refuse a reference with fewer than four continuous derivatives (its ``continuity``;
+        :func:`~vtolpc.references.base.require_continuity`), default True.
 
     Notes
     -----
@@ -183,8 +186,11 @@ class TrackingController(AbstractController):
         """True: errors are measured against the reference ``x*(t)``."""
         return True
 
-    def __init__(self, pmpc, extraction, attitude, reference, vehicle=None, check_authority=True):
+    def __init__(
+        self, pmpc, extraction, attitude, reference, vehicle=None, check_authority=True, check_smoothness=True
+    ):
         check_modules("TrackingController", pmpc, extraction, attitude, ("reference", reference))
+        require_continuity("TrackingController", reference, allow=not check_smoothness)
         target = start_target(reference)
         vehicle, target = nominal_vehicle_and_target("TrackingController", vehicle, target)
         pmpc.check_vehicle(vehicle)

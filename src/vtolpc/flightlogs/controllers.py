@@ -103,7 +103,10 @@ def log_controller(name: str, vehicle: Vehicle, reference: AbstractReference, ga
         g.pop("mass")
         return CrazyflieLee(vehicle, reference, **g)
     if name == "crazyflie-paper":
-        return TrackingController(*crazyflie_modules(), reference, vehicle, check_authority=False)
+        # the recorded set-point stream is C2 (S1): flown with its jumps in wr, wr', as the firmware flew it
+        return TrackingController(
+            *crazyflie_modules(), reference, vehicle, check_authority=False, check_smoothness=False
+        )
     psi0 = float(np.asarray(reference.jet(0.0, order=0).heading[0]))
     inner = build_controller(name, vehicle, Target(np.zeros(3), np.asarray(heading_attitude(psi0))))
     return SetpointOnReference(inner, reference)

@@ -14,13 +14,20 @@ from __future__ import annotations
 
 import abc
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import ClassVar, NamedTuple
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-__all__ = ["AbstractReference", "ReferenceJet", "hold", "time_derivatives"]
+__all__ = [
+    "FEEDFORWARD_CONTINUITY",
+    "AbstractReference",
+    "ReferenceJet",
+    "hold",
+    "require_continuity",
+    "time_derivatives",
+]
 
 
 class ReferenceJet(NamedTuple):
@@ -87,7 +94,14 @@ class AbstractReference(eqx.Module):
     Subclasses implement :meth:`position` and :meth:`heading` in JAX (traceable, differentiable
     in ``t`` at least four times) and, when they have a characteristic time span, :meth:`span`.
     Derivatives are never written by hand: :meth:`jet` differentiates the two functions.
+
+    ``continuity`` is the order up to which the derivatives are continuous in time (``C^k``): 4
+    by default (the library's analytic curves are smooth; its piecewise ones are built to be
+    ``C^4``). A reference made of pieces that join with fewer continuous derivatives declares
+    its ``k``; a tracking controller needs ``C^4`` (:func:`require_continuity`).
     """
+
+    continuity: ClassVar[int] = 4
 
     @abc.abstractmethod
     def position(self, t):
@@ -125,3 +139,28 @@ class AbstractReference(eqx.Module):
     def velocity(self, t):
         """``x*'(t)`` (m/s), by AD."""
         return time_derivatives(self.position, t, 1)[1]
+
+
+FEEDFORWARD_CONTINUITY = 4
+"""The continuity the eq. (6) feedforward needs of a reference: ``wr`` uses its jerk, ``wr'`` its snap."""
+
+
+def require_continuity(
+    owner: str, reference: AbstractReference, *, allow: bool = False, can_allow: bool = True
+) -> None:
+    """Refuse, in one line, a reference with fewer than four continuous derivatives.
+
+    The feedforward of a tracking composition is the reference's acceleration (the law), its
+    jerk (in ``wr``) and its snap (in ``wr'``); with a ``C^2`` reference the last two jump at
+    its joins and the attitude error of eq. (8) is kicked there. ``allow=True`` accepts it
+    (flying a recorded set-point stream as the firmware flew it); ``can_allow`` says whether the
+    owner takes ``check_smoothness=False``, which the message then offers.
+    """
+    k = int(getattr(reference, "continuity", FEEDFORWARD_CONTINUITY))
+    if k < FEEDFORWARD_CONTINUITY and not allow:
+        raise ValueError(
+            f"{owner}: the reference {type(reference).__name__} is C{k} (continuous derivatives up to "
+            f"order {k}); the eq. (6) feedforward needs C{FEEDFORWARD_CONTINUITY} (wr uses the jerk, wr' the "
+            "snap): fit a MinimumSnap through its points"
+            + (", or pass check_smoothness=False to fly it with jumps in wr and wr'." if can_allow else ".")
+        )

@@ -17,6 +17,8 @@ make the quintic oscillate between knots; smooth them first (:mod:`vtolpc.flight
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import jax.numpy as jnp
 import numpy as np
 
@@ -62,6 +64,8 @@ class SampledReference(AbstractPathReference):
 
     Outside ``[t_0, t_{n-1}]`` the reference holds its end position.
     """
+
+    continuity: ClassVar[int] = 2  # (S1) joins its quintics with continuous x*, x*', x*'' only
 
     curve: PiecewisePolynomial
     heading_rule: AbstractHeading
