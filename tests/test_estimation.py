@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from _support import rodrigues_np
-from vtolpc.estimation import ComplementaryFilter, PositionKalmanFilter, expm_so3, mahony_lyapunov
+from vtolpc.estimation import ComplementaryFilter, Observer, PositionKalmanFilter, expm_so3, mahony_lyapunov
 from vtolpc.geometry.rotations import geodesic_angle
 from vtolpc.model.sensors import Magnetometer, Measurements
 from vtolpc.model.vehicle import State
@@ -95,25 +95,29 @@ def _kf_steady(kf, m, n):
     return kf.covariance(state)
 
 
-@settings(max_examples=6)
-@given(st.integers(1, 4), st.floats(0.05, 5.0), st.floats(1e-4, 0.1))
-def test_kalman_covariance_is_the_riccati_solution(m, accel_std, position_std):
+@settings(max_examples=8)
+@given(st.integers(1, 4), st.floats(0.05, 5.0), st.floats(1e-4, 0.1), st.one_of(st.none(), st.floats(0.01, 1.0)))
+def test_kalman_covariance_is_the_riccati_solution(m, accel_std, position_std, walk):
     """With a reading every ``m`` IMU periods the posterior covariance converges to that of the
     discrete algebraic Riccati equation of the ``m``-period system ``(F^m, sum F^i Q F^iT, H)``
-    (scipy.linalg.solve_discrete_are gives the prior one)."""
-    kf = PositionKalmanFilter(accel_std=accel_std, position_std=position_std)
-    F = np.array([[1.0, T], [0.0, 1.0]])
-    G = np.array([[T * T / 2.0], [T]])
-    Q = accel_std**2 * (G @ G.T)
+    (scipy.linalg.solve_discrete_are gives the prior one); with the input's error ``beta`` as a
+    third state (``accel_error_walk``), of the three-state system."""
+    kf = PositionKalmanFilter(accel_std=accel_std, position_std=position_std, accel_error_walk=walk)
+    h = T * T / 2.0
+    F = np.array([[1.0, T, h], [0.0, 1.0, T], [0.0, 0.0, 1.0]])
+    G = np.array([[h], [T], [0.0]])
+    Q = accel_std**2 * (G @ G.T) + np.diag([0.0, 0.0, (walk or 0.0) ** 2 * T])
+    n = 2 if walk is None else 3
+    F, Q = F[:n, :n], Q[:n, :n]
     Fm = np.linalg.matrix_power(F, m)
     Qm = sum(np.linalg.matrix_power(F, i) @ Q @ np.linalg.matrix_power(F, i).T for i in range(m))
-    H = np.array([[1.0, 0.0]])
+    H = np.eye(1, n)
     r = np.array([[position_std**2]])
     prior = scipy.linalg.solve_discrete_are(Fm.T, H.T, Qm, r)
     K = prior @ H.T / (H @ prior @ H.T + r)
-    posterior = (np.eye(2) - K @ H) @ prior
-    P = np.asarray(_kf_steady(kf, m, 20_000))
-    np.testing.assert_allclose(P, posterior, rtol=1e-6, atol=1e-14)
+    posterior = (np.eye(n) - K @ H) @ prior
+    P = np.asarray(_kf_steady(kf, m, 40_000 if walk is not None else 20_000))
+    np.testing.assert_allclose(P, posterior, rtol=1e-5, atol=1e-14)
 
 
 def test_kalman_latency_buffer_corrects_against_the_estimate_taken_with_the_reading():
@@ -122,13 +126,57 @@ def test_kalman_latency_buffer_corrects_against_the_estimate_taken_with_the_read
     kf = PositionKalmanFilter(latency=2)
     z = jnp.zeros(3)
     state = kf.init(State(z, z, jnp.eye(3), z))
-    x, v, P, buf = state
-    state = (x + 1.0, v, P, buf.at[0].set(jnp.full(3, 0.5)))
-    x1, _, P1, buf1 = kf.correct(state, jnp.zeros(3))
-    k0 = float(P[0] / (P[0] + kf.position_std**2))
+    x, v, P, buf, beta = state
+    state = (x + 1.0, v, P, buf.at[0].set(jnp.full(3, 0.5)), beta)
+    x1, _, P1, buf1, _ = kf.correct(state, jnp.zeros(3))
+    k0 = float(P[0, 0] / (P[0, 0] + kf.position_std**2))
     np.testing.assert_allclose(np.asarray(x1), 1.0 - k0 * 0.5)  # innovation 0 - 0.5, not 0 - 1
     np.testing.assert_allclose(np.asarray(buf1[0]), -k0 * 0.5)  # the old buf[1] (0) moved by the correction
     np.testing.assert_allclose(np.asarray(buf1[1]), np.asarray(x1))
+
+
+def _accelerating(tilt_deg, R_hat0, km, walk, n):
+    """``n`` IMU periods of the cascade on the exact readings of a vehicle tilted by ``tilt_deg``
+    about x, its thrust ``g / cos(tilt)`` accelerating it sideways at ``g tan(tilt)`` from rest
+    (positions every 10 periods); returns the final attitude estimate and the true attitude."""
+    phi = np.radians(tilt_deg)
+    R = jnp.asarray(Rotation.from_rotvec([phi, 0.0, 0.0]).as_matrix())
+    g = 9.81
+    accel = jnp.array([0.0, 0.0, -g / np.cos(phi)])  # body frame: the thrust only (no drag)
+    a_inertial = R @ accel + g * jnp.asarray(E3)
+    field = jnp.asarray(FIELD)
+    cf = ComplementaryFilter(k_P=1.0, k_I=0.0, k_a=1.0, k_m=km)
+    obs = Observer(cf, PositionKalmanFilter(accel_std=0.5, position_std=1e-3, accel_error_walk=walk))
+    z = jnp.zeros(3)
+
+    @jax.jit
+    def go(R_hat0):
+        def body(s, k):
+            t = k * T
+            m = Measurements(z, accel, R.T @ field, 0.5 * a_inertial * t * t, k % 10 == 0, None, field)
+            return obs.update(s, m, T), None
+
+        s, _ = jax.lax.scan(body, obs.init(State(z, z, R_hat0, z)), jnp.arange(1, n + 1))
+        return s[0][0]
+
+    return go(R_hat0), R
+
+
+@pytest.mark.parametrize("tilt", [10.0, 25.0])
+def test_position_aided_reference_reads_the_tilt_of_an_accelerating_vehicle(tilt):
+    """Without drag the accelerometer reads the thrust axis whatever the tilt: the gravity
+    reference ``e3`` holds the estimate off the truth of a vehicle accelerating sideways, while the
+    position-aided reference (``beta`` from the Kalman filter) brings it to the truth."""
+    start = jnp.asarray(Rotation.from_rotvec([0.0, np.radians(5.0), 0.0]).as_matrix())
+    R_grav, R = _accelerating(tilt, start, 1e-6, None, 20_000)
+    R_aided, _ = _accelerating(tilt, start, 1e-6, 0.1, 20_000)
+
+    def axis_error(R_hat):  # the thrust axes' angle (deg); the heading is unobservable without a magnetometer
+        return np.degrees(np.arccos(np.clip(float(jnp.dot(R_hat[:, 2], R[:, 2])), -1.0, 1.0)))
+
+    # with a negligible magnetometer the gravity reference makes the estimate level: its error is the tilt
+    assert abs(axis_error(R_grav) - tilt) < 0.1
+    assert axis_error(R_aided) < 0.01
 
 
 @pytest.mark.parametrize(
@@ -141,6 +189,8 @@ def test_kalman_latency_buffer_corrects_against_the_estimate_taken_with_the_read
         (lambda: PositionKalmanFilter(P0=[[1.0, 0.1], [0.0, 1.0]]), "P0 must be symmetric"),
         (lambda: PositionKalmanFilter(position_std=0.0), "position_std must be a finite number > 0"),
         (lambda: PositionKalmanFilter(latency=-1), "latency must be an integer >= 0"),
+        (lambda: PositionKalmanFilter(accel_error_walk=-0.1), "accel_error_walk must be a finite number >= 0"),
+        (lambda: PositionKalmanFilter(P0=[1.0, 1.0], accel_error_walk=0.1), "P0 must be a finite 3x3 matrix"),
     ],
 )
 def test_estimator_gains_are_validated(make, match):

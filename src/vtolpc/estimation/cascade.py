@@ -16,6 +16,11 @@ class Observer(AbstractEstimator):
     """Attitude by :class:`ComplementaryFilter`, then position by :class:`PositionKalmanFilter`
     (each IMU period: the attitude update first, its new ``Rh`` rotating the accelerometer).
 
+    When the Kalman filter estimates the rotated accelerometer's error ``beta``
+    (``accel_error_walk``), the attitude filter reads the tilt from it (the position-aided
+    reference direction, :mod:`vtolpc.estimation.complementary`) and the Kalman filter moves
+    ``beta`` by the attitude correction (:mod:`vtolpc.estimation.kalman`).
+
     ``estimate`` is ``(xh, vh, Rh, w_y - bh)``.
     """
 
@@ -34,9 +39,11 @@ class Observer(AbstractEstimator):
         return (self.attitude.init(initial), self.position.init(initial))
 
     def update(self, state, measurements: Measurements, dt):
-        att = self.attitude.update(state[0], measurements, dt)
+        aided = measurements._replace(accel_error=self.position.accel_error(state[1]))
+        att, c = self.attitude.step(state[0], aided, dt)
         R_hat = self.attitude.estimate(att).R
-        return (att, self.position.update(state[1], measurements._replace(attitude=R_hat), dt))
+        pos = self.position.update(state[1], measurements._replace(attitude=R_hat, attitude_correction=c), dt)
+        return (att, pos)
 
     def estimate(self, state) -> State:
         a = self.attitude.estimate(state[0])

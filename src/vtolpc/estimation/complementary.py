@@ -18,6 +18,23 @@ readings held: ``Rh <- Rh exp(T hat(.))``, ``bh <- bh - T k_I w_mes`` (the expon
 ``Rh`` on SO(3)). The accelerometer reads the gravity direction only when the vehicle does not
 accelerate: its weight ``k_a`` trades the gyro's drift against the manoeuvres' error.
 
+Position-aided reference direction
+----------------------------------
+For the rigid body of eq. (1) without drag the accelerometer reads ``(-u e3 + R^T F) / m``: the
+thrust axis, whatever the tilt, so the gravity reference ``v0_a = e3`` pulls the estimate to
+level (its tilt error is then the vehicle's own tilt, low-passed). The direction the
+accelerometer really measures is that of ``g e3 - v'``. When a position filter supplies an
+estimate ``beta`` of the error of the rotated accelerometer (``v' = Rh a_y + g e3 + beta``,
+:class:`~vtolpc.model.sensors.Measurements` ``accel_error``), the reference becomes
+``v0_a = -(Rh a_y + beta) / |Rh a_y + beta|`` (the acceleration-compensated direction of
+velocity-aided attitude observers: M.-D. Hua, "Attitude estimation for accelerated vehicles using
+GPS/INS measurements", Control Eng. Practice 18(7), 2010), and its term of ``w_mes`` is
+``k_a v_a x (Rh^T v0_a) = k_a a_y x (Rh^T beta) / (|a_y| |a_y + Rh^T beta|)``: the tilt is read
+from the position sensor through ``beta``, and the accelerometer's own noise, common to both
+directions, cancels. For a small tilt error ``theta`` at hover (``beta = f x theta``,
+``f = -g e3``) the correction rotates the estimate by ``-k_P k_a theta`` (its horizontal part)
+per second: ``k_P k_a`` (1/s) is the tilt loop's bandwidth.
+
 Heading-only magnetometer
 -------------------------
 With ``mag_heading_only=True`` the magnetometer's term is projected on the estimated vertical
@@ -125,23 +142,34 @@ class ComplementaryFilter(AbstractEstimator):
         return (initial.R, b, initial.w - b, initial.x, initial.v, jnp.zeros((), initial.x.dtype))
 
     def correction(self, R_hat, measurements: Measurements):
-        """``w_mes = k_a v_a x (Rh^T e3) + k_m v_m x (Rh^T m0)`` (body frame)."""
+        """``w_mes = k_a v_a x (Rh^T v0_a) + k_m v_m x (Rh^T m0)`` (body frame): ``v0_a = e3``,
+        or the position-aided direction when ``measurements.accel_error`` is given (module docstring)."""
         v_a = -normalize(measurements.accel)
         v_m = normalize(measurements.mag)
         down = tmatvec(R_hat, E3_EXACT)
         w_m = cross(v_m, tmatvec(R_hat, measurements.field))
         if self.mag_heading_only:
             w_m = dot(w_m, down)[..., None] * down
-        return self.k_a * cross(v_a, down) + self.k_m * w_m
+        if measurements.accel_error is None:
+            reference = down
+        else:
+            reference = -normalize(measurements.accel + tmatvec(R_hat, measurements.accel_error))
+        return self.k_a * cross(v_a, reference) + self.k_m * w_m
 
-    def update(self, state, measurements: Measurements, dt):
+    def step(self, state, measurements: Measurements, dt):
+        """One IMU period: ``(state, c)``, ``c = s k_P w_mes`` the body rate (rad/s) by which the
+        update corrected the attitude beyond the gyro."""
         R_hat, b_hat, _, x, v, t = state
         s = 1.0 + (self.boost - 1.0) * jnp.exp(-t / self.boost_time)
         w_mes = self.correction(R_hat, measurements)
         rate = measurements.gyro - b_hat
-        R_hat = matmul(R_hat, expm_so3(dt * (rate + (s * self.k_P) * w_mes)))
+        c = (s * self.k_P) * w_mes
+        R_hat = matmul(R_hat, expm_so3(dt * (rate + c)))
         b_hat = b_hat - (dt * s * s * self.k_I) * w_mes
-        return (R_hat, b_hat, measurements.gyro - b_hat, x, v, t + dt)
+        return (R_hat, b_hat, measurements.gyro - b_hat, x, v, t + dt), c
+
+    def update(self, state, measurements: Measurements, dt):
+        return self.step(state, measurements, dt)[0]
 
     def estimate(self, state) -> State:
         R_hat, _, w_hat, x, v, _ = state

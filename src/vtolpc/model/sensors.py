@@ -117,6 +117,10 @@ class Measurements(NamedTuple):
     truth : State, the true state (what only the ground-truth estimator reads).
     field : (3,) the magnetometer's inertial field direction ``m0`` (unit).
     attitude : (3, 3) an attitude estimate supplied by a preceding estimator, or ``None``.
+    accel_error : (3,) an estimate of the error ``(R - Rh) a_y`` of the rotated accelerometer
+        (inertial), supplied to the attitude filter by a position filter, or ``None``.
+    attitude_correction : (3,) the body rate (rad/s) by which the attitude filter corrected ``Rh``
+        beyond the gyro in this period, supplied to a following position filter, or ``None``.
     """
 
     gyro: Any
@@ -127,6 +131,8 @@ class Measurements(NamedTuple):
     truth: Any
     field: Any
     attitude: Any = None
+    accel_error: Any = None
+    attitude_correction: Any = None
 
 
 class SensorPeriods(NamedTuple):

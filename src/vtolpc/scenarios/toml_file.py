@@ -21,7 +21,8 @@ Layout (every table except ``[scenario]``, ``[initial]``, ``[target]`` and ``[ve
     [sensors]       imu_rate; [sensors.gyro] noise_density, bias, bias_walk; [sensors.accel] noise_density,
                     bias; [sensors.mag] field, noise, rate; [sensors.position] noise, rate, latency
     [estimator]     type = "observer" | "pass-through"; [estimator.attitude] k_P, k_I, k_a, k_m, boost,
-                    boost_time, mag_heading_only; [estimator.position] accel_std, position_std, P0, gravity, latency
+                    boost_time, mag_heading_only; [estimator.position] accel_std, position_std, P0, gravity, latency,
+                    accel_error_walk
     [reference]     kind and its parameters, start, path_speed (:mod:`vtolpc.scenarios.reference_table`)
 
 User-function disturbances (:class:`FunctionDisturbance`) cannot be written in a file.
@@ -222,14 +223,13 @@ class _AttitudeFilter(_Model):
 class _PositionFilter(_Model):
     accel_std: Pos = 0.5
     position_std: Pos = 5e-4
-    P0: Annotated[
-        list[Annotated[list[float], Field(min_length=2, max_length=2)]], Field(min_length=2, max_length=2)
-    ] = [
-        [1.0, 0.0],
-        [0.0, 1.0],
-    ]
+    P0: (
+        Annotated[list[Annotated[list[float], Field(min_length=2, max_length=3)]], Field(min_length=2, max_length=3)]
+        | None
+    ) = None
     gravity: Pos = 9.81
     latency: Annotated[int, Field(ge=0)] = 0
+    accel_error_walk: NonNeg | None = None
 
 
 class _Estimator(_Model):
@@ -445,7 +445,16 @@ def _estimator(t: _Estimator | None):
     att = _build(
         "estimator.attitude", ComplementaryFilter, a.k_P, a.k_I, a.k_a, a.k_m, a.boost, a.boost_time, a.mag_heading_only
     )
-    pos = _build("estimator.position", PositionKalmanFilter, p.accel_std, p.position_std, p.P0, p.gravity, p.latency)
+    pos = _build(
+        "estimator.position",
+        PositionKalmanFilter,
+        p.accel_std,
+        p.position_std,
+        p.P0,
+        p.gravity,
+        p.latency,
+        p.accel_error_walk,
+    )
     return Observer(att, pos)
 
 
@@ -510,10 +519,15 @@ def _observer_tables(sc: Scenario) -> list[str]:
             [
                 ("accel_std", p.accel_std, "m/s^2 per IMU period"),
                 ("position_std", p.position_std, "m"),
-                ("P0", np.asarray(p.P0), "initial covariance of (x_i, v_i), SPD"),
+                ("P0", np.asarray(p.P0), "initial covariance of (x_i, v_i[, beta_i]), SPD"),
                 ("gravity", p.gravity, "m/s^2"),
                 ("latency", p.latency, "position sensor periods"),
-            ],
+            ]
+            + (
+                []
+                if p.accel_error_walk is None
+                else [("accel_error_walk", p.accel_error_walk, "m/s^2/sqrt(s), the position-aided tilt state")]
+            ),
         )
     )
     return out
