@@ -30,14 +30,18 @@ OUTPUTS = {
         "verify/settle_histogram.png",
     ],
     "05_animate.py": ["case2.gif"],
+    "06_observers.py": ["observers/accuracy.csv", "observers/compare/table.md", "observers/estimation.png"],
 }
+SLOW = {"06_observers.py"}  # 36 runs of 30 s: about a minute
 
 
 def test_every_example_is_tested():
     assert sorted(p.name for p in EXAMPLES.glob("[0-9]*.py")) == sorted(OUTPUTS)
 
 
-@pytest.mark.parametrize("script", sorted(OUTPUTS))
+@pytest.mark.parametrize(
+    "script", [pytest.param(n, marks=pytest.mark.slow) if n in SLOW else n for n in sorted(OUTPUTS)]
+)
 def test_example_runs_and_writes_its_files(script, tmp_path):
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(SRC), os.environ.get("PYTHONPATH", "")])}
     env["VTOLPC_EXAMPLES_OUT"] = str(tmp_path)
