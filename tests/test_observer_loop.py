@@ -3,10 +3,14 @@ and filters runs on both engines with the same result, and bad sensor settings a
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
+import vtolpc
 import vtolpc.engines.native as _native
 from vtolpc import simulate
 from vtolpc.estimation import ComplementaryFilter, Observer, PassThrough, PositionKalmanFilter
@@ -14,6 +18,7 @@ from vtolpc.model.disturbances import MeasurementNoise, RandomDisturbance
 from vtolpc.model.sensors import Accelerometer, Gyroscope, Magnetometer, PositionSensor, Sensors
 from vtolpc.model.vehicle import State
 from vtolpc.scenarios.toml_file import ScenarioFileError, parse_scenario_toml, scenario_toml
+from vtolpc.sim.batch import batch_summaries
 from vtolpc.sim.config import SimulationConfig
 from vtolpc.sim.divergence import DivergenceBounds
 from vtolpc.sim.estimators import check_estimation
@@ -30,6 +35,8 @@ SENSORS = Sensors(
 OBSERVER = Observer(
     ComplementaryFilter(0.4, 0.04, 1.0, 4.0, boost=5.0, boost_time=8.0), PositionKalmanFilter(3.0, latency=2)
 )
+# the position-aided reference: the Kalman filter's third state feeds the attitude filter
+AIDED = Observer(OBSERVER.attitude, PositionKalmanFilter(3.0, latency=2, accel_error_walk=0.5))
 
 
 @pytest.fixture(scope="module")
@@ -61,10 +68,11 @@ def test_pass_through_estimator_adds_no_operation(case1):
 
 @pytest.mark.slow
 @pytest.mark.skipif(not _native.native_available()[0], reason="no working C++ compiler")
-def test_observer_loop_runs_natively_and_equals_xla(case1):
+@pytest.mark.parametrize("observer", [OBSERVER, AIDED], ids=["gravity-reference", "position-aided"])
+def test_observer_loop_runs_natively_and_equals_xla(case1, observer):
     """The sensors' random streams, the latency buffers and both filters on the native engine."""
     sc, ctl = case1
-    kw = dict(t_final=0.3, disturbance=RandomDisturbance(0.5, 0.5), sensors=SENSORS, estimator=OBSERVER, seed=1)
+    kw = dict(t_final=0.3, disturbance=RandomDisturbance(0.5, 0.5), sensors=SENSORS, estimator=observer, seed=1)
     xla = simulate(ctl, sc.initial, engine="xla", **kw)
     native = simulate(ctl, sc.initial, engine="native", **kw)
     assert native.meta["engine"] == "native"
@@ -75,6 +83,39 @@ def test_observer_loop_runs_natively_and_equals_xla(case1):
     # the estimate is not the truth, and the true bias walks
     assert np.max(np.abs(xla.diagnostics["estimate_R"] - xla.R)) > 0
     assert np.ptp(xla.diagnostics["gyro_bias"][:, 0]) > 0
+
+
+def test_batch_summaries_report_the_final_estimate_against_the_truth(case1):
+    """``estimate_error`` and ``estimate_cos`` of the batch are the final ``|xh - x|`` and
+    ``(tr(Rh^T R) - 1) / 2`` of the same runs logged by ``simulate``, from a wrong initial estimate."""
+    sc, ctl = case1
+    s0 = State(*sc.initial)
+    tilted = np.asarray(Rotation.from_rotvec([0.0, 2.0, 0.0]).as_matrix()) @ np.asarray(s0.R)
+    est0 = State(np.asarray(s0.x) + 0.3, np.asarray(s0.v), tilted, np.asarray(s0.w))
+    cfg = SimulationConfig.make(0.1, 1e-3, "digital", 1000.0)
+    two = [np.stack([np.asarray(a)] * 2) for a in s0]
+    out = batch_summaries(
+        ctl,
+        ctl.vehicle,
+        *two,
+        cfg,
+        eps_x=0.1,
+        eps_R_deg=5.0,
+        sensors=SENSORS,
+        estimator=AIDED,
+        estimate0=State(*(np.stack([np.asarray(a)] * 2) for a in est0)),
+        seeds=np.array([0, 3]),
+        engine="xla",
+    )
+    for i, seed in enumerate((0, 3)):
+        traj = simulate(ctl, sc.initial, t_final=0.1, sensors=SENSORS, estimator=AIDED, estimate0=est0, seed=seed)
+        d = traj.diagnostics
+        np.testing.assert_allclose(
+            out["estimate_error"][i], np.linalg.norm(d["estimate_x"][-1] - traj.x[-1]), rtol=1e-9
+        )
+        cos = (np.trace(d["estimate_R"][-1].T @ traj.R[-1]) - 1.0) / 2.0
+        np.testing.assert_allclose(out["estimate_cos"][i], cos, rtol=1e-9)
+    assert np.all(out["estimate_cos"] < np.cos(np.radians(5.0)))  # 0.1 s from 115 degrees off: not there yet
 
 
 @pytest.mark.parametrize(
@@ -145,6 +186,11 @@ def test_sensor_model_reads_what_it_says():
             "[estimator.position]\nP0 = [[1.0, 2.0], [2.0, 1.0]]\n",
             "field 'estimator.position': .*P0 must be positive definite",
         ),
+        ("[estimator.position]\naccel_error_walk = -0.5\n", r"estimator\.position\.accel_error_walk"),
+        (
+            "[estimator.position]\naccel_error_walk = 0.5\nP0 = [[1.0, 0.0], [0.0, 1.0]]\n",
+            "field 'estimator.position': .*P0 must be a finite 3x3 matrix",
+        ),
     ],
 )
 def test_observer_scenario_file_errors_name_the_field(table, match):
@@ -153,3 +199,15 @@ def test_observer_scenario_file_errors_name_the_field(table, match):
     good = "[sensors]\n[estimator]\n"
     with pytest.raises(ScenarioFileError, match=match):
         parse_scenario_toml(head + good + table)
+
+
+def test_position_aided_estimator_survives_a_scenario_file():
+    """The Kalman filter's ``accel_error_walk`` and its 3x3 ``P0`` are written and read back."""
+    base = vtolpc.get_scenario("observer-mocap")
+    aided = Observer(
+        base.estimator.attitude, PositionKalmanFilter(2.0, 5e-4, P0=[1.0, 2.0, 3.0], accel_error_walk=0.25)
+    )
+    sc, _ = parse_scenario_toml(scenario_toml(dataclasses.replace(base, estimator=aided)))
+    kf = sc.estimator.position
+    assert float(kf.accel_error_walk) == 0.25
+    np.testing.assert_array_equal(np.asarray(kf.P0), np.diag([1.0, 2.0, 3.0]))

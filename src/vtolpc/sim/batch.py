@@ -263,7 +263,8 @@ def batch_summaries(
     Returns
     -------
     dict of NumPy arrays of shape (B,), keys :data:`SUMMARY_FIELDS`, and ``switches`` (the number
-    of jumps of each sample) for a hybrid controller.
+    of jumps of each sample) for a hybrid controller, ``estimate_error`` and ``estimate_cos`` (the
+    final estimate against the truth, :mod:`vtolpc.sim.observers`) with an estimator.
     """
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}.")
@@ -314,5 +315,7 @@ def batch_summaries(
     out = jax.device_get(out)
     return {
         k: np.asarray(out[k], np.float64 if np.issubdtype(out[k].dtype, np.floating) else out[k].dtype)
-        for k in SUMMARY_FIELDS + (("switches",) if controller.hybrid else ())
+        for k in SUMMARY_FIELDS
+        + (("switches",) if controller.hybrid else ())
+        + (("estimate_error", "estimate_cos") if estimator is not None else ())
     }

@@ -24,6 +24,9 @@ the healthy ones only (the divergence rule of :mod:`vtolpc.sim.divergence`):
     tilt criterion the cosine is ``(R* e3) . (R_N e3)`` (and so for ``last_violation``).
 ``switches`` (hybrid controllers only, :attr:`Summaries.switches`)
     The number of jumps of the logic state: the counter in the last entry of ``z`` at the end.
+``estimate_error, estimate_cos`` (runs with an estimator only)
+    ``|xh_N - x_N|`` and ``(tr(Rh_N^T R_N) - 1) / 2`` at the end: how far the estimate the
+    controller flies on is from the truth (:mod:`vtolpc.estimation`).
 
 A controller that follows a moving reference (``follows_reference``, e.g. the tracking
 composition) is judged against it: ``x*`` is its :meth:`reference_point` at ``t_k = k dt`` (and
@@ -147,4 +150,7 @@ class Summaries(eqx.Module):
         acc, _ = self.sample(acc, k, active, record)
         final_error, final_cos = self.errors(k, record)
         extra = dict(switches=carry.z[-1]) if self.switches else {}
+        if "R_hat" in record:  # the estimate against the truth
+            extra["estimate_error"] = jnp.sqrt(jnp.sum((record["x_hat"] - record["x"]) ** 2))
+            extra["estimate_cos"] = 0.5 * jnp.sum(record["R_hat"] * record["R"]) - 0.5
         return dict(acc, bad_step=carry.bad_step, final_error=final_error, final_cos=final_cos, **extra)
