@@ -29,6 +29,8 @@ _EXPORTS = {
     "Magnetometer": "vtolpc.model.sensors",
     "PositionSensor": "vtolpc.model.sensors",
     "plot_estimation_errors": "vtolpc.plots",
+    "estimator_monte_carlo": "vtolpc.verify.estimation",
+    "sample_wrong_estimates": "vtolpc.verify.estimation",
     "ATTITUDE_LAWS": "vtolpc.control",
     "AbstractAC": "vtolpc.control",
     "AbstractController": "vtolpc.control",
@@ -314,6 +316,7 @@ if TYPE_CHECKING:
     from vtolpc.sim.trajectory import Trajectory
     from vtolpc.tuning import TuneResult, TuneSettings, cma_es, controller_gains, tune
     from vtolpc.verify.backends import DaskBackend, ThreadBackend
+    from vtolpc.verify.estimation import estimator_monte_carlo, sample_wrong_estimates
     from vtolpc.verify.run import (
         InitialConditions,
         VerifyConfig,

@@ -42,6 +42,9 @@ steady state, where the gain is constant).
 
 from __future__ import annotations
 
+import functools
+import operator
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -77,6 +80,11 @@ def spd_matrix(value, n: int, name: str) -> np.ndarray:
 def spd_2x2(value, name: str) -> np.ndarray:
     """A symmetric positive definite 2x2 matrix (a scalar or a 2-vector: that diagonal)."""
     return spd_matrix(value, 2, name)
+
+
+def _total(terms):
+    """The sum of the terms (no ``0 +`` operation first, as :func:`sum` would trace)."""
+    return functools.reduce(operator.add, terms)
 
 
 class PositionKalmanFilter(AbstractEstimator):
@@ -146,16 +154,23 @@ class PositionKalmanFilter(AbstractEstimator):
         n = self.n_states
         a = accel if n == 2 else accel + beta
         h = 0.5 * dt * dt
-        # F P F^T + Q, written out elementwise (F is upper triangular with known zeros)
-        F = [[1.0, dt, h], [0.0, 1.0, dt], [0.0, 0.0, 1.0]]
-        G = [h, dt, 0.0]
+        # F P F^T + Q, written out elementwise: F is upper triangular with ones on its diagonal,
+        # so only its off-diagonal entries multiply (no operation on a known 0 or 1)
+        F = [[None, dt, h], [None, None, dt], [None, None, None]]  # None: the diagonal's 1
+        G = [h, dt]
         q = self.accel_std * self.accel_std
-        FP = [[sum(F[i][k] * P[k, j] for k in range(i, n)) for j in range(n)] for i in range(n)]
+
+        def times(f, p):
+            return p if f is None else f * p
+
+        FP = [[_total(times(F[i][k], P[k, j]) for k in range(i, n)) for j in range(n)] for i in range(n)]
         rows = []
         for i in range(n):
             row = []
             for j in range(n):
-                e = sum(FP[i][k] * F[j][k] for k in range(j, n)) + q * G[i] * G[j]
+                e = _total(times(F[j][k], FP[i][k]) for k in range(j, n))
+                if i < 2 and j < 2:
+                    e = e + q * G[i] * G[j]
                 if i == j == 2:
                     e = e + self.accel_error_walk * self.accel_error_walk * dt
                 row.append(e)
