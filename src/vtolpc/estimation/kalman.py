@@ -59,13 +59,15 @@ from vtolpc.validation import as_float_array, nonnegative_scalar, positive_scala
 __all__ = ["PositionKalmanFilter", "spd_matrix", "spd_2x2"]
 
 
-def spd_matrix(value, n: int, name: str) -> np.ndarray:
-    """A symmetric positive definite ``n x n`` matrix (a scalar or an ``n``-vector: that diagonal)."""
+def spd_matrix(value, n: int, name: str, hint: str = "") -> np.ndarray:
+    """A symmetric positive definite ``n x n`` matrix (a scalar or an ``n``-vector: that diagonal);
+    ``hint`` ends the message of a wrong shape."""
     a = as_float_array(value, name)
     if a.shape in ((), (n,)):
         a = np.diag(np.broadcast_to(a, (n,)))
     if a.shape != (n, n) or not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be a finite {n}x{n} matrix (or its diagonal), got {np.asarray(value).tolist()}.")
+        got = np.asarray(value).tolist()
+        raise ValueError(f"{name} must be a finite {n}x{n} matrix (or its diagonal), got {got}{hint}.")
     if np.max(np.abs(a - a.T)) > 1e-12 * max(1.0, np.max(np.abs(a))):
         raise ValueError(f"{name} must be symmetric, got {a.tolist()}.")
     eig = np.linalg.eigvalsh(a)
@@ -131,7 +133,9 @@ class PositionKalmanFilter(AbstractEstimator):
             else nonnegative_scalar(accel_error_walk, "PositionKalmanFilter accel_error_walk")
         )
         n = 2 if walk is None else 3
-        self.P0 = jnp.asarray(spd_matrix(np.ones(n) if P0 is None else P0, n, "PositionKalmanFilter P0"))
+        states = "(x_i, v_i)" if n == 2 else "(x_i, v_i, beta_i) with accel_error_walk"
+        hint = f": one row per state of {states}, or leave it out for the identity"
+        self.P0 = jnp.asarray(spd_matrix(np.ones(n) if P0 is None else P0, n, "PositionKalmanFilter P0", hint))
         self.gravity = jnp.asarray(positive_scalar(gravity, "PositionKalmanFilter gravity"))
         if isinstance(latency, bool) or not isinstance(latency, (int, np.integer)) or latency < 0:
             raise ValueError(f"PositionKalmanFilter latency must be an integer >= 0 (sensor periods), got {latency!r}.")
