@@ -256,13 +256,21 @@ _SIGMA_GYRO = DISTURBED_GYRO_BOUND / np.sqrt(5.0)  # rad/s per sample
 _SIGMA_ANGLE = DISTURBED_ATTITUDE_BOUND / np.sqrt(3.0)  # rad per sample
 
 
-def observer_filters(position_std=5e-4, latency=0) -> Observer:
+# The position-aided reference's walk on observer-mocap (m/s^2/sqrt(s)): fast enough for the tilt
+# to follow the position sensor out of any initial attitude (docs/how-to/observers.md).
+OBSERVER_MOCAP_WALK = 0.5
+
+
+def observer_filters(position_std=5e-4, latency=0, accel_error_walk=None) -> Observer:
     """The filters of the observer scenarios: the complementary filter with start-up gains (3x,
     relaxing over 8 s) and the Kalman filter for a position sensor of ``position_std`` (m) and
-    ``latency`` (its periods). The gains were chosen on ``paper-case1-observer`` (docs/how-to/observers.md)."""
+    ``latency`` (its periods), with the position-aided reference when ``accel_error_walk`` is
+    given. The gains were chosen on ``paper-case1-observer`` (docs/how-to/observers.md)."""
     return Observer(
         ComplementaryFilter(k_P=1.0, k_I=0.1, k_a=1.5, k_m=2.0, boost=3.0, boost_time=8.0),
-        PositionKalmanFilter(accel_std=3.0, position_std=position_std, latency=latency),
+        PositionKalmanFilter(
+            accel_std=3.0, position_std=position_std, latency=latency, accel_error_walk=accel_error_walk
+        ),
     )
 
 
@@ -297,7 +305,9 @@ def _paper_case1_observer() -> Scenario:
 
 
 def _observer_mocap() -> Scenario:
-    """Paper case 1 with an MPU-9250 IMU and motion capture: 0.5 mm at 100 Hz, 10 ms latency."""
+    """Paper case 1 with an MPU-9250 IMU and motion capture: 0.5 mm at 100 Hz, 10 ms latency;
+    the position-aided accelerometer reference (the estimate converges from any initial attitude,
+    docs/how-to/observers.md)."""
     case1 = _paper_case1()
     mocap = PositionSensor.mocap()
     return dataclasses.replace(
@@ -305,7 +315,7 @@ def _observer_mocap() -> Scenario:
         name="observer-mocap",
         description="Paper case 1 on estimates: MPU-9250 IMU at 1 kHz, magnetometer at 100 Hz, motion capture 0.5 mm at 100 Hz with 10 ms latency.",
         sensors=Sensors(position=mocap),
-        estimator=observer_filters(float(mocap.noise), mocap.latency_periods),
+        estimator=observer_filters(float(mocap.noise), mocap.latency_periods, accel_error_walk=OBSERVER_MOCAP_WALK),
     )
 
 
