@@ -5,8 +5,8 @@ vehicle (against R*), its largest position error, the attitude and position esti
 errors and the gyro bias estimate's largest error, for: the raw noisy measurements
 (``paper-case1-disturbed``), the filters (``paper-case1-observer``), the filters without bias
 estimation (``k_I = 0``), the position-aided accelerometer reference, and two runs that locate
-the floor: the filters with noise-free accelerometer and magnetometer, and the raw controller
-with the attitude noise alone. It writes that table (``observers/accuracy.csv``), one ``compare``
+the floor: the filters with noise-free accelerometer and magnetometer, the raw controller with
+the attitude noise alone, and the true state under the plant disturbance alone. It writes that table (``observers/accuracy.csv``), one ``compare``
 table of raw against filtered against bias-off runs (``observers/compare/table.md``) and the
 estimation errors over time (``observers/estimation.png``).
 """
@@ -55,6 +55,7 @@ floor_filters = dataclasses.replace(filters, name="observer-exact-directions", s
 floor_raw = dataclasses.replace(
     raw, name="raw-attitude-noise-only", measurement=MeasurementNoise(attitude_bound=0.5, rate=1000.0)
 )
+plant_only = dataclasses.replace(raw, name="plant-disturbance-only", measurement=None)
 
 
 def angle_deg(A, B):
@@ -85,7 +86,7 @@ def last_10_s(sc, seed):
 columns = ["attitude_deg", "position_m", "estimate_attitude_deg", "estimate_position_m", "bias_error_rad_s"]
 lines = ["run,seed," + ",".join(columns)]
 runs = {}
-for sc in (raw, filters, bias_off, aided, floor_filters, floor_raw):
+for sc in (raw, filters, bias_off, aided, floor_filters, floor_raw, plant_only):
     rows = []
     for seed in range(6):
         row, traj = last_10_s(sc, seed)

@@ -32,7 +32,7 @@ OUTPUTS = {
     "05_animate.py": ["case2.gif"],
     "06_observers.py": ["observers/accuracy.csv", "observers/compare/table.md", "observers/estimation.png"],
 }
-SLOW = {"06_observers.py"}  # 36 runs of 30 s: about a minute
+SLOW = {"06_observers.py"}  # 42 runs of 30 s: about a minute
 
 
 def test_every_example_is_tested():
