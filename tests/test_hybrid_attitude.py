@@ -5,6 +5,8 @@
   body with the logic held (computed by AD along the vector field, not from the code's formula).
 * The computed critical points of each warped potential are critical (central differences of the
   potential vanish) with the value ``2 (tr A - a_i)``; the synergy gap is what its definition says.
+* A run starts on the lowest potential (``q(0) = argmin_p U_p(R(0))``, the potentials computed
+  independently with SciPy's matrix exponential), a state of the flow set: no jump at the start.
 * Jump maps: a jump lowers the potential by at least ``delta`` and lands in the flow set (no jump
   right after a jump: no chattering); the hysteretic quaternion law's projector is ``Q Q^T`` of
   SciPy's quaternion, its jumps obey ``h eta < -delta`` and lower ``V`` by more than ``4 c delta``.
@@ -20,6 +22,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.linalg import expm
 from scipy.spatial.transform import Rotation as SciRot
 
 import vtolpc as v
@@ -113,6 +116,28 @@ def test_synergistic_jump_lowers_the_potential_by_delta_and_lands_in_the_flow_se
         assert not twice and float(again[0]) == float(new[0])  # no chattering
     else:
         assert float(new[0]) == q and U[q] - min(U) < float(SYN.delta)
+
+
+def _scipy_potentials(law, R):
+    """``U_q(R) = tr(A (I - R expm(k U_0(R) hat u_q)))`` for every ``q``, with SciPy's ``expm``."""
+    A, k = np.diag(np.asarray(law.a)), float(law.k)
+    U0 = np.trace(A @ (np.eye(3) - R))
+    return np.array(
+        [np.trace(A @ (np.eye(3) - R @ expm(k * U0 * np.asarray(hat(u))))) for u in np.asarray(law.directions)]
+    )
+
+
+_syn_start = jax.jit(lambda R: SYN.initial_state_at(R))
+
+
+@settings(max_examples=20)
+@given(rotations)
+def test_synergistic_run_starts_on_the_lowest_potential_in_the_flow_set(R):
+    state = np.asarray(_syn_start(R))
+    U = _scipy_potentials(SYN, R)
+    assert state[-1] == 0.0  # no jump counted yet
+    assert int(state[0]) == int(np.argmin(U)) and U[int(state[0])] == pytest.approx(U.min(), abs=1e-12)
+    assert not _syn_switch(R, jnp.asarray(state[:-1]))[1]  # the first jump map leaves it
 
 
 @settings(max_examples=10)

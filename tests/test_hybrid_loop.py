@@ -6,6 +6,7 @@
   vanishes) both hybrid compositions turn over at once: the fall stays under 10 m and the vehicle
   is upright within a few seconds; from the exact heading reversal ``Rz(pi)`` (an equilibrium of
   every smooth law) they turn the heading.
+* A run starts the synergistic law's logic on the lowest potential at the initial attitude error.
 * Along those runs eq. (8) holds between jumps, ``wr, wr'`` are the time derivatives of ``Rr``, and
   the jump counter in ``z`` counts changes of the logic variable.
 * Digital control jumps at the samples: native == XLA (the registry parametrisation of
@@ -17,6 +18,9 @@ from __future__ import annotations
 import jax
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation as SciRot
 
 import vtolpc as v
 import vtolpc.engines.native as _native
@@ -48,6 +52,20 @@ def test_a_smooth_controller_traces_no_jump(monkeypatch):
     for control, sub in (("continuous", 1), ("digital", 4)):
         prog = closed_loop(LoopParams(ctl, sc.vehicle, 1e-3, (1e5, 1e4, 1e4)), Log(), LoopShape(control, sub, 8))
         jax.make_jaxpr(prog.body)(prog.init(s0, ctl.initial_integral_state()))
+
+
+@settings(max_examples=10)
+@given(st.integers(0, 2**31 - 1))
+def test_the_synergistic_logic_starts_on_the_lowest_potential_of_the_initial_error(seed):
+    """At rest at ``x*`` the reference is ``R*`` (the hover thrust along ``-R* e3``), so the error
+    is ``R*^T R``; ``z(0)``'s logic is the index of the lowest potential there."""
+    sc = get_scenario("paper-case1")
+    ctl = build_comparison_controller("synergistic-ac", sc)
+    R = SciRot.random(random_state=seed).as_matrix()
+    Rs = np.asarray(ctl.target.attitude)
+    z0 = np.asarray(ctl.initial_integral_state_at(State(np.asarray(ctl.target.position), np.zeros(3), R, np.zeros(3))))
+    U = np.asarray(ctl.attitude.potentials(Rs.T @ R))
+    assert z0[ctl.flow_dim] == float(np.argmin(U)) and z0[-1] == 0.0
 
 
 @pytest.fixture(scope="module", params=HYBRID)
@@ -118,6 +136,8 @@ def test_jumps_at_step_boundaries_are_the_same_on_both_engines():
     sc = get_scenario("paper-case1")
     ic = sample_initial_conditions(13, np.asarray(sc.initial.x), seed=3)
     cfg = SimulationConfig.make(0.3, 1e-3, "continuous", None)
-    native, xla = _both(sc, ic, build_comparison_controller("synergistic-ac", sc), cfg)
+    ctl = build_comparison_controller("synergistic-ac", sc)
+    z0 = np.tile(np.asarray(ctl.initial_integral_state()), (len(ic.x), 1))  # q = 0: the specials jump at once
+    native, xla = _both(sc, ic, ctl, cfg, z0=z0)
     assert np.any(xla["switches"] > 0)
     _assert_summaries_equal(native, xla, 1e-9)

@@ -273,14 +273,21 @@ class PositionController(AbstractController):
         return self._initial_state(None)
 
     def initial_integral_state_at(self, state: State):
-        return self._initial_state(state.R)
+        return self._initial_state(state)
 
-    def _initial_state(self, R):
+    def _initial_state(self, state):
+        """``z(0)``; a hybrid AC law's logic starts from the attitude error ``Rr^T R`` at the
+        initial (measured) ``state`` when it is known."""
         z = self.pmpc.initial_integral_state()
         if self.extraction.state_dim:
-            z = jnp.concatenate([z, self.extraction.initial_state(self.target, R)])
+            z = jnp.concatenate([z, self.extraction.initial_state(self.target, None if state is None else state.R)])
         if self.hybrid:
-            z = jnp.concatenate([z, self.attitude.initial_state()])
+            if state is None:
+                logic = self.attitude.initial_state()
+            else:
+                _, Rr = self._reference_and_rate()[0](state.x, state.v, z)
+                logic = self.attitude.initial_state_at(tmatmul(Rr, state.R))
+            z = jnp.concatenate([z, logic.astype(z.dtype)])
         return z
 
     def __call__(self, state: State, z) -> ControlOutput:

@@ -291,6 +291,11 @@ CONTROLLERS: dict[str, ControllerSpec] = {
         pmpc="nested-integral",
         attitude="synergistic",
     ),
+    "hysteretic-integral": ControllerSpec(
+        "Nested saturation with integral action (10) + (12) + the hysteretic quaternion hybrid AC law.",
+        pmpc="nested-integral",
+        attitude="hysteretic-quaternion",
+    ),
     "target-facing": ControllerSpec(
         "Paper's (9) + (13) with a heading that turns toward the target near hover thrust.", extraction="target-facing"
     ),

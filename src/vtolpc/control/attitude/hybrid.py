@@ -64,8 +64,19 @@ class AbstractHybridAC(AbstractAC):
         return self.logic_dim + 1
 
     def initial_state(self):
-        """``(initial logic, 0)``: the state at the start of a run."""
+        """``(initial logic, 0)``: the state at the start of a run whose attitude is not known."""
         logic = jnp.asarray(self.initial_logic(), float)
+        return jnp.concatenate([logic, jnp.zeros((1,), logic.dtype)])
+
+    def initial_logic_at(self, R):
+        """The logic variables for a run that starts at the attitude (error) ``R``. The theory
+        allows any initial logic (global asymptotic stability holds from every one); default
+        :meth:`initial_logic`. A law whose flow from a poorly chosen logic is slow overrides it."""
+        return self.initial_logic()
+
+    def initial_state_at(self, R):
+        """``(initial_logic_at(R), 0)``: the state at the start of a run from the attitude ``R``."""
+        logic = jnp.asarray(self.initial_logic_at(R), jnp.result_type(R))
         return jnp.concatenate([logic, jnp.zeros((1,), logic.dtype)])
 
     def jump(self, R, state):

@@ -240,16 +240,30 @@ class SynergisticAttitude(AbstractHybridAC):
     def flow_torque(self, R, w, logic, vehicle):
         return -self.k_R * self.gradient(R, logic[0]) - matvec(self.K_w, w)
 
-    def switch(self, R, logic):
-        q = logic[0]
-        values = self.potentials(R)
-        best, index = values[0], jnp.zeros_like(q)
-        current = jnp.where(q == 0, values[0], 0.0)
+    def _lowest(self, values):
+        """``(min_p U_p, argmin_p U_p)`` of the potentials ``values`` (the lowest index among ties)."""
+        best, index = values[0], jnp.zeros_like(values[0])
         for j in range(1, self.family_size):
             lower = values[j] < best
             best = jnp.where(lower, values[j], best)
             index = jnp.where(lower, float(j), index)
-            current = current + jnp.where(q == j, values[j], 0.0)
+        return best, index
+
+    def initial_logic_at(self, R):
+        """``q(0) = argmin_p U_p(R(0))``: the run starts on the lowest potential.
+
+        Any ``q(0)`` gives global asymptotic stability, but not the same transient: from a start
+        where ``U_q`` is higher than ``min_p U_p`` by less than ``delta`` (no jump) the flow of
+        ``U_q`` can be the slow one (near-half-turn starts of ``paper-case1`` settled 3 s later on
+        ``U_0`` than on the lowest potential). Starting on the lowest one costs no jump.
+        """
+        return self._lowest(self.potentials(R))[1][None]
+
+    def switch(self, R, logic):
+        q = logic[0]
+        values = self.potentials(R)
+        best, index = self._lowest(values)
+        current = sum(jnp.where(q == j, values[j], 0.0) for j in range(self.family_size))
         jumped = current - best >= self.delta
         return jnp.where(jumped, index, q)[None], jnp.where(jumped, 1.0, 0.0).astype(q.dtype)
 
