@@ -31,6 +31,7 @@ from vtolpc.control.attitude.synergistic import SynergisticAttitude, synergy_gap
 from vtolpc.geometry.rotations import exp_so3, hat
 
 SYN = SynergisticAttitude()
+BERKANE = SynergisticAttitude(flat=0.0, ramp=0.0, delta=0.6)  # s(U) = U: Berkane et al.'s central family
 HYS = HystereticQuaternionAttitude()
 J = np.asarray(v.Vehicle.paper().inertia)
 VEH = v.Vehicle.paper()
@@ -56,6 +57,14 @@ def _syn_directional(R, q):
     return jnp.stack([jax.jvp(lambda s: SYN.potential(R @ exp_so3(s * e), q), (0.0,), (1.0,))[1] for e in jnp.eye(3)])
 
 
+@jax.jit
+def _berkane_directional(R, q):
+    return jnp.stack(
+        [jax.jvp(lambda s: BERKANE.potential(R @ exp_so3(s * e), q), (0.0,), (1.0,))[1] for e in jnp.eye(3)]
+    )
+
+
+_berkane_gradient = jax.jit(lambda R, q: BERKANE.gradient(R, q))
 _syn_potentials = jax.jit(lambda R: jnp.stack(SYN.potentials(R)))
 _syn_potential = jax.jit(lambda R, q: SYN.potential(R, q))
 _syn_gradient = jax.jit(lambda R, q: SYN.gradient(R, q))
@@ -69,6 +78,7 @@ _syn_V_dot = _rigid_body_V_dot(
 @given(rotations, modes)
 def test_synergistic_gradient_is_the_derivative_of_the_potential(R, q):
     np.testing.assert_allclose(_syn_gradient(R, q), _syn_directional(R, q), rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(_berkane_gradient(R, q), _berkane_directional(R, q), rtol=1e-9, atol=1e-9)
 
 
 @settings(max_examples=10)
@@ -81,7 +91,7 @@ def test_synergistic_lyapunov_decreases_between_jumps(R, w, q):
 def test_warped_critical_points_are_critical_with_the_trace_values():
     a, k = np.asarray(SYN.a), float(SYN.k)
     for q in range(SYN.family_size):
-        Rs = warped_critical_points(a, k, np.asarray(SYN.directions[q]))
+        Rs = warped_critical_points(a, k, np.asarray(SYN.directions[q]), float(SYN.flat), float(SYN.ramp))
         for i, R in enumerate(Rs):
             h = 1e-5  # central differences of U_q along the three body directions
             g = [
@@ -96,10 +106,10 @@ def test_synergy_gap_is_the_smallest_undercut_at_the_critical_points():
     a, k, dirs = np.asarray(SYN.a), float(SYN.k), np.asarray(SYN.directions)
     worst = np.inf
     for q in range(len(dirs)):
-        for R in warped_critical_points(a, k, dirs[q]):
+        for R in warped_critical_points(a, k, dirs[q], float(SYN.flat), float(SYN.ramp)):
             U = list(np.asarray(_syn_potentials(R)))
             worst = min(worst, U[q] - min(U))
-    assert synergy_gap(a, k, dirs) == pytest.approx(worst, abs=1e-12)
+    assert synergy_gap(a, k, dirs, float(SYN.flat), float(SYN.ramp)) == pytest.approx(worst, abs=1e-12)
     assert 0 < float(SYN.delta) < worst
 
 
@@ -118,13 +128,41 @@ def test_synergistic_jump_lowers_the_potential_by_delta_and_lands_in_the_flow_se
         assert float(new[0]) == q and U[q] - min(U) < float(SYN.delta)
 
 
+def _level(U, flat, ramp):
+    """The warping level ``s(U)`` as the module docstring defines it."""
+    if U <= flat:
+        return 0.0
+    return (U - flat) ** 2 / (2 * ramp) if U < flat + ramp else U - flat - ramp / 2
+
+
 def _scipy_potentials(law, R):
-    """``U_q(R) = tr(A (I - R expm(k U_0(R) hat u_q)))`` for every ``q``, with SciPy's ``expm``."""
+    """``U_q(R) = tr(A (I - R expm(k s(U_0(R)) hat u_q)))`` for every ``q``, with SciPy's ``expm``."""
     A, k = np.diag(np.asarray(law.a)), float(law.k)
-    U0 = np.trace(A @ (np.eye(3) - R))
+    theta = k * _level(np.trace(A @ (np.eye(3) - R)), float(law.flat), float(law.ramp))
     return np.array(
-        [np.trace(A @ (np.eye(3) - R @ expm(k * U0 * np.asarray(hat(u))))) for u in np.asarray(law.directions)]
+        [np.trace(A @ (np.eye(3) - R @ expm(theta * np.asarray(hat(u))))) for u in np.asarray(law.directions)]
     )
+
+
+@settings(max_examples=10)
+@given(rotations, modes)
+def test_potentials_are_the_documented_formula(R, q):
+    for law in (SYN, BERKANE):
+        assert float(law.potential(R, q)) == pytest.approx(_scipy_potentials(law, R)[int(q)], abs=1e-12)
+
+
+@settings(max_examples=10)
+@given(vectors, modes)
+def test_near_the_target_every_potential_is_the_trace_potential_of_eq13(phi, q):
+    """Where ``U_0 <= flat`` the warping is off: ``U_q = U_0`` and its gradient is eq. (13)'s
+    ``2 vee(skew(A R))``, so a symmetric noise about ``I`` averages to no torque."""
+    R = np.asarray(exp_so3(phi * (0.6 / max(np.linalg.norm(phi), 1e-9))))  # 0.6 rad: U_0 <= 2 (1 - cos 0.6) < 0.8
+    A = np.diag(np.asarray(SYN.a))
+    U0 = np.trace(A @ (np.eye(3) - R))
+    assert U0 < float(SYN.flat)
+    assert float(SYN.potential(R, q)) == pytest.approx(U0, abs=1e-12)
+    skew = A @ R - (A @ R).T
+    np.testing.assert_allclose(_syn_gradient(R, q), [skew[2, 1], skew[0, 2], skew[1, 0]], atol=1e-12)
 
 
 _syn_start = jax.jit(lambda R: SYN.initial_state_at(R))
@@ -197,7 +235,12 @@ def test_hysteretic_lyapunov_decreases_between_jumps(R, w):
     "kwargs, words",
     [
         (dict(directions=[(1, 0, 0), (-1, 0, 0)]), ["synergy gap", "<= 0", "directions"]),
-        (dict(delta=2.0), ["delta = 2", "synergy gap 1.7"]),
+        (dict(delta=2.0), ["delta = 2", "synergy gap 0.97"]),
+        (dict(delta=0.9703), ["delta = 0.9703", "synergy gap 0.9703"]),
+        (dict(flat=0.5, ramp=0.0), ["ramp = 0", "flat = 0.5"]),
+        (dict(flat=-1.0), ["flat", ">= 0"]),
+        (dict(flat=3.9), ["synergy gap", "<= 0", "lower flat"]),
+        (dict(K_w=-1.0), ["K_w"]),
         (dict(k=0.4), ["k tr(A) = 1.2", "< 1"]),
         (dict(k_R=0.0), ["k_R", "> 0"]),
         (dict(delta=-0.1), ["delta", "> 0"]),

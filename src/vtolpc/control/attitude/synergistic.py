@@ -9,18 +9,33 @@ build a family ``{U_q}`` of potentials, all with their one minimum at ``I`` ("ce
 .. math::
     U_0(R) = \operatorname{tr}(A(I - R)), \qquad
     U_q(R) = \operatorname{tr}\big(A(I - R D_q(R))\big), \qquad
-    D_q(R) = \exp\big(k\,U_0(R)\,\hat u_q\big),
+    D_q(R) = \exp\big(k\,s(U_0(R))\,\hat u_q\big),
 
-with ``A = diag(a)`` (distinct positive weights), a warping gain ``k > 0`` and unit directions
-``u_q``. Since ``D_q(I) = I``, every ``U_q`` vanishes only at ``I`` and has there the Hessian of
-``U_0`` (the linearisation of the paper's eq. (13) with the same ``a``).
+with ``A = diag(a)`` (distinct positive weights), a warping gain ``k > 0``, unit directions
+``u_q`` and a warping level ``s``. Berkane et al. take ``s(U) = U``; here ``s`` is flat up to a
+level ``U_f`` and then rises with slope 1 after a quadratic ramp of width ``w`` (``C^1``, ``0 <= s'
+<= 1``, ``s(U) <= U``; ``U_f = w = 0`` is their family):
+
+.. math::
+    s(U) = 0 \ (U \le U_f), \qquad \frac{(U - U_f)^2}{2w} \ (U_f < U < U_f + w), \qquad
+    U - U_f - \frac w2 \ (U \ge U_f + w).
+
+So ``U_q = U_0`` wherever ``U_0 <= U_f`` (within about 50 degrees of ``I`` for the default
+``U_f = 0.8``): every ``U_q`` vanishes only at ``I``, and near ``I`` the law *is* the paper's
+eq. (13) with the same ``a``. Why: with Berkane's ``s(U) = U`` the warping is of third order at
+``I``, and averaged over a symmetric attitude noise its gradient does not vanish there. Under
+``paper-case1-disturbed``'s noise (0.5 rad per angle) ``k_R E[grad U_q]`` at the target is about
+27 N m per axis for every ``q``, against 0.3 N m for ``U_0``: a steady tilt that eq. (9) answers
+with a 2.8 m position offset. With ``U_f = 0.8`` that noise alone (``U_0 <= 0.77``) never reaches
+the warping.
 
 Critical points. With ``Gamma_q(R) = R D_q(R)``, a body variation ``w`` moves ``Gamma_q`` by
-``D_q^T (I + k u_q g_0^T) w`` (``g_0`` the gradient of ``U_0``), invertible when
-``1 + k u_q . g_0 != 0``; ``|g_0| <= tr A`` gives the sufficient condition ``k tr A < 1``. Then
+``D_q^T (I + k s' u_q g_0^T) w`` (``g_0`` the gradient of ``U_0``), invertible when
+``1 + k s' u_q . g_0 != 0``; ``|g_0| <= tr A`` and ``s' <= 1`` give the sufficient condition
+``k tr A < 1``. Then
 ``Gamma_q`` is a local diffeomorphism and the critical points of ``U_q = U_0 o Gamma_q`` are the
 preimages of those of ``U_0``: ``I`` and ``R_{q,i} = R_i exp(-theta_{q,i} hat u_q)``, where ``R_i``
-is the rotation by pi about ``e_i`` and ``theta_{q,i} = k U_0(R_{q,i})`` is the unique fixed
+is the rotation by pi about ``e_i`` and ``theta_{q,i} = k s(U_0(R_{q,i}))`` is the unique fixed
 point of a contraction; there ``U_q = U_0(R_i) = 2 (tr A - a_i)``.
 
 Synergy gap (Mayhew & Teel's definition). With ``mu(R, q) = U_q(R) - min_p U_p(R)``, the family
@@ -32,7 +47,9 @@ i.e. at every critical point of ``U_q`` other than ``I`` another member of the f
 by at least ``delta*``. The hysteresis switching with margin ``0 < delta < delta*``:
 
 * flow while ``mu(R, q) < delta`` (``q' = 0``, ``tau_d = -k_R grad U_q(R) - K_w w``);
-* jump when ``mu(R, q) >= delta``, to ``q+ = argmin_p U_p(R)`` (the lowest index among ties).
+* jump when ``mu(R, q) >= delta``, to ``q+ = argmin_p U_p(R)`` (the lowest index among ties);
+* start at ``q(0) = argmin_p U_p(R(0))`` (any ``q(0)`` is allowed by the theory; this one is in
+  the flow set and avoids a slow first flow, see :meth:`SynergisticAttitude.initial_logic_at`).
 
 Along the flow ``V = k_R U_q(R) + w . J w / 2`` has ``V' = -w . K_w w``; a jump lowers ``U`` by
 ``mu >= delta`` and leaves ``w``; the flow set holds no critical point but ``I``: ``(I, 0)`` is
@@ -49,7 +66,7 @@ from vtolpc.control.attitude.hybrid import AbstractHybridAC
 from vtolpc.control.attitude.paper import distinct_weights
 from vtolpc.geometry.linalg import dot, matmul, matvec
 from vtolpc.geometry.rotations import hat, skew_part_vee
-from vtolpc.validation import as_float_array, positive_scalar, spd_matrix
+from vtolpc.validation import as_float_array, nonnegative_scalar, positive_scalar, spd_matrix
 
 __all__ = ["SynergisticAttitude", "synergy_gap", "warped_critical_points"]
 
@@ -74,41 +91,59 @@ def _trace_gradient(a, R):
     return 2.0 * skew_part_vee(a[:, None] * R)
 
 
+def _level(U, flat, ramp):
+    """The warping level ``s(U)`` (module docstring); ``ramp = 0`` (only with ``flat = 0``) is
+    ``s(U) = U`` on ``U >= 0``."""
+    over = jnp.maximum(U - flat, 0.0)
+    return jnp.where(over < ramp, over * over / (2.0 * jnp.maximum(ramp, 1e-12)), over - 0.5 * ramp)
+
+
+def _level_slope(U, flat, ramp):
+    """``s'(U)``, in ``[0, 1]``."""
+    over = jnp.maximum(U - flat, 0.0)
+    return jnp.where(over < ramp, over / jnp.maximum(ramp, 1e-12), 1.0)
+
+
+def _np_level(U, flat, ramp):
+    over = max(U - flat, 0.0)
+    return over * over / (2.0 * ramp) if over < ramp else over - 0.5 * ramp
+
+
 def _np_rotation(theta, u):
     K = np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
     return np.eye(3) + np.sin(theta) * K + (1.0 - np.cos(theta)) * K @ K
 
 
-def _np_potential(a, k, u, R):
+def _np_potential(a, k, u, R, flat=0.0, ramp=0.0):
     u0 = float(np.sum(a * (1.0 - np.diag(R))))
-    return float(np.sum(a * (1.0 - np.diag(R @ _np_rotation(k * u0, u)))))
+    return float(np.sum(a * (1.0 - np.diag(R @ _np_rotation(k * _np_level(u0, flat, ramp), u)))))
 
 
-def warped_critical_points(a, k, u, iterations: int = 200) -> np.ndarray:
+def warped_critical_points(a, k, u, flat: float = 0.0, ramp: float = 0.0, iterations: int = 200) -> np.ndarray:
     """The critical points ``R_{q,i} = R_i exp(-theta hat u)``, ``i = 1, 2, 3``, of the warped
     potential ``U_q`` other than ``I`` (module docstring), shape (3, 3, 3); ``theta`` by the
-    fixed-point iteration ``theta <- k U_0(R_i exp(-theta hat u))`` (a contraction for
-    ``k tr A < 1``)."""
+    fixed-point iteration ``theta <- k s(U_0(R_i exp(-theta hat u)))`` (a contraction for
+    ``k tr A < 1``); ``flat, ramp`` are ``U_f, w`` of the level ``s``."""
     a, u = np.asarray(a, float), np.asarray(u, float)
     out = []
     for i in range(3):
         Ri = _np_rotation(np.pi, np.eye(3)[i])
         theta = 0.0
         for _ in range(iterations):
-            theta = k * float(np.sum(a * (1.0 - np.diag(Ri @ _np_rotation(-theta, u)))))
+            theta = k * _np_level(float(np.sum(a * (1.0 - np.diag(Ri @ _np_rotation(-theta, u))))), flat, ramp)
         out.append(Ri @ _np_rotation(-theta, u))
     return np.stack(out)
 
 
-def synergy_gap(a, k, directions) -> float:
+def synergy_gap(a, k, directions, flat: float = 0.0, ramp: float = 0.0) -> float:
     """The synergy gap ``delta* = min_{q,i} (U_q - min_p U_p)(R_{q,i})`` of the family (module
-    docstring); ``<= 0`` when the family is not synergistic."""
+    docstring; ``flat, ramp`` are ``U_f, w``); ``<= 0`` when the family is not synergistic."""
     a = np.asarray(a, float)
     dirs = [np.asarray(u, float) / np.linalg.norm(u) for u in directions]
     gap = np.inf
     for q, u in enumerate(dirs):
-        for R in warped_critical_points(a, k, u):
-            values = [_np_potential(a, k, v, R) for v in dirs]
+        for R in warped_critical_points(a, k, u, flat, ramp):
+            values = [_np_potential(a, k, v, R, flat, ramp) for v in dirs]
             gap = min(gap, values[q] - min(values))
     return float(gap)
 
@@ -118,7 +153,7 @@ class SynergisticAttitude(AbstractHybridAC):
 
     .. math::
         \tau_d(R, \omega, q) = -k_R \nabla U_q(R) - K_\omega \omega, \qquad
-        \nabla U_q(R) = D_q\, g_0(R D_q) + k\,(u_q \cdot g_0(R D_q))\, g_0(R)
+        \nabla U_q(R) = D_q\, g_0(R D_q) + k\,s'(U_0(R))\,(u_q \cdot g_0(R D_q))\, g_0(R)
 
     (``g_0(R) = 2 vee(skew(A R))``, the gradient of ``U_0``; chain rule through ``Gamma_q``), and
     ``q`` jumps to ``argmin_p U_p(R)`` when ``U_q(R) - min_p U_p(R) >= delta``.
@@ -126,7 +161,8 @@ class SynergisticAttitude(AbstractHybridAC):
     Conditions (checked here): ``k_R > 0``, ``K_w`` symmetric positive definite, ``a`` distinct
     and positive, ``k > 0`` with ``k tr A < 1`` (the warping is a local diffeomorphism, so the
     critical points are those computed by :func:`warped_critical_points`), at least two
-    directions, a synergy gap ``delta* > 0`` (:func:`synergy_gap`) and ``0 < delta < delta*``.
+    directions, ``flat, ramp >= 0`` (``ramp > 0`` if ``flat > 0``), a synergy gap ``delta* > 0``
+    (:func:`synergy_gap`) and ``0 < delta < delta*``.
 
     Parameters
     ----------
@@ -142,24 +178,41 @@ class SynergisticAttitude(AbstractHybridAC):
     directions : sequence of 3-vectors
         The warping axes ``u_q`` (normalised here). Default the four vertices of a regular
         tetrahedron, ``(1, 1, 1)/sqrt(3)`` and its images under the rotations by pi about the
-        axes: synergy gap 1.70 with the default ``a`` and ``k`` (two opposite axes
-        ``+-(1, 1, 1)/sqrt(3)`` give 0.81; axes along ``e_i`` give none).
+        axes: synergy gap 0.97 with the default ``a``, ``k``, ``flat`` and ``ramp`` (1.70 with
+        Berkane's ``flat = ramp = 0``; axes along ``e_i`` give none).
+    flat, ramp : float
+        ``U_f >= 0`` and ``w >= 0`` of the warping level ``s`` (module docstring; ``w > 0`` when
+        ``U_f > 0``, so that the torque is continuous). Default 0.8 and 0.4: ``U_q = U_0`` within
+        about 50 degrees of ``I``, beyond any attitude noise of ``paper-case1-disturbed`` at the
+        target; ``0, 0`` is Berkane et al.'s family (synergy gap 1.70, biased under that noise).
     delta : float
-        Hysteresis margin, ``0 < delta < delta*``. Default 0.6: measurement noise must stay below
+        Hysteresis margin, ``0 < delta < delta*``. Default 0.5: measurement noise must stay below
         both ``delta`` (or it makes the logic switch back and forth) and ``delta* - delta`` (or a
-        critical point can look like a point of the flow set); a smaller margin switches sooner
-        (the exact upside-down start of ``paper-case1`` jumps at once for ``delta <= 0.6``, and
-        falls 1.3 m instead of 9.8 m at ``delta = 0.8``).
+        critical point can look like a point of the flow set), and 0.5 is near ``delta* / 2``,
+        the largest noise both allow. A run starts on the lowest potential
+        (:meth:`initial_logic_at`), so the margin matters only after the start.
     """
 
     k_R: jnp.ndarray
     K_w: jnp.ndarray
     a: jnp.ndarray
     k: jnp.ndarray
+    flat: jnp.ndarray
+    ramp: jnp.ndarray
     directions: jnp.ndarray
     delta: jnp.ndarray
 
-    def __init__(self, k_R=200.0, K_w=8.0, a=(0.9, 1.0, 1.1), k=0.3, directions=_DEFAULT_DIRECTIONS, delta=0.6):
+    def __init__(
+        self,
+        k_R=200.0,
+        K_w=8.0,
+        a=(0.9, 1.0, 1.1),
+        k=0.3,
+        directions=_DEFAULT_DIRECTIONS,
+        delta=0.5,
+        flat=0.8,
+        ramp=0.4,
+    ):
         name = "SynergisticAttitude"
         self.k_R = jnp.asarray(positive_scalar(k_R, f"{name} k_R"))
         self.K_w = jnp.asarray(spd_matrix(K_w, f"{name} K_w"))
@@ -177,21 +230,30 @@ class SynergisticAttitude(AbstractHybridAC):
         if not np.all(np.isfinite(dirs)) or np.any(norms <= 0):
             raise ValueError(f"{name} directions must be finite and nonzero, got {dirs.tolist()}.")
         dirs = dirs / norms[:, None]
-        gap = synergy_gap(a, k, dirs)
+        flat = float(nonnegative_scalar(flat, f"{name} flat"))
+        ramp = float(nonnegative_scalar(ramp, f"{name} ramp"))
+        if flat > 0 and ramp == 0:
+            raise ValueError(
+                f"{name} ramp = 0 with flat = {flat:g} > 0 makes the torque jump at U_0 = flat; take ramp > 0 "
+                "(e.g. flat / 2) or flat = 0."
+            )
+        gap = synergy_gap(a, k, dirs, flat, ramp)
         if gap <= 0:
             raise ValueError(
-                f"{name}: the family (a = {a.tolist()}, k = {k:g}, directions = {np.round(dirs, 4).tolist()}) "
-                f"has synergy gap {gap:.4g} <= 0 (some critical point is not undercut by another potential); "
-                "choose directions off the principal axes of A."
+                f"{name}: the family (a = {a.tolist()}, k = {k:g}, flat = {flat:g}, ramp = {ramp:g}, "
+                f"directions = {np.round(dirs, 4).tolist()}) has synergy gap {gap:.4g} <= 0 (some critical point "
+                "is not undercut by another potential); choose directions off the principal axes of A, or a lower flat."
             )
         delta = float(positive_scalar(delta, f"{name} delta"))
         if delta >= gap:
             raise ValueError(
                 f"{name} delta = {delta:g} must be below the synergy gap {gap:.4g} of the family "
-                f"(a = {a.tolist()}, k = {k:g}); take 0 < delta < {gap:.4g}."
+                f"(a = {a.tolist()}, k = {k:g}, flat = {flat:g}, ramp = {ramp:g}); take 0 < delta < {gap:.4g}."
             )
         self.a = jnp.asarray(a)
         self.k = jnp.asarray(k)
+        self.flat = jnp.asarray(flat)
+        self.ramp = jnp.asarray(ramp)
         self.directions = jnp.asarray(dirs)
         self.delta = jnp.asarray(delta)
 
@@ -206,7 +268,9 @@ class SynergisticAttitude(AbstractHybridAC):
 
     def gap(self) -> float:
         """The synergy gap ``delta*`` of this family."""
-        return synergy_gap(np.asarray(self.a), float(self.k), np.asarray(self.directions))
+        return synergy_gap(
+            np.asarray(self.a), float(self.k), np.asarray(self.directions), float(self.flat), float(self.ramp)
+        )
 
     def initial_logic(self):
         return jnp.zeros((1,))
@@ -215,27 +279,30 @@ class SynergisticAttitude(AbstractHybridAC):
         """``u_q`` for the (float) index ``q``, by selection (no gather)."""
         return sum(jnp.where(q == j, 1.0, 0.0) * self.directions[j] for j in range(self.family_size))
 
+    def warp_angle(self, R):
+        """``k s(U_0(R))``, the angle of ``D_q(R)`` (the same for every ``q``)."""
+        return self.k * _level(_trace_potential(self.a, R), self.flat, self.ramp)
+
     def potential(self, R, q):
         """``U_q(R)`` for the index ``q`` (a float, the logic variable)."""
-        u = self._direction(q)
-        D = _rotation(self.k * _trace_potential(self.a, R), u)
+        D = _rotation(self.warp_angle(R), self._direction(q))
         return _trace_potential(self.a, matmul(R, D))
 
     def potentials(self, R):
         """``(U_0(R), ..., U_{N-1}(R))`` of the family, a list of scalars."""
-        U0 = _trace_potential(self.a, R)
+        theta = self.warp_angle(R)
         return [
-            _trace_potential(self.a, matmul(R, _rotation(self.k * U0, self.directions[j])))
-            for j in range(self.family_size)
+            _trace_potential(self.a, matmul(R, _rotation(theta, self.directions[j]))) for j in range(self.family_size)
         ]
 
     def gradient(self, R, q):
         """Body gradient of ``U_q`` at ``R`` (``d/ds U_q(R exp(s hat w)) = gradient . w``)."""
         u = self._direction(q)
         g0 = _trace_gradient(self.a, R)
-        D = _rotation(self.k * _trace_potential(self.a, R), u)
+        U0 = _trace_potential(self.a, R)
+        D = _rotation(self.k * _level(U0, self.flat, self.ramp), u)
         g = _trace_gradient(self.a, matmul(R, D))
-        return matvec(D, g) + (self.k * dot(u, g)) * g0
+        return matvec(D, g) + (self.k * _level_slope(U0, self.flat, self.ramp) * dot(u, g)) * g0
 
     def flow_torque(self, R, w, logic, vehicle):
         return -self.k_R * self.gradient(R, logic[0]) - matvec(self.K_w, w)
