@@ -132,7 +132,10 @@ def _level(U, flat, ramp):
     """The warping level ``s(U)`` as the module docstring defines it."""
     if U <= flat:
         return 0.0
-    return (U - flat) ** 2 / (2 * ramp) if U < flat + ramp else U - flat - ramp / 2
+    if U >= flat + ramp:
+        return U - flat - ramp / 2
+    x = (U - flat) / ramp
+    return ramp * (x**3 - x**4 / 2)
 
 
 def _scipy_potentials(law, R):

@@ -279,7 +279,7 @@ CONTROLLERS: dict[str, ControllerSpec] = {
         "Paper's (9) + (12) with the smooth quaternion law tau = -k_q q_w q_v - K_w w.", attitude="quaternion"
     ),
     "synergistic-ac": ControllerSpec(
-        "Paper's (9) + (12) with hybrid switching among four central synergistic potentials (global, hysteresis 0.6).",
+        "Paper's (9) + (12) with hybrid switching among four central synergistic potentials (global, hysteresis 0.5; eq. (13) near the target).",
         attitude="synergistic",
     ),
     "hysteretic-ac": ControllerSpec(

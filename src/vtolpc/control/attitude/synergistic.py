@@ -13,11 +13,12 @@ build a family ``{U_q}`` of potentials, all with their one minimum at ``I`` ("ce
 
 with ``A = diag(a)`` (distinct positive weights), a warping gain ``k > 0``, unit directions
 ``u_q`` and a warping level ``s``. Berkane et al. take ``s(U) = U``; here ``s`` is flat up to a
-level ``U_f`` and then rises with slope 1 after a quadratic ramp of width ``w`` (``C^1``, ``0 <= s'
-<= 1``, ``s(U) <= U``; ``U_f = w = 0`` is their family):
+level ``U_f`` and then rises to slope 1 along a ramp of width ``w`` whose slope is the smoothstep
+``s' = 3x^2 - 2x^3``, ``x = (U - U_f)/w`` (``C^2``, so the torque is ``C^1`` and the integrator
+keeps its order; ``0 <= s' <= 1``, ``s(U) <= U``; ``U_f = w = 0`` is their family):
 
 .. math::
-    s(U) = 0 \ (U \le U_f), \qquad \frac{(U - U_f)^2}{2w} \ (U_f < U < U_f + w), \qquad
+    s(U) = 0 \ (U \le U_f), \qquad w\,(x^3 - x^4/2) \ (U_f < U < U_f + w), \qquad
     U - U_f - \frac w2 \ (U \ge U_f + w).
 
 So ``U_q = U_0`` wherever ``U_0 <= U_f`` (within about 50 degrees of ``I`` for the default
@@ -95,18 +96,23 @@ def _level(U, flat, ramp):
     """The warping level ``s(U)`` (module docstring); ``ramp = 0`` (only with ``flat = 0``) is
     ``s(U) = U`` on ``U >= 0``."""
     over = jnp.maximum(U - flat, 0.0)
-    return jnp.where(over < ramp, over * over / (2.0 * jnp.maximum(ramp, 1e-12)), over - 0.5 * ramp)
+    x = jnp.minimum(over / jnp.maximum(ramp, 1e-12), 1.0)
+    return jnp.where(over < ramp, ramp * x**3 * (1.0 - 0.5 * x), over - 0.5 * ramp)
 
 
 def _level_slope(U, flat, ramp):
-    """``s'(U)``, in ``[0, 1]``."""
+    """``s'(U) = 3x^2 - 2x^3`` on the ramp, in ``[0, 1]``."""
     over = jnp.maximum(U - flat, 0.0)
-    return jnp.where(over < ramp, over / jnp.maximum(ramp, 1e-12), 1.0)
+    x = jnp.minimum(over / jnp.maximum(ramp, 1e-12), 1.0)
+    return jnp.where(over < ramp, x * x * (3.0 - 2.0 * x), 1.0)
 
 
 def _np_level(U, flat, ramp):
     over = max(U - flat, 0.0)
-    return over * over / (2.0 * ramp) if over < ramp else over - 0.5 * ramp
+    if over >= ramp:
+        return over - 0.5 * ramp
+    x = over / ramp
+    return ramp * x**3 * (1.0 - 0.5 * x)
 
 
 def _np_rotation(theta, u):
