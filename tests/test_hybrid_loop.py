@@ -7,7 +7,8 @@
   is upright within a few seconds; from the exact heading reversal ``Rz(pi)`` (an equilibrium of
   every smooth law) they turn the heading.
 * A run starts the synergistic law's logic on the lowest potential at the initial attitude error.
-* Along those runs eq. (8) holds between jumps, ``wr, wr'`` are the time derivatives of ``Rr``, and
+* Along those runs, and one whose logic starts on a potential that its flow leaves by a jump at
+  0.05 s, eq. (8) holds between jumps, ``wr, wr'`` are the time derivatives of ``Rr``, and
   the jump counter in ``z`` counts changes of the logic variable.
 * Digital control jumps at the samples: native == XLA (the registry parametrisation of
   ``test_native.py`` also flies both hybrid controllers on both engines).
@@ -71,16 +72,24 @@ def test_the_synergistic_logic_starts_on_the_lowest_potential_of_the_initial_err
 @pytest.fixture(scope="module", params=HYBRID)
 def runs(request):
     """``(name, {start: (controller, trajectory)})``: a hybrid composition from the exact upside-down
-    start of paper-case1 and from the exact heading reversal, 6 s at 2 ms (one compiled simulator)."""
+    start of paper-case1 and from the exact heading reversal, 6 s at 2 ms (one compiled simulator),
+    and from pi about e2 with the logic started at ``z = 1`` instead of the value chosen at the start
+    (for the synergistic law, ``U_1``, whose flow enters the jump set at 0.05 s: a jump inside the
+    logged run)."""
     case1, reversal = get_scenario("paper-case1"), get_scenario("heading-reversal")
     starts = {
-        "upside-down": (case1, State(case1.initial.x, case1.initial.v, UPSIDE_DOWN, case1.initial.w)),
-        "heading-reversal": (reversal, reversal.initial),
+        "upside-down": (case1, State(case1.initial.x, case1.initial.v, UPSIDE_DOWN, case1.initial.w), False),
+        "heading-reversal": (reversal, reversal.initial, False),
+        "jump": (case1, State(case1.initial.x, case1.initial.v, np.diag([-1.0, 1.0, -1.0]), case1.initial.w), True),
     }
     out = {}
-    for start, (sc, s0) in starts.items():
+    for start, (sc, s0, set_logic) in starts.items():
         ctl = build_comparison_controller(request.param, sc)
-        out[start] = (ctl, v.simulate(ctl, s0, plant=sc.vehicle, t_final=T_FINAL, dt=DT, engine="xla"))
+        z0 = None
+        if set_logic:
+            z0 = np.asarray(ctl.initial_integral_state()).copy()
+            z0[ctl.flow_dim] = 1.0  # the synergistic q; for the quaternion law m = (1, 0, 0, 0), its default
+        out[start] = (ctl, v.simulate(ctl, s0, plant=sc.vehicle, t_final=T_FINAL, dt=DT, engine="xla", z0=z0))
     return request.param, out
 
 
@@ -104,7 +113,7 @@ def test_heading_reversal_turns_the_heading(runs):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("start", ["upside-down", "heading-reversal"])
+@pytest.mark.parametrize("start", ["upside-down", "heading-reversal", "jump"])
 def test_eq8_holds_between_jumps_and_the_counter_counts_them(runs, start):
     name, (ctl, traj) = runs[0], runs[1][start]
     z = np.asarray(traj.z)
@@ -117,6 +126,8 @@ def test_eq8_holds_between_jumps_and_the_counter_counts_them(runs, start):
         flips = np.sum(logic[1:] * logic[:-1], axis=1) < 0
         np.testing.assert_array_equal(np.diff(count), flips.astype(float))
     jumps = np.flatnonzero(np.diff(count) > 0) + 1  # samples whose logic differs from the previous one
+    if name == "synergistic-ac" and start == "jump":
+        assert len(jumps) >= 1  # the check below then spans a jump
     # no chattering: without noise a few jumps (each lowers V by delta), far apart
     assert len(jumps) <= 2 and np.all(np.diff(traj.t[jumps]) > 0.1)
     # a central difference at sample k uses k - 1 and k + 1: drop the samples next to a jump
