@@ -6,7 +6,9 @@
   vanishes) both hybrid compositions turn over at once: the fall stays under 10 m and the vehicle
   is upright within a few seconds; from the exact heading reversal ``Rz(pi)`` (an equilibrium of
   every smooth law) they turn the heading.
-* Along those runs eq. (8) holds between jumps, ``wr, wr'`` are the time derivatives of ``Rr``, and
+* A run starts the synergistic law's logic on the lowest potential at the initial attitude error.
+* Along those runs, and one whose logic starts on a potential that its flow leaves by a jump at
+  0.05 s, eq. (8) holds between jumps, ``wr, wr'`` are the time derivatives of ``Rr``, and
   the jump counter in ``z`` counts changes of the logic variable.
 * Digital control jumps at the samples: native == XLA (the registry parametrisation of
   ``test_native.py`` also flies both hybrid controllers on both engines).
@@ -17,6 +19,9 @@ from __future__ import annotations
 import jax
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation as SciRot
 
 import vtolpc as v
 import vtolpc.engines.native as _native
@@ -50,19 +55,41 @@ def test_a_smooth_controller_traces_no_jump(monkeypatch):
         jax.make_jaxpr(prog.body)(prog.init(s0, ctl.initial_integral_state()))
 
 
+@settings(max_examples=10)
+@given(st.integers(0, 2**31 - 1))
+def test_the_synergistic_logic_starts_on_the_lowest_potential_of_the_initial_error(seed):
+    """At rest at ``x*`` the reference is ``R*`` (the hover thrust along ``-R* e3``), so the error
+    is ``R*^T R``; ``z(0)``'s logic is the index of the lowest potential there."""
+    sc = get_scenario("paper-case1")
+    ctl = build_comparison_controller("synergistic-ac", sc)
+    R = SciRot.random(random_state=seed).as_matrix()
+    Rs = np.asarray(ctl.target.attitude)
+    z0 = np.asarray(ctl.initial_integral_state_at(State(np.asarray(ctl.target.position), np.zeros(3), R, np.zeros(3))))
+    U = np.asarray(ctl.attitude.potentials(Rs.T @ R))
+    assert z0[ctl.flow_dim] == float(np.argmin(U)) and z0[-1] == 0.0
+
+
 @pytest.fixture(scope="module", params=HYBRID)
 def runs(request):
     """``(name, {start: (controller, trajectory)})``: a hybrid composition from the exact upside-down
-    start of paper-case1 and from the exact heading reversal, 6 s at 2 ms (one compiled simulator)."""
+    start of paper-case1 and from the exact heading reversal, 6 s at 2 ms (one compiled simulator),
+    and from pi about e2 with the logic started at ``z = 1`` instead of the value chosen at the start
+    (for the synergistic law, ``U_1``, whose flow enters the jump set at 0.05 s: a jump inside the
+    logged run)."""
     case1, reversal = get_scenario("paper-case1"), get_scenario("heading-reversal")
     starts = {
-        "upside-down": (case1, State(case1.initial.x, case1.initial.v, UPSIDE_DOWN, case1.initial.w)),
-        "heading-reversal": (reversal, reversal.initial),
+        "upside-down": (case1, State(case1.initial.x, case1.initial.v, UPSIDE_DOWN, case1.initial.w), False),
+        "heading-reversal": (reversal, reversal.initial, False),
+        "jump": (case1, State(case1.initial.x, case1.initial.v, np.diag([-1.0, 1.0, -1.0]), case1.initial.w), True),
     }
     out = {}
-    for start, (sc, s0) in starts.items():
+    for start, (sc, s0, set_logic) in starts.items():
         ctl = build_comparison_controller(request.param, sc)
-        out[start] = (ctl, v.simulate(ctl, s0, plant=sc.vehicle, t_final=T_FINAL, dt=DT, engine="xla"))
+        z0 = None
+        if set_logic:
+            z0 = np.asarray(ctl.initial_integral_state()).copy()
+            z0[ctl.flow_dim] = 1.0  # the synergistic q; for the quaternion law m = (1, 0, 0, 0), its default
+        out[start] = (ctl, v.simulate(ctl, s0, plant=sc.vehicle, t_final=T_FINAL, dt=DT, engine="xla", z0=z0))
     return request.param, out
 
 
@@ -86,7 +113,7 @@ def test_heading_reversal_turns_the_heading(runs):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("start", ["upside-down", "heading-reversal"])
+@pytest.mark.parametrize("start", ["upside-down", "heading-reversal", "jump"])
 def test_eq8_holds_between_jumps_and_the_counter_counts_them(runs, start):
     name, (ctl, traj) = runs[0], runs[1][start]
     z = np.asarray(traj.z)
@@ -99,6 +126,8 @@ def test_eq8_holds_between_jumps_and_the_counter_counts_them(runs, start):
         flips = np.sum(logic[1:] * logic[:-1], axis=1) < 0
         np.testing.assert_array_equal(np.diff(count), flips.astype(float))
     jumps = np.flatnonzero(np.diff(count) > 0) + 1  # samples whose logic differs from the previous one
+    if name == "synergistic-ac" and start == "jump":
+        assert len(jumps) >= 1  # the check below then spans a jump
     # no chattering: without noise a few jumps (each lowers V by delta), far apart
     assert len(jumps) <= 2 and np.all(np.diff(traj.t[jumps]) > 0.1)
     # a central difference at sample k uses k - 1 and k + 1: drop the samples next to a jump
@@ -118,6 +147,8 @@ def test_jumps_at_step_boundaries_are_the_same_on_both_engines():
     sc = get_scenario("paper-case1")
     ic = sample_initial_conditions(13, np.asarray(sc.initial.x), seed=3)
     cfg = SimulationConfig.make(0.3, 1e-3, "continuous", None)
-    native, xla = _both(sc, ic, build_comparison_controller("synergistic-ac", sc), cfg)
+    ctl = build_comparison_controller("synergistic-ac", sc)
+    z0 = np.tile(np.asarray(ctl.initial_integral_state()), (len(ic.x), 1))  # q = 0: the specials jump at once
+    native, xla = _both(sc, ic, ctl, cfg, z0=z0)
     assert np.any(xla["switches"] > 0)
     _assert_summaries_equal(native, xla, 1e-9)

@@ -281,7 +281,7 @@ CONTROLLERS: dict[str, ControllerSpec] = {
         "Paper's (9) + (12) with the smooth quaternion law tau = -k_q q_w q_v - K_w w.", attitude="quaternion"
     ),
     "synergistic-ac": ControllerSpec(
-        "Paper's (9) + (12) with hybrid switching among four central synergistic potentials (global, hysteresis 0.6).",
+        "Paper's (9) + (12) with hybrid switching among four central synergistic potentials (global, hysteresis 0.5; eq. (13) near the target).",
         attitude="synergistic",
     ),
     "hysteretic-ac": ControllerSpec(
@@ -292,6 +292,11 @@ CONTROLLERS: dict[str, ControllerSpec] = {
         "Nested saturation with integral action (10) + (12) + the synergistic hybrid AC law.",
         pmpc="nested-integral",
         attitude="synergistic",
+    ),
+    "hysteretic-integral": ControllerSpec(
+        "Nested saturation with integral action (10) + (12) + the hysteretic quaternion hybrid AC law.",
+        pmpc="nested-integral",
+        attitude="hysteretic-quaternion",
     ),
     "target-facing": ControllerSpec(
         "Paper's (9) + (13) with a heading that turns toward the target near hover thrust.", extraction="target-facing"
