@@ -162,6 +162,10 @@ class Program:
         self.bounds: dict[str, tuple[int, int]] = {}  # the known range of integer variables
         self.count = 0
         self.n_params = 0
+        # Every line is a pure `const` definition, so an expression already written in this scope
+        # is not written again (the nested jets of a reference repeat its sin and cos many times;
+        # the C++ compiler cannot merge calls into the vector math library, which it sees as opaque).
+        self.memo: dict[tuple[str, str], str] = {}
 
     @property
     def int_bits(self) -> int:
@@ -169,8 +173,13 @@ class Program:
         return 32 if self.float_dtype == np.float32 else 64
 
     def new(self, expr: str, kind: str) -> str:
+        """A variable holding ``expr`` (an existing one when this scope already computed it)."""
+        key = (expr, kind)
+        if key in self.memo:
+            return self.memo[key]
         name = self.name(kind)
         self.lines.append(f"const {'V' if kind == 'f' else 'I'} {name} = {expr};")
+        self.memo[key] = name
         return name
 
     def name(self, kind: str) -> str:
@@ -741,6 +750,7 @@ class _Scalarizer:
         while True:
             names = [p.name(k) if v else None for k, v in zip(kinds, variable)]
             outer, p.lines = p.lines, []
+            outer_memo, p.memo = p.memo, dict(p.memo)  # the body sees what precedes the loop, not the reverse
             args, start = [], 0
             for a in avals:
                 n = int(np.prod(a.shape))
@@ -749,6 +759,7 @@ class _Scalarizer:
                 start += n
             res = self.call(prm["jaxpr"], list(consts) + args)
             body, p.lines = p.lines, outer
+            p.memo = outer_memo
             new = [e for r in res for e in np.asarray(r, dtype=object).reshape(-1)]
             changed = [
                 j
