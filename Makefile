@@ -4,13 +4,18 @@
 # and one for CI and reviewers:
 #   make lint   -> ruff (lint and format), mypy on src/, and the import layers (lint-imports)
 #   make docs   -> the documentation site into site/ (mkdocs build --strict: broken links fail)
+#   make mutants        -> every mutant of the control and simulation core (hours on 2 cores)
+#   make mutants-sample -> a seeded random sample of them (N=200 SEED=20140901), score and interval
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 DOCS_STAMP := $(VENV)/.docs-stamp
+MUTATION_STAMP := $(VENV)/.mutation-stamp
+N    ?= 200
+SEED ?= 20140901
 
-.PHONY: demo test test-fast lint docs bench clean
+.PHONY: demo test test-fast lint docs bench clean mutants mutants-sample mutants-report
 
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
@@ -40,8 +45,25 @@ $(DOCS_STAMP): $(STAMP)
 docs: $(DOCS_STAMP)
 	$(BIN)/mkdocs build --strict
 
+$(MUTATION_STAMP): $(STAMP)
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e ".[test,mutation]"
+	touch $(MUTATION_STAMP)
+
+# Mutation testing (docs/testing.md): one fresh interpreter per mutant, on a scratch copy in .mutants/.
+# A later run resumes the session; pass ARGS=--fresh to start over.
+mutants: $(MUTATION_STAMP)
+	nice -n 10 $(BIN)/python tools/mutants.py run $(ARGS)
+	$(BIN)/python tools/mutants.py report
+
+mutants-sample: $(MUTATION_STAMP)
+	nice -n 10 $(BIN)/python tools/mutants.py run --sample $(N) --seed $(SEED) $(ARGS)
+	$(BIN)/python tools/mutants.py report
+
+mutants-report: $(MUTATION_STAMP)
+	$(BIN)/python tools/mutants.py report --survivors
+
 bench: $(STAMP)
 	$(BIN)/vtolpc bench
 
 clean:
-	rm -rf $(VENV) site figures laws compare verify .pytest_cache .hypothesis .mypy_cache .ruff_cache .import_linter_cache
+	rm -rf $(VENV) .mutants site figures laws compare verify .pytest_cache .hypothesis .mypy_cache .ruff_cache .import_linter_cache
