@@ -100,12 +100,20 @@ TARGETS: tuple[Target, ...] = (
             "tests/test_integrator.py",
             "tests/test_simulate.py::test_rk4_convergence_order_case2",
             "tests/test_simulate.py::test_agrees_with_scipy_dop853",
+            "tests/test_simulate.py::test_attitude_stays_orthogonal_60s",
+            "tests/test_module_zoo.py::test_ac_law_stabilises_bare_rigid_body_from_random_attitudes",
         ),
     ),
     Target(
         "loop",
         ("sim/loop.py",),
-        ("tests/test_crosschecks.py", "tests/test_simulate.py"),
+        (
+            "tests/test_crosschecks.py",
+            "tests/test_simulate.py",
+            "-k",
+            "holds_the_input or (several_plant_steps and xla) or zero_perturbation or deterministic or falling or "
+            "absurd or non_finite or nan_initial or meta_is_passed",
+        ),
     ),
     Target(
         "scalarise",
@@ -227,18 +235,37 @@ def _equivalent() -> dict[tuple[str, str, int], str]:
     return {(r["module"], r["operator"], int(r["occurrence"])): r["reason"] for r in rows}
 
 
+def _tests_digest() -> str:
+    import hashlib
+
+    digest = hashlib.sha256()
+    for path in sorted((TREE / "tests").rglob("*")):
+        if path.is_file():
+            digest.update(path.relative_to(TREE).as_posix().encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()
+
+
 def _baseline(selected: list[Target]) -> dict[str, float]:
-    """Each target's tests on the unmutated copy: they must pass, and give the time limit."""
+    """Each target's tests on the unmutated copy: they must pass, and their time sets the limit.
+
+    Kept in ``.mutants/baseline.json`` for the same sources, tests and command."""
     from cosmic_ray.testing import run_tests
     from cosmic_ray.work_item import TestOutcome
 
+    cache_file = WORK / "baseline.json"
+    cache = json.loads(cache_file.read_text()) if cache_file.exists() else {}
+    stamp = _sources_digest() + _tests_digest()
     seconds = {}
     for target in selected:
-        start = time.monotonic()
-        outcome, output = run_tests(_command(target), 1800)
-        seconds[target.name] = time.monotonic() - start
-        if outcome != TestOutcome.SURVIVED:
-            sys.exit(f"the unmutated tests of {target.name!r} fail; fix them first:\n{output[-3000:]}")
+        key = stamp + _command(target)
+        if key not in cache:
+            start = time.monotonic()
+            outcome, output = run_tests(_command(target), 1800)
+            if outcome != TestOutcome.SURVIVED:
+                sys.exit(f"the unmutated tests of {target.name!r} fail; fix them first:\n{output[-3000:]}")
+            cache[key] = time.monotonic() - start
+            cache_file.write_text(json.dumps(cache))
+        seconds[target.name] = cache[key]
         print(f"baseline {target.name}: {seconds[target.name]:.1f} s", flush=True)
     return seconds
 
@@ -299,7 +326,7 @@ def run(args) -> None:
         limits = _baseline([t for t in TARGETS if t.name in needed])
         for n, item in enumerate(todo, 1):
             target = _target_of(item.mutations[0].module_path)
-            timeout = args.timeout_factor * limits[target.name] + 30.0
+            timeout = min(args.timeout_factor * limits[target.name] + 30.0, args.max_timeout)
             start = time.monotonic()
             result = mutate_and_test(item.mutations, _command(target), timeout)
             db.set_result(item.job_id, result)
@@ -379,6 +406,7 @@ def main() -> None:
         q.add_argument("--module", action="append", help="only modules matching this glob (relative to src/)")
     r.add_argument("--survivors", action="store_true", help="run again the selected mutants that survived")
     r.add_argument("--timeout-factor", type=float, default=3.0, help="time limit: this many baseline runs + 30 s")
+    r.add_argument("--max-timeout", type=float, default=600.0, help="the time limit of one mutant's tests at most (s)")
     r.add_argument("--deadline", type=float, help="stop after this Unix time (a later run resumes)")
     r.add_argument("--fresh", action="store_true", help="discard the session and start over")
     p.add_argument("--survivors", action="store_true", help="print the diff of every surviving mutant")
