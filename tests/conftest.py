@@ -5,7 +5,8 @@ and reused by every module that needs closed-loop data: the simulator compiles o
 (controller structure, step count, mode), and both cases share it.
 
 Hypothesis profiles: ``default`` (no deadline: the first call of a JAX function compiles it, which
-would trip the per-example deadline), ``ci`` (more examples) and ``quick``; choose one with
+would trip the per-example deadline), ``ci`` (more examples), ``quick`` and ``mutants`` (quick, no
+shrinking); choose one with
 ``HYPOTHESIS_PROFILE=ci``.
 """
 
@@ -17,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, settings
+from hypothesis import HealthCheck, Phase, settings
 
 sys.path.insert(0, str(Path(__file__).parent))  # the test helpers in _support.py
 
@@ -34,6 +35,11 @@ settings.register_profile("default", max_examples=40, derandomize=True, **_commo
 settings.register_profile("explore", max_examples=40, **_common)
 settings.register_profile("ci", max_examples=200, **_common)
 settings.register_profile("quick", max_examples=10, derandomize=True, **_common)
+# "mutants" (tools/mutants.py): quick, and a failing example is reported as found, not shrunk, since
+# a mutant only needs a failure and shrinking eager JAX calls can take minutes.
+settings.register_profile(
+    "mutants", max_examples=10, derandomize=True, phases=(Phase.explicit, Phase.reuse, Phase.generate), **_common
+)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
 
 # The standard long run: every module that simulates the paper cases for the "full" duration uses

@@ -156,9 +156,9 @@ def _command(target: Target) -> str:
 
 
 def _environment() -> None:
-    """The tests' environment: this copy's sources first, quick hypothesis profile, one thread."""
+    """The tests' environment: this copy's sources first, few hypothesis examples and no shrinking."""
     os.environ["PYTHONPATH"] = str(TREE / "src")
-    os.environ["HYPOTHESIS_PROFILE"] = "quick"
+    os.environ["HYPOTHESIS_PROFILE"] = "mutants"
     os.environ["VTOLPC_CACHE_DIR"] = str(WORK / "cache")  # native kernels are keyed by their source
     os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
     os.environ.setdefault("JAX_PLATFORMS", "cpu")
