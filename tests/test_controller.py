@@ -180,18 +180,24 @@ def test_controller_uses_its_nominal_mass(scenario1):
 
 # ============================================================================= swapping modules
 @pytest.fixture(scope="module")
-def swapped_runs(scenario1, scenario2):
-    """Compositions with modules defined in this file; 4 s each at dt = 1 ms."""
-    runs = {}
-    pd = scenario1.build_controller(attitude=PDAttitude())
-    runs["PD attitude law"] = (pd, v.simulate(pd, scenario1.initial, t_final=4.0, dt=1e-3), None)
-    dyn = v.PositionController(
+def dynamic_controller():
+    """A composition with integral state (z' != 0), a yawing extraction and the printed AC."""
+    return v.PositionController(
         IntegralSaturatedPD(),
         YawingExtraction(),
         v.ChaturvediAttitude(K_R=[150.0, 120.0, 90.0], K_w=6.0, a=(1.3, 1.0, 0.7), form="printed"),
         v.Vehicle(1.5, np.diag([0.8, 1.0, 1.4])),
         v.Target([0.5, -0.5, -1.0], rot_z(-0.6)),
     )
+
+
+@pytest.fixture(scope="module")
+def swapped_runs(scenario1, scenario2, dynamic_controller):
+    """Compositions with modules defined in this file; 4 s each at dt = 1 ms."""
+    runs = {}
+    pd = scenario1.build_controller(attitude=PDAttitude())
+    runs["PD attitude law"] = (pd, v.simulate(pd, scenario1.initial, t_final=4.0, dt=1e-3), None)
+    dyn = dynamic_controller
     z0 = np.array([0.3, -0.2, 0.1])
     runs["dynamic PMPC + yawing extraction + printed AC"] = (
         dyn,
@@ -327,9 +333,8 @@ def test_autodiff_reference_matches_integrated_path_paper(controller1, state):
 
 @given(random_states(), arrays(np.float64, 3, elements=st.floats(-5, 5)))
 @settings(max_examples=10)
-def test_autodiff_reference_matches_integrated_path_swapped(swapped_runs, state, z):
-    ctl, _, _ = swapped_runs["dynamic PMPC + yawing extraction + printed AC"]
-    _check_pointwise(ctl, state, z)
+def test_autodiff_reference_matches_integrated_path_swapped(dynamic_controller, state, z):
+    _check_pointwise(dynamic_controller, state, z)
 
 
 @pytest.fixture(scope="module")

@@ -18,6 +18,7 @@ from scipy.spatial.transform import Rotation as SciRot
 
 import vtolpc as v
 from _support import E3, hat_np, rodrigues_np, rot_z, upward_thrusts
+from vtolpc.control.attitude.paper import lyapunov
 
 VEH = v.Vehicle.paper()
 Z0 = jnp.zeros(0)
@@ -227,12 +228,13 @@ def test_printed_form_agrees_to_first_order_but_is_not_the_gradient():
     assert np.linalg.norm(expected - (-200 * _grad_term(R, a))) > 1.0  # really different at large angles
 
 
-def _lyapunov_rate(ac, K_R, J, R, w):
-    """dV/dt along R' = R hat(w), J w' + w x J w = tau_d(R, w), by autodiff; V = K_R U + w.Jw/2."""
+def _lyapunov_rate(ac, J, R, w):
+    """dV/dt along R' = R hat(w), J w' + w x J w = tau_d(R, w), by autodiff, of the library's
+    ``V = K_R U + w.Jw/2`` (``lyapunov``; a scalar ``K_R``)."""
     Jinv = jnp.linalg.inv(J)
 
     def V(R, w):
-        return K_R * ac.potential(R) + 0.5 * w @ J @ w
+        return lyapunov(ac, R, w, J)
 
     w_dot = Jinv @ (ac.torque(R, w, VEH) - jnp.cross(w, J @ w))
     return jax.jvp(V, (R, w), (R @ v.hat(w), w_dot))[1]
@@ -265,7 +267,7 @@ def distinct_weights(draw):
 def test_lyapunov_rate_identity_pointwise(R, w, K_R, K_w, a, J):
     """V' = -w . K_w w exactly for the gradient form and scalar K_R (the eq. (13) erratum, docs/derivations.md)."""
     ac = v.ChaturvediAttitude(K_R=K_R, K_w=K_w, a=a)
-    dV = float(_lyapunov_rate(ac, K_R, jnp.asarray(J), jnp.asarray(R), jnp.asarray(w)))
+    dV = float(_lyapunov_rate(ac, jnp.asarray(J), jnp.asarray(R), jnp.asarray(w)))
     assert dV == pytest.approx(-w @ K_w @ w, abs=1e-9 * (1 + K_R + w @ K_w @ w))
 
 
@@ -273,7 +275,7 @@ def test_printed_form_breaks_the_lyapunov_identity():
     ac = v.ChaturvediAttitude(form="printed")
     R = jnp.asarray(rodrigues_np(np.array([1.2, -0.7, 0.4])))
     w = jnp.array([0.5, -1.0, 0.3])
-    dV = float(_lyapunov_rate(ac, 200.0, jnp.asarray(VEH.inertia), R, w))
+    dV = float(_lyapunov_rate(ac, jnp.asarray(VEH.inertia), R, w))
     assert abs(dV + 8.0 * float(w @ w)) > 1.0
 
 

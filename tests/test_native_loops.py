@@ -59,3 +59,11 @@ def test_a_long_scan_over_inputs_is_refused_with_the_reason():
 
     with pytest.raises(_native.NativeUnsupported, match="scan of length 100 .* per-iteration inputs"):
         _native.NativeLoop(body, jnp.zeros(()), np.float64)
+
+
+def test_a_long_scan_with_per_iteration_outputs_is_refused_with_the_reason():
+    def body(x):
+        return jax.lax.scan(lambda s, _: (s + 1.0, s), x, None, length=100)[0]  # ys = s, never used
+
+    with pytest.raises(_native.NativeUnsupported, match="scan of length 100 .* per-iteration inputs or outputs"):
+        _native.NativeLoop(body, jnp.zeros(()), np.float64)

@@ -540,3 +540,25 @@ def test_every_handled_primitive_is_exercised():
     assert {"sign", "add", "scan", "cond", "dot_general"} <= table  # the table was read
     missing = table - _ALIASES - used
     assert not missing, f"handled but never exercised: {sorted(missing)}"
+
+
+# ----------------------------------------------------------------------------- parameters
+def _affine(p, c):
+    (x,) = c
+    return (p["gain"] @ x + p["offset"],)
+
+
+def test_parameters_are_read_at_run_time_and_zero_entries_folded():
+    """Float parameters are kernel arguments: other values with the same zero pattern run on the
+    same kernel and give XLA's result for those values; a zero entry is a constant of the kernel."""
+    rng = np.random.default_rng(7)
+    gain = np.array([[1.5, 0.0, -0.5], [0.0, 2.0, 0.0], [0.25, 0.0, 1.0]])
+    first = {"gain": gain, "offset": np.array([0.1, 0.0, -0.3])}
+    other = {"gain": 3.0 * gain, "offset": np.array([-2.0, 0.0, 0.7])}
+    x = rng.normal(size=(LANES, 3))
+    loop = _native.NativeLoop(_affine, (x[0],), np.float64, params=first)
+    assert loop.n_params == np.count_nonzero(gain) + 2  # the five zeros of the gain and the zero offset fold
+    for params in (first, other):
+        (got,) = loop((x,), 1, params=params)
+        (want,) = jax.vmap(lambda xi, p=params: _affine(p, (xi,)))(x)
+        np.testing.assert_allclose(got, want, rtol=1e-15, atol=1e-15)

@@ -61,7 +61,8 @@ TARGETS: tuple[Target, ...] = (
         (
             "tests/test_controller.py",
             "-k",
-            "equilibrium_output or nominal_mass or integrated_path_paper or digital_mode or compile_feedback",
+            "equilibrium_output or nominal_mass or integrated_path_paper or integrated_path_swapped or digital_mode "
+            "or compile_feedback",
         ),
     ),
     Target(
@@ -118,7 +119,13 @@ TARGETS: tuple[Target, ...] = (
     Target(
         "scalarise",
         ("engines/scalarise.py",),
-        ("tests/test_native_primitives.py", "tests/test_native_semantics.py"),
+        (
+            "tests/test_native_primitives.py",
+            "tests/test_native_semantics.py",
+            "tests/test_native_loops.py::test_a_long_scan_is_a_loop_with_the_scan_result",
+            "tests/test_native_loops.py::test_a_long_scan_over_inputs_is_refused_with_the_reason",
+            "tests/test_native_loops.py::test_a_long_scan_with_per_iteration_outputs_is_refused_with_the_reason",
+        ),
     ),
 )
 
