@@ -333,3 +333,12 @@ def test_lyapunov_decreases_along_simulated_rigid_body(R0, w0, K_R, K_w, a, J):
     np.testing.assert_allclose(Vs + E, V0, rtol=0, atol=1e-8 * V0)
     # ... and decreases overall
     assert Vs[-1] < V0 * (1 - 1e-6)
+
+
+@pytest.mark.parametrize("scale", [1e-6, 1.0, 1e6])
+def test_distinct_weights_tolerance_is_relative(scale):
+    """Whether two weights count as equal does not depend on the units of ``a``: the same relative
+    gap is refused (or accepted) at every scale."""
+    with pytest.raises(ValueError, match="distinct"):
+        v.ChaturvediAttitude(a=scale * np.array([1.0, 1.0 + 1e-13, 2.0]))
+    v.ChaturvediAttitude(a=scale * np.array([1.0, 1.0 + 1e-9, 2.0]))
