@@ -562,3 +562,20 @@ def test_parameters_are_read_at_run_time_and_zero_entries_folded():
         (got,) = loop((x,), 1, params=params)
         (want,) = jax.vmap(lambda xi, p=params: _affine(p, (xi,)))(x)
         np.testing.assert_allclose(got, want, rtol=1e-15, atol=1e-15)
+
+
+def _powers_of_constants(c):
+    (x,) = c
+    steps = jnp.array([1.5, -0.5, 2.25])  # a constant operand: the unrolled scan reads its entries as numbers
+    x = jax.lax.scan(lambda s, u: (s + jnp.square(u) + u**3, None), x, steps)[0]
+    return (x,)
+
+
+def test_powers_of_float_constants_fold_as_floats():
+    """``square`` and ``integer_pow`` of a float the scalariser knows (not a symbol) are folded in
+    floating point, not as integers."""
+    x = np.linspace(-1.0, 1.0, LANES)
+    loop = _native.NativeLoop(_powers_of_constants, (x[0],), np.float64)
+    (got,) = loop((x,), 1)
+    (want,) = jax.vmap(lambda xi: _powers_of_constants((xi,)))(x)
+    np.testing.assert_allclose(got, want, rtol=1e-15, atol=1e-15)
