@@ -579,3 +579,19 @@ def test_powers_of_float_constants_fold_as_floats():
     (got,) = loop((x,), 1)
     (want,) = jax.vmap(lambda xi: _powers_of_constants((xi,)))(x)
     np.testing.assert_allclose(got, want, rtol=1e-15, atol=1e-15)
+
+
+def _narrowed_max(c):
+    x, k = c
+    i = (x > 0).astype(jnp.int32)  # known range [0, 1]
+    m = jnp.maximum(i, i + 200)  # known range [200, 201]: outside int8, so the conversion must wrap
+    return x, k + m.astype(jnp.int8).astype(jnp.int32)
+
+
+def test_the_known_range_of_a_maximum_is_that_of_the_larger_operand():
+    x = np.linspace(-1.0, 1.0, LANES)
+    carry = (x, np.zeros(LANES, np.int32))
+    loop = _native.NativeLoop(_narrowed_max, jax.tree_util.tree_map(lambda a: a[0], carry), np.float64)
+    got, want = loop(carry, 1), jax.vmap(_narrowed_max)(carry)
+    np.testing.assert_array_equal(got[1], want[1])
+    assert set(np.asarray(want[1]).tolist()) == {-56, -55}  # 200 and 201 wrapped to int8
