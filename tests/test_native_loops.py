@@ -67,3 +67,21 @@ def test_a_long_scan_with_per_iteration_outputs_is_refused_with_the_reason():
 
     with pytest.raises(_native.NativeUnsupported, match="scan of length 100 .* per-iteration inputs or outputs"):
         _native.NativeLoop(body, jnp.zeros(()), np.float64)
+
+
+def _long_scan_with_a_flag(c):
+    x, flag = c
+
+    def step(s, _):
+        y, f = s
+        return (jnp.where(f, y + 1.0, 0.5 * y), jnp.logical_not(f)), None  # a boolean loop variable
+
+    return jax.lax.scan(step, (x, flag), None, length=101)[0]
+
+
+def test_a_long_scan_carries_a_boolean_loop_variable():
+    carry = (np.linspace(-1.0, 1.0, 7), np.arange(7) % 2 == 0)
+    loop = _native.NativeLoop(_long_scan_with_a_flag, jax.tree_util.tree_map(lambda a: a[0], carry), np.float64)
+    got, want = loop(carry, 1), jax.vmap(_long_scan_with_a_flag)(carry)
+    np.testing.assert_allclose(got[0], want[0], rtol=1e-14, atol=1e-14)
+    np.testing.assert_array_equal(got[1], want[1])

@@ -125,6 +125,7 @@ TARGETS: tuple[Target, ...] = (
             "tests/test_native_loops.py::test_a_long_scan_is_a_loop_with_the_scan_result",
             "tests/test_native_loops.py::test_a_long_scan_over_inputs_is_refused_with_the_reason",
             "tests/test_native_loops.py::test_a_long_scan_with_per_iteration_outputs_is_refused_with_the_reason",
+            "tests/test_native_loops.py::test_a_long_scan_carries_a_boolean_loop_variable",
         ),
     ),
 )
