@@ -524,3 +524,58 @@ def test_every_handled_primitive_is_exercised():
     assert {"sign", "add", "scan", "cond", "dot_general"} <= table  # the table was read
     missing = table - _ALIASES - used
     assert not missing, f"handled but never exercised: {sorted(missing)}"
+
+
+# ----------------------------------------------------------------------------- parameters
+def _affine(p, c):
+    (x,) = c
+    return (p["gain"] @ x + p["offset"],)
+
+
+def test_parameters_are_read_at_run_time_and_zero_entries_folded():
+    """Float parameters are kernel arguments: other values with the same zero pattern run on the
+    same kernel and give XLA's result for those values; a zero entry is a constant of the kernel."""
+    rng = np.random.default_rng(7)
+    gain = np.array([[1.5, 0.0, -0.5], [0.0, 2.0, 0.0], [0.25, 0.0, 1.0]])
+    first = {"gain": gain, "offset": np.array([0.1, 0.0, -0.3])}
+    other = {"gain": 3.0 * gain, "offset": np.array([-2.0, 0.0, 0.7])}
+    x = rng.normal(size=(LANES, 3))
+    loop = _native.NativeLoop(_affine, (x[0],), np.float64, params=first)
+    assert loop.n_params == np.count_nonzero(gain) + 2  # the five zeros of the gain and the zero offset fold
+    for params in (first, other):
+        (got,) = loop((x,), 1, params=params)
+        (want,) = jax.vmap(lambda xi, p=params: _affine(p, (xi,)))(x)
+        np.testing.assert_allclose(got, want, rtol=1e-15, atol=1e-15)
+
+
+def _powers_of_constants(c):
+    (x,) = c
+    steps = jnp.array([1.5, -0.5, 2.25])  # a constant operand: the unrolled scan reads its entries as numbers
+    x = jax.lax.scan(lambda s, u: (s + jnp.square(u) + u**3, None), x, steps)[0]
+    return (x,)
+
+
+def test_powers_of_float_constants_fold_as_floats():
+    """``square`` and ``integer_pow`` of a float the scalariser knows (not a symbol) are folded in
+    floating point, not as integers."""
+    x = np.linspace(-1.0, 1.0, LANES)
+    loop = _native.NativeLoop(_powers_of_constants, (x[0],), np.float64)
+    (got,) = loop((x,), 1)
+    (want,) = jax.vmap(lambda xi: _powers_of_constants((xi,)))(x)
+    np.testing.assert_allclose(got, want, rtol=1e-15, atol=1e-15)
+
+
+def _narrowed_max(c):
+    x, k = c
+    i = (x > 0).astype(jnp.int32)  # known range [0, 1]
+    m = jnp.maximum(i, i + 200)  # known range [200, 201]: outside int8, so the conversion must wrap
+    return x, k + m.astype(jnp.int8).astype(jnp.int32)
+
+
+def test_the_known_range_of_a_maximum_is_that_of_the_larger_operand():
+    x = np.linspace(-1.0, 1.0, LANES)
+    carry = (x, np.zeros(LANES, np.int32))
+    loop = _native.NativeLoop(_narrowed_max, jax.tree_util.tree_map(lambda a: a[0], carry), np.float64)
+    got, want = loop(carry, 1), jax.vmap(_narrowed_max)(carry)
+    np.testing.assert_array_equal(got[1], want[1])
+    assert set(np.asarray(want[1]).tolist()) == {-56, -55}  # 200 and 201 wrapped to int8
