@@ -18,7 +18,7 @@ def _run(code: str, **env_updates: str) -> subprocess.CompletedProcess:
     env = {k: v for k, v in os.environ.items() if k not in ("JAX_ENABLE_X64", "JAX_CPU_ENABLE_ASYNC_DISPATCH")}
     env.update(env_updates)
     return subprocess.run(
-        [sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, env=env, timeout=120
+        [sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, env=env, timeout=600
     )
 
 

@@ -489,7 +489,7 @@ def _max_min(c):
 @pytest.mark.xfail(
     strict=True,
     reason="the scalariser folds x * 0 (a literal zero) to 0, but NaN * 0 and inf * 0 are NaN in XLA "
-    "(the fold removes a third of the kernel; see docs/how-to/native-engine.md)",
+    "(the fold removes over a third of the kernel; see docs/how-to/native-engine.md)",
 )
 def test_multiplying_by_a_literal_zero_keeps_nan():
     def body(c):
