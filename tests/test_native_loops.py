@@ -85,3 +85,20 @@ def test_a_long_scan_carries_a_boolean_loop_variable():
     got, want = loop(carry, 1), jax.vmap(_long_scan_with_a_flag)(carry)
     np.testing.assert_allclose(got[0], want[0], rtol=1e-14, atol=1e-14)
     np.testing.assert_array_equal(got[1], want[1])
+
+
+def _sin_around_a_long_scan(x):
+    """``sin`` of the carry before, inside and after a long scan: the same text in three scopes."""
+    before = jnp.sin(x)
+    x, _ = jax.lax.scan(lambda y, _: (0.999 * y + 0.001 * jnp.sin(y), None), x, None, length=150)
+    return x + jnp.sin(x) + before
+
+
+def test_an_expression_inside_a_long_scan_is_not_reused_after_it():
+    """The scalariser writes an expression once per scope: the loop body's ``sin`` of its carry
+    is neither the ``sin`` before the loop nor the one after it."""
+    x = np.random.default_rng(1).normal(size=(9, 3))
+    loop = _native.NativeLoop(_sin_around_a_long_scan, x[0], np.float64)
+    np.testing.assert_allclose(
+        loop(x, 2), jax.vmap(lambda c: _sin_around_a_long_scan(_sin_around_a_long_scan(c)))(x), rtol=1e-13, atol=1e-13
+    )
