@@ -70,7 +70,7 @@ extern "C" {
 @MVEC_DECLS@
 }
 /* glibc's vector math, like the scalar libm, reads a subnormal argument as a number: flush it */
-static inline V v_daz(V a) { return (a < vf((T)@TINY@) & a > vf(-(T)@TINY@)) ? a * vf(0) : a; }
+static inline V v_daz(V a) { return ((a < vf((T)@TINY@)) & (a > vf(-(T)@TINY@))) ? a * vf(0) : a; }
 static inline V v_tanh(V a) { return @MV@v_tanh@S@(v_daz(a)); }
 static inline V v_exp(V a) { return @MV@v_exp@S@(v_daz(a)); }
 static inline V v_log(V a) { return @MV@v_log@S@(v_daz(a)); }
