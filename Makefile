@@ -15,7 +15,7 @@ MUTATION_STAMP := $(VENV)/.mutation-stamp
 N    ?= 200
 SEED ?= 20140901
 
-.PHONY: demo test test-fast lint docs bench clean mutants mutants-sample mutants-report
+.PHONY: demo test test-all lint docs bench clean mutants mutants-sample mutants-report
 
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
@@ -27,11 +27,13 @@ $(STAMP): pyproject.toml constraints.txt
 demo: $(STAMP)
 	$(BIN)/vtolpc figure3 --out-dir figures
 
+# The suite CI runs: every test but those marked slow, one test file per worker at a time (a
+# file's compiled simulators are then built once). test-all adds the slow ones.
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n auto
+	$(BIN)/python -m pytest -q -n auto --dist loadfile -m "not slow"
 
-test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q -n auto -m "not slow"
+test-all: $(STAMP)
+	$(BIN)/python -m pytest -q -n auto --dist loadfile
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests

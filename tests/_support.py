@@ -7,6 +7,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -186,3 +187,14 @@ def upward_thrusts(draw):
     horiz = draw(arrays(np.float64, 2, elements=st.floats(-1, 1)))
     up = draw(st.floats(1e-3, 1.0))
     return scale * np.array([horiz[0], horiz[1], -up])
+
+
+def fast_subset(values, fast):
+    """``values`` as pytest parameters, those not in ``fast`` marked ``slow``.
+
+    The default suite (``make test``, CI) runs the representative cases in ``fast``; ``make
+    test-all`` runs every case. A value may be a tuple, for a parametrisation of several names.
+    """
+    return [
+        v if v in fast else pytest.param(*(v if isinstance(v, tuple) else (v,)), marks=pytest.mark.slow) for v in values
+    ]

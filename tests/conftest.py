@@ -12,8 +12,12 @@ shrinking); choose one with
 
 from __future__ import annotations
 
+import ctypes
+import gc
 import os
+import shutil
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -24,14 +28,28 @@ sys.path.insert(0, str(Path(__file__).parent))  # the test helpers in _support.p
 
 # The commands run by the tests (in-process and as subprocesses, which inherit this) leave JAX's
 # persistent compilation cache off: each program compiles once per worker anyway, and jaxlib 0.10
-# can crash writing an executable to that cache on AVX-512 CPUs. The native kernels stay cached.
+# can crash writing an executable to that cache on AVX-512 CPUs. The native kernels stay cached,
+# in a folder of this test run (shared by its xdist workers, removed at the end), not the user's.
 os.environ.setdefault("VTOLPC_JAX_CACHE", "off")
+# (made by the controlling process; its xdist workers, started after, inherit the variable)
+_RUN_CACHE = Path(tempfile.gettempdir()) / f"vtolpc-tests-{os.getuid()}-{os.getpid()}"
+if "VTOLPC_CACHE_DIR" not in os.environ:
+    _RUN_CACHE.mkdir(mode=0o700, exist_ok=True)
+    os.environ["VTOLPC_CACHE_DIR"] = str(_RUN_CACHE)
+
+
+def pytest_sessionfinish(session):
+    """The process that made the run's kernel cache removes it."""
+    if os.environ.get("VTOLPC_CACHE_DIR") == str(_RUN_CACHE) and not hasattr(session.config, "workerinput"):
+        shutil.rmtree(_RUN_CACHE, ignore_errors=True)
+
 
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)  # the library sets no JAX option; its users enable float64
 
 import vtolpc  # noqa: E402
+from vtolpc.engines import clear_loop_cache  # noqa: E402
 
 _common = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 # "default" (what `make test` and CI run) draws the same examples every run, so that a green suite
@@ -98,12 +116,52 @@ def rng():
 
 
 @pytest.fixture(autouse=True)
-def _persistent_cache_off_after_each_test():
-    """A test that turns JAX's persistent compilation cache on leaves it on for the whole worker;
-    turn it off again after the test, so that later tests compile in memory only."""
+def _persistent_cache_off_around_each_test():
+    """Every test starts and ends with JAX's persistent compilation cache off, whatever an earlier
+    test (or a command it ran in-process) turned on: only a test about the cache compiles with it.
+
+    With the cache on, jaxlib 0.10 has crashed the process (SIGSEGV inside the XLA:CPU compile of
+    an unrelated program) on AVX-512 machines; a crash kills a whole pytest-xdist worker.
+    """
+    _cache_off()
     yield
-    if jax.config.jax_enable_compilation_cache and jax.config.jax_compilation_cache_dir:
+    _cache_off()
+
+
+def _cache_off():
+    if jax.config.jax_compilation_cache_dir is not None or jax.config.jax_enable_compilation_cache:
         from vtolpc.cache import _reset
 
+        jax.config.update("jax_compilation_cache_dir", None)
         jax.config.update("jax_enable_compilation_cache", False)
         _reset()
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _release_compiled_programs_after_each_module():
+    """Free what a test module compiled once the module is done.
+
+    JAX keeps every compiled executable of a jitted function in memory for the life of the
+    process, and a worker runs hundreds of modules: without this, a worker of the full suite
+    grows past 10 GiB and two of them exhaust a 24 GiB machine (the kernel then kills one, which
+    pytest-xdist reports as a crashed worker). Session fixtures (the paper trajectories) are
+    arrays and stay; a later module that needs a program compiles it again.
+    """
+    yield
+    jax.clear_caches()
+    clear_loop_cache()
+    gc.collect()
+    if _libc is not None:
+        _libc.malloc_trim(0)  # hand the freed heap back to the system, so the worker's size shows it
+
+
+def _load_libc():
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        libc.malloc_trim  # noqa: B018 - glibc only
+        return libc
+    except (OSError, AttributeError):
+        return None
+
+
+_libc = _load_libc()

@@ -23,7 +23,7 @@ from scipy.integrate import solve_ivp
 
 import vtolpc
 import vtolpc.engines.native as _native
-from _support import assert_eq8, closed_loop_rhs, pack, unpack
+from _support import assert_eq8, closed_loop_rhs, fast_subset, pack, unpack
 from vtolpc.analysis.comparison import build_comparison_controller
 from vtolpc.control.registry import CONTROLLERS
 from vtolpc.model.actuators import QuadrotorMixer
@@ -87,7 +87,7 @@ def _summaries_of(traj, xs):
 
 
 @pytest.mark.parametrize("engine", ENGINES)
-@pytest.mark.parametrize("name", ["paper", *INTEGRAL_LAWS])
+@pytest.mark.parametrize("name", fast_subset(["paper", *INTEGRAL_LAWS], ["nested-integral"]))
 def test_batch_equals_simulate_with_several_plant_steps_per_period(case2, controllers, name, engine):
     sc, ic = case2
     ctl = controllers[name]
@@ -173,10 +173,21 @@ def _native_vs_xla(case1, name, mode, precision, t_final):
         np.testing.assert_allclose(native[k], xla[k], rtol=1e-3, atol=1e-3, err_msg=k)
 
 
+_REPRESENTATIVE = [(n, m, p) for n in ("nested-integral", "px4") for m in MODES for p in ("float64", "float32")]
+
+
 @NATIVE
-@pytest.mark.parametrize("precision", ["float64", "float32"])
-@pytest.mark.parametrize("mode", list(MODES))
-@pytest.mark.parametrize("name", ["nested-integral", "px4"])
+@pytest.mark.parametrize(
+    "name, mode, precision",
+    fast_subset(
+        _REPRESENTATIVE,
+        [
+            ("nested-integral", "continuous", "float64"),
+            ("nested-integral", "digital", "float32"),
+            ("px4", "digital", "float64"),
+        ],
+    ),
+)
 def test_native_equals_xla_representative(case1, name, mode, precision):
     _native_vs_xla(case1, name, mode, precision, t_final=12.0)
 

@@ -21,6 +21,7 @@ from hypothesis import strategies as st
 
 import vtolpc.engines.native as _native
 import vtolpc.engines.toolchain as _toolchain
+from _support import fast_subset
 from vtolpc.analysis.comparison import build_comparison_controller
 from vtolpc.control.registry import CONTROLLERS
 from vtolpc.model.disturbances import ConstantDisturbance
@@ -170,7 +171,7 @@ def _assert_summaries_equal(a, b, rtol):
             np.testing.assert_array_equal(a[k], b[k], err_msg=k)
 
 
-@pytest.mark.parametrize("name", CONTROLLERS)
+@pytest.mark.parametrize("name", fast_subset(CONTROLLERS, ["paper", "synergistic-ac"]))
 def test_native_equals_xla_for_every_controller_digital(case1, name):
     sc, ic = case1
     cfg = SimulationConfig.make(0.3, 1e-3, "digital", 500.0)  # two plant steps per control period
@@ -305,7 +306,7 @@ def _traj_close(a, b, tol):
 
 
 @pytest.mark.parametrize("control, rate", [("continuous", None), ("digital", 250.0)])
-@pytest.mark.parametrize("name", ["paper", "heading-hold", "px4"])
+@pytest.mark.parametrize("name", fast_subset(["paper", "heading-hold", "px4"], ["paper"]))
 def test_simulate_native_equals_xla(name, control, rate):
     import vtolpc
 
