@@ -115,8 +115,17 @@ def _zero_perturbations():
     }
 
 
-@pytest.mark.parametrize("what", ["zero disturbance", "zero-noise measurement", "unlimited mixer"])
-@pytest.mark.parametrize("name", INTEGRAL_LAWS)
+@pytest.mark.parametrize(
+    "name, what",
+    fast_subset(
+        [(n, w) for n in INTEGRAL_LAWS for w in ("zero disturbance", "zero-noise measurement", "unlimited mixer")],
+        [
+            ("nested-integral", "zero disturbance"),
+            ("pid-antiwindup", "zero-noise measurement"),
+            ("nested-integral", "unlimited mixer"),
+        ],
+    ),
+)
 def test_zero_perturbation_is_the_plain_digital_run(case2, controllers, name, what):
     """Laws (10), (11) at 250 Hz: each zero perturbation gives the plain run (its integral state included)."""
     sc, _ = case2
@@ -128,7 +137,7 @@ def test_zero_perturbation_is_the_plain_digital_run(case2, controllers, name, wh
         np.testing.assert_allclose(getattr(zero, field), getattr(plain, field), rtol=1e-12, atol=1e-12, err_msg=field)
 
 
-@pytest.mark.parametrize("name", INTEGRAL_LAWS)
+@pytest.mark.parametrize("name", fast_subset(INTEGRAL_LAWS, ["nested-integral"]))
 def test_batched_zero_disturbance_is_the_plain_batch(case2, controllers, name):
     """The perturbed batch (the loop of ``verify`` with disturbances) integrates ``z`` as the plain batch does."""
     sc, ic = case2

@@ -157,8 +157,11 @@ def _pair(**kw):
     "extra",
     [
         {},
-        {"actuator": vtolpc.QuadrotorMixer(rotor_min=0.0, rotor_max=8.0, time_constant=0.02)},
-        {"delay": True, "control": "digital", "control_rate": 500.0},
+        pytest.param(
+            {"actuator": vtolpc.QuadrotorMixer(rotor_min=0.0, rotor_max=8.0, time_constant=0.02)},
+            marks=pytest.mark.slow,
+        ),
+        pytest.param({"delay": True, "control": "digital", "control_rate": 500.0}, marks=pytest.mark.slow),
     ],
     ids=["disturbed", "mixer-lag", "delay"],
 )

@@ -16,7 +16,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import vtolpc as v
-from _support import closed_loop_rhs, pack, rot_z, unpack
+from _support import closed_loop_rhs, fast_subset, pack, rot_z, unpack
 from conftest import PAPER_DT, PAPER_T_FINAL
 
 
@@ -242,7 +242,10 @@ def test_non_finite_values_raise_simulation_diverged(scenario1, controller1):
 
 
 @pytest.mark.parametrize(
-    "control, rate, perturbed", [("continuous", None, False), ("digital", 250.0, False), ("digital", 250.0, True)]
+    "control, rate, perturbed",
+    fast_subset(
+        [("continuous", None, False), ("digital", 250.0, False), ("digital", 250.0, True)], [("digital", 250.0, True)]
+    ),
 )
 def test_batch_and_simulate_apply_the_same_divergence_rule(scenario1, controller1, control, rate, perturbed):
     """A heavy plant falls through a tight position bound: ``simulate`` raises at the time of the

@@ -24,7 +24,7 @@ import pytest
 import vtolpc
 import vtolpc.engines.native as _native
 from _cli_support import cache_dir, invoke  # noqa: F401  (cache_dir: an autouse fixture)
-from _support import assert_eq8, central_diff, central_diff_tolerance
+from _support import assert_eq8, central_diff, central_diff_tolerance, fast_subset
 from vtolpc.analysis.comparison import compare
 from vtolpc.control.ablation import WithoutAngularAccelerationFeedforward
 from vtolpc.control.baselines import LeeGeometricController, PX4Cascade
@@ -134,7 +134,7 @@ def test_circle_tracks_to_micrometres_and_ablation_keeps_millimetres(circle_scen
     assert ablated.position_error()[after].min() > 1e-3
 
 
-@pytest.mark.parametrize("name", ["min-snap", "lemniscate"])
+@pytest.mark.parametrize("name", fast_subset(["min-snap", "lemniscate"], ["min-snap"]))
 def test_min_snap_and_lemniscate_track_to_micrometres(name):
     sc = get_scenario(name)
     traj = vtolpc.simulate(sc.build_controller(), sc.initial, t_final=sc.t_final, dt=DT, engine="xla")

@@ -474,6 +474,7 @@ def test_float32_verdicts_agree_with_float64(case2, ic, report, paired, tmp_path
     assert manifest["precision"] == "float32"
 
 
+@pytest.mark.slow
 def test_float32_keeps_every_registered_controller_in_float32():
     """Tracing the float32 loop under strict dtype promotion: no float64 constant sneaks in (it would
     silently run in float64, or fail the loop's carry types)."""
