@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import functools
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -197,6 +198,14 @@ def _run_native(
     return _finish_batch(*runtime, carry, shape=shape)
 
 
+@eqx.filter_jit
+def _initial_integral_states(controller, x, v, R, w):
+    """The controller state each sample starts from (compiled once per controller structure:
+    evaluated op by op, a hybrid law's initial logic over its potentials took longer than a
+    second of simulated flight of the whole batch)."""
+    return jax.vmap(lambda x, v, R, w: controller.initial_integral_state_at(State(x, v, R, w)))(x, v, R, w)
+
+
 def batch_summaries(
     controller,
     plant,
@@ -277,7 +286,7 @@ def batch_summaries(
     f64 = [jnp.asarray(a, jnp.float64) for a in (x0, v0, R0, w0)]
     B = f64[0].shape[0]
     if z0 is None:  # per sample: a controller may start its filters or held heading from the state
-        z0 = jax.vmap(lambda x, v, R, w: controller.initial_integral_state_at(State(x, v, R, w)))(*f64)
+        z0 = _initial_integral_states(controller, *f64)
     # a moving reference: the criterion applies to eq. (8)'s Rt = Rr^T R, so its R* is I
     Rs = np.eye(3) if controller.follows_reference else np.asarray(controller.target.attitude, float)
     if attitude == "full":
