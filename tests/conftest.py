@@ -137,22 +137,35 @@ def _cache_off():
         _reset()
 
 
+#: A worker larger than this after a module frees the programs it compiled (bytes of resident memory).
+RELEASE_ABOVE = 3 << 30
+
+
 @pytest.fixture(autouse=True, scope="module")
 def _release_compiled_programs_after_each_module():
-    """Free what a test module compiled once the module is done.
+    """Free the compiled programs once a module is done, when the worker has grown large.
 
     JAX keeps every compiled executable of a jitted function in memory for the life of the
-    process, and a worker runs hundreds of modules: without this, a worker of the full suite
-    grows past 10 GiB and two of them exhaust a 24 GiB machine (the kernel then kills one, which
-    pytest-xdist reports as a crashed worker). Session fixtures (the paper trajectories) are
-    arrays and stay; a later module that needs a program compiles it again.
+    process, and a worker runs many modules: without a release a worker of the full suite grew
+    past 6 GiB. Releasing after every module would make later modules compile again what they
+    share with earlier ones (the paper cases' simulators), so it happens only above
+    :data:`RELEASE_ABOVE`. Session fixtures (the paper trajectories) are arrays and stay.
     """
     yield
-    jax.clear_caches()
-    clear_loop_cache()
-    gc.collect()
-    if _libc is not None:
-        _libc.malloc_trim(0)  # hand the freed heap back to the system, so the worker's size shows it
+    if _resident_bytes() > RELEASE_ABOVE:
+        jax.clear_caches()
+        clear_loop_cache()
+        gc.collect()
+        if _libc is not None:
+            _libc.malloc_trim(0)  # hand the freed heap back to the system
+
+
+def _resident_bytes() -> int:
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, IndexError):
+        return 0
 
 
 def _load_libc():
