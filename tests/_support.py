@@ -194,7 +194,12 @@ def fast_subset(values, fast):
 
     The default suite (``make test``, CI) runs the representative cases in ``fast``; ``make
     test-all`` runs every case. A value may be a tuple, for a parametrisation of several names.
+    A name in ``fast`` that is not among ``values`` (a typo would leave every case out) is an error.
     """
+    values = list(values)
+    missing = [f for f in fast if f not in values]
+    if missing:
+        raise ValueError(f"fast_subset: {missing} not among the parameters {values}")
     return [
         v if v in fast else pytest.param(*(v if isinstance(v, tuple) else (v,)), marks=pytest.mark.slow) for v in values
     ]
