@@ -20,7 +20,7 @@ import pytest
 import vtolpc
 import vtolpc.analysis.laws as laws_module
 from _cli_support import assert_one_line_error, cache_dir, invoke  # noqa: F401  (cache_dir: an autouse fixture)
-from _support import static_offset
+from _support import fast_subset, static_offset
 from vtolpc import SimulationDiverged, State, Trajectory
 from vtolpc.analysis.laws import position_law_metrics
 from vtolpc.control.registry import PMPC_LAWS, SATURATIONS, build_pmpc
@@ -365,7 +365,7 @@ def runs(tmp_path_factory):
     return _Runs(tmp_path_factory.mktemp("law-runs"))
 
 
-@pytest.mark.parametrize("law", LAWS)
+@pytest.mark.parametrize("law", fast_subset(LAWS, LAWS[:2]))
 def test_simulate_each_law_end_to_end(law, runs):
     result, out = runs(law)
     assert result.exit_code == 0, result.output

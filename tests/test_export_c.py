@@ -26,6 +26,7 @@ from hypothesis import strategies as st
 
 import vtolpc
 from _cli_support import assert_one_line_error, cache_dir, invoke  # noqa: F401  (cache_dir: an autouse fixture)
+from _support import fast_subset
 from vtolpc.analysis.comparison import build_comparison_controller
 from vtolpc.control.registry import CONTROLLERS
 from vtolpc.deploy import c_export
@@ -113,15 +114,27 @@ def relative_errors(out, ref, n):
     return errs
 
 
-@pytest.fixture(scope="module")
-def compiled(tmp_path_factory):
-    """Every registered controller, exported (float64) and compiled once."""
-    out = {}
-    for name in CONTROLLERS:
+class _Exports(dict):
+    """Registered controllers exported (float64) and compiled on first use, once per module:
+    ``exports[name]`` is ``(controller, CompiledExport)``; :meth:`every` builds them all."""
+
+    def __init__(self, tmp_path_factory):
+        super().__init__()
+        self._tmp = tmp_path_factory
+
+    def __missing__(self, name):
         ctl = build_comparison_controller(name, "paper-case1")
         ex = export_c(ctl, name=name, prefix="ctl_" + name.replace("-", "_"))
-        out[name] = (ctl, CompiledExport(ex, tmp_path_factory.mktemp(name)))
-    return out
+        self[name] = (ctl, CompiledExport(ex, self._tmp.mktemp(name)))
+        return self[name]
+
+    def every(self):
+        return [self[name] for name in CONTROLLERS]
+
+
+@pytest.fixture(scope="module")
+def compiled(tmp_path_factory):
+    return _Exports(tmp_path_factory)
 
 
 @pytest.fixture(scope="module")
@@ -141,7 +154,12 @@ def check_against_jax(ctl, lib, n, seed, bound, fields=FIELDS):
     return rows, out
 
 
-@pytest.mark.parametrize("name", list(CONTROLLERS))
+@pytest.mark.parametrize(
+    "name",
+    fast_subset(
+        list(CONTROLLERS), ["paper", "nested-integral", "pid-antiwindup", "px4", "synergistic-ac", "heading-hold"]
+    ),
+)
 def test_float64_export_equals_jax(compiled, name):
     ctl, lib = compiled[name]
     rows, out = check_against_jax(ctl, lib, CHUNK, 1, 1e-12)
@@ -157,7 +175,7 @@ def test_float32_export_within_bound(paper32):
 
 @pytest.mark.slow
 def test_every_export_on_10000_states(compiled, paper32):
-    for ctl, lib in compiled.values():
+    for ctl, lib in compiled.every():
         check_against_jax(ctl, lib, 10_000, 3, 1e-12)
     ctl, _, lib32 = paper32
     check_against_jax(ctl, lib32, 10_000, 4, 1e-4, ("thrust", "torque"))

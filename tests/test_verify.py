@@ -16,6 +16,7 @@ import pytest
 from typer.testing import CliRunner
 
 import vtolpc
+from _support import fast_subset
 from vtolpc.control.attitude.paper import AbstractAC, ChaturvediAttitude
 from vtolpc.sim.batch import batch_summaries
 from vtolpc.sim.simulate import SimulationConfig
@@ -632,7 +633,7 @@ def test_worst_case_reruns_with_simulate_initial(report, tmp_path):
 
 
 # ----------------------------------------------------------------------------- perturbed scenarios
-@pytest.mark.parametrize("control", ["digital", "continuous"])
+@pytest.mark.parametrize("control", fast_subset(["digital", "continuous"], ["digital"]))
 def test_batched_perturbed_summaries_equal_simulate_with_the_samples_seed(control):
     """Disturbances, sensor noise and a mixer with rotor lag in the batch: sample i equals
     `simulate(..., seed=seeds[i])` (applied thrust and torque)."""
