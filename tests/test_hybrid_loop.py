@@ -69,6 +69,26 @@ def test_the_synergistic_logic_starts_on_the_lowest_potential_of_the_initial_err
     assert z0[ctl.flow_dim] == float(np.argmin(U)) and z0[-1] == 0.0
 
 
+def test_each_batch_sample_starts_from_its_own_initial_logic():
+    """``batch_summaries`` without ``z0`` starts every sample from ``initial_integral_state_at``
+    of its own state: the same summaries as the batch given those states, computed one by one
+    (samples whose lowest potential differs, so a logic shared across samples would show)."""
+    from vtolpc.sim.batch import batch_summaries
+
+    sc = get_scenario("paper-case1")
+    ctl = build_comparison_controller("synergistic-ac", sc)
+    ic = sample_initial_conditions(8, np.asarray(sc.initial.x), seed=3)
+    R = ic.rotations()
+    z0 = np.stack([np.asarray(ctl.initial_integral_state_at(State(ic.x[i], ic.v[i], R[i], ic.w[i]))) for i in range(8)])
+    assert len(set(z0[:, ctl.flow_dim])) > 1, "the samples all start on one potential: the check would see nothing"
+    cfg = SimulationConfig.make(0.3, 1e-3, "digital", 1000.0)
+    args = (ctl, sc.vehicle, ic.x, ic.v, R, ic.w, cfg)
+    default = batch_summaries(*args, eps_x=0.05, eps_R_deg=2.0)
+    given_z0 = batch_summaries(*args, eps_x=0.05, eps_R_deg=2.0, z0=z0)
+    for k in given_z0:
+        np.testing.assert_array_equal(default[k], given_z0[k], err_msg=k)
+
+
 @pytest.fixture(scope="module", params=HYBRID)
 def runs(request):
     """``(name, {start: (controller, trajectory)})``: a hybrid composition from the exact upside-down
