@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import statistics
 import subprocess
 import sys
 from pathlib import Path
@@ -439,33 +440,31 @@ def test_bench_schema_short_workload():
         assert [b["n"] for b in data[key]] == [1, 8] and all(b["vehicle_steps_per_s"] > 0 for b in data[key])
         assert all(b["engine"] in ("native", "xla") for b in data[key])
     assert {b["engine"] for b in data["batch_xla"]} == {"xla"}  # the baseline is XLA's scan, whatever the machine
-    speedup = data["batch_float32_speedup"]  # the ratios of rows measured in this run
     for control in ("continuous", "digital"):  # simulate on the default engine against engine="xla", same run
         assert data[f"{control}_engine"] in ("native", "xla") and data[f"{control}_xla_steps_per_s"] > 0
         assert data[f"{control}_speedup_vs_xla"] == pytest.approx(
             data[f"{control}_steps_per_s"] / data[f"{control}_xla_steps_per_s"]
         )
-    vs_xla = data["batch_speedup_vs_xla"]
-    for b64, b32, bx in zip(data["batch"], data["batch_float32"], data["batch_xla"]):
-        assert speedup[str(b64["n"])] == pytest.approx(b32["vehicle_steps_per_s"] / b64["vehicle_steps_per_s"])
-        assert vs_xla[str(b64["n"])] == pytest.approx(b64["vehicle_steps_per_s"] / bx["vehicle_steps_per_s"])
+
+    def paired(row, baseline):  # the median over the rounds of the ratio within each round
+        return {
+            str(a["n"]): statistics.median(tb / ta for ta, tb in zip(a["times"], b["times"]))
+            for a, b in zip(data[row], data[baseline], strict=True)
+        }
+
+    rounds = data["batch_rounds"]
+    assert rounds == 3 and all(len(b["times"]) == rounds for b in data["batch"])  # max(3, --repeats)
+    assert data["batch_float32_speedup"] == pytest.approx(paired("batch_float32", "batch"))
+    assert {n: 1 / r for n, r in data["batch_speedup_vs_xla"].items()} == pytest.approx(paired("batch_xla", "batch"))
     for key in ("batch_perturbed", "batch_perturbed_float32"):  # perturbed rows: the same pair, each precision
         assert {b["engine"] for b in data[f"{key}_xla"]} == {"xla"}
-        for bp, bx in zip(data[key], data[f"{key}_xla"]):
-            assert bp["n"] == bx["n"] and bp["engine"] in ("native", "xla")
-            assert data[f"{key}_speedup_vs_xla"][str(bp["n"])] == pytest.approx(
-                bp["vehicle_steps_per_s"] / bx["vehicle_steps_per_s"]
-            )
-    for bo, b in zip(data["batch_observer"], data["batch"]):  # the estimators' row against the unperturbed one
-        assert data["batch_observer_vs_unperturbed"][str(bo["n"])] == pytest.approx(
-            bo["vehicle_steps_per_s"] / b["vehicle_steps_per_s"]
-        )
+        assert all(b["engine"] in ("native", "xla") for b in data[key])
+        assert data[f"{key}_speedup_vs_xla"] == pytest.approx(paired(key, f"{key}_xla"))
+    assert data["batch_observer_vs_unperturbed"] == pytest.approx(paired("batch_observer", "batch"))
     assert data["batch_observer_fraction_of_unperturbed"] == data["batch_observer_vs_unperturbed"]["8"]
-    for bt, b in zip(data["batch_tracking"], data["batch"]):  # the tracking loop against the set point
-        assert bt["n"] == b["n"] and bt["vehicle_steps_per_s"] > 0
-        assert data["batch_tracking_vs_setpoint"][str(b["n"])] == pytest.approx(
-            bt["vehicle_steps_per_s"] / b["vehicle_steps_per_s"]
-        )
+    assert data["batch_tracking_vs_setpoint"] == pytest.approx(paired("batch_tracking", "batch"))
+    for row in ("batch_hybrid", "batch_hybrid_quaternion"):
+        assert data[f"{row}_ratio"] == pytest.approx(paired(row, "batch"))
 
 
 # ----------------------------------------------------------------------------- cache

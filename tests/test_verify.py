@@ -23,7 +23,6 @@ from vtolpc.sim.simulate import SimulationConfig
 from vtolpc.verify.run import (
     INITIAL_COLUMNS,
     VerifyConfig,
-    batch_throughput,
     read_initial_csv,
     run_verify,
     sample_initial_conditions,
@@ -349,12 +348,6 @@ def test_cli_verify_help():
     text = " ".join(res.stdout.split())
     assert res.exit_code == 0 and "--samples" in text and "--resume" in text and "--initial" in text
     assert "--max-chunks" not in text
-
-
-@pytest.mark.slow
-def test_batch_throughput_reports_positive_rates():
-    res = batch_throughput(ns=(1, 16), t_final=0.05)
-    assert set(res) == {1, 16} and all(r["steps_per_s"] > 0 for r in res.values())
 
 
 def test_report_of_samples_bad_from_the_start(case2, ic, tmp_path):

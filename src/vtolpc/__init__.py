@@ -95,8 +95,10 @@ _EXPORTS = {
     "UnknownScenario": "vtolpc.scenarios",
     "Vehicle": "vtolpc.model",
     "VerifyConfig": "vtolpc.verify.run",
+    "Workload": "vtolpc.verify.throughput",
     "batch_summaries": "vtolpc.sim.batch",
-    "batch_throughput": "vtolpc.verify.run",
+    "batch_throughput": "vtolpc.verify.throughput",
+    "interleaved_throughput": "vtolpc.verify.throughput",
     "build_attitude": "vtolpc.control",
     "build_comparison_controller": "vtolpc.analysis",
     "build_controller": "vtolpc.control",
@@ -320,12 +322,12 @@ if TYPE_CHECKING:
     from vtolpc.verify.run import (
         InitialConditions,
         VerifyConfig,
-        batch_throughput,
         read_initial_csv,
         run_verify,
         sample_initial_conditions,
         wilson_interval,
     )
+    from vtolpc.verify.throughput import Workload, batch_throughput, interleaved_throughput
 
 
 def __getattr__(name: str):

@@ -40,12 +40,13 @@ import numpy as np
 import vtolpc.engines as engines
 from vtolpc import __version__
 from vtolpc.cache import compilation_cache_disabled
-from vtolpc.cli.benchmark_hybrid import hybrid_rows
+from vtolpc.cli.benchmark_hybrid import HYBRID_ROWS, hybrid_ratios
 from vtolpc.deploy.export_bench import export_call_row
 from vtolpc.engines.toolchain import forced_isa, machine_isas, toolchain_record
 from vtolpc.model.vehicle import State, check_state, rigid_body_rates
 from vtolpc.scenarios.library import get_scenario
 from vtolpc.sim.simulate import SimulationConfig, _run, simulate
+from vtolpc.verify.throughput import Workload, batch_throughput, interleaved_throughput
 
 __all__ = ["run_benchmark", "TARGETS", "PERTURBED_SCENARIO", "TRACKING_SCENARIO"]
 
@@ -206,7 +207,12 @@ def run_benchmark(
         default engine on :data:`TRACKING_SCENARIO` (a moving reference: time as controller state, the
         reference and its derivatives by AD in the loop), with ``batch_tracking_vs_setpoint`` its ratio
         to ``batch`` per ``N``; ``batch_isa`` the kernels' ISA and lane width, and on an
-        AVX-512 machine the native rows again at the AVX2 width with the ratios.
+        AVX-512 machine the native rows again at the AVX2 width with the ratios. The rows of
+        each group of :data:`BATCH_GROUPS` are timed in ``max(3, repeats)`` rounds
+        (``batch_rounds``), each round running every row of the group once
+        (:func:`vtolpc.verify.throughput.interleaved_throughput`), and every ratio is the median
+        over the rounds of the ratio within a round (``batch_speedup_vs_xla`` the inverse of the
+        XLA row's ratio to ``batch``): a slow stretch of a shared machine slows both sides.
     progress : callable, optional
         Receives human-readable progress messages (the CLI sends them to stderr).
     """
@@ -324,81 +330,96 @@ def run_benchmark(
 
     # --- batched simulator (vtolpc verify) --------------------------------------------------
     if batch_sizes:
-        from vtolpc.verify.run import batch_throughput, default_workers
-
-        workers = default_workers()
-        say(f"timing the batched simulator for N = {list(batch_sizes)} ({workers} worker threads) ...")
-
-        def batch_rows(precision, engine="auto", scenario=None, controller=None, perturbed=True):
-            tp = batch_throughput(
-                tuple(batch_sizes),
-                t_final=batch_t_final,
-                repeats=3,
-                workers=workers,
-                precision=precision,
-                engine=engine,
-                controller=controller,
-                **({} if scenario is None else {"scenario": scenario, "perturbed": perturbed}),
-            )
-            return [
-                {
-                    "n": int(n),
-                    "vehicle_steps_per_s": r["steps_per_s"],
-                    "seconds": r["seconds"],
-                    "compile_s": r["compile_s"],
-                    "engine": r["engine"],
-                }
-                for n, r in tp.items()
-            ]
-
-        rows = (
-            ("batch", "float64", "auto", None),
-            ("batch_float32", "float32", "auto", None),
-            ("batch_xla", "float64", "xla", None),
-            ("batch_perturbed", "float64", "auto", PERTURBED_SCENARIO),
-            ("batch_perturbed_xla", "float64", "xla", PERTURBED_SCENARIO),
-            ("batch_perturbed_float32", "float32", "auto", PERTURBED_SCENARIO),
-            ("batch_perturbed_float32_xla", "float32", "xla", PERTURBED_SCENARIO),
-            ("batch_observer", "float64", "auto", OBSERVER_SCENARIO),
-        )
-        for key, precision, engine, batch_scenario in rows:
-            result[key] = batch_rows(precision, engine, batch_scenario)
-        result.update(hybrid_rows(result["batch"], lambda name: batch_rows("float64", controller=name)))
-        result["batch_workers"] = workers
-        for key in ("batch", "batch_float32"):
-            big = [b["vehicle_steps_per_s"] for b in result[key] if b["n"] >= 1000]
-            if big:
-                result[f"{key}_vehicle_steps_per_s_at_1000"] = max(big)
-        per_n = lambda key: {b["n"]: b["vehicle_steps_per_s"] for b in result[key]}  # noqa: E731
-        f32 = per_n("batch_float32")
-        result["batch_float32_speedup"] = {str(b["n"]): f32[b["n"]] / b["vehicle_steps_per_s"] for b in result["batch"]}
-        # the default engine (native where it runs) against XLA's vmapped scan, both float64, this run
-        for key in ("batch", "batch_perturbed", "batch_perturbed_float32"):
-            xla = per_n(f"{key}_xla")
-            result[f"{key}_speedup_vs_xla"] = {str(b["n"]): b["vehicle_steps_per_s"] / xla[b["n"]] for b in result[key]}
-        base = per_n("batch")
-        result["batch_observer_vs_unperturbed"] = {
-            str(b["n"]): b["vehicle_steps_per_s"] / base[b["n"]] for b in result["batch_observer"]
-        }
-        result["batch_observer_fraction_of_unperturbed"] = result["batch_observer_vs_unperturbed"][
-            str(max(b["n"] for b in result["batch_observer"]))
-        ]
-        # the tracking loop (the circle) against the set-point loop, same engine and sizes
-        result["batch_tracking"] = batch_rows("float64", "auto", TRACKING_SCENARIO, perturbed=False)
-        tracking = per_n("batch_tracking")
-        result["batch_tracking_vs_setpoint"] = {
-            str(b["n"]): tracking[b["n"]] / b["vehicle_steps_per_s"] for b in result["batch"]
-        }
-        result["batch_isa"] = _batch_isa(result, batch_rows, say)
+        result.update(_batch_section(tuple(batch_sizes), batch_t_final, max(3, repeats), say))
 
     result["targets"] = _targets(result)
     say("done.")
     return _finite(result)
 
 
-def _batch_isa(result: dict, batch_rows, say) -> dict:
+#: The batch rows, in groups timed in the same rounds (:func:`vtolpc.verify.throughput.interleaved_throughput`):
+#: ``(baseline row, {row: workload})``; every ratio of the bench is within one group.
+BATCH_GROUPS = (
+    (
+        "batch",
+        {
+            "batch": Workload(),
+            "batch_float32": Workload(precision="float32"),
+            "batch_xla": Workload(engine="xla"),
+            "batch_tracking": Workload(TRACKING_SCENARIO),
+            "batch_observer": Workload(OBSERVER_SCENARIO, perturbed=True),
+            **{row: Workload(controller=name) for row, name in HYBRID_ROWS.items()},
+        },
+    ),
+    (
+        "batch_perturbed_xla",
+        {
+            "batch_perturbed": Workload(PERTURBED_SCENARIO, perturbed=True),
+            "batch_perturbed_xla": Workload(PERTURBED_SCENARIO, engine="xla", perturbed=True),
+        },
+    ),
+    (
+        "batch_perturbed_float32_xla",
+        {
+            "batch_perturbed_float32": Workload(PERTURBED_SCENARIO, precision="float32", perturbed=True),
+            "batch_perturbed_float32_xla": Workload(
+                PERTURBED_SCENARIO, precision="float32", engine="xla", perturbed=True
+            ),
+        },
+    ),
+)
+
+
+def _rows(per_n: dict) -> list[dict]:
+    return [
+        {
+            "n": int(n),
+            "vehicle_steps_per_s": r["steps_per_s"],
+            "seconds": r["seconds"],
+            "times": r["times"],
+            "compile_s": r["compile_s"],
+            "engine": r["engine"],
+        }
+        for n, r in per_n.items()
+    ]
+
+
+def _batch_section(batch_sizes: tuple, t_final: float, rounds: int, say) -> dict:
+    """The ``batch*`` rows and their ratios (:func:`run_benchmark`), each group of
+    :data:`BATCH_GROUPS` timed in ``rounds`` rounds."""
+    from vtolpc.verify.run import default_workers
+
+    workers = default_workers()
+    out: dict = {"batch_workers": workers, "batch_rounds": rounds}
+    ratios: dict = {}
+    for baseline, works in BATCH_GROUPS:
+        say(f"timing {', '.join(works)} for N = {list(batch_sizes)} in {rounds} rounds ({workers} worker threads) ...")
+        res = interleaved_throughput(
+            batch_sizes, works, baseline=baseline, t_final=t_final, repeats=rounds, workers=workers
+        )
+        out.update({row: _rows(res[row]) for row in works})
+        ratios.update(res["ratios"])
+    text = lambda per_n: {str(n): r for n, r in per_n.items()}  # noqa: E731
+    for key in ("batch", "batch_float32"):
+        big = [b["vehicle_steps_per_s"] for b in out[key] if b["n"] >= 1000]
+        if big:
+            out[f"{key}_vehicle_steps_per_s_at_1000"] = max(big)
+    out["batch_float32_speedup"] = text(ratios["batch_float32"])
+    # the default engine (native where it runs) against XLA's vmapped scan, in the same rounds
+    out["batch_speedup_vs_xla"] = {str(n): 1.0 / r for n, r in ratios["batch_xla"].items()}
+    for key in ("batch_perturbed", "batch_perturbed_float32"):
+        out[f"{key}_speedup_vs_xla"] = text(ratios[key])
+    out["batch_observer_vs_unperturbed"] = text(ratios["batch_observer"])
+    out["batch_observer_fraction_of_unperturbed"] = ratios["batch_observer"][max(batch_sizes)]
+    out["batch_tracking_vs_setpoint"] = text(ratios["batch_tracking"])
+    out.update(hybrid_ratios(ratios))
+    out["batch_isa"] = _batch_isa(out, batch_sizes, t_final, rounds, workers, say)
+    return out
+
+
+def _batch_isa(result: dict, batch_sizes, t_final, rounds, workers, say) -> dict:
     """The native batch rows at the machine's own kernel width and, on an AVX-512 machine, at
-    the AVX2 width in the same run (``batch_rows(precision)``: the rows of one precision):
+    the AVX2 width in the same run:
     ``{"isa", "lanes", "avx2": {"batch": [...], "batch_float32": [...]}, "ratio_vs_avx2":
     {"batch": {N: ratio}, "batch_float32": {N: ratio}}}`` (the ratio: vehicle-steps per second
     at the machine's width over those at the AVX2 width)."""
@@ -411,7 +432,9 @@ def _batch_isa(result: dict, batch_rows, say) -> dict:
     out["avx2"], out["ratio_vs_avx2"] = {}, {}
     with forced_isa("avx2"):
         for key, precision in (("batch", "float64"), ("batch_float32", "float32")):
-            out["avx2"][key] = batch_rows(precision)
+            out["avx2"][key] = _rows(
+                batch_throughput(batch_sizes, t_final=t_final, repeats=rounds, workers=workers, precision=precision)
+            )
             own = {b["n"]: b["vehicle_steps_per_s"] for b in result[key]}
             out["ratio_vs_avx2"][key] = {str(b["n"]): own[b["n"]] / b["vehicle_steps_per_s"] for b in out["avx2"][key]}
     return out

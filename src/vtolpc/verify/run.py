@@ -95,8 +95,8 @@ them from a finished folder.
 Throughput
 ----------
 A chunk is one call of a compiled, vmapped loop, which XLA runs on one core; threads (or Dask
-workers) run chunks side by side. :func:`batch_throughput` measures vehicle-steps/s. Of one step
-at ``N = 1000`` about 80 % is the controller (eq. 6 with its nested JVPs).
+workers) run chunks side by side. :mod:`vtolpc.verify.throughput` measures vehicle-steps/s. Of
+one step at ``N = 1000`` about 80 % is the controller (eq. 6 with its nested JVPs).
 """
 
 from __future__ import annotations
@@ -107,19 +107,14 @@ import hashlib
 import json
 import math
 import os
-import statistics
-import time
 import warnings
 from collections.abc import Callable, Mapping
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import jax
 import numpy as np
 
-from vtolpc.analysis.comparison import build_comparison_controller
 from vtolpc.model.disturbances import describe_perturbation
-from vtolpc.scenarios.library import get_scenario
 from vtolpc.sim.batch import batch_summaries
 from vtolpc.sim.simulate import DivergenceBounds, SimulationConfig
 from vtolpc.verify.backends import Task, ThreadBackend, run_tasks
@@ -149,7 +144,6 @@ __all__ = [
     "read_csv_rows",
     "run_verify",
     "wilson_interval",
-    "batch_throughput",
     "default_workers",
     "SPECIAL_ATTITUDES",
     "INITIAL_COLUMNS",
@@ -994,95 +988,3 @@ def _write_reports(out_dir: Path, manifest: dict, ic, metrics: dict, worst: int,
     )
     _write_comparison(out_dir, comparison)
     return summary
-
-
-# ----------------------------------------------------------------------------- throughput
-def batch_throughput(
-    ns=(1, 100, 1000),
-    *,
-    t_final: float = 1.0,
-    scenario: str = "paper-case2",
-    repeats: int = 3,
-    seed: int = 0,
-    workers: int = 1,
-    precision: str = "float64",
-    engine: str = "auto",
-    perturbed: bool = False,
-    controller: str | None = None,
-) -> dict:
-    """Vehicle-steps per second of :func:`vtolpc.sim.batch.batch_summaries` per batch size ``N``.
-
-    Digital control at 1 kHz with ``dt = 1 ms`` (one plant step per control sample), the
-    scenario's controller (or the registered ``controller``, built for the scenario), random
-    initial conditions about the scenario's ``x0``. With ``workers = k > 1`` the
-    ``N`` samples run as ``k`` calls of ``ceil(N / k)`` in ``k`` threads (as ``run_verify`` runs
-    chunks side by side). Each shape is compiled first (not timed, reported as ``compile_s``), then
-    run ``repeats`` times; the median is reported (and every time in ``"times"``). ``precision`` as
-    and ``engine`` as in :func:`vtolpc.sim.batch.batch_summaries`; ``perturbed``: with the
-    scenario's disturbance, sensor noise and actuator, and its sensors and estimator (sample ``i``
-    seeded ``seed + i``).
-
-    Returns ``{N: {"steps_per_s": ..., "seconds": ..., "compile_s": ..., "times": [...], "engine": ...}}``
-    (``engine``: the one that ran).
-    """
-    sc = get_scenario(scenario)
-    ctl = sc.build_controller() if controller is None else build_comparison_controller(controller, sc)
-    cfg = SimulationConfig.make(t_final, 1e-3, "digital", 1000.0)
-    workers = max(1, int(workers))
-    pert = dict(disturbance=sc.disturbance, measurement=sc.measurement, actuator=sc.actuator) if perturbed else {}
-    if perturbed and sc.estimator is not None:
-        pert.update(sensors=sc.sensors, estimator=sc.estimator)
-    out = {}
-    for n in ns:
-        n = int(n)
-        k = min(workers, n)
-        part = -(-n // k)
-        ic = sample_initial_conditions(part * k, np.asarray(sc.initial.x), seed=seed)
-        R = ic.rotations()
-        parts = [slice(j * part, (j + 1) * part) for j in range(k)]
-
-        ran: dict = {}
-
-        def call(sl):
-            return batch_summaries(
-                ctl,
-                sc.vehicle,
-                ic.x[sl],
-                ic.v[sl],
-                R[sl],
-                ic.w[sl],
-                cfg,
-                eps_x=0.05,
-                eps_R_deg=2.0,
-                precision=precision,
-                engine=engine,
-                report=ran,
-                seeds=(seed + np.arange(sl.start, sl.stop)) % 2**32 if perturbed else None,
-                **pert,
-            )
-
-        def run():
-            if k == 1:
-                call(parts[0])
-            else:
-                with ThreadPoolExecutor(k) as pool:
-                    list(pool.map(call, parts))
-
-        t0 = time.perf_counter()
-        call(parts[0])
-        compile_s = time.perf_counter() - t0
-        times = []
-        for _ in range(max(1, repeats)):
-            t0 = time.perf_counter()
-            run()
-            times.append(time.perf_counter() - t0)
-        med = statistics.median(times)
-        out[n] = {
-            "steps_per_s": part * k * cfg.n_steps / med,
-            "seconds": med,
-            "compile_s": compile_s,
-            "workers": k,
-            "times": times,
-            "engine": ran.get("engine"),
-        }
-    return out
