@@ -60,26 +60,21 @@ robust to measurement noise smaller than the margin.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax.numpy as jnp
 import numpy as np
 
 from vtolpc.control.attitude.hybrid import AbstractHybridAC
 from vtolpc.control.attitude.paper import distinct_weights
-from vtolpc.geometry.linalg import dot, matmul, matvec
-from vtolpc.geometry.rotations import hat, skew_part_vee
+from vtolpc.geometry.linalg import cross, dot, matvec, tmatvec
+from vtolpc.geometry.rotations import skew_part_vee
 from vtolpc.validation import as_float_array, nonnegative_scalar, positive_scalar, spd_matrix
 
 __all__ = ["SynergisticAttitude", "synergy_gap", "warped_critical_points"]
 
 # the vertices of a regular tetrahedron: the four warping axes of the default family
 _DEFAULT_DIRECTIONS = ((1.0, 1.0, 1.0), (1.0, -1.0, -1.0), (-1.0, 1.0, -1.0), (-1.0, -1.0, 1.0))
-
-
-def _rotation(theta, u):
-    """Rodrigues' formula: the rotation by ``theta`` about the unit vector ``u``."""
-    K = hat(u)
-    eye = jnp.eye(3, dtype=jnp.float32)  # exact; promotes to the operand dtype
-    return eye + jnp.sin(theta)[..., None, None] * K + (1.0 - jnp.cos(theta))[..., None, None] * matmul(K, K)
 
 
 def _trace_potential(a, R):
@@ -152,6 +147,47 @@ def synergy_gap(a, k, directions, flat: float = 0.0, ramp: float = 0.0) -> float
             values = [_np_potential(a, k, v, R, flat, ramp) for v in dirs]
             gap = min(gap, values[q] - min(values))
     return float(gap)
+
+
+class _Warping(NamedTuple):
+    """What every ``U_q`` and its gradient at ``R`` share: ``M = A R``, ``tr M``, ``g_0(R) = 2
+    vee(skew M)`` and the warp angle's ``sin`` and ``1 - cos``."""
+
+    U0: jnp.ndarray
+    M: jnp.ndarray
+    trace: jnp.ndarray
+    g0: jnp.ndarray
+    sin: jnp.ndarray
+    vers: jnp.ndarray
+
+
+def _warping(a, R, theta):
+    M = a[:, None] * R
+    trace = M[..., 0, 0] + M[..., 1, 1] + M[..., 2, 2]
+    return _Warping(jnp.sum(a) - trace, M, trace, 2.0 * skew_part_vee(M), jnp.sin(theta), 1.0 - jnp.cos(theta))
+
+
+def _warped_potential(w: _Warping, u):
+    """``U_q = tr(A (I - R D_q))`` in closed form, ``D_q = I + sin(theta) K + (1 - cos(theta)) K^2``
+    with ``K = hat u`` and ``K^2 = u u^T - I`` (``|u| = 1``): ``tr(M K) = -u . g_0`` and ``tr(M K^2)
+    = u . M u - tr M`` give ``U_q = U_0 + sin(theta) u . g_0 - (1 - cos(theta)) (u . M u - tr M)``
+    (no 3x3 product: the loop evaluates all ``U_q`` at every sample)."""
+    return w.U0 + w.sin * dot(u, w.g0) - w.vers * (dot(u, matvec(w.M, u)) - w.trace)
+
+
+def _warped_trace_gradient(w: _Warping, u):
+    """``g_0(R D_q) = 2 vee(skew(M D_q))`` in closed form: with ``M D_q = (1 - c) M + s M K + c (M u)
+    u^T`` (``s, c`` the sine and versine), ``2 vee(skew(M K)) = (tr M I - M^T) u`` and ``2 vee(skew(a
+    u^T)) = u x a``."""
+    Mu = matvec(w.M, u)
+    MTu = tmatvec(w.M, u)
+    return (1.0 - w.vers) * w.g0 + w.sin * (w.trace * u - MTu) + w.vers * cross(u, Mu)
+
+
+def _rotate(w: _Warping, u, g):
+    """``D_q g = g + s u x g + c u x (u x g)`` (Rodrigues' formula applied to a vector)."""
+    ug = cross(u, g)
+    return g + w.sin * ug + w.vers * cross(u, ug)
 
 
 class SynergisticAttitude(AbstractHybridAC):
@@ -291,24 +327,20 @@ class SynergisticAttitude(AbstractHybridAC):
 
     def potential(self, R, q):
         """``U_q(R)`` for the index ``q`` (a float, the logic variable)."""
-        D = _rotation(self.warp_angle(R), self._direction(q))
-        return _trace_potential(self.a, matmul(R, D))
+        return _warped_potential(_warping(self.a, R, self.warp_angle(R)), self._direction(q))
 
     def potentials(self, R):
         """``(U_0(R), ..., U_{N-1}(R))`` of the family, a list of scalars."""
-        theta = self.warp_angle(R)
-        return [
-            _trace_potential(self.a, matmul(R, _rotation(theta, self.directions[j]))) for j in range(self.family_size)
-        ]
+        w = _warping(self.a, R, self.warp_angle(R))
+        return [_warped_potential(w, self.directions[j]) for j in range(self.family_size)]
 
     def gradient(self, R, q):
         """Body gradient of ``U_q`` at ``R`` (``d/ds U_q(R exp(s hat w)) = gradient . w``)."""
         u = self._direction(q)
-        g0 = _trace_gradient(self.a, R)
         U0 = _trace_potential(self.a, R)
-        D = _rotation(self.k * _level(U0, self.flat, self.ramp), u)
-        g = _trace_gradient(self.a, matmul(R, D))
-        return matvec(D, g) + (self.k * _level_slope(U0, self.flat, self.ramp) * dot(u, g)) * g0
+        w = _warping(self.a, R, self.k * _level(U0, self.flat, self.ramp))
+        g = _warped_trace_gradient(w, u)
+        return _rotate(w, u, g) + (self.k * _level_slope(U0, self.flat, self.ramp) * dot(u, g)) * w.g0
 
     def flow_torque(self, R, w, logic, vehicle):
         return -self.k_R * self.gradient(R, logic[0]) - matvec(self.K_w, w)
