@@ -26,6 +26,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -269,8 +270,16 @@ def reference_initial_state(controller: TrackingController) -> State:
     """
     if not isinstance(controller, TrackingController):
         raise TypeError(f"reference_initial_state needs a TrackingController, got {type(controller).__name__}.")
+    return State(*(np.asarray(a) for a in _on_reference(controller)))
+
+
+@eqx.filter_jit
+def _on_reference(controller: TrackingController):
+    """``(x*(0), x*'(0), Rr, wr)`` of :func:`reference_initial_state`, compiled: evaluated op by op,
+    the two nested-jet evaluations of the composition compiled some 140 one-operation programs
+    and took 5-6 s (every tracking scenario is built so)."""
     (x0, v0, _), _ = controller.instant(jnp.zeros(()))
     z0 = controller.initial_integral_state()
     upright = controller(State(x0, v0, jnp.eye(3), jnp.zeros(3)), z0)
     on_ref = controller(State(x0, v0, upright.Rr, jnp.zeros(3)), z0)
-    return State(*(np.asarray(a) for a in (x0, v0, upright.Rr, on_ref.wr)))
+    return x0, v0, upright.Rr, on_ref.wr
