@@ -179,7 +179,7 @@ def test_native_equals_xla_for_every_controller_digital(case1, name):
     _assert_summaries_equal(native, xla, 1e-9)
 
 
-@pytest.mark.parametrize("name", ["paper", "px4"])
+@pytest.mark.parametrize("name", fast_subset(["paper", "px4"], ["paper"]))  # px4: also test_crosschecks.py
 def test_native_equals_xla_continuous(case1, name):
     sc, ic = case1
     cfg = SimulationConfig.make(0.3, 1e-3, "continuous", None)

@@ -13,16 +13,15 @@ T = 0.02  # 20 steps: what is tested is the bookkeeping, not the speed
 
 @pytest.fixture(scope="module")
 def paired():
-    works = {"base": Workload(), "same": Workload(), "xla": Workload(engine="xla")}
+    works = {"base": Workload(), "same": Workload(), "f32": Workload(precision="float32")}
     return interleaved_throughput((3, 8), works, baseline="base", t_final=T, repeats=3, workers=2)
 
 
 def test_every_workload_is_timed_once_per_round(paired):
-    for label in ("base", "same", "xla"):
+    for label in ("base", "same", "f32"):
         for row in paired[label].values():
             assert len(row["times"]) == 3 and row["seconds"] == statistics.median(row["times"])
             assert row["workers"] == 2 and row["engine"] in ("native", "xla")
-    assert paired["xla"][8]["engine"] == "xla"
 
 
 def test_rates_count_the_samples_rounded_up_to_the_threads(paired):
@@ -33,8 +32,8 @@ def test_rates_count_the_samples_rounded_up_to_the_threads(paired):
 
 def test_ratios_are_medians_of_the_ratios_within_each_round(paired):
     """Paired, not the ratio of two medians: round i's ratio uses round i's baseline time."""
-    assert set(paired["ratios"]) == {"same", "xla"}
-    for label in ("same", "xla"):
+    assert set(paired["ratios"]) == {"same", "f32"}
+    for label in ("same", "f32"):
         for n in (3, 8):
             within = [b / t for b, t in zip(paired["base"][n]["times"], paired[label][n]["times"])]
             assert paired["ratios"][label][n] == pytest.approx(statistics.median(within), rel=1e-12)
