@@ -465,6 +465,18 @@ def test_bench_schema_short_workload():
     assert data["batch_tracking_vs_setpoint"] == pytest.approx(paired("batch_tracking", "batch"))
     for row in ("batch_hybrid", "batch_hybrid_quaternion"):
         assert data[f"{row}_ratio"] == pytest.approx(paired(row, "batch"))
+    isa = data["batch_isa"]
+    if "ratio_vs_avx2" in isa:  # an AVX-512 machine: its own width against AVX2, in the same rounds
+        for key in ("batch", "batch_float32"):
+            own, avx2 = isa["own"][key], isa["avx2"][key]
+            assert isa["ratio_vs_avx2"][key] == pytest.approx(
+                {
+                    str(a["n"]): statistics.median(tb / ta for ta, tb in zip(a["times"], b["times"]))
+                    for a, b in zip(own, avx2)
+                }
+            )
+    else:
+        assert isa["note"].startswith("the kernels are")
 
 
 # ----------------------------------------------------------------------------- cache

@@ -579,3 +579,19 @@ def test_the_known_range_of_a_maximum_is_that_of_the_larger_operand():
     got, want = loop(carry, 1), jax.vmap(_narrowed_max)(carry)
     np.testing.assert_array_equal(got[1], want[1])
     assert set(np.asarray(want[1]).tolist()) == {-56, -55}  # 200 and 201 wrapped to int8
+
+
+def _narrowed_min(c):
+    x, k = c
+    i = (x > 0).astype(jnp.int32)  # known range [0, 1]
+    m = jnp.minimum(i - 300, i)  # known range [-300, -299]: below int8, so the conversion must wrap
+    return x, k + m.astype(jnp.int8).astype(jnp.int32)
+
+
+def test_the_known_range_of_a_minimum_is_that_of_the_smaller_operand():
+    x = np.linspace(-1.0, 1.0, LANES)
+    carry = (x, np.zeros(LANES, np.int32))
+    loop = _native.NativeLoop(_narrowed_min, jax.tree_util.tree_map(lambda a: a[0], carry), np.float64)
+    got, want = loop(carry, 1), jax.vmap(_narrowed_min)(carry)
+    np.testing.assert_array_equal(got[1], want[1])
+    assert set(np.asarray(want[1]).tolist()) == {-44, -43}  # -300 and -299 wrapped to int8

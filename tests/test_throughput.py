@@ -60,3 +60,23 @@ def test_bad_measurements_are_refused(kwargs, match):
 def test_a_workload_of_an_unknown_precision_is_refused():
     with pytest.raises(ValueError, match="precision must be one of float64, float32"):
         Workload(precision="float16")
+
+
+def test_a_workload_of_an_unknown_isa_is_refused_when_made():
+    with pytest.raises(ValueError, match="must be one of"):
+        Workload(isa="avx1024")
+
+
+def test_a_forced_isa_holds_for_the_workload_only():
+    """The generic kernels (plain loops) for one workload, the machine's own for the next, in the
+    same rounds: each builds its own kernel and the environment is restored after each run."""
+    import os
+
+    from vtolpc.engines.toolchain import ISA_ENV
+
+    before = os.environ.get(ISA_ENV)
+    res = interleaved_throughput(
+        (4,), {"own": Workload(), "generic": Workload(isa="generic")}, baseline="own", t_final=T, repeats=2
+    )
+    assert os.environ.get(ISA_ENV) == before
+    assert res["generic"][4]["engine"] == "native" and res["ratios"]["generic"][4] > 0

@@ -42,11 +42,11 @@ from vtolpc import __version__
 from vtolpc.cache import compilation_cache_disabled
 from vtolpc.cli.benchmark_hybrid import HYBRID_ROWS, hybrid_ratios
 from vtolpc.deploy.export_bench import export_call_row
-from vtolpc.engines.toolchain import forced_isa, machine_isas, toolchain_record
+from vtolpc.engines.toolchain import machine_isas, toolchain_record
 from vtolpc.model.vehicle import State, check_state, rigid_body_rates
 from vtolpc.scenarios.library import get_scenario
 from vtolpc.sim.simulate import SimulationConfig, _run, simulate
-from vtolpc.verify.throughput import Workload, batch_throughput, interleaved_throughput
+from vtolpc.verify.throughput import Workload, interleaved_throughput
 
 __all__ = ["run_benchmark", "TARGETS", "PERTURBED_SCENARIO", "TRACKING_SCENARIO"]
 
@@ -413,30 +413,30 @@ def _batch_section(batch_sizes: tuple, t_final: float, rounds: int, say) -> dict
     out["batch_observer_fraction_of_unperturbed"] = ratios["batch_observer"][max(batch_sizes)]
     out["batch_tracking_vs_setpoint"] = text(ratios["batch_tracking"])
     out.update(hybrid_ratios(ratios))
-    out["batch_isa"] = _batch_isa(out, batch_sizes, t_final, rounds, workers, say)
+    out["batch_isa"] = _batch_isa(batch_sizes, t_final, rounds, workers, say)
     return out
 
 
-def _batch_isa(result: dict, batch_sizes, t_final, rounds, workers, say) -> dict:
+def _batch_isa(batch_sizes, t_final, rounds, workers, say) -> dict:
     """The native batch rows at the machine's own kernel width and, on an AVX-512 machine, at
-    the AVX2 width in the same run:
-    ``{"isa", "lanes", "avx2": {"batch": [...], "batch_float32": [...]}, "ratio_vs_avx2":
-    {"batch": {N: ratio}, "batch_float32": {N: ratio}}}`` (the ratio: vehicle-steps per second
-    at the machine's width over those at the AVX2 width)."""
+    the AVX2 width, each precision's pair timed in the same rounds:
+    ``{"isa", "lanes", "own": {"batch": [...], "batch_float32": [...]}, "avx2": {...},
+    "ratio_vs_avx2": {"batch": {N: ratio}, "batch_float32": {N: ratio}}}`` (the ratio: the median
+    over the rounds of the own width's vehicle-steps per second over the AVX2 width's)."""
     rec = toolchain_record()
     out: dict = {"isa": rec["isa"], "lanes": rec["lanes"]}
     if rec["isa"] != "avx512" or "avx2" not in machine_isas():
         out["note"] = f"the kernels are {rec['isa']}: no narrower width to compare with"
         return out
-    say("timing the batched simulator again at the AVX2 width ...")
-    out["avx2"], out["ratio_vs_avx2"] = {}, {}
-    with forced_isa("avx2"):
-        for key, precision in (("batch", "float64"), ("batch_float32", "float32")):
-            out["avx2"][key] = _rows(
-                batch_throughput(batch_sizes, t_final=t_final, repeats=rounds, workers=workers, precision=precision)
-            )
-            own = {b["n"]: b["vehicle_steps_per_s"] for b in result[key]}
-            out["ratio_vs_avx2"][key] = {str(b["n"]): own[b["n"]] / b["vehicle_steps_per_s"] for b in out["avx2"][key]}
+    out["own"], out["avx2"], out["ratio_vs_avx2"] = {}, {}, {}
+    for key, precision in (("batch", "float64"), ("batch_float32", "float32")):
+        say(f"timing the {precision} batch at the AVX-512 and the AVX2 width in {rounds} rounds ...")
+        works = {"own": Workload(precision=precision), "avx2": Workload(precision=precision, isa="avx2")}
+        res = interleaved_throughput(
+            batch_sizes, works, baseline="avx2", t_final=t_final, repeats=rounds, workers=workers
+        )
+        out["own"][key], out["avx2"][key] = _rows(res["own"]), _rows(res["avx2"])
+        out["ratio_vs_avx2"][key] = {str(n): r for n, r in res["ratios"]["own"].items()}
     return out
 
 

@@ -18,6 +18,7 @@ compiled first (not timed, reported as ``compile_s``).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import statistics
 import time
@@ -27,6 +28,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from vtolpc.analysis.comparison import build_comparison_controller
+from vtolpc.engines.toolchain import forced_isa
 from vtolpc.scenarios.library import get_scenario
 from vtolpc.sim.batch import PRECISIONS, batch_summaries
 from vtolpc.sim.simulate import SimulationConfig
@@ -52,6 +54,10 @@ class Workload:
     perturbed : bool
         With the scenario's disturbance, sensor noise and actuator, and its sensors and estimator
         (sample ``i`` seeded ``seed + i``).
+    isa : str, optional
+        The native kernels' instruction set, forced for this workload's runs
+        (:func:`vtolpc.engines.toolchain.forced_isa`, e.g. ``"avx2"`` on an AVX-512 machine);
+        default the machine's own.
     """
 
     scenario: str = "paper-case2"
@@ -59,10 +65,14 @@ class Workload:
     precision: str = "float64"
     engine: str = "auto"
     perturbed: bool = False
+    isa: str | None = None
 
     def __post_init__(self):
         if self.precision not in PRECISIONS:
             raise ValueError(f"Workload precision must be one of {', '.join(PRECISIONS)}, got {self.precision!r}.")
+        if self.isa is not None:
+            with forced_isa(self.isa):  # the clear error of an unknown or unavailable ISA, now
+                pass
 
 
 def _runner(work: Workload, n: int, *, t_final: float, seed: int, workers: int) -> tuple[Callable[[], None], dict, int]:
@@ -102,11 +112,12 @@ def _runner(work: Workload, n: int, *, t_final: float, seed: int, workers: int) 
         )
 
     def run():
-        if k == 1:
-            call(parts[0])
-        else:
-            with ThreadPoolExecutor(k) as pool:
-                list(pool.map(call, parts))
+        with forced_isa(work.isa) if work.isa is not None else contextlib.nullcontext():
+            if k == 1:
+                call(parts[0])
+            else:
+                with ThreadPoolExecutor(k) as pool:
+                    list(pool.map(call, parts))
 
     return run, report, part * k
 
