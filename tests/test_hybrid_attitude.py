@@ -269,3 +269,24 @@ def test_hysteretic_bad_parameters(kwargs, words):
         HystereticQuaternionAttitude(**kwargs)
     for word in words:
         assert word in str(err.value)
+
+
+_HYBRID_MEMBERS = {
+    "logic_dim": property(lambda self: 1),
+    "initial_logic": lambda self: jnp.zeros((1,)),
+    "flow_torque": lambda self, R, w, logic, vehicle: -w,
+    "switch": lambda self, R, logic: (logic, jnp.zeros(())),
+}
+
+
+@pytest.mark.parametrize("missing", sorted(_HYBRID_MEMBERS))
+def test_a_hybrid_law_must_define_each_abstract_member(missing):
+    """``AbstractHybridAC`` is abstract in its logic size, initial logic, flow torque and jump map:
+    a subclass without one of them cannot be built (with all four it can)."""
+    from vtolpc.control.attitude.hybrid import AbstractHybridAC
+
+    complete = type("Complete", (AbstractHybridAC,), dict(_HYBRID_MEMBERS))
+    assert complete().logic_dim == 1
+    partial = type("Partial", (AbstractHybridAC,), {k: f for k, f in _HYBRID_MEMBERS.items() if k != missing})
+    with pytest.raises(TypeError, match=missing):
+        partial()
