@@ -168,6 +168,20 @@ def test_near_the_target_every_potential_is_the_trace_potential_of_eq13(phi, q):
     np.testing.assert_allclose(_syn_gradient(R, q), [skew[2, 1], skew[0, 2], skew[1, 0]], atol=1e-12)
 
 
+@pytest.mark.parametrize("fraction", [0.1, 0.5, 0.9])
+def test_on_the_warping_ramp_the_potentials_are_the_documented_formula(fraction):
+    """Attitudes with ``U_0`` on the ramp ``flat < U_0 < flat + ramp`` (where the level is the
+    quartic ``w (x^3 - x^4/2)``): every ``U_q`` against SciPy's ``expm``, and the gradient against
+    the potential's directional derivatives. A random attitude is rarely on the ramp."""
+    U0 = float(SYN.flat) + fraction * float(SYN.ramp)
+    a = np.asarray(SYN.a)
+    R = SciRot.from_rotvec(np.arccos(1.0 - U0 / (a[0] + a[1])) * np.array([0.0, 0.0, 1.0])).as_matrix()
+    assert np.trace(np.diag(a) @ (np.eye(3) - R)) == pytest.approx(U0, abs=1e-12)
+    np.testing.assert_allclose(np.asarray(_syn_potentials(R)), _scipy_potentials(SYN, R), rtol=0, atol=1e-12)
+    for q in range(SYN.family_size):
+        np.testing.assert_allclose(_syn_gradient(R, float(q)), _syn_directional(R, float(q)), rtol=1e-9, atol=1e-9)
+
+
 _syn_start = jax.jit(lambda R: SYN.initial_state_at(R))
 
 

@@ -342,3 +342,25 @@ def test_distinct_weights_tolerance_is_relative(scale):
     with pytest.raises(ValueError, match="distinct"):
         v.ChaturvediAttitude(a=scale * np.array([1.0, 1.0 + 1e-13, 2.0]))
     v.ChaturvediAttitude(a=scale * np.array([1.0, 1.0 + 1e-9, 2.0]))
+
+
+@settings(max_examples=20)
+@given(arrays(np.float64, 3, elements=st.floats(-20, 20)), arrays(np.float64, 3, elements=st.floats(-20, 20)))
+def test_saturated_pd_thrust_is_its_formula(xt, vel):
+    """``Td = -m g e3 - m sigma(Kp xt + Kd v)`` with distinct gains per axis, against the formula in NumPy."""
+    veh = v.Vehicle(1.7, np.diag([0.02, 0.03, 0.04]))
+    Kp, Kd = np.array([0.5, 1.0, 2.0]), np.array([1.5, 2.5, 3.0])
+    law = v.SaturatedPD(Kp=Kp, Kd=Kd)
+    s = Kp * xt + Kd * vel
+    want = -veh.mass * (veh.gravity * E3 + np.asarray(law.saturation(jnp.asarray(s))))
+    np.testing.assert_allclose(
+        law.thrust(jnp.asarray(xt), jnp.asarray(vel), jnp.zeros(0), veh), want, rtol=1e-12, atol=1e-12
+    )
+
+
+def test_the_hover_authority_method_checks_the_documented_default_mass_range():
+    """``law.check_hover_authority(vehicle)`` covers ``rho`` in [0.8, 1.25], as the function does."""
+    law, veh = v.NestedSaturation(), v.Vehicle.paper()
+    ratios = [e.mass_ratio for e in law.check_hover_authority(veh, raise_on_failure=False)]
+    assert min(ratios) == pytest.approx(0.8) and max(ratios) == pytest.approx(1.25)
+    assert ratios == [e.mass_ratio for e in v.check_hover_authority(law, veh, raise_on_failure=False)]

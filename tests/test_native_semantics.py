@@ -595,3 +595,70 @@ def test_the_known_range_of_a_minimum_is_that_of_the_smaller_operand():
     got, want = loop(carry, 1), jax.vmap(_narrowed_min)(carry)
     np.testing.assert_array_equal(got[1], want[1])
     assert set(np.asarray(want[1]).tolist()) == {-44, -43}  # -300 and -299 wrapped to int8
+
+
+def _narrowed_max_of_overlapping(c):
+    x, k = c
+    i = (x > 0).astype(jnp.int32)  # known range [0, 1]
+    m = jnp.maximum(i - 300, 500 * i - 400)  # operands [-300, -299] and [-400, 100]: [-300, 100]
+    return x, k + m.astype(jnp.int8).astype(jnp.int32)
+
+
+def test_the_known_range_of_a_maximum_has_the_larger_lower_end():
+    """The lower end of ``max(a, b)``'s range is the larger of the two lower ends (here -300, so
+    the int8 conversion must wrap it to -44); taking an upper end for it claimed [100, 100]."""
+    x = np.linspace(-1.0, 1.0, LANES)
+    carry = (x, np.zeros(LANES, np.int32))
+    loop = _native.NativeLoop(_narrowed_max_of_overlapping, jax.tree_util.tree_map(lambda a: a[0], carry), np.float64)
+    got, want = loop(carry, 1), jax.vmap(_narrowed_max_of_overlapping)(carry)
+    np.testing.assert_array_equal(got[1], want[1])
+    assert set(np.asarray(want[1]).tolist()) == {-44, 100}
+
+
+def _integer_power_overflows(c):
+    x, k = c
+    i = 10 + (x > 0).astype(jnp.int8)  # 10 or 11 as int8
+    return x, k + (i**3).astype(jnp.int32)  # 1000 and 1331 wrap in int8
+
+
+def test_an_integer_power_wraps_at_every_product():
+    x = np.linspace(-1.0, 1.0, LANES)
+    carry = (x, np.zeros(LANES, np.int32))
+    loop = _native.NativeLoop(_integer_power_overflows, jax.tree_util.tree_map(lambda a: a[0], carry), np.float64)
+    got, want = loop(carry, 1), jax.vmap(_integer_power_overflows)(carry)
+    np.testing.assert_array_equal(got[1], want[1])
+    assert set(np.asarray(want[1]).tolist()) == {-24, 51}  # 1000 - 1024 and 1331 - 1280
+
+
+_FOLDED = {  # unary rules the scalariser evaluates itself when the operand is a known constant
+    name: _FLOAT_OPS[name] for name in ("exp", "log", "tanh", "sin", "logistic", "expm1", "cbrt", "sign", "square")
+}
+
+
+def _folded_constants(c):
+    (x,) = c
+    consts = jnp.array([0.3, -2.0, 5.0])  # a constant: every rule below sees numbers, not symbols
+    return (x + jnp.stack([f(jnp.abs(consts) if n == "log" else consts, None) for n, f in _FOLDED.items()]),)
+
+
+def test_constant_operands_fold_to_xla_values():
+    x = np.zeros((LANES, len(_FOLDED), 3))
+    loop = _native.NativeLoop(_folded_constants, (x[0],), np.float64)
+    (got,) = loop((x,), 1)
+    (want,) = jax.vmap(lambda xi: _folded_constants((xi,)))(x)
+    np.testing.assert_allclose(got, want, rtol=1e-15, atol=1e-15)
+
+
+def _reversed_scan(c):
+    (x,) = c
+    steps = jnp.stack([x, 2.0 * x, 3.0 * x])
+    total, partial = jax.lax.scan(lambda s, u: (s + u, s * u), x, steps, reverse=True)
+    return (total + partial[0] - 2.0 * partial[2],)  # the outputs in the inputs' order, not the visit order
+
+
+def test_a_reversed_scan_keeps_its_outputs_in_input_order():
+    x = np.linspace(-1.0, 1.0, LANES)
+    loop = _native.NativeLoop(_reversed_scan, (x[0],), np.float64)
+    (got,) = loop((x,), 1)
+    (want,) = jax.vmap(lambda xi: _reversed_scan((xi,)))(x)
+    np.testing.assert_allclose(got, want, rtol=1e-15, atol=1e-15)
