@@ -662,3 +662,37 @@ def test_a_reversed_scan_keeps_its_outputs_in_input_order():
     (got,) = loop((x,), 1)
     (want,) = jax.vmap(lambda xi: _reversed_scan((xi,)))(x)
     np.testing.assert_allclose(got, want, rtol=1e-15, atol=1e-15)
+
+
+def _constant_sums(c):
+    (x,) = c
+    total = jnp.sum(jnp.array([1.5, -0.5, 2.0]))  # every term known: the scalariser folds the sum
+    zeros = jnp.sum(jnp.array([-0.0, -0.0]))  # XLA's sum starts from +0.0: +0.0, so 1/zeros is +inf
+    return (x + jnp.stack([total, 1.0 / zeros]),)
+
+
+def test_a_sum_of_constants_folds_to_the_xla_value():
+    x = np.zeros((LANES, 2))
+    loop = _native.NativeLoop(_constant_sums, (x[0],), np.float64)
+    (got,) = loop((x,), 1)
+    (want,) = jax.vmap(lambda xi: _constant_sums((xi,)))(x)
+    np.testing.assert_array_equal(got, want)
+    assert want[0].tolist() == [3.0, np.inf]
+
+
+def test_folding_special_constants_warns_of_nothing():
+    """``1/0``, ``log 0`` and ``sqrt(-1)`` of known constants fold to XLA's inf, -inf and NaN
+    without NumPy's floating-point warnings (the library announces nothing it does on purpose)."""
+    import warnings
+
+    def body(c):
+        (x,) = c
+        return (x + jnp.stack([1.0 / jnp.float64(0.0), jnp.log(jnp.float64(0.0)), jnp.sqrt(jnp.float64(-1.0))]),)
+
+    x = np.zeros((LANES, 3))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        loop = _native.NativeLoop(body, (x[0],), np.float64)
+        (got,) = loop((x,), 1)
+    (want,) = jax.vmap(lambda xi: body((xi,)))(x)
+    np.testing.assert_array_equal(got, want)

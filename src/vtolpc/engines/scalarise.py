@@ -238,7 +238,8 @@ class _Scalarizer:
                 return integers.fold("add", 0, a, out_dtype)
             if name == "convert_element_type":
                 return _const(a, out_dtype)
-            return _const(_NUMPY_UNARY[name](np.asarray(a)), out_dtype)
+            with np.errstate(all="ignore"):  # IEEE results (log 0 = -inf, sqrt -1 = NaN), unannounced
+                return _const(_NUMPY_UNARY[name](np.asarray(a)), out_dtype)
         in_kind = p.kind[a]
         if kind == "i" and name in ("neg", "not", "square", "abs"):  # results wrapped to the type
             expr = {"neg": f"-{a}", "not": f"~{a}", "square": f"{a} * {a}", "abs": f"({a} < vi(0) ? -{a} : {a})"}[name]
@@ -330,14 +331,15 @@ class _Scalarizer:
         if not sa and not sb:
             if kind == "i" and name in ("add", "add_any", "sub", "mul", *integers.INT_BINARY):
                 return integers.fold(name, a, b, out_dtype)
-            if name == "div":
-                r = np.trunc(np.divide(a, b)) if kind == "i" else np.divide(a, b)
-            elif name in ("and", "or", "xor"):
-                r = {"and": np.bitwise_and, "or": np.bitwise_or, "xor": np.bitwise_xor}[name](a, b)
-            elif name == "rem":
-                r = np.fmod(a, b)
-            else:
-                r = _BINARY[name][1](a, b)
+            with np.errstate(all="ignore"):  # IEEE results (1/0 = inf, 0/0 = NaN), as XLA's, unannounced
+                if name == "div":
+                    r = np.trunc(np.divide(a, b)) if kind == "i" else np.divide(a, b)
+                elif name in ("and", "or", "xor"):
+                    r = {"and": np.bitwise_and, "or": np.bitwise_or, "xor": np.bitwise_xor}[name](a, b)
+                elif name == "rem":
+                    r = np.fmod(a, b)
+                else:
+                    r = _BINARY[name][1](a, b)
             return _const(r, out_dtype)
         in_kind = p.kind[a] if sa else p.kind[b]
         # algebraic identities (structural zeros and ones of the tangents)
