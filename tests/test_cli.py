@@ -645,3 +645,17 @@ def test_same_seed_same_run_other_seed_other_run(tmp_path):
         assert runs[tag].meta["parameters"]["seed"] == seed
     assert np.array_equal(runs["a"].x, runs["b"].x) and np.array_equal(runs["a"].R, runs["b"].R)
     assert not np.array_equal(runs["a"].x, runs["c"].x)
+
+
+def test_the_command_quiets_xla_log_unless_told(monkeypatch):
+    """``vtolpc`` sets ``TF_CPP_MIN_LOG_LEVEL=3`` for itself (XLA's false ``cpu_aot_loader`` alarm)
+    but keeps a value the user set; the library sets nothing."""
+    import vtolpc.cli.main as cli_main
+
+    monkeypatch.setattr(jax.config, "update", lambda *a: None)  # the process's JAX settings stay as they are
+    monkeypatch.delenv("TF_CPP_MIN_LOG_LEVEL", raising=False)
+    cli_main._configure_jax()
+    assert os.environ["TF_CPP_MIN_LOG_LEVEL"] == "3"
+    monkeypatch.setenv("TF_CPP_MIN_LOG_LEVEL", "0")
+    cli_main._configure_jax()
+    assert os.environ["TF_CPP_MIN_LOG_LEVEL"] == "0"

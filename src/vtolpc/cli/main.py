@@ -20,9 +20,15 @@ def _configure_jax() -> None:
 
     float64 (the controller's derivatives and the simulator's accuracy need it) and synchronous
     CPU dispatch (one small call from Python is about three times faster; set
-    ``VTOLPC_CPU_ASYNC_DISPATCH=1`` to keep JAX's default). Imported here, not at the top: a
-    request for help never imports JAX.
+    ``VTOLPC_CPU_ASYNC_DISPATCH=1`` to keep JAX's default), and XLA's C++ log quiet unless
+    ``TF_CPP_MIN_LOG_LEVEL`` is set: on some CPUs (AMD Zen 4) XLA prints two long
+    ``cpu_aot_loader`` error lines for every program it loads from the persistent cache, a false
+    alarm (it counts two LLVM tuning flags as CPU features; the programs load and run), which
+    buried the tool's own output. Failures still reach the user as Python errors; set
+    ``TF_CPP_MIN_LOG_LEVEL=0`` to see XLA's log. Imported here, not at the top: a request for help
+    never imports JAX.
     """
+    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")  # read when jaxlib loads, so before the import
     import jax
 
     jax.config.update("jax_enable_x64", True)
