@@ -111,8 +111,14 @@ def required_acceleration(reference: AbstractReference, t_grid, gravity=9.81) ->
         raise TypeError(f"reference must be an AbstractReference, got {type(reference).__name__}.")
     ts = _time_grid(t_grid)
     g = float(positive_scalar(gravity, "gravity"))
-    second = eqx.filter_jit(jax.vmap(lambda ref, t: ref.jet(t, order=2).position[2], in_axes=(None, 0)))
-    return RequiredAcceleration(ts, np.asarray(second(reference, jnp.asarray(ts))), g)
+    return RequiredAcceleration(ts, np.asarray(_accelerations(reference, jnp.asarray(ts))), g)
+
+
+@eqx.filter_jit
+def _accelerations(reference: AbstractReference, ts):
+    """``x*''`` at the times ``ts``, compiled once per reference structure and grid size (a
+    controller's construction checks its reference twice, eqs. A2 and T2)."""
+    return jax.vmap(lambda t: reference.jet(t, order=2).position[2])(ts)
 
 
 class TrackingAuthorityError(ValueError):
