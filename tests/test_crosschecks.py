@@ -71,6 +71,22 @@ def test_simulate_holds_the_input_over_each_control_period(case2, controllers):
     assert np.ptp(blocks[:, 0]) > 1.0  # the samples themselves differ: the hold is not a constant input
 
 
+def test_a_delayed_loop_holds_the_input_measured_at_the_start(case2):
+    """With ``delay`` the controller sees the previous sample's measurement, and at the first
+    sample the measurement of the start (noise included): the first input equals the undelayed
+    run's, the next one is the undelayed first one held (the same measurement, one sample late)."""
+    sc, _ = case2
+    noise = MeasurementNoise(attitude_bound=0.05, gyro_bound=0.1, position_bound=0.05, velocity_bound=0.05)
+    kw = dict(t_final=0.04, measurement=noise, seed=4, engine="xla", **HELD)
+    ctl = sc.build_controller()
+    late = vtolpc.simulate(ctl, sc.initial, delay=True, **kw)
+    now = vtolpc.simulate(ctl, sc.initial, delay=False, **kw)
+    clean = vtolpc.simulate(ctl, sc.initial, delay=False, **{**kw, "measurement": None})
+    np.testing.assert_array_equal(late.tau[0], now.tau[0])
+    np.testing.assert_allclose(late.tau[4], now.tau[0], rtol=1e-12, atol=1e-12)  # sample 1 (4 plant steps each)
+    assert np.max(np.abs(now.tau[0] - clean.tau[0])) > 1e-3  # the first measurement is noisy, not the true start
+
+
 def _summaries_of(traj, xs):
     """The batch's summaries computed from a logged trajectory (the module docstring of vtolpc.sim.batch)."""
     err = np.linalg.norm(traj.x - xs, axis=1)

@@ -696,3 +696,19 @@ def test_folding_special_constants_warns_of_nothing():
         (got,) = loop((x,), 1)
     (want,) = jax.vmap(lambda xi: body((xi,)))(x)
     np.testing.assert_array_equal(got, want)
+
+
+def _scan_with_a_constant(c):
+    (x,) = c
+    gain = 2.0 * x  # a traced value closed over: the scan's constant, before its carry and inputs
+    steps = jnp.stack([x, x + 1.0, x - 2.0])
+    total, _ = jax.lax.scan(lambda s, u: (s + gain * u, None), x, steps)
+    return (total,)
+
+
+def test_a_short_scan_reads_constants_carry_and_inputs_in_their_places():
+    x = np.linspace(-1.0, 1.0, LANES)
+    loop = _native.NativeLoop(_scan_with_a_constant, (x[0],), np.float64)
+    (got,) = loop((x,), 1)
+    (want,) = jax.vmap(lambda xi: _scan_with_a_constant((xi,)))(x)
+    np.testing.assert_allclose(got, want, rtol=1e-15, atol=1e-15)
