@@ -129,6 +129,14 @@ def test_lee_lyapunov_rate_identity(phi, w):
     _, psi_dot = jax.jvp(ac.potential, (jnp.asarray(R),), (jnp.asarray(R @ hat_np(w)),))
     v_dot = 37.0 * float(psi_dot) + w @ J @ w_dot
     assert v_dot == pytest.approx(-w @ np.diag([1.0, 2.0, 3.0]) @ w, rel=1e-9, abs=1e-9)
+    # the library's own V: its value and its rate along the same flow
+    V, V_dot = jax.jvp(
+        lambda RR, ww: ac.lyapunov(RR, ww, jnp.asarray(J)),
+        (jnp.asarray(R), jnp.asarray(w)),
+        (jnp.asarray(R @ hat_np(w)), jnp.asarray(w_dot)),
+    )
+    assert float(V) == pytest.approx(37.0 * 0.5 * (3.0 - np.trace(R)) + 0.5 * w @ J @ w, rel=1e-12, abs=1e-12)
+    assert float(V_dot) == pytest.approx(v_dot, rel=1e-9, abs=1e-9)
 
 
 def test_ac_registry_and_validation():

@@ -630,15 +630,15 @@ def test_an_integer_power_wraps_at_every_product():
     assert set(np.asarray(want[1]).tolist()) == {-24, 51}  # 1000 - 1024 and 1331 - 1280
 
 
-_FOLDED = {  # unary rules the scalariser evaluates itself when the operand is a known constant
-    name: _FLOAT_OPS[name] for name in ("exp", "log", "tanh", "sin", "logistic", "expm1", "cbrt", "sign", "square")
+_FOLDED = {  # every unary rule the scalariser evaluates itself when the operand is a known constant
+    name: _FLOAT_OPS[name] for name in sorted(set(_FLOAT_OPS) & set(_scalarise._NUMPY_UNARY))
 }
 
 
 def _folded_constants(c):
     (x,) = c
-    consts = jnp.array([0.3, -2.0, 5.0])  # a constant: every rule below sees numbers, not symbols
-    return (x + jnp.stack([f(jnp.abs(consts) if n == "log" else consts, None) for n, f in _FOLDED.items()]),)
+    consts = jnp.array([0.3, 0.55, 0.8])  # a constant in every rule's domain (acosh: 1 + it)
+    return (x + jnp.stack([f(1.0 + consts if n == "acosh" else consts, None) for n, f in _FOLDED.items()]),)
 
 
 def test_constant_operands_fold_to_xla_values():
