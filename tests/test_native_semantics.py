@@ -712,3 +712,22 @@ def test_a_short_scan_reads_constants_carry_and_inputs_in_their_places():
     (got,) = loop((x,), 1)
     (want,) = jax.vmap(lambda xi: _scan_with_a_constant((xi,)))(x)
     np.testing.assert_allclose(got, want, rtol=1e-15, atol=1e-15)
+
+
+def _narrowed_product_and_difference(c):
+    x, k = c
+    i = (x > 0).astype(jnp.int32)  # known range [0, 1]
+    prod = (i + 2) * (i + 50)  # ranges [2, 3] x [50, 51]: [100, 153], past int8 (a sum's range would fit)
+    diff = i - (i - 128)  # ranges [0, 1] - [-128, -127]: [127, 129], past int8 (a product's would fit)
+    return x, k + prod.astype(jnp.int8).astype(jnp.int32) + 1000 * diff.astype(jnp.int8).astype(jnp.int32)
+
+
+def test_the_known_ranges_of_a_product_and_a_difference():
+    x = np.linspace(-1.0, 1.0, LANES)
+    carry = (x, np.zeros(LANES, np.int32))
+    loop = _native.NativeLoop(
+        _narrowed_product_and_difference, jax.tree_util.tree_map(lambda a: a[0], carry), np.float64
+    )
+    got, want = loop(carry, 1), jax.vmap(_narrowed_product_and_difference)(carry)
+    np.testing.assert_array_equal(got[1], want[1])
+    assert set(np.asarray(want[1]).tolist()) == {100 - 128000, -103 - 128000}  # 100, 153 -> -103; 128 -> -128
