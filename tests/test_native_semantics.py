@@ -548,6 +548,23 @@ def test_parameters_are_read_at_run_time_and_zero_entries_folded():
         np.testing.assert_allclose(got, want, rtol=1e-15, atol=1e-15)
 
 
+def _on_both(body, x):
+    """``body`` of a one-array carry ``(x,)`` on the native engine and under ``jax.vmap`` (XLA),
+    one step, every lane a row of ``x``."""
+    (got,) = _native.NativeLoop(body, (x[0],), np.float64)((x,), 1)
+    (want,) = jax.vmap(lambda xi: body((xi,)))(x)
+    return got, want
+
+
+def _wrapped_counts(body):
+    """``body`` of the carry ``(x, k)`` (``x`` from -1 to 1, ``k`` int32 zeros) on both engines:
+    the two ``k`` after one step."""
+    x = np.linspace(-1.0, 1.0, LANES)
+    carry = (x, np.zeros(LANES, np.int32))
+    loop = _native.NativeLoop(body, jax.tree_util.tree_map(lambda a: a[0], carry), np.float64)
+    return loop(carry, 1)[1], jax.vmap(body)(carry)[1]
+
+
 def _powers_of_constants(c):
     (x,) = c
     steps = jnp.array([1.5, -0.5, 2.25])  # a constant operand: the unrolled scan reads its entries as numbers
@@ -559,9 +576,7 @@ def test_powers_of_float_constants_fold_as_floats():
     """``square`` and ``integer_pow`` of a float the scalariser knows (not a symbol) are folded in
     floating point, not as integers."""
     x = np.linspace(-1.0, 1.0, LANES)
-    loop = _native.NativeLoop(_powers_of_constants, (x[0],), np.float64)
-    (got,) = loop((x,), 1)
-    (want,) = jax.vmap(lambda xi: _powers_of_constants((xi,)))(x)
+    got, want = _on_both(_powers_of_constants, x)
     np.testing.assert_allclose(got, want, rtol=1e-15, atol=1e-15)
 
 
@@ -573,12 +588,9 @@ def _narrowed_max(c):
 
 
 def test_the_known_range_of_a_maximum_is_that_of_the_larger_operand():
-    x = np.linspace(-1.0, 1.0, LANES)
-    carry = (x, np.zeros(LANES, np.int32))
-    loop = _native.NativeLoop(_narrowed_max, jax.tree_util.tree_map(lambda a: a[0], carry), np.float64)
-    got, want = loop(carry, 1), jax.vmap(_narrowed_max)(carry)
-    np.testing.assert_array_equal(got[1], want[1])
-    assert set(np.asarray(want[1]).tolist()) == {-56, -55}  # 200 and 201 wrapped to int8
+    got, want = _wrapped_counts(_narrowed_max)
+    np.testing.assert_array_equal(got, want)
+    assert set(np.asarray(want).tolist()) == {-56, -55}  # 200 and 201 wrapped to int8
 
 
 def _narrowed_min(c):
@@ -589,12 +601,9 @@ def _narrowed_min(c):
 
 
 def test_the_known_range_of_a_minimum_is_that_of_the_smaller_operand():
-    x = np.linspace(-1.0, 1.0, LANES)
-    carry = (x, np.zeros(LANES, np.int32))
-    loop = _native.NativeLoop(_narrowed_min, jax.tree_util.tree_map(lambda a: a[0], carry), np.float64)
-    got, want = loop(carry, 1), jax.vmap(_narrowed_min)(carry)
-    np.testing.assert_array_equal(got[1], want[1])
-    assert set(np.asarray(want[1]).tolist()) == {-44, -43}  # -300 and -299 wrapped to int8
+    got, want = _wrapped_counts(_narrowed_min)
+    np.testing.assert_array_equal(got, want)
+    assert set(np.asarray(want).tolist()) == {-44, -43}  # -300 and -299 wrapped to int8
 
 
 def _narrowed_max_of_overlapping(c):
@@ -607,12 +616,9 @@ def _narrowed_max_of_overlapping(c):
 def test_the_known_range_of_a_maximum_has_the_larger_lower_end():
     """The lower end of ``max(a, b)``'s range is the larger of the two lower ends (here -300, so
     the int8 conversion must wrap it to -44); taking an upper end for it claimed [100, 100]."""
-    x = np.linspace(-1.0, 1.0, LANES)
-    carry = (x, np.zeros(LANES, np.int32))
-    loop = _native.NativeLoop(_narrowed_max_of_overlapping, jax.tree_util.tree_map(lambda a: a[0], carry), np.float64)
-    got, want = loop(carry, 1), jax.vmap(_narrowed_max_of_overlapping)(carry)
-    np.testing.assert_array_equal(got[1], want[1])
-    assert set(np.asarray(want[1]).tolist()) == {-44, 100}
+    got, want = _wrapped_counts(_narrowed_max_of_overlapping)
+    np.testing.assert_array_equal(got, want)
+    assert set(np.asarray(want).tolist()) == {-44, 100}
 
 
 def _integer_power_overflows(c):
@@ -622,12 +628,9 @@ def _integer_power_overflows(c):
 
 
 def test_an_integer_power_wraps_at_every_product():
-    x = np.linspace(-1.0, 1.0, LANES)
-    carry = (x, np.zeros(LANES, np.int32))
-    loop = _native.NativeLoop(_integer_power_overflows, jax.tree_util.tree_map(lambda a: a[0], carry), np.float64)
-    got, want = loop(carry, 1), jax.vmap(_integer_power_overflows)(carry)
-    np.testing.assert_array_equal(got[1], want[1])
-    assert set(np.asarray(want[1]).tolist()) == {-24, 51}  # 1000 - 1024 and 1331 - 1280
+    got, want = _wrapped_counts(_integer_power_overflows)
+    np.testing.assert_array_equal(got, want)
+    assert set(np.asarray(want).tolist()) == {-24, 51}  # 1000 - 1024 and 1331 - 1280
 
 
 _FOLDED = {  # every unary rule the scalariser evaluates itself when the operand is a known constant
@@ -643,9 +646,7 @@ def _folded_constants(c):
 
 def test_constant_operands_fold_to_xla_values():
     x = np.zeros((LANES, len(_FOLDED), 3))
-    loop = _native.NativeLoop(_folded_constants, (x[0],), np.float64)
-    (got,) = loop((x,), 1)
-    (want,) = jax.vmap(lambda xi: _folded_constants((xi,)))(x)
+    got, want = _on_both(_folded_constants, x)
     np.testing.assert_allclose(got, want, rtol=1e-15, atol=1e-15)
 
 
@@ -658,9 +659,7 @@ def _reversed_scan(c):
 
 def test_a_reversed_scan_keeps_its_outputs_in_input_order():
     x = np.linspace(-1.0, 1.0, LANES)
-    loop = _native.NativeLoop(_reversed_scan, (x[0],), np.float64)
-    (got,) = loop((x,), 1)
-    (want,) = jax.vmap(lambda xi: _reversed_scan((xi,)))(x)
+    got, want = _on_both(_reversed_scan, x)
     np.testing.assert_allclose(got, want, rtol=1e-15, atol=1e-15)
 
 
@@ -673,9 +672,7 @@ def _constant_sums(c):
 
 def test_a_sum_of_constants_folds_to_the_xla_value():
     x = np.zeros((LANES, 2))
-    loop = _native.NativeLoop(_constant_sums, (x[0],), np.float64)
-    (got,) = loop((x,), 1)
-    (want,) = jax.vmap(lambda xi: _constant_sums((xi,)))(x)
+    got, want = _on_both(_constant_sums, x)
     np.testing.assert_array_equal(got, want)
     assert want[0].tolist() == [3.0, np.inf]
 
@@ -708,9 +705,7 @@ def _scan_with_a_constant(c):
 
 def test_a_short_scan_reads_constants_carry_and_inputs_in_their_places():
     x = np.linspace(-1.0, 1.0, LANES)
-    loop = _native.NativeLoop(_scan_with_a_constant, (x[0],), np.float64)
-    (got,) = loop((x,), 1)
-    (want,) = jax.vmap(lambda xi: _scan_with_a_constant((xi,)))(x)
+    got, want = _on_both(_scan_with_a_constant, x)
     np.testing.assert_allclose(got, want, rtol=1e-15, atol=1e-15)
 
 
@@ -723,11 +718,6 @@ def _narrowed_product_and_difference(c):
 
 
 def test_the_known_ranges_of_a_product_and_a_difference():
-    x = np.linspace(-1.0, 1.0, LANES)
-    carry = (x, np.zeros(LANES, np.int32))
-    loop = _native.NativeLoop(
-        _narrowed_product_and_difference, jax.tree_util.tree_map(lambda a: a[0], carry), np.float64
-    )
-    got, want = loop(carry, 1), jax.vmap(_narrowed_product_and_difference)(carry)
-    np.testing.assert_array_equal(got[1], want[1])
-    assert set(np.asarray(want[1]).tolist()) == {100 - 128000, -103 - 128000}  # 100, 153 -> -103; 128 -> -128
+    got, want = _wrapped_counts(_narrowed_product_and_difference)
+    np.testing.assert_array_equal(got, want)
+    assert set(np.asarray(want).tolist()) == {100 - 128000, -103 - 128000}  # 100, 153 -> -103; 128 -> -128
