@@ -653,7 +653,8 @@ def test_the_command_quiets_xla_log_unless_told(monkeypatch):
     import vtolpc.cli.main as cli_main
 
     monkeypatch.setattr(jax.config, "update", lambda *a: None)  # the process's JAX settings stay as they are
-    monkeypatch.delenv("TF_CPP_MIN_LOG_LEVEL", raising=False)
+    monkeypatch.setenv("TF_CPP_MIN_LOG_LEVEL", "")  # records the original state, restored after the test
+    monkeypatch.delenv("TF_CPP_MIN_LOG_LEVEL")
     cli_main._configure_jax()
     assert os.environ["TF_CPP_MIN_LOG_LEVEL"] == "3"
     monkeypatch.setenv("TF_CPP_MIN_LOG_LEVEL", "0")
