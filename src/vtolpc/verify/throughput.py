@@ -76,8 +76,9 @@ class Workload:
 
 
 def _runner(work: Workload, n: int, *, t_final: float, seed: int, workers: int) -> tuple[Callable[[], None], dict, int]:
-    """``(run, report, samples)``: a call that simulates the ``n`` samples of ``work`` once, the
-    dict the engine's report lands in, and the samples it runs (``n`` rounded up to the threads)."""
+    """``(run, report, vehicle_steps)``: a call that simulates the ``n`` samples of ``work`` once,
+    the dict the engine's report lands in, and the vehicle-steps one call makes (``n`` rounded up
+    to the threads, times the steps)."""
     sc = get_scenario(work.scenario)
     ctl = sc.build_controller() if work.controller is None else build_comparison_controller(work.controller, sc)
     cfg = SimulationConfig.make(t_final, 1e-3, "digital", 1000.0)
@@ -119,7 +120,7 @@ def _runner(work: Workload, n: int, *, t_final: float, seed: int, workers: int) 
                 with ThreadPoolExecutor(k) as pool:
                     list(pool.map(call, parts))
 
-    return run, report, part * k
+    return run, report, part * k * cfg.n_steps
 
 
 def interleaved_throughput(
@@ -170,21 +171,20 @@ def interleaved_throughput(
     for n in (int(n) for n in ns):
         runs = {}
         for label, work in workloads.items():
-            run, report, samples = _runner(work, n, t_final=t_final, seed=seed, workers=workers)
+            run, report, steps = _runner(work, n, t_final=t_final, seed=seed, workers=workers)
             t0 = time.perf_counter()
             run()
-            runs[label] = (run, report, samples, time.perf_counter() - t0)
+            runs[label] = (run, report, steps, time.perf_counter() - t0)
         times: dict = {label: [] for label in workloads}
         for _ in range(repeats):
             for label, (run, *_) in runs.items():
                 t0 = time.perf_counter()
                 run()
                 times[label].append(time.perf_counter() - t0)
-        n_steps = round(t_final / 1e-3)
-        for label, (_, report, samples, compile_s) in runs.items():
+        for label, (_, report, steps, compile_s) in runs.items():
             med = statistics.median(times[label])
             out[label][n] = {
-                "steps_per_s": samples * n_steps / med,
+                "steps_per_s": steps / med,
                 "seconds": med,
                 "compile_s": compile_s,
                 "workers": min(max(1, int(workers)), n),

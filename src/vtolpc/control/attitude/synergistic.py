@@ -161,10 +161,14 @@ class _Warping(NamedTuple):
     vers: jnp.ndarray
 
 
-def _warping(a, R, theta):
+def _warping(a, k, flat, ramp, R):
+    """:class:`_Warping` at ``R`` for the weights ``a``, the warping gain ``k`` and the level's
+    ``flat, ramp`` (the warp angle ``theta = k s(U_0(R))``)."""
+    U0 = _trace_potential(a, R)
+    theta = k * _level(U0, flat, ramp)
     M = a[:, None] * R
     trace = M[..., 0, 0] + M[..., 1, 1] + M[..., 2, 2]
-    return _Warping(jnp.sum(a) - trace, M, trace, 2.0 * skew_part_vee(M), jnp.sin(theta), 1.0 - jnp.cos(theta))
+    return _Warping(U0, M, trace, 2.0 * skew_part_vee(M), jnp.sin(theta), 1.0 - jnp.cos(theta))
 
 
 def _warped_potential(w: _Warping, u):
@@ -321,26 +325,28 @@ class SynergisticAttitude(AbstractHybridAC):
         """``u_q`` for the (float) index ``q``, by selection (no gather)."""
         return sum(jnp.where(q == j, 1.0, 0.0) * self.directions[j] for j in range(self.family_size))
 
+    def _warping(self, R):
+        return _warping(self.a, self.k, self.flat, self.ramp, R)
+
     def warp_angle(self, R):
         """``k s(U_0(R))``, the angle of ``D_q(R)`` (the same for every ``q``)."""
         return self.k * _level(_trace_potential(self.a, R), self.flat, self.ramp)
 
     def potential(self, R, q):
         """``U_q(R)`` for the index ``q`` (a float, the logic variable)."""
-        return _warped_potential(_warping(self.a, R, self.warp_angle(R)), self._direction(q))
+        return _warped_potential(self._warping(R), self._direction(q))
 
     def potentials(self, R):
         """``(U_0(R), ..., U_{N-1}(R))`` of the family, a list of scalars."""
-        w = _warping(self.a, R, self.warp_angle(R))
+        w = self._warping(R)
         return [_warped_potential(w, self.directions[j]) for j in range(self.family_size)]
 
     def gradient(self, R, q):
         """Body gradient of ``U_q`` at ``R`` (``d/ds U_q(R exp(s hat w)) = gradient . w``)."""
         u = self._direction(q)
-        U0 = _trace_potential(self.a, R)
-        w = _warping(self.a, R, self.k * _level(U0, self.flat, self.ramp))
+        w = self._warping(R)
         g = _warped_trace_gradient(w, u)
-        return _rotate(w, u, g) + (self.k * _level_slope(U0, self.flat, self.ramp) * dot(u, g)) * w.g0
+        return _rotate(w, u, g) + (self.k * _level_slope(w.U0, self.flat, self.ramp) * dot(u, g)) * w.g0
 
     def flow_torque(self, R, w, logic, vehicle):
         return -self.k_R * self.gradient(R, logic[0]) - matvec(self.K_w, w)
