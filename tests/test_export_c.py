@@ -300,6 +300,20 @@ def test_an_unsupported_primitive_is_named():
         emit_c(prog, flat[1:], inputs=["a"], params=[], targets=["b"], prefix="x_")
 
 
+def test_a_random_draw_is_refused_naming_the_hash():
+    """A program that draws random bits (the Threefry hash, a vector helper of the native engine
+    with no C99 counterpart) is refused, naming it."""
+
+    def draw(a, key):
+        bits = jax.random.bits(jax.random.wrap_key_data(key), (2,), jnp.uint32)
+        return [a + bits[0].astype(a.dtype), key]
+
+    closed = jax.make_jaxpr(draw)(np.zeros(()), np.zeros(2, np.uint32))
+    prog, _, flat, _, _ = scalarize(closed, np.float64)
+    with pytest.raises(NativeUnsupported, match="threefry2x32"):
+        emit_c(prog, flat[:1], inputs=["a", "k0", "k1"], params=[], targets=["b"], prefix="x_")
+
+
 @pytest.mark.parametrize("prefix", ["1abc", "a-b", "int", "__x", "_Abc", "", "x" * 41])
 def test_bad_prefix_is_refused(prefix):
     with pytest.raises(ValueError, match="prefix"):

@@ -33,6 +33,7 @@ typedef @TU@ TU;
 typedef T V __attribute__((vector_size(sizeof(T) * L)));
 typedef TI I __attribute__((vector_size(sizeof(TI) * L)));
 typedef TU U __attribute__((vector_size(sizeof(TU) * L)));
+typedef uint32_t W __attribute__((vector_size(sizeof(uint32_t) * L)));
 static inline V vf(T x) { V r = {}; return r + x; }
 static inline I vi(TI x) { I r = {}; return r + x; }
 /* the scalar libm reads a subnormal argument bit by bit: flush it first, as the vector unit
@@ -84,6 +85,23 @@ LANEWISE1(v_sin, std::sin)
 LANEWISE1(v_cos, std::cos)
 #endif
 @ERFINV@
+/* Threefry-2x32 with 20 rounds (Salmon, Moraes, Dror & Shaw, SC 2011), the hash of JAX's
+   threefry2x32 primitive, on native 32-bit lanes: their addition wraps and a rotation is one
+   instruction (vprold on AVX-512), where the integer lanes I would mask every sum to 32 bits */
+#define TF_ROUND(r) a += b; b = (b << (r)) | (b >> (32 - (r))); b ^= a;
+#define TF_ROUNDS(r0, r1, r2, r3) TF_ROUND(r0) TF_ROUND(r1) TF_ROUND(r2) TF_ROUND(r3)
+static inline void v_threefry(I k0_, I k1_, I x0_, I x1_, I& y0, I& y1) {
+  const W k0 = __builtin_convertvector(k0_, W), k1 = __builtin_convertvector(k1_, W);
+  const W k2 = k0 ^ k1 ^ 0x1BD11BDAu;
+  W a = __builtin_convertvector(x0_, W) + k0, b = __builtin_convertvector(x1_, W) + k1;
+  TF_ROUNDS(13, 15, 26, 6) a += k1; b += k2 + 1u;
+  TF_ROUNDS(17, 29, 16, 24) a += k2; b += k0 + 2u;
+  TF_ROUNDS(13, 15, 26, 6) a += k0; b += k1 + 3u;
+  TF_ROUNDS(17, 29, 16, 24) a += k1; b += k2 + 4u;
+  TF_ROUNDS(13, 15, 26, 6) a += k2; b += k0 + 5u;
+  y0 = __builtin_convertvector(a, I);
+  y1 = __builtin_convertvector(b, I);
+}
 static inline V v_logistic(V a) { return vf(1) / (vf(1) + v_exp(-a)); }
 /* a subnormal compares equal to zero (denormals-are-zero); a * 0 turns it into the signed zero XLA gives */
 static inline V v_sign(V a) { return a > vf(0) ? vf(1) : (a < vf(0) ? vf(-1) : a * vf(0)); }

@@ -67,7 +67,7 @@ _HELPERS = {
     "v_logistic": "static T @P@logistic(T a) { return @ONE@ / (@ONE@ + exp@S@(-a)); }",
     "shl": "static TI @P@shl(TI a, TI s) { return (TI)((TU)a << s); } /* wraps, as the lane does */",
 }
-_REFUSED = {"v_erfinv": "erf_inv (the inverse error function)"}
+_REFUSED = {"v_erfinv": "erf_inv (the inverse error function)", "v_threefry": "threefry2x32 (the hash of jax.random)"}
 _LANE_FN = re.compile(r"\b(v_\w+)\(")
 _VF = re.compile(r"\bvf\(([^()]*(?:\([^()]*\)[^()]*)*)\)")
 _VI = re.compile(r"\bvi\(")

@@ -4,11 +4,14 @@ A loop body that draws ``jax.random.uniform``, ``normal`` or ``bits`` from ``fol
 its keys as ``key<fry>`` values (``random_wrap``), derives keys (``random_fold_in``,
 ``random_split``, ``random_seed``) and draws bits (``random_bits``); all of these end in the
 Threefry-2x32 hash (``threefry2x32``: twenty rounds of 32-bit addition, rotation and exclusive
-or, Salmon et al. 2011). The scalariser does not implement any of them itself:
-:func:`expansion` traces JAX's own implementation of each one (the functions XLA compiles, with
-the hash unrolled as on the GPU, which computes the same bits as the CPU's rolled loop) into a
-jaxpr of ``uint32`` operations, which the scalariser then evaluates like any other jaxpr. The
-streams are therefore JAX's bit for bit.
+or, Salmon et al. 2011). :func:`expansion` traces JAX's own implementation of each one (the
+functions XLA compiles, with the hash unrolled as on the GPU, which computes the same bits as the
+CPU's rolled loop) into a jaxpr of ``uint32`` operations, which the scalariser then evaluates like
+any other jaxpr. The one exception is the hash of a variable: the scalariser calls the kernel's
+``v_threefry`` instead (:meth:`~vtolpc.engines.scalarise._Scalarizer.threefry`), the same rounds
+on native 32-bit vector lanes, where the expansion would hold each word in the loop's integer
+lanes and mask every sum back to 32 bits (in a float64 loop, 64-bit lanes: half the words per
+register and three times the instructions). The streams are JAX's bit for bit either way.
 
 A key is held as its *physical* array: ``uint32`` of shape ``aval.shape + key_shape``
 (:func:`physical_shape`); ``random_wrap`` and ``random_unwrap`` are the identity on it.

@@ -422,6 +422,24 @@ class _Scalarizer:
             r = p.new(f"(({pred} == vi({i})) ? {p.ref(cases[i], kind)} : {p.ref(r, kind)})", kind)
         return integers.with_bounds(p, r, rng)
 
+    def threefry(self, ins, shape):
+        """The hash ``threefry2x32(k0, k1, x0, x1)`` of elements some of which are variables: one
+        call of the prelude's ``v_threefry`` per element (on 32-bit lanes, the same bits as JAX's
+        rounds, :mod:`vtolpc.engines.random`), its two words a compound statement's outputs.
+        Constant elements are folded through JAX's own rounds instead (:func:`random.expansion`)."""
+        p = self.p
+        k0, k1, x0, x1 = (np.broadcast_to(np.asarray(a, dtype=object), shape) for a in ins)
+        y0, y1 = np.empty(shape, dtype=object), np.empty(shape, dtype=object)
+        for idx in np.ndindex(shape):
+            args = ", ".join(p.ref(a[idx], "i") for a in (k0, k1, x0, x1))
+            key = (f"v_threefry({args})", "i i")
+            if key not in p.memo:
+                a, b = p.name("i"), p.name("i")
+                p.lines.append(f"{_BLOCK} {a} {b}\nI {a}, {b};\nv_threefry({args}, {a}, {b});")
+                p.memo[key] = f"{a} {b}"
+            y0[idx], y1[idx] = p.memo[key].split()
+        return [y0, y1]
+
     # -- evaluation of a jaxpr ----------------------------------------------------------------
     def read(self, env, v):
         if isinstance(v, jex.Literal):
@@ -471,6 +489,8 @@ class _Scalarizer:
             if hasattr(sub, "consts"):
                 return self.call(sub, ins[: len(sub.jaxpr.invars)] if name.startswith("custom") else ins)
             return self.run(sub, [], ins)
+        if name == "threefry2x32" and any(_is_sym(e) for a in ins for e in np.asarray(a).reshape(-1)):
+            return self.threefry(ins, shape)
         if name in random.PRIMITIVES:
             sub = random.expansion(eqn)
             return ins if sub is None else self.call(sub, ins)
