@@ -171,12 +171,30 @@ def _warping(a, k, flat, ramp, R):
     return _Warping(U0, M, trace, 2.0 * skew_part_vee(M), jnp.sin(theta), 1.0 - jnp.cos(theta))
 
 
-def _warped_potential(w: _Warping, u):
+def _quadratic_weights(u):
+    """The weights of ``u . M u`` on the entries of ``M`` that it reads: ``u_i^2`` on ``M_ii``
+    and ``u_i u_j`` on ``M_ij + M_ji`` (``i < j``), shape (..., 6) for directions (..., 3)."""
+    return jnp.stack([u[..., i] * u[..., j] for i, j in _QUADRATIC_ENTRIES], axis=-1)
+
+
+_QUADRATIC_ENTRIES = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+
+
+def _quadratic(w: _Warping, weights):
+    """``u . M u`` from the :func:`_quadratic_weights` of ``u``: six products, where ``M u`` and
+    the dot product take twelve (the symmetric sums are shared by every direction)."""
+    M = w.M
+    entries = (M[0, 0], M[1, 1], M[2, 2], M[0, 1] + M[1, 0], M[0, 2] + M[2, 0], M[1, 2] + M[2, 1])
+    return sum(c * e for c, e in zip(weights, entries))
+
+
+def _warped_potential(w: _Warping, u, weights):
     """``U_q = tr(A (I - R D_q))`` in closed form, ``D_q = I + sin(theta) K + (1 - cos(theta)) K^2``
     with ``K = hat u`` and ``K^2 = u u^T - I`` (``|u| = 1``): ``tr(M K) = -u . g_0`` and ``tr(M K^2)
     = u . M u - tr M`` give ``U_q = U_0 + sin(theta) u . g_0 - (1 - cos(theta)) (u . M u - tr M)``
-    (no 3x3 product: the loop evaluates all ``U_q`` at every sample)."""
-    return w.U0 + w.sin * dot(u, w.g0) - w.vers * (dot(u, matvec(w.M, u)) - w.trace)
+    (no 3x3 product: the loop evaluates all ``U_q`` at every sample); ``weights`` are ``u``'s
+    :func:`_quadratic_weights`."""
+    return w.U0 + w.sin * dot(u, w.g0) - w.vers * (_quadratic(w, weights) - w.trace)
 
 
 def _warped_trace_gradient(w: _Warping, u):
@@ -188,10 +206,18 @@ def _warped_trace_gradient(w: _Warping, u):
     return (1.0 - w.vers) * w.g0 + w.sin * (w.trace * u - MTu) + w.vers * cross(u, Mu)
 
 
-def _rotate(w: _Warping, u, g):
-    """``D_q g = g + s u x g + c u x (u x g)`` (Rodrigues' formula applied to a vector)."""
-    ug = cross(u, g)
-    return g + w.sin * ug + w.vers * cross(u, ug)
+def _rotate(w: _Warping, u, g, ug):
+    """``D_q g = (1 - c) g + s u x g + c (u . g) u`` (Rodrigues' formula applied to a vector, with
+    ``u x (u x g) = (u . g) u - g``), ``ug = u . g``."""
+    return (1.0 - w.vers) * g + w.sin * cross(u, g) + (w.vers * ug) * u
+
+
+def _select(q, items):
+    """``items[q]`` for the (float) index ``q``, by nested selection (no gather, no products)."""
+    out = items[0]
+    for j in range(1, len(items)):
+        out = jnp.where(q == j, items[j], out)
+    return out
 
 
 class SynergisticAttitude(AbstractHybridAC):
@@ -323,7 +349,12 @@ class SynergisticAttitude(AbstractHybridAC):
 
     def _direction(self, q):
         """``u_q`` for the (float) index ``q``, by selection (no gather)."""
-        return sum(jnp.where(q == j, 1.0, 0.0) * self.directions[j] for j in range(self.family_size))
+        return _select(q, [self.directions[j] for j in range(self.family_size)])
+
+    @property
+    def _weights(self):
+        """The :func:`_quadratic_weights` of every direction, shape (N, 6)."""
+        return _quadratic_weights(self.directions)
 
     def _warping(self, R):
         return _warping(self.a, self.k, self.flat, self.ramp, R)
@@ -334,19 +365,21 @@ class SynergisticAttitude(AbstractHybridAC):
 
     def potential(self, R, q):
         """``U_q(R)`` for the index ``q`` (a float, the logic variable)."""
-        return _warped_potential(self._warping(R), self._direction(q))
+        return _warped_potential(self._warping(R), self._direction(q), _select(q, list(self._weights)))
 
     def potentials(self, R):
         """``(U_0(R), ..., U_{N-1}(R))`` of the family, a list of scalars."""
         w = self._warping(R)
-        return [_warped_potential(w, self.directions[j]) for j in range(self.family_size)]
+        weights = self._weights
+        return [_warped_potential(w, self.directions[j], weights[j]) for j in range(self.family_size)]
 
     def gradient(self, R, q):
         """Body gradient of ``U_q`` at ``R`` (``d/ds U_q(R exp(s hat w)) = gradient . w``)."""
         u = self._direction(q)
         w = self._warping(R)
         g = _warped_trace_gradient(w, u)
-        return _rotate(w, u, g) + (self.k * _level_slope(w.U0, self.flat, self.ramp) * dot(u, g)) * w.g0
+        ug = dot(u, g)
+        return _rotate(w, u, g, ug) + (self.k * _level_slope(w.U0, self.flat, self.ramp) * ug) * w.g0
 
     def flow_torque(self, R, w, logic, vehicle):
         return -self.k_R * self.gradient(R, logic[0]) - matvec(self.K_w, w)
@@ -374,7 +407,7 @@ class SynergisticAttitude(AbstractHybridAC):
         q = logic[0]
         values = self.potentials(R)
         best, index = self._lowest(values)
-        current = sum(jnp.where(q == j, values[j], 0.0) for j in range(self.family_size))
+        current = _select(q, values)
         jumped = current - best >= self.delta
         return jnp.where(jumped, index, q)[None], jnp.where(jumped, 1.0, 0.0).astype(q.dtype)
 
