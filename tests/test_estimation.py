@@ -219,3 +219,53 @@ def test_estimation_errors_figure_reads_the_estimates(tmp_path):
     assert out.stat().st_size > 0
     with pytest.raises(ValueError, match="unsupported figure format"):
         plot_estimation_errors({"run": traj}, tmp_path / "est.jpg")
+
+
+def test_sensor_noise_is_white_with_the_documented_spread():
+    """The four sensors' noise over 4,000 IMU samples at rest (every sensor at the IMU rate, the
+    gyro bias walking): each of the 15 channels (gyro, accelerometer, magnetometer, position, bias
+    walk) has zero mean and the documented spread (density over ``sqrt(T)``, or the per-sample
+    level), is bounded by that of a uniform of its variance, and is uncorrelated with every other
+    channel and with its own previous sample (each within five standard errors). A word used
+    twice, or a counter shared by two samples, gives a correlation of one."""
+    from vtolpc.model.sensors import Accelerometer, Gyroscope, PositionSensor, Sensors
+
+    n, dt = 4000, 1e-3
+    sens = Sensors(
+        Gyroscope(noise_density=2e-3, bias_walk=1e-2),
+        Accelerometer(noise_density=3e-3),
+        Magnetometer(noise=0.02, rate=1000.0),
+        PositionSensor(noise=1e-3, rate=1000.0),
+    )
+    periods = sens.periods(dt, 10.0)
+    truth = State(jnp.zeros(3), jnp.zeros(3), jnp.eye(3), jnp.zeros(3))
+    f = jnp.array([0.0, 0.0, -9.81])
+    key = jax.random.PRNGKey(11)
+    state0 = sens.start(truth, periods)
+
+    @jax.jit
+    def noise(k):
+        state, m = sens.read(state0, k, truth, f, dt, key, periods)
+        walk = state[0]
+        root = np.sqrt(dt)
+        return jnp.concatenate(
+            [
+                m.gyro * (root / 2e-3),
+                (m.accel - f) * (root / 3e-3),
+                (m.mag - FIELD) / 0.02,
+                m.position / 1e-3,
+                walk / (1e-2 * root),  # one step of the walk from zero: its own increment
+            ]
+        )
+
+    z = np.array(jax.vmap(noise)(jnp.arange(1, n + 1)))
+    # the gyro reading holds the walk too: take it out, then every channel is a unit uniform
+    z[:, 0:3] -= z[:, 12:15] * (1e-2 * dt / 2e-3)
+    se = 1.0 / np.sqrt(n)
+    assert np.all(np.abs(z) <= np.sqrt(3.0) * (1 + 1e-9))
+    np.testing.assert_array_less(np.abs(z.mean(axis=0)), 5 * se)
+    np.testing.assert_array_less(np.abs(z.var(axis=0) - 1.0), 5 * np.sqrt(0.8) * se)  # Var(z^2) = 4/5
+    corr = np.corrcoef(z.T)
+    np.testing.assert_array_less(np.abs(corr - np.eye(15)), 5 * se)
+    lag = np.array([np.corrcoef(z[1:, j], z[:-1, j])[0, 1] for j in range(15)])
+    np.testing.assert_array_less(np.abs(lag), 5 * se)

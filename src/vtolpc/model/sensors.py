@@ -3,10 +3,11 @@ r"""Onboard sensors: an IMU (gyroscope and accelerometer), a magnetometer and a 
 What a real vehicle measures instead of its state (the paper's Sec. V point 6 and its conclusion
 leave the controller's robustness to measurement errors, and the observers that the two-stage
 architecture accommodates, open). Every sensor is seeded and sampled at its own rate; its noise is
-white, of zero mean and the given variance: at IMU sample ``n`` one draw from ``fold_in(key, n)`` gives the gyroscope's, the accelerometer's, the magnetometer's and the position
-sensor's noise (three each, in that order; the last two used only at their own samples) and the
-gyro bias walk's (three more, when it walks), so a run is a deterministic function of its key
-whatever the step size. The draws are uniform (variance matched: ``sigma`` is the standard
+white, of zero mean and the given variance: at IMU sample ``n`` the Threefry-2x32 hash of the
+counters ``(n, 0), (n, 1), ...`` under the sensors' key gives the gyroscope's, the
+accelerometer's, the magnetometer's and the position sensor's noise (three words each, in that
+order; the last two used only at their own samples) and the gyro bias walk's (three more, when it
+walks), so a run is a deterministic function of its key whatever the step size. The draws are uniform (variance matched: ``sigma`` is the standard
 deviation), not Gaussian: the paper's own noise model is bounded and uniform, a filter's error
 covariance depends only on the noise's covariance, and a uniform draw is one 32-bit word with
 no inverse error function (a Gaussian draw made the sensors cost several times the controller
@@ -54,6 +55,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.extend.random import threefry_2x32
 
 from vtolpc.geometry.linalg import tmatvec
 from vtolpc.model.vehicle import State
@@ -100,8 +102,16 @@ _UNIT_UNIFORM = math.sqrt(3.0) * 2.0**-31  # a uint32 word to a uniform of unit 
 
 def _normals(key, index, n, dtype):
     """``n`` independent draws of zero mean and unit variance for IMU sample ``index``: uniform on
-    ``[-sqrt 3, sqrt 3)`` from one 32-bit word each (see the module docstring for why not Gaussian)."""
-    bits = jax.random.bits(jax.random.fold_in(key, index), (n,), jnp.uint32)
+    ``[-sqrt 3, sqrt 3)`` from one 32-bit word each (see the module docstring for why not Gaussian).
+
+    The words are those of the Threefry-2x32 hash under ``key`` of the counters ``(index, j)``,
+    ``j = 0, 1, ...``, two per hash: ``ceil(n / 2)`` hashes, where ``jax.random.bits`` of
+    ``fold_in(key, index)`` would spend one to derive the key and one per word."""
+    half = -(-n // 2)
+    counts = jnp.concatenate(
+        [jnp.broadcast_to(jnp.asarray(index).astype(jnp.uint32), (half,)), jnp.arange(half, dtype=jnp.uint32)]
+    )
+    bits = threefry_2x32(jax.random.key_data(key), counts)[:n]
     return bits.astype(dtype) * _UNIT_UNIFORM - math.sqrt(3.0)
 
 
