@@ -417,3 +417,18 @@ def test_compile_feedback_matches_the_controller(engine):
         assert u == pytest.approx(float(out.thrust), rel=1e-12)
         np.testing.assert_allclose(tau, np.asarray(out.torque), rtol=1e-10, atol=1e-9)
         np.testing.assert_allclose(z_dot, np.asarray(out.z_dot), rtol=1e-12, atol=1e-12)
+
+
+def test_heading_hold_starts_from_the_measured_heading(heading_hold_controller):
+    """``z(0)`` of a composition with a stateful extraction map: the heading state starts at the
+    measured attitude's horizontal ``b1`` (here ``Rz(0.7)``, tilted), and without a state at the
+    target's heading ``R* e1`` (``Rz(-0.6)``); the PMPC's integral starts at zero either way."""
+    ctl = heading_hold_controller
+    n = ctl.pmpc.initial_integral_state().shape[0]
+    tilted = rot_z(0.7) @ SciRot.from_rotvec([0.0, 0.3, 0.0]).as_matrix()  # b1 leaves the horizontal
+    state = v.State(np.zeros(3), np.zeros(3), tilted, np.zeros(3))
+    z_at = np.asarray(ctl.initial_integral_state_at(state))
+    z_none = np.asarray(ctl.initial_integral_state())
+    np.testing.assert_array_equal(z_at[:n], 0.0)
+    np.testing.assert_allclose(z_at[n:], [np.cos(0.7), np.sin(0.7), 0.0], atol=1e-12)
+    np.testing.assert_allclose(z_none[n:], [np.cos(-0.6), np.sin(-0.6), 0.0], atol=1e-12)

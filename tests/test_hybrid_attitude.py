@@ -304,3 +304,28 @@ def test_a_hybrid_law_must_define_each_abstract_member(missing):
     partial = type("Partial", (AbstractHybridAC,), {k: f for k, f in _HYBRID_MEMBERS.items() if k != missing})
     with pytest.raises(TypeError, match=missing):
         partial()
+
+
+def _in_the_jump_set(name):
+    """A hybrid law, an attitude in the jump set of the state given, and that state (counter 2):
+    the synergistic law's first warped critical point of ``U_0`` (``q = 0``), and for the
+    hysteretic law the turn by 4 rad about ``e1`` from the logic of the turn by 3 rad (its lift
+    then has ``eta = cos 2 < -delta``)."""
+    if name == "synergistic":
+        R = warped_critical_points(SYN.a, float(SYN.k), SYN.directions[0], float(SYN.flat), float(SYN.ramp))[0]
+        return SYN, R, np.array([0.0, 2.0])
+    law = HystereticQuaternionAttitude()
+    R = SciRot.from_rotvec([4.0, 0.0, 0.0]).as_matrix()
+    return law, R, np.array([np.cos(1.5), np.sin(1.5), 0.0, 0.0, 2.0])
+
+
+@pytest.mark.parametrize("name", ["synergistic", "hysteretic"])
+def test_a_jump_counts_one_and_a_flow_none(name):
+    """The jump map in the jump set changes the logic and adds exactly one to the counter; at the
+    target (the flow set) it changes nothing."""
+    law, R, state = _in_the_jump_set(name)
+    jumped = np.asarray(law.jump(jnp.asarray(R), jnp.asarray(state)))
+    assert jumped[-1] == 3.0
+    assert not np.array_equal(jumped[:-1], state[:-1])
+    start = np.asarray(law.initial_state())
+    np.testing.assert_array_equal(np.asarray(law.jump(jnp.eye(3), jnp.asarray(start))), start)

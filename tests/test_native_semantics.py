@@ -25,6 +25,7 @@ from hypothesis import strategies as st
 
 import vtolpc.engines.native as _native
 import vtolpc.engines.scalarise as _scalarise
+from vtolpc.engines.errors import NativeUnsupported
 
 pytestmark = pytest.mark.skipif(not _native.native_available()[0], reason="no working C++ compiler")
 
@@ -721,3 +722,39 @@ def test_the_known_ranges_of_a_product_and_a_difference():
     got, want = _wrapped_counts(_narrowed_product_and_difference)
     np.testing.assert_array_equal(got, want)
     assert set(np.asarray(want).tolist()) == {100 - 128000, -103 - 128000}  # 100, 153 -> -103; 128 -> -128
+
+
+def _integer_constant_folds(c):
+    (x,) = c
+    i = jnp.int32(3)
+    powers = jnp.stack([jax.lax.integer_pow(i, 3), jax.lax.square(i), jax.lax.integer_pow(jnp.int32(70000), 2)])
+    to_int = jnp.array([jnp.nan, 1e30, -1e30, 2.7, -2.7, jnp.inf]).astype(jnp.int32)  # NaN to 0, saturated
+    narrowed = jnp.array([300, -129], jnp.int32).astype(jnp.int8).astype(jnp.int32)  # wrapped
+    return (x + jnp.concatenate([powers, to_int, narrowed]).astype(x.dtype),)
+
+
+def test_integer_constants_fold_to_xla_values():
+    """Integer powers of known integers (70000^2 wraps in int32) and conversions of known floats
+    (NaN, +-1e30, inf: XLA's 0 and saturation) and integers (to int8: wrapped) fold to XLA's
+    values, not NumPy's (which gives INT_MIN for NaN)."""
+    x = np.zeros((LANES, 11))
+    got, want = _on_both(_integer_constant_folds, x)
+    np.testing.assert_array_equal(got, want)
+    assert want[0].tolist() == [27, 9, 605032704, 0, 2**31 - 1, -(2**31), 2, -2, 2**31 - 1, 44, 127]
+
+
+def test_reduce_precision_to_a_narrower_type_is_refused():
+    """``reduce_precision`` to fewer bits than the loop's type (to half precision here) is refused,
+    naming it; to the type's own bits it is the identity."""
+
+    def narrower(c):
+        return (jax.lax.reduce_precision(c[0], exponent_bits=5, mantissa_bits=10),)
+
+    def same(c):
+        return (jax.lax.reduce_precision(c[0], exponent_bits=11, mantissa_bits=52) + 1.0,)
+
+    with pytest.raises(NativeUnsupported, match="reduce_precision"):
+        _native.NativeLoop(narrower, (np.zeros(()),), np.float64)
+    x = np.linspace(-1.0, 1.0, LANES)
+    got, want = _on_both(same, x)
+    np.testing.assert_array_equal(got, want)

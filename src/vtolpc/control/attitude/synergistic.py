@@ -82,11 +82,6 @@ def _trace_potential(a, R):
     return a[0] * (1.0 - R[..., 0, 0]) + a[1] * (1.0 - R[..., 1, 1]) + a[2] * (1.0 - R[..., 2, 2])
 
 
-def _trace_gradient(a, R):
-    """Body gradient of ``U_0``: ``2 vee(skew(A R)) = sum_i a_i (R^T e_i) x e_i``."""
-    return 2.0 * skew_part_vee(a[:, None] * R)
-
-
 def _level(U, flat, ramp):
     """The warping level ``s(U)`` (module docstring); ``ramp = 0`` (only with ``flat = 0``) is
     ``s(U) = U`` on ``U >= 0``."""
