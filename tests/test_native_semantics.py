@@ -758,3 +758,19 @@ def test_reduce_precision_to_a_narrower_type_is_refused():
     x = np.linspace(-1.0, 1.0, LANES)
     got, want = _on_both(same, x)
     np.testing.assert_array_equal(got, want)
+
+
+def _unsigned_count(c):
+    (x,) = c
+    mask = jnp.stack([x > 0.0, x > 0.5, x < -0.5])
+    count = jnp.sum(mask, dtype=jnp.uint64)  # a uint64 whose known range 0..3 fits int32 lanes
+    return (x + count.astype(x.dtype),)
+
+
+def test_a_float32_loop_holds_an_unsigned_64_bit_count_of_a_mask():
+    """A ``uint64`` is wider than a float32 loop's lanes; the count of a mask is held anyway,
+    its known range (from 0, the type's own minimum, to the mask's length) fitting them."""
+    x = np.linspace(-1.0, 1.0, LANES).astype(np.float32)
+    (got,) = _native.NativeLoop(_unsigned_count, (x[0],), np.float32)((x,), 1)
+    (want,) = jax.vmap(lambda xi: _unsigned_count((xi,)))(x)
+    np.testing.assert_array_equal(got, want)
