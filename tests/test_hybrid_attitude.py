@@ -329,3 +329,13 @@ def test_a_jump_counts_one_and_a_flow_none(name):
     assert not np.array_equal(jumped[:-1], state[:-1])
     start = np.asarray(law.initial_state())
     np.testing.assert_array_equal(np.asarray(law.jump(jnp.eye(3), jnp.asarray(start))), start)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.floats(0.0, 3.0), st.floats(0.0, 1.0), st.floats(0.05, 1.0))
+def test_the_gaps_level_is_the_flows_level(U, flat, ramp):
+    """The warping level ``s`` of the synergy-gap computation (NumPy, at construction) is the
+    loop's (JAX) on the flat part, the ramp and the slope-1 part alike."""
+    from vtolpc.control.attitude.synergistic import _level, _np_level
+
+    assert _np_level(U, flat, ramp) == pytest.approx(float(_level(jnp.asarray(U), flat, ramp)), rel=1e-12, abs=1e-15)

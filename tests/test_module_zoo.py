@@ -209,6 +209,12 @@ def test_target_facing_turns_toward_far_target_near_hover_only():
         np.degrees(np.arctan(0.9 * 100 / np.sqrt(1e4 + 1))), abs=1e-9
     )
     tilted = np.array([30.0, 0.0, -5.0])  # strongly tilted demand: beta = 25/925, little turn
+    beta = 25.0 / 925.0
+    np.testing.assert_allclose(
+        np.asarray(ex.heading(jnp.asarray(tilted), jnp.zeros(3), tgt)),
+        [1.0, 0.9 * beta * 100 / np.sqrt(1e4 + 1), 0.0],  # h = R* e1 + alpha beta d / sqrt(|d|^2 + l^2)
+        rtol=1e-12,
+    )
     b1t = np.asarray(ex.reference_attitude(jnp.asarray(tilted), jnp.zeros(3), tgt))[:, 0]
     assert abs(np.degrees(np.arctan2(b1t[1], np.hypot(b1t[0], b1t[2])))) < 2.0
     with pytest.raises(ValueError, match="alpha must be < 1"):

@@ -364,3 +364,11 @@ def test_the_hover_authority_method_checks_the_documented_default_mass_range():
     ratios = [e.mass_ratio for e in law.check_hover_authority(veh, raise_on_failure=False)]
     assert min(ratios) == pytest.approx(0.8) and max(ratios) == pytest.approx(1.25)
     assert ratios == [e.mass_ratio for e in v.check_hover_authority(law, veh, raise_on_failure=False)]
+
+
+def test_saturated_pd_defaults_put_a_double_pole_at_minus_one():
+    """The documented defaults ``Kp = 1, Kd = 2``: every axis's linearisation
+    ``s^2 + Kd s + Kp`` has its double root at -1 (critically damped, time constant 1 s)."""
+    law = v.SaturatedPD()
+    for kp, kd in zip(np.asarray(law.Kp).reshape(-1), np.asarray(law.Kd).reshape(-1)):
+        np.testing.assert_allclose(np.roots([1.0, kd, kp]), [-1.0, -1.0], atol=1e-7)

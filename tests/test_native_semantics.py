@@ -774,3 +774,36 @@ def test_a_float32_loop_holds_an_unsigned_64_bit_count_of_a_mask():
     (got,) = _native.NativeLoop(_unsigned_count, (x[0],), np.float32)((x,), 1)
     (want,) = jax.vmap(lambda xi: _unsigned_count((xi,)))(x)
     np.testing.assert_array_equal(got, want)
+
+
+def _empty_reductions(c):
+    (x,) = c
+    empty = x[:0]  # a reduction over no element gives the identity of its operation
+    ids = [
+        jnp.sum(empty),
+        jnp.prod(empty),
+        jax.lax.reduce_max(empty, axes=(0,)),
+        jax.lax.reduce_min(empty, axes=(0,)),
+    ]
+    return (x + jnp.stack(ids),)
+
+
+def test_a_reduction_over_no_element_is_its_identity():
+    """Sum 0, product 1, maximum -inf and minimum +inf of an empty axis, as XLA gives them."""
+    x = np.zeros((LANES, 4))
+    got, want = _on_both(_empty_reductions, x)
+    np.testing.assert_array_equal(got, want)
+    assert want[0].tolist() == [0.0, 1.0, -np.inf, np.inf]
+
+
+def _rearranged(c):
+    (x,) = c
+    m = x.reshape(2, 3)
+    return (jnp.concatenate([m.T.reshape(-1), jnp.flip(m, axis=1).reshape(-1)])[:6] * 1.0 + x,)
+
+
+def test_transpose_and_reverse_move_the_elements_as_xla_does():
+    """``transpose`` and ``rev`` of a 2x3 block (structural: no operation, elements renamed)."""
+    x = np.arange(LANES * 6, dtype=np.float64).reshape(LANES, 6)
+    got, want = _on_both(_rearranged, x)
+    np.testing.assert_array_equal(got, want)

@@ -86,7 +86,7 @@ TARGETS: tuple[Target, ...] = (
             "tests/test_module_zoo.py",
             "tests/test_heading_hold.py",
             "-k",
-            "extraction or heading",
+            "extraction or heading or target_facing",
         ),
     ),
     Target(
@@ -235,12 +235,22 @@ def _line(item) -> int:
     return item.mutations[0].start_pos[0]
 
 
-def _equivalent() -> dict[tuple[str, str, int], str]:
-    """``(module, operator, occurrence) -> reason`` for mutants that compute the same function."""
+def _site(item) -> tuple[str, str, str, int]:
+    """Where a mutant is, in terms that an edit elsewhere in its module leaves alone: ``(module,
+    operator, the source line stripped, the column in it)`` (cosmic-ray's occurrence counts the
+    operator's sites from the top of the module, so any edit above renumbers it)."""
+    m = item.mutations[0]
+    line_no, col = m.start_pos
+    text = Path(m.module_path).read_text().splitlines()[line_no - 1]
+    return (_rel(m.module_path), m.operator_name, text.strip(), col - (len(text) - len(text.lstrip())))
+
+
+def _equivalent() -> dict[tuple[str, str, str, int], str]:
+    """:func:`_site` ``-> reason`` for the mutants that compute the same function."""
     if not EQUIVALENT_FILE.exists():
         return {}
     rows = json.loads(EQUIVALENT_FILE.read_text())
-    return {(r["module"], r["operator"], int(r["occurrence"])): r["reason"] for r in rows}
+    return {(r["module"], r["operator"], r["line"], int(r["column"])): r["reason"] for r in rows}
 
 
 def _tests_digest() -> str:
@@ -377,7 +387,7 @@ def report(args) -> None:
             row = per.setdefault(rel, [0, 0, 0, 0])  # killed, survived, equivalent, not run
             if result.worker_outcome == WorkerOutcome.NO_TEST:
                 row[3] += 1
-            elif (rel, m.operator_name, m.occurrence) in equivalent:
+            elif _site(item) in equivalent:
                 row[2] += 1
             elif result.test_outcome == TestOutcome.SURVIVED:
                 row[1] += 1
