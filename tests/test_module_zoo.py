@@ -256,6 +256,10 @@ def test_linear_pd_is_outside_class_pmpc():
     law = LinearPD()
     with pytest.warns(OutsideClassWarning, match="not class PMPC"):
         v.PositionController(law, v.FixedHeadingExtraction(), v.ChaturvediAttitude(), VEH)
+    # at rest the upward thrust is lost where Kp xt3 = -g: g / Kp3 above the target, named in the warning
+    stiff = LinearPD(Kp=[1.0, 1.0, 4.0])
+    with pytest.warns(OutsideClassWarning, match=f"{float(VEH.gravity) / 4.0:.3g} m above"):
+        v.PositionController(stiff, v.FixedHeadingExtraction(), v.ChaturvediAttitude(), VEH)
     # 10 m above the target at rest: e3 . Td >= 0 (no upward thrust); 1 km away: 1000 m/s^2
     assert float(law.thrust(jnp.array([0.0, 0.0, -10.0]), jnp.zeros(3), jnp.zeros(0), VEH)[2]) > 0
     assert float(jnp.linalg.norm(law.thrust(jnp.array([1e3, 0.0, 0.0]), jnp.zeros(3), jnp.zeros(0), VEH))) > 1e3

@@ -372,3 +372,16 @@ def test_saturated_pd_defaults_put_a_double_pole_at_minus_one():
     law = v.SaturatedPD()
     for kp, kd in zip(np.asarray(law.Kp).reshape(-1), np.asarray(law.Kd).reshape(-1)):
         np.testing.assert_allclose(np.roots([1.0, kd, kp]), [-1.0, -1.0], atol=1e-7)
+
+
+@settings(max_examples=30)
+@given(st.floats(0.0, 50.0), st.floats(0.0, 50.0))
+def test_an_authority_level_reports_its_margin_and_shortfall(needed, available):
+    """``margin = available - needed``, ``shortfall = max(0, needed - available)``, and the level
+    is ``ok`` exactly when it can output strictly more than is needed."""
+    from vtolpc.control.pmpc.authority import AuthorityLevel
+
+    level = AuthorityLevel("lam1 M3", needed, available)
+    assert level.margin == pytest.approx(available - needed)
+    assert level.shortfall == pytest.approx(max(0.0, needed - available))
+    assert level.ok == (needed < available)

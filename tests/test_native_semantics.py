@@ -807,3 +807,16 @@ def test_transpose_and_reverse_move_the_elements_as_xla_does():
     x = np.arange(LANES * 6, dtype=np.float64).reshape(LANES, 6)
     got, want = _on_both(_rearranged, x)
     np.testing.assert_array_equal(got, want)
+
+
+def _partial_reductions(c):
+    (x,) = c
+    m = x.reshape(2, 3)
+    return (jnp.concatenate([jnp.sum(m, axis=1), jnp.max(m, axis=0), jnp.prod(m, axis=1)[:1]]) + x,)
+
+
+def test_a_reduction_over_some_axes_keeps_the_others():
+    """Sums, maxima and products along one axis of a 2x3 block (the kept axis in its order)."""
+    x = np.arange(LANES * 6, dtype=np.float64).reshape(LANES, 6) - 10.0
+    got, want = _on_both(_partial_reductions, x)
+    np.testing.assert_array_equal(got, want)

@@ -211,3 +211,19 @@ def test_position_aided_estimator_survives_a_scenario_file():
     kf = sc.estimator.position
     assert float(kf.accel_error_walk) == 0.25
     np.testing.assert_array_equal(np.asarray(kf.P0), np.diag([1.0, 2.0, 3.0]))
+
+
+def test_the_controller_flies_on_the_estimate(case1):
+    """The first command is the controller's at the estimator's initial estimate, not at the true
+    state: the controller sees only the estimates (the thrust ``u = |Td|`` reads the position and
+    velocity, here 0.37 m and 0.2 m/s off)."""
+    sc, ctl = case1
+    s0 = State(*sc.initial)
+    est0 = State(
+        np.asarray(s0.x) + np.array([0.3, -0.2, 0.1]), np.asarray(s0.v) + 0.2, np.asarray(s0.R), np.asarray(s0.w)
+    )
+    traj = simulate(ctl, sc.initial, t_final=0.05, engine="xla", sensors=SENSORS, estimator=OBSERVER, estimate0=est0)
+    on_estimate = float(ctl(est0, ctl.initial_integral_state_at(est0)).thrust)
+    on_truth = float(ctl(s0, ctl.initial_integral_state_at(s0)).thrust)
+    assert abs(on_estimate - on_truth) > 0.1
+    np.testing.assert_allclose(float(np.asarray(traj.u)[0]), on_estimate, rtol=1e-12)
