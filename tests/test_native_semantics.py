@@ -820,3 +820,34 @@ def test_a_reduction_over_some_axes_keeps_the_others():
     x = np.arange(LANES * 6, dtype=np.float64).reshape(LANES, 6) - 10.0
     got, want = _on_both(_partial_reductions, x)
     np.testing.assert_array_equal(got, want)
+
+
+_FLOAT_A = [1.5, -0.0, np.nan, np.inf, -3.0, 2.0]
+_FLOAT_B = [0.0, -2.5, 1.0, np.inf, 0.5, -0.0]
+_INT_A = [7, -7, 0, -(2**31), 5, -1]
+_INT_B = [2, -3, 0, -1, 33, 31]  # with zero divisors, INT_MIN / -1 and shifts out of range
+
+
+def _binary_constant_folds(c):
+    (x,) = c
+    fa, fb = jnp.array(_FLOAT_A), jnp.array(_FLOAT_B)
+    ia, ib = jnp.array(_INT_A, jnp.int32), jnp.array(_INT_B, jnp.int32)
+    lax = jax.lax
+    floats = [lax.add, lax.sub, lax.mul, lax.div, lax.rem, lax.pow, lax.atan2, lax.max, lax.min]
+    ints = [lax.add, lax.sub, lax.mul, lax.div, lax.rem, lax.max, lax.min, lax.bitwise_and, lax.bitwise_or]
+    ints += [lax.bitwise_xor, lax.shift_left, lax.shift_right_logical, lax.shift_right_arithmetic]
+    comparisons = [lax.eq, lax.ne, lax.lt, lax.le, lax.gt, lax.ge]
+    rows = [f(fa, fb) for f in floats] + [f(ia, ib).astype(x.dtype) for f in ints]
+    rows += [f(fa, fb).astype(x.dtype) for f in comparisons] + [f(ia, ib).astype(x.dtype) for f in comparisons]
+    return (x + jnp.stack(rows),)
+
+
+def test_binary_operations_on_constants_fold_to_xla_values():
+    """Every binary primitive of floats and of int32 integers on known operands (NaN, infinities,
+    signed zeros; zero divisors, INT_MIN / -1, shifts by negative and too large amounts) folds to
+    XLA's value, the sign of a zero included (a NaN's sign bit is not specified by IEEE 754)."""
+    x = np.zeros((LANES, 34, 6))
+    got, want = _on_both(_binary_constant_folds, x)
+    number = ~np.isnan(want)
+    np.testing.assert_array_equal(np.signbit(got)[number], np.signbit(want)[number])
+    np.testing.assert_array_equal(got, want)
