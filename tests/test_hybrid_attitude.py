@@ -339,3 +339,18 @@ def test_the_gaps_level_is_the_flows_level(U, flat, ramp):
     from vtolpc.control.attitude.synergistic import _level, _np_level
 
     assert _np_level(U, flat, ramp) == pytest.approx(float(_level(jnp.asarray(U), flat, ramp)), rel=1e-12, abs=1e-15)
+
+
+def test_a_memory_orthogonal_to_both_quaternions_lifts_to_the_one_with_positive_largest_component():
+    """The lift's fallback: with the memory ``m`` orthogonal to ``+-Q`` (no nearer one), the lift is
+    ``P e_j`` normalised for the largest diagonal entry ``P_jj = Q_j^2``: the quaternion whose
+    largest component is positive, deterministically (here ``Q = (0.8, 0, 0, -0.6)``)."""
+    Q = np.array([0.8, 0.0, 0.0, -0.6])
+    R = SciRot.from_quat([Q[1], Q[2], Q[3], Q[0]]).as_matrix()  # SciPy's order: vector part first
+    np.testing.assert_allclose(np.asarray(quaternion_projector(jnp.asarray(R))), np.outer(Q, Q), atol=1e-12)
+    m = np.array([0.6, 0.0, 0.0, 0.8])  # m . Q = 0
+    lifted = np.asarray(HystereticQuaternionAttitude().lift(jnp.asarray(R), jnp.asarray(m)))
+    np.testing.assert_allclose(lifted, Q, atol=1e-12)
+    np.testing.assert_allclose(
+        np.asarray(HystereticQuaternionAttitude().lift(jnp.asarray(R), jnp.asarray(-m))), Q, atol=1e-12
+    )
