@@ -432,3 +432,48 @@ def test_heading_hold_starts_from_the_measured_heading(heading_hold_controller):
     np.testing.assert_array_equal(z_at[:n], 0.0)
     np.testing.assert_allclose(z_at[n:], [np.cos(0.7), np.sin(0.7), 0.0], atol=1e-12)
     np.testing.assert_allclose(z_none[n:], [np.cos(-0.6), np.sin(-0.6), 0.0], atol=1e-12)
+
+
+@given(random_states())
+@settings(max_examples=15, deadline=None)
+def test_composition_output_is_eq6_pointwise(controller1, state):
+    """At any state the composition's output is eq. (6) of its own references: ``Rt = Rr^T R``,
+    ``wt = w - Rt^T wr``, ``tau_d`` the AC law at ``(Rt, wt)``, ``u = |Td|`` and
+    ``tau = tau_d - wt x J wt + w x J w - J (wt x Rt^T wr - Rt^T wr')`` (NumPy, from the logged
+    ``Rr``, ``wr``, ``wr'``)."""
+    ctl = controller1
+    out = ctl(state, ctl.initial_integral_state())
+    R, w, J = np.asarray(state.R), np.asarray(state.w), np.asarray(ctl.vehicle.inertia)
+    Rr, wr, wr_dot = (np.asarray(a) for a in (out.Rr, out.wr, out.wr_dot))
+    Rt = Rr.T @ R
+    wr_b = Rt.T @ wr
+    wt = w - wr_b
+    np.testing.assert_allclose(np.asarray(out.Rt), Rt, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(out.wt), wt, atol=1e-12)
+    tau_d = np.asarray(ctl.attitude.torque(jnp.asarray(Rt), jnp.asarray(wt), ctl.vehicle))
+    np.testing.assert_allclose(np.asarray(out.tau_d), tau_d, rtol=1e-12, atol=1e-9)
+    tau = tau_d - np.cross(wt, J @ wt) + np.cross(w, J @ w) - J @ (np.cross(wt, wr_b) - Rt.T @ wr_dot)
+    np.testing.assert_allclose(np.asarray(out.torque), tau, rtol=1e-11, atol=1e-9 * (1 + np.abs(tau).max()))
+    assert float(out.thrust) == pytest.approx(np.linalg.norm(np.asarray(out.Td)), rel=1e-14)
+
+
+def test_reference_jet_of_a_linear_reference_is_its_closed_form():
+    """``reference_jet`` with a rate of ``(x, v, z)`` (the default, no attitude argument) on
+    ``Td(x, v) = A x + B v`` (constant ``A, B``): ``Td' = A v + B v'`` with the flow's
+    ``v' = g e3 - (|Td|/m) R e3``, and ``z' = phi(x, v, z)``."""
+    A, B = np.diag([-1.0, -2.0, -3.0]), np.diag([-0.5, -0.25, -0.75])
+    mass, g = 1.3, 9.81
+    x, vel, z = np.array([0.3, -0.2, 0.5]), np.array([0.1, 0.4, -0.2]), np.array([0.7])
+    R = SciRot.from_rotvec([0.2, -0.1, 0.3]).as_matrix()
+    w = np.array([0.3, -0.4, 0.2])
+
+    def reference(xx, vv, zz):
+        Td = jnp.asarray(A) @ xx + jnp.asarray(B) @ vv - jnp.array([0.0, 0.0, mass * g])
+        return Td, Td
+
+    (Td, _), (Td_dot, _), _, z_dot = v.reference_jet(reference, lambda xx, vv, zz: -2.0 * zz, x, vel, z, R, w, mass, g)
+    Td_np = A @ x + B @ vel - np.array([0.0, 0.0, mass * g])
+    v_dot = g * np.array([0.0, 0.0, 1.0]) - np.linalg.norm(Td_np) / mass * R[:, 2]
+    np.testing.assert_allclose(np.asarray(Td), Td_np, rtol=1e-14)
+    np.testing.assert_allclose(np.asarray(Td_dot), A @ vel + B @ v_dot, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(z_dot), -2.0 * z, rtol=1e-14)

@@ -89,6 +89,10 @@ def reference_jet(reference, pmpc_rate, x, v, z, R, w, mass, gravity, *, rate_us
     -------
     (Td, Y), (Td', Y'), (Td'', Y''), z'
     """
+    # in the state's dtype: a Python float times the float32 E3_EXACT would be float32 (NumPy's
+    # promotion of a Python scalar), so v' would lose half its digits for a float64 state
+    dtype = jnp.result_type(x, v)
+    mass, gravity = jnp.asarray(mass, dtype), jnp.asarray(gravity, dtype)
     b3 = R[:, 2]
     b3_dot = matvec(R, cross(w, E3_EXACT))  # R (w x e3) = d/dt (R e3)
     if rate_uses_attitude:
