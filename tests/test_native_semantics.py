@@ -851,3 +851,21 @@ def test_binary_operations_on_constants_fold_to_xla_values():
     number = ~np.isnan(want)
     np.testing.assert_array_equal(np.signbit(got)[number], np.signbit(want)[number])
     np.testing.assert_array_equal(got, want)
+
+
+def _bits_with_constants(c):
+    x, k = c
+    n = (jnp.round(x * 20.0)).astype(jnp.int32)  # -20 .. 20, known only at run time
+    b = x > 0.0
+    ints = jnp.stack([n & 6, 6 & n, n | 9, n ^ 5, n & 0, n | 0])
+    masks = jnp.stack([b & True, b | False, b & False, b | True]).astype(jnp.int32)
+    return x, k + jnp.sum(ints * jnp.array([1, 3, 7, 11, 13, 17], jnp.int32)) + jnp.sum(
+        masks * jnp.array([1, 2, 4, 8], jnp.int32)
+    )
+
+
+def test_bitwise_operations_with_a_constant_operand():
+    """``and``, ``or``, ``xor`` of a run-time int32 and a constant (the identities of a boolean
+    constant apply to masks only, not to integers), and of masks with ``True`` and ``False``."""
+    got, want = _wrapped_counts(_bits_with_constants)
+    np.testing.assert_array_equal(got, want)

@@ -62,7 +62,7 @@ TARGETS: tuple[Target, ...] = (
             "tests/test_controller.py",
             "-k",
             "equilibrium_output or nominal_mass or integrated_path_paper or integrated_path_swapped or "
-            "integrated_path_heading_hold or digital_mode or compile_feedback",
+            "integrated_path_heading_hold or digital_mode or compile_feedback or eq6_pointwise or linear_reference",
         ),
     ),
     Target(
