@@ -126,6 +126,7 @@ def test_lee_lyapunov_rate_identity(phi, w):
     R, J = rodrigues_np(phi), np.asarray(J_ODD.inertia)
     tau = np.asarray(ac.torque(jnp.asarray(R), jnp.asarray(w), J_ODD))
     w_dot = np.linalg.solve(J, tau - np.cross(w, J @ w))
+    assert float(ac.potential(R)) == pytest.approx(0.5 * (3.0 - np.trace(R)), abs=1e-12)  # a NumPy R too
     _, psi_dot = jax.jvp(ac.potential, (jnp.asarray(R),), (jnp.asarray(R @ hat_np(w)),))
     v_dot = 37.0 * float(psi_dot) + w @ J @ w_dot
     assert v_dot == pytest.approx(-w @ np.diag([1.0, 2.0, 3.0]) @ w, rel=1e-9, abs=1e-9)

@@ -112,9 +112,10 @@ TARGETS: tuple[Target, ...] = (
             "tests/test_crosschecks.py",
             "tests/test_simulate.py",
             "tests/test_observer_loop.py",
+            "tests/test_disturbances.py",
             "-k",
             "holds_the_input or (several_plant_steps and xla) or zero_perturbation or deterministic or falling or "
-            "absurd or non_finite or nan_initial or meta_is_passed or flies_on_the_estimate",
+            "absurd or non_finite or nan_initial or meta_is_passed or flies_on_the_estimate or rotor_lag",
         ),
     ),
     Target(
