@@ -316,3 +316,17 @@ def test_exact_heading_reversal_is_an_equilibrium_of_every_smooth_law(name):
     else:
         np.testing.assert_array_equal(np.asarray(out.torque), 0.0)
         np.testing.assert_array_equal(np.asarray(out.z_dot), 0.0)
+
+
+def test_the_quaternion_and_lee_defaults_linearise_alike():
+    """The documented defaults ``QuaternionAttitude(k_q=400, K_w=8)`` and ``LeeAttitude(k_R=200,
+    K_w=8)`` have the same stiffness and damping at the identity: near it ``q_v = theta/2`` and
+    ``e_R = theta``, so their torques agree to second order in a small rotation and rate."""
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        phi, w = 1e-4 * rng.standard_normal(3), 1e-4 * rng.standard_normal(3)
+        R = jnp.asarray(rodrigues_np(phi))
+        tq = np.asarray(QuaternionAttitude().torque(R, jnp.asarray(w), VEH))
+        tl = np.asarray(LeeAttitude().torque(R, jnp.asarray(w), VEH))
+        np.testing.assert_allclose(tq, tl, atol=1e-6 * np.abs(tl).max())
+        assert np.abs(tl).max() > 1e-3  # the first-order terms themselves are compared
