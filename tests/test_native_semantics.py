@@ -503,10 +503,15 @@ def test_multiplying_by_a_literal_zero_keeps_nan():
 
 def _random_body(c):
     """Normal draws: the random bits become floats by ``bitcast_convert_type`` and normals by
-    ``erf_inv`` (their values against XLA's are checked in test_native_random.py)."""
+    ``erf_inv`` (their values against XLA's are checked in test_native_random.py); and the hash
+    itself on counters (``threefry2x32`` of a run-time key, as the sensors draw)."""
+    from jax.extend.random import threefry_2x32
+
     x, k = c
-    draw = jax.random.normal(jax.random.fold_in(jax.random.PRNGKey(0), k), x.shape, x.dtype)
-    return x + draw, k + 1
+    key = jax.random.fold_in(jax.random.PRNGKey(0), k)
+    draw = jax.random.normal(key, x.shape, x.dtype)
+    words = threefry_2x32(jax.random.key_data(key), jnp.stack([k.astype(jnp.uint32), jnp.uint32(7)]))
+    return x + draw + words.sum().astype(x.dtype) * 2.0**-33, k + 1
 
 
 def test_every_handled_primitive_is_exercised():
