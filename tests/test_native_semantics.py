@@ -874,3 +874,36 @@ def test_bitwise_operations_with_a_constant_operand():
     constant apply to masks only, not to integers), and of masks with ``True`` and ``False``."""
     got, want = _wrapped_counts(_bits_with_constants)
     np.testing.assert_array_equal(got, want)
+
+
+_SPECIAL = [np.nan, np.inf, -np.inf, 0.0, -0.0, -2.5, 2.5, 0.5, -0.5, 1e300]
+
+
+def _special_folds(c):
+    (x,) = c
+    consts = jnp.array(_SPECIAL)
+    return (x + jnp.stack([f(consts, None) for f in _FOLDED.values()]),)
+
+
+def test_constant_special_values_fold_to_xla_values():
+    """Every unary rule the scalariser folds, on known NaN, infinities, signed zeros, values
+    outside some rules' domains (log of a negative, acosh below 1) and halves (the rounding
+    rules): XLA's NaN, infinity or signed zero exactly, and its finite values to 1e-15."""
+    x = np.zeros((LANES, len(_FOLDED), len(_SPECIAL)))
+    got, want = _on_both(_special_folds, x)
+    special = ~np.isfinite(want) | (want == 0)
+    number = ~np.isnan(want)
+    bad = [
+        (name, v)
+        for j, name in enumerate(_FOLDED)
+        for k, v in enumerate(_SPECIAL)
+        if (
+            special[0, j, k]
+            and not (
+                np.array_equal(got[0, j, k], want[0, j, k], equal_nan=True)
+                and (not number[0, j, k] or np.signbit(got[0, j, k]) == np.signbit(want[0, j, k]))
+            )
+        )
+    ]
+    assert not bad, f"folds that differ from XLA: {bad}"
+    np.testing.assert_allclose(got[~special], want[~special], rtol=1e-15)
