@@ -907,3 +907,35 @@ def test_constant_special_values_fold_to_xla_values():
     ]
     assert not bad, f"folds that differ from XLA: {bad}"
     np.testing.assert_allclose(got[~special], want[~special], rtol=1e-15)
+
+
+_RANGES = [((100, 127), (0, 27)), ((-128, -100), (-28, 0)), ((-3, 5), (-40, 40)), ((0, 11), (0, 11))]
+_RANGES += [((100, 200), (0, 150)), ((-200, -100), (-150, 0))]  # a maximum or minimum past int8
+
+
+def _ranged(c):
+    x, k = c
+    out = k
+    for j, ((la, ha), (lb, hb)) in enumerate(_RANGES):
+        # run-time integers of known ranges (built from masks, whose range is 0..1): each range's
+        # two ends and a point inside, over the lanes
+        a = (
+            la
+            + (ha - la) // 3 * (x > -0.5).astype(jnp.int32)
+            + (ha - la - (ha - la) // 3) * (x > 0.5).astype(jnp.int32)
+        )
+        b = hb - (hb - lb) // 2 * (x > 0.0).astype(jnp.int32) - (hb - lb - (hb - lb) // 2) * (x > 0.7).astype(jnp.int32)
+        for m, r in enumerate([a + b, a - b, a * b, jnp.maximum(a, b), jnp.minimum(a, b)]):
+            # narrowing to int8 wraps unless the known range of r fits: a range too narrow skips the wrap
+            out = out + (r.astype(jnp.int8).astype(jnp.int32) + 256 * r.astype(jnp.int16).astype(jnp.int32)) * (
+                7 + 3 * (5 * j + m)
+            )
+    return x, out
+
+
+def test_narrowing_after_ranged_arithmetic_wraps_as_xla_does():
+    """Sums, differences, products, maxima and minima of integers of known ranges (some past
+    int8's bounds, some inside), narrowed to int8 and int16: the range analysis decides whether
+    the narrowing wraps, and every lane (each range's ends and inside) must match XLA."""
+    got, want = _wrapped_counts(_ranged)
+    np.testing.assert_array_equal(got, want)
