@@ -222,7 +222,7 @@ def test_the_controller_flies_on_the_estimate(case1):
     est0 = State(
         np.asarray(s0.x) + np.array([0.3, -0.2, 0.1]), np.asarray(s0.v) + 0.2, np.asarray(s0.R), np.asarray(s0.w)
     )
-    traj = simulate(ctl, sc.initial, t_final=0.05, engine="xla", sensors=SENSORS, estimator=OBSERVER, estimate0=est0)
+    traj = simulate(ctl, sc.initial, t_final=0.05, sensors=SENSORS, estimator=OBSERVER, estimate0=est0)
     on_estimate = float(ctl(est0, ctl.initial_integral_state_at(est0)).thrust)
     on_truth = float(ctl(s0, ctl.initial_integral_state_at(s0)).thrust)
     assert abs(on_estimate - on_truth) > 0.1
