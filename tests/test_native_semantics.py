@@ -827,10 +827,10 @@ def test_a_reduction_over_some_axes_keeps_the_others():
     np.testing.assert_array_equal(got, want)
 
 
-_FLOAT_A = [1.5, -0.0, np.nan, np.inf, -3.0, 2.0]
-_FLOAT_B = [0.0, -2.5, 1.0, np.inf, 0.5, -0.0]
-_INT_A = [7, -7, 0, -(2**31), 5, -1]
-_INT_B = [2, -3, 0, -1, 33, 31]  # with zero divisors, INT_MIN / -1 and shifts out of range
+_FLOAT_A = [1.5, -0.0, np.nan, np.inf, -3.0, 2.0, 7.0, -1.0]
+_FLOAT_B = [0.0, -2.5, 1.0, np.inf, 0.5, -0.0, 2.0, 3.0]  # the last two: quotients that are not integers
+_INT_A = [7, -7, 0, -(2**31), 5, -1, 9, -9]
+_INT_B = [2, -3, 0, -1, 33, 31, 4, 4]  # with zero divisors, INT_MIN / -1 and shifts out of range
 
 
 def _binary_constant_folds(c):
@@ -851,7 +851,7 @@ def test_binary_operations_on_constants_fold_to_xla_values():
     """Every binary primitive of floats and of int32 integers on known operands (NaN, infinities,
     signed zeros; zero divisors, INT_MIN / -1, shifts by negative and too large amounts) folds to
     XLA's value, the sign of a zero included (a NaN's sign bit is not specified by IEEE 754)."""
-    x = np.zeros((LANES, 34, 6))
+    x = np.zeros((LANES, 34, len(_FLOAT_A)))
     got, want = _on_both(_binary_constant_folds, x)
     number = ~np.isnan(want)
     np.testing.assert_array_equal(np.signbit(got)[number], np.signbit(want)[number])
@@ -939,3 +939,21 @@ def test_narrowing_after_ranged_arithmetic_wraps_as_xla_does():
     the narrowing wraps, and every lane (each range's ends and inside) must match XLA."""
     got, want = _wrapped_counts(_ranged)
     np.testing.assert_array_equal(got, want)
+
+
+def _rounded_constants(c):
+    (x,) = c
+    halves = jnp.array([2.5, -2.5, 0.5, -0.5, 1.5, 0.3, -0.7, -0.0])
+    away = jax.lax.round(halves, jax.lax.RoundingMethod.AWAY_FROM_ZERO)
+    even = jax.lax.round(halves, jax.lax.RoundingMethod.TO_NEAREST_EVEN)
+    return (x + jnp.stack([away, even]),)
+
+
+def test_rounding_known_halves_folds_to_xla_values():
+    """``round`` of known halves away from zero (2.5 to 3, -2.5 to -3) and to nearest even (2.5 to
+    2), as XLA rounds them, the sign of -0.0 kept."""
+    x = np.zeros((LANES, 2, 8))
+    got, want = _on_both(_rounded_constants, x)
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(np.signbit(got), np.signbit(want))
+    assert want[0, 0, :2].tolist() == [3.0, -3.0] and want[0, 1, :2].tolist() == [2.0, -2.0]

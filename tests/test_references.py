@@ -563,6 +563,10 @@ def test_a_reference_too_fast_for_the_saturation_is_rejected_naming_time_and_aut
     assert result.level.needed == pytest.approx(np.max(np.abs(accel[:, 1])), rel=1e-12)
     assert f"at t = {result.time:.6g} s" in message and "component 2 (M2)" in message
     assert "authority is 5 m/s^2" in message and "\n" not in message
+    # the thrust it names: |x*'' - g e3| at that time, and that times the true mass m rho, in N
+    a = np.asarray(ref.jet(jnp.asarray(result.time), 2).position[2]) - [0.0, 0.0, float(vehicle.gravity)]
+    need = np.linalg.norm(a)
+    assert f"(|.| = {need:.4g} m/s^2, {need * float(vehicle.mass) * result.mass_ratio:.4g} N)" in message
     slow = Lemniscate([0.0, 0.0, -2.0], 4.0, 30.0, half_width=3.0)
     ok = check_tracking_authority(law, slow, vehicle, np.linspace(0.0, 30.0, 241), mass_ratio=(0.9, 1.1), reserve=1.0)
     assert ok.ok and ok.level.available == 4.0
