@@ -440,8 +440,9 @@ def test_composition_output_is_eq6_pointwise(controller1, state):
     """At any state the composition's output is eq. (6) of its own references: ``Rt = Rr^T R``,
     ``wt = w - Rt^T wr``, ``tau_d`` the AC law at ``(Rt, wt)``, ``u = |Td|`` and
     ``tau = tau_d - wt x J wt + w x J w - J (wt x Rt^T wr - Rt^T wr')`` (NumPy, from the logged
-    ``Rr``, ``wr``, ``wr'``)."""
-    ctl = controller1
+    ``Rr``, ``wr``, ``wr'``), on a vehicle with three distinct moments of inertia (the paper's is
+    isotropic, where both gyroscopic terms vanish)."""
+    ctl = eqx.tree_at(lambda c: c.vehicle, controller1, v.Vehicle(2.0, np.diag([0.8, 1.1, 1.6])))
     out = ctl(state, ctl.initial_integral_state())
     R, w, J = np.asarray(state.R), np.asarray(state.w), np.asarray(ctl.vehicle.inertia)
     Rr, wr, wr_dot = (np.asarray(a) for a in (out.Rr, out.wr, out.wr_dot))

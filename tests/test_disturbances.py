@@ -389,3 +389,17 @@ def test_figure3_trajectories_three_columns(tmp_path):
     assert not np.array_equal(disturbed.x, runs["Case 1 (upright)"].x)
     paths = v.write_figure3(runs, tmp_path)
     assert len(paths) == 4 and all(p.stat().st_size > 0 for p in paths)
+
+
+def test_a_constant_force_accelerates_by_f_over_m(case1):
+    """Over the first plant step of a digital loop (the command held from the same sample in both
+    runs) a constant inertial force ``F`` adds exactly ``F / m`` to the acceleration: the velocity
+    differs from the undisturbed run's by ``F dt / m`` and the position by ``F dt^2 / (2 m)``."""
+    sc, ctl = case1
+    F, dt = np.array([0.6, -0.4, 0.2]), 1e-3
+    kw = dict(t_final=dt, dt=dt, control="digital", control_rate=1.0 / dt)
+    pushed = v.simulate(ctl, sc.initial, disturbance=v.ConstantDisturbance(F, [0.0, 0.0, 0.0]), **kw)
+    plain = v.simulate(ctl, sc.initial, **kw)
+    m = float(sc.vehicle.mass)
+    np.testing.assert_allclose(pushed.v[1] - plain.v[1], F * dt / m, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(pushed.x[1] - plain.x[1], F * dt**2 / (2 * m), rtol=1e-6, atol=1e-15)

@@ -413,7 +413,7 @@ def test_rejected_design_fails_in_simulation_by_the_predicted_shortfall():
             r"s\^3 \+ KD s\^2 \+ KP s \+ KI, is not Hurwitz .* a2\*a1 = 9 <= a0 = 10",
         ),
         (lambda: SaturatedPID(Kg=1.0), r"Kg must have every diagonal entry in \(0, 1\).*component 1 is 1"),
-        (lambda: SaturatedPID(Kg=[0.5, 0.5, 1.5]), r"component 3 is 1.5, above the limit by 0.5"),
+        (lambda: SaturatedPID(Kg=[0.5, 0.5, 2.75]), r"component 3 is 2.75, above the limit by 1.75"),
         (lambda: SaturatedPID(Kqd=lambda qe, qd: jnp.ones(2)), r"Kqd\(qe, qe_dot\) must return shape \(3,\)"),
         (lambda: SaturatedPID(Kqd=lambda qe, qd: -jnp.ones(3)), r"Kqd\(0, 0\) must be positive definite"),
         (lambda: SaturatedPID(KI=0.0), r"SaturatedPID KI must be positive definite"),

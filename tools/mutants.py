@@ -115,7 +115,7 @@ TARGETS: tuple[Target, ...] = (
             "tests/test_disturbances.py",
             "-k",
             "holds_the_input or (several_plant_steps and xla) or zero_perturbation or deterministic or falling or "
-            "absurd or non_finite or nan_initial or meta_is_passed or flies_on_the_estimate or rotor_lag",
+            "absurd or non_finite or nan_initial or meta_is_passed or flies_on_the_estimate or rotor_lag or f_over_m",
         ),
     ),
     Target(
