@@ -478,3 +478,9 @@ def test_reference_jet_of_a_linear_reference_is_its_closed_form():
     np.testing.assert_allclose(np.asarray(Td), Td_np, rtol=1e-14)
     np.testing.assert_allclose(np.asarray(Td_dot), A @ vel + B @ v_dot, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(np.asarray(z_dot), -2.0 * z, rtol=1e-14)
+
+
+def test_a_set_point_composition_follows_no_reference(controller1):
+    """``follows_reference`` is a property, ``False`` for a set-point composition (the summaries
+    then measure the errors against ``target``)."""
+    assert controller1.follows_reference is False

@@ -957,3 +957,18 @@ def test_rounding_known_halves_folds_to_xla_values():
     np.testing.assert_array_equal(got, want)
     np.testing.assert_array_equal(np.signbit(got), np.signbit(want))
     assert want[0, 0, :2].tolist() == [3.0, -3.0] and want[0, 1, :2].tolist() == [2.0, -2.0]
+
+
+def _sliced_at_known_starts(c):
+    (x,) = c
+    parts = [jax.lax.dynamic_slice(x, (jnp.int32(s),), (2,)) for s in (0, -3, 2, 10)]
+    rolled = jax.lax.dynamic_update_slice(x, jnp.array([7.0, 8.0]), (jnp.int32(-1),))
+    return (jnp.concatenate(parts + [rolled])[:6] + x + jnp.concatenate(parts + [rolled])[6:12],)
+
+
+def test_a_slice_at_a_known_start_is_clamped_as_xla_clamps_it():
+    """``dynamic_slice`` and ``dynamic_update_slice`` at known starts 0, -3 (clamped to 0), 2 and
+    10 (clamped to the last start that fits)."""
+    x = np.arange(LANES * 6, dtype=np.float64).reshape(LANES, 6)
+    got, want = _on_both(_sliced_at_known_starts, x)
+    np.testing.assert_array_equal(got, want)

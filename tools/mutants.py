@@ -62,7 +62,8 @@ TARGETS: tuple[Target, ...] = (
             "tests/test_controller.py",
             "-k",
             "equilibrium_output or nominal_mass or integrated_path_paper or integrated_path_swapped or "
-            "integrated_path_heading_hold or digital_mode or compile_feedback or eq6_pointwise or linear_reference",
+            "integrated_path_heading_hold or digital_mode or compile_feedback or eq6_pointwise or linear_reference or "
+            "follows_no_reference",
         ),
     ),
     Target(
@@ -115,7 +116,8 @@ TARGETS: tuple[Target, ...] = (
             "tests/test_disturbances.py",
             "-k",
             "holds_the_input or (several_plant_steps and xla) or zero_perturbation or deterministic or falling or "
-            "absurd or non_finite or nan_initial or meta_is_passed or flies_on_the_estimate or rotor_lag or f_over_m",
+            "absurd or non_finite or nan_initial or meta_is_passed or flies_on_the_estimate or rotor_lag or f_over_m or "
+            "held_per_millisecond",
         ),
     ),
     Target(
