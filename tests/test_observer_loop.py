@@ -227,3 +227,12 @@ def test_the_controller_flies_on_the_estimate(case1):
     on_truth = float(ctl(s0, ctl.initial_integral_state_at(s0)).thrust)
     assert abs(on_estimate - on_truth) > 0.1
     np.testing.assert_allclose(float(np.asarray(traj.u)[0]), on_estimate, rtol=1e-12)
+
+
+def test_the_estimate_moves_only_at_the_imu_samples(case1):
+    """With the IMU at half the plant rate (1 kHz, ``dt = 0.5 ms``) the estimator updates at every
+    second plant step and holds its estimate in between."""
+    sc, ctl = case1
+    traj = simulate(ctl, sc.initial, t_final=0.04, dt=5e-4, sensors=SENSORS, estimator=OBSERVER)
+    moved = np.any(np.diff(np.asarray(traj.diagnostics["estimate_x"]), axis=0) != 0, axis=1)
+    assert moved[1::2].any() and not moved[0::2].any() or moved[0::2].any() and not moved[1::2].any()

@@ -117,7 +117,7 @@ TARGETS: tuple[Target, ...] = (
             "-k",
             "holds_the_input or (several_plant_steps and xla) or zero_perturbation or deterministic or falling or "
             "absurd or non_finite or nan_initial or meta_is_passed or flies_on_the_estimate or rotor_lag or f_over_m or "
-            "held_per_millisecond",
+            "held_per_millisecond or imu_samples",
         ),
     ),
     Target(
