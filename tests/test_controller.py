@@ -484,3 +484,133 @@ def test_a_set_point_composition_follows_no_reference(controller1):
     """``follows_reference`` is a property, ``False`` for a set-point composition (the summaries
     then measure the errors against ``target``)."""
     assert controller1.follows_reference is False
+
+
+# ============================================================================= hybrid compositions
+@pytest.fixture(scope="module")
+def hybrid_composition():
+    """A composition whose ``z`` has all three parts: the PMPC's integral state (3), the heading
+    state (3) and the synergistic law's logic and jump counter (2)."""
+    return v.PositionController(
+        IntegralSaturatedPD(),
+        v.HeadingHoldExtraction(k_h=2.0),
+        v.SynergisticAttitude(),
+        v.Vehicle(1.5, np.diag([0.8, 1.0, 1.4])),
+        v.Target([0.5, -0.5, -1.0], rot_z(-0.6)),
+    )
+
+
+def _far_state():
+    """A state whose attitude is far from the reference (the synergistic logic then matters)."""
+    return v.State(
+        np.array([0.3, -0.2, 0.1]),
+        np.array([0.2, 0.1, -0.3]),
+        SciRot.from_rotvec(2.8 * np.array([0.6, 0.8, 0.0])).as_matrix(),
+        np.array([0.4, -0.3, 0.2]),
+    )
+
+
+def test_hybrid_composition_layout_and_start(hybrid_composition):
+    """``z = (PMPC state, heading, logic, jump count)``; from a known state the heading starts
+    at the measured one and the logic at the AC law's choice for the attitude error ``Rr^T R``
+    (here not its default), with the count at zero."""
+    ctl, state = hybrid_composition, _far_state()
+    assert ctl.hybrid and ctl.flow_dim == 6 and ctl.integral_dim == 8
+    z_none = np.asarray(ctl.initial_integral_state())
+    np.testing.assert_array_equal(z_none[:3], 0.0)
+    np.testing.assert_allclose(z_none[3:6], ctl.extraction.initial_state(ctl.target, None), atol=1e-15)
+    np.testing.assert_array_equal(z_none[6:], ctl.attitude.initial_state())
+    z_at = np.asarray(ctl.initial_integral_state_at(state))
+    np.testing.assert_allclose(z_at[3:6], ctl.extraction.initial_state(ctl.target, state.R), atol=1e-15)
+    Rr = np.asarray(ctl(state, jnp.asarray(z_at)).Rr)
+    want = np.asarray(ctl.attitude.initial_state_at(jnp.asarray(Rr.T @ np.asarray(state.R))))
+    np.testing.assert_array_equal(z_at[6:], want)
+    assert want[0] != z_none[6] and want[1] == 0.0
+
+
+@pytest.mark.parametrize("logic", [0.0, 1.0, 2.0, 3.0])
+def test_hybrid_composition_flows_as_the_composition_of_its_held_law(hybrid_composition, logic):
+    """Between jumps the hybrid composition is the smooth one whose AC law is the hybrid law at
+    the held logic (eq. 6 with ``tau_d(Rt, wt, q)``), and the logic and counter do not flow."""
+    ctl, state = hybrid_composition, _far_state()
+    z = jnp.asarray(np.concatenate([[0.1, -0.2, 0.3], [0.6, 0.8, 0.0], [logic, 5.0]]))
+    out = ctl(state, z)
+    smooth = v.PositionController(ctl.pmpc, ctl.extraction, ctl.attitude.at(z[6:]), ctl.vehicle, ctl.target)
+    ref = smooth(state, z[:6])
+    np.testing.assert_allclose(np.asarray(out.torque), np.asarray(ref.torque), rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(float(out.thrust), float(ref.thrust), rtol=1e-14)
+    np.testing.assert_allclose(np.asarray(out.z_dot[:6]), np.asarray(ref.z_dot), rtol=1e-14, atol=1e-15)
+    np.testing.assert_array_equal(np.asarray(out.z_dot[6:]), 0.0)
+    tau_d = ctl.attitude.flow_torque(out.Rt, out.wt, jnp.asarray([logic]), ctl.vehicle)
+    np.testing.assert_allclose(np.asarray(out.tau_d), np.asarray(tau_d), rtol=1e-13, atol=1e-13)
+
+
+def test_hybrid_composition_jumps_at_the_attitude_error(hybrid_composition):
+    """The jump map of the composition is the AC law's at ``Rt = Rr^T R``; it leaves the PMPC and
+    heading states alone and counts the jump. A smooth composition's jump is the identity."""
+    ctl, state = hybrid_composition, _far_state()
+    flow = jnp.asarray([0.1, -0.2, 0.3, 0.6, 0.8, 0.0])
+    Rt = ctl(state, jnp.concatenate([flow, jnp.zeros(2)])).Rt
+    jumping = [q for q in range(ctl.attitude.family_size) if float(ctl.attitude.switch(Rt, jnp.asarray([float(q)]))[1])]
+    assert jumping, "no logic value jumps at this attitude error: the test would not see the jump map"
+    z = jnp.concatenate([flow, jnp.asarray([float(jumping[0]), 2.0])])
+    after = np.asarray(ctl.jump(state, z))
+    np.testing.assert_array_equal(after[:6], np.asarray(flow))
+    np.testing.assert_array_equal(after[6:], np.asarray(ctl.attitude.jump(Rt, z[6:])))
+    assert after[6] != jumping[0] and after[7] == 3.0
+    smooth = v.PositionController(ctl.pmpc, ctl.extraction, PDAttitude(), ctl.vehicle, ctl.target)
+    assert not smooth.hybrid
+    np.testing.assert_array_equal(np.asarray(smooth.jump(state, flow)), np.asarray(flow))
+
+
+# ============================================================================= the controller interface
+class _BareController(v.AbstractController):
+    """A controller with nothing but its vehicle, target and feedback: the interface's defaults."""
+
+    vehicle: v.Vehicle
+    target: v.Target
+
+    def __call__(self, state, z):
+        raise NotImplementedError
+
+
+def test_abstract_controller_defaults_describe_a_memoryless_set_point_feedback():
+    """No internal state, no jump, no reference: the set point is where it steers."""
+    target = v.Target([1.0, 2.0, -3.0])
+    ctl = _BareController(v.Vehicle.paper(), target)
+    state = _far_state()
+    assert ctl.follows_reference is False and ctl.hybrid is False and ctl.integral_dim == 0
+    assert np.asarray(ctl.initial_integral_state()).shape == (0,)
+    assert np.asarray(ctl.initial_integral_state_at(state)).shape == (0,)
+    z = jnp.asarray([4.0])
+    assert ctl.jump(state, z) is z
+    assert ctl.reference_samples(np.linspace(0, 1, 3)) == {} and ctl.describe_reference() is None
+    np.testing.assert_array_equal(np.asarray(ctl.reference_point(0.5, z)), [1.0, 2.0, -3.0])
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (
+            (v.FixedHeadingExtraction(), v.FixedHeadingExtraction(), PDAttitude()),
+            "pmpc must be an AbstractPMPC, got FixedHeadingExtraction",
+        ),
+        (
+            (IntegralSaturatedPD(), PDAttitude(), PDAttitude()),
+            "extraction must be an AbstractExtraction, got PDAttitude",
+        ),
+        ((IntegralSaturatedPD(), v.FixedHeadingExtraction(), "PD"), "attitude must be an AbstractAC, got str"),
+        (
+            (IntegralSaturatedPD(), v.FixedHeadingExtraction(), PDAttitude(), "paper"),
+            "vehicle must be a Vehicle, got str",
+        ),
+        (
+            (IntegralSaturatedPD(), v.FixedHeadingExtraction(), PDAttitude(), None, [0.0, 0.0, 0.0]),
+            "target must be a Target, got list",
+        ),
+    ],
+    ids=["pmpc", "extraction", "attitude", "vehicle", "target"],
+)
+def test_composition_refuses_a_module_in_the_wrong_slot(args, message):
+    with pytest.raises(TypeError, match=f"PositionController {message}"):
+        v.PositionController(*args)

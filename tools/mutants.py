@@ -63,7 +63,7 @@ TARGETS: tuple[Target, ...] = (
             "-k",
             "equilibrium_output or nominal_mass or integrated_path_paper or integrated_path_swapped or "
             "integrated_path_heading_hold or digital_mode or compile_feedback or eq6_pointwise or linear_reference or "
-            "follows_no_reference",
+            "follows_no_reference or hybrid_composition or controller_defaults or composition_refuses",
         ),
     ),
     Target(
@@ -126,6 +126,7 @@ TARGETS: tuple[Target, ...] = (
         (
             "tests/test_native_primitives.py",
             "tests/test_native_semantics.py",
+            "tests/test_native_identities.py",
             "tests/test_native_loops.py::test_a_long_scan_is_a_loop_with_the_scan_result",
             "tests/test_native_loops.py::test_a_long_scan_over_inputs_is_refused_with_the_reason",
             "tests/test_native_loops.py::test_a_long_scan_with_per_iteration_outputs_is_refused_with_the_reason",

@@ -111,6 +111,9 @@ _BINARY = {  # primitive -> (C++ operator or function, NumPy function)
     "rem": ("v_rem", None),
 }
 _COMPARISONS = {"eq", "ne", "lt", "le", "gt", "ge"}
+# Primitives that may take PRNG keys (held as arrays with the key's words on a last axis) besides
+# those of :mod:`vtolpc.engines.random`: they move whole keys along the leading axes.
+_KEY_STRUCTURAL = {"slice", "squeeze", "reshape", "copy", "copy_p", "optimization_barrier"}
 _MAX_UNROLL = 64  # longest scan that is unrolled; a longer one becomes a C loop over its body
 _NAMES = re.compile(r"\b[tp]\d+\b")  # the program's variables and parameters (not hex-float digits)
 _BLOCK = "// defines:"  # the first line of a compound statement (a loop) and the names it sets
@@ -385,8 +388,8 @@ class _Scalarizer:
         op = _BINARY[name][0]
         if op.startswith("v_"):
             if in_kind != "f":
-                if name in ("max", "min"):  # of masks
-                    return self._int_binary(name, ra, rb, out_dtype)
+                if in_kind == "b" and name in ("max", "min"):  # of masks (true is all bits set): or, and
+                    return self.binary("or" if name == "max" else "and", a, b, out_dtype)
                 raise NativeUnsupported(f"{name} of integers")
             return p.new(f"{op}({ra}, {rb})", kind)
         return p.new(f"({ra} {op} {rb})", "b" if name in _COMPARISONS else kind)
@@ -494,6 +497,10 @@ class _Scalarizer:
         if name in random.PRIMITIVES:
             sub = random.expansion(eqn)
             return ins if sub is None else self.call(sub, ins)
+        if any(random.is_key(v.aval.dtype) for v in eqn.invars):
+            if name not in _KEY_STRUCTURAL:
+                raise NativeUnsupported(f"{name} of PRNG keys")
+            shape = random.physical_shape(outs[0].aval)  # a key is held as its words, the last axis
         if name == "bitcast_convert_type":
             return [_elementwise(lambda x: self.bitcast(x, eqn.invars[0].aval.dtype, out_dtype), shape, ins[0])]
         if eqn.invars and name in integers.SIGNED_ONLY:
@@ -532,7 +539,7 @@ class _Scalarizer:
                 tmp_shape[d] = s
             return [np.broadcast_to(a.reshape(tmp_shape), shape).copy()]
         if name == "reshape":
-            return [ins[0].reshape(prm["new_sizes"])]
+            return [ins[0].reshape(shape)]
         if name == "squeeze":
             return [ins[0].reshape(shape)]
         if name == "expand_dims":
@@ -617,19 +624,24 @@ class _Scalarizer:
         if any(_is_sym(i) for i in indices.reshape(-1)):
             raise NativeUnsupported(f"{name} at indices computed in the loop")
         idx = np.asarray(list(indices.reshape(-1)), dtype=eqn.invars[1].aval.dtype).reshape(indices.shape)
-        bind = lambda op, *rest: np.asarray(  # noqa: E731  (a one-use closure over eqn and idx)
-            eqn.primitive.bind(
-                jax.numpy.asarray(op), jax.numpy.asarray(idx), *map(jax.numpy.asarray, rest), **eqn.params
-            )
-        )
+
+        def bind(op, *rest, **changed):
+            params = {**eqn.params, **changed}
+            args = (jax.numpy.asarray(op), jax.numpy.asarray(idx), *map(jax.numpy.asarray, rest))
+            return np.asarray(eqn.primitive.bind(*args, **params))
+
         out_dtype = eqn.outvars[0].aval.dtype
         n = operand.size
         flat = operand.reshape(-1)
         if name == "gather":
-            ids = bind(np.arange(n, dtype=np.float64).reshape(operand.shape))
-            if not np.all(np.isfinite(ids)):
-                raise NativeUnsupported("gather out of bounds (a fill value)")
-            return flat[ids.astype(np.int64)].reshape(ids.shape)
+            # element numbers, NaN where an index out of bounds takes the fill value (mode="fill")
+            ids = bind(np.arange(n, dtype=np.float64).reshape(operand.shape), fill_value=np.nan)
+            filled = ~np.isfinite(ids)
+            out = np.empty(ids.shape, dtype=object)
+            out[~filled] = flat[ids[~filled].astype(np.int64)]
+            if filled.any():  # the fill values themselves: the primitive on an operand of zeros
+                out[filled] = list(bind(np.zeros(operand.shape, out_dtype))[filled])
+            return out
         updates = ins[2]
         m = updates.size
         if name == "scatter":
