@@ -22,9 +22,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from test_native_semantics import LANES, _on_both, assert_same_values
 
 import vtolpc.engines.native as _native
+from test_native_semantics import LANES, assert_same_values
 from vtolpc.engines.errors import NativeUnsupported
 
 pytestmark = pytest.mark.skipif(not _native.native_available()[0], reason="no working C++ compiler")
