@@ -110,6 +110,7 @@ def test_synergy_gap_is_the_smallest_undercut_at_the_critical_points():
             U = list(np.asarray(_syn_potentials(R)))
             worst = min(worst, U[q] - min(U))
     assert synergy_gap(a, k, dirs, float(SYN.flat), float(SYN.ramp)) == pytest.approx(worst, abs=1e-12)
+    assert SYN.gap() == pytest.approx(worst, abs=1e-12)
     assert 0 < float(SYN.delta) < worst
 
 
@@ -152,6 +153,12 @@ def _scipy_potentials(law, R):
 def test_potentials_are_the_documented_formula(R, q):
     for law in (SYN, BERKANE):
         assert float(law.potential(R, q)) == pytest.approx(_scipy_potentials(law, R)[int(q)], abs=1e-12)
+        # the warp angle k s(U_0(R)): the angle of the rotation R^T D_q(R) = expm(theta hat u_q), any q
+        U = _scipy_potentials(law, R)
+        theta = float(law.warp_angle(R))
+        u = np.asarray(law.directions)[int(q)]
+        A = np.diag(np.asarray(law.a))
+        assert np.trace(A @ (np.eye(3) - R @ expm(theta * np.asarray(hat(u))))) == pytest.approx(U[int(q)], abs=1e-12)
 
 
 @settings(max_examples=10)
@@ -263,6 +270,8 @@ def test_hysteretic_lyapunov_decreases_between_jumps(R, w):
         (dict(delta=-0.1), ["delta", "> 0"]),
         (dict(a=(1.0, 1.0, 2.0)), ["distinct"]),
         (dict(directions=[(1, 1, 1)]), ["at least two"]),
+        (dict(directions=[(0, 0, 0), (1, 0, 0)]), ["directions must be finite and nonzero", "[0.0, 0.0, 0.0]"]),
+        (dict(directions=[(np.inf, 0, 0), (1, 0, 0)]), ["directions must be finite and nonzero", "inf"]),
     ],
 )
 def test_synergistic_bad_parameters(kwargs, words):
@@ -304,6 +313,20 @@ def test_a_hybrid_law_must_define_each_abstract_member(missing):
     partial = type("Partial", (AbstractHybridAC,), {k: f for k, f in _HYBRID_MEMBERS.items() if k != missing})
     with pytest.raises(TypeError, match=missing):
         partial()
+
+
+def test_a_hybrid_law_starts_from_its_initial_logic_unless_it_says_otherwise():
+    """The default logic for a run from a known attitude is the initial logic, held in the
+    attitude's dtype, with the jump counter at zero."""
+    from vtolpc.control.attitude.hybrid import AbstractHybridAC
+
+    members = dict(_HYBRID_MEMBERS, initial_logic=lambda self: jnp.array([3.0]))
+    law = type("Complete", (AbstractHybridAC,), members)()
+    R = jnp.asarray(SciRot.from_rotvec([2.0, -1.0, 0.5]).as_matrix(), jnp.float32)
+    state = law.initial_state_at(R)
+    assert state.dtype == jnp.float32
+    np.testing.assert_array_equal(np.asarray(state), [3.0, 0.0])
+    np.testing.assert_array_equal(np.asarray(law.initial_state()), [3.0, 0.0])
 
 
 def _in_the_jump_set(name):

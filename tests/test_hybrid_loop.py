@@ -172,3 +172,23 @@ def test_jumps_at_step_boundaries_are_the_same_on_both_engines():
     native, xla = _both(sc, ic, ctl, cfg, z0=z0)
     assert np.any(xla["switches"] > 0)
     _assert_summaries_equal(native, xla, 1e-9)
+
+
+@pytest.mark.parametrize("control", ["continuous", "digital"])
+def test_the_jump_map_acts_before_the_first_feedback(control):
+    """A run whose initial logic is in the jump set at its initial attitude: the loop applies the
+    composition's jump map at the start (of the first step, or the first sample) before it
+    evaluates the feedback, so the first logged ``z`` is the jumped one, its counter at one, and
+    the first command is the feedback at that ``z``."""
+    sc = get_scenario("paper-case1")
+    ctl = build_comparison_controller("synergistic-ac", sc)
+    s0 = State(
+        sc.initial.x, sc.initial.v, SciRot.from_rotvec(2.8 * np.array([0.6, 0.8, 0.0])).as_matrix(), sc.initial.w
+    )
+    z0 = np.asarray(ctl.initial_integral_state())  # q = 0
+    jumped = np.asarray(ctl.jump(s0, z0))
+    assert jumped[-1] == 1.0 and jumped[-2] != z0[-2]
+    rate = None if control == "continuous" else 100.0
+    traj = v.simulate(ctl, s0, t_final=0.05, control=control, control_rate=rate, z0=z0, engine="xla")
+    np.testing.assert_array_equal(np.asarray(traj.z)[0], jumped)
+    np.testing.assert_allclose(float(np.asarray(traj.u)[0]), float(ctl(s0, jumped).thrust), rtol=1e-13)

@@ -660,3 +660,26 @@ def test_error_dynamics_eq8_hold_with_dynamic_laws(mismatch, name):
     assert res_w[late].max() < 1e-5 and res_R[late].max() < 1e-6
     _, res_R_bad, res_w_bad, _ = _eq8_residuals(mismatch["10%"][1][name], J)
     assert res_w_bad[late].max() > 100 * res_w[late].max()
+
+
+def test_hover_authority_options_validation():
+    """``samples`` must be an integer >= 2 and ``max_offset`` a finite distance >= 0; an offset
+    within ``max_offset`` passes, and the equilibria come back in increasing mass ratio."""
+    for bad in (1, 2.5, "9"):
+        with pytest.raises(ValueError, match=rf"samples must be an integer >= 2 .*got {bad!r}"):
+            check_hover_authority(NestedSaturationIntegral(), NOMINAL, samples=bad)
+    for bad in (-0.1, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match=r"max_offset must be a finite distance >= 0 \(m\)"):
+            check_hover_authority(NestedSaturation(), NOMINAL, 10 / 9, max_offset=bad)
+    offset = static_offset(G / 9)
+    (eq,) = check_hover_authority(NestedSaturation(), NOMINAL, 10 / 9, max_offset=offset * 1.001)
+    assert eq.offset_norm == pytest.approx(offset, rel=1e-12)
+    eqs = check_hover_authority(NestedSaturationIntegral(), NOMINAL, (0.9, 1.2), samples=4)
+    ratios = [e.mass_ratio for e in eqs]
+    assert ratios == sorted(ratios) and ratios[0] == 0.9 and ratios[-1] == 1.2 and 1.0 in ratios and len(ratios) >= 4
+
+
+@pytest.mark.parametrize("cls", [NestedSaturation, NestedSaturationIntegral, SaturatedPID, vtolpc.SaturatedPD])
+def test_a_saturation_that_is_not_one_is_refused(cls):
+    with pytest.raises(TypeError, match=rf"{cls.__name__} saturation must be an AbstractSaturation, got str"):
+        cls(saturation="tanh")

@@ -140,6 +140,15 @@ def test_lee_lyapunov_rate_identity(phi, w):
     assert float(V_dot) == pytest.approx(v_dot, rel=1e-9, abs=1e-9)
 
 
+@given(arrays(np.float64, 3, elements=st.floats(-3.0, 3.0)))
+def test_lee_attitude_error_is_sine_of_the_angle_times_the_axis(phi):
+    """``e_R = vee(R - R^T)/2 = sin(theta) n`` for ``R`` the turn by ``theta = |phi|`` about ``n``."""
+    R = rodrigues_np(phi)
+    theta = np.linalg.norm(phi)
+    n = phi / theta if theta > 0 else np.zeros(3)
+    np.testing.assert_allclose(np.asarray(LeeAttitude.attitude_error(jnp.asarray(R))), np.sin(theta) * n, atol=1e-12)
+
+
 def test_ac_registry_and_validation():
     assert set(ATTITUDE_LAWS) == {
         "chaturvedi",

@@ -385,3 +385,36 @@ def test_an_authority_level_reports_its_margin_and_shortfall(needed, available):
     assert level.margin == pytest.approx(available - needed)
     assert level.shortfall == pytest.approx(max(0.0, needed - available))
     assert level.ok == (needed < available)
+
+
+class _NoHoverAnalysis(v.AbstractPMPC):
+    """A PMPC law with only its thrust: no hover-authority analysis."""
+
+    def thrust(self, xt, vv, z, vehicle):
+        return -vehicle.mass * (vehicle.gravity * jnp.array([0.0, 0.0, 1.0]) + xt + vv)
+
+
+def test_a_law_without_the_hover_analysis_says_so():
+    with pytest.raises(NotImplementedError, match="_NoHoverAnalysis does not implement the hover-authority analysis"):
+        _NoHoverAnalysis().check_hover_authority(v.Vehicle.paper())
+
+
+class _StatefulExtraction(v.AbstractExtraction):
+    """An extraction map with a two-entry state and no state rule of its own: the defaults."""
+
+    @property
+    def state_dim(self):
+        return 2
+
+    def reference_attitude(self, thrust, x, target, state=None):
+        return v.FixedHeadingExtraction().reference_attitude(thrust, x, target)
+
+
+def test_an_extraction_state_starts_at_zero_and_stays_there_by_default():
+    """Without its own rules a map's state starts at zeros and has rate zero, in the dtype of the
+    attitude it is differentiated along."""
+    ext = _StatefulExtraction()
+    np.testing.assert_array_equal(np.asarray(ext.initial_state(v.Target(), np.eye(3))), [0.0, 0.0])
+    R = jnp.eye(3, dtype=jnp.float32)
+    rate = ext.state_rate(jnp.ones(2, jnp.float32), R, v.Target())
+    assert rate.dtype == jnp.float32 and rate.shape == (2,) and not np.any(np.asarray(rate))

@@ -140,11 +140,13 @@ def test_bitcasts_between_floats_and_integers_of_the_lane_width():
     np.testing.assert_array_equal(np.asarray(want)[:, 0], (x.view(np.int64) ^ 1).view(np.float64))
 
 
-def _random_key_in_the_carry(c):
+def _random_key_in_the_carry(c, twice=True):
     key, x = c
     k = jax.random.wrap_key_data(key, impl="threefry2x32")
-    bits = jax.random.bits(jax.random.fold_in(k, 3), (3,), jnp.uint32)
-    return jax.random.key_data(jax.random.split(k)[0]), x + bits.astype(x.dtype)
+    bits = jax.random.bits(jax.random.fold_in(k, 3), (3,), jnp.uint32).astype(x.dtype)
+    if twice:  # the same hashes again: computed once
+        bits = bits - 0.5 * jax.random.bits(jax.random.fold_in(k, 3), (3,), jnp.uint32).astype(x.dtype)
+    return jax.random.key_data(jax.random.split(k)[0]), x + bits
 
 
 def test_random_bits_of_a_key_held_in_the_carry_are_xlas():
@@ -154,6 +156,10 @@ def test_random_bits_of_a_key_held_in_the_carry_are_xlas():
     carry = (keys, np.zeros((LANES, 3)))
     loop = _native.NativeLoop(_random_key_in_the_carry, jax.tree_util.tree_map(lambda a: a[0], carry), np.float64)
     assert "v_threefry(" in loop.source
+    once = _native.NativeLoop(
+        lambda c: _random_key_in_the_carry(c, twice=False), jax.tree_util.tree_map(lambda a: a[0], carry), np.float64
+    )
+    assert loop.source.count("v_threefry(") == once.source.count("v_threefry(")
     got = loop(carry, 3)
     want = carry
     for _ in range(3):
@@ -238,6 +244,17 @@ def _refused(body, carry, match, dtype=np.float64):
 )
 def test_what_the_engine_cannot_compute_is_refused_naming_it(body, match):
     _refused(body, jnp.zeros(()), match)
+
+
+def test_an_operation_on_whole_keys_other_than_moving_them_is_refused():
+    """Keys may be split, folded, sliced and reshaped; a selection between keys is refused."""
+
+    def body(c):
+        k = jax.random.wrap_key_data(c, impl="threefry2x32")
+        other = jax.random.fold_in(k, 1)
+        return jax.random.key_data(jax.lax.select_n(c[0] > 3, k, other))
+
+    _refused(body, jnp.zeros(2, jnp.uint32), "select_n of PRNG keys")
 
 
 def test_a_carry_of_an_unsupported_dtype_is_refused():

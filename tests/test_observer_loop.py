@@ -236,3 +236,40 @@ def test_the_estimate_moves_only_at_the_imu_samples(case1):
     traj = simulate(ctl, sc.initial, t_final=0.04, dt=5e-4, sensors=SENSORS, estimator=OBSERVER)
     moved = np.any(np.diff(np.asarray(traj.diagnostics["estimate_x"]), axis=0) != 0, axis=1)
     assert moved[1::2].any() and not moved[0::2].any() or moved[0::2].any() and not moved[1::2].any()
+
+
+class _AccelerometerProbe(vtolpc.estimation.AbstractEstimator):
+    """The true state, except that the estimated position is the last accelerometer reading (a
+    probe of what the loop hands the estimator)."""
+
+    def init(self, initial: State):
+        return initial
+
+    def update(self, state, measurements, dt):
+        t = measurements.truth
+        return State(measurements.accel, t.v, t.R, t.w)
+
+    def estimate(self, state) -> State:
+        return state
+
+
+def test_the_accelerometer_reads_the_thrust_and_the_disturbance_force(case1):
+    """With a constant inertial force ``F`` the noise-free accelerometer reads the specific force
+    ``(-u e3 + R^T F) / m`` at each sample: the thrust held over the step that just ended, the
+    attitude reached (not ``-u e3 / m`` alone)."""
+    sc, ctl = case1
+    F = np.array([3.0, -2.0, 1.0])
+    quiet = Sensors(Gyroscope(0.0), Accelerometer(0.0), Magnetometer(noise=0.0), PositionSensor(0.0), imu_rate=1000.0)
+    traj = simulate(
+        ctl,
+        sc.initial,
+        t_final=0.01,
+        disturbance=vtolpc.ConstantDisturbance(force=F),
+        sensors=quiet,
+        estimator=_AccelerometerProbe(),
+    )
+    read = np.asarray(traj.diagnostics["estimate_x"])[1:]
+    u, R, m = np.asarray(traj.u)[:-1], np.asarray(traj.R)[1:], float(ctl.vehicle.mass)
+    want = (-u[:, None] * np.array([0.0, 0.0, 1.0]) + np.einsum("kji,j->ki", R, F)) / m
+    np.testing.assert_allclose(read, want, rtol=1e-12, atol=1e-12)
+    assert np.abs(want - (-u[:, None] * np.array([0.0, 0.0, 1.0]) / m)).min() > 0.1

@@ -570,6 +570,10 @@ def test_a_reference_too_fast_for_the_saturation_is_rejected_naming_time_and_aut
     slow = Lemniscate([0.0, 0.0, -2.0], 4.0, 30.0, half_width=3.0)
     ok = check_tracking_authority(law, slow, vehicle, np.linspace(0.0, 30.0, 241), mass_ratio=(0.9, 1.1), reserve=1.0)
     assert ok.ok and ok.level.available == 4.0
+    said = ok.describe()
+    assert (
+        f"within its authority 4 m/s^2 (margin {4.0 - ok.level.needed:.4g} m/s^2)" in said and "shortfall" not in said
+    )
 
 
 def test_tracking_authority_input_checks():
@@ -581,6 +585,8 @@ def test_tracking_authority_input_checks():
     )
     _raises("reserve must be a finite number >= 0", check_tracking_authority, law, ref, vehicle, [0.0], reserve=-1.0)
     _raises("t_grid must be a non-empty 1-D array", required_acceleration, ref, [])
+    with pytest.raises(TypeError, match="nominal must be a Vehicle .*, got str"):
+        check_tracking_authority(law, ref, "paper", [0.0])
     with pytest.raises(TypeError, match="reference must be an AbstractReference"):
         required_acceleration(lambda t: t, [0.0])
     assert isinstance(ref, AbstractReference) and isinstance(ref.heading_rule, ConstantHeading)
