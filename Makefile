@@ -6,6 +6,7 @@
 #   make docs   -> the documentation site into site/ (mkdocs build --strict: broken links fail)
 #   make mutants        -> every mutant of the control and simulation core (hours on 2 cores)
 #   make mutants-sample -> a seeded random sample of them (N=200 SEED=20140901), score and interval
+#   make mutants-coverage -> the lines and branches of those modules that their fast tests never run
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
@@ -15,7 +16,7 @@ MUTATION_STAMP := $(VENV)/.mutation-stamp
 N    ?= 200
 SEED ?= 20140901
 
-.PHONY: demo test test-all lint docs bench clean mutants mutants-sample mutants-report
+.PHONY: demo test test-all lint docs bench clean mutants mutants-sample mutants-report mutants-coverage
 
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
@@ -64,6 +65,9 @@ mutants-sample: $(MUTATION_STAMP)
 
 mutants-report: $(MUTATION_STAMP)
 	$(BIN)/python tools/mutants.py report --survivors
+
+mutants-coverage: $(MUTATION_STAMP)
+	$(BIN)/python tools/mutants.py coverage
 
 bench: $(STAMP)
 	$(BIN)/vtolpc bench

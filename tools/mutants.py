@@ -11,6 +11,7 @@ Commands::
 
     python tools/mutants.py run [--sample N --seed S] [--module PATTERN ...] [--timeout-factor F]
     python tools/mutants.py report [--survivors]
+    python tools/mutants.py coverage [--module PATTERN ...]
 
 ``run`` creates the session (``.mutants/session.sqlite``) on first use, with every mutant of the
 modules in :data:`TARGETS`; a later ``run`` resumes it (mutants with a result are not run again;
@@ -419,11 +420,48 @@ def report(args) -> None:
             print(f"\n--- survived: {rel} {op} #{occ}\n{diff}")
 
 
+def coverage(args) -> None:
+    """The lines and branches of each target's modules that its fast tests never execute.
+
+    A mutant there survives whatever it changes, so these are the first gaps to close (a cheap
+    sweep: one run of each selection, not one per mutant). Each selection runs in this checkout
+    under ``coverage run --branch``, with the environment of a mutant's run."""
+    import subprocess
+
+    base = os.environ.copy()
+    base.update(HYPOTHESIS_PROFILE="mutants", JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT / "src"))
+    WORK.mkdir(exist_ok=True)
+    gaps = 0
+    for target in TARGETS:
+        if args.module and not any(fnmatch.fnmatch(f"vtolpc/{m}", g) for m in target.modules for g in args.module):
+            continue
+        data = WORK / f"coverage.{target.name}"
+        include = ",".join(str(ROOT / "src" / "vtolpc" / m) for m in target.modules)
+        env = dict(base, COVERAGE_FILE=str(data))
+        tests = [sys.executable, "-m", "coverage", "run", "--branch", f"--include={include}", "-m", "pytest"]
+        done = subprocess.run([*tests, *PYTEST_OPTIONS, *target.tests], cwd=ROOT, env=env, capture_output=True)
+        if done.returncode != 0:
+            sys.exit(f"{target.name}: the unmutated selection fails (exit {done.returncode}); fix it first")
+        shown = subprocess.run(
+            [sys.executable, "-m", "coverage", "report", "-m", "--skip-covered", "--fail-under=100"],
+            cwd=ROOT,
+            env=env,
+            capture_output=True,
+            text=True,
+        )
+        gaps += shown.returncode != 0
+        print(f"== {target.name}\n{shown.stdout.strip()}", flush=True)
+    if gaps:
+        print(f"{gaps} selection(s) leave lines or branches unexecuted: a mutant there cannot be killed")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="run the mutants (all, or a seeded sample)")
     p = sub.add_parser("report", help="the score, per module and in total, with its 95 % interval")
+    c = sub.add_parser("coverage", help="lines and branches that each module's fast tests never execute")
+    c.add_argument("--module", action="append", help="only targets with modules matching this glob (relative to src/)")
     for q in (r, p):
         q.add_argument("--sample", type=int, help="a seeded uniform random sample of this many mutants")
         q.add_argument("--seed", type=int, default=20140901, help="seed of the sample")
@@ -435,9 +473,9 @@ def main() -> None:
     r.add_argument("--fresh", action="store_true", help="discard the session and start over")
     p.add_argument("--survivors", action="store_true", help="print the diff of every surviving mutant")
     args = parser.parse_args()
-    if args.sample is not None and args.sample < 1:
+    if getattr(args, "sample", None) is not None and args.sample < 1:
         parser.error("--sample must be at least 1")
-    run(args) if args.command == "run" else report(args)
+    {"run": run, "report": report, "coverage": coverage}[args.command](args)
 
 
 if __name__ == "__main__":
