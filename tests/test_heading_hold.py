@@ -229,3 +229,17 @@ def test_heading_hold_keeps_the_yaw_while_eq12_turns_back(held_run):
     fixed = v.simulate(_controller(v.FixedHeadingExtraction()), INITIAL, t_final=10.0, dt=5e-3)
     yaw_f = _yaw_deg(fixed.R)
     assert abs(yaw_f[-1]) < 0.1 and abs(yaw_f[0] - 60.0) < 1e-9  # eq. (12) turns to R* = I
+
+
+@pytest.mark.parametrize(("b1x", "measured"), [(1e-3, False), (0.0010000000000000002, True)])
+def test_the_measured_heading_needs_a_horizontal_x_axis_longer_than_1e_3(b1x, measured):
+    """The heading starts from the measurement when the body x axis has a horizontal part of
+    length above 1e-3 (``|b1h|^2 > 1e-6``, the boundary excluded: ``0.001**2 == 1e-6`` exactly),
+    else from the target's heading."""
+    c = np.sqrt(1.0 - b1x**2)
+    R = np.array([[b1x, 0.0, -c], [0.0, 1.0, 0.0], [c, 0.0, b1x]])  # columns b1, e2, b1 x e2
+    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-15)
+    target = v.Target([0.0, 0.0, -1.0], rot_z(0.5))
+    h = np.asarray(HeadingHoldExtraction().initial_state(target, R))
+    want = [1.0, 0.0, 0.0] if measured else [np.cos(0.5), np.sin(0.5), 0.0]
+    np.testing.assert_allclose(h, want, atol=1e-12)
