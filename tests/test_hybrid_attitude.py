@@ -102,16 +102,21 @@ def test_warped_critical_points_are_critical_with_the_trace_values():
             assert float(_syn_potential(R, q)) == pytest.approx(2 * (a.sum() - a[i]), abs=1e-12)
 
 
-def test_synergy_gap_is_the_smallest_undercut_at_the_critical_points():
-    a, k, dirs = np.asarray(SYN.a), float(SYN.k), np.asarray(SYN.directions)
+@pytest.mark.parametrize("law", [SYN, BERKANE], ids=["warped", "berkane"])
+def test_synergy_gap_is_the_smallest_undercut_at_the_critical_points(law):
+    """``delta* = min_{q,i} (U_q - min_p U_p)(R_{q,i})`` over the warped critical points, from
+    the law's potentials; ``synergy_gap`` without ``flat, ramp`` is the family without a flat zone."""
+    a, k, dirs = np.asarray(law.a), float(law.k), np.asarray(law.directions)
     worst = np.inf
     for q in range(len(dirs)):
-        for R in warped_critical_points(a, k, dirs[q], float(SYN.flat), float(SYN.ramp)):
-            U = list(np.asarray(_syn_potentials(R)))
+        for R in warped_critical_points(a, k, dirs[q], float(law.flat), float(law.ramp)):
+            U = [float(law.potential(jnp.asarray(R), float(p))) for p in range(len(dirs))]
             worst = min(worst, U[q] - min(U))
-    assert synergy_gap(a, k, dirs, float(SYN.flat), float(SYN.ramp)) == pytest.approx(worst, abs=1e-12)
-    assert SYN.gap() == pytest.approx(worst, abs=1e-12)
-    assert 0 < float(SYN.delta) < worst
+    assert synergy_gap(a, k, dirs, float(law.flat), float(law.ramp)) == pytest.approx(worst, abs=1e-12)
+    assert law.gap() == pytest.approx(worst, abs=1e-12)
+    assert 0 < float(law.delta) < worst
+    if float(law.flat) == 0.0 and float(law.ramp) == 0.0:
+        assert synergy_gap(a, k, dirs) == pytest.approx(worst, abs=1e-12)
 
 
 @settings(max_examples=20)

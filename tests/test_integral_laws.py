@@ -674,9 +674,10 @@ def test_hover_authority_options_validation():
     offset = static_offset(G / 9)
     (eq,) = check_hover_authority(NestedSaturation(), NOMINAL, 10 / 9, max_offset=offset * 1.001)
     assert eq.offset_norm == pytest.approx(offset, rel=1e-12)
-    eqs = check_hover_authority(NestedSaturationIntegral(), NOMINAL, (0.9, 1.2), samples=4)
-    ratios = [e.mass_ratio for e in eqs]
-    assert ratios == sorted(ratios) and ratios[0] == 0.9 and ratios[-1] == 1.2 and 1.0 in ratios and len(ratios) >= 4
+    two = [e.mass_ratio for e in check_hover_authority(NestedSaturationIntegral(), NOMINAL, (0.9, 1.2), samples=2)]
+    assert two == [0.9, 1.0, 1.2]  # the ends and rho = 1, always
+    heavy = [e.mass_ratio for e in check_hover_authority(NestedSaturationIntegral(), NOMINAL, (1.1, 1.2), samples=2)]
+    assert heavy == [1.1, 1.2]
 
 
 @pytest.mark.parametrize("cls", [NestedSaturation, NestedSaturationIntegral, SaturatedPID, vtolpc.SaturatedPD])

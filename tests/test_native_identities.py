@@ -239,8 +239,18 @@ def _refused(body, carry, match, dtype=np.float64):
         ),
         (lambda x: x + jnp.stack([x, x])[jnp.stack([x > 0, x < 0]).astype(jnp.int32)][0], "gather at indices"),
         (lambda x: jnp.stack([x, x]), "the loop body must map the carry to a carry of the same shapes"),
+        (lambda x: jax.lax.while_loop(lambda s: s < 10.0, lambda s: s + 1.0, x), "primitive while"),
     ],
-    ids=["lgamma", "popcount", "float32", "narrower-bitcast", "float32-bitcast", "computed-gather", "reshaped"],
+    ids=[
+        "lgamma",
+        "popcount",
+        "float32",
+        "narrower-bitcast",
+        "float32-bitcast",
+        "computed-gather",
+        "reshaped",
+        "while",
+    ],
 )
 def test_what_the_engine_cannot_compute_is_refused_naming_it(body, match):
     _refused(body, jnp.zeros(()), match)

@@ -273,3 +273,40 @@ def test_the_accelerometer_reads_the_thrust_and_the_disturbance_force(case1):
     want = (-u[:, None] * np.array([0.0, 0.0, 1.0]) + np.einsum("kji,j->ki", R, F)) / m
     np.testing.assert_allclose(read, want, rtol=1e-12, atol=1e-12)
     assert np.abs(want - (-u[:, None] * np.array([0.0, 0.0, 1.0]) / m)).min() > 0.1
+
+
+class _GyroProbe(vtolpc.estimation.AbstractEstimator):
+    """The true state, except that the estimated angular velocity is the last gyro reading."""
+
+    def init(self, initial: State):
+        return initial
+
+    def update(self, state, measurements, dt):
+        t = measurements.truth
+        return State(t.x, t.v, t.R, measurements.gyro)
+
+    def estimate(self, state) -> State:
+        return state
+
+
+@pytest.mark.parametrize("seed", [0, 7])
+def test_the_sensors_draw_from_the_documented_stream(case1, seed):
+    """The sensors' noise comes from ``fold_in(PRNGKey(seed), 2)`` (the disturbance's is stream 0
+    and the measurement noise's 1): the first gyro reading of a run is the sensor model's reading
+    of the state after the first step with that key, and not with another stream's."""
+    sc, ctl = case1
+    noisy = Sensors(Gyroscope(7e-3), Accelerometer(0.0), Magnetometer(noise=0.0), PositionSensor(0.0), imu_rate=1000.0)
+    dt = 1e-3
+    traj = simulate(ctl, sc.initial, t_final=0.005, dt=dt, sensors=noisy, estimator=_GyroProbe(), seed=seed)
+    periods = noisy.periods(dt, 0.005)
+    s0 = State(*sc.initial)
+    truth = State(*(np.asarray(a)[1] for a in (traj.x, traj.v, traj.R, traj.w)))
+    force = np.array([0.0, 0.0, -float(np.asarray(traj.u)[0])]) / float(ctl.vehicle.mass)
+
+    def gyro(stream):
+        key = jax.random.fold_in(jax.random.PRNGKey(seed), stream)
+        return np.asarray(noisy.read(noisy.start(s0, periods), 1, truth, force, dt, key, periods)[1].gyro)
+
+    read = np.asarray(traj.diagnostics["estimate_w"])[1]
+    np.testing.assert_allclose(read, gyro(2), rtol=1e-12, atol=1e-15)
+    assert all(np.abs(read - gyro(s)).max() > 1e-5 for s in (0, 1, 3))
