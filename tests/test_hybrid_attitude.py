@@ -334,6 +334,31 @@ def test_a_hybrid_law_starts_from_its_initial_logic_unless_it_says_otherwise():
     np.testing.assert_array_equal(np.asarray(law.initial_state()), [3.0, 0.0])
 
 
+@settings(max_examples=10)
+@given(rotations, st.floats(-2.0, 2.0), st.floats(0.0, 2 * np.pi))
+def test_the_held_law_is_the_flow_torque_at_its_logic(R, rate, angle):
+    """``law.at(state)`` (the AC module the composition evaluates between jumps) is the flow
+    torque at the logic variables of ``state``, its last entry (the jump counter) left out: the
+    hysteretic law's four-entry quaternion memory and the synergistic law's index."""
+    w = np.array([rate, -0.5 * rate, 0.3])
+    for law, logic in ((HYS, [np.cos(angle), 0.0, np.sin(angle), 0.0]), (SYN, [2.0])):
+        state = jnp.asarray(logic + [7.0])
+        held = law.at(state)
+        assert isinstance(held, v.AbstractAC)
+        want = law.flow_torque(jnp.asarray(R), jnp.asarray(w), jnp.asarray(logic), VEH)
+        np.testing.assert_array_equal(np.asarray(held.torque(jnp.asarray(R), jnp.asarray(w), VEH)), np.asarray(want))
+
+
+@pytest.mark.parametrize(("overlap", "uses_memory"), [(-0.25, True), (-0.2499, False)])
+def test_the_lift_follows_the_memory_down_to_an_overlap_of_a_quarter(overlap, uses_memory):
+    """At ``R = I`` (``Q = +-(1, 0, 0, 0)``) with a memory ``m`` whose overlap ``Q . m`` is
+    negative: down to ``|Q . m| = 1/4`` (included) the lift is the quaternion nearest to ``m``,
+    ``-(1, 0, 0, 0)``; below it the fallback's sign, ``+(1, 0, 0, 0)``."""
+    m = jnp.asarray([overlap, np.sqrt(1.0 - overlap**2), 0.0, 0.0])
+    lift = np.asarray(HYS.lift(jnp.eye(3), m))
+    np.testing.assert_array_equal(lift, [-1.0 if uses_memory else 1.0, 0.0, 0.0, 0.0])
+
+
 def _in_the_jump_set(name):
     """A hybrid law, an attitude in the jump set of the state given, and that state (counter 2):
     the synergistic law's first warped critical point of ``U_0`` (``q = 0``), and for the

@@ -227,6 +227,14 @@ def test_target_facing_turns_toward_far_target_near_hover_only():
     )
     b1t = np.asarray(ex.reference_attitude(jnp.asarray(tilted), jnp.zeros(3), tgt))[:, 0]
     assert abs(np.degrees(np.arctan2(b1t[1], np.hypot(b1t[0], b1t[2])))) < 2.0
+    # the blend length enters as l^2: d = (3, 4, 0) at l = 2.5 and alpha = 0.5, near a target
+    near = TargetFacingExtraction(alpha=0.5, length=2.5)
+    tgt_near = v.Target(np.array([3.0, 4.0, 7.0]), np.eye(3))
+    np.testing.assert_allclose(
+        np.asarray(near.heading(jnp.asarray(tilted), jnp.zeros(3), tgt_near)),
+        [1.0 + 0.5 * beta * 3.0 / np.sqrt(25.0 + 6.25), 0.5 * beta * 4.0 / np.sqrt(25.0 + 6.25), 0.0],
+        rtol=1e-12,
+    )
     with pytest.raises(ValueError, match="alpha must be < 1"):
         TargetFacingExtraction(alpha=1.0)
     with pytest.raises(ValueError, match="length"):

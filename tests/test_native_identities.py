@@ -220,6 +220,31 @@ def test_a_gather_out_of_bounds_takes_the_fill_value():
     assert want[12:].tolist() == [1, np.iinfo(np.int32).min, 10, 3]
 
 
+@pytest.mark.parametrize(("n_consts", "n_carry"), [(1, 1), (1, 2), (2, 1), (3, 2), (2, 3)])
+def test_a_long_scan_reads_its_constants_and_carry_in_their_places(n_consts, n_carry):
+    """A long scan (a C loop) whose body closes over ``n_consts`` loop values and carries
+    ``n_carry`` values besides its counter: each is read where the scan's operands put it."""
+
+    def body(c):
+        (x,) = c
+        consts = [x[j] for j in range(n_consts)]
+
+        def step(i, s):
+            total = sum((j + 1.0) * k for j, k in enumerate(consts))
+            return tuple(0.5 * s[m] + (m + 1.0) * total + consts[m % n_consts] for m in range(n_carry))
+
+        out = jax.lax.fori_loop(0, 80, step, tuple(x[3 + m] for m in range(n_carry)))
+        return (x.at[3 : 3 + n_carry].set(jnp.stack(out)),)
+
+    x = np.zeros((LANES, 6))
+    x[:, :3] = np.linspace(-1.0, 1.0, 3 * LANES).reshape(LANES, 3)
+    x[:, 3:] = np.linspace(0.5, 2.0, 3 * LANES).reshape(LANES, 3)
+    loop = _native.NativeLoop(body, (x[0],), np.float64)
+    assert "for (long" in loop.source
+    (got,) = loop((x,), 1)
+    np.testing.assert_allclose(got, jax.vmap(lambda xi: body((xi,))[0])(x), rtol=1e-13, atol=1e-13)
+
+
 # ----------------------------------------------------------------------------- refusals
 def _refused(body, carry, match, dtype=np.float64):
     with pytest.raises(NativeUnsupported, match=match):

@@ -41,7 +41,7 @@ from vtolpc.validation import positive_scalar, spd_matrix
 
 __all__ = ["HystereticQuaternionAttitude", "quaternion_projector"]
 
-_FALLBACK = 0.25  # |P m|^2 = (Q . m)^2 below which the memory is not used (a start at pi)
+_FALLBACK = 0.25  # |P m| = |Q . m| below which the memory is not used (a start at pi)
 
 
 def quaternion_projector(R):
