@@ -59,13 +59,7 @@ TARGETS: tuple[Target, ...] = (
     Target(
         "composition",
         ("control/composition.py",),
-        (
-            "tests/test_controller.py",
-            "-k",
-            "equilibrium_output or nominal_mass or integrated_path_paper or integrated_path_swapped or "
-            "integrated_path_heading_hold or digital_mode or compile_feedback or eq6_pointwise or linear_reference or "
-            "follows_no_reference or hybrid_composition or controller_defaults or composition_refuses",
-        ),
+        ("tests/test_controller.py",),
     ),
     Target(
         "pmpc",
@@ -77,7 +71,8 @@ TARGETS: tuple[Target, ...] = (
             "tests/test_integral_laws.py",
             "-k",
             "saturation or pd or registered or authority or acceleration or hover_deficit or point_mass or "
-            "linearisation or hover or offset or validation or printed_sign or vertical_bound or mass_ratio",
+            "linearisation or hover or offset or validation or printed_sign or vertical_bound or mass_ratio or "
+            "test_integral_laws or test_references",
         ),
     ),
     Target(
@@ -121,7 +116,7 @@ TARGETS: tuple[Target, ...] = (
             "holds_the_input or (several_plant_steps and xla) or zero_perturbation or deterministic or falling or "
             "absurd or non_finite or nan_initial or meta_is_passed or flies_on_the_estimate or rotor_lag or f_over_m or "
             "held_per_millisecond or imu_samples or jump_map_acts or accelerometer_reads or documented_stream or "
-            "digital_mode_updates",
+            "digital_mode_updates or test_actuators or test_disturbances or test_observer_loop",
         ),
     ),
     Target(
@@ -131,10 +126,10 @@ TARGETS: tuple[Target, ...] = (
             "tests/test_native_primitives.py",
             "tests/test_native_semantics.py",
             "tests/test_native_identities.py",
-            "tests/test_native_loops.py::test_a_long_scan_is_a_loop_with_the_scan_result",
-            "tests/test_native_loops.py::test_a_long_scan_over_inputs_is_refused_with_the_reason",
-            "tests/test_native_loops.py::test_a_long_scan_with_per_iteration_outputs_is_refused_with_the_reason",
-            "tests/test_native_loops.py::test_a_long_scan_carries_a_boolean_loop_variable",
+            "tests/test_native_loops.py",
+            "tests/test_native_random.py::test_random_streams_bit_for_bit",
+            "tests/test_native_random.py::test_erf_inv_is_xlas_at_the_edges",
+            "tests/test_native_random.py::test_lane_wide_unsigned_order_is_refused_and_auto_falls_back",
         ),
     ),
 )
