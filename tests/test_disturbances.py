@@ -311,6 +311,21 @@ def test_rotor_lag_states_within_limits_and_map_to_the_applied_input(digital_del
     assert np.abs(np.diff(tr.u)).max() < 4 * 50 * 0.2 * 1e-3 / 0.02 + 1e-9
 
 
+def test_rotor_lag_is_first_order_with_its_time_constant(digital_delayed):
+    """Over each plant step the rotor torques follow ``r' = (a - r) / T`` towards the allocation
+    ``a`` of the command in force, integrated by RK4: ``r_{k+1} = a + (r_k - a) P(-dt / T)`` with
+    RK4's stability polynomial ``P(z) = 1 + z + z^2/2 + z^3/6 + z^4/24`` (exact for this linear
+    equation with ``a`` held over the step)."""
+    mixer, tr = digital_delayed
+    r = np.asarray(tr.diagnostics["rotor_torques"])
+    z = -float(tr.t[1] - tr.t[0]) / 0.02
+    P = 1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24
+    for k in (0, 1, 7, 150, 600):
+        a = np.asarray(mixer.allocate(tr.diagnostics["thrust_command"][k], tr.diagnostics["torque_command"][k]))
+        np.testing.assert_allclose(r[k + 1], a + (r[k] - a) * P, rtol=0, atol=1e-15)
+    assert np.abs(r[1] - r[0]).max() > 1e-4  # the rotors move: the check sees the rate
+
+
 # ----------------------------------------------------------------------------- paper's disturbed case
 # Observed over seeds 0-5 (t_final = 30 s, dt = 1 ms, continuous): max |x - x*| on [20, 30] s
 # 0.16-0.26 m; max attitude error 8.5-10.4 deg; max |w| 3.0-3.6 rad/s.
