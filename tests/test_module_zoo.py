@@ -347,3 +347,105 @@ def test_the_quaternion_and_lee_defaults_linearise_alike():
         tl = np.asarray(LeeAttitude().torque(R, jnp.asarray(w), VEH))
         np.testing.assert_allclose(tq, tl, atol=1e-6 * np.abs(tl).max())
         assert np.abs(tl).max() > 1e-3  # the first-order terms themselves are compared
+
+
+# ----------------------------------------------------------------------------- documented defaults
+def _entries(value):
+    """A gain's per-axis entries: a scalar or vector as it is, a diagonal matrix's diagonal (its
+    off-diagonal entries must be zero)."""
+    a = np.asarray(value, float)
+    if a.ndim == 2:
+        np.testing.assert_array_equal(a - np.diag(np.diag(a)), 0.0)
+        return np.diag(a)
+    return a
+
+
+def _check_documented_defaults(cls, fields, phrases):
+    """``cls()`` has the default ``fields`` and its docstring states them (``phrases``)."""
+    law = cls()
+    for name, want in fields.items():
+        got = _entries(getattr(law, name))
+        np.testing.assert_allclose(got, np.broadcast_to(want, got.shape), rtol=1e-15, err_msg=f"{cls.__name__}.{name}")
+    doc = " ".join(cls.__doc__.split())
+    for phrase in phrases:
+        assert phrase in doc, f"{cls.__name__}'s docstring does not state {phrase!r}"
+
+
+_ATTITUDE_DEFAULTS = [
+    (
+        v.ChaturvediAttitude,
+        dict(K_R=200.0, K_w=8.0, a=(0.9, 1.0, 1.1)),
+        ["``K_R = 200 I``", "``K_w = 8 I``", "``(0.9, 1, 1.1)``"],
+    ),
+    (
+        v.SynergisticAttitude,
+        dict(k_R=200.0, K_w=8.0, a=(0.9, 1.0, 1.1), k=0.3, delta=0.5, flat=0.8, ramp=0.4),
+        [
+            "Default 200",
+            "Default ``8 I``",
+            "Default ``(0.9, 1, 1.1)``",
+            "Default 0.3",
+            "Default 0.5",
+            "Default 0.8 and 0.4",
+        ],
+    ),
+    (
+        v.HystereticQuaternionAttitude,
+        dict(c=400.0, K_w=8.0, delta=0.4),
+        ["Default 400", "Default ``8 I``", "Default 0.4"],
+    ),
+]
+
+
+@pytest.mark.parametrize(("cls", "fields", "phrases"), _ATTITUDE_DEFAULTS, ids=lambda a: getattr(a, "__name__", ""))
+def test_attitude_laws_have_their_documented_defaults(cls, fields, phrases):
+    _check_documented_defaults(cls, fields, phrases)
+
+
+def test_the_synergistic_default_directions_are_the_documented_tetrahedron():
+    """``(1, 1, 1)/sqrt(3)`` and its images under the turns by pi about ``e1, e2, e3``."""
+    u = np.ones(3) / np.sqrt(3.0)
+    want = [u] + [np.diag(np.where(np.arange(3) == i, 1.0, -1.0)) @ u for i in range(3)]
+    np.testing.assert_allclose(np.asarray(v.SynergisticAttitude().directions), want, rtol=1e-15)
+
+
+@pytest.mark.parametrize(
+    ("cls", "fields", "phrases"),
+    [
+        (TargetFacingExtraction, dict(alpha=0.9, length=1.0), ["Default 0.9.", "Default 1 m."]),
+        (v.HeadingHoldExtraction, dict(k_h=1.0), ["Default 1."]),
+    ],
+    ids=lambda a: getattr(a, "__name__", ""),
+)
+def test_extraction_maps_have_their_documented_defaults(cls, fields, phrases):
+    _check_documented_defaults(cls, fields, phrases)
+
+
+@pytest.mark.parametrize(
+    ("cls", "fields", "phrases"),
+    [
+        (
+            v.NestedSaturation,
+            dict(K1=2.0, K2=0.4, K3=0.2, lam=0.4),
+            ["``K1 = 2 I``, ``K2 = 0.4 I``, ``K3 = 0.2 I``", '"2/5 I" is 0.4'],
+        ),
+        (
+            v.NestedSaturationIntegral,
+            dict(K11=2.0, K12=1.0, K22=1.0, K13=0.2, K23=0.6, K33=0.4, lam1=2.0, lam2=1.5),
+            ["``K11 = 2, K12 = 1, K22 = 1, K13 = 0.2, K23 = 0.6, K33 = 0.4``", "``lam1 = 2``, ``lam2 = 1.5``"],
+        ),
+        (
+            v.SaturatedPID,
+            dict(KP=3.0, KD=3.0, KI=1.0, Kq=1.0, Kg=0.5, Kqd=2.0),
+            ["``KP = 3, KD = 3, KI = 1``", "``Kq = 1, Kqd = 2``", "``Kg = 0.5``"],
+        ),
+    ],
+    ids=lambda a: getattr(a, "__name__", ""),
+)
+def test_saturation_laws_have_their_documented_defaults(cls, fields, phrases):
+    """The paper's gains for law (9), the documented ones for (10) and (11), and each with the
+    documented ``TanhSaturation(5.0)`` (the paper's ``M_i = 5``)."""
+    _check_documented_defaults(cls, fields, phrases + ["default ``TanhSaturation(5.0)``"])
+    sat = cls().saturation
+    assert isinstance(sat, v.TanhSaturation)
+    np.testing.assert_array_equal(np.asarray(sat.bound), 5.0)
