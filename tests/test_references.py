@@ -598,3 +598,14 @@ def test_the_documented_example_runs():
     namespace: dict = {}
     exec(compile(block, str(doc), "exec"), namespace)
     assert namespace["jets"].position.shape == (101, ORDER + 1, 3)
+
+
+def test_required_acceleration_of_a_set_point_is_standard_gravity():
+    """A set point needs no acceleration: the thrust per unit mass is ``-g e3`` with the default
+    ``g = 9.81`` m/s^2, its peak ``g`` at the grid's first time (the first of equal values)."""
+    req = required_acceleration(SetPoint([1.0, 2.0, -3.0]), [0.0, 1.0, 2.5])
+    assert req.gravity == 9.81
+    np.testing.assert_array_equal(req.acceleration, 0.0)
+    np.testing.assert_array_equal(req.specific_thrust, [[0.0, 0.0, -9.81]] * 3)
+    assert req.peak == 9.81 and req.time == 0.0 and req.index == 0
+    assert required_acceleration(SetPoint(), [0.0], gravity=3.7).peak == 3.7

@@ -110,7 +110,7 @@ def _np_rotation(theta, u):
     return np.eye(3) + np.sin(theta) * K + (1.0 - np.cos(theta)) * K @ K
 
 
-def _np_potential(a, k, u, R, flat=0.0, ramp=0.0):
+def _np_potential(a, k, u, R, flat, ramp):
     u0 = float(np.sum(a * (1.0 - np.diag(R))))
     return float(np.sum(a * (1.0 - np.diag(R @ _np_rotation(k * _np_level(u0, flat, ramp), u)))))
 
