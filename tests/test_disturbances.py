@@ -418,3 +418,30 @@ def test_a_constant_force_accelerates_by_f_over_m(case1):
     m = float(sc.vehicle.mass)
     np.testing.assert_allclose(pushed.v[1] - plain.v[1], F * dt / m, rtol=1e-9, atol=1e-15)
     np.testing.assert_allclose(pushed.x[1] - plain.x[1], F * dt**2 / (2 * m), rtol=1e-6, atol=1e-15)
+
+
+def test_a_gust_acts_at_the_stage_times_as_an_independent_integration_agrees(case1):
+    """Continuous control under a sinusoidal gust (2 N at 3 Hz): the loop evaluates the gust at
+    each Runge-Kutta stage's time, so its run is SciPy's DOP853 integration (rtol = atol = 1e-12)
+    of ``v' = g e3 - (u/m) R e3 + F(t)/m`` to RK4's accuracy at ``dt = 1 ms``."""
+    from scipy.integrate import solve_ivp
+
+    from _support import closed_loop_rhs, pack
+
+    sc, ctl = case1
+    gust = v.SinusoidalGust(2.0, 3.0, phase=0.4, direction=[1.0, -2.0, 0.5])
+    traj = v.simulate(ctl, sc.initial, t_final=1.0, disturbance=gust)
+    rhs, m = closed_loop_rhs(ctl), float(ctl.vehicle.mass)
+    s0 = v.State(*(jnp.zeros(3),) * 2, jnp.eye(3), jnp.zeros(3))
+
+    def field(t, y):
+        dy = np.array(rhs(y))
+        dy[3:6] += np.asarray(gust(t, s0, ())[0]) / m
+        return dy
+
+    sol = solve_ivp(field, (0.0, 1.0), pack(sc.initial), method="DOP853", rtol=1e-12, atol=1e-12, t_eval=[0.5, 1.0])
+    assert sol.success, sol.message
+    for j, k in enumerate((500, 1000)):
+        np.testing.assert_allclose(traj.x[k], sol.y[0:3, j], atol=1e-9)
+        np.testing.assert_allclose(traj.v[k], sol.y[3:6, j], atol=1e-9)
+    assert np.abs(traj.x[1000] - v.simulate(ctl, sc.initial, t_final=1.0).x[1000]).max() > 1e-3  # the gust matters

@@ -117,7 +117,9 @@ def test_synergy_gap_is_the_smallest_undercut_at_the_critical_points(law):
     assert 0 < float(law.delta) < worst
     if float(law.flat) == 0.0 and float(law.ramp) == 0.0:
         assert synergy_gap(a, k, dirs) == pytest.approx(worst, abs=1e-12)
-        np.testing.assert_array_equal(warped_critical_points(a, k, dirs[0]), warped_critical_points(a, k, dirs[0], 0.0, 0.0))
+        np.testing.assert_array_equal(
+            warped_critical_points(a, k, dirs[0]), warped_critical_points(a, k, dirs[0], 0.0, 0.0)
+        )
 
 
 @settings(max_examples=20)
