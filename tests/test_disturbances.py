@@ -445,3 +445,17 @@ def test_a_gust_acts_at_the_stage_times_as_an_independent_integration_agrees(cas
         np.testing.assert_allclose(traj.x[k], sol.y[0:3, j], atol=1e-9)
         np.testing.assert_allclose(traj.v[k], sol.y[3:6, j], atol=1e-9)
     assert np.abs(traj.x[1000] - v.simulate(ctl, sc.initial, t_final=1.0).x[1000]).max() > 1e-3  # the gust matters
+
+
+@pytest.mark.parametrize("control", ["continuous", "digital"])
+def test_a_step_disturbance_switches_at_the_first_step_starting_at_its_time(case1, control):
+    """``StepDisturbance(time)`` is held per plant step from the step's start time ``k dt``: zero
+    on the steps that start before ``time``, on from the first that starts at or after it."""
+    sc, ctl = case1
+    step = v.StepDisturbance(0.0105, force=[0.0, 0.0, -2.0], torque=[0.1, 0.0, 0.0])
+    rate = None if control == "continuous" else 500.0
+    traj = v.simulate(ctl, sc.initial, t_final=0.03, control=control, control_rate=rate, disturbance=step)
+    on = np.any(np.asarray(traj.diagnostics["disturbance_force"]) != 0, axis=1)
+    first = int(np.argmax(on))
+    assert first == 11 and np.all(on[first:]) and not np.any(on[:first])  # t = 0.011 s, the first k dt >= 0.0105
+    np.testing.assert_array_equal(np.asarray(traj.diagnostics["disturbance_torque"])[first], [0.1, 0.0, 0.0])
