@@ -138,13 +138,15 @@ PYTEST_OPTIONS = ("-x", "-q", "-n", "0", "-p", "no:cacheprovider", "-m", "not sl
 
 
 def _copy_tree() -> None:
-    """A fresh scratch copy of the sources and tests (what the mutants are applied to)."""
+    """A fresh scratch copy of the sources and tests (what the mutants are applied to), with the
+    documents and examples that some tests read (the documented examples are run)."""
     if TREE.exists():
         shutil.rmtree(TREE)
     ignore = shutil.ignore_patterns("__pycache__", "*.egg-info", ".hypothesis")
-    for part in ("src", "tests"):
+    for part in ("src", "tests", "docs", "examples"):
         shutil.copytree(ROOT / part, TREE / part, ignore=ignore)
-    shutil.copy2(ROOT / "pyproject.toml", TREE / "pyproject.toml")
+    for name in ("pyproject.toml", "README.md", "mkdocs.yml"):
+        shutil.copy2(ROOT / name, TREE / name)
 
 
 def _modules(target: Target) -> list[Path]:
