@@ -609,3 +609,17 @@ def test_required_acceleration_of_a_set_point_is_standard_gravity():
     np.testing.assert_array_equal(req.specific_thrust, [[0.0, 0.0, -9.81]] * 3)
     assert req.peak == 9.81 and req.time == 0.0 and req.index == 0
     assert required_acceleration(SetPoint(), [0.0], gravity=3.7).peak == 3.7
+
+
+def test_authority_reports_are_immutable_records():
+    """What the hover and tracking authority checks return cannot be changed after the fact: a
+    report read later (or cached) says what the check found."""
+    import dataclasses
+
+    law, vehicle = vp.NestedSaturation(), vp.Vehicle.paper()
+    hover = law.hover_equilibrium(1.0, vehicle)
+    track = check_tracking_authority(law, SetPoint(), vehicle, [0.0, 1.0])
+    req = required_acceleration(SetPoint(), [0.0, 1.0])
+    for record, field in ((hover, "mass_ratio"), (hover.levels[0], "needed"), (track, "time"), (req, "gravity")):
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            setattr(record, field, 0.0)
