@@ -273,7 +273,7 @@ def test_hysteretic_lyapunov_decreases_between_jumps(R, w):
         (dict(flat=-1.0), ["flat", ">= 0"]),
         (dict(flat=3.9), ["synergy gap", "<= 0", "lower flat"]),
         (dict(K_w=-1.0), ["K_w"]),
-        (dict(k=0.4), ["k tr(A) = 1.2", "< 1"]),
+        (dict(k=0.4), ["k tr(A) = 1.2", "< 1", "take k < 0.3333"]),
         (dict(k_R=0.0), ["k_R", "> 0"]),
         (dict(delta=-0.1), ["delta", "> 0"]),
         (dict(a=(1.0, 1.0, 2.0)), ["distinct"]),
@@ -360,6 +360,16 @@ def test_the_lift_follows_the_memory_down_to_an_overlap_of_a_quarter(overlap, us
     m = jnp.asarray([overlap, np.sqrt(1.0 - overlap**2), 0.0, 0.0])
     lift = np.asarray(HYS.lift(jnp.eye(3), m))
     np.testing.assert_array_equal(lift, [-1.0 if uses_memory else 1.0, 0.0, 0.0, 0.0])
+
+
+def test_the_lifts_fallback_takes_the_first_of_equal_largest_components():
+    """At the turn by pi about ``(1, -1, 0)/sqrt 2`` (``Q = (0, 1, -1, 0)/sqrt 2``, so ``P``'s
+    diagonal is ``(0, 1/2, 1/2, 0)`` exactly) from a memory orthogonal to ``Q``, the fallback
+    takes the column of the first largest entry: the lift is ``+Q``, not ``-Q``."""
+    R = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+    np.testing.assert_array_equal(np.diag(np.asarray(quaternion_projector(jnp.asarray(R)))), [0.0, 0.5, 0.5, 0.0])
+    lifted = np.asarray(HYS.lift(jnp.asarray(R), jnp.asarray([1.0, 0.0, 0.0, 0.0])))
+    np.testing.assert_allclose(lifted, np.array([0.0, 1.0, -1.0, 0.0]) / np.sqrt(2.0), rtol=1e-15)
 
 
 def _in_the_jump_set(name):

@@ -381,6 +381,9 @@ def test_rejects_designs_that_cannot_hold_hover(law, rho, level, needed, availab
     assert bad.name == level
     assert bad.needed == pytest.approx(needed, rel=1e-9) and bad.available == pytest.approx(available)
     assert f"shortfall of {bad.shortfall:.4g} m/s^2" in str(info.value) and level in str(info.value)
+    m = float(NOMINAL.mass)  # each acceleration also in newtons, times the nominal mass
+    for accel in (bad.needed, bad.available, bad.shortfall):
+        assert f"{accel:.4g} m/s^2 ({accel * m:.4g} N)" in str(info.value)
     assert not law.check_hover_authority(NOMINAL, rho, raise_on_failure=False)[0].exists
 
 

@@ -26,8 +26,8 @@ state (four numbers: the lift and ``h`` together). The quaternion of ``R`` neare
 ``p = h Q``, so the torque is ``-c p_eps - K_w w`` and the jump test is ``p_eta < -delta``. At each
 evaluation of the jump map the memory follows the motion (``m+ = p``, or ``-p`` at a jump, which is
 the one counted). Only at a start with ``m`` orthogonal to ``Q`` (``m = (1, 0, 0, 0)`` at an attitude
-error of exactly pi) is ``P m`` zero; the column of ``P`` with the largest diagonal entry gives ``Q``
-there (either sign is a valid lift).
+error of exactly pi) is ``P m`` zero; the column of ``P`` with the largest diagonal entry (the first
+of equal ones) gives ``Q`` there (either sign is a valid lift).
 """
 
 from __future__ import annotations
