@@ -687,3 +687,9 @@ def test_hover_authority_options_validation():
 def test_a_saturation_that_is_not_one_is_refused(cls):
     with pytest.raises(TypeError, match=rf"{cls.__name__} saturation must be an AbstractSaturation, got str"):
         cls(saturation="tanh")
+
+
+def test_a_single_mass_ratio_is_checked_alone_whatever_the_grid_size():
+    """``samples`` sets the grid over a range; one ratio is one check (even with ``samples=1``)."""
+    (eq,) = check_hover_authority(NestedSaturationIntegral(), NOMINAL, 1.1, samples=1)
+    assert eq.mass_ratio == 1.1
