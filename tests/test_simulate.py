@@ -290,6 +290,9 @@ def test_batch_and_simulate_apply_the_same_divergence_rule(scenario1, controller
     assert k > 0 and e.time == pytest.approx(k * 4e-3, abs=1e-12)
     frozen = np.linalg.norm(e.state.x - np.asarray(controller1.target.position))
     assert s["final_error"][0] == pytest.approx(frozen, abs=1e-12)
+    # the reductions stop at the bad step: the last sample out of tolerance is the last good one,
+    # not the final (frozen) record
+    assert int(s["last_out_x"][0]) == k - 1
     np.testing.assert_array_equal(e.trajectory.x[k:], np.broadcast_to(e.state.x, e.trajectory.x[k:].shape))
 
 

@@ -116,7 +116,7 @@ TARGETS: tuple[Target, ...] = (
             "holds_the_input or (several_plant_steps and xla) or zero_perturbation or deterministic or falling or "
             "absurd or non_finite or nan_initial or meta_is_passed or flies_on_the_estimate or rotor_lag or f_over_m or "
             "held_per_millisecond or imu_samples or jump_map_acts or accelerometer_reads or documented_stream or "
-            "digital_mode_updates or test_actuators or test_disturbances or test_observer_loop",
+            "digital_mode_updates or test_actuators or test_disturbances or test_observer_loop or divergence_rule",
         ),
     ),
     Target(
