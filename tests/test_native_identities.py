@@ -245,6 +245,25 @@ def test_a_long_scan_reads_its_constants_and_carry_in_their_places(n_consts, n_c
     np.testing.assert_allclose(got, jax.vmap(lambda xi: body((xi,))[0])(x), rtol=1e-13, atol=1e-13)
 
 
+def _arg_reductions(c):
+    (x,) = c
+    m = x[:12].reshape(3, 4)
+    picks = [jnp.argmax(m, axis=0), jnp.argmin(m, axis=1), jnp.argmax(m.astype(jnp.int32), axis=1)]
+    return (x.at[:10].set(jnp.concatenate(picks).astype(x.dtype)),)
+
+
+def test_argmax_and_argmin_along_either_axis_of_a_matrix():
+    """The index of the first extremum along axis 0 and axis 1 of a 3 x 4 block (floats with a
+    NaN, which counts as extremal, and integers), as XLA gives it."""
+    rng = np.random.default_rng(3)
+    x = np.round(rng.normal(size=(LANES, 12)) * 3.0)  # ties among the rounded values
+    x[1, 5] = np.nan
+    (got,), (want,) = _native_and_xla(_arg_reductions, (x,))
+    assert_same_values(got, want, 0)
+    m = x[0, :12].reshape(3, 4)
+    np.testing.assert_array_equal(np.asarray(want)[0, :7], np.concatenate([m.argmax(axis=0), m.argmin(axis=1)]))
+
+
 # ----------------------------------------------------------------------------- refusals
 def _refused(body, carry, match, dtype=np.float64):
     with pytest.raises(NativeUnsupported, match=match):
