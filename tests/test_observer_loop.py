@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import equinox as eqx
 import jax
 import numpy as np
 import pytest
@@ -238,16 +239,18 @@ def test_the_estimate_moves_only_at_the_imu_samples(case1):
     assert moved[1::2].any() and not moved[0::2].any() or moved[0::2].any() and not moved[1::2].any()
 
 
-class _AccelerometerProbe(vtolpc.estimation.AbstractEstimator):
-    """The true state, except that the estimated position is the last accelerometer reading (a
-    probe of what the loop hands the estimator)."""
+class _SensorProbe(vtolpc.estimation.AbstractEstimator):
+    """The true state with one field replaced by one sensor's last reading (a probe of what the
+    loop hands the estimator): ``field`` of the state, ``reading`` of the measurements."""
+
+    field: str = eqx.field(static=True)
+    reading: str = eqx.field(static=True)
 
     def init(self, initial: State):
         return initial
 
     def update(self, state, measurements, dt):
-        t = measurements.truth
-        return State(measurements.accel, t.v, t.R, t.w)
+        return measurements.truth._replace(**{self.field: getattr(measurements, self.reading)})
 
     def estimate(self, state) -> State:
         return state
@@ -266,27 +269,13 @@ def test_the_accelerometer_reads_the_thrust_and_the_disturbance_force(case1):
         t_final=0.01,
         disturbance=vtolpc.ConstantDisturbance(force=F),
         sensors=quiet,
-        estimator=_AccelerometerProbe(),
+        estimator=_SensorProbe("x", "accel"),
     )
     read = np.asarray(traj.diagnostics["estimate_x"])[1:]
     u, R, m = np.asarray(traj.u)[:-1], np.asarray(traj.R)[1:], float(ctl.vehicle.mass)
     want = (-u[:, None] * np.array([0.0, 0.0, 1.0]) + np.einsum("kji,j->ki", R, F)) / m
     np.testing.assert_allclose(read, want, rtol=1e-12, atol=1e-12)
     assert np.abs(want - (-u[:, None] * np.array([0.0, 0.0, 1.0]) / m)).min() > 0.1
-
-
-class _GyroProbe(vtolpc.estimation.AbstractEstimator):
-    """The true state, except that the estimated angular velocity is the last gyro reading."""
-
-    def init(self, initial: State):
-        return initial
-
-    def update(self, state, measurements, dt):
-        t = measurements.truth
-        return State(t.x, t.v, t.R, measurements.gyro)
-
-    def estimate(self, state) -> State:
-        return state
 
 
 @pytest.mark.parametrize("seed", [0, 7])
@@ -297,7 +286,9 @@ def test_the_sensors_draw_from_the_documented_stream(case1, seed):
     sc, ctl = case1
     noisy = Sensors(Gyroscope(7e-3), Accelerometer(0.0), Magnetometer(noise=0.0), PositionSensor(0.0), imu_rate=1000.0)
     dt = 1e-3
-    traj = simulate(ctl, sc.initial, t_final=0.005, dt=dt, sensors=noisy, estimator=_GyroProbe(), seed=seed)
+    traj = simulate(
+        ctl, sc.initial, t_final=0.005, dt=dt, sensors=noisy, estimator=_SensorProbe("w", "gyro"), seed=seed
+    )
     periods = noisy.periods(dt, 0.005)
     s0 = State(*sc.initial)
     truth = State(*(np.asarray(a)[1] for a in (traj.x, traj.v, traj.R, traj.w)))
