@@ -59,6 +59,23 @@ def test_identities_with_a_literal_operand_are_exact_on_special_values(dtype):
     assert_same_values(np.asarray(want), expected, 0)
 
 
+def _products_with_other_constants(c):
+    (x,) = c
+    a = x[0]
+    return (jnp.stack([a * -2.0, -2.0 * a, a * 2.0, 0.5 * a, a / -1.0, a]),)
+
+
+def test_products_with_constants_other_than_the_identities_are_computed():
+    """Only 0, 1 and -1 take a shortcut: a product with -2, 2 or 0.5 and a division by -1 give
+    XLA's values (a shortcut taken for another constant would drop its factor)."""
+    x = np.zeros((SPECIALS.size, 6))
+    x[:, 0] = SPECIALS
+    (got,), (want,) = _native_and_xla(_products_with_other_constants, (x,))
+    assert_same_values(got, want, 0)
+    a = SPECIALS
+    assert_same_values(np.asarray(want), np.stack([-2 * a, -2 * a, 2 * a, 0.5 * a, -a, a], axis=1), 0)
+
+
 @pytest.mark.xfail(
     strict=True,
     reason="the scalariser folds x + 0.0 to x and 0.0 - x to -x (literal positive zeros, the "

@@ -251,12 +251,29 @@ def _site(item) -> tuple[str, str, str, int]:
     return (_rel(m.module_path), m.operator_name, text.strip(), col - (len(text) - len(text.lstrip())))
 
 
-def _equivalent() -> dict[tuple[str, str, str, int], str]:
-    """:func:`_site` ``-> reason`` for the mutants that compute the same function."""
+def _equivalent() -> dict[tuple[str, str, str, int], dict]:
+    """:func:`_site` ``-> entry`` for the mutants that compute the same function."""
     if not EQUIVALENT_FILE.exists():
         return {}
     rows = json.loads(EQUIVALENT_FILE.read_text())
-    return {(r["module"], r["operator"], r["line"], int(r["column"])): r["reason"] for r in rows}
+    return {(r["module"], r["operator"], r["line"], int(r["column"])): r for r in rows}
+
+
+def _mutated_line(diff: str) -> str:
+    """The first line a mutant's diff adds, without any whitespace (cosmic-ray's unparser spaces
+    a replaced number its own way, e.g. ``reshape(- 2)``)."""
+    added = [ln[1:] for ln in diff.splitlines() if ln.startswith("+") and not ln.startswith("+++")]
+    return "".join(added[0].split()) if added else ""
+
+
+def _is_equivalent(item, result, equivalent) -> bool:
+    """Whether the mutant is listed as equivalent. An operator that makes several mutants at one
+    site (``NumberReplacer`` adds and subtracts one) is matched by the mutated line too, when the
+    entry gives it (``mutated``, whitespace removed): the other mutant there may not be equivalent."""
+    entry = equivalent.get(_site(item))
+    if entry is None:
+        return False
+    return "mutated" not in entry or "".join(entry["mutated"].split()) == _mutated_line(result.diff or "")
 
 
 def _tests_digest() -> str:
@@ -393,7 +410,7 @@ def report(args) -> None:
             row = per.setdefault(rel, [0, 0, 0, 0])  # killed, survived, equivalent, not run
             if result.worker_outcome == WorkerOutcome.NO_TEST:
                 row[3] += 1
-            elif _site(item) in equivalent:
+            elif _is_equivalent(item, result, equivalent):
                 row[2] += 1
             elif result.test_outcome == TestOutcome.SURVIVED:
                 row[1] += 1
