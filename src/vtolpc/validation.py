@@ -15,6 +15,7 @@ import jax
 import numpy as np
 
 __all__ = [
+    "SpecError",
     "require_x64",
     "as_float_array",
     "positive_scalar",
@@ -26,6 +27,17 @@ __all__ = [
     "check_seed",
     "SEED_BOUND",
 ]
+
+
+class SpecError(ValueError):
+    """A bad value of a run's specification or settings. ``field`` is the name of the offending
+    field (``"dt"``, ``"control_rate"``, ``"engine"``, ...), for a caller that names it its own way
+    (the command line's option, a scenario file's key)."""
+
+    def __init__(self, message: str, field: str):
+        super().__init__(message)
+        self.field = field
+
 
 SEED_BOUND = 2**32
 """Seeds of the random streams are integers in ``[0, SEED_BOUND)`` (a uint32 key)."""
@@ -87,14 +99,14 @@ def check_choice(what: str, value, choices: Sequence[str] | Mapping[str, str]):
     except TypeError:  # an unhashable value is not a name
         ok = False
     if not ok:
-        raise ValueError(f"{what} must be {_choice_list(choices)}, got {value!r}.")
+        raise SpecError(f"{what} must be {_choice_list(choices)}, got {value!r}.", what)
     return value
 
 
 def check_seed(value, what: str = "seed") -> int:
     """``value`` as an ``int`` if it is an integer in ``[0, 2**32)`` (not a bool), else a ``ValueError``."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 0 <= int(value) < SEED_BOUND:
-        raise ValueError(f"{what} must be an integer in [0, 2**32), got {value!r}.")
+        raise SpecError(f"{what} must be an integer in [0, 2**32), got {value!r}.", what)
     return int(value)
 
 
