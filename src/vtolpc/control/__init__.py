@@ -4,46 +4,45 @@ Point-mass position controllers (class PMPC, Def. 4.1, :mod:`vtolpc.control.pmpc
 saturation functions (Sec. VI), attitude extraction maps (Def. 4.3,
 :mod:`vtolpc.control.extraction`), attitude stabilisers (class AC, Def. 4.2,
 :mod:`vtolpc.control.attitude`), the composition :class:`PositionController` (Def. 4.5, eq. 6,
-whose reference angular velocity and acceleration come from automatic differentiation), its
-tracking form :class:`TrackingController` (a time-varying reference, law T1), two
-baseline controllers from outside the architecture, and the registry that builds any of them by
+whose reference angular velocity and acceleration come from automatic differentiation) over any
+goal (:mod:`vtolpc.control.goals`: a set point, a reference in time by law T1, a path at a
+speed), the typed controller state (:mod:`vtolpc.control.state`), two baseline controllers from outside the architecture, and the registry that builds any of them by
 name (:mod:`vtolpc.control.registry`). Nothing here simulates: the layer imports neither
 :mod:`vtolpc.sim` nor :mod:`vtolpc.engines`.
 """
 
 from __future__ import annotations
 
+from vtolpc.control.attitude.base import AbstractAC
 from vtolpc.control.attitude.hybrid import AbstractHybridAC
 from vtolpc.control.attitude.hysteretic import HystereticQuaternionAttitude
 from vtolpc.control.attitude.lee import (
     LeeAttitude,
     QuaternionAttitude,
 )
-from vtolpc.control.attitude.paper import (
-    AbstractAC,
-    ChaturvediAttitude,
-)
+from vtolpc.control.attitude.paper import ChaturvediAttitude
 from vtolpc.control.attitude.synergistic import SynergisticAttitude
+from vtolpc.control.base import AbstractController, ControlOutput
 from vtolpc.control.baselines import (
     LeeGeometricController,
     PX4Cascade,
 )
 from vtolpc.control.composition import (
-    AbstractController,
-    ControlOutput,
     PositionController,
+    reference_initial_state,
     reference_jet,
+    tracking_thrust,
 )
+from vtolpc.control.extraction.base import AbstractExtraction
 from vtolpc.control.extraction.heading import (
     HeadingHoldExtraction,
     TargetFacingExtraction,
 )
 from vtolpc.control.extraction.paper import (
-    AbstractExtraction,
     FixedHeadingExtraction,
     extract_attitude,
 )
-from vtolpc.control.path_following import PathFollowingController
+from vtolpc.control.goals import AbstractGoal, FollowPath, GoalInstant, HoldSetPoint, InstantTarget, TrackReference
 from vtolpc.control.pmpc.authority import (
     AuthorityLevel,
     HoverAuthorityError,
@@ -52,8 +51,8 @@ from vtolpc.control.pmpc.authority import (
     hover_deficit,
     propagate_levels,
 )
+from vtolpc.control.pmpc.base import AbstractPMPC
 from vtolpc.control.pmpc.paper import (
-    AbstractPMPC,
     NestedSaturation,
     NestedSaturationIntegral,
     SaturatedPID,
@@ -89,13 +88,7 @@ from vtolpc.control.saturation import (
     LinearZoneSaturation,
     TanhSaturation,
 )
-from vtolpc.control.tracking import (
-    InstantTarget,
-    TrackingController,
-    heading_attitude,
-    reference_initial_state,
-    tracking_thrust,
-)
+from vtolpc.control.state import ControllerState
 
 __all__ = [
     "AbstractSaturation",
@@ -105,10 +98,13 @@ __all__ = [
     "PositionController",
     "ControlOutput",
     "reference_jet",
-    "TrackingController",
-    "PathFollowingController",
+    "ControllerState",
+    "AbstractGoal",
+    "GoalInstant",
+    "HoldSetPoint",
+    "TrackReference",
+    "FollowPath",
     "InstantTarget",
-    "heading_attitude",
     "reference_initial_state",
     "tracking_thrust",
     "LeeGeometricController",

@@ -11,9 +11,10 @@ lost at the end, on a turning reference a steady error remains.
 
 from __future__ import annotations
 
-from vtolpc.control.composition import AbstractController, ControlOutput
+from vtolpc.control.base import AbstractController, ControlOutput
+from vtolpc.control.goals import AbstractGoal
+from vtolpc.control.state import ControllerState
 from vtolpc.geometry.linalg import matvec, tmatvec
-from vtolpc.model.target import Target
 from vtolpc.model.vehicle import State, Vehicle
 
 __all__ = ["WithoutAngularAccelerationFeedforward"]
@@ -25,43 +26,31 @@ class WithoutAngularAccelerationFeedforward(AbstractController):
     Parameters
     ----------
     inner : AbstractController
-        A composition by eq. (6) (its ``wr_dot`` is the reference angular acceleration).
+        A composition by eq. (6) (its ``wr_dot`` is the reference angular acceleration); its
+        vehicle, goal, state and jump map are this controller's.
     """
 
     inner: AbstractController
     vehicle: Vehicle
-    target: Target
+    goal: AbstractGoal
 
-    def __init__(self, inner):
+    def __init__(self, inner: AbstractController):
         if not isinstance(inner, AbstractController):
             raise TypeError(
                 f"WithoutAngularAccelerationFeedforward inner must be an AbstractController, got {type(inner).__name__}."
             )
-        self.inner, self.vehicle, self.target = inner, inner.vehicle, inner.target
+        self.inner, self.vehicle, self.goal = inner, inner.vehicle, inner.goal
 
     @property
-    def integral_dim(self) -> int:
-        return self.inner.integral_dim
+    def hybrid(self) -> bool:
+        return self.inner.hybrid
 
-    @property
-    def follows_reference(self) -> bool:
-        return self.inner.follows_reference
+    def initial_state(self, state: State | None = None) -> ControllerState:
+        return self.inner.initial_state(state)
 
-    def initial_integral_state(self):
-        return self.inner.initial_integral_state()
+    def jump(self, state: State, z: ControllerState) -> ControllerState:
+        return self.inner.jump(state, z)
 
-    def initial_integral_state_at(self, state: State):
-        return self.inner.initial_integral_state_at(state)
-
-    def __call__(self, state: State, z) -> ControlOutput:
+    def __call__(self, state: State, z: ControllerState) -> ControlOutput:
         out = self.inner(state, z)
         return out._replace(torque=out.torque - matvec(self.vehicle.inertia, tmatvec(out.Rt, out.wr_dot)))
-
-    def reference_point(self, t, z):
-        return self.inner.reference_point(t, z)
-
-    def reference_samples(self, t, z=None) -> dict:
-        return self.inner.reference_samples(t, z)
-
-    def describe_reference(self) -> dict | None:
-        return self.inner.describe_reference()

@@ -14,14 +14,14 @@ the error obey eq. (8).
     priority -> quaternion attitude P with tilt priority -> PID rate loop (D terms on the filtered
     derivative of the measurement, as PX4).
 
-Both track a time-varying reference ``(x*(t), psi*(t))`` when given one (``reference=``), with
-the clock ``t`` as the last entry of ``z`` (``t' = 1``), as the tracking composition
-(:class:`~vtolpc.control.tracking.TrackingController`) does: Lee's controller with
-``x_d = x*(t)``, its feedforward ``m x_d''`` and ``b1d(t) = (cos psi*, sin psi*, 0)``, the desired
-attitude's ``Omega_c, Omega_c'`` (the explicit time derivatives of the reference included) by
-nested forward-mode AD along the closed loop; the PX4 cascade with PX4's velocity and
-acceleration feed-forwards ``x*'(t)``, ``x*''(t)`` and the yaw setpoint ``psi*(t)``. Every
-derivative of the reference comes from AD (:func:`~vtolpc.references.base.time_derivatives`).
+Both fly every goal of :mod:`vtolpc.control.goals`, as the composition does: a set point, a
+reference in time (the clock in ``z.goal``) or a path at a speed (the path parameter and its
+rate in ``z.goal``, with the timing law P1). Lee's controller flies the goal's point ``x_d`` with
+its feed-forward ``m x_d''`` and ``b1d = R*(t) e1 = (cos psi*, sin psi*, 0)``, the desired
+attitude's ``Omega_c, Omega_c'`` (the goal's own flow included) by nested forward-mode AD along
+the closed loop; the PX4 cascade with PX4's velocity and acceleration feed-forwards ``x*'``,
+``x*''`` and the yaw setpoint of ``R*``. Every derivative of the goal comes from AD
+(:func:`~vtolpc.references.base.time_derivatives`).
 
 ``ControlOutput`` fields: ``thrust``, ``torque``, ``z_dot`` as for the composition; ``Td`` is the
 controller's desired thrust vector, ``Rr`` its desired attitude, ``Rt = Rr^T R``, ``wr`` /
@@ -37,43 +37,32 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, Float, PyTree
 
-from vtolpc.control.composition import AbstractController, ControlOutput, nominal_vehicle_and_target
-from vtolpc.control.tracking import clock_reference_description, reference_samples, start_target
+from vtolpc.control.base import AbstractController, ControlOutput, check_vehicle
+from vtolpc.control.goals import AbstractGoal, InstantTarget, TrackReference, as_goal
+from vtolpc.control.state import ControllerState, state_rate
 from vtolpc.geometry.linalg import E3_EXACT, columns, cross, dot, matvec, norm, normalize, tmatmul, tmatvec
-from vtolpc.geometry.rotations import skew_part_vee
+from vtolpc.geometry.rotations import quaternion_from_rotation, skew_part_vee
+from vtolpc.geometry.types import Matrix3, Scalar, ScalarLike, Vector3
 from vtolpc.model.target import Target
 from vtolpc.model.vehicle import State, Vehicle
-from vtolpc.references.base import AbstractReference, require_continuity, time_derivatives
+from vtolpc.references.base import require_continuity
 from vtolpc.validation import nonnegative_scalar, positive_scalar, spd_matrix
 
 __all__ = ["LeeGeometricController", "PX4Cascade"]
 
 
-class _ClockedBaseline(AbstractController):
-    """A baseline that flies to the set point ``target``, or tracks ``reference`` with its clock
-    ``t`` as the last entry of ``z``: the reference's bookkeeping, shared by both baselines."""
+def _first_order(tree: PyTree, s: Scalar, rate: PyTree) -> PyTree:
+    return jax.tree_util.tree_map(lambda a, b: a + s * b, tree, rate)
 
-    reference: eqx.AbstractVar[AbstractReference | None]
 
-    @property
-    def follows_reference(self) -> bool:
-        """Whether it tracks a time-varying ``reference``."""
-        return self.reference is not None
-
-    def reference_point(self, t, z):
-        """``x*(t)`` when tracking, else the set point."""
-        return self.target.position if self.reference is None else self.reference.position(t)
-
-    def describe_reference(self) -> dict | None:
-        return None if self.reference is None else clock_reference_description(self.reference, self.target)
-
-    def reference_samples(self, t, z=None) -> dict:
-        return {} if self.reference is None else reference_samples(self.reference, t)
+def _second_order(tree: PyTree, s: Scalar, s2: Scalar, rate: PyTree, rate_dot: PyTree) -> PyTree:
+    return jax.tree_util.tree_map(lambda a, b, c: a + s * b + s2 * c, tree, rate, rate_dot)
 
 
 # ============================================================================= Lee et al. 2010
-class LeeGeometricController(_ClockedBaseline):
+class LeeGeometricController(AbstractController):
     r"""Geometric SE(3) controller of Lee, Leok & McClamroch (IEEE CDC 2010), set-point form.
 
     The paper uses the same frame as here (e3 **down**, thrust ``-f R e3``). With
@@ -106,8 +95,10 @@ class LeeGeometricController(_ClockedBaseline):
     ----------
     vehicle : Vehicle
         The controller's nominal vehicle (``m``, ``J``, ``g``).
-    target : Target
-        Set point ``(x*, R*)``; ``b1d = R* e1``.
+    goal : AbstractGoal or Target
+        A set point ``(x*, R*)`` (a :class:`~vtolpc.Target` is one; ``b1d = R* e1``), a reference to
+        track (Lee et al.'s tracking form, ``A = -k_x e_x - k_v e_v - m g e3 + m x_d''`` with
+        ``e_v = v - x_d'`` and ``b1d = (cos psi*(t), sin psi*(t), 0)``) or a path to follow.
     k_x, k_v : float
         Position and velocity gains (N/m, N s/m). Default: the values of the paper's numerical example
         (``k_x = 16 m``, ``k_v = 5.6 m`` for ``m = 4.34`` kg) scaled to the vehicle's mass:
@@ -115,29 +106,32 @@ class LeeGeometricController(_ClockedBaseline):
     k_R, k_Omega : float
         Attitude gains. Default: the paper's ``k_R = 8.81``, ``k_Omega = 2.54`` for
         ``J ~ 0.0845`` kg m^2, scaled by ``J_max / 0.0845`` (same angular-acceleration response).
-    reference : AbstractReference, optional
-        Track ``x_d = x*(t)`` with ``b1d = (cos psi*(t), sin psi*(t), 0)``: Lee et al.'s tracking
-        form, ``A = -k_x e_x - k_v e_v - m g e3 + m x_d''`` with ``e_v = v - x_d'``. ``z = (t,)``;
-        ``target`` is then the reference's start.
+
+    Its state has no feedback part: ``z.goal`` is the goal's (the clock of a reference).
     """
 
     vehicle: Vehicle
-    target: Target
+    goal: AbstractGoal
     k_x: jnp.ndarray
     k_v: jnp.ndarray
     k_R: jnp.ndarray
     k_Omega: jnp.ndarray
-    reference: AbstractReference | None = None
 
     PAPER_MASS = 4.34
     PAPER_INERTIA = (0.0820, 0.0845, 0.1377)
     PAPER_GAINS = dict(k_x=16.0, k_v=5.6, k_R=8.81, k_Omega=2.54)
 
-    def __init__(self, vehicle=None, target=None, k_x=None, k_v=None, k_R=None, k_Omega=None, *, reference=None):
-        reference = _check_reference("LeeGeometricController", reference)
-        if reference is not None:
-            target = start_target(reference)
-        vehicle, target = nominal_vehicle_and_target("LeeGeometricController", vehicle, target)
+    def __init__(
+        self,
+        vehicle: Vehicle | None = None,
+        goal: AbstractGoal | Target | None = None,
+        k_x: float | None = None,
+        k_v: float | None = None,
+        k_R: float | None = None,
+        k_Omega: float | None = None,
+    ):
+        vehicle = check_vehicle("LeeGeometricController", vehicle)
+        goal = as_goal(goal, "LeeGeometricController")
         m = float(vehicle.mass)
         j_scale = float(np.max(np.linalg.eigvalsh(np.asarray(vehicle.inertia)))) / self.PAPER_INERTIA[1]
         p = self.PAPER_GAINS
@@ -151,63 +145,77 @@ class LeeGeometricController(_ClockedBaseline):
         for key, val in given.items():
             val = defaults[key] if val is None else val
             setattr(self, key, jnp.asarray(positive_scalar(val, f"LeeGeometricController {key}")))
-        if reference is not None:  # Omega_c' is the snap of the reference, through b3c
-            require_continuity("LeeGeometricController", reference, can_allow=False)
+        if isinstance(goal, TrackReference) and not goal.check_smoothness:
+            # Omega_c' is the snap of the reference, through b3c
+            require_continuity("LeeGeometricController", goal.reference, can_allow=False)
         self.vehicle = vehicle
-        self.target = target
-        self.reference = reference
+        self.goal = goal
 
     @classmethod
-    def paper(cls, target=None):
+    def paper(cls, goal: AbstractGoal | Target | None = None) -> LeeGeometricController:
         """The paper's vehicle (``m = 4.34``, ``J = diag(0.0820, 0.0845, 0.1377)``) and gains."""
         veh = Vehicle(cls.PAPER_MASS, np.diag(cls.PAPER_INERTIA), 9.81)
-        return cls(veh, target, **cls.PAPER_GAINS)
+        return cls(veh, goal, **cls.PAPER_GAINS)
 
     @property
-    def integral_dim(self) -> int:
-        """1 (the clock ``t``) when tracking a reference, else 0."""
-        return 0 if self.reference is None else 1
+    def hybrid(self) -> bool:
+        return False
 
-    def _desired(self, x, v, t):
-        """``(A, Rc)`` at ``(x, v)`` and time ``t`` (``t`` unused for a set point)."""
-        veh, tgt = self.vehicle, self.target
-        if self.reference is None:
-            A = -self.k_x * (x - tgt.position) - self.k_v * v - (veh.mass * veh.gravity) * E3_EXACT
-            b1d = tgt.attitude[:, 0]
+    def initial_state(self, state: State | None = None) -> ControllerState:
+        """No feedback state; the goal's at the initial position."""
+        dtype = jnp.result_type(float) if state is None else jnp.result_type(state.x)
+        return ControllerState.make({}, self.goal.initial_state(None if state is None else state.x), dtype=dtype)
+
+    def jump(self, state: State, z: ControllerState) -> ControllerState:
+        return z
+
+    def _desired(self, x: Vector3, v: Vector3, gs: dict) -> tuple[Vector3, Matrix3]:
+        """``(A, Rc)`` at ``(x, v)`` and the goal state ``gs``."""
+        veh = self.vehicle
+        instant = self.goal.instant(x, gs)
+        if instant.velocity is None:  # a point at rest: Lee et al.'s regulation form
+            A = -self.k_x * (x - instant.position) - self.k_v * v - (veh.mass * veh.gravity) * E3_EXACT
         else:
-            xd, vd, ad = time_derivatives(self.reference.position, t, 2)
+            xd, vd, ad = instant.position, instant.velocity, instant.acceleration
             A = -self.k_x * (x - xd) - self.k_v * (v - vd) + veh.mass * (ad - veh.gravity * E3_EXACT)
-            psi = self.reference.heading(t)
-            b1d = jnp.stack([jnp.cos(psi), jnp.sin(psi), jnp.zeros_like(psi)])
+        b1d = instant.target.attitude[:, 0]
         b3 = -normalize(A)
         b2 = normalize(cross(b3, b1d))
         return A, columns(cross(b2, b3), b2, b3)
 
-    def _jet(self, x, v, R, w, t):
+    def _jet(
+        self, x: Vector3, v: Vector3, R: Matrix3, w: Vector3, gs: dict
+    ) -> tuple[tuple[Vector3, Matrix3], tuple[Vector3, Matrix3], tuple[Vector3, Matrix3], tuple[Scalar, dict]]:
         """``(A, Rc)`` and its first two time derivatives along the closed loop with ``f = -A.Re3``
-        (and ``t' = 1``)."""
+        (the goal state ``gs`` flowing at its rate), and ``(f, goal rate)``."""
         m, g = self.vehicle.mass, self.vehicle.gravity
         b3 = R[:, 2]
         b3_dot = matvec(R, cross(w, E3_EXACT))
-        A, _ = self._desired(x, v, t)
+        A, _ = self._desired(x, v, gs)
         f = -dot(A, b3)
         v_dot = g * E3_EXACT - (f / m) * b3
-        _, A_dot = jax.jvp(lambda s: self._desired(x + s * v, v + s * v_dot, t + s)[0], (0.0,), (1.0,))
+        rate = self.goal.instant(x, gs).rate
+
+        def first(s: Scalar) -> tuple[Vector3, dict]:
+            xs, vs, gss = x + s * v, v + s * v_dot, _first_order(gs, s, rate)
+            return self._desired(xs, vs, gss)[0], self.goal.instant(xs, gss).rate
+
+        _, (A_dot, rate_dot) = jax.jvp(first, (0.0,), (1.0,))
         f_dot = -dot(A_dot, b3) - dot(A, b3_dot)
         v_ddot = -(f_dot / m) * b3 - (f / m) * b3_dot
 
-        def curve(s):
+        def curve(s: Scalar) -> tuple[Vector3, Matrix3]:
             s2 = 0.5 * s * s
-            return self._desired(x + s * v + s2 * v_dot, v + s * v_dot + s2 * v_ddot, t + s)
+            xs = x + s * v + s2 * v_dot
+            return self._desired(xs, v + s * v_dot + s2 * v_ddot, _second_order(gs, s, s2, rate, rate_dot))
 
         (val, d1), (_, d2) = jax.jvp(lambda s: jax.jvp(curve, (s,), (1.0,)), (0.0,), (1.0,))
-        return val, d1, d2, f
+        return val, d1, d2, (f, rate)
 
-    def __call__(self, state: State, z) -> ControlOutput:
+    def __call__(self, state: State, z: ControllerState) -> ControlOutput:
         x, v, R, w = state
         J = self.vehicle.inertia
-        t = z[-1] if self.reference is not None else jnp.zeros((), x.dtype)
-        (A, Rc), (_, Rc_dot), (_, Rc_ddot), f = self._jet(x, v, R, w, t)
+        (A, Rc), (_, Rc_dot), (_, Rc_ddot), (f, rate) = self._jet(x, v, R, w, z.goal)
         Wc = skew_part_vee(tmatmul(Rc, Rc_dot))
         Wc_dot = skew_part_vee(tmatmul(Rc_dot, Rc_dot) + tmatmul(Rc, Rc_ddot))
         Rt = tmatmul(Rc, R)  # Rc^T R
@@ -216,61 +224,27 @@ class LeeGeometricController(_ClockedBaseline):
         e_W = w - Wc_b
         tau_d = -self.k_R * e_R - self.k_Omega * e_W
         M = tau_d + cross(w, matvec(J, w)) - matvec(J, cross(w, Wc_b) - tmatvec(Rt, Wc_dot))
-        return ControlOutput(f, M, jnp.ones((self.integral_dim,), M.dtype), A, Rc, Wc, Wc_dot, Rt, e_W, tau_d)
-
-
-def _check_reference(owner: str, reference):
-    """``reference`` itself if it is ``None`` or an :class:`AbstractReference`, else ``TypeError``."""
-    if reference is not None and not isinstance(reference, AbstractReference):
-        raise TypeError(f"{owner} reference must be an AbstractReference (or None), got {type(reference).__name__}.")
-    return reference
+        return ControlOutput(f, M, state_rate(z, {}, rate), A, Rc, Wc, Wc_dot, Rt, e_W, tau_d)
 
 
 # ============================================================================= PX4 cascade
-def _qmul(a, b):
+def _qmul(a: Float[Array, " 4"], b: Float[Array, " 4"]) -> Float[Array, " 4"]:
     """Hamilton product, scalar-first ``(w, x, y, z)``."""
     aw, av = a[0], a[1:]
     bw, bv = b[0], b[1:]
     return jnp.concatenate([jnp.reshape(aw * bw - dot(av, bv), (1,)), aw * bv + bw * av + cross(av, bv)])
 
 
-def _qconj(q):
+def _qconj(q: Float[Array, " 4"]) -> Float[Array, " 4"]:
     return q * jnp.array([1.0, -1.0, -1.0, -1.0], q.dtype)
 
 
-def _quat(R):
-    """Unit quaternion (scalar-first) of ``R`` (Shepperd's method, branch on the largest pivot)."""
-    tr = R[0, 0] + R[1, 1] + R[2, 2]
-    cands = jnp.array([tr, R[0, 0], R[1, 1], R[2, 2]])
-    k = jnp.argmax(cands)
-    eps = 1e-300
-
-    def q0():
-        s = 2.0 * jnp.sqrt(jnp.maximum(1.0 + tr, eps))
-        return jnp.array([0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s])
-
-    def q1():
-        s = 2.0 * jnp.sqrt(jnp.maximum(1.0 + R[0, 0] - R[1, 1] - R[2, 2], eps))
-        return jnp.array([(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s])
-
-    def q2():
-        s = 2.0 * jnp.sqrt(jnp.maximum(1.0 - R[0, 0] + R[1, 1] - R[2, 2], eps))
-        return jnp.array([(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s])
-
-    def q3():
-        s = 2.0 * jnp.sqrt(jnp.maximum(1.0 - R[0, 0] - R[1, 1] + R[2, 2], eps))
-        return jnp.array([(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s])
-
-    qs = jnp.stack([q0(), q1(), q2(), q3()])
-    return qs[k]
-
-
-def _canonical(q):
+def _canonical(q: Float[Array, " 4"]) -> Float[Array, " 4"]:
     """PX4 ``Quaternion::canonical``: the representative with ``w >= 0``."""
     return jnp.where(q[0] < 0.0, -q, q)
 
 
-class PX4Cascade(_ClockedBaseline):
+class PX4Cascade(AbstractController):
     r"""A PX4-style multicopter cascade (the structure of PX4's ``PositionControl``,
     ``AttitudeControl`` and ``RateControl`` classes, v1.13-v1.14), in physical units.
 
@@ -313,9 +287,9 @@ class PX4Cascade(_ClockedBaseline):
     ``s' = omega_c (y - s)`` and the derivative estimate ``y_dot = omega_c (y - s)``, i.e. the
     derivative through the low pass ``omega_c / (p + omega_c)``, ``omega_c = 2 pi f_c`` (the
     continuous counterpart of PX4's discrete filters; PX4's gyro-derivative low pass is second
-    order, first order here). :meth:`initial_integral_state_at` starts ``s`` at the
+    order, first order here). :meth:`initial_state` of a state starts ``s`` at the
     measured ``v``, ``w`` (what :func:`vtolpc.simulate` uses): no derivative kick at ``t = 0``.
-    Started from :meth:`initial_integral_state` (``s = 0``, for callers that do not know the
+    Started from ``initial_state()`` without a state (``s = 0``, for callers that do not know the
     state) a start with ``v0, w0 != 0`` kicks by ``-D omega_c y0``, decaying as ``exp(-omega_c t)``.
     Stability of the filters is a matter of the time step (not checked here): the rate
     filter's fast mode with the D loop closed is ``~ -(1 + alpha_max D) omega_c`` (-273 1/s at the
@@ -335,8 +309,10 @@ class PX4Cascade(_ClockedBaseline):
     the cascade is then exactly the P/PI one), the other parameters must be > 0 (PX4's "0
     disables the filter" for the cutoffs is not offered: set the D gain to 0 instead).
 
-    Internal state ``z = (velocity integral (3, m/s^2), rate integral (3, normalised), velocity
-    filter (3, m/s), rate filter (3, rad/s))``, dimension 12.
+    Internal state: ``z.feedback`` holds ``"velocity_integral"`` (3, m/s^2), ``"rate_integral"``
+    (3, normalised), ``"velocity_filter"`` (3, m/s) and ``"rate_filter"`` (3, rad/s); ``z.goal``
+    the goal's (a set point, a reference in time, a path: the feed-forwards are the goal's point's
+    velocity and acceleration, the yaw that of its ``R*``).
     Quaternions are scalar-first ``(w, x, y, z)``. Not smooth (limits, canonicalisation): it is
     not meant to be an AC or a PMPC.
 
@@ -346,7 +322,7 @@ class PX4Cascade(_ClockedBaseline):
     """
 
     vehicle: Vehicle
-    target: Target
+    goal: AbstractGoal
     mpc_xy_p: float = eqx.field(static=True, default=0.95)
     mpc_z_p: float = eqx.field(static=True, default=1.0)
     mpc_xy_vel_max: float = eqx.field(static=True, default=12.0)
@@ -380,17 +356,14 @@ class PX4Cascade(_ClockedBaseline):
     imu_dgyro_cutoff: float = eqx.field(static=True, default=30.0)
     mc_rr_int_lim: float = eqx.field(static=True, default=0.3)
     torque_authority: float = eqx.field(static=True, default=150.0)
-    reference: AbstractReference | None = None
 
     D_GAINS = ("mpc_xy_vel_d_acc", "mpc_z_vel_d_acc", "mc_rollrate_d", "mc_pitchrate_d", "mc_yawrate_d")
     """The parameters that may be 0 (a D term switched off)."""
 
-    def __init__(self, vehicle=None, target=None, *, reference=None, **params):
-        reference = _check_reference("PX4Cascade", reference)
-        if reference is not None:
-            target = start_target(reference)
-        vehicle, target = nominal_vehicle_and_target("PX4Cascade", vehicle, target)
-        names = {f.name for f in self.__dataclass_fields__.values()} - {"vehicle", "target", "reference"}
+    def __init__(self, vehicle: Vehicle | None = None, goal: AbstractGoal | Target | None = None, **params: float):
+        vehicle = check_vehicle("PX4Cascade", vehicle)
+        goal = as_goal(goal, "PX4Cascade")
+        names = {f.name for f in self.__dataclass_fields__.values()} - {"vehicle", "goal"}
         unknown = set(params) - names
         if unknown:
             raise TypeError(f"PX4Cascade got unknown parameters {sorted(unknown)}; known: {sorted(names)}.")
@@ -407,27 +380,27 @@ class PX4Cascade(_ClockedBaseline):
             )
         spd_matrix(vehicle.inertia, "PX4Cascade vehicle inertia")
         self.vehicle = vehicle
-        self.target = target
-        self.reference = reference
+        self.goal = goal
 
     @property
-    def integral_dim(self) -> int:
-        """12, and the clock ``t`` as a 13th state when tracking a reference."""
-        return 12 if self.reference is None else 13
+    def hybrid(self) -> bool:
+        return False
 
-    def initial_integral_state_at(self, state: State):
-        """Integrators at 0, derivative filters at the measured ``v`` and ``w`` (no kick at ``t = 0``), clock at 0."""
-        z = jnp.zeros(6, jnp.result_type(state.v))
-        clock = jnp.zeros(self.integral_dim - 12, z.dtype)
-        return jnp.concatenate([z, jnp.asarray(state.v), jnp.asarray(state.w), clock])
+    def initial_state(self, state: State | None = None) -> ControllerState:
+        """Integrators at 0, derivative filters at the measured ``v`` and ``w`` (no kick at
+        ``t = 0``; at 0 when the state is unknown), the goal's state at the initial position."""
+        dtype = jnp.result_type(float) if state is None else jnp.result_type(state.v)
+        zero = jnp.zeros(3, dtype)
+        feedback = {
+            "velocity_integral": zero,
+            "rate_integral": zero,
+            "velocity_filter": zero if state is None else state.v,
+            "rate_filter": zero if state is None else state.w,
+        }
+        return ControllerState.make(feedback, self.goal.initial_state(None if state is None else state.x), dtype=dtype)
 
-    def setpoint(self, t):
-        """``(x*, x*', x*'', psi*)`` at time ``t``: the reference's by AD, or the set point at rest
-        (``x*' = x*'' = None``: no feed-forward; ``psi* = None``: ``R*``'s yaw)."""
-        if self.reference is None:
-            return self.target.position, None, None, None
-        xd, vd, ad = time_derivatives(self.reference.position, t, 2)
-        return xd, vd, ad, self.reference.heading(t)
+    def jump(self, state: State, z: ControllerState) -> ControllerState:
+        return z
 
     @property
     def velocity_cutoff(self) -> float:
@@ -439,19 +412,29 @@ class PX4Cascade(_ClockedBaseline):
         """``omega_c`` of the body-rate derivative filter (rad/s): ``2 pi IMU_DGYRO_CUTOFF``."""
         return 2.0 * np.pi * self.imu_dgyro_cutoff
 
-    def derivative_estimates(self, state: State, z):
+    def derivative_estimates(self, state: State, z: ControllerState) -> tuple[Vector3, Vector3]:
         """``(v_dot, w_dot)``: the filtered derivatives of the measured ``v`` and ``w`` that the D terms
-        use, ``omega_c (y - s)`` with the filter states ``s = z[6:9], z[9:12]``; they are also the
-        filter states' rates."""
-        return self.velocity_cutoff * (state.v - z[6:9]), self.rate_cutoff * (state.w - z[9:12])
+        use, ``omega_c (y - s)`` with the filter states ``s`` (``z.feedback["velocity_filter"]``,
+        ``["rate_filter"]``); they are also the filter states' rates."""
+        fb = z.feedback
+        return self.velocity_cutoff * (state.v - fb["velocity_filter"]), self.rate_cutoff * (
+            state.w - fb["rate_filter"]
+        )
 
     @property
-    def thrust_max(self):
+    def thrust_max(self) -> Scalar:
         """``T_max = m g / MPC_THR_HOVER`` (N)."""
         return self.vehicle.mass * self.vehicle.gravity / self.mpc_thr_hover
 
     # ------------------------------------------------------------------ position and velocity
-    def _thrust_setpoint(self, x, v, i_vel, v_dot, sp):
+    def _thrust_setpoint(
+        self,
+        x: Vector3,
+        v: Vector3,
+        i_vel: Vector3,
+        v_dot: Vector3,
+        sp: tuple[Vector3, Vector3 | None, Vector3 | None],
+    ) -> tuple[Vector3, Vector3]:
         """``Td`` and the velocity integrator's rate for the setpoint ``sp = (x*, x*', x*'')``: PX4's
         velocity feed-forward ``x*'`` is added to the P output before the velocity limits, the
         acceleration feed-forward ``x*''`` to the velocity loop's output."""
@@ -501,20 +484,17 @@ class PX4Cascade(_ClockedBaseline):
         return Td, i_dot
 
     # ------------------------------------------------------------------ attitude
-    def _attitude_setpoint(self, Td, psi):
-        """``bodyzToAttitude``: ``b3 = -Td/|Td|``, yaw ``psi`` (``R*``'s for a set point)."""
+    def _attitude_setpoint(self, Td: Vector3, target: Target | InstantTarget) -> Matrix3:
+        """``bodyzToAttitude``: ``b3 = -Td/|Td|``, the yaw of the goal's ``R*`` (``Rz(psi*)`` of a moving goal)."""
         b3 = -normalize(Td)
-        if self.reference is None:
-            yaw_y = self.target.attitude[:, 1] * np.array([1.0, 1.0, 0.0], np.float32)  # (-sin psi, cos psi, 0)
-        else:
-            yaw_y = jnp.stack([-jnp.sin(psi), jnp.cos(psi), jnp.zeros_like(psi)])
+        yaw_y = target.attitude[:, 1] * np.array([1.0, 1.0, 0.0], np.float32)  # (-sin psi, cos psi, 0)
         b1 = normalize(cross(yaw_y, b3))
         b2 = cross(b3, b1)
         return columns(b1, b2, b3)
 
-    def _rate_setpoint(self, R, Rd):
-        q = _quat(R)
-        qd = _quat(Rd)
+    def _rate_setpoint(self, R: Matrix3, Rd: Matrix3) -> Vector3:
+        q = quaternion_from_rotation(R)
+        qd = quaternion_from_rotation(Rd)
         e_z, e_zd = R[:, 2], Rd[:, 2]
         # shortest rotation (world frame) from e_z to e_zd
         arc = jnp.concatenate([jnp.reshape(1.0 + dot(e_z, e_zd), (1,)), cross(e_z, e_zd)])
@@ -539,7 +519,7 @@ class PX4Cascade(_ClockedBaseline):
         return jnp.clip(gain * eq, -lim, lim)
 
     # ------------------------------------------------------------------ rate loop
-    def rate_control(self, rate_sp, w, i_rate, w_dot):
+    def rate_control(self, rate_sp: Vector3, w: Vector3, i_rate: Vector3, w_dot: Vector3) -> tuple[Vector3, Vector3]:
         """``RateControl::update``: torque ``J alpha_max (P e_w + i - D w_dot)`` (N m) and ``i'``.
 
         ``w_dot`` is the (filtered) derivative of the measured rate, :meth:`derivative_estimates`.
@@ -557,26 +537,32 @@ class PX4Cascade(_ClockedBaseline):
         i_rate_dot = jnp.where((jnp.abs(i_rate) >= lim) & (i_rate * grow > 0.0), 0.0, grow)
         return matvec(self.vehicle.inertia, self.torque_authority * torque_n), i_rate_dot
 
-    def __call__(self, state: State, z) -> ControlOutput:
+    def __call__(self, state: State, z: ControllerState) -> ControlOutput:
         x, v, R, w = state
-        i_vel, i_rate = z[:3], z[3:6]
+        i_vel, i_rate = z.feedback["velocity_integral"], z.feedback["rate_integral"]
         v_dot, w_dot = self.derivative_estimates(state, z)
-        xd, vd, ad, psi = self.setpoint(z[-1] if self.reference is not None else None)
-        Td, i_vel_dot = self._thrust_setpoint(x, v, i_vel, v_dot, (xd, vd, ad))
-        Rd = self._attitude_setpoint(Td, psi)
+        instant = self.goal.instant(x, z.goal)
+        sp = (instant.position, instant.velocity, instant.acceleration)
+        Td, i_vel_dot = self._thrust_setpoint(x, v, i_vel, v_dot, sp)
+        Rd = self._attitude_setpoint(Td, instant.target)
         rate_sp = self._rate_setpoint(R, Rd)
         tau, i_rate_dot = self.rate_control(rate_sp, w, i_rate, w_dot)
         Rt = tmatmul(Rd, R)
-        clock = jnp.ones((self.integral_dim - 12,), tau.dtype)
-        z_dot = jnp.concatenate([i_vel_dot, i_rate_dot, v_dot, w_dot, clock])  # s' = omega_c (y - s) = the estimates
+        feedback = {  # s' = omega_c (y - s) = the estimates
+            "velocity_integral": i_vel_dot,
+            "rate_integral": i_rate_dot,
+            "velocity_filter": v_dot,
+            "rate_filter": w_dot,
+        }
+        z_dot = state_rate(z, feedback, instant.rate)
         return ControlOutput(norm(Td), tau, z_dot, Td, Rd, rate_sp, jnp.zeros(3, tau.dtype), Rt, w - rate_sp, tau)
 
 
-def _dot2(a):
+def _dot2(a: Float[Array, " n"]) -> Scalar:
     return a[0] * a[0] + a[1] * a[1]
 
 
-def _limit_tilt(b3, tilt_max):
+def _limit_tilt(b3: Vector3, tilt_max: ScalarLike) -> Vector3:
     """PX4 ``ControlMath::limitTilt``: rotate ``b3`` toward ``e3`` so its angle to ``e3`` is <= ``tilt_max``."""
     cos_t = jnp.clip(b3[2], -1.0, 1.0)
     angle = jnp.arccos(cos_t)

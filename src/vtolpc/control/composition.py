@@ -1,62 +1,66 @@
-"""The composed position controller, class PC (paper Def. 4.5, eq. 6).
+"""The composed position controller, class PC (paper Def. 4.5, eq. 6), over any goal.
 
-The reference angular velocity and acceleration are obtained by forward-mode automatic
-differentiation of whichever PMPC and extraction map are plugged in, along the closed-loop
-flow (docs/derivations.md). No module supplies derivative code and nothing is differenced in time.
+:class:`PositionController` is the paper's composition of a PMPC (Def. 4.1), an attitude
+extraction map (Def. 4.3) and an attitude stabiliser (Def. 4.2), written once for every goal
+(:mod:`vtolpc.control.goals`): a set point, a reference tracked in time (law T1) or a path followed
+at a speed (Remark V.5). The reference angular velocity and acceleration are obtained by
+forward-mode automatic differentiation of whichever PMPC, extraction map and goal are plugged in,
+along the closed-loop flow (docs/derivations.md). No module supplies derivative code and nothing
+is differenced in time. A hybrid AC law keeps its logic in ``z.logic`` on every goal.
 """
 
 from __future__ import annotations
 
-import abc
-from typing import NamedTuple
+from collections.abc import Callable
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float, PyTree
 
+from vtolpc.control.attitude.base import AbstractAC
 from vtolpc.control.attitude.hybrid import AbstractHybridAC
-from vtolpc.control.attitude.paper import AbstractAC
-from vtolpc.control.extraction.paper import AbstractExtraction
-from vtolpc.control.pmpc.paper import AbstractPMPC
+from vtolpc.control.base import AbstractController, ControlOutput, check_vehicle
+from vtolpc.control.extraction.base import AbstractExtraction
+from vtolpc.control.goals import AbstractGoal, GoalInstant, TrackReference, as_goal
+from vtolpc.control.pmpc.base import AbstractPMPC
+from vtolpc.control.state import ControllerState, state_rate
 from vtolpc.geometry.linalg import E3_EXACT, cross, dot, inv_norm, matmul, matvec, norm, tmatmul, tmatvec
 from vtolpc.geometry.rotations import hat, skew_part_vee
+from vtolpc.geometry.types import Matrix3, Scalar, ScalarLike, Vector3
 from vtolpc.model.target import Target
 from vtolpc.model.vehicle import State, Vehicle
 
-__all__ = ["AbstractController", "PositionController", "ControlOutput", "compose", "reference_jet"]
+__all__ = ["PositionController", "compose", "reference_jet", "reference_initial_state", "tracking_thrust"]
+
+_Flow = tuple[Float[Array, " p"], Float[Array, " h"], dict]
+"""The flowing part of a composition's state: ``(PMPC state, extraction state, goal state)``."""
 
 
-class ControlOutput(NamedTuple):
-    """What the composed feedback returns at one instant.
-
-    Attributes
-    ----------
-    thrust : scalar ``u = |Td|`` (N).
-    torque : (3,) body torque ``tau`` (N m), eq. (6).
-    z_dot : (p,) internal-state derivative: the PMPC's ``phi(x, v, z)``, then the extraction
-        map's state rate (if it has a state).
-    Td : (3,) desired thrust vector (N, inertial).
-    Rr : (3, 3) reference attitude ``Rr(Td, x)``.
-    wr : (3,) reference angular velocity ``vee(Rr^T Rr')`` (reference frame).
-    wr_dot : (3,) its time derivative ``vee(Rr'^T Rr' + Rr^T Rr'')``.
-    Rt : (3, 3) attitude error ``Rr^T R``.
-    wt : (3,) angular-velocity error ``w - Rt^T wr``.
-    tau_d : (3,) the stabiliser's torque ``tau_d(Rt, wt)``.
-    """
-
-    thrust: jnp.ndarray
-    torque: jnp.ndarray
-    z_dot: jnp.ndarray
-    Td: jnp.ndarray
-    Rr: jnp.ndarray
-    wr: jnp.ndarray
-    wr_dot: jnp.ndarray
-    Rt: jnp.ndarray
-    wt: jnp.ndarray
-    tau_d: jnp.ndarray
+def _first_order(z: PyTree, s: Scalar, d1: PyTree) -> PyTree:
+    """``z + s z'`` on a pytree."""
+    return jax.tree_util.tree_map(lambda a, b: a + s * b, z, d1)
 
 
-def reference_jet(reference, pmpc_rate, x, v, z, R, w, mass, gravity, *, rate_uses_attitude=False):
+def _second_order(z: PyTree, s: Scalar, s2: Scalar, d1: PyTree, d2: PyTree) -> PyTree:
+    """``z + s z' + s2 z''`` on a pytree (``s2 = s^2 / 2``)."""
+    return jax.tree_util.tree_map(lambda a, b, c: a + s * b + s2 * c, z, d1, d2)
+
+
+def reference_jet(
+    reference: Callable[[Vector3, Vector3, PyTree], tuple[Vector3, PyTree]],
+    pmpc_rate: Callable[..., PyTree],
+    x: Vector3,
+    v: Vector3,
+    z: PyTree,
+    R: Matrix3,
+    w: Vector3,
+    mass: ScalarLike,
+    gravity: ScalarLike,
+    *,
+    rate_uses_attitude: bool = False,
+) -> tuple[tuple[Vector3, PyTree], tuple[Vector3, PyTree], tuple[Vector3, PyTree], PyTree]:
     """Value and first two time derivatives of ``reference(x, v, z)`` along the closed loop.
 
     The flow of ``(x, v, z)`` under ``u = |Td|`` is known to second order from the state
@@ -80,7 +84,8 @@ def reference_jet(reference, pmpc_rate, x, v, z, R, w, mass, gravity, *, rate_us
     reference : callable ``(x, v, z) -> (Td, Y)``
         ``Td`` the desired thrust; ``Y`` any pytree to differentiate (e.g. ``Rr``).
     pmpc_rate : callable ``(x, v, z) -> z'``, or ``(x, v, z, R) -> z'`` with ``rate_uses_attitude``
-    x, v, z, R, w : the (measured) state and internal state.
+    x, v, R, w : the (measured) state.
+    z : pytree, the internal state that flows (any structure ``pmpc_rate`` returns a rate of).
     mass, gravity : the controller's nominal mass and gravity.
     rate_uses_attitude : bool
         Whether ``pmpc_rate`` takes the attitude ``R`` as a fourth argument.
@@ -106,9 +111,9 @@ def reference_jet(reference, pmpc_rate, x, v, z, R, w, mass, gravity, *, rate_us
     u = dot(Td, Td) * inv_u
     v_dot = gravity * E3_EXACT - (u * inv_mass) * b3
 
-    def first(s):
+    def first(s: Scalar) -> tuple[Vector3, PyTree]:
         # first-order curve through c0 with the exact velocity c' gives Td' and z''
-        xs, vs, zs = x + s * v, v + s * v_dot, z + s * z_dot
+        xs, vs, zs = x + s * v, v + s * v_dot, _first_order(z, s, z_dot)
         return reference(xs, vs, zs)[0], rate(xs, vs, zs, R if R_dot is None else R + s * R_dot)
 
     # s = 0 and ds = 1 in the state's dtype (Python floats would be float64 under float32 inputs)
@@ -117,100 +122,42 @@ def reference_jet(reference, pmpc_rate, x, v, z, R, w, mass, gravity, *, rate_us
     u_dot = dot(Td, Td_dot) * inv_u
     v_ddot = -(u_dot * inv_mass) * b3 - (u * inv_mass) * b3_dot
 
-    def curve(s):
+    def curve(s: Scalar) -> tuple[Vector3, PyTree]:
         s2 = 0.5 * s * s
-        return reference(x + s * v + s2 * v_dot, v + s * v_dot + s2 * v_ddot, z + s * z_dot + s2 * z_ddot)
+        return reference(x + s * v + s2 * v_dot, v + s * v_dot + s2 * v_ddot, _second_order(z, s, s2, z_dot, z_ddot))
 
-    def d_curve(s):
+    def d_curve(s: Scalar) -> tuple[tuple[Vector3, PyTree], tuple[Vector3, PyTree]]:
         return jax.jvp(curve, (s,), (one,))
 
     (val, d1), (_, d2) = jax.jvp(d_curve, (zero,), (one,))
     return val, d1, d2, z_dot
 
 
-def nominal_vehicle_and_target(name: str, vehicle, target):
-    """Defaults (the paper's vehicle, ``x* = 0, R* = I``) and type checks for a controller's
-    ``vehicle`` and ``target`` arguments."""
-    vehicle = Vehicle.paper() if vehicle is None else vehicle
-    target = Target() if target is None else target
-    if not isinstance(vehicle, Vehicle):
-        raise TypeError(f"{name} vehicle must be a Vehicle, got {type(vehicle).__name__}.")
-    if not isinstance(target, Target):
-        raise TypeError(f"{name} target must be a Target, got {type(target).__name__}.")
-    return vehicle, target
+def tracking_thrust(
+    pmpc: AbstractPMPC, vehicle: Vehicle, x: Vector3, v: Vector3, z: Float[Array, " p"], instant: GoalInstant
+) -> Vector3:
+    """Eq. (T1): the law on the error to the goal's point, plus the feed-forward ``m_hat x*''``.
 
+    For a set point (no velocity, no acceleration) this is the paper's ``Td(x - x*, v, z)``.
 
-class AbstractController(eqx.Module):
-    """Anything the simulator can fly: a feedback ``(measured state, z) -> ControlOutput``.
-
-    :class:`PositionController` (the paper's composition) is one; complete controllers from
-    outside the architecture (baselines) implement the same interface. ``vehicle`` is the
-    controller's nominal vehicle and ``target`` the set point; ``z`` is the controller's internal
-    state (integrators, filters), of dimension ``integral_dim``, with derivative
-    ``ControlOutput.z_dot``; :func:`vtolpc.simulate` starts it at
-    :meth:`initial_integral_state_at` of the initial state.
-    Fields of :class:`ControlOutput` that a controller has no counterpart for are filled with its
-    nearest equivalent (e.g. its desired attitude as ``Rr``) and documented by it.
+    Parameters
+    ----------
+    pmpc : AbstractPMPC
+        A law ``Td = -m_hat g e3 - m_hat sigma(.)`` (eqs. 9-11).
+    vehicle : Vehicle
+        The nominal vehicle.
+    x, v : (3,) the (measured) position and velocity.
+    z : (p,) the law's integral state.
+    instant : GoalInstant
+        The goal's point ``x*``, its velocity ``x*'`` and acceleration ``x*''`` (``None`` at rest).
     """
-
-    vehicle: eqx.AbstractVar[Vehicle]
-    target: eqx.AbstractVar[Target]
-
-    @property
-    def follows_reference(self) -> bool:
-        """Whether the controller steers to a moving point (:meth:`reference_point`) rather than to
-        the set point ``target``: what the simulator's summaries then measure the errors against."""
-        return False
-
-    @property
-    def integral_dim(self) -> int:
-        return 0
-
-    def initial_integral_state(self):
-        """Initial ``z`` when the initial state is not known (zeros by default)."""
-        return jnp.zeros((self.integral_dim,))
-
-    def initial_integral_state_at(self, state: State):
-        """Initial ``z`` for a run that starts at the (measured) ``state``; :func:`vtolpc.simulate`
-        uses it when no ``z0`` is given. Default :meth:`initial_integral_state`; controllers whose
-        internal state should start from the measurement (a filter that must not kick at ``t = 0``,
-        a heading to hold) override it."""
-        return self.initial_integral_state()
-
-    @abc.abstractmethod
-    def __call__(self, state: State, z) -> ControlOutput:
-        """Evaluate the feedback at a (measured) state."""
-
-    @property
-    def hybrid(self) -> bool:
-        """Whether the controller has a logic state with a jump map (:meth:`jump`); ``False`` for a
-        purely continuous feedback."""
-        return False
-
-    def jump(self, state: State, z):
-        """The internal state after the jump map at the (measured) ``state``: ``z`` itself for a
-        continuous feedback. The simulator calls it (for a :attr:`hybrid` controller only) at each
-        plant step boundary (continuous control) or sample (digital control), before the feedback
-        is evaluated there; the last entry of a hybrid controller's ``z`` counts its jumps."""
-        return z
-
-    def reference_samples(self, t, z=None) -> dict:
-        """Samples of a time-varying reference at the times ``t`` (s), the internal states being
-        ``z`` (N, p), for a trajectory's diagnostics (e.g. ``x_ref``); none for a set point."""
-        return {}
-
-    def describe_reference(self) -> dict | None:
-        """A JSON-serialisable description of a time-varying reference; ``None`` for a set point."""
-        return None
-
-    def reference_point(self, t, z):
-        """The point ``x*`` the controller steers the vehicle to at time ``t`` (s) with internal
-        state ``z``: the set point ``target.position`` unless :attr:`follows_reference`."""
-        return self.target.position
+    vt = v if instant.velocity is None else v - instant.velocity
+    Td = pmpc.thrust(x - instant.position, vt, z, vehicle)
+    return Td if instant.acceleration is None else Td + vehicle.mass * instant.acceleration
 
 
 class PositionController(AbstractController):
-    """The paper's composed feedback, eq. (6), from any PMPC, extraction map and AC.
+    """The paper's composed feedback, eq. (6), from any PMPC, extraction map and AC, over any goal.
 
     Parameters
     ----------
@@ -219,29 +166,41 @@ class PositionController(AbstractController):
     extraction : AbstractExtraction
         Attitude extraction map (Def. 4.3), e.g. :class:`FixedHeadingExtraction`.
     attitude : AbstractAC
-        Attitude stabiliser (Def. 4.2), e.g. :class:`ChaturvediAttitude`.
+        Attitude stabiliser (Def. 4.2), e.g. :class:`ChaturvediAttitude`, or a hybrid one
+        (:class:`~vtolpc.control.attitude.hybrid.AbstractHybridAC`).
     vehicle : Vehicle
         The controller's *nominal* vehicle (``m_hat``, ``J_hat``, ``g``); the plant may differ.
-    target : Target
-        Set point ``(x*, R*)``.
+        Default: the paper's.
+    goal : AbstractGoal or Target
+        What it flies to (:mod:`vtolpc.control.goals`): a :class:`~vtolpc.HoldSetPoint` (a
+        :class:`~vtolpc.Target` is taken as one; default ``x* = 0, R* = I``), a
+        :class:`~vtolpc.TrackReference` (law T1) or a :class:`~vtolpc.FollowPath` (P1, P2, T1).
 
     Notes
     -----
-    Calling the controller with a (measured) :class:`State` and internal state ``z`` returns a
-    :class:`ControlOutput`; ``z`` is the PMPC's integral state followed by the extraction map's
-    state, if it has one (:attr:`AbstractExtraction.state_dim`), then a hybrid AC law's state
-    (:class:`~vtolpc.control.attitude.hybrid.AbstractHybridAC`: its logic variables and jump
-    counter, rate zero, changed only by :meth:`jump`). With it the attitude error obeys
-    exactly (eq. 8) ``Rt' = Rt hat(wt)``, ``J wt' + wt x J wt = tau_d(Rt, wt)`` (between jumps).
+    The goal's conditions on the law are checked here (:meth:`AbstractGoal.check_composition`:
+    the tracking authority, eqs. A2 and T2), so a combination that cannot fly is refused before it
+    flies. The internal state (:class:`~vtolpc.control.state.ControllerState`) has
+    ``z.feedback = {"pmpc": PMPC state (p,), "extraction": extraction state (q,)}``, the goal's
+    state in ``z.goal`` and, for a hybrid AC law, its logic in ``z.logic`` and its jump count in
+    ``z.jumps`` (changed only by :meth:`jump`). With it the attitude error obeys exactly (eq. 8)
+    ``Rt' = Rt hat(wt)``, ``J wt' + wt x J wt = tau_d(Rt, wt)`` (between jumps).
     """
 
     pmpc: AbstractPMPC
     extraction: AbstractExtraction
     attitude: AbstractAC
     vehicle: Vehicle
-    target: Target
+    goal: AbstractGoal
 
-    def __init__(self, pmpc, extraction, attitude, vehicle=None, target=None):
+    def __init__(
+        self,
+        pmpc: AbstractPMPC,
+        extraction: AbstractExtraction,
+        attitude: AbstractAC,
+        vehicle: Vehicle | None = None,
+        goal: AbstractGoal | Target | None = None,
+    ):
         for name, obj, cls in (
             ("pmpc", pmpc, AbstractPMPC),
             ("extraction", extraction, AbstractExtraction),
@@ -249,93 +208,99 @@ class PositionController(AbstractController):
         ):
             if not isinstance(obj, cls):
                 raise TypeError(f"PositionController {name} must be an {cls.__name__}, got {type(obj).__name__}.")
-        vehicle, target = nominal_vehicle_and_target("PositionController", vehicle, target)
+        vehicle = check_vehicle("PositionController", vehicle)
+        goal = as_goal(goal, "PositionController")
         pmpc.check_vehicle(vehicle)
+        goal.check_composition("PositionController", pmpc, vehicle)
         self.pmpc = pmpc
         self.extraction = extraction
         self.attitude = attitude
         self.vehicle = vehicle
-        self.target = target
+        self.goal = goal
 
     @property
     def hybrid(self) -> bool:
         """Whether the AC law is hybrid (an :class:`AbstractHybridAC`)."""
         return isinstance(self.attitude, AbstractHybridAC)
 
-    @property
-    def flow_dim(self) -> int:
-        """``p + q``: the PMPC's integral state, then the extraction map's state (the part of ``z``
-        that the reference and its derivatives depend on)."""
-        return self.pmpc.integral_dim + self.extraction.state_dim
-
-    @property
-    def integral_dim(self) -> int:
-        """``p + q``, plus the hybrid AC law's state (logic variables and jump counter) if any."""
-        return self.flow_dim + (self.attitude.state_dim if self.hybrid else 0)
-
-    def initial_integral_state(self):
-        return self._initial_state(None)
-
-    def initial_integral_state_at(self, state: State):
-        return self._initial_state(state)
-
-    def _initial_state(self, state):
-        """``z(0)``; a hybrid AC law's logic starts from the attitude error ``Rr^T R`` at the
-        initial (measured) ``state`` when it is known."""
-        z = self.pmpc.initial_integral_state()
-        if self.extraction.state_dim:
-            z = jnp.concatenate([z, self.extraction.initial_state(self.target, None if state is None else state.R)])
+    # ------------------------------------------------------------------ state
+    def initial_state(self, state: State | None = None) -> ControllerState:
+        """``z(0)``: the PMPC's and extraction map's initial states, the goal's at the initial
+        position; a hybrid AC law's logic starts from the attitude error ``Rr^T R`` at the
+        initial (measured) ``state`` when it is known, else from its initial logic."""
+        flow = (
+            self.pmpc.initial_integral_state(),
+            self.extraction.initial_state(self.goal.target, None if state is None else state.R),
+            self.goal.initial_state(None if state is None else state.x),
+        )
+        dtype = jnp.result_type(float) if state is None else jnp.result_type(state.x)
+        flow = jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype), flow)
+        logic = None
         if self.hybrid:
             if state is None:
-                logic = self.attitude.initial_state()
+                logic = self.attitude.initial_logic()
             else:
-                _, Rr = self._reference_and_rate()[0](state.x, state.v, z)
-                logic = self.attitude.initial_state_at(tmatmul(Rr, state.R))
-            z = jnp.concatenate([z, logic.astype(z.dtype)])
-        return z
+                _, Rr = self._reference(state.x, state.v, flow)
+                logic = self.attitude.initial_logic_at(tmatmul(Rr, state.R))
+        return ControllerState.make({"pmpc": flow[0], "extraction": flow[1]}, flow[2], logic, dtype=dtype)
 
-    def __call__(self, state: State, z) -> ControlOutput:
-        if not self.hybrid:
-            return self._compose(state, z, self.attitude)
-        n = self.flow_dim
-        out = self._compose(state, z[:n], self.attitude.at(z[n:]))
-        return out._replace(z_dot=jnp.concatenate([out.z_dot, jnp.zeros((self.attitude.state_dim,), z.dtype)]))
+    @staticmethod
+    def _flow(z: ControllerState) -> _Flow:
+        """The flowing part ``(PMPC state, extraction state, goal state)`` the reference depends on."""
+        return z.feedback["pmpc"], z.feedback["extraction"], z.goal
 
-    def jump(self, state: State, z):
-        """``z`` with the hybrid AC law's state after its jump map at the attitude error
+    # ------------------------------------------------------------------ the feedback
+    def _reference(self, xx: Vector3, vv: Vector3, zz: _Flow) -> tuple[Vector3, Matrix3]:
+        """``(Td, Rr)`` at ``(x, v)`` and the flowing state ``zz`` (law T1 on the goal's instant)."""
+        ex = self.extraction
+        instant = self.goal.instant(xx, zz[2])
+        Td = tracking_thrust(self.pmpc, self.vehicle, xx, vv, zz[0], instant)
+        if ex.state_dim > 0:
+            return Td, ex.reference_attitude(Td, xx, instant.target, zz[1])
+        return Td, ex.reference_attitude(Td, xx, instant.target)
+
+    def _rate(self, xx: Vector3, vv: Vector3, zz: _Flow, RR: Matrix3 | None = None) -> _Flow:
+        """The rate of the flowing state: the PMPC's ``phi``, the extraction map's ``psi(h, R)``, the goal's."""
+        ex = self.extraction
+        instant = self.goal.instant(xx, zz[2])
+        vt = vv if instant.velocity is None else vv - instant.velocity
+        z_dot = self.pmpc.integral_rate(xx - instant.position, vt, zz[0], self.vehicle)
+        h_dot = ex.state_rate(zz[1], RR, instant.target) if ex.state_dim > 0 else jnp.zeros_like(zz[1])
+        return z_dot, h_dot, instant.rate
+
+    def __call__(self, state: State, z: ControllerState) -> ControlOutput:
+        attitude = self.attitude.at(z.logic) if self.hybrid else self.attitude
+        stateful = self.extraction.state_dim > 0 or self.goal.moving
+        # the rate reads the attitude only through a stateful extraction map; a moving goal is
+        # differentiated along the same curve (the set-point composition's jet is the simpler one)
+
+        def as_rate(flow_rate: _Flow) -> ControllerState:
+            z_pmpc, h_dot, goal_rate = flow_rate
+            return state_rate(z, {"pmpc": z_pmpc, "extraction": h_dot}, goal_rate)
+
+        return compose(self._reference, self._rate, stateful, state, self._flow(z), attitude, self.vehicle, as_rate)
+
+    def jump(self, state: State, z: ControllerState) -> ControllerState:
+        """``z`` with the hybrid AC law's logic after its jump map at the attitude error
         ``Rt = Rr^T R`` of the (measured) ``state`` (the jump sets depend on the attitude only, so
         the reference's derivatives are not needed); ``z`` itself for a smooth AC law."""
         if not self.hybrid:
             return z
-        n = self.flow_dim
-        reference, _, _ = self._reference_and_rate()
-        _, Rr = reference(state.x, state.v, z[:n])
-        return jnp.concatenate([z[:n], self.attitude.jump(tmatmul(Rr, state.R), z[n:])])
-
-    def _compose(self, state: State, z, attitude: AbstractAC) -> ControlOutput:
-        reference, rate, stateful = self._reference_and_rate()
-        return compose(reference, rate, stateful, state, z, attitude, self.vehicle)
-
-    def _reference_and_rate(self):
-        """``(reference, rate, rate_uses_attitude)`` for :func:`compose`."""
-        veh, tgt = self.vehicle, self.target
-        ex, p = self.extraction, self.pmpc.integral_dim
-        stateful = ex.state_dim > 0  # z = (PMPC state, extraction state)
-
-        def reference(xx, vv, zz):
-            Td = self.pmpc.thrust(xx - tgt.position, vv, zz[:p] if stateful else zz, veh)
-            return Td, (ex.reference_attitude(Td, xx, tgt, zz[p:]) if stateful else ex.reference_attitude(Td, xx, tgt))
-
-        def pmpc_rate(xx, vv, zz):
-            return self.pmpc.integral_rate(xx - tgt.position, vv, zz, veh)
-
-        def rate(xx, vv, zz, RR):
-            return jnp.concatenate([pmpc_rate(xx, vv, zz[:p]), ex.state_rate(zz[p:], RR, tgt)])
-
-        return reference, (rate if stateful else pmpc_rate), stateful
+        _, Rr = self._reference(state.x, state.v, self._flow(z))
+        logic, jumps = self.attitude.jump(tmatmul(Rr, state.R), z.logic, z.jumps)
+        return z.replace(logic=logic, jumps=jumps)
 
 
-def compose(reference, rate, rate_uses_attitude, state: State, z, attitude: AbstractAC, vehicle: Vehicle):
+def compose(
+    reference: Callable[[Vector3, Vector3, PyTree], tuple[Vector3, Matrix3]],
+    rate: Callable[..., PyTree],
+    rate_uses_attitude: bool,
+    state: State,
+    z: PyTree,
+    attitude: AbstractAC,
+    vehicle: Vehicle,
+    as_rate: Callable[[PyTree], ControllerState],
+) -> ControlOutput:
     r"""Eq. (6) from a thrust/attitude reference and the internal state's rate.
 
     ``Rr`` and its first two derivatives along the closed loop (:func:`reference_jet`) give
@@ -353,15 +318,19 @@ def compose(reference, rate, rate_uses_attitude, state: State, z, attitude: Abst
     rate_uses_attitude : bool
     state : State
         The (measured) state.
-    z : (p,) internal state.
+    z : pytree, the flowing internal state.
     attitude : AbstractAC
         The stabiliser ``tau_d(Rt, wt)``.
     vehicle : Vehicle
         The nominal vehicle (``m_hat``, ``J_hat``, ``g``).
+    as_rate : callable
+        The rate of ``z`` (of ``z``'s structure) as the controller state's rate
+        (:func:`~vtolpc.control.state.state_rate`).
 
     Returns
     -------
     ControlOutput
+        With ``z_dot = as_rate(z')``.
     """
     x, v, R, w = state
     (Td, Rr), (_, Rr_dot), (_, Rr_ddot), z_dot = reference_jet(
@@ -375,4 +344,35 @@ def compose(reference, rate, rate_uses_attitude, state: State, z, attitude: Abst
     tau_d = attitude.torque(Rt, wt, vehicle)
     J = vehicle.inertia
     tau = tau_d - cross(wt, matvec(J, wt)) + cross(w, matvec(J, w)) - matvec(J, cross(wt, wr_b) - tmatvec(Rt, wr_dot))
-    return ControlOutput(norm(Td), tau, z_dot, Td, Rr, wr, wr_dot, Rt, wt, tau_d)
+    return ControlOutput(norm(Td), tau, as_rate(z_dot), Td, Rr, wr, wr_dot, Rt, wt, tau_d)
+
+
+def reference_initial_state(controller: PositionController) -> State:
+    """The state on the reference at ``t = 0`` of a composition tracking one: ``x*(0)``, ``x*'(0)``,
+    ``R = Rr`` and ``w = wr``.
+
+    There the tracking error and the attitude error of eq. (8) are zero. ``Rr`` is a function of
+    ``(x, v, z)`` only; ``wr`` depends on the attitude only through ``v' = g e3 - (u/m) R e3``,
+    which at ``R = Rr`` is ``x*''`` (so a second evaluation at ``Rr`` gives it exactly).
+    """
+    if not (isinstance(controller, PositionController) and isinstance(controller.goal, TrackReference)):
+        raise TypeError(
+            "reference_initial_state needs a PositionController tracking a reference (goal TrackReference), "
+            f"got {type(controller).__name__}"
+            + (f" with goal {type(controller.goal).__name__}" if isinstance(controller, AbstractController) else "")
+            + "."
+        )
+    return State(*(np.asarray(a) for a in _on_reference(controller)))
+
+
+@eqx.filter_jit
+def _on_reference(controller: PositionController) -> tuple[Vector3, Vector3, Matrix3, Vector3]:
+    """``(x*(0), x*'(0), Rr, wr)`` of :func:`reference_initial_state`, compiled: evaluated op by op,
+    the two nested-jet evaluations of the composition compiled some 140 one-operation programs
+    and took 5-6 s (every tracking scenario is built so)."""
+    z0 = controller.initial_state()
+    instant = controller.goal.instant(None, z0.goal)
+    x0, v0 = instant.position, instant.velocity
+    upright = controller(State(x0, v0, jnp.eye(3), jnp.zeros(3)), z0)
+    on_ref = controller(State(x0, v0, upright.Rr, jnp.zeros(3)), z0)
+    return x0, v0, upright.Rr, on_ref.wr

@@ -26,8 +26,10 @@ torque has no ``omega_r'`` term (the firmware's ``J (w x w_r)`` comment is not i
 ``b_{3d}`` falls back to ``e_3`` when ``f <= 0``. The firmware's reset of the integrals while
 ``f < 0.01 N`` (on the ground) is not modelled. The desired yaw is ``psi*`` of the reference.
 
-``z = (i_p (3, m s), i_R (3, rad s), t)``: time is part of the state as in
-:class:`~vtolpc.control.tracking.TrackingController`, so ``simulate`` flies it along the reference.
+Its goal is the reference in time (:class:`~vtolpc.control.goals.TrackReference`, smoothness not
+required: a recorded set-point stream is flown as the firmware flew it), so ``z.goal`` is the
+clock; ``z.feedback`` holds ``"position_integral"`` (``i_p``, 3, m s) and
+``"attitude_integral"`` (``i_R``, 3, rad s).
 
 ``ControlOutput``: ``Td = m A``, ``Rr = R_d``, ``wr = omega_d``, ``wr_dot = 0``, ``Rt = R_d^T R``,
 ``wt = omega - omega_r``, ``tau_d`` the feedback part of (L4) (without ``omega x J omega``).
@@ -38,10 +40,12 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from vtolpc.control.composition import AbstractController, ControlOutput
+from vtolpc.control.base import AbstractController, ControlOutput
+from vtolpc.control.goals import AbstractGoal, TrackReference
+from vtolpc.control.state import ControllerState, state_rate
 from vtolpc.geometry.linalg import E3_EXACT, columns, cross, dot, normalize, tmatmul, tmatvec
 from vtolpc.geometry.rotations import skew_part_vee
-from vtolpc.model.target import Target
+from vtolpc.geometry.types import Matrix3, Vector3, Vector3Like
 from vtolpc.model.vehicle import State, Vehicle
 from vtolpc.references.base import AbstractReference, time_derivatives
 from vtolpc.validation import as_float_array, positive_scalar
@@ -63,7 +67,7 @@ FIRMWARE_INERTIA = (16.571710e-6, 16.655602e-6, 29.261652e-6)
 ERROR_LIMIT = 100.0  # Kpos_P_limit and Kpos_D_limit of the firmware (m, m/s)
 
 
-def _gain(value, name: str) -> jnp.ndarray:
+def _gain(value: float | Vector3Like, name: str) -> jnp.ndarray:
     a = as_float_array(value, name)
     a = np.full(3, float(a)) if a.shape == () else a
     if a.shape != (3,) or not np.all(np.isfinite(a)) or np.any(a < 0):
@@ -71,7 +75,17 @@ def _gain(value, name: str) -> jnp.ndarray:
     return jnp.asarray(a)
 
 
-def lee_torque(R, w, Rd, w_r, i_R, KR, Kw, KI, J):
+def lee_torque(
+    R: Matrix3,
+    w: Vector3,
+    Rd: Matrix3,
+    w_r: Vector3,
+    i_R: Vector3,
+    KR: Vector3,
+    Kw: Vector3,
+    KI: Vector3,
+    J: Vector3,
+) -> tuple[Vector3, Vector3, Vector3]:
     """Eq. (L4): ``(tau, tau_d, e_R)`` for the attitude ``R``, rates ``w`` (body), desired attitude
     ``Rd``, reference rates ``w_r`` (body), integral ``i_R`` and the diagonal inertia ``J`` (3,)."""
     e_R = skew_part_vee(tmatmul(Rd, R))
@@ -97,8 +111,7 @@ class CrazyflieLee(AbstractController):
     """
 
     vehicle: Vehicle
-    target: Target
-    reference: AbstractReference
+    goal: AbstractGoal
     Kpos_P: jnp.ndarray
     Kpos_D: jnp.ndarray
     Kpos_I: jnp.ndarray
@@ -107,7 +120,18 @@ class CrazyflieLee(AbstractController):
     KI: jnp.ndarray
     error_limit: jnp.ndarray
 
-    def __init__(self, vehicle, reference, Kpos_P, Kpos_D, Kpos_I, KR, Kw, KI, error_limit=ERROR_LIMIT):
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        reference: AbstractReference,
+        Kpos_P: float | Vector3Like,
+        Kpos_D: float | Vector3Like,
+        Kpos_I: float | Vector3Like,
+        KR: float | Vector3Like,
+        Kw: float | Vector3Like,
+        KI: float | Vector3Like,
+        error_limit: float = ERROR_LIMIT,
+    ):
         if not isinstance(vehicle, Vehicle):
             raise TypeError(f"CrazyflieLee vehicle must be a Vehicle, got {type(vehicle).__name__}.")
         if not isinstance(reference, AbstractReference):
@@ -117,34 +141,37 @@ class CrazyflieLee(AbstractController):
             setattr(self, key, _gain(val, f"CrazyflieLee {key}"))
         self.error_limit = jnp.asarray(positive_scalar(error_limit, "CrazyflieLee error_limit"))
         self.vehicle = vehicle
-        self.reference = reference
-        start = reference.jet(0.0, order=0)
-        psi = float(start.heading[0])
-        c, s = np.cos(psi), np.sin(psi)
-        self.target = Target(np.asarray(start.position[0]), np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]))
+        self.goal = TrackReference(reference, check_authority=False, check_smoothness=False)
 
     @property
-    def integral_dim(self) -> int:
-        """7: the position integral, the attitude integral and the time."""
-        return 7
+    def reference(self) -> AbstractReference:
+        """The reference tracked (the goal's)."""
+        return self.goal.reference
 
-    def initial_integral_state(self):
-        return jnp.zeros(7)
+    @property
+    def hybrid(self) -> bool:
+        return False
 
-    def initial_integral_state_at(self, state: State):
-        return jnp.zeros(7)
+    def initial_state(self, state: State | None = None) -> ControllerState:
+        """The integrals at 0 and the clock at 0."""
+        zero = jnp.zeros(3)
+        feedback = {"position_integral": zero, "attitude_integral": zero}
+        return ControllerState.make(feedback, self.goal.initial_state())
 
-    def __call__(self, state: State, z) -> ControlOutput:
+    def jump(self, state: State, z: ControllerState) -> ControllerState:
+        return z
+
+    def __call__(self, state: State, z: ControllerState) -> ControlOutput:
         x, v, R, w = state
         m, g = self.vehicle.mass, self.vehicle.gravity
         J = jnp.diagonal(self.vehicle.inertia)
-        t = z[6]
+        t = z.goal["clock"]
         xr, vr, ar, jr = time_derivatives(self.reference.position, t, 3)
         psi, psi_dot = time_derivatives(self.reference.heading, t, 1)
         lim = self.error_limit
         e_p = jnp.clip(xr - x, -lim, lim)
         e_v = jnp.clip(vr - v, -lim, lim)
-        A = ar - g * E3_EXACT + self.Kpos_D * e_v + self.Kpos_P * e_p + self.Kpos_I * z[:3]
+        A = ar - g * E3_EXACT + self.Kpos_D * e_v + self.Kpos_P * e_p + self.Kpos_I * z.feedback["position_integral"]
         f = -m * dot(A, R[:, 2])
         b3 = jnp.where(f > 0.0, -normalize(A), E3_EXACT)
         c_psi = jnp.stack([jnp.cos(psi), jnp.sin(psi), jnp.zeros_like(psi)])
@@ -155,10 +182,8 @@ class CrazyflieLee(AbstractController):
         w_d = jnp.stack([dot(h, b2), -dot(h, b1), psi_dot * b3[2]])
         Rt = tmatmul(Rd, R)
         w_r = tmatvec(Rt, w_d)
-        tau, tau_d, e_R = lee_torque(R, w, Rd, w_r, z[3:6], self.KR, self.Kw, self.KI, J)
-        z_dot = jnp.concatenate([e_p, e_R, jnp.ones((1,), z.dtype)])
+        tau, tau_d, e_R = lee_torque(R, w, Rd, w_r, z.feedback["attitude_integral"], self.KR, self.Kw, self.KI, J)
+        z_dot = state_rate(
+            z, {"position_integral": e_p, "attitude_integral": e_R}, {"clock": jnp.ones((), jnp.result_type(t))}
+        )
         return ControlOutput(f, tau, z_dot, m * A, Rd, w_d, jnp.zeros(3, tau.dtype), Rt, w - w_r, tau_d)
-
-    def describe_reference(self) -> dict:
-        lo, hi = self.reference.span()
-        return {"type": type(self.reference).__name__, "span": [float(lo), float(hi)]}

@@ -15,7 +15,7 @@ constructor with working defaults, and nothing else in :mod:`vtolpc.control` imp
 * :data:`CONTROLLERS`: compositions by eq. (6) that differ from the paper's (9) + (12) + (13) in
   one module each, named by the module registries above, and two complete baselines from outside
   the architecture. :func:`build_controller` builds one from the controller's nominal vehicle
-  and its target.
+  and its goal (:mod:`vtolpc.control.goals`): every registered controller flies every goal.
 
 An unknown name raises :class:`UnknownLaw` (modules) or :class:`UnknownController`, a
 ``KeyError`` whose message lists the known names.
@@ -26,21 +26,24 @@ from __future__ import annotations
 import dataclasses
 import warnings
 from collections.abc import Callable, Mapping
+from typing import Any, TypeVar
 
+from vtolpc.control.attitude.base import AbstractAC
 from vtolpc.control.attitude.hysteretic import HystereticQuaternionAttitude
 from vtolpc.control.attitude.lee import LeeAttitude, QuaternionAttitude
-from vtolpc.control.attitude.paper import AbstractAC, ChaturvediAttitude
+from vtolpc.control.attitude.paper import ChaturvediAttitude
 from vtolpc.control.attitude.synergistic import SynergisticAttitude
+from vtolpc.control.base import AbstractController
 from vtolpc.control.baselines import LeeGeometricController, PX4Cascade
-from vtolpc.control.composition import AbstractController, PositionController
+from vtolpc.control.composition import PositionController
+from vtolpc.control.extraction.base import AbstractExtraction
 from vtolpc.control.extraction.heading import HeadingHoldExtraction, TargetFacingExtraction
-from vtolpc.control.extraction.paper import AbstractExtraction, FixedHeadingExtraction
-from vtolpc.control.goals import compose_for
-from vtolpc.control.path_following import PathFollowingController
-from vtolpc.control.pmpc.paper import AbstractPMPC, NestedSaturation, NestedSaturationIntegral, SaturatedPID
+from vtolpc.control.extraction.paper import FixedHeadingExtraction
+from vtolpc.control.goals import AbstractGoal, as_goal
+from vtolpc.control.pmpc.base import AbstractPMPC
+from vtolpc.control.pmpc.paper import NestedSaturation, NestedSaturationIntegral, SaturatedPID
 from vtolpc.control.pmpc.pd import LinearPD, OutsideClassWarning, SaturatedPD
 from vtolpc.control.saturation import AbstractSaturation, LinearZoneSaturation, TanhSaturation
-from vtolpc.control.tracking import TrackingController
 from vtolpc.model.target import Target
 from vtolpc.model.vehicle import Vehicle
 
@@ -55,7 +58,6 @@ __all__ = [
     "CONTROLLERS",
     "UnknownLaw",
     "UnknownController",
-    "ReferenceNotSupported",
     "build_position_law",
     "build_pmpc",
     "build_saturation",
@@ -83,7 +85,12 @@ class UnknownController(KeyError):
         return str(self.args[0])
 
 
-def _lookup(registry: Mapping, name, what: str, error: type[KeyError] = UnknownLaw, known: str = "known"):
+_T = TypeVar("_T")
+
+
+def _lookup(
+    registry: Mapping[str, _T], name: str, what: str, error: type[KeyError] = UnknownLaw, known: str = "known"
+) -> _T:
     """``registry[name]``, or ``error`` naming ``what`` and listing the registered names after ``known``."""
     try:
         return registry[name]
@@ -92,11 +99,6 @@ def _lookup(registry: Mapping, name, what: str, error: type[KeyError] = UnknownL
 
 
 # ----------------------------------------------------------------------------- position laws
-class ReferenceNotSupported(ValueError):
-    """Raised when a registered controller cannot fly what a scenario asks: a baseline (which
-    tracks references in time) asked to follow a path with no time schedule."""
-
-
 @dataclasses.dataclass(frozen=True)
 class PositionLaw:
     """A registered point-mass position law.
@@ -148,13 +150,15 @@ def build_position_law(name: str) -> AbstractPMPC:
     return _lookup(POSITION_LAWS, name, "position law").cls()
 
 
-def build_saturation(name: str = "tanh", **params) -> AbstractSaturation:
+def build_saturation(name: str = "tanh", **params: Any) -> AbstractSaturation:
     """The saturation registered as ``name`` (``"tanh"`` or ``"linear-zone"``), with ``params``
     passed to its class (e.g. ``bound=5.0, linear=3.0``)."""
     return _lookup(SATURATIONS, name, "saturation")(**params)
 
 
-def build_pmpc(name: str = "nested-saturation", saturation: str | AbstractSaturation = "tanh", **gains) -> AbstractPMPC:
+def build_pmpc(
+    name: str = "nested-saturation", saturation: str | AbstractSaturation = "tanh", **gains: Any
+) -> AbstractPMPC:
     """One of the paper's position laws with the given saturation.
 
     Parameters
@@ -216,7 +220,7 @@ class ControllerSpec:
     Either a composition by eq. (6) of registered modules (``pmpc``, ``extraction``, ``attitude``:
     names in :data:`POSITION_LAWS`, :data:`EXTRACTION_MAPS`, :data:`ATTITUDE_LAWS`; by default the
     paper's (9), (12), (13), never a scenario's own modules, so that a name means the same modules
-    on every scenario), or a ``baseline``: a complete controller class taking ``(vehicle, target)``.
+    on every scenario), or a ``baseline``: a complete controller class taking ``(vehicle, goal)``.
     ``summary`` is its one-line description.
     """
 
@@ -226,14 +230,14 @@ class ControllerSpec:
     attitude: str = "chaturvedi"
     baseline: Callable[..., AbstractController] | None = None
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.baseline is None:  # every module must be registered (UnknownLaw names the bad one)
             _lookup(POSITION_LAWS, self.pmpc, "position law")
             _lookup(EXTRACTION_MAPS, self.extraction, "extraction map")
             _lookup(ATTITUDE_LAWS, self.attitude, "attitude law")
         elif not callable(self.baseline):
             raise TypeError(
-                f"ControllerSpec baseline must be a controller class or factory(vehicle, target), got {self.baseline!r}."
+                f"ControllerSpec baseline must be a controller class or factory(vehicle, goal), got {self.baseline!r}."
             )
 
     @property
@@ -243,28 +247,20 @@ class ControllerSpec:
             return "baseline"
         return "composition" if POSITION_LAWS[self.pmpc].in_class else "composition (outside PMPC)"
 
-    def build(self, vehicle: Vehicle, target: Target, reference=None, path_speed=None) -> AbstractController:
-        """The controller for the nominal ``vehicle`` and the set point ``target``, or, given a
-        time-varying ``reference``, the same modules tracking it (or following it as a path at
-        ``path_speed``, :func:`~vtolpc.control.goals.compose_for`); a baseline tracks the reference
-        too (its ``reference=`` argument) and raises :class:`ReferenceNotSupported` for a path."""
+    def build(self, vehicle: Vehicle, goal: AbstractGoal | Target | None = None) -> AbstractController:
+        """The controller for the nominal ``vehicle`` flying ``goal`` (a set point, a reference in
+        time or a path at a speed, :mod:`vtolpc.control.goals`; a :class:`~vtolpc.Target` is a set
+        point). A composition checks the goal's authority conditions on its law (a law outside class
+        PMPC has none to check and is built without them)."""
+        goal = as_goal(goal)
         if self.baseline is not None:
-            if path_speed is not None:
-                raise ReferenceNotSupported(
-                    f"the baseline {getattr(self.baseline, '__name__', 'controller')} tracks references in time "
-                    "only; it cannot follow a path without a time schedule."
-                )
-            if reference is not None:
-                return self.baseline(vehicle, target, reference=reference)
-            return self.baseline(vehicle, target)
+            return self.baseline(vehicle, goal)
         with warnings.catch_warnings():
             if not POSITION_LAWS[self.pmpc].in_class:  # registered as outside the class: no warning to repeat
                 warnings.simplefilter("ignore", OutsideClassWarning)
+                goal = goal.without_authority_check()
             modules = (build_position_law(self.pmpc), build_extraction(self.extraction), build_attitude(self.attitude))
-            # a law outside the class has no authority to check
-            return compose_for(
-                *modules, vehicle, target, reference, path_speed, check_authority=POSITION_LAWS[self.pmpc].in_class
-            )
+            return PositionController(*modules, vehicle, goal)
 
 
 CONTROLLERS: dict[str, ControllerSpec] = {
@@ -332,13 +328,10 @@ def controller_spec(name: str) -> ControllerSpec:
     return _lookup(CONTROLLERS, name, "controller", UnknownController, "known controllers")
 
 
-def build_controller(
-    name: str, vehicle: Vehicle, target: Target, reference=None, path_speed=None
-) -> AbstractController:
+def build_controller(name: str, vehicle: Vehicle, goal: AbstractGoal | Target | None = None) -> AbstractController:
     """The controller registered as ``name`` for the nominal ``vehicle`` (the one the controller
-    believes it flies) and the set point ``target``, tracking ``reference`` if one is given, or
-    following it as a path at ``path_speed`` (:meth:`ControllerSpec.build`)."""
-    return controller_spec(name).build(vehicle, target, reference, path_speed)
+    believes it flies) flying ``goal`` (:meth:`ControllerSpec.build`)."""
+    return controller_spec(name).build(vehicle, goal)
 
 
 def controller_summary(name: str) -> str:
@@ -354,5 +347,4 @@ def controller_kind(name: str, controller: AbstractController | None = None) -> 
     """
     if name in CONTROLLERS or controller is None:
         return controller_spec(name).kind
-    compositions = (PositionController, TrackingController, PathFollowingController)
-    return "composition" if isinstance(controller, compositions) else "baseline"
+    return "composition" if isinstance(controller, PositionController) else "baseline"

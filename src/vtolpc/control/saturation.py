@@ -25,7 +25,9 @@ import abc
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import ArrayLike
 
+from vtolpc.geometry.types import BatchVector3, ScalarLike, Vector3Like
 from vtolpc.validation import positive_diagonal
 
 __all__ = ["AbstractSaturation", "TanhSaturation", "LinearZoneSaturation"]
@@ -42,14 +44,14 @@ class AbstractSaturation(eqx.Module):
     bound: eqx.AbstractVar[jnp.ndarray]
 
     @abc.abstractmethod
-    def __call__(self, s):
+    def __call__(self, s: BatchVector3) -> BatchVector3:
         """Apply the saturation componentwise to ``s`` of shape (3,) (or (..., 3))."""
 
-    def scaled(self, factor) -> AbstractSaturation:
+    def scaled(self, factor: ScalarLike) -> AbstractSaturation:
         """The same shape of saturation with bounds ``factor * M``."""
         return eqx.tree_at(lambda sat: sat.bound, self, self.bound * factor)
 
-    def inverse(self, y) -> np.ndarray:
+    def inverse(self, y: float | Vector3Like) -> np.ndarray:
         """``sigma^{-1}(y)`` componentwise for ``|y_i| < M_i`` (NaN where ``|y_i| >= M_i``).
 
         The default solves ``sigma_i(s) = y_i`` by bisection, which is valid for any strictly
@@ -89,13 +91,13 @@ class TanhSaturation(AbstractSaturation):
 
     bound: jnp.ndarray
 
-    def __init__(self, bound=5.0):
+    def __init__(self, bound: float | Vector3Like = 5.0):
         self.bound = jnp.asarray(positive_diagonal(bound, "saturation bound M"))
 
-    def __call__(self, s):
+    def __call__(self, s: BatchVector3) -> BatchVector3:
         return self.bound * jnp.tanh(s * (1.0 / self.bound))  # reciprocal: hoisted out of loops
 
-    def inverse(self, y) -> np.ndarray:
+    def inverse(self, y: float | Vector3Like) -> np.ndarray:
         """``M atanh(y / M)`` (NaN where ``|y| >= M``)."""
         bound = np.asarray(self.bound, dtype=float)
         y = np.asarray(np.broadcast_to(y, (3,)), dtype=float)
@@ -104,7 +106,7 @@ class TanhSaturation(AbstractSaturation):
         return np.where(np.abs(y) < bound, out, np.nan)
 
 
-def _knee(t, order):
+def _knee(t: ArrayLike, order: int) -> ArrayLike:
     """``h(t) = t (1 + t^n)^(-1/n)`` for ``t >= 0``: ``h(0) = 0``, ``h' > 0``, ``h < 1``, ``h -> 1``,
     and ``h(t) - t = -t^(n+1)/n + O(t^(2n+1))``, i.e. derivatives 1..n equal those of ``t`` at 0."""
     return t * (1.0 + t**order) ** (-1.0 / order)
@@ -153,7 +155,7 @@ class LinearZoneSaturation(AbstractSaturation):
     linear: jnp.ndarray
     order: int = eqx.field(static=True)
 
-    def __init__(self, bound=5.0, linear=3.0, order: int = 4):
+    def __init__(self, bound: float | Vector3Like = 5.0, linear: float | Vector3Like = 3.0, order: int = 4):
         M = positive_diagonal(bound, "LinearZoneSaturation bound M")
         L = positive_diagonal(linear, "LinearZoneSaturation linear L")
         bad = np.flatnonzero(L >= M)
@@ -171,7 +173,7 @@ class LinearZoneSaturation(AbstractSaturation):
         self.linear = jnp.asarray(L)
         self.order = int(order)
 
-    def __call__(self, s):
+    def __call__(self, s: BatchVector3) -> BatchVector3:
         L, c = self.linear, self.bound - self.linear
         a = jnp.abs(s)
         inside = a <= L
@@ -180,11 +182,11 @@ class LinearZoneSaturation(AbstractSaturation):
         tail = jnp.sign(s) * (L + c * _knee(r * (1.0 / c), self.order))
         return jnp.where(inside, s, tail)
 
-    def scaled(self, factor) -> LinearZoneSaturation:
+    def scaled(self, factor: ScalarLike) -> LinearZoneSaturation:
         """The same saturation with bounds ``factor * M`` and linear zone ``factor * L``."""
         return eqx.tree_at(lambda sat: (sat.bound, sat.linear), self, (self.bound * factor, self.linear * factor))
 
-    def inverse(self, y) -> np.ndarray:
+    def inverse(self, y: float | Vector3Like) -> np.ndarray:
         """Closed form: ``y`` on ``|y| <= L``, else ``sign(y) (L + c t/(1 - t^n)^{1/n})``, ``t = (|y| - L)/c``."""
         M = np.asarray(self.bound, dtype=float)
         L = np.asarray(self.linear, dtype=float)

@@ -8,16 +8,14 @@ potentials and the hysteretic quaternion law.
 
 from __future__ import annotations
 
+from vtolpc.control.attitude.base import AbstractAC
 from vtolpc.control.attitude.hybrid import AbstractHybridAC, HeldLogic
 from vtolpc.control.attitude.hysteretic import HystereticQuaternionAttitude
 from vtolpc.control.attitude.lee import (
     LeeAttitude,
     QuaternionAttitude,
 )
-from vtolpc.control.attitude.paper import (
-    AbstractAC,
-    ChaturvediAttitude,
-)
+from vtolpc.control.attitude.paper import ChaturvediAttitude
 from vtolpc.control.attitude.synergistic import SynergisticAttitude
 
 __all__ = [

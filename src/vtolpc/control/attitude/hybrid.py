@@ -12,24 +12,30 @@ in the jump set. With hysteresis (a margin ``delta > 0`` between the two sets) t
 In the composition (eq. 6) the law is evaluated on the attitude error ``(Rt, wt)``, as any AC law;
 eq. (8) then holds between jumps: the error is a rigid body under ``tau_d(Rt, wt, q)``.
 
-The state of a hybrid law is its logic variables followed by one counter, the number of jumps so
-far (a diagnostic the feedback never reads): :meth:`AbstractHybridAC.initial_state` and
-:meth:`AbstractHybridAC.jump` keep that layout. A :class:`~vtolpc.PositionController` appends it
-to its internal state ``z`` (with zero rate) and the simulator applies :meth:`jump` at the plant
-step boundaries (continuous control) or at the samples (digital control); see
-``docs/how-to/hybrid.md``.
+The state of a hybrid law is its logic variables and a counter of the jumps so far (a diagnostic
+the feedback never reads): a :class:`~vtolpc.PositionController` keeps them as ``z.logic`` and
+``z.jumps`` of its :class:`~vtolpc.control.state.ControllerState` on every goal, and the simulator
+applies :meth:`AbstractHybridAC.jump` at the plant step boundaries (continuous control) or at the
+samples (digital control); see ``docs/how-to/hybrid.md``. A hybrid law has no memoryless torque:
+:meth:`AbstractHybridAC.torque` refuses, so it cannot be flown without its logic by mistake.
 """
 
 from __future__ import annotations
 
 import abc
+from typing import NoReturn
 
 import jax.numpy as jnp
+from jaxtyping import Array, Float
 
-from vtolpc.control.attitude.paper import AbstractAC
+from vtolpc.control.attitude.base import AbstractAC
+from vtolpc.geometry.types import Matrix3, Scalar, Vector3
 from vtolpc.model.vehicle import Vehicle
 
 __all__ = ["AbstractHybridAC", "HeldLogic"]
+
+Logic = Float[Array, " l"]
+"""A hybrid law's logic variables, shape (:attr:`AbstractHybridAC.logic_dim`,)."""
 
 
 class AbstractHybridAC(AbstractAC):
@@ -46,55 +52,43 @@ class AbstractHybridAC(AbstractAC):
         """Number of logic variables (the state has one more entry, the jump counter)."""
 
     @abc.abstractmethod
-    def initial_logic(self):
+    def initial_logic(self) -> Logic:
         """The logic variables at the start of a run, shape (:attr:`logic_dim`,)."""
 
     @abc.abstractmethod
-    def flow_torque(self, R, w, logic, vehicle: Vehicle):
+    def flow_torque(self, R: Matrix3, w: Vector3, logic: Logic, vehicle: Vehicle) -> Vector3:
         """``tau_d(R, w, logic)`` (N m, body frame) while the logic variables are held."""
 
     @abc.abstractmethod
-    def switch(self, R, logic):
+    def switch(self, R: Matrix3, logic: Logic) -> tuple[Logic, Scalar]:
         """The jump map: ``(new logic, jumped)`` at the attitude ``R``; ``jumped`` is 1.0 in the
         jump set (and then ``new logic`` is ``G(R, logic)``), 0.0 in the flow set."""
 
-    @property
-    def state_dim(self) -> int:
-        """Entries of the law's state: the logic variables and the jump counter."""
-        return self.logic_dim + 1
-
-    def initial_state(self):
-        """``(initial logic, 0)``: the state at the start of a run whose attitude is not known."""
-        logic = jnp.asarray(self.initial_logic(), float)
-        return jnp.concatenate([logic, jnp.zeros((1,), logic.dtype)])
-
-    def initial_logic_at(self, R):
+    def initial_logic_at(self, R: Matrix3) -> Logic:
         """The logic variables for a run that starts at the attitude (error) ``R``. The theory
         allows any initial logic (global asymptotic stability holds from every one); default
         :meth:`initial_logic`. A law whose flow from a poorly chosen logic is slow overrides it."""
         return self.initial_logic()
 
-    def initial_state_at(self, R):
-        """``(initial_logic_at(R), 0)``: the state at the start of a run from the attitude ``R``."""
-        logic = jnp.asarray(self.initial_logic_at(R), jnp.result_type(R))
-        return jnp.concatenate([logic, jnp.zeros((1,), logic.dtype)])
-
-    def jump(self, R, state):
-        """The state after the jump map at the attitude ``R`` (unchanged in the flow set); the
-        counter grows by one at each jump."""
-        logic, count = state[:-1], state[-1]
+    def jump(self, R: Matrix3, logic: Logic, jumps: Scalar) -> tuple[Logic, Scalar]:
+        """``(logic, jumps)`` after the jump map at the attitude ``R`` (unchanged in the flow set);
+        the counter grows by one at each jump."""
         new, jumped = self.switch(R, logic)
-        return jnp.concatenate([new, (count + jumped)[None]])
+        return new, jumps + jumped
 
-    def at(self, state) -> HeldLogic:
-        """The smooth AC law with the logic variables of ``state`` held (the law between jumps)."""
-        return HeldLogic(self, state)
+    def at(self, logic: Logic) -> HeldLogic:
+        """The smooth AC law with the logic variables ``logic`` held (the law between jumps)."""
+        return HeldLogic(self, logic)
 
-    def torque(self, R, w, vehicle: Vehicle):
-        """The memoryless law: the torque with the logic that the jump map picks at ``R`` from the
-        initial logic (for callers that keep no logic state; the closed loop keeps one)."""
-        logic, _ = self.switch(R, jnp.asarray(self.initial_logic(), jnp.result_type(R)))
-        return self.flow_torque(R, w, logic, vehicle)
+    def torque(self, R: Matrix3, w: Vector3, vehicle: Vehicle) -> NoReturn:
+        """Refused: a hybrid law's torque depends on its logic state, which a caller of ``torque``
+        does not keep. Fly it in a :class:`~vtolpc.PositionController` (which keeps the logic in
+        ``z.logic`` on every goal), or call :meth:`flow_torque` with the logic."""
+        raise TypeError(
+            f"{type(self).__name__} is a hybrid attitude law: its torque needs its logic state, so it has no "
+            "memoryless torque(R, w); fly it in a PositionController (which keeps z.logic) or call "
+            "flow_torque(R, w, logic, vehicle)."
+        )
 
 
 class HeldLogic(AbstractAC):
@@ -102,7 +96,7 @@ class HeldLogic(AbstractAC):
     the composition, eq. (6), evaluates)."""
 
     law: AbstractHybridAC
-    state: jnp.ndarray
+    logic: jnp.ndarray
 
-    def torque(self, R, w, vehicle: Vehicle):
-        return self.law.flow_torque(R, w, self.state[:-1], vehicle)
+    def torque(self, R: Matrix3, w: Vector3, vehicle: Vehicle) -> Vector3:
+        return self.law.flow_torque(R, w, self.logic, vehicle)

@@ -33,24 +33,18 @@ of equal ones) gives ``Q`` there (either sign is a valid lift).
 from __future__ import annotations
 
 import jax.numpy as jnp
+from jaxtyping import Array, Float
 
 from vtolpc.control.attitude.hybrid import AbstractHybridAC
 from vtolpc.geometry.linalg import dot, matvec
-from vtolpc.geometry.rotations import skew_part_vee
+from vtolpc.geometry.rotations import quaternion_projector
+from vtolpc.geometry.types import Matrix3, Matrix3Like, Scalar, Vector3, Vector3Like
+from vtolpc.model.vehicle import Vehicle
 from vtolpc.validation import positive_scalar, spd_matrix
 
-__all__ = ["HystereticQuaternionAttitude", "quaternion_projector"]
+__all__ = ["HystereticQuaternionAttitude"]
 
 _FALLBACK = 0.25  # |P m| = |Q . m| below which the memory is not used (a start at pi)
-
-
-def quaternion_projector(R):
-    """``P = Q Q^T`` (4 x 4) for either unit quaternion ``Q`` (scalar first) of ``R``."""
-    t = R[0, 0] + R[1, 1] + R[2, 2]
-    v = 2.0 * skew_part_vee(R)  # vee(R - R^T) = 4 eta eps
-    S = R + R.T + (1.0 - t) * jnp.eye(3, dtype=jnp.float32)  # 4 eps eps^T (an exact float32 I promotes)
-    top = jnp.concatenate([(1.0 + t)[None], v])
-    return 0.25 * jnp.concatenate([top[None, :], jnp.concatenate([v[:, None], S], axis=1)], axis=0)
 
 
 class HystereticQuaternionAttitude(AbstractHybridAC):
@@ -74,7 +68,7 @@ class HystereticQuaternionAttitude(AbstractHybridAC):
     K_w: jnp.ndarray
     delta: jnp.ndarray
 
-    def __init__(self, c=400.0, K_w=8.0, delta=0.4):
+    def __init__(self, c: float = 400.0, K_w: float | Vector3Like | Matrix3Like = 8.0, delta: float = 0.4):
         name = "HystereticQuaternionAttitude"
         self.c = jnp.asarray(positive_scalar(c, f"{name} c"))
         self.K_w = jnp.asarray(spd_matrix(K_w, f"{name} K_w"))
@@ -90,10 +84,10 @@ class HystereticQuaternionAttitude(AbstractHybridAC):
     def logic_dim(self) -> int:
         return 4
 
-    def initial_logic(self):
+    def initial_logic(self) -> Float[Array, " 4"]:
         return jnp.array([1.0, 0.0, 0.0, 0.0])  # h = 1 and the quaternion with eta >= 0
 
-    def lift(self, R, m):
+    def lift(self, R: Matrix3, m: Float[Array, " 4"]) -> Float[Array, " 4"]:
         """``p = h Q``: the quaternion of ``R`` nearest to the memory ``m``."""
         P = quaternion_projector(R)
         pm = matvec4(P, m)
@@ -105,25 +99,25 @@ class HystereticQuaternionAttitude(AbstractHybridAC):
         v = jnp.where(use, pm, col)
         return v / jnp.sqrt(dot4(v, v))
 
-    def flow_torque(self, R, w, logic, vehicle):
+    def flow_torque(self, R: Matrix3, w: Vector3, logic: Float[Array, " 4"], vehicle: Vehicle) -> Vector3:
         p = self.lift(R, logic)
         return -self.c * p[1:] - matvec(self.K_w, w)
 
-    def switch(self, R, logic):
+    def switch(self, R: Matrix3, logic: Float[Array, " 4"]) -> tuple[Float[Array, " 4"], Scalar]:
         p = self.lift(R, logic)
         jumped = p[0] < -self.delta
         return jnp.where(jumped, -p, p), jnp.where(jumped, 1.0, 0.0).astype(p.dtype)
 
-    def lyapunov(self, R, w, logic, inertia):
+    def lyapunov(self, R: Matrix3, w: Vector3, logic: Float[Array, " 4"], inertia: Matrix3) -> Scalar:
         """``V = 2 c (1 - h eta) + w . J w / 2`` with ``h eta`` the scalar part of the lift."""
         return 2.0 * self.c * (1.0 - self.lift(R, logic)[0]) + 0.5 * dot(w, matvec(inertia, w))
 
 
-def matvec4(P, m):
+def matvec4(P: Float[Array, "4 4"], m: Float[Array, " 4"]) -> Float[Array, " 4"]:
     """``P m`` for a 4 x 4 ``P``, as sums of products."""
     return jnp.stack([sum(P[i, j] * m[j] for j in range(4)) for i in range(4)])
 
 
-def dot4(a, b):
+def dot4(a: Float[Array, " 4"], b: Float[Array, " 4"]) -> Scalar:
     """``a . b`` of two 4-vectors."""
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3]

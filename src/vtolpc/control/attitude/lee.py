@@ -16,9 +16,11 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from vtolpc.control.attitude.paper import AbstractAC
+from vtolpc.control.attitude.base import AbstractAC
 from vtolpc.geometry.linalg import dot, matvec
 from vtolpc.geometry.rotations import skew_part_vee
+from vtolpc.geometry.types import BatchMatrix3, BatchScalar, BatchVector3, Matrix3, Matrix3Like, Vector3, Vector3Like
+from vtolpc.model.vehicle import Vehicle
 from vtolpc.validation import positive_scalar, spd_matrix
 
 __all__ = ["LeeAttitude", "QuaternionAttitude"]
@@ -54,23 +56,23 @@ class LeeAttitude(AbstractAC):
     k_R: jnp.ndarray
     K_w: jnp.ndarray
 
-    def __init__(self, k_R=200.0, K_w=8.0):
+    def __init__(self, k_R: float = 200.0, K_w: float | Vector3Like | Matrix3Like = 8.0):
         self.k_R = jnp.asarray(positive_scalar(k_R, "LeeAttitude k_R"))
         self.K_w = jnp.asarray(spd_matrix(K_w, "LeeAttitude K_w"))
 
     @staticmethod
-    def attitude_error(R):
+    def attitude_error(R: BatchMatrix3) -> BatchVector3:
         """``e_R = vee(R - R^T)/2`` (``= sin(theta) * axis``)."""
         return skew_part_vee(R)
 
-    def potential(self, R):
+    def potential(self, R: BatchMatrix3) -> BatchScalar:
         """``Psi(R) = tr(I - R)/2 = 1 - cos(theta)``, in ``[0, 2]``."""
         return 0.5 * (3.0 - (R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2]))
 
-    def torque(self, R, w, vehicle):
+    def torque(self, R: Matrix3, w: Vector3, vehicle: Vehicle) -> Vector3:
         return -self.k_R * skew_part_vee(R) - matvec(self.K_w, w)
 
-    def lyapunov(self, R, w, inertia):
+    def lyapunov(self, R: BatchMatrix3, w: BatchVector3, inertia: Matrix3) -> BatchScalar:
         """``V = k_R Psi(R) + w . J w / 2`` (``V' = -w . K_w w`` on the bare rigid body)."""
         return self.k_R * self.potential(R) + 0.5 * dot(w, matvec(inertia, w))
 
@@ -106,14 +108,14 @@ class QuaternionAttitude(AbstractAC):
     k_q: jnp.ndarray
     K_w: jnp.ndarray
 
-    def __init__(self, k_q=400.0, K_w=8.0):
+    def __init__(self, k_q: float = 400.0, K_w: float | Vector3Like | Matrix3Like = 8.0):
         self.k_q = jnp.asarray(positive_scalar(k_q, "QuaternionAttitude k_q"))
         self.K_w = jnp.asarray(spd_matrix(K_w, "QuaternionAttitude K_w"))
 
     @staticmethod
-    def qw_qv(R):
+    def qw_qv(R: BatchMatrix3) -> BatchVector3:
         """``q_w q_v = vee(R - R^T)/4``, sign-free (same for ``q`` and ``-q``)."""
         return 0.5 * skew_part_vee(R)
 
-    def torque(self, R, w, vehicle):
+    def torque(self, R: Matrix3, w: Vector3, vehicle: Vehicle) -> Vector3:
         return -self.k_q * self.qw_qv(R) - matvec(self.K_w, w)

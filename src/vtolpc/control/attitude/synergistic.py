@@ -60,15 +60,28 @@ robust to measurement noise smaller than the margin.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, ArrayLike, Float
 
 from vtolpc.control.attitude.hybrid import AbstractHybridAC
 from vtolpc.control.attitude.paper import distinct_weights
 from vtolpc.geometry.linalg import cross, dot, matvec, tmatvec
 from vtolpc.geometry.rotations import skew_part_vee
+from vtolpc.geometry.types import (
+    BatchMatrix3,
+    BatchScalar,
+    Matrix3,
+    Matrix3Like,
+    Scalar,
+    ScalarLike,
+    Vector3,
+    Vector3Like,
+)
+from vtolpc.model.vehicle import Vehicle
 from vtolpc.validation import as_float_array, nonnegative_scalar, positive_scalar, spd_matrix
 
 __all__ = ["SynergisticAttitude", "synergy_gap", "warped_critical_points"]
@@ -77,12 +90,12 @@ __all__ = ["SynergisticAttitude", "synergy_gap", "warped_critical_points"]
 _DEFAULT_DIRECTIONS = ((1.0, 1.0, 1.0), (1.0, -1.0, -1.0), (-1.0, 1.0, -1.0), (-1.0, -1.0, 1.0))
 
 
-def _trace_potential(a, R):
+def _trace_potential(a: Vector3, R: BatchMatrix3) -> BatchScalar:
     """``U_0(R) = tr(A (I - R))``."""
     return a[0] * (1.0 - R[..., 0, 0]) + a[1] * (1.0 - R[..., 1, 1]) + a[2] * (1.0 - R[..., 2, 2])
 
 
-def _level(U, flat, ramp):
+def _level(U: BatchScalar, flat: ScalarLike, ramp: ScalarLike) -> BatchScalar:
     """The warping level ``s(U)`` (module docstring); ``ramp = 0`` (only with ``flat = 0``) is
     ``s(U) = U`` on ``U >= 0``."""
     over = jnp.maximum(U - flat, 0.0)
@@ -90,14 +103,14 @@ def _level(U, flat, ramp):
     return jnp.where(over < ramp, ramp * x**3 * (1.0 - 0.5 * x), over - 0.5 * ramp)
 
 
-def _level_slope(U, flat, ramp):
+def _level_slope(U: BatchScalar, flat: ScalarLike, ramp: ScalarLike) -> BatchScalar:
     """``s'(U) = 3x^2 - 2x^3`` on the ramp, in ``[0, 1]``."""
     over = jnp.maximum(U - flat, 0.0)
     x = jnp.minimum(over / jnp.maximum(ramp, 1e-12), 1.0)
     return jnp.where(over < ramp, x * x * (3.0 - 2.0 * x), 1.0)
 
 
-def _np_level(U, flat, ramp):
+def _np_level(U: float, flat: float, ramp: float) -> float:
     over = max(U - flat, 0.0)
     if over >= ramp:
         return over - 0.5 * ramp
@@ -105,17 +118,26 @@ def _np_level(U, flat, ramp):
     return ramp * x**3 * (1.0 - 0.5 * x)
 
 
-def _np_rotation(theta, u):
+def _np_rotation(theta: float, u: Float[np.ndarray, " 3"]) -> Float[np.ndarray, "3 3"]:
     K = np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
     return np.eye(3) + np.sin(theta) * K + (1.0 - np.cos(theta)) * K @ K
 
 
-def _np_potential(a, k, u, R, flat, ramp):
+def _np_potential(
+    a: Float[np.ndarray, " 3"],
+    k: float,
+    u: Float[np.ndarray, " 3"],
+    R: Float[np.ndarray, "3 3"],
+    flat: float,
+    ramp: float,
+) -> float:
     u0 = float(np.sum(a * (1.0 - np.diag(R))))
     return float(np.sum(a * (1.0 - np.diag(R @ _np_rotation(k * _np_level(u0, flat, ramp), u)))))
 
 
-def warped_critical_points(a, k, u, flat: float = 0.0, ramp: float = 0.0, iterations: int = 200) -> np.ndarray:
+def warped_critical_points(
+    a: Vector3Like, k: float, u: Vector3Like, flat: float = 0.0, ramp: float = 0.0, iterations: int = 200
+) -> np.ndarray:
     """The critical points ``R_{q,i} = R_i exp(-theta hat u)``, ``i = 1, 2, 3``, of the warped
     potential ``U_q`` other than ``I`` (module docstring), shape (3, 3, 3); ``theta`` by the
     fixed-point iteration ``theta <- k s(U_0(R_i exp(-theta hat u)))`` (a contraction for
@@ -131,7 +153,13 @@ def warped_critical_points(a, k, u, flat: float = 0.0, ramp: float = 0.0, iterat
     return np.stack(out)
 
 
-def synergy_gap(a, k, directions, flat: float = 0.0, ramp: float = 0.0) -> float:
+def synergy_gap(
+    a: Vector3Like,
+    k: float,
+    directions: Sequence[Vector3Like] | Float[ArrayLike, "N 3"],
+    flat: float = 0.0,
+    ramp: float = 0.0,
+) -> float:
     """The synergy gap ``delta* = min_{q,i} (U_q - min_p U_p)(R_{q,i})`` of the family (module
     docstring; ``flat, ramp`` are ``U_f, w``); ``<= 0`` when the family is not synergistic."""
     a = np.asarray(a, float)
@@ -156,7 +184,7 @@ class _Warping(NamedTuple):
     vers: jnp.ndarray
 
 
-def _warping(a, k, flat, ramp, R):
+def _warping(a: Vector3, k: ScalarLike, flat: ScalarLike, ramp: ScalarLike, R: Matrix3) -> _Warping:
     """:class:`_Warping` at ``R`` for the weights ``a``, the warping gain ``k`` and the level's
     ``flat, ramp`` (the warp angle ``theta = k s(U_0(R))``)."""
     U0 = _trace_potential(a, R)
@@ -166,7 +194,7 @@ def _warping(a, k, flat, ramp, R):
     return _Warping(U0, M, trace, 2.0 * skew_part_vee(M), jnp.sin(theta), 1.0 - jnp.cos(theta))
 
 
-def _quadratic_weights(u):
+def _quadratic_weights(u: Float[Array, "*batch 3"]) -> Float[Array, "*batch 6"]:
     """The weights of ``u . M u`` on the entries of ``M`` that it reads: ``u_i^2`` on ``M_ii``
     and ``u_i u_j`` on ``M_ij + M_ji`` (``i < j``), shape (..., 6) for directions (..., 3)."""
     return jnp.stack([u[..., i] * u[..., j] for i, j in _QUADRATIC_ENTRIES], axis=-1)
@@ -175,7 +203,7 @@ def _quadratic_weights(u):
 _QUADRATIC_ENTRIES = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
 
 
-def _quadratic(w: _Warping, weights):
+def _quadratic(w: _Warping, weights: Float[Array, " 6"]) -> Scalar:
     """``u . M u`` from the :func:`_quadratic_weights` of ``u``: six products, where ``M u`` and
     the dot product take twelve (the symmetric sums are shared by every direction)."""
     M = w.M
@@ -183,7 +211,7 @@ def _quadratic(w: _Warping, weights):
     return sum(c * e for c, e in zip(weights, entries))
 
 
-def _warped_potential(w: _Warping, u, weights):
+def _warped_potential(w: _Warping, u: Vector3, weights: Float[Array, " 6"]) -> Scalar:
     """``U_q = tr(A (I - R D_q))`` in closed form, ``D_q = I + sin(theta) K + (1 - cos(theta)) K^2``
     with ``K = hat u`` and ``K^2 = u u^T - I`` (``|u| = 1``): ``tr(M K) = -u . g_0`` and ``tr(M K^2)
     = u . M u - tr M`` give ``U_q = U_0 + sin(theta) u . g_0 - (1 - cos(theta)) (u . M u - tr M)``
@@ -192,7 +220,7 @@ def _warped_potential(w: _Warping, u, weights):
     return w.U0 + w.sin * dot(u, w.g0) - w.vers * (_quadratic(w, weights) - w.trace)
 
 
-def _warped_trace_gradient(w: _Warping, u):
+def _warped_trace_gradient(w: _Warping, u: Vector3) -> Vector3:
     """``g_0(R D_q) = 2 vee(skew(M D_q))`` in closed form: with ``M D_q = (1 - c) M + s M K + c (M u)
     u^T`` (``s, c`` the sine and versine), ``2 vee(skew(M K)) = (tr M I - M^T) u`` and ``2 vee(skew(a
     u^T)) = u x a``."""
@@ -201,13 +229,13 @@ def _warped_trace_gradient(w: _Warping, u):
     return (1.0 - w.vers) * w.g0 + w.sin * (w.trace * u - MTu) + w.vers * cross(u, Mu)
 
 
-def _rotate(w: _Warping, u, g, ug):
+def _rotate(w: _Warping, u: Vector3, g: Vector3, ug: Scalar) -> Vector3:
     """``D_q g = (1 - c) g + s u x g + c (u . g) u`` (Rodrigues' formula applied to a vector, with
     ``u x (u x g) = (u . g) u - g``), ``ug = u . g``."""
     return (1.0 - w.vers) * g + w.sin * cross(u, g) + (w.vers * ug) * u
 
 
-def _select(q, items):
+def _select(q: Scalar, items: Sequence[Array]) -> Array:
     """``items[q]`` for the (float) index ``q``, by nested selection (no gather, no products)."""
     out = items[0]
     for j in range(1, len(items)):
@@ -271,14 +299,14 @@ class SynergisticAttitude(AbstractHybridAC):
 
     def __init__(
         self,
-        k_R=200.0,
-        K_w=8.0,
-        a=(0.9, 1.0, 1.1),
-        k=0.3,
-        directions=_DEFAULT_DIRECTIONS,
-        delta=0.5,
-        flat=0.8,
-        ramp=0.4,
+        k_R: float = 200.0,
+        K_w: float | Vector3Like | Matrix3Like = 8.0,
+        a: Vector3Like = (0.9, 1.0, 1.1),
+        k: float = 0.3,
+        directions: Sequence[Vector3Like] | Float[ArrayLike, "N 3"] = _DEFAULT_DIRECTIONS,
+        delta: float = 0.5,
+        flat: float = 0.8,
+        ramp: float = 0.4,
     ):
         name = "SynergisticAttitude"
         self.k_R = jnp.asarray(positive_scalar(k_R, f"{name} k_R"))
@@ -339,36 +367,36 @@ class SynergisticAttitude(AbstractHybridAC):
             np.asarray(self.a), float(self.k), np.asarray(self.directions), float(self.flat), float(self.ramp)
         )
 
-    def initial_logic(self):
+    def initial_logic(self) -> Float[Array, " 1"]:
         return jnp.zeros((1,))
 
-    def _direction(self, q):
+    def _direction(self, q: Scalar) -> Vector3:
         """``u_q`` for the (float) index ``q``, by selection (no gather)."""
         return _select(q, [self.directions[j] for j in range(self.family_size)])
 
     @property
-    def _weights(self):
+    def _weights(self) -> Float[Array, "N 6"]:
         """The :func:`_quadratic_weights` of every direction, shape (N, 6)."""
         return _quadratic_weights(self.directions)
 
-    def _warping(self, R):
+    def _warping(self, R: Matrix3) -> _Warping:
         return _warping(self.a, self.k, self.flat, self.ramp, R)
 
-    def warp_angle(self, R):
+    def warp_angle(self, R: BatchMatrix3) -> BatchScalar:
         """``k s(U_0(R))``, the angle of ``D_q(R)`` (the same for every ``q``)."""
         return self.k * _level(_trace_potential(self.a, R), self.flat, self.ramp)
 
-    def potential(self, R, q):
+    def potential(self, R: Matrix3, q: Scalar) -> Scalar:
         """``U_q(R)`` for the index ``q`` (a float, the logic variable)."""
         return _warped_potential(self._warping(R), self._direction(q), _select(q, list(self._weights)))
 
-    def potentials(self, R):
+    def potentials(self, R: Matrix3) -> list[Scalar]:
         """``(U_0(R), ..., U_{N-1}(R))`` of the family, a list of scalars."""
         w = self._warping(R)
         weights = self._weights
         return [_warped_potential(w, self.directions[j], weights[j]) for j in range(self.family_size)]
 
-    def gradient(self, R, q):
+    def gradient(self, R: Matrix3, q: Scalar) -> Vector3:
         """Body gradient of ``U_q`` at ``R`` (``d/ds U_q(R exp(s hat w)) = gradient . w``)."""
         u = self._direction(q)
         w = self._warping(R)
@@ -376,10 +404,10 @@ class SynergisticAttitude(AbstractHybridAC):
         ug = dot(u, g)
         return _rotate(w, u, g, ug) + (self.k * _level_slope(w.U0, self.flat, self.ramp) * ug) * w.g0
 
-    def flow_torque(self, R, w, logic, vehicle):
+    def flow_torque(self, R: Matrix3, w: Vector3, logic: Float[Array, " 1"], vehicle: Vehicle) -> Vector3:
         return -self.k_R * self.gradient(R, logic[0]) - matvec(self.K_w, w)
 
-    def _lowest(self, values):
+    def _lowest(self, values: Sequence[Scalar]) -> tuple[Scalar, Scalar]:
         """``(min_p U_p, argmin_p U_p)`` of the potentials ``values`` (the lowest index among ties)."""
         best, index = values[0], jnp.zeros_like(values[0])
         for j in range(1, self.family_size):
@@ -388,7 +416,7 @@ class SynergisticAttitude(AbstractHybridAC):
             index = jnp.where(lower, float(j), index)
         return best, index
 
-    def initial_logic_at(self, R):
+    def initial_logic_at(self, R: Matrix3) -> Float[Array, " 1"]:
         """``q(0) = argmin_p U_p(R(0))``: the run starts on the lowest potential.
 
         Any ``q(0)`` gives global asymptotic stability, but not the same transient: from a start
@@ -398,7 +426,7 @@ class SynergisticAttitude(AbstractHybridAC):
         """
         return self._lowest(self.potentials(R))[1][None]
 
-    def switch(self, R, logic):
+    def switch(self, R: Matrix3, logic: Float[Array, " 1"]) -> tuple[Float[Array, " 1"], Scalar]:
         q = logic[0]
         values = self.potentials(R)
         best, index = self._lowest(values)
@@ -406,6 +434,6 @@ class SynergisticAttitude(AbstractHybridAC):
         jumped = current - best >= self.delta
         return jnp.where(jumped, index, q)[None], jnp.where(jumped, 1.0, 0.0).astype(q.dtype)
 
-    def lyapunov(self, R, w, q, inertia):
+    def lyapunov(self, R: Matrix3, w: Vector3, q: Scalar, inertia: Matrix3) -> Scalar:
         """``V = k_R U_q(R) + w . J w / 2`` (``V' = -w . K_w w`` between jumps on the rigid body)."""
         return self.k_R * self.potential(R, q) + 0.5 * dot(w, matvec(inertia, w))

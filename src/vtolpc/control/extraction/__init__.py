@@ -7,12 +7,12 @@ target near hover thrust, one that holds the current heading through a filter st
 
 from __future__ import annotations
 
+from vtolpc.control.extraction.base import AbstractExtraction
 from vtolpc.control.extraction.heading import (
     HeadingHoldExtraction,
     TargetFacingExtraction,
 )
 from vtolpc.control.extraction.paper import (
-    AbstractExtraction,
     FixedHeadingExtraction,
     extract_attitude,
 )

@@ -29,20 +29,23 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from vtolpc.control.extraction.paper import AbstractExtraction, extract_attitude
+from vtolpc.control.extraction.base import AbstractExtraction
+from vtolpc.control.extraction.paper import extract_attitude
 from vtolpc.geometry.linalg import E3_EXACT, dot
+from vtolpc.geometry.types import BatchMatrix3, BatchVector3, Matrix3, Matrix3Like, Vector3, Vector3Like
+from vtolpc.model.target import Target
 from vtolpc.validation import finite_vector, positive_scalar
 
 __all__ = ["TargetFacingExtraction", "HeadingHoldExtraction"]
 
 
-def _horizontal(a):
+def _horizontal(a: BatchVector3) -> BatchVector3:
     """``a - (e3 . a) e3``: the projection on the horizontal plane (exact float32 constant, so the
     result keeps the operand's dtype)."""
     return a - a[..., 2:3] * E3_EXACT
 
 
-def _heading_normal(h):
+def _heading_normal(h: BatchVector3) -> BatchVector3:
     """``e3 x h`` for a heading vector ``h``: horizontal, normal to ``h``; ``b1d = h/|h|`` at hover."""
     return jnp.stack([-h[..., 1], h[..., 0], jnp.zeros_like(h[..., 0])], axis=-1)
 
@@ -78,7 +81,7 @@ class TargetFacingExtraction(AbstractExtraction):
     alpha: jnp.ndarray
     length: jnp.ndarray
 
-    def __init__(self, alpha=0.9, length=1.0):
+    def __init__(self, alpha: float = 0.9, length: float = 1.0):
         a = positive_scalar(alpha, "TargetFacingExtraction alpha")
         if not a < 1.0:
             raise ValueError(
@@ -88,7 +91,7 @@ class TargetFacingExtraction(AbstractExtraction):
         self.alpha = jnp.asarray(a)
         self.length = jnp.asarray(positive_scalar(length, "TargetFacingExtraction length"))
 
-    def heading(self, thrust, x, target):
+    def heading(self, thrust: Vector3, x: Vector3, target: Target) -> Vector3:
         """The horizontal heading vector ``h(T, x)`` (not normalised)."""
         d = _horizontal(target.position - x)
         scale = jnp.sqrt(dot(d, d) + self.length * self.length)
@@ -96,7 +99,8 @@ class TargetFacingExtraction(AbstractExtraction):
         beta = t3 * t3 / dot(thrust, thrust)
         return target.attitude[:, 0] + (self.alpha * beta / scale)[..., None] * d
 
-    def reference_attitude(self, thrust, x, target):
+    # a static map omits `state`, which the composition passes only when state_dim > 0 (the base's docstring)
+    def reference_attitude(self, thrust: Vector3, x: Vector3, target: Target) -> Matrix3:  # type: ignore[override]
         return extract_attitude(thrust, _heading_normal(self.heading(thrust, x, target)))
 
 
@@ -143,8 +147,8 @@ class HeadingHoldExtraction(AbstractExtraction):
         ``h(0)`` (its horizontal part, normalised; it must not be vertical). Default: the heading
         the vehicle starts with, the horizontal projection of the initial ``R e1``, when the
         caller knows the initial attitude (:func:`vtolpc.simulate` does, through
-        :meth:`~vtolpc.AbstractController.initial_integral_state_at`); ``R* e1`` otherwise (e.g.
-        :meth:`~vtolpc.AbstractController.initial_integral_state`, or ``b1`` within 0.06 deg of
+        :meth:`~vtolpc.AbstractController.initial_state` of that state); ``R* e1`` otherwise (e.g.
+        ``initial_state()`` without a state, or ``b1`` within 0.06 deg of
         vertical). This improves on ``h(0) = R* e1``: with it the attitude loop, much faster than
         ``1/k_h``, would first turn the vehicle to ``R*`` and the map would act like eq. (12).
     """
@@ -152,7 +156,7 @@ class HeadingHoldExtraction(AbstractExtraction):
     k_h: jnp.ndarray
     initial_heading: jnp.ndarray | None
 
-    def __init__(self, k_h=1.0, initial_heading=None):
+    def __init__(self, k_h: float = 1.0, initial_heading: Vector3Like | None = None):
         self.k_h = jnp.asarray(positive_scalar(k_h, "HeadingHoldExtraction k_h"))
         if initial_heading is None:
             self.initial_heading = None
@@ -170,7 +174,7 @@ class HeadingHoldExtraction(AbstractExtraction):
     def state_dim(self) -> int:
         return 3
 
-    def initial_state(self, target, R=None):
+    def initial_state(self, target: Target, R: Matrix3Like | None = None) -> Vector3:
         h_star = _horizontal(target.attitude[:, 0])  # R* is a pure heading: horizontal, unit
         if self.initial_heading is not None:
             return self.initial_heading
@@ -181,11 +185,11 @@ class HeadingHoldExtraction(AbstractExtraction):
         ok = n2 > 1e-6
         return jnp.where(ok, b1h * jax.lax.rsqrt(jnp.where(ok, n2, 1.0)), h_star)
 
-    def state_rate(self, state, R, target):
+    def state_rate(self, state: Vector3, R: BatchMatrix3, target: Target) -> BatchVector3:
         h = _horizontal(state)
         b1h = _horizontal(R[..., :, 0])
         return self.k_h * (b1h - (dot(b1h, h) / dot(h, h))[..., None] * h)
 
-    def reference_attitude(self, thrust, x, target, state=None):
+    def reference_attitude(self, thrust: Vector3, x: Vector3, target: Target, state: Vector3 | None = None) -> Matrix3:
         h = self.initial_state(target) if state is None else state
         return extract_attitude(thrust, _heading_normal(h))

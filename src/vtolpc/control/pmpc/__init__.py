@@ -16,8 +16,8 @@ from vtolpc.control.pmpc.authority import (
     hover_deficit,
     propagate_levels,
 )
+from vtolpc.control.pmpc.base import AbstractPMPC
 from vtolpc.control.pmpc.paper import (
-    AbstractPMPC,
     NestedSaturation,
     NestedSaturationIntegral,
     SaturatedPID,

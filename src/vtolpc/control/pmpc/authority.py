@@ -22,8 +22,14 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
+from jaxtyping import ArrayLike
+
+if TYPE_CHECKING:
+    from vtolpc.control.pmpc.base import AbstractPMPC
+    from vtolpc.model.vehicle import Vehicle
 
 __all__ = [
     "AuthorityLevel",
@@ -152,7 +158,9 @@ def hover_deficit(mass_ratio: float, gravity: float) -> float:
     return float(gravity) * (float(mass_ratio) - 1.0)
 
 
-def propagate_levels(levels: Sequence[tuple[str, float, Callable[[float], float]]], value: float):
+def propagate_levels(
+    levels: Sequence[tuple[str, float, Callable[[float], float]]], value: float
+) -> tuple[tuple[AuthorityLevel, ...], float | None]:
     """Walk a chain of saturation levels inwards from the value the outermost must output.
 
     Parameters
@@ -179,7 +187,7 @@ def propagate_levels(levels: Sequence[tuple[str, float, Callable[[float], float]
     return tuple(records), value
 
 
-def _mass_ratios(mass_ratio, samples: int) -> np.ndarray:
+def _mass_ratios(mass_ratio: float | ArrayLike, samples: int) -> np.ndarray:
     r = np.atleast_1d(np.asarray(mass_ratio, dtype=float))
     if r.ndim != 1 or r.size not in (1, 2) or not np.all(np.isfinite(r)) or np.any(r <= 0):
         raise ValueError(
@@ -196,9 +204,9 @@ def _mass_ratios(mass_ratio, samples: int) -> np.ndarray:
 
 
 def check_hover_authority(
-    pmpc,
-    nominal,
-    mass_ratio=(0.8, 1.25),
+    pmpc: AbstractPMPC,
+    nominal: Vehicle,
+    mass_ratio: float | tuple[float, float] = (0.8, 1.25),
     *,
     max_offset: float | None = None,
     samples: int = 9,
@@ -247,7 +255,8 @@ def check_hover_authority(
         return eqs
     failing = [e for e in eqs if not e.exists]
     if failing:
-        worst = max(failing, key=lambda e: e.failing_level.shortfall)
+        # an equilibrium that does not exist has a failing level, which mypy cannot narrow
+        worst = max(failing, key=lambda e: e.failing_level.shortfall)  # type: ignore[union-attr]
         lo = min(e.mass_ratio for e in failing)
         hi = max(e.mass_ratio for e in failing)
         raise HoverAuthorityError(

@@ -17,73 +17,36 @@ Each also derives its hover equilibrium under a mass error (``hover_equilibrium`
 
 from __future__ import annotations
 
-import abc
 from collections.abc import Callable
 
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, ArrayLike, Float
 
-import vtolpc.control.pmpc.authority as _authority
 from vtolpc.control.pmpc.authority import HoverEquilibrium, hover_deficit, propagate_levels
+from vtolpc.control.pmpc.base import AbstractPMPC
 from vtolpc.control.saturation import AbstractSaturation, TanhSaturation
 from vtolpc.geometry.linalg import E3_EXACT
+from vtolpc.geometry.types import Matrix3Like, ScalarLike, Vector3, Vector3Like
 from vtolpc.model.vehicle import E3, Vehicle
 from vtolpc.validation import positive_diagonal, positive_scalar
 
-__all__ = ["AbstractPMPC", "NestedSaturation", "NestedSaturationIntegral", "SaturatedPID"]
+__all__ = ["NestedSaturation", "NestedSaturationIntegral", "SaturatedPID"]
 
-
-class AbstractPMPC(eqx.Module):
-    """Interface of a point-mass position controller (class PMPC, Def. 4.1).
-
-    Subclasses implement :meth:`thrust`; dynamic laws (``p > 0``) also set ``integral_dim``
-    and implement :meth:`integral_rate`. All methods take the *nominal* vehicle of the
-    controller, so that the mass a law compensates is the one the composition uses.
-    """
-
-    @property
-    def integral_dim(self) -> int:
-        """Dimension ``p`` of the integral state (0 for a static law)."""
-        return 0
-
-    def initial_integral_state(self):
-        """Initial ``z`` (zeros of shape (p,))."""
-        return jnp.zeros((self.integral_dim,))
-
-    @abc.abstractmethod
-    def thrust(self, xt, v, z, vehicle: Vehicle):
-        """Desired thrust vector ``Td(x, v, z)`` (N, inertial frame), shape (3,)."""
-
-    def integral_rate(self, xt, v, z, vehicle: Vehicle):
-        """``phi(x, v, z) = z'``, shape (p,)."""
-        return jnp.zeros((self.integral_dim,), jnp.result_type(xt))
-
-    def check_vehicle(self, vehicle: Vehicle) -> None:
-        """Raise ``ValueError`` if the law cannot be a PMPC for this vehicle (e.g. ``M3 >= g``)."""
-
-    def hover_equilibrium(self, mass_ratio: float, vehicle: Vehicle) -> HoverEquilibrium:
-        """The hover equilibrium when the true mass is ``mass_ratio`` times the nominal one.
-
-        Laws that support the hover-authority analysis override this (see
-        :mod:`vtolpc.control.pmpc.authority`).
-        """
-        raise NotImplementedError(f"{type(self).__name__} does not implement the hover-authority analysis.")
-
-    def check_hover_authority(self, vehicle: Vehicle, mass_ratio=(0.8, 1.25), **kwargs) -> list[HoverEquilibrium]:
-        """:func:`vtolpc.check_hover_authority` for this law and nominal ``vehicle``."""
-        return _authority.check_hover_authority(self, vehicle, mass_ratio, **kwargs)
+_Level = tuple[str, float, Callable[[float], float]]
+"""One saturation level of the hover-authority walk: ``(name, available, inverse)`` (:func:`propagate_levels`)."""
 
 
 # --------------------------------------------------------------------------- shared pieces
-def _check_saturation(name: str, sat) -> AbstractSaturation:
+def _check_saturation(name: str, sat: AbstractSaturation | None) -> AbstractSaturation:
     sat = TanhSaturation(5.0) if sat is None else sat
     if not isinstance(sat, AbstractSaturation):
         raise TypeError(f"{name} saturation must be an AbstractSaturation, got {type(sat).__name__}.")
     return sat
 
 
-def _check_vertical_bound(name: str, sat: AbstractSaturation, scale: float, vehicle: Vehicle):
+def _check_vertical_bound(name: str, sat: AbstractSaturation, scale: float, vehicle: Vehicle) -> None:
     m3 = float(np.asarray(sat.bound)[2]) * scale
     g = float(vehicle.gravity)
     if not m3 < g:
@@ -93,7 +56,7 @@ def _check_vertical_bound(name: str, sat: AbstractSaturation, scale: float, vehi
         )
 
 
-def _check_cubic_hurwitz(name: str, poly: str, a2, a1, a0) -> None:
+def _check_cubic_hurwitz(name: str, poly: str, a2: ArrayLike, a1: ArrayLike, a0: ArrayLike) -> None:
     """``s^3 + a2 s^2 + a1 s + a0`` (positive coefficients) is Hurwitz iff ``a2 a1 > a0`` (Routh)."""
     lhs, rhs = np.asarray(a2) * np.asarray(a1), np.asarray(a0)
     bad = np.flatnonzero(~(lhs > rhs))
@@ -105,7 +68,7 @@ def _check_cubic_hurwitz(name: str, poly: str, a2, a1, a0) -> None:
         )
 
 
-def _level(sat: AbstractSaturation, lam, s):
+def _level(sat: AbstractSaturation, lam: ScalarLike | Vector3, s: Vector3) -> Vector3:
     """A saturation level ``lam sigma(s / lam)``: slope 1 at 0, bound ``lam M``.
 
     Written with the reciprocal ``1/lam``, which XLA hoists out of the simulator's loop; a division
@@ -113,14 +76,20 @@ def _level(sat: AbstractSaturation, lam, s):
     return lam * sat(s * (1.0 / lam))
 
 
-def _vertical_level(sat: AbstractSaturation, lam, name: str):
+def _vertical_level(sat: AbstractSaturation, lam: ScalarLike, name: str) -> _Level:
     """``(name, lam M3, y -> lam sigma3^{-1}(y / lam))`` for :func:`propagate_levels`."""
     lam = float(lam)
     M3 = float(np.asarray(sat.bound)[2])
     return name, lam * M3, lambda y: lam * float(sat.inverse(E3 * (y / lam))[2])
 
 
-def _hover(law, mass_ratio, vehicle, levels, finish) -> HoverEquilibrium:
+def _hover(
+    law: AbstractPMPC,
+    mass_ratio: float,
+    vehicle: Vehicle,
+    levels: Callable[[float], list[_Level]],
+    finish: Callable[[float], tuple[np.ndarray, np.ndarray]],
+) -> HoverEquilibrium:
     """Walk ``levels`` from the deficit; ``finish(preimage) -> (offset, z)`` builds the equilibrium."""
     d = hover_deficit(mass_ratio, vehicle.gravity)
     records, pre = propagate_levels(levels(d), d)
@@ -167,28 +136,35 @@ class NestedSaturation(AbstractPMPC):
     lam: jnp.ndarray
     saturation: AbstractSaturation
 
-    def __init__(self, K1=2.0, K2=0.4, K3=0.2, lam=0.4, saturation=None):
+    def __init__(
+        self,
+        K1: float | Vector3Like | Matrix3Like = 2.0,
+        K2: float | Vector3Like | Matrix3Like = 0.4,
+        K3: float | Vector3Like | Matrix3Like = 0.2,
+        lam: float = 0.4,
+        saturation: AbstractSaturation | None = None,
+    ):
         self.K1 = jnp.asarray(positive_diagonal(K1, "NestedSaturation K1"))
         self.K2 = jnp.asarray(positive_diagonal(K2, "NestedSaturation K2"))
         self.K3 = jnp.asarray(positive_diagonal(K3, "NestedSaturation K3"))
         self.lam = jnp.asarray(positive_scalar(lam, "NestedSaturation lam"))
         self.saturation = _check_saturation("NestedSaturation", saturation)
 
-    def thrust(self, xt, v, z, vehicle):
+    def thrust(self, xt: Vector3, v: Vector3, z: Float[Array, " 0"], vehicle: Vehicle) -> Vector3:
         sig = self.saturation
         inner = _level(sig, self.lam, self.K2 * xt + self.K3 * v)
         return -vehicle.mass * (vehicle.gravity * E3_EXACT + sig(self.K1 * v + inner))
 
-    def check_vehicle(self, vehicle):
+    def check_vehicle(self, vehicle: Vehicle) -> None:
         _check_vertical_bound("NestedSaturation", self.saturation, 1.0, vehicle)
 
-    def hover_equilibrium(self, mass_ratio, vehicle):
+    def hover_equilibrium(self, mass_ratio: float, vehicle: Vehicle) -> HoverEquilibrium:
         sig = self.saturation
 
-        def levels(d):
+        def levels(d: float) -> list[_Level]:
             return [_vertical_level(sig, 1.0, "outer sigma (M3)"), _vertical_level(sig, self.lam, "lam sigma (lam*M3)")]
 
-        def finish(k2_xt):  # K2 xt3 = lam sigma^{-1}(sigma^{-1}(d) / lam)
+        def finish(k2_xt: float) -> tuple[np.ndarray, np.ndarray]:  # K2 xt3 = lam sigma^{-1}(sigma^{-1}(d) / lam)
             return E3 * (k2_xt / float(self.K2[2])), np.zeros(0)
 
         return _hover(self, mass_ratio, vehicle, levels, finish)
@@ -256,7 +232,18 @@ class NestedSaturationIntegral(AbstractPMPC):
     lam2: jnp.ndarray
     saturation: AbstractSaturation
 
-    def __init__(self, K11=2.0, K12=1.0, K22=1.0, K13=0.2, K23=0.6, K33=0.4, lam1=2.0, lam2=1.5, saturation=None):
+    def __init__(
+        self,
+        K11: float | Vector3Like | Matrix3Like = 2.0,
+        K12: float | Vector3Like | Matrix3Like = 1.0,
+        K22: float | Vector3Like | Matrix3Like = 1.0,
+        K13: float | Vector3Like | Matrix3Like = 0.2,
+        K23: float | Vector3Like | Matrix3Like = 0.6,
+        K33: float | Vector3Like | Matrix3Like = 0.4,
+        lam1: float = 2.0,
+        lam2: float = 1.5,
+        saturation: AbstractSaturation | None = None,
+    ):
         name = "NestedSaturationIntegral"
         gains = dict(K11=K11, K12=K12, K22=K22, K13=K13, K23=K23, K33=K33)
         for key, value in gains.items():
@@ -276,29 +263,29 @@ class NestedSaturationIntegral(AbstractPMPC):
     def integral_dim(self) -> int:
         return 3
 
-    def thrust(self, xt, v, z, vehicle):
+    def thrust(self, xt: Vector3, v: Vector3, z: Vector3, vehicle: Vehicle) -> Vector3:
         sig = self.saturation
         level2 = _level(sig, self.lam2, self.K13 * z + self.K23 * xt + self.K33 * v)
         level1 = _level(sig, self.lam1, self.K12 * xt + self.K22 * v + level2)
         return -vehicle.mass * (vehicle.gravity * E3_EXACT + sig(self.K11 * v + level1))
 
-    def integral_rate(self, xt, v, z, vehicle):
+    def integral_rate(self, xt: Vector3, v: Vector3, z: Vector3, vehicle: Vehicle) -> Vector3:
         return xt
 
-    def check_vehicle(self, vehicle):
+    def check_vehicle(self, vehicle: Vehicle) -> None:
         _check_vertical_bound("NestedSaturationIntegral", self.saturation, 1.0, vehicle)
 
-    def hover_equilibrium(self, mass_ratio, vehicle):
+    def hover_equilibrium(self, mass_ratio: float, vehicle: Vehicle) -> HoverEquilibrium:
         sig = self.saturation
 
-        def levels(d):
+        def levels(d: float) -> list[_Level]:
             return [
                 _vertical_level(sig, 1.0, "outer sigma (M3)"),
                 _vertical_level(sig, self.lam1, "lam1 sigma (lam1*M3)"),
                 _vertical_level(sig, self.lam2, "lam2 sigma (lam2*M3)"),
             ]
 
-        def finish(k13_z):
+        def finish(k13_z: float) -> tuple[np.ndarray, np.ndarray]:
             return np.zeros(3), E3 * (k13_z / float(self.K13[2]))
 
         return _hover(self, mass_ratio, vehicle, levels, finish)
@@ -389,7 +376,17 @@ class SaturatedPID(AbstractPMPC):
     Kqd_fn: Callable | None = eqx.field(static=True)
     printed_sign: bool = eqx.field(static=True)
 
-    def __init__(self, KP=3.0, KD=3.0, KI=1.0, Kq=1.0, Kg=0.5, Kqd=2.0, saturation=None, printed_sign=False):
+    def __init__(
+        self,
+        KP: float | Vector3Like | Matrix3Like = 3.0,
+        KD: float | Vector3Like | Matrix3Like = 3.0,
+        KI: float | Vector3Like | Matrix3Like = 1.0,
+        Kq: float | Vector3Like | Matrix3Like = 1.0,
+        Kg: float | Vector3Like | Matrix3Like = 0.5,
+        Kqd: float | Vector3Like | Matrix3Like | Callable[[Vector3, Vector3], Vector3Like] = 2.0,
+        saturation: AbstractSaturation | None = None,
+        printed_sign: bool = False,
+    ):
         name = "SaturatedPID"
         for key, value in dict(KP=KP, KD=KD, KI=KI, Kq=Kq).items():
             setattr(self, key, jnp.asarray(positive_diagonal(value, f"{name} {key}")))
@@ -418,7 +415,7 @@ class SaturatedPID(AbstractPMPC):
     def integral_dim(self) -> int:
         return 9
 
-    def _loop(self, xt, v, z):
+    def _loop(self, xt: Vector3, v: Vector3, z: Float[Array, " 9"]) -> tuple[Vector3, Vector3]:
         """``(yc, sigma(sigma(yc) + v1))`` of eq. (11)."""
         xi, qe, qe_dot = z[0:3], z[3:6], z[6:9]
         sig = self.saturation
@@ -427,22 +424,22 @@ class SaturatedPID(AbstractPMPC):
         v1 = _level(sig, self.Kg, self.Kq * qe) + kqd * qe_dot
         return yc, sig(sig(yc) + v1)
 
-    def thrust(self, xt, v, z, vehicle):
+    def thrust(self, xt: Vector3, v: Vector3, z: Float[Array, " 9"], vehicle: Vehicle) -> Vector3:
         _, applied = self._loop(xt, v, z)
         return -vehicle.mass * (vehicle.gravity * E3_EXACT + applied)
 
-    def integral_rate(self, xt, v, z, vehicle):
+    def integral_rate(self, xt: Vector3, v: Vector3, z: Float[Array, " 9"], vehicle: Vehicle) -> Float[Array, " 9"]:
         yc, applied = self._loop(xt, v, z)
         qe_ddot = applied - yc if self.printed_sign else yc - applied
         return jnp.concatenate([xt - z[3:6], z[6:9], qe_ddot])
 
-    def check_vehicle(self, vehicle):
+    def check_vehicle(self, vehicle: Vehicle) -> None:
         _check_vertical_bound("SaturatedPID", self.saturation, 1.0, vehicle)
 
-    def hover_equilibrium(self, mass_ratio, vehicle):
+    def hover_equilibrium(self, mass_ratio: float, vehicle: Vehicle) -> HoverEquilibrium:
         sig = self.saturation
 
-        def levels(d):
+        def levels(d: float) -> list[_Level]:
             sig_d = float(np.asarray(sig(E3 * d))[2])
             name, available, inverse = _vertical_level(sig, 1.0, "outer sigma(sigma(yc) + v1) (M3)")
             # sigma(yc) + v1 = sigma^{-1}(d) with yc = d: the anti-windup term must supply the rest
@@ -451,7 +448,7 @@ class SaturatedPID(AbstractPMPC):
                 _vertical_level(sig, self.Kg[2], "anti-windup Kg sigma(Kg^-1 Kq qe) (Kg3*M3)"),
             ]
 
-        def finish(kq_qe):
+        def finish(kq_qe: float) -> tuple[np.ndarray, np.ndarray]:
             d = hover_deficit(mass_ratio, vehicle.gravity)
             qe = E3 * (kq_qe / float(self.Kq[2]))
             xi = E3 * (d / float(self.KI[2]))

@@ -19,11 +19,15 @@ import warnings
 
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, Float
 
-from vtolpc.control.pmpc.paper import AbstractPMPC, _check_saturation, _check_vertical_bound, _hover, _vertical_level
+from vtolpc.control.pmpc.authority import HoverEquilibrium
+from vtolpc.control.pmpc.base import AbstractPMPC
+from vtolpc.control.pmpc.paper import _check_saturation, _check_vertical_bound, _hover, _Level, _vertical_level
 from vtolpc.control.saturation import AbstractSaturation
 from vtolpc.geometry.linalg import E3_EXACT
-from vtolpc.model.vehicle import E3
+from vtolpc.geometry.types import Matrix3Like, Vector3, Vector3Like
+from vtolpc.model.vehicle import E3, Vehicle
 from vtolpc.validation import positive_diagonal
 
 __all__ = ["SaturatedPD", "LinearPD", "OutsideClassWarning"]
@@ -57,24 +61,29 @@ class SaturatedPD(AbstractPMPC):
     Kd: jnp.ndarray
     saturation: AbstractSaturation
 
-    def __init__(self, Kp=1.0, Kd=2.0, saturation=None):
+    def __init__(
+        self,
+        Kp: float | Vector3Like | Matrix3Like = 1.0,
+        Kd: float | Vector3Like | Matrix3Like = 2.0,
+        saturation: AbstractSaturation | None = None,
+    ):
         self.Kp = jnp.asarray(positive_diagonal(Kp, "SaturatedPD Kp"))
         self.Kd = jnp.asarray(positive_diagonal(Kd, "SaturatedPD Kd"))
         self.saturation = _check_saturation("SaturatedPD", saturation)
 
-    def thrust(self, xt, v, z, vehicle):
+    def thrust(self, xt: Vector3, v: Vector3, z: Float[Array, " 0"], vehicle: Vehicle) -> Vector3:
         return -vehicle.mass * (vehicle.gravity * E3_EXACT + self.saturation(self.Kp * xt + self.Kd * v))
 
-    def check_vehicle(self, vehicle):
+    def check_vehicle(self, vehicle: Vehicle) -> None:
         _check_vertical_bound("SaturatedPD", self.saturation, 1.0, vehicle)
 
-    def hover_equilibrium(self, mass_ratio, vehicle):
+    def hover_equilibrium(self, mass_ratio: float, vehicle: Vehicle) -> HoverEquilibrium:
         sig = self.saturation
 
-        def levels(d):
+        def levels(d: float) -> list[_Level]:
             return [_vertical_level(sig, 1.0, "sigma (M3)")]
 
-        def finish(kp_xt):
+        def finish(kp_xt: float) -> tuple[np.ndarray, np.ndarray]:
             return E3 * (kp_xt / float(self.Kp[2])), np.zeros(0)
 
         return _hover(self, mass_ratio, vehicle, levels, finish)
@@ -94,14 +103,14 @@ class LinearPD(AbstractPMPC):
     Kp: jnp.ndarray
     Kd: jnp.ndarray
 
-    def __init__(self, Kp=1.0, Kd=2.0):
+    def __init__(self, Kp: float | Vector3Like | Matrix3Like = 1.0, Kd: float | Vector3Like | Matrix3Like = 2.0):
         self.Kp = jnp.asarray(positive_diagonal(Kp, "LinearPD Kp"))
         self.Kd = jnp.asarray(positive_diagonal(Kd, "LinearPD Kd"))
 
-    def thrust(self, xt, v, z, vehicle):
+    def thrust(self, xt: Vector3, v: Vector3, z: Float[Array, " 0"], vehicle: Vehicle) -> Vector3:
         return -vehicle.mass * (vehicle.gravity * E3_EXACT + self.Kp * xt + self.Kd * v)
 
-    def check_vehicle(self, vehicle):
+    def check_vehicle(self, vehicle: Vehicle) -> None:
         g = float(vehicle.gravity)
         warnings.warn(
             "LinearPD is not class PMPC (Def. 4.1): its thrust is unbounded and loses its upward "

@@ -22,17 +22,22 @@ errors. ``y`` is affine in ``rho``, so over a mass-ratio range the ends are the 
 from __future__ import annotations
 
 import dataclasses
+from typing import TYPE_CHECKING
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, ArrayLike, Float
 
 from vtolpc.control.pmpc.authority import AuthorityLevel
 from vtolpc.control.saturation import AbstractSaturation
 from vtolpc.model.vehicle import Vehicle
 from vtolpc.references.base import AbstractReference
 from vtolpc.validation import as_float_array, nonnegative_scalar, positive_scalar
+
+if TYPE_CHECKING:
+    from vtolpc.control.pmpc.base import AbstractPMPC
 
 __all__ = [
     "RequiredAcceleration",
@@ -84,14 +89,16 @@ class RequiredAcceleration:
         return float(self.times[self.index])
 
 
-def _time_grid(t_grid) -> np.ndarray:
+def _time_grid(t_grid: Float[ArrayLike, " n"]) -> np.ndarray:
     ts = as_float_array(t_grid, "t_grid")
     if ts.ndim != 1 or ts.size == 0 or not np.all(np.isfinite(ts)):
         raise ValueError(f"t_grid must be a non-empty 1-D array of finite times (s), got shape {ts.shape}.")
     return ts
 
 
-def required_acceleration(reference: AbstractReference, t_grid, gravity=9.81) -> RequiredAcceleration:
+def required_acceleration(
+    reference: AbstractReference, t_grid: Float[ArrayLike, " n"], gravity: float = 9.81
+) -> RequiredAcceleration:
     """``x*''(t)`` on ``t_grid`` (by AD) and the largest ``|x*'' - g e3|``, eq. (A1).
 
     Parameters
@@ -115,7 +122,7 @@ def required_acceleration(reference: AbstractReference, t_grid, gravity=9.81) ->
 
 
 @eqx.filter_jit
-def _accelerations(reference: AbstractReference, ts):
+def _accelerations(reference: AbstractReference, ts: Float[Array, " n"]) -> Float[Array, "n 3"]:
     """``x*''`` at the times ``ts``, compiled once per reference structure and grid size (a
     controller's construction checks its reference twice, eqs. A2 and T2)."""
     return jax.vmap(lambda t: reference.jet(t, order=2).position[2])(ts)
@@ -185,7 +192,7 @@ class TrackingAuthority:
         )
 
 
-def _outer_bound(pmpc) -> np.ndarray:
+def _outer_bound(pmpc: AbstractPMPC) -> np.ndarray:
     sat = getattr(pmpc, "saturation", None)
     if not isinstance(sat, AbstractSaturation):
         raise TypeError(
@@ -195,7 +202,7 @@ def _outer_bound(pmpc) -> np.ndarray:
     return np.asarray(sat.bound, dtype=float)
 
 
-def _mass_ratio_ends(mass_ratio) -> np.ndarray:
+def _mass_ratio_ends(mass_ratio: float | tuple[float, float]) -> np.ndarray:
     r = np.atleast_1d(as_float_array(mass_ratio, "mass_ratio"))
     if r.ndim != 1 or r.size not in (1, 2) or not np.all(np.isfinite(r)) or np.any(r <= 0):
         raise ValueError(
@@ -205,13 +212,13 @@ def _mass_ratio_ends(mass_ratio) -> np.ndarray:
 
 
 def check_tracking_authority(
-    pmpc,
+    pmpc: AbstractPMPC,
     reference: AbstractReference,
     nominal: Vehicle,
-    t_grid,
+    t_grid: Float[ArrayLike, " n"],
     *,
-    mass_ratio=1.0,
-    reserve=0.0,
+    mass_ratio: float | tuple[float, float] = 1.0,
+    reserve: float = 0.0,
     raise_on_failure: bool = True,
 ) -> TrackingAuthority:
     """Check eq. (A2): the law's outer saturation can supply the reference's acceleration.
