@@ -12,6 +12,7 @@ import jax
 
 from vtolpc.engines.errors import NativeUnsupported
 from vtolpc.engines.toolchain import toolchain_record
+from vtolpc.validation import SpecError
 
 __all__ = [
     "ENGINES",
@@ -49,9 +50,10 @@ class EngineReport:
 
 
 def check_engine(engine) -> str:
-    """``engine`` if it names an engine, else ``ValueError`` naming the choices."""
+    """``engine`` if it names an engine, else :class:`~vtolpc.validation.SpecError` (field
+    ``"engine"``) naming the choices."""
     if engine not in ENGINES:
-        raise ValueError(f"engine must be one of {', '.join(repr(e) for e in ENGINES)}, got {engine!r}.")
+        raise SpecError(f"engine must be one of {', '.join(repr(e) for e in ENGINES)}, got {engine!r}.", "engine")
     return engine
 
 

@@ -21,7 +21,9 @@ from __future__ import annotations
 import abc
 
 import equinox as eqx
+from jaxtyping import PyTree
 
+from vtolpc.geometry.types import ScalarLike
 from vtolpc.model.sensors import Measurements
 from vtolpc.model.vehicle import State
 
@@ -32,15 +34,15 @@ class AbstractEstimator(eqx.Module):
     """Interface of a state estimator (see the module docstring)."""
 
     @abc.abstractmethod
-    def init(self, initial: State):
+    def init(self, initial: State) -> PyTree:
         """The estimator's state from the initial estimate ``initial``."""
 
     @abc.abstractmethod
-    def update(self, state, measurements: Measurements, dt):
+    def update(self, state: PyTree, measurements: Measurements, dt: ScalarLike) -> PyTree:
         """The state after one IMU period ``dt`` (s) with ``measurements``."""
 
     @abc.abstractmethod
-    def estimate(self, state) -> State:
+    def estimate(self, state: PyTree) -> State:
         """The state estimate ``(x, v, R, w)`` the controller sees."""
 
 
@@ -52,11 +54,11 @@ class PassThrough(AbstractEstimator):
     as without one, so the loop and its results are unchanged, bit for bit.
     """
 
-    def init(self, initial: State):
+    def init(self, initial: State) -> State:
         return initial
 
-    def update(self, state, measurements: Measurements, dt):
+    def update(self, state: State, measurements: Measurements, dt: ScalarLike) -> State:
         return measurements.truth
 
-    def estimate(self, state) -> State:
+    def estimate(self, state: State) -> State:
         return state

@@ -4,8 +4,9 @@ the Kalman filter's position and velocity driven by the accelerometer rotated by
 from __future__ import annotations
 
 from vtolpc.estimation.base import AbstractEstimator
-from vtolpc.estimation.complementary import ComplementaryFilter
-from vtolpc.estimation.kalman import PositionKalmanFilter
+from vtolpc.estimation.complementary import AttitudeState, ComplementaryFilter
+from vtolpc.estimation.kalman import KalmanState, PositionKalmanFilter
+from vtolpc.geometry.types import ScalarLike, Vector3
 from vtolpc.model.sensors import Measurements
 from vtolpc.model.vehicle import State
 
@@ -27,7 +28,7 @@ class Observer(AbstractEstimator):
     attitude: ComplementaryFilter
     position: PositionKalmanFilter
 
-    def __init__(self, attitude=None, position=None):
+    def __init__(self, attitude: ComplementaryFilter | None = None, position: PositionKalmanFilter | None = None):
         if attitude is not None and not isinstance(attitude, ComplementaryFilter):
             raise TypeError(f"Observer attitude must be a ComplementaryFilter, got {type(attitude).__name__}.")
         if position is not None and not isinstance(position, PositionKalmanFilter):
@@ -35,21 +36,23 @@ class Observer(AbstractEstimator):
         self.attitude = ComplementaryFilter() if attitude is None else attitude
         self.position = PositionKalmanFilter() if position is None else position
 
-    def init(self, initial: State):
+    def init(self, initial: State) -> tuple[AttitudeState, KalmanState]:
         return (self.attitude.init(initial), self.position.init(initial))
 
-    def update(self, state, measurements: Measurements, dt):
+    def update(
+        self, state: tuple[AttitudeState, KalmanState], measurements: Measurements, dt: ScalarLike
+    ) -> tuple[AttitudeState, KalmanState]:
         aided = measurements._replace(accel_error=self.position.accel_error(state[1]))
         att, c = self.attitude.step(state[0], aided, dt)
         R_hat = self.attitude.estimate(att).R
         pos = self.position.update(state[1], measurements._replace(attitude=R_hat, attitude_correction=c), dt)
         return (att, pos)
 
-    def estimate(self, state) -> State:
+    def estimate(self, state: tuple[AttitudeState, KalmanState]) -> State:
         a = self.attitude.estimate(state[0])
         p = self.position.estimate(state[1])
         return State(p.x, p.v, a.R, a.w)
 
-    def bias(self, state):
+    def bias(self, state: tuple[AttitudeState, KalmanState]) -> Vector3:
         """The gyro bias estimate."""
         return self.attitude.bias(state[0])

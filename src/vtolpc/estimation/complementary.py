@@ -61,6 +61,16 @@ import numpy as np
 from vtolpc.estimation.base import AbstractEstimator
 from vtolpc.geometry.linalg import E3_EXACT, cross, dot, matmul, matvec, normalize, tmatvec
 from vtolpc.geometry.rotations import hat
+from vtolpc.geometry.types import (
+    BatchMatrix3,
+    BatchScalar,
+    BatchVector3,
+    Matrix3,
+    Scalar,
+    ScalarLike,
+    Vector3,
+    Vector3Like,
+)
 from vtolpc.model.sensors import Measurements
 from vtolpc.model.vehicle import State
 from vtolpc.validation import nonnegative_scalar, positive_scalar
@@ -69,8 +79,11 @@ __all__ = ["ComplementaryFilter", "expm_so3", "mahony_lyapunov"]
 
 _SERIES = 1e-4  # theta^2 below which exp's coefficients are their Taylor series (error < 1e-16)
 
+AttitudeState = tuple[Matrix3, Vector3, Vector3, Vector3, Vector3, Scalar]
+"""The state of a :class:`ComplementaryFilter` (``Rh, bh, wh, x, v, t``; see its Notes)."""
 
-def expm_so3(phi):
+
+def expm_so3(phi: BatchVector3) -> BatchMatrix3:
     """``exp(hat(phi))`` by Rodrigues' formula, written elementwise (fuses in the loop)."""
     t2 = dot(phi, phi)
     small = t2 < _SERIES
@@ -82,7 +95,16 @@ def expm_so3(phi):
     return jnp.eye(3, dtype=jnp.float32) + a * W + b * matmul(W, W)
 
 
-def mahony_lyapunov(R_hat, R, b_hat, b, field, k_a, k_m, k_I):
+def mahony_lyapunov(
+    R_hat: BatchMatrix3,
+    R: BatchMatrix3,
+    b_hat: BatchVector3,
+    b: BatchVector3,
+    field: BatchVector3,
+    k_a: ScalarLike,
+    k_m: ScalarLike,
+    k_I: ScalarLike,
+) -> BatchScalar:
     """Thm. 5.1's ``V = sum_i k_i (1 - v0_i . Rh R^T v0_i) + |b - bh|^2 / (2 k_I)`` (directions
     ``e3`` with weight ``k_a`` and ``field`` with ``k_m``)."""
     Rt = matmul(R_hat, jnp.swapaxes(R, -1, -2))
@@ -123,7 +145,16 @@ class ComplementaryFilter(AbstractEstimator):
     boost_time: jnp.ndarray
     mag_heading_only: bool = eqx.field(static=True)
 
-    def __init__(self, k_P=1.0, k_I=0.3, k_a=1.0, k_m=1.0, boost=1.0, boost_time=1.0, mag_heading_only: bool = False):
+    def __init__(
+        self,
+        k_P: float = 1.0,
+        k_I: float = 0.3,
+        k_a: float = 1.0,
+        k_m: float = 1.0,
+        boost: float = 1.0,
+        boost_time: float = 1.0,
+        mag_heading_only: bool = False,
+    ):
         self.k_P = jnp.asarray(positive_scalar(k_P, "ComplementaryFilter k_P"))
         self.k_I = jnp.asarray(nonnegative_scalar(k_I, "ComplementaryFilter k_I"))
         self.k_a = jnp.asarray(positive_scalar(k_a, "ComplementaryFilter k_a"))
@@ -137,11 +168,11 @@ class ComplementaryFilter(AbstractEstimator):
             raise TypeError(f"ComplementaryFilter mag_heading_only must be a bool, got {mag_heading_only!r}.")
         self.mag_heading_only = bool(mag_heading_only)
 
-    def init(self, initial: State, bias=None):
+    def init(self, initial: State, bias: Vector3Like | None = None) -> AttitudeState:
         b = jnp.zeros_like(initial.w) if bias is None else jnp.asarray(bias, initial.w.dtype)
         return (initial.R, b, initial.w - b, initial.x, initial.v, jnp.zeros((), initial.x.dtype))
 
-    def correction(self, R_hat, measurements: Measurements):
+    def correction(self, R_hat: Matrix3, measurements: Measurements) -> Vector3:
         """``w_mes = k_a v_a x (Rh^T v0_a) + k_m v_m x (Rh^T m0)`` (body frame): ``v0_a = e3``,
         or the position-aided direction when ``measurements.accel_error`` is given (module docstring)."""
         v_a = -normalize(measurements.accel)
@@ -156,7 +187,7 @@ class ComplementaryFilter(AbstractEstimator):
             reference = -normalize(measurements.accel + tmatvec(R_hat, measurements.accel_error))
         return self.k_a * cross(v_a, reference) + self.k_m * w_m
 
-    def step(self, state, measurements: Measurements, dt):
+    def step(self, state: AttitudeState, measurements: Measurements, dt: ScalarLike) -> tuple[AttitudeState, Vector3]:
         """One IMU period: ``(state, c)``, ``c = s k_P w_mes`` the body rate (rad/s) by which the
         update corrected the attitude beyond the gyro."""
         R_hat, b_hat, _, x, v, t = state
@@ -168,13 +199,13 @@ class ComplementaryFilter(AbstractEstimator):
         b_hat = b_hat - (dt * s * s * self.k_I) * w_mes
         return (R_hat, b_hat, measurements.gyro - b_hat, x, v, t + dt), c
 
-    def update(self, state, measurements: Measurements, dt):
+    def update(self, state: AttitudeState, measurements: Measurements, dt: ScalarLike) -> AttitudeState:
         return self.step(state, measurements, dt)[0]
 
-    def estimate(self, state) -> State:
+    def estimate(self, state: AttitudeState) -> State:
         R_hat, _, w_hat, x, v, _ = state
         return State(x, v, R_hat, w_hat)
 
-    def bias(self, state):
+    def bias(self, state: AttitudeState) -> Vector3:
         """The gyro bias estimate ``bh``."""
         return state[1]

@@ -44,22 +44,29 @@ from __future__ import annotations
 
 import functools
 import operator
+from collections.abc import Iterable
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, ArrayLike, Float
 
 from vtolpc.estimation.base import AbstractEstimator
 from vtolpc.geometry.linalg import E3_EXACT, cross, matvec
+from vtolpc.geometry.types import Scalar, ScalarLike, Vector3
 from vtolpc.model.sensors import Measurements
 from vtolpc.model.vehicle import State
 from vtolpc.validation import as_float_array, nonnegative_scalar, positive_scalar
 
 __all__ = ["PositionKalmanFilter", "spd_matrix", "spd_2x2"]
 
+KalmanState = tuple[Vector3, Vector3, Float[Array, "n n"], Float[Array, "latency 3"], Vector3 | tuple[()]]
+"""The state of a :class:`PositionKalmanFilter`: ``(xh, vh, P, past estimates, beta)``, ``beta``
+the input's error with ``accel_error_walk`` and ``()`` without."""
 
-def spd_matrix(value, n: int, name: str, hint: str = "") -> np.ndarray:
+
+def spd_matrix(value: ArrayLike, n: int, name: str, hint: str = "") -> np.ndarray:
     """A symmetric positive definite ``n x n`` matrix (a scalar or an ``n``-vector: that diagonal);
     ``hint`` ends the message of a wrong shape."""
     a = as_float_array(value, name)
@@ -79,12 +86,12 @@ def spd_matrix(value, n: int, name: str, hint: str = "") -> np.ndarray:
     return a
 
 
-def spd_2x2(value, name: str) -> np.ndarray:
+def spd_2x2(value: ArrayLike, name: str) -> np.ndarray:
     """A symmetric positive definite 2x2 matrix (a scalar or a 2-vector: that diagonal)."""
     return spd_matrix(value, 2, name)
 
 
-def _total(terms):
+def _total(terms: Iterable[Array]) -> Array:
     """The sum of the terms (no ``0 +`` operation first, as :func:`sum` would trace)."""
     return functools.reduce(operator.add, terms)
 
@@ -124,7 +131,15 @@ class PositionKalmanFilter(AbstractEstimator):
     accel_error_walk: jnp.ndarray | None
     latency: int = eqx.field(static=True)
 
-    def __init__(self, accel_std=0.5, position_std=5e-4, P0=None, gravity=9.81, latency=0, accel_error_walk=None):
+    def __init__(
+        self,
+        accel_std: float = 0.5,
+        position_std: float = 5e-4,
+        P0: ArrayLike | None = None,
+        gravity: float = 9.81,
+        latency: int = 0,
+        accel_error_walk: float | None = None,
+    ):
         self.accel_std = jnp.asarray(positive_scalar(accel_std, "PositionKalmanFilter accel_std"))
         self.position_std = jnp.asarray(positive_scalar(position_std, "PositionKalmanFilter position_std"))
         walk = (
@@ -147,12 +162,12 @@ class PositionKalmanFilter(AbstractEstimator):
         """States per axis: 2 (``x, v``), or 3 with the input's error ``beta``."""
         return 2 if self.accel_error_walk is None else 3
 
-    def init(self, initial: State):
+    def init(self, initial: State) -> KalmanState:
         beta = jnp.zeros_like(initial.x) if self.n_states == 3 else ()
         P = self.P0.astype(initial.x.dtype)
         return (initial.x, initial.v, P, jnp.broadcast_to(initial.x, (self.latency, 3)), beta)
 
-    def predict(self, state, accel, dt):
+    def predict(self, state: KalmanState, accel: Vector3, dt: ScalarLike) -> KalmanState:
         """The prediction over ``dt`` with the inertial acceleration ``accel`` (plus ``beta``)."""
         x, v, P, buf, beta = state
         n = self.n_states
@@ -164,7 +179,7 @@ class PositionKalmanFilter(AbstractEstimator):
         G = [h, dt]
         q = self.accel_std * self.accel_std
 
-        def times(f, p):
+        def times(f: ScalarLike | None, p: Scalar) -> Scalar:
             return p if f is None else f * p
 
         FP = [[_total(times(F[i][k], P[k, j]) for k in range(i, n)) for j in range(n)] for i in range(n)]
@@ -176,12 +191,13 @@ class PositionKalmanFilter(AbstractEstimator):
                 if i < 2 and j < 2:
                     e = e + q * G[i] * G[j]
                 if i == j == 2:
-                    e = e + self.accel_error_walk * self.accel_error_walk * dt
+                    # a third state (n == 3) exists only with accel_error_walk, which mypy cannot narrow
+                    e = e + self.accel_error_walk * self.accel_error_walk * dt  # type: ignore[operator]
                 row.append(e)
             rows.append(jnp.stack(row))
         return (x + dt * v + h * a, v + dt * a, jnp.stack(rows), buf, beta)
 
-    def correct(self, state, position):
+    def correct(self, state: KalmanState, position: Vector3) -> KalmanState:
         """The correction by a position reading (against the estimate ``latency`` samples ago)."""
         x, v, P, buf, beta = state
         n = self.n_states
@@ -195,7 +211,7 @@ class PositionKalmanFilter(AbstractEstimator):
         buf1 = jnp.concatenate([buf[1:] + dx, x1[None]], axis=0) if self.latency else buf
         return (x1, v1, P1, buf1, beta1)
 
-    def update(self, state, measurements: Measurements, dt):
+    def update(self, state: KalmanState, measurements: Measurements, dt: ScalarLike) -> KalmanState:
         R_hat = measurements.attitude
         if self.n_states == 3 and measurements.attitude_correction is not None:
             # beta estimates the error of Rh a_y: move it by what the attitude correction changed
@@ -207,15 +223,15 @@ class PositionKalmanFilter(AbstractEstimator):
         fresh = measurements.position_fresh
         return jax.tree.map(lambda c, p: jnp.where(fresh, c, p), corrected, predicted)
 
-    def estimate(self, state) -> State:
+    def estimate(self, state: KalmanState) -> State:
         x, v = state[0], state[1]
         return State(x, v, jnp.eye(3, dtype=x.dtype), jnp.zeros_like(x))
 
-    def accel_error(self, state):
+    def accel_error(self, state: KalmanState) -> Vector3 | None:
         """The estimate of the input's error ``beta`` (inertial, m/s^2), ``None`` without that state."""
         return state[4] if self.n_states == 3 else None
 
     @staticmethod
-    def covariance(state):
+    def covariance(state: KalmanState) -> Float[Array, "n n"]:
         """The per-axis covariance of the states (2x2, or 3x3 with ``beta``)."""
         return state[2]

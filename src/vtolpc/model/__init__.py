@@ -21,7 +21,6 @@ from vtolpc.model.disturbances import (
     SinusoidalGust,
     StepDisturbance,
     Sum,
-    describe_perturbation,
     sample_index,
     uniform_ball,
     uniform_box,
@@ -57,5 +56,4 @@ __all__ = [
     "uniform_ball",
     "uniform_box",
     "sample_index",
-    "describe_perturbation",
 ]

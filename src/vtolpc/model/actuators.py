@@ -32,11 +32,22 @@ from its achievable input (what ``vtolpc compare`` flags).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, Float
+
+from vtolpc.geometry.types import Scalar, ScalarLike, Vector3, Vector3Like
+
+if TYPE_CHECKING:
+    from vtolpc.model.vehicle import Vehicle
 
 __all__ = ["QuadrotorMixer", "ThrustTorqueLimits"]
+
+Rotors = Float[Array, " 4"]
+"""The four rotor reaction torques ``r = (tau_r1, .., tau_r4)`` (N m)."""
 
 
 class QuadrotorMixer(eqx.Module):
@@ -61,7 +72,14 @@ class QuadrotorMixer(eqx.Module):
     time_constant: float | None = eqx.field(static=True)
     limited: bool = eqx.field(static=True)
 
-    def __init__(self, c=50.0, d=0.25, rotor_min=-np.inf, rotor_max=np.inf, time_constant=None):
+    def __init__(
+        self,
+        c: float = 50.0,
+        d: float = 0.25,
+        rotor_min: float = -np.inf,
+        rotor_max: float = np.inf,
+        time_constant: float | None = None,
+    ):
         for name, val in (("c", c), ("d", d)):
             if not (np.isfinite(float(val)) and float(val) > 0):
                 raise ValueError(f"QuadrotorMixer {name} must be a finite number > 0, got {val!r}.")
@@ -80,7 +98,7 @@ class QuadrotorMixer(eqx.Module):
         self.limited = bool(np.isfinite(lo) or np.isfinite(hi))
 
     # ----------------------------------------------------------------- the paper's map
-    def matrix(self):
+    def matrix(self) -> Float[Array, "4 4"]:
         """The 4x4 matrix ``M`` with ``(u, tau1, tau2, tau3) = M r``."""
         c, cd = self.c, self.c * self.d
         z = jnp.zeros(())
@@ -94,14 +112,14 @@ class QuadrotorMixer(eqx.Module):
             ]
         )
 
-    def wrench(self, r):
+    def wrench(self, r: Rotors) -> tuple[Scalar, Vector3]:
         """``(u, tau)`` produced by rotor reaction torques ``r`` (4,)."""
         c, cd = self.c, self.c * self.d
         u = c * (r[0] + r[1] + r[2] + r[3])
         tau = jnp.stack([cd * (r[3] - r[1]), cd * (r[0] - r[2]), r[0] - r[1] + r[2] - r[3]])
         return u, tau
 
-    def _parts(self, u, tau):
+    def _parts(self, u: Scalar, tau: Vector3) -> tuple[Rotors, Rotors, Rotors]:
         """Rotor torques of the thrust, roll/pitch and yaw parts (they add up to ``M^-1 (u, tau)``)."""
         S = u / self.c
         A = tau[0] / (self.c * self.d)
@@ -112,19 +130,19 @@ class QuadrotorMixer(eqx.Module):
         yaw = jnp.stack([Y, -Y, Y, -Y]) * 0.25
         return thrust, rp, yaw
 
-    def rotor_torques(self, u, tau):
+    def rotor_torques(self, u: Scalar, tau: Vector3) -> Rotors:
         """The exact inverse ``M^-1 (u, tau)`` (no limits)."""
         thrust, rp, yaw = self._parts(u, tau)
         return thrust + rp + yaw
 
-    def _max_scale(self, base, direction):
+    def _max_scale(self, base: Rotors, direction: Rotors) -> Scalar:
         """Largest ``s in [0, 1]`` with ``rotor_min <= base + s direction <= rotor_max`` (``base`` inside)."""
         pos, neg = direction > 0, direction < 0
         up = jnp.where(pos, (self.rotor_max - base) / jnp.where(pos, direction, 1.0), jnp.inf)
         down = jnp.where(neg, (self.rotor_min - base) / jnp.where(neg, direction, 1.0), jnp.inf)
         return jnp.clip(jnp.min(jnp.minimum(up, down)), 0.0, 1.0)
 
-    def allocate(self, u, tau):
+    def allocate(self, u: Scalar, tau: Vector3) -> Rotors:
         """Rotor torque commands for ``(u, tau)``, reduced with the documented priority to fit the limits."""
         if not self.limited:
             return self.rotor_torques(u, tau)
@@ -135,17 +153,17 @@ class QuadrotorMixer(eqx.Module):
         beta = self._max_scale(base, yaw)
         return jnp.clip(base + beta * yaw, self.rotor_min, self.rotor_max)
 
-    def __call__(self, u, tau):
+    def __call__(self, u: Scalar, tau: Vector3) -> tuple[Scalar, Vector3]:
         """The achieved ``(u, tau)`` for a command (unchanged without limits)."""
         if not self.limited:
             return u, tau
         return self.wrench(self.allocate(u, tau))
 
-    def achievable(self, u, tau):
+    def achievable(self, u: Scalar, tau: Vector3) -> tuple[Scalar, Vector3]:
         """The ``(u, tau)`` the rotors produce for a command, once it settles (with or without lag)."""
         return self.wrench(self.allocate(u, tau)) if self.limited else (u, tau)
 
-    def hover_rotors(self, thrust):
+    def hover_rotors(self, thrust: ScalarLike) -> Rotors:
         """Rotor torques (clipped) of a hover at thrust ``thrust`` with zero torque."""
         return self.allocate(jnp.asarray(thrust, float), jnp.zeros(3))
 
@@ -170,7 +188,7 @@ class ThrustTorqueLimits(eqx.Module):
     time_constant: float | None = eqx.field(static=True, default=None)
     limited: bool = eqx.field(static=True, default=True)
 
-    def __init__(self, thrust_max, torque_max):
+    def __init__(self, thrust_max: ScalarLike, torque_max: float | Vector3Like):
         u_max = np.asarray(thrust_max, dtype=float)
         t_max = np.broadcast_to(np.asarray(torque_max, dtype=float), (3,))
         if u_max.shape != () or not (np.isfinite(u_max) and u_max > 0):
@@ -191,7 +209,9 @@ class ThrustTorqueLimits(eqx.Module):
     unit normalised torque (:class:`~vtolpc.control.baselines.PX4Cascade` ``torque_authority``)."""
 
     @classmethod
-    def for_vehicle(cls, vehicle, thrust_to_weight=None, angular_acceleration=None) -> ThrustTorqueLimits:
+    def for_vehicle(
+        cls, vehicle: Vehicle, thrust_to_weight: float | None = None, angular_acceleration: float | None = None
+    ) -> ThrustTorqueLimits:
         """The range ``u_max = thrust_to_weight m g``, ``tau_max_i = angular_acceleration J_ii``.
 
         The defaults (:attr:`DEFAULT_THRUST_TO_WEIGHT`, :attr:`DEFAULT_ANGULAR_ACCELERATION`) are
@@ -203,10 +223,10 @@ class ThrustTorqueLimits(eqx.Module):
         weight = float(vehicle.mass) * float(vehicle.gravity)
         return cls(ratio * weight, alpha * np.diag(np.asarray(vehicle.inertia)))
 
-    def achievable(self, u, tau):
+    def achievable(self, u: Scalar, tau: Vector3) -> tuple[Scalar, Vector3]:
         """The command clipped to the range."""
         return jnp.clip(u, 0.0, self.thrust_max), jnp.clip(tau, -self.torque_max, self.torque_max)
 
-    def __call__(self, u, tau):
+    def __call__(self, u: Scalar, tau: Vector3) -> tuple[Scalar, Vector3]:
         """The applied ``(u, tau)`` for a command: :meth:`achievable`."""
         return self.achievable(u, tau)

@@ -35,15 +35,17 @@ step sees the same measurement error). See :func:`vtolpc.simulate`.
 from __future__ import annotations
 
 import abc
-from collections.abc import Callable
-from typing import Literal
+from collections.abc import Callable, Sequence
+from typing import Any, Literal
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, ArrayLike, DTypeLike, Float, Int, PRNGKeyArray, PyTree
 
 from vtolpc.geometry.linalg import matmul
+from vtolpc.geometry.types import Matrix3, ScalarLike, Vector3, Vector3Like
 from vtolpc.model.vehicle import State
 from vtolpc.validation import check_choice
 
@@ -59,19 +61,18 @@ __all__ = [
     "uniform_ball",
     "uniform_box",
     "sample_index",
-    "describe_perturbation",
 ]
 
 _INDEX_EPS = 1e-6
 _ZERO3 = np.zeros(3)
 
 
-def sample_index(t, rate):
+def sample_index(t: ScalarLike, rate: ScalarLike) -> Int[Array, ""]:
     """Index ``floor(t * rate + 1e-6)`` of the piecewise-constant sample holding at time ``t``."""
     return jnp.floor(t * rate + _INDEX_EPS).astype(jnp.int32)
 
 
-def uniform_ball(key, radius):
+def uniform_ball(key: PRNGKeyArray, radius: ScalarLike) -> Vector3:
     """A point drawn uniformly from the ball ``|p| <= radius`` in R^3 (per-component variance ``radius^2/5``)."""
     dtype = _float_dtype(radius)
     k1, k2 = jax.random.split(key)
@@ -80,20 +81,20 @@ def uniform_ball(key, radius):
     return ((radius * jax.random.uniform(k2, (), dtype) ** (1.0 / 3.0)) * d).astype(dtype)
 
 
-def uniform_box(key, half_width):
+def uniform_box(key: PRNGKeyArray, half_width: float | Vector3Like) -> Vector3:
     """A point drawn uniformly from the box ``|p_i| <= half_width_i`` (variance ``half_width^2/3``)."""
     dtype = _float_dtype(half_width)
     return (jax.random.uniform(key, (3,), dtype, minval=-1.0, maxval=1.0) * half_width).astype(dtype)
 
 
-def _float_dtype(a):
+def _float_dtype(a: ArrayLike) -> DTypeLike:
     """The dtype of a draw: that of its bound, in which the draw is made (32 random bits for a
     float32 sample, 64 for float64), so that a float32 run draws in float32 throughout."""
     dt = jnp.result_type(a)
     return dt if jnp.issubdtype(dt, jnp.floating) else jnp.float64
 
 
-def _bound(value, name, shape=()):
+def _bound(value: ArrayLike, name: str, shape: tuple[int, ...] = ()) -> np.ndarray:
     a = np.asarray(value, dtype=float)
     if shape == (3,) and a.shape == ():
         a = np.full(3, float(a))
@@ -104,7 +105,7 @@ def _bound(value, name, shape=()):
     return a
 
 
-def _vector(value, name):
+def _vector(value: Vector3Like, name: str) -> Float[np.ndarray, " 3"]:
     a = np.asarray(value, dtype=float)
     if a.shape != (3,) or not np.all(np.isfinite(a)):
         raise ValueError(f"{name} must be a finite 3-vector, got {np.asarray(value).tolist()}.")
@@ -114,26 +115,26 @@ def _vector(value, name):
 _SHAPES = ("ball", "box")  # where a bounded random sample lies: the ball |n| <= b or the box |n_i| <= b
 
 
-def _rate(value, name):
+def _rate(value: float, name: str) -> float:
     r = float(value)
     if not (np.isfinite(r) and r > 0):
         raise ValueError(f"{name} must be a finite rate in Hz > 0, got {value!r}.")
     return r
 
 
-def _sample(key, bound, shape):
+def _sample(key: PRNGKeyArray, bound: ArrayLike, shape: str) -> Vector3:
     return uniform_ball(key, bound) if shape == "ball" else uniform_box(key, bound)
 
 
 class AbstractDisturbance(eqx.Module):
     """Interface: ``hold(t, key)`` once per plant step, ``__call__(t, state, held) -> (F, M)``."""
 
-    def hold(self, t, key):
+    def hold(self, t: ScalarLike, key: PRNGKeyArray) -> PyTree:
         """Piecewise-constant values at a plant step starting at ``t`` (default: none)."""
         return ()
 
     @abc.abstractmethod
-    def __call__(self, t, state: State, held):
+    def __call__(self, t: ScalarLike, state: State, held: PyTree) -> tuple[Vector3, Vector3]:
         """Force (inertial, N) and torque (body, N m) at time ``t``."""
 
 
@@ -157,18 +158,24 @@ class RandomDisturbance(AbstractDisturbance):
     rate: float = eqx.field(static=True)
     shape: str = eqx.field(static=True)
 
-    def __init__(self, force_bound=0.0, torque_bound=0.0, rate=1000.0, shape: Literal["ball", "box"] = "ball"):
+    def __init__(
+        self,
+        force_bound: float = 0.0,
+        torque_bound: float = 0.0,
+        rate: float = 1000.0,
+        shape: Literal["ball", "box"] = "ball",
+    ):
         self.force_bound = jnp.asarray(_bound(force_bound, "RandomDisturbance force_bound"))
         self.torque_bound = jnp.asarray(_bound(torque_bound, "RandomDisturbance torque_bound"))
         self.rate = _rate(rate, "RandomDisturbance rate")
         self.shape = check_choice("RandomDisturbance shape", shape, _SHAPES)
 
-    def hold(self, t, key):
+    def hold(self, t: ScalarLike, key: PRNGKeyArray) -> tuple[Vector3, Vector3]:
         k = jax.random.fold_in(key, sample_index(t, self.rate))
         kf, km = jax.random.split(k)
         return _sample(kf, self.force_bound, self.shape), _sample(km, self.torque_bound, self.shape)
 
-    def __call__(self, t, state, held):
+    def __call__(self, t: ScalarLike, state: State, held: tuple[Vector3, Vector3]) -> tuple[Vector3, Vector3]:
         return held
 
 
@@ -178,11 +185,11 @@ class ConstantDisturbance(AbstractDisturbance):
     force: jnp.ndarray
     torque: jnp.ndarray
 
-    def __init__(self, force=_ZERO3, torque=_ZERO3):
+    def __init__(self, force: Vector3Like = _ZERO3, torque: Vector3Like = _ZERO3):
         self.force = jnp.asarray(_vector(force, "ConstantDisturbance force"))
         self.torque = jnp.asarray(_vector(torque, "ConstantDisturbance torque"))
 
-    def __call__(self, t, state, held):
+    def __call__(self, t: ScalarLike, state: State, held: PyTree) -> tuple[Vector3, Vector3]:
         return self.force, self.torque
 
 
@@ -194,7 +201,7 @@ class StepDisturbance(AbstractDisturbance):
     force: jnp.ndarray
     torque: jnp.ndarray
 
-    def __init__(self, time, force=_ZERO3, torque=_ZERO3):
+    def __init__(self, time: float, force: Vector3Like = _ZERO3, torque: Vector3Like = _ZERO3):
         t = float(time)
         if not np.isfinite(t) or t < 0:
             raise ValueError(f"StepDisturbance time must be a finite time >= 0 s, got {time!r}.")
@@ -202,10 +209,10 @@ class StepDisturbance(AbstractDisturbance):
         self.force = jnp.asarray(_vector(force, "StepDisturbance force"))
         self.torque = jnp.asarray(_vector(torque, "StepDisturbance torque"))
 
-    def hold(self, t, key):
+    def hold(self, t: ScalarLike, key: PRNGKeyArray) -> Float[Array, ""]:
         return jnp.where(t >= self.time - 1e-9, 1.0, 0.0)
 
-    def __call__(self, t, state, held):
+    def __call__(self, t: ScalarLike, state: State, held: Float[Array, ""]) -> tuple[Vector3, Vector3]:
         return held * self.force, held * self.torque
 
 
@@ -222,12 +229,12 @@ class SinusoidalGust(AbstractDisturbance):
 
     def __init__(
         self,
-        amplitude,
-        frequency,
-        phase=0.0,
-        direction=(1.0, 0.0, 0.0),
-        torque_amplitude=0.0,
-        torque_axis=(0.0, 0.0, 1.0),
+        amplitude: float,
+        frequency: float,
+        phase: float = 0.0,
+        direction: Vector3Like = (1.0, 0.0, 0.0),
+        torque_amplitude: float = 0.0,
+        torque_axis: Vector3Like = (0.0, 0.0, 1.0),
     ):
         amp = _bound(amplitude, "SinusoidalGust amplitude")
         tamp = _bound(torque_amplitude, "SinusoidalGust torque_amplitude")
@@ -248,7 +255,7 @@ class SinusoidalGust(AbstractDisturbance):
         self.direction, self.torque_axis = jnp.asarray(vecs[0]), jnp.asarray(vecs[1])
         self.torque_amplitude = jnp.asarray(tamp)
 
-    def __call__(self, t, state, held):
+    def __call__(self, t: ScalarLike, state: State, held: PyTree) -> tuple[Vector3, Vector3]:
         s = jnp.sin(2.0 * np.pi * self.frequency * t + self.phase)
         return (self.amplitude * s) * self.direction, (self.torque_amplitude * s) * self.torque_axis
 
@@ -262,14 +269,14 @@ class FunctionDisturbance(AbstractDisturbance):
 
     fn: Callable = eqx.field(static=True)
 
-    def __init__(self, fn):
+    def __init__(self, fn: Callable[[Any, State], tuple[Vector3Like, Vector3Like]]):
         if not callable(fn):
             raise TypeError(
                 f"FunctionDisturbance needs a callable (t, state) -> (force, torque), got {type(fn).__name__}."
             )
         self.fn = fn
 
-    def __call__(self, t, state, held):
+    def __call__(self, t: ScalarLike, state: State, held: PyTree) -> tuple[Vector3, Vector3]:
         f, m = self.fn(t, state)
         return jnp.broadcast_to(jnp.asarray(f, float), (3,)), jnp.broadcast_to(jnp.asarray(m, float), (3,))
 
@@ -279,7 +286,7 @@ class Sum(AbstractDisturbance):
 
     terms: tuple
 
-    def __init__(self, *terms):
+    def __init__(self, *terms: AbstractDisturbance | Sequence[AbstractDisturbance]):
         if len(terms) == 1 and isinstance(terms[0], (list, tuple)):
             terms = tuple(terms[0])
         for i, d in enumerate(terms):
@@ -287,10 +294,10 @@ class Sum(AbstractDisturbance):
                 raise TypeError(f"Sum term {i} must be an AbstractDisturbance, got {type(d).__name__}.")
         self.terms = tuple(terms)
 
-    def hold(self, t, key):
+    def hold(self, t: ScalarLike, key: PRNGKeyArray) -> tuple[PyTree, ...]:
         return tuple(d.hold(t, jax.random.fold_in(key, i)) for i, d in enumerate(self.terms))
 
-    def __call__(self, t, state, held):
+    def __call__(self, t: ScalarLike, state: State, held: tuple[PyTree, ...]) -> tuple[Vector3, Vector3]:
         F, M = jnp.zeros(3), jnp.zeros(3)
         for d, h in zip(self.terms, held):
             f, m = d(t, state, h)
@@ -299,7 +306,7 @@ class Sum(AbstractDisturbance):
 
 
 # ----------------------------------------------------------------------------- measurement
-def _rpy_matrix(rpy):
+def _rpy_matrix(rpy: Vector3) -> Matrix3:
     """``Rz(yaw) Ry(pitch) Rx(roll)`` written elementwise (fuses inside the simulator)."""
     cr, cp, cy = jnp.cos(rpy[0]), jnp.cos(rpy[1]), jnp.cos(rpy[2])
     sr, sp, sy = jnp.sin(rpy[0]), jnp.sin(rpy[1]), jnp.sin(rpy[2])
@@ -346,12 +353,12 @@ class MeasurementNoise(eqx.Module):
 
     def __init__(
         self,
-        attitude_bound=0.0,
-        gyro_bound=0.0,
-        gyro_bias=_ZERO3,
-        position_bound=0.0,
-        velocity_bound=0.0,
-        rate=None,
+        attitude_bound: float | Vector3Like = 0.0,
+        gyro_bound: float = 0.0,
+        gyro_bias: Vector3Like = _ZERO3,
+        position_bound: float = 0.0,
+        velocity_bound: float = 0.0,
+        rate: float | None = None,
         gyro_shape: Literal["ball", "box"] = "ball",
     ):
         a = _bound(attitude_bound, "MeasurementNoise attitude_bound", (3,))
@@ -373,36 +380,15 @@ class MeasurementNoise(eqx.Module):
             for a in (self.attitude_bound, self.gyro_bound, self.gyro_bias, self.position_bound, self.velocity_bound)
         )
 
-    def sample(self, index, key):
+    def sample(self, index: Int[ArrayLike, ""], key: PRNGKeyArray) -> tuple[Vector3, Vector3, Vector3, Vector3]:
         """Noise of sample ``index``: ``(n_x, n_v, rpy, n_w)`` (the bias is added by :meth:`apply`)."""
         ks = [jax.random.fold_in(jax.random.fold_in(key, i), index) for i in range(4)]
         rpy = uniform_box(ks[0], self.attitude_bound)
         n_w = _sample(ks[1], self.gyro_bound, self.gyro_shape)
         return uniform_ball(ks[2], self.position_bound), uniform_ball(ks[3], self.velocity_bound), rpy, n_w
 
-    def apply(self, state: State, noise) -> State:
+    def apply(self, state: State, noise: tuple[Vector3, Vector3, Vector3, Vector3]) -> State:
         """The measured state for a true ``state`` and a sample of :meth:`sample`."""
         n_x, n_v, rpy, n_w = noise
         x, v, R, w = state
         return State(x + n_x, v + n_v, matmul(R, _rpy_matrix(rpy)), w + n_w + self.gyro_bias)
-
-
-def describe_perturbation(obj):
-    """A JSON-serialisable description of a disturbance / measurement / actuator module."""
-    import dataclasses
-
-    if obj is None:
-        return None
-    if isinstance(obj, eqx.Module):
-        out = {"type": type(obj).__name__}
-        for f in dataclasses.fields(obj):
-            out[f.name] = describe_perturbation(getattr(obj, f.name))
-        return out
-    if isinstance(obj, (tuple, list)):
-        return [describe_perturbation(o) for o in obj]
-    if callable(obj):
-        return getattr(obj, "__qualname__", repr(obj))
-    if hasattr(obj, "__array__"):
-        a = np.asarray(obj)
-        return a.item() if a.ndim == 0 else a.tolist()
-    return obj

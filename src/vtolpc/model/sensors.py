@@ -56,8 +56,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.extend.random import threefry_2x32
+from jaxtyping import Array, ArrayLike, DTypeLike, Float, Int, PRNGKeyArray
 
 from vtolpc.geometry.linalg import tmatvec
+from vtolpc.geometry.types import ScalarLike, Vector3, Vector3Like
 from vtolpc.model.vehicle import State
 from vtolpc.validation import finite_vector
 
@@ -83,14 +85,14 @@ _DEFAULT_FIELD = (0.5, 0.0, math.sqrt(3.0) / 2.0)
 _PARALLEL_TOL = 1e-3  # |m0 x e3| below which the heading is unobservable
 
 
-def _nonnegative(value, name):
+def _nonnegative(value: float, name: str) -> Float[Array, ""]:
     a = float(value)
     if not (math.isfinite(a) and a >= 0):
         raise ValueError(f"{name} must be a finite number >= 0, got {value!r}; noise levels cannot be negative.")
     return jnp.asarray(a)
 
 
-def _rate(value, name):
+def _rate(value: float, name: str) -> float:
     r = float(value)
     if not (math.isfinite(r) and r > 0):
         raise ValueError(f"{name} must be a finite rate in Hz > 0, got {value!r}.")
@@ -100,7 +102,7 @@ def _rate(value, name):
 _UNIT_UNIFORM = math.sqrt(3.0) * 2.0**-31  # a uint32 word to a uniform of unit variance
 
 
-def _normals(key, index, n, dtype):
+def _normals(key: PRNGKeyArray, index: Int[ArrayLike, ""], n: int, dtype: DTypeLike) -> Float[Array, " n"]:
     """``n`` independent draws of zero mean and unit variance for IMU sample ``index``: uniform on
     ``[-sqrt 3, sqrt 3)`` from one 32-bit word each (see the module docstring for why not Gaussian).
 
@@ -145,6 +147,11 @@ class Measurements(NamedTuple):
     attitude_correction: Any = None
 
 
+SensorState = tuple[Vector3, Vector3, Float[Array, "latency+1 3"], Vector3]
+"""The sensors' state (:meth:`Sensors.start`): the gyro bias walk, the held magnetometer reading, the
+positions taken but not yet delivered (oldest first) and the held position reading."""
+
+
 class SensorPeriods(NamedTuple):
     """The sensors' periods in plant steps (static: they shape the loop)."""
 
@@ -163,7 +170,7 @@ class Gyroscope(eqx.Module):
     bias_walk: jnp.ndarray
     walks: bool = eqx.field(static=True)  # bias_walk > 0: the walk is drawn (else it costs nothing)
 
-    def __init__(self, noise_density=MPU9250_GYRO_DENSITY, bias=_ZERO3, bias_walk=0.0):
+    def __init__(self, noise_density: float = MPU9250_GYRO_DENSITY, bias: Vector3Like = _ZERO3, bias_walk: float = 0.0):
         self.noise_density = _nonnegative(noise_density, "Gyroscope noise_density")
         self.bias = jnp.asarray(finite_vector(bias, "Gyroscope bias"))
         self.bias_walk = _nonnegative(bias_walk, "Gyroscope bias_walk")
@@ -176,7 +183,7 @@ class Accelerometer(eqx.Module):
     noise_density: jnp.ndarray
     bias: jnp.ndarray
 
-    def __init__(self, noise_density=MPU9250_ACCEL_DENSITY, bias=_ZERO3):
+    def __init__(self, noise_density: float = MPU9250_ACCEL_DENSITY, bias: Vector3Like = _ZERO3):
         self.noise_density = _nonnegative(noise_density, "Accelerometer noise_density")
         self.bias = jnp.asarray(finite_vector(bias, "Accelerometer bias"))
 
@@ -189,7 +196,7 @@ class Magnetometer(eqx.Module):
     noise: jnp.ndarray
     rate: float = eqx.field(static=True)
 
-    def __init__(self, field=_DEFAULT_FIELD, noise=0.01, rate=100.0):
+    def __init__(self, field: Vector3Like = _DEFAULT_FIELD, noise: float = 0.01, rate: float = 100.0):
         m = finite_vector(field, "Magnetometer field")
         n = np.linalg.norm(m)
         if n == 0 or np.linalg.norm(np.cross(m / n, _E3)) < _PARALLEL_TOL:
@@ -211,7 +218,7 @@ class PositionSensor(eqx.Module):
     rate: float = eqx.field(static=True)
     latency: float = eqx.field(static=True)
 
-    def __init__(self, noise=5e-4, rate=100.0, latency=0.0):
+    def __init__(self, noise: float = 5e-4, rate: float = 100.0, latency: float = 0.0):
         self.noise = _nonnegative(noise, "PositionSensor noise")
         self.rate = _rate(rate, "PositionSensor rate")
         lat = float(latency)
@@ -226,12 +233,12 @@ class PositionSensor(eqx.Module):
         self.latency = lat
 
     @classmethod
-    def mocap(cls, noise=5e-4, rate=100.0, latency=0.01):
+    def mocap(cls, noise: float = 5e-4, rate: float = 100.0, latency: float = 0.01) -> PositionSensor:
         """Motion capture (OptiTrack / Vicon class: 0.1-1 mm, 100 Hz, one frame of latency)."""
         return cls(noise, rate, latency)
 
     @classmethod
-    def gps(cls, noise=1.5, rate=10.0, latency=0.1):
+    def gps(cls, noise: float = 1.5, rate: float = 10.0, latency: float = 0.1) -> PositionSensor:
         """A u-blox class GPS receiver (about 1-2 m, 10 Hz, one fix of latency)."""
         return cls(noise, rate, latency)
 
@@ -240,7 +247,7 @@ class PositionSensor(eqx.Module):
         return round(self.latency * self.rate)
 
 
-def _steps(period, dt, what, unit_name):
+def _steps(period: float, dt: float, what: str, unit_name: str) -> int:
     n = round(period / dt)
     if n < 1 or abs(n * dt - period) > 1e-9 * period:
         raise ValueError(
@@ -260,8 +267,19 @@ class Sensors(eqx.Module):
     position: PositionSensor
     imu_rate: float = eqx.field(static=True)
 
-    def __init__(self, gyro=None, accel=None, mag=None, position=None, imu_rate=1000.0):
-        parts = (("gyro", gyro, Gyroscope), ("accel", accel, Accelerometer), ("mag", mag, Magnetometer))
+    def __init__(
+        self,
+        gyro: Gyroscope | None = None,
+        accel: Accelerometer | None = None,
+        mag: Magnetometer | None = None,
+        position: PositionSensor | None = None,
+        imu_rate: float = 1000.0,
+    ):
+        parts: tuple[tuple[str, eqx.Module | None, type], ...] = (
+            ("gyro", gyro, Gyroscope),
+            ("accel", accel, Accelerometer),
+            ("mag", mag, Magnetometer),
+        )
         parts += (("position", position, PositionSensor),)
         for name, obj, cls in parts:
             if obj is not None and not isinstance(obj, cls):
@@ -286,18 +304,27 @@ class Sensors(eqx.Module):
             )
         return SensorPeriods(imu, mag, pos, self.position.latency_periods)
 
-    def start(self, truth: State, periods: SensorPeriods):
+    def start(self, truth: State, periods: SensorPeriods) -> SensorState:
         """The sensors' state at ``t = 0``: the gyro bias walk (zero), the held magnetometer reading
         (noise-free) and the true positions the position sensor has taken but not yet delivered."""
         mag = tmatvec(truth.R, self.mag.field)
         buffer = jnp.broadcast_to(truth.x, (periods.latency + 1, 3))
         return (jnp.zeros_like(truth.x), mag, buffer, truth.x)
 
-    def true_bias(self, state):
+    def true_bias(self, state: SensorState) -> Vector3:
         """The gyroscope's total bias (constant plus walk) in the sensor state ``state``."""
         return self.gyro.bias + state[0]
 
-    def read(self, state, k, truth: State, specific_force, dt, key, periods: SensorPeriods):
+    def read(
+        self,
+        state: SensorState,
+        k: Int[ArrayLike, ""],
+        truth: State,
+        specific_force: Vector3,
+        dt: ScalarLike,
+        key: PRNGKeyArray,
+        periods: SensorPeriods,
+    ) -> tuple[SensorState, Measurements]:
         """The readings at plant step ``k`` (an IMU sample instant): ``(state, Measurements)``.
 
         ``specific_force`` is the true ``R^T (v' - g e3)``, ``dt`` the plant step (s), ``key``

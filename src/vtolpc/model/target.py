@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from vtolpc.geometry.rotations import check_rotation
+from vtolpc.geometry.types import Matrix3Like, Vector3Like
 from vtolpc.validation import finite_vector, require_x64
 
 __all__ = ["Target"]
@@ -27,7 +28,7 @@ class Target(eqx.Module):
     position: jnp.ndarray
     attitude: jnp.ndarray
 
-    def __init__(self, position=(0.0, 0.0, 0.0), attitude=None):
+    def __init__(self, position: Vector3Like = (0.0, 0.0, 0.0), attitude: Matrix3Like | None = None):
         require_x64("a Target")
         x = finite_vector(position, "target position x*")
         R = np.eye(3) if attitude is None else check_rotation(attitude, "target attitude R*")

@@ -7,9 +7,11 @@ from typing import NamedTuple
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import ArrayLike, Float
 
 from vtolpc.geometry.linalg import E3_EXACT, cross, matvec
 from vtolpc.geometry.rotations import check_rotation
+from vtolpc.geometry.types import Scalar, ScalarLike, Vector3
 from vtolpc.validation import as_float_array, require_x64
 
 __all__ = ["Vehicle", "State", "rigid_body_rates", "E3", "check_state"]
@@ -67,7 +69,12 @@ class Vehicle(eqx.Module):
     inertia_inv: jnp.ndarray
     gravity: jnp.ndarray
 
-    def __init__(self, mass, inertia, gravity=9.81):
+    def __init__(
+        self,
+        mass: ScalarLike,
+        inertia: Float[ArrayLike, "3 3"] | Float[ArrayLike, " 3"],
+        gravity: ScalarLike = 9.81,
+    ):
         require_x64("a Vehicle")
         m = as_float_array(mass, "mass")
         if m.shape != () or not np.isfinite(m) or m <= 0:
@@ -105,7 +112,9 @@ class Vehicle(eqx.Module):
         }
 
 
-def rigid_body_rates(vehicle: Vehicle, state: State, thrust, torque):
+def rigid_body_rates(
+    vehicle: Vehicle, state: State, thrust: Scalar, torque: Vector3
+) -> tuple[Vector3, Vector3, Vector3]:
     """Right-hand side of the paper's eq. (1)-(2).
 
     ``x' = v``, ``m v' = m g e3 - u R e3``, ``J w' + w x J w = tau``. The attitude kinematics

@@ -19,6 +19,9 @@ from typing import ClassVar, NamedTuple
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+from jaxtyping import Array
+
+from vtolpc.geometry.types import Scalar, ScalarLike, Vector3
 
 __all__ = [
     "FEEDFORWARD_CONTINUITY",
@@ -46,7 +49,7 @@ class ReferenceJet(NamedTuple):
     heading: jnp.ndarray
 
 
-def time_derivatives(fn: Callable, t, order: int) -> tuple:
+def time_derivatives(fn: Callable[[Scalar], Array], t: ScalarLike, order: int) -> tuple[Array, ...]:
     r"""``(f(t), f'(t), ..., f^{(order)}(t))`` by nested forward-mode AD (``jax.jvp``).
 
     With ``F_k(t) = (f, f', ..., f^{(k)})``, one JVP along the unit time tangent gives
@@ -67,14 +70,14 @@ def time_derivatives(fn: Callable, t, order: int) -> tuple:
     if not (isinstance(order, int) and order >= 0):
         raise ValueError(f"order must be an integer >= 0 (the highest time derivative), got {order!r}.")
 
-    def lift(g):
-        def next_order(s):
+    def lift(g: Callable[..., tuple[Array, ...]]) -> Callable[..., tuple[Array, ...]]:
+        def next_order(s: Scalar) -> tuple[Array, ...]:
             values, rates = jax.jvp(g, (s,), (jnp.ones_like(s),))
             return (*values, rates[-1])
 
         return next_order
 
-    def g(s):
+    def g(s: Scalar) -> tuple[Array, ...]:
         return (fn(s),)
 
     for _ in range(order):
@@ -82,7 +85,7 @@ def time_derivatives(fn: Callable, t, order: int) -> tuple:
     return g(jnp.asarray(t, dtype=jnp.result_type(float)))
 
 
-def hold(t, start, end):
+def hold(t: ScalarLike, start: ScalarLike, end: ScalarLike) -> Scalar:
     """``t`` held in ``[start, end]`` by selection (``jnp.where``), so that its time derivative is
     exactly 1 inside (ends included) and 0 outside; ``jnp.clip`` would give 1/2 at the ends."""
     return jnp.where(t < start, start, jnp.where(t > end, end, t))
@@ -104,11 +107,11 @@ class AbstractReference(eqx.Module):
     continuity: ClassVar[int] = 4
 
     @abc.abstractmethod
-    def position(self, t):
+    def position(self, t: ScalarLike) -> Vector3:
         """``x*(t)``, shape (3,), metres, inertial frame (e3 down)."""
 
     @abc.abstractmethod
-    def heading(self, t):
+    def heading(self, t: ScalarLike) -> Scalar:
         """``psi*(t)``, scalar: the yaw about e3 (rad)."""
 
     def span(self) -> tuple[float, float]:
@@ -117,7 +120,7 @@ class AbstractReference(eqx.Module):
         authority) sample it; a reference that is the same at all times returns ``(0, 0)``."""
         return 0.0, 0.0
 
-    def jet(self, t, order: int = 4) -> ReferenceJet:
+    def jet(self, t: ScalarLike, order: int = 4) -> ReferenceJet:
         """Position and heading with their first ``order`` time derivatives at ``t``, by AD.
 
         Parameters
@@ -136,7 +139,7 @@ class AbstractReference(eqx.Module):
         heading = jnp.stack(time_derivatives(self.heading, t, order))
         return ReferenceJet(position, heading)
 
-    def velocity(self, t):
+    def velocity(self, t: ScalarLike) -> Vector3:
         """``x*'(t)`` (m/s), by AD."""
         return time_derivatives(self.position, t, 1)[1]
 

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import numpy as np
+from jaxtyping import ArrayLike
 
 from vtolpc.validation import as_float_array
 
 __all__ = ["finite_scalar"]
 
 
-def finite_scalar(value, name: str) -> np.ndarray:
+def finite_scalar(value: ArrayLike, name: str) -> np.ndarray:
     """A finite scalar (any sign), or a ``ValueError`` naming ``name``."""
     a = as_float_array(value, name)
     if a.shape != () or not np.isfinite(a):

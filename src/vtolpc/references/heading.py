@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from vtolpc.geometry.types import Scalar, ScalarLike
 from vtolpc.references.base import AbstractReference
 from vtolpc.references.checks import finite_scalar
 from vtolpc.references.polynomial import PiecewisePolynomial
@@ -42,7 +43,7 @@ class AbstractHeading(eqx.Module):
     """A rule ``psi*(t)`` given the reference's position curve."""
 
     @abc.abstractmethod
-    def __call__(self, reference: AbstractReference, t):
+    def __call__(self, reference: AbstractReference, t: ScalarLike) -> Scalar:
         """The yaw ``psi*(t)`` (rad), scalar."""
 
     def check(self, reference: AbstractReference) -> None:
@@ -54,11 +55,11 @@ class ConstantHeading(AbstractHeading):
 
     psi: jnp.ndarray
 
-    def __init__(self, psi=0.0):
+    def __init__(self, psi: ScalarLike = 0.0):
         a = finite_scalar(psi, "ConstantHeading psi")
         self.psi = jnp.asarray(a)
 
-    def __call__(self, reference, t):
+    def __call__(self, reference: AbstractReference, t: ScalarLike) -> Scalar:
         return self.psi + 0.0 * t  # the dtype and shape of a time function
 
 
@@ -79,15 +80,15 @@ class VelocityHeading(AbstractHeading):
     offset: jnp.ndarray
     min_speed: float = eqx.field(static=True)
 
-    def __init__(self, offset=0.0, min_speed=1e-2):
+    def __init__(self, offset: float = 0.0, min_speed: float = 1e-2):
         self.offset = jnp.asarray(finite_scalar(offset, "VelocityHeading offset"))
         self.min_speed = float(positive_scalar(min_speed, "VelocityHeading min_speed"))
 
-    def __call__(self, reference, t):
+    def __call__(self, reference: AbstractReference, t: ScalarLike) -> Scalar:
         v = reference.velocity(t)
         return jnp.arctan2(v[1], v[0]) + self.offset
 
-    def check(self, reference):
+    def check(self, reference: AbstractReference) -> None:
         start, end = reference.span()
         ts = np.linspace(start, end, _CHECK_SAMPLES if end > start else 1)
         v = np.asarray(jax.vmap(reference.velocity)(jnp.asarray(ts)))
@@ -111,11 +112,11 @@ class SplineHeading(AbstractHeading):
             raise ValueError("SplineHeading curve must be a PiecewisePolynomial with one component (the yaw).")
         self.curve = curve
 
-    def __call__(self, reference, t):
+    def __call__(self, reference: AbstractReference, t: ScalarLike) -> Scalar:
         return self.curve(t)[0]
 
 
-def as_heading(heading, owner: str) -> AbstractHeading:
+def as_heading(heading: float | str | AbstractHeading, owner: str) -> AbstractHeading:
     """A heading rule from a yaw (rad), ``"velocity"`` or an :class:`AbstractHeading`; ``owner``
     (e.g. ``"Circle"``) starts the error message."""
     if isinstance(heading, AbstractHeading):
@@ -137,8 +138,8 @@ class AbstractPathReference(AbstractReference):
 
     heading_rule: eqx.AbstractVar[AbstractHeading]
 
-    def __check_init__(self):
+    def __check_init__(self) -> None:
         self.heading_rule.check(self)
 
-    def heading(self, t):
+    def heading(self, t: ScalarLike) -> Scalar:
         return self.heading_rule(self, t)

@@ -10,9 +10,14 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
+import os
 from collections.abc import Callable
+from typing import Any
+
+from jaxtyping import ArrayLike
 
 from vtolpc.references.base import AbstractReference
+from vtolpc.references.heading import AbstractHeading
 from vtolpc.references.minimum_snap import MinimumSnap
 from vtolpc.references.orbits import Circle, Ellipse, Helix, Lemniscate
 from vtolpc.references.points import Line, SetPoint
@@ -39,7 +44,12 @@ class ReferenceKind:
         return ", ".join(n if d is inspect.Parameter.empty else f"{n}={d!r}" for n, d in self.parameters.items())
 
 
-def _min_snap(times=None, waypoints=None, heading=None, csv=None) -> MinimumSnap:
+def _min_snap(
+    times: ArrayLike | None = None,
+    waypoints: ArrayLike | None = None,
+    heading: float | AbstractHeading | None = None,
+    csv: str | os.PathLike | None = None,
+) -> MinimumSnap:
     """Minimum snap through ``waypoints`` at ``times``, or through the waypoints of a ``csv`` file
     ``t,x,y,z[,yaw]``."""
     if csv is not None:
@@ -66,7 +76,7 @@ REFERENCE_KINDS: dict[str, ReferenceKind] = {
 """Name -> :class:`ReferenceKind`."""
 
 
-def build_reference(kind: str, **params) -> AbstractReference:
+def build_reference(kind: str, **params: Any) -> AbstractReference:
     """The reference ``kind`` (a key of :data:`REFERENCE_KINDS`) with ``params``.
 
     Raises

@@ -39,10 +39,13 @@ would step the velocity and acceleration at ``t_0`` and ``t_N``.
 from __future__ import annotations
 
 import math
+import os
 
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import ArrayLike
 
+from vtolpc.geometry.types import ScalarLike, Vector3
 from vtolpc.references.heading import (
     AbstractHeading,
     AbstractPathReference,
@@ -90,7 +93,7 @@ def _assemble(durations: np.ndarray) -> np.ndarray:
     return H
 
 
-def minimum_snap_knots(times, values) -> np.ndarray:
+def minimum_snap_knots(times: ArrayLike, values: ArrayLike) -> np.ndarray:
     """The knot derivatives of the minimum-snap curve, eq. (M3).
 
     Parameters
@@ -124,26 +127,26 @@ def minimum_snap_knots(times, values) -> np.ndarray:
     return D / unit ** np.arange(_ORDERS)[None, :, None]  # d/dt~ = unit d/dt
 
 
-def _segment_derivatives(times, knots) -> tuple[np.ndarray, np.ndarray]:
+def _segment_derivatives(times: ArrayLike, knots: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """The durations ``T_k`` and the stacked ``d_k`` (N, 8, dim) of each segment."""
     times, knots = np.asarray(times, dtype=float), np.asarray(knots, dtype=float)
     return np.diff(times), np.concatenate([knots[:-1], knots[1:]], axis=1)
 
 
-def hermite_segments(times, knots) -> np.ndarray:
+def hermite_segments(times: ArrayLike, knots: ArrayLike) -> np.ndarray:
     """Coefficients in local time ``s`` (eq. P1) of the degree-7 curve with the given knot
     derivatives ``knots`` (N + 1, 4, dim): ``b_k = A^{-1} S_k d_k``, shape (N, 8, dim)."""
     durations, d = _segment_derivatives(times, knots)
     return np.einsum("ij,njd->nid", _A_INV, durations[:, None, None] ** _POWERS[None, :, None] * d)
 
 
-def snap_cost(times, knots) -> float:
+def snap_cost(times: ArrayLike, knots: ArrayLike) -> float:
     """``J`` of eq. (M1) in closed form, eq. (M2), summed over components (m^2/s^7)."""
     durations, d = _segment_derivatives(times, knots)
     return float(np.einsum("nid,nij,njd->", d, _segment_costs(durations), d))
 
 
-def _curve(times, values) -> tuple[PiecewisePolynomial, np.ndarray]:
+def _curve(times: ArrayLike, values: ArrayLike) -> tuple[PiecewisePolynomial, np.ndarray]:
     knots = minimum_snap_knots(times, values)
     return PiecewisePolynomial(times, hermite_segments(times, knots)), knots
 
@@ -178,7 +181,7 @@ class MinimumSnap(AbstractPathReference):
     knots: jnp.ndarray
     heading_rule: AbstractHeading
 
-    def __init__(self, times, waypoints, heading=0.0):
+    def __init__(self, times: ArrayLike, waypoints: ArrayLike, heading: ArrayLike | str | AbstractHeading = 0.0):
         yaw = heading if np.ndim(heading) == 1 else None
         checked = check_waypoints(times, waypoints, yaw)
         self.curve, knots = _curve(checked.times, checked.positions)
@@ -188,7 +191,7 @@ class MinimumSnap(AbstractPathReference):
         self.heading_rule = as_heading(heading, "MinimumSnap")
 
     @classmethod
-    def from_csv(cls, path, heading=None) -> MinimumSnap:
+    def from_csv(cls, path: str | os.PathLike, heading: float | str | AbstractHeading | None = None) -> MinimumSnap:
         """The trajectory through the waypoints of a file ``t,x,y,z[,yaw]``
         (:mod:`vtolpc.references.waypoints`).
 
@@ -213,10 +216,10 @@ class MinimumSnap(AbstractPathReference):
         """The waypoint times (s)."""
         return np.asarray(self.curve.breaks)
 
-    def position(self, t):
+    def position(self, t: ScalarLike) -> Vector3:
         return self.curve(t)
 
-    def span(self):
+    def span(self) -> tuple[float, float]:
         return float(self.curve.breaks[0]), float(self.curve.breaks[-1])
 
     def snap_cost(self) -> float:

@@ -24,7 +24,9 @@ import abc
 
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import ArrayLike, Float
 
+from vtolpc.geometry.types import Scalar, ScalarLike, Vector3, Vector3Like
 from vtolpc.references.checks import finite_scalar
 from vtolpc.references.heading import AbstractHeading, AbstractPathReference, as_heading
 from vtolpc.validation import as_float_array, finite_vector, positive_scalar
@@ -38,7 +40,7 @@ _PLANES = {
 }
 
 
-def plane_axes(plane, name: str) -> np.ndarray:
+def plane_axes(plane: str | Float[ArrayLike, "2 3"], name: str) -> np.ndarray:
     """The orthonormal axes ``(u, w)`` (shape (2, 3)) of ``"xy"``, ``"xz"``, ``"yz"`` or two vectors."""
     if isinstance(plane, str):
         if plane not in _PLANES:
@@ -56,7 +58,7 @@ def plane_axes(plane, name: str) -> np.ndarray:
     return np.stack([u / u_norm, w / w_norm])
 
 
-def _circle(radius, theta):
+def _circle(radius: Scalar, theta: Scalar) -> tuple[Scalar, Scalar]:
     return radius * jnp.cos(theta), radius * jnp.sin(theta)
 
 
@@ -69,7 +71,15 @@ class AbstractPlanarOrbit(AbstractPathReference):
     phase: jnp.ndarray
     heading_rule: AbstractHeading
 
-    def _init_orbit(self, name, centre, period, plane, phase, heading):
+    def _init_orbit(
+        self,
+        name: str,
+        centre: Vector3Like,
+        period: float,
+        plane: str | Float[ArrayLike, "2 3"],
+        phase: float,
+        heading: float | str | AbstractHeading,
+    ) -> None:
         self.centre = jnp.asarray(finite_vector(centre, f"{name} centre"))
         self.rate = jnp.asarray(2.0 * np.pi / positive_scalar(period, f"{name} period"))
         self.axes = jnp.asarray(plane_axes(plane, f"{name} plane"))
@@ -77,7 +87,7 @@ class AbstractPlanarOrbit(AbstractPathReference):
         self.heading_rule = as_heading(heading, name)
 
     @abc.abstractmethod
-    def coordinates(self, theta):
+    def coordinates(self, theta: Scalar) -> tuple[Scalar, Scalar]:
         """``(f(theta), g(theta))``: the curve in the plane's axes (m)."""
 
     @property
@@ -85,11 +95,11 @@ class AbstractPlanarOrbit(AbstractPathReference):
         """``T`` (s)."""
         return float(2.0 * np.pi / self.rate)
 
-    def position(self, t):
+    def position(self, t: ScalarLike) -> Vector3:
         f, g = self.coordinates(self.rate * t + self.phase)
         return self.centre + f * self.axes[0] + g * self.axes[1]
 
-    def span(self):
+    def span(self) -> tuple[float, float]:
         return 0.0, self.period
 
 
@@ -115,11 +125,19 @@ class Circle(AbstractPlanarOrbit):
 
     radius: jnp.ndarray
 
-    def __init__(self, centre, radius, period, plane="xy", phase=0.0, heading=0.0):
+    def __init__(
+        self,
+        centre: Vector3Like,
+        radius: float,
+        period: float,
+        plane: str | Float[ArrayLike, "2 3"] = "xy",
+        phase: float = 0.0,
+        heading: float | str | AbstractHeading = 0.0,
+    ):
         self.radius = jnp.asarray(positive_scalar(radius, "Circle radius"))
         self._init_orbit("Circle", centre, period, plane, phase, heading)
 
-    def coordinates(self, theta):
+    def coordinates(self, theta: Scalar) -> tuple[Scalar, Scalar]:
         return _circle(self.radius, theta)
 
 
@@ -132,14 +150,22 @@ class Ellipse(AbstractPlanarOrbit):
 
     semi_axes: jnp.ndarray
 
-    def __init__(self, centre, semi_axes, period, plane="xy", phase=0.0, heading=0.0):
+    def __init__(
+        self,
+        centre: Vector3Like,
+        semi_axes: Float[ArrayLike, " 2"],
+        period: float,
+        plane: str | Float[ArrayLike, "2 3"] = "xy",
+        phase: float = 0.0,
+        heading: float | str | AbstractHeading = 0.0,
+    ):
         ab = as_float_array(semi_axes, "Ellipse semi_axes")
         if ab.shape != (2,) or not np.all(np.isfinite(ab)) or np.any(ab <= 0):
             raise ValueError(f"Ellipse semi_axes must be two finite lengths (a, b) > 0 (m), got {semi_axes!r}.")
         self.semi_axes = jnp.asarray(ab)
         self._init_orbit("Ellipse", centre, period, plane, phase, heading)
 
-    def coordinates(self, theta):
+    def coordinates(self, theta: Scalar) -> tuple[Scalar, Scalar]:
         return self.semi_axes[0] * jnp.cos(theta), self.semi_axes[1] * jnp.sin(theta)
 
 
@@ -163,7 +189,16 @@ class Lemniscate(AbstractPlanarOrbit):
     half_length: jnp.ndarray
     half_width: jnp.ndarray
 
-    def __init__(self, centre, half_length, period, half_width=None, plane="xy", phase=0.0, heading=0.0):
+    def __init__(
+        self,
+        centre: Vector3Like,
+        half_length: float,
+        period: float,
+        half_width: float | None = None,
+        plane: str | Float[ArrayLike, "2 3"] = "xy",
+        phase: float = 0.0,
+        heading: float | str | AbstractHeading = 0.0,
+    ):
         a = positive_scalar(half_length, "Lemniscate half_length")
         self.half_length = jnp.asarray(a)
         self.half_width = jnp.asarray(
@@ -171,7 +206,7 @@ class Lemniscate(AbstractPlanarOrbit):
         )
         self._init_orbit("Lemniscate", centre, period, plane, phase, heading)
 
-    def coordinates(self, theta):
+    def coordinates(self, theta: Scalar) -> tuple[Scalar, Scalar]:
         return self.half_length * jnp.sin(theta), self.half_width * jnp.sin(2.0 * theta)
 
 
@@ -191,13 +226,21 @@ class Helix(AbstractPlanarOrbit):
     radius: jnp.ndarray
     climb_rate: jnp.ndarray
 
-    def __init__(self, centre, radius, period, climb_rate, phase=0.0, heading=0.0):
+    def __init__(
+        self,
+        centre: Vector3Like,
+        radius: float,
+        period: float,
+        climb_rate: float,
+        phase: float = 0.0,
+        heading: float | str | AbstractHeading = 0.0,
+    ):
         self.radius = jnp.asarray(positive_scalar(radius, "Helix radius"))
         self.climb_rate = jnp.asarray(finite_scalar(climb_rate, "Helix climb_rate"))
         self._init_orbit("Helix", centre, period, "xy", phase, heading)
 
-    def coordinates(self, theta):
+    def coordinates(self, theta: Scalar) -> tuple[Scalar, Scalar]:
         return _circle(self.radius, theta)
 
-    def position(self, t):
+    def position(self, t: ScalarLike) -> Vector3:
         return super().position(t).at[2].add(-self.climb_rate * t)  # climbs: -z is up

@@ -11,6 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from vtolpc.geometry.rotations import rotation_from_rpy
+from vtolpc.geometry.types import ScalarLike, Vector3, Vector3Like
 from vtolpc.model.target import Target
 from vtolpc.references.checks import finite_scalar
 from vtolpc.references.heading import (
@@ -38,11 +39,11 @@ class SetPoint(AbstractPathReference):
     point: jnp.ndarray
     heading_rule: AbstractHeading
 
-    def __init__(self, position=(0.0, 0.0, 0.0), heading=0.0):
+    def __init__(self, position: Vector3Like = (0.0, 0.0, 0.0), heading: float | str | AbstractHeading = 0.0):
         self.point = jnp.asarray(finite_vector(position, "SetPoint position"))
         self.heading_rule = as_heading(heading, "SetPoint")
 
-    def position(self, t):
+    def position(self, t: ScalarLike) -> Vector3:
         return self.point + 0.0 * t
 
     @classmethod
@@ -79,15 +80,21 @@ class Line(AbstractPathReference):
     start_time: jnp.ndarray
     heading_rule: AbstractHeading
 
-    def __init__(self, start, velocity, start_time=0.0, heading=0.0):
+    def __init__(
+        self,
+        start: Vector3Like,
+        velocity: Vector3Like,
+        start_time: float = 0.0,
+        heading: float | str | AbstractHeading = 0.0,
+    ):
         self.start = jnp.asarray(finite_vector(start, "Line start"))
         self.rate = jnp.asarray(finite_vector(velocity, "Line velocity"))
         self.start_time = jnp.asarray(finite_scalar(start_time, "Line start_time"))
         self.heading_rule = as_heading(heading, "Line")
 
-    def position(self, t):
+    def position(self, t: ScalarLike) -> Vector3:
         return self.start + self.rate * (t - self.start_time)
 
-    def span(self):
+    def span(self) -> tuple[float, float]:
         t0 = float(self.start_time)
         return t0, t0

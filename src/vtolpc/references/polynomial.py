@@ -21,7 +21,9 @@ import math
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, ArrayLike, Float, Int
 
+from vtolpc.geometry.types import ScalarLike
 from vtolpc.references.base import hold
 
 __all__ = ["PiecewisePolynomial", "endpoint_derivative_matrix", "hermite_map"]
@@ -62,7 +64,7 @@ class PiecewisePolynomial(eqx.Module):
     rates: jnp.ndarray
     coefficients: jnp.ndarray
 
-    def __init__(self, breaks, coefficients):
+    def __init__(self, breaks: Float[ArrayLike, " N+1"], coefficients: Float[ArrayLike, "N n+1 dim"]):
         breaks = np.asarray(breaks, dtype=float)
         coefficients = np.asarray(coefficients, dtype=float)
         if breaks.ndim != 1 or breaks.size < 2 or np.any(np.diff(breaks) <= 0):
@@ -81,7 +83,7 @@ class PiecewisePolynomial(eqx.Module):
         """The number of segments ``N``."""
         return int(self.coefficients.shape[0])
 
-    def segment_index(self, t):
+    def segment_index(self, t: ScalarLike) -> Int[Array, ""]:
         """The segment that holds ``t`` (the later one at a break; the first or last outside).
 
         ``jnp.searchsorted`` with ``method="compare_all"``: one vectorised comparison against the
@@ -89,7 +91,7 @@ class PiecewisePolynomial(eqx.Module):
         k = jnp.searchsorted(self.breaks, t, side="right", method="compare_all") - 1
         return jnp.clip(k, 0, self.segments - 1)
 
-    def __call__(self, t, segment=None):
+    def __call__(self, t: ScalarLike, segment: Int[ArrayLike, ""] | None = None) -> Float[Array, " dim"]:
         """``p(t)``, shape ``(dim,)``: eq. (P1) by Horner's scheme.
 
         Parameters

@@ -21,7 +21,9 @@ from typing import ClassVar
 
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import ArrayLike
 
+from vtolpc.geometry.types import ScalarLike, Vector3
 from vtolpc.references.heading import AbstractHeading, AbstractPathReference, SplineHeading, as_heading
 from vtolpc.references.polynomial import PiecewisePolynomial, hermite_map
 from vtolpc.validation import as_float_array
@@ -31,7 +33,9 @@ __all__ = ["SampledReference", "hermite_curve"]
 _H = hermite_map(3)
 
 
-def hermite_curve(times, values, rates, accelerations, owner: str = "SampledReference") -> PiecewisePolynomial:
+def hermite_curve(
+    times: ArrayLike, values: ArrayLike, rates: ArrayLike, accelerations: ArrayLike, owner: str = "SampledReference"
+) -> PiecewisePolynomial:
     """The C2 piecewise quintic (S1) through ``values``, ``rates``, ``accelerations`` (n, dim) at ``times`` (n,)."""
     t = as_float_array(times, f"{owner} times")
     if t.ndim != 1 or t.size < 2 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
@@ -70,7 +74,14 @@ class SampledReference(AbstractPathReference):
     curve: PiecewisePolynomial
     heading_rule: AbstractHeading
 
-    def __init__(self, times, positions, velocities, accelerations, heading=0.0):
+    def __init__(
+        self,
+        times: ArrayLike,
+        positions: ArrayLike,
+        velocities: ArrayLike,
+        accelerations: ArrayLike,
+        heading: float | AbstractHeading | ArrayLike = 0.0,
+    ):
         self.curve = hermite_curve(times, positions, velocities, accelerations)
         if self.curve.coefficients.shape[-1] != 3:
             raise ValueError("SampledReference positions must have three components (x, y, z).")
@@ -80,10 +91,10 @@ class SampledReference(AbstractPathReference):
         else:
             self.heading_rule = as_heading(heading, "SampledReference")
 
-    def position(self, t):
+    def position(self, t: ScalarLike) -> Vector3:
         return self.curve(t)
 
-    def span(self):
+    def span(self) -> tuple[float, float]:
         return float(self.curve.breaks[0]), float(self.curve.breaks[-1])
 
     @property

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from vtolpc.geometry.types import Scalar, ScalarLike, Vector3, Vector3Like
 from vtolpc.references.base import AbstractReference, hold
 from vtolpc.references.checks import finite_scalar
 from vtolpc.references.heading import ConstantHeading
@@ -28,7 +29,7 @@ __all__ = ["SmoothStep", "smoothstep9"]
 _SMOOTHSTEP9 = (126.0, -420.0, 540.0, -315.0, 70.0)
 
 
-def smoothstep9(tau):
+def smoothstep9(tau: ScalarLike) -> Scalar:
     """``s(tau)`` of eq. (R7) on ``[0, 1]`` (Horner's scheme)."""
     value = _SMOOTHSTEP9[-1]
     for c in _SMOOTHSTEP9[-2::-1]:
@@ -36,7 +37,7 @@ def smoothstep9(tau):
     return tau**5 * value
 
 
-def _set_point(value, name: str) -> SetPoint:
+def _set_point(value: SetPoint | Vector3Like, name: str) -> SetPoint:
     point = value if isinstance(value, SetPoint) else SetPoint(finite_vector(value, f"SmoothStep {name}"))
     if not isinstance(point.heading_rule, ConstantHeading):
         raise ValueError(f"SmoothStep {name} must be a SetPoint with a constant heading (a yaw angle) or a position.")
@@ -61,24 +62,26 @@ class SmoothStep(AbstractReference):
     rate: jnp.ndarray
     start_time: jnp.ndarray
 
-    def __init__(self, start, end, duration, start_time=0.0):
+    def __init__(
+        self, start: SetPoint | Vector3Like, end: SetPoint | Vector3Like, duration: float, start_time: float = 0.0
+    ):
         self.start = _set_point(start, "start")
         self.end = _set_point(end, "end")
         self.rate = jnp.asarray(1.0 / positive_scalar(duration, "SmoothStep duration"))
         self.start_time = jnp.asarray(finite_scalar(start_time, "SmoothStep start_time"))
 
-    def progress(self, t):
+    def progress(self, t: ScalarLike) -> Scalar:
         """``s(tau(t))`` in ``[0, 1]``, eq. (R7)."""
         return smoothstep9(hold((t - self.start_time) * self.rate, 0.0, 1.0))
 
-    def position(self, t):
+    def position(self, t: ScalarLike) -> Vector3:
         p0, p1 = self.start.point, self.end.point
         return p0 + self.progress(t) * (p1 - p0)
 
-    def heading(self, t):
+    def heading(self, t: ScalarLike) -> Scalar:
         psi0, psi1 = self.start.heading_rule.psi, self.end.heading_rule.psi
         return psi0 + self.progress(t) * (psi1 - psi0)
 
-    def span(self):
+    def span(self) -> tuple[float, float]:
         t0 = float(self.start_time)
         return t0, t0 + float(1.0 / self.rate)

@@ -8,10 +8,13 @@ rows and rows starting with ``#`` are skipped. Every error names the file and th
 from __future__ import annotations
 
 import csv
+import os
+from collections.abc import Sequence
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
+from jaxtyping import ArrayLike
 
 from vtolpc.validation import as_float_array
 
@@ -41,7 +44,14 @@ class Waypoints(NamedTuple):
     labels: tuple
 
 
-def check_waypoints(times, positions, yaw=None, *, owner: str = "MinimumSnap", labels=None) -> Waypoints:
+def check_waypoints(
+    times: ArrayLike,
+    positions: ArrayLike,
+    yaw: ArrayLike | None = None,
+    *,
+    owner: str = "MinimumSnap",
+    labels: Sequence[str] | None = None,
+) -> Waypoints:
     """Check waypoints; each error is one line naming the waypoint (or file line) and the field.
 
     Parameters
@@ -96,7 +106,7 @@ def _number(text: str, where: str, column: str) -> float:
         raise ValueError(f"{where}: column '{column}' is not a number: {text.strip()!r}.") from None
 
 
-def read_waypoints_csv(path, owner: str = "MinimumSnap") -> Waypoints:
+def read_waypoints_csv(path: str | os.PathLike, owner: str = "MinimumSnap") -> Waypoints:
     """Read and check a waypoint file ``t,x,y,z[,yaw]`` (see the module docstring)."""
     path = Path(path)
     try:

@@ -10,17 +10,24 @@ the run's ``bad_step`` (``-1`` if none; ``0`` when the initial state already is 
 on the run is **frozen** at its last good state ``k - 1`` (``jnp.where`` inside the compiled
 loop, so a NaN or a blow-up never reaches the other samples of a batch), and its summaries stop
 at ``k - 1``. :func:`vtolpc.simulate` raises :class:`SimulationDiverged` at ``t_k`` naming the
-last good state; the batch reports ``bad_step`` (:mod:`vtolpc.sim.observers`).
+last good state; the batch reports ``bad_step`` (:mod:`vtolpc.sim.recorders`).
 """
 
 from __future__ import annotations
 
 import dataclasses
+from typing import TYPE_CHECKING
 
+import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, Bool, Int, PyTree
 
+from vtolpc.geometry.types import Matrix3, ScalarLike, Vector3
 from vtolpc.model.vehicle import State
+
+if TYPE_CHECKING:
+    from vtolpc.sim.trajectory import Trajectory
 
 __all__ = [
     "DivergenceBounds",
@@ -38,7 +45,7 @@ NON_FINITE, OUT_OF_BOUNDS = 1, 2  # the cause of a bad step (0: none)
 class SimulationDiverged(RuntimeError):
     """The closed loop left the bounded region (or produced NaN); carries the time and state."""
 
-    def __init__(self, message, time, state, trajectory=None):
+    def __init__(self, message: str, time: float, state: State, trajectory: Trajectory | None = None):
         super().__init__(message)
         self.time = time
         self.state = state
@@ -58,11 +65,21 @@ class DivergenceBounds:
         return (float(self.position), float(self.velocity), float(self.angular_velocity))
 
 
-def health(R, x, v, w, z, r, bounds):
+def health(
+    R: Matrix3,
+    x: Vector3,
+    v: Vector3,
+    w: Vector3,
+    z: PyTree,
+    r: Array | tuple[()],
+    bounds: tuple[ScalarLike, ScalarLike, ScalarLike],
+) -> tuple[Bool[Array, ""], Bool[Array, ""]]:
     """``(finite, inside)`` of one state under ``bounds = (b_x, b_v, b_w)`` (see the module
     docstring); ``r`` may be ``()`` (no rotor state)."""
     finite = jnp.all(jnp.isfinite(R)) & jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(v))
-    finite = finite & jnp.all(jnp.isfinite(w)) & jnp.all(jnp.isfinite(z))
+    finite = finite & jnp.all(jnp.isfinite(w))
+    for leaf in jax.tree_util.tree_leaves(z):  # the controller state, every part
+        finite = finite & jnp.all(jnp.isfinite(leaf))
     if not isinstance(r, tuple):
         finite = finite & jnp.all(jnp.isfinite(r))
     bp, bv, bw = bounds
@@ -70,13 +87,13 @@ def health(R, x, v, w, z, r, bounds):
     return finite, inside
 
 
-def bad_cause(finite):
+def bad_cause(finite: Bool[Array, ""]) -> Int[Array, ""]:
     """The cause (int32) of a bad state: :data:`NON_FINITE` unless it is ``finite`` (then it left
     the bounds, :data:`OUT_OF_BOUNDS`)."""
     return jnp.where(finite, OUT_OF_BOUNDS, NON_FINITE).astype(jnp.int32)
 
 
-def diverged_error(traj, bad_step: int, cause: int) -> SimulationDiverged:
+def diverged_error(traj: Trajectory, bad_step: int, cause: int) -> SimulationDiverged:
     """The :class:`SimulationDiverged` of a trajectory whose state first went bad at sample
     ``bad_step`` (the trajectory is frozen from there at the last good state)."""
     k = int(bad_step)

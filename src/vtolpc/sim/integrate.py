@@ -17,11 +17,15 @@ orthogonal up to rounding), so ``R`` stays on SO(3).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, Int, PyTree
 
 from vtolpc.geometry.linalg import cross, dot, matmul
+from vtolpc.geometry.types import BatchMatrix3, BatchVector3, Matrix3, ScalarLike, Vector3
 
 __all__ = ["rkmk4_step", "cayley"]
 
@@ -32,7 +36,7 @@ _GENERATORS = np.array(
 )
 
 
-def cayley(theta):
+def cayley(theta: BatchVector3) -> BatchMatrix3:
     r"""The Cayley map ``so(3) -> SO(3)``, ``I + 4/(4 + |theta|^2) (hat(theta) + hat(theta)^2 / 2)``.
 
     Uses ``hat(theta)^2 = theta theta^T - |theta|^2 I``; written with broadcasts only, so XLA fuses it.
@@ -45,11 +49,11 @@ def cayley(theta):
     return eye + c[..., None, None] * (K + 0.5 * (outer - t2[..., None, None] * eye))
 
 
-def _dcayinv(theta, w):
+def _dcayinv(theta: BatchVector3, w: BatchVector3) -> BatchVector3:
     return w + 0.5 * cross(theta, w) + 0.25 * dot(theta, w)[..., None] * theta
 
 
-def _axpy(y, h, k):
+def _axpy(y: PyTree, h: ScalarLike, k: PyTree) -> PyTree:
     return jax.tree_util.tree_map(lambda a, b: a + h * b, y, k)
 
 
@@ -57,7 +61,13 @@ _C = (0.0, 0.5, 0.5, 1.0)  # RK4 nodes
 _B = (1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0)  # RK4 weights
 
 
-def rkmk4_step(field, R, y, h, *, stage_loop=True):
+Field = Callable[[Matrix3, PyTree], tuple[Vector3, PyTree, PyTree]]
+"""A vector field ``(R, y) -> (w, y_dot, aux)`` of :func:`rkmk4_step`."""
+
+
+def rkmk4_step(
+    field: Field, R: Matrix3, y: PyTree, h: ScalarLike, *, stage_loop: bool = True
+) -> tuple[Matrix3, PyTree, PyTree]:
     """One RKMK4 step of ``R' = R hat(w(R, y))``, ``y' = f(R, y)``.
 
     Parameters
@@ -83,7 +93,9 @@ def rkmk4_step(field, R, y, h, *, stage_loop=True):
     aux0 = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), aux_shape)
     C, B = jnp.asarray(_C, R.dtype), jnp.asarray(_B, R.dtype)
 
-    def stage(i, carry):
+    def stage(
+        i: Int[Array, ""], carry: tuple[Vector3, PyTree, Vector3, PyTree, PyTree]
+    ) -> tuple[Vector3, PyTree, Vector3, PyTree, PyTree]:
         d_prev, k_prev, acc_d, acc_k, aux_first = carry
         th = (C[i] * h) * d_prev
         w, k, aux = field(matmul(R, cayley(th)), _axpy(y, C[i] * h, k_prev))
@@ -98,7 +110,7 @@ def rkmk4_step(field, R, y, h, *, stage_loop=True):
     return matmul(R, cayley(h * acc_d)), _axpy(y, h, acc_k), aux_first
 
 
-def _rkmk4_unrolled(field, R, y, h):
+def _rkmk4_unrolled(field: Field, R: Matrix3, y: PyTree, h: ScalarLike) -> tuple[Matrix3, PyTree, PyTree]:
     w1, k1, aux = field(R, y)
     d1 = w1  # dcay^{-1} at theta = 0
     th2 = 0.5 * h * d1

@@ -5,7 +5,7 @@ either engine.
 :func:`closed_loop` returns a :class:`Program` ``(init, body, finish, n_iter)``: ``init`` builds
 the :class:`Carry` of one run, ``body(carry) -> (carry, logs)`` advances it by one loop iteration,
 ``finish(carry)`` closes it. What the run keeps (every sample, or running summaries) is the
-*observer*'s business (:mod:`vtolpc.sim.observers`); divergence and freezing follow the one rule
+*recorder*'s business (:mod:`vtolpc.sim.recorders`); divergence and freezing follow the one rule
 of :mod:`vtolpc.sim.divergence`.
 
 Control modes
@@ -25,10 +25,17 @@ The plant step is the RKMK4 method of :mod:`vtolpc.sim.integrate` (the attitude 
 Hybrid controllers
 ------------------
 A controller with a logic state (``controller.hybrid``, e.g. a composition with a hybrid AC law)
-keeps it in ``z`` with zero rate; ``controller.jump(measured state, z)`` is applied at the start
-of every plant step (continuous; its four RK stages then flow with the logic held) or at every
-sample (digital), before the feedback there. Jumps are thus deterministic functions of the
-carry and the same on both engines; a controller without a logic state traces no jump at all.
+keeps it in ``z.logic`` (and its jump count in ``z.jumps``), which do not flow;
+``controller.jump(measured state, z)`` is applied at the start of every plant step (continuous;
+its four RK stages then flow with the logic held) or at every sample (digital), before the
+feedback there. Jumps are thus deterministic functions of the carry and the same on both
+engines; a controller without a logic state traces no jump at all.
+
+The controller's state
+----------------------
+``z`` is a :class:`~vtolpc.control.state.ControllerState`; the loop integrates its flowing parts
+(``z.feedback`` and ``z.goal``, at the rates ``ControlOutput.z_dot``) with the plant, and reads
+no part of it by position.
 
 Perturbations
 -------------
@@ -65,25 +72,37 @@ The program is written once for both engines: XLA runs ``body`` in a ``lax.scan`
 batch), the native engine (:mod:`vtolpc.engines`) traces the same ``body`` with the
 :class:`LoopParams` as run-time parameters (a new gain, plant or ``dt`` does not rebuild it).
 Every argument that varies between runs is in :class:`LoopParams` or the :class:`Carry`; what
-shapes the trace (mode, step counts, delay, noise rate) is in :class:`LoopShape`.
+shapes the trace (mode, step counts, delay, noise rate) is in :class:`LoopShape`, which
+:meth:`LoopShape.of` derives from the run's :class:`~vtolpc.sim.spec.Timing` and
+:class:`~vtolpc.sim.spec.Perturbations`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Protocol
 
 import jax
 import jax.numpy as jnp
+from jaxtyping import Array, ArrayLike, Bool, DTypeLike, Float, Int, PRNGKeyArray, PyTree
 
+from vtolpc.control.base import AbstractController, ControlOutput
+from vtolpc.control.state import ControllerState
+from vtolpc.estimation import AbstractEstimator
 from vtolpc.geometry.linalg import E3_EXACT, tmatvec
-from vtolpc.model.disturbances import sample_index
-from vtolpc.model.vehicle import State, rigid_body_rates
+from vtolpc.geometry.types import Matrix3, Scalar, ScalarLike, Vector3
+from vtolpc.model.actuators import QuadrotorMixer, ThrustTorqueLimits
+from vtolpc.model.disturbances import AbstractDisturbance, MeasurementNoise, sample_index
+from vtolpc.model.sensors import SensorPeriods, Sensors
+from vtolpc.model.vehicle import State, Vehicle, rigid_body_rates
 from vtolpc.sim.divergence import bad_cause, health
 from vtolpc.sim.integrate import rkmk4_step
-from vtolpc.sim.perturbations import DEFAULT_NOISE_RATE, is_perturbed
+from vtolpc.sim.spec import DEFAULT_NOISE_RATE, Perturbations, Timing
 
-__all__ = ["Carry", "LoopParams", "LoopShape", "Program", "closed_loop"]
+__all__ = ["Carry", "LoopParams", "LoopShape", "Program", "Recorder", "closed_loop"]
+
+Empty = tuple[()]
+"""An absent entry of the carry: the empty pytree ``()``, no leaves, no cost."""
 
 
 class Carry(NamedTuple):
@@ -95,7 +114,7 @@ class Carry(NamedTuple):
     Attributes
     ----------
     R, x, v, w : the plant state at plant step ``k`` (eq. 1-2).
-    z : (p,) the controller's internal (integral) state.
+    z : ControllerState, the controller's internal state (by named part).
     r : (4,) rotor torques under rotor lag, else ``()``.
     k : int32, the plant step of this state (``t_k = k dt``).
     held : the measurement of the previous control sample under ``delay``, else ``()``.
@@ -103,40 +122,59 @@ class Carry(NamedTuple):
     bad_step, bad_cause : int32, the first bad step (``-1``: none) and why
         (:data:`~vtolpc.sim.divergence.NON_FINITE` or ``OUT_OF_BOUNDS``), see
         :mod:`vtolpc.sim.divergence`.
-    summary : the observer's running state (``()`` for the logging observer).
-    reference : a time-varying reference's state; ``()`` (the reference is the controller's target).
+    summary : the recorder's running state (``()`` for the logging recorder).
     estimator : ``(sensors' state, estimator's state)`` with an estimator, else ``()`` (the
         controller sees the measurement).
     """
 
-    R: Any
-    x: Any
-    v: Any
-    w: Any
-    z: Any
-    r: Any
-    k: Any
-    held: Any
-    keys: Any
-    bad_step: Any
-    bad_cause: Any
-    summary: Any
-    reference: Any = ()
-    estimator: Any = ()
+    R: Float[Array, "3 3"]
+    x: Float[Array, " 3"]
+    v: Float[Array, " 3"]
+    w: Float[Array, " 3"]
+    z: ControllerState
+    r: Float[Array, " 4"] | Empty
+    k: Int[Array, ""]
+    held: State | Empty
+    keys: tuple | Empty
+    bad_step: Int[Array, ""]
+    bad_cause: Int[Array, ""]
+    summary: dict | Empty
+    estimator: tuple | Empty = ()
 
 
 class LoopParams(NamedTuple):
-    """What a run reads at run time (traced; the native engine's parameters)."""
+    """What a run reads at run time (traced; the native engine's parameters).
 
-    controller: Any
-    plant: Any
-    dt: Any
-    bounds: Any  # (b_x, b_v, b_w), the :class:`~vtolpc.sim.divergence.DivergenceBounds`
-    disturbance: Any = None
-    measurement: Any = None
-    actuator: Any = None
-    sensors: Any = None  # :class:`~vtolpc.model.sensors.Sensors`, with ``estimator``
-    estimator: Any = None  # an :class:`~vtolpc.estimation.AbstractEstimator` (not the pass-through)
+    Attributes
+    ----------
+    controller : the feedback. plant : the simulated vehicle. dt : the plant step (s).
+    bounds : ``(b_x, b_v, b_w)`` of the :class:`~vtolpc.sim.divergence.DivergenceBounds`.
+    disturbance, measurement, actuator, sensors, estimator : the perturbations that are on
+        (:class:`~vtolpc.sim.spec.Perturbations`; ``None`` when off).
+    """
+
+    controller: AbstractController
+    plant: Vehicle
+    dt: Any  # a float, or a float array read at run time by the native engine
+    bounds: Any  # (b_x, b_v, b_w)
+    disturbance: AbstractDisturbance | None = None
+    measurement: MeasurementNoise | None = None
+    actuator: QuadrotorMixer | ThrustTorqueLimits | None = None
+    sensors: Sensors | None = None
+    estimator: AbstractEstimator | None = None
+
+    @classmethod
+    def of(
+        cls,
+        controller: AbstractController,
+        plant: Vehicle,
+        dt: ScalarLike,
+        bounds: tuple[ScalarLike, ScalarLike, ScalarLike],
+        perturbations: Perturbations,
+    ) -> LoopParams:
+        """The parameters of a run with these perturbations (the estimator's sensors only with it)."""
+        p = perturbations
+        return cls(controller, plant, dt, bounds, p.disturbance, p.measurement, p.actuator, p.sensors, p.estimator)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -148,7 +186,24 @@ class LoopShape:
     n_steps: int
     delay: bool = False
     noise_rate: float = DEFAULT_NOISE_RATE
-    sensor_periods: Any = None  # :class:`~vtolpc.model.sensors.SensorPeriods` with an estimator
+    sensor_periods: SensorPeriods | None = None  # with an estimator
+
+    @classmethod
+    def of(cls, timing: Timing, perturbations: Perturbations) -> LoopShape:
+        """The shape of a run of ``timing`` with ``perturbations`` (validated together here:
+        :meth:`Perturbations.check`). An unperturbed run's shape has no delay and the default
+        noise rate, whatever the perturbations' defaults."""
+        periods = perturbations.check(timing)
+        if not perturbations.perturbed:
+            return cls(timing.control, timing.substeps, timing.n_steps)
+        return cls(
+            timing.control,
+            timing.substeps,
+            timing.n_steps,
+            perturbations.delay,
+            perturbations.noise_rate,
+            periods,
+        )
 
     @property
     def body_key(self) -> tuple:
@@ -166,7 +221,7 @@ class LoopShape:
 
 class Program(NamedTuple):
     """One run as ``init(state0, z0, rotor0=(), key=None, estimate0=None) -> Carry``, ``body(carry) -> (carry,
-    logs)``, ``finish(carry)`` (the observer's result) and ``n_iter`` calls of ``body``."""
+    logs)``, ``finish(carry)`` (the recorder's result) and ``n_iter`` calls of ``body``."""
 
     init: Any
     body: Any
@@ -174,14 +229,38 @@ class Program(NamedTuple):
     n_iter: int
 
 
-def _freeze(keep, new, old):
+class Recorder(Protocol):
+    """What a run keeps (:mod:`vtolpc.sim.recorders`): ``start(dtype)`` its initial running state,
+    ``sample(summary, k, active, record) -> (summary, log)`` at every plant step's start and
+    ``finish(summary, k, active, record, carry)`` at the final time."""
+
+    def start(self, dtype: DTypeLike) -> PyTree: ...
+
+    def sample(
+        self, summary: PyTree, k: Int[Array, ""], active: Bool[Array, ""], record: dict
+    ) -> tuple[PyTree, PyTree]: ...
+
+    def finish(
+        self, summary: PyTree, k: Int[Array, ""], active: Bool[Array, ""], record: dict, carry: Carry
+    ) -> PyTree: ...
+
+
+RotorState = Float[Array, " 4"] | Empty
+"""The rotor torques under rotor lag, else ``()``."""
+Applied = tuple[Scalar, Vector3] | None
+"""The applied ``(u, tau)`` through an actuator, ``None`` without one (the command is applied)."""
+Wrench = tuple[Vector3, Vector3] | None
+"""A disturbance's ``(F, M)``, ``None`` without one."""
+
+
+def _freeze(keep: Bool[Array, ""], new: PyTree, old: PyTree) -> PyTree:
     return jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b), new, old)
 
 
-def closed_loop(p: LoopParams, observer, shape: LoopShape) -> Program:
-    """The closed loop of ``p`` observed by ``observer`` (see the module docstring).
+def closed_loop(p: LoopParams, recorder: Recorder, shape: LoopShape) -> Program:
+    """The closed loop of ``p`` recorded by ``recorder`` (see the module docstring).
 
-    ``observer`` has ``start(dtype)`` (its initial running state), ``sample(summary, k, active,
+    ``recorder`` has ``start(dtype)`` (its initial running state), ``sample(summary, k, active,
     record) -> (summary, log)`` (called with the record of every plant step's start: the state
     ``x, v, R, w, z``, the controller output ``out`` in force, and when the perturbation is on
     the applied ``u, tau``, the rotors ``r``, the disturbance ``F, M``) and ``finish(summary, k,
@@ -192,21 +271,24 @@ def closed_loop(p: LoopParams, observer, shape: LoopShape) -> Program:
     disturbance, measurement, actuator = p.disturbance, p.measurement, p.actuator
     lag = actuator is not None and actuator.time_constant is not None
     substeps = shape.substeps
-    sensors, estimator, periods = p.sensors, p.estimator, shape.sensor_periods
+    # with an estimator the three are given together (Perturbations checks it)
+    sensors: Any = p.sensors
+    estimator: Any = p.estimator
+    periods: Any = shape.sensor_periods
     observing = estimator is not None
-    perturbed = observing or is_perturbed(disturbance, measurement, actuator, shape.delay)
+    perturbed = observing or not (disturbance is None and measurement is None and actuator is None and not shape.delay)
     digital = observing or shape.control == "digital"
-    hybrid = getattr(controller, "hybrid", False)  # a logic state with jumps (else no jump is traced)
+    hybrid = controller.hybrid  # a logic state with jumps (else no jump is traced)
 
-    def measure(state, index, keys):
+    def measure(state: State, index: Int[ArrayLike, ""] | None, keys: tuple) -> State:
         if measurement is None:
             return state
         return measurement.apply(state, measurement.sample(index, keys[1]))
 
-    def hold(t, keys):
+    def hold(t: ScalarLike | None, keys: tuple) -> PyTree:
         return () if disturbance is None else disturbance.hold(t, keys[0])
 
-    def actuate(thrust, torque, r):
+    def actuate(thrust: Scalar, torque: Vector3, r: RotorState) -> tuple[Scalar, Vector3, RotorState]:
         """Applied ``(u, tau)`` and ``r'`` for a command and the rotor state."""
         if actuator is None:
             return thrust, torque, ()
@@ -214,13 +296,14 @@ def closed_loop(p: LoopParams, observer, shape: LoopShape) -> Program:
             u, tau = actuator(thrust, torque)
             return u, tau, ()
         u, tau = actuator.wrench(r)
-        return u, tau, (actuator.allocate(thrust, torque) - r) * (1.0 / actuator.time_constant)
+        # lag: the actuator has a time constant (mypy cannot narrow it through `lag`)
+        return u, tau, (actuator.allocate(thrust, torque) - r) * (1.0 / actuator.time_constant)  # type: ignore[operator]
 
-    def disturb(t, state, held):
+    def disturb(t: ScalarLike | None, state: State, held: PyTree) -> Wrench:
         """The disturbance ``(F, M)`` at time ``t``, ``None`` without one."""
         return None if disturbance is None else disturbance(t, state, held)
 
-    def rates(state, thrust, torque, dist):
+    def rates(state: State, thrust: Scalar, torque: Vector3, dist: Wrench) -> tuple[Vector3, Vector3, Vector3]:
         """``(x', v', w')`` under the applied input and the disturbance ``dist``."""
         if dist is None:
             return rigid_body_rates(plant, state, thrust, torque)
@@ -228,25 +311,32 @@ def closed_loop(p: LoopParams, observer, shape: LoopShape) -> Program:
         x_dot, v_dot, w_dot = rigid_body_rates(plant, state, thrust, torque + dtorque)
         return x_dot, v_dot + force * (1.0 / plant.mass), w_dot
 
-    # The Euclidean part of the integrated state: (x, v, w, z), then r under rotor lag, then the
-    # stage time t (t' = 1, reset to k dt at each step) when a disturbance needs it.
-    def pack(c: Carry, t0):
-        y = (c.x, c.v, c.w, c.z)
+    # The Euclidean part of the integrated state: (x, v, w, the controller state's flowing parts),
+    # then r under rotor lag, then the stage time t (t' = 1, reset to k dt at each step) when a
+    # disturbance needs it. The logic and jump count of z are held over the step.
+    def pack(c: Carry, t0: Scalar | None) -> PyTree:
+        y = (c.x, c.v, c.w, c.z.flow())
         y = y + ((c.r,) if lag else ())
-        return y + ((t0.astype(c.x.dtype),) if disturbance is not None else ())
+        # t0 is None only without a disturbance, when it is not read
+        return y + ((t0.astype(c.x.dtype),) if disturbance is not None else ())  # type: ignore[union-attr]
 
-    def unpack(y):
-        x, v, w, z = y[:4]
+    def unpack(
+        y: PyTree, z: ControllerState
+    ) -> tuple[Vector3, Vector3, Vector3, ControllerState, RotorState, Scalar | None]:
+        x, v, w, flow = y[:4]
         r = y[4] if lag else ()
         t = y[-1] if disturbance is not None else None
-        return x, v, w, z, r, t
+        return x, v, w, z.with_flow(flow), r, t
 
-    def derivative(x_dot, v_dot, w_dot, z_dot, r_dot, t):
-        d = (x_dot, v_dot, w_dot, z_dot) + ((r_dot,) if lag else ())
-        return d + ((jnp.ones((), t.dtype),) if disturbance is not None else ())
+    def derivative(
+        x_dot: Vector3, v_dot: Vector3, w_dot: Vector3, z_dot: ControllerState, r_dot: RotorState, t: Scalar | None
+    ) -> PyTree:
+        d = (x_dot, v_dot, w_dot, z_dot.flow()) + ((r_dot,) if lag else ())
+        # t is None only without a disturbance, when it is not read
+        return d + ((jnp.ones((), t.dtype),) if disturbance is not None else ())  # type: ignore[union-attr]
 
-    def record(c: Carry, out, applied, dist):
-        """The observer's record of the step start ``c``; ``applied`` is ``None`` without an actuator
+    def record(c: Carry, out: ControlOutput, applied: Applied, dist: Wrench) -> dict:
+        """The recorder's record of the step start ``c``; ``applied`` is ``None`` without an actuator
         (the command is applied), ``dist`` ``None`` without a disturbance."""
         rec = dict(x=c.x, v=c.v, R=c.R, w=c.w, z=c.z, out=out)
         if observing:
@@ -263,13 +353,15 @@ def closed_loop(p: LoopParams, observer, shape: LoopShape) -> Program:
             rec.update(F=dist[0], M=dist[1])
         return rec
 
-    def advance(c: Carry, R1, y1, rec, z1=None):
-        """Observe the step's start ``c`` (``rec``), then move to ``(R1, y1)`` (with ``z1`` for
+    def advance(
+        c: Carry, R1: Matrix3, y1: PyTree, rec: dict, z1: ControllerState | None = None
+    ) -> tuple[Carry, PyTree]:
+        """Record the step's start ``c`` (``rec``), then move to ``(R1, y1)`` (with ``z1`` for
         ``z`` if given) unless that state is bad (the rule of :mod:`vtolpc.sim.divergence`)."""
-        x1, v1, w1, z_int, r1, _ = unpack(y1)
+        x1, v1, w1, z_int, r1, _ = unpack(y1, c.z)
         z1 = z_int if z1 is None else z1
         active = c.bad_step < 0
-        summary, log = observer.sample(c.summary, c.k, active, rec)
+        summary, log = recorder.sample(c.summary, c.k, active, rec)
         finite, inside = health(R1, x1, v1, w1, z1, r1, p.bounds)
         k1 = c.k + 1
         newly = active & ~(finite & inside)
@@ -289,7 +381,7 @@ def closed_loop(p: LoopParams, observer, shape: LoopShape) -> Program:
         )
         return c, log
 
-    def observe(c: Carry, rec):
+    def observe(c: Carry, rec: dict) -> Carry:
         """Read the sensors at the step ``c.k`` just reached and update the estimator, if ``c.k``
         is an IMU sample instant (the step's thrust and force ``rec`` give the specific force)."""
         sens, est = c.estimator
@@ -303,8 +395,14 @@ def closed_loop(p: LoopParams, observer, shape: LoopShape) -> Program:
             new = _freeze(c.k % periods.imu == 0, new, c.estimator)
         return c._replace(estimator=new)
 
-    def init(state0, z0, rotor0=(), key=None, estimate0=None):
-        keys = ()
+    def init(
+        state0: State,
+        z0: ControllerState,
+        rotor0: RotorState = (),
+        key: PRNGKeyArray | None = None,
+        estimate0: State | None = None,
+    ) -> Carry:
+        keys: tuple = ()
         if perturbed:
             keys = (
                 jax.random.fold_in(key, 0) if disturbance is not None else (),
@@ -327,20 +425,20 @@ def closed_loop(p: LoopParams, observer, shape: LoopShape) -> Program:
             keys=keys,
             bad_step=jnp.where(ok, -1, 0).astype(jnp.int32),
             bad_cause=jnp.where(ok, 0, bad_cause(finite)).astype(jnp.int32),
-            summary=observer.start(state0.x.dtype),
+            summary=recorder.start(state0.x.dtype),
             estimator=((sensors.start(state0, periods), estimator.init(first)) if observing else ()),
         )
 
-    def sampled(c: Carry):
+    def sampled(c: Carry) -> tuple[State, State]:
         """Digital control: what the controller sees at this sample (the previous sample's under
         ``delay``) and what is measured now: the estimate with an estimator, else the measurement."""
         if observing:
             now = estimator.estimate(c.estimator[1])
         else:
             now = measure(State(c.x, c.v, c.R, c.w), c.k // substeps, c.keys)
-        return (c.held if shape.delay else now), now
+        return (c.held if shape.delay else now), now  # type: ignore[return-value]  # under delay c.held is a State
 
-    def feedback(c: Carry, t):
+    def feedback(c: Carry, t: ScalarLike | None) -> tuple[ControlOutput, State | None]:
         """The controller output at the state of ``c`` (time ``t``, measured as the mode says)."""
         if not digital:
             index = sample_index(t, shape.noise_rate) if measurement is not None else None
@@ -348,25 +446,25 @@ def closed_loop(p: LoopParams, observer, shape: LoopShape) -> Program:
         seen, now = sampled(c)
         return controller(seen, c.z), now
 
-    def finish(c: Carry):
+    def finish(c: Carry) -> PyTree:
         t_end = c.k * dt if perturbed else None
         out, _ = feedback(c, t_end)
         u, tau, _ = actuate(out.thrust, out.torque, c.r)
         dist = disturb(t_end, State(c.x, c.v, c.R, c.w), hold(t_end, c.keys))
         applied = None if actuator is None else (u, tau)
-        return observer.finish(c.summary, c.k, c.bad_step < 0, record(c, out, applied, dist), c)
+        return recorder.finish(c.summary, c.k, c.bad_step < 0, record(c, out, applied, dist), c)
 
     if not digital:
 
-        def body(c: Carry):
+        def body(c: Carry) -> tuple[Carry, PyTree]:
             t_k = c.k * dt if perturbed else None  # float64: the same noise and gust samples whatever the state's dtype
             held = hold(t_k, c.keys)
             noise_index = sample_index(t_k, shape.noise_rate) if measurement is not None else None
             if hybrid:  # the jump map at the step's start, from the measurement its stages see
                 c = c._replace(z=controller.jump(measure(State(c.x, c.v, c.R, c.w), noise_index, c.keys), c.z))
 
-            def field(Rs, ys):
-                x, v, w, z, r, t = unpack(ys)
+            def field(Rs: Matrix3, ys: PyTree) -> tuple[Vector3, PyTree, tuple[ControlOutput, Applied, Wrench]]:
+                x, v, w, z, r, t = unpack(ys, c.z)
                 s = State(x, v, Rs, w)
                 out = controller(measure(s, noise_index, c.keys), z)
                 u, tau, r_dot = actuate(out.thrust, out.torque, r)
@@ -382,35 +480,41 @@ def closed_loop(p: LoopParams, observer, shape: LoopShape) -> Program:
 
     period = dt * substeps
 
-    def body(c: Carry):  # type: ignore[no-redef]  # the digital loop's body, the continuous one above
+    def body(c: Carry) -> tuple[Carry, PyTree]:  # type: ignore[no-redef]  # the digital loop's body, the continuous one above
         if hybrid:  # the jump map at the sample, from the measurement the controller sees
             c = c._replace(z=controller.jump(sampled(c)[0], c.z))
         out, now = feedback(c, None)
-        z_next = c.z + period * out.z_dot
+        z_next = c.z.advanced(period, out.z_dot)
+        held_rate = jax.tree_util.tree_map(jnp.zeros_like, out.z_dot)  # z moves at the samples only
 
-        def sub(cs: Carry, _):
+        def sub(cs: Carry, _: None) -> tuple[Carry, PyTree]:
             t0 = cs.k * dt if perturbed else None  # float64, as above
             held = hold(t0, cs.keys)
 
-            def field(Rf, yf):
-                x, v, w, z, r, t = unpack(yf)
+            def field(Rf: Matrix3, yf: PyTree) -> tuple[Vector3, PyTree, tuple[Applied, Wrench]]:
+                x, v, w, _, r, t = unpack(yf, cs.z)
                 s = State(x, v, Rf, w)
                 u, tau, r_dot = actuate(out.thrust, out.torque, r)
                 dist = disturb(t, s, held)
                 x_dot, v_dot, w_dot = rates(s, u, tau, dist)
                 applied = None if actuator is None else (u, tau)
-                return w, derivative(x_dot, v_dot, w_dot, jnp.zeros_like(z), r_dot, t), (applied, dist)
+                return w, derivative(x_dot, v_dot, w_dot, held_rate, r_dot, t), (applied, dist)
 
             R1, y1, (applied, dist) = rkmk4_step(field, cs.R, pack(cs, t0), dt)
             # the integral state moves at the sample instants: with the last plant step of the period
             # (the sub-step's index is the step count modulo the period: a scan without inputs, which
             # the native engine turns into a C loop however long the period)
-            z1 = z_next if substeps == 1 else jnp.where(cs.k % substeps == substeps - 1, z_next, unpack(y1)[3])
+            if substeps == 1:
+                z1 = z_next
+            else:
+                last = cs.k % substeps == substeps - 1
+                z1 = jax.tree_util.tree_map(lambda a, b: jnp.where(last, a, b), z_next, unpack(y1, cs.z)[3])
             rec = record(cs, out, applied, dist)
             cs, log = advance(cs, R1, y1, rec, z1)
             return (observe(cs, rec) if observing else cs), log
 
         c, logs = jax.lax.scan(sub, c, None, length=substeps)
-        return (c._replace(held=now) if shape.delay else c), logs
+        # the digital feedback returns the measurement (`now` is a State)
+        return (c._replace(held=now) if shape.delay else c), logs  # type: ignore[arg-type]
 
     return Program(init, body, finish, shape.n_iter)

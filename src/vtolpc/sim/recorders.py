@@ -1,4 +1,4 @@
-r"""Observers of a closed-loop run (:func:`vtolpc.sim.loop.closed_loop`): what a run keeps.
+r"""Recorders of a closed-loop run (:func:`vtolpc.sim.loop.closed_loop`): what a run keeps.
 
 :class:`Log` keeps every plant-step sample (for :func:`vtolpc.simulate`); :class:`Summaries`
 keeps a handful of running reductions (for :func:`vtolpc.sim.batch.batch_summaries`). Both are
@@ -23,7 +23,7 @@ the healthy ones only (the divergence rule of :mod:`vtolpc.sim.divergence`):
     ``|x_N - x*|`` and ``(tr(R*^T R_N) - 1) / 2`` at the end (or at the frozen state); with the
     tilt criterion the cosine is ``(R* e3) . (R_N e3)`` (and so for ``last_violation``).
 ``switches`` (hybrid controllers only, :attr:`Summaries.switches`)
-    The number of jumps of the logic state: the counter in the last entry of ``z`` at the end.
+    The number of jumps of the logic state: ``z.jumps`` at the end.
 ``estimate_error, estimate_cos`` (runs with an estimator only)
     ``|xh_N - x_N|`` and ``(tr(Rh_N^T R_N) - 1) / 2`` at the end: how far the estimate the
     controller flies on is from the truth (:mod:`vtolpc.estimation`).
@@ -38,12 +38,55 @@ require, so both errors vanish exactly when the vehicle flies the reference.
 
 from __future__ import annotations
 
-from typing import Any
+import dataclasses
+import math
+from typing import TYPE_CHECKING, Any
 
 import equinox as eqx
 import jax.numpy as jnp
+from jaxtyping import Array, Bool, DTypeLike, Float, Int
 
-__all__ = ["Log", "Summaries", "SUMMARY_FIELDS"]
+from vtolpc.geometry.types import Matrix3, Scalar
+from vtolpc.sim.spec import SpecError
+
+if TYPE_CHECKING:
+    from vtolpc.sim.loop import Carry
+
+__all__ = ["Log", "Summaries", "Tolerance", "SUMMARY_FIELDS", "ATTITUDE_CRITERIA"]
+
+ATTITUDE_CRITERIA = ("full", "tilt")
+
+
+@dataclasses.dataclass(frozen=True)
+class Tolerance:
+    """When a run counts as converged: position within ``eps_x`` (m) and attitude within
+    ``eps_R_deg`` (degrees) of the goal, the attitude measured as ``"full"`` (the geodesic angle
+    of ``R*^T R``) or ``"tilt"`` (the angle between the thrust axes ``R e3`` and ``R* e3``, any
+    heading: for laws that do not enforce ``R*``'s yaw, such as heading hold).
+
+    Raises
+    ------
+    SpecError
+        A bad value; its ``field`` names it.
+    """
+
+    eps_x: float = 0.05
+    eps_R_deg: float = 2.0
+    attitude: str = "full"
+
+    def __post_init__(self) -> None:
+        for name in ("eps_x", "eps_R_deg"):
+            val = getattr(self, name)
+            if isinstance(val, bool) or not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
+                raise SpecError(f"{name} must be a finite number > 0, got {val!r}.", name)
+            object.__setattr__(self, name, float(val))
+        if self.eps_R_deg >= 180:
+            raise SpecError(f"eps_R_deg must be < 180 degrees, got {self.eps_R_deg!r}.", "eps_R_deg")
+        if self.attitude not in ATTITUDE_CRITERIA:
+            raise SpecError(
+                f"attitude must be 'full' (R* itself) or 'tilt' (R* e3 only), got {self.attitude!r}.", "attitude"
+            )
+
 
 SUMMARY_FIELDS = (
     "last_out_x",
@@ -63,13 +106,17 @@ class Log(eqx.Module):
     """Keep every sample: ``body`` returns the record of each plant step's start, ``finish`` the
     record at the final time (the caller stacks them into a trajectory)."""
 
-    def start(self, dtype):
+    def start(self, dtype: DTypeLike) -> tuple[()]:
         return ()
 
-    def sample(self, summary, k, active, record):
+    def sample(
+        self, summary: tuple[()], k: Int[Array, ""], active: Bool[Array, ""], record: dict
+    ) -> tuple[tuple[()], dict]:
         return summary, record
 
-    def finish(self, summary, k, active, record, carry):
+    def finish(
+        self, summary: tuple[()], k: Int[Array, ""], active: Bool[Array, ""], record: dict, carry: Carry
+    ) -> dict:
         return record
 
 
@@ -88,7 +135,7 @@ class Summaries(eqx.Module):
         ``target``); its :meth:`reference_point` gives ``x*`` and ``W`` applies to ``Rt``.
     dt : the plant step (s), for ``t_k = k dt`` (with ``moving``).
     switches : bool
-        Also report ``switches`` (a hybrid controller's jump counter, the last entry of ``z``).
+        Also report ``switches`` (a hybrid controller's jump count ``z.jumps``).
     """
 
     target: Any
@@ -101,11 +148,11 @@ class Summaries(eqx.Module):
     dt: Any = None
     switches: bool = eqx.field(static=True, default=False)
 
-    def cosine(self, R):
+    def cosine(self, R: Matrix3) -> Scalar:
         """Cosine of the attitude error of ``R`` under the criterion."""
         return self.a * jnp.sum(self.W * R) + self.b
 
-    def errors(self, k, record):
+    def errors(self, k: Int[Array, ""], record: dict) -> tuple[Scalar, Scalar]:
         """``(|x - x*|, cosine of the attitude error)`` of the record of step ``k``."""
         if self.moving is None:
             x_star, R = self.target, record["R"]
@@ -113,7 +160,7 @@ class Summaries(eqx.Module):
             x_star, R = self.moving.reference_point(k * self.dt, record["z"]), record["out"].Rt
         return jnp.sqrt(jnp.sum((record["x"] - x_star) ** 2)), self.cosine(R)
 
-    def start(self, dtype):
+    def start(self, dtype: DTypeLike) -> dict[str, Float[Array, ""] | Int[Array, ""]]:
         i = lambda v: jnp.asarray(v, jnp.int32)  # noqa: E731
         f = lambda v: jnp.asarray(v, dtype)  # noqa: E731
         return dict(
@@ -126,7 +173,9 @@ class Summaries(eqx.Module):
             max_z=f(-jnp.inf),
         )
 
-    def sample(self, acc, k, active, record):
+    def sample(
+        self, acc: dict[str, Array], k: Int[Array, ""], active: Bool[Array, ""], record: dict
+    ) -> tuple[dict[str, Array], tuple[()]]:
         """Fold sample ``k`` into ``acc`` (when ``active``); the applied ``u, tau`` if recorded,
         else the command."""
         R, x, out = record["R"], record["x"], record["out"]
@@ -146,10 +195,12 @@ class Summaries(eqx.Module):
             max_z=w(True, jnp.maximum(acc["max_z"], x[2]), acc["max_z"]),
         ), ()
 
-    def finish(self, acc, k, active, record, carry):
+    def finish(
+        self, acc: dict[str, Array], k: Int[Array, ""], active: Bool[Array, ""], record: dict, carry: Carry
+    ) -> dict[str, Array]:
         acc, _ = self.sample(acc, k, active, record)
         final_error, final_cos = self.errors(k, record)
-        extra = dict(switches=carry.z[-1]) if self.switches else {}
+        extra = dict(switches=carry.z.jumps) if self.switches else {}
         if "R_hat" in record:  # the estimate against the truth
             extra["estimate_error"] = jnp.sqrt(jnp.sum((record["x_hat"] - record["x"]) ** 2))
             extra["estimate_cos"] = 0.5 * jnp.sum(record["R_hat"] * record["R"]) - 0.5
