@@ -14,8 +14,8 @@ from vtolpc.analysis.comparison import (
     build_comparison_controller,
     compare,
     comparison_metrics,
+    comparison_perturbations,
     comparison_table,
-    scenario_simulation_kwargs,
     write_comparison,
 )
 from vtolpc.analysis.laws import (
@@ -38,7 +38,7 @@ __all__ = [
     "compare_position_laws",
     "build_comparison_controller",
     "comparison_metrics",
-    "scenario_simulation_kwargs",
+    "comparison_perturbations",
     "compare",
     "ComparisonResult",
     "write_comparison",

@@ -36,17 +36,17 @@ from vtolpc.control import (
     controller_kind,
     controller_spec,
 )
-from vtolpc.control.registry import ReferenceNotSupported
 from vtolpc.model.actuators import ThrustTorqueLimits
 from vtolpc.scenarios import Scenario, get_scenario
 from vtolpc.sim.simulate import SimulationDiverged, simulate
+from vtolpc.sim.spec import Perturbations, Timing
 from vtolpc.sim.trajectory import Trajectory
 from vtolpc.validation import check_seed
 
 __all__ = [
     "build_comparison_controller",
     "comparison_metrics",
-    "scenario_simulation_kwargs",
+    "comparison_perturbations",
     "actuator_range",
     "command_range",
     "compare",
@@ -58,12 +58,11 @@ __all__ = [
 
 
 def build_comparison_controller(name: str, scenario: Scenario | str) -> AbstractController:
-    """The controller registered as ``name`` (:data:`vtolpc.CONTROLLERS`), built for ``scenario``:
-    for its nominal vehicle (the plant's if it has none) and its target, or tracking its
-    reference, or following it as a path (a baseline, which tracks only in time, then raises
-    :class:`~vtolpc.control.registry.ReferenceNotSupported`)."""
+    """The registered controller ``name`` for a scenario (a name or a :class:`Scenario`): its
+    nominal vehicle (the plant's unless the scenario gives another) flying the scenario's goal
+    (a set point, a reference in time or a path: every registered controller flies every goal)."""
     sc = get_scenario(scenario) if isinstance(scenario, str) else scenario
-    return build_controller(name, sc.nominal or sc.vehicle, sc.target, sc.reference, sc.path_speed)
+    return build_controller(name, sc.nominal_vehicle, sc.goal)
 
 
 # ----------------------------------------------------------------------------- metrics
@@ -244,13 +243,10 @@ def compare(
     controllers: Sequence[str] | Mapping[str, Callable] | None = None,
     scenarios: Sequence[str | Scenario] | str | Scenario = ("paper-case1",),
     *,
-    t_final: float | None = None,
-    dt: float = 0.005,
-    control: str = "continuous",
-    control_rate: float | None = None,
+    timing: Timing | Mapping[str, Timing] | None = None,
     out_dir=None,
     progress: Callable[[str], None] | None = None,
-    seed: int = 0,
+    seed: int | None = None,
     limits: bool = True,
 ) -> ComparisonResult:
     """Fly every controller on every scenario and tabulate :func:`comparison_metrics`.
@@ -259,18 +255,17 @@ def compare(
     ----------
     controllers : names (keys of :data:`vtolpc.CONTROLLERS`), mapping label -> factory(scenario), or None (all)
     scenarios : names or :class:`Scenario` objects
-    t_final : float, optional
-        Duration for every run; default each scenario's ``t_final``.
-    dt, control, control_rate
-        Passed to :func:`vtolpc.simulate` (the plant is the scenario's vehicle).
+    timing : Timing, or mapping scenario name -> Timing, optional
+        How every run steps in time (:class:`~vtolpc.Timing`), or each scenario's; default each
+        scenario's own ``timing``. The plant is the scenario's vehicle.
     out_dir : path, optional
         If given, :func:`write_comparison` writes the tables there (the overlay figures are
         :func:`vtolpc.plots.write_comparison_figures`).
     progress : callable, optional
         Called with a message before each run.
-    seed : int
-        Seed of a perturbed scenario's random streams (disturbances, noise): every controller
-        sees the same realisation.
+    seed : int, optional
+        Seed of a perturbed scenario's random streams (disturbances, noise; default the
+        scenario's): every controller sees the same realisation.
     limits : bool
         Fly every controller through the scenario's :func:`actuator_range` (default), so that no
         command outside it reaches the plant; ``False`` applies the commands as they are (the
@@ -286,11 +281,12 @@ def compare(
     """
     ctls = _as_controllers(controllers)
     scs = _as_scenarios(scenarios)
-    seed = check_seed(seed)
+    timings = {sc.name: _timing_of(sc, timing) for sc in scs}  # every timing checked before any run
     rows, runs = [], {}
     for sc in scs:
-        kwargs = scenario_simulation_kwargs(sc, seed, limits=limits)
-        bounded = kwargs.get("actuator") is not None and kwargs["actuator"].limited
+        perturbations = comparison_perturbations(sc, limits=limits)
+        run_seed = sc.seed if seed is None else check_seed(seed)
+        bounded = perturbations.actuator is not None and perturbations.actuator.limited
         span = describe_range(actuator_range(sc))
         for name, factory in ctls.items():
             row = {
@@ -299,31 +295,18 @@ def compare(
                 "actuators": "limited" if bounded else "unlimited",
                 "actuator_range": span,
             }
-            try:
-                ctl = factory(sc)
-            except ReferenceNotSupported as exc:
-                rows.append(_not_flown(row, controller_kind(name), str(exc)))
-                continue
+            ctl = factory(sc)
             if not isinstance(ctl, AbstractController):
                 raise TypeError(
                     f"controller factory {name!r} returned {type(ctl).__name__}, not an AbstractController."
                 )
-            tf = sc.t_final if t_final is None else t_final
+            run_timing = timings[sc.name]
             if progress is not None:
-                progress(f"{name} on {sc.name} ({tf:g} s) ...")
+                progress(f"{name} on {sc.name} ({run_timing.t_final:g} s) ...")
             meta = {"scenario": sc.name, "controller": name}
             run: Trajectory | SimulationDiverged
             try:
-                run = simulate(
-                    ctl,
-                    sc.initial,
-                    t_final=tf,
-                    dt=dt,
-                    control=control,  # type: ignore[arg-type]
-                    control_rate=control_rate,
-                    meta=meta,
-                    **kwargs,
-                )
+                run = simulate(ctl, sc.initial, run_timing, perturbations, plant=sc.vehicle, seed=run_seed, meta=meta)
             except SimulationDiverged as exc:
                 run = exc
             runs[(name, sc.name)] = run
@@ -340,8 +323,21 @@ def compare(
     return result
 
 
+def _timing_of(sc: Scenario, timing) -> Timing:
+    """The timing of ``sc``'s runs: ``timing`` itself, its entry for ``sc``, or the scenario's."""
+    if timing is None:
+        return sc.timing
+    if isinstance(timing, Timing):
+        return timing
+    if isinstance(timing, Mapping):
+        value = timing.get(sc.name, sc.timing)
+        if isinstance(value, Timing):
+            return value
+    raise TypeError(f"timing must be a Timing or a mapping of scenario names to Timing, got {timing!r}.")
+
+
 def _not_flown(row: dict, kind: str, status: str) -> dict:
-    """``row`` of a run that has no metrics (it diverged, or the controller cannot fly the scenario)."""
+    """``row`` of a run that has no metrics (it diverged)."""
     row.update(kind=kind, status=status, **{k: None for k, _ in METRIC_COLUMNS})
     row["converged"] = False
     return row
@@ -351,7 +347,7 @@ def actuator_range(sc: Scenario):
     """The actuator range of ``sc``'s vehicle: its mixer when that has rotor limits, otherwise
     :meth:`ThrustTorqueLimits.for_vehicle <vtolpc.model.actuators.ThrustTorqueLimits.for_vehicle>`
     of its plant (thrust in ``[0, 2 m g]``, ``|tau_i| <= 150 rad/s^2 J_ii``)."""
-    mixer = getattr(sc, "actuator", None)
+    mixer = sc.perturbations.actuator
     if mixer is not None and mixer.limited:
         return mixer
     return ThrustTorqueLimits.for_vehicle(sc.vehicle)
@@ -366,15 +362,12 @@ def describe_range(actuator) -> str:
     return f"quadrotor mixer, rotor torques in [{lo:.4g}, {hi:.4g}] N m"
 
 
-def scenario_simulation_kwargs(sc: Scenario, seed: int = 0, *, limits: bool = False) -> dict:
-    """The plant (and, for a perturbed scenario, its disturbances, noise and actuators) of ``sc``
-    as keyword arguments of :func:`vtolpc.simulate`; with ``limits``, also the
-    :func:`actuator_range` where the scenario has no actuator of its own."""
-    make = getattr(sc, "simulation_kwargs", None)
-    kwargs = {"plant": sc.vehicle} if make is None else make(seed)
-    if limits and kwargs.get("actuator") is None:
-        kwargs.update(actuator=actuator_range(sc), seed=check_seed(seed))
-    return kwargs
+def comparison_perturbations(sc: Scenario, *, limits: bool = False) -> Perturbations:
+    """The perturbations of ``sc``'s runs: its own, and with ``limits`` the :func:`actuator_range`
+    where the scenario has no actuator of its own."""
+    if limits and sc.perturbations.actuator is None:
+        return sc.perturbations.replace(actuator=actuator_range(sc))
+    return sc.perturbations
 
 
 # ----------------------------------------------------------------------------- output

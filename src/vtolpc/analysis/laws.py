@@ -20,7 +20,8 @@ import numpy as np
 from vtolpc.analysis.metrics import peak_tilt_deg, settling_time
 from vtolpc.control import PMPC_LAWS, AbstractPMPC, AbstractSaturation, build_pmpc
 from vtolpc.scenarios import Scenario, get_scenario
-from vtolpc.sim.simulate import SimulationDiverged, simulate
+from vtolpc.sim.simulate import SimulationDiverged
+from vtolpc.sim.spec import Timing
 from vtolpc.sim.trajectory import Trajectory
 
 __all__ = [
@@ -60,8 +61,7 @@ def simulate_position_laws(
     laws: Sequence[str] | Mapping[str, AbstractPMPC] | None = None,
     saturation: str | AbstractSaturation = "tanh",
     *,
-    t_final: float | None = None,
-    dt: float = 0.01,
+    timing: Timing | None = None,
     **simulate_kwargs,
 ) -> dict[str, Trajectory | SimulationDiverged]:
     """Simulate ``scenario`` once per position law (same extraction map and stabiliser).
@@ -75,12 +75,12 @@ def simulate_position_laws(
         Names are keys of :data:`PMPC_LAWS` built with ``saturation``; ``None``: all of them.
     saturation : str or AbstractSaturation
         For laws given by name.
-    t_final : float, optional
-        Default: the scenario's.
-    dt : float
-        Plant step (s); on paper case 1, 10 ms and 5 ms agree to about 1e-8 m.
+    timing : Timing, optional
+        Default: the scenario's horizon at a plant step of 10 ms, continuous control (on paper
+        case 1, 10 ms and 5 ms agree to about 1e-8 m).
     **simulate_kwargs
-        Passed to :func:`vtolpc.simulate` (``control``, ``control_rate``, ...).
+        Passed to :func:`vtolpc.simulate` with the scenario's perturbations and seed (``engine``,
+        ``seed``, ...).
 
     Returns
     -------
@@ -88,7 +88,7 @@ def simulate_position_laws(
         Label -> :class:`Trajectory`, or the :class:`SimulationDiverged` raised for that law.
     """
     sc = _scenario(scenario)
-    t_final = sc.t_final if t_final is None else t_final
+    timing = Timing(sc.t_final, 0.01) if timing is None else timing
     out: dict[str, Trajectory | SimulationDiverged] = {}
     for label, law in _laws(laws, saturation).items():
         ctl = sc.build_controller(pmpc=law)
@@ -99,9 +99,7 @@ def simulate_position_laws(
             "saturation": _saturation_name(law),
         }
         try:
-            out[label] = simulate(
-                ctl, sc.initial, plant=sc.vehicle, t_final=t_final, dt=dt, meta=meta, **simulate_kwargs
-            )
+            out[label] = sc.simulate(ctl, timing, meta=meta, **simulate_kwargs)
         except SimulationDiverged as exc:
             out[label] = exc
     return out
@@ -131,7 +129,7 @@ def position_law_metrics(traj: Trajectory, *, tolerance: float = 0.01) -> dict:
 
 def _hover_prediction(law: AbstractPMPC, sc: Scenario) -> dict:
     """``holds_hover`` and ``predicted_offset`` from the law's hover analysis (None if it has none)."""
-    nominal = sc.nominal or sc.vehicle
+    nominal = sc.nominal_vehicle
     try:
         eq = law.hover_equilibrium(float(sc.vehicle.mass) / float(nominal.mass), nominal)
     except NotImplementedError:
@@ -161,7 +159,7 @@ def compare_position_laws(
         The result of :func:`simulate_position_laws` for the same ``laws``, to avoid simulating
         twice (e.g. when also plotting).
     **simulate_kwargs
-        ``t_final``, ``dt``, ``control``, ... for :func:`simulate_position_laws`.
+        ``timing``, ``engine``, ... for :func:`simulate_position_laws`.
 
     Returns
     -------
@@ -176,7 +174,7 @@ def compare_position_laws(
     built = _laws(laws, saturation)
     if trajectories is None:
         trajectories = simulate_position_laws(sc, built, **simulate_kwargs)
-    nominal = sc.nominal or sc.vehicle
+    nominal = sc.nominal_vehicle
     rows = []
     for label, law in built.items():
         if label not in trajectories:

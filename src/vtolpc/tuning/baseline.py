@@ -26,7 +26,7 @@ from vtolpc.control.composition import PositionController
 from vtolpc.model.vehicle import Vehicle
 from vtolpc.tuning.optimise import TuneSettings, _positive_float, _rank, minibatches, prepare
 from vtolpc.tuning.problem import penalised_loss
-from vtolpc.verify.run import InitialConditions
+from vtolpc.verify.sampling import InitialConditions
 
 __all__ = ["BaselineResult", "cma_es"]
 

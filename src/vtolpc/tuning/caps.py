@@ -31,6 +31,8 @@ import math
 import equinox as eqx
 import jax.numpy as jnp
 
+from vtolpc.validation import SpecError
+
 __all__ = ["LevelCaps", "thrust_bound", "tilt_bound_deg", "check_thrust_cap"]
 
 
@@ -45,12 +47,14 @@ def tilt_bound_deg(M_h, M_3, gravity):
 
 
 def check_thrust_cap(max_thrust: float, mass: float, gravity: float, name: str = "max_thrust") -> None:
-    """``ValueError`` when ``max_thrust`` is not above the hover thrust ``m g``: eq. (9) must hold
-    hover (``Td = -m g e3`` at the set point), so no gains meet such a limit."""
+    """``ValueError`` (a :class:`~vtolpc.SpecError` whose ``field`` is ``name``) when ``max_thrust``
+    is not above the hover thrust ``m g``: eq. (9) must hold hover (``Td = -m g e3`` at the set
+    point), so no gains meet such a limit."""
     if not max_thrust > mass * gravity:
-        raise ValueError(
+        raise SpecError(
             f"{name} = {max_thrust:g} N cannot be met by any gains: eq. (9) needs more than the hover thrust "
-            f"m g = {mass * gravity:g} N; raise {name}."
+            f"m g = {mass * gravity:g} N; raise {name}.",
+            name,
         )
 
 

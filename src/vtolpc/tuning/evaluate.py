@@ -1,7 +1,7 @@
 r"""The honest comparison: tuned gains, the starting gains and the baseline on fresh samples.
 
 :func:`compare_fresh` draws new initial conditions the way ``vtolpc verify`` draws them
-(:func:`~vtolpc.verify.run.sample_initial_conditions`, attitudes uniform on SO(3), with the
+(:func:`~vtolpc.verify.sampling.sample_initial_conditions`, attitudes uniform on SO(3), with the
 special attitudes upside-down included) from a seed other than the training one, and flies every
 controller on them with :func:`~vtolpc.verify.run.run_verify` (its settings, digital control at
 1 kHz by default: not the training simulation's step or control mode). The table has, per
@@ -18,7 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from vtolpc.verify.run import InitialConditions, VerifyConfig, run_verify
+from vtolpc.verify.config import VerifyConfig
+from vtolpc.verify.plan import VerifyPlan
+from vtolpc.verify.run import run_verify
+from vtolpc.verify.sampling import InitialConditions
 
 __all__ = ["COMPARISON_COLUMNS", "compare_fresh", "write_comparison"]
 
@@ -55,12 +58,11 @@ def compare_fresh(
     ``out_dir`` (replacing a previous run there) and return one row per controller, keyed as
     :data:`COMPARISON_COLUMNS`."""
     out_dir = Path(out_dir)
-    summary = run_verify(
-        dict(controllers), plant, ic, vcfg, out_dir, overwrite=True, describe=describe, progress=progress
-    )
-    assert summary is not None  # every chunk ran (no max_chunks)
+    plan = VerifyPlan(dict(controllers), plant, ic, vcfg, describe=describe or {})
+    result = run_verify(plan, out_dir, overwrite=True, progress=progress)
+    assert result is not None  # every chunk ran (no max_chunks)
     rows = []
-    for row in summary["comparison"]["rows"]:
+    for row in result.summary["comparison"]["rows"]:
         name = row["controller"]
         rows.append(
             {key: row.get(key) for key, _ in COMPARISON_COLUMNS}

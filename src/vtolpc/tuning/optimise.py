@@ -45,12 +45,13 @@ import optax
 
 from vtolpc.control.composition import PositionController
 from vtolpc.model.vehicle import Vehicle
+from vtolpc.sim.spec import SpecError, Timing
 from vtolpc.tuning.caps import LevelCaps, check_thrust_cap, tilt_bound_deg
 from vtolpc.tuning.objectives import soft_peaks, tilt_from_soft
 from vtolpc.tuning.parametrisation import ControllerGains, controller_gains
 from vtolpc.tuning.problem import PENALISED, Limits, TuningProblem, check_objective, penalised_loss
-from vtolpc.validation import check_choice, check_seed
-from vtolpc.verify.run import InitialConditions
+from vtolpc.validation import check_seed
+from vtolpc.verify.sampling import InitialConditions
 
 __all__ = [
     "TuneSettings",
@@ -73,13 +74,13 @@ steep penalty, whose gradient would otherwise dominate Adam's moment estimates f
 
 def _positive_int(name: str, value) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name} must be a positive integer (a budget of at least 1), got {value!r}.")
+        raise SpecError(f"{name} must be a positive integer (a budget of at least 1), got {value!r}.", name)
     return int(value)
 
 
 def _positive_float(name: str, value) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}.")
+        raise SpecError(f"{name} must be a finite number > 0, got {value!r}.", name)
     return float(value)
 
 
@@ -93,36 +94,42 @@ class TuneSettings:
     steps : Adam steps (> 0).
     batch : training samples per step (minibatch, > 0; at most the training samples).
     learning_rate : peak step of Adam in ``theta`` (cosine decay to a tenth of it).
-    dt, t_final : the training simulation's step and horizon (s).
-    control : ``"digital"`` (the feedback held over each step ``dt``) or ``"continuous"``.
+    timing : Timing
+        The training runs (default 15 s, digital control at 100 Hz with one plant step of 10 ms
+        per sample: the feedback held over each step).
     cvar : 0 for the mean over the samples, else the mean of the worst ``1 - cvar`` fraction.
     eval_every : steps between evaluations on all training samples.
     seed : the minibatch draws.
     max_thrust, max_torque, max_tilt_deg : explicit limits (N, N m, deg); ``None``: the starting
         controller's largest peak over the training samples (and, separately, the pool). ``max_thrust`` is a cap
         of the levels of eq. (9); ``max_tilt_deg`` below 90 also caps the tilt of ``Td``.
-    pool_horizon : the pool's horizon (s), a whole number of steps ``pool_dt``, at most ``t_final``.
+    pool_timing : Timing, optional
+        The pool's runs (digital control, one plant step per control period; at most the
+        training horizon). ``None``: 1 s (at most the training horizon) at the training step for
+        :func:`tune`, at the evaluation's control rate for :func:`~vtolpc.tuning.study.plan_tuning`
+        (as ``vtolpc tune`` does). The peak torque depends on the control rate: give the rate the
+        result will fly at.
     pool_slots : pool samples nearest their limits in each step's gradient (0: none).
-    pool_dt : the pool's step (s; digital control, the feedback held over each step); ``None``:
-        ``dt``. The peak torque depends on the control rate: give the rate the result will fly at.
+
+    Raises
+    ------
+    SpecError
+        A bad value; its ``field`` names it.
     """
 
     objective: str = "settle"
     steps: int = 200
     batch: int = 16
     learning_rate: float = 0.05
-    dt: float = 0.01
-    t_final: float = 15.0
-    control: str = "digital"
+    timing: Timing = Timing(15.0, 0.01, "digital", 100.0)
     cvar: float = 0.0
     eval_every: int = 20
     seed: int = 0
     max_thrust: float | None = None
     max_torque: float | None = None
     max_tilt_deg: float | None = None
-    pool_horizon: float = 1.0
+    pool_timing: Timing | None = None
     pool_slots: int = 4
-    pool_dt: float | None = None
 
     def __post_init__(self):
         check_objective(self.objective, self.cvar)
@@ -130,44 +137,63 @@ class TuneSettings:
         _positive_int("batch", self.batch)
         _positive_int("eval_every", self.eval_every)
         _positive_float("learning_rate", self.learning_rate)
-        _positive_float("dt", self.dt)
-        _positive_float("t_final", self.t_final)
         check_seed(self.seed)
-        check_choice("control", self.control, ("digital", "continuous"))
-        if self.pool_dt is not None:
-            _positive_float("pool_dt", self.pool_dt)
-        for name, step, step_name in (("t_final", self.dt, "dt"), ("pool_horizon", self.pool_step, "pool_dt")):
-            value = _positive_float(name, getattr(self, name))
-            if round(value / step) < 1 or abs(round(value / step) * step - value) > 1e-9:
-                raise ValueError(f"{name} = {value:g} s must be a whole number of steps {step_name} = {step:g} s.")
-        if self.pool_horizon > self.t_final:
-            raise ValueError(f"pool_horizon = {self.pool_horizon:g} s must not exceed t_final = {self.t_final:g} s.")
+        if not isinstance(self.timing, Timing):
+            raise SpecError(f"timing must be a Timing, got {type(self.timing).__name__}.", "timing")
+        pool = self.pool
+        if not isinstance(pool, Timing) or pool.control != "digital" or pool.substeps != 1:
+            raise SpecError(
+                f"pool_timing must be a digital Timing with one plant step per control period, got {pool!r}.",
+                "pool_timing",
+            )
+        if pool.t_final > self.timing.t_final:
+            raise SpecError(
+                f"the pool's horizon {pool.t_final:g} s must not exceed the training horizon {self.timing.t_final:g} s.",
+                "pool_timing",
+            )
         if (
             isinstance(self.pool_slots, bool)
             or not isinstance(self.pool_slots, (int, np.integer))
             or self.pool_slots < 0
         ):
-            raise ValueError(
-                f"pool_slots must be an integer >= 0 (0: the pool only checks the result), got {self.pool_slots!r}."
+            raise SpecError(
+                f"pool_slots must be an integer >= 0 (0: the pool only checks the result), got {self.pool_slots!r}.",
+                "pool_slots",
             )
         for name in ("max_thrust", "max_torque"):
             if getattr(self, name) is not None:
                 _positive_float(name, getattr(self, name))
         if self.max_tilt_deg is not None and not 0 < _positive_float("max_tilt_deg", self.max_tilt_deg) <= 180:
-            raise ValueError(f"max_tilt_deg must be in (0, 180] degrees, got {self.max_tilt_deg!r}.")
+            raise SpecError(f"max_tilt_deg must be in (0, 180] degrees, got {self.max_tilt_deg!r}.", "max_tilt_deg")
 
     @property
     def n_steps(self) -> int:
-        return int(round(self.t_final / self.dt))
+        """Plant steps of a training run."""
+        return self.timing.n_steps
 
     @property
-    def pool_step(self) -> float:
-        """The pool's step (s): ``pool_dt``, else ``dt``."""
-        return self.dt if self.pool_dt is None else float(self.pool_dt)
+    def pool(self) -> Timing:
+        """The pool's timing: ``pool_timing``, else 1 s (at most the training horizon) at the
+        training step."""
+        if self.pool_timing is not None:
+            return self.pool_timing
+        return self.pool_at(1.0 / self.timing.dt)
+
+    def pool_at(self, rate: float) -> Timing:
+        """The default pool timing at the control rate ``rate`` (Hz): 1 s, at most the training horizon."""
+        return Timing(min(1.0, self.timing.t_final), 1.0 / rate, "digital", rate)
 
     @property
     def pool_steps(self) -> int:
-        return int(round(self.pool_horizon / self.pool_step))
+        """Plant steps of a pool run."""
+        return self.pool.n_steps
+
+    def to_dict(self) -> dict:
+        """The settings as ``tuning.json`` records them (timings as their fields)."""
+        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        out["timing"] = self.timing.to_dict()
+        out["pool_timing"] = self.pool.to_dict()
+        return out
 
 
 @dataclasses.dataclass(frozen=True)
@@ -214,8 +240,8 @@ def training_problem(
     gains = controller_gains(controller) if gains is None else gains
     arrays = [jnp.asarray(a, jnp.float64) for a in (ic.x, ic.v, ic.rotations(), ic.w)]
     if pool:
-        return TuningProblem(controller, gains, plant, *arrays, settings.pool_step, settings.pool_steps, "digital")
-    return TuningProblem(controller, gains, plant, *arrays, settings.dt, settings.n_steps, settings.control)
+        return TuningProblem(controller, gains, plant, *arrays, settings.pool)
+    return TuningProblem(controller, gains, plant, *arrays, settings.timing)
 
 
 def _subset(problem: TuningProblem, idx) -> TuningProblem:

@@ -32,9 +32,11 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from vtolpc.control.attitude.paper import AbstractAC, ChaturvediAttitude
+from vtolpc.control.attitude.base import AbstractAC
+from vtolpc.control.attitude.paper import ChaturvediAttitude
 from vtolpc.control.composition import PositionController
-from vtolpc.control.pmpc.paper import AbstractPMPC, NestedSaturation
+from vtolpc.control.pmpc.base import AbstractPMPC
+from vtolpc.control.pmpc.paper import NestedSaturation
 from vtolpc.control.saturation import TanhSaturation
 from vtolpc.tuning.caps import LevelCaps
 

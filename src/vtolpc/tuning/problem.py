@@ -33,9 +33,10 @@ from vtolpc.control.composition import PositionController
 from vtolpc.model.vehicle import State, Vehicle
 from vtolpc.sim.divergence import DivergenceBounds
 from vtolpc.sim.loop import LoopParams, LoopShape, closed_loop
+from vtolpc.sim.spec import Perturbations, Timing
 from vtolpc.tuning.objectives import OBJECTIVES, Costs, soft_peaks
 from vtolpc.tuning.parametrisation import ControllerGains
-from vtolpc.validation import check_choice
+from vtolpc.validation import SpecError, check_choice
 
 __all__ = [
     "TuningProblem",
@@ -67,10 +68,9 @@ class TuningProblem(eqx.Module):
     gains : ControllerGains
     plant : Vehicle
     x0, v0, R0, w0 : (B, 3), (B, 3), (B, 3, 3), (B, 3) training initial states.
-    dt : float, the step (s).
-    n_steps : int, steps per run.
-    control : ``"digital"`` (default: the feedback sampled once per step and held, as an embedded
-        controller and ``vtolpc verify`` fly it) or ``"continuous"`` (at every Runge-Kutta stage).
+    timing : Timing
+        The runs: horizon, plant step and control mode (digital: the feedback sampled and held,
+        as an embedded controller and ``vtolpc verify`` fly it; continuous: at every Runge-Kutta stage).
     """
 
     controller: PositionController
@@ -80,21 +80,20 @@ class TuningProblem(eqx.Module):
     v0: Any
     R0: Any
     w0: Any
-    dt: float = eqx.field(static=True)
-    n_steps: int = eqx.field(static=True)
-    control: str = eqx.field(static=True, default="digital")
+    timing: Timing = eqx.field(static=True)
 
     def costs(self, theta) -> dict:
         """Per-sample :class:`Costs` results (each of shape (B,)) for the gains ``theta``."""
         ctl = self.gains.apply(self.controller, theta)
-        observer = Costs(ctl.target.position, self.dt, ctl.vehicle.mass * ctl.vehicle.gravity)
-        params = LoopParams(ctl, self.plant, self.dt, DivergenceBounds().as_tuple())
-        program = closed_loop(params, observer, LoopShape(self.control, 1, self.n_steps))
+        timing = self.timing
+        recorder = Costs(ctl.target.position, timing.dt, ctl.vehicle.mass * ctl.vehicle.gravity)
+        params = LoopParams(ctl, self.plant, timing.dt, DivergenceBounds().as_tuple())
+        program = closed_loop(params, recorder, LoopShape.of(timing, Perturbations()))
         body = jax.checkpoint(lambda c, _: (program.body(c)[0], None))
 
         def one(x, v, R, w):
             state = State(x, v, R, w)
-            carry = program.init(state, ctl.initial_integral_state_at(state))
+            carry = program.init(state, ctl.initial_state(state))
             carry, _ = jax.lax.scan(body, carry, None, length=program.n_iter)
             return program.finish(carry)
 
@@ -177,4 +176,4 @@ def check_objective(objective: str, cvar: float) -> None:
     """``ValueError`` for an unknown objective or a ``cvar`` outside ``[0, 1)``."""
     check_choice("objective", objective, OBJECTIVES)
     if not (isinstance(cvar, (int, float)) and 0.0 <= cvar < 1.0):
-        raise ValueError(f"cvar must be a fraction in [0, 1) (0: the mean over the samples), got {cvar!r}.")
+        raise SpecError(f"cvar must be a fraction in [0, 1) (0: the mean over the samples), got {cvar!r}.", "cvar")

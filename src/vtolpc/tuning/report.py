@@ -10,20 +10,18 @@
 from __future__ import annotations
 
 import csv
-import dataclasses
 import json
 from pathlib import Path
 
 from vtolpc.scenarios.library import Scenario
-from vtolpc.scenarios.toml_file import SimulationSettings, scenario_toml
+from vtolpc.scenarios.toml_file import scenario_toml
 
 __all__ = ["tuned_scenario", "write_scenario", "write_history", "write_json"]
 
 
 def tuned_scenario(scenario: Scenario, controller, objective: str) -> Scenario:
     """``scenario`` flown by ``controller``'s position law and attitude stabiliser."""
-    return dataclasses.replace(
-        scenario,
+    return scenario.replace(
         name=f"{scenario.name}-tuned",
         description=f"{scenario.description} Gains tuned by `vtolpc tune` (objective {objective}).",
         pmpc=controller.pmpc,
@@ -34,7 +32,7 @@ def tuned_scenario(scenario: Scenario, controller, objective: str) -> Scenario:
 def write_scenario(scenario: Scenario, path) -> Path:
     """``scenario`` as a TOML scenario file at ``path``."""
     path = Path(path)
-    path.write_text(scenario_toml(scenario, SimulationSettings(t_final=scenario.t_final)))
+    path.write_text(scenario_toml(scenario))
     return path
 
 

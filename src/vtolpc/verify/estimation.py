@@ -21,10 +21,10 @@ import numpy as np
 
 from vtolpc.geometry.rotations import random_rotation
 from vtolpc.model.vehicle import State
-from vtolpc.sim.batch import batch_summaries
-from vtolpc.sim.config import SimulationConfig
+from vtolpc.sim.batch import BatchStart, batch_summaries
+from vtolpc.sim.spec import Timing
 from vtolpc.validation import check_seed
-from vtolpc.verify.run import wilson_interval
+from vtolpc.verify.statistics import wilson_interval
 
 __all__ = ["sample_wrong_estimates", "estimator_monte_carlo"]
 
@@ -105,8 +105,9 @@ def estimator_monte_carlo(
         ``converged`` (both), ``fraction``, ``interval`` (95 % Wilson), ``diverged``, and per
         sample ``final_error`` (m) and ``estimate_angle_deg``.
     """
-    estimator = scenario.estimator if estimator is None else estimator
-    if estimator is None or scenario.sensors is None:
+    estimator = scenario.perturbations.estimator if estimator is None else estimator
+    sensors = scenario.perturbations.sensors
+    if estimator is None or sensors is None:
         raise ValueError(
             f"scenario {scenario.name!r} flies on no estimator: choose one with sensors and an estimator "
             "(paper-case1-observer, observer-mocap, observer-gps)."
@@ -119,26 +120,17 @@ def estimator_monte_carlo(
     truth = State(*scenario.initial)
     est0 = sample_wrong_estimates(truth, n, position_offset=position_offset, velocity_offset=velocity_offset, seed=seed)
     x0, v0, R0, w0 = (np.stack([np.asarray(a, float)] * n) for a in truth)
-    cfg = SimulationConfig.make(t_final, 1e-3, "digital", scenario.sensors.imu_rate)
-    kw = scenario.simulation_kwargs(seed)
-    out = batch_summaries(
+    timing = Timing(t_final, 1e-3, "digital", sensors.imu_rate)
+    perturbations = scenario.perturbations.replace(estimator=estimator)
+    start = BatchStart(State(x0, v0, R0, w0), estimate0=est0, seeds=(seed + np.arange(n)) % 2**32)
+    out, _ = batch_summaries(
         scenario.build_controller(),
         scenario.vehicle,
-        x0,
-        v0,
-        R0,
-        w0,
-        cfg,
-        eps_x=eps_x,
-        eps_R_deg=eps_R_deg,
-        disturbance=kw.get("disturbance"),
-        actuator=kw.get("actuator"),
-        seeds=(seed + np.arange(n)) % 2**32,
+        start,
+        timing,
+        perturbations,
         engine=engine,
-        sensors=scenario.sensors,
-        estimator=estimator,
-        estimate0=est0,
-    )
+    )  # the verdicts below read the final error and cosine, not the summaries' tolerances
     ok = out["bad_step"] < 0
     vehicle = ok & (out["final_error"] < eps_x) & (out["final_cos"] > math.cos(math.radians(eps_R_deg)))
     angle = np.degrees(np.arccos(np.clip(out["estimate_cos"], -1.0, 1.0)))

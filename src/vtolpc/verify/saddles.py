@@ -20,8 +20,9 @@ from __future__ import annotations
 import numpy as np
 
 from vtolpc.geometry.rotations import exp_so3
-from vtolpc.sim.batch import batch_summaries
-from vtolpc.sim.simulate import SimulationConfig
+from vtolpc.model.vehicle import State
+from vtolpc.sim.batch import BatchStart, batch_summaries
+from vtolpc.sim.spec import Perturbations, Timing
 from vtolpc.validation import positive_scalar
 
 __all__ = ["SADDLES", "near_saddle_attitudes", "saddle_escape", "saddle_table"]
@@ -82,7 +83,8 @@ def saddle_escape(
         positive_scalar(value, name)
     first = next(iter(controllers.values()))
     Rs, xs = np.asarray(first.target.attitude, float), np.asarray(first.target.position, float)
-    cfg = SimulationConfig.make(t_escape, dt, "continuous", None)
+    timing = Timing(t_escape, dt)
+    perturbations = Perturbations(measurement=measurement)
     rng = np.random.default_rng(seed)
     n = int(samples)
     rows = []
@@ -91,20 +93,9 @@ def saddle_escape(
         zeros = np.zeros((n, 3))
         x0 = np.broadcast_to(xs, (n, 3)).copy()
         for name, ctl in controllers.items():
-            s = batch_summaries(
-                ctl,
-                plant,
-                x0,
-                zeros,
-                R0,
-                zeros,
-                cfg,
-                eps_x=0.05,
-                eps_R_deg=2.0,
-                measurement=measurement,
-                seeds=(seed + np.arange(n)) % 2**32 if measurement is not None else None,
-                engine=engine,
-            )
+            seeds = (seed + np.arange(n)) % 2**32 if perturbations.perturbed else None
+            start = BatchStart(State(x0, zeros, R0, zeros), seeds=seeds)
+            s, _ = batch_summaries(ctl, plant, start, timing, perturbations, engine=engine)
             error = np.degrees(np.arccos(np.clip(s["final_cos"], -1.0, 1.0)))
             left = error < 180.0 - leave_deg
             row = {

@@ -29,10 +29,11 @@ import numpy as np
 
 from vtolpc.analysis.comparison import build_comparison_controller
 from vtolpc.engines.toolchain import forced_isa
+from vtolpc.model.vehicle import State
 from vtolpc.scenarios.library import get_scenario
-from vtolpc.sim.batch import PRECISIONS, batch_summaries
-from vtolpc.sim.simulate import SimulationConfig
-from vtolpc.verify.run import sample_initial_conditions
+from vtolpc.sim.batch import PRECISIONS, BatchStart, batch_summaries
+from vtolpc.sim.spec import Perturbations, Timing
+from vtolpc.verify.sampling import sample_initial_conditions
 
 __all__ = ["Workload", "batch_throughput", "interleaved_throughput"]
 
@@ -81,12 +82,8 @@ def _runner(work: Workload, n: int, *, t_final: float, seed: int, workers: int) 
     to the threads, times the steps)."""
     sc = get_scenario(work.scenario)
     ctl = sc.build_controller() if work.controller is None else build_comparison_controller(work.controller, sc)
-    cfg = SimulationConfig.make(t_final, 1e-3, "digital", 1000.0)
-    pert = {}
-    if work.perturbed:
-        pert = dict(disturbance=sc.disturbance, measurement=sc.measurement, actuator=sc.actuator)
-        if sc.estimator is not None:
-            pert.update(sensors=sc.sensors, estimator=sc.estimator)
+    timing = Timing(t_final, 1e-3, "digital", 1000.0)
+    pert = sc.perturbations if work.perturbed else Perturbations()
     k = min(max(1, int(workers)), n)
     part = -(-n // k)
     ic = sample_initial_conditions(part * k, np.asarray(sc.initial.x), seed=seed)
@@ -95,22 +92,10 @@ def _runner(work: Workload, n: int, *, t_final: float, seed: int, workers: int) 
     report: dict = {}
 
     def call(sl):
-        return batch_summaries(
-            ctl,
-            sc.vehicle,
-            ic.x[sl],
-            ic.v[sl],
-            R[sl],
-            ic.w[sl],
-            cfg,
-            eps_x=0.05,
-            eps_R_deg=2.0,
-            precision=work.precision,
-            engine=work.engine,
-            report=report,
-            seeds=(seed + np.arange(sl.start, sl.stop)) % 2**32 if work.perturbed else None,
-            **pert,
-        )
+        seeds = (seed + np.arange(sl.start, sl.stop)) % 2**32 if work.perturbed else None
+        start = BatchStart(State(ic.x[sl], ic.v[sl], R[sl], ic.w[sl]), seeds=seeds)
+        _, ran = batch_summaries(ctl, sc.vehicle, start, timing, pert, precision=work.precision, engine=work.engine)
+        report.update(ran.as_dict())
 
     def run():
         with forced_isa(work.isa) if work.isa is not None else contextlib.nullcontext():
@@ -120,7 +105,7 @@ def _runner(work: Workload, n: int, *, t_final: float, seed: int, workers: int) 
                 with ThreadPoolExecutor(k) as pool:
                     list(pool.map(call, parts))
 
-    return run, report, part * k * cfg.n_steps
+    return run, report, part * k * timing.n_steps
 
 
 def interleaved_throughput(
