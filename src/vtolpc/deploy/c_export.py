@@ -9,10 +9,19 @@ a field of the ``<prefix>_params`` struct named from its pytree path (``pmpc.K1`
 
 ``int <prefix>_step(const <prefix>_params *p, const <prefix>_input *in, <prefix>_output *out)``
 takes the measured state ``(x, v, R, w)`` and the controller state ``z`` and returns the thrust
-``u``, the torque ``tau``, the controller state advanced by the period,
-``z_next = z + T_s z'`` (forward Euler, as the digital loop of :mod:`vtolpc.sim.loop` updates
-it), ``z'`` and the diagnostics ``Td, Rr, wr, wr'``. It returns 0, or on a non-finite input
-(1), parameter (2) or result (3) a non-zero code with every output set to zero.
+``u``, the torque ``tau``, the controller state at the next sample ``z_next`` and the diagnostics
+``Td, Rr, wr, wr'``, exactly as the digital loop of :mod:`vtolpc.sim.loop` runs one sample: for a
+hybrid controller the jump map first (``z -> jump(state, z)``: its logic and jump count), then
+the feedback at the (jumped) state, then ``z_next = z + T_s z'`` on the flowing parts (forward
+Euler; logic and jump count kept). ``z'`` is output in the layout of ``z`` (zero on the logic and
+the jump count). It returns 0, or on a non-finite input (1), parameter (2) or result (3) a
+non-zero code with every output set to zero.
+
+The controller state is one flat array ``z[]`` whose layout, part by part
+(:meth:`~vtolpc.control.state.ControllerState.layout`: the PMPC's integral state, the extraction
+map's state, the goal's clock or path parameter, a hybrid law's logic and jump count, a
+baseline's filters), the header writes out: a comment and an ``<PREFIX>_Z_<PART>`` offset and
+``<PREFIX>_Z_<PART>_SIZE`` per part.
 ``<prefix>_rotation_from_quaternion`` turns a scalar-first unit quaternion into the ``R`` of the
 input, traced from :func:`vtolpc.geometry.rotations.rotation_from_quaternion`.
 """
@@ -31,7 +40,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from vtolpc.control.composition import AbstractController
+from vtolpc.control.base import AbstractController
 from vtolpc.engines.emit_c import c_types, emit_c
 from vtolpc.engines.scalarise import scalarize
 from vtolpc.geometry.rotations import rotation_from_quaternion
@@ -174,6 +183,14 @@ def _literal(x: float, ctype: str) -> str:
     return lit + "f" if ctype == "float" else lit
 
 
+def _layout_text(layout) -> str:
+    """``z[0:3] pmpc, z[3] clock, ...``: the parts of a flat controller state."""
+    return ", ".join(
+        f"z[{part.offset}] {part.name}" if part.size == 1 else f"z[{part.offset}:{part.offset + part.size}] {part.name}"
+        for part in layout
+    )
+
+
 def _modules(controller) -> str:
     """``PMPC + extraction + AC`` class names of a composition, or the controller's class name."""
     parts = [
@@ -225,7 +242,10 @@ def export_c(
         raise ValueError(f"period must be a finite number of seconds > 0, got {period!r}.")
     dtype = np.dtype(precision)
     T, TI, _ = c_types(dtype)
-    p = int(controller.integral_dim)
+    template = jax.tree_util.tree_map(lambda a: np.asarray(a, dtype), controller.initial_state())
+    layout = template.layout()
+    p = template.size()
+    hybrid = bool(controller.hybrid)
     with_paths, treedef = _params_tree(controller, period, dtype)
     leaves = [np.asarray(a) for _, a in with_paths]
     params = _param_fields(with_paths, dtype)
@@ -234,14 +254,20 @@ def export_c(
         CField("v", (3,), "velocity (m/s, inertial)"),
         CField("R", (3, 3), "attitude: rotation body -> inertial, row-major R[i][j]"),
         CField("w", (3,), "body angular velocity (rad/s, body frame)"),
-    ) + ((CField("z", (p,), "controller state (integral and filter states)"),) if p else ())
+    ) + ((CField("z", (p,), f"controller state, layout {_layout_text(layout)}"),) if p else ())
     vec = lambda n, doc: CField(n, (3,), doc)  # noqa: E731
     outputs = (
         (CField("thrust", (), "thrust u = |Td| (N)"), vec("torque", "body torque tau (N m), eq. (6)"))
         + (
             (
-                CField("z_next", (p,), "controller state at the next sample, z + T_s z' (forward Euler)"),
-                CField("z_dot", (p,), "controller state rate z'"),
+                CField(
+                    "z_next",
+                    (p,),
+                    "controller state at the next sample: "
+                    + ("the jump map, then " if hybrid else "")
+                    + "z + T_s z' (forward Euler)",
+                ),
+                CField("z_dot", (p,), "controller state rate z' (layout of z; 0 on logic and jumps)"),
             )
             if p
             else ()
@@ -260,11 +286,14 @@ def export_c(
     def step(*xs):
         ctl, T_s = jax.tree_util.tree_unflatten(treedef, list(xs[:n_leaves]))
         q = xs[n_leaves]
-        out = ctl(State(q[0:3], q[3:6], q[6:15].reshape(3, 3), q[15:18]), q[18:])
-        z = q[18:]
+        state = State(q[0:3], q[3:6], q[6:15].reshape(3, 3), q[15:18])
+        z = template.unflatten(q[18:])
+        if hybrid:  # the jump map at the sample, before the feedback (as the digital loop)
+            z = ctl.jump(state, z)
+        out = ctl(state, z)
         parts = [out.thrust[None], out.torque]
         if p:
-            parts += [z + T_s * out.z_dot, out.z_dot]
+            parts += [z.advanced(T_s, out.z_dot).flatten(), z.flat_rate(out.z_dot)]
         parts += [out.Td, out.Rr.reshape(-1), out.wr, out.wr_dot]
         return [q, jnp.concatenate(parts)]
 
@@ -283,7 +312,7 @@ def export_c(
     )
     quat = _quaternion_function(dtype, prefix)
     gains = [f for f in params if f.name != "period"]
-    header = _header(prefix, T, params, inputs, outputs, p, controller, name, precision, gains, fn.n_statements)
+    header = _header(prefix, T, params, inputs, outputs, template, controller, name, precision, gains, fn.n_statements)
     source = _source(prefix, T, TI, params, inputs, outputs, fn, quat)
     return CExport(prefix, precision, header, source, params, inputs, outputs, fn.n_statements)
 
@@ -350,11 +379,13 @@ def _initialiser(f: CField, T: str) -> str:
     return "{" + ", ".join("{" + ", ".join(r) + "}" for r in rows) + "}"
 
 
-def _header(prefix, T, params, inputs, outputs, p, controller, name, precision, gains, n_statements) -> str:
+def _header(prefix, T, params, inputs, outputs, template, controller, name, precision, gains, n_statements) -> str:
     guard = f"{prefix.upper()}_H"
     P = prefix.upper()
     gains_doc = "\n".join(f" *   {f.name:<28} = {', '.join(f'{x:.10g}' for x in f.default)}" for f in gains)
-    z0 = np.asarray(controller.initial_integral_state(), dtype=float).reshape(-1)
+    z0 = np.asarray(template.flatten(), dtype=float)
+    p = len(z0)
+    layout = template.layout()
     lines = [
         f"/* {prefix}.h: the vtolpc controller '{name}' as a C99 function (generated by vtolpc {_version()}).",
         " *",
@@ -405,13 +436,27 @@ def _header(prefix, T, params, inputs, outputs, p, controller, name, precision, 
     ]
     if p:
         lines += [
-            "/* The controller state z at the start (for " + prefix + "_input.z). */",
+            "/* The controller state z at the start (for "
+            + prefix
+            + "_input.z), and its layout: "
+            + _layout_text(layout),
+            "   (a part's offset and size in z[]; z_next and z_dot have the same layout). */",
             f"#define {P}_Z_INIT {{ {', '.join(_literal(x, T) for x in z0)} }}",
             f"#define {P}_Z_DIM {p}",
+            *(
+                line
+                for part in layout
+                for line in (
+                    f"#define {P}_Z_{part.name.upper()} {part.offset}",
+                    f"#define {P}_Z_{part.name.upper()}_SIZE {part.size}",
+                )
+            ),
             "",
         ]
     lines += [
-        "/* The feedback at one sample: thrust, torque, z advanced by p->period, Td, Rr, wr, wr'. */",
+        "/* The feedback at one sample: "
+        + ("the jump map, then " if controller.hybrid else "")
+        + "thrust, torque, z advanced by p->period, Td, Rr, wr, wr'. */",
         f"int {prefix}_step(const {prefix}_params *p, const {prefix}_input *in, {prefix}_output *out);",
         "",
         "/* R (row-major) of a scalar-first quaternion q = (w, x, y, z), normalised first.",

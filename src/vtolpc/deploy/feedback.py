@@ -13,8 +13,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from vtolpc.control.composition import AbstractController
-from vtolpc.engines import NativeLoop, packed_call, run_engine
+from vtolpc.control.base import AbstractController
+from vtolpc.engines import NativeLoop, check_engine, packed_call, run_engine
 from vtolpc.model.vehicle import State
 from vtolpc.validation import require_x64
 
@@ -30,17 +30,21 @@ class CompiledFeedback:
     run : callable
         The compiled packed call, ``q (18 + p,) -> (u, tau, z_dot)`` packed into ``(4 + p,)``.
     z_init : ndarray, shape (p,)
-        The controller's initial integral state, used when ``z`` is not given.
+        The controller's initial state, flat (used when ``z`` is not given).
+    layout : tuple of StatePart
+        The parts of the flat ``z`` (and ``z_dot``): name, shape and offset of each
+        (:meth:`vtolpc.control.state.ControllerState.layout`).
     engine : str
         The engine that compiled it, ``"native"`` or ``"xla"``.
     """
 
     run: Callable[[np.ndarray], np.ndarray]
     z_init: np.ndarray
+    layout: tuple
     engine: str
 
     def __call__(self, x, v, R, w, z=None) -> tuple[float, np.ndarray, np.ndarray]:
-        """The feedback (6) at the state ``(x, v, R, w)`` and integral state ``z`` (NumPy in, NumPy out)."""
+        """The feedback (6) at the state ``(x, v, R, w)`` and the flat controller state ``z`` (NumPy in, NumPy out)."""
         q = np.concatenate(
             [np.ravel(x), np.ravel(v), np.ravel(R), np.ravel(w), self.z_init if z is None else np.ravel(z)]
         )
@@ -69,24 +73,36 @@ def compile_feedback(controller: AbstractController, *, engine: str = "auto") ->
     -------
     CompiledFeedback
         A callable ``f(x, v, R, w, z=None) -> (u, tau, z_dot)`` on NumPy arrays (``u`` a float,
-        ``tau`` (3,), ``z_dot`` (p,)); ``z`` defaults to the initial integral state.
+        ``tau`` (3,), ``z_dot`` (p,)); ``z`` is the controller state flat (its ``layout``),
+        by default the initial state.
 
     Raises
     ------
     RuntimeError
         When JAX is not computing in float64 (``jax_enable_x64`` off): the state is packed as float64.
+    TypeError
+        A hybrid controller: its logic jumps between calls, which a feedback of ``(state, z)``
+        to ``z'`` cannot carry. Fly it with :func:`vtolpc.simulate`, or export it with
+        :func:`vtolpc.export_c`, whose step applies the jump map.
     """
     require_x64("a compiled feedback")
-    if engine not in ("auto", "native", "xla"):
-        raise ValueError(f"engine must be 'auto', 'native' or 'xla', got {engine!r}.")
-    p = controller.integral_dim
-    z_init = np.asarray(controller.initial_integral_state(), dtype=float)
+    check_engine(engine)
+    if controller.hybrid:
+        raise TypeError(
+            f"compile_feedback: {type(controller).__name__} is hybrid (its logic state jumps), which a compiled "
+            "feedback (state, z) -> (u, tau, z') cannot carry; fly it with vtolpc.simulate, or export it with "
+            "vtolpc.export_c, whose step applies the jump map at each sample."
+        )
+    template = jax.tree_util.tree_map(np.asarray, controller.initial_state())
+    p = template.size()
+    z_init = np.asarray(template.flatten(), dtype=float)
     n_in = 18 + p
 
     def packed(ctl, q):
         state = State(q[0:3], q[3:6], q[6:15].reshape(3, 3), q[15:18])
-        out = ctl(state, q[18:])
-        return jnp.concatenate([out.thrust[None], out.torque, out.z_dot])
+        z = template.unflatten(q[18:])
+        out = ctl(state, z)
+        return jnp.concatenate([out.thrust[None], out.torque, z.flat_rate(out.z_dot)])
 
     def native():
         carry = (np.zeros(n_in), np.zeros(4 + p))
@@ -99,4 +115,4 @@ def compile_feedback(controller: AbstractController, *, engine: str = "auto") ->
         return lambda q: np.asarray(compiled(q))
 
     run, ran = run_engine(engine, native, xla)
-    return CompiledFeedback(run, z_init, ran.engine)
+    return CompiledFeedback(run, z_init, template.layout(), ran.engine)

@@ -29,6 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from vtolpc.control.lee_firmware import CrazyflieLee
+from vtolpc.control.state import ControllerState
 from vtolpc.flightlogs.errors import FlightLogError
 from vtolpc.flightlogs.log import FlightLog
 from vtolpc.flightlogs.replay import ReplayResult, replay
@@ -75,15 +76,23 @@ def _with_mass(ctl: CrazyflieLee, mass: float) -> CrazyflieLee:
     return eqx.tree_at(lambda c: c.vehicle, ctl, Vehicle(mass, np.asarray(veh.inertia), float(veh.gravity)))
 
 
+def _integrals(controller: CrazyflieLee, i_p, i_R) -> ControllerState:
+    """The firmware controller's state with the position and attitude integrals ``i_p``, ``i_R`` at ``t = 0``."""
+    z = controller.initial_state()
+    return z.replace(
+        feedback={"position_integral": jnp.asarray(i_p, float), "attitude_integral": jnp.asarray(i_R, float)}
+    )
+
+
 def calibrate_lee(
     log: FlightLog, controller: CrazyflieLee
-) -> tuple[CrazyflieLee, np.ndarray, Calibration, ReplayResult]:
+) -> tuple[CrazyflieLee, ControllerState, Calibration, ReplayResult]:
     """Fit (C1) and (C2), then replay: ``(controller with the fitted mass, z0, Calibration, result)``."""
     log.require("state", "setpoint", "commands", command="the firmware calibration")
     if log.R_cmd is None or log.thrust is None or log.torque is None:
         raise FlightLogError(f"{log.name}: the firmware calibration needs the logged desired attitude (ctrlLee.rpyd*).")
     m0 = float(controller.vehicle.mass)
-    first = replay(log, controller, jnp.zeros(7))
+    first = replay(log, controller, controller.initial_state())
     b3 = log.R[:, :, 2]
     ki = np.asarray(controller.Kpos_I)
     # (C1): A^0_k + K_I o i_p0 = -(f_k / (m c_k)) b3d_k on every axis, linear in (K_I o i_p0, 1/m)
@@ -102,12 +111,11 @@ def calibrate_lee(
     i_p0 = np.zeros(3)
     i_p0[axes] = sol[1:] / ki[axes]
     ctl = _with_mass(controller, mass)
-    z0 = np.concatenate([i_p0, np.zeros(4)])
-    second = replay(log, ctl, z0)
+    second = replay(log, ctl, _integrals(ctl, i_p0, np.zeros(3)))
     kir = np.asarray(controller.KI)
     offset = np.mean(log.torque - second.torque, axis=0)
     i_R0 = np.where(kir > 0, -offset / np.where(kir > 0, kir, 1.0), 0.0)
-    z0 = np.concatenate([i_p0, i_R0, [0.0]])
+    z0 = _integrals(ctl, i_p0, i_R0)
     return ctl, z0, Calibration(mass, i_p0, i_R0), replay(log, ctl, z0)
 
 
@@ -119,7 +127,7 @@ def reproduction(log: FlightLog, controller: CrazyflieLee) -> tuple[LeeReproduct
     """Replay ``controller`` on ``log`` as given and calibrated; compare both with the logged commands."""
     g = float(controller.vehicle.gravity)
     m0 = float(controller.vehicle.mass)
-    raw = replay(log, controller, jnp.zeros(7))
+    raw = replay(log, controller, controller.initial_state())
     _, _, cal, fitted = calibrate_lee(log, controller)
     rep = LeeReproduction(
         thrust_rms=float(_rms(fitted.thrust - log.thrust)) / (cal.mass * g),

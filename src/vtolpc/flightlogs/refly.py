@@ -17,11 +17,12 @@ from typing import NamedTuple
 
 import numpy as np
 
-from vtolpc.control.composition import AbstractController
+from vtolpc.control.base import AbstractController
 from vtolpc.flightlogs.log import FlightLog
 from vtolpc.model.actuators import QuadrotorMixer
 from vtolpc.model.vehicle import State, Vehicle
 from vtolpc.sim.simulate import simulate
+from vtolpc.sim.spec import Perturbations, Timing
 from vtolpc.sim.trajectory import Trajectory
 
 __all__ = ["ReflyResult", "refly", "FIRMWARE_RATE", "PLANT_STEP"]
@@ -76,7 +77,7 @@ def refly(
         The simulated vehicle (its real mass).
     actuator : QuadrotorMixer or None
         Rotor limits and lag.
-    z0 : (p,), optional
+    z0 : ControllerState, optional
         The controller's initial state (the firmware's integrals at the first sample, if known).
     t_final : float, optional
         Duration (s): the log's, rounded down to the control period, by default.
@@ -90,18 +91,8 @@ def refly(
     if horizon < period:
         raise ValueError(f"refly needs at least one control period ({period:g} s) of log, got {horizon:g} s.")
     initial = State(log.x[0], log.v[0], log.R[0], log.w[0])
-    traj = simulate(
-        controller,
-        initial,
-        plant=plant,
-        t_final=float(horizon),
-        dt=PLANT_STEP,
-        control="digital",
-        control_rate=FIRMWARE_RATE,
-        z0=z0,
-        actuator=actuator,
-        engine=engine,
-    )
+    timing = Timing(float(horizon), PLANT_STEP, "digital", FIRMWARE_RATE)
+    traj = simulate(controller, initial, timing, Perturbations(actuator=actuator), plant=plant, z0=z0, engine=engine)
     keep = log.t <= traj.t[-1] + 1e-12
     t = log.t[keep]
     x_sim = np.stack([np.interp(t, traj.t, traj.x[:, i]) for i in range(3)], axis=-1)

@@ -1,7 +1,7 @@
 """Named experiments and scenario files: the paper's simulations of Sec. VII and more.
 
-A :class:`Scenario` bundles the initial state, the set point ``(x*, R*)``, the plant and the
-controller's nominal vehicle, and its perturbations; the library holds the paper's case 1
+A :class:`Scenario` bundles the initial state, the goal (a set point ``(x*, R*)``, a reference or
+a path), the plant and the controller's nominal vehicle, its timing, perturbations and seed; the library holds the paper's case 1
 (upright start, 90 degree heading change), its disturbed variant and case 2 (upside-down start),
 the mass-mismatch case of the integral laws (eqs. 10, 11) and the comparison scenarios. Scenario
 files (TOML) describe the same in text.
@@ -20,7 +20,7 @@ from vtolpc.scenarios.library import (
     get_scenario,
     scenario_names,
 )
-from vtolpc.scenarios.settings import ScenarioFileError, SimulationSettings
+from vtolpc.scenarios.settings import ScenarioFileError
 
 if TYPE_CHECKING:
     from vtolpc.scenarios.toml_file import load_scenario_file, parse_scenario_toml, scenario_toml
@@ -49,6 +49,5 @@ __all__ = [
     "load_scenario_file",
     "scenario_toml",
     "ScenarioFileError",
-    "SimulationSettings",
     "parse_scenario_toml",
 ]

@@ -14,13 +14,13 @@ from typing import Any
 import numpy as np
 
 from vtolpc.control.attitude.paper import ChaturvediAttitude
-from vtolpc.control.composition import AbstractController
+from vtolpc.control.base import AbstractController
+from vtolpc.control.composition import PositionController, reference_initial_state
 from vtolpc.control.extraction.paper import FixedHeadingExtraction
-from vtolpc.control.goals import compose_for
+from vtolpc.control.goals import AbstractGoal, FollowPath, TrackReference, as_goal
 from vtolpc.control.pmpc.paper import NestedSaturation
-from vtolpc.control.tracking import reference_initial_state
 from vtolpc.estimation import ComplementaryFilter, Observer, PositionKalmanFilter
-from vtolpc.model.disturbances import MeasurementNoise, RandomDisturbance, describe_perturbation
+from vtolpc.model.disturbances import MeasurementNoise, RandomDisturbance
 from vtolpc.model.presets import crazyflie_mixer, crazyflie_vehicle
 from vtolpc.model.sensors import Accelerometer, Gyroscope, Magnetometer, PositionSensor, Sensors
 from vtolpc.model.target import Target
@@ -28,6 +28,7 @@ from vtolpc.model.vehicle import State, Vehicle
 from vtolpc.references.minimum_snap import MinimumSnap
 from vtolpc.references.orbits import Circle, Helix, Lemniscate
 from vtolpc.sim.simulate import simulate
+from vtolpc.sim.spec import Perturbations, Timing
 from vtolpc.validation import check_seed
 
 __all__ = [
@@ -50,65 +51,82 @@ class UnknownScenario(KeyError):
         return str(self.args[0])
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, eq=False)
 class Scenario:
-    """A closed-loop experiment.
+    """A closed-loop experiment: who flies, to what goal, how long, under what perturbations.
 
     Attributes
     ----------
     name, description : str
     initial : State
         Initial ``(x, v, R, w)``.
-    target : Target
-        Set point ``(x*, R*)``.
+    goal : AbstractGoal
+        What the vehicle is asked to do (:mod:`vtolpc.control.goals`): a set point
+        (:class:`~vtolpc.HoldSetPoint`), a reference to track in time (:class:`~vtolpc.TrackReference`,
+        law T1) or a closed path to follow at a speed (:class:`~vtolpc.FollowPath`).
     vehicle : Vehicle
         The simulated plant; the controller's nominal vehicle unless ``nominal`` is given.
     nominal : Vehicle or None
         The controller's nominal vehicle (``None``: same as ``vehicle``).
-    t_final : float
-        Suggested duration (s).
-    disturbance : AbstractDisturbance or None
-        Plant force/torque disturbance (:mod:`vtolpc.model.disturbances`).
-    measurement : MeasurementNoise or None
-        What the controller measures (``None``: the true state).
-    actuator : QuadrotorMixer or None
-        Rotor mixer / limits / lag (``None``: ``(u, tau)`` applied exactly).
+    timing : Timing
+        Horizon, plant step and control mode (:class:`~vtolpc.Timing`).
+    perturbations : Perturbations
+        Disturbance, measurement noise or sensors and estimator, actuator, delay
+        (:class:`~vtolpc.Perturbations`; none by default).
+    seed : int
+        The root of the random streams of a run of the scenario (0 by default).
     pmpc, attitude : modules or None
         Default position law and attitude stabiliser of :meth:`build_controller` (``None``: the paper's).
-    reference : AbstractReference or None
-        A time-varying reference to track (``None``: the set point ``target``); ``target`` is then
-        the reference at ``t = 0``.
-    sensors, estimator : Sensors and AbstractEstimator, or None
-        The controller flies on the estimator's estimate from these sensors (:mod:`vtolpc.estimation`).
-    path_speed : float or None
-        With a ``reference``: follow it as a closed path at this speed (m/s), with no time
-        schedule (:class:`~vtolpc.control.path_following.PathFollowingController`), instead of
-        tracking it in time.
     """
 
     name: str
     description: str
     initial: State
-    target: Target
+    goal: AbstractGoal
     vehicle: Vehicle
     nominal: Vehicle | None = None
-    t_final: float = 30.0
-    disturbance: Any = None
-    measurement: Any = None
-    actuator: Any = None
+    timing: Timing = Timing()
+    perturbations: Perturbations = Perturbations()
+    seed: int = 0
     pmpc: Any = None
     attitude: Any = None
-    reference: Any = None
-    sensors: Any = None
-    estimator: Any = None
-    path_speed: float | None = None
 
+    def __post_init__(self):
+        object.__setattr__(self, "goal", as_goal(self.goal, "Scenario"))
+        if not isinstance(self.timing, Timing):
+            raise TypeError(f"Scenario timing must be a Timing, got {type(self.timing).__name__}.")
+        if not isinstance(self.perturbations, Perturbations):
+            raise TypeError(f"Scenario perturbations must be Perturbations, got {type(self.perturbations).__name__}.")
+        object.__setattr__(self, "seed", check_seed(self.seed))
+
+    # ------------------------------------------------------------------ derived
+    @property
+    def target(self) -> Target:
+        """The set point of the goal's start (the set point itself for a set-point goal)."""
+        return self.goal.target
+
+    @property
+    def reference(self):
+        """The reference tracked or the path followed (``None`` for a set point)."""
+        return getattr(self.goal, "reference", getattr(self.goal, "path", None))
+
+    @property
+    def t_final(self) -> float:
+        """The scenario's horizon (s), ``timing.t_final``."""
+        return self.timing.t_final
+
+    @property
+    def perturbed(self) -> bool:
+        return self.perturbations.perturbed
+
+    def replace(self, **changes) -> Scenario:
+        """This scenario with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    # ------------------------------------------------------------------ flying it
     def build_controller(self, pmpc=None, extraction=None, attitude=None) -> AbstractController:
-        """The composed controller for this scenario; modules default to the scenario's, else the paper's (eq. 9, 12, 13).
-
-        With a ``reference`` it is the tracking composition (:class:`~vtolpc.control.tracking.TrackingController`,
-        law T1) or, with a ``path_speed``, the path follower; otherwise the set-point one
-        (:class:`PositionController`); :func:`~vtolpc.control.goals.compose_for` chooses."""
+        """The eq. (6) composition flying this scenario's goal; modules default to the scenario's,
+        else the paper's (eq. 9, 12, 13)."""
         pmpc = self.pmpc if pmpc is None else pmpc
         attitude = self.attitude if attitude is None else attitude
         modules = (
@@ -116,45 +134,25 @@ class Scenario:
             FixedHeadingExtraction() if extraction is None else extraction,
             ChaturvediAttitude() if attitude is None else attitude,
         )
-        nominal = self.vehicle if self.nominal is None else self.nominal
-        return compose_for(*modules, nominal, self.target, self.reference, self.path_speed)
+        return PositionController(*modules, self.nominal_vehicle, self.goal)
 
     @property
-    def perturbed(self) -> bool:
-        return not (
-            self.disturbance is None and self.measurement is None and self.actuator is None and self.estimator is None
-        )
+    def nominal_vehicle(self) -> Vehicle:
+        """The controller's nominal vehicle: ``nominal``, else the plant."""
+        return self.vehicle if self.nominal is None else self.nominal
 
-    def simulation_kwargs(self, seed: int = 0) -> dict:
-        """Keyword arguments of :func:`vtolpc.simulate` for this scenario's plant and perturbations:
-        ``simulate(ctl, sc.initial, **sc.simulation_kwargs(seed), t_final=..., ...)``."""
-        kw: dict[str, object] = {"plant": self.vehicle}
-        if self.perturbed:
-            kw.update(
-                disturbance=self.disturbance,
-                measurement=self.measurement,
-                actuator=self.actuator,
-                seed=check_seed(seed),
-            )
-        if self.estimator is not None:
-            kw.update(sensors=self.sensors, estimator=self.estimator)
-        return kw
+    def simulate(self, controller: AbstractController | None = None, timing: Timing | None = None, **kwargs):
+        """:func:`vtolpc.simulate` of this scenario: ``controller`` (default :meth:`build_controller`)
+        from ``initial`` on the plant ``vehicle`` with the scenario's timing (or ``timing``), its
+        perturbations and its seed; ``kwargs`` go to :func:`vtolpc.simulate` (``seed``, ``engine``,
+        ``meta``, ``z0``, ...)."""
+        controller = self.build_controller() if controller is None else controller
+        kwargs.setdefault("seed", self.seed)
+        timing = self.timing if timing is None else timing
+        return simulate(controller, self.initial, timing, self.perturbations, plant=self.vehicle, **kwargs)
 
     def to_dict(self) -> dict:
-        out = self._base_dict()
-        if self.perturbed:
-            out["perturbations"] = {
-                "disturbance": describe_perturbation(self.disturbance),
-                "measurement": describe_perturbation(self.measurement),
-                "actuator": describe_perturbation(self.actuator),
-            }
-            if self.estimator is not None:
-                out["perturbations"]["sensors"] = describe_perturbation(self.sensors)
-                out["perturbations"]["estimator"] = describe_perturbation(self.estimator)
-        return out
-
-    def _base_dict(self) -> dict:
-        return {
+        out = {
             "name": self.name,
             "description": self.description,
             "initial": {k: np.asarray(getattr(self.initial, k)).tolist() for k in ("x", "v", "R", "w")},
@@ -163,9 +161,13 @@ class Scenario:
                 "attitude": np.asarray(self.target.attitude).tolist(),
             },
             "vehicle": self.vehicle.to_dict(),
-            "nominal": (self.nominal or self.vehicle).to_dict(),
-            **({} if self.reference is None else {"reference": self.build_controller().describe_reference()}),
+            "nominal": self.nominal_vehicle.to_dict(),
+            "timing": self.timing.to_dict(),
+            **({} if not self.goal.moving else {"reference": self.goal.describe()}),
         }
+        if self.perturbed:
+            out["perturbations"] = self.perturbations.describe()
+        return out
 
 
 # R* of case 1: columns [e2, -e1, e3], a heading of +90 degrees about e3.
@@ -177,9 +179,9 @@ def _paper_case1() -> Scenario:
         name="paper-case1",
         description="Paper Sec. VII case 1: upright start at x0 = (1, 1, 1) m, 90 deg heading change, no disturbance.",
         initial=State(np.ones(3), np.zeros(3), np.eye(3), np.zeros(3)),
-        target=Target(np.zeros(3), _HEADING_90),
+        goal=Target(np.zeros(3), _HEADING_90),
         vehicle=Vehicle.paper(),
-        t_final=30.0,
+        timing=Timing(30.0),
     )
 
 
@@ -188,9 +190,9 @@ def _paper_case2() -> Scenario:
         name="paper-case2",
         description="Paper Sec. VII case 2: upside-down start R0 = diag(1, -1, -1) at x0 = (1, 1, 1) m, R* = I.",
         initial=State(np.ones(3), np.zeros(3), np.diag([1.0, -1.0, -1.0]), np.zeros(3)),
-        target=Target(np.zeros(3), np.eye(3)),
+        goal=Target(np.zeros(3), np.eye(3)),
         vehicle=Vehicle.paper(),
-        t_final=45.0,
+        timing=Timing(45.0),
     )
 
 
@@ -210,7 +212,7 @@ def _mass_mismatch() -> Scenario:
             "Eq. (9) keeps a ~3.1 m offset; integral action (10)/(11) removes it."
         ),
         nominal=Vehicle(1.8, case1.vehicle.inertia, case1.vehicle.gravity),
-        t_final=60.0,
+        timing=Timing(60.0),
     )
 
 
@@ -240,12 +242,14 @@ def _paper_case1_disturbed() -> Scenario:
             "Paper Sec. VII case 1 under disturbances: random force <= 0.5 N and torque <= 0.5 N m, "
             "attitude noise <= 0.5 rad per angle, gyro noise <= 0.5 rad/s + 0.1 rad/s bias, at 1 kHz from the seed."
         ),
-        disturbance=RandomDisturbance(DISTURBED_FORCE_BOUND, DISTURBED_TORQUE_BOUND, rate=DISTURBED_RATE),
-        measurement=MeasurementNoise(
-            attitude_bound=DISTURBED_ATTITUDE_BOUND,
-            gyro_bound=DISTURBED_GYRO_BOUND,
-            gyro_bias=np.full(3, DISTURBED_GYRO_BIAS),
-            rate=DISTURBED_RATE,
+        perturbations=Perturbations(
+            disturbance=RandomDisturbance(DISTURBED_FORCE_BOUND, DISTURBED_TORQUE_BOUND, rate=DISTURBED_RATE),
+            measurement=MeasurementNoise(
+                attitude_bound=DISTURBED_ATTITUDE_BOUND,
+                gyro_bound=DISTURBED_GYRO_BOUND,
+                gyro_bias=np.full(3, DISTURBED_GYRO_BIAS),
+                rate=DISTURBED_RATE,
+            ),
         ),
     )
 
@@ -298,9 +302,7 @@ def _paper_case1_observer() -> Scenario:
             "Paper case 1 disturbed, flying on estimates: the disturbed case's sensor errors (0.1 rad/s gyro bias "
             "included) read by a complementary filter on SO(3) and a Kalman filter, mocap position at 100 Hz."
         ),
-        measurement=None,
-        sensors=sensors,
-        estimator=observer_filters(),
+        perturbations=disturbed.perturbations.replace(measurement=None, sensors=sensors, estimator=observer_filters()),
     )
 
 
@@ -314,8 +316,10 @@ def _observer_mocap() -> Scenario:
         case1,
         name="observer-mocap",
         description="Paper case 1 on estimates: MPU-9250 IMU at 1 kHz, magnetometer at 100 Hz, motion capture 0.5 mm at 100 Hz with 10 ms latency.",
-        sensors=Sensors(position=mocap),
-        estimator=observer_filters(float(mocap.noise), mocap.latency_periods, accel_error_walk=OBSERVER_MOCAP_WALK),
+        perturbations=Perturbations(
+            sensors=Sensors(position=mocap),
+            estimator=observer_filters(float(mocap.noise), mocap.latency_periods, accel_error_walk=OBSERVER_MOCAP_WALK),
+        ),
     )
 
 
@@ -327,9 +331,10 @@ def _observer_gps() -> Scenario:
         case1,
         name="observer-gps",
         description="Paper case 1 on estimates: MPU-9250 IMU at 1 kHz, magnetometer at 100 Hz, GPS-like position 1.5 m at 10 Hz with 100 ms latency.",
-        t_final=60.0,
-        sensors=Sensors(position=gps),
-        estimator=observer_filters(float(gps.noise), gps.latency_periods),
+        timing=Timing(60.0),
+        perturbations=Perturbations(
+            sensors=Sensors(position=gps), estimator=observer_filters(float(gps.noise), gps.latency_periods)
+        ),
     )
 
 
@@ -367,9 +372,9 @@ def _far_setpoint() -> Scenario:
         name="far-setpoint",
         description="Hover at the origin, set point 50 m away horizontally, x* = (30, 40, 0) m, R* = I: saturation matters.",
         initial=State(np.zeros(3), np.zeros(3), np.eye(3), np.zeros(3)),
-        target=Target(np.array([30.0, 40.0, 0.0]), np.eye(3)),
+        goal=Target(np.array([30.0, 40.0, 0.0]), np.eye(3)),
         vehicle=Vehicle.paper(),
-        t_final=60.0,
+        timing=Timing(60.0),
     )
 
 
@@ -378,9 +383,9 @@ def _upside_down_spin() -> Scenario:
         name="upside-down-spin",
         description="Paper case 2 (upside-down R0 = diag(1, -1, -1) at x0 = (1, 1, 1) m, R* = I) spinning at 10 rad/s about b3.",
         initial=State(np.ones(3), np.zeros(3), np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.0, 10.0])),
-        target=Target(np.zeros(3), np.eye(3)),
+        goal=Target(np.zeros(3), np.eye(3)),
         vehicle=Vehicle.paper(),
-        t_final=45.0,
+        timing=Timing(45.0),
     )
 
 
@@ -389,9 +394,9 @@ def _setpoint_step() -> Scenario:
         name="setpoint-step",
         description="Set point step of (0.5, 0.5, 2.0) m from hover at the origin (e3 down: 2 m lower), R* = I.",
         initial=State(np.zeros(3), np.zeros(3), np.eye(3), np.zeros(3)),
-        target=Target(np.array([0.5, 0.5, 2.0]), np.eye(3)),
+        goal=Target(np.array([0.5, 0.5, 2.0]), np.eye(3)),
         vehicle=Vehicle.paper(),
-        t_final=30.0,
+        timing=Timing(30.0),
     )
 
 
@@ -407,9 +412,9 @@ def _heading_reversal() -> Scenario:
         name="heading-reversal",
         description="Hover at x* = 0 with R* = Rz(180 deg) exactly: an equilibrium of every smooth AC law (it stays).",
         initial=State(np.zeros(3), np.zeros(3), np.eye(3), np.zeros(3)),
-        target=Target(np.zeros(3), _HEADING_180),
+        goal=Target(np.zeros(3), _HEADING_180),
         vehicle=Vehicle.paper(),
-        t_final=20.0,
+        timing=Timing(20.0),
     )
 
 
@@ -442,18 +447,12 @@ def _tracking(
     :class:`State`), by default at rest at ``x*(0)``, upright (right for a reference that starts
     at rest).
     """
-    blank = Scenario(
-        name, description, State(np.zeros(3), np.zeros(3), np.eye(3), np.zeros(3)), Target(), Vehicle.paper()
-    )
-    scenario = dataclasses.replace(blank, t_final=t_final, reference=reference, path_speed=path_speed)
-    ctl = scenario.build_controller()
+    goal = TrackReference(reference) if path_speed is None else FollowPath(reference, path_speed)
+    at_rest = State(np.asarray(goal.target.position), np.zeros(3), np.eye(3), np.zeros(3))
+    scenario = Scenario(name, description, at_rest, goal, Vehicle.paper(), timing=Timing(t_final))
     if on_reference:
-        initial = reference_initial_state(ctl)
-    else:
-        initial = (
-            State(np.asarray(ctl.target.position), np.zeros(3), np.eye(3), np.zeros(3)) if start is None else start
-        )
-    return dataclasses.replace(scenario, initial=initial, target=ctl.target)
+        return scenario.replace(initial=reference_initial_state(scenario.build_controller()))
+    return scenario if start is None else scenario.replace(initial=start)
 
 
 def _circle() -> Scenario:
@@ -588,10 +587,10 @@ def _crazyflie_hover() -> Scenario:
             "from 0.3 m away, the paper's modules with gains scaled to it."
         ),
         initial=State(np.array([0.3, -0.2, -0.8]), np.zeros(3), np.eye(3), np.zeros(3)),
-        target=Target(np.array([0.0, 0.0, -1.0])),
+        goal=Target(np.array([0.0, 0.0, -1.0])),
         vehicle=crazyflie_vehicle(),
-        t_final=5.0,
-        actuator=crazyflie_mixer(),
+        timing=Timing(5.0),
+        perturbations=Perturbations(actuator=crazyflie_mixer()),
         pmpc=pmpc,
         attitude=attitude,
     )
@@ -619,12 +618,6 @@ def figure3_trajectories(seed: int = 0, *, dt: float = 1e-3, meta=None) -> dict:
     for label, name in FIGURE3_CASES:
         sc = get_scenario(name)
         ctl = sc.build_controller()
-        out[label] = simulate(
-            ctl,
-            sc.initial,
-            t_final=sc.t_final,
-            dt=dt,
-            meta=None if meta is None else meta(sc, ctl),
-            **sc.simulation_kwargs(seed),
-        )
+        run_meta = None if meta is None else meta(sc, ctl)
+        out[label] = sc.simulate(ctl, sc.timing.replace(dt=dt), seed=seed, meta=run_meta)
     return out

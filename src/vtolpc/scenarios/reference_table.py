@@ -20,13 +20,13 @@ a closed path) run when the file is read: every error names the field ``referenc
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from vtolpc.control.tracking import TrackingController, reference_initial_state
+from vtolpc.control.composition import reference_initial_state
+from vtolpc.control.goals import FollowPath, TrackReference
 from vtolpc.references.kinds import build_reference
 from vtolpc.scenarios.library import Scenario
 
@@ -52,14 +52,14 @@ def with_reference(scenario: Scenario, table: ReferenceTable, base_dir: Path | N
         reference = build_reference(table.kind, **params)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"field 'reference': {exc}") from None
-    tracked = dataclasses.replace(scenario, reference=reference, path_speed=table.path_speed)
     try:
+        goal = TrackReference(reference) if table.path_speed is None else FollowPath(reference, table.path_speed)
+        tracked = scenario.replace(goal=goal)
         ctl = tracked.build_controller()
     except (TypeError, ValueError) as exc:
         raise ValueError(f"field 'reference': {exc}") from None
-    initial = tracked.initial
     if table.start == "on-reference":
-        if not isinstance(ctl, TrackingController):
+        if table.path_speed is not None:
             raise ValueError("field 'reference.start': 'on-reference' applies to tracking, not to path_speed.")
-        initial = reference_initial_state(ctl)
-    return dataclasses.replace(tracked, initial=initial, target=ctl.target)
+        return tracked.replace(initial=reference_initial_state(ctl))
+    return tracked

@@ -1,4 +1,4 @@
-"""Scenario files (TOML): load a :class:`Scenario` plus simulation settings, and write examples.
+"""Scenario files (TOML): load a :class:`Scenario` (its timing, perturbations and seed included), and write examples.
 
 :func:`load_scenario_file` validates the file with pydantic (strict types, unknown keys
 rejected) and then with the library's own constructors; every error is a
@@ -63,11 +63,11 @@ from vtolpc.model.target import Target
 from vtolpc.model.vehicle import State, Vehicle
 from vtolpc.scenarios.library import Scenario, get_scenario
 from vtolpc.scenarios.reference_table import ReferenceTable, with_reference
-from vtolpc.scenarios.settings import ScenarioFileError, SimulationSettings
-from vtolpc.sim.simulate import SimulationConfig
+from vtolpc.scenarios.settings import ScenarioFileError
+from vtolpc.sim.spec import Perturbations, Timing
 from vtolpc.validation import SEED_BOUND
 
-__all__ = ["load_scenario_file", "scenario_toml", "ScenarioFileError", "SimulationSettings", "parse_scenario_toml"]
+__all__ = ["load_scenario_file", "scenario_toml", "ScenarioFileError", "parse_scenario_toml"]
 
 
 NonNeg = Annotated[float, Field(ge=0)]
@@ -343,9 +343,7 @@ def _disturbance(items: list) -> object:
     return built[0] if len(built) == 1 else Sum(*built)
 
 
-def parse_scenario_toml(
-    text: str, source: str = "<string>", base_dir: Path | None = None
-) -> tuple[Scenario, SimulationSettings]:
+def parse_scenario_toml(text: str, source: str = "<string>", base_dir: Path | None = None) -> Scenario:
     """:func:`load_scenario_file` for TOML text (``source`` names it in error messages; a
     ``[reference]`` csv path is relative to ``base_dir``, default the current directory)."""
     try:
@@ -362,7 +360,7 @@ def parse_scenario_toml(
         raise ScenarioFileError(f"{source}: {exc}") from None
 
 
-def _assemble(f: _File, base_dir: Path | None = None) -> tuple[Scenario, SimulationSettings]:
+def _assemble(f: _File, base_dir: Path | None = None) -> Scenario:
     R0 = _rotation("initial.R", f.initial.R)
     initial = State(np.asarray(f.initial.x, float), np.asarray(f.initial.v, float), R0, np.asarray(f.initial.w, float))
     _rotation("target.attitude", f.target.attitude)
@@ -395,32 +393,39 @@ def _assemble(f: _File, base_dir: Path | None = None) -> tuple[Scenario, Simulat
         raise ScenarioFileError("field 'simulation.control_rate': applies to control = 'digital' only.")
     if s.delay and s.control != "digital":
         raise ScenarioFileError("field 'simulation.delay': the measurement delay applies to control = 'digital' only.")
-    _build("simulation", SimulationConfig.make, f.scenario.t_final, s.dt, s.control, s.control_rate)
+    timing = _build("simulation", Timing, f.scenario.t_final, s.dt, s.control, s.control_rate)
+    sensors, estimator = _sensors(f.sensors), _estimator(f.estimator)
+    if (sensors is None) != (estimator is None):
+        raise ScenarioFileError("fields 'sensors' and 'estimator': give both tables (the estimator reads the sensors).")
+    perturbations = _build(
+        "perturbations",
+        Perturbations,
+        disturbance=_disturbance(f.disturbance),
+        measurement=meas,
+        sensors=sensors,
+        estimator=estimator,
+        actuator=act,
+        delay=s.delay,
+    )
     scenario = Scenario(
         name=f.scenario.name,
         description=f.scenario.description,
         initial=initial,
-        target=target,
+        goal=target,
         vehicle=vehicle,
         nominal=nominal,
-        t_final=f.scenario.t_final,
-        disturbance=_disturbance(f.disturbance),
-        measurement=meas,
-        actuator=act,
+        timing=timing,
+        perturbations=perturbations,
+        seed=s.seed,
         pmpc=pmpc,
         attitude=attitude,
-        sensors=_sensors(f.sensors),
-        estimator=_estimator(f.estimator),
     )
-    if (scenario.sensors is None) != (scenario.estimator is None):
-        raise ScenarioFileError("fields 'sensors' and 'estimator': give both tables (the estimator reads the sensors).")
     if f.reference is not None:
         try:  # its messages name the field (reference, reference.start)
             scenario = with_reference(scenario, f.reference, base_dir)
         except ValueError as exc:
             raise ScenarioFileError(str(exc)) from None
-    settings = SimulationSettings(f.scenario.t_final, s.dt, s.control, s.control_rate, s.seed, s.delay)
-    return scenario, settings
+    return scenario
 
 
 def _sensors(t: _Sensors | None):
@@ -460,9 +465,9 @@ def _estimator(t: _Estimator | None):
 
 def _observer_tables(sc: Scenario) -> list[str]:
     """The ``[sensors]`` and ``[estimator]`` tables of a scenario that flies on estimates."""
-    if sc.estimator is None:
+    s = sc.perturbations.sensors
+    if sc.perturbations.estimator is None or s is None:
         return []
-    s = sc.sensors
     out = [
         _table("sensors", [("imu_rate", s.imu_rate, "Hz, the estimator's rate")], "Sensors the estimator reads."),
         _table(
@@ -494,7 +499,7 @@ def _observer_tables(sc: Scenario) -> list[str]:
             ],
         ),
     ]
-    e = sc.estimator
+    e = sc.perturbations.estimator
     if isinstance(e, PassThrough):
         return out + [_table("estimator", [("type", "pass-through", "the controller sees the state")])]
     a, p = e.attitude, e.position
@@ -533,8 +538,8 @@ def _observer_tables(sc: Scenario) -> list[str]:
     return out
 
 
-def load_scenario_file(path) -> tuple[Scenario, SimulationSettings]:
-    """Read a TOML scenario file: ``(Scenario, SimulationSettings)``.
+def load_scenario_file(path) -> Scenario:
+    """Read a TOML scenario file: the :class:`Scenario`, with its timing, perturbations and seed.
 
     Raises
     ------
@@ -674,13 +679,13 @@ def _controller_tables(pmpc, attitude) -> list[str]:
     return tables
 
 
-def scenario_toml(name_or_scenario, settings: SimulationSettings | None = None) -> str:
+def scenario_toml(name_or_scenario) -> str:
     """A documented TOML file for a scenario (a built-in name or a :class:`Scenario`).
 
     :func:`load_scenario_file` of the text gives the same scenario back.
     """
     sc = get_scenario(name_or_scenario) if isinstance(name_or_scenario, str) else name_or_scenario
-    st = settings or SimulationSettings(t_final=sc.t_final)
+    st, pert = sc.timing, sc.perturbations
     parts = [
         f"# vtolpc scenario file for {sc.name!r}. Load with vtolpc.load_scenario_file(path).\n"
         "# Frames: inertial e3 points DOWN (gravity +g e3); R maps body to inertial (columns b1, b2, b3).\n"
@@ -736,15 +741,15 @@ def scenario_toml(name_or_scenario, settings: SimulationSettings | None = None) 
                 ("dt", st.dt, "plant step, s"),
                 ("control", st.control, "'continuous' or 'digital'"),
                 *([("control_rate", st.control_rate, "Hz (digital only)")] if st.control_rate is not None else []),
-                ("seed", st.seed, "root of every random stream"),
-                ("delay", st.delay, "one-sample measurement delay (digital only)"),
+                ("seed", sc.seed, "root of every random stream"),
+                ("delay", pert.delay, "one-sample measurement delay (digital only)"),
             ],
-            "Simulation settings (returned next to the scenario).",
+            "Simulation settings: the scenario's timing, seed and measurement delay.",
         )
     )
-    parts += _disturbance_tables(sc.disturbance)
-    if sc.measurement is not None:
-        m = sc.measurement
+    parts += _disturbance_tables(pert.disturbance)
+    if pert.measurement is not None:
+        m = pert.measurement
         rows = [
             ("attitude_bound", m.attitude_bound, "rad, random roll/pitch/yaw bounds (uniform)"),
             ("gyro_bound", m.gyro_bound, "rad/s"),
@@ -759,8 +764,8 @@ def scenario_toml(name_or_scenario, settings: SimulationSettings | None = None) 
             ("gyro_shape", m.gyro_shape, "'ball' or 'box'"),
         ]
         parts.append(_table("measurement", rows, "What the controller measures."))
-    if sc.actuator is not None:
-        a = sc.actuator
+    if pert.actuator is not None:
+        a = pert.actuator
         rows = [
             ("c", a.c, "thrust per unit rotor reaction torque"),
             ("d", a.d, "arm length, m"),
