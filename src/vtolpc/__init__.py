@@ -46,7 +46,18 @@ _EXPORTS = {
     "ControlOutput": "vtolpc.control",
     "ControllerSpec": "vtolpc.control",
     "DaskBackend": "vtolpc.verify.backends",
-    "DivergenceBounds": "vtolpc.sim.simulate",
+    "DivergenceBounds": "vtolpc.sim",
+    "Timing": "vtolpc.sim",
+    "Perturbations": "vtolpc.sim",
+    "Tolerance": "vtolpc.sim",
+    "SpecError": "vtolpc.sim",
+    "BatchStart": "vtolpc.sim",
+    "ControllerState": "vtolpc.control",
+    "AbstractGoal": "vtolpc.control",
+    "HoldSetPoint": "vtolpc.control",
+    "TrackReference": "vtolpc.control",
+    "FollowPath": "vtolpc.control",
+    "reference_initial_state": "vtolpc.control",
     "EXTRACTION_MAPS": "vtolpc.control",
     "FIGURE3_CASES": "vtolpc.scenarios",
     "FixedHeadingExtraction": "vtolpc.control",
@@ -54,7 +65,7 @@ _EXPORTS = {
     "HeadingHoldExtraction": "vtolpc.control",
     "HoverAuthorityError": "vtolpc.control",
     "HoverEquilibrium": "vtolpc.control",
-    "InitialConditions": "vtolpc.verify.run",
+    "InitialConditions": "vtolpc.verify.sampling",
     "LeeAttitude": "vtolpc.control",
     "AbstractHybridAC": "vtolpc.control",
     "SynergisticAttitude": "vtolpc.control",
@@ -80,7 +91,7 @@ _EXPORTS = {
     "SaturatedPID": "vtolpc.control",
     "Scenario": "vtolpc.scenarios",
     "ScenarioFileError": "vtolpc.scenarios",
-    "SimulationDiverged": "vtolpc.sim.simulate",
+    "SimulationDiverged": "vtolpc.sim",
     "SinusoidalGust": "vtolpc.model",
     "State": "vtolpc.model",
     "StepDisturbance": "vtolpc.model",
@@ -89,14 +100,18 @@ _EXPORTS = {
     "Target": "vtolpc.model",
     "TargetFacingExtraction": "vtolpc.control",
     "ThreadBackend": "vtolpc.verify.backends",
-    "Trajectory": "vtolpc.sim.trajectory",
+    "Trajectory": "vtolpc.sim",
     "UnknownController": "vtolpc.control",
     "UnknownLaw": "vtolpc.control",
     "UnknownScenario": "vtolpc.scenarios",
     "Vehicle": "vtolpc.model",
-    "VerifyConfig": "vtolpc.verify.run",
+    "VerifyConfig": "vtolpc.verify.config",
+    "VerifyPlan": "vtolpc.verify.plan",
+    "VerifyResult": "vtolpc.verify.plan",
+    "Sampling": "vtolpc.verify.plan",
+    "plan_verify": "vtolpc.verify.plan",
     "Workload": "vtolpc.verify.throughput",
-    "batch_summaries": "vtolpc.sim.batch",
+    "batch_summaries": "vtolpc.sim",
     "batch_throughput": "vtolpc.verify.throughput",
     "interleaved_throughput": "vtolpc.verify.throughput",
     "build_attitude": "vtolpc.control",
@@ -133,7 +148,7 @@ _EXPORTS = {
     "position_law_metrics": "vtolpc.analysis",
     "quaternion_from_rotation": "vtolpc.geometry",
     "random_rotation": "vtolpc.geometry",
-    "read_initial_csv": "vtolpc.verify.run",
+    "read_initial_csv": "vtolpc.verify.sampling",
     "read_samples_csv": "vtolpc.plots",
     "reference_jet": "vtolpc.control",
     "rigid_body_rates": "vtolpc.model",
@@ -141,14 +156,14 @@ _EXPORTS = {
     "rotation_from_rpy": "vtolpc.geometry",
     "rpy_from_rotation": "vtolpc.geometry",
     "run_verify": "vtolpc.verify.run",
-    "sample_initial_conditions": "vtolpc.verify.run",
+    "sample_initial_conditions": "vtolpc.verify.sampling",
     "scenario_names": "vtolpc.scenarios",
     "scenario_toml": "vtolpc.scenarios",
     "settling_time": "vtolpc.analysis",
-    "simulate": "vtolpc.sim.simulate",
+    "simulate": "vtolpc.sim",
     "simulate_position_laws": "vtolpc.analysis",
     "vee": "vtolpc.geometry",
-    "wilson_interval": "vtolpc.verify.run",
+    "wilson_interval": "vtolpc.verify.statistics",
     "write_comparison": "vtolpc.analysis",
     "write_figure3": "vtolpc.plots",
     "write_verify_plots": "vtolpc.plots",
@@ -180,18 +195,22 @@ _EXPORTS = {
     "SampledReference": "vtolpc.references.sampled",
     "crazyflie_vehicle": "vtolpc.model.presets",
     "crazyflie_mixer": "vtolpc.model.presets",
-    "PathFollowingController": "vtolpc.control.path_following",
     # gain tuning (docs/how-to/tune.md)
     "tune": "vtolpc.tuning",
     "TuneSettings": "vtolpc.tuning",
     "TuneResult": "vtolpc.tuning",
     "controller_gains": "vtolpc.tuning",
     "cma_es": "vtolpc.tuning",
+    "TunePlan": "vtolpc.tuning",
+    "TuneStudy": "vtolpc.tuning",
+    "plan_tuning": "vtolpc.tuning",
+    "run_tuning": "vtolpc.tuning",
+    "heading_rotation": "vtolpc.geometry",
 }
 
 __all__ = sorted(_EXPORTS)
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # the names of _EXPORTS for type checkers and editors (a test checks they agree)
     from vtolpc.analysis import (
         ComparisonResult,
         build_comparison_controller,
@@ -214,15 +233,19 @@ if TYPE_CHECKING:
         AbstractAC,
         AbstractController,
         AbstractExtraction,
+        AbstractGoal,
         AbstractHybridAC,
         AbstractPMPC,
         AbstractSaturation,
         AuthorityLevel,
         ChaturvediAttitude,
         ControllerSpec,
+        ControllerState,
         ControlOutput,
         FixedHeadingExtraction,
+        FollowPath,
         HeadingHoldExtraction,
+        HoldSetPoint,
         HoverAuthorityError,
         HoverEquilibrium,
         HystereticQuaternionAttitude,
@@ -242,6 +265,7 @@ if TYPE_CHECKING:
         SynergisticAttitude,
         TanhSaturation,
         TargetFacingExtraction,
+        TrackReference,
         UnknownController,
         UnknownLaw,
         build_attitude,
@@ -254,17 +278,41 @@ if TYPE_CHECKING:
         controller_summary,
         extract_attitude,
         hover_deficit,
+        reference_initial_state,
         reference_jet,
     )
-    from vtolpc.control.lee_firmware import CrazyflieLee
-    from vtolpc.deploy import CompiledExport, ExportedController, compile_feedback, export_c
-    from vtolpc.estimation import AbstractEstimator, ComplementaryFilter, Observer, PassThrough, PositionKalmanFilter
-    from vtolpc.flightlogs import FlightLog, FlightLogError, load_flight_log
+    from vtolpc.control.lee_firmware import (
+        CrazyflieLee,
+    )
+    from vtolpc.control.pmpc.tracking_authority import (
+        TrackingAuthorityError,
+        check_tracking_authority,
+        required_acceleration,
+    )
+    from vtolpc.deploy import (
+        CompiledExport,
+        ExportedController,
+        compile_feedback,
+        export_c,
+    )
+    from vtolpc.estimation import (
+        AbstractEstimator,
+        ComplementaryFilter,
+        Observer,
+        PassThrough,
+        PositionKalmanFilter,
+    )
+    from vtolpc.flightlogs import (
+        FlightLog,
+        FlightLogError,
+        load_flight_log,
+    )
     from vtolpc.geometry import (
         check_rotation,
         exp_so3,
         geodesic_angle,
         hat,
+        heading_rotation,
         is_rotation,
         log_so3,
         orthogonality_error,
@@ -290,17 +338,46 @@ if TYPE_CHECKING:
         Vehicle,
         rigid_body_rates,
     )
-    from vtolpc.model.presets import crazyflie_mixer, crazyflie_vehicle
-    from vtolpc.model.sensors import Accelerometer, Gyroscope, Magnetometer, PositionSensor, Sensors
+    from vtolpc.model.presets import (
+        crazyflie_mixer,
+        crazyflie_vehicle,
+    )
+    from vtolpc.model.sensors import (
+        Accelerometer,
+        Gyroscope,
+        Magnetometer,
+        PositionSensor,
+        Sensors,
+    )
     from vtolpc.plots import (
+        plot_comparison,
         plot_estimation_errors,
         plot_position_error_overlay,
         plot_trajectory,
         read_samples_csv,
+        write_comparison_figures,
         write_figure3,
         write_verify_plots,
+        write_verify_report,
     )
-    from vtolpc.references.sampled import SampledReference
+    from vtolpc.references import (
+        AbstractHeading,
+        AbstractReference,
+        Circle,
+        ConstantHeading,
+        Ellipse,
+        Helix,
+        Lemniscate,
+        Line,
+        MinimumSnap,
+        ReferenceJet,
+        SetPoint,
+        SmoothStep,
+        VelocityHeading,
+    )
+    from vtolpc.references.sampled import (
+        SampledReference,
+    )
     from vtolpc.scenarios import (
         FIGURE3_CASES,
         SCENARIOS,
@@ -313,21 +390,62 @@ if TYPE_CHECKING:
         scenario_names,
         scenario_toml,
     )
-    from vtolpc.sim.batch import batch_summaries
-    from vtolpc.sim.simulate import DivergenceBounds, SimulationDiverged, simulate
-    from vtolpc.sim.trajectory import Trajectory
-    from vtolpc.tuning import TuneResult, TuneSettings, cma_es, controller_gains, tune
-    from vtolpc.verify.backends import DaskBackend, ThreadBackend
-    from vtolpc.verify.estimation import estimator_monte_carlo, sample_wrong_estimates
-    from vtolpc.verify.run import (
-        InitialConditions,
+    from vtolpc.sim import (
+        BatchStart,
+        DivergenceBounds,
+        Perturbations,
+        SimulationDiverged,
+        SpecError,
+        Timing,
+        Tolerance,
+        Trajectory,
+        batch_summaries,
+        simulate,
+    )
+    from vtolpc.tuning import (
+        TunePlan,
+        TuneResult,
+        TuneSettings,
+        TuneStudy,
+        cma_es,
+        controller_gains,
+        plan_tuning,
+        run_tuning,
+        tune,
+    )
+    from vtolpc.verify.backends import (
+        DaskBackend,
+        ThreadBackend,
+    )
+    from vtolpc.verify.config import (
         VerifyConfig,
-        read_initial_csv,
+    )
+    from vtolpc.verify.estimation import (
+        estimator_monte_carlo,
+        sample_wrong_estimates,
+    )
+    from vtolpc.verify.plan import (
+        Sampling,
+        VerifyPlan,
+        VerifyResult,
+        plan_verify,
+    )
+    from vtolpc.verify.run import (
         run_verify,
+    )
+    from vtolpc.verify.sampling import (
+        InitialConditions,
+        read_initial_csv,
         sample_initial_conditions,
+    )
+    from vtolpc.verify.statistics import (
         wilson_interval,
     )
-    from vtolpc.verify.throughput import Workload, batch_throughput, interleaved_throughput
+    from vtolpc.verify.throughput import (
+        Workload,
+        batch_throughput,
+        interleaved_throughput,
+    )
 
 
 def __getattr__(name: str):

@@ -1,4 +1,4 @@
-"""``vtolpc bench``: the benchmark of :mod:`vtolpc.cli.benchmark`, printed as one JSON object.
+"""``vtolpc bench``: the benchmark of :mod:`vtolpc.bench`, printed as one JSON object.
 
 The benchmark (and with it JAX) is imported inside the function (the start-up time of
 ``vtolpc --help``).
@@ -37,9 +37,9 @@ def bench(
 
     Measures the cold compile time (persistent cache disabled), continuous and digital (1 kHz) steps per second (median of --repeats runs), one jitted controller call from Python, and the time of an adaptive SciPy DOP853 integration of the same closed loop (skipped if SciPy is missing). Progress goes to stderr.
     """
-    checks.simulation_config(t_final, 1e-3, "digital", 1000.0)
+    checks.timing(t_final, 1e-3, "digital", 1000.0)
 
-    import vtolpc.cli.benchmark as benchmark
+    import vtolpc.bench.run as benchmark
     from vtolpc.cache import enable_compilation_cache
 
     enable_compilation_cache()

@@ -6,16 +6,14 @@ numerical modules are imported inside the functions (the start-up time of ``vtol
 
 from __future__ import annotations
 
-import math
 import os
 from pathlib import Path
 
-from vtolpc.cli.errors import EXIT_FAILED, CLIError, option_names
+from vtolpc.cli.errors import EXIT_FAILED, CLIError, spec_error
 
 __all__ = [
-    "ENGINES",
     "scenario",
-    "simulation_config",
+    "timing",
     "engine_choice",
     "check_out_dir",
     "check_writable",
@@ -25,7 +23,6 @@ __all__ = [
 ]
 
 _TRAJECTORY_SUFFIXES = (".npz", ".csv")
-ENGINES = ("auto", "native", "xla")
 
 
 def scenario(name: str):
@@ -38,30 +35,26 @@ def scenario(name: str):
         raise CLIError(str(exc)) from None
 
 
-def simulation_config(t_final: float, dt: float, control: str, control_rate: float | None):
-    """The :class:`~vtolpc.sim.simulate.SimulationConfig` of ``--t-final --dt --control --control-rate``."""
-    from vtolpc.sim.simulate import SimulationConfig
+def timing(t_final: float, dt: float, control: str, control_rate: float | None):
+    """The :class:`~vtolpc.Timing` of ``--t-final --dt --control --control-rate``; a bad value is
+    refused naming its option (:func:`~vtolpc.cli.errors.spec_error`)."""
+    from vtolpc.sim.spec import SpecError, Timing
 
-    if control not in ("continuous", "digital"):
-        raise CLIError(f"--control must be 'continuous' or 'digital', got {control!r}.")
-    for name, val in (("--t-final", t_final), ("--dt", dt)):
-        if not (math.isfinite(val) and val > 0):
-            raise CLIError(f"{name} must be a finite number of seconds > 0, got {val:g}.")
-    if control == "continuous" and control_rate is not None:
-        raise CLIError("--control-rate applies to --control digital only (continuous control has no sample rate).")
-    if control == "digital" and control_rate is None:
-        raise CLIError("--control digital needs --control-rate HZ (e.g. --control-rate 1000).")
     try:
-        return SimulationConfig.make(t_final, dt, control, control_rate)
-    except ValueError as exc:
-        raise CLIError(option_names(str(exc))) from None
+        return Timing(t_final, dt, control, control_rate)  # type: ignore[arg-type]
+    except SpecError as exc:
+        raise spec_error(exc) from None
 
 
 def engine_choice(engine: str) -> str:
-    """``--engine``: one of ``auto``, ``native``, ``xla``."""
-    if engine not in ENGINES:
-        raise CLIError(f"--engine must be 'auto', 'native' or 'xla', got {engine!r}.")
-    return engine
+    """``--engine``: one of the engines' names (:data:`vtolpc.engines.ENGINES`)."""
+    from vtolpc.engines.policy import check_engine
+    from vtolpc.validation import SpecError
+
+    try:
+        return check_engine(engine)
+    except SpecError as exc:
+        raise spec_error(exc) from None
 
 
 def check_out_dir(out_dir: Path, option: str = "--out-dir") -> Path:

@@ -12,7 +12,7 @@ from typing import Annotated
 import typer
 
 from vtolpc.cli import checks, options
-from vtolpc.cli.errors import EXIT_FAILED, CLIError, option_names, reports_errors
+from vtolpc.cli.errors import EXIT_FAILED, CLIError, reports_errors, spec_error
 from vtolpc.cli.listing import Json, print_listing
 from vtolpc.cli.output import print_table, progress_bar
 
@@ -68,15 +68,16 @@ def compare_command(
     from vtolpc.control.registry import CONTROLLERS
     from vtolpc.engines.policy import fallback_lines
     from vtolpc.scenarios.library import SCENARIOS, get_scenario
-    from vtolpc.sim.simulate import SimulationConfig
+    from vtolpc.sim.spec import SpecError, Timing
 
     names = _known(list(controller) if controller else list(CONTROLLERS), CONTROLLERS, "controller")
     scs = [get_scenario(n) for n in _known(list(scenario) if scenario else ["paper-case1"], SCENARIOS, "scenario")]
+    timings = {}
     for sc in scs:
         try:
-            SimulationConfig.make(sc.t_final if t_final is None else t_final, dt, control, control_rate)
-        except ValueError as exc:
-            raise CLIError(f"scenario {sc.name}: {option_names(str(exc))}") from None
+            timings[sc.name] = Timing(sc.t_final if t_final is None else t_final, dt, control, control_rate)  # type: ignore[arg-type]
+        except SpecError as exc:
+            raise CLIError(f"scenario {sc.name}: {spec_error(exc)}") from None
     checks.check_out_dir(out, "--out")
 
     enable_compilation_cache()
@@ -85,10 +86,7 @@ def compare_command(
             result = compare(
                 names,
                 scs,
-                t_final=t_final,
-                dt=dt,
-                control=control,
-                control_rate=control_rate,
+                timing=timings,
                 out_dir=out,
                 progress=bar.begin,
                 seed=seed,

@@ -95,7 +95,7 @@ def _law_headers(tolerance: float) -> list[str]:
 
 
 def _laws_markdown(rows, sc, cfg, saturation: str, tolerance: float) -> str:
-    nominal = sc.nominal or sc.vehicle
+    nominal = sc.nominal_vehicle
     m, mh = float(sc.vehicle.mass), float(nominal.mass)
     head = _law_headers(tolerance)
     lines = [
@@ -119,7 +119,7 @@ def _laws_markdown(rows, sc, cfg, saturation: str, tolerance: float) -> str:
 def _write_laws_csv(path: Path, rows, sc, tolerance: float) -> None:
     import csv
 
-    nominal = sc.nominal or sc.vehicle
+    nominal = sc.nominal_vehicle
     extra = {
         "plant_mass_kg": float(sc.vehicle.mass),
         "nominal_mass_kg": float(nominal.mass),
@@ -135,7 +135,7 @@ def _write_laws_csv(path: Path, rows, sc, tolerance: float) -> None:
 def _table(rows, sc, cfg, sat: str, tolerance: float):
     from rich.table import Table
 
-    nominal = sc.nominal or sc.vehicle
+    nominal = sc.nominal_vehicle
     ratio = float(sc.vehicle.mass) / float(nominal.mass)
     table = Table(
         title=(
@@ -180,7 +180,7 @@ def compare_laws(
     names = law_names(pmpc, default=list(PMPC_LAWS))
     sat = saturation_choice(saturation)
     sc = with_masses(sc, mass, nominal_mass)
-    cfg = checks.simulation_config(sc.t_final if t_final is None else t_final, dt, "continuous", None)
+    cfg = checks.timing(sc.t_final if t_final is None else t_final, dt, "continuous", None)
     if not (math.isfinite(tolerance) and tolerance > 0):
         raise CLIError(f"--tolerance must be a finite distance > 0 (m), got {tolerance:g}.")
     built = {}
@@ -199,7 +199,7 @@ def compare_laws(
     ) as bar:
         for name in names:
             bar.begin(law_label(name))
-            trajectories.update(laws.simulate_position_laws(sc, {name: built[name]}, t_final=cfg.t_final, dt=cfg.dt))
+            trajectories.update(laws.simulate_position_laws(sc, {name: built[name]}, timing=cfg))
     rows = laws.compare_position_laws(sc, built, tolerance=tolerance, trajectories=trajectories)
     rows = [{**r, "saturation": sat} for r in rows]  # the --saturation name (pmpc_class names the law's class)
     for r in rows:
@@ -212,7 +212,7 @@ def compare_laws(
         paths["md"].write_text(_laws_markdown(rows, sc, cfg, sat, tolerance))
     except OSError as exc:
         raise CLIError(f"could not write to --out-dir {str(out_dir)!r}: {exc.strerror or exc}", EXIT_FAILED) from None
-    nominal = sc.nominal or sc.vehicle
+    nominal = sc.nominal_vehicle
     try:
         plot_position_error_overlay(
             {law_label(k): v for k, v in trajectories.items()},

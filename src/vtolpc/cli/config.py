@@ -10,31 +10,28 @@ from __future__ import annotations
 from pathlib import Path
 
 from vtolpc.scenarios.library import FIGURE3_CASES, Scenario, UnknownScenario, figure3_trajectories, get_scenario
-from vtolpc.scenarios.settings import ScenarioFileError, SimulationSettings
+from vtolpc.scenarios.settings import ScenarioFileError
 
 __all__ = [
     "resolve_scenario",
     "show_scenario",
-    "simulation_kwargs",
     "check_seed",
     "figure3_runs",
     "FIGURE3_CASES",
 ]
 
 
-def resolve_scenario(name_or_path: str) -> tuple[Scenario, SimulationSettings | None]:
-    """A built-in scenario by name, or a TOML scenario file (a path ending in ``.toml``).
-
-    Returns ``(scenario, settings)``; ``settings`` is ``None`` for a built-in name (use the CLI
-    options) and the file's ``[simulation]`` table for a file. Raises ``ValueError`` naming the
-    unknown scenario or the bad field of the file.
+def resolve_scenario(name_or_path: str) -> Scenario:
+    """A built-in scenario by name, or a TOML scenario file (a path ending in ``.toml``; its
+    ``[simulation]`` table is the scenario's timing, seed and delay). Raises ``ValueError`` naming
+    the unknown scenario or the bad field of the file.
     """
     if name_or_path.lower().endswith(".toml") or Path(name_or_path).is_file():
         from vtolpc.scenarios.toml_file import load_scenario_file  # pydantic: only for a file
 
         return load_scenario_file(name_or_path)
     try:
-        return get_scenario(name_or_path), None
+        return get_scenario(name_or_path)
     except UnknownScenario as exc:
         raise ValueError(f"{exc} (or give a scenario file FILE.toml)") from None
 
@@ -54,12 +51,6 @@ def check_seed(seed: int) -> int:
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32:
         raise ValueError(f"--seed must be an integer in [0, 4294967295], got {seed!r}.")
     return seed
-
-
-def simulation_kwargs(scenario: Scenario, seed: int = 0) -> dict:
-    """Keyword arguments of :func:`vtolpc.simulate` for the scenario's plant, disturbances,
-    measurement model and actuator (``plant=`` always; the others only when the scenario has them)."""
-    return scenario.simulation_kwargs(check_seed(seed))
 
 
 def figure3_runs(seed: int = 0, meta=None) -> dict:

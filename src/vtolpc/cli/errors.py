@@ -3,16 +3,16 @@
 Exit status of ``vtolpc``: :data:`EXIT_OK` (0) on success, :data:`EXIT_FAILED` (1) when a
 simulation diverges or an output cannot be written or read back, :data:`EXIT_BAD_INPUT` (2) on bad
 input (checked before anything is simulated). A failure prints exactly one line,
-``vtolpc: error: ...``, on stderr. Messages of the library name its Python parameters
-(``t_final``, ``control_rate``, ...); :func:`option_names` rewrites them into the command-line
-options (``--t-final``, ``--control-rate``, ...).
+``vtolpc: error: ...``, on stderr. A bad value the library refuses carries the name of its
+field (:class:`vtolpc.validation.SpecError`: ``t_final``, ``control_rate``, ...);
+:func:`spec_error` puts the command-line option that sets it (``--t-final``, ``--control-rate``,
+...) in front of the library's own message, which is not reworded.
 """
 
 from __future__ import annotations
 
 import functools
-import re
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import NoReturn, TypeVar
 
 import typer
@@ -26,22 +26,36 @@ __all__ = [
     "fail",
     "warn",
     "reports_errors",
-    "option_names",
+    "OPTIONS",
+    "spec_error",
 ]
 
 EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
 
-# Library parameter spellings -> option spellings (applied in this order).
-_OPTION_NAMES = (
-    (re.compile(r"control='(\w+)'"), r"--control \1"),
-    (re.compile(r"(?<![\w'-])control(?= must\b)"), "--control"),
-    (re.compile(r"\bcontrol_rate\b"), "--control-rate"),
-    (re.compile(r"\bt_final\b"), "--t-final"),
-    (re.compile(r"(?<![\w-])dt\b"), "--dt"),
-    (re.compile(r"engine='(\w+)'"), r"--engine \1"),
-)
+OPTIONS = {
+    "t_final": "--t-final",
+    "dt": "--dt",
+    "control": "--control",
+    "control_rate": "--control-rate",
+    "engine": "--engine",
+    "seed": "--seed",
+    "delay": "--delay",
+    "precision": "--precision",
+    "attitude": "--attitude",
+    "eps_x": "--eps-x",
+    "eps_R_deg": "--eps-deg",
+    "t_hold": "--t-hold",
+    "chunk": "--chunk",
+    "samples": "--samples",
+    "center": "--center",
+    "radius": "--radius",
+    "max_speed": "--max-speed",
+    "max_rate": "--max-rate",
+    "controllers": "--controller",
+}
+"""A library field -> the option that sets it, for the commands whose options share these names."""
 
 F = TypeVar("F", bound=Callable)
 
@@ -91,12 +105,10 @@ def reports_errors(command: F) -> F:
     return run  # type: ignore[return-value]
 
 
-def option_names(message: str) -> str:
-    """A library message with its parameter names written as the command-line options.
-
-    ``"control='digital' needs control_rate (Hz)"`` becomes ``"--control digital needs
-    --control-rate (Hz)"``; ``t_final``, ``dt`` and ``engine='x'`` likewise.
-    """
-    for pattern, name in _OPTION_NAMES:
-        message = pattern.sub(name, message)
-    return message
+def spec_error(exc: Exception, options: Mapping[str, str] = OPTIONS) -> CLIError:
+    """The :class:`CLIError` (exit 2) of a refused value: the library's message after the option
+    that sets its field (``exc.field``, looked up in ``options``), or the message alone when the
+    field has no option here."""
+    field = getattr(exc, "field", None)
+    option = options.get(field) if isinstance(field, str) else None
+    return CLIError(f"{option}: {exc}" if option else str(exc))

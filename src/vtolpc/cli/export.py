@@ -106,7 +106,7 @@ def export(
 ):
     """Export a controller as a dependency-free C99 function: DIR/<prefix>.h and DIR/<prefix>.c.
 
-    The feedback (6) with its reference jet is generated from the same traced program as the native engine: a params struct (gains, nominal vehicle, target; tunable at run time), an input struct (x, v, R, w and the controller state z), an output struct (thrust, torque, z advanced by the period, Td, Rr, wr, wr') and int <prefix>_step(params, input, output), which returns non-zero, with zero outputs, on non-finite input. See docs/how-to/export-c.md.
+    The feedback (6) with its reference jet is generated from the same traced program as the native engine: a params struct (gains, nominal vehicle, goal; tunable at run time), an input struct (x, v, R, w and the controller state z, whose layout by part the header writes out), an output struct (thrust, torque, z at the next sample, Td, Rr, wr, wr') and int <prefix>_step(params, input, output), which applies a hybrid law's jump map first, and returns non-zero, with zero outputs, on non-finite input. See docs/how-to/export-c.md.
     """
     from vtolpc.analysis.comparison import build_comparison_controller
     from vtolpc.cli.config import resolve_scenario
@@ -128,10 +128,11 @@ def export(
     if control_rate is not None and not (math.isfinite(control_rate) and control_rate > 0):
         raise CLIError(f"--control-rate must be a finite rate in Hz > 0, got {control_rate:g}.")
     try:
-        sc, settings = resolve_scenario(str(config) if config is not None else (scenario or "paper-case1"))
+        sc = resolve_scenario(str(config) if config is not None else (scenario or "paper-case1"))
     except ValueError as exc:
         raise CLIError(str(exc)) from None
-    rate = control_rate or (settings.control_rate if settings is not None and settings.control_rate else _DEFAULT_RATE)
+    own_rate = sc.timing.control_rate if config is not None else None
+    rate = control_rate or own_rate or _DEFAULT_RATE
     own = controller == SCENARIO_CONTROLLER
     if prefix is None:
         prefix = "vtolpc_" + (sc.name if own else controller).replace("-", "_")

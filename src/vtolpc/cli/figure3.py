@@ -71,7 +71,7 @@ def figure3(
 
     def meta(sc, ctl, bar):
         bar.begin(sc.name)  # called before each case is flown
-        return run_meta(sc, ctl, checks.simulation_config(sc.t_final, 1e-3, "continuous", None))
+        return run_meta(sc.replace(timing=checks.timing(sc.t_final, 1e-3, "continuous", None)), ctl)
 
     try:
         with progress_bar("figure3", len(FIGURE3_CASES), quiet=quiet) as bar:

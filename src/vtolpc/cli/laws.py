@@ -99,7 +99,7 @@ def with_masses(sc, mass: float | None, nominal_mass: float | None):
 
     _check_mass(mass, "--mass")
     _check_mass(nominal_mass, "--nominal-mass")
-    plant, nominal = sc.vehicle, sc.nominal or sc.vehicle
+    plant, nominal = sc.vehicle, sc.nominal_vehicle
     if mass is not None:
         plant = Vehicle(mass, plant.inertia, plant.gravity)
     if nominal_mass is not None:
@@ -111,7 +111,7 @@ def hover_analysis(pmpc, scenario) -> dict:
     """The law's hover equilibrium for the scenario's mass ratio ``m_true / m_nominal``.
 
     The same analysis as :func:`vtolpc.compare_position_laws` (``pmpc.hover_equilibrium``)."""
-    nominal = scenario.nominal or scenario.vehicle
+    nominal = scenario.nominal_vehicle
     ratio = float(scenario.vehicle.mass) / float(nominal.mass)
     out: dict[str, object] = {"mass_ratio": ratio, "holds_hover": None, "predicted_offset": None}
     try:

@@ -6,50 +6,18 @@ The numerical modules are imported inside the functions (the start-up time of ``
 
 from __future__ import annotations
 
-import dataclasses
-
-__all__ = ["describe", "run_meta"]
+__all__ = ["run_meta"]
 
 
-def describe(obj):
-    """A JSON-serialisable description of a controller module tree (type and every field)."""
-    import equinox as eqx
-    import numpy as np
-
-    if isinstance(obj, eqx.Module):
-        cls = type(obj)
-        name = (
-            f"vtolpc.{cls.__qualname__}"
-            if cls.__module__.startswith("vtolpc.")
-            else f"{cls.__module__}.{cls.__qualname__}"
-        )
-        out = {"type": name}
-        for f in dataclasses.fields(obj):
-            out[f.name] = describe(getattr(obj, f.name))
-        return out
-    if hasattr(obj, "__array__") and not isinstance(obj, (str, bytes)):
-        a = np.asarray(obj)
-        return a.item() if a.ndim == 0 else a.tolist()
-    if isinstance(obj, (bool, int, float, str)) or obj is None:
-        return obj
-    if isinstance(obj, dict):
-        return {str(k): describe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [describe(v) for v in obj]
-    return repr(obj)
-
-
-def run_meta(scenario, controller, cfg, law: dict | None = None, hover: dict | None = None) -> dict:
+def run_meta(scenario, controller, law: dict | None = None, hover: dict | None = None) -> dict:
     """The ``meta`` of one run.
 
     Parameters
     ----------
     scenario : Scenario
-        The scenario flown (its plant and nominal vehicle as simulated).
-    controller : PositionController
-        The composed controller (eq. 6).
-    cfg : SimulationConfig
-        Duration, step and control mode.
+        The scenario flown (its plant, nominal vehicle and timing as simulated).
+    controller : AbstractController
+        The controller: a composition (eq. 6) is described module by module, another as a whole.
     law : dict, optional
         ``{"pmpc": name, "saturation": name}`` of the position-law options; adds them and the
         plant's and nominal masses to ``parameters``.
@@ -59,10 +27,13 @@ def run_meta(scenario, controller, cfg, law: dict | None = None, hover: dict | N
     import jax
 
     from vtolpc import __version__
+    from vtolpc.control.composition import PositionController
+    from vtolpc.describe import describe_module
 
     law_params = {}
+    cfg = scenario.timing
     if law is not None:
-        nominal = scenario.nominal or scenario.vehicle
+        nominal = scenario.nominal_vehicle
         law_params = {
             "pmpc": law["pmpc"],
             "saturation": law["saturation"],
@@ -83,13 +54,19 @@ def run_meta(scenario, controller, cfg, law: dict | None = None, hover: dict | N
             "n_steps": cfg.n_steps,
             **law_params,
         },
-        "controller": {
-            "pmpc": describe(controller.pmpc),
-            "extraction": describe(controller.extraction),
-            "attitude": describe(controller.attitude),
-            "nominal_vehicle": describe(controller.vehicle),
-            "target": describe(controller.target),
-        },
+        "controller": (
+            {
+                "type": describe_module(controller)["type"],
+                "pmpc": describe_module(controller.pmpc),
+                "extraction": describe_module(controller.extraction),
+                "attitude": describe_module(controller.attitude),
+                "nominal_vehicle": describe_module(controller.vehicle),
+                "goal": describe_module(controller.goal),
+                "target": describe_module(controller.target),
+            }
+            if isinstance(controller, PositionController)
+            else describe_module(controller)
+        ),
     }
     if hover is not None:
         meta["hover_analysis"] = {k: v for k, v in hover.items() if k != "summary"}

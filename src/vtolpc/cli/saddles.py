@@ -76,7 +76,7 @@ def saddles_command(
     rows = saddle_escape(
         ctls,
         sc.vehicle,
-        sc.measurement if noise else None,
+        sc.perturbations.measurement if noise else None,
         samples=samples,
         radius_deg=radius_deg,
         t_escape=t_escape,

@@ -1,4 +1,5 @@
-"""``vtolpc simulate``: fly one scenario under the composed controller (eq. 6) and print a summary.
+"""``vtolpc simulate``: fly one scenario under the composed controller (eq. 6), or any registered
+controller, and print a summary.
 
 The numerical modules (JAX, the simulator, the plots) are imported inside the functions, not at
 the top: building the command line must not import them (the start-up time of ``vtolpc --help``).
@@ -13,7 +14,7 @@ from typing import Annotated
 import typer
 
 from vtolpc.cli import checks, options
-from vtolpc.cli.errors import EXIT_FAILED, CLIError, option_names, reports_errors, warn
+from vtolpc.cli.errors import EXIT_FAILED, CLIError, reports_errors, spec_error, warn
 from vtolpc.cli.laws import (
     build_controller,
     build_law,
@@ -82,7 +83,7 @@ def _with_initial(sc, initial: Path | None, row: int | None):
             raise CLIError("--row selects a row of --initial FILE.csv; give --initial too.")
         return sc
     from vtolpc.model.vehicle import State
-    from vtolpc.verify.run import read_initial_csv
+    from vtolpc.verify.sampling import read_initial_csv
 
     try:
         ic = read_initial_csv(initial)
@@ -101,7 +102,8 @@ def _with_initial(sc, initial: Path | None, row: int | None):
 
 
 def _scenario_or_file(scenario: str | None, config: Path | None):
-    """``(Scenario, SimulationSettings or None)`` from the SCENARIO argument or ``--config``."""
+    """The :class:`Scenario` of the SCENARIO argument or of ``--config`` (a scenario file carries
+    its timing, perturbations and seed)."""
     from vtolpc.cli.config import resolve_scenario
 
     if (scenario is None) == (config is None):
@@ -114,35 +116,22 @@ def _scenario_or_file(scenario: str | None, config: Path | None):
         raise CLIError(str(exc)) from None
 
 
-def _settings(file_settings, t_final, dt, control, control_rate, seed, delay):
-    """Command-line options override the scenario file's [simulation] table, which overrides the defaults."""
-    from vtolpc.scenarios.settings import SimulationSettings
+def _run_spec(sc, t_final, dt, control, control_rate, seed, delay):
+    """The scenario with the options that were given over its timing, seed and delay (a
+    ``--control`` other than the scenario's drops the scenario's control rate)."""
+    from vtolpc.validation import SpecError
 
-    base = file_settings if file_settings is not None else SimulationSettings()
-    pick = lambda given, default: default if given is None else given  # noqa: E731
-    return (
-        pick(t_final, base.t_final),
-        pick(dt, base.dt),
-        pick(control, base.control),
-        pick(control_rate, base.control_rate if control is None or control == base.control else None),
-        pick(seed, base.seed),
-        pick(delay, base.delay),
-    )
-
-
-def _perturbation_kwargs(sc, seed, delay, cfg) -> dict:
-    """Keyword arguments of :func:`vtolpc.simulate` for the scenario's disturbances, sensors and actuators."""
-    from vtolpc.cli.config import simulation_kwargs
-
+    given = {"t_final": t_final, "dt": dt, "control": control, "control_rate": control_rate}
+    given = {k: v for k, v in given.items() if v is not None}
+    if control is not None and control != sc.timing.control and control_rate is None:
+        given["control_rate"] = None  # the scenario's rate belongs to its own mode
     try:
-        kwargs = simulation_kwargs(sc, seed)
-    except ValueError as exc:
-        raise CLIError(str(exc)) from None
-    if delay:
-        if cfg.control != "digital":
-            raise CLIError("--delay applies to --control digital only.")
-        kwargs["delay"] = True
-    return kwargs
+        timing = sc.timing.replace(**given)
+        perturbations = sc.perturbations if delay is None else sc.perturbations.replace(delay=bool(delay))
+        perturbations.check(timing)
+        return sc.replace(timing=timing, perturbations=perturbations, seed=sc.seed if seed is None else seed)
+    except SpecError as exc:
+        raise spec_error(exc) from None
 
 
 def _verify_npz(path: Path, n: int) -> None:
@@ -163,30 +152,53 @@ def _verify_npz(path: Path, n: int) -> None:
         raise CLIError(f"could not read back {path}: {exc}", EXIT_FAILED) from None
 
 
-def _summary(scenario, cfg, traj, wall_s: float, law: dict | None = None, hover: dict | None = None):
+def _state_rows(traj) -> list[tuple[str, str]]:
+    """The summary's rows of the controller state at the end, by part."""
+    import numpy as np
+
+    rows = []
+    z = traj.z
+    feedback = {k: np.asarray(v[-1]) for k, v in z.feedback.items() if np.size(v[-1])}
+    if feedback:
+        parts = ", ".join(f"|{k}| = {float(np.linalg.norm(v)):.4g}" for k, v in feedback.items())
+        rows.append(("final controller state", parts))
+    for k, v in z.goal.items():
+        rows.append((f"goal state {k}", f"{float(np.asarray(v[-1])):.6g} at the end"))
+    if z.hybrid:
+        rows.append(
+            (
+                "hybrid logic",
+                f"{int(traj.jumps[-1])} jumps; final logic {np.round(np.asarray(z.logic[-1]), 4).tolist()}",
+            )
+        )
+    return rows
+
+
+def _summary(scenario, traj, wall_s: float, law: dict | None = None, hover: dict | None = None, controller=None):
     """The summary table: the numbers `compare-laws` reports (settling band 1 cm), and the run's cost."""
     import numpy as np
     from rich.table import Table
 
     from vtolpc.analysis.laws import position_law_metrics
 
+    timing = scenario.timing
     mt = position_law_metrics(traj, tolerance=0.01)
     t_in = mt["settle_time"]
-    mode = "continuous" if cfg.control == "continuous" else f"digital, {cfg.control_rate:g} Hz"
+    mode = "continuous" if timing.control == "continuous" else f"digital, {timing.control_rate:g} Hz"
     table = Table(title=f"vtolpc simulate {scenario.name}", show_header=False, title_justify="left")
     table.add_column("quantity", style="bold")
     table.add_column("value")
-    table.add_row("simulated", f"{cfg.t_final:g} s, dt = {cfg.dt:g} s ({cfg.n_steps} steps), {mode} control")
+    table.add_row("simulated", f"{timing.t_final:g} s, dt = {timing.dt:g} s ({timing.n_steps} steps), {mode} control")
     reference = traj.meta.get("reference")
-    timing = 0 if reference is None else int(reference.get("timing_states", 0))
-    z = traj.z[:, : traj.z.shape[1] - timing]  # the clock of a tracking run is not an integral state
     if reference is not None:
         table.add_row("reference", f"{reference['type']} (errors against its point x*(t) and eq. (8)'s Rr)")
+    if controller is not None:
+        table.add_row("controller", controller)
     if law is not None:
-        p = z.shape[1]
+        p = int(np.size(traj.z.feedback["pmpc"][-1]))
         state = "static" if p == 0 else f"integral state p = {p}"
         table.add_row("position law", f"{law_label(law['pmpc'])}, {law['saturation']} saturation, {state}")
-        nominal = scenario.nominal or scenario.vehicle
+        nominal = scenario.nominal_vehicle
         table.add_row(
             "masses",
             f"plant {float(scenario.vehicle.mass):g} kg, controller's nominal {float(nominal.mass):g} kg "
@@ -200,9 +212,9 @@ def _summary(scenario, cfg, traj, wall_s: float, law: dict | None = None, hover:
     k = int(np.argmax(traj.u))
     table.add_row("peak thrust", f"{mt['peak_thrust']:.4g} N at t = {traj.t[k]:.3f} s")
     table.add_row("peak tilt", f"{mt['peak_tilt_deg']:.4g} deg")
-    if z.shape[1]:
-        table.add_row("final integral state", f"|z| = {float(np.linalg.norm(z[-1])):.4g}")
-    table.add_row("wall time", f"{wall_s:.3f} s ({cfg.n_steps / wall_s:,.0f} steps/s, incl. any compilation)")
+    for row in _state_rows(traj):
+        table.add_row(*row)
+    table.add_row("wall time", f"{wall_s:.3f} s ({timing.n_steps / wall_s:,.0f} steps/s, incl. any compilation)")
     return table
 
 
@@ -255,6 +267,15 @@ def simulate(
     plot: Annotated[
         Path | None, typer.Option("--plot", help="Plot the trajectory to FILE.png (or .pdf, .svg).", show_default=False)
     ] = None,
+    controller: Annotated[
+        str | None,
+        typer.Option(
+            "--controller",
+            "-c",
+            help="Fly this registered controller (see `vtolpc controllers`) on the scenario's goal instead of its own composition; excludes --pmpc and --saturation.",
+            show_default=False,
+        ),
+    ] = None,
     pmpc: options.pmpc(False, "the scenario's, i.e. the paper's nested-saturation") = None,
     saturation: options.saturation("tanh") = None,
     mass: options.Mass = None,
@@ -270,64 +291,71 @@ def simulate(
     ] = None,
     engine: options.Engine = "auto",
 ):
-    """Simulate a scenario under the composed controller (eq. 6) and print a summary.
+    """Simulate a scenario under the composed controller (eq. 6), or a registered one, and print a summary.
 
-    The position law and its saturation are chosen with --pmpc and --saturation (extraction eq. 12 and attitude stabiliser eq. 13 as in the paper). Before simulating, the law's hover analysis for the actual mass ratio m/m_nominal is printed in the summary, with a warning on stderr when the law cannot hold hover or keeps a steady offset (eq. 9 does under a mass error, by design). Options left out take the values of the scenario file's simulation table, if any. Exits 2 on bad input (checked before simulating) and 1 if the simulation diverges (the message gives the time and the last good state).
+    The position law and its saturation are chosen with --pmpc and --saturation (extraction eq. 12 and attitude stabiliser eq. 13 as in the paper), or any registered controller with --controller. Before simulating, the law's hover analysis for the actual mass ratio m/m_nominal is printed in the summary, with a warning on stderr when the law cannot hold hover or keeps a steady offset (eq. 9 does under a mass error, by design). Options left out take the scenario's own values (a scenario file's simulation table). The saved run holds the controller state by part (z.pmpc, a reference's z.clock, a hybrid law's z.logic and z.jumps). Exits 2 on bad input (checked before simulating) and 1 if the simulation diverges (the message gives the time and the last good state).
     """
     from vtolpc.cache import enable_compilation_cache
 
     checks.engine_choice(engine)
-    sc, file_settings = _scenario_or_file(scenario, config)
-    t_final, dt, control, control_rate, seed, delay = _settings(
-        file_settings, t_final, dt, control, control_rate, seed, delay
-    )
-    cfg = checks.simulation_config(t_final, dt, control, control_rate)
-    sim_kwargs = _perturbation_kwargs(sc, seed, delay, cfg)
-    position_law, law = _scenario_law(sc, pmpc, saturation)
+    sc = _scenario_or_file(scenario, config)
+    sc = _run_spec(sc, t_final, dt, control, control_rate, seed, delay)
     sc = with_masses(sc, mass, nominal_mass)
     sc = _with_initial(sc, initial, row)
     if out is not None:
         checks.check_trajectory_out(out)
     if plot is not None:
         checks.check_plot(plot)
-    ctl = build_controller(sc, position_law, f"--pmpc {law['pmpc']} --saturation {law['saturation']}")
+    law = hover = position_law = None
+    if controller is not None:
+        if pmpc is not None or saturation is not None:
+            raise CLIError("--controller names a whole controller; it excludes --pmpc and --saturation.")
+        ctl = _registered(controller, sc)
+    else:
+        position_law, law = _scenario_law(sc, pmpc, saturation)
+        ctl = build_controller(sc, position_law, f"--pmpc {law['pmpc']} --saturation {law['saturation']}")
     # after every check: bad input answers with its one line before any compiled program is loaded
     # (XLA logs a line on stderr for each executable it loads from the cache on some CPUs)
     enable_compilation_cache()
 
-    hover = hover_analysis(position_law, sc)
-    warning = hover_warning(position_law, hover)
-    if warning is not None:
-        warn(warning)
+    if position_law is not None:
+        hover = hover_analysis(position_law, sc)
+        warning = hover_warning(position_law, hover)
+        if warning is not None:
+            warn(warning)
 
     import vtolpc
     from vtolpc.engines.policy import fallback_lines
 
-    meta = run_meta(sc, ctl, cfg, law, hover)
-    meta["parameters"].update(seed=seed, delay=bool(delay))
-    progress(f"simulating {sc.name}: {cfg.t_final:g} s, dt = {cfg.dt:g} s, {cfg.control} control ...")
+    meta = run_meta(sc, ctl, law, hover)
+    meta["parameters"].update(seed=sc.seed, delay=bool(sc.perturbations.delay), controller=controller)
+    timing = sc.timing
+    progress(f"simulating {sc.name}: {timing.t_final:g} s, dt = {timing.dt:g} s, {timing.control} control ...")
     t0 = time.perf_counter()
     try:
-        traj = vtolpc.simulate(
-            ctl,
-            sc.initial,
-            t_final=cfg.t_final,
-            dt=cfg.dt,
-            control=cfg.control,
-            control_rate=cfg.control_rate,
-            meta=meta,
-            engine=engine,
-            **{**sim_kwargs, "plant": sc.vehicle},
-        )
+        traj = sc.simulate(ctl, meta=meta, engine=engine)
     except vtolpc.SimulationDiverged as exc:
         raise CLIError(str(exc), EXIT_FAILED) from None
     except ValueError as exc:
-        raise CLIError(option_names(str(exc))) from None
+        raise spec_error(exc) from None
     wall = time.perf_counter() - t0
     for line in fallback_lines([traj.meta]):
         typer.echo(line, err=True)
 
     written = _write(traj, out, plot)
-    print_table(_summary(sc, cfg, traj, wall, law, hover))
+    print_table(_summary(sc, traj, wall, law, hover, controller))
     for p in written:  # plain lines, never wrapped or truncated
         typer.echo(f"wrote {p}")
+
+
+def _registered(name: str, sc):
+    """The registered controller ``name`` flying the scenario's goal (refused, named, if it cannot)."""
+    from vtolpc.analysis.comparison import build_comparison_controller
+    from vtolpc.control.registry import UnknownController
+
+    try:
+        return build_comparison_controller(name, sc)
+    except UnknownController as exc:
+        raise CLIError(f"--controller: {exc}") from None
+    except (TypeError, ValueError) as exc:
+        raise CLIError(f"--controller {name} cannot fly {sc.name}: {exc}") from None

@@ -6,14 +6,13 @@ limit (the outputs are written and the best margin found is reported). The numer
 imported inside the function (the start-up time of ``vtolpc --help``).
 """
 
-import re
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from vtolpc.cli import checks, options
-from vtolpc.cli.errors import EXIT_FAILED, CLIError, reports_errors
+from vtolpc.cli.errors import EXIT_FAILED, CLIError, reports_errors, spec_error
 from vtolpc.cli.output import print_table, progress_bar
 
 __all__ = ["tune_command"]
@@ -25,28 +24,25 @@ _OPTIONS = {
     "learning_rate": "--lr",
     "t_final": "--t-final",
     "dt": "--dt",
+    "control": "--control",
+    "control_rate": "--dt",
     "cvar": "--cvar",
-    "eval_every": "--eval-every",
     "seed": "--seed",
     "max_thrust": "--max-thrust",
     "max_torque": "--max-torque",
     "max_tilt_deg": "--max-tilt",
     "samples": "--samples",
-    "budget_s": "--budget",
-    "control": "--control",
-    "pool_horizon": "--pool-horizon",
+    "eval_samples": "--eval-samples",
+    "pool_samples": "--pool-samples",
+    "pool_timing": "--pool-horizon",
     "pool_slots": "--pool-slots",
-    "pool_dt": "1 / --eval-rate",
+    "scenario": "SCENARIO",
+    "controller": "--controller",
 }
+"""A library field -> this command's option (:func:`~vtolpc.cli.errors.spec_error`)."""
 
-
-_EVAL_OPTIONS = {"dt": "--eval-dt", "control_rate": "--eval-rate", "control period": "period of --eval-rate"}
-"""The comparison's (``VerifyConfig``) parameter names as this command's options."""
-
-
-def _options(message: str, names: dict[str, str] = _OPTIONS) -> str:
-    """A library message with its parameter names spelled as this command's options."""
-    return re.sub(r"\b(" + "|".join(names) + r")\b", lambda m: names[m.group(1)], message)
+_EVAL_OPTIONS = {"t_final": "SCENARIO's horizon", "dt": "--eval-dt", "control_rate": "--eval-rate"}
+"""The comparison's (``VerifyConfig`` timing) fields as this command's options."""
 
 
 def _margin_text(margins: dict) -> str:
@@ -149,169 +145,87 @@ def tune_command(
     """
     import math
 
-    import numpy as np
-
     from vtolpc.cache import enable_compilation_cache
-    from vtolpc.control.extraction.paper import FixedHeadingExtraction
-    from vtolpc.control.registry import UnknownController, controller_spec
+    from vtolpc.control.registry import UnknownController
     from vtolpc.plots.tuning import plot_convergence
-    from vtolpc.tuning.baseline import cma_es
-    from vtolpc.tuning.caps import check_thrust_cap
-    from vtolpc.tuning.evaluate import COMPARISON_COLUMNS, compare_fresh, write_comparison
-    from vtolpc.tuning.optimise import TuneSettings, tune
-    from vtolpc.tuning.parametrisation import NoTunableGains, controller_gains
-    from vtolpc.tuning.report import tuned_scenario, write_history, write_json, write_scenario
-    from vtolpc.verify.run import VerifyConfig, sample_initial_conditions
+    from vtolpc.sim.spec import Timing
+    from vtolpc.tuning.optimise import TuneSettings
+    from vtolpc.tuning.parametrisation import NoTunableGains
+    from vtolpc.tuning.study import plan_tuning, run_tuning
+    from vtolpc.validation import SpecError
+    from vtolpc.verify.config import VerifyConfig
 
     sc = checks.scenario(scenario)
-    if sc.reference is not None or sc.perturbed:
-        raise CLIError(
-            f"scenario {sc.name!r} is not a plain set-point scenario: tune flies the unperturbed set-point loop; "
-            "choose one such as paper-case2."
-        )
-    try:
-        spec = controller_spec(controller)
-    except UnknownController as exc:
-        raise CLIError(f"--controller: {exc}") from None
-    nominal = sc.nominal or sc.vehicle
-    start = spec.build(nominal, sc.target)
-    try:
-        gains = controller_gains(start, f"--controller {controller}")
-    except NoTunableGains as exc:
-        raise CLIError(str(exc)) from None
-    if not isinstance(start.extraction, FixedHeadingExtraction):
-        raise CLIError(
-            f"--controller {controller}: its extraction map {type(start.extraction).__name__} cannot be written to "
-            "DIR/tuned.toml (a scenario file holds eq. (12)); choose a controller with the fixed-heading map, e.g. paper."
-        )
-    for name, val in (("--samples", samples), ("--eval-samples", eval_samples)):
-        if val < 1:
-            raise CLIError(f"{name} must be a positive integer (a budget of at least 1), got {val}.")
-    if pool_samples < 0:
-        raise CLIError(f"--pool-samples must be an integer >= 0 (0: no pool), got {pool_samples}.")
-    if batch > samples:
-        raise CLIError(f"--batch {batch} must not exceed --samples {samples}.")
     try:  # the comparison's settings first: the pool flies at its rate
-        vcfg = VerifyConfig(t_final=sc.t_final, dt=eval_dt, control="digital", control_rate=eval_rate)
-        vcfg.simulation()
-    except ValueError as exc:
-        raise CLIError(_options(str(exc), _EVAL_OPTIONS)) from None
+        evaluation = VerifyConfig(Timing(sc.t_final, eval_dt, "digital", eval_rate))
+    except SpecError as exc:
+        raise spec_error(exc, _EVAL_OPTIONS) from None
     try:
+        pool_timing = Timing(pool_horizon, 1.0 / eval_rate, "digital", eval_rate)
+    except SpecError as exc:
+        raise spec_error(exc, {"t_final": "--pool-horizon"}) from None
+    try:
+        rate = 1.0 / dt if math.isfinite(dt) and dt > 0 else dt
         settings = TuneSettings(
             objective=objective,
             steps=steps,
             batch=batch,
             learning_rate=lr,
-            dt=dt,
-            t_final=t_final,
-            control=control,
+            timing=Timing(t_final, dt, control, rate if control == "digital" else None),  # type: ignore[arg-type]
             cvar=cvar,
-            eval_every=max(1, min(20, steps)),
             seed=0 if seed is None else seed,
             max_thrust=max_thrust,
             max_torque=max_torque,
             max_tilt_deg=max_tilt,
-            pool_horizon=pool_horizon,
-            pool_slots=pool_slots if pool_samples > 0 else 0,
-            pool_dt=1.0 / eval_rate if math.isfinite(eval_rate) and eval_rate > 0 else None,
+            pool_timing=pool_timing,
+            pool_slots=pool_slots,
         )
-        if max_thrust is not None:
-            check_thrust_cap(max_thrust, float(nominal.mass), float(nominal.gravity), "max_thrust")
-    except ValueError as exc:
-        raise CLIError(_options(str(exc))) from None
-    if not (math.isfinite(eval_dt) and eval_dt > 0):
-        raise CLIError(f"--eval-dt must be a finite number of seconds > 0, got {eval_dt:g}.")
+        plan = plan_tuning(
+            sc,
+            controller,
+            settings,
+            samples=samples,
+            eval_samples=eval_samples,
+            pool_samples=pool_samples,
+            evaluation=evaluation,
+            baseline=baseline,
+        )
+    except UnknownController as exc:
+        raise CLIError(f"--controller: {exc}") from None
+    except NoTunableGains as exc:
+        raise CLIError(str(exc)) from None
+    except SpecError as exc:
+        raise spec_error(exc, _OPTIONS) from None
     checks.check_out_dir(out, "--out")
 
     enable_compilation_cache()
-    x0 = np.asarray(sc.initial.x, float)
-    train = sample_initial_conditions(samples, x0, seed=settings.seed)
-    fresh = sample_initial_conditions(eval_samples, x0, seed=(settings.seed + 1) % 2**32)
-    pool = None
-    if pool_samples > 0:  # the special attitudes are already among the training samples
-        pool = sample_initial_conditions(pool_samples, x0, seed=(settings.seed + 2) % 2**32, special=False)
-
     with progress_bar(f"tune {controller} on {sc.name}", steps, quiet=quiet) as bar:
+        stages: dict = {}
 
-        def shown(step, total, row):
-            margins = ", ".join(f"{k} {row[k]:+.3g}" for k in ("thrust", "torque", "tilt") if k in row)
-            bar.begin(f"loss {row['loss']:.4g} (objective {row['objective']:.4g}); margins {margins}")
+        def shown(stage, done, total, row):
+            if stage == "tune":
+                margins = ", ".join(f"{k} {row[k]:+.3g}" for k in ("thrust", "torque", "tilt") if k in row)
+                bar.begin(f"loss {row['loss']:.4g} (objective {row['objective']:.4g}); margins {margins}")
+            elif stage not in stages:
+                stages[stage] = True
+                bar.begin("CMA-ES for the same wall time" if stage == "cma-es" else "verify on fresh samples")
 
-        result = tune(start, sc.vehicle, train, settings, pool=pool, progress=shown)
-    runs = {controller: start, "tuned": result.controller}
-    base = None
-    if baseline:
-        with progress_bar(f"CMA-ES for {result.wall_s:.0f} s", 1, quiet=quiet) as bar:
-            bar.begin("same loss, same minibatches")
-            base = cma_es(start, sc.vehicle, train, settings, result.wall_s, pool=pool, seed=settings.seed)
-        runs["cma-es"] = base.controller
-    with progress_bar("verify on fresh samples", eval_samples * len(runs), quiet=quiet) as bar:
-        rows = compare_fresh(
-            runs,
-            sc.vehicle,
-            fresh,
-            vcfg,
-            out / "verify",
-            describe={"scenario": sc.name, "sampling": {"seed": (settings.seed + 1) % 2**32, "fresh": True}},
-            progress=bar.update,
-        )
-    try:
-        files = [
-            write_scenario(tuned_scenario(sc, result.controller, objective), out / "tuned.toml"),
-            write_history(result.history, out / "convergence.csv"),
-        ]
-        if base is not None:
-            files.append(write_history(base.history, out / "cma_es.csv"))
-        files.append(plot_convergence(result.history, out / "convergence.png", None if base is None else base.history))
-        files += list(write_comparison(rows, out))
-        files.append(
-            write_json(
-                {
-                    "scenario": sc.name,
-                    "controller": controller,
-                    "objective": objective,
-                    "settings": {k: getattr(settings, k) for k in settings.__dataclass_fields__},
-                    "parameters": list(gains.names),
-                    "start": gains.table(result.theta0),
-                    "tuned": result.gains,
-                    "cma_es": None if base is None else base.gains,
-                    "cma_es_evaluations": None if base is None else base.evaluations,
-                    "start_in_caps": result.start_gains,
-                    "limits": result.limits,
-                    "pool_samples": pool_samples,
-                    "margins": result.margins,
-                    "best_margins": result.best_margins,
-                    "feasible": result.feasible,
-                    "wall_s": result.wall_s,
-                    "gradient_s": result.grad_s,
-                    "forward_s": result.forward_s,
-                    "gradient_over_forward": result.grad_s / result.forward_s,
-                    "comparison": rows,
-                },
-                out / "tuning.json",
+        try:
+            study = run_tuning(plan, out, progress=shown)
+            files = list(study.files)
+            base = study.baseline
+            files.append(
+                plot_convergence(study.result.history, out / "convergence.png", None if base is None else base.history)
             )
-        )
-    except OSError as exc:
-        raise CLIError(f"could not write to --out {str(out)!r}: {exc.strerror or exc}", EXIT_FAILED) from None
-
-    from rich.table import Table
-
-    table = Table(title=f"tune: {sc.name}, {eval_samples} fresh samples (verify, dt {eval_dt:g} s, {eval_rate:g} Hz)")
-    for _, head in COMPARISON_COLUMNS:
-        table.add_column(head, justify="left" if head == "controller" else "right")
-    for r in rows:
-        table.add_row(
-            *(
-                "-" if r[k] is None else (r[k] if isinstance(r[k], str) else f"{r[k]:.4g}")
-                for k, _ in COMPARISON_COLUMNS
-            )
-        )
-    print_table(table, 160)
+        except OSError as exc:
+            raise CLIError(f"could not write to --out {str(out)!r}: {exc.strerror or exc}", EXIT_FAILED) from None
+    result = study.result
+    print_table(_comparison_table(plan, study.rows), 160)
     typer.echo(
         f"tuning: {steps} Adam steps in {result.wall_s:.1f} s; one gradient = {result.grad_s / result.forward_s:.1f} "
         f"forward passes ({result.grad_s:.3g} s vs {result.forward_s:.3g} s: {min(batch, samples)} training runs of "
-        f"{settings.n_steps} steps"
-        + (f" and {pool_slots} pool runs of {settings.pool_steps})" if pool is not None else ")")
+        f"{plan.settings.n_steps} steps"
+        + (f" and {pool_slots} pool runs of {plan.settings.pool_steps})" if plan.pool is not None else ")")
     )
     for p in files:
         typer.echo(f"wrote {p}")
@@ -322,3 +236,24 @@ def tune_command(
             "relax --max-thrust/--max-torque/--max-tilt or start from other gains.",
             EXIT_FAILED,
         )
+
+
+def _comparison_table(plan, rows):
+    """The comparison on fresh samples, one row per controller (start, tuned, CMA-ES)."""
+    from rich.table import Table
+
+    from vtolpc.tuning.evaluate import COMPARISON_COLUMNS
+
+    timing = plan.evaluation.timing
+    table = Table(
+        title=f"tune: {plan.scenario.name}, {len(plan.fresh)} fresh samples "
+        f"(verify, dt {timing.dt:g} s, {timing.control_rate:g} Hz)"
+    )
+    for _, head in COMPARISON_COLUMNS:
+        table.add_column(head, justify="left" if head == "controller" else "right")
+    for r in rows:
+        cells = (
+            "-" if r[k] is None else (r[k] if isinstance(r[k], str) else f"{r[k]:.4g}") for k, _ in COMPARISON_COLUMNS
+        )
+        table.add_row(*cells)
+    return table

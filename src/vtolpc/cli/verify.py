@@ -1,7 +1,9 @@
-"""``vtolpc verify`` (:func:`verify_command`) and the work behind it.
+"""``vtolpc verify`` (:func:`verify_command`): the options as a library plan, run, printed.
 
-:func:`prepare` checks every input and raises ``ValueError`` with a one-line message naming the
-CLI option (exit 2, before anything is simulated); :func:`execute` runs the verification with a
+:func:`verify_command` parses the options into library values (the scenario, its sampling and the
+settings); :func:`prepare` makes :func:`vtolpc.verify.plan.plan_verify`'s plan of them, every input
+checked there; both raise :class:`~vtolpc.cli.errors.CLIError` naming the option (exit 2, before
+anything is simulated); :func:`execute` runs it (:func:`vtolpc.verify.run.run_verify`) with a
 Rich progress bar on stderr (shown only on a terminal) and returns the summary. NumPy and the
 numerical modules are imported inside the functions (the start-up time of ``vtolpc --help``).
 """
@@ -9,181 +11,66 @@ numerical modules are imported inside the functions (the start-up time of ``vtol
 from __future__ import annotations
 
 import dataclasses
-import math
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
-from vtolpc.cli import options
-from vtolpc.cli.errors import EXIT_FAILED, CLIError, option_names, reports_errors
+from vtolpc.cli import checks, options
+from vtolpc.cli.errors import EXIT_FAILED, CLIError, reports_errors, spec_error
 from vtolpc.cli.output import progress_bar
 
-__all__ = ["VerifyPlan", "prepare", "execute", "summary_text", "verify_command"]
+__all__ = ["VerifyCommand", "prepare", "execute", "summary_text", "verify_command"]
 
 
 @dataclasses.dataclass
-class VerifyPlan:
-    controller: dict
-    plant: Any
-    ic: Any
-    vcfg: Any
-    describe: dict
+class VerifyCommand:
+    """What ``vtolpc verify`` runs: the library's plan (:class:`vtolpc.verify.plan.VerifyPlan`) and
+    where and how: the folder, resume/overwrite, the backend and whether to draw the figures."""
+
+    plan: Any
     out: Path
     resume: bool
     overwrite: bool = False
     backend: object = None
     plots: bool = True
-    perturbations: dict | None = None
-    seed: int = 0
 
 
 def prepare(
-    scenario: str,
+    sc,
+    sampling,
+    config,
     *,
-    samples: int,
-    t_final: float | None,
-    dt: float,
-    control: str,
-    control_rate: float | None,
-    seed: int,
+    controllers: list | None,
+    initial: Path | None,
     out: Path,
     resume: bool,
-    chunk: int,
-    initial: Path | None,
-    radius: float,
-    max_speed: float,
-    max_rate: float,
-    center: str,
-    sobol: bool,
-    eps_x: float,
-    eps_deg: float,
-    t_hold: float,
-    controllers: list | None = None,
-    precision: str = "float64",
-    threads: int | None = None,
-    workers: int | None = None,
-    scheduler: str | None = None,
-    plots: bool = True,
-    attitude: str = "full",
-    engine: str = "auto",
-    overwrite: bool = False,
-) -> VerifyPlan:
-    import numpy as np
-
-    from vtolpc.scenarios.library import UnknownScenario, get_scenario
-    from vtolpc.verify.run import VerifyConfig, read_initial_csv, sample_initial_conditions
+    overwrite: bool,
+    backend: object,
+    plots: bool,
+) -> VerifyCommand:
+    """The scenario, its :class:`~vtolpc.verify.plan.Sampling` and
+    :class:`~vtolpc.verify.config.VerifyConfig` as the library's plan
+    (:func:`vtolpc.verify.plan.plan_verify`) and the folder checked; a bad value is refused with
+    the option that sets it (:func:`~vtolpc.cli.errors.spec_error`), before anything is simulated."""
+    from vtolpc.control.registry import UnknownController
+    from vtolpc.validation import SpecError
+    from vtolpc.verify.plan import plan_verify
     from vtolpc.verify.store import check_destination
 
     try:
-        sc = get_scenario(scenario)
-    except UnknownScenario as exc:
-        raise ValueError(str(exc)) from None
-    if precision not in ("float64", "float32"):
-        raise ValueError(f"--precision must be 'float64' or 'float32', got {precision!r}.")
-    if engine not in ("auto", "native", "xla"):
-        raise ValueError(
-            f"--engine must be 'auto' (native where it can run, else XLA), 'native' or 'xla', got {engine!r}."
-        )
-    if attitude not in ("full", "tilt"):
-        raise ValueError(
-            f"--attitude must be 'full' (the attitude R*) or 'tilt' (the thrust axis R* e3, any heading), got {attitude!r}."
-        )
-    backend = _backend(threads, workers, scheduler)
-    ctls = _controllers(controllers, sc)
-    if control not in ("digital", "continuous"):
-        raise ValueError(f"--control must be 'digital' or 'continuous', got {control!r}.")
-    if control == "continuous" and control_rate is not None:
-        raise ValueError("--control-rate applies to --control digital only.")
-    if control == "digital" and control_rate is None:
-        control_rate = 1000.0
-    if center not in ("initial", "target"):
-        raise ValueError(f"--center must be 'initial' (the scenario's x0) or 'target' (x*), got {center!r}.")
-    for name, val, strict in (
-        ("--radius", radius, False),
-        ("--max-speed", max_speed, False),
-        ("--max-rate", max_rate, False),
-        ("--eps-x", eps_x, True),
-        ("--eps-deg", eps_deg, True),
-        ("--t-hold", t_hold, True),
-        ("--dt", dt, True),
-    ):
-        if not math.isfinite(val) or val < 0 or (strict and val == 0):
-            raise ValueError(f"{name} must be a finite number {'>' if strict else '>='} 0, got {val:g}.")
-    if eps_deg >= 180:
-        raise ValueError(f"--eps-deg must be < 180, got {eps_deg:g}.")
-    if samples < 1:
-        raise ValueError(f"--samples must be >= 1, got {samples}.")
-    if chunk < 1:
-        raise ValueError(f"--chunk must be >= 1, got {chunk}.")
-    if not 0 <= seed < 2**32:
-        raise ValueError(f"--seed must be an integer in [0, 2**32), got {seed}.")
-    t_final = sc.t_final if t_final is None else t_final
-    if not (math.isfinite(t_final) and t_final > 0):
-        raise ValueError(f"--t-final must be a finite number of seconds > 0, got {t_final:g}.")
-    if t_hold > t_final:
-        raise ValueError(f"--t-hold {t_hold:g} s must not exceed --t-final {t_final:g} s.")
-    vcfg = VerifyConfig(
-        t_final=float(t_final),
-        dt=float(dt),
-        control=control,
-        control_rate=None if control_rate is None else float(control_rate),
-        eps_x=float(eps_x),
-        eps_R_deg=float(eps_deg),
-        t_hold=float(t_hold),
-        chunk=int(chunk),
-        precision=precision,
-        attitude=attitude,
-        engine=engine,
-    )
+        plan = plan_verify(sc, sampling, controllers=controllers, config=config, initial=initial)
+    except SpecError as exc:
+        raise spec_error(exc) from None
+    except UnknownController as exc:
+        raise CLIError(f"{exc} (or 'scenario', the scenario's own controller); see `vtolpc controllers`.") from None
+    except ValueError as exc:  # an unreadable --initial file
+        raise CLIError(f"--initial: {exc}" if initial is not None else str(exc)) from None
     try:
-        vcfg.simulation()
+        check_destination(out, resume=bool(resume), overwrite=bool(overwrite))  # busy, another run's results
     except ValueError as exc:
-        raise ValueError(option_names(str(exc))) from None
-    check_destination(
-        out, resume=bool(resume), overwrite=bool(overwrite)
-    )  # busy, another run's results, nothing to resume
-    centre = np.asarray(sc.initial.x if center == "initial" else sc.target.position, float)
-    if initial is not None:
-        ic = read_initial_csv(initial)
-        sampling = {"initial_file": str(initial)}
-    else:
-        ic = sample_initial_conditions(
-            int(samples),
-            centre,
-            radius=float(radius),
-            max_speed=float(max_speed),
-            max_rate=float(max_rate),
-            seed=int(seed),
-            sobol=bool(sobol),
-        )
-        sampling = {
-            "seed": int(seed),
-            "sobol": bool(sobol),
-            "center": center,
-            "center_point": centre.tolist(),
-            "radius": float(radius),
-            "max_speed": float(max_speed),
-            "max_rate": float(max_rate),
-        }
-    describe = {"scenario": sc.name, "sampling": sampling}
-    perturbations = None
-    if sc.perturbed:
-        perturbations = {"disturbance": sc.disturbance, "measurement": sc.measurement, "actuator": sc.actuator}
-    return VerifyPlan(
-        ctls,
-        sc.vehicle,
-        ic,
-        vcfg,
-        describe,
-        out,
-        bool(resume),
-        bool(overwrite),
-        backend,
-        bool(plots),
-        perturbations,
-        int(seed),
-    )
+        raise CLIError(str(exc)) from None
+    return VerifyCommand(plan, out, bool(resume), bool(overwrite), backend, bool(plots))
 
 
 def _backend(threads, workers, scheduler):
@@ -191,75 +78,45 @@ def _backend(threads, workers, scheduler):
     from vtolpc.verify.backends import DaskBackend, ThreadBackend, dask_available
 
     if threads is not None and (workers is not None or scheduler is not None):
-        raise ValueError("--threads runs chunks in this process; it cannot be combined with --workers or --scheduler.")
+        raise CLIError("--threads runs chunks in this process; it cannot be combined with --workers or --scheduler.")
     if workers is None and scheduler is None:
         if threads is None:
             return None
         try:
             return ThreadBackend(int(threads))
         except ValueError as exc:
-            raise ValueError(f"--threads: {exc}") from None
+            raise CLIError(f"--threads: {exc}") from None
     if not dask_available():
-        raise ValueError("--workers/--scheduler need dask.distributed: pip install 'vtolpc[dask]'.")
+        raise CLIError("--workers/--scheduler need dask.distributed: pip install 'vtolpc[dask]'.")
     try:
         return DaskBackend(scheduler=scheduler, workers=workers)
     except ValueError as exc:  # the backend validates; name the options
-        raise ValueError(f"--workers/--scheduler: {exc}") from None
+        raise CLIError(f"--workers/--scheduler: {exc}") from None
 
 
-def _controllers(names, sc) -> dict:
-    """``{name: controller}`` for --controller NAME ... (the registry of `vtolpc controllers`);
-    without any, the scenario's own controller, named ``scenario``."""
-    from vtolpc.analysis.comparison import build_comparison_controller
-    from vtolpc.control.registry import UnknownController
-
-    if not names:
-        return {"scenario": sc.build_controller()}
-    dup = sorted({n for n in names if names.count(n) > 1})
-    if dup:
-        raise ValueError(f"--controller {dup[0]!r} is given twice; name each controller once.")
-    out = {}
-    for name in names:
-        if name == "scenario":
-            out[name] = sc.build_controller()
-            continue
-        try:
-            out[name] = build_comparison_controller(name, sc)
-        except UnknownController as exc:
-            raise ValueError(
-                f"{exc} (or 'scenario', the scenario's own controller); see `vtolpc controllers`."
-            ) from None
-    return out
-
-
-def execute(plan: VerifyPlan, *, max_chunks: int | None = None, quiet: bool = False) -> dict | None:
-    """Run the plan with a progress bar on stderr (not with ``quiet``), then (``plan.plots``, the
-    run finished) write the report's figures; the summary, or None if chunks remain."""
+def execute(command: VerifyCommand, *, max_chunks: int | None = None, quiet: bool = False) -> dict | None:
+    """Run the plan with a progress bar on stderr (not with ``quiet``), then (``plots``, the run
+    finished) write the report's figures; the summary, or None if chunks remain."""
     import numpy as np
 
     from vtolpc.plots.verify import write_verify_report
     from vtolpc.verify.run import run_verify
 
-    with progress_bar("verify", len(plan.ic) * len(plan.controller), quiet=quiet) as bar:
-        summary = run_verify(
-            plan.controller,
-            plan.plant,
-            plan.ic,
-            plan.vcfg,
-            plan.out,
-            resume=plan.resume,
-            overwrite=plan.overwrite,
+    plan = command.plan
+    with progress_bar("verify", len(plan.initial) * len(plan.controllers), quiet=quiet) as bar:
+        result = run_verify(
+            plan,
+            command.out,
+            resume=command.resume,
+            overwrite=command.overwrite,
             max_chunks=max_chunks,
-            describe=plan.describe,
             progress=bar.update,
-            backend=plan.backend,
-            perturbations=plan.perturbations,
-            seed=plan.seed,
+            backend=command.backend,
         )
-    if summary is not None and plan.plots:
-        first = next(iter(plan.controller.values()))
-        write_verify_report(plan.out, target_attitude=np.asarray(first.target.attitude))
-    return summary
+    if result is not None and command.plots:
+        first = next(iter(plan.controllers.values()))
+        write_verify_report(command.out, target_attitude=np.asarray(first.target.attitude))
+    return None if result is None else result.summary
 
 
 def summary_text(summary: dict, out: Path) -> str:
@@ -299,10 +156,10 @@ def comparison_table(summary: dict):
         return None
     from rich.table import Table
 
-    from vtolpc.verify.run import _COMPARISON_COLUMNS, comparison_cells
+    from vtolpc.verify.report import COMPARISON_COLUMNS, comparison_cells
 
     table = Table(title="verify: same samples, controllers side by side")
-    for _, head in _COMPARISON_COLUMNS:
+    for _, head in COMPARISON_COLUMNS:
         table.add_column(head, justify="left" if head == "controller" else "right")
     for row in summary["comparison"]["rows"]:
         table.add_row(*comparison_cells(row))
@@ -417,43 +274,37 @@ def verify_command(
 
     from vtolpc.cache import enable_compilation_cache
     from vtolpc.engines.policy import fallback_lines
+    from vtolpc.sim.recorders import Tolerance
+    from vtolpc.sim.spec import Timing
+    from vtolpc.validation import SpecError
+    from vtolpc.verify.config import VerifyConfig
+    from vtolpc.verify.plan import Sampling
 
+    sc = checks.scenario(scenario)
+    backend = _backend(threads, workers, scheduler)
+    if control == "digital" and control_rate is None:
+        control_rate = 1000.0
     try:
-        plan = prepare(
-            scenario,
-            samples=samples,
-            t_final=t_final,
-            dt=dt,
-            control=control,
-            control_rate=control_rate,
-            seed=seed,
-            out=out,
-            resume=resume,
-            chunk=chunk,
-            initial=initial,
-            radius=radius,
-            max_speed=max_speed,
-            max_rate=max_rate,
-            center=center,
-            sobol=sobol,
-            eps_x=eps_x,
-            eps_deg=eps_deg,
-            t_hold=t_hold,
-            controllers=controller,
-            precision=precision,
-            threads=threads,
-            workers=workers,
-            scheduler=scheduler,
-            plots=plots,
-            attitude=attitude,
-            engine=engine,
-            overwrite=overwrite,
-        )
-    except ValueError as exc:
-        raise CLIError(str(exc)) from None
+        timing = Timing(sc.t_final if t_final is None else t_final, dt, control, control_rate)  # type: ignore[arg-type]
+        config = VerifyConfig(timing, Tolerance(eps_x, eps_deg, attitude), t_hold, chunk, precision, engine)
+        sampling = Sampling(samples, center, radius, max_speed, max_rate, seed, bool(sobol))
+    except SpecError as exc:
+        raise spec_error(exc) from None
+    command = prepare(
+        sc,
+        sampling,
+        config,
+        controllers=controller,
+        initial=initial,
+        out=out,
+        resume=resume,
+        overwrite=overwrite,
+        backend=backend,
+        plots=plots,
+    )
     enable_compilation_cache()
     try:
-        summary = execute(plan, max_chunks=max_chunks, quiet=quiet)
+        summary = execute(command, max_chunks=max_chunks, quiet=quiet)
     except ValueError as exc:  # e.g. --resume onto a run with other settings
         raise CLIError(str(exc)) from None
     except OSError as exc:
