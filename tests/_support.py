@@ -149,31 +149,54 @@ def assert_eq8(traj, inertia, dt):
 # ----------------------------------------------------------------------------- closed loop on R^(18+p)
 def closed_loop_rhs(controller, plant=None):
     """Jitted vector field of the continuous closed loop with R flattened to 9 entries:
-    ``y = (x, v, R.ravel(), w, z)``; R' = R hat(w) is integrated as a matrix ODE (no Lie group)."""
+    ``y = (x, v, R.ravel(), w, z)``, ``z`` the controller state flat in its layout
+    (:meth:`ControllerState.flatten`); R' = R hat(w) is integrated as a matrix ODE (no Lie group)."""
     plant = controller.vehicle if plant is None else plant
     J = np.asarray(plant.inertia)
     Jinv = np.linalg.inv(J)
     m, g = float(plant.mass), float(plant.gravity)
+    template = controller.initial_state()
 
     def rhs(y):
-        x, v, R, w, z = y[0:3], y[3:6], y[6:15].reshape(3, 3), y[15:18], y[18:]
+        x, v, R, w = y[0:3], y[3:6], y[6:15].reshape(3, 3), y[15:18]
+        z = template.unflatten(y[18:])
         out = controller(vtolpc.State(x, v, R, w), z)
         xd = v
         vd = g * E3 - out.thrust / m * R[:, 2]
         Rd = R @ jnp.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
         wd = Jinv @ (out.torque - jnp.cross(w, J @ w))
-        return jnp.concatenate([xd, vd, Rd.ravel(), wd, out.z_dot])
+        return jnp.concatenate([xd, vd, Rd.ravel(), wd, z.flat_rate(out.z_dot)])
 
     return jax.jit(rhs)
 
 
+def flat_state(z):
+    """A controller state (or a flat array) as a flat float array, in the layout of its parts."""
+    if isinstance(z, vtolpc.ControllerState):
+        return np.asarray(z.flatten(), dtype=float)
+    return np.zeros(0) if z is None else np.asarray(z, dtype=float)
+
+
+def flat_states(z) -> np.ndarray:
+    """A trajectory's controller states (a ControllerState of (N, ...) arrays) as (N, p), in layout order."""
+    named = z.named()
+    n = len(np.asarray(next(iter(jax.tree_util.tree_leaves(z)))))
+    cols = [np.asarray(a, dtype=float).reshape(n, -1) for a in named.values()]
+    return np.concatenate(cols, axis=1) if cols else np.zeros((n, 0))
+
+
+def state_of(controller, flat):
+    """The controller's state with the flat entries ``flat`` (its layout)."""
+    return controller.initial_state().unflatten(jnp.asarray(flat, dtype=float))
+
+
 def pack(state, z=None):
     x, v, R, w = (np.asarray(a, dtype=float) for a in state)
-    z = np.zeros(0) if z is None else np.asarray(z, dtype=float)
-    return np.concatenate([x, v, R.ravel(), w, z])
+    return np.concatenate([x, v, R.ravel(), w, flat_state(z)])
 
 
 def unpack(y):
+    """``(State, flat z)`` of packed rows ``y`` (the inverse of :func:`pack`)."""
     y = np.asarray(y)
     return vtolpc.State(y[..., 0:3], y[..., 3:6], y[..., 6:15].reshape(y.shape[:-1] + (3, 3)), y[..., 15:18]), y[
         ..., 18:

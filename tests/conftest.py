@@ -50,6 +50,7 @@ jax.config.update("jax_enable_x64", True)  # the library sets no JAX option; its
 
 import vtolpc  # noqa: E402
 from vtolpc.engines import clear_loop_cache  # noqa: E402
+from vtolpc.sim.spec import Timing  # noqa: E402
 
 _common = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 # "default" (what `make test` and CI run) draws the same examples every run, so that a green suite
@@ -94,13 +95,13 @@ def controller2(scenario2):
 @pytest.fixture(scope="session")
 def traj1(scenario1, controller1):
     """Paper case 1 (upright start, 90 deg heading change), continuous control, dt = 1 ms, 45 s."""
-    return vtolpc.simulate(controller1, scenario1.initial, t_final=PAPER_T_FINAL, dt=PAPER_DT)
+    return vtolpc.simulate(controller1, scenario1.initial, timing=Timing(t_final=PAPER_T_FINAL, dt=PAPER_DT))
 
 
 @pytest.fixture(scope="session")
 def traj2(scenario2, controller2):
     """Paper case 2 (upside-down start), continuous control, dt = 1 ms, 45 s."""
-    return vtolpc.simulate(controller2, scenario2.initial, t_final=PAPER_T_FINAL, dt=PAPER_DT)
+    return vtolpc.simulate(controller2, scenario2.initial, timing=Timing(t_final=PAPER_T_FINAL, dt=PAPER_DT))
 
 
 @pytest.fixture(scope="session", params=["paper-case1", "paper-case2"])

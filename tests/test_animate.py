@@ -12,6 +12,7 @@ from PIL import Image
 
 from _cli_support import assert_one_line_error, invoke
 from vtolpc import Trajectory
+from vtolpc.control.state import ControllerState
 from vtolpc.plots.animate import animate, frame_indices, vehicle_outline
 
 _UP = np.diag([1.0, 1.0, -1.0])
@@ -29,11 +30,11 @@ def _trajectory(x: np.ndarray, t: np.ndarray, R=None) -> Trajectory:
     meta = {
         "target": {"position": [0.0, 0.0, 0.0], "attitude": np.eye(3).tolist()},
         "plant": {"mass": 2.0, "gravity": 9.81},
+        "controller_state": {"feedback": {}, "goal": {}, "logic": [0], "jumps": []},  # a static law's
     }
     zeros = np.zeros((n, 3))
-    return Trajectory(
-        t=t, x=x, v=zeros, R=R, w=zeros, z=np.zeros((n, 0)), u=np.full(n, 19.62), tau=zeros, diagnostics={}, meta=meta
-    )
+    z = ControllerState(feedback={}, goal={}, logic=np.zeros((n, 0)), jumps=np.zeros(n))
+    return Trajectory(t=t, x=x, v=zeros, R=R, w=zeros, z=z, u=np.full(n, 19.62), tau=zeros, diagnostics={}, meta=meta)
 
 
 def test_outline_places_arms_along_the_body_axes_with_altitude_up():

@@ -22,18 +22,22 @@ import vtolpc
 import vtolpc.cache as _cache
 from _cli_support import assert_one_line_error, cache_dir, invoke  # noqa: F401  (cache_dir: an autouse fixture)
 from vtolpc import SimulationDiverged, State
+from vtolpc.analysis.comparison import build_comparison_controller
 from vtolpc.analysis.metrics import settling_time
-from vtolpc.cli.meta import describe
+from vtolpc.describe import describe_module
 
 
 @pytest.fixture
 def no_simulation(monkeypatch):
     """Fail the test if the CLI starts a simulation (bad input must be caught before)."""
 
+    import vtolpc.scenarios.library as library
+
     def forbidden(*args, **kwargs):
         raise AssertionError("the CLI simulated despite bad input")
 
     monkeypatch.setattr(vtolpc, "simulate", forbidden)
+    monkeypatch.setattr(library, "simulate", forbidden)  # what Scenario.simulate calls
 
 
 # ----------------------------------------------------------------------------- help
@@ -130,7 +134,7 @@ def test_listings_plain_in_a_pipe_and_json(command):
         (["paper-case1", "--control", "digital", "--control-rate", "300"], ["--dt", "control period"]),
         (["paper-case1", "--control", "digital", "--control-rate", "0"], ["--control-rate"]),
         (["paper-case1", "--control", "digital", "--control-rate", "500", "--t-final", "1.001"], ["control periods"]),
-        (["paper-case1", "--control-rate", "100"], ["--control-rate", "digital only"]),
+        (["paper-case1", "--control-rate", "100"], ["--control-rate", "control='digital' only"]),
         (["paper-case1", "--control", "foo"], ["--control", "'foo'"]),
         (["paper-case1", "--control", "digital"], ["--control-rate"]),
         (["paper-case1", "--out", "run.txt"], ["--out", "'.txt'", ".npz or .csv"]),
@@ -189,14 +193,16 @@ def test_bad_input_in_a_real_process(tmp_path):
 
 
 def test_simulate_diverged_exits_1(monkeypatch):
-    def diverging(controller, initial, **kwargs):
+    import vtolpc.scenarios.library as library
+
+    def diverging(controller, initial, timing=None, perturbations=None, **kwargs):
         raise SimulationDiverged(
             "simulation diverged at t = 3.5 s (the divergence bounds); last good state at t = 3 s: x = [1, 2, 3]",
             time=3.5,
             state=State(*initial),
         )
 
-    monkeypatch.setattr(vtolpc, "simulate", diverging)
+    monkeypatch.setattr(library, "simulate", diverging)  # what Scenario.simulate calls
     result = invoke("simulate", "paper-case1", "--t-final", "5")
     assert_one_line_error(result, 1, "diverged", "t = 3.5 s", "x = [1, 2, 3]")
 
@@ -233,7 +239,10 @@ def test_simulate_writes_npz_with_meta(tmp_path):
         assert data["t"][-1] == pytest.approx(1.0)
         meta = json.loads(str(data["meta"]))
     assert meta["vtolpc_version"] == vtolpc.__version__
-    assert meta["scenario"] == vtolpc.get_scenario("paper-case1").to_dict()
+    flown = vtolpc.get_scenario("paper-case1")  # the scenario as flown: its timing is the run's
+    flown = flown.replace(timing=flown.timing.replace(t_final=1.0))
+    assert meta["scenario"] == flown.to_dict()
+    assert meta["scenario"]["timing"]["t_final"] == 1.0 and meta["scenario"]["timing"]["dt"] == 0.001
     assert meta["parameters"] == {
         "scenario": "paper-case1",
         "t_final": 1.0,
@@ -247,9 +256,12 @@ def test_simulate_writes_npz_with_meta(tmp_path):
         "nominal_mass": 2.0,
         "seed": 0,
         "delay": False,
+        "controller": None,  # no --controller: the scenario's composition
     }
     assert meta["hover_analysis"]["holds_hover"] is True and meta["hover_analysis"]["predicted_offset"] == 0.0
     ctl = meta["controller"]
+    assert ctl["type"] == "vtolpc.PositionController"
+    assert ctl["goal"]["type"] == "vtolpc.HoldSetPoint"
     assert ctl["pmpc"]["type"] == "vtolpc.NestedSaturation"
     assert ctl["pmpc"]["K1"] == [2.0, 2.0, 2.0] and ctl["pmpc"]["lam"] == 0.4
     assert ctl["attitude"]["type"] == "vtolpc.ChaturvediAttitude" and ctl["attitude"]["form"] == "gradient"
@@ -276,6 +288,43 @@ def test_simulate_writes_csv(tmp_path):
     assert data.shape == (1001, len(header))
     assert data[0, header.index("x")] == pytest.approx(1.0)
     assert np.all(np.isfinite(data))
+
+
+@pytest.mark.parametrize("name", ["synergistic-ac", "hysteretic-ac"])
+def test_simulate_a_registered_hybrid_law_saves_its_state_by_name(tmp_path, name):
+    """``simulate SCENARIO --controller NAME``: a hybrid law flies a tracking goal with its logic,
+    and the saved run (.npz and .csv) holds the logic, the jump count and the reference's clock
+    by name, equal to the library's run of the same controller (the jump counter moving under
+    noise is ``test_goals``'s)."""
+    npz, csv = tmp_path / "run.npz", tmp_path / "run.csv"
+    for out in (npz, csv):
+        args = ("simulate", "circle-upside-down", "--t-final", "1", "--controller", name, "--out", out)
+        result = invoke(*args)
+        assert result.exit_code == 0, result.output
+        for row in (name, "goal state clock", "hybrid logic"):
+            assert row in result.stdout, row
+    sc = vtolpc.get_scenario("circle-upside-down")
+    ref = sc.replace(timing=sc.timing.replace(t_final=1.0)).simulate(controller=build_comparison_controller(name, sc))
+    with np.load(npz, allow_pickle=False) as data:
+        meta = json.loads(str(data["meta"]))
+        saved = {k: data[f"z.{k}"] for k in ("logic", "jumps", "clock")}
+        t = data["t"]
+    assert meta["parameters"]["controller"] == name
+    assert meta["controller_state"]["goal"] == {"clock": []} and meta["controller_state"]["jumps"] == []
+    np.testing.assert_array_equal(saved["logic"], ref.z.logic)
+    np.testing.assert_array_equal(saved["jumps"], ref.jumps)
+    np.testing.assert_array_equal(saved["clock"], ref.z.goal["clock"])
+    np.testing.assert_allclose(saved["clock"], t, rtol=0, atol=1e-12)  # continuous control: the clock is t
+    with open(csv) as fh:
+        fh.readline()
+        header = fh.readline().strip().split(",")
+    table = np.loadtxt(csv, delimiter=",", skiprows=2, ndmin=2)
+    logic_columns = [c for c in header if c.startswith("z.logic")]
+    assert len(logic_columns) == saved["logic"].shape[1]
+    np.testing.assert_array_equal(table[:, [header.index(c) for c in logic_columns]], saved["logic"])
+    for column in ("clock", "jumps"):
+        np.testing.assert_array_equal(table[:, header.index(f"z.{column}")], saved[column])
+    np.testing.assert_array_equal(vtolpc.Trajectory.load(npz).jumps, saved["jumps"])
 
 
 def test_simulate_plot(tmp_path):
@@ -313,8 +362,8 @@ def test_figure3_wiring(monkeypatch, tmp_path):
 
     calls, written = [], {}
 
-    def fake_simulate(controller, initial, **kwargs):
-        calls.append(kwargs)
+    def fake_simulate(controller, initial, timing, perturbations, **kwargs):
+        calls.append(dict(kwargs, timing=timing, perturbations=perturbations))
         return f"traj-{len(calls)}"
 
     def fake_write(trajectories, out_dir, formats=("png",)):
@@ -326,9 +375,10 @@ def test_figure3_wiring(monkeypatch, tmp_path):
     out_dir = tmp_path / "figs" / "sub"
     result = invoke("figure3", "--out-dir", out_dir, "--format", "png", "--format", "pdf,svg", "--seed", "7")
     assert result.exit_code == 0, result.output
-    assert [(c["t_final"], c["dt"]) for c in calls] == [(30.0, 1e-3), (30.0, 1e-3), (45.0, 1e-3)]
-    assert all(c.get("control", "continuous") == "continuous" for c in calls)
-    assert "disturbance" not in calls[0] and "disturbance" in calls[1] and calls[1]["seed"] == 7
+    assert [(c["timing"].t_final, c["timing"].dt) for c in calls] == [(30.0, 1e-3), (30.0, 1e-3), (45.0, 1e-3)]
+    assert all(c["timing"].control == "continuous" for c in calls)
+    assert calls[0]["perturbations"].disturbance is None and calls[1]["perturbations"].disturbance is not None
+    assert calls[1]["seed"] == 7
     assert list(written["trajectories"]) == ["Case 1 (upright)", "Case 1 (disturbed)", "Case 2 (upside-down)"]
     assert written["formats"] == ("png", "pdf", "svg") and written["out_dir"] == out_dir
     assert out_dir.is_dir()
@@ -367,7 +417,7 @@ BENCH_KEYS = (
 
 
 def test_bench_prints_only_json(monkeypatch):
-    import vtolpc.cli.benchmark as bench
+    import vtolpc.bench.run as bench
 
     seen = {}
 
@@ -383,15 +433,6 @@ def test_bench_prints_only_json(monkeypatch):
     assert "working" in result.stderr
     # the default workload is the 30 s run, and the batched simulator for the reported batch sizes
     assert seen == {"repeats": 3, "t_final": 30.0, "batch_sizes": (1, 100, 1000, 10000)}
-
-
-def test_bench_targets():
-    from vtolpc.cli.benchmark import _targets
-
-    t = _targets({"continuous_steps_per_s": 2e5, "digital_steps_per_s": 1e5, "compile_s": 1.0})
-    assert t["continuous_steps_per_s"]["met"] is True
-    assert t["digital_steps_per_s"]["met"] is False
-    assert t["compile_s"]["met"] is True and t["controller_call_us"]["met"] is None
 
 
 @pytest.mark.slow
@@ -569,33 +610,55 @@ def test_settle_time():
 
 
 @pytest.mark.parametrize(
-    "message, expected",
+    "refuse, expected",
     [
         (
-            "control='digital' needs control_rate (Hz), e.g. 1000.",
-            "--control digital needs --control-rate (Hz), e.g. 1000.",
+            lambda: vtolpc.Timing(1.0, 1e-3, "digital"),
+            "--control-rate: control='digital' needs control_rate (Hz), e.g. 1000.",
         ),
         (
-            "control must be 'continuous' or 'digital', got 'x'.",
-            "--control must be 'continuous' or 'digital', got 'x'.",
+            lambda: vtolpc.Timing(1.0, 1e-3, "x"),
+            "--control: control must be 'continuous' or 'digital', got 'x'.",
         ),
         (
-            "t_final = 1 s must be a whole number of steps dt = 0.3 s.",
-            "--t-final = 1 s must be a whole number of steps --dt = 0.3 s.",
+            lambda: vtolpc.Timing(1.0, 0.3),
+            "--t-final: t_final = 1 s must be a whole number of steps dt = 0.3 s.",
         ),
-        ("engine='native' runs only unperturbed loops", "--engine native runs only unperturbed loops"),
-        ("the --dt and --control options", "the --dt and --control options"),  # already option names: unchanged
+        (
+            lambda: vtolpc.Timing(1.0, 1e-3, "continuous", 100.0),
+            "--control-rate: control_rate applies to control='digital' only.",
+        ),
+        (
+            lambda: vtolpc.Perturbations(delay=True).check(vtolpc.Timing(1.0, 1e-3)),
+            "--delay: delay (one-sample measurement delay) applies to control='digital' only.",
+        ),
     ],
 )
-def test_option_names(message, expected):
-    from vtolpc.cli.errors import option_names
+def test_spec_error_puts_the_option_before_the_library_message(refuse, expected):
+    """A value the library refuses is reported as ``OPTION: <the library's own words>`` (exit 2)."""
+    from vtolpc.cli.errors import EXIT_BAD_INPUT, CLIError, spec_error
 
-    assert option_names(message) == expected
+    with pytest.raises(vtolpc.SpecError) as info:
+        refuse()
+    err = spec_error(info.value)
+    assert isinstance(err, CLIError) and err.code == EXIT_BAD_INPUT
+    assert str(err) == expected
+
+
+def test_spec_error_without_an_option_keeps_the_message():
+    """A field no option sets (or a plain ValueError) keeps the library's message alone; a command
+    may name its own options."""
+    from vtolpc.cli.errors import spec_error
+
+    assert str(spec_error(vtolpc.SpecError("bounds must be finite.", "bounds"))) == "bounds must be finite."
+    assert str(spec_error(ValueError("no field here."))) == "no field here."
+    assert str(spec_error(vtolpc.SpecError("dt is bad.", "dt"), {"dt": "--step"})) == "--step: dt is bad."
+    assert str(spec_error(vtolpc.SpecError("dt is bad.", "dt"), {})) == "dt is bad."
 
 
 def test_describe_is_json():
     ctl = vtolpc.get_scenario("paper-case2").build_controller()
-    d = describe(ctl)
+    d = describe_module(ctl)
     json.dumps(d)
     assert d["type"] == "vtolpc.PositionController"
     assert d["pmpc"]["saturation"]["bound"] == [5.0, 5.0, 5.0]
@@ -609,9 +672,9 @@ def test_show_prints_a_file_that_loads_back(tmp_path):
     assert result.exit_code == 0, result.output
     path = tmp_path / "d.toml"
     path.write_text(result.stdout)
-    sc, settings = load_scenario_file(path)
+    sc = load_scenario_file(path)
     assert sc.to_dict() == vtolpc.get_scenario("paper-case1-disturbed").to_dict()
-    assert settings.t_final == 30.0
+    assert sc.timing.t_final == 30.0
 
 
 def test_show_unknown_scenario(no_simulation):

@@ -14,16 +14,19 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
+import jax
 import numpy as np
 import pytest
 
 import vtolpc
 import vtolpc.analysis.laws as laws_module
+import vtolpc.scenarios.library as library_module
 from _cli_support import assert_one_line_error, cache_dir, invoke  # noqa: F401  (cache_dir: an autouse fixture)
 from _support import fast_subset, static_offset
 from vtolpc import SimulationDiverged, State, Trajectory
 from vtolpc.analysis.laws import position_law_metrics
 from vtolpc.control.registry import PMPC_LAWS, SATURATIONS, build_pmpc
+from vtolpc.control.state import ControllerState
 
 LAWS = list(PMPC_LAWS)
 SHORT = ("--t-final", "1", "--dt", "0.01")  # 100 steps: compilation dominates
@@ -42,8 +45,11 @@ def cell(text):
 
 
 # ----------------------------------------------------------------------------- synthetic runs
-def synthetic_trajectory(n=11, dt=0.1, p=0, start=2.0, end=0.005, meta=None):
-    """A trajectory whose error decays geometrically from ``start`` to ``end`` (no simulation)."""
+def synthetic_trajectory(n=11, dt=0.1, z0=None, start=2.0, end=0.005, meta=None):
+    """A trajectory whose error decays geometrically from ``start`` to ``end`` (no simulation); its
+    controller state is ``z0`` (a :class:`ControllerState`, default an empty one) at every sample."""
+    z0 = ControllerState.make() if z0 is None else z0
+    z = jax.tree_util.tree_map(lambda a: np.repeat(np.asarray(a)[None], n, axis=0), z0)
     t = np.arange(n) * dt
     err = start * (end / start) ** (t / t[-1])
     x = np.zeros((n, 3))
@@ -54,20 +60,27 @@ def synthetic_trajectory(n=11, dt=0.1, p=0, start=2.0, end=0.005, meta=None):
     R[:, 2, 0] = -R[:, 0, 2]
     u = 19.62 + np.sin(t)
     meta = {**(meta or {}), "target": {"position": [0.0, 0.0, 0.0], "attitude": np.eye(3).tolist()}}
-    return Trajectory(t, x, np.zeros((n, 3)), R, np.zeros((n, 3)), np.zeros((n, p)), u, np.zeros((n, 3)), {}, meta)
+    traj = Trajectory(t, x, np.zeros((n, 3)), R, np.zeros((n, 3)), z, u, np.zeros((n, 3)), {}, meta)
+    meta["controller_state"] = traj.state_layout()  # what the simulator records, for Trajectory.load
+    return traj
+
+
+def fake_run(controller, initial, timing, meta=None):
+    """The synthetic run of ``controller`` over ``timing`` (its state the controller's initial one)."""
+    return synthetic_trajectory(timing.n_steps + 1, timing.dt, controller.initial_state(initial), meta=meta)
 
 
 @pytest.fixture
 def fake_simulate(monkeypatch):
-    """Replace ``vtolpc.simulate`` (used by ``simulate``) and record each call's arguments."""
+    """Replace the simulator that ``Scenario.simulate`` (used by ``simulate``) calls and record each
+    call's arguments."""
     calls = []
 
-    def fake(controller, initial, **kwargs):
-        calls.append({"controller": controller, **kwargs})
-        n = int(round(kwargs["t_final"] / kwargs["dt"])) + 1
-        return synthetic_trajectory(n, kwargs["dt"], controller.integral_dim, meta=kwargs.get("meta"))
+    def fake(controller, initial, timing, perturbations, **kwargs):
+        calls.append({"controller": controller, "timing": timing, "perturbations": perturbations, **kwargs})
+        return fake_run(controller, initial, timing, kwargs.get("meta"))
 
-    monkeypatch.setattr(vtolpc, "simulate", fake)
+    monkeypatch.setattr(library_module, "simulate", fake)
     return calls
 
 
@@ -79,7 +92,7 @@ def no_simulation(monkeypatch):
         raise AssertionError("the CLI simulated despite bad input")
 
     monkeypatch.setattr(vtolpc, "simulate", forbidden)
-    monkeypatch.setattr(laws_module, "simulate", forbidden)
+    monkeypatch.setattr(library_module, "simulate", forbidden)  # what Scenario.simulate calls
     monkeypatch.setattr(laws_module, "simulate_position_laws", forbidden)
 
 
@@ -202,7 +215,9 @@ def test_simulate_builds_the_law_and_masses(law, saturation, fake_simulate, tmp_
     assert hover["predicted_offset"] == pytest.approx(eq.offset_norm, abs=1e-15)
     assert "hover analysis" in result.stdout and law in result.stdout
     if PMPC_LAWS[law]().integral_dim:
-        assert "final integral state" in result.stdout
+        assert "final controller state" in result.stdout and "|pmpc| = " in result.stdout
+    else:
+        assert "|pmpc|" not in result.stdout
 
 
 def test_simulate_defaults_are_the_scenarios(fake_simulate):
@@ -262,9 +277,8 @@ def test_simulate_warns_when_hover_is_impossible(fake_simulate):
 def test_compare_laws_reports_a_divergence_as_a_row(monkeypatch, tmp_path):
     """A law whose run diverges is a row saying so (exit 0); the others are reported as usual."""
 
-    def fake(controller, initial, **kwargs):
-        n = int(round(kwargs["t_final"] / kwargs["dt"])) + 1
-        traj = synthetic_trajectory(n, kwargs["dt"], controller.integral_dim, meta=kwargs.get("meta"))
+    def fake(controller, initial, timing, perturbations, **kwargs):
+        traj = fake_run(controller, initial, timing, kwargs.get("meta"))
         if isinstance(controller.pmpc, vtolpc.NestedSaturationIntegral):
             raise SimulationDiverged(
                 "simulation diverged at t = 0.5 s (the divergence bounds)",
@@ -274,7 +288,7 @@ def test_compare_laws_reports_a_divergence_as_a_row(monkeypatch, tmp_path):
             )
         return traj
 
-    monkeypatch.setattr(laws_module, "simulate", fake)
+    monkeypatch.setattr(library_module, "simulate", fake)
     out = tmp_path / "out"
     result = invoke("compare-laws", *SHORT, "--out-dir", out)
     assert result.exit_code == 0, result.output
@@ -301,21 +315,20 @@ def test_compare_laws_reports_a_divergence_as_a_row(monkeypatch, tmp_path):
 def test_compare_laws_selected_laws_and_masses(monkeypatch, tmp_path):
     seen = []
 
-    def fake(controller, initial, **kwargs):
+    def fake(controller, initial, timing, perturbations, **kwargs):
         seen.append(
             (
                 type(controller.pmpc),
                 type(controller.pmpc.saturation),
                 float(controller.vehicle.mass),
                 float(kwargs["plant"].mass),
-                kwargs["t_final"],
-                kwargs["dt"],
+                timing.t_final,
+                timing.dt,
             )
         )
-        n = int(round(kwargs["t_final"] / kwargs["dt"])) + 1
-        return synthetic_trajectory(n, kwargs["dt"], controller.integral_dim)
+        return fake_run(controller, initial, timing)
 
-    monkeypatch.setattr(laws_module, "simulate", fake)
+    monkeypatch.setattr(library_module, "simulate", fake)
     out = tmp_path / "out"
     result = invoke(
         "compare-laws",
@@ -371,7 +384,7 @@ def test_simulate_each_law_end_to_end(law, runs):
     assert result.exit_code == 0, result.output
     traj = Trajectory.load(out)
     assert len(traj) == 101 and np.all(np.isfinite(traj.x))
-    assert traj.z.shape == (101, build_pmpc(law).integral_dim)
+    assert traj.z.feedback["pmpc"].shape == (101, build_pmpc(law).integral_dim)
     p = traj.meta["parameters"]
     assert (p["pmpc"], p["saturation"], p["mass"], p["nominal_mass"]) == (law, "tanh", 2.0, 1.8)
     assert traj.meta["plant"]["mass"] == 2.0  # recorded by the simulator: the plant is the true vehicle

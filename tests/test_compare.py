@@ -34,13 +34,14 @@ from vtolpc.analysis.comparison import (
     command_range,
     compare,
     comparison_metrics,
-    scenario_simulation_kwargs,
+    comparison_perturbations,
 )
 from vtolpc.cli.compare import compare_command, controllers_command
-from vtolpc.control.baselines import LeeGeometricController, PX4Cascade, _quat
+from vtolpc.control.baselines import LeeGeometricController, PX4Cascade
 from vtolpc.control.registry import CONTROLLERS, UnknownController
 from vtolpc.model.actuators import ThrustTorqueLimits
 from vtolpc.plots.compare import write_comparison_figures
+from vtolpc.sim.spec import Timing
 
 T_SHORT, DT = 3.0, 0.005
 CONTROLLERS_UNDER_TEST = ["saturated-pd", "px4"]
@@ -59,7 +60,7 @@ def _app():
 @pytest.fixture(scope="module")
 def comparison(tmp_path_factory):
     out = tmp_path_factory.mktemp("compare")
-    res = compare(CONTROLLERS_UNDER_TEST, SCENARIOS_UNDER_TEST, t_final=T_SHORT, dt=DT, out_dir=out)
+    res = compare(CONTROLLERS_UNDER_TEST, SCENARIOS_UNDER_TEST, timing=Timing(T_SHORT, DT), out_dir=out)
     res.files += write_comparison_figures(res, out)
     return res, out
 
@@ -119,7 +120,13 @@ def test_compare_table_equals_metrics_of_the_same_runs(comparison):
         sc = v.get_scenario(row["scenario"])
         ctl = build_comparison_controller(row["controller"], sc)
         assert row["actuators"] == "limited"  # by default through the scenario's actuator range
-        traj = v.simulate(ctl, sc.initial, t_final=T_SHORT, dt=DT, **scenario_simulation_kwargs(sc, limits=True))
+        traj = v.simulate(
+            ctl,
+            sc.initial,
+            timing=Timing(t_final=T_SHORT, dt=DT),
+            perturbations=comparison_perturbations(sc, limits=True),
+            seed=sc.seed,
+        )
         mine = comparison_metrics(traj, actuator_range(sc))
         for key, _ in METRIC_COLUMNS:
             assert _parse(row[key]) == mine[key], (row["controller"], row["scenario"], key)  # exactly equal
@@ -144,7 +151,7 @@ def test_compare_reports_a_divergence_as_a_row(monkeypatch):
         raise v.SimulationDiverged("simulation diverged at t = 1 s", 1.0, None)
 
     monkeypatch.setattr(_compare, "simulate", boom)
-    res = compare(["px4"], ["paper-case1"], t_final=1.0)
+    res = compare(["px4"], ["paper-case1"], timing=Timing(1.0))
     (row,) = res.rows
     assert row["status"].startswith("diverged") and row["converged"] is False and row["t_1cm_s"] is None
 
@@ -172,9 +179,9 @@ def test_cli_controllers_lists_every_controller_on_one_line():
     [
         (["--controller", "nope"], "unknown controller 'nope'"),
         (["--scenario", "nope"], "unknown scenario 'nope'"),
-        (["--dt", "0.007", "--t-final", "1"], "--t-final"),
-        (["--control", "digital"], "--control digital needs --control-rate"),
-        (["--control", "analog"], "--control must be"),
+        (["--dt", "0.007", "--t-final", "1"], "--t-final: t_final = 1 s must be a whole number of steps dt = 0.007 s"),
+        (["--control", "digital"], "--control-rate: control='digital' needs control_rate (Hz)"),
+        (["--control", "analog"], "--control: control must be 'continuous' or 'digital', got 'analog'"),
     ],
 )
 def test_cli_compare_bad_input_exits_2_before_simulating(args, message, tmp_path, monkeypatch):
@@ -264,11 +271,11 @@ def test_the_range_is_the_scenarios_rotor_limited_mixer_where_it_has_one():
     wrench inside the range and one rotor beyond its limit a wrench outside it."""
     cf, case2 = v.get_scenario("crazyflie-hover"), v.get_scenario("paper-case2")
     mixer = actuator_range(cf)
-    assert mixer is cf.actuator and scenario_simulation_kwargs(cf, limits=True)["actuator"] is mixer
+    assert mixer is cf.perturbations.actuator and comparison_perturbations(cf, limits=True).actuator is mixer
     assert isinstance(actuator_range(case2), ThrustTorqueLimits)
-    box = scenario_simulation_kwargs(case2, limits=True)["actuator"]
+    box = comparison_perturbations(case2, limits=True).actuator
     assert float(box.thrust_max) == 2.0 * float(case2.vehicle.mass) * float(case2.vehicle.gravity)
-    assert "actuator" not in scenario_simulation_kwargs(case2)
+    assert comparison_perturbations(case2).actuator is None
     lo, hi = float(mixer.rotor_min), float(mixer.rotor_max)
     rotors = np.array([[lo, hi, 0.5 * (lo + hi), 0.3 * hi], [lo, hi, 0.5 * (lo + hi), 1.5 * hi]])
     wrenches = [mixer.wrench(jnp.asarray(r)) for r in rotors]  # the paper's map, no limits applied
@@ -306,7 +313,7 @@ def test_lee_on_case2_commands_negative_thrust_flagged_and_limits_keep_it_from_t
     m, g, J = float(sc.vehicle.mass), float(sc.vehicle.gravity), np.diag(np.asarray(sc.vehicle.inertia))
     runs = {}
     for limits in (False, True):
-        res = compare(["lee-geometric"], [sc], t_final=1.0, dt=0.01, limits=limits, out_dir=tmp_path / str(limits))
+        res = compare(["lee-geometric"], [sc], timing=Timing(1.0, 0.01), limits=limits, out_dir=tmp_path / str(limits))
         (row,) = res.rows
         runs[limits] = res.trajectories[("lee-geometric", "paper-case2")]
         assert row["actuators"] == ("limited" if limits else "unlimited")
@@ -328,22 +335,45 @@ def test_baselines_hold_hover_at_the_set_point():
     sc = v.get_scenario("paper-case1")
     hover = v.State(np.zeros(3), np.zeros(3), np.asarray(sc.target.attitude), np.zeros(3))
     for ctl in (LeeGeometricController(sc.vehicle, sc.target), PX4Cascade(sc.vehicle, sc.target)):
-        out = ctl(hover, ctl.initial_integral_state())
+        out = ctl(hover, ctl.initial_state(hover))
         assert float(out.thrust) == pytest.approx(2.0 * 9.81, rel=1e-12)
         np.testing.assert_allclose(np.asarray(out.torque), 0.0, atol=1e-9)
         np.testing.assert_allclose(np.asarray(out.Rr), np.asarray(sc.target.attitude), atol=1e-12)
-        np.testing.assert_allclose(np.asarray(out.z_dot), 0.0, atol=1e-12)
+        rates = jax.tree_util.tree_leaves(out.z_dot)  # every state part at rest (PX4: integrators, filters)
+        assert len(rates) == (0 if isinstance(ctl, LeeGeometricController) else 4)
+        for rate in rates:
+            np.testing.assert_allclose(np.asarray(rate), 0.0, atol=1e-12)
+
+
+def _rotation_of_quaternion(q):
+    """``R(q)`` of scalar-first unit quaternions, written out (independent of the library)."""
+    w, x, y, z = np.moveaxis(np.asarray(q), -1, 0)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
 
 
 def test_px4_quaternion_and_validation():
-    Rs = v.random_rotation(jax.random.PRNGKey(3), (64,))
-    q = jax.vmap(_quat)(Rs)
-    q = jnp.where(q[:, :1] < 0, -q, q)
-    np.testing.assert_allclose(np.asarray(q), np.asarray(v.quaternion_from_rotation(Rs)), atol=1e-12)
+    """The quaternion of the PX4 attitude loop (``quaternion_from_rotation``, traced) is the
+    rotation's, scalar part >= 0, on random rotations and on the half turns (a zero scalar part)."""
+    half_turns = jnp.asarray(
+        np.stack([np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0]), np.diag([-1.0, -1.0, 1.0])])
+    )
+    Rs = jnp.concatenate([v.random_rotation(jax.random.PRNGKey(3), (64,)), half_turns])
+    q = np.asarray(jax.jit(jax.vmap(v.quaternion_from_rotation))(Rs))
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-12)
+    assert np.all(q[:, 0] >= 0.0)
+    np.testing.assert_allclose(_rotation_of_quaternion(q), np.asarray(Rs), atol=1e-12)
     # exactly upside down at the set point: the thrust axes are opposite; PX4 falls back to the full
     # setpoint and rolls at the rate limit MC_ROLLRATE_MAX
-    out = PX4Cascade()(
-        v.State(jnp.zeros(3), jnp.zeros(3), jnp.asarray(np.diag([1.0, -1.0, -1.0])), jnp.zeros(3)), jnp.zeros(12)
+    px4 = PX4Cascade()
+    out = px4(
+        v.State(jnp.zeros(3), jnp.zeros(3), jnp.asarray(np.diag([1.0, -1.0, -1.0])), jnp.zeros(3)), px4.initial_state()
     )
     np.testing.assert_allclose(np.abs(np.asarray(out.wr)), [np.radians(220.0), 0.0, 0.0], atol=1e-12)
     assert np.all(np.isfinite(np.asarray(out.torque)))
@@ -370,7 +400,7 @@ def test_lee_geometric_recovers_from_its_papers_upside_down_case():
     over within a few seconds and returns to the origin."""
     ctl = LeeGeometricController.paper(v.Target())
     init = _lee_case2_initial()
-    traj = v.simulate(ctl, init, t_final=10.0, dt=DT)
+    traj = v.simulate(ctl, init, timing=Timing(t_final=10.0, dt=DT))
     att = traj.attitude_error_deg()
     err = traj.position_error()
     assert att[0] > 178.0
@@ -389,7 +419,7 @@ def test_lee_geometric_recovers_from_its_papers_upside_down_case():
 def test_px4_converges_on_case1_and_turns_on_exact_heading_reversal():
     for name, final_att in (("paper-case1", 1e-2), ("heading-reversal", 1e-2)):
         sc = v.get_scenario(name)
-        traj = v.simulate(PX4Cascade(sc.vehicle, sc.target), sc.initial, t_final=20.0, dt=DT)
+        traj = v.simulate(PX4Cascade(sc.vehicle, sc.target), sc.initial, timing=Timing(t_final=20.0, dt=DT))
         m = comparison_metrics(traj)
         assert m["final_error_m"] < 0.01 and m["final_attitude_error_deg"] < final_att, (name, m)
         assert m["peak_tilt_deg"] <= 45.0 + 1e-6  # MPC_TILTMAX_AIR (the attitude follows the limited setpoint)
@@ -403,6 +433,6 @@ def test_module_swaps_fly_paper_case1(name):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         ctl = build_comparison_controller(name, sc)
-    traj = v.simulate(ctl, sc.initial, t_final=30.0, dt=DT)
+    traj = v.simulate(ctl, sc.initial, timing=Timing(t_final=30.0, dt=DT))
     m = comparison_metrics(traj)
     assert m["final_error_m"] < 0.01 and m["final_attitude_error_deg"] < 0.5, m  # target-facing: heading follows x

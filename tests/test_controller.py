@@ -33,11 +33,14 @@ from _support import (
     central_diff,
     closed_loop_rhs,
     eq8_residuals,
+    flat_states,
     pack,
     rot_z,
+    state_of,
     tT,
     vee_skew_np,
 )
+from vtolpc.sim.spec import Timing
 
 
 # ============================================================================= modules defined here
@@ -117,7 +120,7 @@ def assert_logged_composition(traj, controller, every=97):
     np.testing.assert_allclose(tau_d[idx], np.asarray(tau_ref), rtol=1e-12, atol=1e-12)
     xs = np.asarray(controller.target.position)
     Td_ref = jax.vmap(lambda x_, v_, z_: controller.pmpc.thrust(x_ - xs, v_, z_, controller.vehicle))(
-        traj.x[idx], traj.v[idx], traj.z[idx]
+        traj.x[idx], traj.v[idx], traj.z.feedback["pmpc"][idx]
     )
     np.testing.assert_allclose(Td[idx], np.asarray(Td_ref), rtol=1e-12, atol=1e-12)
 
@@ -159,7 +162,7 @@ def test_tolerances_are_small(paper_case):
 def test_equilibrium_output(controller1, scenario1):
     ctl = controller1
     Rs = np.asarray(scenario1.target.attitude)
-    out = ctl(v.State(jnp.zeros(3), jnp.zeros(3), jnp.asarray(Rs), jnp.zeros(3)), ctl.initial_integral_state())
+    out = ctl(v.State(jnp.zeros(3), jnp.zeros(3), jnp.asarray(Rs), jnp.zeros(3)), ctl.initial_state())
     m, g = float(ctl.vehicle.mass), float(ctl.vehicle.gravity)
     assert float(out.thrust) == pytest.approx(m * g, rel=1e-15)
     np.testing.assert_allclose(np.asarray(out.Td), -m * g * E3, atol=1e-14)
@@ -167,7 +170,9 @@ def test_equilibrium_output(controller1, scenario1):
     np.testing.assert_allclose(np.asarray(out.Rt), np.eye(3), atol=1e-15)
     for k in ("torque", "wr", "wr_dot", "wt", "tau_d"):
         np.testing.assert_allclose(np.asarray(getattr(out, k)), np.zeros(3), atol=1e-13, err_msg=k)
-    assert np.asarray(out.z_dot).shape == (0,)
+    # a static law and extraction map: nothing flows, and a rate has no logic or jump count
+    assert out.z_dot.feedback["pmpc"].shape == (0,) and out.z_dot.feedback["extraction"].shape == (0,)
+    assert out.z_dot.goal == {} and out.z_dot.logic is None and out.z_dot.jumps is None
 
 
 def test_controller_uses_its_nominal_mass(scenario1):
@@ -175,7 +180,8 @@ def test_controller_uses_its_nominal_mass(scenario1):
     c2 = scenario1.build_controller()
     c1 = v.PositionController(c2.pmpc, c2.extraction, c2.attitude, light, scenario1.target)
     s = v.State(jnp.zeros(3), jnp.zeros(3), jnp.eye(3), jnp.zeros(3))
-    assert float(c1(s, jnp.zeros(0)).thrust) == pytest.approx(0.5 * float(c2(s, jnp.zeros(0)).thrust), rel=1e-14)
+    z = c1.initial_state()
+    assert float(c1(s, z).thrust) == pytest.approx(0.5 * float(c2(s, z).thrust), rel=1e-14)
 
 
 # ============================================================================= swapping modules
@@ -196,12 +202,12 @@ def swapped_runs(scenario1, scenario2, dynamic_controller):
     """Compositions with modules defined in this file; 4 s each at dt = 1 ms."""
     runs = {}
     pd = scenario1.build_controller(attitude=PDAttitude())
-    runs["PD attitude law"] = (pd, v.simulate(pd, scenario1.initial, t_final=4.0, dt=1e-3), None)
+    runs["PD attitude law"] = (pd, v.simulate(pd, scenario1.initial, timing=Timing(t_final=4.0, dt=1e-3)), None)
     dyn = dynamic_controller
-    z0 = np.array([0.3, -0.2, 0.1])
+    z0 = dyn.initial_state().replace(feedback={"pmpc": jnp.array([0.3, -0.2, 0.1]), "extraction": jnp.zeros(0)})
     runs["dynamic PMPC + yawing extraction + printed AC"] = (
         dyn,
-        v.simulate(dyn, scenario2.initial, t_final=4.0, dt=1e-3, z0=z0),
+        v.simulate(dyn, scenario2.initial, timing=Timing(t_final=4.0, dt=1e-3), z0=z0),
         z0,
     )
     return runs
@@ -213,8 +219,9 @@ def test_eq8_holds_with_swapped_modules(swapped_runs, name):
     assert_eq8(traj, ctl.vehicle.inertia, 1e-3)
     assert_logged_composition(traj, ctl)
     if z0 is not None:  # the integral state follows z' = phi (a smooth, logged signal)
-        np.testing.assert_array_equal(traj.z[0], z0)
-        np.testing.assert_allclose(central_diff(traj.z, 1e-3), np.tanh(traj.x[1:-1] - [0.5, -0.5, -1.0]), atol=1e-6)
+        z = traj.z.feedback["pmpc"]
+        np.testing.assert_array_equal(z[0], np.asarray(z0.feedback["pmpc"]))
+        np.testing.assert_allclose(central_diff(z, 1e-3), np.tanh(traj.x[1:-1] - [0.5, -0.5, -1.0]), atol=1e-6)
 
 
 def test_swapped_extraction_satisfies_def_4_3():
@@ -258,8 +265,8 @@ def _make_stencil(ctl):
     rhs = closed_loop_rhs(ctl)
 
     def rr(y):
-        x, vv, R, w, z = y[0:3], y[3:6], y[6:15].reshape(3, 3), y[15:18], y[18:]
-        return ctl(v.State(x, vv, R, w), z).Rr
+        x, vv, R, w = y[0:3], y[3:6], y[6:15].reshape(3, 3), y[15:18]
+        return ctl(v.State(x, vv, R, w), state_of(ctl, y[18:])).Rr
 
     def march(y0, h):
         def step(y, _):
@@ -279,7 +286,7 @@ def _make_stencil(ctl):
     def f(y0):
         fwd = march(y0, _H / _SUB)
         bwd = march(y0, -_H / _SUB)
-        out = ctl(v.State(y0[0:3], y0[3:6], y0[6:15].reshape(3, 3), y0[15:18]), y0[18:])
+        out = ctl(v.State(y0[0:3], y0[3:6], y0[6:15].reshape(3, 3), y0[15:18]), state_of(ctl, y0[18:]))
         return jnp.concatenate([bwd[::-1], rr(y0)[None], fwd]), out  # Rr at -4h .. 4h
 
     return f
@@ -315,6 +322,13 @@ def _check_pointwise(ctl, state, z):
     assert tol_wr < 1e-6 * (1 + np.abs(wr).max()) and tol_wrd < 1e-4 * (1 + np.abs(wr_dot).max())
 
 
+def _with_pmpc(ctl, z, h=None):
+    """The controller's state with the PMPC state ``z`` (and the extraction state ``h``)."""
+    z0 = ctl.initial_state()
+    h = z0.feedback["extraction"] if h is None else jnp.asarray(h, dtype=float)
+    return z0.replace(feedback={"pmpc": jnp.asarray(z, dtype=float), "extraction": h})
+
+
 @st.composite
 def random_states(draw):
     q = draw(arrays(np.float64, 4, elements=st.floats(-1, 1)).filter(lambda a: np.linalg.norm(a) > 1e-2))
@@ -328,18 +342,18 @@ def random_states(draw):
 @given(random_states())
 @settings(max_examples=15)
 def test_autodiff_reference_matches_integrated_path_paper(controller1, state):
-    _check_pointwise(controller1, state, np.zeros(0))
+    _check_pointwise(controller1, state, controller1.initial_state())
 
 
 @given(random_states(), arrays(np.float64, 3, elements=st.floats(-5, 5)))
 @settings(max_examples=10)
 def test_autodiff_reference_matches_integrated_path_swapped(dynamic_controller, state, z):
-    _check_pointwise(dynamic_controller, state, z)
+    _check_pointwise(dynamic_controller, state, _with_pmpc(dynamic_controller, z))
 
 
 @pytest.fixture(scope="module")
 def heading_hold_controller():
-    """A composition whose extraction map has a state (h' depends on R): z = (PMPC z, h)."""
+    """A composition whose extraction map has a state (h' depends on R): z.feedback = {PMPC z, h}."""
     return v.PositionController(
         IntegralSaturatedPD(),
         v.HeadingHoldExtraction(k_h=2.0),
@@ -355,7 +369,7 @@ def test_autodiff_reference_matches_integrated_path_heading_hold(heading_hold_co
     """With a stateful extraction map, Rr depends on R through h: the autodiff wr, wr' (with h'' from
     differentiating h' = psi(h, R) along R hat(w)) match the derivatives of Rr along the integrated path."""
     h = scale * np.array([np.cos(angle), np.sin(angle), 0.0])
-    _check_pointwise(heading_hold_controller, state, np.concatenate([z, h]))
+    _check_pointwise(heading_hold_controller, state, _with_pmpc(heading_hold_controller, z, h))
 
 
 # ============================================================================= the integral state in the simulator
@@ -378,21 +392,22 @@ def test_swapped_dynamic_run_agrees_with_dop853(swapped_runs):
     idx = np.round(t_eval / 1e-3).astype(int)
     assert np.abs(traj.x[idx] - ref.x).max() < 1e-6
     assert np.abs(traj.R[idx] - ref.R).max() < 1e-6
-    assert np.abs(traj.z[idx] - z_ref).max() < 1e-6
+    assert z_ref.shape[1] == 3 and np.abs(flat_states(traj.z)[idx] - z_ref).max() < 1e-6
 
 
 def test_digital_mode_updates_the_integral_state_by_forward_euler(scenario1):
     """In digital mode z_{k+1} = z_k + T_s phi(x_k, v_k, z_k) at the sample instants and z is held
     in between (here phi = tanh(x - x*))."""
     ctl = scenario1.build_controller(pmpc=IntegralSaturatedPD())
-    z0 = np.array([0.1, 0.2, -0.3])
+    z0 = _with_pmpc(ctl, [0.1, 0.2, -0.3])
     rate, dt = 250.0, 1e-3
-    tr = v.simulate(ctl, scenario1.initial, t_final=1.0, dt=dt, control="digital", control_rate=rate, z0=z0)
+    tr = v.simulate(ctl, scenario1.initial, Timing(1.0, dt, "digital", rate), z0=z0)
     sub = 4
-    zs, xs = tr.z[::sub], tr.x[::sub]
-    np.testing.assert_array_equal(zs[0], z0)
+    z = tr.z.feedback["pmpc"]
+    zs, xs = z[::sub], tr.x[::sub]
+    np.testing.assert_array_equal(zs[0], [0.1, 0.2, -0.3])
     np.testing.assert_allclose(np.diff(zs, axis=0), np.tanh(xs[:-1]) / rate, rtol=1e-12, atol=1e-15)
-    blocks = tr.z[:-1].reshape(-1, sub, 3)
+    blocks = z[:-1].reshape(-1, sub, 3)
     np.testing.assert_array_equal(blocks, np.broadcast_to(blocks[:, :1], blocks.shape))
 
 
@@ -413,10 +428,19 @@ def test_compile_feedback_matches_the_controller(engine):
         R = np.asarray(v.rotation_from_rpy(*rng.uniform(-1, 1, 3)))
         x, vel, w, z = rng.normal(size=3), rng.normal(size=3), rng.normal(size=3), rng.normal(size=9)
         u, tau, z_dot = feedback(x, vel, R, w, z)
-        out = ctl(v.State(x, vel, R, w), z)
+        out = ctl(v.State(x, vel, R, w), _with_pmpc(ctl, z))
         assert u == pytest.approx(float(out.thrust), rel=1e-12)
         np.testing.assert_allclose(tau, np.asarray(out.torque), rtol=1e-10, atol=1e-9)
-        np.testing.assert_allclose(z_dot, np.asarray(out.z_dot), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(z_dot, np.asarray(out.z_dot.feedback["pmpc"]), rtol=1e-12, atol=1e-12)
+    assert [(p.name, p.shape) for p in feedback.layout] == [("pmpc", (9,))]
+
+
+def test_compile_feedback_refuses_a_hybrid_controller():
+    """A compiled feedback (state, z) -> (u, tau, z') cannot carry a logic state that jumps: it is
+    refused, naming the two ways that can (simulate, the C export whose step applies the jump map)."""
+    ctl = v.build_controller("synergistic-ac", v.Vehicle.paper(), v.Target())
+    with pytest.raises(TypeError, match="hybrid .* vtolpc.simulate, or export it with vtolpc.export_c"):
+        v.compile_feedback(ctl, engine="xla")
 
 
 def test_heading_hold_starts_from_the_measured_heading(heading_hold_controller):
@@ -424,14 +448,12 @@ def test_heading_hold_starts_from_the_measured_heading(heading_hold_controller):
     measured attitude's horizontal ``b1`` (here ``Rz(0.7)``, tilted), and without a state at the
     target's heading ``R* e1`` (``Rz(-0.6)``); the PMPC's integral starts at zero either way."""
     ctl = heading_hold_controller
-    n = ctl.pmpc.initial_integral_state().shape[0]
     tilted = rot_z(0.7) @ SciRot.from_rotvec([0.0, 0.3, 0.0]).as_matrix()  # b1 leaves the horizontal
     state = v.State(np.zeros(3), np.zeros(3), tilted, np.zeros(3))
-    z_at = np.asarray(ctl.initial_integral_state_at(state))
-    z_none = np.asarray(ctl.initial_integral_state())
-    np.testing.assert_array_equal(z_at[:n], 0.0)
-    np.testing.assert_allclose(z_at[n:], [np.cos(0.7), np.sin(0.7), 0.0], atol=1e-12)
-    np.testing.assert_allclose(z_none[n:], [np.cos(-0.6), np.sin(-0.6), 0.0], atol=1e-12)
+    z_at, z_none = ctl.initial_state(state), ctl.initial_state()
+    np.testing.assert_array_equal(np.asarray(z_at.feedback["pmpc"]), np.zeros(3))
+    np.testing.assert_allclose(np.asarray(z_at.feedback["extraction"]), [np.cos(0.7), np.sin(0.7), 0.0], atol=1e-12)
+    np.testing.assert_allclose(np.asarray(z_none.feedback["extraction"]), [np.cos(-0.6), np.sin(-0.6), 0.0], atol=1e-12)
 
 
 @given(random_states())
@@ -443,7 +465,7 @@ def test_composition_output_is_eq6_pointwise(controller1, state):
     ``Rr``, ``wr``, ``wr'``), on a vehicle with three distinct moments of inertia (the paper's is
     isotropic, where both gyroscopic terms vanish)."""
     ctl = eqx.tree_at(lambda c: c.vehicle, controller1, v.Vehicle(2.0, np.diag([0.8, 1.1, 1.6])))
-    out = ctl(state, ctl.initial_integral_state())
+    out = ctl(state, ctl.initial_state())
     R, w, J = np.asarray(state.R), np.asarray(state.w), np.asarray(ctl.vehicle.inertia)
     Rr, wr, wr_dot = (np.asarray(a) for a in (out.Rr, out.wr, out.wr_dot))
     Rt = Rr.T @ R
@@ -510,22 +532,35 @@ def _far_state():
     )
 
 
+def _hybrid_state(ctl, pmpc, h, logic, jumps):
+    """The hybrid composition's state with these parts (no goal state: a set point)."""
+    f = lambda a: jnp.asarray(a, dtype=float)  # noqa: E731
+    return v.ControllerState({"pmpc": f(pmpc), "extraction": f(h)}, {}, f(logic), f(jumps))
+
+
 def test_hybrid_composition_layout_and_start(hybrid_composition):
-    """``z = (PMPC state, heading, logic, jump count)``; from a known state the heading starts
-    at the measured one and the logic at the AC law's choice for the attitude error ``Rr^T R``
-    (here not its default), with the count at zero."""
+    """The state has all four named parts: the PMPC's integral state, the heading state, the
+    synergistic law's logic and its jump count; from a known state the heading starts at the
+    measured one and the logic at the AC law's choice for the attitude error ``Rr^T R`` (here not
+    its default), with the count at zero."""
     ctl, state = hybrid_composition, _far_state()
-    assert ctl.hybrid and ctl.flow_dim == 6 and ctl.integral_dim == 8
-    z_none = np.asarray(ctl.initial_integral_state())
-    np.testing.assert_array_equal(z_none[:3], 0.0)
-    np.testing.assert_allclose(z_none[3:6], ctl.extraction.initial_state(ctl.target, None), atol=1e-15)
-    np.testing.assert_array_equal(z_none[6:], ctl.attitude.initial_state())
-    z_at = np.asarray(ctl.initial_integral_state_at(state))
-    np.testing.assert_allclose(z_at[3:6], ctl.extraction.initial_state(ctl.target, state.R), atol=1e-15)
-    Rr = np.asarray(ctl(state, jnp.asarray(z_at)).Rr)
-    want = np.asarray(ctl.attitude.initial_state_at(jnp.asarray(Rr.T @ np.asarray(state.R))))
-    np.testing.assert_array_equal(z_at[6:], want)
-    assert want[0] != z_none[6] and want[1] == 0.0
+    assert ctl.hybrid
+    layout = [(p.name, p.shape) for p in ctl.state_layout()]
+    assert layout == [("extraction", (3,)), ("pmpc", (3,)), ("logic", (1,)), ("jumps", ())]
+    z_none = ctl.initial_state()
+    np.testing.assert_array_equal(np.asarray(z_none.feedback["pmpc"]), 0.0)
+    np.testing.assert_allclose(
+        np.asarray(z_none.feedback["extraction"]), ctl.extraction.initial_state(ctl.target, None), atol=1e-15
+    )
+    np.testing.assert_array_equal(np.asarray(z_none.logic), np.asarray(ctl.attitude.initial_logic(), float))
+    z_at = ctl.initial_state(state)
+    np.testing.assert_allclose(
+        np.asarray(z_at.feedback["extraction"]), ctl.extraction.initial_state(ctl.target, state.R), atol=1e-15
+    )
+    Rr = np.asarray(ctl(state, z_at).Rr)
+    want = np.asarray(ctl.attitude.initial_logic_at(jnp.asarray(Rr.T @ np.asarray(state.R))))
+    np.testing.assert_array_equal(np.asarray(z_at.logic), want)
+    assert want[0] != np.asarray(z_none.logic)[0] and float(z_at.jumps) == 0.0
 
 
 @pytest.mark.parametrize("logic", [0.0, 1.0, 2.0, 3.0])
@@ -533,59 +568,116 @@ def test_hybrid_composition_flows_as_the_composition_of_its_held_law(hybrid_comp
     """Between jumps the hybrid composition is the smooth one whose AC law is the hybrid law at
     the held logic (eq. 6 with ``tau_d(Rt, wt, q)``), and the logic and counter do not flow."""
     ctl, state = hybrid_composition, _far_state()
-    z = jnp.asarray(np.concatenate([[0.1, -0.2, 0.3], [0.6, 0.8, 0.0], [logic, 5.0]]))
+    z = _hybrid_state(ctl, [0.1, -0.2, 0.3], [0.6, 0.8, 0.0], [logic], 5.0)
     out = ctl(state, z)
-    smooth = v.PositionController(ctl.pmpc, ctl.extraction, ctl.attitude.at(z[6:]), ctl.vehicle, ctl.target)
-    ref = smooth(state, z[:6])
+    held = ctl.attitude.at(z.logic)
+    smooth = v.PositionController(ctl.pmpc, ctl.extraction, held, ctl.vehicle, ctl.target)
+    assert not smooth.hybrid
+    ref = smooth(state, z.replace(logic=jnp.zeros(0), jumps=jnp.zeros(())))
     np.testing.assert_allclose(np.asarray(out.torque), np.asarray(ref.torque), rtol=1e-13, atol=1e-13)
     np.testing.assert_allclose(float(out.thrust), float(ref.thrust), rtol=1e-14)
-    np.testing.assert_allclose(np.asarray(out.z_dot[:6]), np.asarray(ref.z_dot), rtol=1e-14, atol=1e-15)
-    np.testing.assert_array_equal(np.asarray(out.z_dot[6:]), 0.0)
+    for part in ("pmpc", "extraction"):
+        np.testing.assert_allclose(
+            np.asarray(out.z_dot.feedback[part]), np.asarray(ref.z_dot.feedback[part]), rtol=1e-14, atol=1e-15
+        )
+    assert out.z_dot.logic is None and out.z_dot.jumps is None  # the logic and the count do not flow
     tau_d = ctl.attitude.flow_torque(out.Rt, out.wt, jnp.asarray([logic]), ctl.vehicle)
     np.testing.assert_allclose(np.asarray(out.tau_d), np.asarray(tau_d), rtol=1e-13, atol=1e-13)
+
+
+def test_a_hybrid_law_has_no_memoryless_torque(hybrid_composition):
+    """A hybrid law called as a smooth one (``torque(R, w)``, which keeps no logic) is refused:
+    it can only fly with its logic held (``at(logic)``) or in a composition."""
+    law = hybrid_composition.attitude
+    with pytest.raises(TypeError, match="hybrid attitude law: its torque needs its logic state"):
+        law.torque(jnp.eye(3), jnp.zeros(3), hybrid_composition.vehicle)
 
 
 def test_hybrid_composition_jumps_at_the_attitude_error(hybrid_composition):
     """The jump map of the composition is the AC law's at ``Rt = Rr^T R``; it leaves the PMPC and
     heading states alone and counts the jump. A smooth composition's jump is the identity."""
     ctl, state = hybrid_composition, _far_state()
-    flow = jnp.asarray([0.1, -0.2, 0.3, 0.6, 0.8, 0.0])
-    Rt = ctl(state, jnp.concatenate([flow, jnp.zeros(2)])).Rt
+    z = _hybrid_state(ctl, [0.1, -0.2, 0.3], [0.6, 0.8, 0.0], [0.0], 2.0)
+    Rt = ctl(state, z).Rt
     jumping = [q for q in range(ctl.attitude.family_size) if float(ctl.attitude.switch(Rt, jnp.asarray([float(q)]))[1])]
     assert jumping, "no logic value jumps at this attitude error: the test would not see the jump map"
-    z = jnp.concatenate([flow, jnp.asarray([float(jumping[0]), 2.0])])
-    after = np.asarray(ctl.jump(state, z))
-    np.testing.assert_array_equal(after[:6], np.asarray(flow))
-    np.testing.assert_array_equal(after[6:], np.asarray(ctl.attitude.jump(Rt, z[6:])))
-    assert after[6] != jumping[0] and after[7] == 3.0
+    z = z.replace(logic=jnp.asarray([float(jumping[0])]))
+    after = ctl.jump(state, z)
+    for part in ("pmpc", "extraction"):
+        np.testing.assert_array_equal(np.asarray(after.feedback[part]), np.asarray(z.feedback[part]))
+    logic, jumps = ctl.attitude.jump(Rt, z.logic, z.jumps)
+    np.testing.assert_array_equal(np.asarray(after.logic), np.asarray(logic))
+    assert float(after.logic[0]) != jumping[0] and float(after.jumps) == 3.0
     smooth = v.PositionController(ctl.pmpc, ctl.extraction, PDAttitude(), ctl.vehicle, ctl.target)
     assert not smooth.hybrid
-    np.testing.assert_array_equal(np.asarray(smooth.jump(state, flow)), np.asarray(flow))
+    flow = smooth.initial_state()
+    assert smooth.jump(state, flow) is flow
 
 
 # ============================================================================= the controller interface
-class _BareController(v.AbstractController):
-    """A controller with nothing but its vehicle, target and feedback: the interface's defaults."""
+class _Complete(v.AbstractController):
+    """The smallest complete controller: every abstract member given, no final one touched."""
 
     vehicle: v.Vehicle
-    target: v.Target
+    goal: v.AbstractGoal
+
+    @property
+    def hybrid(self):
+        return False
+
+    def initial_state(self, state=None):
+        return v.ControllerState.make({}, self.goal.initial_state(None if state is None else state.x))
 
     def __call__(self, state, z):
         raise NotImplementedError
 
+    def jump(self, state, z):
+        return z
 
-def test_abstract_controller_defaults_describe_a_memoryless_set_point_feedback():
-    """No internal state, no jump, no reference: the set point is where it steers."""
+
+def test_a_complete_controller_derives_its_final_members_from_its_goal():
+    """The final members are the goal's: the set point's target and point, no reference samples
+    or description; a tracked reference's start, its point at ``t`` and its description."""
     target = v.Target([1.0, 2.0, -3.0])
-    ctl = _BareController(v.Vehicle.paper(), target)
-    state = _far_state()
-    assert ctl.follows_reference is False and ctl.hybrid is False and ctl.integral_dim == 0
-    assert np.asarray(ctl.initial_integral_state()).shape == (0,)
-    assert np.asarray(ctl.initial_integral_state_at(state)).shape == (0,)
-    z = jnp.asarray([4.0])
-    assert ctl.jump(state, z) is z
-    assert ctl.reference_samples(np.linspace(0, 1, 3)) == {} and ctl.describe_reference() is None
+    ctl = _Complete(v.Vehicle.paper(), v.HoldSetPoint(target))
+    z = ctl.initial_state(_far_state())
+    assert ctl.follows_reference is False and ctl.target is target
     np.testing.assert_array_equal(np.asarray(ctl.reference_point(0.5, z)), [1.0, 2.0, -3.0])
+    assert ctl.reference_samples(np.linspace(0, 1, 3), z) == {} and ctl.describe_reference() is None
+    assert ctl.state_layout() == ()  # nothing flows, no logic: an empty flat state
+    circle = v.Circle(np.zeros(3), 2.0, 8.0)
+    tracking = _Complete(v.Vehicle.paper(), v.TrackReference(circle))
+    zt = tracking.initial_state()
+    assert tracking.follows_reference and [(p.name, p.shape) for p in tracking.state_layout()] == [("clock", ())]
+    np.testing.assert_allclose(np.asarray(tracking.reference_point(1.5, zt)), np.asarray(circle.position(1.5)))
+    np.testing.assert_allclose(np.asarray(tracking.target.position), np.asarray(circle.position(0.0)), atol=1e-15)
+    assert tracking.describe_reference()["type"] == "Circle"
+
+
+@pytest.mark.parametrize("missing", ["hybrid", "initial_state", "jump", "__call__"])
+def test_a_controller_missing_an_abstract_member_fails_at_class_creation(missing):
+    """Every abstract member of the interface must be given: leaving one out is a TypeError when
+    the class is created (not a silent default, not a failure deep inside a run)."""
+    body = {k: val for k, val in vars(_Complete).items() if k in ("hybrid", "initial_state", "jump", "__call__")}
+    del body[missing]
+    body["__annotations__"] = {"vehicle": v.Vehicle, "goal": v.AbstractGoal}
+    with pytest.raises(TypeError, match=f"does not implement {missing} of AbstractController"):
+        type("Partial", (v.AbstractController,), body)
+
+
+def test_a_controller_without_a_goal_fails_at_class_creation():
+    body = {k: val for k, val in vars(_Complete).items() if k in ("hybrid", "initial_state", "jump", "__call__")}
+    body["__annotations__"] = {"vehicle": v.Vehicle}
+    with pytest.raises(TypeError, match="does not implement goal of AbstractController"):
+        type("Goalless", (v.AbstractController,), body)
+
+
+@pytest.mark.parametrize("final", ["target", "follows_reference", "reference_point", "describe_reference"])
+def test_a_controller_cannot_override_a_final_member(final):
+    """The final members come from the goal; a subclass that redefines one (a stale ``target``,
+    a ``reference_point`` of its own) is refused when the class is created."""
+    with pytest.raises(TypeError, match=f"overrides {final} of AbstractController, which is final"):
+        type("Overriding", (_Complete,), {final: property(lambda self: None)})
 
 
 @pytest.mark.parametrize(
@@ -606,10 +698,10 @@ def test_abstract_controller_defaults_describe_a_memoryless_set_point_feedback()
         ),
         (
             (IntegralSaturatedPD(), v.FixedHeadingExtraction(), PDAttitude(), None, [0.0, 0.0, 0.0]),
-            "target must be a Target, got list",
+            "goal must be a HoldSetPoint, TrackReference or FollowPath \\(or a Target\\), got list",
         ),
     ],
-    ids=["pmpc", "extraction", "attitude", "vehicle", "target"],
+    ids=["pmpc", "extraction", "attitude", "vehicle", "goal"],
 )
 def test_composition_refuses_a_module_in_the_wrong_slot(args, message):
     with pytest.raises(TypeError, match=f"PositionController {message}"):

@@ -23,23 +23,30 @@ from scipy.integrate import solve_ivp
 
 import vtolpc
 import vtolpc.engines.native as _native
-from _support import assert_eq8, closed_loop_rhs, fast_subset, pack, unpack
+from _support import assert_eq8, closed_loop_rhs, fast_subset, flat_states, pack, unpack
 from vtolpc.analysis.comparison import build_comparison_controller
 from vtolpc.control.registry import CONTROLLERS
 from vtolpc.model.actuators import QuadrotorMixer
 from vtolpc.model.disturbances import ConstantDisturbance, MeasurementNoise
+from vtolpc.model.vehicle import State
 from vtolpc.scenarios.library import get_scenario
 from vtolpc.sim.batch import batch_summaries
-from vtolpc.sim.simulate import SimulationConfig
-from vtolpc.verify.run import sample_initial_conditions
+from vtolpc.sim.recorders import Tolerance
+from vtolpc.sim.spec import Perturbations, Timing
+from vtolpc.verify.sampling import sample_initial_conditions
 
 NATIVE = pytest.mark.skipif(not _native.native_available()[0], reason="no working C++ compiler")
 ENGINES = [pytest.param("xla"), pytest.param("native", marks=NATIVE)]
 
 DT, RATE = 1e-3, 250.0  # four plant steps per control period
-HELD = dict(dt=DT, control="digital", control_rate=RATE)
 INTEGRAL_LAWS = ["nested-integral", "pid-antiwindup"]  # eq. (10), eq. (11)
 EPS_X, EPS_R = 0.05, 2.0
+TOLERANCE = Tolerance(eps_x=EPS_X, eps_R_deg=EPS_R)
+
+
+def held(t_final):
+    """Digital control at RATE with plant step DT: the input held over four plant steps."""
+    return Timing(t_final, DT, "digital", RATE)
 
 
 @pytest.fixture(scope="module")
@@ -63,7 +70,7 @@ def _state(ic, i):
 def test_simulate_holds_the_input_over_each_control_period(case2, controllers):
     """``u`` and ``tau`` change only at the control samples: constant over each block of 4 plant steps."""
     sc, _ = case2
-    traj = vtolpc.simulate(controllers["pid-antiwindup"], sc.initial, t_final=0.5, engine="xla", **HELD)
+    traj = vtolpc.simulate(controllers["pid-antiwindup"], sc.initial, held(0.5), engine="xla")
     blocks = traj.u[:-1].reshape(-1, 4)
     np.testing.assert_array_equal(blocks, np.repeat(blocks[:, :1], 4, axis=1))
     tau = traj.tau[:-1].reshape(-1, 4, 3)
@@ -77,11 +84,11 @@ def test_a_delayed_loop_holds_the_input_measured_at_the_start(case2):
     run's, the next one is the undelayed first one held (the same measurement, one sample late)."""
     sc, _ = case2
     noise = MeasurementNoise(attitude_bound=0.05, gyro_bound=0.1, position_bound=0.05, velocity_bound=0.05)
-    kw = dict(t_final=0.04, measurement=noise, seed=4, engine="xla", **HELD)
+    kw = dict(seed=4, engine="xla")
     ctl = sc.build_controller()
-    late = vtolpc.simulate(ctl, sc.initial, delay=True, **kw)
-    now = vtolpc.simulate(ctl, sc.initial, delay=False, **kw)
-    clean = vtolpc.simulate(ctl, sc.initial, delay=False, **{**kw, "measurement": None})
+    late = vtolpc.simulate(ctl, sc.initial, held(0.04), Perturbations(measurement=noise, delay=True), **kw)
+    now = vtolpc.simulate(ctl, sc.initial, held(0.04), Perturbations(measurement=noise, delay=False), **kw)
+    clean = vtolpc.simulate(ctl, sc.initial, held(0.04), Perturbations(delay=False), **kw)
     np.testing.assert_array_equal(late.tau[0], now.tau[0])
     np.testing.assert_allclose(late.tau[4], now.tau[0], rtol=1e-12, atol=1e-12)  # sample 1 (4 plant steps each)
     assert np.max(np.abs(now.tau[0] - clean.tau[0])) > 1e-3  # the first measurement is noisy, not the true start
@@ -108,13 +115,13 @@ def test_batch_equals_simulate_with_several_plant_steps_per_period(case2, contro
     sc, ic = case2
     ctl = controllers[name]
     t_final = 2.0
-    cfg = SimulationConfig.make(t_final, DT, "digital", RATE)
-    s = batch_summaries(
-        ctl, sc.vehicle, ic.x, ic.v, ic.rotations(), ic.w, cfg, eps_x=EPS_X, eps_R_deg=EPS_R, engine=engine
+    s, ran = batch_summaries(
+        ctl, sc.vehicle, State(ic.x, ic.v, ic.rotations(), ic.w), held(t_final), tolerance=TOLERANCE, engine=engine
     )
+    assert ran.engine == engine
     xs = np.asarray(sc.target.position)
     for i in range(len(ic)):
-        traj = vtolpc.simulate(ctl, _state(ic, i), plant=sc.vehicle, t_final=t_final, engine="xla", **HELD)
+        traj = vtolpc.simulate(ctl, _state(ic, i), held(t_final), plant=sc.vehicle, engine="xla")
         want = _summaries_of(traj, xs)
         assert s["bad_step"][i] == -1
         assert s["last_out_x"][i] == want["last_out_x"]
@@ -125,9 +132,11 @@ def test_batch_equals_simulate_with_several_plant_steps_per_period(case2, contro
 # ----------------------------------------------------------------------------- zero perturbations
 def _zero_perturbations():
     return {
-        "zero disturbance": dict(disturbance=ConstantDisturbance(force=(0.0, 0.0, 0.0), torque=(0.0, 0.0, 0.0))),
-        "zero-noise measurement": dict(measurement=MeasurementNoise()),
-        "unlimited mixer": dict(actuator=QuadrotorMixer()),
+        "zero disturbance": Perturbations(
+            disturbance=ConstantDisturbance(force=(0.0, 0.0, 0.0), torque=(0.0, 0.0, 0.0))
+        ),
+        "zero-noise measurement": Perturbations(measurement=MeasurementNoise()),
+        "unlimited mixer": Perturbations(actuator=QuadrotorMixer()),
     }
 
 
@@ -146,10 +155,14 @@ def test_zero_perturbation_is_the_plain_digital_run(case2, controllers, name, wh
     """Laws (10), (11) at 250 Hz: each zero perturbation gives the plain run (its integral state included)."""
     sc, _ = case2
     ctl = controllers[name]
-    plain = vtolpc.simulate(ctl, sc.initial, t_final=2.0, engine="xla", **HELD)
-    zero = vtolpc.simulate(ctl, sc.initial, t_final=2.0, engine="xla", **HELD, **_zero_perturbations()[what])
-    assert np.ptp(plain.z, axis=0).max() > 1e-3  # the integral state moves: its update is tested
-    for field in ("x", "v", "R", "w", "z", "u", "tau"):
+    plain = vtolpc.simulate(ctl, sc.initial, held(2.0), engine="xla")
+    zero = vtolpc.simulate(ctl, sc.initial, held(2.0), _zero_perturbations()[what], engine="xla")
+    z_plain, z_zero = flat_states(plain.z), flat_states(zero.z)
+    assert (
+        z_plain.shape[1] > 0 and np.ptp(z_plain, axis=0).max() > 1e-3
+    )  # the integral state moves: its update is tested
+    np.testing.assert_allclose(z_zero, z_plain, rtol=1e-12, atol=1e-12, err_msg="z")
+    for field in ("x", "v", "R", "w", "u", "tau"):
         np.testing.assert_allclose(getattr(zero, field), getattr(plain, field), rtol=1e-12, atol=1e-12, err_msg=field)
 
 
@@ -157,10 +170,9 @@ def test_zero_perturbation_is_the_plain_digital_run(case2, controllers, name, wh
 def test_batched_zero_disturbance_is_the_plain_batch(case2, controllers, name):
     """The perturbed batch (the loop of ``verify`` with disturbances) integrates ``z`` as the plain batch does."""
     sc, ic = case2
-    cfg = SimulationConfig.make(2.0, DT, "digital", RATE)
-    args = (controllers[name], sc.vehicle, ic.x, ic.v, ic.rotations(), ic.w, cfg)
-    plain = batch_summaries(*args, eps_x=EPS_X, eps_R_deg=EPS_R, engine="xla")
-    zero = batch_summaries(*args, eps_x=EPS_X, eps_R_deg=EPS_R, **_zero_perturbations()["zero disturbance"])
+    args = (controllers[name], sc.vehicle, State(ic.x, ic.v, ic.rotations(), ic.w), held(2.0))
+    plain, _ = batch_summaries(*args, tolerance=TOLERANCE, engine="xla")
+    zero, _ = batch_summaries(*args, _zero_perturbations()["zero disturbance"], tolerance=TOLERANCE)
     for k in plain:
         np.testing.assert_allclose(zero[k], plain[k], rtol=1e-12, atol=1e-12, err_msg=k)
 
@@ -177,13 +189,12 @@ MODES = {"digital": ("digital", RATE), "continuous": ("continuous", None)}
 
 def _native_vs_xla(case1, name, mode, precision, t_final):
     sc, ic = case1
-    cfg = SimulationConfig.make(t_final, DT, *MODES[mode])
-    args = (build_comparison_controller(name, sc), sc.vehicle, ic.x, ic.v, ic.rotations(), ic.w, cfg)
-    kw = dict(eps_x=EPS_X, eps_R_deg=EPS_R, precision=precision)
-    rep: dict = {}
-    native = batch_summaries(*args, engine="native", report=rep, **kw)
-    assert rep["engine"] == "native"
-    xla = batch_summaries(*args, engine="xla", **kw)
+    timing = Timing(t_final, DT, *MODES[mode])
+    args = (build_comparison_controller(name, sc), sc.vehicle, State(ic.x, ic.v, ic.rotations(), ic.w), timing)
+    kw = dict(tolerance=TOLERANCE, precision=precision)
+    native, rep = batch_summaries(*args, engine="native", **kw)
+    assert rep.engine == "native"
+    xla, _ = batch_summaries(*args, engine="xla", **kw)
     # the horizon leaves the transient: the position errors have at least halved by the end
     start = np.linalg.norm(ic.x - np.asarray(sc.target.position), axis=1)
     assert np.median(xla["final_error"]) < 0.5 * np.median(start), (xla["final_error"], start)
@@ -253,7 +264,7 @@ def reference(request):
 @pytest.mark.parametrize("engine", ENGINES)
 def test_dop853_and_eq8_hold_on_each_engine(reference, engine):
     sc, ctl, t_eval, ref = reference
-    traj = vtolpc.simulate(ctl, sc.initial, t_final=REF_T, dt=DT, engine=engine)
+    traj = vtolpc.simulate(ctl, sc.initial, timing=Timing(t_final=REF_T, dt=DT), engine=engine)
     assert traj.meta["engine"] == engine
     idx = np.round(t_eval / DT).astype(int)
     for field, tol in (("x", 1e-6), ("v", 1e-6), ("R", 1e-6), ("w", 1e-5)):

@@ -14,6 +14,7 @@ import pytest
 
 import vtolpc as v
 from vtolpc.model.disturbances import sample_index, uniform_ball, uniform_box
+from vtolpc.sim.spec import Perturbations, SpecError, Timing
 
 T_SHORT = 0.75  # 750 steps of 1 ms: shares the compiled plain simulator with test_simulate.py
 N_SAMPLES = 20000
@@ -179,7 +180,7 @@ def case1():
 @pytest.fixture(scope="module")
 def plain(case1):
     sc, ctl = case1
-    return v.simulate(ctl, sc.initial, t_final=T_SHORT)
+    return v.simulate(ctl, sc.initial, timing=Timing(t_final=T_SHORT))
 
 
 def _forced(case1, bound, seed, engine="auto"):
@@ -188,9 +189,8 @@ def _forced(case1, bound, seed, engine="auto"):
     return v.simulate(
         ctl,
         sc.initial,
-        t_final=T_SHORT,
-        disturbance=v.RandomDisturbance(bound, bound),
-        actuator=v.QuadrotorMixer(),
+        timing=Timing(t_final=T_SHORT),
+        perturbations=Perturbations(disturbance=v.RandomDisturbance(bound, bound), actuator=v.QuadrotorMixer()),
         seed=seed,
         engine=engine,
     )
@@ -201,7 +201,18 @@ def forced(case1):
     return {seed: _forced(case1, 0.5, seed) for seed in (0, 1)}
 
 
-_FIELDS = ("t", "x", "v", "R", "w", "z", "u", "tau")
+_FIELDS = ("t", "x", "v", "R", "w", "u", "tau")
+
+
+def _same_z(a, b) -> bool:
+    """The two trajectories' controller states are bit-identical, part by part."""
+    (la, ta), (lb, tb) = jax.tree_util.tree_flatten(a.z), jax.tree_util.tree_flatten(b.z)
+    return ta == tb and all(np.array_equal(x, y) for x, y in zip(la, lb))
+
+
+def _z_at(tr, k):
+    """The controller state logged at sample ``k``."""
+    return jax.tree_util.tree_map(lambda a: a[k], tr.z)
 
 
 def test_all_off_is_identical_to_the_undisturbed_run(case1):
@@ -211,11 +222,18 @@ def test_all_off_is_identical_to_the_undisturbed_run(case1):
     rounding, tests/test_native_random.py)."""
     zero = _forced(case1, 0.0, 0, engine="xla")
     sc, ctl = case1
-    plain = v.simulate(ctl, sc.initial, t_final=T_SHORT, engine="xla")
-    meas_off = v.simulate(ctl, sc.initial, t_final=T_SHORT, measurement=v.MeasurementNoise(), engine="xla")
+    plain = v.simulate(ctl, sc.initial, timing=Timing(t_final=T_SHORT), engine="xla")
+    meas_off = v.simulate(
+        ctl,
+        sc.initial,
+        timing=Timing(t_final=T_SHORT),
+        perturbations=Perturbations(measurement=v.MeasurementNoise()),
+        engine="xla",
+    )
     for tr in (zero, meas_off):
         for k in _FIELDS:
             assert np.array_equal(getattr(tr, k), getattr(plain, k)), k
+        assert _same_z(tr, plain)
         for k, a in plain.diagnostics.items():
             assert np.array_equal(tr.diagnostics[k], a), k
     np.testing.assert_array_equal(zero.diagnostics["disturbance_force"], 0.0)
@@ -225,6 +243,7 @@ def test_same_seed_bit_identical_different_seed_different(case1, forced):
     again = _forced(case1, 0.5, 0)
     for k in _FIELDS:
         assert np.array_equal(getattr(again, k), getattr(forced[0], k)), k
+    assert _same_z(again, forced[0])
     assert not np.array_equal(forced[0].x, forced[1].x)
     assert forced[0].meta["perturbations"]["seed"] == 0
 
@@ -243,7 +262,11 @@ def test_perturbed_trajectory_saves_with_its_perturbation_metadata(forced, tmp_p
     back = v.Trajectory.load(path)
     np.testing.assert_array_equal(back.x, forced[1].x)
     p = back.meta["perturbations"]
-    assert p["seed"] == 1 and p["disturbance"]["type"] == "RandomDisturbance" and p["disturbance"]["force_bound"] == 0.5
+    assert (
+        p["seed"] == 1
+        and p["disturbance"]["type"] == "vtolpc.RandomDisturbance"
+        and p["disturbance"]["force_bound"] == 0.5
+    )
 
 
 def test_disturbance_changes_the_motion_by_the_expected_amount(case1, plain, forced):
@@ -261,12 +284,25 @@ def test_disturbance_changes_the_motion_by_the_expected_amount(case1, plain, for
 
 def test_invalid_perturbation_arguments(case1):
     sc, ctl = case1
-    with pytest.raises(ValueError, match="delay"):
-        v.simulate(ctl, sc.initial, t_final=T_SHORT, delay=True)
+    with pytest.raises(ValueError, match="delay") as err:
+        v.simulate(ctl, sc.initial, timing=Timing(t_final=T_SHORT), perturbations=Perturbations(delay=True))
+    assert isinstance(err.value, SpecError) and err.value.field == "delay"
     with pytest.raises(ValueError, match="seed"):
-        v.simulate(ctl, sc.initial, t_final=T_SHORT, disturbance=v.ConstantDisturbance(), seed=-1)
-    with pytest.raises(TypeError, match="disturbance"):
-        v.simulate(ctl, sc.initial, t_final=T_SHORT, disturbance=0.5)
+        v.simulate(
+            ctl,
+            sc.initial,
+            timing=Timing(t_final=T_SHORT),
+            perturbations=Perturbations(disturbance=v.ConstantDisturbance()),
+            seed=-1,
+        )
+    # a perturbation of the wrong type is refused when the Perturbations are made, naming the field
+    with pytest.raises(SpecError, match="disturbance must be an AbstractDisturbance, got float") as err:
+        Perturbations(disturbance=0.5)
+    assert err.value.field == "disturbance"
+    with pytest.raises(TypeError, match="perturbations must be Perturbations"):
+        v.simulate(
+            ctl, sc.initial, timing=Timing(t_final=T_SHORT), perturbations={"disturbance": v.ConstantDisturbance()}
+        )
 
 
 @pytest.fixture(scope="module")
@@ -276,11 +312,8 @@ def digital_delayed(case1):
     return mixer, v.simulate(
         ctl,
         sc.initial,
-        t_final=T_SHORT,
-        control="digital",
-        control_rate=500.0,
-        delay=True,
-        actuator=mixer,
+        timing=Timing(t_final=T_SHORT, control="digital", control_rate=500.0),
+        perturbations=Perturbations(actuator=mixer, delay=True),
     )
 
 
@@ -292,7 +325,7 @@ def test_digital_delay_uses_the_previous_sample(case1, digital_delayed):
     call = jax.jit(lambda s, z: ctl(s, z))
     for j in (1, 5, 100, 374):
         k, kp = 2 * j, 2 * (j - 1)  # 500 Hz with dt = 1 ms: two plant steps per sample
-        out = call(v.State(tr.x[kp], tr.v[kp], tr.R[kp], tr.w[kp]), tr.z[k])
+        out = call(v.State(tr.x[kp], tr.v[kp], tr.R[kp], tr.w[kp]), _z_at(tr, k))
         np.testing.assert_allclose(tr.diagnostics["thrust_command"][k], out.thrust, rtol=1e-12)
         np.testing.assert_allclose(tr.diagnostics["torque_command"][k], out.torque, rtol=1e-10, atol=1e-10)
         assert tr.diagnostics["thrust_command"][k + 1] == tr.diagnostics["thrust_command"][k]  # held
@@ -344,7 +377,7 @@ def disturbed():
     return (
         sc,
         ctl,
-        {seed: v.simulate(ctl, sc.initial, t_final=sc.t_final, **sc.simulation_kwargs(seed)) for seed in SEEDS},
+        {seed: sc.simulate(ctl, seed=seed) for seed in SEEDS},
     )
 
 
@@ -375,7 +408,7 @@ def test_controller_sees_the_measured_state(disturbed):
     of the stream fold_in(PRNGKey(seed), 1), 1 kHz) with the integral state of step k."""
     sc, ctl, runs = disturbed
     tr = runs[0]
-    m = sc.measurement
+    m = sc.perturbations.measurement
     key = jax.random.fold_in(jax.random.PRNGKey(0), 1)
 
     @jax.jit
@@ -386,11 +419,11 @@ def test_controller_sees_the_measured_state(disturbed):
     true_command = jax.jit(lambda st, z: ctl(st, z).torque)
     for k in (0, 1, 999, 12345, 29999):
         s = v.State(tr.x[k], tr.v[k], tr.R[k], tr.w[k])
-        u, tau = command(s, tr.z[k], k)
+        u, tau = command(s, _z_at(tr, k), k)
         np.testing.assert_allclose(u, tr.diagnostics["thrust_command"][k], rtol=1e-10)
         np.testing.assert_allclose(tau, tr.diagnostics["torque_command"][k], rtol=1e-9, atol=1e-9)
         # the attitude and gyro noise matter: the torque at the true state is different
-        assert np.abs(np.asarray(true_command(s, tr.z[k])) - tr.diagnostics["torque_command"][k]).max() > 1e-3
+        assert np.abs(np.asarray(true_command(s, _z_at(tr, k))) - tr.diagnostics["torque_command"][k]).max() > 1e-3
 
 
 @pytest.mark.slow
@@ -412,9 +445,9 @@ def test_a_constant_force_accelerates_by_f_over_m(case1):
     differs from the undisturbed run's by ``F dt / m`` and the position by ``F dt^2 / (2 m)``."""
     sc, ctl = case1
     F, dt = np.array([0.6, -0.4, 0.2]), 1e-3
-    kw = dict(t_final=dt, dt=dt, control="digital", control_rate=1.0 / dt)
-    pushed = v.simulate(ctl, sc.initial, disturbance=v.ConstantDisturbance(F, [0.0, 0.0, 0.0]), **kw)
-    plain = v.simulate(ctl, sc.initial, **kw)
+    timing = Timing(t_final=dt, dt=dt, control="digital", control_rate=1.0 / dt)
+    pushed = v.simulate(ctl, sc.initial, timing, Perturbations(disturbance=v.ConstantDisturbance(F, [0.0, 0.0, 0.0])))
+    plain = v.simulate(ctl, sc.initial, timing)
     m = float(sc.vehicle.mass)
     np.testing.assert_allclose(pushed.v[1] - plain.v[1], F * dt / m, rtol=1e-9, atol=1e-15)
     np.testing.assert_allclose(pushed.x[1] - plain.x[1], F * dt**2 / (2 * m), rtol=1e-6, atol=1e-15)
@@ -430,7 +463,7 @@ def test_a_gust_acts_at_the_stage_times_as_an_independent_integration_agrees(cas
 
     sc, ctl = case1
     gust = v.SinusoidalGust(2.0, 3.0, phase=0.4, direction=[1.0, -2.0, 0.5])
-    traj = v.simulate(ctl, sc.initial, t_final=1.0, disturbance=gust)
+    traj = v.simulate(ctl, sc.initial, timing=Timing(t_final=1.0), perturbations=Perturbations(disturbance=gust))
     rhs, m = closed_loop_rhs(ctl), float(ctl.vehicle.mass)
     s0 = v.State(*(jnp.zeros(3),) * 2, jnp.eye(3), jnp.zeros(3))
 
@@ -444,7 +477,9 @@ def test_a_gust_acts_at_the_stage_times_as_an_independent_integration_agrees(cas
     for j, k in enumerate((500, 1000)):
         np.testing.assert_allclose(traj.x[k], sol.y[0:3, j], atol=1e-9)
         np.testing.assert_allclose(traj.v[k], sol.y[3:6, j], atol=1e-9)
-    assert np.abs(traj.x[1000] - v.simulate(ctl, sc.initial, t_final=1.0).x[1000]).max() > 1e-3  # the gust matters
+    assert (
+        np.abs(traj.x[1000] - v.simulate(ctl, sc.initial, timing=Timing(t_final=1.0)).x[1000]).max() > 1e-3
+    )  # the gust matters
 
 
 @pytest.mark.parametrize("control", ["continuous", "digital"])
@@ -454,7 +489,12 @@ def test_a_step_disturbance_switches_at_the_first_step_starting_at_its_time(case
     sc, ctl = case1
     step = v.StepDisturbance(0.0105, force=[0.0, 0.0, -2.0], torque=[0.1, 0.0, 0.0])
     rate = None if control == "continuous" else 500.0
-    traj = v.simulate(ctl, sc.initial, t_final=0.03, control=control, control_rate=rate, disturbance=step)
+    traj = v.simulate(
+        ctl,
+        sc.initial,
+        timing=Timing(t_final=0.03, control=control, control_rate=rate),
+        perturbations=Perturbations(disturbance=step),
+    )
     on = np.any(np.asarray(traj.diagnostics["disturbance_force"]) != 0, axis=1)
     first = int(np.argmax(on))
     assert first == 11 and np.all(on[first:]) and not np.any(on[:first])  # t = 0.011 s, the first k dt >= 0.0105

@@ -31,8 +31,18 @@ OUTPUTS = {
     ],
     "05_animate.py": ["case2.gif"],
     "06_observers.py": ["observers/accuracy.csv", "observers/compare/table.md", "observers/estimation.png"],
+    "07_verify_python.py": ["verify_python/summary.json", "verify_python/samples.csv", "verify_python/manifest.json"],
+    "08_tune_python.py": [
+        "tune_python/tuned.toml",
+        "tune_python/convergence.csv",
+        "tune_python/comparison.csv",
+        "tune_python/comparison.md",
+        "tune_python/tuning.json",
+        "tune_python/verify/summary.json",
+    ],
 }
-SLOW = {"06_observers.py"}  # 42 runs of 30 s: about a minute
+# 06: 42 runs of 30 s, about a minute; 08: a tuning study and 16 evaluation runs of 45 s, about two minutes
+SLOW = {"06_observers.py", "08_tune_python.py"}
 
 
 def test_every_example_is_tested():

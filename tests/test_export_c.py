@@ -85,9 +85,36 @@ def states(n: int, p: int, seed: int):
 CHUNK = 500  # the JAX reference runs in chunks of one size: one compilation per controller structure
 
 
+def state_size(ctl) -> int:
+    """Entries of the controller state's flat ``z[]`` (the export's input ``z``)."""
+    return ctl.initial_state().size()
+
+
 @jax.jit
 def _reference(ctl, rows):
-    return jax.vmap(lambda q: ctl(State(q[0:3], q[3:6], q[6:15].reshape(3, 3), q[15:18]), q[18:]))(rows)
+    """The JAX controller on input rows ``(x, v, R, w, z[])``, as the exported step runs one sample:
+    a hybrid law's jump map first, then the feedback; ``z`` is the (jumped) state, ``z_dot`` its rate,
+    both flat in the layout of ``z[]``."""
+    template = ctl.initial_state()
+
+    def one(q):
+        state = State(q[0:3], q[3:6], q[6:15].reshape(3, 3), q[15:18])
+        z = template.unflatten(q[18:])
+        if ctl.hybrid:
+            z = ctl.jump(state, z)
+        out = ctl(state, z)
+        return {
+            "thrust": out.thrust,
+            "torque": out.torque,
+            "Td": out.Td,
+            "Rr": out.Rr,
+            "wr": out.wr,
+            "wr_dot": out.wr_dot,
+            "z_dot": z.flat_rate(out.z_dot),
+            "z": z.flatten(),
+        }
+
+    return jax.vmap(one)(rows)
 
 
 def jax_outputs(ctl, rows, dtype):
@@ -106,10 +133,10 @@ def relative_errors(out, ref, n):
         if name not in out:
             continue
         a = out[name].reshape(n, -1).astype(float)
-        b = np.asarray(getattr(ref, name), float).reshape(n, -1)
+        b = np.asarray(ref[name], float).reshape(n, -1)
         scale = np.max(np.abs(b), axis=1)
         if name == "thrust":
-            scale = np.maximum(scale, np.linalg.norm(np.asarray(ref.Td, float), axis=1))
+            scale = np.maximum(scale, np.linalg.norm(np.asarray(ref["Td"], float), axis=1))
         errs[name] = float(np.max(np.max(np.abs(a - b), axis=1) / np.maximum(scale, 1.0)))
     return errs
 
@@ -145,13 +172,14 @@ def paper32(tmp_path_factory):
 
 
 def check_against_jax(ctl, lib, n, seed, bound, fields=FIELDS):
-    p = ctl.integral_dim
+    p = state_size(ctl)
     rows = lib.pack(*states(n, p, seed))
     out, rc = lib(rows)
     assert np.all(rc == 0), np.bincount(rc)
-    errs = relative_errors(out, jax_outputs(ctl, rows, lib.dtype), n)
+    ref = jax_outputs(ctl, rows, lib.dtype)
+    errs = relative_errors(out, ref, n)
     assert all(errs[f] <= bound for f in fields if f in errs), errs
-    return rows, out
+    return rows, out, ref
 
 
 @pytest.mark.parametrize(
@@ -162,10 +190,25 @@ def check_against_jax(ctl, lib, n, seed, bound, fields=FIELDS):
 )
 def test_float64_export_equals_jax(compiled, name):
     ctl, lib = compiled[name]
-    rows, out = check_against_jax(ctl, lib, CHUNK, 1, 1e-12)
-    if ctl.integral_dim:  # the controller state moves by one forward-Euler step of the period
-        z = rows[:, 18:]
-        np.testing.assert_array_equal(out["z_next"], z + 0.002 * out["z_dot"])
+    rows, out, ref = check_against_jax(ctl, lib, CHUNK, 1, 1e-12)
+    layout = ctl.initial_state().layout()
+    assert ("z_next" in out) == bool(layout) and lib.n_in == 18 + sum(part.size for part in layout)
+    if not layout:
+        return
+    # the flowing parts move by one forward-Euler step of the period; a hybrid law's logic and jump
+    # count are the jump map's (applied first, as the digital loop does) and do not flow
+    z = rows[:, 18:]
+    held = np.zeros(z.shape[1], bool)
+    for part in layout:
+        if part.name in ("logic", "jumps"):
+            held[part.offset : part.offset + part.size] = True
+    assert held.any() == ctl.hybrid
+    np.testing.assert_array_equal(out["z_next"][:, ~held], z[:, ~held] + 0.002 * out["z_dot"][:, ~held])
+    np.testing.assert_array_equal(out["z_dot"][:, held], 0.0)
+    np.testing.assert_allclose(out["z_next"][:, held], ref["z"][:, held], rtol=1e-12, atol=1e-12)
+    if ctl.hybrid:  # the random states include some in the jump set: the C step jumped there
+        jumps = next(part for part in layout if part.name == "jumps").offset
+        assert np.any(out["z_next"][:, jumps] == z[:, jumps] + 1.0)
 
 
 def test_float32_export_within_bound(paper32):
@@ -184,7 +227,9 @@ def test_every_export_on_10000_states(compiled, paper32):
 def test_parameters_are_read_at_run_time(compiled):
     """Other gains and another target through the params struct equal a controller built with them."""
     ctl, lib = compiled["paper"]
-    other = eqx.tree_at(lambda c: (c.pmpc.K1, c.target.position), ctl, (ctl.pmpc.K1 * 1.7, jnp.array([1.0, -2.0, 0.5])))
+    other = eqx.tree_at(
+        lambda c: (c.pmpc.K1, c.goal.set_point.position), ctl, (ctl.pmpc.K1 * 1.7, jnp.array([1.0, -2.0, 0.5]))
+    )
     rows = lib.pack(*states(CHUNK, 0, 5))
     out, rc = lib(rows, param_values(other))
     assert np.all(rc == 0)
@@ -199,7 +244,7 @@ def test_parameters_are_read_at_run_time(compiled):
 )
 def test_non_finite_input_gives_a_code_and_zero_outputs(compiled, where, bad, field):
     ctl, lib = compiled["nested-integral"]
-    rows = lib.pack(*states(1, ctl.integral_dim, 6))
+    rows = lib.pack(*states(1, state_size(ctl), 6))
     params = lib.default_params.copy()
     if field == "input":
         rows[0, where] = bad
@@ -217,6 +262,32 @@ def test_non_finite_result_gives_code_3(compiled):
     params = param_values(eqx.tree_at(lambda c: c.vehicle.mass, ctl, jnp.asarray(0.0)))
     out, rc = lib(lib.pack(*states(1, 0, 7)), params)
     assert rc[0] == 3 and all(np.all(v == 0) for v in out.values())
+
+
+def test_header_lays_out_z_by_part():
+    """``z[]`` part by part: an offset and a size macro per part, in the state's layout (the PMPC's
+    integral state, then a hybrid law's logic and jump count); the step jumps first; the set point's
+    parameters are named by their pytree path; a static controller has no ``z`` at all."""
+    ex = export_c(build_comparison_controller("synergistic-integral", "paper-case1"), prefix="si")
+    for macro, value in (
+        ("SI_Z_DIM", 5),
+        ("SI_Z_PMPC", 0),
+        ("SI_Z_PMPC_SIZE", 3),
+        ("SI_Z_LOGIC", 3),
+        ("SI_Z_LOGIC_SIZE", 1),
+        ("SI_Z_JUMPS", 4),
+        ("SI_Z_JUMPS_SIZE", 1),
+    ):
+        assert f"#define {macro} {value}\n" in ex.header, macro
+    assert "SI_Z_EXTRACTION" not in ex.header  # an empty part has no place in z[]
+    assert "the jump map, then" in ex.header
+    assert [f.name for f in ex.inputs] == ["x", "v", "R", "w", "z"] and ex.inputs[-1].shape == (5,)
+    names = [f.name for f in ex.params]
+    assert "goal_set_point_position" in names and "goal_set_point_attitude" in names
+    assert "target_position" not in names
+    static = export_c(build_comparison_controller("paper", "paper-case1"), prefix="pp")
+    assert [f.name for f in static.inputs] == ["x", "v", "R", "w"] and "PP_Z_DIM" not in static.header
+    assert "z_next" not in [f.name for f in static.outputs] and "the jump map" not in static.header
 
 
 def test_quaternion_to_rotation_equals_jax(tmp_path):
@@ -328,11 +399,33 @@ def test_software_in_the_loop_equals_jax_trajectory(compiled):
     for case in ("paper-case1", "paper-case2"):
         sc = get_scenario(case)
         ctl = build_comparison_controller("paper", sc)
-        kw = dict(plant=sc.vehicle, t_final=1.0, dt=0.002, control="digital", control_rate=500.0)
-        sil = vtolpc.simulate(ExportedController(ctl, lib), sc.initial, engine="xla", **kw)
-        ref = vtolpc.simulate(ctl, sc.initial, **kw)
+        timing = vtolpc.Timing(t_final=1.0, dt=0.002, control="digital", control_rate=500.0)
+        sil = vtolpc.simulate(ExportedController(ctl, lib), sc.initial, timing, plant=sc.vehicle, engine="xla")
+        ref = vtolpc.simulate(ctl, sc.initial, timing, plant=sc.vehicle)
         assert np.max(np.abs(sil.x - ref.x)) <= 1e-9
         assert np.max(np.abs(sil.R - ref.R)) <= 1e-9
+
+
+def test_software_in_the_loop_flies_a_hybrid_law_on_a_moving_goal(tmp_path):
+    """The exported C of ``synergistic-ac`` tracking ``circle-upside-down`` flies the digital loop
+    (500 Hz) under the paper's attitude noise with its own jump map: the same jumps at the same
+    samples, the same logic and clock, and the trajectory to 1e-12 m (measured 1.4e-14 m, 19
+    jumps over 2 s for seed 1; the first second has some of them)."""
+    sc = vtolpc.get_scenario("circle-upside-down")
+    ctl = build_comparison_controller("synergistic-ac", sc)
+    lib = CompiledExport(export_c(ctl, prefix="hyb"), tmp_path)
+    timing = vtolpc.Timing(t_final=1.0, dt=0.002, control="digital", control_rate=500.0)
+    noise = vtolpc.Perturbations(measurement=vtolpc.MeasurementNoise(attitude_bound=0.5, gyro_bound=0.5))
+    runs = [
+        vtolpc.simulate(c, sc.initial, timing, noise, plant=sc.vehicle, seed=1, engine="xla")
+        for c in (ExportedController(ctl, lib), ctl)
+    ]
+    sil, ref = runs
+    assert ref.jumps[-1] >= 1
+    np.testing.assert_array_equal(sil.jumps, ref.jumps)
+    np.testing.assert_array_equal(sil.z.logic, ref.z.logic)
+    np.testing.assert_array_equal(sil.z.goal["clock"], ref.z.goal["clock"])
+    assert np.max(np.abs(sil.x - ref.x)) <= 1e-12 and np.max(np.abs(sil.R - ref.R)) <= 1e-12
 
 
 def test_cli_writes_the_two_files(tmp_path):

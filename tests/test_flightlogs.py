@@ -17,6 +17,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from vtolpc.control.lee_firmware import lee_torque
+from vtolpc.control.state import ControllerState
 from vtolpc.flightlogs import FlightLogError, FlightLogWarning, decode, encode, lee_gains, load_flight_log
 from vtolpc.flightlogs.controllers import log_controller
 from vtolpc.flightlogs.crazyflie import CrazyflieEvent, CrazyflieRecording, flight_log, read_crazyflie
@@ -244,11 +245,16 @@ def log204():
 
 def test_replay_is_deterministic(log204):
     log, _, ctl = log204
-    z0 = jnp.zeros(7)
+    zero = jnp.zeros(3)
+    z0 = ControllerState.make({"position_integral": zero, "attitude_integral": zero}, {"clock": 0.0})
     a, b = replay(log, ctl, z0), replay(log, ctl, z0)
-    for x, y in zip(a, b):
+    assert jax.tree_util.tree_structure(a) == jax.tree_util.tree_structure(b)
+    for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b), strict=True):
         np.testing.assert_array_equal(x, y)
-    np.testing.assert_allclose(a.z[:, -1], log.t, atol=1e-9)  # the time in z follows the log
+    assert set(a.z.feedback) == {"position_integral", "attitude_integral"} and set(a.z.goal) == {"clock"}
+    assert a.z.feedback["position_integral"].shape == (len(log.t), 3)
+    np.testing.assert_array_equal(a.z.feedback["attitude_integral"][0], np.zeros(3))  # from z0
+    np.testing.assert_allclose(a.z.goal["clock"], log.t, atol=1e-9)  # the time in z follows the log
 
 
 def test_torque_law_reproduces_the_logged_torque(log204):
@@ -309,11 +315,14 @@ def test_setpoint_law_on_a_constant_reference_is_the_set_point_law():
     state = State(
         jnp.array([0.1, 0.2, -0.8]), jnp.array([0.3, 0.0, -0.1]), jnp.asarray(R), jnp.array([0.2, -0.1, 0.05])
     )
-    a = ref_ctl(state, ref_ctl.initial_integral_state())
-    b = wrapped(state, wrapped.initial_integral_state())
+    a = ref_ctl(state, ref_ctl.initial_state())
+    b = wrapped(state, wrapped.initial_state())
     np.testing.assert_allclose(float(b.thrust), float(a.thrust), rtol=1e-12)
     np.testing.assert_allclose(np.asarray(b.torque), np.asarray(a.torque), atol=1e-15)
-    assert float(b.z_dot[-1]) == 1.0  # the time along the reference
+    assert float(b.z_dot.goal["clock"]) == 1.0  # the time along the reference
+    assert a.z_dot.goal == {} and set(b.z_dot.feedback) == set(a.z_dot.feedback)  # the rest is the inner law's
+    for k in a.z_dot.feedback:
+        np.testing.assert_allclose(np.asarray(b.z_dot.feedback[k]), np.asarray(a.z_dot.feedback[k]), atol=1e-15)
 
 
 def test_refly_needs_one_control_period(log204):

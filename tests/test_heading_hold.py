@@ -11,7 +11,8 @@ eq. (12) with ``b1d ∝ h``. Checked here:
   derivatives of the logged ``Rr`` (central differences, the tolerances of test_controller.py);
 * the point of it: from a hover with a 60 deg yaw and a position error, the vehicle reaches the
   set point and keeps its yaw, while eq. (12) turns it back to ``R*``;
-* the composition's internal state is ``(PMPC state, h)``; float32 stays float32.
+* the composition's internal state is the PMPC state ``z.feedback["pmpc"]`` and ``h`` as
+  ``z.feedback["extraction"]``; float32 stays float32.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from _support import E3, assert_eq8, eq8_residuals, rodrigues_np, rot_z, upward_
 from vtolpc.control import HeadingHoldExtraction
 from vtolpc.control.registry import EXTRACTION_MAPS, build_extraction
 from vtolpc.sim.batch import cast_floats
+from vtolpc.sim.spec import Timing
 
 VEH = v.Vehicle.paper()
 YAW0 = np.radians(60.0)
@@ -144,11 +146,15 @@ def test_initial_state_and_validation():
     )
     fixed = HeadingHoldExtraction(initial_heading=[0.0, -2.0, 5.0])
     np.testing.assert_allclose(np.asarray(fixed.initial_state(tgt, R0)), [0.0, -1.0, 0.0], atol=1e-15)
-    # the composition's state is (PMPC state, h)
+    # the composition's state: the PMPC state and h, by name
     ctl = v.PositionController(v.NestedSaturationIntegral(), ex, v.ChaturvediAttitude(), VEH, tgt)
-    assert ctl.integral_dim == 6
-    z0 = np.asarray(ctl.initial_integral_state_at(v.State(np.zeros(3), np.zeros(3), R0, np.zeros(3))))
-    np.testing.assert_allclose(z0, [0.0, 0.0, 0.0, *_heading(1.2)], atol=1e-12)
+    z0 = ctl.initial_state(v.State(np.zeros(3), np.zeros(3), R0, np.zeros(3)))
+    assert set(z0.feedback) == {"pmpc", "extraction"} and z0.goal == {} and not z0.hybrid
+    np.testing.assert_array_equal(np.asarray(z0.feedback["pmpc"]), np.zeros(3))
+    np.testing.assert_allclose(np.asarray(z0.feedback["extraction"]), _heading(1.2), atol=1e-12)
+    assert sum(p.size for p in ctl.state_layout()) == 6
+    # no attitude known: h starts at R* e1
+    np.testing.assert_allclose(np.asarray(ctl.initial_state().feedback["extraction"]), rot_z(0.5)[:, 0], atol=1e-15)
     with pytest.raises(ValueError, match="HeadingHoldExtraction k_h"):
         HeadingHoldExtraction(k_h=0.0)
     with pytest.raises(ValueError, match="initial_heading must have a horizontal part"):
@@ -167,15 +173,21 @@ def test_float32_controller_stays_float32():
     state = v.State(
         f32([1.0, -0.5, 0.3]), f32([0.2, 0.1, -0.3]), f32(rodrigues_np([0.3, -0.2, 1.0])), f32([0.5, -0.4, 0.3])
     )
-    z = f32([0.1, 0.0, -0.1, *_heading(0.4)])
+    parts = {"pmpc": [0.1, 0.0, -0.1], "extraction": _heading(0.4)}
+    z = v.ControllerState.make(parts, dtype=jnp.float32)
     f = jax.jit(lambda c, s, zz: c(s, zz))
     out = f(ctl32, state, z)
-    ref = f(ctl, v.State(*(jnp.asarray(a, jnp.float64) for a in state)), jnp.asarray(z, jnp.float64))
+    z64 = jax.tree_util.tree_map(lambda a: jnp.asarray(a, jnp.float64), z)
+    ref = f(ctl, v.State(*(jnp.asarray(a, jnp.float64) for a in state)), z64)
+    assert set(out.z_dot.feedback) == {"pmpc", "extraction"}
     for name, a, b in zip(out._fields, out, ref):
-        assert a.dtype == jnp.float32, name
-        np.testing.assert_allclose(
-            np.asarray(a), np.asarray(b), rtol=2e-3, atol=2e-3 * (1 + np.abs(np.asarray(b)).max()), err_msg=name
-        )
+        leaves_a, leaves_b = jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)
+        assert len(leaves_a) == len(leaves_b) > 0, name
+        for la, lb in zip(leaves_a, leaves_b):
+            assert la.dtype == jnp.float32, name
+            np.testing.assert_allclose(
+                np.asarray(la), np.asarray(lb), rtol=2e-3, atol=2e-3 * (1 + np.abs(np.asarray(lb)).max()), err_msg=name
+            )
 
 
 # ----------------------------------------------------------------------------- closed loop
@@ -194,25 +206,25 @@ INITIAL = v.State(np.array([1.0, 1.0, 1.0]), np.zeros(3), rot_z(YAW0), np.zeros(
 def held_run():
     """Hover 1.7 m from x* = 0 with a 60 deg yaw (R* = I); heading hold; 25 s at dt = 1 ms."""
     ctl = _controller(HeadingHoldExtraction())
-    return ctl, v.simulate(ctl, INITIAL, t_final=T_RUN, dt=DT_RUN)
+    return ctl, v.simulate(ctl, INITIAL, timing=Timing(t_final=T_RUN, dt=DT_RUN))
 
 
 def test_eq8_and_the_heading_state_along_a_heading_hold_run(held_run):
     ctl, traj = held_run
     assert_eq8(traj, ctl.vehicle.inertia, DT_RUN)
     # the run exercises the state: h moves while the attitude error is non-zero, so wr' includes h''
-    h = traj.z
+    h = traj.z.feedback["extraction"]
     assert np.ptp(np.degrees(np.arctan2(h[:, 1], h[:, 0]))) > 1e-3
     # and the tolerances are small against the signals they check (as in test_controller.py)
     for name, (_, tol, scale) in eq8_residuals(traj, ctl.vehicle.inertia, DT_RUN).items():
         assert np.max(tol) < 1e-3 * max(scale, 1e-3), name
     # the internal state is logged and follows its own rate
-    np.testing.assert_allclose(traj.z[0], _heading(YAW0), atol=1e-15)  # starts at the vehicle's heading
+    np.testing.assert_allclose(h[0], _heading(YAW0), atol=1e-15)  # starts at the vehicle's heading
+    assert traj.z.feedback["pmpc"].shape == (len(traj), 0)  # eq. (9): no PMPC state
     # |h| = 1 is conserved by the continuous flow (RK4 error only)
-    assert np.abs(np.linalg.norm(traj.z, axis=1) - 1.0).max() < 1e-9
+    assert np.abs(np.linalg.norm(h, axis=1) - 1.0).max() < 1e-9
     # h' = k_h P_h(b1_h) with the logged R: central differences of the logged h
     b1h = traj.R[:, :, 0] * [1.0, 1.0, 0.0]
-    h = traj.z
     rate = float(ctl.extraction.k_h) * (
         b1h - np.einsum("ni,ni->n", b1h, h)[:, None] / np.einsum("ni,ni->n", h, h)[:, None] * h
     )
@@ -226,7 +238,7 @@ def test_heading_hold_keeps_the_yaw_while_eq12_turns_back(held_run):
     yaw = _yaw_deg(traj.R)
     assert err[-1] < 0.02  # reached the set point (from 1.73 m)
     assert np.abs(yaw - 60.0).max() < 0.1  # and held its yaw all along
-    fixed = v.simulate(_controller(v.FixedHeadingExtraction()), INITIAL, t_final=10.0, dt=5e-3)
+    fixed = v.simulate(_controller(v.FixedHeadingExtraction()), INITIAL, timing=Timing(t_final=10.0, dt=5e-3))
     yaw_f = _yaw_deg(fixed.R)
     assert abs(yaw_f[-1]) < 0.1 and abs(yaw_f[0] - 60.0) < 1e-9  # eq. (12) turns to R* = I
 

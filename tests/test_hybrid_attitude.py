@@ -10,6 +10,8 @@
 * Jump maps: a jump lowers the potential by at least ``delta`` and lands in the flow set (no jump
   right after a jump: no chattering); the hysteretic quaternion law's projector is ``Q Q^T`` of
   SciPy's quaternion, its jumps obey ``h eta < -delta`` and lower ``V`` by more than ``4 c delta``.
+* A hybrid law has no memoryless torque: ``torque(R, w)`` refuses (TypeError); between jumps it is
+  ``at(logic)``, the flow torque at the logic held; ``jump(R, logic, jumps)`` counts the jumps.
 * Bad parameters: a family without a synergy gap, a margin at or above it, ``k tr A >= 1``, a
   non-positive gain or margin are refused with a message naming the condition and the values.
 """
@@ -26,9 +28,10 @@ from scipy.linalg import expm
 from scipy.spatial.transform import Rotation as SciRot
 
 import vtolpc as v
-from vtolpc.control.attitude.hysteretic import HystereticQuaternionAttitude, quaternion_projector
+from vtolpc.control.attitude.hybrid import AbstractHybridAC, HeldLogic
+from vtolpc.control.attitude.hysteretic import HystereticQuaternionAttitude
 from vtolpc.control.attitude.synergistic import SynergisticAttitude, synergy_gap, warped_critical_points
-from vtolpc.geometry.rotations import exp_so3, hat
+from vtolpc.geometry.rotations import exp_so3, hat, quaternion_projector
 
 SYN = SynergisticAttitude()
 BERKANE = SynergisticAttitude(flat=0.0, ramp=0.0, delta=0.6)  # s(U) = U: Berkane et al.'s central family
@@ -197,17 +200,17 @@ def test_on_the_warping_ramp_the_potentials_are_the_documented_formula(fraction)
         np.testing.assert_allclose(_syn_gradient(R, float(q)), _syn_directional(R, float(q)), rtol=1e-9, atol=1e-9)
 
 
-_syn_start = jax.jit(lambda R: SYN.initial_state_at(R))
+_syn_start = jax.jit(lambda R: SYN.initial_logic_at(R))
 
 
 @settings(max_examples=20)
 @given(rotations)
 def test_synergistic_run_starts_on_the_lowest_potential_in_the_flow_set(R):
-    state = np.asarray(_syn_start(R))
+    logic = np.asarray(_syn_start(R))
     U = _scipy_potentials(SYN, R)
-    assert state[-1] == 0.0  # no jump counted yet
-    assert int(state[0]) == int(np.argmin(U)) and U[int(state[0])] == pytest.approx(U.min(), abs=1e-12)
-    assert not _syn_switch(R, jnp.asarray(state[:-1]))[1]  # the first jump map leaves it
+    assert logic.shape == (SYN.logic_dim,) == (1,)
+    assert int(logic[0]) == int(np.argmin(U)) and U[int(logic[0])] == pytest.approx(U.min(), abs=1e-12)
+    assert not _syn_switch(R, jnp.asarray(logic))[1]  # the first jump map leaves it
 
 
 @settings(max_examples=10)
@@ -314,8 +317,6 @@ _HYBRID_MEMBERS = {
 def test_a_hybrid_law_must_define_each_abstract_member(missing):
     """``AbstractHybridAC`` is abstract in its logic size, initial logic, flow torque and jump map:
     a subclass without one of them cannot be built (with all four it can)."""
-    from vtolpc.control.attitude.hybrid import AbstractHybridAC
-
     complete = type("Complete", (AbstractHybridAC,), dict(_HYBRID_MEMBERS))
     assert complete().logic_dim == 1
     partial = type("Partial", (AbstractHybridAC,), {k: f for k, f in _HYBRID_MEMBERS.items() if k != missing})
@@ -324,30 +325,57 @@ def test_a_hybrid_law_must_define_each_abstract_member(missing):
 
 
 def test_a_hybrid_law_starts_from_its_initial_logic_unless_it_says_otherwise():
-    """The default logic for a run from a known attitude is the initial logic, held in the
-    attitude's dtype, with the jump counter at zero."""
-    from vtolpc.control.attitude.hybrid import AbstractHybridAC
-
+    """The default logic for a run from a known attitude is the initial logic; a composition
+    flying the law holds it in the state's dtype as ``z.logic``, with the jump counter
+    ``z.jumps`` at zero."""
     members = dict(_HYBRID_MEMBERS, initial_logic=lambda self: jnp.array([3.0]))
     law = type("Complete", (AbstractHybridAC,), members)()
     R = jnp.asarray(SciRot.from_rotvec([2.0, -1.0, 0.5]).as_matrix(), jnp.float32)
-    state = law.initial_state_at(R)
-    assert state.dtype == jnp.float32
-    np.testing.assert_array_equal(np.asarray(state), [3.0, 0.0])
-    np.testing.assert_array_equal(np.asarray(law.initial_state()), [3.0, 0.0])
+    np.testing.assert_array_equal(np.asarray(law.initial_logic_at(R)), [3.0])
+    np.testing.assert_array_equal(np.asarray(law.initial_logic()), [3.0])
+    ctl = v.PositionController(v.NestedSaturation(), v.FixedHeadingExtraction(), law, VEH)
+    assert ctl.hybrid
+    f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
+    z = ctl.initial_state(v.State(f32([1.0, -2.0, 0.5]), f32([0.3, 0.0, -0.1]), R, f32([0.2, 0.1, 0.0])))
+    assert z.hybrid and z.logic.dtype == jnp.float32 and z.jumps.dtype == jnp.float32
+    np.testing.assert_array_equal(np.asarray(z.logic), [3.0])
+    assert float(z.jumps) == 0.0
+    unknown = ctl.initial_state()
+    np.testing.assert_array_equal(np.asarray(unknown.logic), [3.0])
+    assert float(unknown.jumps) == 0.0
+
+
+@pytest.mark.parametrize("name", ["synergistic", "hysteretic", "minimal"])
+def test_a_hybrid_law_has_no_memoryless_torque(name):
+    """A hybrid law's torque depends on its logic: ``torque(R, w)`` refuses with a TypeError
+    that says what to do instead, for the library's laws and any subclass alike."""
+    law = {
+        "synergistic": SYN,
+        "hysteretic": HYS,
+        "minimal": type("Complete", (AbstractHybridAC,), dict(_HYBRID_MEMBERS))(),
+    }[name]
+    R, w = jnp.eye(3), jnp.array([0.1, -0.2, 0.3])
+    with pytest.raises(TypeError, match=r"is a hybrid attitude law: its torque needs its logic state") as err:
+        law.torque(R, w, VEH)
+    assert "flow_torque(R, w, logic, vehicle)" in str(err.value) and "\n" not in str(err.value)
+    # with its logic held it is a smooth AC module again
+    held = law.at(jnp.asarray(law.initial_logic()))
+    np.testing.assert_array_equal(
+        np.asarray(held.torque(R, w, VEH)), np.asarray(law.flow_torque(R, w, jnp.asarray(law.initial_logic()), VEH))
+    )
 
 
 @settings(max_examples=10)
 @given(rotations, st.floats(-2.0, 2.0), st.floats(0.0, 2 * np.pi))
 def test_the_held_law_is_the_flow_torque_at_its_logic(R, rate, angle):
-    """``law.at(state)`` (the AC module the composition evaluates between jumps) is the flow
-    torque at the logic variables of ``state``, its last entry (the jump counter) left out: the
-    hysteretic law's four-entry quaternion memory and the synergistic law's index."""
+    """``law.at(logic)`` (the AC module the composition evaluates between jumps) is the flow
+    torque at the logic variables ``logic``: the hysteretic law's four-entry quaternion memory
+    and the synergistic law's index."""
     w = np.array([rate, -0.5 * rate, 0.3])
     for law, logic in ((HYS, [np.cos(angle), 0.0, np.sin(angle), 0.0]), (SYN, [2.0])):
-        state = jnp.asarray(logic + [7.0])
-        held = law.at(state)
-        assert isinstance(held, v.AbstractAC)
+        assert len(logic) == law.logic_dim
+        held = law.at(jnp.asarray(logic))
+        assert isinstance(held, v.AbstractAC) and isinstance(held, HeldLogic)
         want = law.flow_torque(jnp.asarray(R), jnp.asarray(w), jnp.asarray(logic), VEH)
         np.testing.assert_array_equal(np.asarray(held.torque(jnp.asarray(R), jnp.asarray(w), VEH)), np.asarray(want))
 
@@ -373,28 +401,30 @@ def test_the_lifts_fallback_takes_the_first_of_equal_largest_components():
 
 
 def _in_the_jump_set(name):
-    """A hybrid law, an attitude in the jump set of the state given, and that state (counter 2):
-    the synergistic law's first warped critical point of ``U_0`` (``q = 0``), and for the
+    """A hybrid law, an attitude in the jump set of the logic given, and that logic: the
+    synergistic law's first warped critical point of ``U_0`` (``q = 0``), and for the
     hysteretic law the turn by 4 rad about ``e1`` from the logic of the turn by 3 rad (its lift
     then has ``eta = cos 2 < -delta``)."""
     if name == "synergistic":
         R = warped_critical_points(SYN.a, float(SYN.k), SYN.directions[0], float(SYN.flat), float(SYN.ramp))[0]
-        return SYN, R, np.array([0.0, 2.0])
+        return SYN, R, np.array([0.0])
     law = HystereticQuaternionAttitude()
     R = SciRot.from_rotvec([4.0, 0.0, 0.0]).as_matrix()
-    return law, R, np.array([np.cos(1.5), np.sin(1.5), 0.0, 0.0, 2.0])
+    return law, R, np.array([np.cos(1.5), np.sin(1.5), 0.0, 0.0])
 
 
 @pytest.mark.parametrize("name", ["synergistic", "hysteretic"])
 def test_a_jump_counts_one_and_a_flow_none(name):
-    """The jump map in the jump set changes the logic and adds exactly one to the counter; at the
-    target (the flow set) it changes nothing."""
-    law, R, state = _in_the_jump_set(name)
-    jumped = np.asarray(law.jump(jnp.asarray(R), jnp.asarray(state)))
-    assert jumped[-1] == 3.0
-    assert not np.array_equal(jumped[:-1], state[:-1])
-    start = np.asarray(law.initial_state())
-    np.testing.assert_array_equal(np.asarray(law.jump(jnp.eye(3), jnp.asarray(start))), start)
+    """The jump map in the jump set changes the logic and adds exactly one to the counter (2 -> 3);
+    at the target (the flow set) it changes nothing."""
+    law, R, logic = _in_the_jump_set(name)
+    jumped, count = law.jump(jnp.asarray(R), jnp.asarray(logic), jnp.asarray(2.0))
+    assert float(count) == 3.0
+    assert not np.array_equal(np.asarray(jumped), logic)
+    start = np.asarray(law.initial_logic())
+    held, count = law.jump(jnp.eye(3), jnp.asarray(start), jnp.asarray(2.0))
+    np.testing.assert_array_equal(np.asarray(held), start)
+    assert float(count) == 2.0
 
 
 @settings(max_examples=50, deadline=None)

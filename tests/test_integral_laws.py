@@ -14,7 +14,6 @@ Three layers:
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import json
 import math
@@ -33,7 +32,9 @@ from vtolpc.control.pmpc.authority import HoverAuthorityError, check_hover_autho
 from vtolpc.control.pmpc.paper import NestedSaturation, NestedSaturationIntegral, SaturatedPID
 from vtolpc.control.registry import PMPC_LAWS, SATURATIONS, UnknownLaw, build_pmpc, build_saturation
 from vtolpc.control.saturation import LinearZoneSaturation, TanhSaturation
+from vtolpc.control.state import ControllerState
 from vtolpc.plots import plot_position_error_overlay
+from vtolpc.sim.spec import Timing
 
 G = 9.81
 J_PAPER = 1.2416 * np.eye(3)
@@ -481,7 +482,9 @@ def _synthetic(error, R=None, u=None):
         v=np.zeros((n, 3)),
         R=R,
         w=np.zeros((n, 3)),
-        z=np.zeros((n, 0)),
+        z=ControllerState(
+            {"pmpc": np.zeros((n, 0)), "extraction": np.zeros((n, 0))}, {}, np.zeros((n, 0)), np.zeros(n)
+        ),
         u=np.full(n, 19.62) if u is None else u,
         tau=np.zeros((n, 3)),
         diagnostics={},
@@ -540,8 +543,8 @@ def mismatch():
     sc = vtolpc.get_scenario("mass-mismatch")
     out = {}
     for label, nominal in (("10%", vehicle(1.8)), ("20%", vehicle(1.6))):
-        scenario = dataclasses.replace(sc, nominal=nominal)
-        out[label] = (scenario, simulate_position_laws(scenario, LAWS, t_final=FULL_T, dt=FULL_DT))
+        scenario = sc.replace(nominal=nominal)
+        out[label] = (scenario, simulate_position_laws(scenario, LAWS, timing=Timing(t_final=FULL_T, dt=FULL_DT)))
     return out
 
 
@@ -581,7 +584,7 @@ def test_full_vehicle_tanh_pid_keeps_the_spec_offset(mismatch, error, offset):
     eq = SaturatedPID().hover_equilibrium(float(sc.vehicle.mass / sc.nominal.mass), sc.nominal)
     np.testing.assert_allclose(traj.x[-1], eq.offset, atol=1e-4)
     assert traj.position_error()[-1] == pytest.approx(offset, abs=1e-3)
-    np.testing.assert_allclose(traj.z[-1], eq.integral_state, atol=1e-3)
+    np.testing.assert_allclose(traj.z.feedback["pmpc"][-1], eq.integral_state, atol=1e-3)
 
 
 @pytest.mark.slow
@@ -617,7 +620,7 @@ def test_full_vehicle_printed_sign_diverges():
     sc = vtolpc.get_scenario("paper-case1")
     ctl = sc.build_controller(pmpc=SaturatedPID(printed_sign=True))
     try:
-        traj = vtolpc.simulate(ctl, sc.initial, t_final=FULL_T, dt=FULL_DT)
+        traj = vtolpc.simulate(ctl, sc.initial, timing=Timing(t_final=FULL_T, dt=FULL_DT))
     except vtolpc.SimulationDiverged as exc:
         assert exc.time < FULL_T
     else:
@@ -655,7 +658,9 @@ def test_error_dynamics_eq8_hold_with_dynamic_laws(mismatch, name):
     the late residual is orders of magnitude larger: the check is not vacuous.
     """
     sc = vtolpc.get_scenario("paper-case1")
-    matched = vtolpc.simulate(sc.build_controller(pmpc=LAWS[name]), sc.initial, t_final=FULL_T, dt=FULL_DT)
+    matched = vtolpc.simulate(
+        sc.build_controller(pmpc=LAWS[name]), sc.initial, timing=Timing(t_final=FULL_T, dt=FULL_DT)
+    )
     J = np.asarray(sc.vehicle.inertia)
     t, res_R, res_w, tau_scale = _eq8_residuals(matched, J)
     late = t > 3.0

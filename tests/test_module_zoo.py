@@ -33,6 +33,7 @@ from vtolpc.control import (
     SaturatedPD,
     TargetFacingExtraction,
 )
+from vtolpc.control.attitude.hybrid import AbstractHybridAC
 from vtolpc.control.registry import (
     ATTITUDE_LAWS,
     CONTROLLERS,
@@ -51,22 +52,32 @@ J_ODD = v.Vehicle(2.0, np.diag([1.0, 1.5, 2.2]))  # a non-spherical body for the
 # ----------------------------------------------------------------------------- AC laws
 @functools.cache
 def _bare_rigid_body(name: str, n_steps: int, dt: float, vehicle=J_ODD):
-    """Batched simulation of R' = R hat(w), J w' + w x J w = tau_d(R, w) (eq. 8) on SO(3)."""
+    """Batched simulation of R' = R hat(w), J w' + w x J w = tau_d(R, w) (eq. 8) on SO(3).
+
+    A hybrid law flies as the loop flies it: its logic starts at ``initial_logic_at(R(0))``, its
+    jump map acts at the start of every step and the step flows with the logic held (``at``)."""
     ac = build_attitude(name)
     J, Jinv = vehicle.inertia, vehicle.inertia_inv
-
-    def field(R, y):
-        (w,) = y
-        tau = ac.torque(R, w, vehicle)
-        return w, (Jinv @ (tau - jnp.cross(w, J @ w)),), None
+    hybrid = isinstance(ac, AbstractHybridAC)
 
     def one(R0, w0):
         def step(c, _):
-            R, y = c
-            R1, y1, _ = rkmk4_step(field, R, y, dt)
-            return (R1, y1), None
+            R, y, logic = c
+            law = ac
+            if hybrid:
+                logic, _ = ac.jump(R, logic, jnp.zeros(()))
+                law = ac.at(logic)
 
-        (R, (w,)), _ = jax.lax.scan(step, (R0, (w0,)), None, length=n_steps)
+            def field(RR, yy):
+                (w,) = yy
+                tau = law.torque(RR, w, vehicle)
+                return w, (Jinv @ (tau - jnp.cross(w, J @ w)),), None
+
+            R1, y1, _ = rkmk4_step(field, R, y, dt)
+            return (R1, y1, logic), None
+
+        logic0 = jnp.asarray(ac.initial_logic_at(R0) if hybrid else jnp.zeros(0), R0.dtype)
+        (R, (w,), _), _ = jax.lax.scan(step, (R0, (w0,), logic0), None, length=n_steps)
         return R, w
 
     return jax.jit(jax.vmap(one))
@@ -74,6 +85,9 @@ def _bare_rigid_body(name: str, n_steps: int, dt: float, vehicle=J_ODD):
 
 @pytest.mark.parametrize("name", list(ATTITUDE_LAWS))
 def test_ac_law_stabilises_bare_rigid_body_from_random_attitudes(name):
+    if isinstance(build_attitude(name), AbstractHybridAC):  # no memoryless torque: it needs its logic
+        with pytest.raises(TypeError, match="hybrid attitude law"):
+            build_attitude(name).torque(jnp.eye(3), jnp.zeros(3), J_ODD)
     rng = np.random.default_rng(6)
     n = 24
     R0 = np.asarray(v.random_rotation(jax.random.PRNGKey(6), (n,)))
@@ -294,7 +308,7 @@ def test_every_registered_controller_builds_and_evaluates(name):
     with warnings.catch_warnings():
         warnings.simplefilter("error", OutsideClassWarning)  # the factory itself must not leak it
         ctl = build_comparison_controller(name, sc)
-    z = ctl.initial_integral_state()
+    z = ctl.initial_state()
     state = v.State(
         np.array([1.0, -2.0, 0.5]),
         np.array([0.3, 0.1, -0.2]),
@@ -302,9 +316,13 @@ def test_every_registered_controller_builds_and_evaluates(name):
         np.array([0.5, -1.0, 2.0]),
     )
     out = ctl(v.State(*(jnp.asarray(a) for a in state)), z)  # eager: compiling 11 controllers costs more than it saves
-    for leaf in out:
+    for leaf in jax.tree_util.tree_leaves(out):
         assert np.all(np.isfinite(np.asarray(leaf)))
-    assert out.z_dot.shape == z.shape
+    # the rate has the state's flowing parts, by name and shape; logic and jumps change only at jumps
+    shapes = lambda parts: {k: np.shape(a) for k, a in parts.items()}  # noqa: E731
+    assert shapes(out.z_dot.feedback) == shapes(z.feedback) and shapes(out.z_dot.goal) == shapes(z.goal)
+    assert out.z_dot.logic is None and out.z_dot.jumps is None
+    assert z.hybrid == ctl.hybrid
     np.testing.assert_allclose(np.asarray(out.Rt), np.asarray(out.Rr).T @ state.R, atol=1e-12)
     kind = controller_kind(name, ctl)
     if kind.startswith("composition"):
@@ -323,7 +341,7 @@ def test_exact_heading_reversal_is_an_equilibrium_of_every_smooth_law(name):
     sc = v.get_scenario("heading-reversal")
     ctl = build_comparison_controller(name, sc)
     state = v.State(*(jnp.asarray(a) for a in sc.initial))
-    z = ctl.jump(state, ctl.initial_integral_state()) if ctl.hybrid else ctl.initial_integral_state()
+    z = ctl.jump(state, ctl.initial_state()) if ctl.hybrid else ctl.initial_state()
     out = ctl(state, z)
     assert float(out.thrust) == pytest.approx(2.0 * 9.81, rel=1e-14)
     if name == "px4":
@@ -332,7 +350,8 @@ def test_exact_heading_reversal_is_an_equilibrium_of_every_smooth_law(name):
         assert abs(float(out.torque[2])) > 0.0
     else:
         np.testing.assert_array_equal(np.asarray(out.torque), 0.0)
-        np.testing.assert_array_equal(np.asarray(out.z_dot), 0.0)
+        for leaf in jax.tree_util.tree_leaves(out.z_dot):
+            np.testing.assert_array_equal(np.asarray(leaf), 0.0)
 
 
 def test_the_quaternion_and_lee_defaults_linearise_alike():

@@ -25,10 +25,12 @@ from _support import fast_subset
 from vtolpc.analysis.comparison import build_comparison_controller
 from vtolpc.control.registry import CONTROLLERS
 from vtolpc.model.disturbances import ConstantDisturbance
+from vtolpc.model.vehicle import State
 from vtolpc.scenarios.library import get_scenario
 from vtolpc.sim.batch import batch_summaries
-from vtolpc.sim.simulate import SimulationConfig
-from vtolpc.verify.run import sample_initial_conditions
+from vtolpc.sim.recorders import Tolerance
+from vtolpc.sim.spec import Perturbations, Timing
+from vtolpc.verify.sampling import sample_initial_conditions
 
 pytestmark = pytest.mark.skipif(not _native.native_available()[0], reason="no working C++ compiler")
 
@@ -153,12 +155,16 @@ def case1():
     return sc, ic
 
 
-def _both(sc, ic, ctl, cfg, **kw):
-    args = (ctl, sc.vehicle, ic.x, ic.v, ic.rotations(), ic.w, cfg)
-    rep: dict = {}
-    native = batch_summaries(*args, eps_x=0.05, eps_R_deg=2.0, engine="native", report=rep, **kw)
-    assert set(rep) == {"engine", "engine_toolchain"} and rep["engine"] == "native"
-    xla = batch_summaries(*args, eps_x=0.05, eps_R_deg=2.0, engine="xla", **kw)
+def _start(ic):
+    return State(ic.x, ic.v, ic.rotations(), ic.w)
+
+
+def _both(sc, ic, ctl, timing, **kw):
+    args = (ctl, sc.vehicle, _start(ic), timing)
+    native, rep = batch_summaries(*args, engine="native", **kw)
+    assert set(rep.as_dict()) == {"engine", "engine_toolchain"} and rep.engine == "native"
+    xla, rep = batch_summaries(*args, engine="xla", **kw)
+    assert rep.as_dict() == {"engine": "xla"}
     return native, xla
 
 
@@ -174,16 +180,16 @@ def _assert_summaries_equal(a, b, rtol):
 @pytest.mark.parametrize("name", fast_subset(CONTROLLERS, ["paper", "synergistic-ac"]))
 def test_native_equals_xla_for_every_controller_digital(case1, name):
     sc, ic = case1
-    cfg = SimulationConfig.make(0.3, 1e-3, "digital", 500.0)  # two plant steps per control period
-    native, xla = _both(sc, ic, build_comparison_controller(name, sc), cfg)
+    timing = Timing(0.3, 1e-3, "digital", 500.0)  # two plant steps per control period
+    native, xla = _both(sc, ic, build_comparison_controller(name, sc), timing)
     _assert_summaries_equal(native, xla, 1e-9)
 
 
 @pytest.mark.parametrize("name", fast_subset(["paper", "px4"], ["paper"]))  # px4: also test_crosschecks.py
 def test_native_equals_xla_continuous(case1, name):
     sc, ic = case1
-    cfg = SimulationConfig.make(0.3, 1e-3, "continuous", None)
-    native, xla = _both(sc, ic, build_comparison_controller(name, sc), cfg)
+    timing = Timing(0.3, 1e-3, "continuous", None)
+    native, xla = _both(sc, ic, build_comparison_controller(name, sc), timing)
     _assert_summaries_equal(native, xla, 1e-9)
 
 
@@ -191,10 +197,10 @@ def test_float32_native_agrees_with_float64():
     """Case 2 from random attitudes (upside-down included) for 12 s: same verdict-relevant summaries."""
     sc = get_scenario("paper-case2")
     ic = sample_initial_conditions(24, np.asarray(sc.initial.x), seed=5)
-    cfg = SimulationConfig.make(12.0, 1e-3, "digital", 1000.0)
-    args = (sc.build_controller(), sc.vehicle, ic.x, ic.v, ic.rotations(), ic.w, cfg)
-    s32 = batch_summaries(*args, eps_x=0.05, eps_R_deg=2.0, engine="native", precision="float32")
-    s64 = batch_summaries(*args, eps_x=0.05, eps_R_deg=2.0, engine="native")
+    timing = Timing(12.0, 1e-3, "digital", 1000.0)
+    args = (sc.build_controller(), sc.vehicle, _start(ic), timing)
+    s32, _ = batch_summaries(*args, engine="native", precision="float32")
+    s64, _ = batch_summaries(*args, engine="native")
     np.testing.assert_array_equal(s32["bad_step"], s64["bad_step"])
     assert np.all(np.abs(s32["last_violation"] - s64["last_violation"]) <= 5)  # control periods
     np.testing.assert_allclose(s32["max_z"], s64["max_z"], atol=1e-3)
@@ -208,17 +214,17 @@ def test_lanes_are_independent(case1):
     a sample's result does not depend on its batch (the padding lanes of a partial vector)."""
     sc, ic = case1
     ctl = sc.build_controller()
-    cfg = SimulationConfig.make(0.2, 1e-3, "digital", 1000.0)
+    timing = Timing(0.2, 1e-3, "digital", 1000.0)
     x = ic.x.copy()
     x[4] = np.nan
     R = ic.rotations()
-    kw = dict(eps_x=0.05, eps_R_deg=2.0, engine="native")
-    bad = batch_summaries(ctl, sc.vehicle, x, ic.v, R, ic.w, cfg, **kw)
-    good = batch_summaries(ctl, sc.vehicle, ic.x, ic.v, R, ic.w, cfg, **kw)
+    kw = dict(tolerance=Tolerance(eps_x=0.05, eps_R_deg=2.0), engine="native")
+    bad, _ = batch_summaries(ctl, sc.vehicle, State(x, ic.v, R, ic.w), timing, **kw)
+    good, _ = batch_summaries(ctl, sc.vehicle, State(ic.x, ic.v, R, ic.w), timing, **kw)
     assert bad["bad_step"][4] == 0 and np.all(np.delete(bad["bad_step"], 4) == -1)
     for k in bad:
         np.testing.assert_array_equal(np.delete(bad[k], 4), np.delete(good[k], 4), err_msg=k)
-    alone = batch_summaries(ctl, sc.vehicle, ic.x[7:8], ic.v[7:8], R[7:8], ic.w[7:8], cfg, **kw)
+    alone, _ = batch_summaries(ctl, sc.vehicle, State(ic.x[7:8], ic.v[7:8], R[7:8], ic.w[7:8]), timing, **kw)
     for k in alone:
         np.testing.assert_array_equal(alone[k][0], good[k][7], err_msg=k)
 
@@ -227,14 +233,13 @@ def test_perturbed_loops_run_natively(case1):
     """A perturbed batch runs on the native engine (``auto`` takes it, ``native`` runs it) with
     XLA's summaries (the random streams: tests/test_native_random.py)."""
     sc, ic = case1
-    cfg = SimulationConfig.make(0.05, 1e-3, "digital", 1000.0)
-    args = (sc.build_controller(), sc.vehicle, ic.x, ic.v, ic.rotations(), ic.w, cfg)
-    wind = ConstantDisturbance(force=(0.5, 0.0, 0.0))
-    native = batch_summaries(*args, eps_x=0.05, eps_R_deg=2.0, engine="native", disturbance=wind)
-    rep: dict = {}
-    auto = batch_summaries(*args, eps_x=0.05, eps_R_deg=2.0, disturbance=wind, report=rep)
-    assert rep["engine"] == "native" and "engine_note" not in rep
-    xla = batch_summaries(*args, eps_x=0.05, eps_R_deg=2.0, engine="xla", disturbance=wind)
+    timing = Timing(0.05, 1e-3, "digital", 1000.0)
+    wind = Perturbations(disturbance=ConstantDisturbance(force=(0.5, 0.0, 0.0)))
+    args = (sc.build_controller(), sc.vehicle, _start(ic), timing, wind)
+    native, _ = batch_summaries(*args, engine="native")
+    auto, rep = batch_summaries(*args)
+    assert rep.engine == "native" and rep.note is None and "engine_note" not in rep.as_dict()
+    xla, _ = batch_summaries(*args, engine="xla")
     for k in xla:
         np.testing.assert_array_equal(native[k], auto[k], err_msg=k)
         np.testing.assert_allclose(native[k], xla[k], rtol=1e-9, atol=1e-9, err_msg=k)
@@ -244,30 +249,26 @@ def test_without_a_compiler_auto_falls_back(case1, monkeypatch):
     sc, ic = case1
     monkeypatch.setattr(_toolchain, "_compiler", lambda: None)
     monkeypatch.setattr(_toolchain, "_toolchain", {})
-    cfg = SimulationConfig.make(0.05, 1e-3, "digital", 1000.0)
+    timing = Timing(0.05, 1e-3, "digital", 1000.0)
     ctl = build_comparison_controller("lee-ac", sc)
-    args = (ctl, sc.vehicle, ic.x, ic.v, ic.rotations(), ic.w, cfg)
-    rep: dict = {}
-    batch_summaries(*args, eps_x=0.05, eps_R_deg=2.0, report=rep)
-    assert rep["engine"] == "xla" and "no C++ compiler" in rep["engine_note"]
+    args = (ctl, sc.vehicle, _start(ic), timing)
+    _, rep = batch_summaries(*args)
+    assert rep.engine == "xla" and "no C++ compiler" in rep.note
+    assert rep.as_dict()["engine_note"] == rep.note
     with pytest.raises(ValueError, match="engine='native' cannot run this loop: no C\\+\\+ compiler"):
-        batch_summaries(*args, eps_x=0.05, eps_R_deg=2.0, engine="native")
+        batch_summaries(*args, engine="native")
 
 
 def test_bad_engine_is_refused(case1):
     sc, ic = case1
-    cfg = SimulationConfig.make(0.05, 1e-3, "digital", 1000.0)
-    with pytest.raises(ValueError, match="engine must be one of auto, native, xla"):
+    timing = Timing(0.05, 1e-3, "digital", 1000.0)
+    with pytest.raises(ValueError, match="engine must be one of 'auto', 'native', 'xla', got 'gpu'"):
         batch_summaries(
             sc.build_controller(),
             sc.vehicle,
-            ic.x,
-            ic.v,
-            ic.rotations(),
-            ic.w,
-            cfg,
-            eps_x=0.05,
-            eps_R_deg=2.0,
+            _start(ic),
+            timing,
+            tolerance=Tolerance(eps_x=0.05, eps_R_deg=2.0),
             engine="gpu",
         )
 
@@ -275,16 +276,18 @@ def test_bad_engine_is_refused(case1):
 # ----------------------------------------------------------------------------- verify
 def test_verify_engines_give_the_same_report(tmp_path):
     from vtolpc.plots.verify import read_samples_csv
-    from vtolpc.verify.run import VerifyConfig, run_verify
+    from vtolpc.verify.config import VerifyConfig
+    from vtolpc.verify.plan import VerifyPlan
+    from vtolpc.verify.run import run_verify
 
     sc = get_scenario("paper-case2")
     ic = sample_initial_conditions(10, np.asarray(sc.initial.x), seed=2)
-    base = dict(t_final=24.0, t_hold=2.0, chunk=4)  # case 2 settles in ~20 s, its upside-down starts in ~30 s
+    # case 2 settles in ~20 s, its upside-down starts in ~30 s
+    base = dict(timing=Timing(24.0, 1e-3, "digital", 1000.0), t_hold=2.0, chunk=4)
     reports = {}
     for engine in ("native", "xla"):
-        reports[engine] = run_verify(
-            sc.build_controller(), sc.vehicle, ic, VerifyConfig(**base, engine=engine), tmp_path / engine
-        )
+        plan = VerifyPlan(sc.build_controller(), sc.vehicle, ic, VerifyConfig(**base, engine=engine))
+        reports[engine] = run_verify(plan, tmp_path / engine).summary
         assert reports[engine]["engine_used"] == engine
     a, b = (read_samples_csv(tmp_path / e / "samples.csv") for e in ("native", "xla"))
     np.testing.assert_array_equal(a["converged"], b["converged"])
@@ -293,14 +296,21 @@ def test_verify_engines_give_the_same_report(tmp_path):
         np.testing.assert_allclose(a[col], b[col], rtol=1e-9, atol=1e-9, err_msg=col)
     with pytest.raises(ValueError, match="other settings \\(engine\\)"):
         run_verify(
-            sc.build_controller(), sc.vehicle, ic, VerifyConfig(**base, engine="xla"), tmp_path / "native", resume=True
+            VerifyPlan(sc.build_controller(), sc.vehicle, ic, VerifyConfig(**base, engine="xla")),
+            tmp_path / "native",
+            resume=True,
         )
 
 
 # ----------------------------------------------------------------------------- simulate
 def _traj_close(a, b, tol):
-    for name in ("x", "v", "R", "w", "z", "u", "tau"):
+    for name in ("x", "v", "R", "w", "u", "tau"):
         np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=tol, atol=tol, err_msg=name)
+    za, zb = a.z.named(), b.z.named()
+    assert za.keys() == zb.keys()
+    for name in za:
+        np.testing.assert_allclose(za[name], zb[name], rtol=tol, atol=tol, err_msg=f"z.{name}")
+    np.testing.assert_array_equal(a.jumps, b.jumps)
     for k in ("Rr", "wr", "wr_dot", "tau_d"):
         np.testing.assert_allclose(a.diagnostics[k], b.diagnostics[k], rtol=tol, atol=tol, err_msg=k)
 
@@ -312,9 +322,9 @@ def test_simulate_native_equals_xla(name, control, rate):
 
     sc = get_scenario("paper-case2")
     ctl = build_comparison_controller(name, sc)
-    kw = dict(t_final=2.0, control=control, control_rate=rate)
-    a = vtolpc.simulate(ctl, sc.initial, engine="native", **kw)
-    b = vtolpc.simulate(ctl, sc.initial, engine="xla", **kw)
+    timing = Timing(t_final=2.0, control=control, control_rate=rate)
+    a = vtolpc.simulate(ctl, sc.initial, timing, engine="native")
+    b = vtolpc.simulate(ctl, sc.initial, timing, engine="xla")
     assert a.meta["engine"] == "native" and b.meta["engine"] == "xla"
     _traj_close(a, b, 1e-10)
 
@@ -333,12 +343,12 @@ def test_new_gains_reuse_the_kernel_and_are_read_at_run_time():
         sc.vehicle,
         sc.target,
     )
-    kw = dict(t_final=1.0, control="digital", control_rate=500.0)
-    first = vtolpc.simulate(sc.build_controller(), sc.initial, engine="native", **kw)
+    timing = Timing(t_final=1.0, control="digital", control_rate=500.0)
+    first = vtolpc.simulate(sc.build_controller(), sc.initial, timing, engine="native")
     n_loops = len(_native._LOOPS)
-    second = vtolpc.simulate(slow, sc.initial, engine="native", **kw)
+    second = vtolpc.simulate(slow, sc.initial, timing, engine="native")
     assert len(_native._LOOPS) == n_loops  # no new kernel
-    _traj_close(second, vtolpc.simulate(slow, sc.initial, engine="xla", **kw), 1e-10)
+    _traj_close(second, vtolpc.simulate(slow, sc.initial, timing, engine="xla"), 1e-10)
     assert np.max(np.abs(second.tau - first.tau)) > 1e-3  # the new gains act
 
 
@@ -346,14 +356,14 @@ def test_simulate_engine_is_checked():
     import vtolpc
 
     sc = get_scenario("paper-case1")
-    with pytest.raises(ValueError, match="engine must be 'auto', 'native' or 'xla'"):
-        vtolpc.simulate(sc.build_controller(), sc.initial, t_final=0.1, engine="fast")
+    with pytest.raises(ValueError, match="engine must be one of 'auto', 'native', 'xla', got 'fast'"):
+        vtolpc.simulate(sc.build_controller(), sc.initial, timing=Timing(t_final=0.1), engine="fast")
     perturbed = vtolpc.simulate(
         sc.build_controller(),
         sc.initial,
-        t_final=0.1,
+        timing=Timing(t_final=0.1),
+        perturbations=Perturbations(disturbance=ConstantDisturbance(force=(1.0, 0, 0))),
         engine="native",
-        disturbance=ConstantDisturbance(force=(1.0, 0, 0)),
     )
     assert perturbed.meta["engine"] == "native"
 
@@ -365,7 +375,7 @@ def test_cli_engine_option(tmp_path):
 
     runner = CliRunner()
     bad = runner.invoke(app, ["simulate", "paper-case1", "--t-final", "0.1", "--engine", "gpu"])
-    assert bad.exit_code == 2 and "--engine must be 'auto', 'native' or 'xla'" in bad.output
+    assert bad.exit_code == 2 and "--engine: engine must be one of 'auto', 'native', 'xla', got 'gpu'." in bad.output
     perturbed = runner.invoke(app, ["simulate", "paper-case1-disturbed", "--t-final", "0.1", "--engine", "native"])
     assert perturbed.exit_code == 0, perturbed.output  # perturbed loops run natively too
     out = tmp_path / "t.npz"
@@ -390,7 +400,7 @@ def test_cli_engine_option(tmp_path):
             str(tmp_path / "v"),
         ],
     )
-    assert bad.exit_code == 2 and "--engine must be" in bad.output
+    assert bad.exit_code == 2 and "--engine: engine must be one of 'auto', 'native', 'xla', got 'fast'." in bad.output
 
 
 def test_auto_leaves_an_accelerator_to_xla(monkeypatch):
@@ -400,9 +410,12 @@ def test_auto_leaves_an_accelerator_to_xla(monkeypatch):
 
     monkeypatch.setattr(_native.jax, "default_backend", lambda: "gpu")
     sc = get_scenario("paper-case1")
-    traj = vtolpc.simulate(sc.build_controller(), sc.initial, t_final=0.05)
+    traj = vtolpc.simulate(sc.build_controller(), sc.initial, timing=Timing(t_final=0.05))
     assert traj.meta["engine"] == "xla" and "gpu" in traj.meta["engine_note"]
-    assert vtolpc.simulate(sc.build_controller(), sc.initial, t_final=0.05, engine="native").meta["engine"] == "native"
+    assert (
+        vtolpc.simulate(sc.build_controller(), sc.initial, timing=Timing(t_final=0.05), engine="native").meta["engine"]
+        == "native"
+    )
 
 
 def test_new_tolerances_and_step_reuse_the_batch_kernel(case1):
@@ -410,13 +423,13 @@ def test_new_tolerances_and_step_reuse_the_batch_kernel(case1):
     loop, and the summaries are those of the new settings (they equal XLA's)."""
     sc, ic = case1
     ctl = build_comparison_controller("lee-ac", sc)
-    args = (ctl, sc.vehicle, ic.x, ic.v, ic.rotations(), ic.w)
+    args = (ctl, sc.vehicle, _start(ic))
     batch_summaries(
-        *args, SimulationConfig.make(0.2, 1e-3, "digital", 500.0), eps_x=0.05, eps_R_deg=2.0, engine="native"
+        *args, Timing(0.2, 1e-3, "digital", 500.0), tolerance=Tolerance(eps_x=0.05, eps_R_deg=2.0), engine="native"
     )
     n_loops = len(_native._LOOPS)
-    cfg = SimulationConfig.make(0.2, 5e-4, "digital", 1000.0)  # the same two plant steps per control period
-    kw = dict(eps_x=0.3, eps_R_deg=7.0)
-    native = batch_summaries(*args, cfg, **kw, engine="native")
+    timing = Timing(0.2, 5e-4, "digital", 1000.0)  # the same two plant steps per control period
+    kw = dict(tolerance=Tolerance(eps_x=0.3, eps_R_deg=7.0))
+    native, _ = batch_summaries(*args, timing, **kw, engine="native")
     assert len(_native._LOOPS) == n_loops
-    _assert_summaries_equal(native, batch_summaries(*args, cfg, **kw, engine="xla"), 1e-9)
+    _assert_summaries_equal(native, batch_summaries(*args, timing, **kw, engine="xla")[0], 1e-9)

@@ -16,8 +16,8 @@ import vtolpc.engines.native as _native
 from test_native import _assert_summaries_equal, _both
 from vtolpc.analysis.comparison import build_comparison_controller
 from vtolpc.scenarios.library import get_scenario
-from vtolpc.sim.simulate import SimulationConfig
-from vtolpc.verify.run import sample_initial_conditions
+from vtolpc.sim.spec import Timing
+from vtolpc.verify.sampling import sample_initial_conditions
 
 pytestmark = pytest.mark.skipif(not _native.native_available()[0], reason="no working C++ compiler")
 
@@ -25,9 +25,9 @@ pytestmark = pytest.mark.skipif(not _native.native_available()[0], reason="no wo
 def test_digital_10_hz_at_1_ms_runs_natively_and_equals_xla():
     sc = get_scenario("paper-case2")
     ic = sample_initial_conditions(13, np.asarray(sc.initial.x), seed=2)
-    cfg = SimulationConfig.make(0.5, 1e-3, "digital", 10.0)  # 100 plant steps per control period
-    assert cfg.substeps == 100
-    native, xla = _both(sc, ic, build_comparison_controller("paper", sc), cfg)  # asserts the report says native
+    timing = Timing(0.5, 1e-3, "digital", 10.0)  # 100 plant steps per control period
+    assert timing.substeps == 100
+    native, xla = _both(sc, ic, build_comparison_controller("paper", sc), timing)  # asserts the report says native
     _assert_summaries_equal(native, xla, 1e-9)
 
 

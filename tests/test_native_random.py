@@ -28,9 +28,13 @@ from hypothesis.extra import numpy as hnp
 import vtolpc
 import vtolpc.engines.native as _native
 from vtolpc.engines.toolchain import kernel_target
-from vtolpc.sim.batch import batch_summaries
-from vtolpc.sim.simulate import SimulationConfig
-from vtolpc.verify.run import VerifyConfig, run_verify, sample_initial_conditions
+from vtolpc.sim.batch import BatchStart, batch_summaries
+from vtolpc.sim.recorders import Tolerance
+from vtolpc.sim.spec import Timing
+from vtolpc.verify.config import VerifyConfig
+from vtolpc.verify.plan import VerifyPlan
+from vtolpc.verify.run import run_verify
+from vtolpc.verify.sampling import sample_initial_conditions
 
 pytestmark = pytest.mark.skipif(not _native.native_available()[0], reason="no working C++ compiler")
 
@@ -144,12 +148,14 @@ def test_erf_inv_is_xlas_bit_for_bit(float_dtype, data):
     _check_erf_inv(x, float_dtype)
 
 
-def _pair(**kw):
+def _pair(timing=None, **extra):
+    """The disturbed scenario (its own perturbations, plus ``extra``) for 0.3 s on both engines."""
     sc = vtolpc.get_scenario("paper-case1-disturbed")
+    sc = sc.replace(perturbations=sc.perturbations.replace(**extra))
     ctl = sc.build_controller()
-    args = {**sc.simulation_kwargs(), "t_final": 0.3, **kw}
-    xla = vtolpc.simulate(ctl, sc.initial, engine="xla", **args)
-    native = vtolpc.simulate(ctl, sc.initial, engine="native", **args)
+    timing = Timing(t_final=0.3) if timing is None else timing
+    xla = sc.simulate(ctl, timing, engine="xla")
+    native = sc.simulate(ctl, timing, engine="native")
     return xla, native
 
 
@@ -161,7 +167,7 @@ def _pair(**kw):
             {"actuator": vtolpc.QuadrotorMixer(rotor_min=0.0, rotor_max=8.0, time_constant=0.02)},
             marks=pytest.mark.slow,
         ),
-        pytest.param({"delay": True, "control": "digital", "control_rate": 500.0}, marks=pytest.mark.slow),
+        pytest.param({"delay": True, "timing": Timing(0.3, 1e-3, "digital", 500.0)}, marks=pytest.mark.slow),
     ],
     ids=["disturbed", "mixer-lag", "delay"],
 )
@@ -169,40 +175,42 @@ def test_simulate_perturbed_native_equals_xla(extra):
     xla, native = _pair(**extra)
     assert native.meta["engine"] == "native" and xla.meta["engine"] == "xla"
     assert native.meta["perturbations"] == xla.meta["perturbations"]
-    for f in ("x", "v", "R", "w", "z", "u", "tau"):
+    for f in ("x", "v", "R", "w", "u", "tau"):
         np.testing.assert_allclose(getattr(native, f), getattr(xla, f), rtol=0, atol=1e-9, err_msg=f)
+    zn, zx = native.z.named(), xla.z.named()
+    assert zn.keys() == zx.keys()
+    for k in zx:
+        np.testing.assert_allclose(zn[k], zx[k], rtol=0, atol=1e-9, err_msg=f"z.{k}")
+    np.testing.assert_array_equal(native.jumps, xla.jumps)
     for k, a in xla.diagnostics.items():
         np.testing.assert_allclose(native.diagnostics[k], a, rtol=0, atol=1e-9, err_msg=k)
 
 
 def test_auto_runs_perturbed_loops_natively():
     sc = vtolpc.get_scenario("paper-case1-disturbed")
-    traj = vtolpc.simulate(sc.build_controller(), sc.initial, **{**sc.simulation_kwargs(), "t_final": 0.05})
+    traj = sc.simulate(timing=Timing(t_final=0.05))
+    assert traj.meta["perturbations"]["disturbance"] is not None  # a perturbed loop
     assert traj.meta["engine"] == "native" and "engine_note" not in traj.meta
 
 
 def _batch_args(n):
     sc = vtolpc.get_scenario("paper-case1-disturbed")
-    cfg = SimulationConfig.make(0.5, 1e-3, "digital", 1000.0)
+    timing = Timing(0.5, 1e-3, "digital", 1000.0)
     ic = sample_initial_conditions(n, np.asarray(sc.initial.x), radius=0.5, seed=4, special=False)
     mixer = vtolpc.QuadrotorMixer(rotor_min=0.0, rotor_max=8.0, time_constant=0.02)
-    kw = dict(
-        eps_x=0.05,
-        eps_R_deg=2.0,
-        seeds=np.arange(n) + 5,
-        disturbance=sc.disturbance,
-        measurement=sc.measurement,
-        actuator=mixer,
+    perturbations = vtolpc.Perturbations(
+        disturbance=sc.perturbations.disturbance, measurement=sc.perturbations.measurement, actuator=mixer
     )
-    return (sc.build_controller(), sc.vehicle, ic.x, ic.v, ic.rotations(), ic.w, cfg), kw
+    start = BatchStart(vtolpc.State(ic.x, ic.v, ic.rotations(), ic.w), seeds=np.arange(n) + 5)
+    kw = dict(tolerance=Tolerance(eps_x=0.05, eps_R_deg=2.0))
+    return (sc.build_controller(), sc.vehicle, start, timing, perturbations), kw
 
 
 def test_perturbed_batch_native_equals_xla():
     args, kw = _batch_args(9)
-    rep_n, rep_x = {}, {}
-    native = batch_summaries(*args, engine="native", report=rep_n, **kw)
-    xla = batch_summaries(*args, engine="xla", report=rep_x, **kw)
-    assert rep_n["engine"] == "native" and rep_x["engine"] == "xla"
+    native, rep_n = batch_summaries(*args, engine="native", **kw)
+    xla, rep_x = batch_summaries(*args, engine="xla", **kw)
+    assert rep_n.engine == "native" and rep_x.engine == "xla"
     for k in native:
         np.testing.assert_allclose(native[k], xla[k], rtol=1e-9, atol=1e-9, err_msg=k)
 
@@ -212,10 +220,9 @@ def test_float32_perturbed_batch_runs_natively_equal_to_xla():
     so a float32 perturbed loop fits the int32 lanes: it runs natively, with no fallback note, and
     its summaries are XLA's to float32 rounding (the same draws; FMA elsewhere in the loop)."""
     args, kw = _batch_args(5)
-    rep_n, rep_x = {}, {}
-    native = batch_summaries(*args, precision="float32", engine="native", report=rep_n, **kw)
-    xla = batch_summaries(*args, precision="float32", engine="xla", report=rep_x, **kw)
-    assert rep_n["engine"] == "native" and "engine_note" not in rep_n and rep_x["engine"] == "xla"
+    native, rep_n = batch_summaries(*args, precision="float32", engine="native", **kw)
+    xla, rep_x = batch_summaries(*args, precision="float32", engine="xla", **kw)
+    assert rep_n.engine == "native" and "engine_note" not in rep_n.as_dict() and rep_x.engine == "xla"
     for k in native:
         np.testing.assert_allclose(native[k], xla[k], rtol=1e-5, atol=1e-5, err_msg=k)
 
@@ -223,13 +230,15 @@ def test_float32_perturbed_batch_runs_natively_equal_to_xla():
 def test_perturbed_verify_same_verdicts_on_both_engines(tmp_path):
     sc = vtolpc.get_scenario("paper-case1-disturbed")
     ctl = sc.build_controller()
-    pert = {"disturbance": sc.disturbance, "measurement": sc.measurement}
+    pert = vtolpc.Perturbations(disturbance=sc.perturbations.disturbance, measurement=sc.perturbations.measurement)
     ic = sample_initial_conditions(6, np.asarray(sc.initial.x), seed=2)
-    base = dict(t_final=0.5, dt=1e-3, control="digital", control_rate=1000.0, chunk=6, t_hold=0.1)
+    base = dict(timing=Timing(0.5, 1e-3, "digital", 1000.0), chunk=6, t_hold=0.1)
     out = {}
     for engine in ("native", "xla"):
-        vcfg = VerifyConfig(**base, eps_x=2.0, eps_R_deg=30.0, engine=engine)  # some converge, some do not
-        out[engine] = run_verify(ctl, sc.vehicle, ic, vcfg, tmp_path / engine, perturbations=pert, seed=3)
+        # some converge, some do not
+        vcfg = VerifyConfig(**base, tolerance=Tolerance(eps_x=2.0, eps_R_deg=30.0), engine=engine)
+        plan = VerifyPlan(ctl, sc.vehicle, ic, vcfg, pert, 3)
+        out[engine] = run_verify(plan, tmp_path / engine).summary
     assert out["native"]["engine_used"] == "native" and out["xla"]["engine_used"] == "xla"
     assert 0 < out["xla"]["converged"] < 6
     rows = {e: (tmp_path / e / "samples.csv").read_text().splitlines() for e in out}

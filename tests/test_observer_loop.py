@@ -3,8 +3,6 @@ and filters runs on both engines with the same result, and bad sensor settings a
 
 from __future__ import annotations
 
-import dataclasses
-
 import equinox as eqx
 import jax
 import numpy as np
@@ -19,12 +17,11 @@ from vtolpc.model.disturbances import MeasurementNoise, RandomDisturbance
 from vtolpc.model.sensors import Accelerometer, Gyroscope, Magnetometer, PositionSensor, Sensors
 from vtolpc.model.vehicle import State
 from vtolpc.scenarios.toml_file import ScenarioFileError, parse_scenario_toml, scenario_toml
-from vtolpc.sim.batch import batch_summaries
-from vtolpc.sim.config import SimulationConfig
+from vtolpc.sim.batch import BatchStart, batch_summaries
 from vtolpc.sim.divergence import DivergenceBounds
-from vtolpc.sim.estimators import check_estimation
 from vtolpc.sim.loop import LoopParams, LoopShape, closed_loop
-from vtolpc.sim.observers import Log
+from vtolpc.sim.recorders import Log, Tolerance
+from vtolpc.sim.spec import Perturbations, Timing
 
 SENSORS = Sensors(
     Gyroscope(7e-3, bias=[0.1, 0.1, 0.1], bias_walk=1e-3),
@@ -51,20 +48,21 @@ def test_pass_through_estimator_adds_no_operation(case1):
     (measurement noise on): the same operations, so the same trajectory bit for bit."""
     sc, ctl = case1
     noise = MeasurementNoise(attitude_bound=0.1, gyro_bound=0.2, rate=1000.0)
-    cfg = SimulationConfig.make(0.2, 1e-3, "digital", 1000.0)
-    resolved = check_estimation(cfg, SENSORS, PassThrough(), noise, None)
-    assert resolved == (None, None, None, None)
+    timing = Timing(0.2, 1e-3, "digital", 1000.0)
+    resolved = Perturbations(measurement=noise, sensors=SENSORS, estimator=PassThrough())
+    # the pass-through estimator is none, and sensors nothing reads are dropped
+    assert resolved.estimator is None and resolved.sensors is None and resolved.measurement is noise
+    assert resolved.check(timing) is None
 
-    def jaxpr(sensors, estimator):
-        params = LoopParams(
-            ctl, ctl.vehicle, 1e-3, DivergenceBounds().as_tuple(), None, noise, None, sensors, estimator
-        )
-        shape = LoopShape("digital", 1, cfg.n_steps)
+    def jaxpr(perturbations):
+        params = LoopParams.of(ctl, ctl.vehicle, 1e-3, DivergenceBounds().as_tuple(), perturbations)
+        shape = LoopShape.of(timing, perturbations)
+        assert shape.sensor_periods is None
         program = closed_loop(params, Log(), shape)
-        carry = program.init(State(*sc.initial), ctl.initial_integral_state_at(sc.initial), (), jax.random.PRNGKey(0))
+        carry = program.init(State(*sc.initial), ctl.initial_state(sc.initial), (), jax.random.PRNGKey(0))
         return str(jax.make_jaxpr(program.body)(carry))
 
-    assert jaxpr(*resolved[:2]) == jaxpr(None, None)
+    assert jaxpr(resolved) == jaxpr(Perturbations(measurement=noise))
 
 
 @pytest.mark.slow
@@ -73,7 +71,8 @@ def test_pass_through_estimator_adds_no_operation(case1):
 def test_observer_loop_runs_natively_and_equals_xla(case1, observer):
     """The sensors' random streams, the latency buffers and both filters on the native engine."""
     sc, ctl = case1
-    kw = dict(t_final=0.3, disturbance=RandomDisturbance(0.5, 0.5), sensors=SENSORS, estimator=observer, seed=1)
+    perturbations = Perturbations(disturbance=RandomDisturbance(0.5, 0.5), sensors=SENSORS, estimator=observer)
+    kw = dict(timing=Timing(t_final=0.3), perturbations=perturbations, seed=1)
     xla = simulate(ctl, sc.initial, engine="xla", **kw)
     native = simulate(ctl, sc.initial, engine="native", **kw)
     assert native.meta["engine"] == "native"
@@ -93,23 +92,27 @@ def test_batch_summaries_report_the_final_estimate_against_the_truth(case1):
     s0 = State(*sc.initial)
     tilted = np.asarray(Rotation.from_rotvec([0.0, 2.0, 0.0]).as_matrix()) @ np.asarray(s0.R)
     est0 = State(np.asarray(s0.x) + 0.3, np.asarray(s0.v), tilted, np.asarray(s0.w))
-    cfg = SimulationConfig.make(0.1, 1e-3, "digital", 1000.0)
-    two = [np.stack([np.asarray(a)] * 2) for a in s0]
-    out = batch_summaries(
+    timing = Timing(0.1, 1e-3, "digital", 1000.0)
+    two = State(*(np.stack([np.asarray(a)] * 2) for a in s0))
+    start = BatchStart(two, estimate0=State(*(np.stack([np.asarray(a)] * 2) for a in est0)), seeds=np.array([0, 3]))
+    out, _ = batch_summaries(
         ctl,
         ctl.vehicle,
-        *two,
-        cfg,
-        eps_x=0.1,
-        eps_R_deg=5.0,
-        sensors=SENSORS,
-        estimator=AIDED,
-        estimate0=State(*(np.stack([np.asarray(a)] * 2) for a in est0)),
-        seeds=np.array([0, 3]),
+        start,
+        timing,
+        Perturbations(sensors=SENSORS, estimator=AIDED),
+        tolerance=Tolerance(eps_x=0.1, eps_R_deg=5.0),
         engine="xla",
     )
     for i, seed in enumerate((0, 3)):
-        traj = simulate(ctl, sc.initial, t_final=0.1, sensors=SENSORS, estimator=AIDED, estimate0=est0, seed=seed)
+        traj = simulate(
+            ctl,
+            sc.initial,
+            timing=Timing(t_final=0.1),
+            perturbations=Perturbations(sensors=SENSORS, estimator=AIDED),
+            estimate0=est0,
+            seed=seed,
+        )
         d = traj.diagnostics
         np.testing.assert_allclose(
             out["estimate_error"][i], np.linalg.norm(d["estimate_x"][-1] - traj.x[-1]), rtol=1e-9
@@ -132,9 +135,10 @@ def test_batch_summaries_report_the_final_estimate_against_the_truth(case1):
 )
 def test_bad_observer_settings_are_refused(case1, kw, match):
     sc, ctl = case1
-    args = dict(t_final=0.2, sensors=SENSORS, estimator=OBSERVER) | kw
+    kw = dict(sensors=SENSORS, estimator=OBSERVER) | kw
+    estimate0 = kw.pop("estimate0", None)
     with pytest.raises(ValueError, match=match):
-        simulate(ctl, sc.initial, **args)
+        simulate(ctl, sc.initial, Timing(t_final=0.2), Perturbations(**kw), estimate0=estimate0)
 
 
 @pytest.mark.parametrize(
@@ -206,10 +210,11 @@ def test_position_aided_estimator_survives_a_scenario_file():
     """The Kalman filter's ``accel_error_walk`` and its 3x3 ``P0`` are written and read back."""
     base = vtolpc.get_scenario("observer-mocap")
     aided = Observer(
-        base.estimator.attitude, PositionKalmanFilter(2.0, 5e-4, P0=[1.0, 2.0, 3.0], accel_error_walk=0.25)
+        base.perturbations.estimator.attitude,
+        PositionKalmanFilter(2.0, 5e-4, P0=[1.0, 2.0, 3.0], accel_error_walk=0.25),
     )
-    sc, _ = parse_scenario_toml(scenario_toml(dataclasses.replace(base, estimator=aided)))
-    kf = sc.estimator.position
+    sc = parse_scenario_toml(scenario_toml(base.replace(perturbations=base.perturbations.replace(estimator=aided))))
+    kf = sc.perturbations.estimator.position
     assert float(kf.accel_error_walk) == 0.25
     np.testing.assert_array_equal(np.asarray(kf.P0), np.diag([1.0, 2.0, 3.0]))
 
@@ -223,9 +228,15 @@ def test_the_controller_flies_on_the_estimate(case1):
     est0 = State(
         np.asarray(s0.x) + np.array([0.3, -0.2, 0.1]), np.asarray(s0.v) + 0.2, np.asarray(s0.R), np.asarray(s0.w)
     )
-    traj = simulate(ctl, sc.initial, t_final=0.05, sensors=SENSORS, estimator=OBSERVER, estimate0=est0)
-    on_estimate = float(ctl(est0, ctl.initial_integral_state_at(est0)).thrust)
-    on_truth = float(ctl(s0, ctl.initial_integral_state_at(s0)).thrust)
+    traj = simulate(
+        ctl,
+        sc.initial,
+        timing=Timing(t_final=0.05),
+        perturbations=Perturbations(sensors=SENSORS, estimator=OBSERVER),
+        estimate0=est0,
+    )
+    on_estimate = float(ctl(est0, ctl.initial_state(est0)).thrust)
+    on_truth = float(ctl(s0, ctl.initial_state(s0)).thrust)
     assert abs(on_estimate - on_truth) > 0.1
     np.testing.assert_allclose(float(np.asarray(traj.u)[0]), on_estimate, rtol=1e-12)
 
@@ -234,7 +245,12 @@ def test_the_estimate_moves_only_at_the_imu_samples(case1):
     """With the IMU at half the plant rate (1 kHz, ``dt = 0.5 ms``) the estimator updates at every
     second plant step and holds its estimate in between."""
     sc, ctl = case1
-    traj = simulate(ctl, sc.initial, t_final=0.04, dt=5e-4, sensors=SENSORS, estimator=OBSERVER)
+    traj = simulate(
+        ctl,
+        sc.initial,
+        timing=Timing(t_final=0.04, dt=5e-4),
+        perturbations=Perturbations(sensors=SENSORS, estimator=OBSERVER),
+    )
     moved = np.any(np.diff(np.asarray(traj.diagnostics["estimate_x"]), axis=0) != 0, axis=1)
     assert moved[1::2].any() and not moved[0::2].any() or moved[0::2].any() and not moved[1::2].any()
 
@@ -266,10 +282,10 @@ def test_the_accelerometer_reads_the_thrust_and_the_disturbance_force(case1):
     traj = simulate(
         ctl,
         sc.initial,
-        t_final=0.01,
-        disturbance=vtolpc.ConstantDisturbance(force=F),
-        sensors=quiet,
-        estimator=_SensorProbe("x", "accel"),
+        timing=Timing(t_final=0.01),
+        perturbations=Perturbations(
+            disturbance=vtolpc.ConstantDisturbance(force=F), sensors=quiet, estimator=_SensorProbe("x", "accel")
+        ),
     )
     read = np.asarray(traj.diagnostics["estimate_x"])[1:]
     u, R, m = np.asarray(traj.u)[:-1], np.asarray(traj.R)[1:], float(ctl.vehicle.mass)
@@ -287,7 +303,11 @@ def test_the_sensors_draw_from_the_documented_stream(case1, seed):
     noisy = Sensors(Gyroscope(7e-3), Accelerometer(0.0), Magnetometer(noise=0.0), PositionSensor(0.0), imu_rate=1000.0)
     dt = 1e-3
     traj = simulate(
-        ctl, sc.initial, t_final=0.005, dt=dt, sensors=noisy, estimator=_SensorProbe("w", "gyro"), seed=seed
+        ctl,
+        sc.initial,
+        timing=Timing(t_final=0.005, dt=dt),
+        perturbations=Perturbations(sensors=noisy, estimator=_SensorProbe("w", "gyro")),
+        seed=seed,
     )
     periods = noisy.periods(dt, 0.005)
     s0 = State(*sc.initial)

@@ -1,5 +1,5 @@
 """Path following (Remark V.5): a closed path at an assigned speed with no time schedule, laws
-(P1), (P2) of :mod:`vtolpc.control.path_following` with (T1).
+(P1), (P2) of :mod:`vtolpc.control.goals.path` with (T1).
 
 * on the exact point mass the error to the moving path point obeys the set-point closed loop
   (SciPy, against the set-point law from the same error), the distance to the path and the
@@ -20,20 +20,39 @@ from scipy.integrate import solve_ivp
 
 import vtolpc
 from _support import assert_eq8
-from vtolpc.control.path_following import PathFollowingController
-from vtolpc.control.tracking import TrackingController, tracking_thrust
+from vtolpc.control.composition import PositionController, tracking_thrust
+from vtolpc.control.goals import FollowPath, TrackReference
 from vtolpc.references import Circle, Helix, MinimumSnap, SetPoint
 from vtolpc.references.base import time_derivatives
 from vtolpc.scenarios.library import MIN_SNAP_TIMES, MIN_SNAP_WAYPOINTS, PATH_SPEED, get_scenario
+from vtolpc.sim.spec import Timing
 
 RADIUS = 2.0
 _E3 = np.array([0.0, 0.0, 1.0])
 
 
 def _follower(path, speed=PATH_SPEED, **kw):
-    return PathFollowingController(
-        vtolpc.NestedSaturation(), vtolpc.FixedHeadingExtraction(), vtolpc.ChaturvediAttitude(), path, speed, **kw
+    return PositionController(
+        vtolpc.NestedSaturation(),
+        vtolpc.FixedHeadingExtraction(),
+        vtolpc.ChaturvediAttitude(),
+        None,
+        FollowPath(path, speed, **kw),
     )
+
+
+def _goal_rhs(goal, x, y_goal):
+    """The path follower's instant at ``x`` with the goal state ``y_goal = (theta, theta')``, and
+    the rate ``(theta', theta'')`` of that state."""
+    instant = goal.instant(x, {"theta": y_goal[0], "theta_rate": y_goal[1]})
+    return instant, jnp.stack([instant.rate["theta"], instant.rate["theta_rate"]])
+
+
+def _goal_start(ctl, state):
+    """``(theta, theta')`` of the controller's initial state at ``state`` (its PMPC has no state)."""
+    z = ctl.initial_state(state)
+    assert z.feedback["pmpc"].shape == (0,) and set(z.goal) == {"theta", "theta_rate"}
+    return np.array([float(z.goal["theta"]), float(z.goal["theta_rate"])])
 
 
 def _circle_distance(x):
@@ -47,14 +66,14 @@ def point_mass_runs():
     """The point mass under (T1) + (P1), (P2) from rest 10 m off the circle, and the set-point law (9)
     from the same initial error (both SciPy)."""
     ctl = _follower(Circle(np.zeros(3), RADIUS, 8.0))
-    law, veh, p = ctl.pmpc, ctl.vehicle, ctl.pmpc.integral_dim
+    law, veh = ctl.pmpc, ctl.vehicle
 
     @jax.jit
     def follow(y):
-        x, v, z = y[:3], y[3:6], y[6:]
-        (xr, vr, ar), _, theta_ddot = ctl.instant(x, z)
-        Td = tracking_thrust(law, x - xr, v - vr, z[:p], ar, veh)
-        return jnp.concatenate([v, veh.gravity * _E3 + Td / veh.mass, jnp.stack([z[-1], theta_ddot])]), xr, vr
+        x, v = y[:3], y[3:6]
+        instant, goal_rate = _goal_rhs(ctl.goal, x, y[6:])
+        Td = tracking_thrust(law, veh, x, v, jnp.zeros(0), instant)
+        return jnp.concatenate([v, veh.gravity * _E3 + Td / veh.mass, goal_rate]), instant.position, instant.velocity
 
     @jax.jit
     def setpoint(y):
@@ -62,7 +81,7 @@ def point_mass_runs():
         return jnp.concatenate([y[3:], veh.gravity * _E3 + Td / veh.mass])
 
     x0 = np.array([12.0, 0.0, 0.0])
-    z0 = np.asarray(ctl.initial_integral_state_at(vtolpc.State(x0, np.zeros(3), np.eye(3), np.zeros(3))))
+    z0 = _goal_start(ctl, vtolpc.State(x0, np.zeros(3), np.eye(3), np.zeros(3)))
     ts = np.linspace(0.0, 60.0, 241)
     kw = dict(t_eval=ts, rtol=1e-11, atol=1e-12)
     a = solve_ivp(
@@ -124,26 +143,26 @@ def test_a_gust_makes_tracking_chase_its_schedule_and_the_path_follower_keep_its
     path follower has no schedule: the delay stays, constant over the last 10 s (it does not chase)."""
     circle = Circle(np.zeros(3), RADIUS, 8.0)
     modules = (vtolpc.NestedSaturation(), vtolpc.FixedHeadingExtraction(), vtolpc.ChaturvediAttitude())
-    track = TrackingController(*modules, circle)
+    track = PositionController(*modules, None, TrackReference(circle))
     follow = _follower(circle, coupling=1.0)
-    law, veh, p = track.pmpc, track.vehicle, follow.pmpc.integral_dim
+    law, veh = track.pmpc, track.vehicle
 
     @jax.jit
     def f_track(t, y):
         x, v = y[:3], y[3:]
         xr, vr, ar = time_derivatives(circle.position, t, 2)
-        Td = tracking_thrust(law, x - xr, v - vr, jnp.zeros(0), ar, veh)
+        Td = law.thrust(x - xr, v - vr, jnp.zeros(0), veh) + veh.mass * ar  # (T1), written out
         return jnp.concatenate([v, veh.gravity * _E3 + Td / veh.mass + _gust(t, v)])
 
     @jax.jit
     def f_follow(t, y):
-        x, v, z = y[:3], y[3:6], y[6:]
-        (xr, vr, ar), _, theta_ddot = follow.instant(x, z)
-        Td = tracking_thrust(law, x - xr, v - vr, z[:p], ar, veh)
-        return jnp.concatenate([v, veh.gravity * _E3 + Td / veh.mass + _gust(t, v), jnp.stack([z[-1], theta_ddot])])
+        x, v = y[:3], y[3:6]
+        instant, goal_rate = _goal_rhs(follow.goal, x, y[6:])
+        Td = tracking_thrust(law, veh, x, v, jnp.zeros(0), instant)
+        return jnp.concatenate([v, veh.gravity * _E3 + Td / veh.mass + _gust(t, v), goal_rate])
 
     x0, v0 = (np.asarray(d) for d in circle.jet(0.0, 1).position)
-    z0 = np.asarray(follow.initial_integral_state_at(vtolpc.State(x0, v0, np.eye(3), np.zeros(3))))
+    z0 = _goal_start(follow, vtolpc.State(x0, v0, np.eye(3), np.zeros(3)))
     ts = np.linspace(0.0, 40.0, 401)
     runs = {
         "track": _piecewise_solve(f_track, np.concatenate([x0, v0]), ts),
@@ -171,7 +190,7 @@ def test_vehicle_follows_the_path_from_10_m_off_upside_down():
     ctl = sc.build_controller()
     start = vtolpc.State(sc.initial.x, sc.initial.v, np.diag([1.0, -1.0, -1.0]), sc.initial.w)
     dt = 1e-3
-    traj = vtolpc.simulate(ctl, start, t_final=60.0, dt=dt, engine="xla")
+    traj = vtolpc.simulate(ctl, start, timing=Timing(t_final=60.0, dt=dt), engine="xla")
     d = _circle_distance(traj.x)
     late = traj.t >= 55.0
     assert d[0] == pytest.approx(10.0) and d[late].max() < 1e-3

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from vtolpc import Trajectory
+from vtolpc.control.state import ControllerState
 from vtolpc.plots.trajectory import (
     ALLOWED_FORMATS,
     _decimation_indices,
@@ -55,7 +56,12 @@ def synthetic_trajectory(n=401, t_final=2.0, R0=np.eye(3), target_attitude=HEADI
         v=v,
         R=R,
         w=np.zeros((n, 3)),
-        z=np.zeros((n, 3)),
+        z=ControllerState(
+            feedback={"pmpc": np.zeros((n, 3)), "extraction": np.zeros((n, 0))},
+            goal={},
+            logic=np.zeros((n, 0)),
+            jumps=np.zeros(n),
+        ),
         u=np.full(n, 19.62) + np.exp(-t),
         tau=np.column_stack([np.sin(5 * t), np.cos(5 * t), t]) * np.exp(-t)[:, None],
         diagnostics={},

@@ -13,6 +13,7 @@ from rich.progress import Progress
 from _cli_support import invoke
 from vtolpc import Trajectory
 from vtolpc.cli.output import ProgressBar, progress_bar
+from vtolpc.control.state import ControllerState
 from vtolpc.plots.animate import animate_side_by_side, frame_indices
 
 
@@ -26,6 +27,7 @@ def _trajectory(t_final: float, step: float = 0.1, name: str = "run") -> Traject
         "target": {"position": [0.0, 0.0, -1.0], "attitude": np.eye(3).tolist()},
         "plant": {"mass": 2.0, "gravity": 9.81},
         "scenario": {"name": name},
+        "controller_state": {"feedback": {}, "goal": {}, "logic": [0], "jumps": []},  # a static law's
     }
     return Trajectory(
         t=t,
@@ -33,7 +35,7 @@ def _trajectory(t_final: float, step: float = 0.1, name: str = "run") -> Traject
         v=zeros,
         R=np.broadcast_to(np.eye(3), (n, 3, 3)).copy(),
         w=zeros,
-        z=np.zeros((n, 0)),
+        z=ControllerState(feedback={}, goal={}, logic=np.zeros((n, 0)), jumps=np.zeros(n)),
         u=np.full(n, 19.62),
         tau=zeros,
         diagnostics={},

@@ -29,9 +29,27 @@ from hypothesis.extra.numpy import arrays
 import vtolpc as v
 from _support import central_diff, rodrigues_np
 from vtolpc.analysis.comparison import comparison_metrics
+from vtolpc.sim.spec import Timing
 
 D_OFF = dict(mpc_xy_vel_d_acc=0.0, mpc_z_vel_d_acc=0.0, mc_rollrate_d=0.0, mc_pitchrate_d=0.0, mc_yawrate_d=0.0)
 DT = 5e-3
+FILTERS = ("velocity_filter", "rate_filter")
+INTEGRALS = ("velocity_integral", "rate_integral")
+
+
+def _z(integrals=None, filters=None):
+    """A set-point PX4Cascade state: the velocity and rate integrators, the velocity and rate
+    derivative filters (3 entries each; zeros when not given)."""
+    i = jnp.zeros(6) if integrals is None else jnp.asarray(integrals)
+    s = jnp.zeros(6) if filters is None else jnp.asarray(filters)
+    return v.ControllerState.make(
+        {"velocity_integral": i[:3], "rate_integral": i[3:], "velocity_filter": s[:3], "rate_filter": s[3:]}
+    )
+
+
+def _cat(parts, names):
+    """The named (3,) parts one after the other, (6,)."""
+    return jnp.concatenate([parts[n] for n in names])
 
 
 def _rk4(f, y0, h, n):
@@ -68,8 +86,7 @@ def test_filtered_derivatives_match_the_first_order_filter_in_closed_form():
         return v.State(jnp.zeros(3), vel, jnp.eye(3), w)
 
     def f(t, s):
-        z = jnp.concatenate([jnp.zeros(6), s])
-        return ctl(state(t), z).z_dot[6:]
+        return _cat(ctl(state(t), _z(filters=s)).z_dot.feedback, FILTERS)
 
     h, n = 1e-4, 40000  # 4 s: past the transient (20 / omega_c) more than a period of each sinusoid
     s = np.asarray(jax.jit(lambda: _rk4(f, jnp.zeros(6), h, n))())
@@ -84,9 +101,7 @@ def test_filtered_derivatives_match_the_first_order_filter_in_closed_form():
     np.testing.assert_allclose(s[:, 3], sw, atol=1e-9)
     np.testing.assert_array_equal(s[:, [1, 4]], 0.0)
     # the estimates the D terms use, at the integrated filter states
-    est = jax.jit(jax.vmap(lambda tt, ss: ctl.derivative_estimates(state(tt), jnp.concatenate([jnp.zeros(6), ss]))))(
-        t, s
-    )
+    est = jax.jit(jax.vmap(lambda tt, ss: ctl.derivative_estimates(state(tt), _z(filters=ss))))(t, s)
     vd, wd = (np.asarray(e) for e in est)
     for d, amp, w_, a, tail in ((vd, A, om, a_v, t > 20 / a_v), (wd, B, om2, a_w, t > 20 / a_w)):
         true = amp * w_ * np.cos(w_ * t)
@@ -114,21 +129,27 @@ def test_d_terms_enter_only_through_the_derivative_estimates():
     for _ in range(6):
         st = _random_state(rng)
         integ = 0.2 * rng.normal(size=6)
-        z_meas = np.concatenate([integ, st.v, st.w])
-        z_other = np.concatenate([integ, rng.normal(size=6)])
+        z_meas = _z(integ, np.concatenate([st.v, st.w]))
+        z_other = _z(integ, rng.normal(size=6))
         a, b, c = f_off(st, z_meas), f_off(st, z_other), f_on(st, z_meas)
         for k in ("thrust", "torque", "Td", "Rr", "wr"):
             np.testing.assert_array_equal(np.asarray(getattr(a, k)), np.asarray(getattr(b, k)), err_msg=k)
             np.testing.assert_allclose(
                 np.asarray(getattr(c, k)), np.asarray(getattr(a, k)), rtol=1e-13, atol=1e-13, err_msg=k
             )
-        np.testing.assert_allclose(np.asarray(c.z_dot[:6]), np.asarray(a.z_dot[:6]), rtol=1e-13, atol=1e-13)
-        np.testing.assert_allclose(np.asarray(c.z_dot[6:]), 0.0, atol=1e-13)  # s = y: filters at rest
+        np.testing.assert_allclose(
+            np.asarray(_cat(c.z_dot.feedback, INTEGRALS)),
+            np.asarray(_cat(a.z_dot.feedback, INTEGRALS)),
+            rtol=1e-13,
+            atol=1e-13,
+        )
+        np.testing.assert_allclose(np.asarray(_cat(c.z_dot.feedback, FILTERS)), 0.0, atol=1e-13)  # s = y: at rest
+        assert c.z_dot.goal == {} and c.z_dot.logic is None and c.z_dot.jumps is None
         # the rate D on its own: same velocity filter (estimate 0), rate filter off the measurement
-        z_r = z_meas.copy()
-        z_r[9:] = st.w - 0.01 * rng.normal(size=3)
+        rate_filter = st.w - 0.01 * rng.normal(size=3)
+        z_r = _z(integ, np.concatenate([st.v, rate_filter]))
         dr, d0 = f_on(st, z_r), f_on(st, z_meas)
-        w_dot = on.rate_cutoff * (st.w - z_r[9:])
+        w_dot = on.rate_cutoff * (st.w - rate_filter)
         expect = -J @ (on.torque_authority * d_rate * w_dot)
         np.testing.assert_allclose(np.asarray(dr.torque) - np.asarray(d0.torque), expect, rtol=1e-9, atol=1e-10)
 
@@ -138,27 +159,44 @@ def d_off_runs():
     """Paper case 1 with the D gains 0, from the simulator's initial state and from random filter states."""
     sc = v.get_scenario("paper-case1")
     ctl = v.PX4Cascade(sc.vehicle, sc.target, **D_OFF)
-    z_rand = np.concatenate([np.zeros(6), np.random.default_rng(1).normal(size=6)])
-    return [v.simulate(ctl, sc.initial, t_final=4.0, dt=DT, z0=z0) for z0 in (None, z_rand)]
+    z_rand = _z(filters=np.random.default_rng(1).normal(size=6))
+    return [v.simulate(ctl, sc.initial, timing=Timing(t_final=4.0, dt=DT), z0=z0) for z0 in (None, z_rand)]
 
 
 def test_d_off_runs_do_not_depend_on_the_filter_states(d_off_runs):
     a, b = d_off_runs
     for k in ("x", "v", "R", "w", "u", "tau"):
         np.testing.assert_array_equal(getattr(a, k), getattr(b, k), err_msg=k)
-    np.testing.assert_array_equal(a.z[:, :6], b.z[:, :6])
+    for k in INTEGRALS:
+        np.testing.assert_array_equal(a.z.feedback[k], b.z.feedback[k], err_msg=k)
+    assert not np.array_equal(a.z.feedback["rate_filter"][0], b.z.feedback["rate_filter"][0])  # they did differ
 
 
 def test_simulator_starts_the_filters_at_the_measurement():
     sc = v.get_scenario("paper-case1")
     start = v.State(np.array([1.0, 1.0, 1.0]), np.array([0.5, -0.3, 0.2]), np.eye(3), np.array([0.4, -0.2, 0.6]))
     ctl = v.PX4Cascade(sc.vehicle, sc.target)
-    z0 = np.asarray(ctl.initial_integral_state_at(start))
-    np.testing.assert_array_equal(z0, np.concatenate([np.zeros(6), start.v, start.w]))
+    z0 = ctl.initial_state(start)
+    assert set(z0.feedback) == {*INTEGRALS, *FILTERS} and z0.goal == {} and not z0.hybrid
+    for k in INTEGRALS:
+        np.testing.assert_array_equal(np.asarray(z0.feedback[k]), np.zeros(3), err_msg=k)
+    np.testing.assert_array_equal(np.asarray(z0.feedback["velocity_filter"]), start.v)
+    np.testing.assert_array_equal(np.asarray(z0.feedback["rate_filter"]), start.w)
     vd, wd = ctl.derivative_estimates(start, z0)
     np.testing.assert_array_equal(np.asarray(vd), 0.0)  # no derivative kick at t = 0
     np.testing.assert_array_equal(np.asarray(wd), 0.0)
-    assert ctl.integral_dim == 12 and np.asarray(ctl.initial_integral_state()).shape == (12,)
+    # the unknown start: everything at 0; the flat layout is the four parts of 3 entries, 12 in all,
+    # by name in JAX's (sorted) order of a dict
+    unknown = ctl.initial_state()
+    np.testing.assert_array_equal(np.asarray(unknown.flatten()), np.zeros(12))
+    layout = [("rate_filter", (3,), 0), ("rate_integral", (3,), 3), ("velocity_filter", (3,), 6)]
+    layout.append(("velocity_integral", (3,), 9))
+    assert [(p.name, p.shape, p.offset) for p in ctl.state_layout()] == layout
+    assert [(p.name, p.shape, p.offset) for p in z0.layout()] == layout
+    # and the simulator does start there
+    traj = v.simulate(ctl, start, timing=Timing(t_final=2 * DT, dt=DT), engine="xla")
+    np.testing.assert_array_equal(traj.z.feedback["velocity_filter"][0], start.v)
+    np.testing.assert_array_equal(traj.z.feedback["rate_filter"][0], start.w)
 
 
 # ----------------------------------------------------------------------------- closed loop
@@ -167,7 +205,7 @@ def d_on_runs():
     runs = {}
     for name in ("paper-case1", "setpoint-step"):
         sc = v.get_scenario(name)
-        runs[name] = v.simulate(v.PX4Cascade(sc.vehicle, sc.target), sc.initial, t_final=20.0, dt=DT)
+        runs[name] = v.simulate(v.PX4Cascade(sc.vehicle, sc.target), sc.initial, timing=Timing(t_final=20.0, dt=DT))
     return runs
 
 
@@ -180,7 +218,11 @@ def test_cascade_with_d_terms_converges(d_on_runs, name):
     # the filter states low-pass the measured v and w: e = y - s obeys e' = y' - omega_c e, e(0) = 0,
     # so |e(t)| <= max_{t' <= t} |y'(t')| / omega_c (y' by central differences of the logs)
     ctl = v.PX4Cascade()
-    for y, s, cutoff in ((traj.v, traj.z[:, 6:9], ctl.velocity_cutoff), (traj.w, traj.z[:, 9:12], ctl.rate_cutoff)):
+    filters = traj.z.feedback
+    for y, s, cutoff in (
+        (traj.v, filters["velocity_filter"], ctl.velocity_cutoff),
+        (traj.w, filters["rate_filter"], ctl.rate_cutoff),
+    ):
         y_dot = np.maximum.accumulate(np.abs(central_diff(y, DT)), axis=0)
         assert np.all(np.abs(y - s)[1:-1] <= 1.05 * y_dot / cutoff + 1e-9)
 
@@ -194,7 +236,7 @@ def _rate_step(ctl, tau_m, t_final=1.0, h=1e-4):
     def f(t, y):
         w, i, s, applied = y[0:3], y[3:6], y[6:9], y[9:12]
         st = v.State(jnp.zeros(3), jnp.zeros(3), jnp.eye(3), w)
-        _, w_dot = ctl.derivative_estimates(st, jnp.concatenate([jnp.zeros(9), s]))
+        _, w_dot = ctl.derivative_estimates(st, _z(filters=jnp.concatenate([jnp.zeros(3), s])))
         tau, i_dot = ctl.rate_control(rate_sp, w, i, w_dot)
         return jnp.concatenate(
             [jnp.linalg.solve(J, applied - jnp.cross(w, J @ w)), i_dot, w_dot, (tau - applied) / tau_m]
@@ -236,17 +278,16 @@ def test_documented_digital_period_bound():
     assert 1 / 200 < bound < 1 / 125
     sc = v.get_scenario("paper-case1")
     traj = v.simulate(
-        v.PX4Cascade(sc.vehicle, sc.target), sc.initial, t_final=20.0, dt=2.5e-3, control="digital", control_rate=200.0
+        v.PX4Cascade(sc.vehicle, sc.target),
+        sc.initial,
+        timing=Timing(t_final=20.0, dt=2.5e-3, control="digital", control_rate=200.0),
     )
     assert comparison_metrics(traj)["final_error_m"] < 0.01
     with pytest.raises(v.SimulationDiverged):
         v.simulate(
             v.PX4Cascade(sc.vehicle, sc.target),
             sc.initial,
-            t_final=20.0,
-            dt=4e-3,
-            control="digital",
-            control_rate=125.0,
+            timing=Timing(t_final=20.0, dt=4e-3, control="digital", control_rate=125.0),
         )
 
 
@@ -264,8 +305,10 @@ def test_horizontal_anti_windup_is_silent_while_the_thrust_is_not_limited(x, vel
     x, vel = x * [1.0, 1.0, 0.0], vel * [1.0, 1.0, 0.0]
     px4 = v.PX4Cascade(**D_OFF)
     state = v.State(jnp.asarray(x), jnp.asarray(vel), jnp.eye(3), jnp.zeros(3))
-    z = px4.initial_integral_state_at(state)
+    z = px4.initial_state(state)
     out = px4(state, z)
     e_v = px4.mpc_xy_p * (np.asarray(px4.target.position) - x)[:2] - vel[:2]
     assert np.linalg.norm(np.asarray(out.Td)) < px4.thrust_max  # not limited: small errors near hover
-    np.testing.assert_allclose(np.asarray(out.z_dot[:2]), px4.mpc_xy_vel_i_acc * e_v, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(
+        np.asarray(out.z_dot.feedback["velocity_integral"][:2]), px4.mpc_xy_vel_i_acc * e_v, rtol=1e-12, atol=1e-15
+    )

@@ -6,6 +6,8 @@ import re
 import numpy as np
 import pytest
 
+from vtolpc.sim.spec import Timing
+
 README = pathlib.Path(__file__).resolve().parents[1] / "README.md"
 
 
@@ -25,7 +27,7 @@ def test_readme_examples_run(tmp_path, monkeypatch):
         exec(compile(block, str(README), "exec"), namespace)
     vp = namespace["vp"]
     # the first example converges; the custom AC of the second composes with no other change
-    traj = vp.simulate(namespace["controller"], namespace["initial"], t_final=30.0, dt=1e-3)
+    traj = vp.simulate(namespace["controller"], namespace["initial"], timing=Timing(t_final=30.0, dt=1e-3))
     assert traj.position_error()[-1] < 0.05
     assert (tmp_path / "run.npz").exists()
     assert np.isfinite(traj.u).all()

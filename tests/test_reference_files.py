@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 from _cli_support import assert_one_line_error, cache_dir, invoke  # noqa: F401  (cache_dir: an autouse fixture)
-from vtolpc.control.path_following import PathFollowingController
-from vtolpc.control.tracking import TrackingController
+from vtolpc.control.composition import PositionController
+from vtolpc.control.goals import FollowPath, TrackReference
 from vtolpc.references.kinds import REFERENCE_KINDS
 from vtolpc.scenarios.toml_file import ScenarioFileError, load_scenario_file, parse_scenario_toml
 
@@ -47,17 +47,18 @@ period = 8.0
 
 def test_circle_on_reference():
     """``start = "on-reference"``: the state at ``x*(0) = (2, 0, 0)`` with ``x*'(0) = r w e2``."""
-    sc, _ = parse_scenario_toml(CIRCLE + 'start = "on-reference"\n')
-    assert isinstance(sc.build_controller(), TrackingController)
+    sc = parse_scenario_toml(CIRCLE + 'start = "on-reference"\n')
+    ctl = sc.build_controller()
+    assert isinstance(ctl, PositionController) and isinstance(ctl.goal, TrackReference)
     np.testing.assert_allclose(sc.initial.x, [2.0, 0.0, 0.0], atol=1e-15)
     np.testing.assert_allclose(sc.initial.v, [0.0, 2.0 * 2 * np.pi / 8.0, 0.0], atol=1e-12)
     np.testing.assert_allclose(sc.target.position, [2.0, 0.0, 0.0], atol=1e-15)
 
 
 def test_path_speed_follows_the_curve_from_the_initial_table():
-    sc, _ = parse_scenario_toml(CIRCLE + "path_speed = 1.5\n")
+    sc = parse_scenario_toml(CIRCLE + "path_speed = 1.5\n")
     ctl = sc.build_controller()
-    assert isinstance(ctl, PathFollowingController) and float(ctl.speed) == 1.5
+    assert isinstance(ctl, PositionController) and isinstance(ctl.goal, FollowPath) and float(ctl.goal.speed) == 1.5
     np.testing.assert_array_equal(sc.initial.x, [12.0, 0.0, 0.0])
 
 
@@ -70,7 +71,7 @@ def test_min_snap_from_a_csv_next_to_the_file(tmp_path):
     (tmp_path / "s.toml").write_text(
         HEAD.replace("[12.0, 0.0, 0.0]", "[0.0, 0.0, 0.0]") + '[reference]\nkind = "min-snap"\ncsv = "wp.csv"\n'
     )
-    sc, _ = load_scenario_file(tmp_path / "s.toml")
+    sc = load_scenario_file(tmp_path / "s.toml")
     at = np.asarray(jax.vmap(sc.reference.position)(jnp.asarray(times)))
     np.testing.assert_allclose(at, points, atol=1e-12)
 

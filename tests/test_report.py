@@ -8,18 +8,24 @@ import shutil
 import subprocess
 import sys
 from html.parser import HTMLParser
-from types import SimpleNamespace
+from pathlib import Path
 
 import numpy as np
 import pytest
 from PIL import Image
 
-import vtolpc.verify.run as _verify
+import vtolpc.verify.report as _report
 from _cli_support import assert_one_line_error, invoke
 from vtolpc.cli.verify import summary_text
 from vtolpc.plots.report import NotAnOutputFolder, folder_kind, report_html
 from vtolpc.plots.verify import samples_table, write_verify_plots
-from vtolpc.verify.run import REASONS, SPECIAL_ATTITUDES, InitialConditions, read_initial_csv, suggested_horizon
+from vtolpc.sim.spec import Timing
+from vtolpc.verify.config import VerifyConfig
+from vtolpc.verify.report import REASONS, suggested_horizon
+from vtolpc.verify.sampling import SPECIAL_ATTITUDES, InitialConditions, read_initial_csv
+
+#: N = 1000 steps of 10 ms, t_hold = 2 s (H = 200 steps).
+VCFG = VerifyConfig(Timing(10.0, 0.01), t_hold=2.0)
 
 
 # ----------------------------------------------------------------------------- reasons
@@ -43,11 +49,8 @@ def _raw(last_violation, last_out_x, bad_step):
 def test_reason_rule_from_the_last_violation():
     """N = 1000 steps of 10 ms, t_hold = 2 s (H = 200): L < 800 converged; 800 <= L < 1000 still
     settling; L = 1000 ends outside; bad_step >= 0 diverged (with its time)."""
-    cfg = SimpleNamespace(n_steps=1000, dt=0.01)
-    vcfg = SimpleNamespace(t_hold=2.0)
-    m = _verify._per_sample(
-        _raw([799, 800, 999, 1000, 300], [799, 500, 999, 1000, 300], [-1, -1, -1, -1, 412]), cfg, vcfg
-    )
+    assert (VCFG.timing.n_steps, VCFG.timing.dt, VCFG.t_hold) == (1000, 0.01, 2.0)
+    m = _report.per_sample(_raw([799, 800, 999, 1000, 300], [799, 500, 999, 1000, 300], [-1, -1, -1, -1, 412]), VCFG)
     assert list(m["reason"]) == [
         "converged",
         "not settled within the horizon",
@@ -56,7 +59,7 @@ def test_reason_rule_from_the_last_violation():
         "diverged at 4.12 s",
     ]
     np.testing.assert_array_equal(m["converged"], [True, False, False, False, False])
-    assert _verify._reason_counts(m["reason"]) == {REASONS[0]: 1, REASONS[1]: 1, REASONS[2]: 2, REASONS[3]: 1}
+    assert _report._reason_counts(m["reason"]) == {REASONS[0]: 1, REASONS[1]: 1, REASONS[2]: 2, REASONS[3]: 1}
 
 
 def test_suggested_horizon_only_when_every_failure_was_still_settling():
@@ -80,10 +83,10 @@ def test_summary_text_says_why_and_suggests_a_horizon():
         "suggested_t_final": 40.0,
         "settings": {"t_final": 30.0, "t_hold": 5.0},
     }
-    text = summary_text(summary, _verify.Path("out"))
+    text = summary_text(summary, Path("out"))
     assert "why: not settled within the horizon 1" in text
     assert "try --t-final 40" in text
-    assert "try --t-final" not in summary_text({**summary, "suggested_t_final": None}, _verify.Path("out"))
+    assert "try --t-final" not in summary_text({**summary, "suggested_t_final": None}, Path("out"))
 
 
 # ----------------------------------------------------------------------------- folders
@@ -99,12 +102,11 @@ def _verify_folder(path, n=6):
         w=np.zeros((n, 3)),
         labels=(SPECIAL_ATTITUDES[0][0], SPECIAL_ATTITUDES[1][0]) + ("",) * (n - 2),
     )
-    cfg = SimpleNamespace(n_steps=1000, dt=0.01)
     late = 900
     raw = _raw([100, late, 1000, 200, 300, 400], [100, late, 1000, 200, 300, 400], [-1, -1, -1, -1, -1, 250])
     raw["final_error"] = rng.uniform(0, 0.1, n)
     raw["max_z"] = ic.x[:, 2] + 1.0
-    m = _verify._per_sample(raw, cfg, SimpleNamespace(t_hold=2.0))
+    m = _report.per_sample(raw, VCFG)
     manifest = {
         "scenario": "paper-case2",
         "samples": n,
@@ -117,7 +119,7 @@ def _verify_folder(path, n=6):
     }
     path.mkdir()
     (path / "manifest.json").write_text(json.dumps(manifest))
-    summary = _verify._write_report(path, manifest, ic, m, worst=4)
+    summary = _report.write_report(path, manifest, ic, m, worst=4)
     write_verify_plots(path, {"scenario": samples_table(ic, m)})
     return summary
 

@@ -8,7 +8,8 @@ import pytest
 
 import vtolpc as v
 import vtolpc.cli.config as _cli_config
-from vtolpc.model.disturbances import describe_perturbation
+import vtolpc.scenarios.library as library_module
+from vtolpc.describe import describe_module
 from vtolpc.scenarios.library import TRACKING_SCENARIOS
 from vtolpc.scenarios.toml_file import parse_scenario_toml
 
@@ -18,30 +19,50 @@ def test_example_file_round_trips(name, tmp_path):
     text = v.scenario_toml(name)
     path = tmp_path / f"{name}.toml"
     path.write_text(text)
-    sc, settings = v.load_scenario_file(path)
+    sc = v.load_scenario_file(path)
     ref = v.get_scenario(name)
     assert sc.to_dict() == ref.to_dict()
-    assert sc.t_final == ref.t_final and settings.t_final == ref.t_final
-    for k in ("disturbance", "measurement", "actuator"):
-        assert describe_perturbation(getattr(sc, k)) == describe_perturbation(getattr(ref, k))
-    assert settings.kwargs() == dict(
-        t_final=ref.t_final, dt=1e-3, control="continuous", control_rate=None, seed=0, delay=False
+    assert sc.t_final == ref.t_final
+    for k in ("disturbance", "measurement", "sensors", "estimator", "actuator"):
+        assert describe_module(getattr(sc.perturbations, k)) == describe_module(getattr(ref.perturbations, k)), k
+    # the file's [simulation] table is the scenario's timing, seed and delay
+    assert (sc.timing.t_final, sc.timing.dt, sc.timing.control, sc.timing.control_rate) == (
+        ref.t_final,
+        1e-3,
+        "continuous",
+        None,
     )
+    assert sc.seed == 0 and sc.perturbations.delay is False
     assert "#" in text  # documented
 
 
-def test_disturbed_scenario_matches_spec():
+def test_disturbed_scenario_matches_spec(monkeypatch):
     sc = v.get_scenario("paper-case1-disturbed")
     ref = v.get_scenario("paper-case1")
     assert sc.to_dict()["initial"] == ref.to_dict()["initial"] and sc.to_dict()["target"] == ref.to_dict()["target"]
-    d, m = sc.disturbance, sc.measurement
+    d, m = sc.perturbations.disturbance, sc.perturbations.measurement
     assert float(d.force_bound) == 0.5 and float(d.torque_bound) == 0.5 and d.rate == 1000.0
     np.testing.assert_array_equal(m.attitude_bound, [0.5, 0.5, 0.5])
     assert float(m.gyro_bound) == 0.5 and m.rate == 1000.0
     np.testing.assert_array_equal(m.gyro_bias, [0.1, 0.1, 0.1])
-    kw = sc.simulation_kwargs(7)
-    assert kw["seed"] == 7 and kw["disturbance"] is d and kw["measurement"] is m
-    assert ref.simulation_kwargs(7) == {"plant": ref.vehicle}
+    p = sc.perturbations
+    assert (p.sensors, p.estimator, p.actuator, p.delay) == (None, None, None, False)
+    assert sc.perturbed and not ref.perturbed
+    # Scenario.simulate flies the scenario's perturbations on its plant, from the seed it is given
+    calls = []
+
+    def record(controller, initial, timing, perturbations, **kwargs):
+        calls.append((timing, perturbations, kwargs))
+
+    monkeypatch.setattr(library_module, "simulate", record)
+    sc.simulate(seed=7)
+    ref.simulate()
+    (timing, pert, kw), (ref_timing, ref_pert, ref_kw) = calls
+    assert kw["seed"] == 7 and pert is p and pert.disturbance is d and pert.measurement is m
+    assert kw["plant"] is sc.vehicle and timing is sc.timing
+    assert (
+        ref_kw["seed"] == 0 and ref_kw["plant"] is ref.vehicle and not ref_pert.perturbed and ref_timing is ref.timing
+    )
 
 
 BASE = v.scenario_toml("paper-case1")
@@ -129,23 +150,30 @@ time_constant = 0.02
         .replace('control = "continuous"', 'control = "digital"\ncontrol_rate = 500.0')
         .replace("delay = false", "delay = true")
     )
-    sc, st = parse_scenario_toml(text)
-    assert isinstance(sc.disturbance, v.Sum) and len(sc.disturbance.terms) == 3
+    sc = parse_scenario_toml(text)
+    p = sc.perturbations
+    assert isinstance(p.disturbance, v.Sum) and len(p.disturbance.terms) == 3
     assert isinstance(sc.pmpc, v.NestedSaturationIntegral) and float(sc.nominal.mass) == 1.8
-    assert sc.actuator.time_constant == 0.02 and st.control == "digital" and st.delay
+    assert p.actuator.time_constant == 0.02 and p.measurement is not None
+    assert sc.timing.control == "digital" and sc.timing.control_rate == 500.0 and p.delay
     ctl = sc.build_controller()
-    assert ctl.integral_dim == 3 and float(ctl.attitude.K_R[0, 0]) == 150.0
+    assert ctl.initial_state().feedback["pmpc"].shape == (3,) and float(ctl.attitude.K_R[0, 0]) == 150.0
     # the file's own TOML round-trips except for the controller (written only as a comment)
-    assert "[[disturbance]]" in v.scenario_toml(v.Scenario(**{**sc.__dict__, "pmpc": None, "attitude": None}))
+    assert "[[disturbance]]" in v.scenario_toml(sc.replace(pmpc=None, attitude=None))
 
 
 def test_cli_helpers(tmp_path):
-    sc, st = _cli_config.resolve_scenario("paper-case2")
-    assert sc.name == "paper-case2" and st is None
+    sc = _cli_config.resolve_scenario("paper-case2")
+    assert isinstance(sc, v.Scenario) and sc.to_dict() == v.get_scenario("paper-case2").to_dict()
     path = tmp_path / "s.toml"
-    path.write_text(_cli_config.show_scenario("paper-case1-disturbed"))
-    sc, st = _cli_config.resolve_scenario(str(path))
-    assert sc.name == "paper-case1-disturbed" and st.seed == 0
+    shown = _cli_config.show_scenario("paper-case1-disturbed")
+    path.write_text(shown)
+    sc = _cli_config.resolve_scenario(str(path))
+    assert sc.name == "paper-case1-disturbed" and sc.seed == 0
+    assert sc.to_dict() == v.get_scenario("paper-case1-disturbed").to_dict()
+    assert "seed = 0" in shown  # the file's seed is the scenario's
+    path.write_text(shown.replace("seed = 0", "seed = 3"))
+    assert _cli_config.resolve_scenario(str(path)).seed == 3
     with pytest.raises(ValueError, match="unknown scenario"):
         _cli_config.resolve_scenario("nope")
     with pytest.raises(ValueError, match="unknown scenario"):
@@ -154,7 +182,7 @@ def test_cli_helpers(tmp_path):
         _cli_config.resolve_scenario(str(tmp_path / "missing.toml"))
     with pytest.raises(ValueError, match="--seed"):
         _cli_config.check_seed(-3)
-    assert _cli_config.simulation_kwargs(sc, 3)["seed"] == 3
+    assert _cli_config.check_seed(3) == 3
     assert [label for label, _ in _cli_config.FIGURE3_CASES] == [
         "Case 1 (upright)",
         "Case 1 (disturbed)",

@@ -18,6 +18,7 @@ from scipy.integrate import solve_ivp
 import vtolpc as v
 from _support import closed_loop_rhs, fast_subset, pack, rot_z, unpack
 from conftest import PAPER_DT, PAPER_T_FINAL
+from vtolpc.sim.spec import Timing
 
 
 def _max_state_error(a, b, stride_a=1, stride_b=1):
@@ -31,10 +32,10 @@ def test_rk4_convergence_order_case2(scenario2, controller2):
     upside-down case 2 during its first 3 s (the flip: the hardest part of either paper case)."""
     T, dts = 3.0, (8e-3, 4e-3, 2e-3)
     ref_dt = dts[-1] / 4
-    ref = v.simulate(controller2, scenario2.initial, t_final=T, dt=ref_dt)
+    ref = v.simulate(controller2, scenario2.initial, timing=Timing(t_final=T, dt=ref_dt))
     errors = []
     for dt in dts:
-        tr = v.simulate(controller2, scenario2.initial, t_final=T, dt=dt)
+        tr = v.simulate(controller2, scenario2.initial, timing=Timing(t_final=T, dt=dt))
         errors.append(_max_state_error(tr, ref, 1, int(round(dt / ref_dt))))
     ratios = [errors[i] / errors[i + 1] for i in range(len(errors) - 1)]
     assert all(10.0 < r < 22.0 for r in ratios), (errors, ratios)
@@ -79,7 +80,7 @@ def test_attitude_stays_orthogonal_60s(scenario2, controller2, traj1, traj2):
         assert v.orthogonality_error(traj.R) < 1e-9
         assert np.all(np.linalg.det(traj.R) > 0)
     # a 60 s run (45000 steps of 4/3 ms: the same compiled simulator as the 45 s fixtures)
-    tr = v.simulate(controller2, scenario2.initial, t_final=60.0, dt=60.0 / 45000)
+    tr = v.simulate(controller2, scenario2.initial, timing=Timing(t_final=60.0, dt=60.0 / 45000))
     assert tr.t[-1] == pytest.approx(60.0)
     assert v.orthogonality_error(tr.R[-1]) < 1e-9
     assert v.orthogonality_error(tr.R) < 1e-9
@@ -120,7 +121,9 @@ def test_case2_flips_over(traj2):
 def digital_runs(scenario1, controller1):
     """Case 1, 10 s, plant step 0.5 ms, controller at 500 Hz, 1 kHz and 2 kHz."""
     return {
-        rate: v.simulate(controller1, scenario1.initial, t_final=10.0, dt=5e-4, control="digital", control_rate=rate)
+        rate: v.simulate(
+            controller1, scenario1.initial, timing=Timing(t_final=10.0, dt=5e-4, control="digital", control_rate=rate)
+        )
         for rate in (500.0, 1000.0, 2000.0)
     }
 
@@ -158,7 +161,7 @@ def test_plant_heavier_than_nominal_settles_with_predicted_offset(scenario1, con
     the saturated position term makes up the missing weight: sigma_3(lam sigma_3(K2 xt3/lam)) =
     (m/m_hat - 1) g, i.e. xt3 = (lam M/K2) atanh(atanh(0.1 g / M) M / (lam M)) ~ 2.73 m below x*."""
     plant = v.Vehicle(2.2, 1.2416 * np.eye(3))
-    tr = v.simulate(controller1, scenario1.initial, plant=plant, t_final=PAPER_T_FINAL, dt=PAPER_DT)
+    tr = v.simulate(controller1, scenario1.initial, timing=Timing(t_final=PAPER_T_FINAL, dt=PAPER_DT), plant=plant)
     M, lam, K2, g = 5.0, 0.4, 0.4, 9.81
     s = M * np.arctanh(0.1 * g / M)  # sigma_3^-1 of the missing acceleration
     x3 = (lam / K2) * M * np.arctanh(s / (lam * M))
@@ -173,8 +176,8 @@ def test_closed_loop_is_equivariant_under_quarter_turns_and_translations(scenari
     """Componentwise saturation commutes with a quarter turn about e3 (equal gains and bounds in
     x and y), and the law sees only x - x*: rotating x0, R0 and R* by Rz(90 deg), or shifting x0
     and x* together, maps the trajectory accordingly (to rounding)."""
-    kw = dict(t_final=3.0, dt=2e-3)
-    base = v.simulate(controller1, scenario1.initial, **kw)
+    timing = Timing(t_final=3.0, dt=2e-3)
+    base = v.simulate(controller1, scenario1.initial, timing)
     Q = rot_z(np.pi / 2).round()  # exactly [[0,-1,0],[1,0,0],[0,0,1]]
     s0 = scenario1.initial
     tgt = v.Target(np.zeros(3), Q @ np.asarray(scenario1.target.attitude))
@@ -182,7 +185,7 @@ def test_closed_loop_is_equivariant_under_quarter_turns_and_translations(scenari
         controller1.pmpc, controller1.extraction, controller1.attitude, controller1.vehicle, tgt
     )
     init_q = v.State(Q @ np.asarray(s0.x), Q @ np.asarray(s0.v), Q @ np.asarray(s0.R), np.asarray(s0.w))
-    rot = v.simulate(ctl_q, init_q, **kw)
+    rot = v.simulate(ctl_q, init_q, timing)
     np.testing.assert_allclose(rot.x, base.x @ Q.T, atol=1e-10)
     np.testing.assert_allclose(rot.R, Q @ base.R, atol=1e-10)
     np.testing.assert_allclose(rot.w, base.w, atol=1e-10)
@@ -192,15 +195,15 @@ def test_closed_loop_is_equivariant_under_quarter_turns_and_translations(scenari
     ctl_s = v.PositionController(
         controller1.pmpc, controller1.extraction, controller1.attitude, controller1.vehicle, tgt_s
     )
-    moved = v.simulate(ctl_s, s0._replace(x=np.asarray(s0.x) + shift), **kw)
+    moved = v.simulate(ctl_s, s0._replace(x=np.asarray(s0.x) + shift), timing)
     np.testing.assert_allclose(moved.x, base.x + shift, atol=1e-10)
     np.testing.assert_allclose(moved.R, base.R, atol=1e-12)
     assert moved.position_error()[-1] == pytest.approx(base.position_error()[-1], abs=1e-10)
 
 
 def test_simulation_is_deterministic(scenario1, controller1):
-    a = v.simulate(controller1, scenario1.initial, t_final=3.0, dt=2e-3)
-    b = v.simulate(controller1, scenario1.initial, t_final=3.0, dt=2e-3)
+    a = v.simulate(controller1, scenario1.initial, timing=Timing(t_final=3.0, dt=2e-3))
+    b = v.simulate(controller1, scenario1.initial, timing=Timing(t_final=3.0, dt=2e-3))
     for k in ("x", "v", "R", "w", "u", "tau"):
         np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
 
@@ -212,7 +215,11 @@ def test_falling_plant_raises_simulation_diverged(scenario1, controller1):
     heavy = v.Vehicle(20.0, 1.2416 * np.eye(3))
     with pytest.raises(v.SimulationDiverged) as err:
         v.simulate(
-            controller1, scenario1.initial, plant=heavy, t_final=6.0, dt=4e-3, bounds=v.DivergenceBounds(position=50.0)
+            controller1,
+            scenario1.initial,
+            timing=Timing(t_final=6.0, dt=4e-3),
+            plant=heavy,
+            bounds=v.DivergenceBounds(position=50.0),
         )
     e = err.value
     assert 3.1 < e.time < 3.5
@@ -225,7 +232,7 @@ def test_falling_plant_raises_simulation_diverged(scenario1, controller1):
 def test_absurd_initial_speed_with_tight_bounds_diverges_at_once(scenario1, controller1):
     init = scenario1.initial._replace(v=np.array([1e3, 0.0, 0.0]))
     with pytest.raises(v.SimulationDiverged) as err:
-        v.simulate(controller1, init, t_final=3.0, dt=2e-3, bounds=v.DivergenceBounds(velocity=100.0))
+        v.simulate(controller1, init, timing=Timing(t_final=3.0, dt=2e-3), bounds=v.DivergenceBounds(velocity=100.0))
     assert err.value.time == 0.0
     assert "t = 0 s" in str(err.value)
 
@@ -236,7 +243,7 @@ def test_non_finite_values_raise_simulation_diverged(scenario1, controller1):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         with pytest.raises(v.SimulationDiverged) as err:
-            v.simulate(controller1, init, t_final=3.0, dt=2e-3, bounds=v.DivergenceBounds(inf, inf, inf))
+            v.simulate(controller1, init, timing=Timing(t_final=3.0, dt=2e-3), bounds=v.DivergenceBounds(inf, inf, inf))
     assert "non-finite" in str(err.value)
     assert err.value.time <= 2e-3
 
@@ -250,41 +257,30 @@ def test_non_finite_values_raise_simulation_diverged(scenario1, controller1):
 def test_batch_and_simulate_apply_the_same_divergence_rule(scenario1, controller1, control, rate, perturbed):
     """A heavy plant falls through a tight position bound: ``simulate`` raises at the time of the
     batch's ``bad_step``, and both freeze the run at the same last good state."""
-    from vtolpc.sim.config import SimulationConfig
-
     heavy = v.Vehicle(20.0, 1.2416 * np.eye(3))
     x0 = np.asarray(scenario1.initial.x, float)
     bounds = v.DivergenceBounds(position=float(np.linalg.norm(x0)) + 1.0)
-    kw = dict(disturbance=v.ConstantDisturbance(force=(0.5, 0.0, 0.0)), delay=True) if perturbed else {}
+    timing = Timing(t_final=1.0, dt=4e-3, control=control, control_rate=rate)
+    perturbations = (
+        v.Perturbations(disturbance=v.ConstantDisturbance(force=(0.5, 0.0, 0.0)), delay=True)
+        if perturbed
+        else v.Perturbations()
+    )
+    assert perturbations.perturbed == perturbed
     with pytest.raises(v.SimulationDiverged) as err:
-        v.simulate(
-            controller1,
-            scenario1.initial,
-            plant=heavy,
-            t_final=1.0,
-            dt=4e-3,
-            control=control,
-            control_rate=rate,
-            bounds=bounds,
-            engine="xla",
-            **kw,
-        )
+        v.simulate(controller1, scenario1.initial, timing, perturbations, plant=heavy, bounds=bounds, engine="xla")
     e = err.value
-    cfg = SimulationConfig.make(1.0, 4e-3, control, rate)
     s0 = scenario1.initial
-    s = v.batch_summaries(
+    start = v.State(*(np.asarray(a, float)[None] for a in s0))
+    s, _ = v.batch_summaries(
         controller1,
         heavy,
-        x0[None],
-        np.asarray(s0.v)[None],
-        np.asarray(s0.R)[None],
-        np.asarray(s0.w)[None],
-        cfg,
-        eps_x=0.05,
-        eps_R_deg=2.0,
+        start,
+        timing,
+        perturbations,
+        tolerance=v.Tolerance(eps_x=0.05, eps_R_deg=2.0),
         bounds=bounds,
         engine="xla",
-        **kw,
     )
     k = int(s["bad_step"][0])
     assert k > 0 and e.time == pytest.approx(k * 4e-3, abs=1e-12)
@@ -300,7 +296,7 @@ def test_nan_initial_state_raises_value_error(scenario1, controller1):
     for field in ("x", "v", "w"):
         bad = scenario1.initial._replace(**{field: np.array([0.0, np.nan, 0.0])})
         with pytest.raises(ValueError, match=f"initial state.{field}"):
-            v.simulate(controller1, bad, t_final=3.0, dt=2e-3)
+            v.simulate(controller1, bad, timing=Timing(t_final=3.0, dt=2e-3))
 
 
 # ----------------------------------------------------------------------------- trajectory contents
@@ -308,9 +304,22 @@ def test_trajectory_shapes_and_meta(traj1, scenario1):
     n = int(round(PAPER_T_FINAL / PAPER_DT)) + 1
     assert len(traj1) == n
     np.testing.assert_allclose(traj1.t, np.arange(n) * PAPER_DT, atol=1e-12)
-    shapes = dict(x=(n, 3), v=(n, 3), R=(n, 3, 3), w=(n, 3), z=(n, 0), u=(n,), tau=(n, 3))
+    shapes = dict(x=(n, 3), v=(n, 3), R=(n, 3, 3), w=(n, 3), u=(n,), tau=(n, 3), jumps=(n,))
     for k, s in shapes.items():
         assert getattr(traj1, k).shape == s, k
+    # the paper's composition: a static PMPC and extraction map (empty parts), a set point (no goal
+    # state), a smooth attitude law (no logic, no jumps)
+    z = traj1.z
+    assert set(z.feedback) == {"pmpc", "extraction"} and z.goal == {}
+    assert z.feedback["pmpc"].shape == (n, 0) and z.feedback["extraction"].shape == (n, 0)
+    assert z.logic.shape == (n, 0)
+    np.testing.assert_array_equal(traj1.jumps, np.zeros(n))
+    assert traj1.meta["controller_state"] == {
+        "feedback": {"extraction": [0], "pmpc": [0]},
+        "goal": {},
+        "logic": [0],
+        "jumps": [],
+    }
     for k, s in dict(Td=(n, 3), Rr=(n, 3, 3), wr=(n, 3), wr_dot=(n, 3), Rt=(n, 3, 3), wt=(n, 3), tau_d=(n, 3)).items():
         assert traj1.diagnostics[k].shape == s, k
     np.testing.assert_array_equal(traj1.x[0], np.asarray(scenario1.initial.x))
@@ -323,5 +332,5 @@ def test_trajectory_shapes_and_meta(traj1, scenario1):
 
 
 def test_meta_is_passed_through(scenario1, controller1):
-    tr = v.simulate(controller1, scenario1.initial, t_final=3.0, dt=2e-3, meta={"run": "abc", "n": 3})
+    tr = v.simulate(controller1, scenario1.initial, timing=Timing(t_final=3.0, dt=2e-3), meta={"run": "abc", "n": 3})
     assert tr.meta["run"] == "abc" and tr.meta["n"] == 3 and "simulation" in tr.meta

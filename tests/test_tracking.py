@@ -28,22 +28,24 @@ from _support import assert_eq8, central_diff, central_diff_tolerance, fast_subs
 from vtolpc.analysis.comparison import compare
 from vtolpc.control.ablation import WithoutAngularAccelerationFeedforward
 from vtolpc.control.baselines import LeeGeometricController, PX4Cascade
-from vtolpc.control.path_following import PathFollowingController
+from vtolpc.control.composition import PositionController, reference_initial_state, tracking_thrust
+from vtolpc.control.goals import FollowPath, GoalInstant, TrackReference
 from vtolpc.control.pmpc.tracking_authority import TrackingAuthorityError
-from vtolpc.control.tracking import TrackingController, reference_initial_state, tracking_thrust
 from vtolpc.references import Circle, Helix
 from vtolpc.references.sampled import SampledReference
 from vtolpc.scenarios.library import TRACKING_SCENARIOS, get_scenario
+from vtolpc.sim.spec import Timing
 
 DT = 1e-3
 
 
 def _paper_tracking(reference, pmpc=None):
-    return TrackingController(
+    return PositionController(
         vtolpc.NestedSaturation() if pmpc is None else pmpc,
         vtolpc.FixedHeadingExtraction(),
         vtolpc.ChaturvediAttitude(),
-        reference,
+        None,
+        TrackReference(reference),
     )
 
 
@@ -60,7 +62,7 @@ def circle_scenario():
 @pytest.fixture(scope="module")
 def circle_run(circle_scenario):
     ctl = circle_scenario.build_controller()
-    return ctl, vtolpc.simulate(ctl, circle_scenario.initial, t_final=45.0, dt=DT, engine="xla")
+    return ctl, vtolpc.simulate(ctl, circle_scenario.initial, timing=Timing(t_final=45.0, dt=DT), engine="xla")
 
 
 # ----------------------------------------------------------------------------- the law (T1)
@@ -69,12 +71,13 @@ def test_tracking_law_is_setpoint_law_plus_feedforward():
     plus ``m_hat x*''`` (e3 down, Td the thrust vector: the error obeys ``vt' = -sigma(.)``)."""
     law, veh = vtolpc.NestedSaturation(), vtolpc.Vehicle.paper()
     a = jnp.array([0.3, -1.2, 0.4])
-    zero = jnp.zeros(3)
+    xr, vr = jnp.array([1.0, 2.0, -3.0]), jnp.array([0.4, -0.7, 0.2])  # the reference's point and velocity
+    instant = GoalInstant(xr, vr, a, None, {})
     np.testing.assert_allclose(
-        tracking_thrust(law, zero, zero, jnp.zeros(0), a, veh), veh.mass * (a - veh.gravity * jnp.array([0, 0, 1.0]))
+        tracking_thrust(law, veh, xr, vr, jnp.zeros(0), instant), veh.mass * (a - veh.gravity * jnp.array([0, 0, 1.0]))
     )
     xt, vt = jnp.array([0.5, -0.2, 0.1]), jnp.array([-0.1, 0.3, 0.2])
-    Td = tracking_thrust(law, xt, vt, jnp.zeros(0), a, veh)
+    Td = tracking_thrust(law, veh, xr + xt, vr + vt, jnp.zeros(0), instant)
     error_accel = veh.gravity * jnp.array([0, 0, 1.0]) + Td / veh.mass - a
     np.testing.assert_allclose(
         error_accel, -law.saturation(law.K1 * vt + law.lam * law.saturation((law.K2 * xt + law.K3 * vt) / law.lam))
@@ -82,13 +85,21 @@ def test_tracking_law_is_setpoint_law_plus_feedforward():
 
 
 def test_integral_variant_integrates_the_tracking_error():
-    """Eq. (10) on the tracking error: ``z' = x - x*(t)``, and the last state is the time, ``t' = 1``."""
-    ctl = _paper_tracking(Circle(np.zeros(3), 2.0, 8.0), vtolpc.NestedSaturationIntegral())
-    assert ctl.integral_dim == 4
+    """Eq. (10) on the tracking error: ``z.pmpc' = x - x*(t)``, and the goal's state is the time, ``t' = 1``."""
+    ref = Circle(np.zeros(3), 2.0, 8.0)
+    ctl = _paper_tracking(ref, vtolpc.NestedSaturationIntegral())
+    z0 = ctl.initial_state()
+    assert {k: a.shape for k, a in z0.feedback.items()} == {"pmpc": (3,), "extraction": (0,)}
+    assert {k: a.shape for k, a in z0.goal.items()} == {"clock": ()} and float(z0.goal["clock"]) == 0.0
+    assert not z0.hybrid and [(p.name, p.shape) for p in ctl.state_layout()] == [("pmpc", (3,)), ("clock", ())]
     x = jnp.array([2.3, 0.1, -0.2])
-    z = jnp.array([0.0, 0.0, 0.0, 1.5])
+    z = z0.replace(goal={"clock": jnp.asarray(1.5)})
     out = ctl(vtolpc.State(x, jnp.zeros(3), jnp.eye(3), jnp.zeros(3)), z)
-    np.testing.assert_allclose(out.z_dot, jnp.concatenate([x - ctl.reference.position(1.5), jnp.ones(1)]), atol=1e-15)
+    x_star = np.array([2.0 * np.cos(2 * np.pi * 1.5 / 8.0), 2.0 * np.sin(2 * np.pi * 1.5 / 8.0), 0.0])
+    np.testing.assert_allclose(out.z_dot.feedback["pmpc"], np.asarray(x) - x_star, atol=1e-15)
+    assert out.z_dot.feedback["extraction"].shape == (0,)
+    assert out.z_dot.logic is None and out.z_dot.jumps is None
+    np.testing.assert_array_equal(out.z_dot.goal["clock"], 1.0)
 
 
 def test_authority_is_checked_before_flying():
@@ -114,7 +125,7 @@ def test_eq8_and_ad_derivatives_along_tracking_run(reference):
     """From an upright start on the reference (a real attitude transient), the logged ``Rt, wt,
     tau_d`` obey eq. (8) and the AD ``wr``, ``wr'`` match central differences of ``Rr``, ``wr``."""
     ctl = _paper_tracking(reference)
-    traj = vtolpc.simulate(ctl, _upright_start(ctl), t_final=8.0, dt=DT, engine="xla")
+    traj = vtolpc.simulate(ctl, _upright_start(ctl), timing=Timing(t_final=8.0, dt=DT), engine="xla")
     assert np.abs(traj.diagnostics["wr_dot"]).max() > 0.1  # the reference turns: a nontrivial check
     assert_eq8(traj, ctl.vehicle.inertia, DT)
 
@@ -126,10 +137,13 @@ def test_circle_tracks_to_micrometres_and_ablation_keeps_millimetres(circle_scen
     ctl, traj = circle_run
     after = traj.t >= 40.0
     assert traj.position_error()[after].max() < 1e-6
-    upright = vtolpc.simulate(ctl, _upright_start(ctl), t_final=50.0, dt=DT, engine="xla")
+    upright = vtolpc.simulate(ctl, _upright_start(ctl), timing=Timing(t_final=50.0, dt=DT), engine="xla")
     assert upright.position_error()[upright.t >= 40.0].max() < 1e-5  # the slow pole -0.2 /s of (9)
     ablated = vtolpc.simulate(
-        WithoutAngularAccelerationFeedforward(ctl), circle_scenario.initial, t_final=45.0, dt=DT, engine="xla"
+        WithoutAngularAccelerationFeedforward(ctl),
+        circle_scenario.initial,
+        timing=Timing(t_final=45.0, dt=DT),
+        engine="xla",
     )
     assert ablated.position_error()[after].min() > 1e-3
 
@@ -137,7 +151,7 @@ def test_circle_tracks_to_micrometres_and_ablation_keeps_millimetres(circle_scen
 @pytest.mark.parametrize("name", fast_subset(["min-snap", "lemniscate"], ["min-snap"]))
 def test_min_snap_and_lemniscate_track_to_micrometres(name):
     sc = get_scenario(name)
-    traj = vtolpc.simulate(sc.build_controller(), sc.initial, t_final=sc.t_final, dt=DT, engine="xla")
+    traj = vtolpc.simulate(sc.build_controller(), sc.initial, timing=Timing(t_final=sc.t_final, dt=DT), engine="xla")
     assert traj.position_error()[traj.t >= sc.t_final - 5.0].max() < 1e-6
 
 
@@ -149,11 +163,12 @@ def test_baselines_on_the_reference_command_its_feedforward_thrust(cls):
     (the differential-flatness input), and its clock runs at ``t' = 1``."""
     ref = Helix(np.zeros(3), 2.0, 8.0, 0.0, heading="velocity")
     veh = vtolpc.Vehicle.paper()
-    ctl = cls(veh, reference=ref)
+    ctl = cls(veh, TrackReference(ref))
     t = 1.3
     x, v, a = (np.asarray(d) for d in ref.jet(t, 2).position)
     state = vtolpc.State(jnp.asarray(x), jnp.asarray(v), jnp.eye(3), jnp.zeros(3))
-    z = ctl.initial_integral_state_at(state).at[-1].set(t)
+    z = ctl.initial_state(state)
+    z = z.replace(goal={"clock": jnp.asarray(t, z.goal["clock"].dtype)})
     out = eqx.filter_jit(lambda c, s, zz: c(s, zz))(ctl, state, z)  # compiled: faster than op by op
     m, g = float(veh.mass), float(veh.gravity)
     np.testing.assert_allclose(np.asarray(out.Td), m * (a - g * np.array([0.0, 0.0, 1.0])), rtol=1e-12, atol=1e-12)
@@ -162,7 +177,7 @@ def test_baselines_on_the_reference_command_its_feedforward_thrust(cls):
     assert (
         abs(np.cross(b1, np.asarray(out.Rr)[:, 2]) @ np.array([np.cos(psi), np.sin(psi), 0.0])) < 1e-12
     )  # b1d in the b1-b3 plane
-    assert float(out.z_dot[-1]) == 1.0 and ctl.follows_reference
+    assert float(out.z_dot.goal["clock"]) == 1.0 and ctl.follows_reference
 
 
 @pytest.mark.slow
@@ -170,9 +185,11 @@ def test_lee_tracking_angular_acceleration_includes_the_explicit_time_derivative
     """Lee's ``Omega_c'`` from nested JVPs along the loop, ``t' = 1`` included, is the time
     derivative of its ``Omega_c`` along a tracking run with a turning heading (central differences)."""
     ref = Helix(np.zeros(3), 2.0, 8.0, 0.5, heading="velocity")
-    ctl = LeeGeometricController(vtolpc.Vehicle.paper(), reference=ref)
+    ctl = LeeGeometricController(vtolpc.Vehicle.paper(), TrackReference(ref))
     x0, v0 = (np.asarray(d) for d in ref.jet(0.0, 1).position)
-    traj = vtolpc.simulate(ctl, vtolpc.State(x0, v0, np.eye(3), np.zeros(3)), t_final=2.0, dt=DT, engine="xla")
+    traj = vtolpc.simulate(
+        ctl, vtolpc.State(x0, v0, np.eye(3), np.zeros(3)), timing=Timing(t_final=2.0, dt=DT), engine="xla"
+    )
     wr, wr_dot = traj.diagnostics["wr"], traj.diagnostics["wr_dot"]
     assert np.abs(wr_dot).max() > 0.1
     tol = central_diff_tolerance(wr, DT, slack=3.0, floor=1e-6)
@@ -181,7 +198,10 @@ def test_lee_tracking_angular_acceleration_includes_the_explicit_time_derivative
 
 @pytest.fixture(scope="module")
 def baseline_comparison():
-    return compare(["lee-geometric", "px4"], ["min-snap", "lemniscate"], dt=5e-3)
+    names = ["min-snap", "lemniscate"]
+    return compare(
+        ["lee-geometric", "px4"], names, timing={n: Timing(t_final=get_scenario(n).t_final, dt=5e-3) for n in names}
+    )
 
 
 @pytest.mark.slow
@@ -199,7 +219,7 @@ def test_compare_flies_the_baselines_on_the_references(baseline_comparison, name
     np.testing.assert_array_equal(
         baseline_comparison.trajectories[("px4", name)].diagnostics["x_ref"], lee.diagnostics["x_ref"]
     )
-    np.testing.assert_allclose(lee.z[:, -1], lee.t, atol=1e-9)  # its clock
+    np.testing.assert_allclose(lee.z.goal["clock"], lee.t, atol=1e-9)  # its clock
     assert lee.meta["reference"]["type"] == type(sc.reference).__name__
 
 
@@ -207,21 +227,22 @@ def test_compare_flies_the_baselines_on_the_references(baseline_comparison, name
 def test_tracking_scenarios_record_the_reference(circle_run):
     ctl, traj = circle_run
     assert traj.meta["reference"]["type"] == "Circle"
-    xr = np.asarray(jax.vmap(ctl.reference.position)(jnp.asarray(traj.t)))
+    xr = np.asarray(jax.vmap(ctl.goal.reference.position)(jnp.asarray(traj.t)))
     np.testing.assert_array_equal(traj.diagnostics["x_ref"], xr)
     np.testing.assert_array_equal(traj.position_error(), np.linalg.norm(traj.x - xr, axis=1))
     assert traj.position_error(np.zeros(3))[0] == pytest.approx(2.0)  # an explicit x* still wins
-    np.testing.assert_allclose(traj.z[:, -1], traj.t, atol=1e-9)  # the controller's clock
+    np.testing.assert_allclose(traj.z.goal["clock"], traj.t, atol=1e-9)  # the controller's clock
 
 
 @pytest.mark.parametrize("name", list(TRACKING_SCENARIOS))
 def test_tracking_scenarios_build_the_tracking_composition(name):
     sc = get_scenario(name)
     ctl = sc.build_controller()
-    if sc.path_speed is None:
-        assert isinstance(ctl, TrackingController) and sc.reference is ctl.reference
+    assert isinstance(ctl, PositionController) and ctl.goal is sc.goal
+    if isinstance(sc.goal, TrackReference):
+        assert sc.reference is ctl.goal.reference
     else:  # follow the reference's curve as a path
-        assert isinstance(ctl, PathFollowingController) and sc.reference is ctl.path
+        assert isinstance(ctl.goal, FollowPath) and sc.reference is ctl.goal.path
     assert sc.to_dict()["reference"]["type"].endswith(type(sc.reference).__name__)
 
 
@@ -256,8 +277,8 @@ def test_trajectory_saves_the_reference(circle_run, tmp_path):
 def test_native_engine_compiles_the_tracking_composition(circle_scenario):
     ctl = circle_scenario.build_controller()
     start = _upright_start(ctl)
-    xla = vtolpc.simulate(ctl, start, t_final=5.0, dt=DT, engine="xla")
-    native = vtolpc.simulate(ctl, start, t_final=5.0, dt=DT, engine="native")
+    xla = vtolpc.simulate(ctl, start, timing=Timing(t_final=5.0, dt=DT), engine="xla")
+    native = vtolpc.simulate(ctl, start, timing=Timing(t_final=5.0, dt=DT), engine="native")
     assert native.meta["engine"] == "native"
     np.testing.assert_allclose(native.x, xla.x, rtol=0, atol=1e-9)
     np.testing.assert_allclose(native.R, xla.R, rtol=0, atol=1e-9)
@@ -285,11 +306,14 @@ def test_tracking_refuses_a_reference_without_four_continuous_derivatives():
     sc = get_scenario("circle")
     ctl = sc.build_controller()
     modules = (ctl.pmpc, ctl.extraction, ctl.attitude)
-    with pytest.raises(ValueError, match=r"SampledReference is C2 .* needs C4 .* check_smoothness=False") as e:
-        TrackingController(*modules, _sampled_reference(), check_authority=False)
+    with pytest.raises(
+        ValueError, match=r"^TrackReference: .*SampledReference is C2 .* needs C4 .* check_smoothness=False"
+    ) as e:
+        PositionController(*modules, None, TrackReference(_sampled_reference(), check_authority=False))
     assert "\n" not in str(e.value)
-    flown = TrackingController(*modules, _sampled_reference(), check_authority=False, check_smoothness=False)
-    assert flown.reference.continuity == 2
+    rough = TrackReference(_sampled_reference(), check_authority=False, check_smoothness=False)
+    flown = PositionController(*modules, None, rough)
+    assert flown.goal.reference.continuity == 2
     with pytest.raises(ValueError, match=r"LeeGeometricController: .* C2 .* MinimumSnap through its points\.$"):
-        LeeGeometricController(reference=_sampled_reference())
-    PX4Cascade(reference=_sampled_reference())  # velocity and acceleration feedforward only: C2 is enough
+        LeeGeometricController(goal=rough)
+    PX4Cascade(goal=rough)  # velocity and acceleration feedforward only: C2 is enough

@@ -7,7 +7,7 @@ summaries, ``verify`` and ``compare`` on a tracking scenario, and the CLI summar
   starts, measuring ``|x - x*(t)|`` and the eq. (8) attitude error as recomputed from
   ``simulate``'s trajectory and the reference;
 * ``compare`` on a tracking scenario flies the compositions and the baselines tracking it, reports
-  the tracking error after the transient, and does not fly a baseline on a path (no time schedule);
+  the tracking error after the transient; a baseline flies a path too (its goal's timing state);
 * the ``simulate`` summary does not report the controller's clock as an integral state.
 """
 
@@ -27,13 +27,17 @@ from scipy.integrate import solve_ivp
 import vtolpc
 from vtolpc.analysis.comparison import compare
 from vtolpc.cli.simulate import _summary
-from vtolpc.control.registry import ReferenceNotSupported, build_controller
-from vtolpc.control.tracking import tracking_thrust
+from vtolpc.control.composition import tracking_thrust
+from vtolpc.control.goals.base import GoalInstant
+from vtolpc.control.registry import build_controller
 from vtolpc.references import Circle
 from vtolpc.references.base import time_derivatives
 from vtolpc.scenarios.library import get_scenario
-from vtolpc.sim.simulate import SimulationConfig
-from vtolpc.verify.run import VerifyConfig, run_verify, sample_initial_conditions
+from vtolpc.sim.spec import Timing
+from vtolpc.verify.config import VerifyConfig
+from vtolpc.verify.plan import VerifyPlan
+from vtolpc.verify.run import run_verify
+from vtolpc.verify.sampling import sample_initial_conditions
 
 DT = 5e-3
 EPS_X = 0.05  # verify's default position tolerance (m)
@@ -57,7 +61,7 @@ def _tracking_rhs(t, y):
     """Exact point mass ``x' = v, v' = g e3 + Td / m`` under (T1) on the circle."""
     x, v = y[:3], y[3:]
     xr, vr, ar = time_derivatives(_REF.position, t, 2)
-    Td = tracking_thrust(_LAW, x - xr, v - vr, jnp.zeros(0), ar, _VEH)
+    Td = tracking_thrust(_LAW, _VEH, x, v, jnp.zeros(0), GoalInstant(xr, vr, ar, None, {}))
     return jnp.concatenate([v, _VEH.gravity * _E3 + Td / _VEH.mass])
 
 
@@ -109,15 +113,18 @@ def test_verify_judges_convergence_to_the_moving_reference(circle, tmp_path):
     the same start against the reference's own position ``x*(t)``."""
     sc, ctl = circle
     ic = sample_initial_conditions(8, sc.initial.x, radius=1.0, seed=3)
-    vcfg = VerifyConfig(t_final=T_VERIFY, dt=DT, control="continuous", control_rate=None, chunk=8, engine="xla")
-    summary = run_verify(ctl, sc.vehicle, ic, vcfg, tmp_path / "v", threads=1)
+    vcfg = VerifyConfig(Timing(T_VERIFY, DT), chunk=8, engine="xla")
+    summary = run_verify(VerifyPlan(ctl, sc.vehicle, ic, vcfg), tmp_path / "v", threads=1).summary
     assert summary["converged"] == 8, summary["worst_cases"]
     rows = list(csv.DictReader(open(tmp_path / "v" / "samples.csv")))
     for i in (1,):  # upside down
         traj = vtolpc.simulate(
-            ctl, vtolpc.State(ic.x[i], ic.v[i], ic.rotations()[i], ic.w[i]), t_final=T_VERIFY, dt=DT, engine="xla"
+            ctl,
+            vtolpc.State(ic.x[i], ic.v[i], ic.rotations()[i], ic.w[i]),
+            timing=Timing(t_final=T_VERIFY, dt=DT),
+            engine="xla",
         )
-        err = np.linalg.norm(traj.x - np.asarray(jax.vmap(ctl.reference.position)(jnp.asarray(traj.t))), axis=1)
+        err = np.linalg.norm(traj.x - np.asarray(jax.vmap(sc.reference.position)(jnp.asarray(traj.t))), axis=1)
         out = np.flatnonzero(err >= EPS_X)
         assert float(rows[i]["final_error"]) == pytest.approx(err[-1], rel=1e-9, abs=1e-12)
         assert float(rows[i]["settle_time"]) == pytest.approx((out[-1] + 1) * DT)
@@ -129,7 +136,7 @@ def test_verify_judges_convergence_to_the_moving_reference(circle, tmp_path):
 # ----------------------------------------------------------------------------- compare
 @pytest.fixture(scope="module")
 def comparison(circle):
-    return compare(["paper"], [circle[0]], t_final=4.0, dt=DT)
+    return compare(["paper"], [circle[0]], timing=Timing(4.0, DT))
 
 
 def test_compare_tracks_with_the_compositions(circle, comparison):
@@ -144,23 +151,37 @@ def test_compare_tracks_with_the_compositions(circle, comparison):
     np.testing.assert_allclose(traj.diagnostics["x_ref"][-1], sc.reference.position(4.0), atol=1e-12)
 
 
-def test_baseline_refuses_a_path():
-    with pytest.raises(ReferenceNotSupported, match="cannot follow a path"):
-        build_controller("px4", vtolpc.Vehicle.paper(), vtolpc.Target(), _REF, path_speed=1.0)
-    row = compare(["lee-geometric"], ["path-circle"], t_final=0.1).rows[0]
-    assert row["status"].startswith("the baseline LeeGeometricController tracks references in time only")
+def test_baselines_fly_a_path():
+    """A baseline built on a path flies it: its goal is the path, with the path's timing state
+    ``(theta, theta')`` from the start; ``compare`` flies a baseline on a path scenario, and the
+    point it is steered to moves along the path."""
+    goal = vtolpc.FollowPath(_REF, 1.0)
+    ctl = build_controller("px4", vtolpc.Vehicle.paper(), goal)
+    assert isinstance(ctl, vtolpc.PX4Cascade) and ctl.goal is goal and ctl.follows_reference
+    z = ctl.initial_state()
+    assert set(z.goal) == {"theta", "theta_rate"} and float(z.goal["theta_rate"]) > 0.0
+    sc = get_scenario("path-circle")
+    result = compare(["lee-geometric"], [sc], timing=sc.timing.replace(t_final=0.1))
+    (row,) = result.rows
+    assert row["status"] == "ok" and row["kind"] == "baseline", row
+    traj = result.trajectories[("lee-geometric", "path-circle")]
+    assert np.all(np.diff(traj.z.goal["theta"]) > 0)
 
 
 # ----------------------------------------------------------------------------- the CLI summary
 def test_simulate_summary_does_not_report_the_clock_as_an_integral_state(circle, comparison):
-    """Under (9) the circle's controller state is only the clock ``t``: the ``simulate`` summary
-    reports no integral state (``static``), and the error against ``x*(t)``."""
+    """Under (9) the circle's controller state is only the goal's clock ``t``: the ``simulate``
+    summary reports no integral state (``static``) and no feedback state, the clock as the goal's
+    state, and the error against ``x*(t)``."""
     sc, _ = circle
     traj = comparison.trajectories[("paper", "circle")]
-    assert traj.z.shape[1] == 1
-    cfg = SimulationConfig.make(4.0, DT, "continuous", None)
+    assert traj.z.feedback["pmpc"].shape == (len(traj.t), 0)
+    assert all(np.size(v[-1]) == 0 for v in traj.z.feedback.values())
+    np.testing.assert_allclose(traj.z.goal["clock"], traj.t, rtol=0, atol=1e-12)
     console = Console(record=True, width=200)
-    console.print(_summary(sc, cfg, traj, 1.0, {"pmpc": "nested-saturation", "saturation": "tanh"}))
+    run = sc.replace(timing=Timing(4.0, DT))
+    console.print(_summary(run, traj, 1.0, {"pmpc": "nested-saturation", "saturation": "tanh"}))
     text = " ".join(console.export_text().replace("│", " ").split())
-    assert "tanh saturation, static" in text and "final integral state" not in text
+    assert "tanh saturation, static" in text and "final controller state" not in text
+    assert "goal state clock 4 at the end" in text
     assert "final |x - x*(t)|" in text

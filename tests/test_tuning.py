@@ -11,6 +11,8 @@ caps themselves are tested without simulation in ``test_tuning_caps.py``.
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -24,18 +26,24 @@ from vtolpc.control.extraction.paper import FixedHeadingExtraction
 from vtolpc.control.pmpc.pd import SaturatedPD
 from vtolpc.control.registry import build_controller
 from vtolpc.scenarios.toml_file import parse_scenario_toml, scenario_toml
+from vtolpc.sim.spec import SpecError, Timing
 from vtolpc.tuning import baseline, optimise
 from vtolpc.tuning.caps import thrust_bound
 from vtolpc.tuning.parametrisation import NoTunableGains, controller_gains
 from vtolpc.tuning.problem import penalised_loss
 from vtolpc.tuning.report import tuned_scenario
-from vtolpc.verify.run import sample_initial_conditions
+from vtolpc.verify.sampling import sample_initial_conditions
 
 SC = vtolpc.get_scenario("paper-case2")
 PAPER = SC.build_controller()
 GAINS = controller_gains(PAPER)
 TINY = optimise.TuneSettings(
-    steps=12, batch=2, t_final=1.0, dt=0.02, eval_every=4, pool_horizon=0.4, pool_slots=1, pool_dt=0.01
+    steps=12,
+    batch=2,
+    timing=Timing(1.0, 0.02, "digital", 50.0),
+    eval_every=4,
+    pool_timing=Timing(0.4, 0.01, "digital", 100.0),
+    pool_slots=1,
 )
 
 
@@ -95,7 +103,7 @@ def test_tuned_scenario_file_round_trips_through_the_constructors():
     theta = GAINS.encode(PAPER) + 0.3
     ctl = GAINS.build(PAPER, theta)
     text = scenario_toml(tuned_scenario(SC, ctl, "settle"))
-    sc, _ = parse_scenario_toml(text, "tuned.toml")
+    sc = parse_scenario_toml(text, "tuned.toml")
     np.testing.assert_allclose(sc.pmpc.K1, ctl.pmpc.K1, rtol=1e-15)
     np.testing.assert_allclose(sc.pmpc.saturation.bound, ctl.pmpc.saturation.bound, rtol=1e-15)
     np.testing.assert_allclose(sc.attitude.a, ctl.attitude.a, rtol=1e-15)
@@ -147,7 +155,7 @@ def test_a_limit_no_gains_can_meet_is_reported(tiny):
     """A 1 N m torque limit cannot be met (flipping over takes torque): the result says so, with
     the best margin found (hundreds of N m short), instead of returning gains as if they met it."""
     ic, pool, _ = tiny
-    settings = optimise.TuneSettings(**{**TINY.__dict__, "steps": 2, "eval_every": 1, "max_torque": 1.0})
+    settings = dataclasses.replace(TINY, steps=2, eval_every=1, max_torque=1.0)
     result = optimise.tune(PAPER, SC.vehicle, ic, settings, pool=pool)
     assert not result.feasible
     assert result.best_margins["torque"] < -100
@@ -155,25 +163,63 @@ def test_a_limit_no_gains_can_meet_is_reported(tiny):
 
 # ----------------------------------------------------------------------------- bad input
 @pytest.mark.parametrize(
-    "change, words",
+    "change, field, words",
     [
-        (dict(objective="fastest"), ["objective", "'settle'", "'ise'", "'effort'"]),
-        (dict(steps=0), ["steps", "positive"]),
-        (dict(batch=-1), ["batch", "positive"]),
-        (dict(learning_rate=0.0), ["learning_rate", "> 0"]),
-        (dict(cvar=1.0), ["cvar", "[0, 1)"]),
-        (dict(t_final=0.61, dt=0.02), ["t_final", "whole number"]),
-        (dict(control="hybrid"), ["control", "'digital'"]),
-        (dict(max_tilt_deg=270.0), ["max_tilt_deg", "180"]),
-        (dict(pool_horizon=2.0, t_final=1.0), ["pool_horizon", "must not exceed t_final"]),
-        (dict(pool_slots=-1), ["pool_slots", ">= 0"]),
+        (lambda: dict(objective="fastest"), "objective", ["objective", "'settle'", "'ise'", "'effort'"]),
+        (lambda: dict(steps=0), "steps", ["steps", "positive"]),
+        (lambda: dict(batch=-1), "batch", ["batch", "positive"]),
+        (lambda: dict(learning_rate=0.0), "learning_rate", ["learning_rate", "> 0"]),
+        (lambda: dict(cvar=1.0), "cvar", ["cvar", "[0, 1)"]),
+        (lambda: dict(timing=Timing(0.61, 0.02)), "t_final", ["t_final", "whole number"]),
+        (lambda: dict(timing=Timing(1.0, 0.02, "hybrid")), "control", ["control", "'digital'"]),
+        (lambda: dict(timing=1.0), "timing", ["timing must be a Timing"]),
+        (lambda: dict(max_tilt_deg=270.0), "max_tilt_deg", ["max_tilt_deg", "180"]),
+        (
+            lambda: dict(timing=Timing(1.0, 0.01, "digital", 100.0), pool_timing=Timing(2.0, 0.01, "digital", 100.0)),
+            "pool_timing",
+            ["pool's horizon 2 s", "must not exceed the training horizon 1 s"],
+        ),
+        (lambda: dict(pool_timing=Timing(0.5, 0.01)), "pool_timing", ["pool_timing must be a digital Timing"]),
+        (
+            lambda: dict(pool_timing=Timing(0.5, 0.01, "digital", 50.0)),
+            "pool_timing",
+            ["one plant step per control period"],
+        ),
+        (lambda: dict(pool_slots=-1), "pool_slots", ["pool_slots", ">= 0"]),
     ],
 )
-def test_bad_settings(change, words):
-    with pytest.raises(ValueError) as err:
-        optimise.TuneSettings(**change)
+def test_bad_settings(change, field, words):
+    """Each bad setting is refused when the settings (or their timings) are made, naming its field."""
+    with pytest.raises(SpecError) as err:
+        optimise.TuneSettings(**change())
+    assert err.value.field == field
     for w in words:
         assert w in str(err.value)
+
+
+def test_default_pool_timing_is_a_second_at_the_training_step():
+    settings = optimise.TuneSettings(timing=Timing(2.0, 0.02, "digital", 50.0))
+    assert settings.pool == Timing(1.0, 0.02, "digital", 50.0) and settings.pool_steps == 50
+    assert settings.n_steps == 100
+    short = optimise.TuneSettings(timing=Timing(0.4, 0.01, "digital", 100.0))
+    assert short.pool == Timing(0.4, 0.01, "digital", 100.0)  # never past the training horizon
+
+
+def test_a_plans_default_pool_flies_at_the_evaluations_rate():
+    """``plan_tuning`` checks the limits at the rate the comparison flies (as ``vtolpc tune``);
+    a pool timing given in the settings is kept."""
+    from vtolpc.tuning.study import plan_tuning
+    from vtolpc.verify.config import VerifyConfig
+
+    settings = optimise.TuneSettings(steps=2, batch=2, timing=Timing(2.0, 0.02, "digital", 50.0))
+    evaluation = VerifyConfig(Timing(45.0, 2e-3, "digital", 500.0))
+    plan = plan_tuning(
+        "paper-case2", "paper", settings, samples=2, eval_samples=2, pool_samples=2, evaluation=evaluation
+    )
+    assert plan.settings.pool == Timing(1.0, 2e-3, "digital", 500.0)
+    given = dataclasses.replace(settings, pool_timing=Timing(0.5, 0.02, "digital", 50.0))
+    plan = plan_tuning("paper-case2", "paper", given, samples=2, eval_samples=2, pool_samples=2, evaluation=evaluation)
+    assert plan.settings.pool == Timing(0.5, 0.02, "digital", 50.0)
 
 
 def test_non_positive_budget_of_the_baseline():
@@ -202,15 +248,19 @@ def test_composition_without_tunable_modules():
         (["--controller", "nope"], ["--controller", "unknown controller 'nope'"]),
         (["--objective", "fastest"], ["--objective", "'settle'"]),
         (["--steps", "0"], ["--steps", "positive"]),
+        (["--cvar", "1"], ["--cvar: cvar must be a fraction in [0, 1)"]),
         (["--samples", "0"], ["--samples", "positive"]),
-        (["--batch", "300"], ["--batch 300", "--samples 256"]),
+        (["--batch", "300"], ["--batch: batch 300 must not exceed samples 256"]),
         (["--lr", "-1"], ["--lr", "> 0"]),
         (["--eval-rate", "0"], ["--eval-rate"]),
-        (["--max-thrust", "15"], ["--max-thrust = 15 N", "hover thrust m g = 19.62 N"]),
+        (["--max-thrust", "15"], ["--max-thrust: max_thrust = 15 N cannot be met", "hover thrust m g = 19.62 N"]),
         (["--pool-samples", "-1"], ["--pool-samples", ">= 0"]),
-        (["--pool-horizon", "20"], ["--pool-horizon", "must not exceed --t-final"]),
+        (
+            ["--pool-horizon", "20"],
+            ["--pool-horizon: the pool's horizon 20 s must not exceed the training horizon 15 s"],
+        ),
         (["--pool-slots", "-1"], ["--pool-slots", ">= 0"]),
-        (["--eval-rate", "300"], ["--eval-dt = 0.001 s", "period of --eval-rate"]),
+        (["--eval-rate", "300"], ["--eval-dt: dt = 0.001 s must divide the control period 1/300 Hz"]),
     ],
 )
 def test_cli_bad_input(tmp_path, extra, words):

@@ -78,8 +78,9 @@ def test_without_caps_the_paper_gains_are_the_start():
 
 @pytest.mark.parametrize("cap", [19.62, 10.0, 0.0])
 def test_a_thrust_cap_at_or_below_hover_is_refused(cap):
-    with pytest.raises(ValueError, match=r"max_thrust = .* N cannot be met by any gains.*m g = 19.62 N"):
+    with pytest.raises(ValueError, match=r"max_thrust = .* N cannot be met by any gains.*m g = 19.62 N") as err:
         check_thrust_cap(cap, MASS, G)
+    assert isinstance(err.value, vtolpc.SpecError) and err.value.field == "max_thrust"  # the CLI names its option
     with pytest.raises(ValueError, match="hover thrust"):
         LevelCaps(MASS, G, max_thrust=cap)
 

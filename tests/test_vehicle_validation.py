@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import vtolpc as v
+from vtolpc.sim.spec import Timing
 
 NAN = float("nan")
 INF = float("inf")
@@ -124,7 +125,7 @@ def test_horizontal_saturation_bounds_are_free():
     assert pmpc.check_vehicle(veh) is None
     ctl = v.PositionController(pmpc, v.FixedHeadingExtraction(), v.ChaturvediAttitude(), veh, v.Target())
     np.testing.assert_array_equal(np.asarray(ctl.pmpc.saturation.bound), [50.0, 50.0, 9.0])
-    out = ctl(v.State(np.array([100.0, 0.0, 0.0]), np.zeros(3), np.eye(3), np.zeros(3)), np.zeros(ctl.integral_dim))
+    out = ctl(v.State(np.array([100.0, 0.0, 0.0]), np.zeros(3), np.eye(3), np.zeros(3)), ctl.initial_state())
     assert np.isfinite(float(out.thrust)) and np.all(np.isfinite(np.asarray(out.torque)))
     with raises("M3"):  # the vertical bound alone is constrained
         v.NestedSaturation(saturation=v.TanhSaturation([50.0, 50.0, 10.0])).check_vehicle(veh)
@@ -246,7 +247,7 @@ def _state(**kw):
 def test_simulate_rejects_bad_initial_state(setup, field, value, words):
     ctl, _ = setup
     with pytest.raises(ValueError) as err:
-        v.simulate(ctl, _state(**{field: value}), t_final=1.0, dt=1e-3)
+        v.simulate(ctl, _state(**{field: value}), timing=Timing(t_final=1.0, dt=1e-3))
     assert words in str(err.value)
 
 
@@ -272,23 +273,26 @@ def test_simulate_rejects_bad_initial_state(setup, field, value, words):
         (dict(control="digital", control_rate=2000.0, dt=1e-3), "must divide the control period"),
         (dict(control="digital", control_rate=400.0, dt=4e-4), "must divide the control period"),
         (dict(control="digital", control_rate=100.0, dt=1e-3, t_final=1.005), "whole number of control periods"),
-        (dict(z0=np.zeros(3)), "z0 must have shape (0,)"),
+        (dict(z0=np.zeros(3)), "z0 must be a ControllerState"),
+        (dict(z0=v.ControllerState.make({"pmpc": np.zeros(3), "extraction": np.zeros(0)})), "z0 must have the parts"),
+        (dict(z0=v.ControllerState.make({"pmpc": np.zeros(0)})), "z0 must have the parts"),
     ],
 )
 def test_simulate_rejects_bad_settings(setup, kw, words):
     ctl, init = setup
     kw = {"t_final": 1.0, "dt": 1e-3, **kw}
+    z0 = kw.pop("z0", None)
     with pytest.raises(ValueError) as err:
-        v.simulate(ctl, init, **kw)
+        v.simulate(ctl, init, timing=v.Timing(**kw), z0=z0)
     assert words in str(err.value), str(err.value)
 
 
 def test_simulate_rejects_wrong_types(setup):
     ctl, init = setup
     with raises("controller must be a PositionController", TypeError):
-        v.simulate(v.ChaturvediAttitude(), init, t_final=1.0)
+        v.simulate(v.ChaturvediAttitude(), init, timing=Timing(t_final=1.0))
     with raises("plant must be a Vehicle", TypeError):
-        v.simulate(ctl, init, plant=2.0, t_final=1.0)
+        v.simulate(ctl, init, timing=Timing(t_final=1.0), plant=2.0)
 
 
 # ----------------------------------------------------------------------------- scenarios

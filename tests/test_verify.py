@@ -17,21 +17,35 @@ from typer.testing import CliRunner
 
 import vtolpc
 from _support import fast_subset
-from vtolpc.control.attitude.paper import AbstractAC, ChaturvediAttitude
-from vtolpc.sim.batch import batch_summaries
-from vtolpc.sim.simulate import SimulationConfig
-from vtolpc.verify.run import (
+from vtolpc.control.attitude.base import AbstractAC
+from vtolpc.control.attitude.paper import ChaturvediAttitude
+from vtolpc.model.vehicle import State
+from vtolpc.sim.batch import BatchStart, batch_summaries
+from vtolpc.sim.recorders import Tolerance
+from vtolpc.sim.spec import Perturbations, SpecError, Timing
+from vtolpc.verify.config import VerifyConfig
+from vtolpc.verify.plan import VerifyPlan, VerifyResult
+from vtolpc.verify.run import run_verify
+from vtolpc.verify.sampling import (
     INITIAL_COLUMNS,
-    VerifyConfig,
+    InitialConditions,
     read_initial_csv,
-    run_verify,
     sample_initial_conditions,
-    wilson_interval,
 )
+from vtolpc.verify.statistics import mcnemar_p, wilson_interval
 
 T_FINAL, DT, RATE, CHUNK, N = 40.0, 2e-3, 500.0, 4, 8
-VCFG = VerifyConfig(t_final=T_FINAL, dt=DT, control="digital", control_rate=RATE, chunk=CHUNK)
+TIMING = Timing(T_FINAL, DT, "digital", RATE)
+VCFG = VerifyConfig(TIMING, chunk=CHUNK)
 SAMPLING = dict(radius=1.0, max_speed=0.5, max_rate=1.0, seed=3)
+
+
+def _verify(controllers, plant, ic, config, out, *, perturbations=None, seed=0, describe=None, **kw):
+    """``run_verify`` of the plan of these arguments; its summary dict (``None`` while chunks remain)."""
+    pert = Perturbations() if perturbations is None else perturbations
+    plan = VerifyPlan(controllers, plant, ic, config, pert, seed, describe=describe or {})
+    result = run_verify(plan, out, **kw)
+    return None if result is None else result.summary
 
 
 class HemisphereAC(AbstractAC):
@@ -70,8 +84,9 @@ def ic(case2):
 def report(case2, ic, tmp_path_factory):
     sc, ctl = case2
     out = tmp_path_factory.mktemp("verify")
-    summary = run_verify(ctl, sc.vehicle, ic, VCFG, out, describe={"scenario": sc.name})
-    return out, summary
+    result = run_verify(VerifyPlan(ctl, sc.vehicle, ic, VCFG, describe={"scenario": sc.name}), out)
+    assert isinstance(result, VerifyResult) and result.out_dir == out
+    return out, result.summary
 
 
 def _rows(out):
@@ -148,17 +163,14 @@ def test_batched_summaries_equal_single_simulation(case2, ic, report, index):
     traj = vtolpc.simulate(
         ctl,
         vtolpc.State(ic.x[index], ic.v[index], R[index], ic.w[index]),
-        t_final=T_FINAL,
-        dt=DT,
-        control="digital",
-        control_rate=RATE,
+        timing=Timing(t_final=T_FINAL, dt=DT, control="digital", control_rate=RATE),
     )
     err = np.linalg.norm(traj.x, axis=1)
-    outside = np.flatnonzero(err >= VCFG.eps_x)
+    outside = np.flatnonzero(err >= VCFG.tolerance.eps_x)
     settle = traj.t[outside[-1] + 1]
     ang = np.degrees(np.asarray(vtolpc.geodesic_angle(traj.R)))  # R* = I
     hold = traj.t >= T_FINAL - VCFG.t_hold - 1e-9
-    converged = bool(np.all(err[hold] < VCFG.eps_x) and np.all(ang[hold] < VCFG.eps_R_deg))
+    converged = bool(np.all(err[hold] < VCFG.tolerance.eps_x) and np.all(ang[hold] < VCFG.tolerance.eps_R_deg))
     assert row["converged"] == ("1" if converged else "0")
     assert float(row["settle_time"]) == pytest.approx(settle, abs=1e-12)
     tilt = np.degrees(np.arccos(np.clip(traj.R[:, 2, 2], -1, 1)))
@@ -172,12 +184,18 @@ def test_batched_summaries_equal_single_simulation(case2, ic, report, index):
 
 def test_batched_continuous_mode_equals_simulate(case2, ic):
     sc, ctl = case2
-    cfg = SimulationConfig.make(2.0, 2e-3, "continuous", None)
+    cfg = Timing(2.0, 2e-3)
     R = ic.rotations()
     idx = np.array([1, 5])
-    s = batch_summaries(ctl, sc.vehicle, ic.x[idx], ic.v[idx], R[idx], ic.w[idx], cfg, eps_x=0.05, eps_R_deg=2.0)
+    s, _ = batch_summaries(
+        ctl,
+        sc.vehicle,
+        State(ic.x[idx], ic.v[idx], R[idx], ic.w[idx]),
+        cfg,
+        tolerance=Tolerance(eps_x=0.05, eps_R_deg=2.0),
+    )
     for j, i in enumerate(idx):
-        traj = vtolpc.simulate(ctl, vtolpc.State(ic.x[i], ic.v[i], R[i], ic.w[i]), t_final=2.0, dt=2e-3)
+        traj = vtolpc.simulate(ctl, vtolpc.State(ic.x[i], ic.v[i], R[i], ic.w[i]), timing=Timing(t_final=2.0, dt=2e-3))
         assert s["max_z"][j] == pytest.approx(traj.x[:, 2].max(), rel=1e-12)
         assert s["max_thrust"][j] == pytest.approx(traj.u.max(), rel=1e-12)
         assert s["min_b3z"][j] == pytest.approx(traj.R[:, 2, 2].min(), abs=1e-12)
@@ -206,7 +224,7 @@ def test_paper_controller_converges_on_every_sample(report):
 def test_locally_stable_attitude_law_is_reported_failing(case2, ic, tmp_path):
     sc, _ = case2
     ctl = _hemisphere(sc)
-    summary = run_verify(ctl, sc.vehicle, ic, VCFG, tmp_path)
+    summary = _verify(ctl, sc.vehicle, ic, VCFG, tmp_path)
     failing = summary["failing_indices"]
     assert 1 in failing and 2 in failing  # the upside-down starts stay upside down
     assert 0 not in failing  # upright: the law is the paper's there
@@ -221,7 +239,7 @@ def test_locally_stable_attitude_law_is_reported_failing(case2, ic, tmp_path):
 def test_huge_mass_plant_fails_everywhere(case2, ic, tmp_path):
     sc, ctl = case2
     heavy = vtolpc.Vehicle(20.0, sc.vehicle.inertia, 9.81)  # the controller believes 2 kg
-    summary = run_verify(ctl, heavy, ic, VCFG, tmp_path)
+    summary = _verify(ctl, heavy, ic, VCFG, tmp_path)
     assert summary["converged"] == 0 and summary["failing_indices"] == list(range(N))
     assert summary["ci95"][1] < 0.5 and summary["extremes"]["max_z"] > 1000.0
 
@@ -229,46 +247,57 @@ def test_huge_mass_plant_fails_everywhere(case2, ic, tmp_path):
 def test_same_seed_same_report(case2, ic, report, tmp_path):
     sc, ctl = case2
     again = sample_initial_conditions(N, np.asarray(sc.initial.x), **SAMPLING)
-    run_verify(ctl, sc.vehicle, again, VCFG, tmp_path, describe={"scenario": sc.name})
+    _verify(ctl, sc.vehicle, again, VCFG, tmp_path, describe={"scenario": sc.name})
     assert _files(tmp_path) == _files(report[0])
 
 
 def test_resume_after_interruption_gives_identical_report(case2, ic, report, tmp_path):
     sc, ctl = case2
     kw = dict(describe={"scenario": sc.name})
-    assert run_verify(ctl, sc.vehicle, ic, VCFG, tmp_path, max_chunks=1, **kw) is None
+    assert _verify(ctl, sc.vehicle, ic, VCFG, tmp_path, max_chunks=1, **kw) is None
     assert not (tmp_path / "summary.json").exists()
     assert sorted(p.name for p in (tmp_path / "chunks").iterdir()) == ["chunk_00000.npz"]
-    run_verify(ctl, sc.vehicle, ic, VCFG, tmp_path, resume=True, **kw)
+    _verify(ctl, sc.vehicle, ic, VCFG, tmp_path, resume=True, **kw)
     assert _files(tmp_path) == _files(report[0])
     (tmp_path / "chunks" / "chunk_00001.npz").unlink()  # lose the last chunk
-    run_verify(ctl, sc.vehicle, ic, VCFG, tmp_path, resume=True, **kw)
+    _verify(ctl, sc.vehicle, ic, VCFG, tmp_path, resume=True, **kw)
     assert _files(tmp_path) == _files(report[0])
-    other = VerifyConfig(**{**VCFG.__dict__, "eps_x": 0.1})
+    other = VCFG.replace(tolerance=Tolerance(eps_x=0.1))
     with pytest.raises(ValueError, match="other settings.*eps_x"):
-        run_verify(ctl, sc.vehicle, ic, other, tmp_path, resume=True, **kw)
+        _verify(ctl, sc.vehicle, ic, other, tmp_path, resume=True, **kw)
     local = _hemisphere(sc)
     with pytest.raises(ValueError, match="controller_sha256"):
-        run_verify(local, sc.vehicle, ic, VCFG, tmp_path, resume=True, **kw)
+        _verify(local, sc.vehicle, ic, VCFG, tmp_path, resume=True, **kw)
     assert _files(tmp_path) == _files(report[0])  # a refused resume leaves the run as it was
 
 
 def test_nan_sample_does_not_poison_its_chunk(case2, ic, report):
     sc, ctl = case2
     out, _ = report
-    cfg = VCFG.simulation()
+    cfg = VCFG.timing
     R = ic.rotations()
     x = ic.x[:4].copy()
     x[2] = np.nan
-    s = batch_summaries(ctl, sc.vehicle, x, ic.v[:4], R[:4], ic.w[:4], cfg, eps_x=VCFG.eps_x, eps_R_deg=VCFG.eps_R_deg)
+    s, _ = batch_summaries(
+        ctl,
+        sc.vehicle,
+        State(x, ic.v[:4], R[:4], ic.w[:4]),
+        cfg,
+        tolerance=Tolerance(eps_x=VCFG.tolerance.eps_x, eps_R_deg=VCFG.tolerance.eps_R_deg),
+    )
     assert s["bad_step"][2] == 0 and np.all(s["bad_step"][[0, 1, 3]] == -1)
     with np.load(out / "chunks" / "chunk_00000.npz") as ref:
         for k in ("last_out_x", "max_z", "max_thrust", "max_torque", "min_b3z", "final_error"):
             np.testing.assert_array_equal(s[k][[0, 1, 3]], ref[k][[0, 1, 3]])
     # a sample that leaves the bounds mid-run is flagged with its step and frozen
     tight = vtolpc.DivergenceBounds(position=1.9)
-    s = batch_summaries(
-        ctl, sc.vehicle, ic.x[:4], ic.v[:4], R[:4], ic.w[:4], cfg, eps_x=0.05, eps_R_deg=2.0, bounds=tight
+    s, _ = batch_summaries(
+        ctl,
+        sc.vehicle,
+        State(ic.x[:4], ic.v[:4], R[:4], ic.w[:4]),
+        cfg,
+        tolerance=Tolerance(eps_x=0.05, eps_R_deg=2.0),
+        bounds=tight,
     )
     assert s["bad_step"][1] > 0 and s["bad_step"][0] == -1  # upside-down falls past |x| = 1.9 m
     assert np.all(np.isfinite(s["max_z"]))
@@ -352,12 +381,10 @@ def test_cli_verify_help():
 
 def test_report_of_samples_bad_from_the_start(case2, ic, tmp_path):
     """Initial states built by hand (not validated) that are non-finite: flagged diverged at t = 0."""
-    from vtolpc.verify.run import InitialConditions
-
     sc, ctl = case2
     x = np.full((4, 3), np.nan)
     bad = InitialConditions(x, ic.v[:4], ic.q[:4], ic.w[:4], ("",) * 4)
-    summary = run_verify(ctl, sc.vehicle, bad, VCFG, tmp_path)
+    summary = _verify(ctl, sc.vehicle, bad, VCFG, tmp_path)
     assert summary["diverged"] == 4 and summary["converged"] == 0
     assert summary["extremes"]["max_z"] is None and summary["worst_cases"][0]["diverge_time"] == 0.0
     assert _rows(tmp_path)[0]["max_tilt_deg"] == ""
@@ -366,8 +393,8 @@ def test_report_of_samples_bad_from_the_start(case2, ic, tmp_path):
 def test_threaded_chunks_give_the_same_report(case2, tmp_path):
     sc, ctl = case2
     ic12 = sample_initial_conditions(12, np.asarray(sc.initial.x), **SAMPLING)  # 3 chunks
-    run_verify(ctl, sc.vehicle, ic12, VCFG, tmp_path / "one", threads=1)
-    run_verify(ctl, sc.vehicle, ic12, VCFG, tmp_path / "two", threads=2)
+    _verify(ctl, sc.vehicle, ic12, VCFG, tmp_path / "one", threads=1)
+    _verify(ctl, sc.vehicle, ic12, VCFG, tmp_path / "two", threads=2)
     assert _files(tmp_path / "one") == _files(tmp_path / "two")
 
 
@@ -378,7 +405,7 @@ def paired(case2, ic, tmp_path_factory):
     sc, ctl = case2
     local = _hemisphere(sc)
     out = tmp_path_factory.mktemp("paired")
-    summary = run_verify({"paper": ctl, "hemisphere": local}, sc.vehicle, ic, VCFG, out, describe={"scenario": sc.name})
+    summary = _verify({"paper": ctl, "hemisphere": local}, sc.vehicle, ic, VCFG, out, describe={"scenario": sc.name})
     return out, summary
 
 
@@ -429,21 +456,26 @@ def test_paired_counts_and_mcnemar(paired):
 def test_mcnemar_edge_cases():
     from scipy.stats import binomtest
 
-    from vtolpc.verify.run import _mcnemar_p
-
-    assert _mcnemar_p(0, 0) == 1.0
+    assert mcnemar_p(0, 0) == 1.0
     for a, b in ((5, 5), (0, 7), (3, 11), (40, 25)):
-        assert _mcnemar_p(a, b) == pytest.approx(binomtest(a, a + b, 0.5).pvalue, rel=1e-12)
+        assert mcnemar_p(a, b) == pytest.approx(binomtest(a, a + b, 0.5).pvalue, rel=1e-12)
 
 
 def test_controller_names_are_checked(case2, ic, tmp_path):
+    """Bad controller names are refused when the plan is made (naming the field); ``run_verify``
+    takes only a plan; nothing is written."""
     sc, ctl = case2
-    with pytest.raises(ValueError, match="directory"):
-        run_verify({"a/b": ctl, "c": ctl}, sc.vehicle, ic, VCFG, tmp_path)
-    with pytest.raises(ValueError, match="reserved"):
-        run_verify({"chunks": ctl, "c": ctl}, sc.vehicle, ic, VCFG, tmp_path)
-    with pytest.raises(ValueError, match="at least one"):
-        run_verify({}, sc.vehicle, ic, VCFG, tmp_path)
+    for controllers, message in (
+        ({"a/b": ctl, "c": ctl}, "directory"),
+        ({"chunks": ctl, "c": ctl}, "reserved"),
+        ({}, "at least one"),
+    ):
+        with pytest.raises(SpecError, match=message) as exc:
+            _verify(controllers, sc.vehicle, ic, VCFG, tmp_path)
+        assert exc.value.field == "controllers"
+    with pytest.raises(TypeError, match="VerifyPlan"):
+        run_verify({"c": ctl}, tmp_path)
+    assert list(tmp_path.iterdir()) == []
 
 
 # ----------------------------------------------------------------------------- float32, chunking, Dask
@@ -452,9 +484,9 @@ def test_float32_verdicts_agree_with_float64(case2, ic, report, paired, tmp_path
     and a failing controller, and settling times within a few control periods."""
     sc, ctl = case2
     out64, _ = paired
-    f32 = VerifyConfig(**{**VCFG.__dict__, "precision": "float32"})
+    f32 = VCFG.replace(precision="float32")
     local = _hemisphere(sc)
-    run_verify({"paper": ctl, "hemisphere": local}, sc.vehicle, ic, f32, tmp_path)
+    _verify({"paper": ctl, "hemisphere": local}, sc.vehicle, ic, f32, tmp_path)
     for name in ("paper", "hemisphere"):
         r64, r32 = _rows(out64 / name), _rows(tmp_path / name)
         assert [r["converged"] for r in r32] == [r["converged"] for r in r64], name
@@ -469,59 +501,45 @@ def test_float32_verdicts_agree_with_float64(case2, ic, report, paired, tmp_path
 
 
 @pytest.mark.slow
-def test_float32_keeps_every_registered_controller_in_float32():
+def test_float32_keeps_every_registered_controller_in_float32(monkeypatch):
     """Tracing the float32 loop under strict dtype promotion: no float64 constant sneaks in (it would
-    silently run in float64, or fail the loop's carry types)."""
+    silently run in float64, or fail the loop's carry types). The batch's XLA loop is traced (not
+    run) with the arguments ``batch_summaries(..., precision="float32")`` gives it."""
+    import functools
+
     import jax
 
+    import vtolpc.sim.batch as batch
     from vtolpc.analysis.comparison import build_comparison_controller
     from vtolpc.control.registry import CONTROLLERS
-    from vtolpc.sim.batch import _batch, cast_floats
 
+    real = batch._batch
+    traced = []
+
+    def trace_only(b, *, shape):
+        with jax.numpy_dtype_promotion("strict"):
+            out = jax.eval_shape(functools.partial(real, shape=shape), b)
+        traced.append(out)
+        return jax.tree_util.tree_map(lambda leaf: np.zeros(leaf.shape, leaf.dtype), out)
+
+    monkeypatch.setattr(batch, "_batch", trace_only)
     sc = vtolpc.get_scenario("paper-case2")
-    f32 = lambda *shape: jax.ShapeDtypeStruct(shape, jnp.float32)  # noqa: E731
+    start = State(np.zeros((2, 3)), np.zeros((2, 3)), np.stack([np.eye(3)] * 2), np.zeros((2, 3)))
     for name in CONTROLLERS:
-        ctl = cast_floats(build_comparison_controller(name, sc), jnp.float32)
-        plant = cast_floats(sc.vehicle, jnp.float32)
-        p = ctl.integral_dim
-        for control, substeps in (("digital", 1),) + ((("continuous", 1),) if name == "paper" else ()):
-            with jax.numpy_dtype_promotion("strict"):
-                out = jax.eval_shape(
-                    lambda c, pl, x, v, R, w, z: _batch(
-                        c,
-                        pl,
-                        x,
-                        v,
-                        R,
-                        w,
-                        z,
-                        1e-3,
-                        0.05,
-                        0.99,
-                        (1e3, 1e3, 1e3),
-                        (jnp.eye(3, dtype=jnp.float32), 0.5, -0.5),
-                        n_steps=4,
-                        substeps=substeps,
-                        control=control,
-                    ),
-                    ctl,
-                    plant,
-                    f32(2, 3),
-                    f32(2, 3),
-                    f32(2, 3, 3),
-                    f32(2, 3),
-                    f32(2, p),
-                )
+        ctl = build_comparison_controller(name, sc)
+        timings = (Timing(4e-3, 1e-3, "digital", 1e3),) + ((Timing(4e-3, 1e-3),) if name == "paper" else ())
+        for timing in timings:
+            traced.clear()
+            batch_summaries(ctl, sc.vehicle, start, timing, precision="float32", engine="xla")
+            (out,) = traced
             for key, leaf in out.items():
-                assert leaf.dtype in (jnp.float32, jnp.int32), (name, control, key, leaf.dtype)
+                assert leaf.dtype in (jnp.float32, jnp.int32), (name, timing.control, key, leaf.dtype)
 
 
-@pytest.mark.parametrize("engine, loop, x0_at", [("xla", "_batch", 2), ("native", "_run_native", 2)])
-def test_chunks_bound_memory(case2, ic, tmp_path, monkeypatch, engine, loop, x0_at):
+@pytest.mark.parametrize("engine, loop", [("xla", "_batch"), ("native", "_run_native")])
+def test_chunks_bound_memory(case2, ic, tmp_path, monkeypatch, engine, loop):
     """Every batched call holds at most ``chunk`` samples (one compiled shape), whatever N is, and
     only summaries come back (no trajectory): memory is O(chunk), not O(N); on either engine."""
-    import dataclasses
-
     import vtolpc.sim.batch as batch
 
     sc, ctl = case2
@@ -530,13 +548,13 @@ def test_chunks_bound_memory(case2, ic, tmp_path, monkeypatch, engine, loop, x0_
 
     def spy(*args, **kw):
         out = real(*args, **kw)
-        calls.append((args[x0_at].shape, {k: v.shape for k, v in out.items()}))
+        calls.append((args[0].state.x.shape, {k: v.shape for k, v in out.items()}))
         return out
 
     monkeypatch.setattr(batch, loop, spy)
     many = sample_initial_conditions(3 * CHUNK + 1, np.asarray(sc.initial.x), **SAMPLING)
-    short = VerifyConfig(t_final=0.02, dt=DT, control="digital", control_rate=RATE, chunk=CHUNK, t_hold=0.01)
-    summary = run_verify(ctl, sc.vehicle, many, dataclasses.replace(short, engine=engine), tmp_path, threads=1)
+    short = VerifyConfig(Timing(0.02, DT, "digital", RATE), chunk=CHUNK, t_hold=0.01)
+    summary = _verify(ctl, sc.vehicle, many, short.replace(engine=engine), tmp_path, threads=1)
     assert summary["samples"] == 3 * CHUNK + 1 and summary["engine_used"] == engine
     assert len(calls) == 4 and all(shape == (CHUNK, 3) for shape, _ in calls)
     assert all(all(s == (CHUNK,) for s in outs.values()) for _, outs in calls)
@@ -548,7 +566,7 @@ def test_dask_local_cluster_gives_the_same_report(case2, ic, report, tmp_path):
     from vtolpc.verify.backends import DaskBackend
 
     sc, ctl = case2
-    run_verify(ctl, sc.vehicle, ic, VCFG, tmp_path, describe={"scenario": sc.name}, backend=DaskBackend(workers=2))
+    _verify(ctl, sc.vehicle, ic, VCFG, tmp_path, describe={"scenario": sc.name}, backend=DaskBackend(workers=2))
     assert _files(tmp_path) == _files(report[0])
 
 
@@ -633,23 +651,23 @@ def test_batched_perturbed_summaries_equal_simulate_with_the_samples_seed(contro
     sc = vtolpc.get_scenario("paper-case1-disturbed")
     ctl = sc.build_controller()
     mixer = vtolpc.QuadrotorMixer(rotor_min=0.0, rotor_max=8.0, time_constant=0.02)
-    kw = dict(disturbance=sc.disturbance, measurement=sc.measurement, actuator=mixer)
+    pert = sc.perturbations.replace(actuator=mixer)
+    assert pert.disturbance is not None and pert.measurement is not None
     rate = 500.0 if control == "digital" else None
-    cfg = SimulationConfig.make(1.0, DT, control, rate)
+    cfg = Timing(1.0, DT, control, rate)
+    tol = Tolerance(eps_x=0.05, eps_R_deg=2.0)
     ic = sample_initial_conditions(3, np.asarray(sc.initial.x), radius=0.5, seed=1)
     R, seeds = ic.rotations(), np.array([7, 8, 9])
-    s = batch_summaries(ctl, sc.vehicle, ic.x, ic.v, R, ic.w, cfg, eps_x=0.05, eps_R_deg=2.0, seeds=seeds, **kw)
+    start = State(ic.x, ic.v, R, ic.w)
+    s, _ = batch_summaries(ctl, sc.vehicle, BatchStart(start, seeds=seeds), cfg, pert, tolerance=tol)
     for i in range(3):
         traj = vtolpc.simulate(
             ctl,
             vtolpc.State(ic.x[i], ic.v[i], R[i], ic.w[i]),
+            timing=Timing(t_final=1.0, dt=DT, control=control, control_rate=rate),
+            perturbations=pert,
             plant=sc.vehicle,
-            t_final=1.0,
-            dt=DT,
-            control=control,
-            control_rate=rate,
             seed=int(seeds[i]),
-            **kw,
         )
         assert s["max_z"][i] == pytest.approx(traj.x[:, 2].max(), rel=1e-12)
         assert s["max_thrust"][i] == pytest.approx(traj.u.max(), rel=1e-12)
@@ -660,7 +678,7 @@ def test_batched_perturbed_summaries_equal_simulate_with_the_samples_seed(contro
             np.linalg.norm(traj.x[-1] - np.asarray(sc.target.position)), rel=1e-9
         )
         assert s["bad_step"][i] == -1
-    other = batch_summaries(ctl, sc.vehicle, ic.x, ic.v, R, ic.w, cfg, eps_x=0.05, eps_R_deg=2.0, seeds=seeds + 1, **kw)
+    other, _ = batch_summaries(ctl, sc.vehicle, BatchStart(start, seeds=seeds + 1), cfg, pert, tolerance=tol)
     assert not np.array_equal(other["max_torque"], s["max_torque"])  # the seed matters
 
 
@@ -669,24 +687,32 @@ def test_verify_perturbed_scenario_names_each_samples_seed(tmp_path):
     manifest and the worst cases; the same base gives the same report, another base another one."""
     sc = vtolpc.get_scenario("paper-case1-disturbed")
     ctl = sc.build_controller()
-    pert = {"disturbance": sc.disturbance, "measurement": sc.measurement}
+    pert = Perturbations(disturbance=sc.perturbations.disturbance, measurement=sc.perturbations.measurement)
     ic4 = sample_initial_conditions(4, np.asarray(sc.initial.x), seed=2)
     short = VerifyConfig(
-        t_final=0.5, dt=DT, control="digital", control_rate=RATE, chunk=4, t_hold=0.1, eps_x=5.0, eps_R_deg=90.0
+        Timing(0.5, DT, "digital", RATE), tolerance=Tolerance(eps_x=5.0, eps_R_deg=90.0), chunk=4, t_hold=0.1
     )
-    a = run_verify(ctl, sc.vehicle, ic4, short, tmp_path / "a", perturbations=pert, seed=41)
-    run_verify(ctl, sc.vehicle, ic4, short, tmp_path / "b", perturbations=pert, seed=41)
-    c = run_verify(ctl, sc.vehicle, ic4, short, tmp_path / "c", perturbations=pert, seed=42)
+    a = _verify(ctl, sc.vehicle, ic4, short, tmp_path / "a", perturbations=pert, seed=41)
+    _verify(ctl, sc.vehicle, ic4, short, tmp_path / "b", perturbations=pert, seed=41)
+    c = _verify(ctl, sc.vehicle, ic4, short, tmp_path / "c", perturbations=pert, seed=42)
     assert _files(tmp_path / "a") == _files(tmp_path / "b")
     assert _files(tmp_path / "a")[1] != _files(tmp_path / "c")[1]
-    assert a["settings"]["perturbation_seed"] == 41 and set(a["settings"]["perturbations"]) == {
-        "disturbance",
-        "measurement",
-    }
+    assert a["settings"]["perturbation_seed"] == 41
+    recorded = a["settings"]["perturbations"]  # the two that are on, by type; the others off
+    assert set(recorded) == {"disturbance", "measurement", "actuator", "delay"}
+    assert recorded["disturbance"]["type"] == "vtolpc.RandomDisturbance"
+    assert recorded["measurement"]["type"] == "vtolpc.MeasurementNoise"
+    assert recorded["actuator"] is None and recorded["delay"] is False
     assert all(w["seed"] == 41 + w["index"] for w in a["worst_cases"])
     assert c["settings"]["perturbation_seed"] == 42
-    with pytest.raises(ValueError, match="unknown perturbation"):
-        run_verify(ctl, sc.vehicle, ic4, short, tmp_path / "d", perturbations={"wind": sc.disturbance})
+    # a perturbation that is not one is refused before anything runs
+    with pytest.raises(SpecError, match="perturbations must be Perturbations") as exc:
+        _verify(ctl, sc.vehicle, ic4, short, tmp_path / "d", perturbations={"wind": sc.perturbations.disturbance})
+    assert exc.value.field == "perturbations"
+    with pytest.raises(SpecError, match="disturbance must be an AbstractDisturbance") as exc:
+        Perturbations(disturbance=sc.perturbations.measurement)
+    assert exc.value.field == "disturbance"
+    assert not (tmp_path / "d").exists()
 
 
 def test_float32_perturbed_loop_tracks_float64():
@@ -698,15 +724,16 @@ def test_float32_perturbed_loop_tracks_float64():
     the escape amplifies any rounding difference, which is physics, not an error of the float32 loop."""
     sc = vtolpc.get_scenario("paper-case1-disturbed")
     ctl = sc.build_controller()
-    cfg = SimulationConfig.make(2.0, DT, "digital", RATE)
+    cfg = Timing(2.0, DT, "digital", RATE)
     ic = sample_initial_conditions(3, np.asarray(sc.initial.x), radius=0.5, seed=4, special=False)
     R = ic.rotations()
     gust = vtolpc.SinusoidalGust(
         2.0, 0.5, direction=(1.0, 1.0, 0.0), torque_amplitude=0.05, torque_axis=(0.0, 0.0, 1.0)
     )
-    kw = dict(eps_x=0.05, eps_R_deg=2.0, seeds=np.array([3, 4, 5]), disturbance=gust)
-    s64 = batch_summaries(ctl, sc.vehicle, ic.x, ic.v, R, ic.w, cfg, **kw)
-    s32 = batch_summaries(ctl, sc.vehicle, ic.x, ic.v, R, ic.w, cfg, precision="float32", **kw)
+    start = BatchStart(State(ic.x, ic.v, R, ic.w), seeds=np.array([3, 4, 5]))
+    kw = dict(tolerance=Tolerance(eps_x=0.05, eps_R_deg=2.0))
+    s64, _ = batch_summaries(ctl, sc.vehicle, start, cfg, Perturbations(disturbance=gust), **kw)
+    s32, _ = batch_summaries(ctl, sc.vehicle, start, cfg, Perturbations(disturbance=gust), precision="float32", **kw)
     assert np.array_equal(s32["bad_step"], s64["bad_step"])
     for key in ("max_z", "max_thrust", "min_thrust", "final_error"):
         np.testing.assert_allclose(s32[key], s64[key], rtol=2e-3, atol=2e-3, err_msg=key)
@@ -724,19 +751,16 @@ def test_tilt_criterion_for_a_heading_hold_law(tmp_path):
     q = np.array([[np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]] * 2)
     x0 = np.array([[0.5, 0.0, 0.0], [0.0, 0.5, 0.0]])
     ic2 = vtolpc.InitialConditions(x0, np.zeros((2, 3)), q, np.zeros((2, 3)), ("", ""))
-    base = dict(t_final=20.0, dt=DT, control="digital", control_rate=RATE, chunk=2, t_hold=2.0)
-    full = run_verify(ctl, sc.vehicle, ic2, VerifyConfig(**base), tmp_path / "full")
-    tilt = run_verify(ctl, sc.vehicle, ic2, VerifyConfig(**base, attitude="tilt"), tmp_path / "tilt")
+    base = VerifyConfig(Timing(20.0, DT, "digital", RATE), chunk=2, t_hold=2.0)
+    full = _verify(ctl, sc.vehicle, ic2, base, tmp_path / "full")
+    tilt = _verify(ctl, sc.vehicle, ic2, base.replace(tolerance=Tolerance(attitude="tilt")), tmp_path / "tilt")
     assert full["converged"] == 0 and tilt["converged"] == 2
     R = ic2.rotations()
     traj = vtolpc.simulate(
         ctl,
         vtolpc.State(x0[0], np.zeros(3), R[0], np.zeros(3)),
+        timing=Timing(t_final=20.0, dt=DT, control="digital", control_rate=RATE),
         plant=sc.vehicle,
-        t_final=20.0,
-        dt=DT,
-        control="digital",
-        control_rate=RATE,
     )
     Rs = np.asarray(sc.target.attitude)  # paper case 1: R* = Rz(90 deg), so the held 60 deg is 30 deg off
     cos_tilt = float(Rs[:, 2] @ traj.R[-1][:, 2])

@@ -1,6 +1,6 @@
 """Tests of the Monte Carlo report figures (vtolpc.plots.verify), on synthetic per-sample tables.
 
-No simulation: the tables are built by hand (or written by ``_verify._write_report`` and read
+No simulation: the tables are built by hand (or written by ``vtolpc.verify.report.write_report`` and read
 back), and the figures are checked through their matplotlib artists against the inputs.
 """
 
@@ -14,7 +14,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-import vtolpc.verify.run as _verify
+import vtolpc.verify.report as _report
+from vtolpc.geometry.rotations import rotation_from_quaternion
 from vtolpc.plots.verify import (
     FIGURE_NAMES,
     attitude_error_deg,
@@ -24,7 +25,7 @@ from vtolpc.plots.verify import (
     verify_figures,
     write_verify_plots,
 )
-from vtolpc.verify.run import INITIAL_COLUMNS, SPECIAL_ATTITUDES, InitialConditions
+from vtolpc.verify.sampling import INITIAL_COLUMNS, SPECIAL_ATTITUDES, InitialConditions
 
 # ----------------------------------------------------------------------------- helpers
 angles = st.floats(0.0, 180.0)
@@ -109,7 +110,7 @@ def test_attitude_error_of_a_rotation_is_its_angle(theta, axis, flip):
 def test_attitude_error_is_measured_from_the_target(theta, axis, target_axis, target_angle):
     qt = quat(target_axis, target_angle)
     q0 = qmul(qt, quat(axis, theta))  # R0 = R* Rot(axis, theta): R*^T R0 = Rot(axis, theta)
-    R_star = _verify._quat_to_matrix(qt[None])[0]
+    R_star = rotation_from_quaternion(qt[None])[0]
     assert attitude_error_deg(q0[None], R_star)[0] == pytest.approx(theta, abs=1e-9)
     assert attitude_error_deg(q0[None], qt)[0] == pytest.approx(theta, abs=1e-9)  # target as a quaternion
     assert attitude_error_deg(qt[None], R_star)[0] == pytest.approx(0.0, abs=1e-9)
@@ -151,7 +152,7 @@ def test_tilt_about_a_horizontal_axis_is_the_angle_and_ignores_heading(theta, ph
 
 # ----------------------------------------------------------------------------- samples.csv
 def _write_run(tmp_path, n=7):
-    """A tiny run directory written by _verify._write_report (special labels, NaNs, bools)."""
+    """A tiny run directory written by write_report (special labels, NaNs, bools)."""
     rng = np.random.default_rng(3)
     special = np.array([qq for _, qq in SPECIAL_ATTITUDES[:2]])
     q = np.concatenate([special, random_quats(n - 2, rng)])
@@ -163,7 +164,7 @@ def _write_run(tmp_path, n=7):
         labels=(SPECIAL_ATTITUDES[0][0], SPECIAL_ATTITUDES[1][0]) + ("",) * (n - 2),
     )
     t = synthetic_table(n, seed=5, q=q, z=ic.x[:, 2])
-    m = {c: t[c] for c in _verify._METRIC_COLUMNS}
+    m = {c: t[c] for c in _report._METRIC_COLUMNS}
     m["reason"] = np.where(
         m["converged"], "converged", np.where(m["diverged"], "diverged at 1 s", "settled outside the tolerance")
     )
@@ -171,21 +172,21 @@ def _write_run(tmp_path, n=7):
     m["max_z"][-1] = np.nan  # no healthy sample observed -> empty cell
     m["max_torque"] = m["max_torque"].copy()
     m["max_torque"][0] = np.inf  # written as an empty cell too, read back as NaN
-    _verify._write_report(tmp_path, {}, ic, m, worst=3)
+    _report.write_report(tmp_path, {}, ic, m, worst=3)
     return ic, m
 
 
 def test_read_samples_csv_round_trips_write_report(tmp_path):
     ic, m = _write_run(tmp_path)
     back = read_samples_csv(tmp_path / "samples.csv")
-    assert list(back) == ["index", "label", *_verify._METRIC_COLUMNS, "reason", *INITIAL_COLUMNS]
+    assert list(back) == ["index", "label", *_report._METRIC_COLUMNS, "reason", *INITIAL_COLUMNS]
     assert back["reason"].tolist() == list(m["reason"])
     np.testing.assert_array_equal(back["index"], np.arange(len(ic)))
     assert back["label"].tolist() == list(ic.labels)
     for c in ("converged", "diverged"):
         assert back[c].dtype == bool
         np.testing.assert_array_equal(back[c], m[c])
-    for c in _verify._METRIC_COLUMNS:
+    for c in _report._METRIC_COLUMNS:
         if c in ("converged", "diverged"):
             continue
         expected = np.where(np.isfinite(m[c]), m[c], np.nan)  # every non-finite value -> empty -> NaN

@@ -21,10 +21,14 @@ import pytest
 import vtolpc
 from _cli_support import cache_dir, invoke  # noqa: F401  (cache_dir: an autouse fixture)
 from vtolpc.plots.verify import FIGURE_NAMES, write_verify_report
-from vtolpc.verify.run import VerifyConfig, run_verify, sample_initial_conditions
+from vtolpc.sim.spec import Timing
+from vtolpc.verify.config import VerifyConfig
+from vtolpc.verify.plan import VerifyPlan
+from vtolpc.verify.run import run_verify
+from vtolpc.verify.sampling import sample_initial_conditions
 from vtolpc.verify.store import OutputDirectoryError, RunLock, chunk_sha256, load_chunk, write_atomic
 
-VCFG = VerifyConfig(t_final=1.0, dt=0.01, control="digital", control_rate=100.0, t_hold=0.5, chunk=4, engine="xla")
+VCFG = VerifyConfig(Timing(1.0, 0.01, "digital", 100.0), t_hold=0.5, chunk=4, engine="xla")
 N = 8
 CLI_TINY = [
     "verify",
@@ -56,9 +60,13 @@ def case2():
     return sc, sc.build_controller(), ic
 
 
-def _run(case2, out, **kw):
+def _plan(case2, config=VCFG):
     sc, ctl, ic = case2
-    return run_verify(ctl, sc.vehicle, ic, VCFG, out, describe={"scenario": sc.name}, threads=1, **kw)
+    return VerifyPlan(ctl, sc.vehicle, ic, config, describe={"scenario": sc.name})
+
+
+def _run(case2, out, **kw):
+    return run_verify(_plan(case2), out, threads=1, **kw)
 
 
 def _snapshot(out: Path) -> dict:
@@ -126,12 +134,11 @@ def test_resume_without_manifest_errors_and_deletes_nothing(case2, finished, tmp
 
 
 def test_resume_with_other_settings_names_them(case2, finished, tmp_path):
-    sc, ctl, ic = case2
     out = _copy(finished, tmp_path / "run")
     before = _snapshot(out)
-    other = VerifyConfig(**{**VCFG.__dict__, "t_hold": 0.25})
+    other = VCFG.replace(t_hold=0.25)
     with pytest.raises(ValueError, match=r"other settings \(t_hold\)"):
-        run_verify(ctl, sc.vehicle, ic, other, out, describe={"scenario": sc.name}, resume=True)
+        run_verify(_plan(case2, other), out, resume=True)
     assert _snapshot(out) == before
 
 

@@ -24,6 +24,7 @@ import textwrap
 import time
 import types
 
+import jax
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -33,22 +34,33 @@ import vtolpc
 import vtolpc.engines.native as native
 import vtolpc.engines.warm as warm
 from vtolpc.engines.toolchain import CompilerWarning, native_available
+from vtolpc.sim.spec import Timing
 
 pytestmark = pytest.mark.skipif(not native_available()[0], reason="no working C++ compiler")
 
-_FIELDS = ("x", "v", "R", "w", "z", "u", "tau")
+_FIELDS = ("x", "v", "R", "w", "u", "tau")
 
 
 def _simulate(scenario, **kw):
     ctl = scenario.build_controller()
     return vtolpc.simulate(
-        ctl, scenario.initial, t_final=0.05, dt=1e-3, control="digital", control_rate=500.0, engine="native", **kw
+        ctl,
+        scenario.initial,
+        timing=Timing(t_final=0.05, dt=1e-3, control="digital", control_rate=500.0),
+        engine="native",
+        **kw,
     )
 
 
 def _same(a, b) -> bool:
-    return all(np.array_equal(getattr(a, f), getattr(b, f)) for f in _FIELDS) and all(
-        np.array_equal(a.diagnostics[k], b.diagnostics[k]) for k in a.diagnostics
+    """Bit-identical trajectories: the states, inputs, every part of the controller state and the diagnostics."""
+    za, zb = jax.tree_util.tree_flatten(a.z), jax.tree_util.tree_flatten(b.z)
+    return (
+        all(np.array_equal(getattr(a, f), getattr(b, f)) for f in _FIELDS)
+        and za[1] == zb[1]
+        and all(np.array_equal(p, q) for p, q in zip(za[0], zb[0]))
+        and a.diagnostics.keys() == b.diagnostics.keys()
+        and all(np.array_equal(a.diagnostics[k], b.diagnostics[k]) for k in a.diagnostics)
     )
 
 
@@ -144,14 +156,15 @@ import numpy as np
 import vtolpc
 import vtolpc.engines.native as native
 from user_law import UserSaturation
+from vtolpc.sim.spec import Timing
 
 traced = []
 scalarize = native.scalarize
 native.scalarize = lambda *a, **k: traced.append(1) or scalarize(*a, **k)
 sc = vtolpc.get_scenario("paper-case1")
 ctl = sc.build_controller(pmpc=vtolpc.NestedSaturation(saturation=UserSaturation()))
-run = lambda engine: vtolpc.simulate(ctl, sc.initial, t_final=0.02, dt=1e-3, control="digital",
-                                     control_rate=1000.0, engine=engine)
+run = lambda engine: vtolpc.simulate(ctl, sc.initial, Timing(t_final=0.02, dt=1e-3, control="digital",
+                                     control_rate=1000.0), engine=engine)
 print(json.dumps({"x": run("native").x.tolist(), "traced": bool(traced)}))
 """
 
@@ -213,9 +226,9 @@ def test_a_named_scenario_does_not_import_the_file_reader():
         "import jax\n"
         "jax.config.update('jax_enable_x64', True)\n"
         "from vtolpc.cli.config import resolve_scenario\n"
-        "import vtolpc.cli.simulate, vtolpc.analysis.laws, vtolpc.sim.simulate\n"
-        "sc, settings = resolve_scenario('paper-case1')\n"
-        "assert settings is None and sc.name == 'paper-case1'\n"
+        "import vtolpc, vtolpc.cli.simulate, vtolpc.analysis.laws, vtolpc.sim.simulate\n"
+        "sc = resolve_scenario('paper-case1')\n"
+        "assert isinstance(sc, vtolpc.Scenario) and sc.name == 'paper-case1'\n"
         "print('vtolpc.scenarios.toml_file' in sys.modules)\n"
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False)
