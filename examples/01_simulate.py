@@ -12,7 +12,7 @@ from vtolpc.plots import plot_trajectory
 out = output_dir()
 scenario = vp.get_scenario("paper-case1")  # x0 = (1, 1, 1) m, level, R* a 90 deg heading
 controller = scenario.build_controller()  # eq. (9) + eq. (12) + eq. (13), composed by eq. (6)
-traj = vp.simulate(controller, scenario.initial, t_final=8.0, dt=1e-3)
+traj = vp.simulate(controller, scenario.initial, vp.Timing(8.0, 1e-3))
 
 print(
     f"after {traj.t[-1]:g} s: |x - x*| = {traj.position_error()[-1]:.3f} m, "

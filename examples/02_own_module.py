@@ -28,6 +28,6 @@ class MyPDAttitude(vp.AbstractAC):
 out = output_dir()
 scenario = vp.get_scenario("paper-case1")
 controller = scenario.build_controller(attitude=MyPDAttitude())  # the paper's PMPC and extraction map
-traj = vp.simulate(controller, scenario.initial, t_final=8.0, dt=1e-3)
+traj = vp.simulate(controller, scenario.initial, vp.Timing(8.0, 1e-3))
 print(f"with MyPDAttitude: |x - x*| = {traj.position_error()[-1]:.3f} m after {traj.t[-1]:g} s")
 plot_trajectory(traj, out / "own_module.png")

@@ -14,7 +14,7 @@ import vtolpc as vp
 from vtolpc.plots import write_comparison_figures
 
 out = output_dir() / "compare"
-result = vp.compare(["paper", "px4"], ["setpoint-step"], t_final=6.0, dt=0.005, out_dir=out)
+result = vp.compare(["paper", "px4"], ["setpoint-step"], timing=vp.Timing(6.0, 0.005), out_dir=out)
 for row in result.rows:
     print(row["controller"], row["scenario"], row["status"], "converged:", row["converged"])
 write_comparison_figures(result, out)  # setpoint-step.png next to table.md and table.csv

@@ -15,6 +15,6 @@ from vtolpc.plots import animate
 
 out = output_dir()
 scenario = vp.get_scenario("paper-case2")
-traj = vp.simulate(scenario.build_controller(), scenario.initial, t_final=12.0, dt=1e-3)
+traj = vp.simulate(scenario.build_controller(), scenario.initial, vp.Timing(12.0, 1e-3))
 animate(traj, out / "case2.gif", fps=10, speed=3)  # 41 frames: 12 s of flight in 4 s of video
 print(out / "case2.gif")

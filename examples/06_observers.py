@@ -11,8 +11,6 @@ table of raw against filtered against bias-off runs (``observers/compare/table.m
 estimation errors over time (``observers/estimation.png``).
 """
 
-import dataclasses
-
 import equinox as eqx
 import jax
 
@@ -32,30 +30,29 @@ out = output_dir() / "observers"
 out.mkdir(parents=True, exist_ok=True)
 raw = vp.get_scenario("paper-case1-disturbed")
 filters = vp.get_scenario("paper-case1-observer")
-att, pos = filters.estimator.attitude, filters.estimator.position
-s = filters.sensors
-bias_off = dataclasses.replace(
-    filters,
-    name="observer-bias-off",
-    estimator=eqx.tree_at(lambda e: e.attitude.k_I, filters.estimator, jnp.asarray(0.0)),
+p = filters.perturbations
+att, pos, s = p.estimator.attitude, p.estimator.position, p.sensors
+
+
+def variant(sc, name, **perturbations):
+    """``sc`` renamed, with some of its perturbations changed (validated again)."""
+    return sc.replace(name=name, perturbations=sc.perturbations.replace(**perturbations))
+
+
+bias_off = variant(
+    filters, "observer-bias-off", estimator=eqx.tree_at(lambda e: e.attitude.k_I, p.estimator, jnp.asarray(0.0))
 )
 # the rotated accelerometer's error as a Kalman state: its walk is the tilt drift g sigma_g the gyro's noise causes
-aided = dataclasses.replace(
+walk = 9.81 * float(s.gyro.noise_density)
+aided = variant(
     filters,
-    name="observer-position-aided",
-    estimator=Observer(
-        att,
-        PositionKalmanFilter(
-            float(pos.accel_std), float(pos.position_std), accel_error_walk=9.81 * float(s.gyro.noise_density)
-        ),
-    ),
+    "observer-position-aided",
+    estimator=Observer(att, PositionKalmanFilter(float(pos.accel_std), float(pos.position_std), accel_error_walk=walk)),
 )
 quiet = Sensors(s.gyro, Accelerometer(0.0), Magnetometer(noise=0.0, rate=s.mag.rate), s.position, imu_rate=s.imu_rate)
-floor_filters = dataclasses.replace(filters, name="observer-exact-directions", sensors=quiet)
-floor_raw = dataclasses.replace(
-    raw, name="raw-attitude-noise-only", measurement=MeasurementNoise(attitude_bound=0.5, rate=1000.0)
-)
-plant_only = dataclasses.replace(raw, name="plant-disturbance-only", measurement=None)
+floor_filters = variant(filters, "observer-exact-directions", sensors=quiet)
+floor_raw = variant(raw, "raw-attitude-noise-only", measurement=MeasurementNoise(attitude_bound=0.5, rate=1000.0))
+plant_only = variant(raw, "plant-disturbance-only", measurement=None)
 
 
 def angle_deg(A, B):
@@ -66,8 +63,7 @@ def angle_deg(A, B):
 
 def last_10_s(sc, seed):
     """The errors over the last 10 s of a 30 s run (the estimate's only with an estimator)."""
-    ctl = sc.build_controller()
-    traj = vp.simulate(ctl, sc.initial, t_final=30.0, **sc.simulation_kwargs(seed))
+    traj = sc.simulate(timing=vp.Timing(30.0, 1e-3), seed=seed)  # its plant and perturbations, this seed
     late = np.asarray(traj.t) >= 20.0
     R, x = np.asarray(traj.R)[late], np.asarray(traj.x)[late]
     row = {
@@ -98,7 +94,7 @@ for sc in (raw, filters, bias_off, aided, floor_filters, floor_raw, plant_only):
     print(f"{sc.name:26s}", "  ".join(f"{c} {lo:.3g}-{hi:.3g}" for c, (lo, hi) in span.items()))
 (out / "accuracy.csv").write_text("\n".join(lines) + "\n")
 
-# raw measurements, the filters and bias estimation off in one compare table (seed 0; 1 ms steps:
-# the IMU's period must be a whole number of them)
-vp.compare(["paper"], [raw, filters, bias_off], dt=1e-3, out_dir=out / "compare")
+# raw measurements, the filters and bias estimation off in one compare table (seed 0; each
+# scenario's own timing: 30 s at 1 ms steps, of which the IMU's period is a whole number)
+vp.compare(["paper"], [raw, filters, bias_off], out_dir=out / "compare")
 plot_estimation_errors(runs, out / "estimation.png", title="paper-case1-observer, seed 0")

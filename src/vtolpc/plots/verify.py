@@ -40,8 +40,9 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.transforms import blended_transform_factory
 
+from vtolpc.geometry.rotations import rotation_from_quaternion
 from vtolpc.plots.trajectory import _DPI, _check_formats
-from vtolpc.verify.run import INITIAL_COLUMNS, _quat_to_matrix, read_csv_rows
+from vtolpc.verify.sampling import INITIAL_COLUMNS, read_csv_rows
 from vtolpc.verify.store import samples_files
 
 __all__ = [
@@ -99,7 +100,7 @@ def _rotations(q) -> tuple[np.ndarray, tuple]:
     with np.errstate(invalid="ignore", divide="ignore"):
         norm = np.linalg.norm(flat, axis=1, keepdims=True)
         flat = np.where((norm > 0) & np.isfinite(norm), flat, np.nan)
-        return _quat_to_matrix(flat), batch
+        return rotation_from_quaternion(flat), batch
 
 
 def _target_matrix(target_attitude) -> np.ndarray:
@@ -261,7 +262,7 @@ def samples_table(ic, metrics: Mapping) -> dict:
     dict of str to numpy.ndarray
         ``index``, ``label``, the metrics (``converged`` and ``diverged`` bool, the others float
         with every non-finite value as NaN, like an empty CSV cell), then the 13 columns of
-        :data:`vtolpc.verify.run.INITIAL_COLUMNS`.
+        :data:`vtolpc.verify.sampling.INITIAL_COLUMNS`.
     """
     n = len(ic)
     out = {"index": np.arange(n), "label": np.array(list(ic.labels), dtype=str)}
